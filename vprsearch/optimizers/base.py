@@ -1,0 +1,326 @@
+"""The optimizer API: Candidate, Result, Optimizer, and the registry.
+
+The framework always *minimises* a loss; a ``maximize`` objective is negated by
+the framework before an optimizer sees it. Optimizers work on the unit cube
+``[0, 1]^d`` only and never import torch.
+
+Contract of :meth:`Optimizer.ask`: it returns at most ``n`` candidates (fewer is
+allowed, e.g. at the end of a generation). An empty list means either "waiting
+for results of candidates already asked" or "finished"; :attr:`Optimizer.finished`
+tells them apart.
+"""
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any, Callable, ClassVar
+
+import numpy as np
+
+from ..space import Space
+
+__all__ = [
+    "Candidate", "Result", "Optimizer", "OptimizerError", "STATUSES",
+    "register_optimizer", "get_optimizer", "make_optimizer", "available_optimizers",
+    "seed_sequence",
+]
+
+STATUSES = ("ok", "failed", "timeout", "pruned")
+ENTRY_POINT_GROUP = "vprsearch.optimizers"
+
+
+class OptimizerError(ValueError):
+    """Unknown optimizer, unknown option, or a bad option value."""
+
+
+@dataclass
+class Candidate:
+    """A point the optimizer wants evaluated.
+
+    ``x`` is the unit-cube vector [d]; ``params`` its decoded values; ``id`` is the
+    optimizer's own sequence number (0, 1, 2, ... in ask order); ``tag`` is private,
+    JSON-able data the optimizer needs back with the result (e.g. agent and phase).
+    """
+    x: np.ndarray
+    params: dict[str, Any]
+    id: int
+    tag: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"x": [float(v) for v in self.x], "params": self.params, "id": self.id,
+                "tag": self.tag}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Candidate":
+        return cls(np.asarray(d["x"], dtype=float), dict(d["params"]), int(d["id"]),
+                   dict(d.get("tag", {})))
+
+
+@dataclass
+class Result:
+    """The outcome of one candidate: status in :data:`STATUSES` and the loss (ok only)."""
+    candidate: Candidate
+    status: str
+    loss: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.status not in STATUSES:
+            raise ValueError(f"result status must be one of {STATUSES}, got {self.status!r}")
+        if self.status == "ok":
+            if self.loss is None or not math.isfinite(float(self.loss)):
+                raise ValueError(f"an 'ok' result needs a finite loss, got {self.loss!r}; "
+                                 f"report NaN/inf as status 'failed'")
+            self.loss = float(self.loss)
+
+    def to_dict(self) -> dict:
+        return {"candidate": self.candidate.to_dict(), "status": self.status, "loss": self.loss}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Result":
+        return cls(Candidate.from_dict(d["candidate"]), d["status"], d.get("loss"))
+
+
+def seed_sequence(seed: int, *keys: int) -> np.random.SeedSequence:
+    """A SeedSequence derived from (seed, *keys): independent streams per purpose."""
+    return np.random.SeedSequence([int(seed), *map(int, keys)])
+
+
+class Optimizer(ABC):
+    """Base class of every optimizer.
+
+    Subclasses set ``name``, ``description`` (one line), ``option_defaults``
+    (option -> default) and ``option_docs`` (option -> one line), implement
+    :meth:`_ask`, :meth:`_tell`, :meth:`_state` and :meth:`_load_state`, and
+    document how they treat non-``ok`` results. The default penalty
+    (:meth:`penalised_loss`) makes a non-ok result worse than every ok result seen
+    so far.
+    """
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    option_defaults: ClassVar[dict[str, Any]] = {}
+    option_docs: ClassVar[dict[str, str]] = {}
+    failure_policy: ClassVar[str] = ("a failed, timed-out or pruned trial counts as worse "
+                                     "than every ok trial seen so far")
+
+    def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
+        unknown = [k for k in options if k not in self.option_defaults]
+        if unknown:
+            raise OptimizerError(
+                f"optimizer {self.name!r}: unknown option(s) {unknown}; allowed: "
+                f"{sorted(self.option_defaults) or 'none'}")
+        if budget is not None and (not isinstance(budget, (int, np.integer)) or budget < 1):
+            raise OptimizerError(f"optimizer {self.name!r}: budget must be an integer >= 1, "
+                                 f"got {budget!r}")
+        self.space = space
+        self.dim = space.dim
+        self.seed = int(seed)
+        self.budget = None if budget is None else int(budget)
+        self.options = {**self.option_defaults, **options}
+        self.rng = np.random.default_rng(seed_sequence(self.seed, 0))
+        self.n_asked = 0
+        self.n_told = 0
+        self._next_id = 0
+        self.worst_ok: float | None = None
+        self.best_loss: float | None = None
+        self.best_x: np.ndarray | None = None
+
+    # ------------------------------------------------------------ public API
+    def ask(self, n: int = 1) -> list[Candidate]:
+        """Up to ``n`` candidates (never more, never past the budget)."""
+        if n < 1:
+            return []
+        if self.budget is not None:
+            n = min(n, self.budget - self.n_asked)
+            if n <= 0:
+                return []
+        cands = self._ask(n)
+        assert len(cands) <= n, f"{self.name} returned {len(cands)} > {n} candidates"
+        self.n_asked += len(cands)
+        return cands
+
+    def tell(self, results: list[Result]) -> None:
+        """Report results of earlier candidates (any order, any grouping)."""
+        for r in results:
+            if r.status == "ok":
+                self.worst_ok = r.loss if self.worst_ok is None else max(self.worst_ok, r.loss)
+                if self.best_loss is None or r.loss < self.best_loss:
+                    self.best_loss, self.best_x = r.loss, np.array(r.candidate.x, dtype=float)
+        self.n_told += len(results)
+        self._tell(results)
+
+    @property
+    def budget_exhausted(self) -> bool:
+        return self.budget is not None and self.n_asked >= self.budget
+
+    @property
+    def finished(self) -> bool:
+        """True when no candidate will ever come again (budget spent or algorithm done)."""
+        return self.budget_exhausted or self._done()
+
+    def penalised_loss(self, r: Result) -> float:
+        """The loss an optimizer uses for ``r``: its loss if ok, else worse than every ok.
+
+        Penalty = worst ok loss seen + max(1, |worst ok|); 1e12 when none is seen yet.
+        """
+        if r.status == "ok":
+            return float(r.loss)
+        if self.worst_ok is None:
+            return 1e12
+        return self.worst_ok + max(1.0, abs(self.worst_ok))
+
+    def state_dict(self) -> dict:
+        """JSON-serialisable state that restores the exact same future behaviour."""
+        return {
+            "name": self.name, "seed": self.seed, "budget": self.budget,
+            "options": self.options, "n_asked": self.n_asked, "n_told": self.n_told,
+            "next_id": self._next_id,
+            "worst_ok": self.worst_ok, "best_loss": self.best_loss,
+            "best_x": None if self.best_x is None else self.best_x.tolist(),
+            "rng": self.rng.bit_generator.state, "impl": self._state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("name") != self.name:
+            raise OptimizerError(f"state of optimizer {state.get('name')!r} cannot be loaded "
+                                 f"into {self.name!r}")
+        self.n_asked, self.n_told = state["n_asked"], state["n_told"]
+        self._next_id = state["next_id"]
+        self.worst_ok, self.best_loss = state["worst_ok"], state["best_loss"]
+        self.best_x = None if state["best_x"] is None else np.asarray(state["best_x"])
+        self.rng.bit_generator.state = state["rng"]
+        self._load_state(state["impl"])
+
+    def close(self) -> None:
+        """Release threads or other resources (bridged optimizers override)."""
+
+    # ------------------------------------------------------------- helpers
+    def _candidate(self, x: np.ndarray, tag: dict | None = None) -> Candidate:
+        """Clip ``x`` into the unit cube, decode it, and number it."""
+        x = np.clip(np.asarray(x, dtype=float).reshape(self.dim), 0.0, 1.0)
+        cid = self._next_id
+        self._next_id += 1
+        return Candidate(x, self.space.decode(x), cid, tag or {})
+
+    # ------------------------------------------------------ for subclasses
+    @abstractmethod
+    def _ask(self, n: int) -> list[Candidate]: ...
+
+    @abstractmethod
+    def _tell(self, results: list[Result]) -> None: ...
+
+    def _done(self) -> bool:
+        return False
+
+    def _state(self) -> dict:
+        return {}
+
+    def _load_state(self, state: dict) -> None:
+        pass
+
+
+# ------------------------------------------------------------------ registry
+_REGISTRY: dict[str, type[Optimizer]] = {}
+_FAMILIES: dict[str, type[Optimizer]] = {}
+_entry_points_loaded = False
+_BUILTIN_MODULES = ("roa", "grid", "random", "nlopt", "mcmc", "optuna")
+
+
+def register_optimizer(name: str, *, family: bool = False) -> Callable[[type], type]:
+    """Class decorator: register an optimizer under ``name``.
+
+    With ``family=True``, ``name:<variant>`` resolves to the class with the option
+    ``algorithm=<variant>`` (e.g. ``nlopt:direct_l``); the class lists its variants
+    in a ``variants`` class attribute.
+    """
+    if not name or ":" in name:
+        raise ValueError(f"optimizer name must be non-empty without ':', got {name!r}")
+
+    def deco(cls: type) -> type:
+        if not (isinstance(cls, type) and issubclass(cls, Optimizer)):
+            raise TypeError(f"@register_optimizer({name!r}) needs an Optimizer subclass, "
+                            f"got {cls!r}")
+        cls.name = name
+        (_FAMILIES if family else _REGISTRY)[name] = cls
+        return cls
+
+    return deco
+
+
+def _load_builtins() -> None:
+    import importlib
+
+    for mod in _BUILTIN_MODULES:
+        try:
+            importlib.import_module(f"vprsearch.optimizers.{mod}")
+        except ImportError as e:  # optional adapters (optuna) may lack their library
+            if mod != "optuna" and not str(e).startswith("No module named 'vprsearch"):
+                raise
+
+
+def _load_entry_points() -> None:
+    global _entry_points_loaded
+    if _entry_points_loaded:
+        return
+    _entry_points_loaded = True
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in _REGISTRY or ep.name in _FAMILIES:
+            continue
+        try:
+            obj = ep.load()
+        except Exception as e:  # a broken plugin must not break the others
+            import warnings
+
+            warnings.warn(f"optimizer plugin {ep.name!r} ({ep.value}) failed to load: {e}")
+            continue
+        if isinstance(obj, type) and issubclass(obj, Optimizer):
+            if ep.name not in _REGISTRY and ep.name not in _FAMILIES:
+                obj.name = obj.name or ep.name
+                _REGISTRY[ep.name] = obj
+
+
+def reload_entry_points() -> None:
+    """Look for plugins again (after installing one in a running process)."""
+    global _entry_points_loaded
+    _entry_points_loaded = False
+    _load_entry_points()
+
+
+def available_optimizers() -> dict[str, type[Optimizer]]:
+    """Every optimizer name that ``--optimizer`` accepts, family variants expanded."""
+    _load_builtins()
+    _load_entry_points()
+    out = dict(_REGISTRY)
+    for fam, cls in _FAMILIES.items():
+        for v in getattr(cls, "variants", ()):
+            out[f"{fam}:{v}"] = cls
+    return dict(sorted(out.items()))
+
+
+def get_optimizer(name: str) -> tuple[type[Optimizer], dict[str, Any]]:
+    """Resolve a name to (class, implied options); unknown names list the known ones."""
+    _load_builtins()
+    if name not in _REGISTRY and name.split(":")[0] not in _FAMILIES:
+        _load_entry_points()
+    if name in _REGISTRY:
+        return _REGISTRY[name], {}
+    fam, _, variant = name.partition(":")
+    if fam in _FAMILIES:
+        cls = _FAMILIES[fam]
+        variants = list(getattr(cls, "variants", ()))
+        if not variant or variant not in variants:
+            raise OptimizerError(f"unknown {fam} algorithm {variant!r} in {name!r}; "
+                                 f"known: {[f'{fam}:{v}' for v in variants]}")
+        return cls, {"algorithm": variant}
+    raise OptimizerError(f"unknown optimizer {name!r}; known: {list(available_optimizers())}")
+
+
+def make_optimizer(name: str, space: Space, *, seed: int, budget: int | None = None,
+                   **options: Any) -> Optimizer:
+    """Instantiate a registered optimizer by name."""
+    cls, implied = get_optimizer(name)
+    opts = {**implied, **options}
+    return cls(space, seed=seed, budget=budget, **opts)

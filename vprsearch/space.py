@@ -1,0 +1,589 @@
+"""Search spaces: parameter types, YAML loading with clear errors, the unit cube.
+
+A space file (YAML, loaded with ``yaml.safe_load`` only) looks like::
+
+    name: forestsnet
+    objective: {model: forestsnet, score: bcr, direction: maximize}
+    data: {dataset: synthetic}
+    fixed: {image_size: [64, 64], epochs: 3}
+    reference: {keys: [depth], lr: 1.0e-3, batch_size: 32}
+    params:
+      lr:         {type: float, low: 1.0e-5, high: 1.0e-2, log: true}
+      batch_size: {type: int, low: 8, high: 128, log: true}
+      depth:      {type: categorical, choices: [18, 34, 50]}
+    grid: {points: 3}
+
+Optimizers only see the unit cube ``[0, 1]^d``; :meth:`Space.decode` maps a point
+to parameter values and :meth:`Space.encode` maps values back:
+
+* float: ``v = low + u (high - low)``, or ``v = exp(log low + u (log high - log low))``
+  with ``log: true``; decoded floats are rounded to 12 significant digits so that
+  ``decode(encode(v)) == v`` exactly and configurations compare equal in JSON.
+* int: the ``n = (high - low) / step + 1`` values each own an interval of width
+  ``1/n`` (every int equally reachable); with ``log: true`` the cube maps to
+  ``[log(low - 1/2), log(high + 1/2)]`` and rounds, so every int stays reachable.
+* categorical: ``k`` equal-width bins, ``choice = choices[min(floor(u k), k - 1)]``.
+
+A float parameter may carry ``size: n`` to stand for ``n`` parameters named
+``x0 .. x{n-1}`` (benchmark functions in many dimensions).
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Union
+
+import numpy as np
+import yaml
+
+__all__ = [
+    "SpaceError", "FloatParam", "IntParam", "CategoricalParam", "Param", "Space",
+    "MODELS", "SCORES", "FORMATS",
+]
+
+MODELS = ("forestsnet", "capsnet")
+SCORES = (
+    "bcr", "mae", "recall@1", "recall@5", "recall@10", "recall@20", "auc_pr",
+    "extended_precision", "size_mib", "eta_m", "value",
+)
+FORMATS = ("sequence", "vprbench", "utm", "places")
+DIRECTIONS = ("minimize", "maximize")
+FUNCTION_VARIANTS = ("origin", "shifted", "shifted_rotated", "asymmetric")
+
+_TOP_KEYS = ("name", "description", "objective", "data", "fixed", "reference", "params", "grid")
+_OBJECTIVE_KEYS = ("model", "function", "variant", "score", "direction", "tiebreak", "bcr_eps")
+_GRID_KEYS = ("points",)
+_FLOAT_KEYS = ("type", "low", "high", "log", "size")
+_INT_KEYS = ("type", "low", "high", "log", "step")
+_CAT_KEYS = ("type", "choices")
+_SIG_DIGITS = 12
+
+
+class SpaceError(ValueError):
+    """A mistake in a search space: names the file, the key path and what is allowed."""
+
+    def __init__(self, source: str, key: str, message: str):
+        self.source, self.key = source, key
+        where = f"{source}: {key}: " if key else f"{source}: "
+        super().__init__(where + message)
+
+
+def _round_sig(v: float) -> float:
+    """Round to 12 significant digits (exact round trips, stable JSON)."""
+    if v == 0.0 or not math.isfinite(v):
+        return float(v)
+    return float(f"{v:.{_SIG_DIGITS - 1}e}")
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+@dataclass(frozen=True)
+class FloatParam:
+    name: str
+    low: float
+    high: float
+    log: bool = False
+
+    def decode(self, u: float) -> float:
+        u = min(max(float(u), 0.0), 1.0)
+        if self.log:
+            lo, hi = math.log(self.low), math.log(self.high)
+            v = math.exp(lo + u * (hi - lo))
+        else:
+            v = self.low + u * (self.high - self.low)
+        return min(max(_round_sig(v), self.low), self.high)
+
+    def encode(self, v: float) -> float:
+        if self.log:
+            lo, hi = math.log(self.low), math.log(self.high)
+            u = (math.log(v) - lo) / (hi - lo)
+        else:
+            u = (v - self.low) / (self.high - self.low)
+        return min(max(u, 0.0), 1.0)
+
+    def contains(self, v: Any) -> bool:
+        return _is_number(v) and self.low <= v <= self.high
+
+    def grid(self, points: int) -> list:
+        if self.log:
+            vals = np.geomspace(self.low, self.high, points)
+        else:
+            vals = np.linspace(self.low, self.high, points)
+        return [_round_sig(float(v)) for v in vals]
+
+    def to_dict(self) -> dict:
+        return {"type": "float", "low": self.low, "high": self.high, "log": self.log}
+
+
+@dataclass(frozen=True)
+class IntParam:
+    name: str
+    low: int
+    high: int
+    log: bool = False
+    step: int = 1
+
+    @property
+    def n_values(self) -> int:
+        return (self.high - self.low) // self.step + 1
+
+    def values(self) -> list[int]:
+        return list(range(self.low, self.high + 1, self.step))
+
+    def decode(self, u: float) -> int:
+        u = min(max(float(u), 0.0), 1.0)
+        if self.log:
+            lo, hi = math.log(self.low - 0.5), math.log(self.high + 0.5)
+            v = int(round(math.exp(lo + u * (hi - lo))))
+            return min(max(v, self.low), self.high)
+        i = min(int(math.floor(u * self.n_values)), self.n_values - 1)
+        return self.low + i * self.step
+
+    def encode(self, v: int) -> float:
+        if self.log:
+            # Centre (in log space) of the interval that rounds to v.
+            lo, hi = math.log(self.low - 0.5), math.log(self.high + 0.5)
+            a = math.log(max(v - 0.5, self.low - 0.5))
+            b = math.log(min(v + 0.5, self.high + 0.5))
+            return ((a + b) / 2 - lo) / (hi - lo)
+        i = (int(v) - self.low) // self.step
+        return (i + 0.5) / self.n_values
+
+    def contains(self, v: Any) -> bool:
+        return (isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+                and self.low <= v <= self.high and (v - self.low) % self.step == 0)
+
+    def grid(self, points: int) -> list:
+        vals = self.values()
+        if len(vals) <= points:
+            return vals
+        if self.log:
+            picked = np.unique(np.round(np.geomspace(self.low, self.high, points)).astype(int))
+            picked = [int(self.decode(self.encode(int(p)))) for p in picked]
+            return sorted(set(picked))
+        idx = np.unique(np.round(np.linspace(0, len(vals) - 1, points)).astype(int))
+        return [vals[i] for i in idx]
+
+    def to_dict(self) -> dict:
+        d = {"type": "int", "low": self.low, "high": self.high, "log": self.log}
+        if self.step != 1:
+            d["step"] = self.step
+        return d
+
+
+@dataclass(frozen=True)
+class CategoricalParam:
+    name: str
+    choices: tuple
+
+    def decode(self, u: float) -> Any:
+        u = min(max(float(u), 0.0), 1.0)
+        k = len(self.choices)
+        return self.choices[min(int(math.floor(u * k)), k - 1)]
+
+    def index(self, v: Any) -> int:
+        for i, c in enumerate(self.choices):
+            if type(c) is type(v) and c == v:
+                return i
+        for i, c in enumerate(self.choices):  # 64 vs 64.0 from JSON
+            if _is_number(c) and _is_number(v) and c == v:
+                return i
+        raise KeyError(v)
+
+    def encode(self, v: Any) -> float:
+        return (self.index(v) + 0.5) / len(self.choices)
+
+    def contains(self, v: Any) -> bool:
+        try:
+            self.index(v)
+            return True
+        except KeyError:
+            return False
+
+    def grid(self, points: int) -> list:
+        k = len(self.choices)
+        if k <= points:
+            return list(self.choices)
+        idx = np.unique(np.round(np.linspace(0, k - 1, points)).astype(int))
+        return [self.choices[i] for i in idx]
+
+    def to_dict(self) -> dict:
+        return {"type": "categorical", "choices": list(self.choices)}
+
+
+Param = Union[FloatParam, IntParam, CategoricalParam]
+
+
+class Space:
+    """A validated search space. Build with :meth:`from_yaml` or :meth:`from_dict`."""
+
+    def __init__(self, *, name: str, params: list[Param], objective: dict, data: dict,
+                 fixed: dict, reference: dict, grid_points: int, description: str = "",
+                 source: str = "<dict>"):
+        self.name = name
+        self.params = params
+        self.objective = objective
+        self.data = data
+        self.fixed = fixed
+        self.reference = reference
+        self.grid_points = grid_points
+        self.description = description
+        self.source = source
+        self._by_name = {p.name: p for p in params}
+
+    # ---------------------------------------------------------------- loading
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "Space":
+        path = Path(path)
+        source = str(path)
+        if not path.is_file():
+            raise SpaceError(source, "", "no such file (a search space is a YAML file, "
+                             "e.g. search_spaces/forestsnet.yaml)")
+        try:
+            raw = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            line = f" at line {mark.line + 1}" if mark is not None else ""
+            raise SpaceError(source, "", f"not valid YAML{line}: {getattr(e, 'problem', e)}") from None
+        return cls.from_dict(raw, source=source)
+
+    @classmethod
+    def from_dict(cls, raw: Any, source: str = "<dict>") -> "Space":
+        if not isinstance(raw, dict):
+            raise SpaceError(source, "", f"a space is a mapping with keys {list(_TOP_KEYS)}, "
+                             f"got {type(raw).__name__}")
+        raw = copy.deepcopy(raw)
+        _check_keys(source, "", raw, _TOP_KEYS)
+        name = raw.get("name", Path(source).stem if source != "<dict>" else "space")
+        if not isinstance(name, str) or not name or any(c in name for c in "/\\ "):
+            raise SpaceError(source, "name", f"must be a non-empty string without '/', '\\' "
+                             f"or spaces, got {name!r}")
+        if "params" not in raw:
+            raise SpaceError(source, "params", "missing: a space needs a 'params' block "
+                             "mapping parameter names to {type: float|int|categorical, ...}")
+        params = _parse_params(source, raw["params"])
+        objective = _parse_objective(source, raw.get("objective"), len(params))
+        data = _mapping(source, "data", raw.get("data", {"dataset": "synthetic"}))
+        _check_data(source, data)
+        fixed = _mapping(source, "fixed", raw.get("fixed", {}))
+        for k in fixed:
+            if k in {p.name for p in params}:
+                raise SpaceError(source, f"fixed.{k}", "is also in params: a setting is "
+                                 "either fixed or searched, not both")
+        reference = _mapping(source, "reference", raw.get("reference", {}))
+        if reference:
+            keys = reference.get("keys", ["depth"])
+            if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
+                raise SpaceError(source, "reference.keys", f"must be a list of parameter "
+                                 f"names, got {keys!r}")
+            known = {p.name for p in params} | set(fixed)
+            for k in keys:
+                if k not in known:
+                    raise SpaceError(source, "reference.keys", f"{k!r} is neither a param "
+                                     f"nor a fixed setting; known: {sorted(known)}")
+            reference["keys"] = keys
+        grid = _mapping(source, "grid", raw.get("grid", {}))
+        _check_keys(source, "grid", grid, _GRID_KEYS)
+        points = grid.get("points", 3)
+        if not isinstance(points, int) or isinstance(points, bool) or points < 1:
+            raise SpaceError(source, "grid.points", f"must be an integer >= 1, got {points!r}")
+        description = raw.get("description", "")
+        if not isinstance(description, str):
+            raise SpaceError(source, "description", "must be a string")
+        return cls(name=name, params=params, objective=objective, data=data, fixed=fixed,
+                   reference=reference, grid_points=points, description=description,
+                   source=source)
+
+    # ------------------------------------------------------------ properties
+    @property
+    def dim(self) -> int:
+        return len(self.params)
+
+    @property
+    def names(self) -> list[str]:
+        return [p.name for p in self.params]
+
+    @property
+    def direction(self) -> str:
+        return self.objective["direction"]
+
+    def __getitem__(self, name: str) -> Param:
+        return self._by_name[name]
+
+    # --------------------------------------------------------- cube mapping
+    def decode(self, u: np.ndarray | list[float]) -> dict[str, Any]:
+        """Unit-cube point ``u`` [d] -> parameter dict (values clipped into range)."""
+        u = np.asarray(u, dtype=float).reshape(-1)
+        if u.shape[0] != self.dim:
+            raise ValueError(f"space {self.name!r} has {self.dim} dimensions, got a point "
+                             f"with {u.shape[0]}")
+        return {p.name: p.decode(ui) for p, ui in zip(self.params, u)}
+
+    def encode(self, values: dict[str, Any]) -> np.ndarray:
+        """Parameter dict -> unit-cube point [d]; unknown or missing names are errors."""
+        missing = [n for n in self.names if n not in values]
+        extra = [n for n in values if n not in self._by_name]
+        if missing or extra:
+            raise ValueError(f"space {self.name!r}: missing parameters {missing}, "
+                             f"unknown parameters {extra}")
+        out = np.empty(self.dim)
+        for i, p in enumerate(self.params):
+            v = values[p.name]
+            if not p.contains(v):
+                raise ValueError(f"space {self.name!r}: {p.name}={v!r} is outside "
+                                 f"{p.to_dict()}")
+            out[i] = p.encode(v)
+        return out
+
+    def grid_levels(self) -> list[list]:
+        """Grid levels per parameter, in parameter order."""
+        return [p.grid(self.grid_points) for p in self.params]
+
+    @property
+    def grid_size(self) -> int:
+        return int(np.prod([len(g) for g in self.grid_levels()], dtype=object))
+
+    def config(self, params: dict[str, Any]) -> dict[str, Any]:
+        """Fixed settings overlaid with searched parameters: what a trial runs."""
+        out = dict(self.fixed)
+        out.update(params)
+        return out
+
+    # -------------------------------------------------------------- identity
+    def to_dict(self) -> dict:
+        """The resolved space (defaults filled in), as written to ``space.yaml``."""
+        d = {
+            "name": self.name,
+            "objective": dict(self.objective),
+            "data": copy.deepcopy(self.data),
+            "fixed": copy.deepcopy(self.fixed),
+            "params": {p.name: p.to_dict() for p in self.params},
+            "grid": {"points": self.grid_points},
+        }
+        if self.reference:
+            d["reference"] = copy.deepcopy(self.reference)
+        if self.description:
+            d["description"] = self.description
+        return d
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+    def fingerprint(self) -> str:
+        """sha256 (first 16 hex digits) of the canonical JSON of the resolved content.
+
+        The description is left out: it does not change what a trial runs.
+        """
+        d = self.to_dict()
+        d.pop("description", None)
+        blob = json.dumps(d, sort_keys=True, separators=(",", ":"), default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def differences(self, other: "Space") -> list[str]:
+        """Human-readable list of what differs from ``other`` (used to refuse resumes)."""
+        a, b = _flatten(self.to_dict()), _flatten(other.to_dict())
+        a.pop("description", None)
+        b.pop("description", None)
+        out = []
+        for k in sorted(set(a) | set(b)):
+            if a.get(k, "<absent>") != b.get(k, "<absent>"):
+                out.append(f"{k}: {a.get(k, '<absent>')!r} -> {b.get(k, '<absent>')!r}")
+        return out
+
+    def __repr__(self) -> str:
+        return f"Space({self.name!r}, dim={self.dim}, objective={self.objective})"
+
+
+# ------------------------------------------------------------------ parsing
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(d, dict):
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    return {prefix: d}
+
+
+def _check_keys(source: str, path: str, d: dict, allowed: tuple) -> None:
+    for k in d:
+        if k not in allowed:
+            where = f"{path}.{k}" if path else str(k)
+            raise SpaceError(source, where, f"unknown key; allowed keys are {list(allowed)}")
+
+
+def _mapping(source: str, key: str, v: Any) -> dict:
+    if v is None:
+        return {}
+    if not isinstance(v, dict):
+        raise SpaceError(source, key, f"must be a mapping, got {type(v).__name__} {v!r}")
+    return v
+
+
+def _parse_params(source: str, raw: Any) -> list[Param]:
+    if not isinstance(raw, dict) or not raw:
+        raise SpaceError(source, "params", "must be a non-empty mapping of parameter names "
+                         "to {type: float|int|categorical, ...}")
+    params: list[Param] = []
+    for name, spec in raw.items():
+        key = f"params.{name}"
+        if not isinstance(name, str) or not name.isidentifier():
+            raise SpaceError(source, key, "a parameter name must be an identifier "
+                             "(letters, digits, underscores)")
+        if not isinstance(spec, dict):
+            raise SpaceError(source, key, f"must be a mapping like {{type: float, low: 0, "
+                             f"high: 1}}, got {spec!r}")
+        kind = spec.get("type")
+        if kind == "float":
+            params.extend(_parse_float(source, key, name, spec))
+        elif kind == "int":
+            params.append(_parse_int(source, key, name, spec))
+        elif kind == "categorical":
+            params.append(_parse_categorical(source, key, name, spec))
+        else:
+            raise SpaceError(source, f"{key}.type", f"must be one of ['float', 'int', "
+                             f"'categorical'], got {kind!r}")
+    names = [p.name for p in params]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise SpaceError(source, "params", f"parameter names {dup} appear twice (a 'size' "
+                         f"vector expands to name0, name1, ...)")
+    return params
+
+
+def _bounds(source: str, key: str, spec: dict, integer: bool) -> tuple:
+    for b in ("low", "high"):
+        if b not in spec:
+            raise SpaceError(source, f"{key}.{b}", "missing (a numeric parameter needs low "
+                             "and high)")
+        v = spec[b]
+        ok = (isinstance(v, int) and not isinstance(v, bool)) if integer else _is_number(v)
+        if not ok or (not integer and not math.isfinite(v)):
+            kind = "an integer" if integer else "a finite number"
+            raise SpaceError(source, f"{key}.{b}", f"must be {kind}, got {v!r}")
+    low, high = spec["low"], spec["high"]
+    if low >= high:
+        raise SpaceError(source, f"{key}.low", f"low must be < high, got low={low!r} "
+                         f"high={high!r}")
+    log = spec.get("log", False)
+    if not isinstance(log, bool):
+        raise SpaceError(source, f"{key}.log", f"must be true or false, got {log!r}")
+    if log and low <= 0:
+        raise SpaceError(source, f"{key}.low", f"log: true needs low > 0, got {low!r}")
+    return low, high, log
+
+
+def _parse_float(source: str, key: str, name: str, spec: dict) -> list[FloatParam]:
+    _check_keys(source, key, spec, _FLOAT_KEYS)
+    low, high, log = _bounds(source, key, spec, integer=False)
+    size = spec.get("size")
+    if size is None:
+        return [FloatParam(name, float(low), float(high), log)]
+    if not isinstance(size, int) or isinstance(size, bool) or size < 1:
+        raise SpaceError(source, f"{key}.size", f"must be an integer >= 1, got {size!r}")
+    return [FloatParam(f"{name}{i}", float(low), float(high), log) for i in range(size)]
+
+
+def _parse_int(source: str, key: str, name: str, spec: dict) -> IntParam:
+    _check_keys(source, key, spec, _INT_KEYS)
+    low, high, log = _bounds(source, key, spec, integer=True)
+    step = spec.get("step", 1)
+    if not isinstance(step, int) or isinstance(step, bool) or step < 1:
+        raise SpaceError(source, f"{key}.step", f"must be an integer >= 1, got {step!r}")
+    if (high - low) % step != 0:
+        raise SpaceError(source, f"{key}.step", f"step {step} does not divide the range "
+                         f"high - low = {high - low}")
+    if log and step != 1:
+        raise SpaceError(source, f"{key}.step", "log: true and step are exclusive "
+                         "(a log-scaled int has no fixed step)")
+    return IntParam(name, low, high, log, step)
+
+
+def _parse_categorical(source: str, key: str, name: str, spec: dict) -> CategoricalParam:
+    _check_keys(source, key, spec, _CAT_KEYS)
+    choices = spec.get("choices")
+    if not isinstance(choices, list) or not choices:
+        raise SpaceError(source, f"{key}.choices", f"must be a non-empty list, got {choices!r}")
+    for i, c in enumerate(choices):
+        if not isinstance(c, (int, float, str, bool)) or (isinstance(c, float) and not math.isfinite(c)):
+            raise SpaceError(source, f"{key}.choices[{i}]", f"must be a number, string or "
+                             f"boolean, got {c!r}")
+    seen = []
+    for c in choices:
+        key_c = (type(c).__name__ if isinstance(c, (bool, str)) else "num", c)
+        if key_c in seen:
+            raise SpaceError(source, f"{key}.choices", f"duplicate choice {c!r}")
+        seen.append(key_c)
+    return CategoricalParam(name, tuple(choices))
+
+
+def _parse_objective(source: str, raw: Any, dim: int) -> dict:
+    if raw is None:
+        raise SpaceError(source, "objective", "missing: give {model: forestsnet|capsnet, "
+                         "score: ..., direction: ...} or {function: NAME, variant: ...}")
+    obj = _mapping(source, "objective", raw)
+    _check_keys(source, "objective", obj, _OBJECTIVE_KEYS)
+    if ("model" in obj) == ("function" in obj):
+        raise SpaceError(source, "objective", "give exactly one of 'model' (one of "
+                         f"{list(MODELS)}) or 'function' (a benchmark function)")
+    if "model" in obj:
+        if obj["model"] not in MODELS:
+            raise SpaceError(source, "objective.model", f"unknown model {obj['model']!r}; "
+                             f"allowed: {list(MODELS)}")
+        obj.setdefault("score", "bcr")
+        obj.setdefault("direction", "minimize" if obj["score"] in ("size_mib", "eta_m")
+                       else "maximize")
+        obj.setdefault("tiebreak", "recall@1")
+        if "variant" in obj:
+            raise SpaceError(source, "objective.variant", "only for function objectives")
+        for k in ("score", "tiebreak"):
+            if obj[k] not in SCORES or obj[k] == "value":
+                raise SpaceError(source, f"objective.{k}", f"unknown score {obj[k]!r}; "
+                                 f"allowed: {[s for s in SCORES if s != 'value']}")
+        eps = obj.setdefault("bcr_eps", 1e-3)
+        if not _is_number(eps) or eps <= 0:
+            raise SpaceError(source, "objective.bcr_eps", f"must be a number > 0, got {eps!r}")
+    else:
+        from .objectives.functions import FUNCTIONS  # numpy only; no torch
+
+        if obj["function"] not in FUNCTIONS:
+            raise SpaceError(source, "objective.function", f"unknown function "
+                             f"{obj['function']!r}; allowed: {sorted(FUNCTIONS)}")
+        obj.setdefault("variant", "origin")
+        if obj["variant"] not in FUNCTION_VARIANTS:
+            raise SpaceError(source, "objective.variant", f"unknown variant "
+                             f"{obj['variant']!r}; allowed: {list(FUNCTION_VARIANTS)}")
+        obj.setdefault("score", "value")
+        obj.setdefault("direction", "minimize")
+        if obj["score"] != "value":
+            raise SpaceError(source, "objective.score", "a function objective has the "
+                             "single score 'value'")
+        for k in ("tiebreak", "bcr_eps"):
+            if k in obj:
+                raise SpaceError(source, f"objective.{k}", "only for model objectives")
+    if obj["direction"] not in DIRECTIONS:
+        raise SpaceError(source, "objective.direction", f"must be one of {list(DIRECTIONS)}, "
+                         f"got {obj['direction']!r}")
+    return obj
+
+
+def _check_data(source: str, data: dict) -> None:
+    if "path" in data:
+        fmt = data.get("format")
+        if fmt not in FORMATS:
+            raise SpaceError(source, "data.format", f"must be one of {list(FORMATS)} when "
+                             f"data.path is given, got {fmt!r}")
+        if "dataset" in data:
+            raise SpaceError(source, "data", "give either 'dataset: synthetic' or "
+                             "'path' + 'format', not both")
+    else:
+        if data.get("dataset", "synthetic") != "synthetic":
+            raise SpaceError(source, "data.dataset", f"the embedded dataset is 'synthetic', "
+                             f"got {data.get('dataset')!r}; real data takes path + format")
+        if "format" in data:
+            raise SpaceError(source, "data.format", "needs data.path")
