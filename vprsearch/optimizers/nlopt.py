@@ -1,0 +1,160 @@
+"""``nlopt:<algorithm>`` — nlopt's derivative-free optimizers, bridged to ask/tell.
+
+nlopt (S. G. Johnson, https://github.com/stevengj/nlopt) calls its objective
+itself, so the library runs in a worker thread of :class:`~.bridge.Bridge`; each
+objective call is one candidate. The problem nlopt sees: minimise the loss over
+the bounds ``[0, 1]^d`` with ``maxeval = budget`` (nlopt may overshoot maxeval,
+e.g. CRS2's initial population; the framework's budget is the hard limit and
+stops the thread).
+
+Determinism: ``nlopt.srand(seed)`` is called in the worker thread right before
+``opt.optimize``. nlopt's generator is global to the process, but this build keeps
+it thread-local (checked by ``tests/test_nlopt_mcmc.py``), so two nlopt
+optimizers running side by side in one process do not disturb each other; with an
+nlopt built without thread-local storage, run stochastic algorithms (crs2_lm,
+esch, isres, direct_l_rand, mlsl_lds, praxis) one at a time per process.
+
+Start point ``x0`` (option): ``random`` (default) — a uniform point drawn from
+``seed_sequence(seed, 1)``, fairer for the local methods than the centre, which is
+where a centred test optimum would sit; ``center`` — ``0.5`` in every coordinate;
+or a list of d numbers in ``[0, 1]``. DIRECT ignores x0 (it starts at the centre).
+
+Tolerances ``ftol_rel`` / ``xtol_rel`` are off by default so the whole budget is
+used; a local method that converges anyway (or is stopped by round-off) ends the
+run early (``finished`` is True).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import nlopt as _nlopt
+import numpy as np
+
+from .base import OptimizerError, Result, register_optimizer, seed_sequence
+from .bridge import BridgedOptimizer, Evaluate
+
+__all__ = ["NloptOptimizer", "ALGORITHMS"]
+
+# variant -> (nlopt constant name, population-based?)
+ALGORITHMS: dict[str, tuple[str, bool]] = {
+    "direct": ("GN_DIRECT", False),
+    "direct_l": ("GN_DIRECT_L", False),
+    "direct_l_rand": ("GN_DIRECT_L_RAND", False),
+    "crs2_lm": ("GN_CRS2_LM", True),
+    "esch": ("GN_ESCH", True),
+    "isres": ("GN_ISRES", True),
+    "mlsl_lds": ("G_MLSL_LDS", True),
+    "bobyqa": ("LN_BOBYQA", False),
+    "neldermead": ("LN_NELDERMEAD", False),
+    "sbplx": ("LN_SBPLX", False),
+    "cobyla": ("LN_COBYLA", False),
+    "praxis": ("LN_PRAXIS", False),
+    "newuoa_bound": ("LN_NEWUOA_BOUND", False),
+}
+_MLSL_LOCAL = "LN_BOBYQA"
+_MLSL_LOCAL_XTOL = 1e-4   # MLSL's local searches need their own stop, else the first never ends
+
+
+@register_optimizer("nlopt", family=True)
+class NloptOptimizer(BridgedOptimizer):
+    """nlopt's derivative-free global (GN_*) and local (LN_*) algorithms on [0, 1]^d."""
+
+    description = "nlopt's derivative-free optimizers (DIRECT, CRS2, ESCH, ISRES, BOBYQA, ...)"
+    variants = tuple(ALGORITHMS)
+    option_defaults = {"algorithm": "direct_l", "x0": "random", "initial_step": None,
+                       "population": None, "ftol_rel": None, "xtol_rel": None}
+    option_docs = {
+        "algorithm": f"nlopt algorithm, one of {list(ALGORITHMS)}",
+        "x0": "start point: 'random' (seeded uniform), 'center', or a list of d numbers in [0, 1]",
+        "initial_step": "initial step in unit-cube units (null: nlopt's heuristic)",
+        "population": "population size of crs2_lm / esch / isres / mlsl_lds (null: nlopt's default)",
+        "ftol_rel": "relative loss tolerance that stops the run (null: off, use the whole budget)",
+        "xtol_rel": "relative x tolerance that stops the run (null: off, use the whole budget)",
+    }
+    failure_policy = ("nlopt gets the penalised loss of a failed/timed-out/pruned trial: the worst "
+                      "ok loss so far + max(1, |worst ok|) (1e12 before any ok result)")
+
+    def __init__(self, space, *, seed: int, budget: int | None = None, **options: Any):
+        super().__init__(space, seed=seed, budget=budget, **options)
+        o = self.options
+        if o["algorithm"] not in ALGORITHMS:
+            raise OptimizerError(f"optimizer 'nlopt': unknown algorithm {o['algorithm']!r}; "
+                                 f"known: {list(ALGORITHMS)}")
+        self.algorithm = o["algorithm"]
+        self._x0 = self._start_point(o["x0"])
+        for key in ("initial_step", "ftol_rel", "xtol_rel"):
+            v = o[key]
+            if v is not None and not (isinstance(v, (int, float)) and v > 0):
+                raise OptimizerError(f"optimizer 'nlopt': option {key!r} must be a number > 0 "
+                                     f"or null, got {v!r}")
+        pop = o["population"]
+        if pop is not None:
+            if not ALGORITHMS[self.algorithm][1]:
+                raise OptimizerError(f"optimizer 'nlopt': option 'population' applies to "
+                                     f"{[k for k, v in ALGORITHMS.items() if v[1]]}, not "
+                                     f"{self.algorithm!r}")
+            if not isinstance(pop, (int, np.integer)) or pop < 2:
+                raise OptimizerError(f"optimizer 'nlopt': option 'population' must be an "
+                                     f"integer >= 2, got {pop!r}")
+        # nlopt.srand takes an unsigned integer; derive one from the run seed
+        self._nlopt_seed = int(seed_sequence(self.seed, 2).generate_state(1)[0])
+
+    def _start_point(self, x0: Any) -> np.ndarray:
+        if x0 == "random":
+            return np.random.default_rng(seed_sequence(self.seed, 1)).random(self.dim)
+        if x0 == "center":
+            return np.full(self.dim, 0.5)
+        try:
+            x = np.asarray(x0, dtype=float)
+        except (TypeError, ValueError):
+            x = None
+        if x is None or x.shape != (self.dim,) or np.any(x < 0) or np.any(x > 1):
+            raise OptimizerError(f"optimizer 'nlopt': option 'x0' must be 'random', 'center' or "
+                                 f"a list of {self.dim} numbers in [0, 1], got {x0!r}")
+        return x
+
+    def _make(self) -> Any:
+        name, _ = ALGORITHMS[self.algorithm]
+        d, o = self.dim, self.options
+        opt = _nlopt.opt(getattr(_nlopt, name), d)
+        opt.set_lower_bounds(np.zeros(d))
+        opt.set_upper_bounds(np.ones(d))
+        if self.budget is not None:
+            opt.set_maxeval(self.budget)
+        if o["ftol_rel"] is not None:
+            opt.set_ftol_rel(float(o["ftol_rel"]))
+        if o["xtol_rel"] is not None:
+            opt.set_xtol_rel(float(o["xtol_rel"]))
+        if o["initial_step"] is not None:
+            opt.set_initial_step(float(o["initial_step"]))
+        if o["population"] is not None:
+            opt.set_population(int(o["population"]))
+        if self.algorithm == "mlsl_lds":
+            local = _nlopt.opt(getattr(_nlopt, _MLSL_LOCAL), d)
+            local.set_xtol_rel(_MLSL_LOCAL_XTOL)
+            opt.set_local_optimizer(local)
+        return opt
+
+    # ------------------------------------------------------ bridge hooks
+    def _run_library(self, evaluate: Evaluate) -> dict:
+        opt = self._make()
+
+        def objective(x: np.ndarray, grad: np.ndarray) -> float:  # grad unused (size 0)
+            return float(evaluate([x])[0])
+
+        opt.set_min_objective(objective)
+        _nlopt.srand(self._nlopt_seed)   # right before optimize, in this thread
+        try:
+            x = opt.optimize(self._x0.copy())
+        except _nlopt.RoundoffLimited:    # a normal end of a local search, not an error
+            x = None
+        return {"x": None if x is None else [float(v) for v in x],
+                "result": int(opt.last_optimize_result())}
+
+    def _answer(self, result: Result) -> float:
+        return self.penalised_loss(result)
+
+    @property
+    def nlopt_result(self) -> int | None:
+        """nlopt's return code once the library has finished on its own (else None)."""
+        return None if self._lib_value is None else self._lib_value["result"]

@@ -1,0 +1,86 @@
+"""``random`` and ``sobol`` — the honest baselines.
+
+* ``random``: ``x ~ U([0, 1]^d)`` i.i.d., drawn with the optimizer's ``self.rng``
+  (numpy PCG64 seeded from the run seed).
+* ``sobol``: scrambled Sobol' points (``scipy.stats.qmc.Sobol(d, scramble=True)``,
+  Owen-type scrambling with a seed derived from the run seed). Sobol' balance
+  properties hold for the first ``2^m`` points (each of the ``2^m`` equal bins of any
+  one coordinate holds one point); with another budget the points are still a good
+  low-discrepancy design, only without that exact balance. This is documented, not
+  warned about (scipy's own warning is silenced: asks come in any sizes).
+
+Both ignore results (non-ok included): neither adapts.
+"""
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+from scipy.stats import qmc
+
+from ..space import Space
+from .base import Candidate, Optimizer, OptimizerError, Result, register_optimizer, seed_sequence
+
+__all__ = ["RandomSearch", "SobolSearch"]
+
+
+@register_optimizer("random")
+class RandomSearch(Optimizer):
+    """Uniform random search on the unit cube."""
+
+    description = "uniform random search on the unit cube"
+    option_defaults: dict[str, Any] = {}
+    option_docs: dict[str, str] = {}
+    failure_policy = "results are ignored (non-ok included): random search does not adapt"
+
+    def _ask(self, n: int) -> list[Candidate]:
+        xs = self.rng.random((n, self.dim))  # [n, d]; the rng state is in the base state
+        return [self._candidate(x) for x in xs]
+
+    def _tell(self, results: list[Result]) -> None:
+        pass
+
+
+@register_optimizer("sobol")
+class SobolSearch(Optimizer):
+    """Scrambled Sobol' sequence (scipy's QMC); points in sequence order."""
+
+    description = "scrambled Sobol' low-discrepancy sequence (scipy.stats.qmc)"
+    option_defaults: dict[str, Any] = {}
+    option_docs: dict[str, str] = {}
+    failure_policy = "results are ignored (non-ok included): the Sobol' sequence does not adapt"
+
+    def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
+        super().__init__(space, seed=seed, budget=budget, **options)
+        if self.dim > qmc.Sobol.MAXDIM:
+            raise OptimizerError(f"optimizer 'sobol': scipy's Sobol' supports at most "
+                                 f"{qmc.Sobol.MAXDIM} dimensions, the space has {self.dim}")
+        self.n_drawn = 0
+        self._engine = self._new_engine()
+
+    def _new_engine(self) -> qmc.Sobol:
+        # scrambling from its own stream (key 1), so the base rng is never touched
+        return qmc.Sobol(self.dim, scramble=True,
+                         seed=np.random.default_rng(seed_sequence(self.seed, 1)))
+
+    def _ask(self, n: int) -> list[Candidate]:
+        with warnings.catch_warnings():
+            # "balance properties require n to be a power of 2": documented above instead
+            warnings.filterwarnings("ignore", message="The balance properties of Sobol")
+            xs = self._engine.random(n)  # [n, d]
+        self.n_drawn += n
+        return [self._candidate(x) for x in xs]
+
+    def _tell(self, results: list[Result]) -> None:
+        pass
+
+    def _state(self) -> dict:
+        return {"n_drawn": self.n_drawn}
+
+    def _load_state(self, state: dict) -> None:
+        # same scrambling (same seed), then skip the points already handed out
+        self.n_drawn = int(state["n_drawn"])
+        self._engine = self._new_engine()
+        if self.n_drawn:
+            self._engine.fast_forward(self.n_drawn)
