@@ -1,0 +1,208 @@
+"""The run journal: SQLite in WAL mode, written only by the driver, the run's source of truth.
+
+Tables:
+
+* ``meta(key, value)`` — JSON values: the resolved space, its fingerprint, the
+  optimizer and its options, seed, budget, executor, workers, start time.
+* ``trials(number, ...)`` — one row per trial number (= the optimizer's candidate
+  id, so a resumed optimizer regenerates the same numbers). ``status`` moves
+  ``asked -> running -> ok | failed | timeout | pruned``.
+* ``events(id, time, kind, trial, payload)`` — every ask, start, finish, failure,
+  repeat, retry and tell, in order.
+* ``states(n_told, state)`` — the optimizer's ``state_dict`` after each tell. Only
+  the newest two are kept: a state restores everything, and bridged optimizers
+  (nlopt, mcmc) carry their whole answer log, so keeping all would grow
+  quadratically.
+
+Each finish is one transaction with its tell and the optimizer state that follows
+it: a crash leaves the journal at a consistent point.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+import time
+from pathlib import Path
+from typing import Any, Iterator
+
+__all__ = ["Journal", "JournalError"]
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS trials (
+    number INTEGER PRIMARY KEY, params TEXT NOT NULL, x TEXT NOT NULL, candidate TEXT NOT NULL,
+    config_key TEXT NOT NULL, seed INTEGER NOT NULL, status TEXT NOT NULL,
+    value REAL, loss REAL, metrics TEXT, seconds REAL, repeat_of INTEGER, retry_of INTEGER,
+    attempts INTEGER NOT NULL DEFAULT 0, reason TEXT, worker TEXT,
+    asked REAL, started REAL, finished REAL);
+CREATE INDEX IF NOT EXISTS trials_key ON trials(config_key);
+CREATE TABLE IF NOT EXISTS events (
+    id INTEGER PRIMARY KEY AUTOINCREMENT, time REAL NOT NULL, kind TEXT NOT NULL,
+    trial INTEGER, payload TEXT);
+CREATE TABLE IF NOT EXISTS states (n_told INTEGER PRIMARY KEY, time REAL, state TEXT NOT NULL);
+"""
+_KEEP_STATES = 2
+
+
+class JournalError(RuntimeError):
+    """The journal file is missing, locked or not a vprsearch journal."""
+
+
+def _dumps(v: Any) -> str:
+    return json.dumps(v, sort_keys=True, default=_json_default, allow_nan=False)
+
+
+def _json_default(o: Any) -> Any:
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    if hasattr(o, "item"):
+        return o.item()
+    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+
+
+def _clean(v: Any) -> Any:
+    """Non-finite floats become None so the journal stays strict JSON."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    return v
+
+
+class Journal:
+    """An open journal. ``create=True`` makes a new file; else it must exist."""
+
+    def __init__(self, path: str | Path, *, create: bool = False):
+        self.path = Path(path)
+        if not create and not self.path.is_file():
+            raise JournalError(f"{self.path}: no journal here (is this a vprsearch run folder?)")
+        try:
+            self.db = sqlite3.connect(str(self.path), isolation_level=None, timeout=30)
+            self.db.execute("PRAGMA journal_mode=WAL")
+            self.db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: durable at checkpoints,
+            # never corrupt; a power cut may lose the last commits, a killed process loses nothing.
+            self.db.executescript(SCHEMA)
+        except sqlite3.DatabaseError as e:
+            raise JournalError(f"{self.path}: not a vprsearch journal ({e})") from None
+
+    # ----------------------------------------------------------- plumbing
+    def _tx(self) -> "_Tx":
+        return _Tx(self.db)
+
+    def close(self) -> None:
+        self.db.close()
+
+    def __enter__(self) -> "Journal":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def _event(self, kind: str, trial: int | None, payload: Any = None) -> None:
+        self.db.execute("INSERT INTO events(time, kind, trial, payload) VALUES (?,?,?,?)",
+                        (time.time(), kind, trial, None if payload is None else _dumps(_clean(payload))))
+
+    # --------------------------------------------------------------- meta
+    def set_meta(self, **items: Any) -> None:
+        with self._tx():
+            for k, v in items.items():
+                self.db.execute("INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)",
+                                (k, _dumps(_clean(v))))
+
+    def meta(self) -> dict[str, Any]:
+        return {k: json.loads(v) for k, v in self.db.execute("SELECT key, value FROM meta")}
+
+    # ------------------------------------------------------------- trials
+    def record_ask(self, number: int, candidate: dict, config_key: str, seed: int) -> None:
+        """A new trial number: the optimizer asked this candidate."""
+        with self._tx():
+            self.db.execute(
+                "INSERT INTO trials(number, params, x, candidate, config_key, seed, status, asked)"
+                " VALUES (?,?,?,?,?,?,?,?)",
+                (number, _dumps(candidate["params"]), _dumps(candidate["x"]), _dumps(candidate),
+                 config_key, seed, "asked", time.time()))
+            self._event("ask", number, {"params": candidate["params"]})
+
+    def record_start(self, number: int, worker: str | None = None, retry: bool = False) -> None:
+        with self._tx():
+            self.db.execute("UPDATE trials SET status='running', started=?, attempts=attempts+1,"
+                            " worker=? WHERE number=?", (time.time(), worker, number))
+            self._event("retry" if retry else "start", number, {"worker": worker})
+
+    def record_finish(self, trial: dict, optimizer_state: dict | None, n_told: int) -> None:
+        """A trial's outcome, its tell, and the optimizer state after it: one transaction."""
+        t = _clean(trial)
+        with self._tx():
+            self.db.execute(
+                "UPDATE trials SET status=?, value=?, loss=?, metrics=?, seconds=?, repeat_of=?,"
+                " retry_of=?, reason=?, worker=COALESCE(?, worker), finished=?,"
+                " started=COALESCE(started, ?) WHERE number=?",
+                (t["status"], t.get("value"), t.get("loss"), _dumps(t.get("metrics") or {}),
+                 t.get("seconds", 0.0), t.get("repeat_of"), t.get("retry_of"), t.get("reason"),
+                 t.get("worker"), time.time(), time.time(), t["number"]))
+            kind = "repeat" if t.get("repeat_of") is not None else (
+                "finish" if t["status"] == "ok" else "failure")
+            self._event(kind, t["number"], {"status": t["status"], "value": t.get("value"),
+                                            "reason": (t.get("reason") or "")[:500] or None})
+            self._event("tell", t["number"], {"n_told": n_told})
+            if optimizer_state is not None:
+                self.db.execute("INSERT OR REPLACE INTO states(n_told, time, state) VALUES (?,?,?)",
+                                (n_told, time.time(), _dumps(optimizer_state)))
+                self.db.execute("DELETE FROM states WHERE n_told NOT IN (SELECT n_told FROM states"
+                                " ORDER BY n_told DESC LIMIT ?)", (_KEEP_STATES,))
+
+    def forget_unfinished_after(self, next_id: int) -> list[int]:
+        """Drop asked/running trials the restored optimizer will ask again (number >= next_id)."""
+        with self._tx():
+            rows = [r[0] for r in self.db.execute(
+                "SELECT number FROM trials WHERE number >= ? AND status IN ('asked','running')",
+                (next_id,))]
+            self.db.execute("DELETE FROM trials WHERE number >= ? AND status IN ('asked','running')",
+                            (next_id,))
+            for n in rows:
+                self._event("forget", n, {"reason": "asked after the last saved optimizer state;"
+                                                    " the resumed optimizer asks it again"})
+        return rows
+
+    def trials(self) -> list[dict[str, Any]]:
+        """Every trial, in number order, as <trial> dicts (status 'asked' shown as 'running')."""
+        cols = ("number", "params", "x", "seed", "status", "value", "loss", "metrics", "seconds",
+                "repeat_of", "retry_of", "attempts", "reason", "worker", "started", "finished",
+                "config_key", "candidate")
+        out = []
+        for row in self.db.execute(f"SELECT {', '.join(cols)} FROM trials ORDER BY number"):
+            d = dict(zip(cols, row))
+            for k in ("params", "x", "candidate"):
+                d[k] = json.loads(d[k])
+            d["metrics"] = json.loads(d["metrics"]) if d["metrics"] else {}
+            out.append(d)
+        return out
+
+    def latest_state(self) -> tuple[int, dict] | None:
+        row = self.db.execute("SELECT n_told, state FROM states ORDER BY n_told DESC LIMIT 1").fetchone()
+        return None if row is None else (row[0], json.loads(row[1]))
+
+    def events(self) -> Iterator[tuple[float, str, int | None, Any]]:
+        for t, kind, trial, payload in self.db.execute(
+                "SELECT time, kind, trial, payload FROM events ORDER BY id"):
+            yield t, kind, trial, (json.loads(payload) if payload else None)
+
+    def log(self, kind: str, payload: Any = None) -> None:
+        with self._tx():
+            self._event(kind, None, payload)
+
+
+class _Tx:
+    """BEGIN IMMEDIATE ... COMMIT (ROLLBACK on error) on an autocommit connection."""
+
+    def __init__(self, db: sqlite3.Connection):
+        self.db = db
+
+    def __enter__(self) -> None:
+        self.db.execute("BEGIN IMMEDIATE")
+
+    def __exit__(self, exc_type: Any, *_: Any) -> None:
+        self.db.execute("ROLLBACK" if exc_type else "COMMIT")

@@ -1,0 +1,275 @@
+"""The VPR trial: train one configuration, evaluate place recognition, score it.
+
+A trial's configuration is the space's ``fixed`` settings overlaid with the
+searched ``params``. Its keys fall into four groups:
+
+* training: ``lr`` (1e-4, ForestsNet §5.1.2), ``batch_size`` (32), ``epochs`` (3),
+  ``images_per_place`` (4), ``augment`` (true), ``weight_decay`` (0);
+* evaluation: ``code`` (float | uint8 | bits | sign), ``minkowski_p`` (2, for uint8),
+  ``eval_batch_size`` (64);
+* data: ``image_size`` ([H, W], default [64, 64]);
+* everything else goes to :func:`vprsearch.vpr.build.build_model`, which refuses
+  keys it does not know.
+
+Scores (all recorded, the space names the one optimised): Recall@1/5/10/20 on the
+validation split, AUC-PR, extended precision, size MiB (Larq's rule), MAE
+(ForestsNet Eq. 12), BCR (Eq. 13) and eta_m (Eq. 11).
+
+BCR needs a full-precision reference. S_F is the 32-bit size of the trial's own
+network (its exact twin), S_B the trial's deployed size, R_B its Recall@1, and R_F
+the Recall@1 of the full-precision twin trained once per value of
+``reference.keys`` (default: depth) with the ``reference`` hyperparameters; every
+other setting of the twin is the space's ``fixed`` value or the model default.
+References are cached in the run folder and in the user cache
+(``$VPRSEARCH_CACHE`` or ``~/.cache/vprsearch``), keyed by everything that changes
+them, the data fingerprint included.
+"""
+from __future__ import annotations
+
+import csv
+import fcntl
+import hashlib
+import json
+import os
+import resource
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..data.loader import EvalSet, VPRData, load_data, normalise
+from ..evaluate import encode_images, evaluate_retrieval
+from ..scores import bcr, eta_m, mae
+from ..space import Space
+from ..study import TrialFailed
+from ..train import TrainingDiverged, train_model
+from ..vpr.build import build_model, config_keys, full_precision_twin_config
+from ..vpr.size import model_size, save_packed
+
+__all__ = ["TRAIN_DEFAULTS", "EVAL_DEFAULTS", "split_config", "run_trial", "vpr_objective",
+           "reference_result", "cache_root", "get_data"]
+
+TRAIN_DEFAULTS: dict[str, Any] = {"lr": 1e-4, "batch_size": 32, "epochs": 3,
+                                  "images_per_place": 4, "augment": True, "weight_decay": 0.0}
+EVAL_DEFAULTS: dict[str, Any] = {"code": "float", "minkowski_p": 2.0, "eval_batch_size": 64}
+DATA_DEFAULTS: dict[str, Any] = {"image_size": [64, 64]}
+RECALL_NS = (1, 5, 10, 20)
+REFERENCE_VERSION = 1
+
+_DATA_MEMO: dict[str, VPRData] = {}
+
+
+def cache_root() -> Path:
+    """The user cache folder: ``$VPRSEARCH_CACHE`` or ``~/.cache/vprsearch``."""
+    return Path(os.environ.get("VPRSEARCH_CACHE", Path.home() / ".cache" / "vprsearch"))
+
+
+def split_config(model: str, config: dict[str, Any]) -> tuple[dict, dict, dict, dict]:
+    """Split a trial configuration into (train, eval, data, model) settings with defaults."""
+    train = {k: config.get(k, v) for k, v in TRAIN_DEFAULTS.items()}
+    ev = {k: config.get(k, v) for k, v in EVAL_DEFAULTS.items()}
+    data = {k: config.get(k, v) for k, v in DATA_DEFAULTS.items()}
+    own = set(TRAIN_DEFAULTS) | set(EVAL_DEFAULTS) | set(DATA_DEFAULTS) | {"threads"}
+    model_cfg = {k: v for k, v in config.items() if k not in own}
+    if "image_size" in config_keys(model):  # mixer weights depend on the feature map size
+        model_cfg["image_size"] = list(data["image_size"])
+    return train, ev, data, model_cfg
+
+
+def get_data(spec: dict, image_size: list[int] | tuple[int, int], seed: int = 0) -> VPRData:
+    """Load (once per process) the data a spec names, at ``image_size`` (H, W)."""
+    key = json.dumps([spec, list(image_size), seed], sort_keys=True, default=str)
+    if key not in _DATA_MEMO:
+        _DATA_MEMO.clear()  # one data set per process at a time: they are large
+        _DATA_MEMO[key] = load_data(spec, tuple(image_size), seed=seed)
+    return _DATA_MEMO[key]
+
+
+def _jsonable(d: dict) -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, (np.ndarray, torch.Tensor)):
+            continue
+        if isinstance(v, dict):
+            out[k] = _jsonable(v)
+        elif isinstance(v, (np.floating, np.integer)):
+            out[k] = v.item()
+        else:
+            out[k] = v
+    return out
+
+
+def _evaluate(model: torch.nn.Module, split: EvalSet, ev: dict) -> dict:
+    db, enc_db = encode_images(model, split.database, ev["eval_batch_size"], normalise)
+    q, enc_q = encode_images(model, split.queries, ev["eval_batch_size"], normalise)
+    res = evaluate_retrieval(db, q, split.positives, code=ev["code"],
+                             minkowski_p=float(ev["minkowski_p"]), ns=RECALL_NS)
+    n = len(split.database) + len(split.queries)
+    res["encoding_ms_per_image"] = (enc_db * len(split.database) + enc_q * len(split.queries)) / n
+    return res
+
+
+def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
+                       trial_dir: Path | None) -> dict:
+    """Build, train and evaluate one configuration on the validation split."""
+    train_cfg, ev, _, model_cfg = split_config(model_name, config)
+    torch.manual_seed(seed)
+    try:
+        model = build_model(model_name, model_cfg, num_places=data.train.num_places)
+    except ValueError as e:
+        raise TrialFailed(f"cannot build {model_name}: {e}") from None
+    try:
+        stats = train_model(model, data.train, lr=float(train_cfg["lr"]),
+                            batch_size=int(train_cfg["batch_size"]),
+                            epochs=int(train_cfg["epochs"]), seed=seed,
+                            images_per_place=int(train_cfg["images_per_place"]),
+                            augment=bool(train_cfg["augment"]),
+                            weight_decay=float(train_cfg["weight_decay"]))
+    except TrainingDiverged as e:
+        raise TrialFailed(str(e)) from None
+    t0 = time.perf_counter()
+    res = _evaluate(model, data.val, ev)
+    eval_seconds = time.perf_counter() - t0
+    size = model_size(model)
+    out = {
+        **{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},
+        "auc_pr": res["auc_pr"], "extended_precision": res["extended_precision"],
+        "precision_at_recall": {str(k): v for k, v in res["precision_at_recall"].items()},
+        "size_mib": size.mib, "size_bits": size.total_bits,
+        "fp32_equivalent_mib": size.fp32_equivalent_mib,
+        "classifier_mib": size.classifier_mib,
+        "train_seconds": stats.seconds, "eval_seconds": eval_seconds,
+        "epochs_run": stats.epochs, "train_steps": stats.steps,
+        "epoch_losses": stats.epoch_losses, "train_accuracy": stats.final_train_accuracy,
+        "encoding_ms_per_image": res["encoding_ms_per_image"],
+        "matching_ms_per_query": res["matching_ms_per_query"],
+        "bytes_per_descriptor": res["bytes_per_descriptor"],
+    }
+    if trial_dir is not None:
+        trial_dir.mkdir(parents=True, exist_ok=True)
+        curve = res["pr_curve"]
+        with open(trial_dir / "pr_curve.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["recall", "precision"])
+            for r, p in zip(curve["recall"], curve["precision"]):
+                w.writerow([f"{float(r):.6g}", f"{float(p):.6g}"])
+        meta = {"model": model_name, "config": model_cfg, "eval": ev,
+                "image_size": list(config.get("image_size", DATA_DEFAULTS["image_size"])),
+                "normalisation": "imagenet", "metrics": _jsonable(out)}
+        out["packed_file_bytes"] = save_packed(model, trial_dir / "model.vprs", meta)
+    out["_model"] = model
+    return out
+
+
+def _reference_config(model_name: str, fixed: dict, reference: dict, params: dict) -> dict:
+    keys = reference.get("keys", ["depth"])
+    cfg = dict(fixed)
+    cfg.update({k: v for k, v in reference.items() if k not in ("keys", "seed")})
+    cfg.update({k: params[k] for k in keys if k in params})
+    _, ev, data, model_cfg = split_config(model_name, cfg)
+    cfg = {**cfg, **full_precision_twin_config(model_name, model_cfg)}
+    cfg.pop("code", None)  # the twin's recall is measured on float descriptors
+    return cfg
+
+
+def reference_result(model_name: str, fixed: dict, reference: dict, params: dict,
+                     data: VPRData, run_dir: Path | None = None) -> dict:
+    """Train (or load from cache) the full-precision twin for these reference keys."""
+    cfg = _reference_config(model_name, fixed, reference, params)
+    seed = int(reference.get("seed", 0))
+    blob = json.dumps({"v": REFERENCE_VERSION, "model": model_name, "config": cfg,
+                       "seed": seed, "data": data.fingerprint}, sort_keys=True, default=str)
+    key = hashlib.sha256(blob.encode()).hexdigest()[:20]
+    places = [cache_root() / "references"]
+    if run_dir is not None:
+        places.insert(0, Path(run_dir) / "references")
+    for folder in places:
+        f = folder / f"{key}.json"
+        if f.is_file():
+            rec = json.loads(f.read_text())
+            _store(rec, places)
+            return rec
+    places[-1].mkdir(parents=True, exist_ok=True)
+    with open(places[-1] / f"{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # two workers never train the same reference
+        f = places[-1] / f"{key}.json"
+        if f.is_file():
+            rec = json.loads(f.read_text())
+        else:
+            try:
+                m = _train_and_measure(model_name, cfg, data, seed, None)
+            except TrialFailed as e:
+                raise TrialFailed(f"full-precision reference failed: {e}") from None
+            m.pop("_model")
+            rec = {"key": key, "model": model_name, "config": cfg, "seed": seed,
+                   "data_fingerprint": data.fingerprint,
+                   "keys": {k: params.get(k, fixed.get(k)) for k in reference.get("keys", ["depth"])},
+                   "metrics": m}
+    _store(rec, places)
+    return rec
+
+
+def _store(rec: dict, places: list[Path]) -> None:
+    for folder in places:
+        folder.mkdir(parents=True, exist_ok=True)
+        f = folder / f"{rec['key']}.json"
+        if not f.is_file():
+            tmp = f.with_suffix(f".tmp{os.getpid()}")
+            tmp.write_text(json.dumps(rec, indent=1, sort_keys=True))
+            os.replace(tmp, f)
+
+
+def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed: int, *,
+              reference: dict | None = None, bcr_eps: float = 1e-3, data_seed: int = 0,
+              trial_dir: str | Path | None = None, run_dir: str | Path | None = None) -> dict:
+    """Train and score one configuration; returns every figure (JSON-able).
+
+    Raises :class:`~vprsearch.study.TrialFailed` when the configuration cannot be
+    built or its training diverges.
+    """
+    config = {**fixed, **params}
+    if "threads" in config:
+        torch.set_num_threads(int(config["threads"]))
+    t_start = time.perf_counter()
+    _, _, data_cfg, _ = split_config(model_name, config)
+    t0 = time.perf_counter()
+    data = get_data(data_spec, data_cfg["image_size"], data_seed)
+    data_seconds = time.perf_counter() - t0
+    out = _train_and_measure(model_name, config, data, seed,
+                             None if trial_dir is None else Path(trial_dir))
+    out.pop("_model")
+    r1 = out["recall@1"]
+    out["mae"] = mae(r1, out["size_mib"])
+    out["eta_m"] = eta_m(out["size_mib"], out["precision_at_recall"]["100"])
+    ref = reference_result(model_name, fixed, reference or {}, params, data,
+                           None if run_dir is None else Path(run_dir))
+    b = bcr(out["fp32_equivalent_mib"], out["size_mib"], ref["metrics"]["recall@1"], r1,
+            eps=bcr_eps)
+    out.update(bcr=b.value, bcr_raw_loss=b.raw_loss, bcr_reduction=b.reduction,
+               bcr_not_worse_than_twin=b.not_worse_than_twin,
+               S_F=out["fp32_equivalent_mib"], S_B=out["size_mib"],
+               R_F=ref["metrics"]["recall@1"], R_B=r1, reference=ref["key"],
+               data_seconds=data_seconds, data_fingerprint=data.fingerprint,
+               peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+               seconds=time.perf_counter() - t_start)
+    return out
+
+
+class vpr_objective:  # noqa: N801 - used like a function: vpr_objective(space)
+    """The objective of a model space: ``params, seed[, trial_dir] -> metrics dict``."""
+
+    def __init__(self, space: Space, run_dir: str | Path | None = None):
+        self.model = space.objective["model"]
+        self.fixed = dict(space.fixed)
+        self.data = dict(space.data)
+        self.reference = dict(space.reference)
+        self.eps = float(space.objective.get("bcr_eps", 1e-3))
+        self.run_dir = run_dir
+
+    def __call__(self, params: dict, seed: int = 0, trial_dir: str | Path | None = None) -> dict:
+        return run_trial(self.model, params, self.fixed, self.data, seed,
+                         reference=self.reference, bcr_eps=self.eps, trial_dir=trial_dir,
+                         run_dir=self.run_dir)
+
