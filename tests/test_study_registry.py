@@ -69,7 +69,7 @@ def test_repeats_answered_from_memory_and_counted():
     best = study.run()
     assert len(calls) == 2                      # (1, .5) and (3, .5) evaluated once each
     assert study.n_evaluations == 2 and study.n_repeats == 2
-    assert [t.repeat_of for t in study.trials] == [None, 0, None, 0]
+    assert [t.repeat_of for t in study.history] == [None, 0, None, 0]
     assert best.params == {"a": 3, "b": 0.5} and best.value == pytest.approx(0.3)
     # maximize: the optimizer is told the negated score
     assert [r.loss for r in opt.told] == pytest.approx([-0.1, -0.1, -0.3, -0.1])
@@ -99,7 +99,7 @@ def test_failures_are_recorded_and_the_study_goes_on():
     opt = ListOptimizer(space, seed=0, points=pts)
     study = Study(space, opt, budget=10, objective=objective)
     best = study.run()
-    st = [(t.status, (t.reason or "").split("\n")[0]) for t in study.trials]
+    st = [(t.status, (t.reason or "").split("\n")[0]) for t in study.history]
     assert st[0] == ("failed", "RuntimeError: boom")
     assert st[1] == ("failed", "score recall@1 is nan")
     assert st[2] == ("failed", "loss went NaN at step 3")

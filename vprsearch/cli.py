@@ -1,15 +1,21 @@
-"""Command line: argparse subcommands, nothing else."""
+"""vprsearch: hyperparameter search for visual place recognition models (argparse only)."""
 from __future__ import annotations
 
 import argparse
+import json
+import socket
 import sys
+from pathlib import Path
 from typing import Any, Sequence
 
 import yaml
 
+EXECUTORS = ("serial", "process", "dask")
+DEFAULT_BUDGET = {"model": 12, "function": 200}
+
 
 class UsageError(Exception):
-    """Bad input: printed as one line, exit code 2."""
+    """Bad input: printed as one line, exit code 2, nothing written."""
 
 
 def parse_assignments(items: Sequence[str], flag: str) -> dict[str, Any]:
@@ -26,33 +32,166 @@ def parse_assignments(items: Sequence[str], flag: str) -> dict[str, Any]:
     return out
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    from .optimizers.base import OptimizerError, make_optimizer
-    from .space import Space, SpaceError
-    from .study import Study
+def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: str | None):
+    from .space import FORMATS, Space, SpaceError
 
-    if args.budget is not None and args.budget < 1:
-        raise UsageError(f"--budget must be >= 1, got {args.budget}")
     try:
-        space = Space.from_yaml(args.space)
+        raw = Space.from_yaml(path).to_dict()   # validates the file itself first
     except SpaceError as e:
         raise UsageError(str(e)) from None
-    budget = args.budget or 50
-    options = parse_assignments(args.opt, "--opt")
+    for key, value in sets.items():             # --set pins a setting (a searched one too)
+        raw["params"].pop(key, None)
+        raw["fixed"][key] = value
+    if not raw["params"]:
+        raise UsageError(f"--set pinned every parameter of {path}: nothing left to search")
+    if data is not None or data_format is not None:
+        if data is None or data_format is None:
+            raise UsageError("--data and --data-format go together")
+        if data_format not in FORMATS:
+            raise UsageError(f"--data-format {data_format!r}: allowed {list(FORMATS)}")
+        if not Path(data).is_dir():
+            raise UsageError(f"--data {data}: no such folder")
+        raw["data"] = {"path": str(Path(data).resolve()), "format": data_format}
     try:
-        optimizer = make_optimizer(args.optimizer, space, seed=args.seed, budget=budget, **options)
+        return Space.from_dict(raw, source=path)
+    except SpaceError as e:
+        raise UsageError(str(e)) from None
+
+
+def _check_scheduler(address: str) -> None:
+    """Fail fast (and before writing anything) when a Dask scheduler is unreachable."""
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    try:
+        with socket.create_connection((host or "127.0.0.1", int(port)), timeout=5):
+            pass
+    except (OSError, ValueError) as e:
+        raise UsageError(f"cannot reach Dask scheduler at {address}: {e}") from None
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .optimizers.base import OptimizerError, get_optimizer
+    from .space import Space
+    from .study import Study, StudyError, default_run_dir
+
+    for flag, v in (("--budget", args.budget), ("--workers", args.workers),
+                    ("--max-failures", args.max_failures)):
+        if v is not None and v < 1:
+            raise UsageError(f"{flag} must be >= 1, got {v}")
+    if args.trial_timeout is not None and args.trial_timeout <= 0:
+        raise UsageError(f"--trial-timeout must be > 0 seconds, got {args.trial_timeout}")
+    if args.executor == "dask" and args.scheduler:
+        _check_scheduler(args.scheduler)
+    elif args.scheduler:
+        raise UsageError("--scheduler needs --executor dask")
+    resume = args.resume is not None
+    meta: dict[str, Any] = {}
+    if resume:
+        run_dir = Path(args.resume)
+        meta = _read_meta(run_dir)
+        saved = Space.from_dict(meta["space"], source=str(run_dir / "space.yaml"))
+        if args.space:
+            space = _load_space(args.space, parse_assignments(args.set, "--set"), args.data,
+                                args.data_format)
+            if space.fingerprint() != saved.fingerprint():
+                diff = "; ".join(space.differences(saved)[:6])
+                raise UsageError(f"cannot resume {run_dir}: {args.space} differs from the run's "
+                                 f"space ({diff})")
+        space = saved
+        optimizer, options = meta["optimizer"], meta["optimizer_options"]
+        seed, budget = meta["seed"], meta["budget"]
+    else:
+        if not args.space:
+            raise UsageError("give --space FILE (or --resume RUN_DIR)")
+        space = _load_space(args.space, parse_assignments(args.set, "--set"), args.data,
+                            args.data_format)
+        optimizer, seed = args.optimizer, args.seed
+        options = parse_assignments(args.opt, "--opt")
+        kind = "function" if "function" in space.objective else "model"
+        budget = args.budget or DEFAULT_BUDGET[kind]
+        run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(space, optimizer, seed)
+        if (run_dir / "journal.sqlite").exists():
+            meta = _read_meta(run_dir)
+            same = (meta.get("fingerprint") == space.fingerprint() and meta.get("optimizer") == optimizer
+                    and meta.get("optimizer_options") == options and meta.get("seed") == seed
+                    and meta.get("budget") == budget)
+            if not same:
+                raise UsageError(f"run folder {run_dir} exists and holds a different run; resume "
+                                 f"it with --resume {run_dir} or choose another --run-dir")
+            resume = True                       # the same command again: carry on
+        elif run_dir.exists() and any(run_dir.iterdir()):
+            raise UsageError(f"run folder {run_dir} exists and is not a vprsearch run")
+    try:
+        get_optimizer(optimizer)
     except OptimizerError as e:
         raise UsageError(str(e)) from None
-    study = Study(space, optimizer, budget=budget, seed=args.seed)
+    executor = args.executor or meta.get("executor", "serial")
+    workers = args.workers or meta.get("workers", 1)
+    try:
+        study = Study(space, optimizer, budget=budget, seed=seed, optimizer_options=options,
+                      workers=workers, executor=executor, scheduler=args.scheduler,
+                      threads_per_worker=args.threads, trial_timeout=args.trial_timeout,
+                      max_failures=args.max_failures, run_dir=run_dir, resume=resume,
+                      keep_models=args.keep_models,
+                      progress=not args.quiet and sys.stderr.isatty())
+    except (OptimizerError, ValueError) as e:
+        if not resume and run_dir.exists() and not any(p for p in run_dir.iterdir()):
+            run_dir.rmdir()
+        raise UsageError(str(e)) from None
+    except StudyError as e:
+        raise UsageError(str(e)) from None
+    if not args.quiet:
+        print(f"vprsearch: {'resuming' if resume else 'running'} {space.name} with {optimizer}, "
+              f"budget {budget}, seed {seed}, {executor} x{workers} -> {run_dir}", file=sys.stderr)
     best = study.run()
-    print(f"{space.name}: {args.optimizer}, seed {args.seed}: {study.n_evaluations} evaluations, "
-          f"{study.n_repeats} repeats, "
-          f"{sum(t.status != 'ok' for t in study.trials)} failed")
-    if best is None:
-        print("no trial finished ok")
+    lb = run_dir / "leaderboard.json"
+    counts = json.loads(lb.read_text())["counts"]
+    print(f"{study.n_evaluations} trials ({counts['ok']} ok, {counts['failed']} failed, "
+          f"{counts['timeout']} timed out, {counts['repeats']} repeats) in "
+          f"{study.wall_seconds:.1f} s")
+    if best is not None:
+        print(f"best {study.score_key} = {best.value:.6g} (trial {best.number}): "
+              f"{json.dumps(best.params)}")
+    print(f"leaderboard: {lb}")
+    if study.stop_reason:
+        print(f"vprsearch: stopped: {study.stop_reason}", file=sys.stderr)
         return 1
-    score = space.objective.get("score", "value")
-    print(f"best {score} = {best.value:.6g} (trial {best.number}): {best.params}")
+    return 0 if best is not None else 1
+
+
+def _read_meta(run_dir: Path) -> dict:
+    from .journal import Journal, JournalError
+
+    try:
+        with Journal(run_dir / "journal.sqlite") as j:
+            return j.meta()
+    except JournalError as e:
+        raise UsageError(str(e)) from None
+
+
+def _load_leaderboard(run_dir: str) -> dict:
+    path = Path(run_dir) / "leaderboard.json"
+    if not path.is_file():
+        raise UsageError(f"{path}: no leaderboard (is {run_dir} a vprsearch run folder?)")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise UsageError(f"{path}: not valid JSON ({e})") from None
+
+
+def _cmd_leaderboard(args: argparse.Namespace) -> int:
+    from .leaderboard import format_table
+
+    lb = _load_leaderboard(args.run_dir)
+    print(json.dumps(lb, indent=1) if args.json else format_table(lb, top=args.top))
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from .plots import plot_run
+
+    for p in plot_run(_load_leaderboard(args.run_dir), Path(args.run_dir)):
+        print(p)
     return 0
 
 
@@ -60,30 +199,130 @@ def _cmd_optimizers(args: argparse.Namespace) -> int:
     from .optimizers.base import available_optimizers
 
     for name, cls in available_optimizers().items():
-        print(f"{name:24s} {cls.description}")
+        print(f"{name:22s} {cls.description}")
         if args.verbose:
             for opt, default in cls.option_defaults.items():
-                if opt == "algorithm":
-                    continue
-                doc = cls.option_docs.get(opt, "")
-                print(f"{'':26s}{opt}={default!r}  {doc}")
+                if opt != "algorithm":
+                    print(f"{'':24s}{opt}={default!r}  {cls.option_docs.get(opt, '')}")
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import compare_main
+
+    return _value_errors(compare_main, args.run_dirs, args.out, args.target, args.rope, args.json)
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from .replay import replay_main
+
+    if args.seeds < 1 or args.budget < 1:
+        raise UsageError("--seeds and --budget must be >= 1")
+    names = [n.strip() for n in args.optimizers.split(",") if n.strip()]
+    return _value_errors(replay_main, args.table, names, args.seeds, args.budget, args.out)
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .deploy import export_main
+
+    return _value_errors(export_main, args.run_dir, args.trial, args.out)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from .deploy import evaluate_main
+
+    json_out = args.json if isinstance(args.json, str) else None
+    return _value_errors(evaluate_main, args.target, args.trial, args.data, args.data_format,
+                         args.queries, args.database, args.tolerance, args.json is not None,
+                         json_out)
+
+
+def _value_errors(fn: Any, *a: Any) -> int:
+    try:
+        return int(fn(*a) or 0)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vprsearch", description=__doc__.splitlines()[0] if __doc__ else "")
+    p = argparse.ArgumentParser(prog="vprsearch", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="run a search over a space file")
-    r.add_argument("--space", required=True, help="search space YAML file")
+
+    r = sub.add_parser("run", help="run (or resume) a search over a space file")
+    r.add_argument("--space", help="search space YAML file")
     r.add_argument("--optimizer", default="roa", help="optimizer name (see `vprsearch optimizers`)")
     r.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
                    help="optimizer option, repeatable")
-    r.add_argument("--budget", type=int, default=None, help="evaluations (default 50)")
+    r.add_argument("--budget", type=int, help="new evaluations (default 12 for model spaces, "
+                   "200 for function spaces)")
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--workers", type=int, help="trials in parallel (default 1)")
+    r.add_argument("--executor", choices=EXECUTORS, help="where trials run (default serial)")
+    r.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: a "
+                   "LocalCluster on 127.0.0.1)")
+    r.add_argument("--threads", type=int, help="torch threads per worker (default cores/workers)")
+    r.add_argument("--trial-timeout", type=float, help="seconds before a trial is stopped")
+    r.add_argument("--max-failures", type=int, default=10,
+                   help="stop after this many trials in a row fail (default 10)")
+    r.add_argument("--data", help="a dataset folder (replaces the space's data)")
+    r.add_argument("--data-format", help="its layout: sequence, vprbench, utm or places")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="fix a setting (or pin a searched parameter), repeatable")
+    r.add_argument("--run-dir", help="run folder (default runs/<space>-<optimizer>-s<seed>-<time>)")
+    r.add_argument("--resume", metavar="RUN_DIR", help="resume the run in this folder")
+    r.add_argument("--keep-models", default="5",
+                   help="packed models to keep: best, all, none or a count (default 5)")
+    r.add_argument("--quiet", action="store_true", help="no progress display")
     r.set_defaults(func=_cmd_run)
+
+    lb = sub.add_parser("leaderboard", help="show a run's leaderboard")
+    lb.add_argument("run_dir")
+    lb.add_argument("--top", type=int, default=10)
+    lb.add_argument("--json", action="store_true", help="print the leaderboard JSON")
+    lb.set_defaults(func=_cmd_leaderboard)
+
+    pl = sub.add_parser("plot", help="(re)draw a run's plots into RUN_DIR/plots")
+    pl.add_argument("run_dir")
+    pl.set_defaults(func=_cmd_plot)
+
     o = sub.add_parser("optimizers", help="list installed optimizers")
     o.add_argument("-v", "--verbose", action="store_true", help="show options")
     o.set_defaults(func=_cmd_optimizers)
+
+    c = sub.add_parser("compare", help="compare optimizers over runs of one space")
+    c.add_argument("run_dirs", nargs="+")
+    c.add_argument("--out", help="output folder for comparison.json/.md and PNGs")
+    c.add_argument("--target", type=float, help="score to reach (default: best seen minus 1%% of the range)")
+    c.add_argument("--rope", type=float, help="region of practical equivalence (default 0.5%% of the range)")
+    c.add_argument("--json", action="store_true", help="print comparison.json")
+    c.set_defaults(func=_cmd_compare)
+
+    rp = sub.add_parser("replay", help="replay optimizers against a full-grid run used as a table")
+    rp.add_argument("--table", required=True, help="a full-grid run folder or a table JSON")
+    rp.add_argument("--optimizers", default="roa,grid,random,sobol,nlopt:direct_l,mcmc")
+    rp.add_argument("--seeds", type=int, default=30)
+    rp.add_argument("--budget", type=int, required=True)
+    rp.add_argument("--out", help="folder for the replay runs (default runs/replay-<time>)")
+    rp.set_defaults(func=_cmd_replay)
+
+    e = sub.add_parser("export", help="write a trial's deployable packed model")
+    e.add_argument("run_dir")
+    e.add_argument("--trial", default="best", help="best or a trial number")
+    e.add_argument("--out", required=True)
+    e.set_defaults(func=_cmd_export)
+
+    ev = sub.add_parser("evaluate", help="evaluate a model file or run on a dataset folder")
+    ev.add_argument("target", metavar="FILE_OR_RUN_DIR")
+    ev.add_argument("--trial", default="best")
+    ev.add_argument("--data", required=True)
+    ev.add_argument("--data-format", required=True,
+                    help="synthetic, sequence, vprbench, utm or places")
+    ev.add_argument("--queries", help="query condition/folder name")
+    ev.add_argument("--database", help="database condition/folder name")
+    ev.add_argument("--tolerance", type=int, help="frames of tolerance (sequence)")
+    ev.add_argument("--json", nargs="?", const=True, default=None, metavar="FILE",
+                    help="print the figures as JSON (or write them to FILE)")
+    ev.set_defaults(func=_cmd_evaluate)
     return p
 
 
@@ -96,7 +335,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"vprsearch: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("vprsearch: interrupted", file=sys.stderr)
+        print("vprsearch: interrupted; resume with --resume", file=sys.stderr)
         return 130
 
 

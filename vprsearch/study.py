@@ -1,20 +1,36 @@
-"""The study driver: optimizer <-> objective, budget, seeds, repeats, failures.
+"""The study driver: optimizer <-> executor <-> journal; budget, seeds, failures, resume.
 
-This is the serial driver. The framework minimises ``loss``; for a ``maximize``
-objective ``loss = -value``. Identical decoded configurations are evaluated once:
-a repeat is answered from memory, recorded as a repeat of the first trial, and
-does not count as a new evaluation (the optimizer still spent one ask on it).
-Each trial's seed derives from (run seed, trial number), so the same seed gives
-the same run.
+One driver process owns the optimizer, the journal and the leaderboard; trials
+run on an executor (``serial``, ``process`` or ``dask``). The framework minimises
+``loss``; for a ``maximize`` objective ``loss = -value``.
+
+* **Numbers and seeds.** A trial's number is the optimizer's candidate id (ask
+  order, from 0), so a resumed optimizer asks the same numbers again; its seed
+  derives from (run seed, number).
+* **Repeats.** Identical decoded configurations are evaluated once: a repeat is
+  answered from the first trial's result, recorded as a repeat, costs no compute
+  and does not count as a new evaluation (the optimizer still spent an ask).
+* **Budget.** At most ``budget`` new evaluations; the optimizer gets the same
+  budget for its asks, so repeats never extend a run.
+* **Failures.** An exception, a non-finite score, a time-out or a dead worker is a
+  trial with that status and reason; the optimizer is told per its own policy and
+  the study goes on. ``max_failures`` consecutive non-ok trials stop it.
+* **Journal and resume.** With a ``run_dir`` every ask, start, finish and the
+  optimizer's ``state_dict`` after each tell go to ``journal.sqlite``.
+  ``resume=True`` reloads the optimizer state, re-runs trials that had started but
+  not finished (same parameters, same seed) and loses nothing that finished.
 """
 from __future__ import annotations
 
+import datetime as _dt
 import inspect
 import json
 import math
+import os
+import sys
 import time
-import traceback
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -22,11 +38,16 @@ import numpy as np
 from .optimizers.base import Candidate, Optimizer, Result, make_optimizer, seed_sequence
 from .space import Space
 
-__all__ = ["Trial", "Study", "trial_seed", "config_key", "TrialFailed"]
+__all__ = ["Trial", "Study", "StudyError", "trial_seed", "config_key", "TrialFailed",
+           "execute_trial", "default_objective", "default_run_dir"]
 
 
 class TrialFailed(Exception):
     """Raised by an objective to end a trial as failed with a reason (no traceback kept)."""
+
+
+class StudyError(RuntimeError):
+    """A study that cannot start, resume or go on (the message says why)."""
 
 
 def trial_seed(run_seed: int, number: int) -> int:
@@ -39,155 +60,74 @@ def config_key(params: dict[str, Any]) -> str:
     return json.dumps(params, sort_keys=True, separators=(",", ":"), default=str)
 
 
+def default_run_dir(space: Space, optimizer: str, seed: int, root: str | Path = "runs") -> Path:
+    """``runs/<space>-<optimizer>-s<seed>-<YYYYmmdd-HHMMSS>``."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path(root) / f"{space.name}-{optimizer.replace(':', '_')}-s{seed}-{stamp}"
+
+
 @dataclass
 class Trial:
     """One evaluated (or repeated) configuration."""
     number: int
     params: dict[str, Any]
     x: list[float]
-    candidate_id: int
     seed: int
     status: str = "ok"               # ok | failed | timeout | pruned
     value: float | None = None       # the score, in the objective's own direction
     loss: float | None = None        # what the optimizer minimises
     metrics: dict[str, Any] = field(default_factory=dict)
-    seconds: float = 0.0
+    seconds: float = 0.0             # compute seconds (0 for a repeat)
     repeat_of: int | None = None     # number of the trial this one repeats
     reason: str | None = None        # why a trial failed
+    attempts: int = 1
+    worker: str | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def _objective_takes_seed(fn: Callable) -> bool:
+# ------------------------------------------------------------- worker side
+_WORKER_OBJECTIVES: dict[str, Callable] = {}
+
+
+def _accepts(fn: Callable, name: str) -> bool:
     try:
-        sig = inspect.signature(fn)
+        params = inspect.signature(fn).parameters
     except (TypeError, ValueError):
         return False
-    return "seed" in sig.parameters
+    return name in params or any(p.kind == p.VAR_KEYWORD for p in params.values())
 
 
-class Study:
-    """Drive an optimizer against an objective for a budget of evaluations.
+def execute_trial(task: dict) -> Any:
+    """Run one trial (in a worker process, a Dask worker or the driver).
 
-    ``objective(params) -> float | dict`` (optionally with a ``seed`` keyword): a float
-    is the score; a dict must hold the space's score key (e.g. ``"bcr"``) or ``"value"``
-    and may hold any other metrics. By default the objective comes from the space
-    (benchmark functions now; the VPR trial for model spaces).
+    ``task``: ``space`` (resolved dict), ``run_seed``, ``params``, ``seed``,
+    ``trial_dir``, ``run_dir`` and ``objective`` (a picklable callable, or None for
+    the space's own objective, built once per process).
     """
-
-    def __init__(self, space: Space, optimizer: str | Optimizer = "random", *,
-                 budget: int, seed: int = 0, objective: Callable | None = None,
-                 optimizer_options: dict[str, Any] | None = None, batch_size: int = 1,
-                 callbacks: list[Callable[[Trial], None]] | None = None):
-        if not isinstance(budget, (int, np.integer)) or budget < 1:
-            raise ValueError(f"budget must be an integer >= 1, got {budget!r}")
-        self.space = space
-        self.budget = int(budget)
-        self.seed = int(seed)
-        self.batch_size = max(1, int(batch_size))
-        if isinstance(optimizer, Optimizer):
-            self.optimizer = optimizer
-        else:
-            self.optimizer = make_optimizer(optimizer, space, seed=self.seed, budget=self.budget,
-                                            **(optimizer_options or {}))
-        self.objective = objective if objective is not None else default_objective(space, self.seed)
-        self._pass_seed = _objective_takes_seed(self.objective)
-        self.score_key = space.objective.get("score", "value")
-        self.sign = -1.0 if space.direction == "maximize" else 1.0
-        self.trials: list[Trial] = []
-        self._by_key: dict[str, Trial] = {}
-        self.callbacks = list(callbacks or [])
-        self.wall_seconds = 0.0
-
-    # ------------------------------------------------------------ counters
-    @property
-    def n_evaluations(self) -> int:
-        return sum(1 for t in self.trials if t.repeat_of is None)
-
-    @property
-    def n_repeats(self) -> int:
-        return sum(1 for t in self.trials if t.repeat_of is not None)
-
-    @property
-    def best(self) -> Trial | None:
-        ok = [t for t in self.trials if t.status == "ok" and t.repeat_of is None]
-        if not ok:
-            return None
-        return min(ok, key=lambda t: (t.loss, t.number))
-
-    # --------------------------------------------------------------- the loop
-    def run(self) -> Trial | None:
-        """Run until the optimizer finishes or the budget is spent; return the best trial."""
-        opt = self.optimizer
-        t_start = time.perf_counter()
-        try:
-            while self.n_evaluations < self.budget and not opt.finished:
-                cands = opt.ask(self.batch_size)
-                if not cands:
-                    if opt.finished:
-                        break
-                    raise RuntimeError(f"optimizer {opt.name!r} returned no candidate and is "
-                                       f"not finished, with nothing left to wait for")
-                opt.tell([self._evaluate(c) for c in cands])
-        finally:
-            opt.close()
-            self.wall_seconds += time.perf_counter() - t_start
-        return self.best
-
-    @property
-    def overhead_seconds(self) -> float:
-        """Driver time not spent in the objective: ask, tell, de-duplication, records."""
-        return self.wall_seconds - sum(t.seconds for t in self.trials if t.repeat_of is None)
-
-    def _evaluate(self, cand: Candidate) -> Result:
-        number = len(self.trials)
-        key = config_key(cand.params)
-        first = self._by_key.get(key)
-        trial = Trial(number=number, params=cand.params, x=[float(v) for v in cand.x],
-                      candidate_id=cand.id, seed=trial_seed(self.seed, number))
-        if first is not None:
-            trial.repeat_of = first.number
-            trial.status, trial.value, trial.loss = first.status, first.value, first.loss
-            trial.metrics, trial.reason = first.metrics, first.reason
-        else:
-            self._by_key[key] = trial
-            self._run_objective(trial)
-        self.trials.append(trial)
-        for cb in self.callbacks:
-            cb(trial)
-        return Result(cand, trial.status, trial.loss if trial.status == "ok" else None)
-
-    def _run_objective(self, trial: Trial) -> None:
-        t0 = time.perf_counter()
-        try:
-            kwargs = {"seed": trial.seed} if self._pass_seed else {}
-            out = self.objective(trial.params, **kwargs)
-            value, metrics = self._read(out)
-            trial.metrics = metrics
-            if value is None or not math.isfinite(value):
-                trial.status, trial.reason = "failed", f"score {self.score_key} is {value!r}"
-            else:
-                trial.value, trial.loss = value, self.sign * value
-        except TrialFailed as e:
-            trial.status, trial.reason = "failed", str(e)
-        except Exception as e:  # noqa: BLE001 - any objective error is a failed trial
-            tb = traceback.format_exc(limit=-3)
-            trial.status, trial.reason = "failed", f"{type(e).__name__}: {e}\n{tb}"[-2000:]
-        trial.seconds = time.perf_counter() - t0
-
-    def _read(self, out: Any) -> tuple[float | None, dict]:
-        if isinstance(out, dict):
-            key = self.score_key if self.score_key in out else "value"
-            if key not in out:
-                raise KeyError(f"objective returned {sorted(out)} without the score "
-                               f"{self.score_key!r}")
-            v = out[key]
-            return (None if v is None else float(v)), dict(out)
-        return float(out), {}
+    threads = os.environ.get("VPRSEARCH_THREADS")
+    if threads and "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(int(threads))
+    fn = task.get("objective")
+    if fn is None:
+        space = Space.from_dict(task["space"], source="<run space>")
+        key = f"{space.fingerprint()}:{task['run_seed']}:{task.get('run_dir')}"
+        if key not in _WORKER_OBJECTIVES:
+            _WORKER_OBJECTIVES[key] = default_objective(space, task["run_seed"], task.get("run_dir"))
+        fn = _WORKER_OBJECTIVES[key]
+    kwargs: dict[str, Any] = {}
+    if _accepts(fn, "seed"):
+        kwargs["seed"] = task["seed"]
+    if task.get("trial_dir") and _accepts(fn, "trial_dir"):
+        kwargs["trial_dir"] = task["trial_dir"]
+    try:
+        return fn(task["params"], **kwargs)
+    except TrialFailed as e:
+        return {"__trial_failed__": str(e)}
 
 
-def default_objective(space: Space, seed: int) -> Callable:
+def default_objective(space: Space, seed: int, run_dir: str | Path | None = None) -> Callable:
     """The objective a space names: a benchmark function, or the VPR trial."""
     if "function" in space.objective:
         from .objectives.functions import function_objective
@@ -195,4 +135,427 @@ def default_objective(space: Space, seed: int) -> Callable:
         return function_objective(space, seed)
     from .objectives.vpr import vpr_objective  # imports torch only for model spaces
 
-    return vpr_objective(space)
+    return vpr_objective(space, run_dir=run_dir)
+
+
+# ------------------------------------------------------------------ driver
+class Study:
+    """Drive an optimizer against an objective for a budget of evaluations.
+
+    ``objective(params[, seed][, trial_dir]) -> float | dict``: a float is the score;
+    a dict holds the space's score key (e.g. ``"bcr"``) or ``"value"`` and any other
+    metrics; ``metrics["seconds"]``, when given, is the trial's compute time (replays
+    use it). Default: the space's own objective. With ``executor="process"`` or
+    ``"dask"`` a custom objective must be picklable (a module-level function).
+    """
+
+    def __init__(self, space: Space, optimizer: str | Optimizer = "roa", *, budget: int,
+                 seed: int = 0, objective: Callable | None = None,
+                 optimizer_options: dict[str, Any] | None = None, workers: int = 1,
+                 executor: str = "serial", scheduler: str | None = None,
+                 threads_per_worker: int | None = None, trial_timeout: float | None = None,
+                 max_failures: int | None = 10, run_dir: str | Path | None = None,
+                 resume: bool = False, keep_models: str | int = 5, progress: bool = False,
+                 callbacks: list[Callable[[Trial], None]] | None = None):
+        if not isinstance(budget, (int, np.integer)) or budget < 1:
+            raise ValueError(f"budget must be an integer >= 1, got {budget!r}")
+        if not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        if trial_timeout is not None and trial_timeout <= 0:
+            raise ValueError(f"trial_timeout must be > 0 seconds, got {trial_timeout!r}")
+        self.space = space
+        self.budget = int(budget)
+        self.seed = int(seed)
+        self.workers = workers
+        self.executor_kind = executor
+        self.scheduler = scheduler
+        self.threads_per_worker = threads_per_worker
+        self.trial_timeout = trial_timeout
+        self.max_failures = max_failures
+        self.keep_models = _parse_keep(keep_models)
+        self.progress = progress
+        self.callbacks = list(callbacks or [])
+        self.objective = objective
+        self.optimizer_name = optimizer.name if isinstance(optimizer, Optimizer) else optimizer
+        self.optimizer_options = dict(optimizer_options or {})
+        if isinstance(optimizer, Optimizer):
+            self.optimizer = optimizer
+            self.optimizer_options = {k: v for k, v in optimizer.options.items()
+                                      if v != optimizer.option_defaults.get(k)}
+        else:
+            self.optimizer = make_optimizer(optimizer, space, seed=self.seed, budget=self.budget,
+                                            **self.optimizer_options)
+        self.score_key = space.objective.get("score", "value")
+        self.sign = -1.0 if space.direction == "maximize" else 1.0
+        self.trials: dict[int, Trial] = {}
+        self._by_key: dict[str, int] = {}
+        self.wall_seconds = 0.0
+        self.stop_reason: str | None = None
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        self.journal = None
+        self._retries: list[dict] = []
+        self._last_board = 0.0
+        self._started = time.time()
+        if self.run_dir is not None:
+            self._open_run_dir(resume)
+
+    # ------------------------------------------------------------ counters
+    @property
+    def history(self) -> list[Trial]:
+        return [self.trials[n] for n in sorted(self.trials)]
+
+    @property
+    def n_evaluations(self) -> int:
+        return sum(1 for t in self.trials.values() if t.repeat_of is None)
+
+    @property
+    def n_repeats(self) -> int:
+        return sum(1 for t in self.trials.values() if t.repeat_of is not None)
+
+    @property
+    def best(self) -> Trial | None:
+        ok = [t for t in self.trials.values() if t.status == "ok" and t.repeat_of is None]
+        if not ok:
+            return None
+        tb = self.space.objective.get("tiebreak")
+        return min(ok, key=lambda t: (t.loss, -_num(t.metrics.get(tb)), t.number))
+
+    @property
+    def overhead_seconds(self) -> float:
+        """Driver time not spent in the objective (serial executor: ask, tell, records)."""
+        return self.wall_seconds - sum(t.seconds for t in self.trials.values() if t.repeat_of is None)
+
+    # ------------------------------------------------------------ run folder
+    def _meta(self) -> dict:
+        return {"space": self.space.to_dict(), "fingerprint": self.space.fingerprint(),
+                "space_file": self.space.source, "optimizer": self.optimizer_name,
+                "optimizer_options": self.optimizer_options, "seed": self.seed,
+                "budget": self.budget, "executor": self.executor_kind, "workers": self.workers,
+                "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds")}
+
+    def _open_run_dir(self, resume: bool) -> None:
+        from .journal import Journal
+
+        jpath = self.run_dir / "journal.sqlite"
+        if jpath.exists() and not resume:
+            raise StudyError(f"run folder {self.run_dir} already holds a run; resume it with "
+                             f"--resume {self.run_dir} or choose another --run-dir")
+        if resume and not jpath.exists():
+            raise StudyError(f"{self.run_dir}: no journal.sqlite to resume")
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.journal = Journal(jpath, create=not resume)
+        if not resume:
+            self.journal.set_meta(**self._meta())
+            (self.run_dir / "space.yaml").write_text(self.space.to_yaml())
+            return
+        meta = self.journal.meta()
+        saved = Space.from_dict(meta["space"], source=str(self.run_dir / "space.yaml"))
+        if saved.fingerprint() != self.space.fingerprint():
+            diff = "; ".join(saved.differences(self.space)[:8])
+            raise StudyError(f"cannot resume {self.run_dir}: the space changed since the run "
+                             f"started ({diff})")
+        for k, mine in (("optimizer", self.optimizer_name), ("seed", self.seed),
+                        ("budget", self.budget)):
+            if meta.get(k) != mine:
+                raise StudyError(f"cannot resume {self.run_dir}: it was started with {k}="
+                                 f"{meta.get(k)!r}, not {mine!r}")
+        self._restore()
+
+    def _restore(self) -> None:
+        state = self.journal.latest_state()
+        next_id = 0
+        if state is not None:
+            self.optimizer.load_state_dict(state[1])
+            next_id = state[1]["next_id"]
+        self.journal.forget_unfinished_after(next_id)
+        for row in self.journal.trials():
+            t = Trial(number=row["number"], params=row["params"], x=row["x"], seed=row["seed"],
+                      status=row["status"], value=row["value"], loss=row["loss"],
+                      metrics=row["metrics"], seconds=row["seconds"] or 0.0,
+                      repeat_of=row["repeat_of"], reason=row["reason"],
+                      attempts=row["attempts"], worker=row["worker"])
+            if row["status"] in ("asked", "running"):
+                self._retries.append(row)   # told to nobody yet: run it again, same seed
+                continue
+            self.trials[t.number] = t
+            if t.repeat_of is None:
+                self._by_key.setdefault(row["config_key"], t.number)
+        self.journal.log("resume", {"retries": [r["number"] for r in self._retries],
+                                    "next_id": next_id})
+
+    # --------------------------------------------------------------- the loop
+    def run(self) -> Trial | None:
+        """Run until the optimizer finishes or the budget is spent; return the best trial."""
+        from .executors import make_executor
+
+        t_start = time.perf_counter()
+        ex = make_executor(self.executor_kind, self.workers, scheduler=self.scheduler,
+                           threads_per_worker=self.threads_per_worker)
+        bar = _Progress(self) if self.progress else None
+        in_flight: dict[int, Candidate] = {}
+        held: dict[int, list[Candidate]] = {}     # original number -> repeats waiting for it
+        consecutive_failures = 0
+        try:
+            for row in self._retries:
+                cand = Candidate.from_dict(row["candidate"])
+                self._submit(ex, cand, row["config_key"], retry=row["attempts"] > 0,
+                             attempts=row["attempts"])
+                in_flight[cand.id] = cand
+            self._retries = []
+            while True:
+                # keep the workers busy, never over-asking
+                while ex.in_flight < ex.capacity and self.stop_reason is None:
+                    n_new = self.n_evaluations + len(in_flight)
+                    if n_new >= self.budget:
+                        break
+                    cands = self.optimizer.ask(min(ex.capacity - ex.in_flight, self.budget - n_new))
+                    if not cands:
+                        break
+                    for c in cands:
+                        key = config_key(c.params)
+                        if self.journal:
+                            self.journal.record_ask(c.id, c.to_dict(), key, trial_seed(self.seed, c.id))
+                        first = self._by_key.get(key)
+                        if first is None:
+                            self._by_key[key] = c.id
+                            self._submit(ex, c, key)
+                            in_flight[c.id] = c
+                        elif first in in_flight:
+                            held.setdefault(first, []).append(c)
+                        else:
+                            self._finish_repeat(c, self.trials[first])
+                if ex.in_flight == 0:
+                    if self.optimizer.finished or self.stop_reason or \
+                            self.n_evaluations >= self.budget:
+                        break
+                    raise StudyError(f"optimizer {self.optimizer_name!r} asks nothing and is not "
+                                     f"finished, with no trial in flight to wait for")
+                for out in ex.wait(timeout=0.5):
+                    cand = in_flight.pop(out.key)
+                    trial = self._finish(cand, out)
+                    consecutive_failures = 0 if trial.status == "ok" else consecutive_failures + 1
+                    for rep in held.pop(cand.id, []):
+                        self._finish_repeat(rep, trial)
+                    if bar:
+                        bar.update(trial, len(in_flight))
+                    if (self.max_failures and consecutive_failures >= self.max_failures
+                            and self.stop_reason is None):
+                        self.stop_reason = (f"{consecutive_failures} trials in a row did not finish "
+                                            f"ok (last: {trial.status}: "
+                                            f"{(trial.reason or '').splitlines()[0][:200]})")
+                if bar:
+                    bar.refresh(len(in_flight))
+        finally:
+            ex.shutdown()
+            self.optimizer.close()
+            self.wall_seconds += time.perf_counter() - t_start
+            if bar:
+                bar.close()
+            if self.journal is not None:
+                if self.stop_reason:
+                    self.journal.log("stop", {"reason": self.stop_reason})
+                self.write_leaderboard(finished=self.stop_reason is None and not in_flight)
+                self._write_plots()
+        return self.best
+
+    def _task(self, cand: Candidate) -> dict:
+        trial_dir = None
+        if self.run_dir is not None:
+            trial_dir = str(self.run_dir / "trials" / str(cand.id))
+        return {"space": self.space.to_dict(), "run_seed": self.seed, "params": cand.params,
+                "seed": trial_seed(self.seed, cand.id), "trial_dir": trial_dir,
+                "run_dir": None if self.run_dir is None else str(self.run_dir),
+                "objective": self.objective}
+
+    def _submit(self, ex: Any, cand: Candidate, key: str, retry: bool = False,
+                attempts: int = 0) -> None:
+        if self.journal:
+            self.journal.record_start(cand.id, retry=retry)
+        self._attempts = getattr(self, "_attempts", {})
+        self._attempts[cand.id] = attempts + 1
+        ex.submit(cand.id, execute_trial, self._task(cand), timeout=self.trial_timeout)
+
+    def _finish(self, cand: Candidate, out: Any) -> Trial:
+        trial = Trial(number=cand.id, params=cand.params, x=[float(v) for v in cand.x],
+                      seed=trial_seed(self.seed, cand.id), seconds=out.seconds,
+                      attempts=self._attempts.pop(cand.id, 1), worker=out.worker)
+        if out.status != "ok":
+            trial.status, trial.reason = out.status, out.reason
+        else:
+            try:
+                value, metrics = self._read(out.value)
+                trial.metrics = metrics
+                if "seconds" in metrics and _num(metrics["seconds"]) == _num(metrics["seconds"]):
+                    trial.seconds = float(metrics["seconds"])
+                if value is None or not math.isfinite(value):
+                    trial.status, trial.reason = "failed", f"score {self.score_key} is {value!r}"
+                else:
+                    trial.value, trial.loss = value, self.sign * value
+            except _Failed as e:
+                trial.status, trial.reason = "failed", str(e)
+        self._record(cand, trial)
+        self._prune_models()
+        return trial
+
+    def _finish_repeat(self, cand: Candidate, first: Trial) -> None:
+        trial = Trial(number=cand.id, params=cand.params, x=[float(v) for v in cand.x],
+                      seed=trial_seed(self.seed, cand.id), status=first.status, value=first.value,
+                      loss=first.loss, metrics={}, seconds=0.0, repeat_of=first.number,
+                      reason=first.reason, attempts=0)
+        self._record(cand, trial)
+
+    def _record(self, cand: Candidate, trial: Trial) -> None:
+        self.trials[trial.number] = trial
+        self.optimizer.tell([Result(cand, trial.status,
+                                    trial.loss if trial.status == "ok" else None)])
+        if self.journal is not None:
+            self.journal.record_finish(trial.to_dict(), self.optimizer.state_dict(),
+                                       self.optimizer.n_told)
+            now = time.monotonic()
+            if now - self._last_board >= 1.0 or trial.repeat_of is None and trial.seconds >= 1.0:
+                self.write_leaderboard()
+                self._last_board = now
+        for cb in self.callbacks:
+            cb(trial)
+
+    def _read(self, out: Any) -> tuple[float | None, dict]:
+        if isinstance(out, dict):
+            if "__trial_failed__" in out:
+                raise _Failed(out["__trial_failed__"])
+            key = self.score_key if self.score_key in out else "value"
+            if key not in out:
+                raise _Failed(f"objective returned keys {sorted(out)[:12]} without the score "
+                              f"{self.score_key!r}")
+            v = out[key]
+            return (None if v is None else float(v)), {k: v for k, v in out.items()}
+        try:
+            return float(out), {}
+        except (TypeError, ValueError):
+            raise _Failed(f"objective returned {type(out).__name__}, not a number or a dict") from None
+
+    # ------------------------------------------------------------- outputs
+    def _prune_models(self) -> None:
+        """Keep the packed models of the best ``keep_models`` trials (``--keep-models``)."""
+        if self.run_dir is None or self.keep_models is None:
+            return
+        ranked = sorted((t for t in self.trials.values() if t.status == "ok" and t.repeat_of is None),
+                        key=lambda t: (t.loss, t.number))
+        keep = {t.number for t in ranked[: self.keep_models]}
+        for t in self.trials.values():
+            f = self.run_dir / "trials" / str(t.number) / "model.vprs"
+            if t.number not in keep and f.exists():
+                f.unlink()
+
+    def leaderboard(self, finished: bool = False) -> dict:
+        """The leaderboard dict, derived from the journal (or memory without a run dir)."""
+        from .leaderboard import build_leaderboard, git_commit, machine_info, runtime_versions
+
+        if self.journal is not None:
+            rows = self.journal.trials()
+            meta = self.journal.meta()
+            started = meta.get("started")
+        else:
+            rows = [dict(t.to_dict(), retry_of=None, started=None, finished=None)
+                    for t in self.history]
+            started = _dt.datetime.fromtimestamp(self._started).astimezone().isoformat(timespec="seconds")
+        trials = []
+        for r in rows:
+            status = "running" if r["status"] in ("asked", "running") else r["status"]
+            trials.append({k: r.get(k) for k in (
+                "number", "params", "x", "seed", "value", "loss", "metrics", "seconds", "started",
+                "finished", "repeat_of", "retry_of", "reason", "worker")} |
+                {"status": status, "attempts": r.get("attempts") or 0,
+                 "seconds": r.get("seconds") or 0.0, "metrics": r.get("metrics") or {}})
+        refs = []
+        if self.run_dir is not None and (self.run_dir / "references").is_dir():
+            for f in sorted((self.run_dir / "references").glob("*.json")):
+                refs.append(json.loads(f.read_text()))
+        obj = self.space.objective
+        meta_block = {
+            "name": self.run_dir.name if self.run_dir else self.space.name,
+            "dir": str(self.run_dir) if self.run_dir else None,
+            "space": {"name": self.space.name, "fingerprint": self.space.fingerprint(),
+                      "file": self.space.source},
+            "objective": obj, "score": self.score_key, "direction": self.space.direction,
+            "tiebreak": obj.get("tiebreak"),
+            "optimizer": {"name": self.optimizer_name, "options": self.optimizer_options},
+            "seed": self.seed, "budget": self.budget, "executor": self.executor_kind,
+            "workers": self.workers, "versions": runtime_versions(),
+            "git_commit": git_commit(Path(__file__).parent), "machine": machine_info(),
+            "started": started, "finished": finished, "wall_seconds": self.wall_seconds,
+        }
+        return build_leaderboard(meta_block, trials, refs)
+
+    def write_leaderboard(self, finished: bool = False) -> Path | None:
+        from .leaderboard import write_leaderboard
+
+        if self.run_dir is None:
+            return None
+        path = self.run_dir / "leaderboard.json"
+        write_leaderboard(self.leaderboard(finished=finished), path)
+        return path
+
+    def _write_plots(self) -> None:
+        try:
+            from .plots import plot_run
+
+            plot_run(json.loads((self.run_dir / "leaderboard.json").read_text()), self.run_dir)
+        except Exception as e:  # noqa: BLE001 - a plot must never lose a run
+            self.journal.log("plot_error", {"error": f"{type(e).__name__}: {e}"})
+
+
+class _Failed(Exception):
+    pass
+
+
+def _num(v: Any) -> float:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return 0.0
+    return f if math.isfinite(f) else 0.0
+
+
+def _parse_keep(v: str | int) -> int | None:
+    """``all`` -> None (keep every model), ``none`` -> 0, ``best`` -> 1, N -> N."""
+    if v == "all":
+        return None
+    if v == "none":
+        return 0
+    if v == "best":
+        return 1
+    try:
+        n = int(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"keep_models must be best, all, none or a count, got {v!r}") from None
+    if n < 0:
+        raise ValueError(f"keep_models must be >= 0, got {n}")
+    return n
+
+
+class _Progress:
+    """A live line on a terminal: done/budget, running, failed, best and its trial, ETA."""
+
+    def __init__(self, study: Study):
+        from tqdm import tqdm
+
+        self.study = study
+        self.bar = tqdm(total=study.budget, initial=study.n_evaluations, unit="trial",
+                        dynamic_ncols=True, file=sys.stderr, leave=True)
+
+    def update(self, trial: Trial, running: int) -> None:
+        self.bar.update(1 if trial.repeat_of is None else 0)
+        self.refresh(running)
+
+    def refresh(self, running: int) -> None:
+        s = self.study
+        best = s.best
+        failed = sum(t.status != "ok" for t in s.trials.values())
+        post = {"running": running, "failed": failed}
+        if best is not None:
+            post["best"] = f"{best.value:.4g} (#{best.number})"
+        self.bar.set_postfix(post, refresh=True)
+
+    def close(self) -> None:
+        self.bar.close()
+
