@@ -1,0 +1,288 @@
+"""Leaderboard: order, best, counts, schema, atomic strict-JSON writes, the table."""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from vprsearch import leaderboard as L
+from vprsearch.leaderboard import (LeaderboardError, build_leaderboard, format_table,
+                                   git_commit, load_schema, runtime_versions,
+                                   validate_leaderboard, write_leaderboard)
+
+VERSIONS = {k: "1.0" for k in ("vprsearch", "python", "numpy", "torch", "nlopt", "emcee",
+                               "faiss", "scipy")}
+
+
+def meta(score="bcr", direction="maximize", tiebreak="recall@1", **over) -> dict:
+    objective = {"model": "forestsnet", "score": score, "direction": direction}
+    if tiebreak is not None:
+        objective["tiebreak"] = tiebreak
+    m = {"name": "fn-random-s0-20240101-000000", "dir": "/tmp/runs/x",
+         "space": {"name": "fn", "fingerprint": "0123456789abcdef", "file": None},
+         "objective": objective, "optimizer": {"name": "random", "options": {}},
+         "seed": 0, "budget": 20, "executor": "serial", "workers": 1,
+         "versions": dict(VERSIONS), "git_commit": None,
+         "machine": {"cores": 2, "platform": "linux", "hostname": "h"},
+         "started": "2024-01-01T00:00:00+00:00", "updated": "2024-01-01T00:01:40+00:00"}
+    m.update(over)
+    return m
+
+
+def trial(number, status="ok", value=None, recall=None, size=None, **over) -> dict:
+    metrics = {}
+    if recall is not None:
+        metrics["recall@1"] = recall
+    if size is not None:
+        metrics["size_mib"] = size
+    t = {"number": number, "params": {"a": number * 0.1, "depth": 18}, "x": [0.1, 0.25],
+         "seed": 100 + number, "status": status, "value": value,
+         "loss": None if value is None else -value, "metrics": metrics,
+         "seconds": 1.5, "started": 1000.0 + number, "finished": 1001.0 + number,
+         "repeat_of": None, "retry_of": None, "attempts": 1, "reason": None, "worker": None}
+    t.update(over)
+    return t
+
+
+REFERENCE = {"key": "depth=18", "model": "forestsnet", "config": {"depth": 18}, "seed": 1,
+             "data_fingerprint": "abc", "keys": {"depth": 18}, "metrics": {"recall@1": 0.9}}
+
+
+def maximize_trials() -> list[dict]:
+    return [
+        trial(0, value=5.0, recall=0.6),
+        trial(1, value=5.0, recall=0.8),
+        trial(2, "failed", reason="NaN loss"),
+        trial(3, value=3.0, recall=0.9),
+        trial(4, value=5.0, recall=0.8, repeat_of=1, seconds=0.0),
+        trial(5, value=7.0, recall=0.1, attempts=2),
+        trial(6, "timeout", retry_of=2),
+        trial(7, "running"),
+        trial(8, "pruned"),
+        trial(9, value=5.0),                      # no tiebreak value: after the 5.0 ties
+    ]
+
+
+def test_maximize_order_best_counts():
+    lb = build_leaderboard(meta(), maximize_trials(), [REFERENCE])
+    assert [t["number"] for t in lb["trials"]] == [5, 1, 4, 0, 9, 3, 2, 6, 8, 7]
+    assert lb["best"]["number"] == 5
+    assert lb["best"]["tiebreak_value"] == 0.1     # taken from metrics["recall@1"]
+    assert lb["counts"] == {"trials": 10, "ok": 5, "failed": 1, "timeout": 1, "pruned": 1,
+                            "repeats": 1, "retries": 2, "running": 1}
+    assert lb["run"]["score"] == "bcr" and lb["run"]["tiebreak"] == "recall@1"
+    assert lb["run"]["wall_seconds"] == 100.0      # updated - started
+    assert lb["references"] == [REFERENCE]
+    validate_leaderboard(lb)
+
+
+def test_ties_broken_by_tiebreak_and_number():
+    trials = [trial(0, value=2.0, recall=0.5), trial(1, value=2.0, recall=0.7),
+              trial(2, value=2.0, recall=0.7)]
+    lb = build_leaderboard(meta(), trials, [])
+    assert [t["number"] for t in lb["trials"]] == [1, 2, 0]
+    assert lb["best"]["number"] == 1
+
+
+def test_minimize_with_size_tiebreak_smaller_first():
+    trials = [trial(0, value=0.5, size=2.0), trial(1, value=0.5, size=1.0),
+              trial(2, value=0.1, size=9.0), trial(3, value=0.9, size=0.1)]
+    lb = build_leaderboard(meta(score="eta_m", direction="minimize", tiebreak="size_mib"),
+                           trials, [])
+    assert [t["number"] for t in lb["trials"]] == [2, 1, 0, 3]
+    assert lb["best"]["number"] == 2
+    assert L.tiebreak_direction("size_mib") == "minimize"
+    assert L.tiebreak_direction("recall@1") == "maximize"
+
+
+def test_function_space_without_tiebreak():
+    trials = [trial(0, value=3.0), trial(1, value=-1.0), trial(2, value=3.0)]
+    m = meta(score="value", direction="minimize", tiebreak=None)
+    m["objective"] = {"function": "sphere", "score": "value", "direction": "minimize"}
+    lb = build_leaderboard(m, trials, [])
+    assert lb["run"]["tiebreak"] is None
+    assert [t["number"] for t in lb["trials"]] == [1, 0, 2]
+    assert all(t["tiebreak_value"] is None for t in lb["trials"])
+    validate_leaderboard(lb)
+
+
+def test_repeat_never_best_even_when_listed_first():
+    # A (contrived) repeat scoring above its original is listed first, the original is best.
+    trials = [trial(0, value=1.0), trial(1, value=2.0, repeat_of=0)]
+    lb = build_leaderboard(meta(), trials, [])
+    assert [t["number"] for t in lb["trials"]] == [1, 0]
+    assert lb["best"]["number"] == 0
+    assert lb["counts"]["ok"] == 1 and lb["counts"]["repeats"] == 1
+
+
+def test_no_ok_trial_means_no_best():
+    lb = build_leaderboard(meta(), [trial(0, "failed"), trial(1, "running")], [])
+    assert lb["best"] is None
+    assert lb["counts"]["failed"] == 1 and lb["counts"]["running"] == 1
+    validate_leaderboard(lb)
+
+
+def test_nan_values_become_null_and_numpy_is_converted():
+    t = trial(0, value=float("nan"), recall=np.float32(0.5))
+    t["metrics"]["loss_curve"] = np.array([1.0, np.inf])
+    t["seed"] = np.int64(7)
+    lb = build_leaderboard(meta(), [t, trial(1, value=1.0)], [])
+    nan_trial = next(t for t in lb["trials"] if t["number"] == 0)
+    assert nan_trial["value"] is None and nan_trial["metrics"]["loss_curve"] == [1.0, None]
+    assert nan_trial["seed"] == 7 and isinstance(nan_trial["seed"], int)
+    assert [t["number"] for t in lb["trials"]] == [1, 0]   # ok without a value: unranked
+    json.dumps(lb, allow_nan=False)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"colour": "red"}, "unknown keys"),
+    ({"executor": "threads"}, "executor"),
+])
+def test_bad_meta_is_refused(bad, match):
+    with pytest.raises(LeaderboardError, match=match):
+        build_leaderboard(meta(**bad), [], [])
+
+
+def test_bad_trials_are_refused():
+    m = meta()
+    del m["budget"]
+    with pytest.raises(LeaderboardError, match="budget"):
+        build_leaderboard(m, [], [])
+    with pytest.raises(LeaderboardError, match="'done'"):
+        build_leaderboard(meta(), [trial(0, "done")], [])
+    with pytest.raises(LeaderboardError, match=r"repeated: \[1\]"):
+        build_leaderboard(meta(), [trial(1, value=1.0), trial(1, value=2.0)], [])
+
+
+def test_schema_rejects_broken_leaderboards():
+    schema = load_schema()
+    assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
+    good = build_leaderboard(meta(), maximize_trials(), [REFERENCE])
+    validate_leaderboard(good)
+
+    def broken(edit):
+        lb = json.loads(json.dumps(good))
+        edit(lb)
+        with pytest.raises(LeaderboardError):
+            validate_leaderboard(lb)
+
+    broken(lambda lb: lb["counts"].pop("ok"))                       # missing key
+    broken(lambda lb: lb["trials"][0].update(status="done"))        # status enum
+    broken(lambda lb: lb["run"].update(direction="up"))             # direction enum
+    broken(lambda lb: lb["run"].update(executor="mpi"))             # executor enum
+    broken(lambda lb: lb.update(extra=1))                           # top-level extra key
+    broken(lambda lb: lb["run"].update(colour="red"))               # run extra key
+    broken(lambda lb: lb["counts"].update(zombies=0))               # counts extra key
+    broken(lambda lb: lb["run"]["space"].update(fingerprint="xyz")) # not 16 hex
+    broken(lambda lb: lb["trials"][0].update(x=[1.5]))              # outside the cube
+    broken(lambda lb: lb["trials"][0].pop("seconds"))               # trial key missing
+    broken(lambda lb: lb["counts"].update(trials=3))                # counts disagree
+    broken(lambda lb: lb.update(schema_version=2))
+
+
+def test_write_is_atomic_strict_and_replaces(tmp_path, monkeypatch):
+    path = tmp_path / "leaderboard.json"
+    lb = build_leaderboard(meta(), [trial(0, value=1.0)], [])
+    write_leaderboard(lb, path)
+    first = path.read_text()
+    lb["trials"][0]["metrics"]["bad"] = float("nan")
+    lb["run"]["wall_seconds"] = float("inf")
+    write_leaderboard(lb, path)
+    # strict JSON: the parser must never meet NaN/Infinity
+    def no_constants(c):
+        raise AssertionError(f"non-strict JSON constant {c}")
+    back = json.loads(path.read_text(), parse_constant=no_constants)
+    assert back["trials"][0]["metrics"]["bad"] is None
+    assert back["run"]["wall_seconds"] is None
+    assert path.read_text() != first
+    assert path.read_text().startswith('{\n "schema_version": 1')  # indent 1
+    assert sorted(os.listdir(tmp_path)) == ["leaderboard.json"]    # no temp file left
+
+    # A failed rename leaves the old file whole and no temp file behind.
+    before = path.read_text()
+
+    def boom(src, dst):
+        raise OSError("disk on fire")
+    monkeypatch.setattr(L.os, "replace", boom)
+    with pytest.raises(OSError, match="disk on fire"):
+        write_leaderboard(build_leaderboard(meta(), [], []), path)
+    assert path.read_text() == before
+    assert sorted(os.listdir(tmp_path)) == ["leaderboard.json"]
+
+
+def test_write_refuses_non_json_values(tmp_path):
+    lb = build_leaderboard(meta(), [], [])
+    lb["run"]["optimizer"]["options"]["f"] = object()
+    with pytest.raises(TypeError, match="not JSON"):
+        write_leaderboard(lb, tmp_path / "lb.json")
+    assert not (tmp_path / "lb.json").exists()
+
+
+def test_format_table_shows_best_and_limits_rows():
+    lb = build_leaderboard(meta(), maximize_trials(), [])
+    text = format_table(lb, top=4)
+    assert "fn-random-s0-20240101-000000" in text and "random" in text
+    assert "best: trial 5  bcr=7  recall@1=0.1" in text
+    rows = [ln.split() for ln in text.splitlines() if ln[:4].strip().isdigit() or ln[:4].strip() in ("-", "=")]
+    assert [r[1] for r in rows[:4]] == ["5", "1", "4", "0"]
+    assert [r[0] for r in rows[:4]] == ["1", "2", "=", "3"]       # a repeat takes no rank
+    assert rows[2][4:6] == ["ok", "=#1"]
+    assert "... 6 more trials" in text
+    assert "failed 1, timeout 1, pruned 1, repeats 1, retries 2, running 1" in text
+
+
+def test_runtime_versions_without_importing_torch():
+    v = runtime_versions()
+    assert list(v) == ["vprsearch", "python", "numpy", "torch", "nlopt", "emcee", "faiss",
+                       "scipy"]
+    assert v["python"] == platform.python_version()
+    assert v["numpy"] == np.__version__
+    code = ("import sys; from vprsearch.leaderboard import runtime_versions; "
+            "v = runtime_versions(); assert 'torch' not in sys.modules, 'torch imported'; "
+            "print(v['torch'])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == str(v["torch"])
+
+
+def test_git_commit_none_outside_repo_or_without_git(tmp_path, monkeypatch):
+    monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path.parent))
+    assert git_commit(tmp_path) is None
+    monkeypatch.setenv("PATH", str(tmp_path))        # no git binary to be found
+    assert git_commit(tmp_path) is None
+
+
+def test_git_commit_reads_rev_parse(monkeypatch, tmp_path):
+    sha = "0123456789abcdef0123456789abcdef01234567"
+    seen = {}
+
+    def fake_run(cmd, **kw):
+        seen["cmd"], seen["timeout"] = cmd, kw.get("timeout")
+        return subprocess.CompletedProcess(cmd, 0, stdout=sha + "\n", stderr="")
+    monkeypatch.setattr(L.subprocess, "run", fake_run)
+    assert git_commit(tmp_path) == sha
+    assert seen["cmd"][-2:] == ["rev-parse", "HEAD"] and seen["timeout"] is not None
+
+    def slow(cmd, **kw):
+        raise subprocess.TimeoutExpired(cmd, kw["timeout"])
+    monkeypatch.setattr(L.subprocess, "run", slow)
+    assert git_commit(tmp_path) is None
+
+
+def test_defaults_are_measured_when_left_out(monkeypatch):
+    monkeypatch.setattr(L, "git_commit", lambda path: None)   # keep git out of the test
+    m = meta()
+    for k in ("versions", "machine", "git_commit", "updated"):
+        m.pop(k)
+    lb = build_leaderboard(m, [], [])
+    assert lb["run"]["machine"]["cores"] == (os.cpu_count() or 1)
+    assert lb["run"]["versions"]["numpy"] == np.__version__
+    assert lb["run"]["finished"] is False
+    assert lb["run"]["wall_seconds"] > 0       # now - 2024-01-01
+    validate_leaderboard(lb)

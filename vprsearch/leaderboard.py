@@ -1,0 +1,410 @@
+"""The leaderboard of a run: build it from trials, write it atomically, check, print.
+
+``leaderboard.json`` (schema version 1, the shared run-folder contract) is derived
+from the journal; the JSON Schema ships in ``vprsearch/schemas/leaderboard.schema.json``.
+
+Ordering (DESIGN.md "Model size, MAE, BCR": BCR saturates, so ties on the primary
+score are broken by ``objective.tiebreak``, default recall@1):
+
+1. ``ok`` trials with a finite value, best first in the objective's direction
+   (maximize: larger first); ties broken by ``tiebreak_value`` and then by number.
+   The tiebreak is "larger is better" (recalls, AUC, MAE, BCR) unless its name is
+   ``size_mib`` or ``eta_m`` (smaller is better). A trial with no tiebreak value
+   comes after those with one at the same score.
+2. every other finished trial (failed, timeout, pruned, or ok without a value), by number;
+3. trials still ``running``, by number.
+
+Repeats (``repeat_of`` set) are listed in that order but never chosen as ``best``:
+the original, which has the same score and a smaller number, is.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import socket
+import subprocess
+import tempfile
+from datetime import datetime, timezone
+from importlib import metadata, resources
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "SCHEMA_VERSION", "STATUSES", "EXECUTORS", "LeaderboardError",
+    "build_leaderboard", "write_leaderboard", "read_leaderboard", "sort_trials",
+    "tiebreak_direction", "runtime_versions", "git_commit", "machine_info",
+    "load_schema", "validate_leaderboard", "format_table",
+]
+
+SCHEMA_VERSION = 1
+STATUSES = ("ok", "failed", "timeout", "pruned", "running")
+DIRECTIONS = ("minimize", "maximize")
+EXECUTORS = ("serial", "process", "dask")
+# Tiebreak scores where smaller is better; every other tiebreak is maximised.
+_MINIMIZED_TIEBREAKS = ("size_mib", "eta_m")
+
+RUN_KEYS = ("name", "dir", "space", "objective", "score", "direction", "tiebreak",
+            "optimizer", "seed", "budget", "executor", "workers", "versions",
+            "git_commit", "machine", "started", "updated", "finished", "wall_seconds")
+_RUN_REQUIRED = ("name", "dir", "space", "objective", "optimizer", "seed", "budget",
+                 "executor", "workers", "started")
+TRIAL_KEYS = ("number", "params", "x", "seed", "status", "value", "loss", "tiebreak_value",
+              "metrics", "seconds", "started", "finished", "repeat_of", "retry_of",
+              "attempts", "reason", "worker")
+COUNT_KEYS = ("trials", "ok", "failed", "timeout", "pruned", "repeats", "retries", "running")
+# Distribution names on PyPI for each reported package.
+_DISTRIBUTIONS = {
+    "vprsearch": ("vprsearch",), "numpy": ("numpy",), "torch": ("torch",),
+    "nlopt": ("nlopt",), "emcee": ("emcee",), "faiss": ("faiss-cpu", "faiss-gpu", "faiss"),
+    "scipy": ("scipy",),
+}
+
+
+class LeaderboardError(ValueError):
+    """A leaderboard (or the input to build one) breaks the schema-1 contract."""
+
+
+# --------------------------------------------------------------------- helpers
+def _finite(v: Any) -> float | None:
+    """``float(v)`` when it is a finite number, else ``None`` (NaN/inf/None/bool/str)."""
+    if v is None or isinstance(v, bool):
+        return None
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def _jsonable(obj: Any) -> Any:
+    """Strict-JSON copy of ``obj``: NaN/inf -> None, numpy scalars/arrays -> Python, Path -> str."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    tolist = getattr(obj, "tolist", None)  # numpy scalar or array, without importing numpy
+    if callable(tolist):
+        return _jsonable(tolist())
+    raise TypeError(f"leaderboard value {obj!r} of type {type(obj).__name__} is not JSON: "
+                    f"allowed are dict, list, str, int, float, bool, None (and numpy values)")
+
+
+def _now_iso() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def tiebreak_direction(name: str | None) -> str:
+    """``"minimize"`` for ``size_mib``/``eta_m``, else ``"maximize"`` (recalls, AUC, ...)."""
+    return "minimize" if name in _MINIMIZED_TIEBREAKS else "maximize"
+
+
+# ---------------------------------------------------------------- the trials
+def _normalise_trial(t: dict, tiebreak: str | None, i: int) -> dict:
+    """A <trial> dict with every contract key (defaults filled), extra keys kept."""
+    if not isinstance(t, dict):
+        raise LeaderboardError(f"trials[{i}] must be a dict, got {type(t).__name__}")
+    for k in ("number", "status"):
+        if k not in t:
+            raise LeaderboardError(f"trials[{i}] has no {k!r} key (keys: {sorted(t)})")
+    number = t["number"]
+    if isinstance(number, bool) or not isinstance(number, int) or number < 0:
+        raise LeaderboardError(f"trials[{i}].number must be an integer >= 0, got {number!r}")
+    status = t["status"]
+    if status not in STATUSES:
+        raise LeaderboardError(f"trial {number}: status {status!r} is not one of {list(STATUSES)}")
+    out = dict(t)
+    metrics = dict(t.get("metrics") or {})
+    tb = t.get("tiebreak_value")
+    if tb is None and tiebreak is not None:
+        tb = metrics.get(tiebreak)
+    attempts = t.get("attempts", 1)
+    out.update({
+        "number": int(number), "status": status,
+        "params": dict(t.get("params") or {}),
+        "x": [float(v) for v in (t.get("x") or [])],
+        "seed": int(t.get("seed", 0)),
+        "value": _finite(t.get("value")), "loss": _finite(t.get("loss")),
+        "tiebreak_value": _finite(tb), "metrics": metrics,
+        "seconds": _finite(t.get("seconds")) or 0.0,
+        "started": _finite(t.get("started")), "finished": _finite(t.get("finished")),
+        "repeat_of": t.get("repeat_of"), "retry_of": t.get("retry_of"),
+        "attempts": int(attempts if attempts is not None else 1),
+        "reason": t.get("reason"), "worker": t.get("worker"),
+    })
+    return out
+
+
+def _ranked(t: dict) -> bool:
+    return t["status"] == "ok" and t["value"] is not None
+
+
+def sort_trials(trials: list[dict], direction: str, tiebreak: str | None) -> list[dict]:
+    """Leaderboard order (see the module docstring); ``trials`` must be normalised."""
+    if direction not in DIRECTIONS:
+        raise LeaderboardError(f"direction must be one of {list(DIRECTIONS)}, got {direction!r}")
+    s = -1.0 if direction == "maximize" else 1.0          # sort ascending on s * value
+    st = -1.0 if tiebreak_direction(tiebreak) == "maximize" else 1.0
+
+    def key(t: dict) -> tuple:
+        tb = t["tiebreak_value"]
+        return (s * t["value"], tb is None, st * tb if tb is not None else 0.0, t["number"])
+
+    ranked = sorted((t for t in trials if _ranked(t)), key=key)
+    done = sorted((t for t in trials if not _ranked(t) and t["status"] != "running"),
+                  key=lambda t: t["number"])
+    running = sorted((t for t in trials if t["status"] == "running"), key=lambda t: t["number"])
+    return ranked + done + running
+
+
+def _counts(trials: list[dict]) -> dict:
+    finished_originals = [t for t in trials if t["repeat_of"] is None and t["status"] != "running"]
+    c = {"trials": len(trials)}
+    for s in ("ok", "failed", "timeout", "pruned"):
+        c[s] = sum(1 for t in finished_originals if t["status"] == s)
+    c["repeats"] = sum(1 for t in trials if t["repeat_of"] is not None)
+    c["retries"] = sum(1 for t in trials if t["attempts"] > 1 or t["retry_of"] is not None)
+    c["running"] = sum(1 for t in trials if t["status"] == "running")
+    return c
+
+
+# ------------------------------------------------------------------ the run
+def _run_block(meta: dict) -> dict:
+    if not isinstance(meta, dict):
+        raise LeaderboardError(f"meta must be a dict of the 'run' block, got {type(meta).__name__}")
+    unknown = sorted(set(meta) - set(RUN_KEYS))
+    if unknown:
+        raise LeaderboardError(f"meta has unknown keys {unknown}; allowed: {list(RUN_KEYS)}")
+    missing = [k for k in _RUN_REQUIRED if k not in meta]
+    if missing:
+        raise LeaderboardError(f"meta is missing the run keys {missing} (required: "
+                               f"{list(_RUN_REQUIRED)})")
+    obj = meta["objective"]
+    if not isinstance(obj, dict):
+        raise LeaderboardError(f"meta['objective'] must be the space's objective dict, got {obj!r}")
+    run = dict(meta)
+    run.setdefault("score", obj.get("score", "value"))
+    run.setdefault("direction", obj.get("direction", "minimize"))
+    run.setdefault("tiebreak", obj.get("tiebreak"))
+    if run["direction"] not in DIRECTIONS:
+        raise LeaderboardError(f"run direction must be one of {list(DIRECTIONS)}, "
+                               f"got {run['direction']!r}")
+    if run["executor"] not in EXECUTORS:
+        raise LeaderboardError(f"run executor must be one of {list(EXECUTORS)}, "
+                               f"got {run['executor']!r}")
+    if "versions" not in run:
+        run["versions"] = runtime_versions()
+    if "machine" not in run:
+        run["machine"] = machine_info()
+    if "git_commit" not in run:
+        run["git_commit"] = git_commit(Path(__file__).resolve().parent)
+    run.setdefault("updated", _now_iso())
+    run.setdefault("finished", False)
+    if "wall_seconds" not in run:
+        try:  # elapsed since the start, when the start is a parseable ISO time
+            t0 = datetime.fromisoformat(str(run["started"]))
+            t1 = datetime.fromisoformat(str(run["updated"]))
+            run["wall_seconds"] = max(0.0, (t1 - t0).total_seconds())
+        except (ValueError, TypeError):
+            run["wall_seconds"] = 0.0
+    run["dir"] = str(run["dir"])
+    return {k: run[k] for k in RUN_KEYS}
+
+
+def build_leaderboard(meta: dict, trials: list[dict], references: list[dict]) -> dict:
+    """The schema-1 leaderboard of a run.
+
+    ``meta``: the "run" block fields; ``updated`` (default: now, UTC ISO-8601),
+    ``finished`` (default False), ``wall_seconds`` (default: updated - started),
+    ``score``/``direction``/``tiebreak`` (default: from ``objective``), ``versions``,
+    ``machine`` and ``git_commit`` (default: measured here) may be left out.
+    ``trials``: <trial> dicts; missing optional keys get their defaults and
+    ``tiebreak_value`` defaults to ``metrics[tiebreak]``. NaN/inf become null.
+    """
+    run = _run_block(meta)
+    norm = [_normalise_trial(t, run["tiebreak"], i) for i, t in enumerate(trials)]
+    numbers = [t["number"] for t in norm]
+    if len(set(numbers)) != len(numbers):
+        dup = sorted({n for n in numbers if numbers.count(n) > 1})
+        raise LeaderboardError(f"trial numbers must be unique, repeated: {dup}")
+    ordered = sort_trials(norm, run["direction"], run["tiebreak"])
+    best = next((t for t in ordered if _ranked(t) and t["repeat_of"] is None), None)
+    lb = {
+        "schema_version": SCHEMA_VERSION,
+        "run": run,
+        "references": [dict(r) for r in references],
+        "best": best,
+        "counts": _counts(norm),
+        "trials": ordered,
+    }
+    return _jsonable(lb)
+
+
+def write_leaderboard(leaderboard: dict, path: str | Path) -> Path:
+    """Write strict JSON (indent 1, NaN/inf -> null) atomically: temp file in the folder + os.replace.
+
+    Readers never see a half-written file: they get the old one or the new one.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(_jsonable(leaderboard), indent=1, allow_nan=False)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def read_leaderboard(path: str | Path) -> dict:
+    """Load a ``leaderboard.json`` (no validation; see :func:`validate_leaderboard`)."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no leaderboard at {path}") from None
+    except json.JSONDecodeError as e:
+        raise LeaderboardError(f"{path} is not valid JSON: {e}") from None
+
+
+# ------------------------------------------------------------ the environment
+def runtime_versions() -> dict[str, str | None]:
+    """Installed versions (importlib.metadata; nothing is imported), None when absent."""
+    out: dict[str, str | None] = {}
+    for key, dists in _DISTRIBUTIONS.items():
+        out[key] = None
+        for d in dists:
+            try:
+                out[key] = metadata.version(d)
+                break
+            except metadata.PackageNotFoundError:
+                continue
+    out["python"] = platform.python_version()
+    order = ("vprsearch", "python", "numpy", "torch", "nlopt", "emcee", "faiss", "scipy")
+    return {k: out[k] for k in order}
+
+
+def git_commit(path: str | Path, timeout: float = 5.0) -> str | None:
+    """``git rev-parse HEAD`` in ``path``; None when not a repository, git is missing or slow."""
+    try:
+        res = subprocess.run(["git", "-C", str(path), "rev-parse", "HEAD"],
+                             capture_output=True, text=True, timeout=timeout, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    sha = res.stdout.strip()
+    if res.returncode != 0 or len(sha) != 40 or any(c not in "0123456789abcdef" for c in sha):
+        return None
+    return sha
+
+
+def machine_info() -> dict:
+    """``{"cores", "platform", "hostname"}`` of this machine."""
+    return {"cores": int(os.cpu_count() or 1), "platform": platform.platform(),
+            "hostname": socket.gethostname()}
+
+
+# ------------------------------------------------------------------- schema
+def load_schema() -> dict:
+    """The JSON Schema (draft 2020-12) of ``leaderboard.json``, from the package data."""
+    ref = resources.files("vprsearch").joinpath("schemas", "leaderboard.schema.json")
+    return json.loads(ref.read_text(encoding="utf-8"))
+
+
+def validate_leaderboard(lb: dict) -> None:
+    """Raise :class:`LeaderboardError` listing every schema violation (and count/best mismatches).
+
+    Needs ``jsonschema`` (in the ``test`` extra).
+    """
+    try:
+        import jsonschema
+    except ImportError:
+        raise ImportError("validate_leaderboard needs the 'jsonschema' package: "
+                          "pip install 'vprsearch[test]' (or pip install jsonschema)") from None
+    validator = jsonschema.Draft202012Validator(load_schema())
+    problems = [f"{'/'.join(str(p) for p in e.absolute_path) or '<root>'}: {e.message}"
+                for e in sorted(validator.iter_errors(lb), key=lambda e: list(map(str, e.path)))]
+    if not problems:
+        # What a schema cannot say: the counts and the best agree with the trial list.
+        trials = lb["trials"]
+        if lb["counts"]["trials"] != len(trials):
+            problems.append(f"counts/trials: {lb['counts']['trials']} but the list holds "
+                            f"{len(trials)} trials")
+        if lb["best"] is not None:
+            if lb["best"]["number"] not in {t["number"] for t in trials}:
+                problems.append(f"best: trial {lb['best']['number']} is not in the trial list")
+            if lb["best"]["repeat_of"] is not None:
+                problems.append(f"best: trial {lb['best']['number']} is a repeat")
+    if problems:
+        raise LeaderboardError("leaderboard breaks schema version 1:\n  " + "\n  ".join(problems))
+
+
+# -------------------------------------------------------------------- table
+def _fmt(v: Any, width: int = 0) -> str:
+    if v is None:
+        s = "-"
+    elif isinstance(v, float):
+        s = f"{v:.6g}"
+    else:
+        s = str(v)
+    return s.rjust(width) if width else s
+
+
+def _params_text(params: dict, limit: int = 70) -> str:
+    s = " ".join(f"{k}={_fmt(v) if isinstance(v, float) else v}" for k, v in params.items())
+    return s if len(s) <= limit else s[: limit - 3] + "..."
+
+
+def format_table(lb: dict, top: int = 10) -> str:
+    """A terminal table of the ``top`` first trials, under a header with run, counts, best."""
+    run, c, best = lb["run"], lb["counts"], lb["best"]
+    tb_name = run.get("tiebreak")
+    lines = [
+        f"run {run['name']}  space {run['space']['name']}  optimizer {run['optimizer']['name']}"
+        f"  seed {run['seed']}  budget {run['budget']}",
+        f"score {run['score']} ({run['direction']})  tiebreak {tb_name or '-'}",
+        "trials {trials}: ok {ok}, failed {failed}, timeout {timeout}, pruned {pruned}, "
+        "repeats {repeats}, retries {retries}, running {running}".format(**c),
+    ]
+    if best is None:
+        lines.append("best: none yet")
+    else:
+        lines.append(f"best: trial {best['number']}  {run['score']}={_fmt(best['value'])}"
+                     f"  {tb_name or 'tiebreak'}={_fmt(best['tiebreak_value'])}"
+                     f"  {_params_text(best['params'], 200)}")
+    head = (f"{'rank':>4} {'trial':>5} {run['score'][:10]:>10} {(tb_name or 'tiebreak')[:10]:>10}"
+            f" {'status':<12} {'seconds':>8}  params")
+    lines += ["", head, "-" * len(head)]
+    rank = 0
+    for t in lb["trials"][:max(0, int(top))]:
+        if t["repeat_of"] is not None:
+            r = "="  # a repeat shares its original's score and takes no rank
+        elif t["status"] == "ok" and t["value"] is not None:
+            rank += 1
+            r = str(rank)
+        else:
+            r = "-"
+        status = t["status"] if t["repeat_of"] is None else f"{t['status']} =#{t['repeat_of']}"
+        lines.append(f"{r:>4} {t['number']:>5} {_fmt(t['value'], 10)} "
+                     f"{_fmt(t['tiebreak_value'], 10)} {status:<12} "
+                     f"{t['seconds']:>8.2f}  {_params_text(t['params'])}")
+    rest = len(lb["trials"]) - max(0, int(top))
+    if rest > 0:
+        lines.append(f"... {rest} more trial{'s' if rest > 1 else ''}")
+    return "\n".join(lines)

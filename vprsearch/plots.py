@@ -1,0 +1,274 @@
+"""The plots of one run, from its leaderboard (matplotlib, Agg canvas, no display).
+
+Figures are built with ``matplotlib.figure.Figure`` and an Agg canvas, never with
+``pyplot``: no GUI backend is touched, no global figure registry grows, and each
+figure is released (``fig.clear()`` then dropped) once saved.
+
+Written to ``<run_dir>/plots/`` (or ``out_dir``):
+
+* ``score.png``: the score of each trial and the best-so-far, against the trial
+  number (anytime curve) and against cumulative compute seconds (sum of ``seconds``
+  in number order, as the run-folder contract says). Failed, timed-out and pruned
+  trials are red crosses along the bottom of each panel; running trials are left out.
+* ``parallel.png``: parallel coordinates of the unit-cube ``x`` of each finished
+  trial, axes named by parameter, coloured by score (the best end of the colour map
+  is the best score in either direction); failed trials as thin grey lines.
+  Parameters with few distinct values (categoricals, small ints) get their values
+  written at their positions; float axes get their smallest and largest values seen.
+* ``pareto.png``: Recall@1 against model size (MiB) of ok trials, with the Pareto
+  front (smaller size and higher recall); only when trials have both metrics.
+  Failed trials are left out.
+* ``pr_curve.png``: the precision-recall curve of the best trial, read from
+  ``<run_dir>/trials/<best>/pr_curve.csv`` (header ``recall,precision``); skipped
+  when that file is absent.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+
+__all__ = ["plot_run", "plot_scores", "plot_parallel", "plot_pareto", "plot_pr_curve",
+           "pareto_front", "best_so_far", "read_pr_curve"]
+
+_DPI = 100
+_MAX_LABELLED_VALUES = 8   # an axis with at most this many distinct values gets them as labels
+_MAX_LABELLED_AXES = 16    # beyond this many parameters, only axis names are written
+
+
+# ------------------------------------------------------------------ helpers
+def _new_figure(w: float, h: float, ncols: int = 1) -> tuple[Figure, Any]:
+    fig = Figure(figsize=(w, h), dpi=_DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, ncols)
+    return fig, axes
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, format="png")
+    fig.clear()  # release artists now; the figure is not in any registry
+    return path
+
+
+def _finite(v: Any) -> float | None:
+    if v is None or isinstance(v, bool):
+        return None
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def _by_number(lb: dict) -> list[dict]:
+    return sorted(lb["trials"], key=lambda t: t["number"])
+
+
+def best_so_far(values: np.ndarray, direction: str) -> np.ndarray:
+    """Running best of ``values`` [n] (NaN = no score yet), in the objective's direction."""
+    v = np.asarray(values, dtype=float)
+    fill = -np.inf if direction == "maximize" else np.inf
+    acc = np.maximum.accumulate if direction == "maximize" else np.minimum.accumulate
+    out = acc(np.where(np.isnan(v), fill, v))
+    return np.where(np.isinf(out), np.nan, out)
+
+
+def pareto_front(size: np.ndarray, recall: np.ndarray) -> np.ndarray:
+    """Indices of the points not dominated for (smaller ``size``, larger ``recall``), by size.
+
+    A point is on the front when no other point has size <= and recall >= with one
+    of the two strict; equal duplicates keep the first index.
+    """
+    size, recall = np.asarray(size, float), np.asarray(recall, float)
+    order = np.lexsort((-recall, size))  # by size ascending, then recall descending
+    front, best = [], -np.inf
+    for i in order:
+        if recall[i] > best:
+            front.append(int(i))
+            best = recall[i]
+    return np.asarray(front, dtype=int)
+
+
+# --------------------------------------------------------------- (1) scores
+def plot_scores(lb: dict, path: Path) -> Path:
+    """Score and best-so-far against trial number and against cumulative compute seconds."""
+    run = lb["run"]
+    trials = [t for t in _by_number(lb) if t["status"] != "running"]
+    numbers = np.array([t["number"] for t in trials], dtype=float)
+    values = np.array([np.nan if t["status"] != "ok" or _finite(t["value"]) is None
+                       else float(t["value"]) for t in trials])
+    seconds = np.cumsum([_finite(t["seconds"]) or 0.0 for t in trials])
+    bsf = best_so_far(values, run["direction"])
+    failed = np.array([t["status"] != "ok" for t in trials], dtype=bool)
+    repeat = np.array([t["repeat_of"] is not None for t in trials], dtype=bool)
+    fig, axes = _new_figure(11, 4, ncols=2)
+    ok = ~np.isnan(values)
+    if ok.any():
+        lo, hi = np.nanmin(values), np.nanmax(values)
+        pad = 0.05 * (hi - lo) if hi > lo else max(abs(hi) * 0.05, 1e-3)
+        ylim = (lo - 2 * pad, hi + pad)
+    else:
+        ylim = (0.0, 1.0)
+    for ax, xs, xlabel in ((axes[0], numbers, "trial number"),
+                           (axes[1], seconds, "cumulative compute seconds")):
+        orig = ok & ~repeat
+        ax.scatter(xs[orig], values[orig], s=14, color="tab:blue", label="trial")
+        if (ok & repeat).any():
+            ax.scatter(xs[ok & repeat], values[ok & repeat], s=14, facecolors="none",
+                       edgecolors="tab:blue", label="repeat")
+        ax.step(xs, bsf, where="post", color="tab:orange", label="best so far")
+        if failed.any():
+            ax.scatter(xs[failed], np.full(failed.sum(), ylim[0] + 0.02 * (ylim[1] - ylim[0])),
+                       marker="x", color="tab:red", s=18, label="failed/timeout/pruned")
+        ax.set_ylim(*ylim)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(f"{run['score']} ({run['direction']})")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="best")
+    fig.suptitle(f"{run['name']}: {run['optimizer']['name']}")
+    return _save(fig, path)
+
+
+# ------------------------------------------------------- (2) parallel coords
+def _axis_labels(trials: list[dict], j: int, name: str) -> list[tuple[float, str]]:
+    """(position, text) labels for axis ``j``: each value when few, else min and max."""
+    pairs = [(t["x"][j], t["params"].get(name)) for t in trials if name in t["params"]]
+    if not pairs:
+        return []
+    distinct: dict[str, list[float]] = {}
+    for xj, v in pairs:
+        distinct.setdefault(f"{v:.3g}" if isinstance(v, float) else str(v), []).append(xj)
+    numeric_float = all(isinstance(v, float) for _, v in pairs)
+    if not numeric_float and len(distinct) <= _MAX_LABELLED_VALUES:
+        return [(float(np.mean(xs)), k) for k, xs in distinct.items()]
+    lo = min(pairs, key=lambda p: p[0])
+    hi = max(pairs, key=lambda p: p[0])
+    fmt = (lambda v: f"{v:.3g}" if isinstance(v, float) else str(v))
+    return [(lo[0], fmt(lo[1])), (hi[0], fmt(hi[1]))]
+
+
+def plot_parallel(lb: dict, path: Path) -> Path | None:
+    """Parallel coordinates of the trials' unit-cube points, coloured by score."""
+    run = lb["run"]
+    trials = [t for t in _by_number(lb) if t["status"] != "running" and t["x"]]
+    if not trials:
+        return None
+    d = len(trials[0]["x"])
+    trials = [t for t in trials if len(t["x"]) == d]
+    names = list(trials[0]["params"])
+    if len(names) != d:  # x and params disagree: fall back to cube coordinates
+        names = [f"x{j}" for j in range(d)]
+    good = [t for t in trials if t["status"] == "ok" and _finite(t["value"]) is not None]
+    bad = [t for t in trials if t not in good]
+    fig, ax = _new_figure(max(6.0, 1.1 * d + 2), 4.5)
+    axis_x = np.arange(d, dtype=float)
+    if bad:
+        segs = [np.column_stack([axis_x, t["x"]]) for t in bad]   # [d, 2] each
+        ax.add_collection(LineCollection(segs, colors="0.6", linewidths=0.6, linestyles=":",
+                                         label="failed"))
+    if good:
+        vals = np.array([float(t["value"]) for t in good])
+        order = np.argsort(vals if run["direction"] == "maximize" else -vals)  # best drawn last
+        segs = [np.column_stack([axis_x, good[i]["x"]]) for i in order]
+        cmap = "viridis" if run["direction"] == "maximize" else "viridis_r"
+        lc = LineCollection(segs, array=vals[order], cmap=cmap, linewidths=1.2, alpha=0.85)
+        ax.add_collection(lc)
+        fig.colorbar(lc, ax=ax, label=f"{run['score']} ({run['direction']})")
+    for j in range(d):
+        ax.axvline(j, color="k", linewidth=0.8)
+        if d <= _MAX_LABELLED_AXES:
+            for pos, text in _axis_labels(trials, j, names[j]):
+                ax.text(j + 0.04, pos, text, fontsize=7, va="center", ha="left")
+    ax.set_xlim(-0.2, d - 1 + 0.6 if d > 1 else 0.8)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xticks(axis_x, names, rotation=30 if d > 6 else 0, fontsize=8)
+    ax.set_ylabel("unit-cube coordinate")
+    ax.set_title(f"{run['name']}: parameters ({len(good)} ok, {len(bad)} failed)")
+    return _save(fig, path)
+
+
+# --------------------------------------------------------------- (3) Pareto
+def plot_pareto(lb: dict, path: Path) -> Path | None:
+    """Recall@1 against size MiB with the Pareto front; None when no trial has both."""
+    pts = []
+    for t in lb["trials"]:
+        if t["status"] != "ok" or t["repeat_of"] is not None:
+            continue
+        r, s = _finite(t["metrics"].get("recall@1")), _finite(t["metrics"].get("size_mib"))
+        if r is not None and s is not None:
+            pts.append((s, r, t["number"]))
+    if not pts:
+        return None
+    size, recall = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+    front = pareto_front(size, recall)
+    fig, ax = _new_figure(6, 4.5)
+    ax.scatter(size, recall, s=16, color="tab:blue", alpha=0.7, label="trial")
+    ax.step(size[front], recall[front], where="post", color="tab:orange", marker="o",
+            markersize=4, label="Pareto front")
+    best = lb.get("best")
+    if best is not None:
+        for s, r, n in pts:
+            if n == best["number"]:
+                ax.scatter([s], [r], marker="*", s=160, color="tab:red", zorder=5,
+                           label=f"best {lb['run']['score']} (trial {n})")
+    ax.set_xlabel("model size (MiB)")
+    ax.set_ylabel("Recall@1")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title(f"{lb['run']['name']}: Recall@1 vs size")
+    return _save(fig, path)
+
+
+# ------------------------------------------------------------- (4) PR curve
+def read_pr_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(recall [n], precision [n]) from a CSV with header ``recall,precision``."""
+    data = np.genfromtxt(path, delimiter=",", names=True, dtype=float)
+    names = data.dtype.names or ()
+    if "recall" not in names or "precision" not in names:
+        raise ValueError(f"{path}: header must name the columns 'recall' and 'precision', "
+                         f"got {list(names)}")
+    return np.atleast_1d(data["recall"]), np.atleast_1d(data["precision"])
+
+
+def plot_pr_curve(lb: dict, run_dir: Path, path: Path) -> Path | None:
+    """The best trial's precision-recall curve; None when there is no best or no CSV."""
+    best = lb.get("best")
+    if best is None:
+        return None
+    csv = Path(run_dir) / "trials" / str(best["number"]) / "pr_curve.csv"
+    if not csv.is_file():
+        return None
+    recall, precision = read_pr_curve(csv)
+    fig, ax = _new_figure(5.5, 4.5)
+    ax.plot(recall, precision, color="tab:blue")
+    ax.set_xlim(0, 1.02)
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("recall")
+    ax.set_ylabel("precision")
+    ax.grid(alpha=0.3)
+    auc = _finite(best["metrics"].get("auc_pr"))
+    ax.set_title(f"trial {best['number']} precision-recall"
+                 + (f" (AUC-PR {auc:.3f})" if auc is not None else ""))
+    return _save(fig, path)
+
+
+# ------------------------------------------------------------------- entry
+def plot_run(leaderboard: dict, run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+    """Write the run's plots (see the module docstring) and return the paths written."""
+    run_dir = Path(run_dir)
+    out = Path(out_dir) if out_dir is not None else run_dir / "plots"
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    if any(t["status"] != "running" for t in leaderboard["trials"]):
+        written.append(plot_scores(leaderboard, out / "score.png"))
+    for p in (plot_parallel(leaderboard, out / "parallel.png"),
+              plot_pareto(leaderboard, out / "pareto.png"),
+              plot_pr_curve(leaderboard, run_dir, out / "pr_curve.png")):
+        if p is not None:
+            written.append(p)
+    return written

@@ -1,0 +1,115 @@
+"""Build a descriptor model by name from a config dict.
+
+``build_model("forestsnet", config, num_places)`` — config keys and defaults
+(``FORESTSNET_DEFAULTS``):
+
+    depth 18 | 34 | 50            width 64 (first-stage channels)
+    stem "imagenet" | "small"     out_stage 4 (3 or 4)
+    activation_binarizer "leaky_sign"  (ste_sign, approx_sign, dorefa, leaky_tanh,
+                                        leaky_sign, leaky_sign_eq3, none)
+    weight_binarizer "dorefa"     (ste_sign, magnitude_aware_sign, dorefa, none)
+    weight_bits 1, activation_bits 1   (used by the dorefa binarizers only)
+    aggregator "mixer_forests"    (avg, gem, cosplace, mixer_forests)
+    mixer_layers 4, descriptor_dim 1024, out_rows 4, mixer_layernorm True
+    image_size [224, 224]         (training size; mixer_forests' weights depend on it)
+
+``build_model("capsnet", config, num_places)``: the keys are the parameters of
+``vprsearch.vpr.capsnet.CapsNetDescriptor`` (other than ``num_places``), with its
+defaults; imported lazily.
+
+Unknown keys raise ValueError listing the allowed ones (``config_keys(name)``).
+"""
+from __future__ import annotations
+
+import inspect
+from typing import Any
+
+import numpy as np
+from torch import nn
+
+__all__ = ["MODELS", "FORESTSNET_DEFAULTS", "build_model", "config_keys", "full_precision_twin_config"]
+
+MODELS = ("forestsnet", "capsnet")
+
+FORESTSNET_DEFAULTS: dict[str, Any] = {
+    "depth": 18,
+    "width": 64,
+    "stem": "imagenet",
+    "out_stage": 4,
+    "activation_binarizer": "leaky_sign",
+    "weight_binarizer": "dorefa",
+    "weight_bits": 1,
+    "activation_bits": 1,
+    "aggregator": "mixer_forests",
+    "mixer_layers": 4,
+    "descriptor_dim": 1024,
+    "out_rows": 4,
+    "mixer_layernorm": True,
+    "image_size": [224, 224],
+}
+
+
+def _capsnet_cls() -> type[nn.Module]:
+    from .capsnet import CapsNetDescriptor  # lazy: capsnet is optional for forestsnet users
+
+    return CapsNetDescriptor
+
+
+def config_keys(name: str) -> dict[str, Any]:
+    """Allowed config keys of model ``name`` with their defaults (None: required)."""
+    if name == "forestsnet":
+        return dict(FORESTSNET_DEFAULTS)
+    if name == "capsnet":
+        sig = inspect.signature(_capsnet_cls().__init__)
+        return {
+            k: (None if p.default is inspect.Parameter.empty else p.default)
+            for k, p in sig.parameters.items()
+            if k not in ("self", "num_places") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+        }
+    raise ValueError(f"unknown model {name!r}; allowed: {list(MODELS)}")
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars (as a search space may decode them) -> Python scalars; lists kept."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _check_keys(name: str, config: dict[str, Any]) -> dict[str, Any]:
+    if not isinstance(config, dict):
+        raise ValueError(f"config for model {name!r} must be a dict, got {type(config).__name__}")
+    allowed = config_keys(name)
+    unknown = sorted(set(config) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown config key(s) {unknown} for model {name!r}; allowed: {sorted(allowed)}")
+    return allowed
+
+
+def build_model(name: str, config: dict[str, Any], num_places: int | None = None) -> nn.Module:
+    """A descriptor model: ``forward(x [B,3,H,W] float) -> [B, D]`` (L2), ``.classifier``."""
+    allowed = _check_keys(name, config)
+    config = {k: _plain(v) for k, v in config.items()}
+    if name == "forestsnet":
+        from .forestsnet import ForestsNet
+
+        model: nn.Module = ForestsNet(num_places=num_places, **{**allowed, **config})
+    else:
+        model = _capsnet_cls()(num_places=num_places, **config)
+    # what ``size.save_packed`` records so ``load_packed`` can rebuild the model
+    model.vprsearch_spec = {"model": name, "config": dict(config)}
+    return model
+
+
+def full_precision_twin_config(name: str, config: dict[str, Any]) -> dict[str, Any]:
+    """``config`` with both binarizers set to "none" (ReLU activations, float weights)."""
+    allowed = _check_keys(name, config)
+    twin = dict(config)
+    for key in ("activation_binarizer", "weight_binarizer"):
+        if key in allowed:
+            twin[key] = "none"
+    if "binary" in allowed:
+        twin["binary"] = False
+    return twin

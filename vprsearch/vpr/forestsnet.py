@@ -1,0 +1,82 @@
+"""ForestsNet = binary ResNet backbone + aggregator (Mixer Forests by default).
+
+ForestsNet §3 (Fig. 2): descriptor = L2(aggregator(BNN(I))); a linear classifier
+over the training places (``classifier``: descriptor -> logits, no bias) trains it
+and is not part of the deployed model (not counted in its size).
+"""
+from __future__ import annotations
+
+from torch import Tensor, nn
+
+from .aggregators import build_aggregator
+from .resnet import BinaryResNet
+
+__all__ = ["ForestsNet"]
+
+
+class ForestsNet(nn.Module):
+    """Binary ResNet-18/34/50 + aggregator; ``forward(x [B,3,H,W]) -> [B, D]`` (unit norm).
+
+    ``binary=False`` (or both binarizers "none") is the full-precision twin: ReLU
+    activations, float weights, zero padding. ``image_size`` (H, W) is the training
+    image size; ``mixer_forests`` needs it because its weights are (h w) x (h w).
+    ``classifier`` is ``nn.Linear(D, num_places, bias=False)``, or None.
+    """
+
+    def __init__(
+        self,
+        depth: int = 18,
+        width: int = 64,
+        stem: str = "imagenet",
+        activation_binarizer: str = "leaky_sign",
+        weight_binarizer: str = "dorefa",
+        aggregator: str = "mixer_forests",
+        mixer_layers: int = 4,
+        descriptor_dim: int = 1024,
+        num_places: int | None = None,
+        out_stage: int = 4,
+        activation_bits: int = 1,
+        weight_bits: int = 1,
+        out_rows: int = 4,
+        mixer_layernorm: bool = True,
+        image_size: tuple[int, int] | list[int] = (224, 224),
+        binary: bool = True,
+    ) -> None:
+        super().__init__()
+        if not binary:
+            activation_binarizer, weight_binarizer = "none", "none"
+        image_size = _check_image_size(image_size)
+        self.image_size = image_size
+        self.backbone = BinaryResNet(
+            depth, width, stem, out_stage, activation_binarizer, weight_binarizer,
+            activation_bits=activation_bits, weight_bits=weight_bits,
+        )
+        c, h, w = self.backbone.feature_shape(image_size)
+        if h < 1 or w < 1:
+            raise ValueError(f"image_size {image_size} is too small for stem {stem!r}, out_stage {out_stage}")
+        self.aggregator = build_aggregator(
+            aggregator, c, (h, w), descriptor_dim, out_rows, mixer_layers, layernorm=mixer_layernorm
+        )
+        self.descriptor_dim: int = self.aggregator.out_dim
+        if num_places is not None and (not isinstance(num_places, int) or num_places < 1):
+            raise ValueError(f"num_places must be a positive int or None, got {num_places!r}")
+        self.classifier: nn.Module | None = (
+            None if num_places is None else nn.Linear(self.descriptor_dim, num_places, bias=False)
+        )
+
+    def forward(self, x: Tensor) -> Tensor:
+        if x.dim() != 4 or x.shape[1] != 3:
+            raise ValueError(f"ForestsNet expects images [B, 3, H, W], got shape {tuple(x.shape)}")
+        return self.aggregator(self.backbone(x))  # [B, D], unit norm
+
+
+def _check_image_size(image_size: tuple[int, int] | list[int]) -> tuple[int, int]:
+    if isinstance(image_size, int):
+        image_size = (image_size, image_size)
+    try:
+        h, w = (int(v) for v in image_size)
+    except (TypeError, ValueError):
+        raise ValueError(f"image_size must be [H, W] (two ints), got {image_size!r}") from None
+    if h < 1 or w < 1:
+        raise ValueError(f"image_size must be positive, got {image_size!r}")
+    return h, w
