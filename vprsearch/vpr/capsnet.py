@@ -23,7 +23,7 @@ Architecture (``forward(x [B,3,H,W]) -> [B, descriptor_dim]``, unit L2 norm):
    would not be used).
 5. Descriptor = concat(v_1..v_K) (K = descriptor_dim / capsule_dim), L2-normalised.
 
-``classifier``: ``nn.Linear(descriptor_dim, num_places, bias=False)`` trained
+``classifier``: ``CosineClassifier(descriptor_dim, num_places)`` trained
 with cross-entropy on the training places; training only (None when
 ``num_places`` is None), not part of the deployed descriptor model.
 """
@@ -35,6 +35,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from .heads import CosineClassifier
 from .layers import BinaryConv2d
 
 __all__ = ["squash", "dynamic_routing", "CapsNetDescriptor"]
@@ -156,7 +157,7 @@ class CapsNetDescriptor(nn.Module):
             / math.sqrt(self.primary_dim)
         )
         self.classifier: nn.Module | None = (
-            None if num_places is None else nn.Linear(descriptor_dim, num_places, bias=False)
+            None if num_places is None else CosineClassifier(descriptor_dim, num_places)
         )
 
     def primary_capsules(self, x: Tensor) -> Tensor:

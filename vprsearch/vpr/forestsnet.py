@@ -1,13 +1,14 @@
 """ForestsNet = binary ResNet backbone + aggregator (Mixer Forests by default).
 
-ForestsNet §3 (Fig. 2): descriptor = L2(aggregator(BNN(I))); a linear classifier
-over the training places (``classifier``: descriptor -> logits, no bias) trains it
+ForestsNet §3 (Fig. 2): descriptor = L2(aggregator(BNN(I))); a cosine classifier
+over the training places (``classifier``: descriptor -> logits, see heads.py) trains it
 and is not part of the deployed model (not counted in its size).
 """
 from __future__ import annotations
 
 from torch import Tensor, nn
 
+from .heads import CosineClassifier
 from .aggregators import build_aggregator
 from .resnet import BinaryResNet
 
@@ -20,7 +21,7 @@ class ForestsNet(nn.Module):
     ``binary=False`` (or both binarizers "none") is the full-precision twin: ReLU
     activations, float weights, zero padding. ``image_size`` (H, W) is the training
     image size; ``mixer_forests`` needs it because its weights are (h w) x (h w).
-    ``classifier`` is ``nn.Linear(D, num_places, bias=False)``, or None.
+    ``classifier`` is a scaled cosine head (``heads.CosineClassifier``), or None.
     """
 
     def __init__(
@@ -61,7 +62,7 @@ class ForestsNet(nn.Module):
         if num_places is not None and (not isinstance(num_places, int) or num_places < 1):
             raise ValueError(f"num_places must be a positive int or None, got {num_places!r}")
         self.classifier: nn.Module | None = (
-            None if num_places is None else nn.Linear(self.descriptor_dim, num_places, bias=False)
+            None if num_places is None else CosineClassifier(self.descriptor_dim, num_places)
         )
 
     def forward(self, x: Tensor) -> Tensor:

@@ -1,0 +1,354 @@
+"""Benchmark every registered optimizer on the classic functions.
+
+Usage (from the repository root)::
+
+    python benchmarks/optimizers.py --quick
+    python benchmarks/optimizers.py --dims 2,10,30 --budgets 200,2000,20000 --seeds 10 \\
+        --functions sphere,rastrigin,ackley --optimizers random,roa,nlopt:bobyqa \\
+        --variants origin,shifted,shifted_rotated,asymmetric --jobs 2
+
+For each optimizer x function x variant x dim x budget x seed it runs an ask/tell
+loop (``--batch`` candidates per ask, each told at once) on the error ``f - f*`` of
+``vprsearch.objectives.functions`` (the problem's shift/rotation drawn from the run
+seed) and records the best error, the evaluations used (an nlopt local method may
+stop before the budget) and the optimizer's overhead: wall time inside ``ask`` and
+``tell`` only, the function excluded, per evaluation, in microseconds. Every
+candidate is evaluated (this loop does not de-duplicate; ``Study`` does).
+
+Printed: median and IQR of the final error per cell, evaluations used, overhead, and
+Kudela's centre-bias ratio per optimizer (Kudela 2022, Nature Machine Intelligence
+4:1239): ``exp(mean_f log(mean_s max(e_shifted, 1e-8) / mean_s max(e_origin, 1e-8)))``
+(geometric mean over functions of mean error shifted / mean error at the origin,
+errors floored at 1e-8); above 10 the optimizer is centre-biased. Then the serial
+framework overhead per trial of ``vprsearch.study.Study`` at d 10 (ask + tell +
+de-duplication + records, i.e. its wall time minus the objective's; goal <= 1 ms).
+Everything is written to ``--out`` (JSON). Not run by the tests.
+
+Optimizers whose cost grows quickly with the number of trials are capped
+(``--caps``, default ``optuna:tpe=500``: TPE's sampling time grows with its history,
+~1 s for 300 trials, ~minutes for 20000); skipped cells are listed, ``--caps none``
+lifts the caps. ``grid`` gets ``grid.points`` = the largest p with p^d <= budget
+(at least 2), so it runs a complete grid where the budget allows one.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vprsearch.objectives.functions import FUNCTIONS, VARIANTS, function_objective, make_function
+from vprsearch.optimizers import OptimizerError, Result, available_optimizers, make_optimizer
+from vprsearch.space import Space
+
+FLOOR = 1e-8
+BIAS_THRESHOLD = 10.0
+QUICK = {"dims": "2,10", "budgets": "200,2000", "seeds": 5,
+         "functions": "sphere,rastrigin,ackley,rosenbrock"}
+DEFAULT_FUNCTIONS = "sphere,schwefel_2_22,schwefel_1_2,rosenbrock,rastrigin,ackley,griewank"
+
+
+def grid_points(budget: int, dim: int) -> int:
+    """The largest p >= 2 with p^d <= budget (2 if even 2^d exceeds it)."""
+    p = max(2, int(math.floor(budget ** (1.0 / dim) + 1e-9)))
+    while p > 2 and p ** dim > budget:
+        p -= 1
+    return p
+
+
+def function_space(function: str, variant: str, dim: int, budget: int) -> Space:
+    """The space of a benchmark problem: the variant's default box, x0..x{d-1}.
+
+    ``grid.points`` is the largest per-axis level count whose full grid fits the
+    budget, so ``grid`` spends its budget on a complete grid where it can.
+    """
+    p = make_function(function, dim, variant, seed=0)   # only for its box
+    return Space.from_dict({
+        "name": f"{function}_{variant}_{dim}",
+        "objective": {"function": function, "variant": variant},
+        "params": {"x": {"type": "float", "low": float(p.lb[0]), "high": float(p.ub[0]),
+                         "size": dim}},
+        "grid": {"points": grid_points(budget, dim)},
+    })
+
+
+def run_one(job: dict) -> dict:
+    """One ask/tell run; returns the job with error, evals, overhead_us, seconds."""
+    space = function_space(job["function"], job["variant"], job["dim"], job["budget"])
+    f = function_objective(space, job["seed"])
+    out = dict(job)
+    t_wall = time.perf_counter()
+    try:
+        with warnings.catch_warnings():   # grid: "budget below the grid size" is expected
+            warnings.simplefilter("ignore", UserWarning)
+            opt = make_optimizer(job["optimizer"], space, seed=job["seed"], budget=job["budget"])
+    except OptimizerError as e:
+        out["skipped"] = str(e)
+        return out
+    best, evals, overhead, empty = math.inf, 0, 0.0, 0
+    try:
+        while not opt.finished:
+            t0 = time.perf_counter()
+            cands = opt.ask(job["batch"])
+            overhead += time.perf_counter() - t0
+            if not cands:
+                empty += 1
+                if empty > 3:
+                    raise RuntimeError("ask() returned no candidate with nothing pending")
+                continue
+            empty = 0
+            losses = [f(c.params) for c in cands]       # the function: not overhead
+            evals += len(cands)
+            best = min(best, *losses)
+            t0 = time.perf_counter()
+            opt.tell([Result(c, "ok", v) for c, v in zip(cands, losses)])
+            overhead += time.perf_counter() - t0
+    except Exception as e:  # noqa: BLE001 - one broken optimizer must not stop the rest
+        out["failed"] = f"{type(e).__name__}: {e}"
+    finally:
+        opt.close()
+    out.update(error=float(best), evals=evals, seconds=time.perf_counter() - t_wall,
+               overhead_us=1e6 * overhead / max(evals, 1))
+    return out
+
+
+def study_overhead(optimizer: str, dim: int, budget: int) -> dict:
+    """Serial framework overhead per trial: Study's wall time minus the objective's."""
+    from vprsearch.study import Study
+
+    space = function_space("sphere", "shifted", dim, budget)
+    with warnings.catch_warnings():   # grid: "budget below the grid size" is expected here
+        warnings.simplefilter("ignore", UserWarning)
+        study = Study(space, optimizer=optimizer, budget=budget, seed=0)
+    study.run()
+    n = len(study.trials)
+    return {"optimizer": optimizer, "dim": dim, "budget": budget, "trials": n,
+            "evaluations": study.n_evaluations,
+            "ms_per_trial": 1e3 * study.overhead_seconds / max(n, 1)}
+
+
+# ------------------------------------------------------------- summaries
+def _fmt(v: float) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v:.2g}"
+
+
+def summarise(runs: list[dict]) -> dict[tuple, dict]:
+    cells: dict[tuple, list[dict]] = {}
+    for r in runs:
+        if "error" in r and "failed" not in r:
+            key = (r["optimizer"], r["function"], r["variant"], r["dim"], r["budget"])
+            cells.setdefault(key, []).append(r)
+    out = {}
+    for key, rs in cells.items():
+        e = np.array([r["error"] for r in rs])
+        q25, med, q75 = np.percentile(e, [25, 50, 75])
+        out[key] = {"median": float(med), "q25": float(q25), "q75": float(q75),
+                    "mean_floored": float(np.mean(np.maximum(e, FLOOR))),
+                    "evals": float(np.median([r["evals"] for r in rs])),
+                    "overhead_us": float(np.median([r["overhead_us"] for r in rs])),
+                    "seeds": len(rs)}
+    return out
+
+
+def bias_ratio(summary: dict, optimizer: str, dim: int, budget: int, functions: list[str],
+               variant: str = "shifted") -> float | None:
+    """Kudela's ratio: geometric mean over functions of mean error variant / origin."""
+    logs = []
+    for fn in functions:
+        a = summary.get((optimizer, fn, variant, dim, budget))
+        b = summary.get((optimizer, fn, "origin", dim, budget))
+        if a is None or b is None:
+            return None
+        logs.append(math.log(a["mean_floored"] / b["mean_floored"]))
+    return float(math.exp(np.mean(logs))) if logs else None
+
+
+def print_tables(summary: dict, cfg: dict) -> dict:
+    ratios = {}
+    cols = [(f, v) for f in cfg["functions"] for v in cfg["variants"]]
+    for dim in cfg["dims"]:
+        for budget in cfg["budgets"]:
+            print(f"\n### d = {dim}, budget = {budget} evaluations, {cfg['seeds']} seeds: "
+                  f"median (IQR) of the final error f - f*\n")
+            head = ["optimizer"] + [f"{f} {v}" for f, v in cols] + \
+                   ["evals", "µs/eval", "bias ratio"]
+            print("| " + " | ".join(head) + " |")
+            print("|" + "---|" * len(head))
+            for opt in cfg["optimizers"]:
+                row, evals, over = [opt], [], []
+                for f, v in cols:
+                    s = summary.get((opt, f, v, dim, budget))
+                    if s is None:
+                        row.append("skipped")
+                        continue
+                    row.append(f"{_fmt(s['median'])} ({_fmt(s['q75'] - s['q25'])})")
+                    evals.append(s["evals"])
+                    over.append(s["overhead_us"])
+                if not evals:
+                    continue
+                r = bias_ratio(summary, opt, dim, budget, cfg["functions"])
+                ratios[f"{opt}|{dim}|{budget}"] = r
+                flag = " (biased)" if r is not None and r > BIAS_THRESHOLD else ""
+                row += [f"{np.median(evals):.0f}", f"{np.median(over):.0f}",
+                        (_fmt(r) + flag) if r is not None else "-"]
+                print("| " + " | ".join(row) + " |")
+    # The README table: one line per optimizer, the ratio at every (dim, budget).
+    print("\n### Centre-bias ratio (Kudela 2022; > 10 = centre-biased) and overhead\n")
+    keys = [(d, b) for d in cfg["dims"] for b in cfg["budgets"]]
+    head = ["optimizer"] + [f"ratio d{d} n{b}" for d, b in keys] + ["µs/eval (median)"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for opt in cfg["optimizers"]:
+        over = [s["overhead_us"] for k, s in summary.items() if k[0] == opt]
+        if not over:
+            continue
+        row = [opt] + [_fmt(ratios.get(f"{opt}|{d}|{b}") or math.nan) for d, b in keys]
+        print("| " + " | ".join(row + [f"{np.median(over):.0f}"]) + " |")
+    return ratios
+
+
+# ------------------------------------------------------------------ main
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--dims", default=None, help="comma list (default 2,10,30)")
+    p.add_argument("--budgets", default=None, help="function evaluations, comma list "
+                   "(default 200,2000,20000)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds 0..n-1 (default 10)")
+    p.add_argument("--functions", default=None, help=f"comma list from {sorted(FUNCTIONS)} "
+                   f"(default {DEFAULT_FUNCTIONS})")
+    p.add_argument("--optimizers", default=None, help="comma list (default: every registered)")
+    p.add_argument("--variants", default="origin,shifted", help=f"comma list from {VARIANTS}; "
+                   "origin and shifted are needed for the bias ratio")
+    p.add_argument("--batch", type=int, default=1, help="candidates per ask (default 1)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--caps", default="optuna:tpe=500", help="optimizer=max budget, comma "
+                   "list, or 'none'")
+    p.add_argument("--study-budget", type=int, default=1000,
+                   help="trials for the Study overhead measurement at d 10")
+    p.add_argument("--out", default="benchmarks/results/optimizers.json")
+    p.add_argument("--quick", action="store_true", help=f"defaults {QUICK}")
+    return p.parse_args(argv)
+
+
+def _config(a: argparse.Namespace) -> dict:
+    def pick(name: str, full: Any) -> Any:
+        v = getattr(a, name)
+        return v if v is not None else (QUICK[name] if a.quick else full)
+
+    avail = list(available_optimizers())
+    cfg = {
+        "dims": [int(v) for v in str(pick("dims", "2,10,30")).split(",")],
+        "budgets": [int(v) for v in str(pick("budgets", "200,2000,20000")).split(",")],
+        "seeds": int(pick("seeds", 10)),
+        "functions": str(pick("functions", DEFAULT_FUNCTIONS)).split(","),
+        "optimizers": a.optimizers.split(",") if a.optimizers else avail,
+        "variants": a.variants.split(","),
+        "batch": a.batch,
+        "caps": {} if a.caps == "none" else {
+            k: int(v) for k, v in (c.split("=") for c in a.caps.split(",") if c)},
+    }
+    for f in cfg["functions"]:
+        if f not in FUNCTIONS:
+            sys.exit(f"--functions: unknown function {f!r}; allowed: {sorted(FUNCTIONS)}")
+    for v in cfg["variants"]:
+        if v not in VARIANTS:
+            sys.exit(f"--variants: unknown variant {v!r}; allowed: {list(VARIANTS)}")
+    for o in cfg["optimizers"]:
+        if o not in avail:
+            sys.exit(f"--optimizers: unknown optimizer {o!r}; registered: {avail}")
+    return cfg
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+    cfg = _config(a)
+    jobs, skipped = [], []
+    for opt in cfg["optimizers"]:
+        for budget in cfg["budgets"]:
+            cap = cfg["caps"].get(opt)
+            if cap is not None and budget > cap:
+                skipped.append(f"{opt} at budget {budget} (cap {cap})")
+                continue
+            for fn in cfg["functions"]:
+                for variant in cfg["variants"]:
+                    for dim in cfg["dims"]:
+                        if dim < FUNCTIONS[fn].min_dim:
+                            continue
+                        for seed in range(cfg["seeds"]):
+                            jobs.append({"optimizer": opt, "function": fn, "variant": variant,
+                                         "dim": dim, "budget": budget, "seed": seed,
+                                         "batch": cfg["batch"]})
+    print(f"{len(jobs)} runs, {a.jobs} process(es); skipped by caps: {skipped or 'none'}",
+          file=sys.stderr)
+    t0 = time.perf_counter()
+    runs = []
+    if a.jobs > 1:
+        with ProcessPoolExecutor(max_workers=a.jobs) as pool:
+            futs = [pool.submit(run_one, j) for j in jobs]
+            for i, fut in enumerate(as_completed(futs)):
+                runs.append(fut.result())
+                if (i + 1) % 200 == 0:
+                    print(f"  {i + 1}/{len(jobs)} runs, {time.perf_counter() - t0:.0f} s",
+                          file=sys.stderr)
+    else:
+        for i, j in enumerate(jobs):
+            runs.append(run_one(j))
+            if (i + 1) % 200 == 0:
+                print(f"  {i + 1}/{len(jobs)} runs, {time.perf_counter() - t0:.0f} s",
+                      file=sys.stderr)
+    for r in runs:
+        if "failed" in r or "skipped" in r:
+            print(f"  {r['optimizer']} {r['function']} {r['variant']} d{r['dim']} "
+                  f"n{r['budget']} seed {r['seed']}: {r.get('failed') or r.get('skipped')}",
+                  file=sys.stderr)
+    summary = summarise(runs)
+    ratios = print_tables(summary, cfg)
+
+    # Serial framework overhead per trial (Study), d 10, one run per optimizer.
+    study_rows: list[dict] | str = []
+    try:
+        import vprsearch.study  # noqa: F401
+    except ImportError as e:
+        study_rows = f"skipped: vprsearch.study not importable ({e})"
+        print(f"\nStudy overhead {study_rows}")
+    else:
+        print(f"\n### Serial framework overhead per trial (Study, d 10, shifted sphere, "
+              f"budget {a.study_budget}; goal <= 1 ms)\n")
+        print("| optimizer | trials | evaluations | ms/trial |")
+        print("|---|---|---|---|")
+        for opt in cfg["optimizers"]:
+            budget = min(a.study_budget, cfg["caps"].get(opt, a.study_budget))
+            try:
+                row = study_overhead(opt, 10, budget)
+            except Exception as e:  # noqa: BLE001
+                print(f"| {opt} | - | - | failed: {type(e).__name__}: {e} |")
+                continue
+            study_rows.append(row)
+            ok = "" if row["ms_per_trial"] <= 1.0 else " (over 1 ms)"
+            print(f"| {opt} | {row['trials']} | {row['evaluations']} | "
+                  f"{row['ms_per_trial']:.3f}{ok} |")
+
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
+        "config": cfg, "argv": sys.argv[1:] if argv is None else argv,
+        "seconds": time.perf_counter() - t0, "skipped_by_caps": skipped,
+        "summary": [dict(zip(("optimizer", "function", "variant", "dim", "budget"), k), **v)
+                    for k, v in sorted(summary.items())],
+        "bias_ratio": ratios, "study_overhead": study_rows, "runs": runs,
+    }, indent=1))
+    print(f"\nwrote {out} ({len(runs)} runs, {time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

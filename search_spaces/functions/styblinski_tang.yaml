@@ -1,0 +1,9 @@
+# styblinski_tang, 10 dimensions, variant shifted (see vprsearch/objectives/functions.py).
+# The error f - f* is minimised; its optimum is 0. "shifted" draws the optimum
+# o ~ U(0.8 lb, 0.8 ub) from the run seed, so every seed is a different problem.
+name: styblinski_tang
+description: "styblinski_tang in 10-d on [-5, 5]^10, variant shifted; the error f - f* (0 at the optimum)"
+objective: {function: styblinski_tang, variant: shifted}
+params:
+  x: {type: float, low: -5, high: 5, size: 10}
+grid: {points: 3}
