@@ -7,6 +7,14 @@ import pytest
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    # Tiny networks on a 2-core machine run fastest on one thread (and tests in
+    # parallel processes do not fight over cores).
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
     config.addinivalue_line("markers", "dask: starts a Dask LocalCluster on 127.0.0.1")
     config.addinivalue_line("markers", "slow: trains small networks (seconds)")
 

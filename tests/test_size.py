@@ -50,7 +50,7 @@ def test_classifier_reported_apart() -> None:
     with_head = model_size(build_model("forestsnet", TINY, num_places=10))
     without = model_size(build_model("forestsnet", TINY, num_places=None))
     assert with_head.total_bits == without.total_bits
-    assert with_head.classifier_bits == 32 * 32 * 10
+    assert with_head.classifier_bits == 32 * (32 * 10 + 1)  # cosine head: W [10, 32] and its scale
 
 
 @pytest.mark.parametrize("aggregator", ["mixer_forests", "cosplace"])

@@ -27,5 +27,13 @@ class CosineClassifier(nn.Module):
         self.weight = nn.Parameter(torch.randn(num_places, dim) / dim ** 0.5)  # [P, D]
         self.scale = nn.Parameter(torch.tensor(float(scale)))
 
+    @property
+    def in_features(self) -> int:
+        return self.weight.shape[1]
+
+    @property
+    def out_features(self) -> int:
+        return self.weight.shape[0]
+
     def forward(self, d: Tensor) -> Tensor:
         return self.scale * F.linear(F.normalize(d, dim=1), F.normalize(self.weight, dim=1))
