@@ -25,9 +25,10 @@ de-duplication + records, i.e. its wall time minus the objective's; goal <= 1 ms
 Everything is written to ``--out`` (JSON). Not run by the tests.
 
 Optimizers whose cost grows quickly with the number of trials are capped
-(``--caps``, default ``optuna:tpe=500``: TPE's sampling time grows with its history,
-~1 s for 300 trials, ~minutes for 20000); skipped cells are listed, ``--caps none``
-lifts the caps. ``grid`` gets ``grid.points`` = the largest p with p^d <= budget
+(``--caps``, default ``optuna:tpe=500,optuna:cmaes=500``: through Optuna, TPE's
+time per trial grows with its history and CMA-ES costs ~5-10 ms per trial here,
+against ~20-200 us for the others, so 2000-20000 evaluations take minutes to hours
+per run); skipped cells are listed, ``--caps none`` lifts the caps. ``grid`` gets ``grid.points`` = the largest p with p^d <= budget
 (at least 2), so it runs a complete grid where the budget allows one.
 """
 from __future__ import annotations
@@ -230,8 +231,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    "origin and shifted are needed for the bias ratio")
     p.add_argument("--batch", type=int, default=1, help="candidates per ask (default 1)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--caps", default="optuna:tpe=500", help="optimizer=max budget, comma "
-                   "list, or 'none'")
+    p.add_argument("--caps", default="optuna:tpe=500,optuna:cmaes=500",
+                   help="optimizer=max budget, comma list, or 'none'")
     p.add_argument("--study-budget", type=int, default=1000,
                    help="trials for the Study overhead measurement at d 10")
     p.add_argument("--out", default="benchmarks/results/optimizers.json")

@@ -1,0 +1,154 @@
+"""The VPR trial: training, scores, the full-precision reference and its cache, the CLI."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from vprsearch.cli import main
+from vprsearch.objectives import vpr
+from vprsearch.scores import bcr, mae
+from vprsearch.study import TrialFailed
+from vprsearch.train import TrainingDiverged, train_model
+from vprsearch.vpr.build import build_model
+from vprsearch.vpr.size import model_size
+
+DATA = {"dataset": "synthetic", "places": 24}
+FIXED = {"image_size": [32, 32], "epochs": 1, "width": 8, "stem": "small", "depth": 18,
+         "descriptor_dim": 64, "mixer_layers": 1, "batch_size": 16}
+REFERENCE = {"keys": ["depth"], "lr": 1e-3, "batch_size": 16}
+
+TINY_SPACE = """
+name: tiny-vpr
+objective: {model: forestsnet, score: bcr, direction: maximize}
+data: {dataset: synthetic, places: 24}
+fixed: {image_size: [32, 32], epochs: 1, width: 8, stem: small, depth: 18, batch_size: 16}
+reference: {keys: [depth], lr: 1.0e-3, batch_size: 16}
+params:
+  lr:             {type: float, low: 1.0e-4, high: 1.0e-2, log: true}
+  mixer_layers:   {type: int, low: 0, high: 2}
+  descriptor_dim: {type: categorical, choices: [32, 64]}
+  code:           {type: categorical, choices: [float, sign]}
+"""
+
+
+@pytest.fixture(autouse=True)
+def fresh_memo():
+    vpr._DATA_MEMO.clear()
+    yield
+
+
+def test_trial_reports_every_figure_consistently(tmp_path):
+    out = vpr.run_trial("forestsnet", {"lr": 1e-3}, FIXED, DATA, seed=5, reference=REFERENCE,
+                        trial_dir=tmp_path / "t0", run_dir=tmp_path)
+    for k in ("recall@1", "recall@5", "recall@10", "recall@20", "auc_pr", "size_mib",
+              "fp32_equivalent_mib", "mae", "bcr", "S_F", "S_B", "R_F", "R_B", "train_seconds",
+              "eval_seconds", "peak_rss_mib", "epochs_run", "reference", "packed_file_bytes"):
+        assert k in out, k
+    assert 0 <= out["recall@1"] <= out["recall@5"] <= out["recall@10"] <= out["recall@20"] <= 1
+    assert out["mae"] == pytest.approx(mae(out["recall@1"], out["size_mib"]))
+    ref = bcr(out["S_F"], out["S_B"], out["R_F"], out["R_B"], eps=1e-3)
+    assert out["bcr"] == pytest.approx(ref.value) and out["S_B"] < out["S_F"]
+    # the packed file matches the computed size within its header (+1 padding byte per tensor)
+    from vprsearch.vpr.size import read_packed_header
+
+    header = read_packed_header(tmp_path / "t0" / "model.vprs")
+    payload = out["packed_file_bytes"] - header["header_nbytes"]
+    assert 0 <= payload - out["size_bits"] / 8 <= len(header["tensors"])
+    assert (tmp_path / "t0" / "model.vprs").is_file()
+    assert (tmp_path / "t0" / "pr_curve.csv").read_text().startswith("recall,precision")
+    json.dumps(out)                                     # every figure is JSON
+
+
+def test_same_seed_same_trial(tmp_path):
+    a = vpr.run_trial("forestsnet", {"lr": 2e-3}, FIXED, DATA, seed=9, reference=REFERENCE,
+                      run_dir=tmp_path)
+    b = vpr.run_trial("forestsnet", {"lr": 2e-3}, FIXED, DATA, seed=9, reference=REFERENCE,
+                      run_dir=tmp_path)
+    for k in ("recall@1", "recall@5", "auc_pr", "epoch_losses", "bcr", "size_bits"):
+        assert a[k] == b[k], k
+
+
+def test_reference_trained_once_per_key_and_cached(tmp_path, monkeypatch):
+    calls = []
+    real = vpr._train_and_measure
+
+    def counting(model_name, config, data, seed, trial_dir):
+        calls.append(config.get("activation_binarizer"))
+        return real(model_name, config, data, seed, trial_dir)
+
+    monkeypatch.setattr(vpr, "_train_and_measure", counting)
+    monkeypatch.setenv("VPRSEARCH_CACHE", str(tmp_path / "cache"))
+    for lr in (1e-3, 3e-3):
+        vpr.run_trial("forestsnet", {"lr": lr}, FIXED, DATA, seed=1, reference=REFERENCE,
+                      run_dir=tmp_path / "run")
+    assert calls == [None, "none", None]               # trial, reference (twin), trial
+    refs = list((tmp_path / "run" / "references").glob("*.json"))
+    assert len(refs) == 1
+    rec = json.loads(refs[0].read_text())
+    assert rec["config"]["activation_binarizer"] == "none" and rec["keys"] == {"depth": 18}
+    # another run folder reuses the user cache: no new training
+    vpr.run_trial("forestsnet", {"lr": 1e-3}, FIXED, DATA, seed=1, reference=REFERENCE,
+                  run_dir=tmp_path / "other")
+    assert calls == [None, "none", None, None]
+    assert (tmp_path / "other" / "references" / refs[0].name).is_file()
+
+
+def test_diverging_training_fails_immediately():
+    model = build_model("forestsnet", {k: v for k, v in FIXED.items()
+                                       if k not in ("epochs", "batch_size")}, num_places=4)
+    with torch.no_grad():
+        model.classifier.scale.fill_(float("nan"))
+    from vprsearch.data.loader import TrainSet
+
+    images = torch.randint(0, 255, (16, 3, 32, 32), dtype=torch.uint8)
+    train = TrainSet(images, torch.arange(16) % 4, 4)
+    with pytest.raises(TrainingDiverged, match="training loss is nan at epoch 1, step 1"):
+        train_model(model, train, lr=1e-3, batch_size=8, epochs=2, seed=0)
+
+
+def test_unknown_model_key_is_a_failed_trial(tmp_path):
+    with pytest.raises(TrialFailed, match="unknown config key"):
+        vpr.run_trial("forestsnet", {"lr": 1e-3}, {**FIXED, "colour": 3}, DATA, seed=0,
+                      reference=REFERENCE)
+
+
+def test_training_lowers_the_loss_of_a_tiny_model():
+    from vprsearch.data.loader import TrainSet
+
+    g = torch.Generator().manual_seed(0)
+    images = torch.randint(0, 255, (32, 3, 32, 32), dtype=torch.uint8, generator=g)
+    train = TrainSet(images, torch.arange(32) % 8, 8)
+    torch.manual_seed(0)
+    model = build_model("forestsnet", {k: v for k, v in FIXED.items()
+                                       if k not in ("epochs", "batch_size")}, num_places=8)
+    stats = train_model(model, train, lr=3e-3, batch_size=16, epochs=6, seed=0, augment=False)
+    assert stats.epoch_losses[-1] < stats.epoch_losses[0] - 0.2
+    assert model_size(model).classifier_bits > 0
+
+
+@pytest.mark.slow
+def test_cli_tiny_vpr_space_export_and_evaluate(tmp_path, capsys):
+    space = tmp_path / "tiny.yaml"
+    space.write_text(TINY_SPACE)
+    run = tmp_path / "run"
+    assert main(["run", "--space", str(space), "--optimizer", "random", "--budget", "3",
+                 "--run-dir", str(run), "--keep-models", "best", "--quiet"]) == 0
+    board = json.loads((run / "leaderboard.json").read_text())
+    from vprsearch.leaderboard import validate_leaderboard
+
+    validate_leaderboard(board)
+    assert board["counts"]["ok"] == 3 and len(board["references"]) == 1
+    best = board["best"]
+    assert {"bcr", "recall@1", "mae", "R_F", "S_F"} <= set(best["metrics"])
+    kept = sorted(int(p.parent.name) for p in run.glob("trials/*/model.vprs"))
+    assert kept == [best["number"]]                    # --keep-models best
+    model_file = tmp_path / "best.vprs"
+    assert main(["export", str(run), "--out", str(model_file)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", str(model_file), "--data", "synthetic", "--data-format",
+                 "synthetic", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert 0 <= figures["recall@1"] <= figures["recall@5"] <= 1
