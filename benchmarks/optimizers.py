@@ -36,11 +36,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
+import multiprocessing as mp
+import queue
 import sys
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -134,6 +134,92 @@ def study_overhead(optimizer: str, dim: int, budget: int) -> dict:
     return {"optimizer": optimizer, "dim": dim, "budget": budget, "trials": n,
             "evaluations": study.n_evaluations,
             "ms_per_trial": 1e3 * study.overhead_seconds / max(n, 1)}
+
+
+def _worker(inbox: Any, outbox: Any) -> None:
+    for job in iter(inbox.get, None):
+        outbox.put(run_one(job))
+
+
+def run_all(jobs: list[dict], n_workers: int, timeout: float) -> list[dict]:
+    """Run the jobs in ``n_workers`` processes, killing any run over ``timeout`` s.
+
+    A hard kill is the only guard that works: a library stuck in C code that holds
+    the GIL (seen with nlopt's NEWUOA on a function made piecewise constant by the
+    12-digit decoding) ignores signals and never returns.
+    """
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    outbox = ctx.Queue()
+    todo = list(enumerate(jobs))[::-1]
+    workers: dict[int, tuple] = {}           # slot -> (process, inbox, job index, start)
+    runs: list[dict] = []
+    t0 = time.perf_counter()
+
+    def start(slot: int) -> None:
+        inbox = ctx.Queue()
+        proc = ctx.Process(target=_worker, args=(inbox, outbox), daemon=True)
+        proc.start()
+        workers[slot] = (proc, inbox, None, 0.0)
+
+    def feed(slot: int) -> None:
+        proc, inbox, _, _ = workers[slot]
+        if todo:
+            i, job = todo.pop()
+            inbox.put(dict(job, index=i, slot=slot))
+            workers[slot] = (proc, inbox, i, time.perf_counter())
+        else:
+            inbox.put(None)
+            workers[slot] = (proc, inbox, None, 0.0)
+
+    for slot in range(max(1, n_workers)):
+        start(slot)
+        feed(slot)
+    while any(w[2] is not None for w in workers.values()):
+        try:
+            r = outbox.get(timeout=1.0)
+        except queue.Empty:
+            r = None
+        if r is not None:
+            slot = r.pop("slot")
+            r.pop("index")
+            runs.append(r)
+            feed(slot)
+            if len(runs) % 200 == 0:
+                print(f"  {len(runs)}/{len(jobs)} runs, {time.perf_counter() - t0:.0f} s",
+                      file=sys.stderr)
+        now = time.perf_counter()
+        for slot, (proc, _, i, since) in list(workers.items()):
+            if i is not None and now - since > timeout:
+                proc.kill()
+                proc.join()
+                runs.append(dict(jobs[i], failed=f"timeout: killed after {timeout:.0f} s"))
+                start(slot)
+                feed(slot)
+    for proc, *_ in workers.values():
+        proc.join(timeout=5)
+    return runs
+
+
+def _call_into(fn: Any, args: tuple, outbox: Any) -> None:
+    try:
+        outbox.put(fn(*args))
+    except Exception as e:  # noqa: BLE001
+        outbox.put(f"{type(e).__name__}: {e}")
+
+
+def _killable(fn: Any, args: tuple, timeout: float) -> Any:
+    """fn(*args) in a child process, killed after ``timeout`` s (then a message)."""
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    outbox = ctx.Queue()
+    proc = ctx.Process(target=_call_into, args=(fn, args, outbox), daemon=True)
+    proc.start()
+    try:
+        return outbox.get(timeout=timeout)
+    except queue.Empty:
+        return f"timeout: killed after {timeout:.0f} s"
+    finally:
+        proc.kill()
+        proc.join()
 
 
 # ------------------------------------------------------------- summaries
@@ -231,6 +317,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    "origin and shifted are needed for the bias ratio")
     p.add_argument("--batch", type=int, default=1, help="candidates per ask (default 1)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--run-timeout", type=float, default=120.0,
+                   help="seconds before a run is killed and recorded as failed (default 120)")
     p.add_argument("--caps", default="optuna:tpe=500,optuna:cmaes=500",
                    help="optimizer=max budget, comma list, or 'none'")
     p.add_argument("--study-budget", type=int, default=1000,
@@ -291,21 +379,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(jobs)} runs, {a.jobs} process(es); skipped by caps: {skipped or 'none'}",
           file=sys.stderr)
     t0 = time.perf_counter()
-    runs = []
-    if a.jobs > 1:
-        with ProcessPoolExecutor(max_workers=a.jobs) as pool:
-            futs = [pool.submit(run_one, j) for j in jobs]
-            for i, fut in enumerate(as_completed(futs)):
-                runs.append(fut.result())
-                if (i + 1) % 200 == 0:
-                    print(f"  {i + 1}/{len(jobs)} runs, {time.perf_counter() - t0:.0f} s",
-                          file=sys.stderr)
-    else:
-        for i, j in enumerate(jobs):
-            runs.append(run_one(j))
-            if (i + 1) % 200 == 0:
-                print(f"  {i + 1}/{len(jobs)} runs, {time.perf_counter() - t0:.0f} s",
-                      file=sys.stderr)
+    runs = run_all(jobs, a.jobs, a.run_timeout)
     for r in runs:
         if "failed" in r or "skipped" in r:
             print(f"  {r['optimizer']} {r['function']} {r['variant']} d{r['dim']} "
@@ -328,10 +402,9 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|---|---|---|")
         for opt in cfg["optimizers"]:
             budget = min(a.study_budget, cfg["caps"].get(opt, a.study_budget))
-            try:
-                row = study_overhead(opt, 10, budget)
-            except Exception as e:  # noqa: BLE001
-                print(f"| {opt} | - | - | failed: {type(e).__name__}: {e} |")
+            row = _killable(study_overhead, (opt, 10, budget), a.run_timeout)
+            if isinstance(row, str):
+                print(f"| {opt} | - | - | failed: {row} |")
                 continue
             study_rows.append(row)
             ok = "" if row["ms_per_trial"] <= 1.0 else " (over 1 ms)"

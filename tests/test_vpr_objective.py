@@ -145,6 +145,8 @@ def test_cli_tiny_vpr_space_export_and_evaluate(tmp_path, capsys):
     assert {"bcr", "recall@1", "mae", "R_F", "S_F"} <= set(best["metrics"])
     kept = sorted(int(p.parent.name) for p in run.glob("trials/*/model.vprs"))
     assert kept == [best["number"]]                    # --keep-models best
+    assert set(best["metrics"]["test"]) >= {"recall@1", "recall@5", "auc_pr"}   # test split, best only
+    assert all("test" not in t["metrics"] for t in board["trials"] if t["number"] != best["number"])
     model_file = tmp_path / "best.vprs"
     assert main(["export", str(run), "--out", str(model_file)]) == 0
     capsys.readouterr()

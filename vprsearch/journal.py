@@ -154,6 +154,15 @@ class Journal:
                 self.db.execute("DELETE FROM states WHERE n_told NOT IN (SELECT n_told FROM states"
                                 " ORDER BY n_told DESC LIMIT ?)", (_KEEP_STATES,))
 
+    def update_metrics(self, number: int, extra: dict) -> None:
+        """Merge ``extra`` into a finished trial's metrics (e.g. its test-split figures)."""
+        with self._tx():
+            row = self.db.execute("SELECT metrics FROM trials WHERE number=?", (number,)).fetchone()
+            metrics = json.loads(row[0]) if row and row[0] else {}
+            metrics.update(_clean(extra))
+            self.db.execute("UPDATE trials SET metrics=? WHERE number=?", (_dumps(metrics), number))
+            self._event("metrics", number, {"keys": sorted(extra)})
+
     def forget_unfinished_after(self, next_id: int) -> list[int]:
         """Drop asked/running trials the restored optimizer will ask again (number >= next_id)."""
         with self._tx():

@@ -156,6 +156,7 @@ class Study:
                  threads_per_worker: int | None = None, trial_timeout: float | None = None,
                  max_failures: int | None = 10, run_dir: str | Path | None = None,
                  resume: bool = False, keep_models: str | int = 5, progress: bool = False,
+                 plots: bool = True, test_best: bool = True,
                  callbacks: list[Callable[[Trial], None]] | None = None):
         if not isinstance(budget, (int, np.integer)) or budget < 1:
             raise ValueError(f"budget must be an integer >= 1, got {budget!r}")
@@ -174,6 +175,8 @@ class Study:
         self.max_failures = max_failures
         self.keep_models = _parse_keep(keep_models)
         self.progress = progress
+        self.plots = plots
+        self.test_best = test_best
         self.callbacks = list(callbacks or [])
         self.objective = objective
         self.optimizer_name = optimizer.name if isinstance(optimizer, Optimizer) else optimizer
@@ -291,6 +294,8 @@ class Study:
         t_start = time.perf_counter()
         ex = make_executor(self.executor_kind, self.workers, scheduler=self.scheduler,
                            threads_per_worker=self.threads_per_worker)
+        if self.executor_kind == "serial" and self.threads_per_worker:
+            os.environ["VPRSEARCH_THREADS"] = str(self.threads_per_worker)
         bar = _Progress(self) if self.progress else None
         in_flight: dict[int, Candidate] = {}
         held: dict[int, list[Candidate]] = {}     # original number -> repeats waiting for it
@@ -354,9 +359,31 @@ class Study:
             if self.journal is not None:
                 if self.stop_reason:
                     self.journal.log("stop", {"reason": self.stop_reason})
-                self.write_leaderboard(finished=self.stop_reason is None and not in_flight)
-                self._write_plots()
+                done = self.stop_reason is None and not in_flight
+                if done and self.test_best:
+                    self._evaluate_best_on_test()
+                self.write_leaderboard(finished=done)
+                if self.plots:
+                    self._write_plots()
         return self.best
+
+    def _evaluate_best_on_test(self) -> None:
+        """Model spaces: the best trial's packed model on the test split, once."""
+        best = self.best
+        if best is None or "model" not in self.space.objective or "test" in best.metrics:
+            return
+        trial_dir = self.run_dir / "trials" / str(best.number)
+        if not (trial_dir / "model.vprs").is_file():
+            return
+        try:
+            from .objectives.vpr import test_metrics
+
+            figures = {"test": test_metrics(self.space, trial_dir)}
+        except Exception as e:  # noqa: BLE001 - never lose a finished run over it
+            self.journal.log("test_error", {"error": f"{type(e).__name__}: {e}"})
+            return
+        self.journal.update_metrics(best.number, figures)
+        best.metrics.update(figures)
 
     def _task(self, cand: Candidate) -> dict:
         trial_dir = None

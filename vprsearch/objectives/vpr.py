@@ -230,8 +230,9 @@ def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed:
     built or its training diverges.
     """
     config = {**fixed, **params}
-    if "threads" in config:
-        torch.set_num_threads(int(config["threads"]))
+    threads = config.get("threads", os.environ.get("VPRSEARCH_THREADS"))
+    if threads:
+        torch.set_num_threads(int(threads))
     t_start = time.perf_counter()
     _, _, data_cfg, _ = split_config(model_name, config)
     t0 = time.perf_counter()
@@ -255,6 +256,24 @@ def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed:
                peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                seconds=time.perf_counter() - t_start)
     return out
+
+
+def test_metrics(space: Space, trial_dir: str | Path) -> dict:
+    """Recall@N and PR figures of a trial's packed model on the TEST split.
+
+    The search only ever sees the validation split; this is run once, for the best
+    configuration, at the end of a run.
+    """
+    from ..vpr.size import load_packed
+
+    model, meta = load_packed(Path(trial_dir) / "model.vprs")
+    data = get_data(dict(space.data), meta.get("image_size", DATA_DEFAULTS["image_size"]), 0)
+    ev = {**EVAL_DEFAULTS, **meta.get("eval", {})}
+    res = _evaluate(model, data.test, ev)
+    return {**{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},
+            "auc_pr": res["auc_pr"], "extended_precision": res["extended_precision"],
+            "precision_at_recall": {str(k): v for k, v in res["precision_at_recall"].items()},
+            "queries": int(len(data.test.queries)), "database": int(len(data.test.database))}
 
 
 class vpr_objective:  # noqa: N801 - used like a function: vpr_objective(space)
