@@ -30,3 +30,12 @@ def misbehave(params: dict) -> float:
     if mode == "die":
         os.kill(os.getpid(), signal.SIGKILL)
     return float(params["x"])
+
+
+def writes_model(params: dict, trial_dir: str | None = None) -> float:
+    """Writes a stand-in model.vprs into the trial folder; the value is x."""
+    if trial_dir:
+        os.makedirs(trial_dir, exist_ok=True)
+        with open(os.path.join(trial_dir, "model.vprs"), "wb") as f:
+            f.write(b"stand-in")
+    return float(params["x"])

@@ -209,3 +209,21 @@ def test_dask_local_cluster_equals_serial(tmp_path, opt):
     dask.run()
     assert by_number(lb(tmp_path / "dask")) == by_number(lb(tmp_path / "serial"))
     assert lb(tmp_path / "dask")["run"]["executor"] == "dask"
+
+
+@pytest.mark.parametrize("keep,expected", [("all", 6), ("none", 0), (2, 2), ("best", 1)])
+def test_keep_models_keeps_exactly_what_it_says(tmp_path, keep, expected):
+    sys.path.insert(0, str(ROOT / "tests"))
+    from run_objectives import writes_model
+
+    space = Space.from_dict({"name": "keep", "objective": {"model": "forestsnet", "score": "recall@1",
+                                                           "direction": "minimize"},
+                             "params": {"x": {"type": "categorical", "choices": [5, 3, 1, 6, 2, 4]}},
+                             "grid": {"points": 6}})
+    run = tmp_path / "run"
+    Study(space, "grid", budget=6, objective=writes_model, keep_models=keep, run_dir=run,
+          test_best=False).run()
+    kept = sorted(int(p.parent.name) for p in run.glob("trials/*/model.vprs"))
+    board = lb(run)
+    best_numbers = [t["number"] for t in board["trials"]][:expected]
+    assert kept == sorted(best_numbers) and len(kept) == expected

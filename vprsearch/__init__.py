@@ -15,7 +15,15 @@ Heavy parts (torch models, data) are imported only when used.
 """
 from __future__ import annotations
 
+import os
 from typing import Any
+
+# Trials share small machines with other work (and with each other): OpenMP's default
+# busy-waiting makes a 2-thread torch step ~6x slower as soon as another process
+# competes for a core (measured here: 35 s vs 6 s for the same training). Passive
+# waiting costs nothing on an idle machine. Only applies if torch is not loaded yet,
+# and never overrides a user's own setting; spawned workers inherit it.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from .optimizers.base import (Candidate, Optimizer, OptimizerError, Result, available_optimizers,
                               get_optimizer, make_optimizer, register_optimizer)

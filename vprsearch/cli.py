@@ -222,6 +222,14 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return _value_errors(replay_main, args.table, names, args.seeds, args.budget, args.out)
 
 
+def _cmd_table(args: argparse.Namespace) -> int:
+    from .replay import export_table
+
+    out = _value_errors(lambda: str(export_table(args.run_dir, args.out)) and 0)
+    print(f"table: {args.out}")
+    return out
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from .deploy import export_main
 
@@ -304,6 +312,11 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--budget", type=int, required=True)
     rp.add_argument("--out", help="folder for the replay runs (default runs/replay-<time>)")
     rp.set_defaults(func=_cmd_replay)
+
+    t = sub.add_parser("table", help="write the replay table of a finished full-grid run")
+    t.add_argument("run_dir")
+    t.add_argument("--out", required=True, help="table JSON, e.g. search_spaces/tables/NAME.json")
+    t.set_defaults(func=_cmd_table)
 
     e = sub.add_parser("export", help="write a trial's deployable packed model")
     e.add_argument("run_dir")

@@ -198,6 +198,8 @@ class Study:
         self.journal = None
         self._retries: list[dict] = []
         self._last_board = 0.0
+        self._board_interval = 1.0
+        self._with_model: set[int] = set()
         self._started = time.time()
         if self.run_dir is not None:
             self._open_run_dir(resume)
@@ -283,6 +285,8 @@ class Study:
             self.trials[t.number] = t
             if t.repeat_of is None:
                 self._by_key.setdefault(row["config_key"], t.number)
+            if (self.run_dir / "trials" / str(t.number) / "model.vprs").exists():
+                self._with_model.add(t.number)
         self.journal.log("resume", {"retries": [r["number"] for r in self._retries],
                                     "next_id": next_id})
 
@@ -421,7 +425,7 @@ class Study:
             except _Failed as e:
                 trial.status, trial.reason = "failed", str(e)
         self._record(cand, trial)
-        self._prune_models()
+        self._prune_models(trial)
         return trial
 
     def _finish_repeat(self, cand: Candidate, first: Trial) -> None:
@@ -439,9 +443,12 @@ class Study:
             self.journal.record_finish(trial.to_dict(), self.optimizer.state_dict(),
                                        self.optimizer.n_told)
             now = time.monotonic()
-            if now - self._last_board >= 1.0 or trial.repeat_of is None and trial.seconds >= 1.0:
+            # rewritten after every finished trial, but at most once per interval when
+            # trials are fast; the interval is kept >= 10x the cost of one rewrite
+            if now - self._last_board >= self._board_interval or trial.seconds >= 1.0:
                 self.write_leaderboard()
-                self._last_board = now
+                self._last_board = time.monotonic()
+                self._board_interval = max(1.0, 10 * (self._last_board - now))
         for cb in self.callbacks:
             cb(trial)
 
@@ -461,21 +468,25 @@ class Study:
             raise _Failed(f"objective returned {type(out).__name__}, not a number or a dict") from None
 
     # ------------------------------------------------------------- outputs
-    def _prune_models(self) -> None:
+    def _prune_models(self, trial: Trial) -> None:
         """Keep the packed models of the best ``keep_models`` trials (``--keep-models``)."""
         if self.run_dir is None or self.keep_models is None:
             return
-        ranked = sorted((t for t in self.trials.values() if t.status == "ok" and t.repeat_of is None),
-                        key=lambda t: (t.loss, t.number))
-        keep = {t.number for t in ranked[: self.keep_models]}
-        for t in self.trials.values():
+        if (self.run_dir / "trials" / str(trial.number) / "model.vprs").exists():
+            self._with_model.add(trial.number)
+        if len(self._with_model) <= self.keep_models:
+            return
+        ranked = sorted((self.trials[n] for n in self._with_model),
+                        key=lambda t: (t.status != "ok", t.loss if t.loss is not None else 0.0,
+                                       t.number))
+        for t in ranked[self.keep_models:]:
             f = self.run_dir / "trials" / str(t.number) / "model.vprs"
-            if t.number not in keep and f.exists():
-                f.unlink()
+            f.unlink(missing_ok=True)
+            self._with_model.discard(t.number)
 
     def leaderboard(self, finished: bool = False) -> dict:
         """The leaderboard dict, derived from the journal (or memory without a run dir)."""
-        from .leaderboard import build_leaderboard, git_commit, machine_info, runtime_versions
+        from .leaderboard import build_leaderboard
 
         if self.journal is not None:
             rows = self.journal.trials()
@@ -507,11 +518,20 @@ class Study:
             "tiebreak": obj.get("tiebreak"),
             "optimizer": {"name": self.optimizer_name, "options": self.optimizer_options},
             "seed": self.seed, "budget": self.budget, "executor": self.executor_kind,
-            "workers": self.workers, "versions": runtime_versions(),
-            "git_commit": git_commit(Path(__file__).parent), "machine": machine_info(),
+            "workers": self.workers, **self._environment(),
             "started": started, "finished": finished, "wall_seconds": self.wall_seconds,
         }
         return build_leaderboard(meta_block, trials, refs)
+
+    def _environment(self) -> dict:
+        """Versions, git commit and machine: looked up once per study (a git call is slow)."""
+        if not hasattr(self, "_env_cache"):
+            from .leaderboard import git_commit, machine_info, runtime_versions
+
+            self._env_cache = {"versions": runtime_versions(),
+                               "git_commit": git_commit(Path(__file__).parent),
+                               "machine": machine_info()}
+        return self._env_cache
 
     def write_leaderboard(self, finished: bool = False) -> Path | None:
         from .leaderboard import write_leaderboard
