@@ -5,22 +5,15 @@ import cv2
 import numpy as np
 import pytest
 
+from vprsearch.baselines import raw_pixel_descriptors
 from vprsearch.data import load_data
 from vprsearch.data import synthetic
 from vprsearch.data.synthetic import render_bank, render_image
 
 
 def raw_pixel_recall1(database: np.ndarray, queries: np.ndarray, positives) -> float:
-    """Raw-pixel baseline: grey, 32x16 (W x H, INTER_AREA), z-normalised, cosine; Recall@1."""
-    def desc(images):  # uint8 [N, 3, H, W] -> [N, 512]
-        out = []
-        for im in images.transpose(0, 2, 3, 1):
-            g = cv2.cvtColor(np.ascontiguousarray(im), cv2.COLOR_RGB2GRAY)
-            d = cv2.resize(g, (32, 16), interpolation=cv2.INTER_AREA).astype(np.float64).ravel()
-            d = (d - d.mean()) / (d.std() + 1e-8)
-            out.append(d / np.linalg.norm(d))
-        return np.array(out)
-    top = np.argmax(desc(queries) @ desc(database).T, axis=1)
+    """Raw-pixel baseline (vprsearch.baselines): grey 32x16, z-normalised, cosine; Recall@1."""
+    top = np.argmax(raw_pixel_descriptors(queries) @ raw_pixel_descriptors(database).T, axis=1)
     return float(np.mean([t in p for t, p in zip(top, positives)]))
 
 

@@ -33,6 +33,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
+from .leaderboard import _finite
+
 __all__ = ["plot_run", "plot_scores", "plot_parallel", "plot_pareto", "plot_pr_curve",
            "pareto_front", "best_so_far", "read_pr_curve"]
 
@@ -55,14 +57,6 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _finite(v: Any) -> float | None:
-    if v is None or isinstance(v, bool):
-        return None
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
 
 
 def _by_number(lb: dict) -> list[dict]:
