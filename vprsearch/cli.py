@@ -125,8 +125,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         get_optimizer(optimizer)
     except OptimizerError as e:
         raise UsageError(str(e)) from None
-    executor = args.executor or meta.get("executor", "serial")
     workers = args.workers or meta.get("workers", 1)
+    # several workers without an executor named: local processes
+    executor = args.executor or meta.get("executor") or ("process" if workers > 1 else "serial")
     try:
         study = Study(space, optimizer, budget=budget, seed=seed, optimizer_options=options,
                       workers=workers, executor=executor, scheduler=args.scheduler,
@@ -265,7 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "200 for function spaces)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--workers", type=int, help="trials in parallel (default 1)")
-    r.add_argument("--executor", choices=EXECUTORS, help="where trials run (default serial)")
+    r.add_argument("--executor", choices=EXECUTORS,
+                   help="where trials run (default: serial, or process when --workers > 1)")
     r.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: a "
                    "LocalCluster on 127.0.0.1)")
     r.add_argument("--threads", type=int, help="torch threads per worker (default cores/workers)")

@@ -222,8 +222,11 @@ class Study:
         ok = [t for t in self.trials.values() if t.status == "ok" and t.repeat_of is None]
         if not ok:
             return None
+        from .leaderboard import tiebreak_direction
+
         tb = self.space.objective.get("tiebreak")
-        return min(ok, key=lambda t: (t.loss, -_num(t.metrics.get(tb)), t.number))
+        tb_sign = 1.0 if tiebreak_direction(tb) == "minimize" else -1.0  # as the leaderboard
+        return min(ok, key=lambda t: (t.loss, tb_sign * _num(t.metrics.get(tb)), t.number))
 
     @property
     def overhead_seconds(self) -> float:
