@@ -198,7 +198,10 @@ class Optimizer(ABC):
     # ------------------------------------------------------------- helpers
     def _candidate(self, x: np.ndarray, tag: dict | None = None) -> Candidate:
         """Clip ``x`` into the unit cube, decode it, and number it."""
-        x = np.clip(np.asarray(x, dtype=float).reshape(self.dim), 0.0, 1.0)
+        x = np.asarray(x, dtype=float).reshape(self.dim)
+        if not np.all(np.isfinite(x)):
+            raise OptimizerError(f"optimizer {self.name!r} proposed a non-finite point {x.tolist()}")
+        x = np.clip(x, 0.0, 1.0)
         cid = self._next_id
         self._next_id += 1
         return Candidate(x, self.space.decode(x), cid, tag or {})

@@ -49,7 +49,9 @@ ALGORITHMS: dict[str, tuple[str, bool]] = {
     "sbplx": ("LN_SBPLX", False),
     "cobyla": ("LN_COBYLA", False),
     "praxis": ("LN_PRAXIS", False),
-    "newuoa_bound": ("LN_NEWUOA_BOUND", False),
+    # LN_NEWUOA_BOUND is left out: at d 10 with budgets of ~800 on a shifted Sphere it
+    # spins inside nlopt's C code holding the GIL, so neither the bridge nor a signal
+    # can stop it (seen in benchmarks/optimizers.py); BOBYQA is its bounded successor.
 }
 _MLSL_LOCAL = "LN_BOBYQA"
 _MLSL_LOCAL_XTOL = 1e-4   # MLSL's local searches need their own stop, else the first never ends
@@ -140,6 +142,11 @@ class NloptOptimizer(BridgedOptimizer):
         opt = self._make()
 
         def objective(x: np.ndarray, grad: np.ndarray) -> float:  # grad unused (size 0)
+            if not np.all(np.isfinite(x)):
+                # COBYLA can propose NaN coordinates after a degenerate step; such a point
+                # is no configuration: answer it here as infeasible (HUGE_VAL, nlopt's
+                # convention) without spending an evaluation of the budget.
+                return float("inf")
             return float(evaluate([x])[0])
 
         opt.set_min_objective(objective)
