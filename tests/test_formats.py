@@ -46,7 +46,7 @@ def test_sequence_positives_dark_frames_and_sections(tmp_path):
     # 20 frames -> sections [0, 12), [12, 16), [16, 20). Frame 14 is dark in winter and
     # frame 3 in summer: both are dropped from database, queries and training.
     root = make_sequence(tmp_path / "seq", dark={14: "winter", 3: "summer"})
-    out = read_sequence(root, (12, 16), tolerance=2, gap=0, drop_dark=10)
+    out = read_sequence(root, (12, 16), tolerance=2, gap=0, drop_dark=10, place_frames=1)
     val, test = out.val, out.test
     assert val.database_names == [f"summer/images-{10 * (i + 1):05d}.png" for i in (12, 13, 15)]
     assert val.query_names == [f"winter/images-{10 * (i + 1):05d}.png" for i in (12, 13, 15)]
@@ -56,6 +56,10 @@ def test_sequence_positives_dark_frames_and_sections(tmp_path):
     assert out.info["dropped_dark"] == 2
     # Train: frames 0..11 minus 3, both conditions, one place per frame.
     assert out.train.images.shape == (22, 12, 16, 3) and out.train.num_places == 11
+    # default place_frames = 2 * tolerance + 1 = 5: frames 0-4, 5-9, 10-11 (3 dropped)
+    grouped = read_sequence(root, (12, 16), tolerance=2, gap=0, drop_dark=10)
+    assert grouped.train.num_places == 3
+    assert grouped.train.labels.tolist() == [0, 0, 0, 0, 1, 1, 1, 1, 1, 2, 2] * 2
     assert out.train.labels.tolist() == list(range(11)) * 2
     # Pixels are the files' pixels, converted BGR -> RGB.
     bgr = cv2.imread(str(root / "winter" / "images-00130.png"))

@@ -50,7 +50,8 @@ def test_load_sequence_tensors_and_fingerprint(tmp_path):
     bgr = cv2.imread(str(root / "summer" / "f013.png"))
     want = cv2.resize(bgr, (20, 16), interpolation=cv2.INTER_AREA)[..., ::-1].transpose(2, 0, 1)
     np.testing.assert_array_equal(d.val.database[0].numpy(), want)
-    assert d.info["val_queries"] == 3 and d.info["train_places"] == 12
+    # tolerance 1: training places group 2 * 1 + 1 = 3 consecutive frames (12 frames -> 4)
+    assert d.info["val_queries"] == 3 and d.info["train_places"] == 4
     fp = d.fingerprint
     assert load_data(spec, (16, 20)).fingerprint == fp  # stable
     assert load_data({**spec, "database": "summer", "split": [0.6, 0.2, 0.2]}, (16, 20)).fingerprint == fp  # defaults

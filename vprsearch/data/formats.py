@@ -10,7 +10,9 @@ Formats (``spec["format"]``):
   60/20/20, in route order train, val, test); the first ``gap`` (default ``tolerance``)
   frames of the val and test sections are left out so no evaluated frame is within
   tolerance of a frame of another section. Training places: ``place_frames`` consecutive
-  frames of the train section (all used conditions) form one place.
+  frames of the train section (all used conditions) form one place; the default,
+  ``2 * tolerance + 1``, groups frames that evaluation would count as the same place
+  (with one frame per place, Nordland gives 2 images per class and nothing is learnt).
 - ``vprbench``: ``query/``, ``ref/`` and ``ground_truth_new.npy`` (rows
   ``[query_index, [ref indices]]``, read with ``safe_pickle.load_npy``).
 - ``utm``: ``database/`` and ``queries/`` with names ``@UTM_east@UTM_north@...@.jpg``
@@ -149,8 +151,9 @@ def _labels_from_links(n_query: int, links: dict[int, int]) -> tuple[list[int], 
 # --------------------------------------------------------------------------- sequence
 def read_sequence(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_SPLIT, database: str = "summer",
                   queries: str | list[str] = "winter", tolerance: int = 2, drop_dark: float | None = None,
-                  place_frames: int = 1, gap: int | None = None) -> ReaderOutput:
+                  place_frames: int | None = None, gap: int | None = None) -> ReaderOutput:
     root = Path(path)
+    place_frames = 2 * int(tolerance) + 1 if place_frames is None else place_frames
     qconds = [queries] if isinstance(queries, str) else list(queries)
     if not qconds:
         raise DataError(f"sequence {root}: 'queries' lists no condition folder")
