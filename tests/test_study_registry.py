@@ -111,11 +111,20 @@ def test_failures_are_recorded_and_the_study_goes_on():
 
 def test_budget_counts_new_evaluations():
     space = cat_space()
-    pts = [[u, u] for u in np.linspace(0, 1, 20)]
+    pts = [[0.1, 0.5]] * 3 + [[u, u] for u in np.linspace(0, 1, 20)]
     opt = ListOptimizer(space, seed=0, budget=7, points=pts)
     study = Study(space, opt, budget=7, objective=lambda p: p["b"])
     study.run()
-    assert study.n_evaluations + study.n_repeats == 7
+    # repeats are free: 7 new evaluations, and the optimizer got its 2 asks back
+    assert study.n_evaluations == 7 and study.n_repeats == 2 and opt.n_asked == 9
+
+
+def test_an_optimizer_that_only_repeats_still_ends():
+    space = cat_space()
+    opt = ListOptimizer(space, seed=0, budget=4, points=[[0.1, 0.5]] * 100)
+    study = Study(space, opt, budget=4, objective=lambda p: 1.0)
+    study.run()
+    assert study.n_evaluations == 1 and opt.n_asked == 20     # capped at 5x the budget
 
 
 def test_trial_seed_depends_on_run_seed_and_number():

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 import sys
 from pathlib import Path
@@ -125,7 +126,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         get_optimizer(optimizer)
     except OptimizerError as e:
         raise UsageError(str(e)) from None
-    workers = args.workers or meta.get("workers", 1)
+    # model trials take tens of seconds: by default one worker process per core
+    # (1 torch thread each); benchmark functions are faster in the driver itself
+    default_workers = 1 if "function" in space.objective else max(1, os.cpu_count() or 1)
+    workers = args.workers or meta.get("workers", default_workers)
     # several workers without an executor named: local processes
     executor = args.executor or meta.get("executor") or ("process" if workers > 1 else "serial")
     try:
@@ -265,7 +269,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--budget", type=int, help="new evaluations (default 12 for model spaces, "
                    "200 for function spaces)")
     r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--workers", type=int, help="trials in parallel (default 1)")
+    r.add_argument("--workers", type=int, help="trials in parallel (default: one per core for "
+                   "model spaces, 1 for function spaces)")
     r.add_argument("--executor", choices=EXECUTORS,
                    help="where trials run (default: serial, or process when --workers > 1)")
     r.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: a "

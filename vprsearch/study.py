@@ -10,8 +10,9 @@ run on an executor (``serial``, ``process`` or ``dask``). The framework minimise
 * **Repeats.** Identical decoded configurations are evaluated once: a repeat is
   answered from the first trial's result, recorded as a repeat, costs no compute
   and does not count as a new evaluation (the optimizer still spent an ask).
-* **Budget.** At most ``budget`` new evaluations; the optimizer gets the same
-  budget for its asks, so repeats never extend a run.
+* **Budget.** At most ``budget`` new evaluations. The optimizer gets the same
+  budget for its asks, plus one ask back for every repeat (up to 5x the budget in
+  all), so repeats are free and never shorten a run.
 * **Failures.** An exception, a non-finite score, a time-out or a dead worker is a
   trial with that status and reason; the optimizer is told per its own policy and
   the study goes on. ``max_failures`` consecutive non-ok trials stop it.
@@ -432,6 +433,12 @@ class Study:
         return trial
 
     def _finish_repeat(self, cand: Candidate, first: Trial) -> None:
+        # A repeat costs no evaluation, so it does not use up the budget either: the
+        # optimizer gets its ask back (capped at 5x the budget in all, so an optimizer
+        # that only repeats itself still ends).
+        opt = self.optimizer
+        if opt.budget is not None and opt.budget < 5 * self.budget:
+            opt.budget += 1
         trial = Trial(number=cand.id, params=cand.params, x=[float(v) for v in cand.x],
                       seed=trial_seed(self.seed, cand.id), status=first.status, value=first.value,
                       loss=first.loss, metrics={}, seconds=0.0, repeat_of=first.number,

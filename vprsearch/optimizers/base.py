@@ -186,6 +186,7 @@ class Optimizer(ABC):
             raise OptimizerError(f"state of optimizer {state.get('name')!r} cannot be loaded "
                                  f"into {self.name!r}")
         self.n_asked, self.n_told = state["n_asked"], state["n_told"]
+        self.budget = state["budget"]   # the driver may have extended it (free repeats)
         self._next_id = state["next_id"]
         self.worst_ok, self.best_loss = state["worst_ok"], state["best_loss"]
         self.best_x = None if state["best_x"] is None else np.asarray(state["best_x"])
