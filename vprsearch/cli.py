@@ -215,7 +215,8 @@ def _cmd_optimizers(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     from .compare import compare_main
 
-    return _value_errors(compare_main, args.run_dirs, args.out, args.target, args.rope, args.json)
+    return _value_errors(lambda: compare_main(args.run_dirs, args.out, args.target, args.rope,
+                                              args.json, seed=args.seed, steps=args.steps))
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
@@ -310,6 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--target", type=float, help="score to reach (default: best seen minus 1%% of the range)")
     c.add_argument("--rope", type=float, help="region of practical equivalence (default 0.5%% of the range)")
     c.add_argument("--json", action="store_true", help="print comparison.json")
+    c.add_argument("--steps", type=int, default=3000, help="emcee steps per chain (default 3000)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the samplers (default 0)")
     c.set_defaults(func=_cmd_compare)
 
     rp = sub.add_parser("replay", help="replay optimizers against a full-grid run used as a table")
