@@ -9,15 +9,6 @@ from vprsearch.vpr.aggregators import AGGREGATORS, MixerForests, build_aggregato
 from vprsearch.vpr.forestsnet import ForestsNet
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():  # noqa: ANN202
-    """Tiny tensors: one thread avoids oversubscription on a shared 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _feat(seed: int = 0, shape: tuple[int, ...] = (3, 8, 4, 5)) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
     return torch.randn(*shape, generator=g)

@@ -26,15 +26,6 @@ CAPS = {"depth": 2, "width": 8, "descriptor_dim": 32, "capsule_dim": 8, "primary
 MODELS = {"forestsnet": FORESTS, "capsnet": CAPS}
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():  # noqa: ANN202
-    """Tiny tensors: one thread avoids oversubscription on a shared 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _model(name: str) -> torch.nn.Module:
     torch.manual_seed(0)
     m = build_model(name, MODELS[name], num_places=4)

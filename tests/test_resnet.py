@@ -10,15 +10,6 @@ from vprsearch.vpr.layers import BinaryConv2d
 from vprsearch.vpr.resnet import BinaryResNet
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():  # noqa: ANN202
-    """Tiny tensors: one thread avoids oversubscription on a shared 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 @pytest.mark.parametrize("depth", [18, 34, 50])
 @pytest.mark.parametrize("stem", ["imagenet", "small"])
 @pytest.mark.parametrize("hw", [(64, 32), (64, 64), (224, 224)])

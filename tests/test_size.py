@@ -13,15 +13,6 @@ from vprsearch.vpr.resnet import BinaryResNet
 from vprsearch.vpr.size import PackedFileError, load_packed, read_packed_header, save_packed
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():  # noqa: ANN202
-    """Tiny tensors: one thread avoids oversubscription on a shared 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 TINY = {"depth": 18, "width": 4, "stem": "small", "image_size": [16, 16], "descriptor_dim": 32, "mixer_layers": 1}
 
 
