@@ -1,7 +1,6 @@
 """The embedded synthetic forest places: determinism, cache, difficulty, splits."""
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pytest
 

@@ -24,7 +24,6 @@ Written to ``<run_dir>/plots/`` (or ``out_dir``):
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 

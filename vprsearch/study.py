@@ -201,6 +201,7 @@ class Study:
         self._last_board = 0.0
         self._board_interval = 1.0
         self._with_model: set[int] = set()
+        self._attempts: dict[int, int] = {}       # trial number -> attempt in flight
         self._started = time.time()
         if self.run_dir is not None:
             self._open_run_dir(resume)
@@ -406,7 +407,6 @@ class Study:
                 attempts: int = 0) -> None:
         if self.journal:
             self.journal.record_start(cand.id, retry=retry)
-        self._attempts = getattr(self, "_attempts", {})
         self._attempts[cand.id] = attempts + 1
         ex.submit(cand.id, execute_trial, self._task(cand), timeout=self.trial_timeout)
 

@@ -95,7 +95,7 @@ def place_layout(seed: int, place: int) -> dict:
 # --------------------------------------------------------------------------- palettes
 def _season_palette(condition: str, rng: np.random.Generator, layout: dict) -> dict:
     """Colours (RGB 0..255) and canopy settings of one season."""
-    g, s = layout["ground_tone"], layout["sky_tone"]
+    g = layout["ground_tone"]
     if condition == "summer":
         leaf = lambda: (rng.uniform(30, 70), rng.uniform(90, 140), rng.uniform(25, 60))
         return {"sky_top": (90, 140, 215), "sky_bottom": (175, 205, 235), "ground": (70 + 60 * g, 120 + 40 * g, 45),
