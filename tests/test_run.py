@@ -227,3 +227,14 @@ def test_keep_models_keeps_exactly_what_it_says(tmp_path, keep, expected):
     board = lb(run)
     best_numbers = [t["number"] for t in board["trials"]][:expected]
     assert kept == sorted(best_numbers) and len(kept) == expected
+
+
+def test_optimizers_command_lists_every_optimizer_with_its_line(capsys):
+    from vprsearch.optimizers import available_optimizers
+
+    assert main(["optimizers"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    names = [ln.split()[0] for ln in lines]
+    assert names == list(available_optimizers())
+    assert any(ln.startswith("nlopt:bobyqa") and "BOBYQA" in ln for ln in lines)
+    assert any(ln.startswith("roa") and "Remora" in ln for ln in lines)

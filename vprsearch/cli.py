@@ -204,7 +204,8 @@ def _cmd_optimizers(args: argparse.Namespace) -> int:
     from .optimizers.base import available_optimizers
 
     for name, cls in available_optimizers().items():
-        print(f"{name:22s} {cls.description}")
+        variant = name.partition(":")[2]
+        print(f"{name:22s} {getattr(cls, 'variant_descriptions', {}).get(variant, cls.description)}")
         if args.verbose:
             for opt, default in cls.option_defaults.items():
                 if opt != "algorithm":

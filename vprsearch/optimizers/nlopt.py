@@ -63,6 +63,20 @@ class NloptOptimizer(BridgedOptimizer):
 
     description = "nlopt's derivative-free optimizers (DIRECT, CRS2, ESCH, ISRES, BOBYQA, ...)"
     variants = tuple(ALGORITHMS)
+    variant_descriptions = {
+        "direct": "DIRECT (Jones 1993): global, divides the box into hyper-rectangles",
+        "direct_l": "DIRECT-L (Gablonsky 2001): locally biased DIRECT",
+        "direct_l_rand": "DIRECT-L with randomised choice among near-ties",
+        "crs2_lm": "controlled random search with local mutation (Kaelo & Ali 2006)",
+        "esch": "ESCH evolutionary algorithm (da Silva Santos 2010)",
+        "isres": "improved stochastic ranking evolution strategy (Runarsson & Yao 2005)",
+        "mlsl_lds": "multi-level single-linkage with low-discrepancy starts, BOBYQA local searches",
+        "bobyqa": "BOBYQA (Powell 2009): local, bound-constrained quadratic models",
+        "neldermead": "Nelder-Mead simplex, bound-constrained",
+        "sbplx": "Subplex (Rowan 1990): Nelder-Mead on subspaces",
+        "cobyla": "COBYLA (Powell 1994): local, linear approximations",
+        "praxis": "PRAXIS (Brent 1972): principal-axis local search",
+    }
     option_defaults = {"algorithm": "direct_l", "x0": "random", "initial_step": None,
                        "population": None, "ftol_rel": None, "xtol_rel": None}
     option_docs = {
