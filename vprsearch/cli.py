@@ -232,9 +232,12 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 def _cmd_table(args: argparse.Namespace) -> int:
     from .replay import export_table
 
-    out = _value_errors(lambda: str(export_table(args.run_dir, args.out)) and 0)
-    print(f"table: {args.out}")
-    return out
+    try:
+        path = export_table(args.run_dir, args.out)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    print(f"table: {path}")
+    return 0
 
 
 def _cmd_export(args: argparse.Namespace) -> int:

@@ -420,8 +420,9 @@ class Study:
             try:
                 value, metrics = self._read(out.value)
                 trial.metrics = metrics
-                if "seconds" in metrics and _num(metrics["seconds"]) == _num(metrics["seconds"]):
-                    trial.seconds = float(metrics["seconds"])
+                reported = metrics.get("seconds")
+                if isinstance(reported, (int, float)) and math.isfinite(reported):
+                    trial.seconds = float(reported)   # e.g. a replay's recorded time
                 if value is None or not math.isfinite(value):
                     trial.status, trial.reason = "failed", f"score {self.score_key} is {value!r}"
                 else:

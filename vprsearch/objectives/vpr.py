@@ -159,7 +159,6 @@ def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
                 "image_size": list(config.get("image_size", DATA_DEFAULTS["image_size"])),
                 "normalisation": "imagenet", "metrics": _jsonable(out)}
         out["packed_file_bytes"] = save_packed(model, trial_dir / "model.vprs", meta)
-    out["_model"] = model
     return out
 
 
@@ -168,7 +167,7 @@ def _reference_config(model_name: str, fixed: dict, reference: dict, params: dic
     cfg = dict(fixed)
     cfg.update({k: v for k, v in reference.items() if k not in ("keys", "seed")})
     cfg.update({k: params[k] for k in keys if k in params})
-    _, ev, data, model_cfg = split_config(model_name, cfg)
+    model_cfg = split_config(model_name, cfg)[3]
     cfg = {**cfg, **full_precision_twin_config(model_name, model_cfg)}
     cfg.pop("code", None)  # the twin's recall is measured on float descriptors
     return cfg
@@ -202,7 +201,6 @@ def reference_result(model_name: str, fixed: dict, reference: dict, params: dict
                 m = _train_and_measure(model_name, cfg, data, seed, None)
             except TrialFailed as e:
                 raise TrialFailed(f"full-precision reference failed: {e}") from None
-            m.pop("_model")
             rec = {"key": key, "model": model_name, "config": cfg, "seed": seed,
                    "data_fingerprint": data.fingerprint,
                    "keys": {k: params.get(k, fixed.get(k)) for k in reference.get("keys", ["depth"])},
@@ -240,7 +238,6 @@ def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed:
     data_seconds = time.perf_counter() - t0
     out = _train_and_measure(model_name, config, data, seed,
                              None if trial_dir is None else Path(trial_dir))
-    out.pop("_model")
     r1 = out["recall@1"]
     out["mae"] = mae(r1, out["size_mib"])
     out["eta_m"] = eta_m(out["size_mib"], out["precision_at_recall"]["100"])
