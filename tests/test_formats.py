@@ -61,6 +61,9 @@ def test_sequence_positives_dark_frames_and_sections(tmp_path):
     assert grouped.train.num_places == 3
     assert grouped.train.labels.tolist() == [0, 0, 0, 0, 1, 1, 1, 1, 1, 2, 2] * 2
     assert out.train.labels.tolist() == list(range(11)) * 2
+    # Route position and condition (0 = database) of every training image.
+    assert out.train.positions.tolist() == [0, 1, 2, 4, 5, 6, 7, 8, 9, 10, 11] * 2
+    assert out.train.conditions.tolist() == [0] * 11 + [1] * 11
     # Pixels are the files' pixels, converted BGR -> RGB.
     bgr = cv2.imread(str(root / "winter" / "images-00130.png"))
     np.testing.assert_array_equal(val.queries[0], bgr[..., ::-1])

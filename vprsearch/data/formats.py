@@ -72,10 +72,18 @@ class EvalArrays:
 
 @dataclass
 class TrainArrays:
-    """Training images uint8 [N, H, W, 3] and place labels int64 [N] in 0..num_places-1."""
+    """Training images uint8 [N, H, W, 3] and place labels int64 [N] in 0..num_places-1.
+
+    ``positions`` (int64 [N], ``sequence`` only, else None): route position of each image,
+    the frame index in the sorted name list. ``conditions`` (int64 [N], ``sequence`` only):
+    condition index of each image, 0 = the database condition, 1.. the query conditions in
+    the order given.
+    """
     images: np.ndarray
     labels: np.ndarray
     num_places: int
+    positions: np.ndarray | None = None
+    conditions: np.ndarray | None = None
 
 
 @dataclass
@@ -201,7 +209,9 @@ def read_sequence(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_
     tidx = pos[keep & (section == 0)]
     _, place = np.unique((tidx - bounds[0]) // int(place_frames), return_inverse=True)
     train = TrainArrays(np.concatenate([images[c][tidx] for c in conds]), np.tile(place.astype(np.int64), len(conds)),
-                        int(place.max()) + 1 if len(place) else 0)
+                        int(place.max()) + 1 if len(place) else 0,
+                        positions=np.tile(tidx.astype(np.int64), len(conds)),
+                        conditions=np.repeat(np.arange(len(conds), dtype=np.int64), len(tidx)))
     info = {"format": "sequence", "conditions": conds, "database_condition": database, "query_conditions": qconds,
             "frames": n, "dropped_dark": int((~keep).sum()), "gap_frames": int((in_gap & keep).sum()),
             "tolerance": int(tolerance)}
