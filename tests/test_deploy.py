@@ -187,9 +187,40 @@ def _sequence(root: Path, summer: np.ndarray, winter: np.ndarray) -> Path:
     return root
 
 
-def test_recall_by_hand_on_permuted_sequence(tmp_path: Path) -> None:
+def _jitter_top1(monkeypatch: pytest.MonkeyPatch) -> list[np.ndarray]:
+    """Make ``evaluate.search`` lower each top-1 confidence by a few float32 ulps, as another
+    CPU's BLAS / faiss kernel may round it: query q by min(|top-1 index - q|, 3) ulps, so
+    the wrong matches of the permuted sequence sit lowest (the worst order rounding can
+    give: an exact comparison then reports precision 1.0 at 100 % recall, not Recall@1).
+    Returns the jittered top-1 columns."""
+    import vprsearch.evaluate as ev
+
+    real, seen = ev.search, []
+
+    def search(*a, **k):
+        idx, conf, sec = real(*a, **k)
+        conf = conf.copy()
+        top = conf[:, 0].astype(np.float32)
+        for q in range(len(top)):
+            for _ in range(min(abs(int(idx[q, 0]) - q), 3)):
+                top[q] = np.nextafter(top[q], np.float32(-np.inf))
+        conf[:, 0] = top
+        seen.append(conf[:, 0])
+        return idx, conf, sec
+
+    monkeypatch.setattr(ev, "search", search)
+    return seen
+
+
+@pytest.mark.parametrize("jitter", [False, True])
+def test_recall_by_hand_on_permuted_sequence(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                             jitter: bool) -> None:
     """Winter frame i is summer frame perm[i] exactly: its top-1 is db perm[i] (identical
-    descriptor, cosine 1), correct iff |perm[i] - i| <= tolerance."""
+    descriptor, cosine 1), correct iff |perm[i] - i| <= tolerance. All 8 top-1 confidences
+    are one tie, so precision at 100 % recall is Recall@1. The cosines are 1 only up to
+    the kernel's rounding; ``jitter`` lowers them by up to 3 float32 ulps (an exact
+    comparison would split the tie) and the result must not change."""
+    seen = _jitter_top1(monkeypatch) if jitter else None
     run, _ = _fake_run(tmp_path)
     frames = _frames(8)
     perm = np.array([0, 1, 3, 2, 7, 5, 6, 4])
@@ -201,6 +232,8 @@ def test_recall_by_hand_on_permuted_sequence(tmp_path: Path) -> None:
         assert (res["num_database"], res["num_queries"], res["trial"]) == (8, 8, 3)
         assert res["recall@1_by_condition"] == {"winter": r1}
     assert res["recall@5"] == 1.0 and res["bytes_per_descriptor"] == 64 * 4 and res["code"] == "float"
+    if jitter:
+        assert np.unique(seen[-1]).size > 1 and np.allclose(seen[-1], 1.0, atol=1e-5)
 
 
 def test_evaluate_matches_numpy_by_hand(tmp_path: Path) -> None:
@@ -225,6 +258,8 @@ def test_evaluate_matches_numpy_by_hand(tmp_path: Path) -> None:
         assert res[f"recall@{k}"] == pytest.approx(hits[:, :k].any(1).mean(), abs=1e-12)
     # PR from top-1 confidence: accept the most confident t queries
     conf, correct = sim[np.arange(n), order[:, 0]], hits[:, 0]
+    # no two top-1 confidences near a tie: float32 kernels (faiss) and float64 numpy order them alike
+    assert np.all(np.diff(np.sort(conf)) > 1e-5)
     c = correct[np.argsort(-conf)]
     tp = np.cumsum(c)
     prec, rec = tp / np.arange(1, n + 1), tp / c.sum()

@@ -66,6 +66,46 @@ def test_pr_curve_ties_enter_together_and_no_correct_query():
     assert s["auc_pr"] == 0.0 and s["extended_precision"] == 0.0
 
 
+def _ulps_from(x: float, k: int) -> float:
+    """``x`` moved by ``k`` float32 ulps (k < 0: down), as a float64."""
+    v = np.float32(x)
+    step = np.float32(np.inf if k > 0 else -np.inf)
+    for _ in range(abs(k)):
+        v = np.nextafter(v, step)
+    return float(v)
+
+
+def test_pr_curve_tie_survives_float32_rounding():
+    """Identical descriptors: cosine 1 up to a few ulps that depend on the BLAS kernel.
+    Exact equality would split the tie (precision 4/7 at 100 % recall on some CPUs);
+    the tolerant rule keeps one point at 4/8 whatever the rounding."""
+    conf = np.array([_ulps_from(1.0, k) for k in (0, -1, 2, -3, 1, -2, 3, -4)])
+    correct = np.array([True, False, True, False, True, False, True, False])
+    assert np.unique(conf).size == 8  # an exact comparison would make 8 points
+    for order in (np.arange(8), np.arange(8)[::-1], np.random.default_rng(0).permutation(8)):
+        curve = pr_curve(conf[order], correct[order])
+        np.testing.assert_allclose(curve["precision"], [4 / 8])
+        np.testing.assert_allclose(curve["recall"], [1.0])
+        assert pr_summary(curve["precision"], curve["recall"])["precision_at_recall"][100] == pytest.approx(0.5)
+
+
+def test_pr_curve_tolerance_is_relative_and_keeps_real_differences():
+    # cosines 1e-5 apart are different matches, not a tie
+    curve = pr_curve(np.array([0.9, 0.9 - 1e-5]), np.array([True, False]))
+    np.testing.assert_allclose(curve["precision"], [1.0, 0.5])
+    # Hamming distances (minus): integers, never merged
+    curve = pr_curve(-np.array([3.0, 4.0, 4.0, 5.0]), np.array([True, True, False, False]))
+    np.testing.assert_allclose(curve["precision"], [1.0, 2 / 3, 0.5])
+    # large Minkowski distances: the tolerance scales with |confidence|
+    d = 1000.0
+    near = [-d, -float(np.nextafter(np.float32(d), np.float32(np.inf)))]  # one float32 ulp apart
+    curve = pr_curve(np.array(near + [-d - 1.0]), np.array([True, False, True]))
+    np.testing.assert_allclose(curve["precision"], [0.5, 2 / 3])
+    np.testing.assert_allclose(curve["thresholds"], [near[1], -d - 1.0])
+    # rtol=0 is the exact rule
+    assert pr_curve(np.array(near), np.array([True, False]), rtol=0.0)["precision"].size == 2
+
+
 @pytest.mark.parametrize("code", ["float", "uint8", "bits", "sign"])
 def test_known_positives_database(code):
     rng = np.random.default_rng(3)

@@ -22,6 +22,15 @@ Metrics (all fractions):
   its top-1 is correct but rejected. Precision = TP / (TP + FP), recall =
   TP / (#queries whose top-1 is correct), so recall reaches 1 at the lowest
   threshold, where precision = Recall@1. Tied confidences enter together.
+- Ties: confidences within ``TIE_RTOL * max(1, max |confidence|)`` of their
+  neighbour in sorted order are one tie (they enter together). Exact float
+  equality is not used because the cosine of two identical float32 descriptors
+  is 1 only up to rounding that depends on the BLAS / faiss kernel (FMA, summation
+  order, SIMD width): on some CPUs it comes out a few ulps below 1, which would
+  split a tie and change precision. ``TIE_RTOL = 1e-6`` is 8-16 float32 ulps at
+  1.0, above that kernel noise and far below real differences between matches
+  (Hamming distances differ by at least 1; uint8 Minkowski distances are scaled
+  by their magnitude through ``max |confidence|``).
 - AUC-PR: step-wise integration ``sum_k (R_k - R_{k-1}) P_k`` with R_0 = 0
   (average precision; no linear interpolation between points).
   ``auc_pr_trapezoid`` (trapezoid rule from (0, P_1), as VPR-Bench's sklearn
@@ -53,6 +62,8 @@ import torch
 from vprsearch.vpr.codes import BINARY_CODES, bytes_per_descriptor, check_code, encode
 
 RECALL_LEVELS: tuple[int, ...] = (0, 20, 40, 60, 80, 100)  # percent, ROADL's tables
+# Relative tolerance under which two top-1 confidences are a tie (module docstring, "Ties").
+TIE_RTOL = 1e-6
 
 
 def _check_inputs(db: np.ndarray, queries: np.ndarray, positives: Sequence) -> list[np.ndarray]:
@@ -116,11 +127,32 @@ def search(
     return idx.astype(np.int64), conf, seconds
 
 
-def pr_curve(confidence: np.ndarray, correct: np.ndarray) -> dict:
+def _tie_ends(conf_sorted: np.ndarray, rtol: float = TIE_RTOL) -> np.ndarray:
+    """Last index of each run of tied values in ``conf_sorted`` (sorted, most confident first).
+
+    Neighbours closer than ``rtol * max(1, max |conf|)`` are tied; a run can chain
+    (a, a - tol/2, a - tol) but never across a gap wider than the tolerance, so
+    values that are equal up to kernel rounding never split (module docstring).
+    """
+    conf_sorted = np.asarray(conf_sorted, dtype=np.float64)
+    if conf_sorted.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    finite = conf_sorted[np.isfinite(conf_sorted)]
+    scale = max(1.0, float(np.max(np.abs(finite)))) if finite.size else 1.0
+    gaps = -np.diff(conf_sorted)  # >= 0 for sorted input; inf - inf is nan: a tie
+    new_group = gaps > rtol * scale
+    return np.r_[np.nonzero(new_group)[0], conf_sorted.size - 1].astype(np.int64)
+
+
+def pr_curve(confidence: np.ndarray, correct: np.ndarray, rtol: float = TIE_RTOL) -> dict:
     """PR curve from top-1 confidences [Nq] and correctness [Nq] (module docstring).
 
     Returns ``{"precision", "recall", "thresholds"}`` as float arrays, one point per
-    distinct confidence, from the most confident threshold down.
+    distinct confidence, from the most confident threshold down. Confidences within
+    ``rtol * max(1, max |confidence|)`` of each other are one tie and enter together
+    (see "Ties" in the module docstring: float32 kernels differ in the last bits,
+    so exact equality would make the curve depend on the CPU). The threshold of a
+    tie is its lowest confidence.
     """
     confidence = np.asarray(confidence, dtype=np.float64)
     correct = np.asarray(correct, dtype=bool)
@@ -129,7 +161,7 @@ def pr_curve(confidence: np.ndarray, correct: np.ndarray) -> dict:
     tp = np.cumsum(corr_sorted)  # [Nq]
     fp = np.cumsum(~corr_sorted)
     # keep the last index of each run of tied confidences: ties enter together
-    last = np.r_[np.nonzero(np.diff(conf_sorted))[0], conf_sorted.size - 1]
+    last = _tie_ends(conf_sorted, rtol)
     tp, fp = tp[last].astype(np.float64), fp[last].astype(np.float64)
     n_correct = float(correct.sum())
     precision = tp / (tp + fp)
