@@ -1,11 +1,14 @@
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
 from scipy.spatial.distance import cdist
 
 from vprsearch.evaluate import encode_images, evaluate_retrieval, pr_curve, pr_summary
+from vprsearch.intervals import wilson
 from vprsearch.vpr.codes import encode
 
 
@@ -35,6 +38,22 @@ def test_recall_at_n_worked_example():
     np.testing.assert_array_equal(out["topk_indices"][2, :3], [1, 2, 5])
     np.testing.assert_array_equal(out["top1_correct"], [True, True, False, False])
     assert out["bytes_per_descriptor"] == 32 and out["num_queries_without_positives"] == 0
+    # per-query hits and a Wilson interval for every N
+    np.testing.assert_array_equal(out["hits@1"], [True, True, False, False])
+    np.testing.assert_array_equal(out["hits@3"], [True, True, True, False])
+    assert out["hits@1"].dtype == bool and out["hits@10"].all()
+    assert out["recall@1_ci"] == list(wilson(2, 4))
+    assert out["recall@5_ci"] == [pytest.approx(4 / (4 + 1.959963984540054**2)), 1.0]  # 4 / 4: [n / (n + z^2), 1]
+
+
+def test_retrieval_output_is_json_able_without_the_arrays():
+    db = np.eye(8, dtype=np.float32)
+    out = evaluate_retrieval(db, db[:3], [np.array([0]), np.array([1]), np.array([2])], ns=(1, 5))
+    arrays = {k for k, v in out.items() if isinstance(v, np.ndarray)}
+    assert arrays == {"hits@1", "hits@5", "topk_indices", "topk_scores", "top1_correct"}
+    rest = {k: v for k, v in out.items() if k not in arrays and k != "pr_curve"}
+    json.dumps(rest)
+    assert out["recall@1"] == 1.0 and out["recall@1_ci"][1] == 1.0 and out["recall@1_ci"][0] < 1.0
 
 
 def test_pr_curve_worked_by_hand():
@@ -120,6 +139,8 @@ def test_known_positives_database(code):
     expected = np.ones(10, bool)
     expected[[7, 9]] = False
     np.testing.assert_array_equal(out["top1_correct"], expected)
+    np.testing.assert_array_equal(out["hits@1"], expected)
+    assert out["recall@1_ci"] == list(wilson(8, 10))
     np.testing.assert_array_equal(out["topk_indices"][:, 0], perm[:10])
     assert out["num_queries_without_positives"] == 1
     # recall reaches 1 on the PR curve, where precision = Recall@1

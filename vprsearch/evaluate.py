@@ -14,7 +14,9 @@ Search per code (vpr/codes.py):
 
 Metrics (all fractions):
 - Recall@N (cumulative): fraction of queries with at least one positive among
-  the top N; N larger than the database is clamped to its size.
+  the top N; N larger than the database is clamped to its size. Each carries a
+  Wilson 95 % interval (``vprsearch.intervals``): a recall over n queries moves in
+  steps of 1 / n and its noise is about sqrt(R (1 - R) / n).
 - PR curve from the top-1 match score (VPR-Bench): each query's top-1 match has
   a confidence (similarity, or minus distance); sorting queries by it and
   accepting the top t, a query is a true positive when accepted with a correct
@@ -59,6 +61,7 @@ import numpy as np
 from scipy.integrate import trapezoid  # np.trapezoid needs numpy >= 2
 import torch
 
+from vprsearch.intervals import wilson
 from vprsearch.vpr.codes import BINARY_CODES, bytes_per_descriptor, check_code, encode
 
 RECALL_LEVELS: tuple[int, ...] = (0, 20, 40, 60, 80, 100)  # percent, ROADL's tables
@@ -204,12 +207,17 @@ def evaluate_retrieval(
     """Evaluate retrieval of ``queries`` [Nq, D] against ``db`` [Nd, D] (float32).
 
     ``positives[q]`` holds the database indices that are correct for query q.
-    Returns a dict with ``recall@N`` for each N in ``ns``, ``pr_curve``
+    Returns a dict with ``recall@N`` for each N in ``ns``, its Wilson 95 % interval
+    ``recall@N_ci`` ([lo, hi], ``vprsearch.intervals.wilson``), the per-query hits
+    ``hits@N`` (bool [Nq]: a positive among the top N; for paired comparisons such as
+    BCR's R_F - R_B), ``pr_curve``
     (precision/recall/thresholds arrays), ``auc_pr``, ``auc_pr_trapezoid``,
     ``precision_at_recall`` ({0: .., 20: .., .., 100: ..}), ``p_r0``, ``r_p100``,
     ``extended_precision``, ``matching_ms_per_query``, ``bytes_per_descriptor``,
     ``topk_indices`` [Nq, k], ``topk_scores`` [Nq, k] (confidence, higher = closer),
-    ``top1_correct`` [Nq], and counts. Definitions in the module docstring.
+    ``top1_correct`` [Nq], and counts. Definitions in the module docstring. The numpy
+    arrays (``hits@N``, ``topk_*``, ``top1_correct``, the curve) are the only values
+    that are not JSON-able; everything else is plain floats, ints and lists.
     """
     db, queries = np.asarray(db, dtype=np.float32), np.asarray(queries, dtype=np.float32)
     pos = _check_inputs(db, queries, positives)
@@ -222,8 +230,12 @@ def evaluate_retrieval(
     # hits[q, j]: the j-th retrieved image is a positive of query q
     hits = np.stack([np.isin(idx[q], pos[q]) for q in range(n_q)])  # [Nq, k] bool
     result: dict = {}
+    hit_vectors = {}
     for n in ns:
-        result[f"recall@{n}"] = float(hits[:, : min(n, n_db)].any(axis=1).mean())
+        hit_n = hits[:, : min(n, n_db)].any(axis=1)  # [Nq] bool
+        hit_vectors[f"hits@{n}"] = hit_n
+        result[f"recall@{n}"] = float(hit_n.mean())
+        result[f"recall@{n}_ci"] = list(wilson(int(hit_n.sum()), n_q))
     top1_correct = hits[:, 0]
     curve = pr_curve(conf[:, 0], top1_correct)
     result["pr_curve"] = curve
@@ -236,6 +248,7 @@ def evaluate_retrieval(
         topk_indices=idx,
         topk_scores=conf,
         top1_correct=top1_correct,
+        **hit_vectors,
         num_queries=n_q,
         num_db=n_db,
         num_queries_without_positives=int(sum(p.size == 0 for p in pos)),
