@@ -8,6 +8,8 @@ import torch
 from vprsearch.vpr.binarizers import (
     ACTIVATION_BINARIZERS,
     WEIGHT_BINARIZERS,
+    PReluActivation,
+    RSign,
     get_activation_binarizer,
     get_weight_binarizer,
     sign_pm1,
@@ -116,6 +118,36 @@ def test_none_activation_is_relu() -> None:
     assert b.precision == 32 and b.pad_value == 0.0
 
 
+def test_rsign_thresholds_per_channel() -> None:
+    # x [B=1, C=2, 1, 3]; alpha = (0.5, -1.0): y = sign(x - alpha_c)
+    x = torch.tensor([[[[0.0, 0.5, 1.2]], [[-1.5, -1.0, 0.2]]]], requires_grad=True)
+    b = RSign(2, get_activation_binarizer("ste_sign"))
+    with torch.no_grad():
+        b.threshold.copy_(torch.tensor([0.5, -1.0]))
+    y = b(x)
+    # by hand: ch0: 0-0.5<0 -> -1, 0.5-0.5=0 -> +1, 0.7 -> +1; ch1: -0.5 -> -1, 0 -> +1, 1.2 -> +1
+    assert y.tolist() == [[[[-1.0, 1.0, 1.0]], [[-1.0, 1.0, 1.0]]]]
+    g = torch.tensor([[[[1.0, 2.0, 3.0]], [[4.0, 5.0, 6.0]]]])
+    (y * g).sum().backward()
+    # STE band |x - alpha| <= 1: ch0 shifted (-0.5, 0, 0.7) all in; ch1 (-0.5, 0, 1.2): last out
+    assert x.grad.tolist() == [[[[1.0, 2.0, 3.0]], [[4.0, 5.0, 0.0]]]]
+    assert b.threshold.grad.tolist() == [-6.0, -9.0]  # minus the channel sums of dL/dx
+    assert b.precision == 1 and b.pad_value == 1.0 and b.name == "rsign(ste_sign)"
+
+
+def test_prelu_twin_activation() -> None:
+    x = torch.tensor([[[[-2.0, 3.0]], [[-1.0, 0.5]]]], requires_grad=True)
+    b = PReluActivation(2)
+    with torch.no_grad():
+        b.weight.copy_(torch.tensor([0.25, 0.5]))
+    y = b(x)
+    assert y.tolist() == [[[[-0.5, 3.0]], [[-0.5, 0.5]]]]
+    y.sum().backward()
+    assert x.grad.tolist() == [[[[0.25, 1.0]], [[0.5, 1.0]]]]
+    assert b.weight.grad.tolist() == [-2.0, -1.0]  # sum of x where x <= 0
+    assert b.precision == 32 and b.pad_value == 0.0
+
+
 # --------------------------------------------------------------------------- weights
 def _wrun(name: str, bits: int, w: np.ndarray, seed: int = 1):
     b = get_weight_binarizer(name, bits=bits)
@@ -149,7 +181,8 @@ def test_dorefa_weight_one_bit() -> None:
     w = _weights()
     b, y, dw, g = _wrun("dorefa", 1, w)
     np.testing.assert_allclose(y, np.abs(w).mean() * np_sign(w), rtol=1e-6)  # one scale per layer
-    np.testing.assert_allclose(dw, g, rtol=1e-6)  # identity gradient
+    np.testing.assert_allclose(dw, g * (np.abs(w) <= 1), rtol=1e-6)  # clipped STE, E|w| a constant
+    assert (np.abs(w) > 1).any() and (np.abs(w) <= 1).any()  # both sides of the clip exercised
     assert b.num_scales(w.shape) == 1 and b.precision == 1
 
 

@@ -31,6 +31,8 @@ from torch import Tensor, nn
 __all__ = [
     "sign_pm1",
     "ActivationBinarizer",
+    "PReluActivation",
+    "RSign",
     "WeightBinarizer",
     "ACTIVATION_BINARIZERS",
     "WEIGHT_BINARIZERS",
@@ -300,6 +302,50 @@ class ReluActivation(ActivationBinarizer):
         return torch.relu(x)
 
 
+class PReluActivation(ActivationBinarizer):
+    """Full-precision twin's activation for ``block: reactnet`` ("prelu"), per channel.
+
+    forward:  y = x if x > 0 else beta_c * x       (He et al. 2015; beta_c init 0.25)
+    backward: dL/dx = dL/dy * (1 if x > 0 else beta_c),
+              dL/dbeta_c = sum over channel c of dL/dy * x * 1[x <= 0]
+    Zero padding, 32 bit. Built by the block (it needs the channel count), not by name.
+    """
+
+    name, precision, pad_value = "prelu", 32, 0.0
+
+    def __init__(self, channels: int, init: float = 0.25) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.full((channels,), float(init)))  # beta [C]
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.nn.functional.prelu(x, self.weight)  # [B, C, H, W]
+
+
+class RSign(ActivationBinarizer):
+    """ReActSign (ReActNet, Liu et al. 2020, Eq. 1): a learnable threshold per channel.
+
+    forward:  y = A(x - alpha_c)   (A: the wrapped activation binarizer; for sign,
+              y = +1 if x >= alpha_c else -1, vprsearch's sign(0) = +1 convention;
+              ReActNet writes x > alpha_c, which differs only at x = alpha_c)
+    backward: dL/dx = dL/dy * A'(x - alpha_c),
+              dL/dalpha_c = - sum over channel c of dL/dy * A'(x - alpha_c)
+    alpha_c init 0 (ReActNet's LearnableBias). ``precision`` and ``pad_value`` are
+    A's, so a binary A keeps the conv XNOR-deployable (the threshold is a
+    per-channel 32-bit number, folded into the comparison at deployment).
+    For the full-precision twin A is ``PReluActivation`` (DESIGN.md "Models").
+    """
+
+    def __init__(self, channels: int, inner: ActivationBinarizer) -> None:
+        super().__init__()
+        self.inner = inner
+        self.threshold = nn.Parameter(torch.zeros(channels))  # alpha [C]
+        self.name = f"rsign({inner.name})"
+        self.precision, self.pad_value = inner.precision, inner.pad_value
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.inner(x - self.threshold[None, :, None, None])  # [B, C, H, W]
+
+
 class WeightBinarizer(nn.Module):
     """Base class for weight binarizers.
 
@@ -366,8 +412,13 @@ class MagnitudeAwareSign(WeightBinarizer):
 class DorefaWeight(WeightBinarizer):
     """DoReFa weight quantizer (Zhou et al. 2016; ForestsNet Eqs. 4-5).
 
-    k = 1 (DoReFa-Net, Sec. 2.3): forward w_b = E|w| * sign(w), one scale per layer,
-        backward dL/dw = dL/dw_b (identity straight-through estimator).
+    k = 1: forward w_b = E|w| * sign(w), one scale E|w| per layer (DoReFa-Net
+        Sec. 2.3 defines exactly this: a constant scalar for all filters of the layer,
+        not XNOR-Net's per-channel scales, so bit-convolution kernels stay usable);
+        backward dL/dw = dL/dw_b * 1[|w| <= 1] (clipped STE, E|w| a constant).
+        DoReFa-Net itself writes the identity dL/dw = dL/dw_b; the clip is the one of
+        BinaryNet / Bi-Real Net / Larq's ste_sign, which stops latent weights from
+        drifting where their sign can no longer change (vprsearch issue 11).
     k >= 2 (ForestsNet Eq. 4, affine map to [-1, 1] applied):
         forward w_b = 2 Q_k( tanh(w) / (2 max|tanh(w)|) + 1/2 ) - 1,
         Q_k(r) = round((2^k - 1) r) / (2^k - 1),
@@ -394,7 +445,7 @@ class DorefaWeight(WeightBinarizer):
 
     def forward(self, w: Tensor) -> Tensor:
         if self.precision == 1:
-            return ScaledSignFn.apply(w, self.scales(w), None, False)
+            return ScaledSignFn.apply(w, self.scales(w), 1.0, False)
         return 2 * RoundSteFn.apply(self._unit(w), self.precision) - 1
 
     def encode(self, w: Tensor) -> tuple[Tensor, Tensor | None]:
