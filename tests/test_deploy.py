@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import struct
+import zlib
 from pathlib import Path
 
 import cv2
@@ -121,8 +122,9 @@ def _trial_blob(tmp_path: Path) -> bytes:
     ("newer", "newer than this vprsearch reads"),
     ("truncated", "truncated"),
     ("flipped", "CRC32 mismatch"),
-    ("extra", "data size or CRC32"),
+    ("extra", "data size mismatch"),
     ("header", "tensors do not match"),
+    ("edited", "CRC32 mismatch: the header or the data was changed"),
     ("foreign", "not a vprsearch packed model"),
     ("missing", "model file not found"),
 ])
@@ -137,12 +139,14 @@ def test_bad_model_files(tmp_path: Path, case: str, message: str) -> None:
         blob[-1] ^= 0xFF
     elif case == "extra":
         blob += b"\0" * 8
-    elif case == "header":  # a header naming a tensor the payload / model does not have
+    elif case in ("header", "edited"):  # a header naming a tensor the payload / model does not have
         header = json.loads(blob[16:16 + jlen])
         header["tensors"][0]["name"] = "no.such.weight"
         new = json.dumps(header).encode().ljust(jlen)  # same length keeps the data offset
         assert len(new) == jlen
         blob[16:16 + jlen] = new
+        if case == "header":  # crafted: the CRC32 trailer (format v2) recomputed
+            blob[-4:] = struct.pack("<I", zlib.crc32(bytes(blob[:-4])))
     elif case == "foreign":
         blob = bytearray(cv2.imencode(".png", np.zeros((4, 4, 3), np.uint8))[1].tobytes())
     path = tmp_path / "bad.vprs"

@@ -136,3 +136,126 @@ def test_header_is_json_without_pickle(tmp_path: Path) -> None:
 def test_save_without_spec_needs_model_and_config(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="'model'"):
         save_packed(BinaryResNet(18, 4, "small"), tmp_path / "x.vpr", {})
+
+
+def _as_version1(blob: bytes) -> bytes:
+    """The same model in packed format version 1: no CRC32 trailer, version field 1."""
+    return blob[:8] + struct.pack("<I", 1) + blob[12:-4]
+
+
+def test_format_v2_trailer_covers_header_and_v1_still_reads(tmp_path: Path) -> None:
+    import zlib
+
+    _, _, path, _ = _roundtrip(tmp_path, TINY)
+    blob = path.read_bytes()
+    assert struct.unpack_from("<I", blob, 8)[0] == 2
+    assert struct.unpack("<I", blob[-4:])[0] == zlib.crc32(blob[:-4])
+    assert read_packed_header(path)["format_version"] == 2
+    # a header edit of the same length (the note "test" -> "tost") is caught by the trailer
+    assert blob.count(b'"note": "test"') == 1
+    edited = tmp_path / "edited.vpr"
+    edited.write_bytes(blob.replace(b'"note": "test"', b'"note": "tost"'))
+    with pytest.raises(PackedFileError, match=r"edited\.vpr: corrupt .*CRC32 mismatch"):
+        read_packed_header(edited)
+    # version 1 (data CRC only) still loads, bit-identical
+    old = tmp_path / "old.vpr"
+    old.write_bytes(_as_version1(blob))
+    m, _ = load_packed(old)
+    assert read_packed_header(old)["format_version"] == 1
+    m2, _ = load_packed(path)
+    x = torch.randn(2, 3, 16, 16)
+    with torch.no_grad():
+        assert torch.equal(m(x), m2(x))
+
+
+def test_save_refuses_what_load_would_refuse(tmp_path: Path) -> None:
+    m = build_model("forestsnet", TINY, None)
+    with pytest.raises(PackedFileError, match=r"x\.vpr: header metadata\.config\.width = 5000 is out of bounds"):
+        save_packed(m, tmp_path / "x.vpr", {"model": "forestsnet", "config": {**TINY, "width": 5000}})
+    assert not (tmp_path / "x.vpr").exists()
+
+
+def _header(**over) -> dict:
+    t = {"name": "w", "kind": "f32", "bits": 32, "shape": [2, 3], "offset": 0, "nbytes": 24}
+    h = {"metadata": {"model": "forestsnet", "config": dict(TINY)}, "tensors": [t], "data_nbytes": 24,
+         "crc32": 0}
+    for k, v in over.items():
+        if k.startswith("t_"):
+            t[k[2:]] = v
+        elif k.startswith("c_"):
+            h["metadata"]["config"][k[2:]] = v
+        else:
+            h[k] = v
+    return h
+
+
+@pytest.mark.parametrize("over, message", [
+    ({}, None),
+    ({"c_width": 200000}, r"metadata\.config\.width = 200000 is out of bounds \(an integer in \[1, 4096\]\)"),
+    ({"c_width": True}, r"metadata\.config\.width = True is out of bounds"),
+    ({"c_depth": 10**9}, r"metadata\.config\.depth"),
+    ({"c_descriptor_dim": 2**20}, r"metadata\.config\.descriptor_dim"),
+    ({"c_image_size": [4096, 4096]}, r"metadata\.config\.image_size = \[4096, 4096\] is out of bounds"),
+    ({"c_image_size": [16]}, r"metadata\.config\.image_size = \[16\] must be \[H, W\]"),
+    ({"metadata": {"config": {}}}, r"metadata has no 'model'"),
+    ({"metadata": {"model": "forestsnet", "config": []}}, r"metadata\.config must be an object"),
+    ({"metadata": {"model": "forestsnet", "config": {}, "image_size": [64, 9999]}}, r"metadata\.image_size"),
+    ({"tensors": {}}, r"tensors must be a list"),
+    ({"t_kind": "f64"}, r"kind = 'f64' is not one of"),
+    ({"t_kind": "codes", "t_bits": 9}, r"tensor 'w' bits = 9 is out of bounds"),
+    ({"t_shape": [2, 4]}, r"tensor 'w' nbytes = 24, but f32/32 bit \[2, 4\] needs 32"),
+    ({"t_shape": [10**15, 10**15]}, r"tensor 'w' shape = 1000000000000000 is out of bounds"),
+    ({"t_shape": [2**40, 2**40, 2**40]}, r"nbytes = 24, but f32/32 bit"),  # no int64 overflow
+    ({"t_shape": [1] * 9}, r"shape = .* at most 8"),
+    ({"t_offset": 8}, r"tensor 'w' nbytes = 24 is out of bounds \(an integer in \[0, 16\]\)"),
+    ({"t_offset": -1}, r"tensor 'w' offset = -1"),
+    ({"data_nbytes": -5}, r"data_nbytes = -5"),
+    ({"crc32": 2**32}, r"crc32 = 4294967296"),
+])
+def test_validate_header_schema(over: dict, message: str | None) -> None:
+    from vprsearch.vpr.size import validate_header
+
+    h = _header(**over)
+    if message is None:
+        validate_header(h, "f.vprs")
+        return
+    with pytest.raises(PackedFileError, match=message) as err:
+        validate_header(h, "f.vprs")
+    assert str(err.value).startswith("f.vprs: header ") and "\n" not in str(err.value)
+
+
+def test_validate_header_overlap_and_repeats() -> None:
+    from vprsearch.vpr.size import validate_header
+
+    h = _header(data_nbytes=48)
+    h["tensors"].append({**h["tensors"][0], "name": "v", "offset": 16})
+    with pytest.raises(PackedFileError, match="'w' and 'v' overlap"):
+        validate_header(h, "f.vprs")
+    h["tensors"][1].update(name="w", offset=24)
+    with pytest.raises(PackedFileError, match=r"tensors\[1\]\.name 'w' is repeated"):
+        validate_header(h, "f.vprs")
+    h["tensors"][1]["name"] = "v"
+    validate_header(h, "f.vprs")
+    with pytest.raises(PackedFileError, match="data_nbytes = 48 but the data section holds 40 bytes"):
+        validate_header(h, "f.vprs", 40)
+
+
+def test_config_within_bounds_but_too_big_for_the_data_is_refused_before_building(tmp_path: Path) -> None:
+    """Width 4096 and depth 50 pass the per-key bounds, but would need ~100 G parameters:
+    the meta-device dry run refuses it without allocating."""
+    import zlib
+
+    _, _, path, _ = _roundtrip(tmp_path, TINY)
+    blob = path.read_bytes()
+    (jlen,) = struct.unpack_from("<I", blob, 12)
+    header = json.loads(blob[16:16 + jlen])
+    header["metadata"]["config"].update(width=4096, depth=50, image_size=[2048, 2048])
+    raw = json.dumps(header).encode()
+    pad = -(16 + len(raw)) % 8
+    body = blob[:12] + struct.pack("<I", len(raw)) + raw + b"\0" * pad + blob[16 + jlen + (-(16 + jlen) % 8):-4]
+    big = tmp_path / "big.vpr"
+    big.write_bytes(body + struct.pack("<I", zlib.crc32(body)))
+    read_packed_header(big)  # the header itself is well-formed
+    with pytest.raises(PackedFileError, match=r"big\.vpr: header metadata\.config describes a forestsnet of "
+                                              r"[\d,]+ parameters, more than the [\d,]+-byte data section"):
+        load_packed(big)
