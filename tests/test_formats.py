@@ -94,6 +94,73 @@ def test_sequence_errors_name_the_path(tmp_path):
         read_sequence(root, (6, 8))  # unreadable image
 
 
+def _separated(out, tolerance: int) -> None:
+    """No evaluated frame is within ``tolerance`` positions of a frame of another section."""
+    frame = lambda name: int(name.split("-")[1].split(".")[0]) // 10 - 1
+    sections = [set(out.train.positions.tolist()), {frame(n) for n in out.val.database_names},
+                {frame(n) for n in out.test.database_names}]
+    for s in (1, 2):
+        others = np.array(sorted(set().union(*(sections[t] for t in range(3) if t != s))))
+        for p in sections[s]:
+            assert np.abs(others - p).min() > tolerance, (s, p)
+
+
+def test_sequence_blocks_worked_by_hand(tmp_path):
+    # 40 frames, block_frames 20 cut 60/20/20: train [0, 12) val [12, 16) test [16, 20), then
+    # train [20, 32) val [32, 36) test [36, 40). gap = tolerance = 2 frames at the start of
+    # every block after the first: val 14, 15, 34, 35; test 18, 19, 38, 39; train 0-11, 22-31.
+    root = make_sequence(tmp_path / "seq", n=40, dark={14: "winter"})
+    out = read_sequence(root, (6, 8), tolerance=2, split="blocks", block_frames=20)
+    fname = lambda i: f"images-{10 * (i + 1):05d}.png"
+    assert out.val.database_names == [f"summer/{fname(i)}" for i in (14, 15, 34, 35)]
+    assert out.test.query_names == [f"winter/{fname(i)}" for i in (18, 19, 38, 39)]
+    assert [p.tolist() for p in out.val.positives] == [[0, 1], [0, 1], [2, 3], [2, 3]]
+    assert out.train.positions.tolist() == [*range(12), *range(22, 32)] * 2
+    # places of 5 frames per train block, counted from its first frame after the gap
+    assert out.train.labels.tolist() == ([0] * 5 + [1] * 5 + [2] * 2 + [3] * 5 + [4] * 5) * 2
+    assert out.train.num_places == 5
+    _separated(out, 2)
+    i = out.info
+    assert (i["split_mode"], i["block_frames"], i["blocks"]) == ("blocks", 20, {"train": 2, "val": 2, "test": 2})
+    assert i["section_frames"] == {"train": 22, "val": 4, "test": 4} and i["gap_frames"] == 10
+    # frame 14 is dark in winter: a quarter of val, nothing elsewhere; not dropped by default
+    assert i["dark_threshold"] == 10.0 and i["dark_fraction"] == {"train": 0.0, "val": 0.25, "test": 0.0}
+    assert i["dropped_dark"] == 0
+    dropped = read_sequence(root, (6, 8), tolerance=2, split_mode="blocks", split=(0.6, 0.2, 0.2),
+                            block_frames=20, drop_dark=10)
+    assert dropped.info["dropped_dark"] == 1 and len(dropped.val.queries) == 3
+    assert dropped.info["dark_fraction"]["val"] == 0.25  # measured before the drop
+
+
+def test_sequence_blocks_default_size_and_contiguous_default(tmp_path):
+    root = make_sequence(tmp_path / "seq", n=40)
+    # default: max(ceil(40 / 10), smallest cycle whose 60/20/20 blocks exceed the gap of 2) = 14
+    out = read_sequence(root, (6, 8), tolerance=2, split="blocks")
+    # cycles [0, 14), [14, 28), [28, 40): the last test block (frame 39) lies in its gap
+    assert out.info["block_frames"] == 14 and out.info["blocks"] == {"train": 3, "val": 3, "test": 2}
+    _separated(out, 2)
+    # the default is the contiguous cut of earlier versions
+    plain = read_sequence(root, (6, 8), tolerance=2)
+    assert plain.info["split_mode"] == "contiguous" and plain.info["block_frames"] is None
+    assert plain.val.database_names == [f"summer/images-{10 * (i + 1):05d}.png" for i in (26, 27, 28, 29, 30, 31)]
+    _separated(plain, 2)
+
+
+def test_sequence_split_bad_input(tmp_path):
+    root = make_sequence(tmp_path / "seq", n=40)
+    bad = [({"split": "zigzag"}, r"split must be 3 fractions \(train, val, test\) or one of \['contiguous', 'blocks'\], got 'zigzag'"),
+           ({"split_mode": "zigzag"}, r"split_mode must be one of \['contiguous', 'blocks'\], got 'zigzag'"),
+           ({"split": "blocks", "block_frames": 0}, r"block_frames must be an integer >= 1, got 0"),
+           ({"split": "blocks", "block_frames": 2.5}, r"block_frames must be an integer >= 1, got 2.5"),
+           ({"split": "blocks", "block_frames": 5}, r"block_frames=5 cuts blocks of \[3, 1, 1\] .* use block_frames >= 14"),
+           ({"block_frames": 20}, r"block_frames is used only with split_mode 'blocks'"),
+           ({"split": "blocks", "split_mode": "contiguous"}, r"disagree"),
+           ({"gap": -1}, r"gap must be >= 0")]
+    for kwargs, message in bad:
+        with pytest.raises(ValueError, match=message):
+            read_sequence(root, (6, 8), tolerance=2, **kwargs)
+
+
 # --------------------------------------------------------------------------- vprbench
 def make_vprbench(root: Path, rows) -> Path:
     for i in range(10):
@@ -214,6 +281,19 @@ def test_nordland64_loads_and_raw_pixel_recall():
     assert 0.05 < r1 < 0.15, r1
     dark = load_data({"path": str(path), "format": "sequence", "drop_dark": 10}, (32, 64))
     assert 0 < dark.info["dropped_dark"] < 0.12 * 2384  # ~5 % of frames are tunnels
+
+
+def test_nordland64_blocks_split():
+    path = _real("nordland64")
+    out = read_sequence(path, (32, 64), split="blocks")  # tolerance 2, block_frames ceil(2384 / 10) = 239
+    i = out.info
+    assert i["block_frames"] == 239 and i["blocks"] == {"train": 10, "val": 10, "test": 10}
+    assert len(out.val.queries) >= 400 and len(out.test.queries) >= 400  # measured 460 and 454
+    # Tunnels are clustered (43 dark runs, up to 17 frames), so the per-section dark fraction
+    # still varies: measured train 0.047, val 0.026, test 0.068 (contiguous: 0.042, 0.032, 0.084).
+    assert set(i["dark_fraction"]) == {"train", "val", "test"}
+    assert 0.01 < i["dark_fraction"]["val"] < 0.1 and 0.01 < i["dark_fraction"]["test"] < 0.1
+    _separated(out, 2)
 
 
 def test_corridor_loads_and_raw_pixel_recall():

@@ -6,13 +6,24 @@ Formats (``spec["format"]``):
   folder holds the same file names, same name = same place. A query's positives are the
   database frames within ``tolerance`` positions (in the sorted name list) of its own.
   ``drop_dark`` (mean intensity 0..255 below it) drops a frame from the database *and*
-  every query condition. The route is cut into contiguous sections (``split``, default
-  60/20/20, in route order train, val, test); the first ``gap`` (default ``tolerance``)
-  frames of the val and test sections are left out so no evaluated frame is within
-  tolerance of a frame of another section. Training places: ``place_frames`` consecutive
-  frames of the train section (all used conditions) form one place; the default,
-  ``2 * tolerance + 1``, groups frames that evaluation would count as the same place
-  (with one frame per place, Nordland gives 2 images per class and nothing is learnt).
+  every query condition (off by default; ``info["dropped_dark"]`` counts them, and
+  ``info["dark_fraction"]`` gives each section's fraction of dark frames, mean
+  intensity below ``drop_dark`` or 10, so a tunnel imbalance is visible). Split
+  (``split_mode``, or ``split: contiguous | blocks``):
+  ``contiguous`` (the default, unchanged from earlier versions so old runs keep their
+  data): the route cut into three sections by the ``split`` fractions (default
+  60/20/20, in route order train, val, test). ``blocks``: the route cut into cycles of
+  ``block_frames`` frames (default ``ceil(frames / 10)``: about 10 blocks per section),
+  each cycle cut by the fractions into a train, a val and a test block, so every
+  section samples the whole route (on Nordland one contiguous cut puts 9 % tunnel
+  frames in test and 3.6 % in val). In both modes the first ``gap`` (default
+  ``tolerance``) frames of every block that follows a block of another section are left
+  out, so no evaluated frame is within tolerance of a frame of another section.
+  Training places: ``place_frames`` consecutive frames of one train block (all used
+  conditions) form one place; the default, ``2 * tolerance + 1``, groups frames that
+  evaluation would count as the same place (with one frame per place, Nordland gives 2
+  images per class and nothing is learnt). ``TrainArrays.positions`` and
+  ``.conditions`` give each training image's frame index and condition.
 - ``vprbench``: ``query/``, ``ref/`` and ``ground_truth_new.npy`` (rows
   ``[query_index, [ref indices]]``, read with ``safe_pickle.load_npy``).
 - ``utm``: ``database/`` and ``queries/`` with names ``@UTM_east@UTM_north@...@.jpg``
@@ -37,6 +48,7 @@ Images are read once with opencv (BGR -> RGB) and resized to ``(H, W)`` with
 """
 from __future__ import annotations
 
+import math
 import os
 import re
 from concurrent.futures import ThreadPoolExecutor
@@ -157,10 +169,103 @@ def _labels_from_links(n_query: int, links: dict[int, int]) -> tuple[list[int], 
 
 
 # --------------------------------------------------------------------------- sequence
+SPLIT_MODES = ("contiguous", "blocks")
+DARK_THRESHOLD = 10.0  # mean intensity (0..255) below which a frame counts as dark (tunnel)
+BLOCKS_PER_SECTION = 10  # default of split_mode "blocks": block_frames = ceil(frames / 10)
+
+
+def _split_mode(split, split_mode: str | None) -> tuple[tuple[float, float, float], str]:
+    """(fractions, mode) from ``split`` (3 fractions, or a mode name) and ``split_mode``."""
+    if isinstance(split, str):
+        if split not in SPLIT_MODES:
+            raise ValueError(f"sequence: split must be 3 fractions (train, val, test) or one of {list(SPLIT_MODES)}, "
+                             f"got {split!r}")
+        if split_mode is not None and split_mode != split:
+            raise ValueError(f"sequence: split={split!r} and split_mode={split_mode!r} disagree; give one of them")
+        return DEFAULT_SPLIT, split
+    mode = "contiguous" if split_mode is None else split_mode
+    if mode not in SPLIT_MODES:
+        raise ValueError(f"sequence: split_mode must be one of {list(SPLIT_MODES)}, got {split_mode!r}")
+    return tuple(float(f) for f in split), mode
+
+
+def _min_block_frames(fractions, gap: int, limit: int) -> int | None:
+    """Smallest block_frames whose train, val and test blocks are all longer than ``gap``."""
+    for b in range(1, limit + 1):
+        if np.diff(split_bounds(b, fractions)).min() > gap:
+            return b
+    return None
+
+
+def sequence_sections(n: int, fractions=DEFAULT_SPLIT, mode: str = "contiguous", block_frames: int | None = None,
+                      gap: int = 0) -> dict:
+    """Cut ``n`` route frames into train / val / test blocks (read_sequence's rule).
+
+    ``contiguous``: three blocks, the route cut by ``fractions`` (train, val, test in route
+    order). ``blocks``: the route cut into cycles of ``block_frames`` frames, each cycle
+    cut by ``fractions`` into a train, a val and a test block (so each section gets
+    about ``n / block_frames`` blocks spread along the route; default ``block_frames =
+    max(ceil(n / 10), smallest valid)``: 10 blocks per section). In both modes the
+    first ``gap`` frames of every block that follows a block of another section are a
+    gap (used by no section), so frames of different sections are more than ``gap``
+    positions apart.
+
+    Returns ``section`` int [n] (0 train, 1 val, 2 test), ``block`` int [n], ``in_gap``
+    bool [n], ``origin`` int [n] (first non-gap frame of the frame's block, where
+    training places are counted from) and ``block_frames`` (None for contiguous).
+    """
+    gap = int(gap)
+    if mode == "contiguous":
+        if block_frames is not None:
+            raise ValueError("sequence: block_frames is used only with split_mode 'blocks' (split: blocks)")
+        b = split_bounds(n, fractions)
+        blocks = [(int(b[s]), int(b[s + 1]), s) for s in range(3)]
+    elif mode == "blocks":
+        smallest = _min_block_frames(fractions, gap, max(n, 1))
+        if block_frames is None:
+            if smallest is None:
+                raise ValueError(f"sequence: {n} frames are too few for split_mode 'blocks' with gap {gap} "
+                                 f"and split {tuple(fractions)}")
+            block_frames = max(math.ceil(n / BLOCKS_PER_SECTION), smallest)
+        if isinstance(block_frames, bool) or int(block_frames) != block_frames or int(block_frames) < 1:
+            raise ValueError(f"sequence: block_frames must be an integer >= 1, got {block_frames!r}")
+        block_frames = int(block_frames)
+        cyc = split_bounds(block_frames, fractions)
+        if np.diff(cyc).min() <= gap:
+            hint = f"use block_frames >= {smallest}" if smallest else f"the route has only {n} frames"
+            raise ValueError(f"sequence: block_frames={block_frames} cuts blocks of {np.diff(cyc).tolist()} frames "
+                             f"(train, val, test); each must be longer than the gap ({gap} frames): {hint}")
+        blocks = [(c + int(cyc[s]), min(c + int(cyc[s + 1]), n), s)
+                  for c in range(0, n, block_frames) for s in range(3)]
+    else:
+        raise ValueError(f"sequence: split_mode must be one of {list(SPLIT_MODES)}, got {mode!r}")
+    section, block = np.zeros(n, np.int64), np.zeros(n, np.int64)
+    origin, in_gap = np.zeros(n, np.int64), np.zeros(n, bool)
+    blocks = [blk for blk in blocks if blk[0] < blk[1]]
+    for i, (a, e, s) in enumerate(blocks):
+        g = gap if i > 0 and blocks[i - 1][2] != s else 0
+        section[a:e], block[a:e], origin[a:e] = s, i, a + g
+        in_gap[a:min(a + g, e)] = True
+    return {"section": section, "block": block, "in_gap": in_gap, "origin": origin,
+            "block_frames": block_frames if mode == "blocks" else None}
+
+
 def read_sequence(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_SPLIT, database: str = "summer",
                   queries: str | list[str] = "winter", tolerance: int = 2, drop_dark: float | None = None,
-                  place_frames: int | None = None, gap: int | None = None) -> ReaderOutput:
+                  place_frames: int | None = None, gap: int | None = None, split_mode: str | None = None,
+                  block_frames: int | None = None) -> ReaderOutput:
+    """Read a ``sequence`` folder (module docstring).
+
+    ``split``: 3 fractions, or ``"contiguous"`` / ``"blocks"`` (the mode with the
+    default 60/20/20 fractions); ``split_mode`` gives the mode with the fractions in
+    ``split``. ``contiguous`` (default, the cut of earlier versions) or ``blocks``
+    (interleaved blocks of ``block_frames``, :func:`sequence_sections`).
+    ``info["dark_fraction"]``: per section, the fraction of its frames (gaps left out,
+    before ``drop_dark``) whose mean intensity is below ``info["dark_threshold"]``
+    (``drop_dark`` if given, else 10 of 255) in any used condition.
+    """
     root = Path(path)
+    fractions, mode = _split_mode(split, split_mode)
     place_frames = 2 * int(tolerance) + 1 if place_frames is None else place_frames
     qconds = [queries] if isinstance(queries, str) else list(queries)
     if not qconds:
@@ -170,6 +275,8 @@ def read_sequence(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_
     if int(tolerance) < 0 or int(place_frames) < 1:
         raise ValueError(f"sequence: tolerance must be >= 0 and place_frames >= 1, got {tolerance}, {place_frames}")
     gap = int(tolerance) if gap is None else int(gap)
+    if gap < 0:
+        raise ValueError(f"sequence: gap must be >= 0, got {gap}")
     conds = [database, *qconds]
     listing = {c: list_images(root / c) for c in conds}
     names = [p.name for p in listing[database]]
@@ -180,18 +287,16 @@ def read_sequence(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_
             extra = sorted(set(other) - set(names))[:3]
             raise DataError(f"sequence: {root / c} has {len(other)} images and {root / database} has {len(names)}; "
                             f"the file names must match (missing in {c}: {missing}, not in {database}: {extra})")
-    images = {c: read_images(listing[c], size) for c in conds}  # each [n, H, W, 3]
     n = len(names)
-    keep = np.ones(n, bool)
-    if drop_dark is not None:
-        for c in conds:  # dark in any used condition -> dropped everywhere (consistent)
-            keep &= images[c].reshape(n, -1).mean(1) >= float(drop_dark)
-    bounds = split_bounds(n, split)
+    cut = sequence_sections(n, fractions, mode, block_frames, gap)  # checked before the images are read
+    images = {c: read_images(listing[c], size) for c in conds}  # each [n, H, W, 3]
+    dark_threshold = DARK_THRESHOLD if drop_dark is None else float(drop_dark)
+    dark = np.zeros(n, bool)
+    for c in conds:  # dark in any used condition -> dark (and dropped everywhere, if drop_dark is set)
+        dark |= images[c].reshape(n, -1).mean(1) < dark_threshold
+    keep = ~dark if drop_dark is not None else np.ones(n, bool)
     pos = np.arange(n)
-    section = np.searchsorted(bounds[1:], pos, side="right")  # 0 train, 1 val, 2 test
-    in_gap = np.zeros(n, bool)
-    for b in bounds[1:3]:
-        in_gap |= (pos >= b) & (pos < b + gap)
+    section, in_gap = cut["section"], cut["in_gap"]
     usable = keep & ~in_gap
 
     def eval_set(s: int) -> EvalArrays:
@@ -206,15 +311,25 @@ def read_sequence(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_
         return EvalArrays(images[database][idx], np.concatenate(qimg), posl,
                           [f"{database}/{names[p]}" for p in idx], qname, qcond)
 
-    tidx = pos[keep & (section == 0)]
-    _, place = np.unique((tidx - bounds[0]) // int(place_frames), return_inverse=True)
-    train = TrainArrays(np.concatenate([images[c][tidx] for c in conds]), np.tile(place.astype(np.int64), len(conds)),
+    tidx = pos[usable & (section == 0)]
+    # A training place: place_frames consecutive frames of one train block, counted from its first non-gap frame.
+    chunk = (tidx - cut["origin"][tidx]) // int(place_frames)
+    _, place = np.unique(cut["block"][tidx] * (n + 1) + chunk, return_inverse=True)
+    place = place.reshape(-1).astype(np.int64)
+    train = TrainArrays(np.concatenate([images[c][tidx] for c in conds]), np.tile(place, len(conds)),
                         int(place.max()) + 1 if len(place) else 0,
                         positions=np.tile(tidx.astype(np.int64), len(conds)),
                         conditions=np.repeat(np.arange(len(conds), dtype=np.int64), len(tidx)))
+    names_s = ("train", "val", "test")
+    in_section = [(section == s) & ~in_gap for s in range(3)]
     info = {"format": "sequence", "conditions": conds, "database_condition": database, "query_conditions": qconds,
             "frames": n, "dropped_dark": int((~keep).sum()), "gap_frames": int((in_gap & keep).sum()),
-            "tolerance": int(tolerance)}
+            "tolerance": int(tolerance), "split_mode": mode, "split": list(fractions),
+            "block_frames": cut["block_frames"], "blocks": {k: int(len(np.unique(cut["block"][m])))
+                                                            for k, m in zip(names_s, in_section)},
+            "section_frames": {k: int(m.sum()) for k, m in zip(names_s, in_section)},
+            "dark_threshold": dark_threshold,
+            "dark_fraction": {k: float(dark[m].mean()) if m.any() else 0.0 for k, m in zip(names_s, in_section)}}
     return ReaderOutput(train, eval_set(1), eval_set(2), [p for c in conds for p in listing[c]], info)
 
 
