@@ -73,10 +73,10 @@ def test_export_then_load_is_bit_identical(tmp_path: Path, name: str) -> None:
     assert not dm.model.training and dm.image_size == (H, W) and dm.code == "float"
     x = torch.randint(0, 256, (5, 3, H, W), dtype=torch.uint8, generator=torch.Generator().manual_seed(1))
     assert torch.equal(torch.from_numpy(dm.encode(x)), _direct(m, x))
-    # the data section (weights) is byte-identical to the trial's file
+    # the data section (weights, before the 4-byte CRC trailer) is byte-identical to the trial's file
     a, b = (run / "trials/3/model.vprs").read_bytes(), Path(r["path"]).read_bytes()
     na = read_packed_header(run / "trials/3/model.vprs")["data_nbytes"]
-    assert a[-na:] == b[-na:]
+    assert a[-4 - na:-4] == b[-4 - na:-4] and a[-4:] != b[-4:]  # new header, new trailer
 
 
 def test_export_metadata_and_main(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

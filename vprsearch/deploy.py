@@ -2,9 +2,10 @@
 
 ``export_trial(run_dir, trial, out)`` takes ``trials/<n>/model.vprs`` of a run (``trial
 = "best"``: ``leaderboard["best"]["number"]``) and writes a deployable file in the same
-pickle-free, bit-packed format (``vprsearch.vpr.size``, format version 1: binarized
+pickle-free, bit-packed format (``vprsearch.vpr.size``, format version 2: binarized
 weights at their k bits, 1 bit for binary weights, everything else float32, a JSON
-header, CRC32 over the data). It is re-saved through ``save_packed`` from the model
+header validated against bounds before anything is allocated, a CRC32 of the data in
+the header and a CRC32 trailer over header and data). It is re-saved through ``save_packed`` from the model
 rebuilt by ``load_packed``, with the metadata extended (see ``deploy_metadata``); the
 data section is checked to be byte-identical to the trial's (same length and CRC32), so
 export changes no weight.
@@ -21,7 +22,9 @@ and reports Recall@1/5/10/20, AUC-PR, precision at recall 0..100 %, timings and 
 (definitions in ``vprsearch.evaluate``).
 
 Every bad input is a :class:`DeployError` (a ValueError) with a one-line message naming
-the path / value and what is allowed.
+the path / value and what is allowed; a model file is untrusted input (truncated, foreign,
+edited or crafted headers are refused by ``vprsearch.vpr.size``, and the evaluation
+settings in its metadata are checked here before they are used).
 """
 from __future__ import annotations
 
@@ -177,11 +180,30 @@ def load_model(path: str | os.PathLike) -> DeployedModel:
         model, meta = load_packed(path)
     except PackedFileError as e:
         raise DeployError(str(e)) from None
+    _check_eval_metadata(meta, path)
     dm = DeployedModel(model.eval(), meta, path)
     dm.image_size  # noqa: B018 - validate now, not at the first encode
     dm._normalise_fn()
-    _check_code(dm.code)
     return dm
+
+
+def _check_eval_metadata(meta: dict, path: Path) -> None:
+    """The metadata the :class:`DeployedModel` properties read, checked at load time so a
+    bad file fails with one line naming it, not with a traceback at the first encode."""
+    ev = meta.get("eval", {})
+    if not isinstance(ev, dict):
+        raise DeployError(f"{path}: metadata 'eval' must be an object, got {type(ev).__name__}")
+    code = ev.get("code", "float")
+    if code not in CODES:
+        raise DeployError(f"{path}: metadata eval.code {code!r} is not one of {', '.join(CODES)}")
+    p = ev.get("minkowski_p", 2.0)
+    if isinstance(p, bool) or not isinstance(p, (int, float)) or not p >= 1.0:
+        raise DeployError(f"{path}: metadata eval.minkowski_p must be a number >= 1 (or inf), got {p!r}")
+    bs = ev.get("eval_batch_size", 64)
+    if isinstance(bs, bool) or not isinstance(bs, int) or not 1 <= bs <= 65536:
+        raise DeployError(f"{path}: metadata eval.eval_batch_size must be an integer in [1, 65536], got {bs!r}")
+    if not isinstance(meta.get("normalisation", "imagenet"), str):
+        raise DeployError(f"{path}: metadata normalisation must be a string, got {meta['normalisation']!r}")
 
 
 # --------------------------------------------------------------------------- runs
