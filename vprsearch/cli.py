@@ -3,8 +3,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import signal
 import socket
+import sqlite3
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -13,6 +16,8 @@ import yaml
 
 EXECUTORS = ("serial", "process", "dask")
 DEFAULT_BUDGET = {"model": 12, "function": 200}
+DEFAULT_OPTIMIZER = "roa"
+SCHEDULER_TIMEOUT = 10.0    # s for an address to answer as a Dask scheduler
 
 
 class UsageError(Exception):
@@ -34,11 +39,15 @@ def parse_assignments(items: Sequence[str], flag: str) -> dict[str, Any]:
 
 
 def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: str | None):
+    """The space file with ``--set`` and ``--data`` applied, every setting checked."""
+    from .objectives.checks import ConfigError, check_settings, check_space
     from .space import FORMATS, Space, SpaceError
 
     try:
         raw = Space.from_yaml(path).to_dict()   # validates the file itself first
-    except SpaceError as e:
+        check_settings(raw["objective"], raw["fixed"], f"{path}: fixed")
+        check_settings(raw["objective"], sets, "--set")
+    except (SpaceError, ConfigError) as e:
         raise UsageError(str(e)) from None
     for key, value in sets.items():             # --set pins a setting (a searched one too)
         raw["params"].pop(key, None)
@@ -54,43 +63,93 @@ def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: 
             raise UsageError(f"--data {data}: no such folder")
         raw["data"] = {"path": str(Path(data).resolve()), "format": data_format}
     try:
-        return Space.from_dict(raw, source=path)
-    except SpaceError as e:
+        space = Space.from_dict(raw, source=path)
+        check_space(space)
+    except (SpaceError, ConfigError) as e:
         raise UsageError(str(e)) from None
+    return space
 
 
 def _check_scheduler(address: str) -> None:
-    """Fail fast (and before writing anything) when a Dask scheduler is unreachable."""
+    """Fail fast (and before writing anything) when ``address`` is not a live Dask scheduler."""
+    from .executors import ExecutorError, probe_scheduler
+
     hostport = address.split("://", 1)[-1]
     host, _, port = hostport.rpartition(":")
-    try:
+    try:   # a closed port is told at once, without starting a Dask client
         with socket.create_connection((host or "127.0.0.1", int(port)), timeout=5):
             pass
     except (OSError, ValueError) as e:
         raise UsageError(f"cannot reach Dask scheduler at {address}: {e}") from None
+    try:
+        probe_scheduler(address, timeout=SCHEDULER_TIMEOUT)
+    except ExecutorError as e:
+        raise UsageError(str(e)) from None
+
+
+def _check_flags(args: argparse.Namespace) -> None:
+    """Numbers that cannot be right, whatever the space: refused before anything else."""
+    for flag, v in (("--budget", args.budget), ("--workers", args.workers),
+                    ("--max-failures", args.max_failures), ("--threads", args.threads)):
+        if v is not None and v < 1:
+            raise UsageError(f"{flag} must be >= 1, got {v}")
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed must be an integer >= 0, got {args.seed}")
+    t = args.trial_timeout
+    if t is not None and not (math.isfinite(t) and t > 0):
+        raise UsageError(f"--trial-timeout must be a finite number of seconds > 0, got {t}")
+    if args.scheduler and args.executor != "dask":
+        raise UsageError("--scheduler needs --executor dask")
+
+
+def _check_run_folder(run_dir: Path, resume: bool) -> None:
+    """A run folder we can use: a folder (or nothing yet) that we may write into."""
+    flag = "--resume" if resume else "--run-dir"
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UsageError(f"{flag} {run_dir}: is a file, not a folder; give a folder")
+    if resume and not run_dir.is_dir():
+        raise UsageError(f"--resume {run_dir}: no such folder")
+    if run_dir.is_dir():
+        if not os.access(run_dir, os.W_OK | os.X_OK):
+            raise UsageError(f"run folder {run_dir} is read-only; make it writable "
+                             f"(chmod u+w {run_dir}) or copy it elsewhere and resume the copy")
+        return
+    parent = next((p for p in run_dir.absolute().parents if p.exists()), None)
+    if parent is not None and not (parent.is_dir() and os.access(parent, os.W_OK | os.X_OK)):
+        raise UsageError(f"--run-dir {run_dir}: cannot create it, {parent} is not a writable "
+                         f"folder; choose another --run-dir")
+
+
+def _refuse_with_resume(args: argparse.Namespace) -> None:
+    """``--resume`` continues a run exactly as it started: flags that would change it are refused."""
+    given = [flag for flag, on in (
+        ("--seed", args.seed is not None), ("--optimizer", args.optimizer is not None),
+        ("--opt", bool(args.opt)), ("--run-dir", args.run_dir is not None),
+        ("--set", bool(args.set) and not args.space),
+        ("--data", args.data is not None and not args.space),
+        ("--data-format", args.data_format is not None and not args.space)) if on]
+    if given:
+        raise UsageError(f"--resume {args.resume} continues the run as it was started; "
+                         f"{', '.join(given)} cannot change it (start a new run for that; "
+                         f"--budget N raises the budget)")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from .optimizers.base import OptimizerError, get_optimizer
-    from .space import Space
-    from .study import Study, StudyError, default_run_dir
+    from .study import Study, StudyError, default_run_dir, run_space
 
-    for flag, v in (("--budget", args.budget), ("--workers", args.workers),
-                    ("--max-failures", args.max_failures)):
-        if v is not None and v < 1:
-            raise UsageError(f"{flag} must be >= 1, got {v}")
-    if args.trial_timeout is not None and args.trial_timeout <= 0:
-        raise UsageError(f"--trial-timeout must be > 0 seconds, got {args.trial_timeout}")
-    if args.executor == "dask" and args.scheduler:
-        _check_scheduler(args.scheduler)
-    elif args.scheduler:
-        raise UsageError("--scheduler needs --executor dask")
+    _check_flags(args)
     resume = args.resume is not None
     meta: dict[str, Any] = {}
     if resume:
+        _refuse_with_resume(args)
         run_dir = Path(args.resume)
+        _check_run_folder(run_dir, resume=True)
         meta = _read_meta(run_dir)
-        saved = Space.from_dict(meta["space"], source=str(run_dir / "space.yaml"))
+        try:
+            saved = run_space(run_dir, meta)
+        except StudyError as e:
+            raise UsageError(str(e)) from None
         if args.space:
             space = _load_space(args.space, parse_assignments(args.set, "--set"), args.data,
                                 args.data_format)
@@ -99,18 +158,26 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 raise UsageError(f"cannot resume {run_dir}: {args.space} differs from the run's "
                                  f"space ({diff})")
         space = saved
+        _check_saved_space(space)
         optimizer, options = meta["optimizer"], meta["optimizer_options"]
         seed, budget = meta["seed"], meta["budget"]
+        if args.budget is not None:
+            if args.budget < budget:
+                raise UsageError(f"--budget {args.budget}: the run in {run_dir} was started with "
+                                 f"budget {budget}; a resume can raise it, not lower it")
+            budget = args.budget
     else:
         if not args.space:
             raise UsageError("give --space FILE (or --resume RUN_DIR)")
         space = _load_space(args.space, parse_assignments(args.set, "--set"), args.data,
                             args.data_format)
-        optimizer, seed = args.optimizer, args.seed
+        optimizer = args.optimizer or DEFAULT_OPTIMIZER
+        seed = args.seed if args.seed is not None else 0
         options = parse_assignments(args.opt, "--opt")
         kind = "function" if "function" in space.objective else "model"
         budget = args.budget or DEFAULT_BUDGET[kind]
         run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(space, optimizer, seed)
+        _check_run_folder(run_dir, resume=False)
         if (run_dir / "journal.sqlite").exists():
             meta = _read_meta(run_dir)
             same = (meta.get("fingerprint") == space.fingerprint() and meta.get("optimizer") == optimizer
@@ -126,12 +193,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
         get_optimizer(optimizer)
     except OptimizerError as e:
         raise UsageError(str(e)) from None
+    if args.executor == "dask" and args.scheduler:
+        _check_scheduler(args.scheduler)        # before the run folder is made
     # model trials take tens of seconds: by default one worker process per core
     # (1 torch thread each); benchmark functions are faster in the driver itself
     default_workers = 1 if "function" in space.objective else max(1, os.cpu_count() or 1)
     workers = args.workers or meta.get("workers", default_workers)
     # several workers without an executor named: local processes
     executor = args.executor or meta.get("executor") or ("process" if workers > 1 else "serial")
+    created = not run_dir.exists()
     try:
         study = Study(space, optimizer, budget=budget, seed=seed, optimizer_options=options,
                       workers=workers, executor=executor, scheduler=args.scheduler,
@@ -139,16 +209,33 @@ def _cmd_run(args: argparse.Namespace) -> int:
                       max_failures=args.max_failures, run_dir=run_dir, resume=resume,
                       keep_models=args.keep_models,
                       progress=not args.quiet and sys.stderr.isatty())
-    except (OptimizerError, ValueError) as e:
-        if not resume and run_dir.exists() and not any(p for p in run_dir.iterdir()):
-            run_dir.rmdir()
-        raise UsageError(str(e)) from None
-    except StudyError as e:
+    except (OptimizerError, ValueError, StudyError, OSError, sqlite3.Error) as e:
+        if created:
+            _remove_if_empty(run_dir)
+        if isinstance(e, (OSError, sqlite3.Error)):
+            raise UsageError(f"run folder {run_dir}: {_os_message(e)}; check that it is "
+                             f"writable and has free space") from None
         raise UsageError(str(e)) from None
     if not args.quiet:
         print(f"vprsearch: {'resuming' if resume else 'running'} {space.name} with {optimizer}, "
               f"budget {budget}, seed {seed}, {executor} x{workers} -> {run_dir}", file=sys.stderr)
-    best = study.run()
+    if study.budget_extended_from is not None:
+        print(f"vprsearch: budget raised from {study.budget_extended_from} to {budget} new "
+              f"evaluations", file=sys.stderr)
+    try:
+        with _sigterm_as_interrupt():
+            best = study.run()
+    except KeyboardInterrupt as e:
+        name = "SIGTERM" if isinstance(e, _Terminated) else "interrupted"
+        print(f"vprsearch: {name}: stopped cleanly; leaderboard: {run_dir / 'leaderboard.json'}; "
+              f"resume with --resume {run_dir}", file=sys.stderr)
+        return 143 if isinstance(e, _Terminated) else 130
+    except StudyError as e:
+        raise UsageError(str(e)) from None
+    except (OSError, sqlite3.Error) as e:
+        raise UsageError(f"run folder {run_dir}: {_os_message(e)}; every finished trial is in "
+                         f"the journal: free space (or fix permissions), then resume with "
+                         f"--resume {run_dir}") from None
     lb = run_dir / "leaderboard.json"
     counts = json.loads(lb.read_text())["counts"]
     print(f"{study.n_evaluations} trials ({counts['ok']} ok, {counts['failed']} failed, "
@@ -158,18 +245,71 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"best {study.score_key} = {best.value:.6g} (trial {best.number}): "
               f"{json.dumps(best.params)}")
     print(f"leaderboard: {lb}")
+    failed = [t for t in study.history if t.status not in ("ok", "pruned") and t.repeat_of is None]
+    if failed:
+        first = failed[0]
+        reason = ((first.reason or "").strip().splitlines() or ["no reason given"])[0]
+        print(f"first failure: trial {first.number} {first.status}: {reason[:300]}")
     if study.stop_reason:
         print(f"vprsearch: stopped: {study.stop_reason}", file=sys.stderr)
         return 1
     return 0 if best is not None else 1
 
 
-def _read_meta(run_dir: Path) -> dict:
-    from .journal import Journal, JournalError
+def _check_saved_space(space: Any) -> None:
+    """A resumed run's space, checked again (its data folder may be gone since)."""
+    from .objectives.checks import ConfigError, check_space
 
     try:
-        with Journal(run_dir / "journal.sqlite") as j:
-            return j.meta()
+        check_space(space)
+    except ConfigError as e:
+        raise UsageError(str(e)) from None
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where SIGINT raises KeyboardInterrupt: the same clean stop."""
+
+
+class _sigterm_as_interrupt:  # noqa: N801 - used as a `with` statement
+    """While active, SIGTERM (kill, systemd, Slurm, Kubernetes) stops the run like Ctrl-C."""
+
+    def __enter__(self) -> None:
+        def handler(signum: int, frame: Any) -> None:
+            raise _Terminated()
+
+        self._old = signal.signal(signal.SIGTERM, handler)
+
+    def __exit__(self, *exc: Any) -> None:
+        signal.signal(signal.SIGTERM, self._old)
+
+
+def _os_message(e: BaseException) -> str:
+    """``OSError``/``sqlite3.Error`` as one short line."""
+    if isinstance(e, OSError) and e.strerror:
+        where = f" ({e.filename})" if e.filename else ""
+        return f"{e.strerror}{where}"
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+def _remove_if_empty(run_dir: Path) -> None:
+    """Undo a run folder this command made, when nothing (but its lock) went into it."""
+    from .study import LOCK_FILE
+
+    try:
+        left = [p for p in run_dir.iterdir() if p.name != LOCK_FILE]
+        if not left:
+            (run_dir / LOCK_FILE).unlink(missing_ok=True)
+            run_dir.rmdir()
+    except OSError:
+        pass
+
+
+def _read_meta(run_dir: Path) -> dict:
+    """The journal's meta, read-only and validated (nothing is written to a foreign file)."""
+    from .journal import JournalError, read_meta
+
+    try:
+        return read_meta(run_dir / "journal.sqlite")
     except JournalError as e:
         raise UsageError(str(e)) from None
 
@@ -268,12 +408,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run (or resume) a search over a space file")
     r.add_argument("--space", help="search space YAML file")
-    r.add_argument("--optimizer", default="roa", help="optimizer name (see `vprsearch optimizers`)")
+    r.add_argument("--optimizer", help="optimizer name (see `vprsearch optimizers`; default roa)")
     r.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
                    help="optimizer option, repeatable")
     r.add_argument("--budget", type=int, help="new evaluations (default 12 for model spaces, "
                    "200 for function spaces)")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=int, help="run seed, an integer >= 0 (default 0)")
     r.add_argument("--workers", type=int, help="trials in parallel (default: one per core for "
                    "model spaces, 1 for function spaces)")
     r.add_argument("--executor", choices=EXECUTORS,
@@ -289,7 +429,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="fix a setting (or pin a searched parameter), repeatable")
     r.add_argument("--run-dir", help="run folder (default runs/<space>-<optimizer>-s<seed>-<time>)")
-    r.add_argument("--resume", metavar="RUN_DIR", help="resume the run in this folder")
+    r.add_argument("--resume", metavar="RUN_DIR", help="resume the run in this folder "
+                   "(with --budget N: raise its budget to N)")
     r.add_argument("--keep-models", default="5",
                    help="packed models to keep: best, all, none or a count (default 5)")
     r.add_argument("--quiet", action="store_true", help="no progress display")
@@ -362,7 +503,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"vprsearch: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("vprsearch: interrupted; resume with --resume", file=sys.stderr)
+        print("vprsearch: interrupted; resume with --resume RUN_DIR", file=sys.stderr)
         return 130
 
 

@@ -22,7 +22,11 @@ each trial to an :class:`Executor` with :meth:`Executor.submit` and collects
     interpreter starts; trial code calls ``torch.set_num_threads`` from
     ``VPRSEARCH_THREADS``. Workers ignore SIGINT (the driver stops them) and write
     their stdout to the driver's *stderr* (the driver's stdout stays clean for
-    tables/JSON); nothing is captured into the outcome.
+    tables/JSON); nothing is captured into the outcome. Workers die with the
+    driver: on Linux the kernel sends them SIGKILL when it goes
+    (``PR_SET_PDEATHSIG``), and everywhere a watchdog thread ends a worker whose
+    parent pid changed, which is also checked before each task, so a worker never
+    goes on writing into the run folder of a driver that is gone.
 ``dask``
     A ``dask.distributed.Client`` on an existing scheduler (``tcp://HOST:PORT``), or
     a private ``LocalCluster`` on 127.0.0.1 (``workers`` processes, one thread each,
@@ -35,7 +39,8 @@ each trial to an :class:`Executor` with :meth:`Executor.submit` and collects
     worker stays busy until the task ends, and Dask may hand it the next task, which
     then waits (and fails with it if that worker dies). A Dask task's clock starts at
     submit (the driver cannot see when a worker picks it up). ``threads_per_worker``
-    applies to the private cluster only.
+    applies to the private cluster only. :func:`probe_scheduler` checks that an
+    address answers as a Dask scheduler within an overall time limit.
 
 Capacity: every executor runs at most ``capacity`` (= ``workers``) tasks at once
 and *refuses* a submit beyond that (:class:`ExecutorFull`), instead of queueing
@@ -66,7 +71,7 @@ from typing import Any, Callable
 
 __all__ = [
     "TaskOutcome", "Executor", "SerialExecutor", "ProcessExecutor", "DaskExecutor",
-    "ExecutorError", "ExecutorFull", "make_executor", "format_exception",
+    "ExecutorError", "ExecutorFull", "make_executor", "format_exception", "probe_scheduler",
     "EXECUTOR_KINDS", "THREAD_ENV_VARS",
 ]
 
@@ -77,6 +82,7 @@ THREAD_ENV_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
 _TRACEBACK_LINES = 15       # traceback excerpt: its last lines ...
 _REASON_CHARS = 2000        # ... and at most this many characters in all
 _DASK_CONNECT_TIMEOUT = 10.0
+_PARENT_POLL = 0.5          # s between a worker's checks that its driver is alive
 _ENV_LOCK = threading.Lock()   # os.environ is patched around a worker's start
 
 
@@ -237,7 +243,8 @@ class SerialExecutor(Executor):
             t0 = time.perf_counter()
             try:
                 value = fn(*args, **kwargs)
-            except Exception as exc:  # noqa: BLE001 - a failed trial, the search goes on
+            except (Exception, SystemExit) as exc:  # noqa: BLE001 - a failed trial, the search
+                # goes on; sys.exit() in an objective ends that trial, not the driver
                 out = TaskOutcome(key, "failed", reason=format_exception(exc), worker=worker)
             else:
                 out = TaskOutcome(key, "ok", value=value, worker=worker)
@@ -267,16 +274,47 @@ class SerialExecutor(Executor):
 _STARTUP_GRACE = 120.0   # s a (fresh) worker may take to pick a task up, on top of its limit
 
 
-def _worker_main(conn: mpc.Connection) -> None:
+def _die_with_parent(parent_pid: int) -> None:
+    """End this worker as soon as the driver ``parent_pid`` is gone.
+
+    Linux: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``, so the kernel kills us the moment
+    the driver dies (even by SIGKILL). Everywhere: a daemon thread that polls the
+    parent pid (re-parenting changes it) and exits at once. A driver that died
+    before prctl took effect is caught by the first check.
+    """
+    if os.uname().sysname == "Linux":
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)   # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass   # the watchdog below still covers it
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)   # no clean-up: nothing more may reach the run folder
+            time.sleep(_PARENT_POLL)
+
+    threading.Thread(target=watch, name="vprsearch-parent-watch", daemon=True).start()
+
+
+def _worker_main(conn: mpc.Connection, parent_pid: int | None = None) -> None:
     """A process worker's loop: receive a pickled task, run it, send the outcome.
 
     Runs in the spawned child. In: ``pickle((key, fn, args, kwargs))`` or ``None``
     (stop). Out, per task: ``("start",)`` when it begins (the time limit counts
     from here, not from a fresh worker's start-up), then ``("ok", value, seconds)``
-    or ``("failed", reason, seconds)``.
+    or ``("failed", reason, seconds)``. ``parent_pid``: the driver; the worker ends
+    when it is gone (:func:`_die_with_parent`).
     """
     import sys
 
+    if parent_pid is not None:
+        _die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C goes to the driver, which stops us
     try:   # keep the driver's stdout for its own output
         os.dup2(2, 1)
@@ -297,6 +335,8 @@ def _worker_main(conn: mpc.Connection) -> None:
         else:
             if task is None:
                 return
+            if parent_pid is not None and os.getppid() != parent_pid:
+                os._exit(1)   # the driver is gone: never start writing into its run
             conn.send_bytes(pickle.dumps(("start",)))
             _key, fn, args, kwargs = task
             try:
@@ -384,7 +424,8 @@ class ProcessExecutor(Executor):
 
     def _start_worker(self, index: int) -> _Slot:
         parent, child = self._ctx.Pipe(duplex=True)
-        proc = self._ctx.Process(target=_worker_main, args=(child,), name=f"vprsearch-process-{index}")
+        proc = self._ctx.Process(target=_worker_main, args=(child, os.getpid()),
+                                 name=f"vprsearch-process-{index}")
         env = {v: str(self.threads_per_worker) for v in THREAD_ENV_VARS}
         # The spawned interpreter inherits os.environ at exec time, i.e. before it
         # imports anything: the only point where BLAS/OpenMP thread counts are read.
@@ -546,7 +587,7 @@ def _dask_task(fn: Callable, args: tuple, kwargs: dict) -> tuple:
         worker = f"pid {os.getpid()}"
     try:
         return ("ok", fn(*args, **kwargs), worker)
-    except Exception as exc:  # noqa: BLE001
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - sys.exit() fails the trial only
         return ("failed", format_exception(exc), worker)
 
 
@@ -693,6 +734,44 @@ class DaskExecutor(Executor):
             if self._cluster is not None:
                 self._cluster.close()
             self._closed = True
+
+
+def probe_scheduler(address: str, timeout: float = _DASK_CONNECT_TIMEOUT) -> None:
+    """Check that ``address`` is a Dask scheduler that answers within ``timeout`` seconds.
+
+    Raises :class:`ExecutorError` (one line) otherwise. Something else listening
+    there (an HTTP server, say) may make a Dask client hang or misread a reply as
+    a huge message, so the attempt runs in a daemon thread and is abandoned at
+    the overall limit, whatever the client does.
+    """
+    if not isinstance(address, str) or "://" not in address:
+        raise ExecutorError(f"--scheduler {address!r}: expected an address like tcp://HOST:PORT")
+    outcome: list[BaseException | None] = []
+
+    def connect() -> None:
+        try:
+            from distributed import Client
+
+            client = Client(address, timeout=timeout, set_as_default=False)
+            try:
+                client.scheduler_info()   # a real answer from the scheduler itself
+            finally:
+                client.close()
+            outcome.append(None)
+        except BaseException as exc:  # noqa: BLE001 - MemoryError on a garbled reply too
+            outcome.append(exc)
+
+    thread = threading.Thread(target=connect, name="vprsearch-probe-scheduler", daemon=True)
+    thread.start()
+    thread.join(timeout + 2.0)
+    if not outcome:
+        raise ExecutorError(f"cannot reach Dask scheduler at {address}: no Dask answer within "
+                            f"{timeout:g} s (is it a Dask scheduler address?)")
+    if outcome[0] is not None:
+        exc = outcome[0]
+        msg = " ".join(str(exc).split())[:300] or type(exc).__name__
+        raise ExecutorError(f"cannot reach Dask scheduler at {address}: {type(exc).__name__}: "
+                            f"{msg} (is it a Dask scheduler address?)")
 
 
 # --------------------------------------------------------------------------- factory

@@ -16,6 +16,11 @@ Tables:
 
 Each finish is one transaction with its tell and the optimizer state that follows
 it: a crash leaves the journal at a consistent point.
+
+Meta values keep their key order (no ``sort_keys``): the space's parameter order
+is what maps the optimizer's unit-cube dimensions to parameters. Opening an
+existing journal (or :func:`read_meta`) first checks that the file is a vprsearch
+journal, read-only, so a foreign SQLite database is never given vprsearch tables.
 """
 from __future__ import annotations
 
@@ -26,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Any, Iterator
 
-__all__ = ["Journal", "JournalError"]
+__all__ = ["Journal", "JournalError", "read_meta", "REQUIRED_META"]
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -43,6 +48,10 @@ CREATE TABLE IF NOT EXISTS events (
 CREATE TABLE IF NOT EXISTS states (n_told INTEGER PRIMARY KEY, time REAL, state TEXT NOT NULL);
 """
 _KEEP_STATES = 2
+_TABLES = ("meta", "trials", "events", "states")
+# meta keys a run cannot be resumed without, with the JSON type each must have
+REQUIRED_META: dict[str, type | tuple[type, ...]] = {
+    "space": dict, "optimizer": str, "optimizer_options": dict, "seed": int, "budget": int}
 
 
 class JournalError(RuntimeError):
@@ -51,6 +60,11 @@ class JournalError(RuntimeError):
 
 def _dumps(v: Any) -> str:
     return json.dumps(v, sort_keys=True, default=_json_default, allow_nan=False)
+
+
+def _dumps_ordered(v: Any) -> str:
+    """JSON keeping dict order: the space's parameter order must survive a resume."""
+    return json.dumps(v, default=_json_default, allow_nan=False)
 
 
 def _json_default(o: Any) -> Any:
@@ -77,14 +91,15 @@ class Journal:
 
     def __init__(self, path: str | Path, *, create: bool = False):
         self.path = Path(path)
-        if not create and not self.path.is_file():
-            raise JournalError(f"{self.path}: no journal here (is this a vprsearch run folder?)")
+        if not create:
+            _check_tables(self.path)   # read-only: a foreign database stays untouched
         try:
             self.db = sqlite3.connect(str(self.path), isolation_level=None, timeout=30)
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: durable at checkpoints,
             # never corrupt; a power cut may lose the last commits, a killed process loses nothing.
-            self.db.executescript(SCHEMA)
+            if create:
+                self.db.executescript(SCHEMA)
         except sqlite3.DatabaseError as e:
             raise JournalError(f"{self.path}: not a vprsearch journal ({e})") from None
 
@@ -110,7 +125,7 @@ class Journal:
         with self._tx():
             for k, v in items.items():
                 self.db.execute("INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)",
-                                (k, _dumps(_clean(v))))
+                                (k, _dumps_ordered(_clean(v))))
 
     def meta(self) -> dict[str, Any]:
         return {k: json.loads(v) for k, v in self.db.execute("SELECT key, value FROM meta")}
@@ -136,13 +151,17 @@ class Journal:
         """A trial's outcome, its tell, and the optimizer state after it: one transaction."""
         t = _clean(trial)
         with self._tx():
-            self.db.execute(
+            cur = self.db.execute(
                 "UPDATE trials SET status=?, value=?, loss=?, metrics=?, seconds=?, repeat_of=?,"
                 " retry_of=?, reason=?, worker=COALESCE(?, worker), finished=?,"
                 " started=COALESCE(started, ?) WHERE number=?",
                 (t["status"], t.get("value"), t.get("loss"), _dumps(t.get("metrics") or {}),
                  t.get("seconds", 0.0), t.get("repeat_of"), t.get("retry_of"), t.get("reason"),
                  t.get("worker"), time.time(), time.time(), t["number"]))
+            if cur.rowcount != 1:   # raising here rolls the whole finish back
+                raise JournalError(
+                    f"{self.path}: finishing trial {t['number']} updated {cur.rowcount} rows, not 1 "
+                    f"(its row is gone: was the journal changed by another process?)")
             kind = "repeat" if t.get("repeat_of") is not None else (
                 "finish" if t["status"] == "ok" else "failure")
             self._event(kind, t["number"], {"status": t["status"], "value": t.get("value"),
@@ -202,6 +221,63 @@ class Journal:
     def log(self, kind: str, payload: Any = None) -> None:
         with self._tx():
             self._event(kind, None, payload)
+
+
+def _check_tables(path: Path) -> None:
+    """Raise :class:`JournalError` unless ``path`` is a SQLite file with vprsearch's tables.
+
+    Opened read-only (``mode=ro``), so nothing is written to a file that turns out
+    not to be a journal.
+    """
+    if not path.is_file():
+        raise JournalError(f"{path}: no journal here (is this a vprsearch run folder?)")
+    try:
+        db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=30)
+        try:
+            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        finally:
+            db.close()
+    except sqlite3.Error as e:
+        raise JournalError(f"{path}: not a readable vprsearch journal ({e})") from None
+    missing = [t for t in _TABLES if t not in tables]
+    if missing:
+        raise JournalError(f"{path}: not a vprsearch journal (no {', '.join(missing)} table); "
+                           f"give the folder of a vprsearch run")
+
+
+def read_meta(path: str | Path) -> dict[str, Any]:
+    """The meta of the journal at ``path``, read-only and validated; :class:`JournalError` else.
+
+    Every value must be JSON and the keys a resume needs (:data:`REQUIRED_META`) must
+    be there with the right types: checked before a resume writes anything.
+    """
+    path = Path(path)
+    _check_tables(path)
+    try:
+        db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=30)
+        try:
+            rows = db.execute("SELECT key, value FROM meta").fetchall()
+        finally:
+            db.close()
+    except sqlite3.Error as e:
+        raise JournalError(f"{path}: cannot read the journal's meta ({e})") from None
+    meta: dict[str, Any] = {}
+    for key, value in rows:
+        try:
+            meta[key] = json.loads(value)
+        except (TypeError, ValueError):
+            raise JournalError(f"{path}: meta {key!r} is not JSON: the journal is damaged and "
+                               f"cannot be resumed; start a new run") from None
+    missing = [k for k in REQUIRED_META if k not in meta]
+    if missing:
+        raise JournalError(f"{path}: the journal's meta lacks {missing} (the run never started "
+                           f"properly, or this is not a vprsearch journal); start a new run")
+    for key, kind in REQUIRED_META.items():
+        v = meta[key]
+        if not isinstance(v, kind) or isinstance(v, bool):
+            raise JournalError(f"{path}: meta {key!r} is {type(v).__name__} {v!r:.60}, not "
+                               f"{getattr(kind, '__name__', kind)}: the journal is damaged")
+    return meta
 
 
 class _Tx:

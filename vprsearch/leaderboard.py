@@ -249,16 +249,26 @@ def build_leaderboard(meta: dict, trials: list[dict], references: list[dict]) ->
     return _jsonable(lb)
 
 
+def _umask() -> int:
+    """The process umask (read by setting it and putting it back at once)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def write_leaderboard(leaderboard: dict, path: str | Path) -> Path:
     """Write strict JSON (indent 1, NaN/inf -> null) atomically: temp file in the folder + os.replace.
 
-    Readers never see a half-written file: they get the old one or the new one.
+    Readers never see a half-written file: they get the old one or the new one. The
+    file gets the mode of any other file we create (0666 less the umask, so 0644
+    usually): ``mkstemp`` alone would leave it 0600.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(_jsonable(leaderboard), indent=1, allow_nan=False)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text + "\n")
             f.flush()

@@ -378,10 +378,14 @@ class Space:
     def fingerprint(self) -> str:
         """sha256 (first 16 hex digits) of the canonical JSON of the resolved content.
 
-        The description is left out: it does not change what a trial runs.
+        The description is left out: it does not change what a trial runs. The
+        parameter order is in: it fixes which unit-cube dimension is which parameter,
+        so two spaces with the same parameters in another order are different spaces
+        to an optimizer (its saved state would decode into the wrong parameters).
         """
         d = self.to_dict()
         d.pop("description", None)
+        d["param_order"] = self.names   # sort_keys below would otherwise hide the order
         blob = json.dumps(d, sort_keys=True, separators=(",", ":"), default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -394,7 +398,20 @@ class Space:
         for k in sorted(set(a) | set(b)):
             if a.get(k, "<absent>") != b.get(k, "<absent>"):
                 out.append(f"{k}: {a.get(k, '<absent>')!r} -> {b.get(k, '<absent>')!r}")
+        if not out and self.names != other.names:
+            out.append(f"parameter order: {self.names} -> {other.names}")
         return out
+
+    def reordered(self, names: list[str]) -> "Space":
+        """This space with its parameters in the order ``names`` (the same set of names)."""
+        if sorted(names) != sorted(self.names):
+            raise ValueError(f"space {self.name!r}: cannot reorder parameters {self.names} "
+                             f"as {list(names)} (not the same names)")
+        params = [self._by_name[n] for n in names]
+        return Space(name=self.name, params=params, objective=dict(self.objective),
+                     data=copy.deepcopy(self.data), fixed=copy.deepcopy(self.fixed),
+                     reference=copy.deepcopy(self.reference), grid_points=self.grid_points,
+                     description=self.description, source=self.source)
 
     def __repr__(self) -> str:
         return f"Space({self.name!r}, dim={self.dim}, objective={self.objective})"

@@ -19,11 +19,18 @@ run on an executor (``serial``, ``process`` or ``dask``). The framework minimise
 * **Journal and resume.** With a ``run_dir`` every ask, start, finish and the
   optimizer's ``state_dict`` after each tell go to ``journal.sqlite``.
   ``resume=True`` reloads the optimizer state, re-runs trials that had started but
-  not finished (same parameters, same seed) and loses nothing that finished.
+  not finished (same parameters, same seed) and loses nothing that finished. The
+  journal keeps the space's parameter order and :func:`run_space` gives back exactly
+  the space a run started with (the order maps cube dimensions to parameters). A
+  resume may raise the budget (never lower it).
+* **One driver per run folder.** The driver holds an exclusive ``flock`` on
+  ``<run_dir>/driver.lock`` (which holds its pid) from the moment it opens the
+  folder until :meth:`Study.run` ends; a second driver is refused with that pid.
 """
 from __future__ import annotations
 
 import datetime as _dt
+import fcntl
 import inspect
 import json
 import math
@@ -40,7 +47,9 @@ from .optimizers.base import Candidate, Optimizer, Result, make_optimizer, seed_
 from .space import Space
 
 __all__ = ["Trial", "Study", "StudyError", "trial_seed", "config_key", "TrialFailed",
-           "execute_trial", "default_objective", "default_run_dir"]
+           "execute_trial", "default_objective", "default_run_dir", "run_space", "LOCK_FILE"]
+
+LOCK_FILE = "driver.lock"
 
 
 class TrialFailed(Exception):
@@ -59,6 +68,27 @@ def trial_seed(run_seed: int, number: int) -> int:
 def config_key(params: dict[str, Any]) -> str:
     """Canonical JSON of a decoded configuration (the de-duplication key)."""
     return json.dumps(params, sort_keys=True, separators=(",", ":"), default=str)
+
+
+def run_space(run_dir: str | Path, meta: dict[str, Any]) -> Space:
+    """The space a run started with, parameter order included, from its journal ``meta``.
+
+    Journals keep the order in ``param_order``. Older ones stored the space with
+    sorted keys; there ``space.yaml`` (written in the run's own order) gives it.
+    Raises :class:`StudyError` when the order cannot be recovered.
+    """
+    run_dir = Path(run_dir)
+    try:
+        space = Space.from_dict(meta["space"], source=str(run_dir / "space.yaml"))
+        order = meta.get("param_order")
+        if order is None:
+            import yaml   # a journal from before param_order: space.yaml has the order
+
+            order = list(yaml.safe_load((run_dir / "space.yaml").read_text())["params"])
+        return space.reordered(order)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise StudyError(f"cannot resume {run_dir}: the space it started with cannot be "
+                         f"recovered from its journal ({type(e).__name__}: {e})") from None
 
 
 def default_run_dir(space: Space, optimizer: str, seed: int, root: str | Path = "runs") -> Path:
@@ -203,8 +233,14 @@ class Study:
         self._with_model: set[int] = set()
         self._attempts: dict[int, int] = {}       # trial number -> attempt in flight
         self._started = time.time()
+        self._lock: Any = None                    # the open driver.lock while we drive
+        self.budget_extended_from: int | None = None   # a resume that raised the budget
         if self.run_dir is not None:
-            self._open_run_dir(resume)
+            try:
+                self._open_run_dir(resume)
+            except BaseException:
+                self.close()
+                raise
 
     # ------------------------------------------------------------ counters
     @property
@@ -239,6 +275,7 @@ class Study:
     def _meta(self) -> dict:
         return {"space": self.space.to_dict(), "fingerprint": self.space.fingerprint(),
                 "space_file": self.space.source, "optimizer": self.optimizer_name,
+                "param_order": self.space.names,
                 "optimizer_options": self.optimizer_options, "seed": self.seed,
                 "budget": self.budget, "executor": self.executor_kind, "workers": self.workers,
                 "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds")}
@@ -252,24 +289,69 @@ class Study:
                              f"--resume {self.run_dir} or choose another --run-dir")
         if resume and not jpath.exists():
             raise StudyError(f"{self.run_dir}: no journal.sqlite to resume")
+        if resume:   # validated read-only before anything is written
+            from .journal import JournalError, read_meta
+
+            try:
+                meta = read_meta(jpath)
+            except JournalError as e:
+                raise StudyError(str(e)) from None
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._acquire_lock()
         self.journal = Journal(jpath, create=not resume)
         if not resume:
             self.journal.set_meta(**self._meta())
             (self.run_dir / "space.yaml").write_text(self.space.to_yaml())
             return
-        meta = self.journal.meta()
-        saved = Space.from_dict(meta["space"], source=str(self.run_dir / "space.yaml"))
+        saved = run_space(self.run_dir, meta)
         if saved.fingerprint() != self.space.fingerprint():
             diff = "; ".join(saved.differences(self.space)[:8])
             raise StudyError(f"cannot resume {self.run_dir}: the space changed since the run "
                              f"started ({diff})")
-        for k, mine in (("optimizer", self.optimizer_name), ("seed", self.seed),
-                        ("budget", self.budget)):
+        for k, mine in (("optimizer", self.optimizer_name), ("seed", self.seed)):
             if meta.get(k) != mine:
                 raise StudyError(f"cannot resume {self.run_dir}: it was started with {k}="
                                  f"{meta.get(k)!r}, not {mine!r}")
+        if self.budget < meta["budget"]:
+            raise StudyError(f"cannot resume {self.run_dir} with budget {self.budget}: it was "
+                             f"started with budget {meta['budget']} (a resume can only raise it)")
         self._restore()
+        if self.budget > meta["budget"]:
+            # the restored optimizer carries the old budget (plus asks given back for
+            # repeats): raise it by the same amount the run's budget goes up
+            if self.optimizer.budget is not None:
+                self.optimizer.budget += self.budget - meta["budget"]
+            self.budget_extended_from = meta["budget"]
+            self.journal.set_meta(budget=self.budget)
+            self.journal.log("budget", {"from": meta["budget"], "to": self.budget})
+
+    def _acquire_lock(self) -> None:
+        """Take ``driver.lock`` (exclusive, non-blocking) and write our pid into it.
+
+        The file is opened without truncating it, so a refused driver can still read
+        the pid of the one that holds it; the kernel drops the lock when we exit,
+        however we exit.
+        """
+        path = self.run_dir / LOCK_FILE
+        f = open(os.open(path, os.O_RDWR | os.O_CREAT, 0o644), "r+", encoding="ascii")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = f.read().strip() or "unknown"
+            f.close()
+            raise StudyError(f"run folder {self.run_dir} is in use by another vprsearch driver "
+                             f"(pid {holder}); wait for it to end or stop it, then resume with "
+                             f"--resume {self.run_dir}") from None
+        f.truncate(0)
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        self._lock = f
+
+    def close(self) -> None:
+        """Release the run folder (its lock); the journal stays open for reading. Safe twice."""
+        if self._lock is not None:
+            self._lock.close()   # closing the file releases the flock
+            self._lock = None
 
     def _restore(self) -> None:
         state = self.journal.latest_state()
@@ -365,15 +447,18 @@ class Study:
             self.wall_seconds += time.perf_counter() - t_start
             if bar:
                 bar.close()
-            if self.journal is not None:
-                if self.stop_reason:
-                    self.journal.log("stop", {"reason": self.stop_reason})
-                done = self.stop_reason is None and not in_flight
-                if done and self.test_best:
-                    self._evaluate_best_on_test()
-                self.write_leaderboard(finished=done)
-                if self.plots:
-                    self._write_plots()
+            try:
+                if self.journal is not None:
+                    if self.stop_reason:
+                        self.journal.log("stop", {"reason": self.stop_reason})
+                    done = self.stop_reason is None and not in_flight
+                    if done and self.test_best:
+                        self._evaluate_best_on_test()
+                    self.write_leaderboard(finished=done)
+                    if self.plots:
+                        self._write_plots()
+            finally:
+                self.close()   # the run folder is free for the next driver
         return self.best
 
     def _evaluate_best_on_test(self) -> None:

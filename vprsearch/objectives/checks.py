@@ -1,0 +1,166 @@
+"""What the driver can check about a space before a run folder exists.
+
+Every check raises :class:`ConfigError` (a ``ValueError``) with one line that names
+the key, flag or path and what is allowed, so ``vprsearch run`` can refuse bad
+input before it writes anything instead of letting every trial fail with the
+reason hidden in ``leaderboard.json``:
+
+* **config keys** (``fixed:``, ``--set``, searched parameter names) of a model
+  space against the keys the VPR objective reads. The allowed keys are *derived*
+  from :mod:`vprsearch.objectives.vpr` (``TRAIN_DEFAULTS``, ``EVAL_DEFAULTS``,
+  ``DATA_DEFAULTS``) and :func:`vprsearch.vpr.build.config_keys`, never copied, so
+  a key added there is allowed here at once;
+* **values** against the type of the key's default (an int key takes an int, a
+  bool key true/false, ...), and the model is built once from the fixed settings
+  (on the model's defaults for the searched ones), which checks the values the
+  model itself validates (binarizer names, widths, ...);
+* **parameter types** of a benchmark-function space (its coordinates are linear
+  floats; a categorical or int parameter, or any setting, is refused);
+* **the data folder** of ``data: {path, format}``: it exists, is a readable
+  folder, and holds images somewhere in its first levels (the readers' own
+  :class:`~vprsearch.data.formats.DataError` wording).
+
+Model checks import torch (through the VPR objective); function checks do not.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+__all__ = ["ConfigError", "allowed_config_keys", "check_settings", "check_space", "check_data"]
+
+# split_config (objectives/vpr.py) keeps "threads" out of the model config: a
+# per-trial torch thread count, read by run_trial.
+_RUNTIME_KEYS = {"threads": None}
+_DATA_SCAN_DEPTH = 3     # folder levels searched for images (layouts nest at most 2 deep)
+
+
+class ConfigError(ValueError):
+    """A setting, parameter or data folder the objective cannot use (one-line message)."""
+
+
+def allowed_config_keys(model: str) -> dict[str, Any]:
+    """Every config key a ``model`` trial reads, with its default (None: no default)."""
+    from ..vpr.build import config_keys
+    from .vpr import DATA_DEFAULTS, EVAL_DEFAULTS, TRAIN_DEFAULTS
+
+    return {**config_keys(model), **TRAIN_DEFAULTS, **EVAL_DEFAULTS, **DATA_DEFAULTS,
+            **_RUNTIME_KEYS}
+
+
+def _type_ok(value: Any, default: Any) -> bool:
+    """Whether ``value`` has the kind of the default (ints are fine for a float key)."""
+    if default is None:
+        return True
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, int):
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if isinstance(default, str):
+        return isinstance(value, str)
+    if isinstance(default, (list, tuple)):
+        return isinstance(value, (list, tuple))
+    return True
+
+
+def _kind(default: Any) -> str:
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string",
+            list: "a list", tuple: "a list"}.get(type(default), type(default).__name__)
+
+
+def check_settings(objective: dict, settings: dict[str, Any], where: str) -> None:
+    """Check setting names and value types for a space's ``objective``.
+
+    ``where`` prefixes each message: ``"--set"`` (the message then shows
+    ``--set key=value``) or a key path such as ``"search_spaces/x.yaml: fixed"``.
+    """
+    def name(key: str, value: Any) -> str:
+        return f"--set {key}={value}" if where == "--set" else f"{where}.{key}"
+
+    if "function" in objective:
+        for key, value in settings.items():
+            raise ConfigError(f"{name(key, value)}: a benchmark function "
+                              f"({objective['function']}) takes no settings; search or drop it")
+        return
+    model = objective["model"]
+    allowed = allowed_config_keys(model)
+    for key, value in settings.items():
+        if key not in allowed:
+            raise ConfigError(f"{name(key, value)}: unknown setting for model {model}; "
+                              f"allowed: {sorted(allowed)}")
+        if not _type_ok(value, allowed[key]):
+            raise ConfigError(f"{name(key, value)}: must be {_kind(allowed[key])} (like its "
+                              f"default {allowed[key]!r}), got {type(value).__name__} {value!r}")
+
+
+def check_space(space: Any) -> None:
+    """Check a resolved :class:`~vprsearch.space.Space` against its objective (see module doc)."""
+    src = space.source
+    if "function" in space.objective:
+        for p in space.params:
+            if type(p).__name__ != "FloatParam" or p.log:
+                raise ConfigError(f"{src}: params.{p.name}: a benchmark function's coordinates "
+                                  f"are linear floats (type: float, no log); got "
+                                  f"{p.to_dict()}")
+        check_settings(space.objective, space.fixed, f"{src}: fixed")
+        return
+    check_settings(space.objective, space.fixed, f"{src}: fixed")
+    model = space.objective["model"]
+    allowed = allowed_config_keys(model)
+    for p in space.params:
+        if p.name not in allowed:
+            raise ConfigError(f"{src}: params.{p.name}: unknown setting for model {model}; "
+                              f"allowed: {sorted(allowed)}")
+    _check_build(space)
+    if "path" in space.data:
+        check_data(space.data)
+
+
+def _check_build(space: Any) -> None:
+    """Build the model once from the fixed settings (model defaults for the searched ones)."""
+    from ..vpr.build import build_model, config_keys
+    from .vpr import split_config
+
+    model = space.objective["model"]
+    defaults = config_keys(model)
+    searched = {p.name: p.decode(0.5) for p in space.params if defaults.get(p.name, 0) is None}
+    _, _, _, model_cfg = split_config(model, {**space.fixed, **searched})
+    try:
+        build_model(model, model_cfg, num_places=4)
+    except (ValueError, TypeError, KeyError) as e:
+        fixed = {k: v for k, v in space.fixed.items() if k in model_cfg}
+        msg = " ".join(str(e).split())[:300]
+        raise ConfigError(f"{space.source}: fixed settings {fixed} do not build a {model}: "
+                          f"{type(e).__name__}: {msg}") from None
+
+
+def check_data(spec: dict) -> None:
+    """A ``data: {path, format}`` folder exists, is readable and has images (read once)."""
+    from ..data.formats import IMAGE_EXTENSIONS, DataError
+    from ..data.loader import _check_spec   # the loader's own check of the spec's keys
+
+    try:
+        _check_spec(dict(spec))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    root = Path(spec["path"])
+    if not root.is_dir():
+        raise ConfigError(str(DataError(f"folder not found: {root} (give --data a dataset "
+                                        f"folder)")))
+    if not os.access(root, os.R_OK | os.X_OK):
+        raise ConfigError(f"{root}: data folder is not readable (check its permissions)")
+    errors: list[str] = []
+    for folder, dirs, files in os.walk(root, onerror=lambda e: errors.append(str(e))):
+        if any(Path(f).suffix.lower() in IMAGE_EXTENSIONS for f in files):
+            break
+        if len(Path(folder).relative_to(root).parts) >= _DATA_SCAN_DEPTH:
+            dirs.clear()
+    else:
+        why = f" ({errors[0]})" if errors else ""
+        raise ConfigError(str(DataError(f"no images ({', '.join(IMAGE_EXTENSIONS)}) in folder "
+                                        f"{root} or its sub-folders{why}")))
+    if errors:   # an unreadable sub-folder: its images would be missing from the data set
+        raise ConfigError(f"{root}: part of the data folder cannot be read: {errors[0]}")
