@@ -37,6 +37,44 @@ def test_resnet18_fp32_twin_size() -> None:
     assert r.total_bits == 32 * (n_conv + 2 * n_bn)  # BN folded to 2 numbers per channel
 
 
+# BinaryResNet(18, width 2, stem small, out_stage 3), leaky_sign + dorefa (1 scale per layer).
+# 12 binary 3x3 convs (cin, cout): 4 x (2, 2); (2, 4), 3 x (4, 4); (4, 8), 3 x (8, 8).
+_W_BITS = 9 * (4 * 4 + 2 * 4 + 3 * 16 + 4 * 8 + 3 * 64)  # 2664 one-bit weights
+_SCALES = 32 * 12  # one DoReFa scale per conv
+_STEM = 32 * (3 * 2 * 9 + 2 * 2)  # conv1 [2, 3, 3, 3] + bn1 folded (a, b)
+_DOWN = 32 * ((2 * 4 + 2 * 4) + (4 * 8 + 2 * 8))  # 1x1 FP conv + BN (a, b), stages 2 and 3
+_SUM_CIN = 2 * 5 + 4 * 4 + 8 * 3  # 50: input channels of the 12 convs
+_SUM_COUT = 2 * 4 + 4 * 4 + 8 * 4  # 56: output channels
+_HAND_BITS = {
+    # paper: BN (2 numbers per input channel) in front of every binary conv
+    ("paper", False): _W_BITS + _SCALES + _STEM + _DOWN + 32 * 2 * _SUM_CIN,
+    # bireal: BN after every binary conv (2 per output channel); the avg-pool has no numbers
+    ("bireal", False): _W_BITS + _SCALES + _STEM + _DOWN + 32 * 2 * _SUM_COUT,
+    # reactnet: + RSign threshold per input channel, RPReLU (gamma, beta, zeta) per output channel
+    ("reactnet", False): _W_BITS + _SCALES + _STEM + _DOWN + 32 * (2 * _SUM_COUT + _SUM_CIN + 3 * _SUM_COUT),
+    # twins: 32-bit weights, no scales; reactnet's twin adds a PReLU slope per input channel
+    ("paper", True): 32 * _W_BITS + _STEM + _DOWN + 32 * 2 * _SUM_CIN,
+    ("bireal", True): 32 * _W_BITS + _STEM + _DOWN + 32 * 2 * _SUM_COUT,
+    ("reactnet", True): 32 * _W_BITS + _STEM + _DOWN + 32 * (2 * _SUM_COUT + 2 * _SUM_CIN + 3 * _SUM_COUT),
+}
+
+
+@pytest.mark.parametrize("block,twin", list(_HAND_BITS))
+def test_block_size_by_hand(block: str, twin: bool) -> None:
+    binarizers = ("none", "none") if twin else ("leaky_sign", "dorefa")
+    r = model_size(BinaryResNet(18, 2, "small", 3, *binarizers, block=block))
+    assert r.total_bits == _HAND_BITS[block, twin]
+    g = r.by_group()
+    assert g["full-precision downsampling"] + g["batchnorm"] + g["stem"] == _DOWN + _STEM + 32 * 2 * (
+        _SUM_CIN if block == "paper" else _SUM_COUT)
+    if block == "reactnet":
+        assert g["other"] == 32 * 3 * _SUM_COUT  # RPReLU
+        # thresholds (and the twin's PReLU slopes) count with the binary convs
+        assert g["binary convs"] == (32 * _W_BITS if twin else _W_BITS + _SCALES) + 32 * _SUM_CIN * (2 if twin else 1)
+    else:
+        assert "other" not in g
+
+
 def test_classifier_reported_apart() -> None:
     with_head = model_size(build_model("forestsnet", TINY, num_places=10))
     without = model_size(build_model("forestsnet", TINY, num_places=None))
@@ -90,6 +128,52 @@ def test_export_import_bit_identical(tmp_path: Path, extra: dict) -> None:
     n_codes = sum(t["kind"] == "codes" for t in header["tensors"])
     assert nbytes == path.stat().st_size
     assert 0 <= nbytes - header["header_nbytes"] - computed <= n_codes
+
+
+@pytest.mark.parametrize("block", ["paper", "bireal", "reactnet"])
+@pytest.mark.parametrize("twin", [False, True])
+def test_export_import_bit_identical_per_block(tmp_path: Path, block: str, twin: bool) -> None:
+    cfg = {**TINY, "block": block, "stage1_stride": 2, "out_stage": 3,
+           "weight_binarizer": "magnitude_aware_sign"}
+    if twin:
+        cfg = {**cfg, "activation_binarizer": "none", "weight_binarizer": "none"}
+    torch.manual_seed(0)
+    m = build_model("forestsnet", cfg, num_places=5)
+    with torch.no_grad():  # move the new parameters off their init, so a missed one shows
+        for n, p in m.named_parameters():
+            if "threshold" in n or "shift" in n or n.endswith("act.inner.weight") or "act1.weight" in n:
+                p.add_(0.1 * torch.randn_like(p))
+    x = torch.randn(4, 3, 16, 16)
+    m.train()
+    m(x)
+    m.eval()
+    save_packed(m, tmp_path / "b.vpr")
+    m2, _ = load_packed(tmp_path / "b.vpr")
+    with torch.no_grad():
+        assert torch.equal(m(x), m2(x))
+    stored = {t["name"] for t in read_packed_header(tmp_path / "b.vpr")["tensors"]}
+    if block == "reactnet":
+        assert {"backbone.layer2.0.conv1.act.threshold", "backbone.layer2.0.act1.shift_in",
+                "backbone.layer2.0.act1.weight", "backbone.layer2.0.act1.shift_out"} <= stored
+    if block != "paper":
+        assert {"backbone.layer2.0.bn1.folded_a", "backbone.layer2.0.downsample.1.weight"} <= stored
+
+
+@pytest.mark.parametrize("block", ["paper", "bireal", "reactnet"])
+def test_capsnet_export_import_bit_identical_per_block(tmp_path: Path, block: str) -> None:
+    cfg = {"depth": 3, "width": 8, "descriptor_dim": 32, "capsule_dim": 8, "primary_types": 2, "primary_grid": 2,
+           "downsample": 2, "activation_binarizer": "ste_sign", "weight_binarizer": "magnitude_aware_sign",
+           "block": block}
+    torch.manual_seed(0)
+    m = build_model("capsnet", cfg, num_places=5)
+    x = torch.randn(4, 3, 16, 16)
+    m.train()
+    m(x)
+    m.eval()
+    save_packed(m, tmp_path / "c.vpr")
+    m2, _ = load_packed(tmp_path / "c.vpr")
+    with torch.no_grad():
+        assert torch.equal(m(x), m2(x))
 
 
 def test_binary_weights_are_bit_packed(tmp_path: Path) -> None:

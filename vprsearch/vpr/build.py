@@ -5,6 +5,12 @@
 
     depth 18 | 34 | 50            width 64 (first-stage channels)
     stem "imagenet" | "small"     out_stage 4 (3 or 4)
+    block "paper" | "bireal" | "reactnet"   (binary block layout, see resnet.py:
+                                  paper = BN -> A -> binary conv, ForestsNet §3.1;
+                                  bireal = A -> binary conv -> BN + real shortcut per
+                                  conv; reactnet = bireal + RSign + RPReLU)
+    stage1_stride 1 | 2           (stride of layer1; 2 with stem "small" and out_stage 3
+                                  gives stride 8: 4x8 maps from 32x64, 8x8 from 64x64)
     activation_binarizer "leaky_sign"  (ste_sign, approx_sign, dorefa, leaky_tanh,
                                         leaky_sign, leaky_sign_eq3, none)
     weight_binarizer "dorefa"     (ste_sign, magnitude_aware_sign, dorefa, none)
@@ -15,7 +21,12 @@
 
 ``build_model("capsnet", config, num_places)``: the keys are the parameters of
 ``vprsearch.vpr.capsnet.CapsNetDescriptor`` (other than ``num_places``), with its
-defaults; imported lazily.
+defaults (``block`` included); imported lazily.
+
+Both models have ``aggregated_shape_at((H, W)) -> (C, h, w)``: the feature map
+their aggregator sees for (H, W) input (ForestsNet: the map into Mixer Forests /
+GeM / ...; CapsNet: the primary-conv map before its pooling to the capsule grid).
+ForestsNet also has the attribute ``aggregated_shape`` at its ``image_size``.
 
 Unknown keys raise ValueError listing the allowed ones (``config_keys(name)``).
 """
@@ -36,6 +47,8 @@ FORESTSNET_DEFAULTS: dict[str, Any] = {
     "width": 64,
     "stem": "imagenet",
     "out_stage": 4,
+    "block": "paper",
+    "stage1_stride": 1,
     "activation_binarizer": "leaky_sign",
     "weight_binarizer": "dorefa",
     "weight_bits": 1,

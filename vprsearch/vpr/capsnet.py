@@ -7,7 +7,13 @@ Architecture (``forward(x [B,3,H,W]) -> [B, descriptor_dim]``, unit L2 norm):
    ResNet stem). Layers 1..depth-1 are ``BinaryConv2d`` (BN -> activation
    binarizer -> binarized-weight conv, +1 padding); with both binarizers "none"
    that is BN -> ReLU -> float conv, so the full-precision twin is the same
-   network with the same parameter count.
+   network with the same parameter count. That is ``block="paper"`` (default);
+   ``block="bireal"`` / ``"reactnet"`` make every binary conv (layers 1.. and the
+   primary conv) a ``layers.BinaryResidualUnit``: y = BN(conv(A(x))) + shortcut(x)
+   (reactnet: RSign for A and RPReLU after the addition), shortcut = x, or 2x2
+   avg-pool -> 1x1 FP conv -> BN where stride or channels change (the primary conv,
+   width -> primary_types x primary_dim, always has the 1x1 conv); layer 0 is then
+   conv -> BN without the ReLU (as Bi-Real Net's stem).
 2. Primary capsules: a ``BinaryConv2d`` to ``primary_types x primary_dim``
    channels, adaptive average pooling to a ``primary_grid x primary_grid`` map
    (bounds the number of capsules, N = primary_types * primary_grid^2, whatever
@@ -36,7 +42,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from .heads import CosineClassifier
-from .layers import BinaryConv2d
+from .layers import BinaryConv2d, BinaryResidualUnit, check_block
 
 __all__ = ["squash", "dynamic_routing", "CapsNetDescriptor"]
 
@@ -103,8 +109,10 @@ class CapsNetDescriptor(nn.Module):
         activation_bits: int = 1,
         weight_bits: int = 1,
         squash_eps: float = 1e-8,
+        block: str = "paper",
     ) -> None:
         super().__init__()
+        self.block = check_block(block)
         depth = _positive_int("depth", depth)
         width = _positive_int("width", width)
         self.routing_iters = _positive_int("routing_iters", routing_iters)
@@ -131,26 +139,32 @@ class CapsNetDescriptor(nn.Module):
         def stride(i: int) -> int:
             return 2 if i < downsample else 1
 
-        # layer 0: full precision stem
-        layers: list[nn.Module] = [
-            nn.Sequential(
-                nn.Conv2d(3, width, 3, stride=stride(0), padding=1, bias=False),
-                nn.BatchNorm2d(width),
-                nn.ReLU(inplace=True),
-            )
+        # layer 0: full precision stem, conv -> BN -> ReLU; no ReLU for bireal/reactnet
+        # (their first unit binarizes the stem output directly: sign(ReLU(x)) = +1)
+        stem: list[nn.Module] = [
+            nn.Conv2d(3, width, 3, stride=stride(0), padding=1, bias=False),
+            nn.BatchNorm2d(width),
         ]
-        for i in range(1, depth):
-            layers.append(
-                BinaryConv2d(
-                    width, width, 3, stride(i), 1, activation_binarizer, weight_binarizer,
+        if block == "paper":
+            stem.append(nn.ReLU(inplace=True))
+        layers: list[nn.Module] = [nn.Sequential(*stem)]
+        def binary_conv(cin: int, cout: int, s: int) -> nn.Module:
+            if block == "paper":
+                return BinaryConv2d(
+                    cin, cout, 3, s, 1, activation_binarizer, weight_binarizer,
                     activation_bits=activation_bits, weight_bits=weight_bits,
                 )
+            return BinaryResidualUnit(
+                cin, cout, 3, s, block, activation_binarizer, weight_binarizer,
+                activation_bits=activation_bits, weight_bits=weight_bits,
             )
+
+        for i in range(1, depth):
+            layers.append(binary_conv(width, width, stride(i)))
         self.features = nn.Sequential(*layers)
-        self.primary_conv = BinaryConv2d(
-            width, primary_types * self.primary_dim, 3, 1, 1, activation_binarizer, weight_binarizer,
-            activation_bits=activation_bits, weight_bits=weight_bits,
-        )
+        self.primary_conv = binary_conv(width, primary_types * self.primary_dim, 1)
+        self._strides = [stride(i) for i in range(depth)]
+        self._primary_channels = primary_types * self.primary_dim
         # W_ij [N, K, D_c, primary_dim]; std 1/sqrt(primary_dim) keeps |u_hat| ~ |u|
         self.route_weight = nn.Parameter(
             torch.randn(self.num_primary, self.num_capsules, capsule_dim, self.primary_dim)
@@ -159,6 +173,14 @@ class CapsNetDescriptor(nn.Module):
         self.classifier: nn.Module | None = (
             None if num_places is None else CosineClassifier(descriptor_dim, num_places)
         )
+
+    def aggregated_shape_at(self, image_size: tuple[int, int]) -> tuple[int, int, int]:
+        """(C, h, w) of the primary-conv map for (H, W) input, before its pooling to
+        ``primary_grid`` x ``primary_grid`` (3x3 convs, pad 1: h = ceil(h / stride))."""
+        h, w = (int(v) for v in image_size)
+        for s in self._strides:
+            h, w = (h - 1) // s + 1, (w - 1) // s + 1
+        return self._primary_channels, h, w
 
     def primary_capsules(self, x: Tensor) -> Tensor:
         """Squashed primary capsules u [B, N, primary_dim] of images x [B, 3, H, W]."""
@@ -184,5 +206,5 @@ class CapsNetDescriptor(nn.Module):
         return (
             f"descriptor_dim={self.descriptor_dim}, capsules={self.num_capsules}x{self.capsule_dim}, "
             f"primary={self.num_primary}x{self.primary_dim}, routing_iters={self.routing_iters}, "
-            f"binary={self.binary}"
+            f"binary={self.binary}, block={self.block}"
         )

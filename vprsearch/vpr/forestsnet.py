@@ -22,6 +22,9 @@ class ForestsNet(nn.Module):
     activations, float weights, zero padding. ``image_size`` (H, W) is the training
     image size; ``mixer_forests`` needs it because its weights are (h w) x (h w).
     ``classifier`` is a scaled cosine head (``heads.CosineClassifier``), or None.
+    ``block`` ("paper" | "bireal" | "reactnet") and ``stage1_stride`` (1 | 2): see
+    ``resnet``. ``aggregated_shape`` (C, h, w): the feature map the aggregator sees
+    at ``image_size`` (``aggregated_shape_at(hw)`` for another size).
     """
 
     def __init__(
@@ -42,6 +45,8 @@ class ForestsNet(nn.Module):
         mixer_layernorm: bool = True,
         image_size: tuple[int, int] | list[int] = (224, 224),
         binary: bool = True,
+        block: str = "paper",
+        stage1_stride: int = 1,
     ) -> None:
         super().__init__()
         if not binary:
@@ -50,9 +55,10 @@ class ForestsNet(nn.Module):
         self.image_size = image_size
         self.backbone = BinaryResNet(
             depth, width, stem, out_stage, activation_binarizer, weight_binarizer,
-            activation_bits=activation_bits, weight_bits=weight_bits,
+            activation_bits=activation_bits, weight_bits=weight_bits, block=block, stage1_stride=stage1_stride,
         )
         c, h, w = self.backbone.feature_shape(image_size)
+        self.aggregated_shape: tuple[int, int, int] = (c, h, w)
         if h < 1 or w < 1:
             raise ValueError(f"image_size {image_size} is too small for stem {stem!r}, out_stage {out_stage}")
         self.aggregator = build_aggregator(
@@ -64,6 +70,10 @@ class ForestsNet(nn.Module):
         self.classifier: nn.Module | None = (
             None if num_places is None else CosineClassifier(self.descriptor_dim, num_places)
         )
+
+    def aggregated_shape_at(self, image_size: tuple[int, int]) -> tuple[int, int, int]:
+        """(C, h, w) of the map reaching the aggregator for (H, W) input."""
+        return self.backbone.feature_shape(_check_image_size(image_size))
 
     def forward(self, x: Tensor) -> Tensor:
         if x.dim() != 4 or x.shape[1] != 3:

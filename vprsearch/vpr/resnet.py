@@ -18,19 +18,50 @@ Reading chosen so the binary net trains (stated here as DESIGN.md asks):
 * Bottleneck (ResNet-50): y = conv3(conv2(conv1(x)) [+ h when conv2 keeps the shape])
   + shortcut(x). The 1x1 convs change the channel count, so only conv2 (3x3, stride 1)
   gets its own real shortcut; the block shortcut is torchvision's.
-* Stem: full precision, conv1 -> bn1 -> ReLU (-> max-pool for ``stem="imagenet"``).
+* Stem: full precision, conv1 -> bn1 -> ReLU (-> max-pool for ``stem="imagenet"``);
+  for ``bireal``/``reactnet`` conv1 -> bn1 (-> max-pool), no ReLU, as Bi-Real Net's
+  and ReActNet's code and Larq zoo's BiRealNet: their first block binarizes the stem
+  output with no BatchNorm in between, and sign(ReLU(x)) would be +1 everywhere.
+
+That is ``block="paper"`` (the default). The other layouts (``layers.BLOCKS``):
+
+* ``block="bireal"`` (Bi-Real Net, Liu et al. 2018): the BatchNorm moves after the
+  binary conv, torchvision's ``bn1``/``bn2`` names,
+      h = bn1(conv1(A(x))) + shortcut(x),   y = bn2(conv2(A(h))) + h,
+  shortcut = identity, or ``downsample`` = 2x2 avg-pool (stride 2) -> 1x1 FP conv ->
+  BN (``layers.avgpool_downsample``).
+* ``block="reactnet"`` (ReActNet, Liu et al. 2020): bireal with RSign in front of
+  each conv (A(x - alpha_c), learnable per-channel threshold) and RPReLU after
+  each addition (``act1``, ``act2``):
+      h = act1(bn1(conv1(RSign(x))) + shortcut(x)),  y = act2(bn2(conv2(RSign(h))) + h).
+* Bottleneck with bireal/reactnet (neither paper defines one): each conv is
+  A -> conv -> BN [-> RPReLU]; conv2 (3x3) gets its own real shortcut (identity, or
+  a parameter-free 2x2 avg-pool when strided), the block gets ``downsample`` as above:
+      h1 = act1(bn1(conv1(A(x)))),  h2 = act2(bn2(conv2(A(h1))) + pool(h1)),
+      y = act3(bn3(conv3(A(h2))) + shortcut(x)).
 
 The full-precision twin is the same network with activation binarizer ``none``
-(ReLU) and weight binarizer ``none`` (identity), with zero padding.
+(ReLU; PReLU after the learnable threshold for ``reactnet``) and weight binarizer
+``none`` (identity), with zero padding.
+
+Resolution: ``stem="small"`` (3x3 stride 1, no pool) and ``stage1_stride`` (1, as
+torchvision, or 2) set the map size. Total stride = stem (4 imagenet, 1 small) x
+stage1_stride x 2^(out_stage - 1); e.g. 32x64 input, small stem, stage1_stride 2,
+out_stage 3 gives a 4x8 map (the issue-11 prototype: stride-1 stem, three
+stride-2 stages), and 8x8 at 64x64.
 """
 from __future__ import annotations
 
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from .layers import BinaryConv2d, FoldedBatchNorm2d
+from .layers import (
+    BinaryConv2d, FoldedBatchNorm2d, RPReLU, avgpool_downsample, block_activation, check_block,
+)
 
-__all__ = ["BinaryResNet", "BasicBlock", "Bottleneck", "LAYERS", "STEMS"]
+__all__ = [
+    "BinaryResNet", "BasicBlock", "Bottleneck", "BiRealBasicBlock", "BiRealBottleneck", "LAYERS", "STEMS",
+]
 
 # blocks per stage (He et al. 2016, Table 1)
 LAYERS: dict[int, tuple[int, int, int, int]] = {18: (2, 2, 2, 2), 34: (3, 4, 6, 3), 50: (3, 4, 6, 3)}
@@ -42,16 +73,22 @@ def _conv_out(n: int, k: int, s: int, p: int) -> int:
 
 
 class _Binarizers:
-    """Names and bits of the two binarizers, to build one BinaryConv2d after another."""
+    """Block layout, names and bits of the two binarizers, to build one conv after another."""
 
-    def __init__(self, act: str, weight: str, act_bits: int, weight_bits: int) -> None:
+    def __init__(self, act: str, weight: str, act_bits: int, weight_bits: int, block: str = "paper") -> None:
         self.act, self.weight, self.act_bits, self.weight_bits = act, weight, act_bits, weight_bits
+        self.block = check_block(block)
 
     def conv(self, cin: int, cout: int, k: int, stride: int = 1) -> BinaryConv2d:
+        """``paper``: BN -> A -> conv; ``bireal``: A -> conv; ``reactnet``: RSign -> conv."""
         return BinaryConv2d(
-            cin, cout, k, stride, k // 2, self.act, self.weight,
-            activation_bits=self.act_bits, weight_bits=self.weight_bits,
+            cin, cout, k, stride, k // 2, block_activation(self.block, self.act, cin, self.act_bits),
+            self.weight, weight_bits=self.weight_bits, pre_norm=self.block == "paper",
         )
+
+    def post(self, channels: int) -> nn.Module:
+        """What follows an addition: RPReLU for ``reactnet``, else nothing."""
+        return RPReLU(channels) if self.block == "reactnet" else nn.Identity()
 
 
 def _downsample(cin: int, cout: int, stride: int) -> nn.Sequential | None:
@@ -100,6 +137,61 @@ class Bottleneck(nn.Module):
         return self.conv3(h2) + sc
 
 
+class BiRealBasicBlock(nn.Module):
+    """h = act1(bn1(conv1(A(x))) + shortcut(x)); y = act2(bn2(conv2(A(h))) + h).
+
+    ``bireal``: act = identity, A = the activation binarizer; ``reactnet``: act =
+    RPReLU, A = RSign (see module doc).
+    """
+
+    expansion = 1
+
+    def __init__(self, cin: int, planes: int, stride: int, b: _Binarizers) -> None:
+        super().__init__()
+        self.conv1 = b.conv(cin, planes, 3, stride)
+        self.bn1 = FoldedBatchNorm2d(planes)
+        self.act1 = b.post(planes)
+        self.conv2 = b.conv(planes, planes, 3, 1)
+        self.bn2 = FoldedBatchNorm2d(planes)
+        self.act2 = b.post(planes)
+        self.downsample = avgpool_downsample(cin, planes, stride)
+
+    def forward(self, x: Tensor) -> Tensor:
+        sc = x if self.downsample is None else self.downsample(x)  # [B, planes, H', W']
+        h = self.act1(self.bn1(self.conv1(x)) + sc)  # [B, planes, H', W']
+        return self.act2(self.bn2(self.conv2(h)) + h)  # [B, planes, H', W']
+
+
+class BiRealBottleneck(nn.Module):
+    """h1 = act1(bn1(conv1(A(x)))); h2 = act2(bn2(conv2(A(h1))) + pool(h1));
+    y = act3(bn3(conv3(A(h2))) + shortcut(x))  (see module doc)."""
+
+    expansion = 4
+
+    def __init__(self, cin: int, planes: int, stride: int, b: _Binarizers) -> None:
+        super().__init__()
+        self.conv1 = b.conv(cin, planes, 1)
+        self.bn1 = FoldedBatchNorm2d(planes)
+        self.act1 = b.post(planes)
+        self.conv2 = b.conv(planes, planes, 3, stride)
+        self.bn2 = FoldedBatchNorm2d(planes)
+        self.act2 = b.post(planes)
+        self.conv3 = b.conv(planes, planes * 4, 1)
+        self.bn3 = FoldedBatchNorm2d(planes * 4)
+        self.act3 = b.post(planes * 4)
+        # conv2's own shortcut: same channels, so a parameter-free avg-pool when strided
+        self.conv2_shortcut: nn.Module = (
+            nn.AvgPool2d(stride, stride, ceil_mode=True, count_include_pad=False) if stride > 1 else nn.Identity()
+        )
+        self.downsample = avgpool_downsample(cin, planes * 4, stride)
+
+    def forward(self, x: Tensor) -> Tensor:
+        sc = x if self.downsample is None else self.downsample(x)  # [B, 4 planes, H', W']
+        h1 = self.act1(self.bn1(self.conv1(x)))  # [B, planes, H, W]
+        h2 = self.act2(self.bn2(self.conv2(h1)) + self.conv2_shortcut(h1))  # [B, planes, H', W']
+        return self.act3(self.bn3(self.conv3(h2)) + sc)  # [B, 4 planes, H', W']
+
+
 class BinaryResNet(nn.Module):
     """ResNet-18/34/50 backbone returning the feature map [B, C, h, w].
 
@@ -107,7 +199,9 @@ class BinaryResNet(nn.Module):
     are width, 2w, 4w, 8w, times 4 for ResNet-50); stem: "imagenet" (7x7/2 conv +
     3x3/2 max-pool) or "small" (3x3/1 conv, no pool, for 32-96 px images);
     out_stage: 3 (stop after layer3, as MixVPR crops) or 4. Binarizers by name
-    (see ``binarizers``); "none"/"none" is the full-precision twin.
+    (see ``binarizers``); "none"/"none" is the full-precision twin. block: "paper" |
+    "bireal" | "reactnet" (module doc). stage1_stride: stride of layer1's first
+    block, 1 (torchvision) or 2 (one more halving, e.g. the issue-11 prototype).
     """
 
     def __init__(
@@ -120,8 +214,11 @@ class BinaryResNet(nn.Module):
         weight_binarizer: str = "dorefa",
         activation_bits: int = 1,
         weight_bits: int = 1,
+        block: str = "paper",
+        stage1_stride: int = 1,
     ) -> None:
         super().__init__()
+        check_block(block)
         if depth not in LAYERS:
             raise ValueError(f"depth must be one of {sorted(LAYERS)}, got {depth!r}")
         if stem not in STEMS:
@@ -130,9 +227,15 @@ class BinaryResNet(nn.Module):
             raise ValueError(f"out_stage must be 3 or 4, got {out_stage!r}")
         if isinstance(width, bool) or not isinstance(width, int) or width < 1:
             raise ValueError(f"width must be a positive int, got {width!r}")
+        if stage1_stride not in (1, 2) or isinstance(stage1_stride, bool):
+            raise ValueError(f"stage1_stride must be 1 or 2, got {stage1_stride!r}")
         self.depth, self.width, self.stem, self.out_stage = depth, width, stem, out_stage
-        block = Bottleneck if depth == 50 else BasicBlock
-        b = _Binarizers(activation_binarizer, weight_binarizer, activation_bits, weight_bits)
+        self.block, self.stage1_stride = block, stage1_stride
+        if block == "paper":
+            unit: type[nn.Module] = Bottleneck if depth == 50 else BasicBlock
+        else:
+            unit = BiRealBottleneck if depth == 50 else BiRealBasicBlock
+        b = _Binarizers(activation_binarizer, weight_binarizer, activation_bits, weight_bits, block)
 
         if stem == "imagenet":
             self.conv1 = nn.Conv2d(3, width, 7, 2, 3, bias=False)
@@ -144,11 +247,11 @@ class BinaryResNet(nn.Module):
 
         cin = width
         for i, n in enumerate(LAYERS[depth][:out_stage]):
-            planes, stride = width * 2**i, 1 if i == 0 else 2
+            planes, stride = width * 2**i, stage1_stride if i == 0 else 2
             blocks = []
             for j in range(n):
-                blocks.append(block(cin, planes, stride if j == 0 else 1, b))
-                cin = planes * block.expansion
+                blocks.append(unit(cin, planes, stride if j == 0 else 1, b))
+                cin = planes * unit.expansion
             setattr(self, f"layer{i + 1}", nn.Sequential(*blocks))
         self.out_channels = cin
         for m in self.modules():
@@ -161,12 +264,16 @@ class BinaryResNet(nn.Module):
         if self.stem == "imagenet":
             h, w = _conv_out(h, 7, 2, 3), _conv_out(w, 7, 2, 3)
             h, w = _conv_out(h, 3, 2, 1), _conv_out(w, 3, 2, 1)
-        for _ in range(self.out_stage - 1):  # each later stage: 3x3 conv, stride 2, pad 1
-            h, w = _conv_out(h, 3, 2, 1), _conv_out(w, 3, 2, 1)
+        strides = [self.stage1_stride] + [2] * (self.out_stage - 1)
+        for s in strides:  # each stage's first 3x3 conv, pad 1
+            h, w = _conv_out(h, 3, s, 1), _conv_out(w, 3, s, 1)
         return self.out_channels, h, w
 
     def forward(self, x: Tensor) -> Tensor:
-        x = self.maxpool(F.relu(self.bn1(self.conv1(x))))  # [B, width, H/4, W/4] (imagenet)
+        x = self.bn1(self.conv1(x))  # [B, width, H/2, W/2] (imagenet), [B, width, H, W] (small)
+        if self.block == "paper":
+            x = F.relu(x)
+        x = self.maxpool(x)  # [B, width, H/4, W/4] (imagenet)
         for i in range(self.out_stage):
             x = getattr(self, f"layer{i + 1}")(x)
         return x  # [B, C, h, w]

@@ -51,6 +51,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from .binarizers import ActivationBinarizer
 from .layers import BinaryConv2d, FoldedBatchNorm2d
 
 __all__ = [
@@ -141,7 +142,12 @@ class SizeReport:
         return "\n".join(lines)
 
 
-def _group(name: str) -> str:
+def _group(name: str, module: nn.Module | None = None) -> str:
+    """Size-table group of module ``name``: learnable activation numbers of a binary
+    conv (RSign thresholds, the reactnet twin's PReLU slopes) count with the binary
+    convs; RPReLU (3 numbers per channel) is "other"."""
+    if isinstance(module, ActivationBinarizer):
+        return "binary convs"
     if "downsample" in name:
         return "full-precision downsampling"
     if name.split(".")[0] == "aggregator":
@@ -175,11 +181,13 @@ def _entries(model: nn.Module) -> Iterator[_Entry]:
             yield _Entry(pre + "folded_a", "batchnorm", "f32", 32, a)
             yield _Entry(pre + "folded_b", "batchnorm", "f32", 32, b)
             continue
+        # every other parameter at 32 bits: stem, FP downsample convs, RSign thresholds,
+        # (R)PReLU slopes and shifts, the aggregator, ...
         for pname, p in m.named_parameters(recurse=False):
-            yield _Entry(pre + pname, _group(mname), "f32", 32, p.detach())
+            yield _Entry(pre + pname, _group(mname, m), "f32", 32, p.detach())
         for bname, buf in m.named_buffers(recurse=False):
             if buf.is_floating_point() and bname in m.state_dict():  # persistent float buffers
-                yield _Entry(pre + bname, _group(mname), "f32", 32, buf.detach())
+                yield _Entry(pre + bname, _group(mname, m), "f32", 32, buf.detach())
 
 
 def _fold(bn: nn.Module) -> tuple[Tensor, Tensor]:
