@@ -1,6 +1,7 @@
 """Search spaces: parameter types, YAML loading with clear errors, the unit cube.
 
-A space file (YAML, loaded with ``yaml.safe_load`` only) looks like::
+A space file (UTF-8 YAML, read with the strict safe loader of ``vprsearch.yaml_loader``:
+no tags beyond safe_load's, no duplicate keys, aliases capped) looks like::
 
     name: forestsnet
     objective: {model: forestsnet, score: bcr, direction: maximize}
@@ -39,6 +40,8 @@ from typing import Any, Union
 
 import numpy as np
 import yaml
+
+from .yaml_loader import load_yaml
 
 __all__ = [
     "SpaceError", "FloatParam", "IntParam", "CategoricalParam", "Param", "Space",
@@ -240,17 +243,30 @@ class Space:
     # ---------------------------------------------------------------- loading
     @classmethod
     def from_yaml(cls, path: str | Path) -> "Space":
+        """Load a space file: UTF-8 YAML read with ``vprsearch.yaml_loader`` (safe tags only,
+        duplicate keys refused, aliases capped), then validated by :meth:`from_dict`.
+        Every problem is one :class:`SpaceError` line naming the file (and the line)."""
         path = Path(path)
         source = str(path)
         if not path.is_file():
             raise SpaceError(source, "", "no such file (a search space is a YAML file, "
                              "e.g. search_spaces/forestsnet.yaml)")
         try:
-            raw = yaml.safe_load(path.read_text())
+            blob = path.read_bytes()
+        except OSError as e:
+            raise SpaceError(source, "", f"cannot read the file ({e.strerror or e})") from None
+        try:
+            text = blob.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise SpaceError(source, "", f"not UTF-8 text (byte 0x{blob[e.start]:02x} at offset {e.start}); "
+                             "save the space file as UTF-8") from None
+        try:
+            raw = load_yaml(text)
         except yaml.YAMLError as e:
             mark = getattr(e, "problem_mark", None)
             line = f" at line {mark.line + 1}" if mark is not None else ""
-            raise SpaceError(source, "", f"not valid YAML{line}: {getattr(e, 'problem', e)}") from None
+            problem = " ".join(str(getattr(e, "problem", None) or e).split())  # one line
+            raise SpaceError(source, "", f"not valid YAML{line}: {problem}") from None
         return cls.from_dict(raw, source=source)
 
     @classmethod
