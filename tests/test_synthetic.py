@@ -64,24 +64,36 @@ def test_cache_hit_returns_identical_arrays(tmp_path, monkeypatch):
 
 def test_default_sizes_splits_disjoint(default_data):
     d = default_data
-    assert d.info["places"] == 200 and d.train.num_places == 100
+    # 500 places cut 20/40/40: the same 100 training places as the old default (200 places
+    # cut 50/25/25), 200 validation and 200 test places with 3 query conditions each.
+    assert d.info["places"] == 500 and d.train.num_places == 100
     assert d.train.images.shape == (400, 3, 64, 64) and d.train.images.dtype.is_floating_point is False
     assert d.train.labels.bincount().tolist() == [4] * 100  # 4 conditions x 1 view per place
-    assert d.val.database.shape == (50, 3, 64, 64) and d.val.queries.shape == (150, 3, 64, 64)
+    assert d.val.database.shape == (200, 3, 64, 64) and d.val.queries.shape == (600, 3, 64, 64)
+    assert d.info["val_queries"] >= 500 and d.info["test_queries"] == 600
+    # the bank's cache key hashes every image it holds: the old default's key is not reused
+    assert d.info["cache_key"] != "81e6c80365a853c23db6"
     place = lambda names: {n.split("/")[0] for n in names}
     assert place(d.val.database_names).isdisjoint(place(d.test.database_names))
     assert place(d.val.query_names) == place(d.val.database_names)
     # No training image is pixel-identical to an evaluation image (different places).
     train = d.train.images.reshape(len(d.train.images), -1).numpy()
-    evals = np.concatenate([d.val.database.reshape(50, -1).numpy(), d.test.database.reshape(50, -1).numpy()])
+    evals = np.concatenate([d.val.database.reshape(200, -1).numpy(), d.test.database.reshape(200, -1).numpy()])
     assert not (train[:, None, :256] == evals[None, :, :256]).all(-1).any()
     # Positives: query k of each condition block sees database image k.
     assert [p.tolist() for p in d.val.positives[:3]] == [[0], [1], [2]]
-    assert d.val.query_names[50] == d.val.database_names[0].replace("summer", "winter")
+    assert d.val.query_names[200] == d.val.database_names[0].replace("summer", "winter")
+
+
+def test_default_training_images_are_unchanged(default_data, tmp_path):
+    # The training split (which decides a trial's cost) is the old default's, pixel for pixel.
+    old = synthetic.build_synthetic((64, 64), places=200, split=(0.5, 0.25, 0.25), use_cache=False)
+    assert old.val.queries.shape[0] == 150  # what the old default gave
+    np.testing.assert_array_equal(old.train.images[:8], default_data.train.images[:8].permute(0, 2, 3, 1).numpy())
 
 
 def test_raw_pixels_do_worse_on_winter_than_autumn(default_data):
-    """Measured (seed 0, 50 val places): autumn 0.38, winter 0.20, spring 0.40 (test: 0.42 / 0.26 / 0.46)."""
+    """Measured (seed 0, 200 val places): autumn 0.295, winter 0.135, spring 0.33 (test: 0.27 / 0.10 / 0.275)."""
     v = default_data.val
     cond = np.array(v.query_conditions)
     rec = {}
@@ -89,8 +101,8 @@ def test_raw_pixels_do_worse_on_winter_than_autumn(default_data):
         idx = np.flatnonzero(cond == c)
         rec[c] = raw_pixel_recall1(v.database.numpy(), v.queries.numpy()[idx], [v.positives[i] for i in idx])
     assert rec["winter"] < rec["autumn"] - 0.1, rec
-    assert rec["winter"] > 3 / 50, rec  # still above chance (1/50): structure survives the snow
-    assert rec["autumn"] < 0.7 and rec["spring"] < 0.8, rec  # viewpoint + light leave room to improve
+    assert rec["winter"] > 10 / 200, rec  # well above chance (1/200): structure survives the snow
+    assert rec["autumn"] < 0.6 and rec["spring"] < 0.7, rec  # viewpoint + light leave room to improve
 
 
 def test_synthetic_spec_errors(tmp_path):

@@ -310,14 +310,28 @@ def render_bank(seed: int, triples: list[tuple[int, str, int]], size: tuple[int,
 
 
 # --------------------------------------------------------------------------- data set
-SYNTHETIC_DEFAULTS = {"places": 200, "conditions": list(KNOWN_CONDITIONS), "database": "summer", "queries": None,
-                      "views": 1, "split": (0.5, 0.25, 0.25)}
+# Defaults: 100 training places, the same 400 training images as before (a trial's cost is
+# dominated by training on them, so it is unchanged), and 200 validation and 200 test places,
+# so each evaluation split has 200 database images and 600 queries (3 query conditions).
+# The earlier default, 200 places cut 50/25/25, gave 150 validation queries: a Recall@1
+# resolution of 0.0067 and a standard error near 0.04, too coarse for BCR's R_F - R_B.
+# Cost, measured with 1 thread (ForestsNet width 16, 64x64, 20 epochs, depth 18 / 50):
+# encoding the validation split was 0.9 % / 1.5 % of training with 200 images and is
+# 3.2 % / 3.2 % with 800, i.e. about 2 % extra per trial; the paired bootstrap of BCR adds
+# 0.03 s. Rendering the 2000-image bank takes about 12 s once, then it is cached. The
+# bank's cache key hashes every (place, condition, view), so it changed with the defaults.
+SYNTHETIC_DEFAULTS = {"places": 500, "conditions": list(KNOWN_CONDITIONS), "database": "summer", "queries": None,
+                      "views": 1, "split": (0.2, 0.4, 0.4)}
 
 
-def build_synthetic(size: tuple[int, int], seed: int = 0, places: int = 200, conditions: list[str] | None = None,
+def build_synthetic(size: tuple[int, int], seed: int = 0, places: int = 500, conditions: list[str] | None = None,
                     database: str = "summer", queries: list[str] | None = None, views: int = 1,
-                    split=(0.5, 0.25, 0.25), cache_dir: str | os.PathLike | None = None, use_cache: bool = True):
+                    split=(0.2, 0.4, 0.4), cache_dir: str | os.PathLike | None = None, use_cache: bool = True):
     """The synthetic train / val / test splits (``formats.ReaderOutput``).
+
+    Defaults (``SYNTHETIC_DEFAULTS``): 500 places cut 20/40/40, i.e. 100 training places
+    (400 images) and 200 places for each of val and test (200 database images and 600
+    queries each).
 
     Places ``0 .. places-1`` are cut into contiguous blocks by ``split`` (layouts are
     independent draws, so contiguous blocks are random place sets). Train: every place of
