@@ -6,7 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from vprsearch.intervals import mae_interval, monotone_interval, paired_bootstrap_diff, wilson, z_value
+from vprsearch.intervals import (
+    mae_interval,
+    monotone_interval,
+    paired_bootstrap_diff,
+    wilson,
+    z_value,
+)
 
 Z = 1.959963984540054
 

@@ -3,9 +3,8 @@ from __future__ import annotations
 import math
 import statistics
 
-import pytest
-
 import numpy as np
+import pytest
 
 from vprsearch.intervals import paired_bootstrap_diff, wilson
 from vprsearch.scores import BCRResult, bcr, bcr_sort_key, eta_m, mae, mae_resolution

@@ -35,13 +35,13 @@ its interval.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from statistics import NormalDist
-from typing import Callable
 
 import numpy as np
 
-__all__ = ["z_value", "wilson", "PairedDiff", "paired_bootstrap_diff", "mae_interval", "monotone_interval"]
+__all__ = ["PairedDiff", "mae_interval", "monotone_interval", "paired_bootstrap_diff", "wilson", "z_value"]
 
 
 def z_value(confidence: float = 0.95) -> float:
@@ -54,8 +54,6 @@ def z_value(confidence: float = 0.95) -> float:
 
 def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
     """Wilson score interval ``(lo, hi)`` of the proportion ``k / n`` (formula in the module docstring)."""
-    if isinstance(k, (bool, np.bool_)) or isinstance(n, (bool, np.bool_)):
-        raise ValueError(f"wilson: k and n must be counts, got k={k!r}, n={n!r}")
     k_i, n_i = int(k), int(n)
     if k_i != k or n_i != n:
         raise ValueError(f"wilson: k and n must be whole numbers (counts of queries), got k={k!r}, n={n!r}")

@@ -325,7 +325,7 @@ def read_sequence(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_
     info = {"format": "sequence", "conditions": conds, "database_condition": database, "query_conditions": qconds,
             "frames": n, "dropped_dark": int((~keep).sum()), "gap_frames": int((in_gap & keep).sum()),
             "tolerance": int(tolerance), "split_mode": mode, "split": list(fractions),
-            "block_frames": cut["block_frames"], "blocks": {k: int(len(np.unique(cut["block"][m])))
+            "block_frames": cut["block_frames"], "blocks": {k: len(np.unique(cut["block"][m]))
                                                             for k, m in zip(names_s, in_section)},
             "section_frames": {k: int(m.sum()) for k, m in zip(names_s, in_section)},
             "dark_threshold": dark_threshold,
