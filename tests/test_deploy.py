@@ -336,8 +336,8 @@ def test_evaluate_synthetic_test_split(tmp_path: Path, monkeypatch: pytest.Monke
     monkeypatch.setenv("VPRSEARCH_CACHE", str(tmp_path / "cache"))
     run, _ = _fake_run(tmp_path)
     res = evaluate_model(run, None, "synthetic", queries="winter", data_options={"places": 8})
-    # places 8, split (0.5, 0.25, 0.25): test = 2 places; one query condition
-    assert (res["num_database"], res["num_queries"]) == (2, 2)
+    # places 8, the synthetic default split (0.2, 0.4, 0.4): test = 3 places; one query condition
+    assert (res["num_database"], res["num_queries"]) == (3, 3)
     assert res["data"]["split"] == "test" and 0.0 <= res["recall@1"] <= 1.0
 
 

@@ -219,6 +219,15 @@ def _read_leaderboard(run_dir: Path) -> dict:
         raise DeployError(f"{f}: cannot read the leaderboard ({e})") from None
     if not isinstance(lb, dict) or not isinstance(lb.get("trials", []), list):
         raise DeployError(f"{f}: not a vprsearch leaderboard (expected an object with 'trials')")
+    # what _find_trial reads: trial objects with an integer "number" (and "best" alike)
+    entries = [("best", lb["best"])] if lb.get("best") is not None else []
+    entries += [(f"trials[{i}]", t) for i, t in enumerate(lb.get("trials", []))]
+    for where, t in entries:
+        if not isinstance(t, dict) or isinstance(t.get("number"), bool) or not isinstance(t.get("number"), int):
+            raise DeployError(f"{f}: {where} is not a trial object with an integer 'number' "
+                              "(not a vprsearch leaderboard?)")
+    if lb.get("run") is not None and not isinstance(lb["run"], dict):
+        raise DeployError(f"{f}: 'run' is not an object (not a vprsearch leaderboard?)")
     return lb
 
 
@@ -259,13 +268,18 @@ def resolve_trial_model(run_dir: str | os.PathLike, trial: str | int = "best") -
     return f, entry, lb
 
 
+def _obj(x: Any) -> dict:
+    """``x`` when it is a JSON object, else {} (optional leaderboard blocks of any shape)."""
+    return x if isinstance(x, dict) else {}
+
+
 def deploy_metadata(meta: dict, entry: dict, lb: dict, trial_file: Path) -> dict:
     """The exported file's metadata: the trial's (model, config, eval, image_size,
     normalisation, metrics) plus what a robot needs to trust and rebuild it."""
     cfg = meta.get("config") or {}
     ev = dict(meta.get("eval") or {})
-    run = lb.get("run") or {}
-    space = run.get("space") or {}
+    run = _obj(lb.get("run"))
+    space = _obj(run.get("space"))
     out = dict(meta)
     out.update({
         "vprsearch_version": __version__,
@@ -278,7 +292,7 @@ def deploy_metadata(meta: dict, entry: dict, lb: dict, trial_file: Path) -> dict
         "source": {
             "run": run.get("name"), "run_dir": run.get("dir"),
             "space": {"name": space.get("name"), "fingerprint": space.get("fingerprint")},
-            "optimizer": (run.get("optimizer") or {}).get("name"),
+            "optimizer": _obj(run.get("optimizer")).get("name"),
             "score": run.get("score"), "direction": run.get("direction"), "tiebreak": run.get("tiebreak"),
             "trial": int(entry["number"]), "params": entry.get("params"), "seed": entry.get("seed"),
             "value": entry.get("value"), "tiebreak_value": entry.get("tiebreak_value"),
@@ -302,6 +316,7 @@ def export_trial(run_dir: str | os.PathLike, trial: str | int = "best",
         src = read_packed_header(trial_file)
     except PackedFileError as e:
         raise DeployError(str(e)) from None
+    _check_eval_metadata(meta, trial_file)  # never export a file load_model would refuse
     n = int(entry["number"])
     out = Path(out)
     if out.is_dir():

@@ -35,7 +35,7 @@ __all__ = [
     "SCHEMA_VERSION", "STATUSES", "EXECUTORS", "LeaderboardError",
     "build_leaderboard", "write_leaderboard", "read_leaderboard", "sort_trials",
     "tiebreak_direction", "runtime_versions", "git_commit", "machine_info",
-    "load_schema", "validate_leaderboard", "format_table",
+    "load_schema", "validate_leaderboard", "check_leaderboard", "format_table",
 ]
 
 SCHEMA_VERSION = 1
@@ -283,15 +283,111 @@ def write_leaderboard(leaderboard: dict, path: str | Path) -> Path:
     return path
 
 
-def read_leaderboard(path: str | Path) -> dict:
-    """Load a ``leaderboard.json`` (no validation; see :func:`validate_leaderboard`)."""
+def read_leaderboard(path: str | Path, check: bool = True) -> dict:
+    """Load a run's ``leaderboard.json`` (``path``: the file or its run folder).
+
+    With ``check`` (the default) its shape is checked by :func:`check_leaderboard`,
+    so readers (the terminal table, plots) never fail half-way with a KeyError on a
+    foreign or hand-edited file. Raises ``FileNotFoundError`` when there is no
+    file and :class:`LeaderboardError` (one line, naming the file) otherwise; the
+    full schema check is :func:`validate_leaderboard`.
+    """
     path = Path(path)
+    if path.is_dir():
+        path = path / "leaderboard.json"
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise FileNotFoundError(f"no leaderboard at {path}") from None
+    except UnicodeDecodeError as e:
+        raise LeaderboardError(f"{path}: not UTF-8 text (byte offset {e.start}); "
+                               "expected a vprsearch leaderboard.json") from None
+    except OSError as e:
+        raise LeaderboardError(f"{path}: cannot read the leaderboard ({e.strerror or e})") from None
+    try:
+        lb = json.loads(text)
     except json.JSONDecodeError as e:
         raise LeaderboardError(f"{path} is not valid JSON: {e}") from None
+    except RecursionError:
+        raise LeaderboardError(f"{path}: JSON nested too deeply; expected a vprsearch leaderboard.json") from None
+    if check:
+        check_leaderboard(lb, path)
+    return lb
+
+
+_EXPECTED = "a vprsearch leaderboard.json (an object with 'run', 'counts', 'best' and 'trials')"
+_NUMBER = (int, float)
+# what format_table / plots read from every trial (and from "best")
+_SHOWN_TRIAL_KEYS = ("number", "status", "params", "value", "tiebreak_value", "seconds", "repeat_of")
+
+
+def _kind(v: Any) -> str:
+    """JSON name of a value's type, for messages."""
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "a boolean"
+    return {dict: "an object", list: "a list", str: "a string", int: "a number",
+            float: "a number"}.get(type(v), type(v).__name__)
+
+
+def _need(source: Any, where: str, value: Any, types: tuple, what: str) -> None:
+    if isinstance(value, bool) and bool not in types or not isinstance(value, types):
+        raise LeaderboardError(f"{source}: {where} is {_kind(value)}, expected {what} in {_EXPECTED}")
+
+
+def _check_trial(source: Any, where: str, t: Any) -> None:
+    _need(source, where, t, (dict,), "a trial object")
+    for key in _SHOWN_TRIAL_KEYS:
+        if key not in t:
+            raise LeaderboardError(f"{source}: {where} has no {key!r} key; expected a trial in {_EXPECTED}")
+    _need(source, f"{where}.number", t["number"], (int,), "an integer")
+    if t["status"] not in STATUSES:
+        raise LeaderboardError(f"{source}: {where}.status is {t['status']!r}, expected one of "
+                               f"{list(STATUSES)} in {_EXPECTED}")
+    for key in ("value", "tiebreak_value"):
+        if t[key] is not None:
+            _need(source, f"{where}.{key}", t[key], _NUMBER, "a number or null")
+    _need(source, f"{where}.seconds", t["seconds"], _NUMBER, "a number")
+    _need(source, f"{where}.params", t["params"], (dict,), "an object")
+    if t["repeat_of"] is not None:
+        _need(source, f"{where}.repeat_of", t["repeat_of"], (int,), "a trial number or null")
+
+
+def check_leaderboard(lb: Any, source: Any = "leaderboard") -> None:
+    """Check the shape every reader relies on (no jsonschema needed); raise
+    :class:`LeaderboardError` with one line naming ``source``, the key and what is
+    expected. Looser than :func:`validate_leaderboard` (keys no reader uses may be
+    absent, extra keys are kept), so files of older or newer writers still show."""
+    _need(source, "the top level", lb, (dict,), "an object")
+    missing = [k for k in ("run", "counts", "best", "trials") if k not in lb]
+    if missing:
+        raise LeaderboardError(f"{source}: no {missing[0]!r} key; expected {_EXPECTED}")
+    run = lb["run"]
+    _need(source, "run", run, (dict,), "an object")
+    for key in ("name", "score", "direction", "seed", "budget"):
+        if key not in run:
+            raise LeaderboardError(f"{source}: run has no {key!r} key; expected {_EXPECTED}")
+    for key in ("name", "score", "direction"):
+        _need(source, f"run.{key}", run[key], (str,), "a string")
+    for key in ("space", "optimizer"):
+        block = run.get(key)
+        _need(source, f"run.{key}", block, (dict,), "an object with a 'name'")
+        if "name" not in block:
+            raise LeaderboardError(f"{source}: run.{key} has no 'name' key; expected {_EXPECTED}")
+    if run.get("tiebreak") is not None:
+        _need(source, "run.tiebreak", run["tiebreak"], (str,), "a string or null")
+    counts = lb["counts"]
+    _need(source, "counts", counts, (dict,), "an object")
+    for key in COUNT_KEYS:
+        if key not in counts:
+            raise LeaderboardError(f"{source}: counts has no {key!r} key; expected {_EXPECTED}")
+        _need(source, f"counts.{key}", counts[key], (int,), "an integer")
+    if lb["best"] is not None:
+        _check_trial(source, "best", lb["best"])
+    _need(source, "trials", lb["trials"], (list,), "a list of trial objects")
+    for i, t in enumerate(lb["trials"]):
+        _check_trial(source, f"trials[{i}]", t)
 
 
 # ------------------------------------------------------------ the environment

@@ -277,10 +277,15 @@ def _fail(path: str | Path, msg: str) -> NoReturn:
     raise PackedFileError(f"{path}: {msg}")
 
 
-def _show(value: Any, limit: int = 60) -> str:
-    """A short repr for one-line messages (a hostile header may hold a huge value)."""
-    text = repr(value)
+def _clip(text: str, limit: int) -> str:
+    """``text`` on one line, at most ``limit`` characters (a hostile header may hold a huge value)."""
+    text = " ".join(text.split())
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _show(value: Any, limit: int = 60) -> str:
+    """A short repr for one-line messages."""
+    return _clip(repr(value), limit)
 
 
 def _bounded_int(path: str | Path, key: str, value: Any, lo: int, hi: int) -> int:
@@ -416,7 +421,7 @@ def _read(path: Path) -> tuple[dict[str, Any], bytes]:
     try:
         header = json.loads(blob[_PREFIX.size:start])
     except (ValueError, RecursionError) as exc:  # UnicodeDecodeError is a ValueError
-        _fail(path, f"corrupt packed model header (not JSON: {_show(str(exc), 80)})")
+        _fail(path, f"corrupt packed model header (not JSON: {_clip(str(exc), 80)})")
     if not isinstance(header, dict):
         _fail(path, f"corrupt packed model header (a JSON {type(header).__name__}, expected an object)")
     if "data_nbytes" not in header:
@@ -474,7 +479,7 @@ def _rebuild(path: Path, meta: dict[str, Any], data_nbytes: int) -> nn.Module:
     except PackedFileError:
         raise
     except Exception as exc:  # noqa: BLE001 - see docstring
-        _fail(path, f"cannot rebuild the model from its metadata ({_show(str(exc), 200)})")
+        _fail(path, f"cannot rebuild the model from its metadata ({_clip(str(exc), 200)})")
 
 
 def load_packed(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
