@@ -248,6 +248,9 @@ LEADERBOARD_CASES: list[tuple[str, bytes, str]] = [
 ]
 
 
+LEADERBOARD_TEXT = {case: text for case, text, _ in LEADERBOARD_CASES}
+
+
 def test_good_leaderboard_reads_and_shows(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from vprsearch.leaderboard import format_table
 
@@ -272,7 +275,7 @@ def test_bad_leaderboard_shape(tmp_path: Path, case: str, text: bytes, message: 
                                        "leaderboard.read_leaderboard and turn ValueError/OSError into UsageError")
 @pytest.mark.parametrize("case", ["a_list", "no_trials", "trial_a_string"])
 def test_bad_leaderboard_cli(tmp_path: Path, capsys: pytest.CaptureFixture, case: str) -> None:
-    text = dict((c[0], c[1]) for c in LEADERBOARD_CASES)[case]
+    text = LEADERBOARD_TEXT[case]
     (tmp_path / "leaderboard.json").write_bytes(text)
     line = _one_line_exit_2(["leaderboard", str(tmp_path)], capsys)
     assert str(tmp_path / "leaderboard.json") in line
@@ -286,7 +289,7 @@ EXPORT_LB_CASES = ["a_list", "trials_an_object", "trial_a_string", "trial_withou
 def test_export_of_a_run_with_a_bad_leaderboard(tmp_path: Path, good_blob: bytes, capsys: pytest.CaptureFixture,
                                                 case: str) -> None:
     run = _fake_run(tmp_path, good_blob)
-    (run / "leaderboard.json").write_bytes(dict((c[0], c[1]) for c in LEADERBOARD_CASES)[case])
+    (run / "leaderboard.json").write_bytes(LEADERBOARD_TEXT[case])
     line = _one_line_exit_2(["export", str(run), "--out", str(tmp_path / "o.vprs")], capsys)
     assert str(run / "leaderboard.json") in line and not (tmp_path / "o.vprs").exists()
 

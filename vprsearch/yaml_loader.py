@@ -23,7 +23,6 @@ a file that is not UTF-8 before parsing).
 """
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import yaml

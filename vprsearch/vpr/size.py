@@ -39,6 +39,7 @@ byte of padding per code tensor.
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import struct
@@ -363,7 +364,7 @@ def _validate_tensors(path: str | Path, tensors: Any, data_nbytes: int) -> None:
             _fail(path, f"header {where} nbytes = {nbytes}, but {t['kind']}/{bits} bit {shape} needs {need}")
         spans.append((offset, offset + nbytes, name))
     spans.sort()
-    for (_, end, a), (start, _, b) in zip(spans, spans[1:]):
+    for (_, end, a), (start, _, b) in itertools.pairwise(spans):
         if start < end:
             _fail(path, f"header tensors {_show(a)} and {_show(b)} overlap in the data section")
 
