@@ -75,12 +75,12 @@ def test_float_code_is_unit_norm():
 
 
 def test_bytes_per_descriptor():
-    assert [codes.bytes_per_descriptor(256, c) for c in codes.CODES] == [1024, 256, 256, 32]
+    assert [codes.bytes_per_descriptor(256, c) for c in codes.CODES] == [1024, 256, 256, 256, 32]
     assert codes.code_bits(13, "sign") == 16 and codes.code_bits(4, "bits") == 32
 
 
 def test_unknown_code_lists_names():
-    with pytest.raises(ValueError, match="float, uint8, bits, sign"):
+    with pytest.raises(ValueError, match="float, uint8, bits, thermometer, sign"):
         codes.encode(np.zeros((1, 4), np.float32), "int4")
     with pytest.raises(ValueError, match="'int4'"):
         codes.bytes_per_descriptor(8, "int4")
@@ -93,3 +93,33 @@ def test_bad_input_errors():
         codes.encode(np.array([[np.nan, 1.0]], np.float32), "sign")
     with pytest.raises(ValueError, match="positive integer"):
         codes.bytes_per_descriptor(0, "float")
+
+
+def test_calibrated_eq6_worked_by_hand():
+    # training descriptors span [-1, 1] in dim 0 and [0, 4] in dim 1
+    train = np.array([[-1.0, 0.0], [1.0, 4.0], [0.0, 2.0]], np.float32)
+    cal = codes.calibrate(train)
+    np.testing.assert_array_equal(cal.lo, [-1.0, 0.0])
+    np.testing.assert_array_equal(cal.hi, [1.0, 4.0])
+    q = np.array([[0.5, 1.0], [2.0, -3.0]], np.float32)  # second row is outside: clipped
+    # (0.5 + 1) / 2 * 255 = 191.25 -> 191; 1 / 4 * 255 = 63.75 -> 64; 255; 0
+    np.testing.assert_array_equal(codes.minmax_uint8(q, cal), [[191, 64], [255, 0]])
+    # the literal per-descriptor reading maps every 2-d descriptor to {0, 255}
+    np.testing.assert_array_equal(codes.minmax_uint8(q), [[0, 255], [255, 0]])
+    back = codes.Calibration.from_dict(cal.to_dict())
+    np.testing.assert_array_equal(back.lo, cal.lo)
+    np.testing.assert_array_equal(back.hi, cal.hi)
+
+
+def test_thermometer_hamming_is_l1_on_levels():
+    cal = codes.Calibration(np.zeros(3, np.float32), np.ones(3, np.float32))
+    a = np.array([[0.0, 0.5, 1.0]], np.float32)  # levels 0, 4, 8
+    b = np.array([[1.0, 0.625, 0.0]], np.float32)  # levels 8, 5, 0
+    ca, cb = codes.encode(a, "thermometer", cal), codes.encode(b, "thermometer", cal)
+    assert ca.shape == (1, 3)  # 8 bits per dimension
+    np.testing.assert_array_equal(np.unpackbits(ca)[:16], [0] * 8 + [1, 1, 1, 1, 0, 0, 0, 0])
+    hamming = int(np.unpackbits(ca ^ cb).sum())
+    assert hamming == 8 + 1 + 8
+    # Gray code of the same values is not monotone: 0 and 255 are one bit apart
+    g = codes.gray_encode(np.array([0, 255], np.uint8))
+    assert bin(int(g[0] ^ g[1])).count("1") == 1
