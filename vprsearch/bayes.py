@@ -220,7 +220,9 @@ def plackett_luce(blocks: Sequence[dict[int, float]], k: int, *, direction: str,
 
     ``blocks``: one dict per block mapping optimizer index (0..k-1) -> final score;
     a block may hold a subset (a partial ranking). Returns ``p_best`` [k],
-    ``worth_mean`` [k] (posterior mean log-worth), ``expected_rank`` [k] and diagnostics.
+    ``worth_mean`` [k] (posterior mean log-worth), ``expected_rank`` [k], ``p_greater``
+    [k][k] (``P(theta_i > theta_j)``: i ranks above j in more than half of the blocks
+    a posteriori) and diagnostics.
     """
     if direction not in ("minimize", "maximize"):
         raise ValueError(f"direction must be 'minimize' or 'maximize', got {direction!r}")
@@ -251,5 +253,7 @@ def plackett_luce(blocks: Sequence[dict[int, float]], k: int, *, direction: str,
     return {"p_best": [float(np.mean(best == i)) for i in range(k)],
             "worth_mean": [float(v) for v in th.mean(axis=0)],
             "expected_rank": [float(v) for v in ranks.mean(axis=0)],
+            "p_greater": [[float(np.mean(th[:, i] > th[:, j])) for j in range(k)]
+                          for i in range(k)],
             "n_blocks": int(sum(1 for b in blocks if len(b) >= 2)),
             "diagnostics": diag}

@@ -1,200 +1,152 @@
-"""``vprsearch replay``: a finished full-grid run as a lookup table (as NAS-Bench and
-HPOBench do), so optimizers can be compared over many seeds in seconds.
+"""``vprsearch replay``: optimizers run against a lookup table instead of training (as
+NAS-Bench and HPOBench do), so they can be compared over many seeds in seconds.
 
-A table maps every grid point of a space (``Space.grid_levels()``, full factorial) to
-the recorded ``value``, ``metrics`` and compute ``seconds`` of its trial. Sources:
+Tables (format, noise estimate, "within noise of the best"): :mod:`vprsearch.replay_table`.
 
-* a run folder: ``space.yaml`` + ``leaderboard.json`` (every ok, non-repeat trial);
-* a table file (JSON, written by :func:`export_table`)::
+**Replay space.** The table's space with every parameter turned into a categorical of
+its grid levels (``grid.points`` = the largest level count, so the grid optimizer
+enumerates every level): ``space.decode`` always lands on a table config.
 
-    {"format": "vprsearch-table", "version": 1, "space": <resolved space dict>,
-     "fingerprint": <space fingerprint>, "score": str, "direction": str, "source": str,
-     "entries": [{"params": {...}, "value": float, "metrics": {...}, "seconds": float}]}
+**A replayed trial** runs in a normal :class:`vprsearch.study.Study` (same budget,
+repeat and failure rules as a real run) whose objective answers from the table. A
+config with several stored seeds answers with *one* of them, drawn by a numpy
+Generator seeded from the trial's seed, which the study derives from (replay seed,
+trial number): two replays with the same seed draw the same results, other seeds
+other draws, and replay sees the table's noise. The answer is that seed's metrics,
+its score and its ``seconds`` (the study's compute seconds). A repeated config is
+answered from its first draw at no cost, as in a real run.
 
-  a bare name ``NAME`` is looked up as ``search_spaces/tables/NAME.json``.
+**Optimizer specs** name an optimizer and options: ``NAME`` or
+``NAME@key=value[@key=value...]`` (values parsed as YAML scalars), e.g.
+``grid@order=shuffled``, ``roa@frame=unit``. ``all`` (:func:`all_specs`) is every
+installed optimizer: ROA in both frames, grid in both orders, random, sobol, every
+nlopt algorithm, mcmc, and optuna:tpe / optuna:cmaes when optuna is importable.
 
-Replaying: the *replay space* has the table's space with every parameter turned into a
-categorical of its grid levels (``grid.points`` = the largest level count, so the
-grid optimizer enumerates every level), so ``space.decode`` always lands on a level.
-Each (optimizer, seed) runs a normal :class:`vprsearch.study.Study` whose objective
-answers from the table and reports the table's seconds as ``metrics["seconds"]`` (the
-study's compute seconds). Run folders: ``<out>/<space>-<optimizer, ':' -> '_'>-s<seed>``.
+**Budget** = new evaluations, as in ``vprsearch run``. A budget larger than the table
+is refused for grid (it asks each config once); the other optimizers ask with
+replacement and are allowed, but a run evaluates at most every config once (the
+report says so). The report (trials to reach within noise, regret on config means,
+Bayesian probabilities) is :mod:`vprsearch.replay_report`.
 """
 from __future__ import annotations
 
 import datetime as _dt
+import importlib.util
 import inspect
-import itertools
 import json
-import math
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .space import Space, SpaceError
+import numpy as np
+import yaml
 
-__all__ = ["Table", "load_table", "export_table", "replay_space", "replay_objective",
-           "replay_study", "run_replay", "replay_main", "TABLE_DIR"]
+from .replay_table import (TABLE_DIR, ConfigEntry, SeedEntry, Table, build_table,
+                           export_table, load_table)
+from .space import Space
 
-TABLE_FORMAT = "vprsearch-table"
-TABLE_DIR = Path("search_spaces") / "tables"
-_SHOW_MISSING = 5
+__all__ = ["Table", "ConfigEntry", "SeedEntry", "load_table", "build_table", "export_table",
+           "TABLE_DIR", "OptimizerSpec", "parse_spec", "all_specs", "check_specs",
+           "draw_index", "replay_space", "replay_objective", "replay_study", "ReplayRun",
+           "simulate", "run_replay", "replay_main", "table_main"]
 
-
-def _level_index(levels: list, v: Any) -> int | None:
-    """Index of ``v`` among ``levels``: same type first, then numbers (64 == 64.0, or
-    floats equal to 1e-9 relative, for values that went through text)."""
-    for i, c in enumerate(levels):
-        if type(c) is type(v) and c == v:
-            return i
-    if isinstance(v, (int, float)) and not isinstance(v, bool):
-        for i, c in enumerate(levels):
-            if (isinstance(c, (int, float)) and not isinstance(c, bool)
-                    and math.isclose(c, v, rel_tol=1e-9, abs_tol=1e-300)):
-                return i
-    return None
+DRAW_KEY = 7          # the draw's stream: SeedSequence([trial seed, DRAW_KEY])
 
 
-@dataclass
-class Table:
-    """A full-grid lookup table: grid-level indices -> entry."""
-    space: Space                     # the table's own (original) space
-    levels: list[list]               # grid levels per parameter, in parameter order
-    entries: dict[tuple, dict]       # level indices -> {"params","value","metrics","seconds"}
-    score: str
-    direction: str
-    source: str
-    off_grid: int = 0                # entries ignored: not on the grid
-    duplicates: int = 0              # entries ignored: a grid point seen before
+# ------------------------------------------------------------------ specs
+@dataclass(frozen=True)
+class OptimizerSpec:
+    """An optimizer name with options, and the label the report uses."""
+    name: str
+    options: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def fingerprint(self) -> str:
-        return self.space.fingerprint()
-
-    def key(self, params: dict[str, Any]) -> tuple | None:
-        """Level indices of a configuration, or None when it is not a grid point."""
-        out = []
-        for name, lv in zip(self.space.names, self.levels):
-            if name not in params:
-                return None
-            i = _level_index(lv, params[name])
-            if i is None:
-                return None
-            out.append(i)
-        return tuple(out) if len(params) == len(self.levels) else None
-
-    def lookup(self, params: dict[str, Any]) -> dict:
-        """The entry of ``params``; a configuration outside the table is a ValueError."""
-        k = self.key(params)
-        if k is None or k not in self.entries:
-            raise ValueError(f"configuration {params} is not in the table {self.source} "
-                             f"(grid levels: {dict(zip(self.space.names, self.levels))})")
-        return self.entries[k]
-
-    def to_dict(self) -> dict:
-        return {"format": TABLE_FORMAT, "version": 1, "space": self.space.to_dict(),
-                "fingerprint": self.fingerprint, "score": self.score,
-                "direction": self.direction, "source": self.source,
-                "entries": [self.entries[k] for k in sorted(self.entries)]}
+    def label(self) -> str:
+        return "@".join([self.name] + [f"{k}={v}" for k, v in self.options.items()])
 
 
-def _build(space: Space, raw_entries: list[dict], score: str, direction: str,
-           source: str) -> Table:
-    if space.objective.get("score", "value") != score or space.direction != direction:
-        raise ValueError(f"{source}: score/direction {score!r}/{direction!r} disagree with "
-                         f"the space's objective {space.objective}")
-    levels = space.grid_levels()
-    table = Table(space, levels, {}, score, direction, source)
-    for i, e in enumerate(raw_entries):
+def parse_spec(text: str) -> OptimizerSpec:
+    """``NAME`` or ``NAME@key=value@...`` -> :class:`OptimizerSpec` (ValueError if malformed)."""
+    name, *parts = [p.strip() for p in text.strip().split("@")]
+    if not name:
+        raise ValueError(f"optimizer spec {text!r}: no optimizer name")
+    opts: dict[str, Any] = {}
+    for p in parts:
+        k, sep, v = p.partition("=")
+        if not sep or not k:
+            raise ValueError(f"optimizer spec {text!r}: {p!r} is not key=value")
         try:
-            params, value = e["params"], float(e["value"])
-        except (KeyError, TypeError, ValueError):
-            raise ValueError(f"{source}: entry {i} needs 'params' and a numeric 'value', "
-                             f"got {e!r}"[:300]) from None
-        k = table.key(params)
-        if k is None:
-            table.off_grid += 1
-        elif k in table.entries:
-            table.duplicates += 1
+            opts[k] = yaml.safe_load(v) if v else ""
+        except yaml.YAMLError:
+            opts[k] = v
+    return OptimizerSpec(name, opts)
+
+
+def all_specs() -> list[OptimizerSpec]:
+    """Every installed optimizer, ROA in both frames and grid in both orders."""
+    from .optimizers.base import available_optimizers
+
+    out = []
+    for name in available_optimizers():
+        if name == "roa":
+            out += [OptimizerSpec("roa", {"frame": f}) for f in ("centered", "unit")]
+        elif name == "grid":
+            out += [OptimizerSpec("grid", {"order": o}) for o in ("lexicographic", "shuffled")]
+        elif name.startswith("optuna:") and importlib.util.find_spec("optuna") is None:
+            continue
+        elif name == "optuna:cmaes" and importlib.util.find_spec("cmaes") is None:
+            continue
         else:
-            table.entries[k] = {"params": params, "value": value,
-                                "metrics": dict(e.get("metrics") or {}),
-                                "seconds": float(e.get("seconds") or 0.0)}
-    size = space.grid_size
-    if len(table.entries) < size:
-        missing = []
-        for idx in itertools.product(*(range(len(lv)) for lv in levels)):
-            if idx not in table.entries:
-                missing.append({n: lv[j] for n, lv, j in zip(space.names, levels, idx)})
-                if len(missing) == _SHOW_MISSING:
-                    break
-        raise ValueError(f"{source}: the table does not cover the grid of space "
-                         f"{space.name!r}: {size - len(table.entries)} of {size} grid points "
-                         f"missing, first: {missing}")
-    return table
-
-
-def _resolve(table: str | Path) -> Path:
-    p = Path(table)
-    if p.exists():
-        return p
-    for root in (Path.cwd(), Path(__file__).resolve().parents[1]):
-        cand = root / TABLE_DIR / f"{table}.json"
-        if cand.is_file():
-            return cand
-    raise ValueError(f"table {str(table)!r}: no such run folder or table file (nor "
-                     f"{TABLE_DIR}/{table}.json)")
-
-
-def load_table(table: str | Path) -> Table:
-    """Load a run folder or a table file (see the module doc); check full grid coverage."""
-    path = _resolve(table)
-    if path.is_dir():
-        lb_path, sp_path = path / "leaderboard.json", path / "space.yaml"
-        for f in (lb_path, sp_path):
-            if not f.is_file():
-                raise ValueError(f"{path}: a run folder used as a table needs {f.name}")
-        try:
-            space = Space.from_yaml(sp_path)
-        except SpaceError as e:
-            raise ValueError(f"{path}: {e}") from None
-        try:
-            lb = json.loads(lb_path.read_text())
-            run = lb["run"]
-            trials = [t for t in lb["trials"]
-                      if t.get("status") == "ok" and t.get("repeat_of") is None]
-            trials.sort(key=lambda t: int(t["number"]))
-            score, direction = run["score"], run["direction"]
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-            raise ValueError(f"{lb_path}: not a valid leaderboard ({type(e).__name__}: {e})"
-                             ) from None
-        fp = run.get("space", {}).get("fingerprint")
-        if fp is not None and fp != space.fingerprint():
-            raise ValueError(f"{path}: leaderboard fingerprint {fp} differs from space.yaml's "
-                             f"{space.fingerprint()}")
-        return _build(space, trials, score, direction, str(path))
-    try:
-        raw = json.loads(path.read_text())
-        if raw.get("format", TABLE_FORMAT) != TABLE_FORMAT:
-            raise ValueError(f"format {raw.get('format')!r}, expected {TABLE_FORMAT!r}")
-        space = Space.from_dict(raw["space"], source=str(path))
-        score, direction, entries = raw["score"], raw["direction"], raw["entries"]
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
-        raise ValueError(f"{path}: not a valid table file ({type(e).__name__}: {e}); expected "
-                         f"keys space, fingerprint, score, direction, entries") from None
-    if raw.get("fingerprint") != space.fingerprint():
-        raise ValueError(f"{path}: fingerprint {raw.get('fingerprint')!r} does not match its "
-                         f"space ({space.fingerprint()}): the table was edited or is corrupt")
-    return _build(space, entries, score, direction, str(path))
-
-
-def export_table(run_dir: str | Path, out_file: str | Path) -> Path:
-    """Write the table file of a full-grid run folder (checked for coverage first)."""
-    table = load_table(Path(run_dir))
-    out = Path(out_file)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(table.to_dict(), indent=1, allow_nan=False) + "\n")
+            out.append(OptimizerSpec(name))
     return out
+
+
+def _specs(optimizers: list[str | OptimizerSpec]) -> list[OptimizerSpec]:
+    out: list[OptimizerSpec] = []
+    for o in optimizers:
+        if isinstance(o, OptimizerSpec):
+            out.append(o)
+        elif o.strip() == "all":
+            out += all_specs()
+        else:
+            out.append(parse_spec(o))
+    labels = [s.label for s in out]
+    dup = sorted({lb for lb in labels if labels.count(lb) > 1})
+    if dup:
+        raise ValueError(f"optimizer(s) given more than once: {dup}")
+    return out
+
+
+def check_specs(table: Table, specs: list[OptimizerSpec], budget: int) -> None:
+    """Refuse, before anything runs: bad names or options, a grid budget over the table."""
+    from .optimizers.base import make_optimizer
+
+    if not specs:
+        raise ValueError("replay needs at least one optimizer")
+    if not isinstance(budget, int) or budget < 1:
+        raise ValueError(f"--budget must be an integer >= 1, got {budget!r}")
+    n = len(table.configs)
+    space = replay_space(table)
+    for s in specs:
+        if s.name == "grid" and budget > n:
+            raise ValueError(f"{s.label}: --budget {budget} is larger than the table's {n} "
+                             f"configurations and a grid asks each once; use --budget <= {n}")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                make_optimizer(s.name, space, seed=0, budget=budget, **s.options).close()
+        except ValueError as e:
+            raise ValueError(f"{s.label}: {e}") from None
+
+
+# ------------------------------------------------------------- simulation
+def draw_index(trial_seed: int, n: int) -> int:
+    """Which of ``n`` stored seeds a trial draws: a Generator on (trial seed, DRAW_KEY)."""
+    if n == 1:
+        return 0
+    rng = np.random.default_rng(np.random.SeedSequence([int(trial_seed), DRAW_KEY]))
+    return int(rng.integers(n))
 
 
 def replay_space(table: Table) -> Space:
@@ -208,88 +160,185 @@ def replay_space(table: Table) -> Space:
 
 
 def replay_objective(table: Table):
-    """Objective answering from the table: the score, the metrics and ``seconds``.
+    """Objective ``(params, seed) -> metrics`` answering with one drawn seed of the config.
 
-    Misses (impossible on the replay space, whose decode lands on levels) are collected
-    in ``objective.misses`` and fail the trial; :func:`replay_study` turns them into an
-    error after the run.
+    Besides the seed's metrics, score and ``seconds`` it returns ``replay_draw`` (the
+    index of the stored seed) and ``replay_seed`` (that entry's own seed). Misses
+    (impossible on the replay space) are collected in ``objective.misses`` and fail
+    the trial; :func:`replay_study` turns them into an error after the run.
     """
     from .study import TrialFailed
 
-    def objective(params: dict[str, Any]) -> dict:
+    def objective(params: dict[str, Any], seed: int = 0) -> dict:
         try:
-            e = table.lookup(params)
+            conf = table.lookup(params)
         except ValueError as err:
             objective.misses.append(str(err))
             raise TrialFailed(str(err)) from None
-        return {**e["metrics"], table.score: e["value"], "seconds": e["seconds"]}
+        i = draw_index(seed, len(conf.seeds))
+        e = conf.seeds[i]
+        return {**e.metrics, table.score: e.value, "seconds": e.seconds,
+                "replay_draw": i, "replay_seed": e.seed}
 
     objective.misses = []
     return objective
 
 
-def replay_study(table: Table, optimizer: str, *, seed: int, budget: int,
-                 run_dir: str | Path | None = None,
-                 optimizer_options: dict[str, Any] | None = None):
-    """Run one replay study (``run_dir`` writes a run folder; needs Study's run_dir)."""
+def _make_study(table: Table, spec: OptimizerSpec, *, seed: int, budget: int,
+                run_dir: str | Path | None = None, callbacks: list | None = None):
+    """A replay Study (not run yet) and its objective."""
     from .study import Study
 
-    space = replay_space(table)
-    objective = replay_objective(table)
-    kwargs: dict[str, Any] = {}
     accepted = inspect.signature(Study.__init__).parameters
+    kwargs: dict[str, Any] = {k: v for k, v in (("plots", False), ("test_best", False))
+                              if k in accepted}
+    if callbacks:
+        kwargs["callbacks"] = callbacks
     if run_dir is not None:
-        if "plots" in accepted:
-            kwargs["plots"] = False      # per-run figures cost ~1 s each; compare draws its own
-        if "run_dir" not in accepted:
-            raise RuntimeError("vprsearch.study.Study has no run_dir argument yet: replay "
-                               "cannot write run folders")
         kwargs["run_dir"] = str(run_dir)
-    study = Study(space, optimizer, budget=budget, seed=seed, objective=objective,
-                  optimizer_options=optimizer_options, **kwargs)
-    study.run()
+    objective = replay_objective(table)
+    study = Study(replay_space(table), spec.name, budget=budget, seed=seed,
+                  objective=objective, optimizer_options=dict(spec.options), **kwargs)
+    return study, objective
+
+
+def _run(study, objective) -> None:
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="grid search on space")
+        study.run()
     if objective.misses:
         raise ValueError(objective.misses[0])
+
+
+def replay_study(table: Table, optimizer: str | OptimizerSpec, *, seed: int, budget: int,
+                 run_dir: str | Path | None = None,
+                 optimizer_options: dict[str, Any] | None = None):
+    """Run one replay study (``run_dir`` writes a run folder that ``compare`` reads)."""
+    spec = optimizer if isinstance(optimizer, OptimizerSpec) else parse_spec(optimizer)
+    if optimizer_options:
+        spec = OptimizerSpec(spec.name, {**spec.options, **optimizer_options})
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="grid search on space")
+        study, objective = _make_study(table, spec, seed=seed, budget=budget, run_dir=run_dir)
+    _run(study, objective)
     return study
 
 
-def run_replay(table: str | Path | Table, optimizers: list[str], seeds: int, budget: int,
-               out_dir: str | Path) -> list[str]:
-    """Replay every optimizer for seeds ``0..seeds-1``; return the run folders written."""
-    if not optimizers:
-        raise ValueError("replay needs at least one optimizer")
+@dataclass
+class ReplayRun:
+    """One (optimizer, seed) replay, on the table's config means.
+
+    ``regret[t]`` is the regret (:meth:`Table.regret`) of the config the study reports
+    best after ``t + 1`` evaluations (repeats do not count), ``seconds[t]`` the compute
+    seconds spent by then; ``final_*`` describe the config reported at the end.
+    """
+    label: str
+    seed: int
+    evaluations: int
+    repeats: int
+    regret: list[float]
+    seconds: list[float]
+    final_params: dict[str, Any] | None
+    final_observed: float | None       # the draw the optimizer saw for it
+    final_regret: float | None
+
+    def reach(self, tol: float) -> tuple[int | None, float | None]:
+        """First evaluation count (1-based) with regret <= tol, and its seconds."""
+        for t, r in enumerate(self.regret):
+            if r <= tol:
+                return t + 1, self.seconds[t]
+        return None, None
+
+
+def simulate(table: Table, spec: OptimizerSpec, seed: int, budget: int) -> ReplayRun:
+    """Replay ``spec`` with ``seed`` in memory and track the reported config's regret."""
+    regret: list[float] = []
+    seconds: list[float] = []
+    holder: dict[str, Any] = {}
+
+    def track(trial) -> None:
+        if trial.repeat_of is not None:
+            return
+        spent = (seconds[-1] if seconds else 0.0) + float(trial.seconds or 0.0)
+        best = holder["study"].best
+        regret.append(float("inf") if best is None else table.regret(table.key(best.params)))
+        seconds.append(spent)
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="grid search on space")
+        study, objective = _make_study(table, spec, seed=seed, budget=budget, callbacks=[track])
+    holder["study"] = study
+    _run(study, objective)
+    best = study.best
+    return ReplayRun(
+        label=spec.label, seed=seed, evaluations=study.n_evaluations, repeats=study.n_repeats,
+        regret=regret, seconds=seconds,
+        final_params=None if best is None else dict(best.params),
+        final_observed=None if best is None else float(best.value),
+        final_regret=None if best is None else table.regret(table.key(best.params)))
+
+
+def run_replay(table: str | Path | Table, optimizers: list[str | OptimizerSpec], seeds: int,
+               budget: int, out_dir: str | Path) -> list[str]:
+    """Replay every optimizer for seeds ``0..seeds-1`` into run folders; return them."""
     if not isinstance(seeds, int) or seeds < 1:
         raise ValueError(f"--seeds must be an integer >= 1, got {seeds!r}")
-    if not isinstance(budget, int) or budget < 1:
-        raise ValueError(f"--budget must be an integer >= 1, got {budget!r}")
-    from .optimizers.base import get_optimizer
-
-    for opt in optimizers:              # fail before any replay runs, not half-way
-        get_optimizer(opt)
     tab = table if isinstance(table, Table) else load_table(table)
+    specs = _specs(optimizers) if optimizers else []
+    check_specs(tab, specs, budget)              # fail before any replay runs
     out = Path(out_dir)
     dirs = []
-    for opt in optimizers:
+    for spec in specs:
         for s in range(seeds):
-            d = out / f"{tab.space.name}-{opt.replace(':', '_')}-s{s}"
+            d = out / f"{tab.space.name}-{spec.label.replace(':', '_')}-s{s}"
             if d.exists() and any(d.iterdir()):
                 raise ValueError(f"replay folder {d} already exists and is not empty: "
                                  f"choose another --out or remove it")
-            replay_study(tab, opt, seed=s, budget=budget, run_dir=d)
+            replay_study(tab, spec, seed=s, budget=budget, run_dir=d)
             dirs.append(str(d))
     return dirs
 
 
+# ------------------------------------------------------------------- CLI
 def replay_main(table: str, optimizers: list[str], seeds: int, budget: int,
-                out: str | None) -> int:
-    """CLI entry: replay, then compare the replays (report in ``<out>/comparison``)."""
-    from .compare import compare_main
+                out: str | None, *, rope: float | None = None, pairs: list[str] | None = None,
+                runs: bool = False, as_json: bool = False) -> int:
+    """CLI entry: the replay report (``<out>/replay.json``, ``replay.md``), printed.
+
+    ``optimizers``: specs or ``all``; ``pairs``: ``A:B`` label pairs for BEST (default
+    :data:`vprsearch.replay_report.HEADLINE`); ``runs``: also write run folders under
+    ``<out>/runs`` for ``vprsearch compare``.
+    """
+    from .replay_report import replay_report, to_markdown
 
     tab = load_table(table)
+    specs = _specs(optimizers or ["all"])
+    check_specs(tab, specs, budget)
     if out is None:
-        out = f"replay-{tab.space.name}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    print(f"table {tab.source}: {len(tab.entries)} grid points of space {tab.space.name!r} "
-          f"({tab.off_grid} off-grid and {tab.duplicates} duplicate entries ignored)")
-    dirs = run_replay(tab, optimizers, seeds, budget, out)
-    print(f"{len(dirs)} replays written under {out}/")
-    return compare_main(dirs, str(Path(out) / "comparison"), None, None, False)
+        out = f"runs/replay-{tab.space.name}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    pair_list = None if pairs is None else [tuple(p.split(":", 1)) if ":" in p else (p, "")
+                                            for p in pairs]
+    rep = replay_report(tab, specs, seeds=seeds, budget=budget, rope=rope, pairs=pair_list)
+    outp = Path(out)
+    outp.mkdir(parents=True, exist_ok=True)
+    (outp / "replay.json").write_text(json.dumps(rep, indent=1, allow_nan=False) + "\n")
+    md = to_markdown(rep)
+    (outp / "replay.md").write_text(md)
+    if runs:
+        run_replay(tab, specs, seeds, budget, outp / "runs")
+    print(json.dumps(rep, indent=1, allow_nan=False) if as_json else md)
+    print(f"written to {outp}/")
+    return 0
+
+
+def table_main(run_dirs: list[str], out: str, command: str | None = None) -> int:
+    """CLI entry of ``vprsearch table RUN_DIR... --out FILE``: write a version-2 table."""
+    prov = {"command": command} if command else None
+    path = export_table(run_dirs, out, prov)
+    tab = load_table(path)
+    nz = tab.noise()
+    print(f"table {path}: {nz['configs']} configs, {nz['results']} results "
+          f"({nz['repeated_configs']} configs with 2+ seeds, pooled seed SD "
+          f"{nz['pooled_sd'] if nz['pooled_sd'] is not None else 'n/a'}); "
+          f"{tab.off_grid} off-grid and {tab.duplicates} duplicate results ignored")
+    return 0
