@@ -42,9 +42,9 @@ import torch
 
 from . import __version__
 from .data.formats import READERS, DataError
-from .data.loader import FORMAT_OPTIONS, EvalSet, load_data, normalise
+from .data.loader import FORMAT_OPTIONS, INPUT_NORMS, EvalSet, InputNorm, load_data
 from .evaluate import RECALL_LEVELS, encode_images, evaluate_retrieval
-from .vpr.codes import CODES, encode as encode_codes
+from .vpr.codes import CODES, Calibration, encode as encode_codes
 from .vpr.size import FORMAT_VERSION, PackedFileError, load_packed, read_packed_header, save_packed
 
 __all__ = [
@@ -56,7 +56,6 @@ __all__ = [
 RECALL_NS = (1, 5, 10, 20)
 DATA_FORMATS = ("synthetic", *READERS)  # synthetic, sequence, vprbench, utm, places
 WHOLE = (0.0, 0.0, 1.0)  # split fractions: every frame in the "test" section
-NORMALISATIONS = {"imagenet": normalise}
 
 
 class DeployError(ValueError):
@@ -96,6 +95,26 @@ class DeployedModel:
     @property
     def normalisation(self) -> str:
         return str(self.metadata.get("normalisation", "imagenet"))
+
+    @property
+    def input_norm(self) -> InputNorm:
+        """The training input normalisation (``input_norm`` metadata; ImageNet constants before it existed)."""
+        rec = self.metadata.get("input_norm")
+        try:
+            return InputNorm.from_dict(rec if rec is not None else self.normalisation)
+        except ValueError as e:
+            raise DeployError(f"{self.path}: metadata input_norm: {e}") from None
+
+    @property
+    def calibration(self) -> Calibration | None:
+        """Eq. 6's calibrated min / max (``code_range: calibrated``), or None (per descriptor)."""
+        rec = self.metadata.get("calibration")
+        if rec is None:
+            return None
+        try:
+            return Calibration.from_dict(rec)
+        except (KeyError, TypeError, ValueError) as e:
+            raise DeployError(f"{self.path}: metadata calibration is invalid: {e}") from None
 
     def prepare(self, images: Any) -> torch.Tensor:
         """Images -> uint8 [N, 3, H, W] at ``image_size``.
@@ -139,14 +158,10 @@ class DeployedModel:
     def codes(self, images: Any, code: str | None = None) -> np.ndarray:
         """Database codes of ``images`` with ``code`` (default: the trial's): float32 [N, D],
         uint8 [N, D] (uint8, bits) or uint8 [N, ceil(D/8)] (sign)."""
-        return encode_codes(self.encode(images), _check_code(code or self.code))
+        return encode_codes(self.encode(images), _check_code(code or self.code), self.calibration)
 
-    def _normalise_fn(self):
-        fn = NORMALISATIONS.get(self.normalisation)
-        if fn is None:
-            raise DeployError(f"{self.path}: normalisation {self.normalisation!r} is unknown; "
-                              f"allowed: {sorted(NORMALISATIONS)}")
-        return fn
+    def _normalise_fn(self) -> InputNorm:
+        return self.input_norm
 
 
 def _check_code(code: str) -> str:
@@ -202,8 +217,9 @@ def _check_eval_metadata(meta: dict, path: Path) -> None:
     bs = ev.get("eval_batch_size", 64)
     if isinstance(bs, bool) or not isinstance(bs, int) or not 1 <= bs <= 65536:
         raise DeployError(f"{path}: metadata eval.eval_batch_size must be an integer in [1, 65536], got {bs!r}")
-    if not isinstance(meta.get("normalisation", "imagenet"), str):
-        raise DeployError(f"{path}: metadata normalisation must be a string, got {meta['normalisation']!r}")
+    norm = meta.get("normalisation", "imagenet")
+    if not isinstance(norm, str) or norm not in INPUT_NORMS:
+        raise DeployError(f"{path}: metadata normalisation must be one of {list(INPUT_NORMS)}, got {norm!r}")
 
 
 # --------------------------------------------------------------------------- runs
@@ -509,7 +525,8 @@ def evaluate_model(model_or_path: DeployedModel | str | os.PathLike, data_path: 
                              data_options)
     db, ms_db = dm.encode_timed(ev.database)
     q, ms_q = dm.encode_timed(ev.queries)
-    res = evaluate_retrieval(db, q, ev.positives, code=code, minkowski_p=dm.minkowski_p, ns=RECALL_NS)
+    res = evaluate_retrieval(db, q, ev.positives, code=code, minkowski_p=dm.minkowski_p, ns=RECALL_NS,
+                             calibration=dm.calibration)
     n_db, n_q = len(db), len(q)
     out: dict[str, Any] = {
         **{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},

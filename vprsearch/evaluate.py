@@ -62,7 +62,7 @@ from scipy.integrate import trapezoid  # np.trapezoid needs numpy >= 2
 import torch
 
 from vprsearch.intervals import wilson
-from vprsearch.vpr.codes import BINARY_CODES, bytes_per_descriptor, check_code, encode
+from vprsearch.vpr.codes import BINARY_CODES, Calibration, bytes_per_descriptor, check_code, encode
 
 RECALL_LEVELS: tuple[int, ...] = (0, 20, 40, 60, 80, 100)  # percent, ROADL's tables
 # Relative tolerance under which two top-1 confidences are a tie (module docstring, "Ties").
@@ -88,16 +88,17 @@ def _check_inputs(db: np.ndarray, queries: np.ndarray, positives: Sequence) -> l
 
 
 def search(
-    db: np.ndarray, queries: np.ndarray, k: int, code: str = "float", minkowski_p: float = 2.0
+    db: np.ndarray, queries: np.ndarray, k: int, code: str = "float", minkowski_p: float = 2.0,
+    calibration: Calibration | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Top-k search with the index for ``code``.
+    """Top-k search with the index for ``code`` (``calibration``: Eq. 6's min / max, or per descriptor).
 
     Returns (indices int64 [Nq, k], confidence float64 [Nq, k] — higher is more
     similar: similarity for float, minus the distance otherwise — and the search
     time in seconds). Encoding is not timed.
     """
     check_code(code)
-    db_c, q_c = encode(db, code), encode(queries, code)
+    db_c, q_c = encode(db, code, calibration), encode(queries, code, calibration)
     dim = db.shape[1]
     if code in BINARY_CODES:
         index = faiss.IndexBinaryFlat(8 * db_c.shape[1])  # bits; padding shared by both sides
@@ -203,6 +204,7 @@ def evaluate_retrieval(
     code: str = "float",
     minkowski_p: float = 2.0,
     ns: Sequence[int] = (1, 5, 10, 20),
+    calibration: Calibration | None = None,
 ) -> dict:
     """Evaluate retrieval of ``queries`` [Nq, D] against ``db`` [Nd, D] (float32).
 
@@ -226,7 +228,7 @@ def evaluate_retrieval(
         raise ValueError(f"ns must be positive integers, got {ns}")
     n_db, n_q = db.shape[0], queries.shape[0]
     k = min(max(ns), n_db)
-    idx, conf, seconds = search(db, queries, k, code, minkowski_p)
+    idx, conf, seconds = search(db, queries, k, code, minkowski_p, calibration)
     # hits[q, j]: the j-th retrieved image is a positive of query q
     hits = np.stack([np.isin(idx[q], pos[q]) for q in range(n_q)])  # [Nq, k] bool
     result: dict = {}

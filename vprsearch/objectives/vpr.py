@@ -3,9 +3,17 @@
 A trial's configuration is the space's ``fixed`` settings overlaid with the
 searched ``params``. Its keys fall into four groups:
 
-* training: ``lr`` (1e-4, ForestsNet §5.1.2), ``batch_size`` (32), ``epochs`` (3),
-  ``images_per_place`` (4), ``augment`` (true), ``weight_decay`` (0);
-* evaluation: ``code`` (float | uint8 | bits | sign), ``minkowski_p`` (2, for uint8),
+* training (``vprsearch.train``; VPR's metric-learning recipe by default):
+  ``loss`` (multi_similarity | cross_entropy), ``lr`` (1e-3), ``batch_size`` (64, P x K
+  with K = ``images_per_place`` 4), ``epochs`` (3), ``optimizer`` (adamw | adam),
+  ``schedule`` (cosine | constant), ``warmup_epochs`` (1), ``weight_decay`` (1e-4),
+  ``ema`` (0: weight average decay, 0 = off), ``augment`` (true), ``input_norm``
+  (per_image | dataset | imagenet), ``positive_radius`` (1: neighbouring frames are
+  positives on sequence data), ``ms_alpha`` / ``ms_beta`` / ``ms_base`` / ``ms_epsilon``
+  (2, 50, 0.5, 0.1: multi-similarity), ``two_stage`` (0: fraction of epochs with real
+  activations);
+* evaluation: ``code`` (float | uint8 | bits | thermometer | sign), ``code_range``
+  (calibrated | per_descriptor, Eq. 6's min and max), ``minkowski_p`` (2, for uint8),
   ``eval_batch_size`` (64);
 * data: ``image_size`` ([H, W], default [64, 64]);
 * everything else goes to :func:`vprsearch.vpr.build.build_model`, which refuses
@@ -33,30 +41,38 @@ import json
 import os
 import resource
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from ..data.loader import EvalSet, VPRData, load_data, normalise
+from ..data.loader import INPUT_NORMS, VPR_AUGMENT, EvalSet, InputNorm, VPRData, load_data
 from ..evaluate import encode_images, evaluate_retrieval
 from ..scores import bcr, eta_m, mae
 from ..space import Space
 from ..study import TrialFailed
-from ..train import TrainingDiverged, train_model
+from ..train import OPTIMIZERS, SCHEDULES, TrainingDiverged, TrainStats, train_model
+from ..vpr.codes import CODE_RANGES, CODES, Calibration, calibrate
+from ..vpr.losses import LOSSES
 from ..vpr.build import build_model, config_keys, full_precision_twin_config
 from ..vpr.size import model_size, save_packed
 
 __all__ = ["TRAIN_DEFAULTS", "EVAL_DEFAULTS", "split_config", "run_trial", "vpr_objective",
            "reference_result", "cache_root", "get_data"]
 
-TRAIN_DEFAULTS: dict[str, Any] = {"lr": 1e-4, "batch_size": 32, "epochs": 3,
-                                  "images_per_place": 4, "augment": True, "weight_decay": 0.0}
-EVAL_DEFAULTS: dict[str, Any] = {"code": "float", "minkowski_p": 2.0, "eval_batch_size": 64}
+TRAIN_DEFAULTS: dict[str, Any] = {
+    "loss": "multi_similarity", "lr": 1e-3, "batch_size": 64, "epochs": 3, "images_per_place": 4,
+    "optimizer": "adamw", "schedule": "cosine", "warmup_epochs": 1.0, "weight_decay": 1e-4,
+    "ema": 0.0, "augment": True, "input_norm": "per_image", "positive_radius": 1,
+    "ms_alpha": 2.0, "ms_beta": 50.0, "ms_base": 0.5, "ms_epsilon": 0.1, "two_stage": 0.0,
+}
+EVAL_DEFAULTS: dict[str, Any] = {"code": "float", "code_range": "calibrated", "minkowski_p": 2.0,
+                                 "eval_batch_size": 64}
 DATA_DEFAULTS: dict[str, Any] = {"image_size": [64, 64]}
 RECALL_NS = (1, 5, 10, 20)
-REFERENCE_VERSION = 1
+REFERENCE_VERSION = 2  # 2: the metric-learning recipe
 
 _DATA_MEMO: dict[str, VPRData] = {}
 
@@ -101,42 +117,104 @@ def _jsonable(d: dict) -> dict:
     return out
 
 
-def _evaluate(model: torch.nn.Module, split: EvalSet, ev: dict) -> dict:
-    db, enc_db = encode_images(model, split.database, ev["eval_batch_size"], normalise)
-    q, enc_q = encode_images(model, split.queries, ev["eval_batch_size"], normalise)
+@dataclass
+class Fitted:
+    """A trained model with what evaluation needs to encode exactly as training did."""
+
+    model: torch.nn.Module
+    stats: TrainStats
+    input_norm: InputNorm
+    calibration: Calibration | None
+
+
+def _calibration(model: torch.nn.Module, data: VPRData, norm: InputNorm, ev: dict) -> Calibration | None:
+    """Eq. 6's per-dimension min / max on the training descriptors (``code_range: calibrated``).
+
+    Measured whatever the trial's code, so an exported float model can be evaluated with
+    any code (``vprsearch evaluate --code``) under the same calibration.
+    """
+    if ev["code_range"] == "per_descriptor":
+        return None
+    desc, _ = encode_images(model, data.train.images, ev["eval_batch_size"], norm)
+    return calibrate(desc)
+
+
+def _evaluate(fitted: Fitted, split: EvalSet, ev: dict) -> dict:
+    model, norm = fitted.model, fitted.input_norm
+    db, enc_db = encode_images(model, split.database, ev["eval_batch_size"], norm)
+    q, enc_q = encode_images(model, split.queries, ev["eval_batch_size"], norm)
     res = evaluate_retrieval(db, q, split.positives, code=ev["code"],
-                             minkowski_p=float(ev["minkowski_p"]), ns=RECALL_NS)
+                             minkowski_p=float(ev["minkowski_p"]), ns=RECALL_NS,
+                             calibration=fitted.calibration)
     n = len(split.database) + len(split.queries)
     res["encoding_ms_per_image"] = (enc_db * len(split.database) + enc_q * len(split.queries)) / n
     return res
 
 
-def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
-                       trial_dir: Path | None) -> dict:
-    """Build, train and evaluate one configuration on the validation split."""
+def check_choices(train_cfg: dict, ev: dict) -> None:
+    """One-line errors for unknown recipe or code values (before any training)."""
+    for key, value, allowed in (("loss", train_cfg["loss"], LOSSES), ("optimizer", train_cfg["optimizer"], OPTIMIZERS),
+                                ("schedule", train_cfg["schedule"], SCHEDULES),
+                                ("input_norm", train_cfg["input_norm"], INPUT_NORMS),
+                                ("code", ev["code"], CODES), ("code_range", ev["code_range"], CODE_RANGES)):
+        if value not in allowed:
+            raise TrialFailed(f"{key}: unknown value {value!r}; allowed: {', '.join(allowed)}")
+
+
+def fit(model_name: str, config: dict, data: VPRData, seed: int,
+        teacher: torch.nn.Module | None = None, distill_weight: float = 0.0,
+        epoch_hook=None) -> Fitted:
+    """Build and train one configuration (no evaluation); TrialFailed if it cannot."""
     train_cfg, ev, _, model_cfg = split_config(model_name, config)
+    check_choices(train_cfg, ev)
     torch.manual_seed(seed)
     try:
         model = build_model(model_name, model_cfg, num_places=data.train.num_places)
     except ValueError as e:
         raise TrialFailed(f"cannot build {model_name}: {e}") from None
+    norm = InputNorm.for_training(train_cfg["input_norm"], data.train)
+    options = {k: train_cfg[k] for k in ("loss", "optimizer", "schedule", "ms_alpha", "ms_beta",
+                                          "ms_base", "ms_epsilon")}
     try:
         stats = train_model(model, data.train, lr=float(train_cfg["lr"]),
                             batch_size=int(train_cfg["batch_size"]),
                             epochs=int(train_cfg["epochs"]), seed=seed,
                             images_per_place=int(train_cfg["images_per_place"]),
                             augment=bool(train_cfg["augment"]),
-                            weight_decay=float(train_cfg["weight_decay"]))
+                            weight_decay=float(train_cfg["weight_decay"]),
+                            warmup_epochs=float(train_cfg["warmup_epochs"]), ema=float(train_cfg["ema"]),
+                            input_norm=norm,
+                            augment_options=VPR_AUGMENT if train_cfg["input_norm"] == "per_image" else None,
+                            positive_radius=int(train_cfg["positive_radius"]),
+                            two_stage=float(train_cfg["two_stage"]), teacher=teacher,
+                            distill_weight=distill_weight, epoch_hook=epoch_hook, **options)
     except TrainingDiverged as e:
         raise TrialFailed(str(e)) from None
+    except ValueError as e:  # a recipe value the loop refuses (e.g. multi_similarity with K = 1)
+        raise TrialFailed(str(e)) from None
+    return Fitted(model, stats, norm, _calibration(model, data, norm, ev))
+
+
+def retrieval_figures(res: dict) -> dict:
+    """The recall / PR figures of one evaluation, as a trial records them."""
+    return {**{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},
+            "auc_pr": res["auc_pr"], "extended_precision": res["extended_precision"],
+            "precision_at_recall": {str(k): v for k, v in res["precision_at_recall"].items()}}
+
+
+def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
+                       trial_dir: Path | None) -> dict:
+    """Build, train and evaluate one configuration on the validation split."""
+    _, ev, _, model_cfg = split_config(model_name, config)
+    fitted = fit(model_name, config, data, seed)
+    model, stats = fitted.model, fitted.stats
     t0 = time.perf_counter()
-    res = _evaluate(model, data.val, ev)
+    res = _evaluate(fitted, data.val, ev)
     eval_seconds = time.perf_counter() - t0
     size = model_size(model)
+    shape = getattr(model, "aggregated_shape", None)
     out = {
-        **{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},
-        "auc_pr": res["auc_pr"], "extended_precision": res["extended_precision"],
-        "precision_at_recall": {str(k): v for k, v in res["precision_at_recall"].items()},
+        **retrieval_figures(res),
         "size_mib": size.mib, "size_bits": size.total_bits,
         "fp32_equivalent_mib": size.fp32_equivalent_mib,
         "classifier_mib": size.classifier_mib,
@@ -146,6 +224,8 @@ def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
         "encoding_ms_per_image": res["encoding_ms_per_image"],
         "matching_ms_per_query": res["matching_ms_per_query"],
         "bytes_per_descriptor": res["bytes_per_descriptor"],
+        "aggregated_shape": None if shape is None else [int(v) for v in shape],
+        "val_queries": int(len(data.val.queries)),
     }
     if trial_dir is not None:
         trial_dir.mkdir(parents=True, exist_ok=True)
@@ -157,7 +237,9 @@ def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
                 w.writerow([f"{float(r):.6g}", f"{float(p):.6g}"])
         meta = {"model": model_name, "config": model_cfg, "eval": ev,
                 "image_size": list(config.get("image_size", DATA_DEFAULTS["image_size"])),
-                "normalisation": "imagenet", "metrics": _jsonable(out)}
+                "normalisation": fitted.input_norm.mode, "input_norm": fitted.input_norm.to_dict(),
+                "calibration": None if fitted.calibration is None else fitted.calibration.to_dict(),
+                "metrics": _jsonable(out)}
         out["packed_file_bytes"] = save_packed(model, trial_dir / "model.vprs", meta)
     return out
 
@@ -266,10 +348,11 @@ def test_metrics(space: Space, trial_dir: str | Path) -> dict:
     model, meta = load_packed(Path(trial_dir) / "model.vprs")
     data = get_data(dict(space.data), meta.get("image_size", DATA_DEFAULTS["image_size"]), 0)
     ev = {**EVAL_DEFAULTS, **meta.get("eval", {})}
-    res = _evaluate(model, data.test, ev)
-    return {**{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},
-            "auc_pr": res["auc_pr"], "extended_precision": res["extended_precision"],
-            "precision_at_recall": {str(k): v for k, v in res["precision_at_recall"].items()},
+    cal = meta.get("calibration")
+    fitted = Fitted(model, TrainStats(0, 0, 0.0), InputNorm.from_dict(meta.get("input_norm")),
+                    None if cal is None else Calibration.from_dict(cal))
+    res = _evaluate(fitted, data.test, ev)
+    return {**retrieval_figures(res),
             "queries": int(len(data.test.queries)), "database": int(len(data.test.database))}
 
 
