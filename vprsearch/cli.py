@@ -315,13 +315,16 @@ def _read_meta(run_dir: Path) -> dict:
 
 
 def _load_leaderboard(run_dir: str) -> dict:
+    """A run's leaderboard, its shape checked by the leaderboard's own reader (one-line errors)."""
+    from .leaderboard import read_leaderboard
+
     path = Path(run_dir) / "leaderboard.json"
     if not path.is_file():
         raise UsageError(f"{path}: no leaderboard (is {run_dir} a vprsearch run folder?)")
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise UsageError(f"{path}: not valid JSON ({e})") from None
+        return read_leaderboard(path)
+    except (ValueError, OSError) as e:   # LeaderboardError is a ValueError
+        raise UsageError(str(e)) from None
 
 
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
