@@ -9,14 +9,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_compare import _trial, write_leaderboard
 
-from vprsearch.replay import (all_specs, draw_index, export_table, load_table, parse_spec,
-                              replay_objective, replay_space, replay_study, run_replay, simulate)
-from vprsearch.replay_table import TABLE_DIR, build_table
+from vprsearch.replay import (
+    all_specs,
+    draw_index,
+    export_table,
+    load_table,
+    parse_spec,
+    replay_objective,
+    replay_space,
+    replay_study,
+    run_replay,
+    simulate,
+)
+from vprsearch.replay_build import build_table
+from vprsearch.replay_table import TABLE_DIR
 from vprsearch.space import Space
 from vprsearch.study import Study
-
-from test_compare import _trial, write_leaderboard
 
 HAS_RUN_DIR = "run_dir" in inspect.signature(Study.__init__).parameters
 

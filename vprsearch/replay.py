@@ -1,7 +1,8 @@
 """``vprsearch replay``: optimizers run against a lookup table instead of training (as
 NAS-Bench and HPOBench do), so they can be compared over many seeds in seconds.
 
-Tables (format, noise estimate, "within noise of the best"): :mod:`vprsearch.replay_table`.
+Tables (format, noise estimate, "within noise of the best"): :mod:`vprsearch.replay_table`;
+built from run folders by :mod:`vprsearch.replay_build`.
 
 **Replay space.** The table's space with every parameter turned into a categorical of
 its grid levels (``grid.points`` = the largest level count, so the grid optimizer
@@ -42,14 +43,14 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .replay_table import (TABLE_DIR, ConfigEntry, SeedEntry, Table, build_table,
-                           export_table, load_table)
+from .replay_build import build_table, export_table
+from .replay_table import TABLE_DIR, ConfigEntry, SeedEntry, Table, load_table
 from .space import Space
 
-__all__ = ["Table", "ConfigEntry", "SeedEntry", "load_table", "build_table", "export_table",
-           "TABLE_DIR", "OptimizerSpec", "parse_spec", "all_specs", "check_specs",
-           "draw_index", "replay_space", "replay_objective", "replay_study", "ReplayRun",
-           "simulate", "run_replay", "replay_main", "table_main"]
+__all__ = ["TABLE_DIR", "ConfigEntry", "OptimizerSpec", "ReplayRun", "SeedEntry", "Table",
+           "all_specs", "build_table", "check_specs", "draw_index", "export_table",
+           "load_table", "parse_spec", "replay_main", "replay_objective", "replay_space",
+           "replay_study", "run_replay", "simulate", "table_main"]
 
 DRAW_KEY = 7          # the draw's stream: SeedSequence([trial seed, DRAW_KEY])
 
@@ -83,6 +84,12 @@ def parse_spec(text: str) -> OptimizerSpec:
     return OptimizerSpec(name, opts)
 
 
+def _installed(package: str, name: str) -> bool:
+    """Whether optuna (and, for optuna:cmaes, the cmaes package) can be imported."""
+    need = [package] + (["cmaes"] if name == "optuna:cmaes" else [])
+    return all(importlib.util.find_spec(p) is not None for p in need)
+
+
 def all_specs() -> list[OptimizerSpec]:
     """Every installed optimizer, ROA in both frames and grid in both orders."""
     from .optimizers.base import available_optimizers
@@ -93,9 +100,7 @@ def all_specs() -> list[OptimizerSpec]:
             out += [OptimizerSpec("roa", {"frame": f}) for f in ("centered", "unit")]
         elif name == "grid":
             out += [OptimizerSpec("grid", {"order": o}) for o in ("lexicographic", "shuffled")]
-        elif name.startswith("optuna:") and importlib.util.find_spec("optuna") is None:
-            continue
-        elif name == "optuna:cmaes" and importlib.util.find_spec("cmaes") is None:
+        elif name.startswith("optuna:") and not _installed("optuna", name):
             continue
         else:
             out.append(OptimizerSpec(name))

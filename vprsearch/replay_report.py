@@ -16,8 +16,8 @@ study's own rule) and scores it by the table's config **means**, not by the draw
   (one block per replay seed, lower is better) gives P(best) and, for every pair,
   P(A ranks above B) = P(worth_A > worth_B); BEST on final regret gives P(A better),
   P(practically equal) and P(B better) for the ``pairs`` (default: every pair of the
-  :data:`HEADLINE` optimizers present). ROPE: ``tol``, or 0.5 % of the range of the
-  config means when ``tol`` is 0.
+  replayed specs of the :data:`HEADLINE` optimizers, ROA and grid in every mode given).
+  ROPE: ``tol``, or 0.5 % of the range of the config means when ``tol`` is 0.
 
 :func:`replay_report` returns the JSON-ready dict, :func:`to_markdown` its tables.
 """
@@ -34,10 +34,9 @@ from .bayes import SamplerSettings, best_pair, plackett_luce
 from .replay import OptimizerSpec, ReplayRun, simulate
 from .replay_table import Table
 
-__all__ = ["replay_report", "to_markdown", "HEADLINE", "ROPE_FRACTION"]
+__all__ = ["HEADLINE", "ROPE_FRACTION", "replay_report", "to_markdown"]
 
-HEADLINE = ("roa@frame=centered", "roa@frame=unit", "grid@order=lexicographic",
-            "grid@order=shuffled", "random")
+HEADLINE = ("roa", "grid", "random")     # default BEST pairs: every pair of these optimizers
 ROPE_FRACTION = 0.005
 
 
@@ -79,11 +78,12 @@ def _summary(label: str, runs: list[ReplayRun], tol: float, worst: float) -> dic
 
 def replay_report(table: Table, specs: list[OptimizerSpec], *, seeds: int = 30, budget: int,
                   rope: float | None = None, pairs: list[tuple[str, str]] | None = None,
-                  sampler: SamplerSettings = SamplerSettings(),
+                  sampler: SamplerSettings | None = None,
                   progress: bool = False) -> dict[str, Any]:
     """Replay every spec for seeds ``0..seeds-1``; every figure of the report (module doc)."""
     from .replay import check_specs
 
+    sampler = sampler or SamplerSettings()
     if not isinstance(seeds, int) or seeds < 1:
         raise ValueError(f"--seeds must be an integer >= 1, got {seeds!r}")
     check_specs(table, specs, budget)
@@ -139,7 +139,7 @@ def replay_report(table: Table, specs: list[OptimizerSpec], *, seeds: int = 30, 
             if res["diagnostics"]["warning"]:
                 warn.append(f"Plackett-Luce: {res['diagnostics']['warning']}")
     if pairs is None:
-        head = [lb for lb in HEADLINE if lb in labels]
+        head = [s.label for s in specs if s.name in HEADLINE]
         pairs = list(itertools.combinations(head, 2))
     pairwise = []
     for a, b in pairs:
@@ -183,17 +183,17 @@ def to_markdown(rep: dict[str, Any]) -> str:
                  f"{t['seeds_min']}-{t['seeds_max']} seeds per config, "
                  f"{t['repeated_configs']} configs repeated, pooled seed SD {_f(t['pooled_sd'])}")
     L = [f"### Replay on `{t['space']}` ({t['source']}, table v{t['version']})", "",
-         f"{t['configs']} configurations ({seeds_txt}); score `{t['score']}` ({t['direction']}). "
+         (f"{t['configs']} configurations ({seeds_txt}); score `{t['score']}` ({t['direction']}). "
          f"Best config {tg['best_params']}: mean {_f(tg['best_mean'])} over {tg['best_seeds']} "
          f"seed(s). Within noise = regret <= {_f(tg['tolerance'])} ({tg['rule']}). "
          f"Budget {rep['budget']} evaluations, {rep['seeds']} replay seeds per optimizer. "
          f"Regret = best config mean - mean of the config the optimizer reports best "
-         f"(lower is better; range of config means {_f(tg['regret_range'])}).", ""]
+         f"(lower is better; range of config means {_f(tg['regret_range'])})."), ""]
     L += [f"Note: {n}." for n in rep["budget_notes"]]
     pl = rep["bayes"]["plackett_luce"]
-    L += ["| optimizer | reached | trials to reach: median (IQR) | seconds to reach "
-          "| final regret: median (IQR) | mean ± se | final within noise | evaluations "
-          "| P(best) |", "|---|---|---|---|---|---|---|---|---|"]
+    L += [("| optimizer | reached | trials to reach: median (IQR) | seconds to reach (median) "
+          "| final regret: median (IQR) | mean ± se | final within noise | evaluations (median) "
+          "| P(best) |"), "|---|---|---|---|---|---|---|---|---|"]
     order = sorted(rep["optimizers"], key=lambda o: (o["final_regret"]["mean"],
                                                      -o["reach"]["fraction"]))
     for o in order:
@@ -206,8 +206,8 @@ def to_markdown(rep: dict[str, Any]) -> str:
                  f"{o['final_within_noise']:.2f} | {_f(o['evaluations']['median'], 3)} | "
                  f"{'—' if pl is None else format(pl['p_best'][o['name']], '.3f')} |")
     if rep["bayes"]["pairwise"]:
-        L += ["", f"Pairwise on final regret (BEST, ROPE {_f(rep['rope']['value'])}, "
-                  f"{rep['rope']['source']}; P-L: P(A ranks above B)):", "",
+        L += ["", (f"Pairwise on final regret (BEST, ROPE {_f(rep['rope']['value'])}, "
+                  f"{rep['rope']['source']}; P-L: P(A ranks above B)):"), "",
               "| A | B | P(A better) | P(equal) | P(B better) | P-L P(A above B) |",
               "|---|---|---|---|---|---|"]
         for p in rep["bayes"]["pairwise"]:

@@ -39,10 +39,7 @@ A config is within noise when its regret ``s (mean_best - mean_c)`` (``s = +1`` 
 ``maximize``, ``-1`` for ``minimize``) is ``<= tol``.
 
 Sources of a table: a file as above (a bare ``NAME`` is ``search_spaces/tables/NAME.json``)
-or finished run folders (``space.yaml`` + ``leaderboard.json``) on one space:
-:func:`build_table` groups every ok trial of the same configuration into seeds (trials
-of several runs with other seeds, or re-evaluations: a trial with ``repeat_of`` set
-counts only when it carries metrics of its own; the same seed twice is kept once).
+or finished run folders (:mod:`vprsearch.replay_build`, which writes version-2 files).
 """
 from __future__ import annotations
 
@@ -58,13 +55,12 @@ import numpy as np
 
 from .space import Space, SpaceError
 
-__all__ = ["SeedEntry", "ConfigEntry", "Table", "load_table", "build_table", "export_table",
-           "TABLE_DIR", "TABLE_FORMAT", "TABLE_VERSION"]
+__all__ = ["TABLE_DIR", "TABLE_FORMAT", "TABLE_VERSION", "ConfigEntry", "SeedEntry",
+           "Table", "load_table"]
 
 TABLE_FORMAT = "vprsearch-table"
 TABLE_VERSION = 2
 TABLE_DIR = Path("search_spaces") / "tables"
-CURVE_KEYS = ("val_curve", "epoch_scores")     # where a trial's per-epoch curve may be
 _SHOW_MISSING = 5
 
 
@@ -224,7 +220,7 @@ class Table:
 def _need(d: Any, name: str, where: str, kind: str = "number", nullable: bool = False) -> Any:
     """Field ``name`` of dict ``d``: present, and a finite number / dict / list / seed."""
     if not isinstance(d, dict):
-        raise ValueError(f"{where}: expected an object, got {type(d).__name__}")
+        raise ValueError(f"{where}: expected an object, got {type(d).__name__}")  # noqa: TRY004
     if name not in d:
         raise ValueError(f"{where}: missing field {name!r}")
     v = d[name]
@@ -265,26 +261,6 @@ def _seed_entry(d: Any, where: str) -> SeedEntry:
                      size_mib=None if size is None else float(size),
                      metrics=dict(_opt(d, "metrics", where, "dict") or {}),
                      test=dict(_opt(d, "test", where, "dict") or {}),
-                     curve=None if curve is None else [float(v) for v in curve])
-
-
-def _from_trial(t: dict, score: str) -> SeedEntry:
-    """A seed entry from a leaderboard trial (metrics' test, curve and interval moved out)."""
-    m = dict(t.get("metrics") or {})
-    test = m.pop("test", None)
-    curve = next((m.pop(k) for k in CURVE_KEYS if isinstance(m.get(k), list) and m[k]), None)
-    iv = None
-    for cand in (m.get(f"{score}_ci"), m.get(f"{score}_interval"),
-                 (m.get("intervals") or {}).get(score) if isinstance(m.get("intervals"), dict)
-                 else None):
-        if isinstance(cand, (list, tuple)) and len(cand) == 2 and None not in cand:
-            iv = (float(cand[0]), float(cand[1]))
-            break
-    size = m.get("size_mib")
-    return SeedEntry(seed=t.get("seed"), value=float(t["value"]),
-                     seconds=float(t.get("seconds") or m.get("seconds") or 0.0),
-                     interval=iv, size_mib=float(size) if isinstance(size, (int, float)) else None,
-                     metrics=m, test=dict(test) if isinstance(test, dict) else {},
                      curve=None if curve is None else [float(v) for v in curve])
 
 
@@ -341,55 +317,6 @@ def _resolve(table: str | Path) -> Path:
                      f"{TABLE_DIR}/{table}.json)")
 
 
-def _read_run(path: Path) -> tuple[Space, list[dict], str, str]:
-    """A run folder's space, ok trials that are results of their own, score, direction."""
-    lb_path, sp_path = path / "leaderboard.json", path / "space.yaml"
-    for f in (lb_path, sp_path):
-        if not f.is_file():
-            raise ValueError(f"{path}: a run folder used as a table needs {f.name}")
-    try:
-        space = Space.from_yaml(sp_path)
-    except SpaceError as e:
-        raise ValueError(f"{path}: {e}") from None
-    try:
-        lb = json.loads(lb_path.read_text())
-        run = lb["run"]
-        trials = [t for t in lb["trials"] if t.get("status") == "ok"
-                  and (t.get("repeat_of") is None or t.get("metrics"))]
-        trials.sort(key=lambda t: int(t["number"]))
-        for t in trials:
-            float(t["value"]), t["params"]
-        score, direction = run["score"], run["direction"]
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-        raise ValueError(f"{lb_path}: not a valid leaderboard ({type(e).__name__}: {e})"
-                         ) from None
-    fp = (run.get("space") or {}).get("fingerprint")
-    if fp is not None and fp != space.fingerprint():
-        raise ValueError(f"{path}: leaderboard fingerprint {fp} differs from space.yaml's "
-                         f"{space.fingerprint()}")
-    return space, trials, score, direction
-
-
-def build_table(run_dirs: list[str | Path], provenance: dict | None = None) -> Table:
-    """The table of finished full-grid run folder(s) on one space (see the module doc)."""
-    if not run_dirs:
-        raise ValueError("a table needs at least one run folder")
-    results: list[tuple[dict, SeedEntry]] = []
-    first = None
-    for d in map(Path, run_dirs):
-        space, trials, score, direction = _read_run(d)
-        if first is None:
-            first = (space, score, direction, d)
-        elif space.fingerprint() != first[0].fingerprint():
-            raise ValueError(f"{d}: space fingerprint {space.fingerprint()} differs from "
-                             f"{first[3]}'s {first[0].fingerprint()}: one table, one space")
-        results += [(t["params"], _from_trial(t, score)) for t in trials]
-    space, score, direction, _ = first
-    prov = {"runs": [str(d) for d in run_dirs], **(provenance or {})}
-    return _assemble(space, results, score, direction, ", ".join(map(str, run_dirs)),
-                     provenance=prov)
-
-
 def _parse_file(path: Path) -> Table:
     src = str(path)
     try:
@@ -441,15 +368,8 @@ def _parse_file(path: Path) -> Table:
 def load_table(table: str | Path) -> Table:
     """A table file (version 1 or 2), a ``search_spaces/tables`` name, or a run folder."""
     path = _resolve(table)
-    return build_table([path]) if path.is_dir() else _parse_file(path)
+    if path.is_dir():
+        from .replay_build import build_table
 
-
-def export_table(run_dirs: str | Path | list[str | Path], out_file: str | Path,
-                 provenance: dict | None = None) -> Path:
-    """Write the version-2 table file of full-grid run folder(s) (coverage checked)."""
-    dirs = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
-    table = build_table(dirs, provenance)
-    out = Path(out_file)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(table.to_dict(), indent=1, allow_nan=False) + "\n")
-    return out
+        return build_table([path])
+    return _parse_file(path)

@@ -1,0 +1,103 @@
+"""Replay tables from finished full-grid run folders (``vprsearch table``).
+
+:func:`build_table` reads run folders (``space.yaml`` + ``leaderboard.json``) on one
+space and groups every ok trial of the same configuration into seeds: trials of
+several runs with other seeds, or re-evaluations in one run (a trial with
+``repeat_of`` set counts only when it carries metrics of its own, so the study's free
+repeats do not); a (config, seed) seen twice is kept once. From a trial's metrics:
+``test`` goes to the entry's ``test``, the first of :data:`CURVE_KEYS` that holds a
+list to ``curve``, ``<score>_ci`` / ``<score>_interval`` / ``intervals[<score>]`` to
+``interval``, ``size_mib`` to ``size_mib``; the rest stays in ``metrics``.
+:func:`export_table` writes the version-2 file (:mod:`vprsearch.replay_table`).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .replay_table import SeedEntry, Table, _assemble
+from .space import Space, SpaceError
+
+__all__ = ["CURVE_KEYS", "build_table", "export_table"]
+
+CURVE_KEYS = ("val_curve", "epoch_scores")     # where a trial's per-epoch curve may be
+
+
+def _from_trial(t: dict, score: str) -> SeedEntry:
+    """A seed entry from a leaderboard trial (metrics' test, curve and interval moved out)."""
+    m = dict(t.get("metrics") or {})
+    test = m.pop("test", None)
+    curve = next((m.pop(k) for k in CURVE_KEYS if isinstance(m.get(k), list) and m[k]), None)
+    iv = None
+    for cand in (m.get(f"{score}_ci"), m.get(f"{score}_interval"),
+                 (m.get("intervals") or {}).get(score) if isinstance(m.get("intervals"), dict)
+                 else None):
+        if isinstance(cand, (list, tuple)) and len(cand) == 2 and None not in cand:
+            iv = (float(cand[0]), float(cand[1]))
+            break
+    size = m.get("size_mib")
+    return SeedEntry(seed=t.get("seed"), value=float(t["value"]),
+                     seconds=float(t.get("seconds") or m.get("seconds") or 0.0),
+                     interval=iv, size_mib=float(size) if isinstance(size, (int, float)) else None,
+                     metrics=m, test=dict(test) if isinstance(test, dict) else {},
+                     curve=None if curve is None else [float(v) for v in curve])
+
+
+def _read_run(path: Path) -> tuple[Space, list[dict], str, str]:
+    """A run folder's space, ok trials that are results of their own, score, direction."""
+    lb_path, sp_path = path / "leaderboard.json", path / "space.yaml"
+    for f in (lb_path, sp_path):
+        if not f.is_file():
+            raise ValueError(f"{path}: a run folder used as a table needs {f.name}")
+    try:
+        space = Space.from_yaml(sp_path)
+    except SpaceError as e:
+        raise ValueError(f"{path}: {e}") from None
+    try:
+        lb = json.loads(lb_path.read_text())
+        run = lb["run"]
+        trials = [t for t in lb["trials"] if t.get("status") == "ok"
+                  and (t.get("repeat_of") is None or t.get("metrics"))]
+        trials.sort(key=lambda t: int(t["number"]))
+        for t in trials:
+            float(t["value"]), t["params"]
+        score, direction = run["score"], run["direction"]
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{lb_path}: not a valid leaderboard ({type(e).__name__}: {e})"
+                         ) from None
+    fp = (run.get("space") or {}).get("fingerprint")
+    if fp is not None and fp != space.fingerprint():
+        raise ValueError(f"{path}: leaderboard fingerprint {fp} differs from space.yaml's "
+                         f"{space.fingerprint()}")
+    return space, trials, score, direction
+
+
+def build_table(run_dirs: list[str | Path], provenance: dict | None = None) -> Table:
+    """The table of finished full-grid run folder(s) on one space (see the module doc)."""
+    if not run_dirs:
+        raise ValueError("a table needs at least one run folder")
+    results: list[tuple[dict, SeedEntry]] = []
+    first = None
+    for d in map(Path, run_dirs):
+        space, trials, score, direction = _read_run(d)
+        if first is None:
+            first = (space, score, direction, d)
+        elif space.fingerprint() != first[0].fingerprint():
+            raise ValueError(f"{d}: space fingerprint {space.fingerprint()} differs from "
+                             f"{first[3]}'s {first[0].fingerprint()}: one table, one space")
+        results += [(t["params"], _from_trial(t, score)) for t in trials]
+    space, score, direction, _ = first
+    prov = {"runs": [str(d) for d in run_dirs], **(provenance or {})}
+    return _assemble(space, results, score, direction, ", ".join(map(str, run_dirs)),
+                     provenance=prov)
+
+
+def export_table(run_dirs: str | Path | list[str | Path], out_file: str | Path,
+                 provenance: dict | None = None) -> Path:
+    """Write the version-2 table file of full-grid run folder(s) (coverage checked)."""
+    dirs = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
+    table = build_table(dirs, provenance)
+    out = Path(out_file)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(table.to_dict(), indent=1, allow_nan=False) + "\n")
+    return out
