@@ -317,3 +317,28 @@ def test_run_replay_folders_then_compare(tmp_path):
                    if t["repeat_of"] is None)
         assert r.seconds.sum() == pytest.approx(want)
     assert cmp["bayes"]["plackett_luce"] is not None
+
+
+@pytest.mark.skipif(not HAS_RUN_DIR, reason="Study(run_dir=...) not available yet")
+def test_table_from_real_grid_runs_with_two_seeds(tmp_path):
+    """`vprsearch table` on what `vprsearch run` writes: two grid runs, two seeds per config."""
+    from vprsearch.replay import table_main
+
+    space = Space.from_dict({                             # 3 x 3 = 9 configs
+        "name": "fn", "objective": {"function": "sphere", "variant": "origin"},
+        "params": {"x0": {"type": "float", "low": -2, "high": 2},
+                   "x1": {"type": "float", "low": -1, "high": 3}},
+        "grid": {"points": 3}})
+    dirs = []
+    for seed in (0, 1):
+        d = tmp_path / f"grid-s{seed}"
+        Study(space, "grid", budget=9, seed=seed, run_dir=d, plots=False).run()
+        dirs.append(str(d))
+    out = tmp_path / "tables" / "toy.json"
+    assert table_main(dirs, str(out), command="vprsearch table grid-s0 grid-s1") == 0
+    tab = load_table(out)
+    assert len(tab.configs) == 9 and all(len(c.seeds) == 2 for c in tab.configs.values())
+    assert {s.seed for c in tab.configs.values() for s in c.seeds} == {
+        t["seed"] for d in dirs for t in json.loads((Path(d) / "leaderboard.json").read_text())
+        ["trials"]}
+    assert tab.provenance["runs"] == dirs
