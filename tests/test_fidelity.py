@@ -6,10 +6,20 @@ import json
 
 import pytest
 
-from vprsearch.fidelity import (ASHA, FidelityError, FidelitySpec, FullFidelity, GenerationSHA,
-                                Hyperband, SuccessiveHalving, check_fidelity,
-                                hyperband_brackets, make_rungs, make_scheduler,
-                                pruned_told_loss)
+from vprsearch.fidelity import (
+    ASHA,
+    FidelityError,
+    FidelitySpec,
+    FullFidelity,
+    GenerationSHA,
+    Hyperband,
+    SuccessiveHalving,
+    check_fidelity,
+    hyperband_brackets,
+    make_rungs,
+    make_scheduler,
+    pruned_told_loss,
+)
 
 
 def spec(sched: str, lo: int = 1, hi: int = 27, eta: int = 3, **kw) -> FidelitySpec:
@@ -54,7 +64,7 @@ def test_hyperband_bracket_sizes_and_epochs_by_hand():
     """Serial Hyperband, loss = trial id (lower id better): per bracket the jobs per
     rung are s=3: 27, 9, 3, 1; s=2: 12, 4, 1; s=1: 6, 2; s=0: 4 (Li et al. Table 1)."""
     sched = Hyperband(spec("hyperband"))
-    jobs, decisions = run_serial(sched, lambda t, e: float(t), max_jobs=40 + 17 + 8 + 4)
+    jobs, _ = run_serial(sched, lambda t, e: float(t), max_jobs=40 + 17 + 8 + 4)
     per_rung = {}
     for t, rung, e0, e1 in jobs:
         bracket = 0 if t < 27 else 1 if t < 39 else 2 if t < 45 else 3
@@ -249,7 +259,7 @@ def test_generation_sha_one_bracket_per_generation():
 def test_full_fidelity_trains_max_epochs_in_one_job():
     sched = make_scheduler(spec("none", 1, 27))
     assert isinstance(sched, FullFidelity)
-    jobs, decisions = run_serial(sched, lambda t, e: float(t), stop_new_after=3)
+    jobs, _ = run_serial(sched, lambda t, e: float(t), stop_new_after=3)
     assert jobs == [(t, 0, 0, 27) for t in range(3)] and sched.rungs == [27]
     assert sorted(sched.complete) == [0, 1, 2] and sched.done
     assert make_scheduler(None).rungs == [1]

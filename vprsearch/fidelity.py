@@ -105,10 +105,25 @@ from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass
 from typing import Any
 
-__all__ = ["SCHEDULERS", "FidelityError", "FidelitySpec", "parse_fidelity",
-           "check_fidelity", "make_rungs", "hyperband_brackets", "Job", "Decision",
-           "Scheduler", "SuccessiveHalving", "Hyperband", "GenerationSHA", "ASHA",
-           "FullFidelity", "make_scheduler", "pruned_told_loss"]
+__all__ = [
+    "ASHA",
+    "SCHEDULERS",
+    "Decision",
+    "FidelityError",
+    "FidelitySpec",
+    "FullFidelity",
+    "GenerationSHA",
+    "Hyperband",
+    "Job",
+    "Scheduler",
+    "SuccessiveHalving",
+    "check_fidelity",
+    "hyperband_brackets",
+    "make_rungs",
+    "make_scheduler",
+    "parse_fidelity",
+    "pruned_told_loss",
+]
 
 SCHEDULERS = ("sha", "asha", "hyperband", "none")
 _KEYS = ("scheduler", "min_epochs", "max_epochs", "eta", "brackets", "n_configs")
@@ -149,7 +164,7 @@ class FidelitySpec:
     n_configs: int | None = None     # sha: configurations per bracket (default eta^K)
 
     @classmethod
-    def from_dict(cls, raw: Any, source: str = "") -> "FidelitySpec":
+    def from_dict(cls, raw: Any, source: str = "") -> FidelitySpec:
         """Parse and check; every mistake is a one-line :class:`FidelityError`."""
         if not isinstance(raw, dict):
             raise FidelityError("", f"must be a mapping with keys {list(_KEYS)}, got "
@@ -580,7 +595,7 @@ class Hyperband(_SyncBrackets):
         self.plan = hyperband_brackets(spec)
 
     def _plan(self, b: int) -> tuple[int, int | None]:
-        s, n, start = self.plan[b % len(self.plan)]
+        _, n, start = self.plan[b % len(self.plan)]
         return start, n
 
 

@@ -45,8 +45,16 @@ import numpy as np
 from .fidelity import FidelitySpec, Scheduler, make_scheduler
 from .space import Space
 
-__all__ = ["CurveTable", "curve_table", "uses_generations", "FidelityRun", "simulate",
-           "compare_fidelity", "summarize", "GENERATION_OPTIMIZERS"]
+__all__ = [
+    "GENERATION_OPTIMIZERS",
+    "CurveTable",
+    "FidelityRun",
+    "compare_fidelity",
+    "curve_table",
+    "simulate",
+    "summarize",
+    "uses_generations",
+]
 
 GENERATION_OPTIMIZERS = ("roa",)      # population optimizers run in generation mode
 DRAW_KEY = 11
@@ -105,7 +113,7 @@ class CurveTable:
 def _entry_curves(e: dict, i: int) -> tuple[dict, list[list[float]]]:
     params = e.get("config", e.get("params"))
     if not isinstance(params, dict):
-        raise ValueError(f"table entry {i}: needs 'config' (or 'params'), a mapping")
+        raise ValueError(f"table entry {i}: needs 'config' (or 'params'), a mapping")  # noqa: TRY004
     if "curve" in e:
         curves = [e["curve"]]
     elif "curves" in e:
@@ -147,6 +155,10 @@ def curve_table(source: Any, direction: str | None = None, name: str = "curves")
         raise ValueError("the table has no entries")
     parsed = [_entry_curves(e, i) for i, e in enumerate(entries)]
     names = list(parsed[0][0])
+    for i, (params, _) in enumerate(parsed):
+        if sorted(params) != sorted(names):
+            raise ValueError(f"table entry {i}: parameters {sorted(params)} differ from "
+                             f"{sorted(names)}")
     levels = [_levels([p.get(n) for p, _ in parsed]) for n in names]
     space = Space.from_dict({
         "name": name, "objective": {"model": "forestsnet", "score": "recall@1",
@@ -155,9 +167,6 @@ def curve_table(source: Any, direction: str | None = None, name: str = "curves")
         "grid": {"points": max(len(lv) for lv in levels)}}, source=f"curve table {name}")
     configs, curves, index = [], [], {}
     for i, (params, cs) in enumerate(parsed):
-        if sorted(params) != sorted(names):
-            raise ValueError(f"table entry {i}: parameters {sorted(params)} differ from "
-                             f"{sorted(names)}")
         if len({len(c) for c in cs}) != 1:
             raise ValueError(f"table entry {i}: its seeds' curves differ in length")
         k = _key([params[n] for n in names])
@@ -278,7 +287,7 @@ def simulate(table: CurveTable, spec: FidelitySpec, optimizer: str, seed: int,
     sched.pop_decisions()
     opt.close()
     return FidelityRun(spec.scheduler, optimizer, seed, trace_e, trace_r, done_epochs,
-                       reached, inc_regret, sched.next_id, len(sched.complete),
+                       reached, inc_regret, len(sched.trials), len(sched.complete),
                        len(sched.pruned))
 
 
