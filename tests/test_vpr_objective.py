@@ -48,8 +48,18 @@ def test_trial_reports_every_figure_consistently(tmp_path):
         assert k in out, k
     assert 0 <= out["recall@1"] <= out["recall@5"] <= out["recall@10"] <= out["recall@20"] <= 1
     assert out["mae"] == pytest.approx(mae(out["recall@1"], out["size_mib"]))
-    ref = bcr(out["S_F"], out["S_B"], out["R_F"], out["R_B"], eps=1e-3)
-    assert out["bcr"] == pytest.approx(ref.value) and out["S_B"] < out["S_F"]
+    # noise-aware BCR: Eq. 13 with the floor at max(one query, the bootstrap SE of R_F - R_B)
+    n = out["val_queries"]
+    assert out["bcr_floor_mode"] == "noise" and out["bcr_floor"] >= 1 / n
+    assert out["bcr_floor"] == pytest.approx(max(1 / n, out["bcr_loss_se"]))
+    reduction = (out["S_F"] - out["S_B"]) / out["S_F"]
+    assert out["bcr"] == pytest.approx(reduction / max(out["R_F"] - out["R_B"], out["bcr_floor"]))
+    assert out["S_B"] < out["S_F"]
+    lo, hi = out["recall@1_ci"]
+    assert lo <= out["recall@1"] <= hi and lo < hi
+    # the paper-literal eps stays available
+    paper = bcr(out["S_F"], out["S_B"], out["R_F"], out["R_B"], eps=1e-3)
+    assert paper.floor == 1e-3
     # the packed file matches the computed size within its header (+1 padding byte per tensor)
     from vprsearch.vpr.size import read_packed_header
 
@@ -83,16 +93,46 @@ def test_reference_trained_once_per_key_and_cached(tmp_path, monkeypatch):
     for lr in (1e-3, 3e-3):
         vpr.run_trial("forestsnet", {"lr": lr}, FIXED, DATA, seed=1, reference=REFERENCE,
                       run_dir=tmp_path / "run")
-    assert calls == [None, "none", None]               # trial, reference (twin), trial
+    # trial, the twin's lr sweep (two lrs, default mode "sweep"), trial
+    assert calls == [None, "none", "none", None]
     refs = list((tmp_path / "run" / "references").glob("*.json"))
     assert len(refs) == 1
     rec = json.loads(refs[0].read_text())
     assert rec["config"]["activation_binarizer"] == "none" and rec["keys"] == {"depth": 18}
+    assert rec["mode"] == "sweep" and [s["lr"] for s in rec["sweep"]] == [1e-3, 3e-3]
+    best = max(rec["sweep"], key=lambda s: s["recall@1"])["recall@1"]
+    assert rec["metrics"]["recall@1"] == best and len(rec["metrics"]["hits@1"]) == rec["metrics"]["val_queries"]
     # another run folder reuses the user cache: no new training
     vpr.run_trial("forestsnet", {"lr": 1e-3}, FIXED, DATA, seed=1, reference=REFERENCE,
                   run_dir=tmp_path / "other")
-    assert calls == [None, "none", None, None]
+    assert calls == [None, "none", "none", None, None]
     assert (tmp_path / "other" / "references" / refs[0].name).is_file()
+
+
+@pytest.mark.parametrize("mode, twins", [("fixed", 1), ("same_as_trial", 2)])
+def test_reference_modes(tmp_path, monkeypatch, mode, twins):
+    lrs = []
+    real = vpr._train_and_measure
+
+    def counting(model_name, config, data, seed, trial_dir):
+        if config.get("activation_binarizer") == "none":
+            lrs.append(config["lr"])
+        return real(model_name, config, data, seed, trial_dir)
+
+    monkeypatch.setattr(vpr, "_train_and_measure", counting)
+    monkeypatch.setenv("VPRSEARCH_CACHE", str(tmp_path / "cache"))
+    for lr in (2e-3, 4e-3):
+        vpr.run_trial("forestsnet", {"lr": lr}, FIXED, DATA, seed=1, reference={**REFERENCE, "mode": mode},
+                      run_dir=tmp_path / "run")
+    # fixed: one twin at the reference lr; same_as_trial: one twin per trial, at its own lr
+    assert lrs == ([1e-3] if mode == "fixed" else [2e-3, 4e-3])
+    assert len(list((tmp_path / "run" / "references").glob("*.json"))) == twins
+
+
+def test_unknown_reference_mode_is_one_line(tmp_path):
+    with pytest.raises(TrialFailed, match="reference.mode: unknown value 'best'; allowed: sweep, same_as_trial, fixed"):
+        vpr.run_trial("forestsnet", {"lr": 1e-3}, FIXED, DATA, seed=1,
+                      reference={**REFERENCE, "mode": "best"}, run_dir=tmp_path)
 
 
 def test_diverging_training_fails_immediately():

@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
 
-__all__ = ["raw_pixel_descriptors"]
+__all__ = ["raw_pixel_descriptors", "LinearMapDescriptor"]
 
 
 def raw_pixel_descriptors(images_uint8: np.ndarray, size: tuple[int, int] = (32, 16)) -> np.ndarray:
@@ -24,3 +27,26 @@ def raw_pixel_descriptors(images_uint8: np.ndarray, size: tuple[int, int] = (32,
         d = (d - d.mean()) / (d.std() + 1e-8)
         out[i] = d / (np.linalg.norm(d) + 1e-12)
     return out
+
+
+class LinearMapDescriptor(nn.Module):
+    """The learned linear baseline: a linear map of the raw-pixel descriptor, L2-normalised.
+
+    x [B, 3, H, W] (network input, any input norm) -> grey (channel mean) -> area-resized
+    to 16 x 32 (H x W; ``adaptive_avg_pool2d``, the same as INTER_AREA for an integer
+    factor) -> z-scored per image -> flattened (512) -> Linear(512, ``descriptor_dim``)
+    -> unit L2 norm. Trained with the models' recipe, it is the floor every trained
+    model must beat: a model that does not has not learned places.
+    """
+
+    def __init__(self, descriptor_dim: int = 512, size: tuple[int, int] = (16, 32)) -> None:
+        super().__init__()
+        self.size = size
+        self.proj = nn.Linear(size[0] * size[1], descriptor_dim)
+        self.descriptor_dim = descriptor_dim
+        self.classifier = None
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        g = F.adaptive_avg_pool2d(x.mean(1, keepdim=True), self.size).flatten(1)  # [B, h*w]
+        g = (g - g.mean(1, keepdim=True)) / (g.std(1, keepdim=True) + 1e-5)
+        return F.normalize(self.proj(g), dim=1)  # [B, D]

@@ -50,7 +50,8 @@ import torch
 
 from ..data.loader import INPUT_NORMS, VPR_AUGMENT, EvalSet, InputNorm, VPRData, load_data
 from ..evaluate import encode_images, evaluate_retrieval
-from ..scores import bcr, eta_m, mae
+from ..intervals import mae_interval
+from ..scores import bcr, eta_m, mae, mae_resolution
 from ..space import Space
 from ..study import TrialFailed
 from ..train import OPTIMIZERS, SCHEDULES, TrainingDiverged, TrainStats, train_model
@@ -196,8 +197,9 @@ def fit(model_name: str, config: dict, data: VPRData, seed: int,
 
 
 def retrieval_figures(res: dict) -> dict:
-    """The recall / PR figures of one evaluation, as a trial records them."""
+    """The recall / PR figures of one evaluation (with Wilson 95 % intervals), as a trial records them."""
     return {**{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},
+            **{f"recall@{n}_ci": res.get(f"recall@{n}_ci") for n in RECALL_NS},
             "auc_pr": res["auc_pr"], "extended_precision": res["extended_precision"],
             "precision_at_recall": {str(k): v for k, v in res["precision_at_recall"].items()}}
 
@@ -215,6 +217,7 @@ def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
     shape = getattr(model, "aggregated_shape", None)
     out = {
         **retrieval_figures(res),
+        "hits@1": res.get("hits@1"),  # per-query hits, for the paired bootstrap (not stored)
         "size_mib": size.mib, "size_bits": size.total_bits,
         "fp32_equivalent_mib": size.fp32_equivalent_mib,
         "classifier_mib": size.classifier_mib,
@@ -244,23 +247,67 @@ def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
     return out
 
 
+REFERENCE_MODES = ("sweep", "same_as_trial", "fixed")
+DEFAULT_SWEEP_LRS = (1e-3, 3e-3)
+_REFERENCE_META = ("keys", "seed", "mode", "lrs")  # reference: keys that are not trial settings
+
+
 def _reference_config(model_name: str, fixed: dict, reference: dict, params: dict) -> dict:
+    """The twin's configuration (before any lr sweep): see :func:`reference_result`."""
+    mode = reference.get("mode", "sweep")
     keys = reference.get("keys", ["depth"])
     cfg = dict(fixed)
-    cfg.update({k: v for k, v in reference.items() if k not in ("keys", "seed")})
-    cfg.update({k: params[k] for k in keys if k in params})
+    if mode == "same_as_trial":
+        cfg.update(params)
+    else:
+        cfg.update({k: v for k, v in reference.items() if k not in _REFERENCE_META})
+        cfg.update({k: params[k] for k in keys if k in params})
     model_cfg = split_config(model_name, cfg)[3]
     cfg = {**cfg, **full_precision_twin_config(model_name, model_cfg)}
     cfg.pop("code", None)  # the twin's recall is measured on float descriptors
     return cfg
 
 
+def _measure_reference(model_name: str, cfg: dict, data: VPRData, seed: int, mode: str,
+                       lrs: list[float]) -> tuple[dict, list[dict]]:
+    """(metrics of the twin, the sweep: [{lr, recall@1}]); hits@1 kept as a 0/1 list."""
+    candidates = [dict(cfg, lr=float(lr)) for lr in lrs] if mode == "sweep" else [cfg]
+    best, sweep = None, []
+    for c in candidates:
+        m = _train_and_measure(model_name, c, data, seed, None)
+        sweep.append({"lr": float(c.get("lr", TRAIN_DEFAULTS["lr"])), "recall@1": m["recall@1"]})
+        if best is None or m["recall@1"] > best["recall@1"]:  # ties keep the lower lr (listed first)
+            best = m
+    hits = best.get("hits@1")
+    best["hits@1"] = None if hits is None else [int(h) for h in np.asarray(hits).ravel()]
+    return best, sweep
+
+
 def reference_result(model_name: str, fixed: dict, reference: dict, params: dict,
                      data: VPRData, run_dir: Path | None = None) -> dict:
-    """Train (or load from cache) the full-precision twin for these reference keys."""
+    """Train (or load from cache) the full-precision twin of a trial, for BCR.
+
+    ``reference.mode``:
+
+    * ``sweep`` (default, a fair twin): the trials' own recipe (the space's ``fixed``
+      settings) with the trial's values of ``reference.keys`` (default: depth), its lr
+      chosen by validation Recall@1 over ``reference.lrs`` (default 1e-3, 3e-3); trained
+      once per value of the keys. A twin trained with one fixed lr once reached 0.207
+      where a binary trial reached 0.353, which made BCR reward a poor reference.
+    * ``same_as_trial``: every searched value of the trial (one twin per configuration).
+    * ``fixed``: the ``reference`` hyperparameters (``lr``, ``batch_size``, ...) as given.
+
+    Cached in the run folder and the user cache, keyed by everything that changes it.
+    The record keeps the twin's per-query Recall@1 hits for the paired bootstrap of
+    R_F - R_B (noise-aware BCR).
+    """
+    mode = reference.get("mode", "sweep")
+    if mode not in REFERENCE_MODES:
+        raise TrialFailed(f"reference.mode: unknown value {mode!r}; allowed: {', '.join(REFERENCE_MODES)}")
+    lrs = [float(v) for v in reference.get("lrs", DEFAULT_SWEEP_LRS)] if mode == "sweep" else []
     cfg = _reference_config(model_name, fixed, reference, params)
     seed = int(reference.get("seed", 0))
-    blob = json.dumps({"v": REFERENCE_VERSION, "model": model_name, "config": cfg,
+    blob = json.dumps({"v": REFERENCE_VERSION, "model": model_name, "config": cfg, "mode": mode, "lrs": lrs,
                        "seed": seed, "data": data.fingerprint}, sort_keys=True, default=str)
     key = hashlib.sha256(blob.encode()).hexdigest()[:20]
     places = [cache_root() / "references"]
@@ -280,13 +327,13 @@ def reference_result(model_name: str, fixed: dict, reference: dict, params: dict
             rec = json.loads(f.read_text())
         else:
             try:
-                m = _train_and_measure(model_name, cfg, data, seed, None)
+                m, sweep = _measure_reference(model_name, cfg, data, seed, mode, lrs)
             except TrialFailed as e:
                 raise TrialFailed(f"full-precision reference failed: {e}") from None
-            rec = {"key": key, "model": model_name, "config": cfg, "seed": seed,
-                   "data_fingerprint": data.fingerprint,
+            rec = {"key": key, "model": model_name, "config": cfg, "seed": seed, "mode": mode,
+                   "sweep": sweep, "data_fingerprint": data.fingerprint,
                    "keys": {k: params.get(k, fixed.get(k)) for k in reference.get("keys", ["depth"])},
-                   "metrics": m}
+                   "metrics": _jsonable(m)}
     _store(rec, places)
     return rec
 
@@ -302,7 +349,8 @@ def _store(rec: dict, places: list[Path]) -> None:
 
 
 def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed: int, *,
-              reference: dict | None = None, bcr_eps: float = 1e-3, data_seed: int = 0,
+              reference: dict | None = None, bcr_eps: float = 1e-3, bcr_floor: str = "noise",
+              data_seed: int = 0,
               trial_dir: str | Path | None = None, run_dir: str | Path | None = None) -> dict:
     """Train and score one configuration; returns every figure (JSON-able).
 
@@ -321,16 +369,30 @@ def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed:
     out = _train_and_measure(model_name, config, data, seed,
                              None if trial_dir is None else Path(trial_dir))
     r1 = out["recall@1"]
+    hits = out.pop("hits@1", None)
+    n_q = int(out["val_queries"])
     out["mae"] = mae(r1, out["size_mib"])
+    out["mae_ci"] = list(mae_interval(int(round(r1 * n_q)), n_q, out["size_mib"])) if out["size_mib"] > 0 else None
+    out["mae_resolution"] = mae_resolution(n_q, out["size_mib"]) if out["size_mib"] > 0 else None
     out["eta_m"] = eta_m(out["size_mib"], out["precision_at_recall"]["100"])
     ref = reference_result(model_name, fixed, reference or {}, params, data,
                            None if run_dir is None else Path(run_dir))
-    b = bcr(out["fp32_equivalent_mib"], out["size_mib"], ref["metrics"]["recall@1"], r1,
-            eps=bcr_eps)
+    rm = ref["metrics"]
+    ref_hits = rm.get("hits@1")
+    noisy = bcr_floor == "noise" and hits is not None and ref_hits is not None and len(ref_hits) == len(hits)
+    mode = bcr_floor if bcr_floor != "noise" or noisy else "resolution"
+    b = bcr(out["fp32_equivalent_mib"], out["size_mib"], rm["recall@1"], r1,
+            eps=bcr_eps if mode == "paper" else None, floor=mode,
+            hits_fp=np.asarray(ref_hits, bool) if noisy else None, hits_bin=hits if noisy else None,
+            n_queries=n_q, seed=seed)
     out.update(bcr=b.value, bcr_raw_loss=b.raw_loss, bcr_reduction=b.reduction,
-               bcr_not_worse_than_twin=b.not_worse_than_twin,
+               bcr_not_worse_than_twin=b.not_worse_than_twin, bcr_saturated=b.saturated,
+               bcr_floor=b.floor, bcr_floor_mode=b.floor_mode, bcr_loss_se=b.loss_se,
+               bcr_ci=None if b.ci is None else list(b.ci),
                S_F=out["fp32_equivalent_mib"], S_B=out["size_mib"],
-               R_F=ref["metrics"]["recall@1"], R_B=r1, reference=ref["key"],
+               R_F=rm["recall@1"], R_F_ci=rm.get("recall@1_ci"), R_B=r1, reference=ref["key"],
+               val_database=int(data.info.get("val_database", len(data.val.database))),
+               train_images=int(len(data.train.images)),
                data_seconds=data_seconds, data_fingerprint=data.fingerprint,
                peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                seconds=time.perf_counter() - t_start)
@@ -365,10 +427,11 @@ class vpr_objective:  # noqa: N801 - used like a function: vpr_objective(space)
         self.data = dict(space.data)
         self.reference = dict(space.reference)
         self.eps = float(space.objective.get("bcr_eps", 1e-3))
+        self.floor = str(space.objective.get("bcr_floor", "noise"))
         self.run_dir = run_dir
 
     def __call__(self, params: dict, seed: int = 0, trial_dir: str | Path | None = None) -> dict:
         return run_trial(self.model, params, self.fixed, self.data, seed,
-                         reference=self.reference, bcr_eps=self.eps, trial_dir=trial_dir,
-                         run_dir=self.run_dir)
+                         reference=self.reference, bcr_eps=self.eps, bcr_floor=self.floor,
+                         trial_dir=trial_dir, run_dir=self.run_dir)
 

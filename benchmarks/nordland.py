@@ -1,0 +1,229 @@
+"""Do the models learn places? Nordland test-section Recall@N of every model beside its floors.
+
+    python benchmarks/nordland.py --data ../shared/datasets/nordland64 [--seeds 0 1 2]
+        [--methods raw linear fp18 bireal18 ...] [--epochs 40] [--threads 2]
+        [--out benchmarks/figures/nordland.jsonl]
+
+Winter queries against the summer database, +-2 frames, the sequence reader's default
+60/20/20 contiguous route split, images 32x64 (H x W). Every model is trained on the
+train section with the trials' own code path (``objectives.vpr.fit``: multi-similarity
+loss, P x K batches by route position, AdamW with warm-up and cosine decay, per-image
+input norm, season augmentation), the last epoch's weights kept, and evaluated once
+on the TEST section (the validation figure is printed beside it). Methods:
+
+* ``raw``: raw pixels (grey, 32x16, z-normalised, cosine), the floor;
+* ``linear``: a learned linear map of those pixels (``baselines.LinearMapDescriptor``),
+  the floor a trained model must beat;
+* ``fp18``: full-precision ForestsNet-18 (the twin of the binary nets below);
+* ``paper18``, ``bireal18``, ``reactnet18``: binary ForestsNet-18 with each block layout;
+  ``bireal18_kd``: bireal with similarity distillation from ``fp18`` of the same seed;
+* ``caps_fp``, ``caps_bin``: the CapsNet descriptor, full precision and binarized.
+
+Each finished (method, seed) is appended to ``--out`` as one JSON line as it ends, so an
+interrupted run resumes where it stopped (a line that exists is not run again). The
+table gives mean +- standard deviation over seeds, and every code of the descriptor
+(float, uint8 / Gray bits / thermometer with calibrated Eq. 6, uint8 per descriptor,
+sign) for the models. Not run by the tests.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vprsearch.baselines import LinearMapDescriptor, raw_pixel_descriptors
+from vprsearch.data.loader import load_data
+from vprsearch.evaluate import encode_images, evaluate_retrieval
+from vprsearch.objectives.vpr import Fitted, fit, split_config
+from vprsearch.train import train_model
+from vprsearch.data.loader import VPR_AUGMENT, InputNorm
+from vprsearch.vpr.build import build_model, full_precision_twin_config
+from vprsearch.vpr.codes import calibrate
+from vprsearch.vpr.size import model_size
+
+NS = (1, 5, 10)
+IMAGE_SIZE = [32, 64]
+RECIPE = {"loss": "multi_similarity", "lr": 2e-3, "batch_size": 128, "images_per_place": 4,
+          "optimizer": "adamw", "schedule": "cosine", "warmup_epochs": 1.0, "weight_decay": 1e-4,
+          "ema": 0.0, "input_norm": "per_image", "positive_radius": 1, "image_size": IMAGE_SIZE}
+# ForestsNet-18 at Nordland's 32x64: 3x3 stride-1 stem, width 16, three stride-2 stages
+# down to a 4x8 map, MixVPR-style head to 512-d.
+FORESTSNET = {"depth": 18, "width": 16, "stem": "small", "stage1_stride": 2, "out_stage": 3,
+              "aggregator": "mixer_forests", "mixer_layers": 2, "descriptor_dim": 512, "out_rows": 4,
+              "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
+CAPSNET = {"depth": 4, "width": 32, "routing_iters": 3, "descriptor_dim": 512, "block": "bireal",
+           "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
+METHODS = ("raw", "linear", "fp18", "paper18", "bireal18", "reactnet18", "bireal18_kd", "caps_fp", "caps_bin")
+CODES = (("float", "calibrated"), ("uint8", "calibrated"), ("uint8", "per_descriptor"),
+         ("bits", "calibrated"), ("thermometer", "calibrated"), ("sign", "calibrated"))
+
+
+def method_config(method: str) -> tuple[str, dict]:
+    """(model name, trial configuration) of a method."""
+    if method.startswith("caps"):
+        cfg = {**RECIPE, **CAPSNET}
+        return "capsnet", cfg if method == "caps_bin" else {**cfg, **_twin("capsnet", cfg)}
+    block = {"fp18": "bireal", "paper18": "paper", "bireal18": "bireal", "reactnet18": "reactnet",
+             "bireal18_kd": "bireal"}[method]
+    cfg = {**RECIPE, **FORESTSNET, "block": block}
+    if method == "fp18":
+        cfg.update(_twin("forestsnet", cfg))
+    return "forestsnet", cfg
+
+
+def _twin(model: str, cfg: dict) -> dict:
+    """The full-precision twin's model settings of a trial configuration."""
+    return full_precision_twin_config(model, split_config(model, cfg)[3])
+
+
+def recalls(db: np.ndarray, q: np.ndarray, positives: list, code: str = "float", calibration=None) -> dict:
+    res = evaluate_retrieval(db, q, positives, code=code, ns=NS, calibration=calibration)
+    return {f"recall@{n}": float(res[f"recall@{n}"]) for n in NS}
+
+
+def evaluate_fitted(fitted: Fitted, data) -> dict:
+    """Test-section recalls for every code, and validation Recall@1 (float)."""
+    enc = lambda imgs: encode_images(fitted.model, imgs, 256, fitted.input_norm)[0]  # noqa: E731
+    train_desc = enc(data.train.images)
+    cal = calibrate(train_desc)
+    db, q = enc(data.test.database), enc(data.test.queries)
+    out = {"val_recall@1": recalls(enc(data.val.database), enc(data.val.queries), data.val.positives)["recall@1"]}
+    for code, rng in CODES:
+        out[f"{code}/{rng}"] = recalls(db, q, data.test.positives, code, cal if rng == "calibrated" else None)
+    out["test"] = out["float/calibrated"]
+    return out
+
+
+def _teacher_file(seed: int, epochs: int, teachers: dict) -> Path:
+    return Path(teachers["folder"]) / f"fp18-s{seed}-e{epochs}.pt"
+
+
+def _save_teacher(model: torch.nn.Module, seed: int, epochs: int, teachers: dict) -> None:
+    """Keep the FP twin's weights beside the results, so a later run can distil from it."""
+    f = _teacher_file(seed, epochs, teachers)
+    f.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(model.state_dict(), f)
+
+
+def _teacher(seed: int, epochs: int, data, teachers: dict) -> torch.nn.Module:
+    """The FP ForestsNet-18 of this seed: loaded from its saved weights, else trained now."""
+    name, cfg = method_config("fp18")
+    cfg = {**cfg, "epochs": epochs}
+    f = _teacher_file(seed, epochs, teachers)
+    if f.is_file():
+        model = build_model(name, split_config(name, cfg)[3], num_places=data.train.num_places)
+        model.load_state_dict(torch.load(f, weights_only=True))
+        return model.eval()
+    model = fit(name, cfg, data, seed).model
+    _save_teacher(model, seed, epochs, teachers)
+    return model
+
+
+def run_method(method: str, seed: int, data, epochs: int, teachers: dict) -> dict:
+    t0 = time.perf_counter()
+    if method == "raw":
+        db = raw_pixel_descriptors(data.test.database.numpy())
+        q = raw_pixel_descriptors(data.test.queries.numpy())
+        vdb = raw_pixel_descriptors(data.val.database.numpy())
+        vq = raw_pixel_descriptors(data.val.queries.numpy())
+        return {"test": recalls(db, q, data.test.positives),
+                "val_recall@1": recalls(vdb, vq, data.val.positives)["recall@1"],
+                "size_mib": 0.0, "train_minutes": 0.0, "epochs": 0}
+    if method == "linear":
+        torch.manual_seed(seed)
+        model = LinearMapDescriptor(512)
+        norm = InputNorm("per_image")
+        stats = train_model(model, data.train, lr=RECIPE["lr"], batch_size=RECIPE["batch_size"], epochs=epochs,
+                            seed=seed, images_per_place=4, loss="multi_similarity", optimizer="adamw",
+                            schedule="cosine", warmup_epochs=1.0, weight_decay=RECIPE["weight_decay"],
+                            input_norm=norm, augment_options=VPR_AUGMENT, positive_radius=1)
+        fitted = Fitted(model, stats, norm, None)
+    else:
+        name, cfg = method_config(method)
+        cfg["epochs"] = epochs
+        teacher = _teacher(seed, epochs, data, teachers) if method.endswith("_kd") else None
+        fitted = fit(name, cfg, data, seed, teacher=teacher, distill_weight=1.0 if teacher is not None else 0.0)
+        if method == "fp18":
+            _save_teacher(fitted.model, seed, epochs, teachers)
+    res = evaluate_fitted(fitted, data)
+    res.update(size_mib=model_size(fitted.model).mib, train_minutes=fitted.stats.seconds / 60,
+               epochs=fitted.stats.epochs, final_loss=fitted.stats.epoch_losses[-1] if fitted.stats.epoch_losses else None)
+    res["wall_minutes"] = (time.perf_counter() - t0) / 60
+    return res
+
+
+def _fmt(values: list[float]) -> str:
+    if not values:
+        return "-"
+    m = float(np.mean(values))
+    return f"{m:.3f} ± {float(np.std(values, ddof=1)):.3f}" if len(values) > 1 else f"{m:.3f}"
+
+
+def table(rows: list[dict]) -> str:
+    """Markdown: one line per method, mean ± SD over seeds."""
+    lines = ["| method | block | seeds | R@1 test | R@5 test | R@10 test | R@1 val | size MiB | train min | epochs |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for method in METHODS:
+        rs = [r for r in rows if r["method"] == method]
+        if not rs:
+            continue
+        block = "-" if method in ("raw", "linear") else method_config(method)[1].get("block", "-")
+        t = [r["result"]["test"] for r in rs]
+        lines.append(f"| {method} | {block} | {len(rs)} | " + " | ".join(_fmt([x[f'recall@{n}'] for x in t]) for n in NS)
+                     + f" | {_fmt([r['result']['val_recall@1'] for r in rs])} | {rs[0]['result']['size_mib']:.3f}"
+                     f" | {np.mean([r['result']['train_minutes'] for r in rs]):.1f} | {rs[0]['result']['epochs']} |")
+    code_lines = ["", "| method | " + " | ".join(f"{c} ({r})" for c, r in CODES) + " |",
+                  "|---|" + "---|" * len(CODES)]
+    for method in METHODS:
+        rs = [r for r in rows if r["method"] == method and "float/calibrated" in r["result"]]
+        if rs:
+            code_lines.append(f"| {method} | " + " | ".join(
+                _fmt([r["result"][f"{c}/{g}"]["recall@1"] for r in rs]) for c, g in CODES) + " |")
+    return "\n".join(lines + (code_lines if len(code_lines) > 3 else []))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", default=os.environ.get("VPRSEARCH_DATA_NORDLAND", "../shared/datasets/nordland64"))
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    ap.add_argument("--epochs", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--out", default="benchmarks/figures/nordland.jsonl")
+    ap.add_argument("--table-only", action="store_true", help="print the table of --out and stop")
+    a = ap.parse_args()
+    out = Path(a.out)
+    rows = [json.loads(line) for line in out.read_text().splitlines() if line.strip()] if out.is_file() else []
+    if not a.table_only:
+        if not Path(a.data).is_dir():
+            raise SystemExit(f"skipped: no Nordland folder at {a.data} (pass --data)")
+        torch.set_num_threads(a.threads)
+        data = load_data({"path": a.data, "format": "sequence", "database": "summer", "queries": "winter",
+                          "tolerance": 2}, tuple(IMAGE_SIZE))
+        print(f"train {len(data.train.images)} images, val {len(data.val.queries)} queries, "
+              f"test {len(data.test.queries)} queries", flush=True)
+        done = {(r["method"], r["seed"], r["epochs"]) for r in rows}
+        teachers: dict = {"folder": "benchmarks/results/teachers"}  # git-ignored weights
+        out.parent.mkdir(parents=True, exist_ok=True)
+        for seed in a.seeds:
+            for method in a.methods:
+                epochs = 0 if method == "raw" else a.epochs
+                if (method, seed, epochs) in done:
+                    continue
+                res = run_method(method, seed, data, epochs, teachers)
+                row = {"method": method, "seed": seed, "epochs": epochs, "threads": a.threads, "result": res}
+                rows.append(row)
+                with open(out, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+                print(f"{method} seed {seed}: test R@1 {res['test']['recall@1']:.3f} "
+                      f"(val {res['val_recall@1']:.3f}), {res['train_minutes']:.1f} min", flush=True)
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()
