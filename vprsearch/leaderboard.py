@@ -11,11 +11,28 @@ score are broken by ``objective.tiebreak``, default recall@1):
    The tiebreak is "larger is better" (recalls, AUC, MAE, BCR) unless its name is
    ``size_mib`` or ``eta_m`` (smaller is better). A trial with no tiebreak value
    comes after those with one at the same score.
+   Noise-aware BCR (score ``bcr``, maximized): a trial whose metrics say
+   ``bcr_saturated: true`` (its binary model is within noise of, or better than, its
+   full-precision twin) has a BCR that only says "no measurable loss", so the
+   saturated trials come first, ranked among themselves by the tiebreak, and the
+   other trials follow by BCR (:func:`vprsearch.scores.bcr_sort_key`). Trials
+   without the flag (older runs) are never saturated, so older leaderboards keep
+   their order.
 2. every other finished trial (failed, timeout, pruned, or ok without a value), by number;
 3. trials still ``running``, by number.
 
 Repeats (``repeat_of`` set) are listed in that order but never chosen as ``best``:
 the original, which has the same score and a smaller number, is.
+
+Uncertainty (issue 12): trials may carry 95 % intervals in their metrics
+(``recall@N_ci``, ``mae_ci``, ``bcr_ci``: ``[lo, hi]``). The leaderboard adds
+
+- ``run.splits``: the split sizes (``train_images``, ``val_queries``,
+  ``val_database``, and ``test_queries`` / ``test_database`` where known), from the
+  trials' metrics;
+- ``top_indistinguishable``: the best trial and every ranked trial whose 95 %
+  interval overlaps the best's (:func:`indistinguishable_from_best`);
+- ``best.val_to_test_gap``: validation Recall@1 minus test Recall@1 of the best.
 """
 from __future__ import annotations
 
@@ -34,8 +51,10 @@ from typing import Any
 __all__ = [
     "SCHEMA_VERSION", "STATUSES", "EXECUTORS", "LeaderboardError",
     "build_leaderboard", "write_leaderboard", "read_leaderboard", "sort_trials",
-    "tiebreak_direction", "runtime_versions", "git_commit", "machine_info",
+    "tiebreak_direction", "rank_key", "indistinguishable_from_best", "split_sizes",
+    "val_to_test_gap", "runtime_versions", "git_commit", "machine_info",
     "load_schema", "validate_leaderboard", "check_leaderboard", "format_table",
+    "format_interval",
 ]
 
 SCHEMA_VERSION = 1
@@ -47,12 +66,16 @@ _MINIMIZED_TIEBREAKS = ("size_mib", "eta_m")
 
 RUN_KEYS = ("name", "dir", "space", "objective", "score", "direction", "tiebreak",
             "optimizer", "seed", "budget", "executor", "workers", "versions",
-            "git_commit", "machine", "started", "updated", "finished", "wall_seconds")
+            "git_commit", "machine", "started", "updated", "finished", "wall_seconds",
+            "splits")
 _RUN_REQUIRED = ("name", "dir", "space", "objective", "optimizer", "seed", "budget",
                  "executor", "workers", "started")
 TRIAL_KEYS = ("number", "params", "x", "seed", "status", "value", "loss", "tiebreak_value",
               "metrics", "seconds", "started", "finished", "repeat_of", "retry_of",
               "attempts", "reason", "worker")
+# Split sizes recorded in run.splits, read from the trials' metrics.
+SPLIT_KEYS = ("train_images", "val_queries", "val_database", "test_queries", "test_database")
+CONFIDENCE = 0.95  # of every ``*_ci`` interval
 COUNT_KEYS = ("trials", "ok", "failed", "timeout", "pruned", "repeats", "retries", "running")
 # Distribution names on PyPI for each reported package.
 _DISTRIBUTIONS = {
@@ -148,22 +171,169 @@ def _ranked(t: dict) -> bool:
     return t["status"] == "ok" and t["value"] is not None
 
 
-def sort_trials(trials: list[dict], direction: str, tiebreak: str | None) -> list[dict]:
-    """Leaderboard order (see the module docstring); ``trials`` must be normalised."""
+def _saturated(metrics: dict | None) -> bool:
+    """True only when the trial's metrics flag its BCR as saturated (``bcr_saturated: true``)."""
+    return isinstance(metrics, dict) and metrics.get("bcr_saturated") is True
+
+
+def rank_key(value: float, tiebreak_value: float | None, number: int, metrics: dict | None, *,
+             score: str | None, direction: str, tiebreak: str | None) -> tuple:
+    """Sort key (ascending = best first) of one ranked trial: the leaderboard's one rule.
+
+    ``value``: the finite score; ``tiebreak_value``: the tiebreak score or None;
+    ``metrics``: the trial's metrics (only ``bcr_saturated`` is read). With
+    ``score == "bcr"`` maximized, :func:`vprsearch.scores.bcr_sort_key` decides the
+    primary order (saturated trials first, by the tiebreak); otherwise the value in
+    the objective's direction. Then the tiebreak (a missing one last), then the number.
+    ``Study.best`` should pick ``min(ok trials, key=rank_key(...))`` so that the run's
+    best and the leaderboard's best are the same trial.
+    """
+    from .scores import bcr_sort_key
+
     if direction not in DIRECTIONS:
         raise LeaderboardError(f"direction must be one of {list(DIRECTIONS)}, got {direction!r}")
-    s = -1.0 if direction == "maximize" else 1.0          # sort ascending on s * value
-    st = -1.0 if tiebreak_direction(tiebreak) == "maximize" else 1.0
+    st = -1.0 if tiebreak_direction(tiebreak) == "maximize" else 1.0  # ascending on st * tb
+    tb = _finite(tiebreak_value)
+    if score == "bcr" and direction == "maximize":
+        # bcr_sort_key is "larger is better": give it the tiebreak oriented that way
+        oriented = -math.inf if tb is None else -st * tb
+        group, primary = bcr_sort_key(value, _saturated(metrics), oriented)
+        head: tuple = (-group, -primary)
+    else:
+        head = ((-1.0 if direction == "maximize" else 1.0) * value,)
+    return (*head, tb is None, st * tb if tb is not None else 0.0, number)
+
+
+def sort_trials(trials: list[dict], direction: str, tiebreak: str | None,
+                score: str | None = None) -> list[dict]:
+    """Leaderboard order (see the module docstring); ``trials`` must be normalised.
+
+    ``score``: the optimised score's name; ``"bcr"`` turns on the saturated-BCR rule
+    (:func:`rank_key`). Left out, the order is the plain value/tiebreak/number one.
+    """
+    if direction not in DIRECTIONS:
+        raise LeaderboardError(f"direction must be one of {list(DIRECTIONS)}, got {direction!r}")
 
     def key(t: dict) -> tuple:
-        tb = t["tiebreak_value"]
-        return (s * t["value"], tb is None, st * tb if tb is not None else 0.0, t["number"])
+        return rank_key(t["value"], t["tiebreak_value"], t["number"], t.get("metrics"),
+                        score=score, direction=direction, tiebreak=tiebreak)
 
     ranked = sorted((t for t in trials if _ranked(t)), key=key)
     done = sorted((t for t in trials if not _ranked(t) and t["status"] != "running"),
                   key=lambda t: t["number"])
     running = sorted((t for t in trials if t["status"] == "running"), key=lambda t: t["number"])
     return ranked + done + running
+
+
+# ---------------------------------------------------------- the intervals
+def _interval(metrics: Any, key: str) -> tuple[float, float] | None:
+    """``metrics[key + "_ci"]`` as ``(lo, hi)`` when it is two finite numbers, lo <= hi; else None."""
+    if not isinstance(metrics, dict):
+        return None
+    ci = metrics.get(f"{key}_ci")
+    if not isinstance(ci, (list, tuple)) or len(ci) != 2:
+        return None
+    lo, hi = _finite(ci[0]), _finite(ci[1])
+    if lo is None or hi is None or lo > hi:
+        return None
+    return lo, hi
+
+
+def _overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:
+    return a[0] <= b[1] and b[0] <= a[1]
+
+
+def indistinguishable_from_best(ordered: list[dict], score: str, tiebreak: str | None) -> dict | None:
+    """Which ranked trials the best cannot be told apart from, at 95 %.
+
+    ``ordered``: normalised trials in leaderboard order (the first ranked original is
+    the best). A ranked original trial (repeats left out) is indistinguishable from the
+    best when its 95 % interval of the optimised score (``metrics[score + "_ci"]``)
+    overlaps the best's. When both are saturated BCR trials (so their BCRs differ only
+    by noise and the tiebreak ranked them) or their scores tie exactly, the interval of
+    the tiebreak (default Recall@1, ``metrics[tiebreak + "_ci"]``) is compared instead.
+    A trial without the interval needed is left out.
+
+    Returns ``{"n", "trials", "score", "reason"}`` (``trials``: numbers in
+    leaderboard order, the best first; ``n`` = their count, 1 when the best stands
+    apart) or None when there is no best or the best carries no interval.
+    """
+    ranked = [t for t in ordered if _ranked(t) and t["repeat_of"] is None]
+    if not ranked:
+        return None
+    best = ranked[0]
+    best_sat = score == "bcr" and _saturated(best.get("metrics"))
+    b_score = _interval(best.get("metrics"), score)
+    b_tb = _interval(best.get("metrics"), tiebreak) if tiebreak else None
+    if b_score is None and b_tb is None:
+        return None
+    if best_sat and b_tb is None:
+        return None
+    members, by_tb, by_score = [best["number"]], 0, 0
+    for t in ranked[1:]:
+        m = t.get("metrics")
+        use_tb = (best_sat and _saturated(m)) or t["value"] == best["value"]
+        if use_tb and b_tb is not None:
+            ci = _interval(m, tiebreak)
+            if ci is not None and _overlap(ci, b_tb):
+                members.append(t["number"])
+                by_tb += 1
+        elif b_score is not None:
+            ci = _interval(m, score)
+            if ci is not None and _overlap(ci, b_score):
+                members.append(t["number"])
+                by_score += 1
+    pct = f"{CONFIDENCE:.0%}"
+    if len(members) == 1:
+        reason = f"no other trial's {pct} interval overlaps the best's"
+    else:
+        parts = []
+        if by_score:
+            parts.append(f"{by_score} on {score}")
+        if by_tb:
+            why = "both saturated BCR" if best_sat else "tied score"
+            parts.append(f"{by_tb} on {tiebreak} ({why})")
+        reason = f"other trials whose {pct} interval overlaps the best's: " + ", ".join(parts)
+    return {"n": len(members), "trials": members,
+            "score": tiebreak if best_sat else score, "reason": reason}
+
+
+def _count(v: Any) -> int | None:
+    return v if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else None
+
+
+def split_sizes(trials: list[dict]) -> dict | None:
+    """``{train_images, val_queries, val_database, test_queries, test_database}`` (those
+    known) from the trials' metrics, each from the first trial in number order that has it.
+
+    The test sizes may also sit in ``metrics.test`` (as ``test_queries`` or
+    ``queries``). None when no trial records any size.
+    """
+    out: dict[str, int] = {}
+    for t in sorted(trials, key=lambda t: t["number"]):
+        m = t.get("metrics") or {}
+        test = m.get("test") if isinstance(m.get("test"), dict) else {}
+        for k in SPLIT_KEYS:
+            v = _count(m.get(k))
+            if v is None and k.startswith("test_"):
+                v = _count(test.get(k))
+                v = _count(test.get(k[len("test_"):])) if v is None else v
+            if v is not None:
+                out.setdefault(k, v)
+    return {k: out[k] for k in SPLIT_KEYS if k in out} or None
+
+
+def val_to_test_gap(best: dict | None) -> float | None:
+    """Validation Recall@1 minus test Recall@1 (``metrics.test``) of ``best``; None unless both exist."""
+    if not best:
+        return None
+    m = best.get("metrics") or {}
+    test = m.get("test")
+    val_r1 = _finite(m.get("recall@1"))
+    test_r1 = _finite(test.get("recall@1")) if isinstance(test, dict) else None
+    if val_r1 is None or test_r1 is None:
+        return None
+    return val_r1 - test_r1
 
 
 def _counts(trials: list[dict]) -> dict:
@@ -209,6 +379,7 @@ def _run_block(meta: dict) -> dict:
         run["git_commit"] = git_commit(Path(__file__).resolve().parent)
     run.setdefault("updated", _now_iso())
     run.setdefault("finished", False)
+    run.setdefault("splits", None)
     if "wall_seconds" not in run:
         try:  # elapsed since the start, when the start is a parseable ISO time
             t0 = datetime.fromisoformat(str(run["started"]))
@@ -229,6 +400,9 @@ def build_leaderboard(meta: dict, trials: list[dict], references: list[dict]) ->
     ``machine`` and ``git_commit`` (default: measured here) may be left out.
     ``trials``: <trial> dicts; missing optional keys get their defaults and
     ``tiebreak_value`` defaults to ``metrics[tiebreak]``. NaN/inf become null.
+    ``meta["splits"]`` (optional) gives the split sizes; left out they are read from
+    the trials' metrics (:func:`split_sizes`). Adds ``top_indistinguishable`` and
+    ``best.val_to_test_gap`` (module docstring).
     """
     run = _run_block(meta)
     norm = [_normalise_trial(t, run["tiebreak"], i) for i, t in enumerate(trials)]
@@ -236,13 +410,18 @@ def build_leaderboard(meta: dict, trials: list[dict], references: list[dict]) ->
     if len(set(numbers)) != len(numbers):
         dup = sorted({n for n in numbers if numbers.count(n) > 1})
         raise LeaderboardError(f"trial numbers must be unique, repeated: {dup}")
-    ordered = sort_trials(norm, run["direction"], run["tiebreak"])
+    ordered = sort_trials(norm, run["direction"], run["tiebreak"], run["score"])
     best = next((t for t in ordered if _ranked(t) and t["repeat_of"] is None), None)
+    if best is not None:  # a copy: the gap belongs to "best", not to its row in "trials"
+        best = dict(best, val_to_test_gap=val_to_test_gap(best))
+    if run["splits"] is None:
+        run["splits"] = split_sizes(norm)
     lb = {
         "schema_version": SCHEMA_VERSION,
         "run": run,
         "references": [dict(r) for r in references],
         "best": best,
+        "top_indistinguishable": indistinguishable_from_best(ordered, run["score"], run["tiebreak"]),
         "counts": _counts(norm),
         "trials": ordered,
     }
@@ -477,28 +656,110 @@ def _params_text(params: dict, limit: int = 70) -> str:
     return s if len(s) <= limit else s[: limit - 3] + "..."
 
 
+def _short(v: float, digits: int) -> str:
+    """``v`` to ``digits`` significant digits in fixed-point (0.300, 4.67, 920), never exponent form."""
+    if v == 0 or not math.isfinite(v):
+        return f"{v:g}"
+    decimals = max(0, digits - 1 - math.floor(math.log10(abs(v))))
+    return f"{v:.{decimals}f}"
+
+
+def format_interval(value: Any, ci: Any = None) -> str:
+    """``0.353 [0.28, 0.43]``: a value (3 significant digits) and its 95 % interval (2);
+    a value without an interval as before (6 significant digits), None as ``-``."""
+    v = _finite(value)
+    if v is None:
+        return _fmt(value)
+    iv = _interval({"x_ci": ci}, "x")
+    if iv is None:
+        return _fmt(value)
+    return f"{_short(v, 3)} [{_short(iv[0], 2)}, {_short(iv[1], 2)}]"
+
+
+# shown beside the score and the tiebreak when the trials carry them
+_EXTRA_COLUMNS = ("bcr", "recall@1", "mae")
+
+
+def _cell(t: dict, key: str, score: str, tiebreak: str | None) -> str:
+    """A table cell: ``key``'s value (the trial's value / tiebreak_value for the score /
+    tiebreak, else ``metrics[key]``) with its interval and, for a saturated BCR, ``*``."""
+    m = t.get("metrics") or {}
+    if key == score:
+        v = t["value"]
+    elif key == tiebreak:
+        v = t["tiebreak_value"]
+    else:
+        v = m.get(key)
+    text = format_interval(v, m.get(f"{key}_ci"))
+    if key == "bcr" and _saturated(m):
+        text += "*"
+    return text
+
+
+def _splits_text(splits: Any) -> str | None:
+    if not isinstance(splits, dict) or not splits:
+        return None
+    parts = []
+    if "train_images" in splits:
+        parts.append(f"train {splits['train_images']} images")
+    for sec in ("val", "test"):
+        q, d = splits.get(f"{sec}_queries"), splits.get(f"{sec}_database")
+        if q is not None or d is not None:
+            parts.append(f"{sec} {_fmt(q)} queries / {_fmt(d)} database")
+    return "splits: " + ", ".join(parts) if parts else None
+
+
 def format_table(lb: dict, top: int = 10) -> str:
-    """A terminal table of the ``top`` first trials, under a header with run, counts, best."""
+    """A terminal table of the ``top`` first trials, under a header with run, counts, best.
+
+    Recall@1, BCR and MAE are shown with their 95 % intervals where the trials carry
+    them (``0.353 [0.28, 0.43]``), a saturated BCR is marked ``*``; the header gives the
+    split sizes, the best's val-to-test gap and, when the top trials are
+    indistinguishable, which ones (``top_indistinguishable``).
+    """
     run, c, best = lb["run"], lb["counts"], lb["best"]
+    score = run["score"]
     tb_name = run.get("tiebreak")
     lines = [
         f"run {run['name']}  space {run['space']['name']}  optimizer {run['optimizer']['name']}"
         f"  seed {run['seed']}  budget {run['budget']}",
-        f"score {run['score']} ({run['direction']})  tiebreak {tb_name or '-'}",
+        f"score {score} ({run['direction']})  tiebreak {tb_name or '-'}",
         "trials {trials}: ok {ok}, failed {failed}, timeout {timeout}, pruned {pruned}, "
         "repeats {repeats}, retries {retries}, running {running}".format(**c),
     ]
+    splits = _splits_text(run.get("splits"))
+    if splits:
+        lines.append(splits)
     if best is None:
         lines.append("best: none yet")
     else:
-        lines.append(f"best: trial {best['number']}  {run['score']}={_fmt(best['value'])}"
-                     f"  {tb_name or 'tiebreak'}={_fmt(best['tiebreak_value'])}"
-                     f"  {_params_text(best['params'], 200)}")
-    head = (f"{'rank':>4} {'trial':>5} {run['score'][:10]:>10} {(tb_name or 'tiebreak')[:10]:>10}"
-            f" {'status':<12} {'seconds':>8}  params")
+        line = (f"best: trial {best['number']}  {score}={_cell(best, score, score, tb_name)}"
+                f"  {tb_name or 'tiebreak'}={_cell(best, tb_name, score, tb_name)}")
+        test = (best.get("metrics") or {}).get("test")
+        if isinstance(test, dict) and _finite(test.get("recall@1")) is not None:
+            line += f"  test recall@1={format_interval(test['recall@1'], test.get('recall@1_ci'))}"
+        gap = _finite(best.get("val_to_test_gap"))
+        if gap is not None:
+            line += f"  val-to-test gap {gap:+.3f}"
+        lines.append(line + f"  {_params_text(best['params'], 200)}")
+    same = lb.get("top_indistinguishable")
+    if isinstance(same, dict) and isinstance(same.get("n"), int) and same["n"] > 1:
+        numbers = ", ".join(f"#{n}" for n in same.get("trials", []))
+        lines.append(f"top {same['n']} trials indistinguishable at 95 % ({numbers}): "
+                     f"{same.get('reason', '')}")
+    shown = lb["trials"][:max(0, int(top))]
+    cols = [score] + ([tb_name] if tb_name else [])
+    cols += [k for k in _EXTRA_COLUMNS if k not in cols
+             and any(k in (t.get("metrics") or {}) for t in shown)]
+    cells = [[_cell(t, k, score, tb_name) for k in cols] for t in shown]
+    widths = [max([10, len(k[:18])] + [len(row[j]) for row in cells]) for j, k in enumerate(cols)]
+    if not tb_name:   # the old layout: an empty tiebreak column
+        cols, widths, cells = cols + ["tiebreak"], widths + [10], [row + ["-"] for row in cells]
+    head = (f"{'rank':>4} {'trial':>5} " + " ".join(f"{k[:18]:>{w}}" for k, w in zip(cols, widths))
+            + f" {'status':<12} {'seconds':>8}  params")
     lines += ["", head, "-" * len(head)]
-    rank = 0
-    for t in lb["trials"][:max(0, int(top))]:
+    rank, saturated = 0, False
+    for t, row in zip(shown, cells):
         if t["repeat_of"] is not None:
             r = "="  # a repeat shares its original's score and takes no rank
         elif t["status"] == "ok" and t["value"] is not None:
@@ -506,11 +767,14 @@ def format_table(lb: dict, top: int = 10) -> str:
             r = str(rank)
         else:
             r = "-"
+        saturated = saturated or any(x.endswith("*") for x in row)
         status = t["status"] if t["repeat_of"] is None else f"{t['status']} =#{t['repeat_of']}"
-        lines.append(f"{r:>4} {t['number']:>5} {_fmt(t['value'], 10)} "
-                     f"{_fmt(t['tiebreak_value'], 10)} {status:<12} "
-                     f"{t['seconds']:>8.2f}  {_params_text(t['params'])}")
+        lines.append(f"{r:>4} {t['number']:>5} " + " ".join(x.rjust(w) for x, w in zip(row, widths))
+                     + f" {status:<12} {t['seconds']:>8.2f}  {_params_text(t['params'])}")
     rest = len(lb["trials"]) - max(0, int(top))
     if rest > 0:
         lines.append(f"... {rest} more trial{'s' if rest > 1 else ''}")
+    if saturated:
+        lines.append(f"* saturated BCR: within noise of (or better than) its full-precision twin; "
+                     f"ranked by {tb_name or 'the tiebreak'}")
     return "\n".join(lines)
