@@ -271,8 +271,6 @@ def test_bad_leaderboard_shape(tmp_path: Path, case: str, text: bytes, message: 
     assert re.search(message, line), line
 
 
-@pytest.mark.xfail(strict=True, reason="vprsearch/cli.py _load_leaderboard does json.loads itself; it must call "
-                                       "leaderboard.read_leaderboard and turn ValueError/OSError into UsageError")
 @pytest.mark.parametrize("case", ["a_list", "no_trials", "trial_a_string"])
 def test_bad_leaderboard_cli(tmp_path: Path, capsys: pytest.CaptureFixture, case: str) -> None:
     text = LEADERBOARD_TEXT[case]
