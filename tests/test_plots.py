@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vprsearch.leaderboard import build_leaderboard
-from vprsearch.plots import _axis_labels, best_so_far, pareto_front, plot_run, read_pr_curve
+from vprsearch.plots import _axis_labels, best_so_far, error_bars, pareto_front, plot_run, read_pr_curve
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -133,3 +133,64 @@ def test_categorical_axis_labels_at_mean_position():
     floats = [{"x": [0.9], "params": {"lr": 0.01}}, {"x": [0.2], "params": {"lr": 0.001}},
               {"x": [0.5], "params": {"lr": 0.003}}]
     assert _axis_labels(floats, 0, "lr") == [(0.2, "0.001"), (0.9, "0.01")]
+
+
+# ------------------------------------------------------- intervals (issue 12)
+def test_error_bars_by_hand():
+    err = error_bars(np.array([0.5, 0.3, np.nan, 0.2]), [(0.4, 0.7), None, (0.1, 0.2), (0.25, 0.3)])
+    np.testing.assert_allclose(err, [[0.1, 0.0, 0.0, 0.0], [0.2, 0.0, 0.0, 0.1]])
+
+
+def _interval_leaderboard() -> dict:
+    trials = []
+    for n in range(4):
+        r1 = 0.30 + 0.02 * n
+        metrics = {"recall@1": r1, "recall@1_ci": [r1 - 0.04, r1 + 0.04], "size_mib": 0.5 + 0.2 * n,
+                   "bcr": 10.0 + n, "bcr_ci": [8.0 + n, 13.0 + n], "bcr_saturated": n == 3}
+        trials.append(base_trial(n, [0.2 * n, 0.5], {"lr": 1e-3 * (n + 1), "depth": 18}, value=10.0 + n,
+                                 metrics=metrics))
+    trials.append(base_trial(4, [0.9, 0.1], {"lr": 5e-3, "depth": 34}, value=3.0,
+                             metrics={"recall@1": 0.2, "size_mib": 0.9}))   # an old-style trial: no _ci
+    return build_leaderboard(meta({"model": "forestsnet", "score": "bcr", "direction": "maximize",
+                                   "tiebreak": "recall@1"}), trials, [])
+
+
+def _capture_errorbars(monkeypatch) -> dict:
+    """Replace plots._save so that each figure's error-bar containers are recorded by file name."""
+    from matplotlib.container import ErrorbarContainer
+
+    import vprsearch.plots as P
+
+    seen: dict = {}
+    real = P._save
+
+    def save(fig, path):
+        seen[path.name] = [c for ax in fig.axes for c in ax.containers if isinstance(c, ErrorbarContainer)]
+        return real(fig, path)
+
+    monkeypatch.setattr(P, "_save", save)
+    return seen
+
+
+def test_score_and_pareto_plots_draw_the_intervals(tmp_path, monkeypatch):
+    seen = _capture_errorbars(monkeypatch)
+    paths = plot_run(_interval_leaderboard(), tmp_path)
+    for p in paths:
+        assert_png(p)
+    # score.png: one error bar set per panel, over the 4 trials with bcr_ci (not the old-style one)
+    assert len(seen["score.png"]) == 2
+    for c in seen["score.png"]:
+        segs = c.lines[2][0].get_segments()
+        assert len(segs) == 4
+        lows = sorted(seg[0][1] for seg in segs)
+        np.testing.assert_allclose(lows, [8.0, 9.0, 10.0, 11.0])
+    # pareto.png: Recall@1 error bars for the 4 trials with recall@1_ci
+    (c,) = seen["pareto.png"]
+    segs = c.lines[2][0].get_segments()
+    np.testing.assert_allclose(sorted(seg[1][1] - seg[0][1] for seg in segs), [0.08] * 4)
+
+
+def test_plots_without_intervals_draw_no_error_bars(tmp_path, monkeypatch):
+    seen = _capture_errorbars(monkeypatch)
+    plot_run(vpr_leaderboard(tmp_path), tmp_path)
+    assert seen["score.png"] == [] and seen["pareto.png"] == []

@@ -10,6 +10,9 @@ Written to ``<run_dir>/plots/`` (or ``out_dir``):
   number (anytime curve) and against cumulative compute seconds (sum of ``seconds``
   in number order, as the run-folder contract says). Failed, timed-out and pruned
   trials are red crosses along the bottom of each panel; running trials are left out.
+  Trials whose metrics carry the score's 95 % interval (``metrics[score + "_ci"]``,
+  e.g. ``bcr_ci``, ``recall@1_ci``) get it as an error bar; saturated BCR trials
+  (``bcr_saturated``) are drawn hollow (their BCR only says "no measurable loss").
 * ``parallel.png``: parallel coordinates of the unit-cube ``x`` of each finished
   trial, axes named by parameter, coloured by score (the best end of the colour map
   is the best score in either direction); failed trials as thin grey lines.
@@ -17,6 +20,7 @@ Written to ``<run_dir>/plots/`` (or ``out_dir``):
   written at their positions; float axes get their smallest and largest values seen.
 * ``pareto.png``: Recall@1 against model size (MiB) of ok trials, with the Pareto
   front (smaller size and higher recall); only when trials have both metrics.
+  Recall@1 gets its 95 % interval (``recall@1_ci``) as an error bar where present.
   Failed trials are left out.
 * ``pr_curve.png``: the precision-recall curve of the best trial, read from
   ``<run_dir>/trials/<best>/pr_curve.csv`` (header ``recall,precision``); skipped
@@ -32,10 +36,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from .leaderboard import _finite
+from .leaderboard import _finite, _interval, _saturated
 
 __all__ = ["plot_run", "plot_scores", "plot_parallel", "plot_pareto", "plot_pr_curve",
-           "pareto_front", "best_so_far", "read_pr_curve"]
+           "pareto_front", "best_so_far", "error_bars", "read_pr_curve"]
 
 _DPI = 100
 _MAX_LABELLED_VALUES = 8   # an axis with at most this many distinct values gets them as labels
@@ -60,6 +64,18 @@ def _save(fig: Figure, path: Path) -> Path:
 
 def _by_number(lb: dict) -> list[dict]:
     return sorted(lb["trials"], key=lambda t: t["number"])
+
+
+def error_bars(values: np.ndarray, intervals: list[tuple[float, float] | None]) -> np.ndarray:
+    """``yerr`` [2, n] for ``Axes.errorbar``: distances from each value down to its interval's
+    lower end and up to its upper end (0 where there is no interval; never negative)."""
+    v = np.asarray(values, dtype=float)
+    err = np.zeros((2, v.size))
+    for i, ci in enumerate(intervals):
+        if ci is not None and np.isfinite(v[i]):
+            err[0, i] = max(0.0, v[i] - ci[0])
+            err[1, i] = max(0.0, ci[1] - v[i])
+    return err
 
 
 def best_so_far(values: np.ndarray, direction: str) -> np.ndarray:
@@ -107,10 +123,26 @@ def plot_scores(lb: dict, path: Path) -> Path:
         ylim = (lo - 2 * pad, hi + pad)
     else:
         ylim = (0.0, 1.0)
+    intervals = [_interval(t.get("metrics"), run["score"]) for t in trials]
+    has_ci = np.array([ci is not None for ci in intervals], dtype=bool) & ok
+    if has_ci.any():  # the interval ends belong on the plot too
+        ends = [e for ci, keep in zip(intervals, has_ci) if keep for e in ci]
+        lo, hi = min(ylim[0], min(ends)), max(ylim[1], max(ends))
+        pad = 0.05 * (hi - lo) if hi > lo else 1e-3
+        ylim = (lo - pad, hi + pad)
+    yerr = error_bars(values, intervals)
+    saturated = np.array([run["score"] == "bcr" and _saturated(t.get("metrics")) for t in trials],
+                         dtype=bool)
     for ax, xs, xlabel in ((axes[0], numbers, "trial number"),
                            (axes[1], seconds, "cumulative compute seconds")):
         orig = ok & ~repeat
-        ax.scatter(xs[orig], values[orig], s=14, color="tab:blue", label="trial")
+        if has_ci.any():
+            ax.errorbar(xs[has_ci], values[has_ci], yerr=yerr[:, has_ci], fmt="none",
+                        ecolor="tab:blue", alpha=0.4, elinewidth=1, capsize=2, label="95 % interval")
+        ax.scatter(xs[orig & ~saturated], values[orig & ~saturated], s=14, color="tab:blue", label="trial")
+        if (orig & saturated).any():
+            ax.scatter(xs[orig & saturated], values[orig & saturated], s=18, facecolors="none",
+                       edgecolors="tab:green", label="saturated BCR")
         if (ok & repeat).any():
             ax.scatter(xs[ok & repeat], values[ok & repeat], s=14, facecolors="none",
                        edgecolors="tab:blue", label="repeat")
@@ -194,18 +226,23 @@ def plot_pareto(lb: dict, path: Path) -> Path | None:
             continue
         r, s = _finite(t["metrics"].get("recall@1")), _finite(t["metrics"].get("size_mib"))
         if r is not None and s is not None:
-            pts.append((s, r, t["number"]))
+            pts.append((s, r, t["number"], _interval(t["metrics"], "recall@1")))
     if not pts:
         return None
     size, recall = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
     front = pareto_front(size, recall)
     fig, ax = _new_figure(6, 4.5)
+    has_ci = np.array([p[3] is not None for p in pts], dtype=bool)
+    if has_ci.any():
+        yerr = error_bars(recall, [p[3] for p in pts])
+        ax.errorbar(size[has_ci], recall[has_ci], yerr=yerr[:, has_ci], fmt="none", ecolor="tab:blue",
+                    alpha=0.35, elinewidth=1, capsize=2, label="95 % interval")
     ax.scatter(size, recall, s=16, color="tab:blue", alpha=0.7, label="trial")
     ax.step(size[front], recall[front], where="post", color="tab:orange", marker="o",
             markersize=4, label="Pareto front")
     best = lb.get("best")
     if best is not None:
-        for s, r, n in pts:
+        for s, r, n, _ci in pts:
             if n == best["number"]:
                 ax.scatter([s], [r], marker="*", s=160, color="tab:red", zorder=5,
                            label=f"best {lb['run']['score']} (trial {n})")
