@@ -286,3 +286,168 @@ def test_defaults_are_measured_when_left_out(monkeypatch):
     assert lb["run"]["finished"] is False
     assert lb["run"]["wall_seconds"] > 0       # now - 2024-01-01
     validate_leaderboard(lb)
+
+
+# ------------------------------------------- noise-aware BCR, intervals (issue 12)
+def vpr_trial(number, bcr, saturated, r1, bcr_ci=None, r1_ci=None, **metrics) -> dict:
+    """A trial of the new format: BCR with its saturated flag and intervals."""
+    m = {"bcr": bcr, "bcr_saturated": saturated, "recall@1": r1, "bcr_floor_mode": "noise",
+         "val_queries": 500, "val_database": 100, "train_images": 1200}
+    if bcr_ci is not None:
+        m["bcr_ci"] = bcr_ci
+    if r1_ci is not None:
+        m["recall@1_ci"] = r1_ci
+    m.update(metrics)
+    return trial(number, value=bcr, metrics=m)
+
+
+def test_saturated_bcr_with_highest_value_is_not_first_when_its_tiebreak_is_lower():
+    trials = [
+        vpr_trial(0, 919.87, True, 0.30),   # the capped BCR, but lower Recall@1
+        vpr_trial(1, 144.0, True, 0.36),    # saturated too, higher Recall@1: first
+        vpr_trial(2, 24.0, False, 0.40),    # measurable loss: after every saturated trial
+        vpr_trial(3, 30.0, False, 0.20),
+    ]
+    lb = build_leaderboard(meta(), trials, [])
+    assert [t["number"] for t in lb["trials"]] == [1, 0, 3, 2]
+    assert lb["best"]["number"] == 1
+    validate_leaderboard(lb)
+
+
+def test_rank_key_orders_saturated_by_tiebreak_and_respects_a_smaller_is_better_tiebreak():
+    key = lambda v, tb, n, sat, tiebreak="recall@1": L.rank_key(
+        v, tb, n, {"bcr_saturated": sat}, score="bcr", direction="maximize", tiebreak=tiebreak)
+    assert key(900.0, 0.3, 0, True) > key(10.0, 0.4, 1, True)       # saturated: recall decides
+    assert key(10.0, 0.1, 0, True) < key(900.0, 0.9, 1, False)      # saturated before unsaturated
+    assert key(50.0, None, 0, True) > key(5.0, 0.01, 1, True)       # a missing tiebreak comes last
+    # size_mib as tiebreak: smaller first among saturated trials
+    assert key(1.0, 0.5, 0, True, "size_mib") < key(900.0, 2.0, 1, True, "size_mib")
+    # a score other than bcr ignores the flag
+    plain = lambda v, n, sat: L.rank_key(v, 0.5, n, {"bcr_saturated": sat}, score="recall@1",
+                                         direction="maximize", tiebreak="bcr")
+    assert plain(0.9, 0, False) < plain(0.5, 1, True)
+
+
+def test_old_format_trials_sort_as_before():
+    """No bcr_saturated key anywhere: the order is value, tiebreak, number (as in version 1)."""
+    lb = build_leaderboard(meta(), maximize_trials(), [REFERENCE])
+    assert [t["number"] for t in lb["trials"]] == [5, 1, 4, 0, 9, 3, 2, 6, 8, 7]
+    # the flag is read only when it is literally true
+    ts = maximize_trials()
+    for t in ts:
+        t["metrics"]["bcr_saturated"] = None
+    assert [t["number"] for t in build_leaderboard(meta(), ts, [])["trials"]] == [5, 1, 4, 0, 9, 3, 2, 6, 8, 7]
+    assert L.sort_trials([L._normalise_trial(t, "recall@1", i) for i, t in enumerate(maximize_trials())],
+                         "maximize", "recall@1") == \
+        L.sort_trials([L._normalise_trial(t, "recall@1", i) for i, t in enumerate(maximize_trials())],
+                      "maximize", "recall@1", "bcr")
+    old = build_leaderboard(meta(), maximize_trials(), [])
+    assert old["top_indistinguishable"] is None and old["run"]["splits"] is None
+    assert old["best"]["val_to_test_gap"] is None
+    validate_leaderboard(old)
+
+
+def test_indistinguishable_on_hand_built_intervals():
+    trials = [
+        vpr_trial(0, 40.0, False, 0.36, bcr_ci=[30.0, 55.0], r1_ci=[0.32, 0.40]),   # best
+        vpr_trial(1, 33.0, False, 0.35, bcr_ci=[25.0, 30.0], r1_ci=[0.31, 0.39]),   # touches 30: overlaps
+        vpr_trial(2, 28.0, False, 0.34, bcr_ci=[20.0, 29.9], r1_ci=[0.30, 0.38]),   # just below: apart
+        vpr_trial(3, 35.0, False, 0.33),                                             # no interval: left out
+        trial(4, value=34.0, recall=0.3, repeat_of=1),                               # a repeat: left out
+    ]
+    lb = build_leaderboard(meta(), trials, [])
+    same = lb["top_indistinguishable"]
+    assert same["n"] == 2 and same["trials"] == [0, 1] and same["score"] == "bcr"
+    assert "1 on bcr" in same["reason"]
+    validate_leaderboard(lb)
+    # the best apart from everyone
+    lone = build_leaderboard(meta(), trials[:1] + trials[2:3], [])["top_indistinguishable"]
+    assert lone == {"n": 1, "trials": [0], "score": "bcr",
+                    "reason": "no other trial's 95% interval overlaps the best's"}
+
+
+def test_indistinguishable_saturated_best_compares_recall_intervals():
+    trials = [
+        vpr_trial(0, 960.0, True, 0.36, bcr_ci=[144.0, 960.0], r1_ci=[0.32, 0.40]),  # best (saturated)
+        vpr_trial(1, 900.0, True, 0.30, bcr_ci=[144.0, 960.0], r1_ci=[0.26, 0.34]),  # recall overlaps
+        vpr_trial(2, 950.0, True, 0.20, bcr_ci=[144.0, 960.0], r1_ci=[0.16, 0.24]),  # BCR overlaps, recall not
+        vpr_trial(3, 100.0, False, 0.38, bcr_ci=[90.0, 150.0], r1_ci=[0.34, 0.42]),  # unsaturated: on BCR
+        vpr_trial(4, 20.0, False, 0.37, bcr_ci=[15.0, 25.0], r1_ci=[0.33, 0.41]),    # BCR apart
+    ]
+    lb = build_leaderboard(meta(), trials, [])
+    assert [t["number"] for t in lb["trials"]] == [0, 1, 2, 3, 4]
+    same = lb["top_indistinguishable"]
+    assert same["trials"] == [0, 1, 3] and same["n"] == 3 and same["score"] == "recall@1"
+    assert "1 on recall@1 (both saturated BCR)" in same["reason"] and "1 on bcr" in same["reason"]
+
+
+def test_indistinguishable_recall_score_ties_use_the_tiebreak_interval():
+    m = lambda n, r1, r1_ci, bcr, bcr_ci: trial(n, value=r1, metrics={
+        "recall@1": r1, "recall@1_ci": r1_ci, "bcr": bcr, "bcr_ci": bcr_ci})
+    trials = [m(0, 0.35, [0.31, 0.39], 20.0, [15.0, 25.0]),
+              m(1, 0.35, [0.31, 0.39], 5.0, [4.0, 6.0]),     # tied recall, BCR apart
+              m(2, 0.30, [0.26, 0.34], 1.0, [0.5, 1.5])]     # recall overlaps
+    lb = build_leaderboard(meta(score="recall@1", tiebreak="bcr"), trials, [])
+    assert lb["top_indistinguishable"]["trials"] == [0, 2]
+
+
+def test_split_sizes_and_val_to_test_gap():
+    test = {"recall@1": 0.08, "recall@1_ci": [0.05, 0.12], "test_queries": 480, "test_database": 96}
+    trials = [vpr_trial(0, 40.0, False, 0.36, test=test), vpr_trial(1, 20.0, False, 0.3)]
+    lb = build_leaderboard(meta(), trials, [])
+    assert lb["run"]["splits"] == {"train_images": 1200, "val_queries": 500, "val_database": 100,
+                                   "test_queries": 480, "test_database": 96}
+    assert lb["best"]["val_to_test_gap"] == pytest.approx(0.28)
+    assert "val_to_test_gap" not in lb["trials"][0]       # on "best" only
+    validate_leaderboard(lb)
+    # meta may give the sizes itself
+    given = build_leaderboard(meta(splits={"val_queries": 7}), trials, [])
+    assert given["run"]["splits"] == {"val_queries": 7}
+
+
+def test_schema_types_the_new_fields():
+    lb = build_leaderboard(meta(), [vpr_trial(0, 40.0, False, 0.36, bcr_ci=[30.0, 55.0],
+                                              r1_ci=[0.32, 0.40])], [])
+    validate_leaderboard(lb)
+
+    def broken(edit):
+        bad = json.loads(json.dumps(lb))
+        edit(bad)
+        with pytest.raises(LeaderboardError):
+            validate_leaderboard(bad)
+
+    broken(lambda b: b["trials"][0]["metrics"].update({"bcr_ci": [1.0]}))
+    broken(lambda b: b["trials"][0]["metrics"].update({"bcr_saturated": "yes"}))
+    broken(lambda b: b["trials"][0]["metrics"].update({"bcr_floor_mode": "eps"}))
+    broken(lambda b: b["run"]["splits"].update({"val_queries": -1}))
+    broken(lambda b: b["run"]["splits"].update({"queries": 3}))
+    broken(lambda b: b.update(top_indistinguishable={"n": 0, "trials": [], "score": "bcr", "reason": ""}))
+    broken(lambda b: b["best"].update(val_to_test_gap="big"))
+
+
+def test_format_table_shows_intervals_saturation_splits_and_ties():
+    test = {"recall@1": 0.10, "recall@1_ci": [0.07, 0.13]}
+    trials = [
+        vpr_trial(0, 960.0, True, 0.353, bcr_ci=[144.0, 960.0], r1_ci=[0.28, 0.43],
+                  mae=23.5, mae_ci=[18.7, 28.6], test=test),
+        vpr_trial(1, 900.0, True, 0.30, bcr_ci=[144.0, 960.0], r1_ci=[0.26, 0.34]),
+        vpr_trial(2, 24.0, False, 0.30, bcr_ci=[18.0, 31.0], r1_ci=[0.26, 0.34]),
+    ]
+    text = format_table(build_leaderboard(meta(), trials, []))
+    assert "0.353 [0.28, 0.43]" in text and "23.5 [19, 29]" in text
+    assert "960 [144, 960]*" in text and "24.0 [18, 31]" in text and "24.0 [18, 31]*" not in text
+    assert "* saturated BCR" in text
+    assert "top 2 trials indistinguishable at 95 % (#0, #1)" in text
+    assert "splits: train 1200 images, val 500 queries / 100 database" in text
+    assert "test recall@1=0.100 [0.070, 0.13]" in text and "val-to-test gap +0.253" in text
+    # an old leaderboard shows no new lines
+    old = format_table(build_leaderboard(meta(), maximize_trials(), []))
+    assert "splits" not in old and "indistinguishable" not in old and "saturated" not in old
+
+
+def test_format_interval():
+    assert L.format_interval(0.353, [0.281, 0.432]) == "0.353 [0.28, 0.43]"
+    assert L.format_interval(919.87, [143.6, 960.0]) == "920 [144, 960]"
+    assert L.format_interval(0.3, None) == "0.3"          # no interval: as before
+    assert L.format_interval(None, [0, 1]) == "-"
+    assert L.format_interval(0.5, [0.6, 0.4]) == "0.5"    # a broken interval is not shown
