@@ -192,6 +192,25 @@ BAD_FILES = [
      "params", "must be a non-empty mapping"),
     (BASE_OBJ + "params:\n  lr: {type: float, high: 2}\n",
      "params.lr.low", "missing (a numeric parameter needs low and high)"),
+    # issue 12: the BCR floor and the twin's recipe
+    ("objective: {model: forestsnet, score: bcr, bcr_floor: eps}\nparams:\n  lr: {type: float, low: 1, high: 2}\n",
+     "objective.bcr_floor", "unknown floor 'eps'; allowed: ['noise', 'resolution', 'paper']"),
+    ("objective: {function: sphere, bcr_floor: noise}\nparams:\n  x: {type: float, low: -1, high: 1}\n",
+     "objective.bcr_floor", "only for model objectives"),
+    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {keys: [depth], mode: tuned}\n",
+     "reference.mode", "unknown mode 'tuned'; allowed: ['sweep', 'same_as_trial', 'fixed']"),
+    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {mode: [sweep]}\n",
+     "reference.mode", "unknown mode ['sweep']"),
+    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: 0.001}\n",
+     "reference.lrs", "must be a non-empty list of learning rates > 0, got 0.001"),
+    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: [1.0e-3, -1]}\n",
+     "reference.lrs", "must be a non-empty list of learning rates > 0"),
+    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: []}\n",
+     "reference.lrs", "must be a non-empty list"),
+    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: [1.0e-3, 1.0e-3]}\n",
+     "reference.lrs", "lists a learning rate twice"),
+    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {mode: fixed, lrs: [1.0e-3]}\n",
+     "reference.lrs", "not of mode 'fixed'"),
     ("- just\n- a list\n", "", "a space is a mapping"),
     ("objective: {model: forestsnet\nparams: {}\n", "", "not valid YAML at line"),
 ]
@@ -227,3 +246,18 @@ def test_log_int_encode_centres_bins():
         u = p.encode(v)
         assert 0 <= u <= 1 and p.decode(u) == v
     assert not math.isclose(p.encode(8), p.encode(9))
+
+
+def test_bcr_floor_and_reference_mode_accepted_without_changing_old_fingerprints(tmp_path):
+    """Valid values load as given; leaving them out writes no default (old fingerprints hold)."""
+    old = Space.from_yaml(write(tmp_path, GOOD))
+    assert "bcr_floor" not in old.objective and "mode" not in old.reference
+    for floor in ("noise", "resolution", "paper"):
+        s = Space.from_yaml(write(tmp_path, GOOD.replace("direction: maximize}",
+                                                         f"direction: maximize, bcr_floor: {floor}}}")))
+        assert s.objective["bcr_floor"] == floor and s.fingerprint() != old.fingerprint()
+    for ref in ("{keys: [depth], mode: sweep, lrs: [1.0e-3, 3.0e-3, 1.0e-2]}",
+                "{keys: [depth], mode: same_as_trial}", "{keys: [depth], mode: fixed, lr: 1.0e-3}",
+                "{keys: [depth], lrs: [3.0e-3]}"):
+        s = Space.from_yaml(write(tmp_path, GOOD.replace("{keys: [depth], lr: 1.0e-3, batch_size: 32}", ref)))
+        assert Space.from_dict(s.to_dict()).fingerprint() == s.fingerprint()   # round trip

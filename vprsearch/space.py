@@ -14,6 +14,12 @@ no tags beyond safe_load's, no duplicate keys, aliases capped) looks like::
       depth:      {type: categorical, choices: [18, 34, 50]}
     grid: {points: 3}
 
+Model objectives may set ``bcr_floor: noise | resolution | paper`` (the floor of BCR's
+loss, :func:`vprsearch.scores.bcr`; absent = noise), and the ``reference`` block
+``mode: sweep | same_as_trial | fixed`` (how the full-precision twin's recipe is chosen;
+absent = sweep) with ``lrs: [...]``, the learning rates of the sweep. Absent keys are
+not filled in, so the fingerprints of older spaces do not change.
+
 Optimizers only see the unit cube ``[0, 1]^d``; :meth:`Space.decode` maps a point
 to parameter values and :meth:`Space.encode` maps values back:
 
@@ -58,7 +64,12 @@ DIRECTIONS = ("minimize", "maximize")
 FUNCTION_VARIANTS = ("origin", "shifted", "shifted_rotated", "asymmetric")
 
 _TOP_KEYS = ("name", "description", "objective", "data", "fixed", "reference", "params", "grid")
-_OBJECTIVE_KEYS = ("model", "function", "variant", "score", "direction", "tiebreak", "bcr_eps")
+_OBJECTIVE_KEYS = ("model", "function", "variant", "score", "direction", "tiebreak", "bcr_eps",
+                   "bcr_floor")
+# objective.bcr_floor: the floor of BCR's loss (vprsearch.scores.bcr); absent means "noise".
+BCR_FLOORS = ("noise", "resolution", "paper")
+# reference.mode: how the full-precision twin's recipe is chosen; absent means "sweep".
+REFERENCE_MODES = ("sweep", "same_as_trial", "fixed")
 _GRID_KEYS = ("points",)
 _FLOAT_KEYS = ("type", "low", "high", "log", "size")
 _INT_KEYS = ("type", "low", "high", "log", "step")
@@ -304,6 +315,7 @@ class Space:
                     raise SpaceError(source, "reference.keys", f"{k!r} is neither a param "
                                      f"nor a fixed setting; known: {sorted(known)}")
             reference["keys"] = keys
+            _check_reference_mode(source, reference)
         grid = _mapping(source, "grid", raw.get("grid", {}))
         _check_keys(source, "grid", grid, _GRID_KEYS)
         points = grid.get("points", 3)
@@ -581,6 +593,11 @@ def _parse_objective(source: str, raw: Any, dim: int) -> dict:
         eps = obj.setdefault("bcr_eps", 1e-3)
         if not _is_number(eps) or eps <= 0:
             raise SpaceError(source, "objective.bcr_eps", f"must be a number > 0, got {eps!r}")
+        # No default is written into the dict (absent = "noise"): a default here would
+        # change the fingerprint of every saved space (run folders, replay tables).
+        if "bcr_floor" in obj and obj["bcr_floor"] not in BCR_FLOORS:
+            raise SpaceError(source, "objective.bcr_floor", f"unknown floor {obj['bcr_floor']!r}; "
+                             f"allowed: {list(BCR_FLOORS)} (default noise)")
     else:
         from .objectives.functions import FUNCTIONS  # numpy only; no torch
 
@@ -596,13 +613,37 @@ def _parse_objective(source: str, raw: Any, dim: int) -> dict:
         if obj["score"] != "value":
             raise SpaceError(source, "objective.score", "a function objective has the "
                              "single score 'value'")
-        for k in ("tiebreak", "bcr_eps"):
+        for k in ("tiebreak", "bcr_eps", "bcr_floor"):
             if k in obj:
                 raise SpaceError(source, f"objective.{k}", "only for model objectives")
     if obj["direction"] not in DIRECTIONS:
         raise SpaceError(source, "objective.direction", f"must be one of {list(DIRECTIONS)}, "
                          f"got {obj['direction']!r}")
     return obj
+
+
+def _check_reference_mode(source: str, reference: dict) -> None:
+    """``reference.mode`` (sweep | same_as_trial | fixed; absent = sweep) and ``reference.lrs``.
+
+    ``lrs``: the learning rates the ``sweep`` tries for the twin, a non-empty list of
+    numbers > 0 without repeats; only with ``mode: sweep`` (or no mode). Like
+    ``bcr_floor``, no default is written into the dict (fingerprints stay as they were).
+    """
+    mode = reference.get("mode", "sweep")
+    if not isinstance(mode, str) or mode not in REFERENCE_MODES:
+        raise SpaceError(source, "reference.mode", f"unknown mode {mode!r}; allowed: "
+                         f"{list(REFERENCE_MODES)} (default sweep)")
+    if "lrs" in reference:
+        lrs = reference["lrs"]
+        if mode != "sweep":
+            raise SpaceError(source, "reference.lrs", f"is the learning-rate sweep of mode 'sweep', "
+                             f"not of mode {mode!r}")
+        if (not isinstance(lrs, list) or not lrs
+                or not all(_is_number(v) and math.isfinite(v) and v > 0 for v in lrs)):
+            raise SpaceError(source, "reference.lrs", f"must be a non-empty list of learning "
+                             f"rates > 0, got {lrs!r}")
+        if len(set(lrs)) != len(lrs):
+            raise SpaceError(source, "reference.lrs", f"lists a learning rate twice: {lrs!r}")
 
 
 def _check_data(source: str, data: dict) -> None:
