@@ -137,3 +137,40 @@ def test_augment_shift_and_photometric():
     for b in range(4):
         r = np.corrcoef(src[b].numpy(), c[b].reshape(-1).numpy())[0, 1]
         assert r > 0.9999
+
+
+# ------------------------------------------- sequence split modes (issue 12)
+def test_sequence_split_modes_accepted_and_fingerprinted(tmp_path):
+    root = str(_sequence(tmp_path / "seq", n=60))
+    base = {"path": root, "format": "sequence", "tolerance": 1}
+    contiguous = load_data(base, (16, 16))
+    blocks = load_data({**base, "split": "blocks", "block_frames": 20}, (16, 16))
+    assert blocks.fingerprint != contiguous.fingerprint
+    # the same cut spelled three ways shares a fingerprint
+    same = [load_data({**base, "split_mode": "blocks", "block_frames": 20}, (16, 16)),
+            load_data({**base, "split": [0.6, 0.2, 0.2], "split_mode": "blocks", "block_frames": 20}, (16, 16))]
+    assert all(d.fingerprint == blocks.fingerprint for d in same)
+    assert load_data({**base, "split": "contiguous"}, (16, 16)).fingerprint == contiguous.fingerprint
+    assert load_data({**base, "split_mode": "contiguous"}, (16, 16)).fingerprint == contiguous.fingerprint
+    # blocks interleave the sections along the route: val queries come from more than one stretch
+    val = sorted(int(n.split("/f")[1][:3]) for n in blocks.val.query_names)
+    assert max(val) - min(val) > 20
+
+
+@pytest.mark.parametrize("fmt", ["vprbench", "utm", "places"])
+@pytest.mark.parametrize("key,value", [("split_mode", "blocks"), ("block_frames", 20)])
+def test_split_mode_keys_refused_for_other_formats(tmp_path, fmt, key, value):
+    with pytest.raises(ValueError) as info:
+        load_data({"path": str(tmp_path), "format": fmt, key: value}, (16, 16))
+    msg = str(info.value)
+    assert "\n" not in msg and f"unknown key(s) ['{key}'] for '{fmt}'" in msg
+
+
+def test_split_mode_name_only_for_sequence_and_checked(tmp_path):
+    with pytest.raises(ValueError) as info:
+        load_data({"path": str(tmp_path), "format": "vprbench", "split": "blocks"}, (16, 16))
+    assert "\n" not in str(info.value) and "only sequence data" in str(info.value)
+    with pytest.raises(ValueError, match="split must be 3 fractions .* or one of \\['contiguous', 'blocks'\\], got 'shuffled'"):
+        load_data({"path": str(tmp_path), "format": "sequence", "split": "shuffled"}, (16, 16))
+    with pytest.raises(ValueError, match="only sequence data"):
+        load_data({"dataset": "synthetic", "split": "blocks"}, (16, 16))

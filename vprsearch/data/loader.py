@@ -32,7 +32,8 @@ SPLIT_KEY = "split"
 # Allowed spec keys per source (besides "dataset" / "path" + "format").
 FORMAT_OPTIONS = {
     "synthetic": set(SYNTHETIC_DEFAULTS),
-    "sequence": {"split", "database", "queries", "tolerance", "drop_dark", "place_frames", "gap"},
+    "sequence": {"split", "database", "queries", "tolerance", "drop_dark", "place_frames", "gap",
+                 "split_mode", "block_frames"},
     "vprbench": {"split", "query_dir", "ref_dir", "ground_truth"},
     "utm": {"split", "radius", "database_dir", "queries_dir"},
     "places": {"split", "database"},
@@ -83,7 +84,20 @@ def _to_tensor(images: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2)))
 
 
-def _check_split(value) -> tuple[float, float, float]:
+def _check_split(value, source: str) -> tuple[float, float, float] | str:
+    """The ``split`` of a data spec: 3 positive fractions (train, val, test) summing to 1,
+    as a list, tuple or ``{train, val, test}`` dict; for ``sequence`` data also a split mode
+    name (``"contiguous"`` | ``"blocks"``, with the default fractions), returned as is."""
+    if isinstance(value, str):
+        from .formats import SPLIT_MODES
+
+        if source != "sequence":
+            raise ValueError(f"data spec: split {value!r} names a split mode, which only sequence data "
+                             f"has; {source!r} takes 3 fractions (train, val, test)")
+        if value not in SPLIT_MODES:
+            raise ValueError(f"data spec: split must be 3 fractions (train, val, test) or one of "
+                             f"{list(SPLIT_MODES)}, got {value!r}")
+        return value
     if isinstance(value, dict):
         if set(value) != {"train", "val", "test"}:
             raise ValueError(f"data spec: split dict must have keys train, val, test; got {sorted(value)}")
@@ -95,6 +109,21 @@ def _check_split(value) -> tuple[float, float, float]:
     if len(fr) != 3 or min(fr) <= 0 or not math.isclose(sum(fr), 1.0, abs_tol=1e-6):
         raise ValueError(f"data spec: split must be 3 positive fractions summing to 1, got {value!r}")
     return fr
+
+
+def _canonical_split(merged: dict) -> dict:
+    """A resolved sequence spec with ``split: <mode>`` spelled as the default fractions plus
+    ``split_mode``, and an absent mode as ``contiguous``, so that equal cuts share a fingerprint."""
+    from .formats import DEFAULT_SPLIT
+
+    if "split_mode" not in merged and not isinstance(merged.get("split"), str):
+        return merged  # not a sequence spec
+    out = dict(merged)
+    if isinstance(out.get("split"), str):
+        out["split_mode"], out["split"] = out["split"], list(DEFAULT_SPLIT)
+    if out.get("split_mode") is None:
+        out["split_mode"] = "contiguous"
+    return out
 
 
 def _check_spec(spec: dict) -> tuple[str, dict]:
@@ -121,7 +150,7 @@ def _check_spec(spec: dict) -> tuple[str, dict]:
         raise ValueError(f"data spec: unknown key(s) {unknown} for {source!r}; allowed: "
                          f"{base + sorted(FORMAT_OPTIONS[source])}")
     if SPLIT_KEY in opts:
-        opts[SPLIT_KEY] = _check_split(opts[SPLIT_KEY])
+        opts[SPLIT_KEY] = _check_split(opts[SPLIT_KEY], source)
     return source, opts
 
 
@@ -132,7 +161,7 @@ def _resolved_spec(source: str, spec: dict, opts: dict) -> dict:
                 if k in FORMAT_OPTIONS[source] and v.default is not inspect.Parameter.empty}
     base = {"dataset": "synthetic"} if source == "synthetic" else \
         {"path": os.path.abspath(spec["path"]), "format": source}
-    merged = {**defaults, **opts}
+    merged = _canonical_split({**defaults, **opts})
     if "split" in merged:
         merged["split"] = [float(f) for f in merged["split"]]
     return {**base, **merged}
