@@ -311,7 +311,7 @@ def split_sizes(trials: list[dict]) -> dict | None:
     """
     out: dict[str, int] = {}
     for t in sorted(trials, key=lambda t: t["number"]):
-        m = t.get("metrics") or {}
+        m = _metrics(t)
         test = m.get("test") if isinstance(m.get("test"), dict) else {}
         for k in SPLIT_KEYS:
             v = _count(m.get(k))
@@ -327,7 +327,7 @@ def val_to_test_gap(best: dict | None) -> float | None:
     """Validation Recall@1 minus test Recall@1 (``metrics.test``) of ``best``; None unless both exist."""
     if not best:
         return None
-    m = best.get("metrics") or {}
+    m = _metrics(best)
     test = m.get("test")
     val_r1 = _finite(m.get("recall@1"))
     test_r1 = _finite(test.get("recall@1")) if isinstance(test, dict) else None
@@ -680,10 +680,16 @@ def format_interval(value: Any, ci: Any = None) -> str:
 _EXTRA_COLUMNS = ("bcr", "recall@1", "mae")
 
 
+def _metrics(t: dict) -> dict:
+    """A trial's metrics, or {} when a (hand-edited) file holds something else there."""
+    m = t.get("metrics")
+    return m if isinstance(m, dict) else {}
+
+
 def _cell(t: dict, key: str, score: str, tiebreak: str | None) -> str:
     """A table cell: ``key``'s value (the trial's value / tiebreak_value for the score /
     tiebreak, else ``metrics[key]``) with its interval and, for a saturated BCR, ``*``."""
-    m = t.get("metrics") or {}
+    m = _metrics(t)
     if key == score:
         v = t["value"]
     elif key == tiebreak:
@@ -735,7 +741,7 @@ def format_table(lb: dict, top: int = 10) -> str:
     else:
         line = (f"best: trial {best['number']}  {score}={_cell(best, score, score, tb_name)}"
                 f"  {tb_name or 'tiebreak'}={_cell(best, tb_name, score, tb_name)}")
-        test = (best.get("metrics") or {}).get("test")
+        test = _metrics(best).get("test")
         if isinstance(test, dict) and _finite(test.get("recall@1")) is not None:
             line += f"  test recall@1={format_interval(test['recall@1'], test.get('recall@1_ci'))}"
         gap = _finite(best.get("val_to_test_gap"))
@@ -750,7 +756,7 @@ def format_table(lb: dict, top: int = 10) -> str:
     shown = lb["trials"][:max(0, int(top))]
     cols = [score] + ([tb_name] if tb_name else [])
     cols += [k for k in _EXTRA_COLUMNS if k not in cols
-             and any(k in (t.get("metrics") or {}) for t in shown)]
+             and any(k in _metrics(t) for t in shown)]
     cells = [[_cell(t, k, score, tb_name) for k in cols] for t in shown]
     widths = [max([10, len(k[:18])] + [len(row[j]) for row in cells]) for j, k in enumerate(cols)]
     if not tb_name:   # the old layout: an empty tiebreak column
