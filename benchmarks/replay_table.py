@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 from vprsearch.bayes import SamplerSettings
-from vprsearch.replay import _specs, load_table
+from vprsearch.replay import _specs, load_table, parse_pair
 from vprsearch.replay_report import replay_report, to_markdown
 
 
@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--budget", type=int, help="evaluations per replay (default: table size / 3)")
     p.add_argument("--optimizers", default="all",
                    help="comma-separated specs NAME[@key=value...], or all (default)")
-    p.add_argument("--pairs", help="comma-separated A:B pairs for BEST (default: the headline "
+    p.add_argument("--pairs", help="comma-separated A/B pairs for BEST (default: the headline "
                                    "optimizers' pairs)")
     p.add_argument("--rope", type=float, help="ROPE on regret (default: the noise tolerance)")
     p.add_argument("--steps", type=int, default=3000, help="emcee steps (default 3000)")
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         tab = load_table(a.table)
         specs = _specs([s for s in a.optimizers.split(",") if s.strip()])
         budget = a.budget if a.budget is not None else max(1, len(tab.configs) // 3)
-        pairs = None if a.pairs is None else [tuple(x.split(":", 1)) for x in a.pairs.split(",")
+        pairs = None if a.pairs is None else [parse_pair(x) for x in a.pairs.split(",")
                                               if x.strip()]
         t0 = time.perf_counter()
         rep = replay_report(tab, specs, seeds=a.seeds, budget=budget, rope=a.rope, pairs=pairs,

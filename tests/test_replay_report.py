@@ -144,7 +144,7 @@ def test_budgets_over_the_table_and_bad_orders(tmp_path, capsys):
     with pytest.raises(ValueError, match=r"^grid@order=spiral: optimizer 'grid': option order "
                                          r"must be 'lexicographic' or 'shuffled', got 'spiral'$"):
         replay_report(tab, [parse_spec("grid@order=spiral")], seeds=2, budget=5)
-    with pytest.raises(ValueError, match=r"pair random:sobol: both must be replayed"):
+    with pytest.raises(ValueError, match=r"pair random/sobol: both must be replayed"):
         replay_report(tab, [parse_spec("random")], seeds=2, budget=5, pairs=[("random", "sobol")])
     rep = replay_report(tab, [parse_spec("random"), parse_spec("sobol")], seeds=3, budget=30,
                         sampler=FAST, pairs=[("random", "sobol")])
@@ -157,3 +157,11 @@ def test_budgets_over_the_table_and_bad_orders(tmp_path, capsys):
                        str(out), pairs=[]) == 0
     assert json.loads((out / "replay.json").read_text())["seeds"] == 2
     assert (out / "replay.md").read_text() in capsys.readouterr().out
+
+
+def test_pairs_parse_with_colons_in_labels():
+    from vprsearch.replay import parse_pair
+
+    assert parse_pair("optuna:tpe/grid@order=shuffled") == ("optuna:tpe", "grid@order=shuffled")
+    with pytest.raises(ValueError, match=r"pair 'roa:grid': expected A/B"):
+        parse_pair("roa:grid")

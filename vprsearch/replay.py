@@ -49,7 +49,7 @@ from .space import Space
 
 __all__ = ["TABLE_DIR", "ConfigEntry", "OptimizerSpec", "ReplayRun", "SeedEntry", "Table",
            "all_specs", "build_table", "check_specs", "draw_index", "export_table",
-           "load_table", "parse_spec", "replay_main", "replay_objective", "replay_space",
+           "load_table", "parse_pair", "parse_spec", "replay_main", "replay_objective", "replay_space",
            "replay_study", "run_replay", "simulate", "table_main"]
 
 DRAW_KEY = 7          # the draw's stream: SeedSequence([trial seed, DRAW_KEY])
@@ -88,6 +88,14 @@ def _installed(package: str, name: str) -> bool:
     """Whether optuna (and, for optuna:cmaes, the cmaes package) can be imported."""
     need = [package] + (["cmaes"] if name == "optuna:cmaes" else [])
     return all(importlib.util.find_spec(p) is not None for p in need)
+
+
+def parse_pair(text: str) -> tuple[str, str]:
+    """``A/B`` (two spec labels; ``/`` since labels hold ``:``) -> ``(A, B)``."""
+    a, sep, b = text.partition("/")
+    if not sep or not a.strip() or not b.strip():
+        raise ValueError(f"pair {text!r}: expected A/B, two optimizer labels")
+    return a.strip(), b.strip()
 
 
 def all_specs() -> list[OptimizerSpec]:
@@ -310,7 +318,7 @@ def replay_main(table: str, optimizers: list[str], seeds: int, budget: int,
                 runs: bool = False, as_json: bool = False) -> int:
     """CLI entry: the replay report (``<out>/replay.json``, ``replay.md``), printed.
 
-    ``optimizers``: specs or ``all``; ``pairs``: ``A:B`` label pairs for BEST (default
+    ``optimizers``: specs or ``all``; ``pairs``: ``A/B`` label pairs for BEST (default
     :data:`vprsearch.replay_report.HEADLINE`); ``runs``: also write run folders under
     ``<out>/runs`` for ``vprsearch compare``.
     """
@@ -321,8 +329,7 @@ def replay_main(table: str, optimizers: list[str], seeds: int, budget: int,
     check_specs(tab, specs, budget)
     if out is None:
         out = f"runs/replay-{tab.space.name}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    pair_list = None if pairs is None else [tuple(p.split(":", 1)) if ":" in p else (p, "")
-                                            for p in pairs]
+    pair_list = None if pairs is None else [parse_pair(p) for p in pairs]
     rep = replay_report(tab, specs, seeds=seeds, budget=budget, rope=rope, pairs=pair_list)
     outp = Path(out)
     outp.mkdir(parents=True, exist_ok=True)

@@ -91,7 +91,7 @@ def replay_report(table: Table, specs: list[OptimizerSpec], *, seeds: int = 30, 
     if pairs is not None:
         for a, b in pairs:
             if a not in labels or b not in labels:
-                raise ValueError(f"pair {a}:{b}: both must be replayed optimizers {labels}")
+                raise ValueError(f"pair {a}/{b}: both must be replayed optimizers {labels}")
     tgt = table.target()
     tol = float(tgt["tolerance"])
     means = np.array([c.mean for c in table.configs.values()])
