@@ -39,7 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pairs", help="comma-separated A/B pairs for BEST (default: the headline "
                                    "optimizers' pairs)")
     p.add_argument("--rope", type=float, help="ROPE on regret (default: the noise tolerance)")
-    p.add_argument("--steps", type=int, default=3000, help="emcee steps (default 3000)")
+    p.add_argument("--steps", type=int, default=6000,
+                   help="emcee steps (default 6000: 21 optimizers need long chains)")
     p.add_argument("--out", help="folder for replay.json and replay.md")
     a = p.parse_args(argv)
     try:
