@@ -238,3 +238,17 @@ def test_unknown_block_is_one_line_error() -> None:
         build_model("forestsnet", {**TINY, "stage1_stride": 3}, None)
     with pytest.raises(ValueError, match="bireal"):
         BinaryResidualUnit(4, 4, 3, 1, "paper", "ste_sign", "ste_sign")
+
+
+@pytest.mark.parametrize("block", ["bireal", "reactnet"])
+def test_branch_gamma_scales_every_binary_branch_norm(block: str) -> None:
+    from vprsearch.vpr.build import build_model
+
+    cfg = dict(block=block, branch_gamma=0.1, width=4, stem="small", image_size=[16, 16], descriptor_dim=16,
+               mixer_layers=1, out_rows=2)
+    m = build_model("forestsnet", cfg)
+    gammas = [mod.bn1.weight for mod in m.backbone.modules() if hasattr(mod, "bn2")]
+    assert len(gammas) == 8 and all(torch.all(g == 0.1) for g in gammas)
+    assert torch.all(m.backbone.bn1.weight == 1.0)  # the stem's BatchNorm is not a branch
+    with pytest.raises(ValueError, match="branch_gamma must be a number in \\[0, 1\\]"):
+        build_model("forestsnet", {**cfg, "branch_gamma": 2})

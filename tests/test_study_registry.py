@@ -229,3 +229,25 @@ def test_entry_point_plugin_is_discovered(tmp_path, monkeypatch):
     finally:
         base._REGISTRY.pop("centre", None)
         sys.modules.pop("my_plugin_opt", None)
+
+
+def test_best_is_the_leaderboards_first_row_when_a_minimised_tiebreak_is_missing():
+    # three trials tie on recall@1; the tiebreak size_mib (smaller is better) is missing on
+    # the first, so the leaderboard ranks it last among the tied ones; Study.best must agree
+    space = Space.from_dict({
+        "name": "tiny", "objective": {"model": "forestsnet", "score": "recall@1", "direction": "maximize",
+                                      "tiebreak": "size_mib"},
+        "params": {"a": {"type": "categorical", "choices": [1, 2, 3]}}})
+    sizes = {1: None, 2: 2.0, 3: 1.0}
+
+    def objective(params):
+        out = {"recall@1": 0.5}
+        if sizes[params["a"]] is not None:
+            out["size_mib"] = sizes[params["a"]]
+        return out
+
+    opt = ListOptimizer(space, seed=0, budget=3, points=[[0.1], [0.5], [0.9]])
+    study = Study(space, opt, budget=3, objective=objective)
+    best = study.run()
+    first = study.leaderboard()["trials"][0]
+    assert best.params == {"a": 3} and first["number"] == best.number

@@ -5,6 +5,7 @@ import argparse
 import json
 import math
 import os
+import shlex
 import signal
 import socket
 import sqlite3
@@ -369,18 +370,16 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     if args.seeds < 1 or args.budget < 1:
         raise UsageError("--seeds and --budget must be >= 1")
     names = [n.strip() for n in args.optimizers.split(",") if n.strip()]
-    return _value_errors(replay_main, args.table, names, args.seeds, args.budget, args.out)
+    pairs = None if args.pairs is None else [p for p in args.pairs.split(",") if p.strip()]
+    return _value_errors(lambda: replay_main(args.table, names, args.seeds, args.budget, args.out,
+                                             rope=args.rope, pairs=pairs, runs=args.runs,
+                                             as_json=args.json))
 
 
 def _cmd_table(args: argparse.Namespace) -> int:
-    from .replay import export_table
+    from .replay import table_main
 
-    try:
-        path = export_table(args.run_dir, args.out)
-    except ValueError as e:
-        raise UsageError(str(e)) from None
-    print(f"table: {path}")
-    return 0
+    return _value_errors(table_main, args.run_dirs, args.out, "vprsearch " + shlex.join(sys.argv[1:]))
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
@@ -465,14 +464,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("replay", help="replay optimizers against a full-grid run used as a table")
     rp.add_argument("--table", required=True, help="a full-grid run folder or a table JSON")
-    rp.add_argument("--optimizers", default="roa,grid,random,sobol,nlopt:direct_l,mcmc")
+    rp.add_argument("--optimizers", default="all", help="comma-separated NAME[@key=value...], or all")
     rp.add_argument("--seeds", type=int, default=30)
     rp.add_argument("--budget", type=int, required=True)
-    rp.add_argument("--out", help="folder for the replay runs (default runs/replay-<time>)")
+    rp.add_argument("--out", help="folder for the replay report (default runs/replay-<time>)")
+    rp.add_argument("--rope", type=float, help="ROPE on regret (default: the table's noise tolerance)")
+    rp.add_argument("--pairs", help="comma-separated A/B pairs for BEST (default: ROA/grid/random variants)")
+    rp.add_argument("--runs", action="store_true", help="also write run folders under OUT/runs for compare")
+    rp.add_argument("--json", action="store_true")
     rp.set_defaults(func=_cmd_replay)
 
-    t = sub.add_parser("table", help="write the replay table of a finished full-grid run")
-    t.add_argument("run_dir")
+    t = sub.add_parser("table", help="write the replay table of finished grid runs (seeds grouped per config)")
+    t.add_argument("run_dirs", nargs="+")
     t.add_argument("--out", required=True, help="table JSON, e.g. search_spaces/tables/NAME.json")
     t.set_defaults(func=_cmd_table)
 

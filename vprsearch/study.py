@@ -257,14 +257,19 @@ class Study:
 
     @property
     def best(self) -> Trial | None:
-        ok = [t for t in self.trials.values() if t.status == "ok" and t.repeat_of is None]
+        ok = [t for t in self.trials.values()
+              if t.status == "ok" and t.repeat_of is None and t.value is not None]
         if not ok:
             return None
-        from .leaderboard import tiebreak_direction
+        return min(ok, key=self._rank_key)
+
+    def _rank_key(self, t: Trial) -> tuple:
+        """The leaderboard's one sort (noise-aware BCR included), so best = its first row."""
+        from .leaderboard import rank_key
 
         tb = self.space.objective.get("tiebreak")
-        tb_sign = 1.0 if tiebreak_direction(tb) == "minimize" else -1.0  # as the leaderboard
-        return min(ok, key=lambda t: (t.loss, tb_sign * _num(t.metrics.get(tb)), t.number))
+        return rank_key(t.value, t.metrics.get(tb), t.number, t.metrics, score=self.score_key,
+                        direction=self.space.direction, tiebreak=tb)
 
     @property
     def overhead_seconds(self) -> float:
@@ -573,8 +578,8 @@ class Study:
         if len(self._with_model) <= self.keep_models:
             return
         ranked = sorted((self.trials[n] for n in self._with_model),
-                        key=lambda t: (t.status != "ok", t.loss if t.loss is not None else 0.0,
-                                       t.number))
+                        key=lambda t: (0, self._rank_key(t)) if t.status == "ok" and t.value is not None
+                        else (1, (t.number,)))
         for t in ranked[self.keep_models:]:
             f = self.run_dir / "trials" / str(t.number) / "model.vprs"
             f.unlink(missing_ok=True)
@@ -649,14 +654,6 @@ class Study:
 
 class _Failed(Exception):
     pass
-
-
-def _num(v: Any) -> float:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return 0.0
-    return f if math.isfinite(f) else 0.0
 
 
 def _parse_keep(v: str | int) -> int | None:

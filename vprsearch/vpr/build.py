@@ -11,6 +11,8 @@
                                   conv; reactnet = bireal + RSign + RPReLU)
     stage1_stride 1 | 2           (stride of layer1; 2 with stem "small" and out_stage 3
                                   gives stride 8: 4x8 maps from 32x64, 8x8 from 64x64)
+    branch_gamma 1.0              (bireal / reactnet: initial scale of each binary branch's
+                                  closing BatchNorm; small values start from the FP skeleton)
     activation_binarizer "leaky_sign"  (ste_sign, approx_sign, dorefa, leaky_tanh,
                                         leaky_sign, leaky_sign_eq3, none)
     weight_binarizer "dorefa"     (ste_sign, magnitude_aware_sign, dorefa, none)
@@ -49,6 +51,7 @@ FORESTSNET_DEFAULTS: dict[str, Any] = {
     "out_stage": 4,
     "block": "paper",
     "stage1_stride": 1,
+    "branch_gamma": 1.0,
     "activation_binarizer": "leaky_sign",
     "weight_binarizer": "dorefa",
     "weight_bits": 1,

@@ -22,8 +22,8 @@ class ForestsNet(nn.Module):
     activations, float weights, zero padding. ``image_size`` (H, W) is the training
     image size; ``mixer_forests`` needs it because its weights are (h w) x (h w).
     ``classifier`` is a scaled cosine head (``heads.CosineClassifier``), or None.
-    ``block`` ("paper" | "bireal" | "reactnet") and ``stage1_stride`` (1 | 2): see
-    ``resnet``. ``aggregated_shape`` (C, h, w): the feature map the aggregator sees
+    ``block`` ("paper" | "bireal" | "reactnet"), ``stage1_stride`` (1 | 2) and
+    ``branch_gamma`` (initial scale of each binary branch's BatchNorm): see ``resnet``. ``aggregated_shape`` (C, h, w): the feature map the aggregator sees
     at ``image_size`` (``aggregated_shape_at(hw)`` for another size).
     """
 
@@ -47,6 +47,7 @@ class ForestsNet(nn.Module):
         binary: bool = True,
         block: str = "paper",
         stage1_stride: int = 1,
+        branch_gamma: float = 1.0,
     ) -> None:
         super().__init__()
         if not binary:
@@ -56,6 +57,7 @@ class ForestsNet(nn.Module):
         self.backbone = BinaryResNet(
             depth, width, stem, out_stage, activation_binarizer, weight_binarizer,
             activation_bits=activation_bits, weight_bits=weight_bits, block=block, stage1_stride=stage1_stride,
+            branch_gamma=branch_gamma,
         )
         c, h, w = self.backbone.feature_shape(image_size)
         self.aggregated_shape: tuple[int, int, int] = (c, h, w)

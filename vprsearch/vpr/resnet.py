@@ -192,6 +192,25 @@ class BiRealBottleneck(nn.Module):
         return self.act3(self.bn3(self.conv3(h2)) + sc)  # [B, 4 planes, H', W']
 
 
+def _init_branch_norms(net: nn.Module, gamma: float) -> None:
+    """Start every binary branch's closing BatchNorm at scale ``gamma`` (bireal / reactnet).
+
+    y = gamma * BN(conv(A(x))) + x: at init a binary branch adds noise of the size of
+    its BN output to the real-valued stream, and eight such branches drown the stem's
+    signal (a random binary ForestsNet-18 gets Recall@1 0.03 on Nordland where its
+    full-precision skeleton of stem, shortcuts and head gets 0.10). A small gamma starts
+    the network as that skeleton and lets each branch grow in as it learns, as
+    zero-initialised residual BatchNorms do for ResNets (Goyal et al. 2017, "Accurate,
+    large minibatch SGD", §5.1).
+    """
+    for m in net.modules():
+        if isinstance(m, (BiRealBasicBlock, BiRealBottleneck)):
+            for name in ("bn1", "bn2", "bn3"):
+                bn = getattr(m, name, None)
+                if isinstance(bn, nn.BatchNorm2d):
+                    nn.init.constant_(bn.weight, gamma)
+
+
 class BinaryResNet(nn.Module):
     """ResNet-18/34/50 backbone returning the feature map [B, C, h, w].
 
@@ -216,9 +235,12 @@ class BinaryResNet(nn.Module):
         weight_bits: int = 1,
         block: str = "paper",
         stage1_stride: int = 1,
+        branch_gamma: float = 1.0,
     ) -> None:
         super().__init__()
         check_block(block)
+        if isinstance(branch_gamma, bool) or not isinstance(branch_gamma, (int, float)) or not 0 <= branch_gamma <= 1:
+            raise ValueError(f"branch_gamma must be a number in [0, 1], got {branch_gamma!r}")
         if depth not in LAYERS:
             raise ValueError(f"depth must be one of {sorted(LAYERS)}, got {depth!r}")
         if stem not in STEMS:
@@ -257,6 +279,8 @@ class BinaryResNet(nn.Module):
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+        if block != "paper":
+            _init_branch_norms(self, float(branch_gamma))
 
     def feature_shape(self, image_size: tuple[int, int]) -> tuple[int, int, int]:
         """(C, h, w) of the output for an input of (H, W), computed from the strides."""
