@@ -16,7 +16,9 @@ on the TEST section (the validation figure is printed beside it). Methods:
   the floor a trained model must beat;
 * ``fp18``: full-precision ForestsNet-18 (the twin of the binary nets below);
 * ``paper18``, ``bireal18``, ``reactnet18``: binary ForestsNet-18 with each block layout;
-  ``bireal18_kd``: bireal with similarity distillation from ``fp18`` of the same seed;
+  ``bireal18_2s``: bireal with two-stage binarisation (real activations for the first
+  half of the epochs); ``bireal18_kd``: bireal with similarity distillation from
+  ``fp18`` of the same seed;
 * ``caps_fp``, ``caps_bin``: the CapsNet descriptor, full precision and binarized.
 
 Each finished (method, seed) is appended to ``--out`` as one JSON line as it ends, so an
@@ -53,12 +55,14 @@ RECIPE = {"loss": "multi_similarity", "lr": 2e-3, "batch_size": 128, "images_per
           "ema": 0.0, "input_norm": "per_image", "positive_radius": 1, "image_size": IMAGE_SIZE}
 # ForestsNet-18 at Nordland's 32x64: 3x3 stride-1 stem, width 16, three stride-2 stages
 # down to a 4x8 map, MixVPR-style head to 512-d.
-FORESTSNET = {"depth": 18, "width": 16, "stem": "small", "stage1_stride": 2, "out_stage": 3,
+FORESTSNET = {"depth": 18, "width": 16, "stem": "small", "stage1_stride": 2, "out_stage": 3, "branch_gamma": 0.1,
               "aggregator": "mixer_forests", "mixer_layers": 2, "descriptor_dim": 512, "out_rows": 4,
               "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
 CAPSNET = {"depth": 4, "width": 32, "routing_iters": 3, "descriptor_dim": 512, "block": "bireal",
            "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
-METHODS = ("raw", "linear", "fp18", "paper18", "bireal18", "reactnet18", "bireal18_kd", "caps_fp", "caps_bin")
+METHODS = ("raw", "linear", "fp18", "paper18", "bireal18", "reactnet18", "bireal18_2s", "bireal18_kd",
+           "caps_fp", "caps_bin")
+DISTILL_WEIGHT = 10.0  # similarity-matrix MSE is ~0.01-0.1; x10 puts it beside the MS loss (~0.5)
 CODES = (("float", "calibrated"), ("uint8", "calibrated"), ("uint8", "per_descriptor"),
          ("bits", "calibrated"), ("thermometer", "calibrated"), ("sign", "calibrated"))
 
@@ -69,8 +73,10 @@ def method_config(method: str) -> tuple[str, dict]:
         cfg = {**RECIPE, **CAPSNET}
         return "capsnet", cfg if method == "caps_bin" else {**cfg, **_twin("capsnet", cfg)}
     block = {"fp18": "bireal", "paper18": "paper", "bireal18": "bireal", "reactnet18": "reactnet",
-             "bireal18_kd": "bireal"}[method]
+             "bireal18_2s": "bireal", "bireal18_kd": "bireal"}[method]
     cfg = {**RECIPE, **FORESTSNET, "block": block}
+    if method == "bireal18_2s":
+        cfg["two_stage"] = 0.5
     if method == "fp18":
         cfg.update(_twin("forestsnet", cfg))
     return "forestsnet", cfg
@@ -147,7 +153,7 @@ def run_method(method: str, seed: int, data, epochs: int, teachers: dict) -> dic
         name, cfg = method_config(method)
         cfg["epochs"] = epochs
         teacher = _teacher(seed, epochs, data, teachers) if method.endswith("_kd") else None
-        fitted = fit(name, cfg, data, seed, teacher=teacher, distill_weight=1.0 if teacher is not None else 0.0)
+        fitted = fit(name, cfg, data, seed, teacher=teacher, distill_weight=DISTILL_WEIGHT if teacher is not None else 0.0)
         if method == "fp18":
             _save_teacher(fitted.model, seed, epochs, teachers)
     res = evaluate_fitted(fitted, data)

@@ -451,3 +451,13 @@ def test_format_interval():
     assert L.format_interval(0.3, None) == "0.3"          # no interval: as before
     assert L.format_interval(None, [0, 1]) == "-"
     assert L.format_interval(0.5, [0.6, 0.4]) == "0.5"    # a broken interval is not shown
+
+
+def test_baseline_line_gives_the_median_trial_beside_raw_pixels():
+    from vprsearch.leaderboard import _baseline_line
+
+    trials = [{"status": "ok", "metrics": {"recall@1": r, "raw_pixels_recall_at_1": 0.2}} for r in (0.1, 0.5, 0.3)]
+    trials.append({"status": "failed", "metrics": {}})
+    assert _baseline_line(trials) == ("raw-pixel baseline recall@1 0.200 on the same validation split; "
+                                      "median trial 0.300, 2 of 3 trials above it")
+    assert _baseline_line([{"status": "ok", "metrics": {"recall@1": 0.4}}]) is None

@@ -715,6 +715,22 @@ def _splits_text(splits: Any) -> str | None:
     return "splits: " + ", ".join(parts) if parts else None
 
 
+def _baseline_line(trials: list) -> str | None:
+    """'raw pixels recall@1 X on validation; median trial Y (k of n above)', when recorded."""
+    rows = [_metrics(t) for t in trials if isinstance(t, dict) and t.get("status") == "ok"]
+    pairs = [(_finite(m.get("recall@1")), _finite(m.get("raw_pixels_recall_at_1"))) for m in rows]
+    pairs = [(r, b) for r, b in pairs if r is not None and b is not None]
+    if not pairs:
+        return None
+    base = pairs[0][1]
+    recalls = sorted(r for r, _ in pairs)
+    median = recalls[len(recalls) // 2] if len(recalls) % 2 else 0.5 * (recalls[len(recalls) // 2 - 1]
+                                                                        + recalls[len(recalls) // 2])
+    above = sum(r > b for r, b in pairs)
+    return (f"raw-pixel baseline recall@1 {base:.3f} on the same validation split; median trial "
+            f"{median:.3f}, {above} of {len(pairs)} trials above it")
+
+
 def format_table(lb: dict, top: int = 10) -> str:
     """A terminal table of the ``top`` first trials, under a header with run, counts, best.
 
@@ -748,6 +764,9 @@ def format_table(lb: dict, top: int = 10) -> str:
         if gap is not None:
             line += f"  val-to-test gap {gap:+.3f}"
         lines.append(line + f"  {_params_text(best['params'], 200)}")
+    floor = _baseline_line(lb["trials"])
+    if floor:
+        lines.append(floor)
     same = lb.get("top_indistinguishable")
     if isinstance(same, dict) and isinstance(same.get("n"), int) and same["n"] > 1:
         numbers = ", ".join(f"#{n}" for n in same.get("trials", []))

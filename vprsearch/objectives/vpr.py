@@ -76,6 +76,7 @@ RECALL_NS = (1, 5, 10, 20)
 REFERENCE_VERSION = 2  # 2: the metric-learning recipe
 
 _DATA_MEMO: dict[str, VPRData] = {}
+_BASELINE_MEMO: dict[str, float] = {}
 
 
 def cache_root() -> Path:
@@ -102,6 +103,22 @@ def get_data(spec: dict, image_size: list[int] | tuple[int, int], seed: int = 0)
         _DATA_MEMO.clear()  # one data set per process at a time: they are large
         _DATA_MEMO[key] = load_data(spec, tuple(image_size), seed=seed)
     return _DATA_MEMO[key]
+
+
+def raw_pixel_recall(data: VPRData) -> float:
+    """Recall@1 of the raw-pixel baseline on the validation split (memoised per data set).
+
+    Grey, 32x16, z-normalised, cosine (``baselines.raw_pixel_descriptors``): the floor
+    every trial is recorded beside, on the same split.
+    """
+    if data.fingerprint not in _BASELINE_MEMO:
+        from ..baselines import raw_pixel_descriptors
+
+        db = raw_pixel_descriptors(data.val.database.numpy())
+        q = raw_pixel_descriptors(data.val.queries.numpy())
+        _BASELINE_MEMO[data.fingerprint] = float(
+            evaluate_retrieval(db, q, data.val.positives, code="float", ns=(1,))["recall@1"])
+    return _BASELINE_MEMO[data.fingerprint]
 
 
 def _jsonable(d: dict) -> dict:
@@ -392,6 +409,7 @@ def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed:
                S_F=out["fp32_equivalent_mib"], S_B=out["size_mib"],
                R_F=rm["recall@1"], R_F_ci=rm.get("recall@1_ci"), R_B=r1, reference=ref["key"],
                val_database=int(data.info.get("val_database", len(data.val.database))),
+               raw_pixels_recall_at_1=raw_pixel_recall(data),
                train_images=int(len(data.train.images)),
                data_seconds=data_seconds, data_fingerprint=data.fingerprint,
                peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
