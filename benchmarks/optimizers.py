@@ -6,6 +6,7 @@ Usage (from the repository root)::
     python benchmarks/optimizers.py --dims 2,10,30 --budgets 200,2000,20000 --seeds 10 \\
         --functions sphere,rastrigin,ackley --optimizers random,roa,nlopt:bobyqa \\
         --variants origin,shifted,shifted_rotated,asymmetric --jobs 2
+    python benchmarks/optimizers.py --driver-scaling     # Study overhead at 1e3..1e5 evals
 
 For each optimizer x function x variant x dim x budget x seed it runs an ask/tell
 loop (``--batch`` candidates per ask, each told at once) on the error ``f - f*`` of
@@ -134,6 +135,83 @@ def study_overhead(optimizer: str, dim: int, budget: int) -> dict:
     return {"optimizer": optimizer, "dim": dim, "budget": budget, "trials": n,
             "evaluations": study.n_evaluations,
             "ms_per_trial": 1e3 * study.overhead_seconds / max(n, 1)}
+
+
+def _cheap_sphere(params: dict) -> float:
+    """Sum of squares of the decoded values: ~1 µs, so the driver's own cost dominates."""
+    return sum(v * v for v in params.values())
+
+
+def driver_overhead(optimizer: str, evaluations: int, journal: bool, space_file: str) -> dict:
+    """The Study's own cost per evaluation: ``Study.run`` wall time minus the objective's.
+
+    ``journal``: with a run folder (journal.sqlite, leaderboard.json; plots off, since
+    matplotlib at the end would swamp the per-evaluation figure), else none. The
+    objective's time is measured by calling it again on every trial's parameters in a
+    plain loop (the executor's own timing would also count ``execute_trial``'s
+    work, which is driver overhead). Study construction is left out; the final
+    leaderboard write is in.
+    """
+    import tempfile
+
+    from vprsearch.study import Study
+
+    space = Space.from_yaml(space_file)
+    with tempfile.TemporaryDirectory(prefix="vprsearch-driver-") as tmp:
+        study = Study(space, optimizer=optimizer, budget=evaluations, seed=0,
+                      objective=_cheap_sphere, plots=False, test_best=False,
+                      run_dir=Path(tmp) / "run" if journal else None)
+        t0 = time.perf_counter()
+        study.run()
+        wall = time.perf_counter() - t0
+        evals = [t.params for t in study.trials.values() if t.repeat_of is None]
+        t0 = time.perf_counter()
+        for params in evals:
+            _cheap_sphere(params)
+        objective = time.perf_counter() - t0
+    return {"optimizer": optimizer, "evaluations": len(evals), "trials": len(study.trials),
+            "journal": journal, "seconds": wall, "objective_seconds": objective,
+            "us_per_eval": 1e6 * (wall - objective) / max(len(evals), 1)}
+
+
+def driver_scaling(a: argparse.Namespace) -> int:
+    """``--driver-scaling``: Study overhead per evaluation at growing budgets, printed as a table.
+
+    Each cell runs in a fresh child process (killed after ``--run-timeout`` s, then
+    reported as such), so one cell's memory and caches do not bleed into the next.
+    """
+    sizes = [int(v) for v in a.driver_evals.split(",")]
+    opts = a.driver_optimizers.split(",")
+    rows: list[dict] = []
+    print(f"\n### Study overhead per evaluation ({a.driver_space}, cheap objective, serial "
+          f"executor; goal <= 30 µs without a run folder, <= 60 µs with the journal, "
+          f"ratio to {sizes[0]} <= 1.5)\n")
+    print(f"| optimizer | evaluations | µs/eval no run folder | µs/eval with journal | "
+          f"ratio to {sizes[0]} (no run folder / journal) |")
+    print("|---|---|---|---|---|")
+    first: dict[tuple, float] = {}
+    for opt in opts:
+        for n in sizes:
+            cells = []
+            for journal in (False, True):
+                r = _killable(driver_overhead, (opt, n, journal, a.driver_space), a.run_timeout)
+                if isinstance(r, str):
+                    rows.append({"optimizer": opt, "evaluations": n, "journal": journal,
+                                 "failed": r})
+                    cells.append((None, r))
+                    continue
+                rows.append(r)
+                first.setdefault((opt, journal), r["us_per_eval"])
+                cells.append((r["us_per_eval"], r["us_per_eval"] / first[(opt, journal)]))
+            us = [f"{u:.1f}" if u is not None else f"({why})" for u, why in cells]
+            ratio = [f"{q:.2f}" if u is not None else "-" for u, q in cells]
+            print(f"| {opt} | {n} | {us[0]} | {us[1]} | {ratio[0]} / {ratio[1]} |", flush=True)
+    out = Path(a.driver_out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"argv": sys.argv[1:], "space": a.driver_space, "rows": rows},
+                              indent=1))
+    print(f"\nwrote {out}", file=sys.stderr)
+    return 0
 
 
 def _worker(inbox: Any, outbox: Any) -> None:
@@ -325,6 +403,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="trials for the Study overhead measurement at d 10")
     p.add_argument("--out", default="benchmarks/results/optimizers.json")
     p.add_argument("--quick", action="store_true", help=f"defaults {QUICK}")
+    p.add_argument("--driver-scaling", action="store_true",
+                   help="only measure the Study's overhead per evaluation at --driver-evals "
+                        "evaluations, without and with a run folder (journal), and print a table")
+    p.add_argument("--driver-evals", default="1000,10000,100000",
+                   help="evaluations for --driver-scaling (comma list; the first is the "
+                        "reference of the ratio)")
+    p.add_argument("--driver-optimizers", default="roa,random",
+                   help="optimizers for --driver-scaling (comma list)")
+    p.add_argument("--driver-space", default="search_spaces/functions/sphere.yaml",
+                   help="space file for --driver-scaling (its objective is replaced by a cheap "
+                        "sum of squares)")
+    p.add_argument("--driver-out", default="benchmarks/results/driver_scaling.json")
     return p.parse_args(argv)
 
 
@@ -359,6 +449,8 @@ def _config(a: argparse.Namespace) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
+    if a.driver_scaling:
+        return driver_scaling(a)
     cfg = _config(a)
     jobs, skipped = [], []
     for opt in cfg["optimizers"]:

@@ -86,11 +86,54 @@ class SpaceError(ValueError):
         super().__init__(where + message)
 
 
-def _round_sig(v: float) -> float:
-    """Round to 12 significant digits (exact round trips, stable JSON)."""
+def _round_sig_str(v: float) -> float:
+    """Round to 12 significant digits through the string form: the definition."""
     if v == 0.0 or not math.isfinite(v):
         return float(v)
     return float(f"{v:.{_SIG_DIGITS - 1}e}")
+
+
+# 10^k is exactly representable as a float for 0 <= k <= 22 (5^22 < 2^53).
+_POW10 = tuple(10.0 ** k for k in range(23))
+_LOW, _HIGH = 10.0 ** (_SIG_DIGITS - 1), 10.0 ** _SIG_DIGITS
+
+
+def _round_sig(v: float) -> float:
+    """Round to 12 significant digits (exact round trips, stable JSON).
+
+    Bit-identical to :func:`_round_sig_str` (``float(f"{v:.11e}")``) but without
+    building a string: decode runs it once per float parameter per trial. Scale |v|
+    by an exact power of ten so its 12 digits sit left of the point, p = |v| 10^k in
+    [10^11, 10^12); the float p is within 2^-13 of the exact product (one rounding,
+    p < 2^40), so when p is not near a digit-count boundary nor within 10^-3 of a
+    tie, the 12-digit integer N the string form would print is known exactly, and
+    N / 10^k (or N * 10^-k) — one correctly rounded operation on exact operands —
+    is the float nearest to the decimal N 10^-k, i.e. what parsing that string gives.
+    Every doubtful case (near a tie, near a power of ten, |k| > 22) takes the string
+    path, so the result never differs.
+    """
+    if v == 0.0 or not math.isfinite(v):
+        return float(v)
+    a = abs(v)
+    k = _SIG_DIGITS - 1 - math.floor(math.log10(a))
+    if 0 <= k <= 22:
+        p = a * _POW10[k]
+    elif -22 <= k < 0:
+        p = a / _POW10[-k]
+    else:
+        return _round_sig_str(v)
+    # margins of 1 (far above the 2^-13 error) keep the exponent exact: the true
+    # product is inside [10^11, 10^12) whenever p is inside these bounds
+    if not _LOW + 1.0 <= p < _HIGH - 1.0:
+        return _round_sig_str(v)
+    n = math.floor(p)
+    frac = p - n                        # exact: p < 2^40 has no bits below 2^-13 lost
+    if abs(frac - 0.5) < 1e-3:          # too close to a tie (half-even) to decide here
+        return _round_sig_str(v)
+    if frac > 0.5:
+        n += 1
+    r = n / _POW10[k] if k >= 0 else n * _POW10[-k]
+    return r if v > 0 else -r
 
 
 def _is_number(v: Any) -> bool:
@@ -104,14 +147,34 @@ class FloatParam:
     high: float
     log: bool = False
 
-    def decode(self, u: float) -> float:
-        u = min(max(float(u), 0.0), 1.0)
+    def __post_init__(self) -> None:
+        # decode's affine map, computed once (the same float expressions it used to
+        # evaluate per call): v = a + u b, exponentiated with log: true
         if self.log:
             lo, hi = math.log(self.low), math.log(self.high)
-            v = math.exp(lo + u * (hi - lo))
+            object.__setattr__(self, "_a", lo)
+            object.__setattr__(self, "_b", hi - lo)
         else:
-            v = self.low + u * (self.high - self.low)
-        return min(max(_round_sig(v), self.low), self.high)
+            object.__setattr__(self, "_a", self.low)
+            object.__setattr__(self, "_b", self.high - self.low)
+
+    def decode(self, u: float) -> float:
+        # comparisons instead of min(max(...)): same results (NaN and -0.0 included),
+        # a fraction of the cost; decode runs d times per trial
+        u = float(u)
+        if u < 0.0:
+            u = 0.0
+        elif u > 1.0:
+            u = 1.0
+        v = self._a + u * self._b
+        if self.log:
+            v = math.exp(v)
+        v = _round_sig(v)
+        if v < self.low:
+            v = self.low
+        if v > self.high:
+            v = self.high
+        return v
 
     def encode(self, v: float) -> float:
         if self.log:
@@ -351,7 +414,8 @@ class Space:
         if u.shape[0] != self.dim:
             raise ValueError(f"space {self.name!r} has {self.dim} dimensions, got a point "
                              f"with {u.shape[0]}")
-        return {p.name: p.decode(ui) for p, ui in zip(self.params, u)}
+        # tolist(): Python floats, several times cheaper to work on than numpy scalars
+        return {p.name: p.decode(ui) for p, ui in zip(self.params, u.tolist())}
 
     def encode(self, values: dict[str, Any]) -> np.ndarray:
         """Parameter dict -> unit-cube point [d]; unknown or missing names are errors."""
