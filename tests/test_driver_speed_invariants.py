@@ -112,3 +112,55 @@ def test_decode_encode_round_trip_still_exact():
     for u in rng.random((2_000, space.dim)):
         params = space.decode(u)
         assert space.decode(space.encode(params)) == params
+
+
+def test_trial_seed_equals_numpys_seed_sequence():
+    from vprsearch.study import trial_seed
+
+    def ref(s: int, n: int) -> int:
+        return int(np.random.SeedSequence([s, 1, n]).generate_state(1, dtype=np.uint32)[0] >> 1)
+
+    rng = random.Random(0)
+    cases = [(0, 0), (0, 1), (7, 3), (2 ** 32 - 1, 2 ** 32 - 1), (2 ** 32, 5), (5, 2 ** 32),
+             (2 ** 40 + 3, 2 ** 33 + 1)]
+    cases += [(rng.randrange(2 ** 32), rng.randrange(2 ** 32)) for _ in range(5_000)]
+    cases += [(s, n) for s in range(4) for n in range(1_000)]
+    assert [trial_seed(s, n) for s, n in cases] == [ref(s, n) for s, n in cases]
+
+
+def test_record_ask_writes_what_dumps_writes(tmp_path):
+    import sqlite3
+
+    from vprsearch.journal import Journal, _dumps
+    from vprsearch.optimizers.base import Candidate
+
+    cands = [Candidate(np.array([0.1, 1 / 3, 0.0]), {"a": 0.1, "b": 2, "c": "x"}, 4,
+                       {"batch": 1, "slot": 0}),
+             Candidate(np.array([0.5]), {"z": True}, 0, {})]
+    with Journal(tmp_path / "j.sqlite", create=True) as j:
+        for c in cands:
+            j.record_ask(c.id, c.to_dict(), "k", 1)
+        j.record_ask(9, {"params": {"x": 1}, "x": [0.5]}, "k", 7)   # not a Candidate dict
+    db = sqlite3.connect(tmp_path / "j.sqlite")
+    rows = db.execute("SELECT params, x, candidate FROM trials ORDER BY number").fetchall()
+    events = [r[0] for r in db.execute("SELECT payload FROM events WHERE kind='ask' ORDER BY id")]
+    want = [c.to_dict() for c in sorted(cands, key=lambda c: c.id)] + [
+        {"params": {"x": 1}, "x": [0.5]}]
+    assert rows == [(_dumps(d["params"]), _dumps(d["x"]), _dumps(d)) for d in want]
+    assert sorted(events) == sorted(_dumps({"params": d["params"]}) for d in
+                                    [c.to_dict() for c in cands] + [want[-1]])
+
+
+def test_counters_equal_a_recount_and_fingerprint_survives_the_round_trip(tmp_path):
+    from vprsearch.study import Study
+
+    space = Space.from_dict({"name": "s", "objective": {"function": "sphere"},
+                             "params": {"x": {"type": "int", "low": 0, "high": 3},
+                                        "y": {"type": "categorical", "choices": [1, 2]}}})
+    assert Space.from_dict(space.to_dict()).fingerprint() == space.fingerprint()
+    study = Study(space, optimizer="random", budget=6, seed=3, run_dir=tmp_path / "run",
+                  objective=lambda p: float(p["x"] + p["y"]), plots=False)
+    study.run()
+    trials = list(study.trials.values())
+    assert study.n_evaluations == sum(t.repeat_of is None for t in trials) == 6
+    assert study.n_repeats == sum(t.repeat_of is not None for t in trials) > 0

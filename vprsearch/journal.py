@@ -14,8 +14,12 @@ Tables:
   (nlopt, mcmc) carry their whole answer log, so keeping all would grow
   quadratically.
 
-Each finish is one transaction with its tell and the optimizer state that follows
-it: a crash leaves the journal at a consistent point.
+Each finish is written with its tell and the optimizer state that follows it, in
+one transaction: a crash leaves the journal at a consistent point. In batch mode
+(:meth:`Journal.batch`, the driver's loop) the records since the last
+:meth:`Journal.flush` share one transaction, committed before the driver waits for
+trials: a kill loses at most the records of that batch (never half a record), and
+the journal is still one the resume logic reads as before.
 
 Meta values keep their key order (no ``sort_keys``): the space's parameter order
 is what maps the optimizer's unit-cube dimensions to parameters. Opening an
@@ -102,10 +106,27 @@ class Journal:
                 self.db.executescript(SCHEMA)
         except sqlite3.DatabaseError as e:
             raise JournalError(f"{self.path}: not a vprsearch journal ({e})") from None
+        self._batching = False
 
     # ----------------------------------------------------------- plumbing
-    def _tx(self) -> "_Tx":
-        return _Tx(self.db)
+    def _tx(self) -> "_Tx | _BatchTx":
+        return _BatchTx(self.db) if self._batching else _Tx(self.db)
+
+    def batch(self, on: bool) -> None:
+        """Batch mode on: records join one open transaction until :meth:`flush`.
+
+        A commit costs more than the records of a fast trial; the driver flushes
+        before it waits for trials, so every record still reaches the disk before
+        anything slow happens. Off: flushes, then one transaction per record again.
+        """
+        if not on:
+            self.flush()
+        self._batching = on
+
+    def flush(self) -> None:
+        """Commit the open batch, if any."""
+        if self.db.in_transaction:
+            self.db.execute("COMMIT")
 
     def close(self) -> None:
         self.db.close()
@@ -117,8 +138,11 @@ class Journal:
         self.close()
 
     def _event(self, kind: str, trial: int | None, payload: Any = None) -> None:
+        self._event_json(kind, trial, None if payload is None else _dumps(_clean(payload)))
+
+    def _event_json(self, kind: str, trial: int | None, payload: str | None) -> None:
         self.db.execute("INSERT INTO events(time, kind, trial, payload) VALUES (?,?,?,?)",
-                        (time.time(), kind, trial, None if payload is None else _dumps(_clean(payload))))
+                        (time.time(), kind, trial, payload))
 
     # --------------------------------------------------------------- meta
     def set_meta(self, **items: Any) -> None:
@@ -133,13 +157,22 @@ class Journal:
     # ------------------------------------------------------------- trials
     def record_ask(self, number: int, candidate: dict, config_key: str, seed: int) -> None:
         """A new trial number: the optimizer asked this candidate."""
+        # Float reprs dominate this record: params and x are encoded once and the
+        # candidate and the event payload are spelled around them, byte for byte what
+        # _dumps gives (sorted keys, json's default separators; the event's _clean is
+        # a no-op, since _dumps(params) has already refused any non-finite value).
+        params, x = _dumps(candidate["params"]), _dumps(candidate["x"])
+        if candidate.keys() == _CANDIDATE_KEYS:
+            cand = (f'{{"id": {_dumps(candidate["id"])}, "params": {params}, '
+                    f'"tag": {_dumps(candidate["tag"])}, "x": {x}}}')
+        else:
+            cand = _dumps(candidate)
         with self._tx():
             self.db.execute(
                 "INSERT INTO trials(number, params, x, candidate, config_key, seed, status, asked)"
                 " VALUES (?,?,?,?,?,?,?,?)",
-                (number, _dumps(candidate["params"]), _dumps(candidate["x"]), _dumps(candidate),
-                 config_key, seed, "asked", time.time()))
-            self._event("ask", number, {"params": candidate["params"]})
+                (number, params, x, cand, config_key, seed, "asked", time.time()))
+            self._event_json("ask", number, f'{{"params": {params}}}')
 
     def record_start(self, number: int, worker: str | None = None, retry: bool = False) -> None:
         with self._tx():
@@ -148,14 +181,21 @@ class Journal:
             self._event("retry" if retry else "start", number, {"worker": worker})
 
     def record_finish(self, trial: dict, optimizer_state: dict | None, n_told: int) -> None:
-        """A trial's outcome, its tell, and the optimizer state after it: one transaction."""
-        t = _clean(trial)
+        """A trial's outcome, its tell, and the optimizer state after it: one transaction.
+
+        ``trial``: the fields of a <trial> dict it stores (number, status, value, loss,
+        metrics, seconds, repeat_of, retry_of, reason, worker); others are ignored.
+        """
+        t = _clean({k: trial.get(k) for k in _FINISH_KEYS if k in trial})
+        # everything encoded before the first write, so an encoding error writes nothing
+        metrics = _dumps(t.get("metrics") or {})
+        state = None if optimizer_state is None else _dumps(optimizer_state)
         with self._tx():
             cur = self.db.execute(
                 "UPDATE trials SET status=?, value=?, loss=?, metrics=?, seconds=?, repeat_of=?,"
                 " retry_of=?, reason=?, worker=COALESCE(?, worker), finished=?,"
                 " started=COALESCE(started, ?) WHERE number=?",
-                (t["status"], t.get("value"), t.get("loss"), _dumps(t.get("metrics") or {}),
+                (t["status"], t.get("value"), t.get("loss"), metrics,
                  t.get("seconds", 0.0), t.get("repeat_of"), t.get("retry_of"), t.get("reason"),
                  t.get("worker"), time.time(), time.time(), t["number"]))
             if cur.rowcount != 1:   # raising here rolls the whole finish back
@@ -167,9 +207,9 @@ class Journal:
             self._event(kind, t["number"], {"status": t["status"], "value": t.get("value"),
                                             "reason": (t.get("reason") or "")[:500] or None})
             self._event("tell", t["number"], {"n_told": n_told})
-            if optimizer_state is not None:
+            if state is not None:
                 self.db.execute("INSERT OR REPLACE INTO states(n_told, time, state) VALUES (?,?,?)",
-                                (n_told, time.time(), _dumps(optimizer_state)))
+                                (n_told, time.time(), state))
                 self.db.execute("DELETE FROM states WHERE n_told NOT IN (SELECT n_told FROM states"
                                 " ORDER BY n_told DESC LIMIT ?)", (_KEEP_STATES,))
 
@@ -278,6 +318,30 @@ def read_meta(path: str | Path) -> dict[str, Any]:
             raise JournalError(f"{path}: meta {key!r} is {type(v).__name__} {v!r:.60}, not "
                                f"{getattr(kind, '__name__', kind)}: the journal is damaged")
     return meta
+
+
+_CANDIDATE_KEYS = frozenset(("x", "params", "id", "tag"))   # Candidate.to_dict()
+_FINISH_KEYS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of",
+                "retry_of", "reason", "worker")
+
+
+class _BatchTx:
+    """One record inside the open batch: BEGIN IMMEDIATE if none is open, no commit.
+
+    On an error the whole batch is rolled back, so the journal stays at its last
+    commit (what a kill at that moment would leave) and never holds half a record.
+    """
+
+    def __init__(self, db: sqlite3.Connection):
+        self.db = db
+
+    def __enter__(self) -> None:
+        if not self.db.in_transaction:
+            self.db.execute("BEGIN IMMEDIATE")
+
+    def __exit__(self, exc_type: Any, *_: Any) -> None:
+        if exc_type is not None and self.db.in_transaction:
+            self.db.execute("ROLLBACK")
 
 
 class _Tx:

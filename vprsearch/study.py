@@ -60,9 +60,53 @@ class StudyError(RuntimeError):
     """A study that cannot start, resume or go on (the message says why)."""
 
 
+_M32 = 0xFFFFFFFF
+# numpy's SeedSequence (numpy/random/bit_generator.pyx): hashmix(value) xors value
+# with a running multiplier h, steps h *= MULT_A, multiplies, folds the high half.
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43b0d7e5, 0x931e8875, 0x8b51f9dd, 0x58f38ded
+_MIX_L, _MIX_R = 0xca01f9dd, 0x4973f715
+
+
+def _hash_steps() -> tuple[list[tuple[int, int]], list[tuple[int, int, int, int]]]:
+    """The data-independent part of mix_entropy on a pool of 4 words, precomputed.
+
+    h follows the same sequence whatever the entropy, so each hashmix is (xor x,
+    times m): 4 to fill the pool, then 12 to mix word src into word dst.
+    """
+    h, hm = _INIT_A, []
+    for _ in range(16):
+        x = h
+        h = (h * _MULT_A) & _M32
+        hm.append((x, h))
+    mix = [(src, dst) for src in range(4) for dst in range(4) if src != dst]
+    return hm[:4], [(src, dst, *hm[4 + i]) for i, (src, dst) in enumerate(mix)]
+
+
+_FILL, _MIX = _hash_steps()
+_GEN_MULT = (_INIT_B * _MULT_B) & _M32   # generate_state's multiplier for word 0
+
+
 def trial_seed(run_seed: int, number: int) -> int:
-    """The seed of trial ``number`` of a run: a 31-bit integer from (run seed, number)."""
-    return int(seed_sequence(run_seed, 1, number).generate_state(1, dtype=np.uint32)[0] >> 1)
+    """The seed of trial ``number`` of a run: a 31-bit integer from (run seed, number).
+
+    Defined as the first uint32 of ``SeedSequence([run_seed, 1, number])``, shifted
+    right by one. For seeds and numbers below 2^32 (one entropy word each) that hash
+    is computed here in plain integers: numpy's object costs ~10 us per call and the
+    driver needs one per trial. Other values go through numpy itself.
+    """
+    run_seed, number = int(run_seed), int(number)
+    if not (0 <= run_seed <= _M32 and 0 <= number <= _M32):
+        return int(seed_sequence(run_seed, 1, number).generate_state(1, dtype=np.uint32)[0] >> 1)
+    pool = [run_seed, 1, number, 0]          # the entropy, padded with 0 to the pool size
+    for i, (x, m) in enumerate(_FILL):
+        v = ((pool[i] ^ x) * m) & _M32
+        pool[i] = v ^ (v >> 16)
+    for src, dst, x, m in _MIX:              # mix(pool[dst], hashmix(pool[src]))
+        v = ((pool[src] ^ x) * m) & _M32
+        r = (_MIX_L * pool[dst] - _MIX_R * (v ^ (v >> 16))) & _M32
+        pool[dst] = r ^ (r >> 16)
+    v = ((pool[0] ^ _INIT_B) * _GEN_MULT) & _M32   # generate_state(1)
+    return (v ^ (v >> 16)) >> 1
 
 
 def config_key(params: dict[str, Any]) -> str:
@@ -119,7 +163,8 @@ class Trial:
 
 
 # ------------------------------------------------------------- worker side
-_WORKER_OBJECTIVES: dict[str, Callable] = {}
+# key -> (objective, accepts seed, accepts trial_dir): built and inspected once per process
+_WORKER_OBJECTIVES: dict[str, tuple[Callable, bool, bool]] = {}
 
 
 def _accepts(fn: Callable, name: str) -> bool:
@@ -135,22 +180,35 @@ def execute_trial(task: dict) -> Any:
 
     ``task``: ``space`` (resolved dict), ``run_seed``, ``params``, ``seed``,
     ``trial_dir``, ``run_dir`` and ``objective`` (a picklable callable, or None for
-    the space's own objective, built once per process).
+    the space's own objective, built once per process). Optional, from the driver,
+    so that nothing is re-parsed per trial: ``fingerprint`` (of ``space``) and
+    ``accepts`` (whether ``objective`` takes ``seed`` and ``trial_dir``).
     """
     threads = os.environ.get("VPRSEARCH_THREADS")
     if threads and "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(int(threads))
     fn = task.get("objective")
     if fn is None:
-        space = Space.from_dict(task["space"], source="<run space>")
-        key = f"{space.fingerprint()}:{task['run_seed']}:{task.get('run_dir')}"
+        space = None
+        fp = task.get("fingerprint")
+        if fp is None:
+            space = Space.from_dict(task["space"], source="<run space>")
+            fp = space.fingerprint()
+        key = f"{fp}:{task['run_seed']}:{task.get('run_dir')}"
         if key not in _WORKER_OBJECTIVES:
-            _WORKER_OBJECTIVES[key] = default_objective(space, task["run_seed"], task.get("run_dir"))
-        fn = _WORKER_OBJECTIVES[key]
+            if space is None:
+                space = Space.from_dict(task["space"], source="<run space>")
+            obj = default_objective(space, task["run_seed"], task.get("run_dir"))
+            _WORKER_OBJECTIVES[key] = (obj, _accepts(obj, "seed"), _accepts(obj, "trial_dir"))
+        fn, takes_seed, takes_dir = _WORKER_OBJECTIVES[key]
+    elif task.get("accepts") is not None:
+        takes_seed, takes_dir = task["accepts"]
+    else:
+        takes_seed, takes_dir = _accepts(fn, "seed"), _accepts(fn, "trial_dir")
     kwargs: dict[str, Any] = {}
-    if _accepts(fn, "seed"):
+    if takes_seed:
         kwargs["seed"] = task["seed"]
-    if task.get("trial_dir") and _accepts(fn, "trial_dir"):
+    if task.get("trial_dir") and takes_dir:
         kwargs["trial_dir"] = task["trial_dir"]
     try:
         return fn(task["params"], **kwargs)
@@ -223,6 +281,16 @@ class Study:
         self.sign = -1.0 if space.direction == "maximize" else 1.0
         self.trials: dict[int, Trial] = {}
         self._by_key: dict[str, int] = {}
+        # counters kept as trials are added (_add_trial), never recounted per trial
+        self._n_evaluations = 0
+        self._n_repeats = 0
+        self._seeds: dict[int, int] = {}          # trial number -> seed, from ask to finish
+        # what every task carries, worked out once: the space dict, its fingerprint and
+        # which keyword arguments a custom objective takes
+        self._space_dict = space.to_dict()
+        self._fingerprint = space.fingerprint()
+        self._objective_accepts = None if objective is None else (
+            _accepts(objective, "seed"), _accepts(objective, "trial_dir"))
         self.wall_seconds = 0.0
         self.stop_reason: str | None = None
         self.run_dir = Path(run_dir) if run_dir is not None else None
@@ -230,6 +298,7 @@ class Study:
         self._retries: list[dict] = []
         self._last_board = 0.0
         self._board_interval = 1.0
+        self._board_cost = 0.0                    # seconds the last leaderboard rewrite took
         self._with_model: set[int] = set()
         self._attempts: dict[int, int] = {}       # trial number -> attempt in flight
         self._started = time.time()
@@ -249,11 +318,25 @@ class Study:
 
     @property
     def n_evaluations(self) -> int:
-        return sum(1 for t in self.trials.values() if t.repeat_of is None)
+        return self._n_evaluations
 
     @property
     def n_repeats(self) -> int:
-        return sum(1 for t in self.trials.values() if t.repeat_of is not None)
+        return self._n_repeats
+
+    def _add_trial(self, t: Trial) -> None:
+        """Every trial enters ``self.trials`` here, so the counters stay exact."""
+        old = self.trials.get(t.number)
+        if old is not None:   # never happens in a run; keeps the counts right if it did
+            if old.repeat_of is None:
+                self._n_evaluations -= 1
+            else:
+                self._n_repeats -= 1
+        self.trials[t.number] = t
+        if t.repeat_of is None:
+            self._n_evaluations += 1
+        else:
+            self._n_repeats += 1
 
     @property
     def best(self) -> Trial | None:
@@ -374,7 +457,7 @@ class Study:
             if row["status"] in ("asked", "running"):
                 self._retries.append(row)   # told to nobody yet: run it again, same seed
                 continue
-            self.trials[t.number] = t
+            self._add_trial(t)
             if t.repeat_of is None:
                 self._by_key.setdefault(row["config_key"], t.number)
             if (self.run_dir / "trials" / str(t.number) / "model.vprs").exists():
@@ -393,12 +476,15 @@ class Study:
         if self.executor_kind == "serial" and self.threads_per_worker:
             os.environ["VPRSEARCH_THREADS"] = str(self.threads_per_worker)
         bar = _Progress(self) if self.progress else None
+        if self.journal is not None:
+            self.journal.batch(True)   # the loop's writes go in one transaction per wait
         in_flight: dict[int, Candidate] = {}
         held: dict[int, list[Candidate]] = {}     # original number -> repeats waiting for it
         consecutive_failures = 0
         try:
             for row in self._retries:
                 cand = Candidate.from_dict(row["candidate"])
+                self._seeds[cand.id] = row["seed"]
                 self._submit(ex, cand, row["config_key"], retry=row["attempts"] > 0,
                              attempts=row["attempts"])
                 in_flight[cand.id] = cand
@@ -414,8 +500,9 @@ class Study:
                         break
                     for c in cands:
                         key = config_key(c.params)
+                        seed = self._seeds[c.id] = trial_seed(self.seed, c.id)   # once per trial
                         if self.journal:
-                            self.journal.record_ask(c.id, c.to_dict(), key, trial_seed(self.seed, c.id))
+                            self.journal.record_ask(c.id, c.to_dict(), key, seed)
                         first = self._by_key.get(key)
                         if first is None:
                             self._by_key[key] = c.id
@@ -431,6 +518,10 @@ class Study:
                         break
                     raise StudyError(f"optimizer {self.optimizer_name!r} asks nothing and is not "
                                      f"finished, with no trial in flight to wait for")
+                if self.journal is not None:
+                    # one transaction for everything since the last wait (finishes, asks,
+                    # starts), committed before waiting: a kill loses at most what is in flight
+                    self.journal.flush()
                 for out in ex.wait(timeout=0.5):
                     cand = in_flight.pop(out.key)
                     trial = self._finish(cand, out)
@@ -447,6 +538,8 @@ class Study:
                 if bar:
                     bar.refresh(len(in_flight))
         finally:
+            if self.journal is not None:
+                self.journal.batch(False)   # commits what is pending: true facts, in order
             ex.shutdown()
             self.optimizer.close()
             self.wall_seconds += time.perf_counter() - t_start
@@ -488,10 +581,15 @@ class Study:
         trial_dir = None
         if self.run_dir is not None:
             trial_dir = str(self.run_dir / "trials" / str(cand.id))
-        return {"space": self.space.to_dict(), "run_seed": self.seed, "params": cand.params,
-                "seed": trial_seed(self.seed, cand.id), "trial_dir": trial_dir,
-                "run_dir": None if self.run_dir is None else str(self.run_dir),
-                "objective": self.objective}
+        return {"space": self._space_dict, "fingerprint": self._fingerprint,
+                "run_seed": self.seed, "params": cand.params, "seed": self._seed(cand.id),
+                "trial_dir": trial_dir, "run_dir": None if self.run_dir is None else str(self.run_dir),
+                "objective": self.objective, "accepts": self._objective_accepts}
+
+    def _seed(self, number: int, done: bool = False) -> int:
+        """Trial ``number``'s seed, computed once at its ask (``done``: forget it after)."""
+        seed = self._seeds.pop(number, None) if done else self._seeds.get(number)
+        return trial_seed(self.seed, number) if seed is None else seed
 
     def _submit(self, ex: Any, cand: Candidate, key: str, retry: bool = False,
                 attempts: int = 0) -> None:
@@ -501,8 +599,8 @@ class Study:
         ex.submit(cand.id, execute_trial, self._task(cand), timeout=self.trial_timeout)
 
     def _finish(self, cand: Candidate, out: Any) -> Trial:
-        trial = Trial(number=cand.id, params=cand.params, x=[float(v) for v in cand.x],
-                      seed=trial_seed(self.seed, cand.id), seconds=out.seconds,
+        trial = Trial(number=cand.id, params=cand.params, x=_floats(cand.x),
+                      seed=self._seed(cand.id, done=True), seconds=out.seconds,
                       attempts=self._attempts.pop(cand.id, 1), worker=out.worker)
         if out.status != "ok":
             trial.status, trial.reason = out.status, out.reason
@@ -530,26 +628,31 @@ class Study:
         opt = self.optimizer
         if opt.budget is not None and opt.budget < 5 * self.budget:
             opt.budget += 1
-        trial = Trial(number=cand.id, params=cand.params, x=[float(v) for v in cand.x],
-                      seed=trial_seed(self.seed, cand.id), status=first.status, value=first.value,
+        trial = Trial(number=cand.id, params=cand.params, x=_floats(cand.x),
+                      seed=self._seed(cand.id, done=True), status=first.status, value=first.value,
                       loss=first.loss, metrics={}, seconds=0.0, repeat_of=first.number,
                       reason=first.reason, attempts=0)
         self._record(cand, trial)
 
     def _record(self, cand: Candidate, trial: Trial) -> None:
-        self.trials[trial.number] = trial
+        self._add_trial(trial)
         self.optimizer.tell([Result(cand, trial.status,
                                     trial.loss if trial.status == "ok" else None)])
         if self.journal is not None:
-            self.journal.record_finish(trial.to_dict(), self.optimizer.state_dict(),
-                                       self.optimizer.n_told)
+            # record_finish reads these fields only; Trial.to_dict (a deep asdict) is slow
+            self.journal.record_finish(
+                {k: getattr(trial, k) for k in _FINISH_FIELDS}, self.optimizer.state_dict(),
+                self.optimizer.n_told)
             now = time.monotonic()
-            # rewritten after every finished trial, but at most once per interval when
-            # trials are fast; the interval is kept >= 10x the cost of one rewrite
-            if now - self._last_board >= self._board_interval or trial.seconds >= 1.0:
+            # A rewrite reads every trial (O(trials)), so it may cost at most ~10 % of
+            # the run: after a trial that took >= max(1 s, 10x the last rewrite), else
+            # at most once per interval (>= 10x the cost of one rewrite).
+            if (now - self._last_board >= self._board_interval
+                    or trial.seconds >= max(1.0, 10 * self._board_cost)):
                 self.write_leaderboard()
                 self._last_board = time.monotonic()
-                self._board_interval = max(1.0, 10 * (self._last_board - now))
+                self._board_cost = self._last_board - now
+                self._board_interval = max(1.0, 10 * self._board_cost)
         for cb in self.callbacks:
             cb(trial)
 
@@ -656,6 +759,16 @@ class _Failed(Exception):
     pass
 
 
+# the Trial fields Journal.record_finish stores
+_FINISH_FIELDS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of",
+                  "reason", "worker")
+
+
+def _floats(x: Any) -> list[float]:
+    """A candidate's point as a list of Python floats (tolist: no per-item float())."""
+    return x.tolist() if isinstance(x, np.ndarray) and x.dtype == np.float64 else [float(v) for v in x]
+
+
 def _parse_keep(v: str | int) -> int | None:
     """``all`` -> None (keep every model), ``none`` -> 0, ``best`` -> 1, N -> N."""
     if v == "all":
@@ -682,20 +795,35 @@ class _Progress:
         self.study = study
         self.bar = tqdm(total=study.budget, initial=study.n_evaluations, unit="trial",
                         dynamic_ncols=True, file=sys.stderr, leave=True)
+        # best and failed count kept up to date trial by trial (a recount per trial
+        # made the line O(trials) per trial); the trials of a resume are counted once
+        self.best = study.best
+        self.failed = sum(t.status != "ok" for t in study.trials.values())
+        self._drawn = 0.0
+        self._running = 0
 
     def update(self, trial: Trial, running: int) -> None:
+        self.failed += trial.status != "ok"
+        if trial.status == "ok" and trial.repeat_of is None and trial.value is not None and (
+                self.best is None
+                or self.study._rank_key(trial) < self.study._rank_key(self.best)):
+            self.best = trial   # the same trial as Study.best: the same key, a running min
         self.bar.update(1 if trial.repeat_of is None else 0)
         self.refresh(running)
 
     def refresh(self, running: int) -> None:
-        s = self.study
-        best = s.best
-        failed = sum(t.status != "ok" for t in s.trials.values())
-        post = {"running": running, "failed": failed}
-        if best is not None:
-            post["best"] = f"{best.value:.4g} (#{best.number})"
+        self._running = running
+        now = time.monotonic()
+        if now - self._drawn < 0.1:   # a redraw costs more than a fast trial: 10 per second
+            return
+        self._drawn = now
+        post = {"running": running, "failed": self.failed}
+        if self.best is not None:
+            post["best"] = f"{self.best.value:.4g} (#{self.best.number})"
         self.bar.set_postfix(post, refresh=True)
 
     def close(self) -> None:
+        self._drawn = 0.0
+        self.refresh(self._running)   # the final figures, whatever the redraw rate
         self.bar.close()
 
