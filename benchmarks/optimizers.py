@@ -171,7 +171,8 @@ def driver_overhead(optimizer: str, evaluations: int, journal: bool, space_file:
         objective = time.perf_counter() - t0
     return {"optimizer": optimizer, "evaluations": len(evals), "trials": len(study.trials),
             "journal": journal, "seconds": wall, "objective_seconds": objective,
-            "us_per_eval": 1e6 * (wall - objective) / max(len(evals), 1)}
+            "us_per_eval": 1e6 * (wall - objective) / max(len(evals), 1),
+            "us_per_trial": 1e6 * (wall - objective) / max(len(study.trials), 1)}
 
 
 def driver_scaling(a: argparse.Namespace) -> int:
@@ -186,13 +187,17 @@ def driver_scaling(a: argparse.Namespace) -> int:
     print(f"\n### Study overhead per evaluation ({a.driver_space}, cheap objective, serial "
           f"executor; goal <= 30 µs without a run folder, <= 60 µs with the journal, "
           f"ratio to {sizes[0]} <= 1.5)\n")
+    # A repeat (an identical decoded configuration) is a trial but not an evaluation:
+    # an optimizer that converges (roa) spends many trials per evaluation, so µs per
+    # trial is printed too.
     print(f"| optimizer | evaluations | µs/eval no run folder | µs/eval with journal | "
-          f"ratio to {sizes[0]} (no run folder / journal) |")
-    print("|---|---|---|---|---|")
+          f"ratio to {sizes[0]} (no run folder / journal) | trials | µs/trial (no run "
+          f"folder / journal) |")
+    print("|---|---|---|---|---|---|---|")
     first: dict[tuple, float] = {}
     for opt in opts:
         for n in sizes:
-            cells = []
+            cells, per_trial, trials = [], [], "-"
             for journal in (False, True):
                 r = _killable(driver_overhead, (opt, n, journal, a.driver_space), a.run_timeout)
                 if isinstance(r, str):
@@ -201,11 +206,14 @@ def driver_scaling(a: argparse.Namespace) -> int:
                     cells.append((None, r))
                     continue
                 rows.append(r)
+                per_trial.append(f"{r['us_per_trial']:.1f}")
+                trials = str(r["trials"]) if not journal else trials
                 first.setdefault((opt, journal), r["us_per_eval"])
                 cells.append((r["us_per_eval"], r["us_per_eval"] / first[(opt, journal)]))
             us = [f"{u:.1f}" if u is not None else f"({why})" for u, why in cells]
             ratio = [f"{q:.2f}" if u is not None else "-" for u, q in cells]
-            print(f"| {opt} | {n} | {us[0]} | {us[1]} | {ratio[0]} / {ratio[1]} |", flush=True)
+            print(f"| {opt} | {n} | {us[0]} | {us[1]} | {ratio[0]} / {ratio[1]} | {trials} | "
+                  f"{' / '.join(per_trial) or '-'} |", flush=True)
     out = Path(a.driver_out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"argv": sys.argv[1:], "space": a.driver_space, "rows": rows},
