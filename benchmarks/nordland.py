@@ -58,10 +58,11 @@ RECIPE = {"loss": "multi_similarity", "lr": 2e-3, "batch_size": 128, "images_per
 FORESTSNET = {"depth": 18, "width": 16, "stem": "small", "stage1_stride": 2, "out_stage": 3, "branch_gamma": 0.1,
               "aggregator": "mixer_forests", "mixer_layers": 2, "descriptor_dim": 512, "out_rows": 4,
               "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
-CAPSNET = {"depth": 4, "width": 32, "routing_iters": 3, "descriptor_dim": 512, "block": "bireal",
+CAPSNET = {"depth": 4, "width": 32, "routing_iters": 3, "descriptor_dim": 512, "block": "bireal", "branch_gamma": 0.1,
            "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
 METHODS = ("raw", "linear", "fp18", "paper18", "bireal18", "reactnet18", "bireal18_2s", "bireal18_kd",
            "caps_fp", "caps_bin")
+BINARY_LR = 1e-2  # binary nets train best at a higher lr than their twins (measured on synthetic)
 DISTILL_WEIGHT = 10.0  # similarity-matrix MSE is ~0.01-0.1; x10 puts it beside the MS loss (~0.5)
 CODES = (("float", "calibrated"), ("uint8", "calibrated"), ("uint8", "per_descriptor"),
          ("bits", "calibrated"), ("thermometer", "calibrated"), ("sign", "calibrated"))
@@ -71,14 +72,14 @@ def method_config(method: str) -> tuple[str, dict]:
     """(model name, trial configuration) of a method."""
     if method.startswith("caps"):
         cfg = {**RECIPE, **CAPSNET}
-        return "capsnet", cfg if method == "caps_bin" else {**cfg, **_twin("capsnet", cfg)}
+        return "capsnet", {**cfg, "lr": BINARY_LR} if method == "caps_bin" else {**cfg, **_twin("capsnet", cfg)}
     block = {"fp18": "bireal", "paper18": "paper", "bireal18": "bireal", "reactnet18": "reactnet",
              "bireal18_2s": "bireal", "bireal18_kd": "bireal"}[method]
-    cfg = {**RECIPE, **FORESTSNET, "block": block}
+    cfg = {**RECIPE, **FORESTSNET, "block": block, "lr": BINARY_LR}
     if method == "bireal18_2s":
         cfg["two_stage"] = 0.5
     if method == "fp18":
-        cfg.update(_twin("forestsnet", cfg))
+        cfg.update(_twin("forestsnet", cfg), lr=RECIPE["lr"])
     return "forestsnet", cfg
 
 

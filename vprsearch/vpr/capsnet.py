@@ -110,9 +110,12 @@ class CapsNetDescriptor(nn.Module):
         weight_bits: int = 1,
         squash_eps: float = 1e-8,
         block: str = "paper",
+        branch_gamma: float = 1.0,
     ) -> None:
         super().__init__()
         self.block = check_block(block)
+        if isinstance(branch_gamma, bool) or not isinstance(branch_gamma, (int, float)) or not 0 <= branch_gamma <= 1:
+            raise ValueError(f"branch_gamma must be a number in [0, 1], got {branch_gamma!r}")
         depth = _positive_int("depth", depth)
         width = _positive_int("width", width)
         self.routing_iters = _positive_int("routing_iters", routing_iters)
@@ -163,6 +166,9 @@ class CapsNetDescriptor(nn.Module):
             layers.append(binary_conv(width, width, stride(i)))
         self.features = nn.Sequential(*layers)
         self.primary_conv = binary_conv(width, primary_types * self.primary_dim, 1)
+        for m in self.modules():  # bireal / reactnet: each binary branch starts small (resnet.py)
+            if isinstance(m, BinaryResidualUnit):
+                nn.init.constant_(m.bn.weight, float(branch_gamma))
         self._strides = [stride(i) for i in range(depth)]
         self._primary_channels = primary_types * self.primary_dim
         # W_ij [N, K, D_c, primary_dim]; std 1/sqrt(primary_dim) keeps |u_hat| ~ |u|
