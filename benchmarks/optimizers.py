@@ -158,6 +158,11 @@ def driver_overhead(optimizer: str, evaluations: int, journal: bool, space_file:
 
     space = Space.from_yaml(space_file)
     with tempfile.TemporaryDirectory(prefix="vprsearch-driver-") as tmp:
+        # a short warm-up run first: imports and first calls (executors, journal,
+        # leaderboard) would otherwise weigh on the smallest budget only
+        Study(space, optimizer=optimizer, budget=50, seed=1, objective=_cheap_sphere,
+              plots=False, test_best=False,
+              run_dir=Path(tmp) / "warm-up" if journal else None).run()
         study = Study(space, optimizer=optimizer, budget=evaluations, seed=0,
                       objective=_cheap_sphere, plots=False, test_best=False,
                       run_dir=Path(tmp) / "run" if journal else None)
