@@ -184,3 +184,47 @@ def test_metric_training_moves_the_loss_down():
                         optimizer="adamw", schedule="cosine", warmup_epochs=1, input_norm=InputNorm("per_image"))
     first, last = np.mean(stats.epoch_losses[:2]), np.mean(stats.epoch_losses[-2:])
     assert last < 0.7 * first
+
+
+def _shifted_places(gen: torch.Generator, places: int, views: int, size: int = 32, shift: int = 4) -> torch.Tensor:
+    """[places, views, 3, size, size] in [0, 1]: view 0 a random pattern of 2x4-pixel cells,
+    the others the same pattern shifted by up to ``shift`` pixels and gamma-changed."""
+    base = F.interpolate(torch.rand(places, 1, 8, 16, generator=gen), size=(size, size), mode="bilinear",
+                         align_corners=False)  # [P, 1, size, size]
+    big = F.pad(base, (shift, shift, shift, shift), mode="reflect")
+    out = []
+    for v in range(views):
+        oy, ox = torch.randint(0, 2 * shift + 1, (2,), generator=gen).tolist() if v else (shift, shift)
+        x = big[:, :, oy:oy + size, ox:ox + size]
+        if v:
+            x = x.clamp_min(1e-4) ** torch.exp(0.5 * (2 * torch.rand(places, 1, 1, 1, generator=gen) - 1))
+        out.append(x.expand(-1, 3, -1, -1))
+    return torch.stack(out, 1)
+
+
+def test_tiny_binary_forestsnet_learns_places_raw_pixels_miss():
+    """Held-out places seen shifted by a few pixels: raw pixels fail, a binary net trained
+    on other places with the recipe finds them (a test that it learns, not memorises)."""
+    from vprsearch.baselines import raw_pixel_descriptors
+    from vprsearch.evaluate import encode_images, evaluate_retrieval
+
+    gen = torch.Generator().manual_seed(0)
+    u8 = lambda x: (x * 255).round().to(torch.uint8).contiguous()  # noqa: E731
+    tr, te = _shifted_places(gen, 48, 4), _shifted_places(gen, 24, 4)
+    train = TrainSet(u8(tr.flatten(0, 1)), torch.arange(48).repeat_interleave(4), 48)
+    db, q = u8(te[:, 0]), u8(te[:, 1:].flatten(0, 1))  # query i shows place i // 3
+    positives = [np.array([i // 3]) for i in range(len(q))]
+    raw = evaluate_retrieval(raw_pixel_descriptors(db.numpy()), raw_pixel_descriptors(q.numpy()),
+                             positives)["recall@1"]
+    torch.manual_seed(0)
+    m = build_model("forestsnet", {"width": 8, "stem": "small", "stage1_stride": 2, "out_stage": 3,
+                                   "image_size": [32, 32], "descriptor_dim": 64, "mixer_layers": 1, "out_rows": 2,
+                                   "block": "bireal", "branch_gamma": 0.1,
+                                   "weight_binarizer": "magnitude_aware_sign"})
+    norm = InputNorm("per_image")
+    train_model(m, train, lr=1e-2, batch_size=32, epochs=15, seed=0, loss="multi_similarity", optimizer="adamw",
+                schedule="cosine", warmup_epochs=1, input_norm=norm, augment=False)
+    learnt = evaluate_retrieval(encode_images(m, db, 64, norm)[0], encode_images(m, q, 64, norm)[0],
+                                positives)["recall@1"]
+    assert raw < 0.15  # chance is 1/24
+    assert learnt > raw + 0.3
