@@ -193,3 +193,25 @@ def test_cli_tiny_vpr_space_export_and_evaluate(tmp_path, capsys):
                  "synthetic", "--json"]) == 0
     figures = json.loads(capsys.readouterr().out)
     assert 0 <= figures["recall@1"] <= figures["recall@5"] <= 1
+
+
+def test_calibrated_code_and_input_norm_travel_with_the_exported_model(tmp_path):
+    """The trial's Eq. 6 calibration (from its training descriptors) and per-image input
+    norm are stored in model.vprs, and the deployed model encodes with exactly them."""
+    import numpy as np
+
+    from vprsearch import load_model
+    from vprsearch.evaluate import encode_images
+    from vprsearch.vpr.codes import calibrate, encode
+
+    vpr.run_trial("forestsnet", {"lr": 1e-3, "code": "uint8"}, FIXED, DATA, seed=2,
+                  reference={**REFERENCE, "mode": "fixed"}, trial_dir=tmp_path / "t", run_dir=tmp_path)
+    dm = load_model(tmp_path / "t" / "model.vprs")
+    assert dm.input_norm.mode == "per_image" and dm.code == "uint8"
+    data = vpr.get_data(DATA, FIXED["image_size"], 0)
+    train_desc, _ = encode_images(dm.model, data.train.images, 64, dm.input_norm)
+    expected = calibrate(train_desc)
+    np.testing.assert_allclose(dm.calibration.lo, expected.lo, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(dm.calibration.hi, expected.hi, rtol=1e-6, atol=1e-7)
+    images = data.val.queries[:5]
+    np.testing.assert_array_equal(dm.codes(images), encode(dm.encode(images), "uint8", expected))
