@@ -50,9 +50,9 @@ from vprsearch.vpr.size import model_size
 
 NS = (1, 5, 10)
 IMAGE_SIZE = [32, 64]
-RECIPE = {"loss": "multi_similarity", "lr": 2e-3, "batch_size": 128, "images_per_place": 4,
+RECIPE = {"loss": "multi_similarity", "lr": 5e-3, "batch_size": 128, "images_per_place": 2,
           "optimizer": "adamw", "schedule": "cosine", "warmup_epochs": 1.0, "weight_decay": 1e-4,
-          "ema": 0.0, "input_norm": "per_image", "positive_radius": 1, "image_size": IMAGE_SIZE}
+          "ema": 0.0, "input_norm": "per_image", "positive_radius": 0, "image_size": IMAGE_SIZE}
 # ForestsNet-18 at Nordland's 32x64: 3x3 stride-1 stem, width 16, three stride-2 stages
 # down to a 4x8 map, MixVPR-style head to 512-d.
 FORESTSNET = {"depth": 18, "width": 16, "stem": "small", "stage1_stride": 2, "out_stage": 3, "branch_gamma": 0.1,
@@ -146,9 +146,10 @@ def run_method(method: str, seed: int, data, epochs: int, teachers: dict) -> dic
         model = LinearMapDescriptor(512)
         norm = InputNorm("per_image")
         stats = train_model(model, data.train, lr=RECIPE["lr"], batch_size=RECIPE["batch_size"], epochs=epochs,
-                            seed=seed, images_per_place=4, loss="multi_similarity", optimizer="adamw",
-                            schedule="cosine", warmup_epochs=1.0, weight_decay=RECIPE["weight_decay"],
-                            input_norm=norm, augment_options=VPR_AUGMENT, positive_radius=1)
+                            seed=seed, images_per_place=RECIPE["images_per_place"], loss="multi_similarity",
+                            optimizer="adamw", schedule="cosine", warmup_epochs=1.0,
+                            weight_decay=RECIPE["weight_decay"], input_norm=norm, augment_options=VPR_AUGMENT,
+                            positive_radius=RECIPE["positive_radius"])
         fitted = Fitted(model, stats, norm, None)
     else:
         name, cfg = method_config(method)

@@ -8,8 +8,9 @@ searched ``params``. Its keys fall into four groups:
   with K = ``images_per_place`` 4), ``epochs`` (3), ``optimizer`` (adamw | adam),
   ``schedule`` (cosine | constant), ``warmup_epochs`` (1), ``weight_decay`` (1e-4),
   ``ema`` (0: weight average decay, 0 = off), ``augment`` (true), ``input_norm``
-  (per_image | dataset | imagenet), ``positive_radius`` (1: neighbouring frames are
-  positives on sequence data), ``ms_alpha`` / ``ms_beta`` / ``ms_base`` / ``ms_epsilon``
+  (per_image | dataset | imagenet), ``positive_radius`` (0: on sequence data a frame's
+  positives are the same frame under the other conditions; 1 adds its neighbours, which
+  halved a Nordland CNN's Recall@1 after 4 epochs), ``ms_alpha`` / ``ms_beta`` / ``ms_base`` / ``ms_epsilon``
   (2, 50, 0.5, 0.1: multi-similarity), ``two_stage`` (0: fraction of epochs with real
   activations);
 * evaluation: ``code`` (float | uint8 | bits | thermometer | sign), ``code_range``
@@ -66,7 +67,7 @@ __all__ = ["TRAIN_DEFAULTS", "EVAL_DEFAULTS", "split_config", "run_trial", "vpr_
 TRAIN_DEFAULTS: dict[str, Any] = {
     "loss": "multi_similarity", "lr": 1e-3, "batch_size": 64, "epochs": 3, "images_per_place": 4,
     "optimizer": "adamw", "schedule": "cosine", "warmup_epochs": 1.0, "weight_decay": 1e-4,
-    "ema": 0.0, "augment": True, "input_norm": "per_image", "positive_radius": 1,
+    "ema": 0.0, "augment": True, "input_norm": "per_image", "positive_radius": 0,
     "ms_alpha": 2.0, "ms_beta": 50.0, "ms_base": 0.5, "ms_epsilon": 0.1, "two_stage": 0.0,
 }
 EVAL_DEFAULTS: dict[str, Any] = {"code": "float", "code_range": "calibrated", "minkowski_p": 2.0,
