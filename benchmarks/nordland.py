@@ -13,7 +13,9 @@ on the TEST section (the validation figure is printed beside it). Methods:
 
 * ``raw``: raw pixels (grey, 32x16, z-normalised, cosine), the floor;
 * ``linear``: a learned linear map of those pixels (``baselines.LinearMapDescriptor``),
-  the floor a trained model must beat;
+  the floor a trained model must beat, with the models' recipe; ``linear_r1``: the
+  same with the recipe that suits it best (neighbouring frames as extra positives,
+  K = 4, lr 2e-3, 1.5x the epochs);
 * ``fp18``: full-precision ForestsNet-18 (the twin of the binary nets below);
 * ``paper18``, ``bireal18``, ``reactnet18``: binary ForestsNet-18 with each block layout;
   ``bireal18_2s``: bireal with two-stage binarisation (real activations for the first
@@ -39,11 +41,10 @@ import numpy as np
 import torch
 
 from vprsearch.baselines import LinearMapDescriptor, raw_pixel_descriptors
-from vprsearch.data.loader import load_data
+from vprsearch.data.loader import VPR_AUGMENT, InputNorm, load_data
 from vprsearch.evaluate import encode_images, evaluate_retrieval
 from vprsearch.objectives.vpr import Fitted, fit, split_config
 from vprsearch.train import train_model
-from vprsearch.data.loader import VPR_AUGMENT, InputNorm
 from vprsearch.vpr.build import build_model, full_precision_twin_config
 from vprsearch.vpr.codes import calibrate
 from vprsearch.vpr.size import model_size
@@ -60,7 +61,7 @@ FORESTSNET = {"depth": 18, "width": 16, "stem": "small", "stage1_stride": 2, "ou
               "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
 CAPSNET = {"depth": 4, "width": 32, "routing_iters": 3, "descriptor_dim": 512, "block": "bireal", "branch_gamma": 0.1,
            "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
-METHODS = ("raw", "linear", "fp18", "paper18", "bireal18", "reactnet18", "bireal18_2s", "bireal18_kd",
+METHODS = ("raw", "linear", "linear_r1", "fp18", "paper18", "bireal18", "reactnet18", "bireal18_2s", "bireal18_kd",
            "caps_fp", "caps_bin")
 BINARY_LR = 1e-2  # binary nets train best at a higher lr than their twins (measured on synthetic)
 DISTILL_WEIGHT = 10.0  # similarity-matrix MSE is ~0.01-0.1; x10 puts it beside the MS loss (~0.5)
@@ -141,15 +142,17 @@ def run_method(method: str, seed: int, data, epochs: int, teachers: dict) -> dic
         return {"test": recalls(db, q, data.test.positives),
                 "val_recall@1": recalls(vdb, vq, data.val.positives)["recall@1"],
                 "size_mib": 0.0, "train_minutes": 0.0, "epochs": 0}
-    if method == "linear":
+    if method.startswith("linear"):
         torch.manual_seed(seed)
         model = LinearMapDescriptor(512)
         norm = InputNorm("per_image")
-        stats = train_model(model, data.train, lr=RECIPE["lr"], batch_size=RECIPE["batch_size"], epochs=epochs,
-                            seed=seed, images_per_place=RECIPE["images_per_place"], loss="multi_similarity",
+        r1 = method == "linear_r1"
+        stats = train_model(model, data.train, lr=2e-3 if r1 else RECIPE["lr"], batch_size=RECIPE["batch_size"],
+                            epochs=epochs * 3 // 2 if r1 else epochs, seed=seed,
+                            images_per_place=4 if r1 else RECIPE["images_per_place"], loss="multi_similarity",
                             optimizer="adamw", schedule="cosine", warmup_epochs=1.0,
                             weight_decay=RECIPE["weight_decay"], input_norm=norm, augment_options=VPR_AUGMENT,
-                            positive_radius=RECIPE["positive_radius"])
+                            positive_radius=1 if r1 else RECIPE["positive_radius"])
         fitted = Fitted(model, stats, norm, None)
     else:
         name, cfg = method_config(method)
@@ -180,7 +183,7 @@ def table(rows: list[dict]) -> str:
         rs = [r for r in rows if r["method"] == method]
         if not rs:
             continue
-        block = "-" if method in ("raw", "linear") else method_config(method)[1].get("block", "-")
+        block = "-" if method in ("raw", "linear", "linear_r1") else method_config(method)[1].get("block", "-")
         t = [r["result"]["test"] for r in rs]
         lines.append(f"| {method} | {block} | {len(rs)} | " + " | ".join(_fmt([x[f'recall@{n}'] for x in t]) for n in NS)
                      + f" | {_fmt([r['result']['val_recall@1'] for r in rs])} | {rs[0]['result']['size_mib']:.3f}"

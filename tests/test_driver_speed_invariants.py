@@ -15,7 +15,6 @@ import random
 import struct
 
 import numpy as np
-import pytest
 
 from vprsearch.space import Space, _round_sig, _round_sig_str
 

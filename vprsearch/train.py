@@ -27,7 +27,6 @@ for a given seed on CPU. A loss that goes NaN or infinite ends training at once 
 """
 from __future__ import annotations
 
-import copy
 import math
 import time
 from collections.abc import Callable
