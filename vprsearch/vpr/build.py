@@ -5,13 +5,13 @@
 
     depth 18 | 34 | 50            width 64 (first-stage channels)
     stem "imagenet" | "small"     out_stage 4 (3 or 4)
-    block "paper" | "bireal" | "reactnet"   (binary block layout, see resnet.py:
+    block "bireal" | "paper" | "reactnet"   (binary block layout, see resnet.py:
                                   paper = BN -> A -> binary conv, ForestsNet §3.1;
                                   bireal = A -> binary conv -> BN + real shortcut per
                                   conv; reactnet = bireal + RSign + RPReLU)
     stage1_stride 1 | 2           (stride of layer1; 2 with stem "small" and out_stage 3
                                   gives stride 8: 4x8 maps from 32x64, 8x8 from 64x64)
-    branch_gamma 1.0              (bireal / reactnet: initial scale of each binary branch's
+    branch_gamma 0.1              (bireal / reactnet: initial scale of each binary branch's
                                   closing BatchNorm; small values start from the FP skeleton)
     activation_binarizer "leaky_sign"  (ste_sign, approx_sign, dorefa, leaky_tanh,
                                         leaky_sign, leaky_sign_eq3, none)
@@ -49,9 +49,9 @@ FORESTSNET_DEFAULTS: dict[str, Any] = {
     "width": 64,
     "stem": "imagenet",
     "out_stage": 4,
-    "block": "paper",
+    "block": "bireal",  # trains best on Nordland and the synthetic places (README, benchmarks)
     "stage1_stride": 1,
-    "branch_gamma": 1.0,
+    "branch_gamma": 0.1,
     "activation_binarizer": "leaky_sign",
     "weight_binarizer": "dorefa",
     "weight_bits": 1,
