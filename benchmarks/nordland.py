@@ -20,7 +20,7 @@ on the TEST section (the validation figure is printed beside it). Methods:
 * ``paper18``, ``bireal18``, ``reactnet18``: binary ForestsNet-18 with each block layout;
   ``bireal18_2s``: bireal with two-stage binarisation (real activations for the first
   half of the epochs); ``bireal18_kd``: bireal with similarity distillation from
-  ``fp18`` of the same seed;
+  ``fp18`` of the same seed; ``bireal18_kd2s``: both;
 * ``caps_fp``, ``caps_bin``: the CapsNet descriptor, full precision and binarized.
 
 Each finished (method, seed) is appended to ``--out`` as one JSON line as it ends, so an
@@ -62,6 +62,7 @@ FORESTSNET = {"depth": 18, "width": 16, "stem": "small", "stage1_stride": 2, "ou
 CAPSNET = {"depth": 4, "width": 32, "routing_iters": 3, "descriptor_dim": 512, "block": "bireal", "branch_gamma": 0.1,
            "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
 METHODS = ("raw", "linear", "linear_r1", "fp18", "paper18", "bireal18", "reactnet18", "bireal18_2s", "bireal18_kd",
+           "bireal18_kd2s",
            "caps_fp", "caps_bin")
 BINARY_LR = 1e-2  # binary nets train best at a higher lr than their twins (measured on synthetic)
 DISTILL_WEIGHT = 10.0  # similarity-matrix MSE is ~0.01-0.1; x10 puts it beside the MS loss (~0.5)
@@ -75,9 +76,9 @@ def method_config(method: str) -> tuple[str, dict]:
         cfg = {**RECIPE, **CAPSNET}
         return "capsnet", {**cfg, "lr": BINARY_LR} if method == "caps_bin" else {**cfg, **_twin("capsnet", cfg)}
     block = {"fp18": "bireal", "paper18": "paper", "bireal18": "bireal", "reactnet18": "reactnet",
-             "bireal18_2s": "bireal", "bireal18_kd": "bireal"}[method]
+             "bireal18_2s": "bireal", "bireal18_kd": "bireal", "bireal18_kd2s": "bireal"}[method]
     cfg = {**RECIPE, **FORESTSNET, "block": block, "lr": BINARY_LR}
-    if method == "bireal18_2s":
+    if method in ("bireal18_2s", "bireal18_kd2s"):
         cfg["two_stage"] = 0.5
     if method == "fp18":
         cfg.update(_twin("forestsnet", cfg), lr=RECIPE["lr"])
@@ -157,7 +158,7 @@ def run_method(method: str, seed: int, data, epochs: int, teachers: dict) -> dic
     else:
         name, cfg = method_config(method)
         cfg["epochs"] = epochs
-        teacher = _teacher(seed, epochs, data, teachers) if method.endswith("_kd") else None
+        teacher = _teacher(seed, epochs, data, teachers) if "_kd" in method else None
         fitted = fit(name, cfg, data, seed, teacher=teacher, distill_weight=DISTILL_WEIGHT if teacher is not None else 0.0)
         if method == "fp18":
             _save_teacher(fitted.model, seed, epochs, teachers)

@@ -197,8 +197,8 @@ def _init_branch_norms(net: nn.Module, gamma: float) -> None:
 
     y = gamma * BN(conv(A(x))) + x: at init a binary branch adds noise of the size of
     its BN output to the real-valued stream, and eight such branches drown the stem's
-    signal (a random binary ForestsNet-18 gets Recall@1 0.03 on Nordland where its
-    full-precision skeleton of stem, shortcuts and head gets 0.10). A small gamma starts
+    signal (on Nordland a random binary ForestsNet-18 gets Recall@1 0.03, and 0.025
+    after one epoch, against 0.10 with gamma 0.1). A small gamma starts
     the network as that skeleton and lets each branch grow in as it learns, as
     zero-initialised residual BatchNorms do for ResNets (Goyal et al. 2017, "Accurate,
     large minibatch SGD", §5.1).
