@@ -182,7 +182,9 @@ def c_resume_lower_budget(tmp, tpl):
 
 def c_unknown_fixed_key(tmp, tpl):
     f = tmp / "bad.yaml"
-    f.write_text(FORESTSNET.read_text().replace("out_stage: 3}", "out_stage: 3, colour: red}"))
+    text = FORESTSNET.read_text()
+    assert "fixed: {" in text  # the case must really add the key, or a real run would start
+    f.write_text(text.replace("fixed: {", "fixed: {colour: red, ", 1))
     return new_run(tmp, space=str(f)), [str(f), "fixed.colour", "unknown setting"], tmp / "run"
 
 
