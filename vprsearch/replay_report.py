@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from .bayes import SamplerSettings, best_pair, plackett_luce
+from .compare import _f  # one number formatter for both reports
 from .replay import OptimizerSpec, ReplayRun, simulate
 from .replay_table import Table
 
@@ -166,14 +167,6 @@ def replay_report(table: Table, specs: list[OptimizerSpec], *, seeds: int = 30, 
                   "plackett_luce": pl, "pairwise": pairwise},
         "warnings": warn,
     }
-
-
-def _f(v: Any, digits: int = 4) -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, float):
-        return f"{v:.{digits}g}"
-    return str(v)
 
 
 def to_markdown(rep: dict[str, Any]) -> str:

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from typing import Iterator
 
@@ -178,7 +178,7 @@ def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int
     stats = TrainStats(epochs=0, steps=0, seconds=0.0)
     for epoch in range(int(epochs)):
         model.train()
-        with (real_activations(model) if epoch < real_epochs else _nothing()):
+        with (real_activations(model) if epoch < real_epochs else nullcontext()):
             total, count, correct = _one_epoch(
                 model, batches, opt, sched, averager, stats, epoch, lr, metric=metric,
                 tolerance=train.tolerance, positive_radius=positive_radius or 0,
@@ -194,11 +194,6 @@ def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int
     model.eval()
     stats.seconds = time.perf_counter() - t0
     return stats
-
-
-@contextmanager
-def _nothing() -> Iterator[None]:
-    yield None
 
 
 def _scored(model: nn.Module, averager: _Ema | None, fn: Callable[[nn.Module], float]) -> float:
