@@ -113,6 +113,18 @@ def test_grid_shuffled_is_a_seeded_permutation() -> None:
     assert lex == shuf
 
 
+def test_grid_order_seed_fixes_the_order_whatever_the_run_seed() -> None:
+    space = mixed_space()
+    order = lambda seed, **o: [c.tag["grid_index"] for c in
+                               drive(make_optimizer("grid", space, seed=seed, order="shuffled", **o))]
+    # runs with seeds 1 and 2 visit the points in the order that seed 0 would
+    assert order(1, order_seed=0) == order(2, order_seed=0) == order(0)
+    assert order(1, order_seed=0) != order(1)
+    for bad in (-1, 1.5, "0", True):
+        with pytest.raises(OptimizerError, match="order_seed must be an integer >= 0"):
+            make_optimizer("grid", space, seed=0, order="shuffled", order_seed=bad)
+
+
 @pytest.mark.parametrize("n", [1, 2, 3, 7, 64, 1000])
 def test_feistel_permutation_is_a_bijection(n: int) -> None:
     perm = FeistelPermutation(n, seed_sequence(3, 1))

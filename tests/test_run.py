@@ -238,3 +238,24 @@ def test_optimizers_command_lists_every_optimizer_with_its_line(capsys):
     assert names == list(available_optimizers())
     assert any(ln.startswith("nlopt:bobyqa") and "BOBYQA" in ln for ln in lines)
     assert any(ln.startswith("roa") and "Remora" in ln for ln in lines)
+
+
+def test_data_flag_keeps_the_space_reading_options_for_the_same_layout(tmp_path, monkeypatch):
+    """--data replaces the folder; a space's split / tolerance stay when the layout is the same."""
+    from vprsearch.cli import _load_space
+    from vprsearch.objectives import checks
+
+    monkeypatch.setattr(checks, "check_space", lambda space: None)  # the folders hold no images
+
+    (tmp_path / "data").mkdir()
+    spec = tmp_path / "s.yaml"
+    spec.write_text(
+        "name: s\nobjective: {model: forestsnet, score: recall@1, direction: maximize}\n"
+        f"data: {{path: {tmp_path / 'data'}, format: sequence, split: blocks, tolerance: 1}}\n"
+        "params:\n  lr: {type: float, low: 1.0e-4, high: 1.0e-2, log: true}\n")
+    other = tmp_path / "other"
+    other.mkdir()
+    same = _load_space(str(spec), {}, str(other), "sequence").data
+    assert same == {"path": str(other.resolve()), "format": "sequence", "split": "blocks", "tolerance": 1}
+    changed = _load_space(str(spec), {}, str(other), "places").data
+    assert changed == {"path": str(other.resolve()), "format": "places"}

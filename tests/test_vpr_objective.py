@@ -84,17 +84,17 @@ def test_reference_trained_once_per_key_and_cached(tmp_path, monkeypatch):
     calls = []
     real = vpr._train_and_measure
 
-    def counting(model_name, config, data, seed, trial_dir):
+    def counting(model_name, config, data, seed, trial_dir, **kw):
         calls.append(config.get("activation_binarizer"))
-        return real(model_name, config, data, seed, trial_dir)
+        return real(model_name, config, data, seed, trial_dir, **kw)
 
     monkeypatch.setattr(vpr, "_train_and_measure", counting)
     monkeypatch.setenv("VPRSEARCH_CACHE", str(tmp_path / "cache"))
     for lr in (1e-3, 3e-3):
         vpr.run_trial("forestsnet", {"lr": lr}, FIXED, DATA, seed=1, reference=REFERENCE,
                       run_dir=tmp_path / "run")
-    # trial, the twin's lr sweep (two lrs, default mode "sweep"), trial
-    assert calls == [None, "none", "none", None]
+    # the twin's lr sweep (two lrs, default mode "sweep") before the first trial, then a trial
+    assert calls == ["none", "none", None, None]
     refs = list((tmp_path / "run" / "references").glob("*.json"))
     assert len(refs) == 1
     rec = json.loads(refs[0].read_text())
@@ -105,7 +105,7 @@ def test_reference_trained_once_per_key_and_cached(tmp_path, monkeypatch):
     # another run folder reuses the user cache: no new training
     vpr.run_trial("forestsnet", {"lr": 1e-3}, FIXED, DATA, seed=1, reference=REFERENCE,
                   run_dir=tmp_path / "other")
-    assert calls == [None, "none", "none", None, None]
+    assert calls == ["none", "none", None, None, None]
     assert (tmp_path / "other" / "references" / refs[0].name).is_file()
 
 
@@ -114,10 +114,10 @@ def test_reference_modes(tmp_path, monkeypatch, mode, twins):
     lrs = []
     real = vpr._train_and_measure
 
-    def counting(model_name, config, data, seed, trial_dir):
+    def counting(model_name, config, data, seed, trial_dir, **kw):
         if config.get("activation_binarizer") == "none":
             lrs.append(config["lr"])
-        return real(model_name, config, data, seed, trial_dir)
+        return real(model_name, config, data, seed, trial_dir, **kw)
 
     monkeypatch.setattr(vpr, "_train_and_measure", counting)
     monkeypatch.setenv("VPRSEARCH_CACHE", str(tmp_path / "cache"))

@@ -62,7 +62,10 @@ def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: 
             raise UsageError(f"--data-format {data_format!r}: allowed {list(FORMATS)}")
         if not Path(data).is_dir():
             raise UsageError(f"--data {data}: no such folder")
-        raw["data"] = {"path": str(Path(data).resolve()), "format": data_format}
+        # the space's own reading options (split, tolerance, ...) stay when the layout is the same
+        keep = ({k: v for k, v in raw["data"].items() if k not in ("path", "format", "dataset")}
+                if raw["data"].get("format") == data_format else {})
+        raw["data"] = {"path": str(Path(data).resolve()), "format": data_format, **keep}
     try:
         space = Space.from_dict(raw, source=path)
         check_space(space)

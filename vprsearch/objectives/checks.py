@@ -43,9 +43,9 @@ class ConfigError(ValueError):
 def allowed_config_keys(model: str) -> dict[str, Any]:
     """Every config key a ``model`` trial reads, with its default (None: no default)."""
     from ..vpr.build import config_keys
-    from .vpr import DATA_DEFAULTS, EVAL_DEFAULTS, TRAIN_DEFAULTS
+    from .vpr import DATA_DEFAULTS, EVAL_DEFAULTS, RECORD_DEFAULTS, TRAIN_DEFAULTS
 
-    return {**config_keys(model), **TRAIN_DEFAULTS, **EVAL_DEFAULTS, **DATA_DEFAULTS,
+    return {**config_keys(model), **TRAIN_DEFAULTS, **EVAL_DEFAULTS, **DATA_DEFAULTS, **RECORD_DEFAULTS,
             **_RUNTIME_KEYS}
 
 

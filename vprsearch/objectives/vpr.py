@@ -12,11 +12,16 @@ searched ``params``. Its keys fall into four groups:
   positives are the same frame under the other conditions; 1 adds its neighbours, which
   halved a Nordland CNN's Recall@1 after 4 epochs), ``ms_alpha`` / ``ms_beta`` / ``ms_base`` / ``ms_epsilon``
   (2, 50, 0.5, 0.1: multi-similarity), ``two_stage`` (0: fraction of epochs with real
-  activations);
+  activations), ``distill_weight`` (0: weight of the similarity distillation from the
+  trial's full-precision twin, which then also serves as the teacher);
 * evaluation: ``code`` (float | uint8 | bits | thermometer | sign), ``code_range``
   (calibrated | per_descriptor, Eq. 6's min and max), ``minkowski_p`` (2, for uint8),
   ``eval_batch_size`` (64);
 * data: ``image_size`` ([H, W], default [64, 64]);
+* recording: ``val_curve`` (false: when true, the validation Recall@1 of float
+  descriptors after every epoch, ``metrics.val_curve``, for multi-fidelity replay) and
+  ``test_split`` (false: when true, every trial is also evaluated on the test split,
+  ``metrics.test``, for lookup tables; the search itself still only sees validation);
 * everything else goes to :func:`vprsearch.vpr.build.build_model`, which refuses
   keys it does not know.
 
@@ -41,6 +46,7 @@ import hashlib
 import json
 import os
 import resource
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,7 +75,9 @@ TRAIN_DEFAULTS: dict[str, Any] = {
     "optimizer": "adamw", "schedule": "cosine", "warmup_epochs": 1.0, "weight_decay": 1e-4,
     "ema": 0.0, "augment": True, "input_norm": "per_image", "positive_radius": 0,
     "ms_alpha": 2.0, "ms_beta": 50.0, "ms_base": 0.5, "ms_epsilon": 0.1, "two_stage": 0.0,
+    "distill_weight": 0.0,
 }
+RECORD_DEFAULTS: dict[str, Any] = {"val_curve": False, "test_split": False}
 EVAL_DEFAULTS: dict[str, Any] = {"code": "float", "code_range": "calibrated", "minkowski_p": 2.0,
                                  "eval_batch_size": 64}
 DATA_DEFAULTS: dict[str, Any] = {"image_size": [64, 64]}
@@ -90,7 +98,7 @@ def split_config(model: str, config: dict[str, Any]) -> tuple[dict, dict, dict, 
     train = {k: config.get(k, v) for k, v in TRAIN_DEFAULTS.items()}
     ev = {k: config.get(k, v) for k, v in EVAL_DEFAULTS.items()}
     data = {k: config.get(k, v) for k, v in DATA_DEFAULTS.items()}
-    own = set(TRAIN_DEFAULTS) | set(EVAL_DEFAULTS) | set(DATA_DEFAULTS) | {"threads"}
+    own = set(TRAIN_DEFAULTS) | set(EVAL_DEFAULTS) | set(DATA_DEFAULTS) | set(RECORD_DEFAULTS) | {"threads"}
     model_cfg = {k: v for k, v in config.items() if k not in own}
     if "image_size" in config_keys(model):  # mixer weights depend on the feature map size
         model_cfg["image_size"] = list(data["image_size"])
@@ -206,7 +214,8 @@ def fit(model_name: str, config: dict, data: VPRData, seed: int,
                             augment_options=VPR_AUGMENT if train_cfg["input_norm"] == "per_image" else None,
                             positive_radius=int(train_cfg["positive_radius"]),
                             two_stage=float(train_cfg["two_stage"]), teacher=teacher,
-                            distill_weight=distill_weight, epoch_hook=epoch_hook, **options)
+                            distill_weight=distill_weight if teacher is not None else 0.0,
+                            epoch_hook=epoch_hook, **options)
     except TrainingDiverged as e:
         raise TrialFailed(str(e)) from None
     except ValueError as e:  # a recipe value the loop refuses (e.g. multi_similarity with K = 1)
@@ -222,11 +231,27 @@ def retrieval_figures(res: dict) -> dict:
             "precision_at_recall": {str(k): v for k, v in res["precision_at_recall"].items()}}
 
 
+def _val_recall_hook(data: VPRData, ev: dict, norm_mode: str):
+    """``epoch_hook`` for ``val_curve``: validation Recall@1 of float descriptors."""
+    norm = InputNorm.for_training(norm_mode, data.train)
+
+    def hook(_epoch: int, model: torch.nn.Module) -> float:
+        db, _ = encode_images(model, data.val.database, ev["eval_batch_size"], norm)
+        q, _ = encode_images(model, data.val.queries, ev["eval_batch_size"], norm)
+        return float(evaluate_retrieval(db, q, data.val.positives, code="float", ns=(1,))["recall@1"])
+    return hook
+
+
 def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
-                       trial_dir: Path | None) -> dict:
-    """Build, train and evaluate one configuration on the validation split."""
-    _, ev, _, model_cfg = split_config(model_name, config)
-    fitted = fit(model_name, config, data, seed)
+                       trial_dir: Path | None, teacher: torch.nn.Module | None = None,
+                       keep_weights: bool = False) -> dict:
+    """Build, train and evaluate one configuration on the validation split
+    (and on the test split too when ``test_split`` is set)."""
+    train_cfg, ev, _, model_cfg = split_config(model_name, config)
+    hook = (_val_recall_hook(data, ev, train_cfg["input_norm"])
+            if config.get("val_curve", RECORD_DEFAULTS["val_curve"]) else None)
+    fitted = fit(model_name, config, data, seed, teacher=teacher,
+                 distill_weight=float(train_cfg["distill_weight"]), epoch_hook=hook)
     model, stats = fitted.model, fitted.stats
     t0 = time.perf_counter()
     res = _evaluate(fitted, data.val, ev)
@@ -248,6 +273,14 @@ def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
         "aggregated_shape": None if shape is None else [int(v) for v in shape],
         "val_queries": int(len(data.val.queries)),
     }
+    if keep_weights:  # a reference: its weights may teach the trials (distill_weight)
+        out["_state_dict"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    if hook is not None:
+        out["val_curve"] = [float(v) for v in stats.epoch_scores]
+    if config.get("test_split", RECORD_DEFAULTS["test_split"]):
+        tres = _evaluate(fitted, data.test, ev)
+        out["test"] = {**retrieval_figures(tres), "queries": int(len(data.test.queries)),
+                       "database": int(len(data.test.database))}
     if trial_dir is not None:
         trial_dir.mkdir(parents=True, exist_ok=True)
         curve = res["pr_curve"]
@@ -283,26 +316,29 @@ def _reference_config(model_name: str, fixed: dict, reference: dict, params: dic
     model_cfg = split_config(model_name, cfg)[3]
     cfg = {**cfg, **full_precision_twin_config(model_name, model_cfg)}
     cfg.pop("code", None)  # the twin's recall is measured on float descriptors
+    for key in ("distill_weight", *RECORD_DEFAULTS):  # the twin has no teacher, records no extras
+        cfg.pop(key, None)
     return cfg
 
 
 def _measure_reference(model_name: str, cfg: dict, data: VPRData, seed: int, mode: str,
-                       lrs: list[float]) -> tuple[dict, list[dict]]:
-    """(metrics of the twin, the sweep: [{lr, recall@1}]); hits@1 kept as a 0/1 list."""
+                       lrs: list[float]) -> tuple[dict, list[dict], dict]:
+    """(metrics of the twin, the sweep: [{lr, recall@1}], its weights); hits@1 kept as a 0/1 list."""
     candidates = [dict(cfg, lr=float(lr)) for lr in lrs] if mode == "sweep" else [cfg]
-    best, sweep = None, []
+    best, sweep, weights = None, [], {}
     for c in candidates:
-        m = _train_and_measure(model_name, c, data, seed, None)
+        m = _train_and_measure(model_name, c, data, seed, None, keep_weights=True)
         sweep.append({"lr": float(c.get("lr", TRAIN_DEFAULTS["lr"])), "recall@1": m["recall@1"]})
         if best is None or m["recall@1"] > best["recall@1"]:  # ties keep the lower lr (listed first)
-            best = m
+            best, weights = m, m.pop("_state_dict")
+        m.pop("_state_dict", None)
     hits = best.get("hits@1")
     best["hits@1"] = None if hits is None else [int(h) for h in np.asarray(hits).ravel()]
-    return best, sweep
+    return best, sweep, weights
 
 
 def reference_result(model_name: str, fixed: dict, reference: dict, params: dict,
-                     data: VPRData, run_dir: Path | None = None) -> dict:
+                     data: VPRData, run_dir: Path | None = None, need_weights: bool = False) -> dict:
     """Train (or load from cache) the full-precision twin of a trial, for BCR.
 
     ``reference.mode``:
@@ -317,13 +353,17 @@ def reference_result(model_name: str, fixed: dict, reference: dict, params: dict
 
     Cached in the run folder and the user cache, keyed by everything that changes it.
     The record keeps the twin's per-query Recall@1 hits for the paired bootstrap of
-    R_F - R_B (noise-aware BCR).
+    R_F - R_B (noise-aware BCR), and its weights (``<key>.pt``, ``rec["weights"]``) so
+    it can teach the trials; ``need_weights`` treats a record without them as missing.
     """
     mode = reference.get("mode", "sweep")
     if mode not in REFERENCE_MODES:
         raise TrialFailed(f"reference.mode: unknown value {mode!r}; allowed: {', '.join(REFERENCE_MODES)}")
     lrs = [float(v) for v in reference.get("lrs", DEFAULT_SWEEP_LRS)] if mode == "sweep" else []
-    cfg = _reference_config(model_name, fixed, reference, params)
+    try:
+        cfg = _reference_config(model_name, fixed, reference, params)
+    except ValueError as e:  # a model key the builder refuses: the trial's own error
+        raise TrialFailed(f"cannot build {model_name}: {e}") from None
     seed = int(reference.get("seed", 0))
     blob = json.dumps({"v": REFERENCE_VERSION, "model": model_name, "config": cfg, "mode": mode, "lrs": lrs,
                        "seed": seed, "data": data.fingerprint}, sort_keys=True, default=str)
@@ -331,39 +371,66 @@ def reference_result(model_name: str, fixed: dict, reference: dict, params: dict
     places = [cache_root() / "references"]
     if run_dir is not None:
         places.insert(0, Path(run_dir) / "references")
-    for folder in places:
+    def cached(folder: Path) -> dict | None:
         f = folder / f"{key}.json"
-        if f.is_file():
-            rec = json.loads(f.read_text())
+        if not f.is_file() or (need_weights and not (folder / f"{key}.pt").is_file()):
+            return None
+        rec = json.loads(f.read_text())
+        rec["weights"] = str(folder / f"{key}.pt") if (folder / f"{key}.pt").is_file() else None
+        return rec
+
+    for folder in places:
+        rec = cached(folder)
+        if rec is not None:
             _store(rec, places)
             return rec
     places[-1].mkdir(parents=True, exist_ok=True)
     with open(places[-1] / f"{key}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # two workers never train the same reference
-        f = places[-1] / f"{key}.json"
-        if f.is_file():
-            rec = json.loads(f.read_text())
-        else:
+        rec = cached(places[-1])
+        if rec is None:
             try:
-                m, sweep = _measure_reference(model_name, cfg, data, seed, mode, lrs)
+                m, sweep, weights = _measure_reference(model_name, cfg, data, seed, mode, lrs)
             except TrialFailed as e:
                 raise TrialFailed(f"full-precision reference failed: {e}") from None
             rec = {"key": key, "model": model_name, "config": cfg, "seed": seed, "mode": mode,
                    "sweep": sweep, "data_fingerprint": data.fingerprint,
                    "keys": {k: params.get(k, fixed.get(k)) for k in reference.get("keys", ["depth"])},
                    "metrics": _jsonable(m)}
+            pt = places[-1] / f"{key}.pt"
+            tmp = pt.with_suffix(f".tmp{os.getpid()}")
+            torch.save(weights, tmp)
+            os.replace(tmp, pt)
+            rec["weights"] = str(pt)
     _store(rec, places)
     return rec
 
 
 def _store(rec: dict, places: list[Path]) -> None:
+    """Copy a reference record (and its weights, when it has them) into every place."""
     for folder in places:
         folder.mkdir(parents=True, exist_ok=True)
         f = folder / f"{rec['key']}.json"
         if not f.is_file():
             tmp = f.with_suffix(f".tmp{os.getpid()}")
-            tmp.write_text(json.dumps(rec, indent=1, sort_keys=True))
+            tmp.write_text(json.dumps({k: v for k, v in rec.items() if k != "weights"},
+                                      indent=1, sort_keys=True))
             os.replace(tmp, f)
+        src, dst = rec.get("weights"), folder / f"{rec['key']}.pt"
+        if src and Path(src) != dst and not dst.is_file():
+            tmp = dst.with_suffix(f".tmp{os.getpid()}")
+            shutil.copyfile(src, tmp)
+            os.replace(tmp, dst)
+
+
+def reference_teacher(model_name: str, rec: dict, data: VPRData) -> torch.nn.Module:
+    """The full-precision twin of a reference record, rebuilt with its trained weights."""
+    if not rec.get("weights"):
+        raise TrialFailed(f"reference {rec['key']}: no stored weights to distil from")
+    model = build_model(model_name, split_config(model_name, rec["config"])[3],
+                        num_places=data.train.num_places)
+    model.load_state_dict(torch.load(rec["weights"], weights_only=True))
+    return model.eval()
 
 
 def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed: int, *,
@@ -384,8 +451,12 @@ def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed:
     t0 = time.perf_counter()
     data = get_data(data_spec, data_cfg["image_size"], data_seed)
     data_seconds = time.perf_counter() - t0
+    distil = float(config.get("distill_weight", TRAIN_DEFAULTS["distill_weight"])) > 0
+    ref = reference_result(model_name, fixed, reference or {}, params, data,
+                           None if run_dir is None else Path(run_dir), need_weights=distil)
+    teacher = reference_teacher(model_name, ref, data) if distil else None
     out = _train_and_measure(model_name, config, data, seed,
-                             None if trial_dir is None else Path(trial_dir))
+                             None if trial_dir is None else Path(trial_dir), teacher=teacher)
     r1 = out["recall@1"]
     hits = out.pop("hits@1", None)
     n_q = int(out["val_queries"])
@@ -393,8 +464,6 @@ def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed:
     out["mae_ci"] = list(mae_interval(int(round(r1 * n_q)), n_q, out["size_mib"])) if out["size_mib"] > 0 else None
     out["mae_resolution"] = mae_resolution(n_q, out["size_mib"]) if out["size_mib"] > 0 else None
     out["eta_m"] = eta_m(out["size_mib"], out["precision_at_recall"]["100"])
-    ref = reference_result(model_name, fixed, reference or {}, params, data,
-                           None if run_dir is None else Path(run_dir))
     rm = ref["metrics"]
     ref_hits = rm.get("hits@1")
     noisy = bcr_floor == "noise" and hits is not None and ref_hits is not None and len(ref_hits) == len(hits)

@@ -80,10 +80,13 @@ class GridSearch(Optimizer):
     """Full factorial grid over ``space.grid_levels()``; lexicographic or shuffled."""
 
     description = "full factorial grid over the space's levels (lexicographic or shuffled)"
-    option_defaults = {"order": "lexicographic"}
+    option_defaults = {"order": "lexicographic", "order_seed": None}
     option_docs = {
         "order": "lexicographic (first parameter slowest, like itertools.product) or "
                  "shuffled (a seeded permutation of the grid)",
+        "order_seed": "seed of the shuffled order (default: the run seed); runs with other "
+                      "seeds but one order_seed visit the same points, e.g. to repeat the "
+                      "first N configurations of a table with more training seeds",
     }
     failure_policy = "non-ok results are ignored: the grid does not adapt, each point is asked once"
 
@@ -93,11 +96,17 @@ class GridSearch(Optimizer):
         if order not in ("lexicographic", "shuffled"):
             raise OptimizerError(f"optimizer 'grid': option order must be 'lexicographic' or "
                                  f"'shuffled', got {order!r}")
+        order_seed = self.options["order_seed"]
+        if order_seed is not None and (isinstance(order_seed, bool) or not isinstance(order_seed, int)
+                                       or order_seed < 0):
+            raise OptimizerError(f"optimizer 'grid': option order_seed must be an integer >= 0, "
+                                 f"got {order_seed!r}")
         self.levels = space.grid_levels()
         self.radices = [len(lv) for lv in self.levels]
         self.size = int(np.prod(self.radices, dtype=object))  # exact, may exceed int64
         # a stream of its own (key 1), so the base rng stays untouched
-        self._perm = (FeistelPermutation(self.size, seed_sequence(self.seed, 1))
+        perm_seed = self.seed if order_seed is None else int(order_seed)
+        self._perm = (FeistelPermutation(self.size, seed_sequence(perm_seed, 1))
                       if order == "shuffled" else None)
         self.index = 0  # next position in visiting order
         if self.budget is not None and self.budget < self.size:
