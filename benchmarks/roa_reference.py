@@ -1,6 +1,6 @@
 """ROA reference figures and engine speed.
 
-1. Reference distributions (DESIGN.md, "Optimizers"): the original mode
+1. Reference distributions (docs/architecture.md, "ROA"): the original mode
    (``clamp=original, update=sequential, best=original``) at dim 30, N 30, T 500 on
    Sphere [-100, 100], Rastrigin [-5.12, 5.12] and Ackley [-32, 32], optimum at the
    origin and shifted by o ~ U(-0.8 ub, 0.8 ub) per dimension. Reference (10 seeds):
@@ -108,7 +108,7 @@ def reference_table(seeds: int = 10, dim: int = 30, n_agents: int = 30,
 # ------------------------------------------------------------ the loop port
 def loop_port(f: Callable[[np.ndarray], float], lb: float, ub: float, dim: int, N: int,
               T: int, rng: np.random.Generator) -> tuple[float, np.ndarray, int]:
-    """A faithful per-agent port of the authors' MATLAB ROA (DESIGN.md), same draw order.
+    """A faithful per-agent port of the authors' MATLAB ROA (optimizers/roa.py), same draw order.
 
     Returns (best loss, best point, evaluations = 3 N T).
     """

@@ -1,4 +1,4 @@
-"""Binarizers: forward values and gradients against their formulas (DESIGN.md table)."""
+"""Binarizers: forward values and gradients against the formulas in vpr/binarizers.py."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,7 +1,8 @@
 """Scores that weigh recall against model size: MAE, BCR, eta_m.
 
 Units: every recall here is a *fraction* in [0, 1] (a value above 1 is refused,
-it is probably a percentage); sizes are MiB (bits / 8 / 2^20, DESIGN.md).
+it is probably a percentage); sizes are MiB (bits / 8 / 2^20, Larq's rule:
+vprsearch/vpr/size.py).
 
 - MAE, ForestsNet Eq. 12: ``eta_m_new = Recall@1 / M_size * 100``. Table 7 of the
   paper divides Recall@1 *in percent* by the size in MiB (ForestsNet-18:

@@ -1,6 +1,6 @@
 """``mcmc`` — emcee's affine-invariant ensemble sampler as an optimizer.
 
-Target (DESIGN.md, "Optimizers"): the tempered loss landscape over the unit cube,
+Target (docs/architecture.md, "MCMC"): the tempered loss landscape over the unit cube,
 ``p(u) ∝ exp(-loss(u) / T)`` on ``[0, 1]^d``. emcee samples an unbounded space, so
 it walks in ``z = logit(u)`` (``u = sigmoid(z)``) with the density of ``z``
 

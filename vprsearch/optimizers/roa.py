@@ -1,5 +1,5 @@
 """Remora Optimization Algorithm (ROA): Jia, Peng & Lang 2021, Expert Systems with
-Applications 185:115665, as the authors' MATLAB code runs it (DESIGN.md, "Optimizers").
+Applications 185:115665, as the authors' MATLAB code runs it (written out below).
 
 One engine, two drivers:
 
@@ -28,7 +28,7 @@ Eqs. 7-16 read as the authors' MATLAB code::
 
 Where the MATLAB procedure departs from the seed paper's Eqs. 7-16, the code says so
 in a ``DEVIATION (Eq. n)`` comment with the paper's form. The options below are the
-framework's departures from the MATLAB procedure (DESIGN.md):
+framework's departures from the MATLAB procedure (docs/architecture.md, "ROA"):
 
 * ``update``: ``synchronous`` (default) draws all V, V' of an iteration from the same
   population (one parallel batch of 2N points, whole-population array ops);

@@ -292,8 +292,8 @@ class ReluActivation(ActivationBinarizer):
     """Full-precision twin's activation ("none"), ReLU: forward y = max(x, 0),
     backward dL/dx = dL/dy * 1[x > 0].
 
-    The twin of a binary ResNet uses ReLU where the binary net binarizes (DESIGN.md,
-    "Models"); padding is then the usual zero padding.
+    The twin of a binary ResNet uses ReLU where the binary net binarizes
+    (docs/architecture.md, "The full-precision twin"); padding is then the usual zero padding.
     """
 
     name, precision, pad_value = "none", 32, 0.0
@@ -332,7 +332,8 @@ class RSign(ActivationBinarizer):
     alpha_c init 0 (ReActNet's LearnableBias). ``precision`` and ``pad_value`` are
     A's, so a binary A keeps the conv XNOR-deployable (the threshold is a
     per-channel 32-bit number, folded into the comparison at deployment).
-    For the full-precision twin A is ``PReluActivation`` (DESIGN.md "Models").
+    For the full-precision twin A is ``PReluActivation``, as in ReActNet's real-valued
+    network (Liu et al. 2020).
     """
 
     def __init__(self, channels: int, inner: ActivationBinarizer) -> None:

@@ -1,6 +1,6 @@
 """Descriptor codes: how a float descriptor is stored in the database.
 
-Four codes (DESIGN.md "Descriptor codes"; ROADL-VPRSI §3.1, Eq. 6):
+Five codes (ROADL-VPRSI §3.1, Eq. 6; docs/architecture.md, "Descriptor codes"):
 
 - ``float``: the L2-normalised float32 descriptor, compared by cosine (inner
   product). 4 bytes per dimension.

@@ -60,7 +60,8 @@ def block_activation(block: str, name: str, channels: int, bits: int = 1) -> Act
 
     ``paper``/``bireal``: the binarizer ``name`` itself ("none": ReLU). ``reactnet``:
     RSign(x) = A(x - alpha_c), with A = the binarizer ``name``, or for "none" (the
-    full-precision twin) a per-channel PReLU (DESIGN.md "Models").
+    full-precision twin) a per-channel PReLU, as in ReActNet's real-valued network
+    (Liu et al. 2020; docs/architecture.md, "The full-precision twin").
     """
     act = get_activation_binarizer(name, bits=bits)
     if check_block(block) != "reactnet":

@@ -7,7 +7,8 @@ downsample weights have a slot of the same name and shape. The block convs are
 conv's BatchNorm sits in front of it (``conv1.bn``: over the conv's *input*)
 instead of torchvision's ``bn1`` after it.
 
-Reading chosen so the binary net trains (stated here as DESIGN.md asks):
+Reading chosen so the binary net trains (stated here: ForestsNet §3.1 does not say
+where BatchNorm and the shortcuts sit):
 
 * Basic block (ResNet-18/34), Bi-Real Net style (Liu et al. 2018): a real-valued
   shortcut around *each* binary conv,
