@@ -15,13 +15,15 @@ from typing import Any, Sequence
 
 import yaml
 
+from .errors import VprsearchError
+
 EXECUTORS = ("serial", "process", "dask")
 DEFAULT_BUDGET = {"model": 12, "function": 200}
 DEFAULT_OPTIMIZER = "roa"
 SCHEDULER_TIMEOUT = 10.0    # s for an address to answer as a Dask scheduler
 
 
-class UsageError(Exception):
+class UsageError(VprsearchError):
     """Bad input: printed as one line, exit code 2, nothing written."""
 
 
@@ -287,6 +289,14 @@ class _sigterm_as_interrupt:  # noqa: N801 - used as a `with` statement
         signal.signal(signal.SIGTERM, self._old)
 
 
+def _one_line(e: BaseException) -> str:
+    """An error's message on one line (a multi-line one has its lines joined with "; ")."""
+    text = str(e)
+    if "\n" not in text:
+        return text
+    return "; ".join(line.strip() for line in text.splitlines() if line.strip())
+
+
 def _os_message(e: BaseException) -> str:
     """``OSError``/``sqlite3.Error`` as one short line."""
     if isinstance(e, OSError) and e.strerror:
@@ -508,8 +518,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except UsageError as e:
-        print(f"vprsearch: error: {e}", file=sys.stderr)
+    except VprsearchError as e:   # UsageError and every other vprsearch error: one line
+        print(f"vprsearch: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vprsearch: interrupted; resume with --resume RUN_DIR", file=sys.stderr)

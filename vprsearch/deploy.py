@@ -43,6 +43,7 @@ import torch
 from . import __version__
 from .data.formats import READERS, DataError
 from .data.loader import FORMAT_OPTIONS, INPUT_NORMS, EvalSet, InputNorm, load_data
+from .errors import VprsearchError
 from .evaluate import RECALL_LEVELS, encode_images, evaluate_retrieval
 from .vpr.codes import CODES, Calibration, encode as encode_codes
 from .vpr.size import FORMAT_VERSION, PackedFileError, load_packed, read_packed_header, save_packed
@@ -58,7 +59,7 @@ DATA_FORMATS = ("synthetic", *READERS)  # synthetic, sequence, vprbench, utm, pl
 WHOLE = (0.0, 0.0, 1.0)  # split fractions: every frame in the "test" section
 
 
-class DeployError(ValueError):
+class DeployError(ValueError, VprsearchError):
     """Bad input to export / load / evaluate (the CLI turns it into exit code 2)."""
 
 

@@ -69,6 +69,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from .errors import VprsearchError
+
 __all__ = [
     "TaskOutcome", "Executor", "SerialExecutor", "ProcessExecutor", "DaskExecutor",
     "ExecutorError", "ExecutorFull", "make_executor", "format_exception", "probe_scheduler",
@@ -86,7 +88,7 @@ _PARENT_POLL = 0.5          # s between a worker's checks that its driver is ali
 _ENV_LOCK = threading.Lock()   # os.environ is patched around a worker's start
 
 
-class ExecutorError(RuntimeError):
+class ExecutorError(RuntimeError, VprsearchError):
     """An executor cannot run tasks (e.g. unreachable Dask scheduler); one-line message."""
 
 

@@ -105,6 +105,8 @@ from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from .errors import VprsearchError
+
 __all__ = [
     "ASHA",
     "SCHEDULERS",
@@ -129,7 +131,7 @@ SCHEDULERS = ("sha", "asha", "hyperband", "none")
 _KEYS = ("scheduler", "min_epochs", "max_epochs", "eta", "brackets", "n_configs")
 
 
-class FidelityError(ValueError):
+class FidelityError(ValueError, VprsearchError):
     """A bad ``fidelity:`` block: one line naming the key (``fidelity.<key>``)."""
 
     def __init__(self, key: str, message: str, source: str = ""):

@@ -35,6 +35,8 @@ import time
 from pathlib import Path
 from typing import Any, Iterator
 
+from .errors import VprsearchError
+
 __all__ = ["Journal", "JournalError", "read_meta", "REQUIRED_META"]
 
 SCHEMA = """
@@ -58,7 +60,7 @@ REQUIRED_META: dict[str, type | tuple[type, ...]] = {
     "space": dict, "optimizer": str, "optimizer_options": dict, "seed": int, "budget": int}
 
 
-class JournalError(RuntimeError):
+class JournalError(RuntimeError, VprsearchError):
     """The journal file is missing, locked or not a vprsearch journal."""
 
 

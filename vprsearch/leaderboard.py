@@ -48,6 +48,8 @@ from importlib import metadata, resources
 from pathlib import Path
 from typing import Any
 
+from .errors import VprsearchError
+
 __all__ = [
     "SCHEMA_VERSION", "STATUSES", "EXECUTORS", "LeaderboardError",
     "build_leaderboard", "write_leaderboard", "read_leaderboard", "sort_trials",
@@ -85,7 +87,7 @@ _DISTRIBUTIONS = {
 }
 
 
-class LeaderboardError(ValueError):
+class LeaderboardError(ValueError, VprsearchError):
     """A leaderboard (or the input to build one) breaks the schema-1 contract."""
 
 

@@ -47,6 +47,7 @@ from typing import Any, Union
 import numpy as np
 import yaml
 
+from .errors import VprsearchError
 from .yaml_loader import load_yaml
 
 __all__ = [
@@ -77,7 +78,7 @@ _CAT_KEYS = ("type", "choices")
 _SIG_DIGITS = 12
 
 
-class SpaceError(ValueError):
+class SpaceError(ValueError, VprsearchError):
     """A mistake in a search space: names the file, the key path and what is allowed."""
 
     def __init__(self, source: str, key: str, message: str):

@@ -43,6 +43,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .errors import TrialFailed, VprsearchError
 from .optimizers.base import Candidate, Optimizer, Result, make_optimizer, seed_sequence
 from .space import Space
 
@@ -52,11 +53,7 @@ __all__ = ["Trial", "Study", "StudyError", "trial_seed", "config_key", "TrialFai
 LOCK_FILE = "driver.lock"
 
 
-class TrialFailed(Exception):
-    """Raised by an objective to end a trial as failed with a reason (no traceback kept)."""
-
-
-class StudyError(RuntimeError):
+class StudyError(RuntimeError, VprsearchError):
     """A study that cannot start, resume or go on (the message says why)."""
 
 
@@ -755,7 +752,7 @@ class Study:
             self.journal.log("plot_error", {"error": f"{type(e).__name__}: {e}"})
 
 
-class _Failed(Exception):
+class _Failed(VprsearchError):
     pass
 
 

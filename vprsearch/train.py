@@ -39,6 +39,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .data.loader import InputNorm, TrainBatches, TrainSet
+from .errors import VprsearchError
 from .vpr.binarizers import ActivationBinarizer
 from .vpr.losses import LOSSES, multi_similarity_loss, pair_masks, similarity_distillation_loss
 
@@ -48,7 +49,7 @@ OPTIMIZERS = ("adamw", "adam")
 SCHEDULES = ("cosine", "constant")
 
 
-class TrainingDiverged(RuntimeError):
+class TrainingDiverged(RuntimeError, VprsearchError):
     """The training loss became NaN or infinite."""
 
 

@@ -28,6 +28,8 @@ from typing import Any
 import yaml
 from yaml.nodes import MappingNode, Node, SequenceNode
 
+from .errors import VprsearchError
+
 __all__ = ["StrictSafeLoader", "YAMLLoadError", "load_yaml",
            "MAX_ALIASES", "MAX_EXPANDED_NODES", "MAX_DEPTH"]
 
@@ -37,7 +39,7 @@ MAX_DEPTH = 100              # nesting levels (mappings / sequences)
 _MERGE_TAG = "tag:yaml.org,2002:merge"
 
 
-class YAMLLoadError(yaml.YAMLError):
+class YAMLLoadError(yaml.YAMLError, VprsearchError):
     """A YAML document this loader refuses: ``problem`` says why, ``problem_mark`` where."""
 
     def __init__(self, problem: str, mark: yaml.Mark | None = None):

@@ -61,13 +61,14 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from ..errors import VprsearchError
 from .safe_pickle import UnsafePickleError, load_npy
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
 DEFAULT_SPLIT = (0.6, 0.2, 0.2)
 
 
-class DataError(ValueError):
+class DataError(ValueError, VprsearchError):
     """A data folder or file is missing, empty, unreadable or inconsistent."""
 
 

@@ -14,6 +14,8 @@ import pickle
 
 import numpy as np
 
+from ..errors import VprsearchError
+
 try:  # numpy >= 2 keeps the implementation in numpy._core; numpy 1.x in numpy.core
     from numpy._core import multiarray as _multiarray
 except ImportError:  # pragma: no cover - numpy 1.x
@@ -29,7 +31,7 @@ _ALLOWED[("numpy", "ndarray")] = np.ndarray
 _ALLOWED[("numpy", "dtype")] = np.dtype
 
 
-class UnsafePickleError(pickle.UnpicklingError):
+class UnsafePickleError(pickle.UnpicklingError, VprsearchError):
     """A pickle asked for a global outside the allowed list (or was malformed)."""
 
 

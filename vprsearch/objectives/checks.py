@@ -28,6 +28,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from ..errors import VprsearchError
+
 __all__ = ["ConfigError", "allowed_config_keys", "check_settings", "check_space", "check_data"]
 
 # split_config (objectives/vpr.py) keeps "threads" out of the model config: a
@@ -36,7 +38,7 @@ _RUNTIME_KEYS = {"threads": None}
 _DATA_SCAN_DEPTH = 3     # folder levels searched for images (layouts nest at most 2 deep)
 
 
-class ConfigError(ValueError):
+class ConfigError(ValueError, VprsearchError):
     """A setting, parameter or data folder the objective cannot use (one-line message)."""
 
 

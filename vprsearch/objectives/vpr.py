@@ -56,11 +56,11 @@ import numpy as np
 import torch
 
 from ..data.loader import INPUT_NORMS, VPR_AUGMENT, EvalSet, InputNorm, VPRData, load_data
+from ..errors import TrialFailed
 from ..evaluate import encode_images, evaluate_retrieval
 from ..intervals import mae_interval
 from ..scores import bcr, eta_m, mae, mae_resolution
 from ..space import Space
-from ..study import TrialFailed
 from ..train import OPTIMIZERS, SCHEDULES, TrainingDiverged, TrainStats, train_model
 from ..vpr.codes import CODE_RANGES, CODES, Calibration, calibrate
 from ..vpr.losses import LOSSES

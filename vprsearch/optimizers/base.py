@@ -18,6 +18,7 @@ from typing import Any, Callable, ClassVar
 
 import numpy as np
 
+from ..errors import VprsearchError
 from ..space import Space
 
 __all__ = [
@@ -30,7 +31,7 @@ STATUSES = ("ok", "failed", "timeout", "pruned")
 ENTRY_POINT_GROUP = "vprsearch.optimizers"
 
 
-class OptimizerError(ValueError):
+class OptimizerError(ValueError, VprsearchError):
     """Unknown optimizer, unknown option, or a bad option value."""
 
 

@@ -32,6 +32,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..errors import VprsearchError
 from .base import Candidate, Optimizer, OptimizerError, Result
 
 __all__ = ["Bridge", "BridgeError", "BridgedOptimizer", "ReplayError", "StopBridge"]
@@ -40,11 +41,11 @@ _STOP = object()          # the stop token on the answers queue
 _JOIN_TIMEOUT_S = 30.0    # a library step between two objective calls is far shorter
 
 
-class StopBridge(Exception):
+class StopBridge(VprsearchError):
     """Raised inside the worker thread by the bridged objective to unwind the library."""
 
 
-class BridgeError(RuntimeError):
+class BridgeError(RuntimeError, VprsearchError):
     """The bridged library (or its objective) raised in the worker thread."""
 
 

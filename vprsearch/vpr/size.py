@@ -52,6 +52,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ..errors import VprsearchError
 from .binarizers import ActivationBinarizer
 from .layers import BinaryConv2d, FoldedBatchNorm2d
 
@@ -87,7 +88,7 @@ GROUPS = ("stem", "binary convs", "full-precision downsampling", "batchnorm", "a
 _BN_TYPES = (nn.BatchNorm1d, nn.BatchNorm2d, nn.BatchNorm3d)
 
 
-class PackedFileError(ValueError):
+class PackedFileError(ValueError, VprsearchError):
     """A packed model file that cannot be read (names the file)."""
 
 
