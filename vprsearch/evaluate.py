@@ -267,13 +267,16 @@ def encode_images(
     images_uint8: torch.Tensor | np.ndarray,
     batch_size: int = 32,
     normalise_fn: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    device: torch.device | str | None = None,
 ) -> tuple[np.ndarray, float]:
     """Descriptors of uint8 images [N, 3, H, W] with ``model`` in eval mode.
 
     Runs under ``torch.inference_mode()`` in batches of ``batch_size``;
     ``normalise_fn`` maps a uint8 batch to the model's float input (default
-    x / 255). The model's train/eval mode is restored afterwards. Returns
-    (float32 descriptors [N, D], encoding milliseconds per image).
+    x / 255). The model's train/eval mode is restored afterwards. ``device``
+    (default: where the model's parameters are) encodes there; the descriptors come
+    back to the host, where faiss searches them. Returns (float32 descriptors [N, D],
+    encoding milliseconds per image).
     """
     images = torch.as_tensor(images_uint8)
     if images.dtype != torch.uint8 or images.ndim != 4 or images.shape[1] != 3:
@@ -281,6 +284,9 @@ def encode_images(
     if int(batch_size) < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
     normalise_fn = normalise_fn or _default_normalise
+    first = next(iter(model.parameters()), None)
+    dev = torch.device(device) if device is not None else (first.device if first is not None else torch.device("cpu"))
+    model.to(dev)
     was_training = model.training
     model.eval()
     outs = []
@@ -288,7 +294,7 @@ def encode_images(
     try:
         with torch.inference_mode():
             for start in range(0, images.shape[0], int(batch_size)):
-                batch = normalise_fn(images[start : start + int(batch_size)])  # [b, 3, H, W]
+                batch = normalise_fn(images[start : start + int(batch_size)].to(dev))  # [b, 3, H, W]
                 outs.append(model(batch).float().cpu())  # [b, D]
     finally:
         model.train(was_training)

@@ -24,6 +24,11 @@ frozen model) with ``distill_weight`` > 0 adds similarity-matrix distillation
 (``vpr.losses.similarity_distillation_loss``). Epochs are the fidelity; deterministic
 for a given seed on CPU. A loss that goes NaN or infinite ends training at once with
 :class:`TrainingDiverged`.
+
+``device`` and ``precision`` (:mod:`vprsearch.device`): the model, the training images
+(moved once per call, not per batch) and augmentation live on the device; forward
+passes run under autocast for ``bf16`` / ``16-mixed`` while the descriptors, losses,
+parameters and optimiser state stay float32. On the CPU in precision 32 nothing changes.
 """
 from __future__ import annotations
 
@@ -39,6 +44,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .data.loader import InputNorm, TrainBatches, TrainSet
+from .device import autocast, check_precision, grad_scaler, resolve_device
 from .errors import VprsearchError
 from .vpr.binarizers import ActivationBinarizer
 from .vpr.losses import LOSSES, multi_similarity_loss, pair_masks, similarity_distillation_loss
@@ -139,7 +145,8 @@ def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int
                 positive_radius: int | None = None, ms_alpha: float = 2.0, ms_beta: float = 50.0,
                 ms_base: float = 0.5, ms_epsilon: float = 0.1, two_stage: float = 0.0,
                 teacher: nn.Module | None = None, distill_weight: float = 0.0,
-                epoch_hook: Callable[[int, nn.Module], float] | None = None) -> TrainStats:
+                epoch_hook: Callable[[int, nn.Module], float] | None = None,
+                device: str | torch.device = "cpu", precision: str = "32") -> TrainStats:
     """Train ``model`` in place (module docstring); return the loss per epoch.
 
     ``epoch_hook(epoch, model)``, if given, is called after each epoch (with the EMA
@@ -156,14 +163,20 @@ def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int
                          f"batch_size={batch_size}, lr={lr}")
     if not 0.0 <= two_stage < 1.0 or not 0.0 <= ema < 1.0:
         raise ValueError(f"need 0 <= two_stage < 1 and 0 <= ema < 1; got {two_stage}, {ema}")
-    gen = torch.Generator().manual_seed(int(seed))
+    dev = resolve_device(device)
+    prec = check_precision(precision, dev)
+    model.to(dev)
+    if teacher is not None:
+        teacher.to(dev)
+    gen = torch.Generator().manual_seed(int(seed))  # on the host: the same stream on every device
     ipp = max(1, min(int(images_per_place), int(batch_size)))
     metric = loss == "multi_similarity"
     if metric and ipp < 2:
         raise ValueError("loss multi_similarity needs images_per_place >= 2 (a place needs positives)")
     batches = TrainBatches(train, int(batch_size), images_per_place=ipp, augment=augment,
                            generator=gen, input_norm=input_norm, augment_options=augment_options,
-                           positive_radius=positive_radius if metric else None, with_positions=True)
+                           positive_radius=positive_radius if metric else None, with_positions=True,
+                           device=dev)
     params = [p for n, p in model.named_parameters() if not (metric and n.startswith("classifier."))]
     cls = torch.optim.AdamW if optimizer == "adamw" else torch.optim.Adam
     opt = cls(params, lr=lr, betas=(0.9, 0.999), weight_decay=weight_decay)
@@ -172,6 +185,7 @@ def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: _lr_factor(s, total_steps, warmup, schedule))
     averager = _Ema(model, float(ema)) if ema > 0 else None
+    scaler = grad_scaler(dev, prec)
     real_epochs = int(math.floor(float(two_stage) * int(epochs)))
     if teacher is not None:
         teacher.eval()
@@ -184,7 +198,7 @@ def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int
                 model, batches, opt, sched, averager, stats, epoch, lr, metric=metric,
                 tolerance=train.tolerance, positive_radius=positive_radius or 0,
                 ms=(ms_alpha, ms_beta, ms_base, ms_epsilon), teacher=teacher,
-                distill_weight=distill_weight)
+                distill_weight=distill_weight, precision=(dev, prec, scaler))
         stats.epochs = epoch + 1
         stats.epoch_losses.append(total / max(count, 1))
         stats.final_train_accuracy = None if metric else correct / max(count, 1)
@@ -214,29 +228,46 @@ def _one_epoch(model: nn.Module, batches: TrainBatches, opt: torch.optim.Optimiz
                sched: torch.optim.lr_scheduler.LRScheduler, averager: _Ema | None,
                stats: TrainStats, epoch: int, lr: float, *, metric: bool, tolerance: int,
                positive_radius: int, ms: tuple[float, float, float, float],
-               teacher: nn.Module | None, distill_weight: float) -> tuple[float, int, int]:
-    """One pass over ``batches``; returns (summed loss, images, correct top-1 for CE)."""
+               teacher: nn.Module | None, distill_weight: float,
+               precision: tuple[torch.device, str, torch.amp.GradScaler | None] | None = None
+               ) -> tuple[float, int, int]:
+    """One pass over ``batches``; returns (summed loss, images, correct top-1 for CE).
+
+    ``precision`` = (device, precision, scaler): forward passes under its autocast; the
+    descriptors are cast to float32 before any loss.
+    """
+    dev, prec, scaler = precision or (torch.device("cpu"), "32", None)
     total, count, correct = 0.0, 0, 0
     for images, labels, positions in batches:  # [B,3,H,W] float, [B] int64, [B] int64 | None
-        desc = model(images)  # [B, D], unit norm
+        with autocast(dev, prec):
+            desc = model(images)  # [B, D], unit norm
+        desc = desc.float()
         if metric:
             pos, neg = pair_masks(labels, positions, tolerance=tolerance, positive_radius=positive_radius)
             loss, _ = multi_similarity_loss(desc, pos, neg, alpha=ms[0], beta=ms[1], base=ms[2],
                                             epsilon=ms[3])
         else:
-            logits = model.classifier(desc)  # [B, num_places]
+            with autocast(dev, prec):
+                logits = model.classifier(desc)  # [B, num_places]
+            logits = logits.float()
             loss = F.cross_entropy(logits, labels)
             correct += int((logits.argmax(1) == labels).sum())
         if teacher is not None and distill_weight > 0:
-            with torch.no_grad():
+            with torch.no_grad(), autocast(dev, prec):
                 t_desc = teacher(images)  # [B, D_teacher], unit norm
+            t_desc = t_desc.float()
             loss = loss + distill_weight * similarity_distillation_loss(desc, t_desc)
         if not math.isfinite(loss.item()):
             raise TrainingDiverged(f"training loss is {loss.item()} at epoch {epoch + 1}, "
                                    f"step {stats.steps + 1} (lr={lr:g})")
         opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
+        if scaler is None:
+            loss.backward()
+            opt.step()
+        else:  # float16: scale the loss so small gradients do not underflow
+            scaler.scale(loss).backward()
+            scaler.step(opt)
+            scaler.update()
         sched.step()
         if averager is not None:
             averager.update(model)

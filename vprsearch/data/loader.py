@@ -321,32 +321,33 @@ def augment(x: torch.Tensor, generator: torch.Generator, shift: float = 0.08, br
     ~ U(0, noise).
     """
     B, C, H, W = x.shape
+    dev = x.device  # random numbers come from the host generator, then move (same stream on any device)
     my, mx = round(shift * H), round(shift * W)
     if my or mx:
         xp = F.pad(x, (mx, mx, my, my), mode="reflect")  # [B, C, H + 2my, W + 2mx]
-        oy = torch.randint(0, 2 * my + 1, (B,), generator=generator)
-        ox = torch.randint(0, 2 * mx + 1, (B,), generator=generator)
-        rows = (oy[:, None] + torch.arange(H))[:, :, None]  # [B, H, 1]
-        cols = (ox[:, None] + torch.arange(W))[:, None, :]  # [B, 1, W]
-        x = xp.permute(0, 2, 3, 1)[torch.arange(B)[:, None, None], rows, cols].permute(0, 3, 1, 2)  # [B, C, H, W]
-    u = torch.rand(B, 2, generator=generator)  # [B, 2]
+        oy = torch.randint(0, 2 * my + 1, (B,), generator=generator).to(dev)
+        ox = torch.randint(0, 2 * mx + 1, (B,), generator=generator).to(dev)
+        rows = (oy[:, None] + torch.arange(H, device=dev))[:, :, None]  # [B, H, 1]
+        cols = (ox[:, None] + torch.arange(W, device=dev))[:, None, :]  # [B, 1, W]
+        x = xp.permute(0, 2, 3, 1)[torch.arange(B, device=dev)[:, None, None], rows, cols].permute(0, 3, 1, 2)  # [B, C, H, W]
+    u = torch.rand(B, 2, generator=generator).to(dev)  # [B, 2]
     c = (1 + contrast * (2 * u[:, 0] - 1)).view(B, 1, 1, 1)
     b = (brightness * (2 * u[:, 1] - 1)).view(B, 1, 1, 1)
     m = x.mean(dim=(1, 2, 3), keepdim=True)
     x = ((x - m) * c + m + b).clamp(0, 1)
     if gamma > 0:
-        g = torch.exp(gamma * (2 * torch.rand(B, generator=generator) - 1)).view(B, 1, 1, 1)
+        g = torch.exp(gamma * (2 * torch.rand(B, generator=generator).to(dev) - 1)).view(B, 1, 1, 1)
         x = x.clamp_min(1e-6) ** g
     if gradient > 0:
-        angle = 2 * math.pi * torch.rand(B, generator=generator)  # [B]
-        a = gradient * (2 * torch.rand(B, generator=generator) - 1)  # [B]
-        ys = torch.linspace(-1, 1, H).view(1, H, 1)
-        xs = torch.linspace(-1, 1, W).view(1, 1, W)
+        angle = 2 * math.pi * torch.rand(B, generator=generator).to(dev)  # [B]
+        a = gradient * (2 * torch.rand(B, generator=generator).to(dev) - 1)  # [B]
+        ys = torch.linspace(-1, 1, H, device=dev).view(1, H, 1)
+        xs = torch.linspace(-1, 1, W, device=dev).view(1, 1, W)
         ramp = torch.cos(angle).view(B, 1, 1) * xs + torch.sin(angle).view(B, 1, 1) * ys  # [B, H, W]
         x = (x * (1 + a.view(B, 1, 1) * ramp)[:, None]).clamp(0, 1)
     if noise > 0:
-        sd = noise * torch.rand(B, 1, 1, 1, generator=generator)
-        x = (x + sd * torch.randn(x.shape, generator=generator)).clamp(0, 1)
+        sd = noise * torch.rand(B, 1, 1, 1, generator=generator).to(dev)
+        x = (x + sd * torch.randn(x.shape, generator=generator).to(dev)).clamp(0, 1)
     return x.contiguous()
 
 
@@ -371,8 +372,9 @@ class TrainBatches:
       :func:`vprsearch.vpr.losses.pair_masks`.
 
     A last batch of a single image holds it twice (BatchNorm needs two). All randomness
-    comes from ``generator`` (default: seeded with 0); successive epochs continue its
-    stream, so they differ and are reproducible. ``input_norm`` (default ImageNet
+    comes from ``generator`` (default: seeded with 0, on the host); successive epochs
+    continue its stream, so they differ and are reproducible. ``device``: where the
+    images (moved there once), the batches and the augmentation live. ``input_norm`` (default ImageNet
     constants) maps [0, 1] images to the network input; ``augment_options`` are the
     keyword arguments of :func:`augment`.
     """
@@ -380,13 +382,15 @@ class TrainBatches:
     def __init__(self, train: TrainSet, batch_size: int, images_per_place: int = 4, augment: bool = True,
                  generator: torch.Generator | None = None, *, input_norm: InputNorm | None = None,
                  augment_options: dict | None = None, positive_radius: int | None = None,
-                 with_positions: bool = False) -> None:
+                 with_positions: bool = False, device: torch.device | str = "cpu") -> None:
         if int(batch_size) < 1 or int(images_per_place) < 1:
             raise ValueError(f"TrainBatches: batch_size and images_per_place must be >= 1, "
                              f"got {batch_size}, {images_per_place}")
         if len(train.images) == 0:
             raise ValueError("TrainBatches: the training set is empty")
         self.train = train
+        self.device = torch.device(device)
+        self.images = train.images.to(self.device)  # uint8, moved once (not per batch)
         self.k = min(int(images_per_place), int(batch_size))
         self.p = max(1, int(batch_size) // self.k)
         self.augment = augment
@@ -441,12 +445,13 @@ class TrainBatches:
 
     def __iter__(self) -> Iterator[tuple[torch.Tensor, ...]]:
         for idx, labels in self._epoch_batches():
-            x = self.train.images[idx].float() / 255.0  # [B, 3, H, W]
+            on_device = idx.to(self.device)
+            x = self.images[on_device].float() / 255.0  # [B, 3, H, W]
             if self.augment:
                 x = augment(x, self.generator, **self.augment_options)
             x = self.input_norm.from_unit(x)
             if self.with_positions:
-                pos = None if self.train.positions is None else self.train.positions[idx]
-                yield x, labels, pos
+                pos = None if self.train.positions is None else self.train.positions[idx].to(self.device)
+                yield x, labels.to(self.device), pos
             else:
-                yield x, labels
+                yield x, labels.to(self.device)

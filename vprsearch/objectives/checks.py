@@ -34,7 +34,7 @@ __all__ = ["ConfigError", "allowed_config_keys", "check_settings", "check_space"
 
 # split_config (objectives/vpr.py) keeps "threads" out of the model config: a
 # per-trial torch thread count, read by run_trial.
-_RUNTIME_KEYS = {"threads": None}
+_RUNTIME_KEYS = {"threads": None, "device": "auto", "precision": None, "deterministic": False}
 _DATA_SCAN_DEPTH = 3     # folder levels searched for images (layouts nest at most 2 deep)
 
 

@@ -18,6 +18,9 @@ searched ``params``. Its keys fall into four groups:
   (calibrated | per_descriptor, Eq. 6's min and max), ``minkowski_p`` (2, for uint8),
   ``eval_batch_size`` (64);
 * data: ``image_size`` ([H, W], default [64, 64]);
+* device (:mod:`vprsearch.device`): ``device`` (auto | cpu | cuda | cuda:N | mps;
+  auto = CUDA when present), ``precision`` (32 | bf16 | 16-mixed), ``deterministic``
+  (false: true asks torch for deterministic kernels on CUDA; the CPU always is);
 * recording: ``val_curve`` (false: when true, the validation Recall@1 of float
   descriptors after every epoch, ``metrics.val_curve``, for multi-fidelity replay) and
   ``test_split`` (false: when true, every trial is also evaluated on the test split,
@@ -55,6 +58,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..device import DeviceError, check_precision, device_name, resolve_device
 from ..data.loader import INPUT_NORMS, VPR_AUGMENT, EvalSet, InputNorm, VPRData, load_data
 from ..errors import TrialFailed
 from ..evaluate import encode_images, evaluate_retrieval
@@ -78,6 +82,7 @@ TRAIN_DEFAULTS: dict[str, Any] = {
     "distill_weight": 0.0,
 }
 RECORD_DEFAULTS: dict[str, Any] = {"val_curve": False, "test_split": False}
+DEVICE_DEFAULTS: dict[str, Any] = {"device": "auto", "precision": "32", "deterministic": False}
 EVAL_DEFAULTS: dict[str, Any] = {"code": "float", "code_range": "calibrated", "minkowski_p": 2.0,
                                  "eval_batch_size": 64}
 DATA_DEFAULTS: dict[str, Any] = {"image_size": [64, 64]}
@@ -98,7 +103,8 @@ def split_config(model: str, config: dict[str, Any]) -> tuple[dict, dict, dict, 
     train = {k: config.get(k, v) for k, v in TRAIN_DEFAULTS.items()}
     ev = {k: config.get(k, v) for k, v in EVAL_DEFAULTS.items()}
     data = {k: config.get(k, v) for k, v in DATA_DEFAULTS.items()}
-    own = set(TRAIN_DEFAULTS) | set(EVAL_DEFAULTS) | set(DATA_DEFAULTS) | set(RECORD_DEFAULTS) | {"threads"}
+    own = (set(TRAIN_DEFAULTS) | set(EVAL_DEFAULTS) | set(DATA_DEFAULTS) | set(RECORD_DEFAULTS)
+           | set(DEVICE_DEFAULTS) | {"threads"})
     model_cfg = {k: v for k, v in config.items() if k not in own}
     if "image_size" in config_keys(model):  # mixer weights depend on the feature map size
         model_cfg["image_size"] = list(data["image_size"])
@@ -178,6 +184,21 @@ def _evaluate(fitted: Fitted, split: EvalSet, ev: dict) -> dict:
     return res
 
 
+def _device_of(config: dict) -> tuple[torch.device, str]:
+    """(device, precision) of a trial configuration, checked (TrialFailed, one line)."""
+    try:
+        device = resolve_device(config.get("device", DEVICE_DEFAULTS["device"]))
+        precision = check_precision(config.get("precision", DEVICE_DEFAULTS["precision"]), device)
+    except DeviceError as e:
+        raise TrialFailed(str(e)) from None
+    if config.get("deterministic", DEVICE_DEFAULTS["deterministic"]) and device.type == "cuda":
+        # cuBLAS needs a fixed workspace for deterministic matmuls; set before its first use
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+        torch.use_deterministic_algorithms(True)
+        torch.backends.cudnn.benchmark = False
+    return device, precision
+
+
 def check_choices(train_cfg: dict, ev: dict) -> None:
     """One-line errors for unknown recipe or code values (before any training)."""
     for key, value, allowed in (("loss", train_cfg["loss"], LOSSES), ("optimizer", train_cfg["optimizer"], OPTIMIZERS),
@@ -200,6 +221,7 @@ def fit(model_name: str, config: dict, data: VPRData, seed: int,
     except ValueError as e:
         raise TrialFailed(f"cannot build {model_name}: {e}") from None
     norm = InputNorm.for_training(train_cfg["input_norm"], data.train)
+    device, precision = _device_of(config)
     options = {k: train_cfg[k] for k in ("loss", "optimizer", "schedule", "ms_alpha", "ms_beta",
                                           "ms_base", "ms_epsilon")}
     try:
@@ -215,7 +237,7 @@ def fit(model_name: str, config: dict, data: VPRData, seed: int,
                             positive_radius=int(train_cfg["positive_radius"]),
                             two_stage=float(train_cfg["two_stage"]), teacher=teacher,
                             distill_weight=distill_weight if teacher is not None else 0.0,
-                            epoch_hook=epoch_hook, **options)
+                            epoch_hook=epoch_hook, device=device, precision=precision, **options)
     except TrainingDiverged as e:
         raise TrialFailed(str(e)) from None
     except ValueError as e:  # a recipe value the loop refuses (e.g. multi_similarity with K = 1)
@@ -272,6 +294,7 @@ def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
         "bytes_per_descriptor": res["bytes_per_descriptor"],
         "aggregated_shape": None if shape is None else [int(v) for v in shape],
         "val_queries": int(len(data.val.queries)),
+        "device": device_name(_device_of(config)[0]), "precision": _device_of(config)[1],
     }
     if keep_weights:  # a reference: its weights may teach the trials (distill_weight)
         out["_state_dict"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
@@ -429,7 +452,7 @@ def reference_teacher(model_name: str, rec: dict, data: VPRData) -> torch.nn.Mod
         raise TrialFailed(f"reference {rec['key']}: no stored weights to distil from")
     model = build_model(model_name, split_config(model_name, rec["config"])[3],
                         num_places=data.train.num_places)
-    model.load_state_dict(torch.load(rec["weights"], weights_only=True))
+    model.load_state_dict(torch.load(rec["weights"], weights_only=True, map_location="cpu"))
     return model.eval()
 
 
