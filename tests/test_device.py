@@ -5,9 +5,14 @@ from __future__ import annotations
 import pytest
 import torch
 
-from vprsearch.data.loader import TrainBatches
-from vprsearch.data.loader import load_data
-from vprsearch.device import DeviceError, autocast, check_precision, grad_scaler, resolve_device
+from vprsearch.data.loader import TrainBatches, load_data
+from vprsearch.device import (
+    DeviceError,
+    autocast,
+    check_precision,
+    grad_scaler,
+    resolve_device,
+)
 from vprsearch.objectives import vpr
 from vprsearch.study import TrialFailed
 from vprsearch.train import train_model

@@ -23,8 +23,16 @@ import torch
 
 from .errors import VprsearchError
 
-__all__ = ["DEVICES", "PRECISIONS", "DeviceError", "resolve_device", "check_precision", "autocast",
-           "grad_scaler", "device_name"]
+__all__ = [
+    "DEVICES",
+    "PRECISIONS",
+    "DeviceError",
+    "autocast",
+    "check_precision",
+    "device_name",
+    "grad_scaler",
+    "resolve_device",
+]
 
 DEVICES = ("auto", "cpu", "cuda", "cuda:N", "mps")
 PRECISIONS = ("32", "bf16", "16-mixed")
