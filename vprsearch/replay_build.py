@@ -18,16 +18,43 @@ from pathlib import Path
 from .replay_table import SeedEntry, Table, _assemble
 from .space import Space, SpaceError
 
-__all__ = ["CURVE_KEYS", "build_table", "export_table"]
+__all__ = ["CURVE_KEYS", "build_table", "export_table", "score_curve"]
 
 CURVE_KEYS = ("val_curve", "epoch_scores")     # where a trial's per-epoch curve may be
 
 
+def score_curve(recall_curve: list[float], metrics: dict, score: str) -> list[float] | None:
+    """A per-epoch Recall@1 curve in the units of the run's ``score``, or None.
+
+    ``recall@1`` as it is; ``mae``: Eq. 12 at the trial's size; ``bcr``: Eq. 13 with the
+    trial's own twin, size reduction and floor, ``max(reduction, 0) / max(R_F - r, floor)``,
+    so the last point is the trial's BCR when it was scored on float descriptors.
+    """
+    if score == "recall@1":
+        return [float(v) for v in recall_curve]
+    if score == "mae" and isinstance(metrics.get("size_mib"), (int, float)) and metrics["size_mib"] > 0:
+        return [float(v) / float(metrics["size_mib"]) * 100.0 for v in recall_curve]
+    if score == "bcr" and all(isinstance(metrics.get(k), (int, float))
+                              for k in ("bcr_reduction", "R_F", "bcr_floor")):
+        red, r_f, floor = max(float(metrics["bcr_reduction"]), 0.0), float(metrics["R_F"]), float(metrics["bcr_floor"])
+        return [red / max(r_f - float(v), floor) for v in recall_curve]
+    return None
+
+
 def _from_trial(t: dict, score: str) -> SeedEntry:
-    """A seed entry from a leaderboard trial (metrics' test, curve and interval moved out)."""
+    """A seed entry from a leaderboard trial (metrics' test, curve and interval moved out).
+
+    A ``val_curve`` (the objective's per-epoch validation Recall@1) becomes the entry's
+    curve in the score's units (:func:`score_curve`); ``epoch_scores`` is taken as it is.
+    """
     m = dict(t.get("metrics") or {})
     test = m.pop("test", None)
-    curve = next((m.pop(k) for k in CURVE_KEYS if isinstance(m.get(k), list) and m[k]), None)
+    curve = None
+    if isinstance(m.get("val_curve"), list) and m["val_curve"]:
+        m["val_recall_curve"] = m.pop("val_curve")
+        curve = score_curve(m["val_recall_curve"], m, score)
+    if curve is None:
+        curve = next((m.pop(k) for k in CURVE_KEYS if isinstance(m.get(k), list) and m[k]), None)
     iv = None
     for cand in (m.get(f"{score}_ci"), m.get(f"{score}_interval"),
                  (m.get("intervals") or {}).get(score) if isinstance(m.get("intervals"), dict)
