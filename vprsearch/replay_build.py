@@ -8,17 +8,18 @@ repeats do not); a (config, seed) seen twice is kept once. From a trial's metric
 ``test`` goes to the entry's ``test``, the first of :data:`CURVE_KEYS` that holds a
 list to ``curve``, ``<score>_ci`` / ``<score>_interval`` / ``intervals[<score>]`` to
 ``interval``, ``size_mib`` to ``size_mib``; the rest stays in ``metrics``.
-:func:`export_table` writes the version-2 file (:mod:`vprsearch.replay_table`).
+:func:`export_table` writes the version-2 file (:mod:`vprsearch.replay_table`);
+:func:`load_table` reads any table source: a file, a shipped table's name or a run folder.
 """
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from .replay_table import SeedEntry, Table, _assemble
+from .replay_table import SeedEntry, Table, _assemble, _parse_file, _resolve
 from .space import Space, SpaceError
 
-__all__ = ["CURVE_KEYS", "build_table", "export_table", "score_curve"]
+__all__ = ["CURVE_KEYS", "build_table", "export_table", "load_table", "score_curve"]
 
 CURVE_KEYS = ("val_curve", "epoch_scores")     # where a trial's per-epoch curve may be
 
@@ -44,16 +45,18 @@ def score_curve(recall_curve: list[float], metrics: dict, score: str) -> list[fl
 def _from_trial(t: dict, score: str) -> SeedEntry:
     """A seed entry from a leaderboard trial (metrics' test, curve and interval moved out).
 
-    A ``val_curve`` (the objective's per-epoch validation Recall@1) becomes the entry's
-    curve in the score's units (:func:`score_curve`); ``epoch_scores`` is taken as it is.
+    A VPR trial's ``val_curve`` (per-epoch validation Recall@1) becomes the entry's curve
+    in the score's units (:func:`score_curve`); other objectives' ``val_curve`` or
+    ``epoch_scores`` are taken as they are (already in the score's units).
     """
     m = dict(t.get("metrics") or {})
     test = m.pop("test", None)
     curve = None
-    if isinstance(m.get("val_curve"), list) and m["val_curve"]:
-        m["val_recall_curve"] = m.pop("val_curve")
-        curve = score_curve(m["val_recall_curve"], m, score)
-    if curve is None:
+    if isinstance(m.get("val_curve"), list) and m["val_curve"] and "recall@1" in m:  # a VPR trial
+        curve = score_curve(m["val_curve"], m, score)
+        if curve is not None:
+            m["val_recall_curve"] = m.pop("val_curve")
+    if curve is None:  # a curve already in the score's units (any objective)
         curve = next((m.pop(k) for k in CURVE_KEYS if isinstance(m.get(k), list) and m[k]), None)
     iv = None
     for cand in (m.get(f"{score}_ci"), m.get(f"{score}_interval"),
@@ -128,3 +131,11 @@ def export_table(run_dirs: str | Path | list[str | Path], out_file: str | Path,
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(table.to_dict(), indent=1, allow_nan=False) + "\n")
     return out
+
+
+def load_table(table: str | Path) -> Table:
+    """A table file (version 1 or 2), a ``search_spaces/tables`` name, or a run folder."""
+    path = _resolve(table)
+    if path.is_dir():
+        return build_table([path])
+    return _parse_file(path)
