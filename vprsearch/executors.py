@@ -1,4 +1,4 @@
-"""Trial executors: where the driver's trials run (DESIGN.md, "Runs, journal, leaderboard").
+"""Trial executors: where the driver's trials run (see docs/architecture.md).
 
 One driver process owns the optimizer, the journal and the leaderboard; it hands
 each trial to an :class:`Executor` with :meth:`Executor.submit` and collects

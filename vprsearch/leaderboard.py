@@ -3,7 +3,7 @@
 ``leaderboard.json`` (schema version 1, the shared run-folder contract) is derived
 from the journal; the JSON Schema ships in ``vprsearch/schemas/leaderboard.schema.json``.
 
-Ordering (DESIGN.md "Model size, MAE, BCR": BCR saturates, so ties on the primary
+Ordering (docs/architecture.md, "Ranking trials": BCR saturates, so ties on the primary
 score are broken by ``objective.tiebreak``, default recall@1):
 
 1. ``ok`` trials with a finite value, best first in the objective's direction

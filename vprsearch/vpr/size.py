@@ -1,6 +1,6 @@
 """Deployed model size (Larq's rule) and a bit-packed, pickle-free model file.
 
-Size (DESIGN.md "Model size"): 1 bit per binarized weight (k bits for k-bit
+Size (docs/architecture.md, "Model size"): 1 bit per binarized weight (k bits for k-bit
 weights), 32 bits for every other number the deployed descriptor model needs:
 stem, full-precision downsampling convs, weight scales, BatchNorm as 2 numbers
 per channel after folding (a = gamma/sqrt(var+eps), b = beta - mean a), the
