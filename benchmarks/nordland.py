@@ -20,8 +20,10 @@ on the TEST section (the validation figure is printed beside it). Methods:
 * ``paper18``, ``bireal18``, ``reactnet18``: binary ForestsNet-18 with each block layout;
   ``bireal18_2s``: bireal with two-stage binarisation (real activations for the first
   half of the epochs); ``bireal18_kd``: bireal with similarity distillation from
-  ``fp18`` of the same seed; ``bireal18_kd2s``: both;
-* ``caps_fp``, ``caps_bin``: the CapsNet descriptor, full precision and binarized.
+  ``fp18`` of the same seed; ``bireal18_kd2s``: both; ``reactnet18_kd2s``: both on
+  reactnet blocks;
+* ``caps_fp``, ``caps_bin``: the CapsNet descriptor, full precision and binarized;
+  ``caps_bin_kd2s``: binarized with two stages and distillation from ``caps_fp``.
 
 Each finished (method, seed) is appended to ``--out`` as one JSON line as it ends, so an
 interrupted run resumes where it stopped (a line that exists is not run again). The
@@ -62,8 +64,8 @@ FORESTSNET = {"depth": 18, "width": 16, "stem": "small", "stage1_stride": 2, "ou
 CAPSNET = {"depth": 4, "width": 32, "routing_iters": 3, "descriptor_dim": 512, "block": "bireal", "branch_gamma": 0.1,
            "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
 METHODS = ("raw", "linear", "linear_r1", "fp18", "paper18", "bireal18", "reactnet18", "bireal18_2s", "bireal18_kd",
-           "bireal18_kd2s",
-           "caps_fp", "caps_bin")
+           "bireal18_kd2s", "reactnet18_kd2s",
+           "caps_fp", "caps_bin", "caps_bin_kd2s")
 BINARY_LR = 1e-2  # binary nets train best at a higher lr than their twins (measured on synthetic)
 DISTILL_WEIGHT = 10.0  # similarity-matrix MSE is ~0.01-0.1; x10 puts it beside the MS loss (~0.5)
 CODES = (("float", "calibrated"), ("uint8", "calibrated"), ("uint8", "per_descriptor"),
@@ -74,11 +76,14 @@ def method_config(method: str) -> tuple[str, dict]:
     """(model name, trial configuration) of a method."""
     if method.startswith("caps"):
         cfg = {**RECIPE, **CAPSNET}
-        return "capsnet", {**cfg, "lr": BINARY_LR} if method == "caps_bin" else {**cfg, **_twin("capsnet", cfg)}
+        if method == "caps_fp":
+            return "capsnet", {**cfg, **_twin("capsnet", cfg)}
+        return "capsnet", {**cfg, "lr": BINARY_LR, **({"two_stage": 0.5} if method.endswith("_kd2s") else {})}
     block = {"fp18": "bireal", "paper18": "paper", "bireal18": "bireal", "reactnet18": "reactnet",
-             "bireal18_2s": "bireal", "bireal18_kd": "bireal", "bireal18_kd2s": "bireal"}[method]
+             "bireal18_2s": "bireal", "bireal18_kd": "bireal", "bireal18_kd2s": "bireal",
+             "reactnet18_kd2s": "reactnet"}[method]
     cfg = {**RECIPE, **FORESTSNET, "block": block, "lr": BINARY_LR}
-    if method in ("bireal18_2s", "bireal18_kd2s"):
+    if method.endswith("_2s") or method.endswith("_kd2s"):
         cfg["two_stage"] = 0.5
     if method == "fp18":
         cfg.update(_twin("forestsnet", cfg), lr=RECIPE["lr"])
@@ -108,28 +113,33 @@ def evaluate_fitted(fitted: Fitted, data) -> dict:
     return out
 
 
-def _teacher_file(seed: int, epochs: int, teachers: dict) -> Path:
-    return Path(teachers["folder"]) / f"fp18-s{seed}-e{epochs}.pt"
+def _teacher_method(method: str) -> str:
+    """The full-precision twin a method distils from: fp18 for ForestsNet, caps_fp for CapsNet."""
+    return "caps_fp" if method.startswith("caps") else "fp18"
 
 
-def _save_teacher(model: torch.nn.Module, seed: int, epochs: int, teachers: dict) -> None:
+def _teacher_file(seed: int, epochs: int, teachers: dict, twin: str = "fp18") -> Path:
+    return Path(teachers["folder"]) / f"{twin}-s{seed}-e{epochs}.pt"
+
+
+def _save_teacher(model: torch.nn.Module, seed: int, epochs: int, teachers: dict, twin: str = "fp18") -> None:
     """Keep the FP twin's weights beside the results, so a later run can distil from it."""
-    f = _teacher_file(seed, epochs, teachers)
+    f = _teacher_file(seed, epochs, teachers, twin)
     f.parent.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), f)
 
 
-def _teacher(seed: int, epochs: int, data, teachers: dict) -> torch.nn.Module:
-    """The FP ForestsNet-18 of this seed: loaded from its saved weights, else trained now."""
-    name, cfg = method_config("fp18")
+def _teacher(seed: int, epochs: int, data, teachers: dict, twin: str = "fp18") -> torch.nn.Module:
+    """The FP twin (``fp18`` or ``caps_fp``) of this seed: loaded from its saved weights, else trained now."""
+    name, cfg = method_config(twin)
     cfg = {**cfg, "epochs": epochs}
-    f = _teacher_file(seed, epochs, teachers)
+    f = _teacher_file(seed, epochs, teachers, twin)
     if f.is_file():
         model = build_model(name, split_config(name, cfg)[3], num_places=data.train.num_places)
         model.load_state_dict(torch.load(f, weights_only=True))
         return model.eval()
     model = fit(name, cfg, data, seed).model
-    _save_teacher(model, seed, epochs, teachers)
+    _save_teacher(model, seed, epochs, teachers, twin)
     return model
 
 
@@ -158,10 +168,10 @@ def run_method(method: str, seed: int, data, epochs: int, teachers: dict) -> dic
     else:
         name, cfg = method_config(method)
         cfg["epochs"] = epochs
-        teacher = _teacher(seed, epochs, data, teachers) if "_kd" in method else None
+        teacher = _teacher(seed, epochs, data, teachers, _teacher_method(method)) if "_kd" in method else None
         fitted = fit(name, cfg, data, seed, teacher=teacher, distill_weight=DISTILL_WEIGHT if teacher is not None else 0.0)
-        if method == "fp18":
-            _save_teacher(fitted.model, seed, epochs, teachers)
+        if method in ("fp18", "caps_fp"):
+            _save_teacher(fitted.model, seed, epochs, teachers, method)
     res = evaluate_fitted(fitted, data)
     res.update(size_mib=model_size(fitted.model).mib, train_minutes=fitted.stats.seconds / 60,
                epochs=fitted.stats.epochs, final_loss=fitted.stats.epoch_losses[-1] if fitted.stats.epoch_losses else None)
