@@ -1,19 +1,141 @@
 """The package's shape: one error root, imports that point one way, no torch where none is needed."""
 from __future__ import annotations
 
+import ast
 import importlib
 import inspect
+import itertools
+import json
 import pkgutil
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
 import vprsearch
 from vprsearch.errors import TrialFailed, VprsearchError
 
+PACKAGE = Path(vprsearch.__file__).parent
+
 
 def _all_modules() -> list[str]:
     """Every module of the vprsearch package, by dotted name."""
     return sorted(m.name for m in pkgutil.walk_packages(vprsearch.__path__, "vprsearch."))
+
+
+# ---------------------------------------------------------------- the import graph
+def _module_files() -> dict[str, Path]:
+    """Dotted module name -> source file, for every ``.py`` under vprsearch/."""
+    out = {}
+    for path in PACKAGE.rglob("*.py"):
+        parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = path
+    return out
+
+
+def _type_checking(test: ast.expr) -> bool:
+    return ((isinstance(test, ast.Name) and test.id == "TYPE_CHECKING")
+            or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"))
+
+
+def _imports(node: ast.AST):
+    """Every import statement under ``node`` (functions included), ``if TYPE_CHECKING:`` left out."""
+    for child in ast.iter_child_nodes(node):
+        if isinstance(child, ast.If) and _type_checking(child.test):
+            for c in child.orelse:
+                yield from _imports_in(c)
+            continue
+        yield from _imports_in(child)
+
+
+def _imports_in(node: ast.AST):
+    if isinstance(node, (ast.Import, ast.ImportFrom)):
+        yield node
+    yield from _imports(node)
+
+
+def import_graph() -> dict[str, dict[str, int]]:
+    """module -> {imported vprsearch module: line}, relative imports resolved.
+
+    ``from X import name`` is an edge to ``X.name`` when that is a module, else to
+    ``X``; parent packages a dotted import runs on the way are not edges of their own.
+    """
+    files = _module_files()
+    graph: dict[str, dict[str, int]] = {}
+    for mod, path in files.items():
+        package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+        edges: dict[str, int] = {}
+        for node in _imports(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            else:
+                if node.level:
+                    parts = package.split(".")
+                    base = ".".join(parts[:len(parts) - node.level + 1] + [node.module or ""])
+                    base = base.rstrip(".")
+                else:
+                    base = node.module or ""
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in files else base
+                           for a in node.names]
+            for t in targets:
+                if t in files and t != mod:
+                    edges.setdefault(t, node.lineno)
+        graph[mod] = edges
+    return graph
+
+
+def find_cycle(graph: dict[str, dict[str, int]]) -> list[str] | None:
+    """One import cycle as ``[a, b, ..., a]``, or None (depth-first search, colours)."""
+    colour = dict.fromkeys(graph, 0)   # 0 new, 1 on the stack, 2 done
+    stack: list[str] = []
+
+    def visit(v: str) -> list[str] | None:
+        colour[v] = 1
+        stack.append(v)
+        for w in sorted(graph[v]):
+            if colour[w] == 1:
+                return stack[stack.index(w):] + [w]
+            if colour[w] == 0 and (found := visit(w)):
+                return found
+        stack.pop()
+        colour[v] = 2
+        return None
+
+    for v in sorted(graph):
+        if colour[v] == 0 and (found := visit(v)):
+            return found
+    return None
+
+
+def test_the_graph_sees_relative_function_level_and_type_checking_imports() -> None:
+    g = import_graph()
+    assert "vprsearch.space" in g["vprsearch.optimizers.base"]          # from ..space import
+    assert "vprsearch.objectives.vpr" in g["vprsearch.objectives"]     # inside a function
+    assert "vprsearch.errors" in g["vprsearch.objectives.vpr"]
+    assert find_cycle({"a": {"b": 1}, "b": {"c": 1}, "c": {"a": 1}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b": 1}, "b": {}}) is None
+
+
+def test_no_import_cycles() -> None:
+    graph = import_graph()
+    cycle = find_cycle(graph)
+    if cycle:
+        steps = [f"{a} (line {graph[a][b]}) -> {b}" for a, b in itertools.pairwise(cycle)]
+        pytest.fail("import cycle:\n  " + "\n  ".join(steps))
+
+
+def test_errors_is_a_leaf() -> None:
+    assert import_graph()["vprsearch.errors"] == {}
+
+
+def test_importing_the_optimizers_does_not_import_torch() -> None:
+    code = "import sys, vprsearch.optimizers; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120)
+    assert out.stdout.strip() == "False", out.stderr
 
 
 # ---------------------------------------------------------------- the error root
@@ -41,14 +163,14 @@ def test_errors_keep_their_older_bases() -> None:
 
 
 def test_trial_failed_is_one_class_wherever_it_is_imported() -> None:
-    import vprsearch.study as study
+    from vprsearch import study
 
     assert study.TrialFailed is TrialFailed is vprsearch.TrialFailed
 
 
 def test_cli_turns_any_vprsearch_error_into_one_line_and_exit_2(
         monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    import vprsearch.cli as cli
+    from vprsearch import cli
     from vprsearch.journal import JournalError
 
     def boom(args: object) -> int:
@@ -58,3 +180,53 @@ def test_cli_turns_any_vprsearch_error_into_one_line_and_exit_2(
     assert cli.main(["optimizers"]) == 2
     err = capsys.readouterr().err
     assert err == "vprsearch: error: first line; second line\n"
+
+
+# ---------------------------------------------------- Study.best = leaderboard's first row
+_RANKINGS = [
+    # score, direction, tiebreak (the two minimised tiebreaks, and the noise-aware BCR)
+    ("recall@1", "maximize", "size_mib"),
+    ("size_mib", "minimize", "eta_m"),
+    ("bcr", "maximize", "size_mib"),
+]
+
+
+def _tied_objective(score: str, tiebreak: str):
+    """Scores from three levels (many ties); the tiebreak missing, NaN or set by turns."""
+    def objective(params: dict) -> dict:
+        a = params["a"]
+        out = {score: [0.5, 0.7, 0.7][a % 3], "bcr_saturated": a % 4 == 0}
+        if a % 5 == 1:
+            out[tiebreak] = float("nan")
+        elif a % 5 != 0:
+            out[tiebreak] = float((a * 7) % 11)
+        return out
+    return objective
+
+
+@pytest.mark.parametrize(("score", "direction", "tiebreak"), _RANKINGS)
+def test_study_best_is_the_leaderboards_first_row(tmp_path: Path, score: str, direction: str,
+                                                 tiebreak: str) -> None:
+    from vprsearch.leaderboard import rank_key, sort_trials
+    from vprsearch.space import Space
+    from vprsearch.study import Study
+
+    space = Space.from_dict({
+        "name": "ties", "objective": {"model": "forestsnet", "score": score,
+                                      "direction": direction, "tiebreak": tiebreak},
+        "params": {"a": {"type": "categorical", "choices": list(range(20))}}})
+    study = Study(space, "grid", budget=20, objective=_tied_objective(score, tiebreak),
+                  run_dir=tmp_path / "run", plots=False)
+    best = study.run()
+    lb = json.loads((tmp_path / "run" / "leaderboard.json").read_text())
+    first = lb["trials"][0]
+    assert best is not None and lb["best"]["number"] == first["number"] == best.number
+    # ... and the same sort reached either way: the leaderboard's order is rank_key's
+    again = sort_trials([dict(t) for t in lb["trials"]], direction, tiebreak, score)
+    assert [t["number"] for t in again] == [t["number"] for t in lb["trials"]]
+    ranked = [t for t in study.history if t.status == "ok"]
+    by_key = min(ranked, key=lambda t: rank_key(t.value, t.metrics.get(tiebreak), t.number,
+                                                t.metrics, score=score, direction=direction,
+                                                tiebreak=tiebreak))
+    assert by_key.number == best.number
+    assert any(tiebreak not in t.metrics for t in ranked)    # the case this is about

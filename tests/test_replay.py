@@ -322,7 +322,7 @@ def test_run_replay_folders_then_compare(tmp_path):
 @pytest.mark.skipif(not HAS_RUN_DIR, reason="Study(run_dir=...) not available yet")
 def test_table_from_real_grid_runs_with_two_seeds(tmp_path):
     """`vprsearch table` on what `vprsearch run` writes: two grid runs, two seeds per config."""
-    from vprsearch.replay import table_main
+    from vprsearch.replay_cli import table_main
 
     space = Space.from_dict({                             # 3 x 3 = 9 configs
         "name": "fn", "objective": {"function": "sphere", "variant": "origin"},

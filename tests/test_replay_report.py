@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from vprsearch.bayes import SamplerSettings
-from vprsearch.replay import OptimizerSpec, load_table, parse_spec, replay_main
+from vprsearch.replay import OptimizerSpec, load_table, parse_spec
+from vprsearch.replay_cli import replay_main
 from vprsearch.replay_report import replay_report, to_markdown
 from vprsearch.space import Space
 

@@ -25,16 +25,17 @@ from typing import Any
 # and never overrides a user's own setting; spawned workers inherit it.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from ._version import __version__
+from .errors import VprsearchError
 from .optimizers.base import (Candidate, Optimizer, OptimizerError, Result, available_optimizers,
                               get_optimizer, make_optimizer, register_optimizer)
 from .space import Space, SpaceError
 from .study import Study, StudyError, Trial, TrialFailed
 
-__version__ = "0.1.0"
-
 __all__ = ["Space", "SpaceError", "Study", "StudyError", "Trial", "TrialFailed", "Optimizer",
            "OptimizerError", "Candidate", "Result", "register_optimizer", "get_optimizer",
-           "make_optimizer", "available_optimizers", "load_model", "__version__"]
+           "make_optimizer", "available_optimizers", "load_model", "VprsearchError",
+           "__version__"]
 
 
 def load_model(path: str) -> Any:

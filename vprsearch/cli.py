@@ -378,7 +378,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from .replay import replay_main
+    from .replay_cli import replay_main
 
     if args.seeds < 1 or args.budget < 1:
         raise UsageError("--seeds and --budget must be >= 1")
@@ -390,7 +390,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_table(args: argparse.Namespace) -> int:
-    from .replay import table_main
+    from .replay_cli import table_main
 
     return _value_errors(table_main, args.run_dirs, args.out, "vprsearch " + shlex.join(sys.argv[1:]))
 

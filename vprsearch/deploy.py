@@ -40,7 +40,7 @@ import cv2
 import numpy as np
 import torch
 
-from . import __version__
+from ._version import __version__
 from .data.formats import READERS, DataError
 from .data.loader import FORMAT_OPTIONS, INPUT_NORMS, EvalSet, InputNorm, load_data
 from .errors import VprsearchError

@@ -31,10 +31,8 @@ Bayesian probabilities) is :mod:`vprsearch.replay_report`.
 """
 from __future__ import annotations
 
-import datetime as _dt
 import importlib.util
 import inspect
-import json
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,14 +41,14 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .replay_build import build_table, export_table
-from .replay_table import TABLE_DIR, ConfigEntry, SeedEntry, Table, load_table
+from .replay_build import build_table, export_table, load_table
+from .replay_table import TABLE_DIR, ConfigEntry, SeedEntry, Table
 from .space import Space
 
 __all__ = ["TABLE_DIR", "ConfigEntry", "OptimizerSpec", "ReplayRun", "SeedEntry", "Table",
            "all_specs", "build_table", "check_specs", "draw_index", "export_table",
-           "load_table", "parse_pair", "parse_spec", "replay_main", "replay_objective", "replay_space",
-           "replay_study", "run_replay", "simulate", "table_main"]
+           "load_table", "parse_pair", "parse_spec", "replay_objective", "replay_space",
+           "replay_study", "run_replay", "simulate"]
 
 DRAW_KEY = 7          # the draw's stream: SeedSequence([trial seed, DRAW_KEY])
 
@@ -310,47 +308,3 @@ def run_replay(table: str | Path | Table, optimizers: list[str | OptimizerSpec],
             replay_study(tab, spec, seed=s, budget=budget, run_dir=d)
             dirs.append(str(d))
     return dirs
-
-
-# ------------------------------------------------------------------- CLI
-def replay_main(table: str, optimizers: list[str], seeds: int, budget: int,
-                out: str | None, *, rope: float | None = None, pairs: list[str] | None = None,
-                runs: bool = False, as_json: bool = False) -> int:
-    """CLI entry: the replay report (``<out>/replay.json``, ``replay.md``), printed.
-
-    ``optimizers``: specs or ``all``; ``pairs``: ``A/B`` label pairs for BEST (default
-    :data:`vprsearch.replay_report.HEADLINE`); ``runs``: also write run folders under
-    ``<out>/runs`` for ``vprsearch compare``.
-    """
-    from .replay_report import replay_report, to_markdown
-
-    tab = load_table(table)
-    specs = _specs(optimizers or ["all"])
-    check_specs(tab, specs, budget)
-    if out is None:
-        out = f"runs/replay-{tab.space.name}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    pair_list = None if pairs is None else [parse_pair(p) for p in pairs]
-    rep = replay_report(tab, specs, seeds=seeds, budget=budget, rope=rope, pairs=pair_list)
-    outp = Path(out)
-    outp.mkdir(parents=True, exist_ok=True)
-    (outp / "replay.json").write_text(json.dumps(rep, indent=1, allow_nan=False) + "\n")
-    md = to_markdown(rep)
-    (outp / "replay.md").write_text(md)
-    if runs:
-        run_replay(tab, specs, seeds, budget, outp / "runs")
-    print(json.dumps(rep, indent=1, allow_nan=False) if as_json else md)
-    print(f"written to {outp}/")
-    return 0
-
-
-def table_main(run_dirs: list[str], out: str, command: str | None = None) -> int:
-    """CLI entry of ``vprsearch table RUN_DIR... --out FILE``: write a version-2 table."""
-    prov = {"command": command} if command else None
-    path = export_table(run_dirs, out, prov)
-    tab = load_table(path)
-    nz = tab.noise()
-    print(f"table {path}: {nz['configs']} configs, {nz['results']} results "
-          f"({nz['repeated_configs']} configs with 2+ seeds, pooled seed SD "
-          f"{nz['pooled_sd'] if nz['pooled_sd'] is not None else 'n/a'}); "
-          f"{tab.off_grid} off-grid and {tab.duplicates} duplicate results ignored")
-    return 0

@@ -56,7 +56,7 @@ import numpy as np
 from .space import Space, SpaceError
 
 __all__ = ["TABLE_DIR", "TABLE_FORMAT", "TABLE_VERSION", "ConfigEntry", "SeedEntry",
-           "Table", "load_table"]
+           "Table"]
 
 TABLE_FORMAT = "vprsearch-table"
 TABLE_VERSION = 2
@@ -364,12 +364,3 @@ def _parse_file(path: Path) -> Table:
     return _assemble(space, results, raw["score"], raw["direction"], src, version,
                      raw.get("provenance") if isinstance(raw.get("provenance"), dict) else None)
 
-
-def load_table(table: str | Path) -> Table:
-    """A table file (version 1 or 2), a ``search_spaces/tables`` name, or a run folder."""
-    path = _resolve(table)
-    if path.is_dir():
-        from .replay_build import build_table
-
-        return build_table([path])
-    return _parse_file(path)

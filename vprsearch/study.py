@@ -44,6 +44,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .errors import TrialFailed, VprsearchError
+from .objectives import best_trial_hook, default_objective
 from .optimizers.base import Candidate, Optimizer, Result, make_optimizer, seed_sequence
 from .space import Space
 
@@ -211,17 +212,6 @@ def execute_trial(task: dict) -> Any:
         return fn(task["params"], **kwargs)
     except TrialFailed as e:
         return {"__trial_failed__": str(e)}
-
-
-def default_objective(space: Space, seed: int, run_dir: str | Path | None = None) -> Callable:
-    """The objective a space names: a benchmark function, or the VPR trial."""
-    if "function" in space.objective:
-        from .objectives.functions import function_objective
-
-        return function_objective(space, seed)
-    from .objectives.vpr import vpr_objective  # imports torch only for model spaces
-
-    return vpr_objective(space, run_dir=run_dir)
 
 
 # ------------------------------------------------------------------ driver
@@ -557,19 +547,21 @@ class Study:
         return self.best
 
     def _evaluate_best_on_test(self) -> None:
-        """Model spaces: the best trial's packed model on the test split, once."""
+        """The objective's report on the best trial, once (model spaces: the test split).
+
+        The objective kind provides it (:func:`vprsearch.objectives.best_trial_hook`),
+        so the study never imports an objective itself.
+        """
         best = self.best
-        if best is None or "model" not in self.space.objective or "test" in best.metrics:
-            return
-        trial_dir = self.run_dir / "trials" / str(best.number)
-        if not (trial_dir / "model.vprs").is_file():
+        report = best_trial_hook(self.space, self.objective)
+        if best is None or report is None or "test" in best.metrics:
             return
         try:
-            from .objectives.vpr import test_metrics
-
-            figures = {"test": test_metrics(self.space, trial_dir)}
+            figures = report(self.space, self.run_dir / "trials" / str(best.number))
         except Exception as e:  # noqa: BLE001 - never lose a finished run over it
             self.journal.log("test_error", {"error": f"{type(e).__name__}: {e}"})
+            return
+        if not figures:
             return
         self.journal.update_metrics(best.number, figures)
         best.metrics.update(figures)
