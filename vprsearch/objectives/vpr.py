@@ -40,6 +40,12 @@ other setting of the twin is the space's ``fixed`` value or the model default.
 References are cached in the run folder and in the user cache
 (``$VPRSEARCH_CACHE`` or ``~/.cache/vprsearch``), keyed by everything that changes
 them, the data fingerprint included.
+
+Rungs (multi-fidelity): :func:`run_trial_rung` trains epochs [from_epoch, to_epoch) of
+the trial's ``epochs``-long schedule, resuming from the checkpoint its previous rung
+left in ``checkpoint_dir`` (:func:`rung_checkpoint_path`), and scores the model at
+to_epoch exactly as :func:`run_trial` scores a finished one; rungs [0, a), [a, b), ...
+end with the figures of one uninterrupted run_trial (timings aside).
 """
 from __future__ import annotations
 
@@ -65,14 +71,15 @@ from ..evaluate import encode_images, evaluate_retrieval
 from ..intervals import mae_interval
 from ..scores import bcr, eta_m, mae, mae_resolution
 from ..space import Space
-from ..train import OPTIMIZERS, SCHEDULES, TrainingDiverged, TrainStats, train_model
+from ..train import (OPTIMIZERS, SCHEDULES, TrainCheckpoint, TrainingDiverged, TrainStats,
+                     load_checkpoint, save_checkpoint, train_model)
 from ..vpr.codes import CODE_RANGES, CODES, Calibration, calibrate
 from ..vpr.losses import LOSSES
 from ..vpr.build import build_model, config_keys, full_precision_twin_config
 from ..vpr.size import model_size, save_packed
 
-__all__ = ["TRAIN_DEFAULTS", "EVAL_DEFAULTS", "split_config", "run_trial", "vpr_objective",
-           "reference_result", "cache_root", "get_data"]
+__all__ = ["TRAIN_DEFAULTS", "EVAL_DEFAULTS", "split_config", "run_trial", "run_trial_rung",
+           "rung_checkpoint_path", "vpr_objective", "reference_result", "cache_root", "get_data"]
 
 TRAIN_DEFAULTS: dict[str, Any] = {
     "loss": "multi_similarity", "lr": 1e-3, "batch_size": 64, "epochs": 3, "images_per_place": 4,
@@ -211,8 +218,13 @@ def check_choices(train_cfg: dict, ev: dict) -> None:
 
 def fit(model_name: str, config: dict, data: VPRData, seed: int,
         teacher: torch.nn.Module | None = None, distill_weight: float = 0.0,
-        epoch_hook=None) -> Fitted:
-    """Build and train one configuration (no evaluation); TrialFailed if it cannot."""
+        epoch_hook=None, stop_epoch: int | None = None,
+        resume: TrainCheckpoint | None = None) -> Fitted:
+    """Build and train one configuration (no evaluation); TrialFailed if it cannot.
+
+    ``stop_epoch`` / ``resume``: train one rung only (:func:`vprsearch.train.train_model`);
+    ``Fitted.stats.checkpoint`` is then the state to continue from.
+    """
     train_cfg, ev, _, model_cfg = split_config(model_name, config)
     check_choices(train_cfg, ev)
     torch.manual_seed(seed)
@@ -237,7 +249,8 @@ def fit(model_name: str, config: dict, data: VPRData, seed: int,
                             positive_radius=int(train_cfg["positive_radius"]),
                             two_stage=float(train_cfg["two_stage"]), teacher=teacher,
                             distill_weight=distill_weight if teacher is not None else 0.0,
-                            epoch_hook=epoch_hook, device=device, precision=precision, **options)
+                            epoch_hook=epoch_hook, device=device, precision=precision,
+                            stop_epoch=stop_epoch, resume=resume, **options)
     except TrainingDiverged as e:
         raise TrialFailed(str(e)) from None
     except ValueError as e:  # a recipe value the loop refuses (e.g. multi_similarity with K = 1)
@@ -264,17 +277,34 @@ def _val_recall_hook(data: VPRData, ev: dict, norm_mode: str):
     return hook
 
 
+@dataclass(frozen=True)
+class _Rung:
+    """Train only up to ``stop``, from ``resume`` (None: from scratch); save to ``save_to``."""
+
+    stop: int
+    resume: TrainCheckpoint | None
+    save_to: Path | None
+
+
 def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
                        trial_dir: Path | None, teacher: torch.nn.Module | None = None,
-                       keep_weights: bool = False) -> dict:
+                       keep_weights: bool = False, rung: _Rung | None = None) -> dict:
     """Build, train and evaluate one configuration on the validation split
-    (and on the test split too when ``test_split`` is set)."""
+    (and on the test split too when ``test_split`` is set).
+
+    ``rung``: train one rung only; its checkpoint is saved before the evaluation.
+    """
     train_cfg, ev, _, model_cfg = split_config(model_name, config)
     hook = (_val_recall_hook(data, ev, train_cfg["input_norm"])
             if config.get("val_curve", RECORD_DEFAULTS["val_curve"]) else None)
     fitted = fit(model_name, config, data, seed, teacher=teacher,
-                 distill_weight=float(train_cfg["distill_weight"]), epoch_hook=hook)
+                 distill_weight=float(train_cfg["distill_weight"]), epoch_hook=hook,
+                 **({} if rung is None else {"stop_epoch": rung.stop, "resume": rung.resume}))
     model, stats = fitted.model, fitted.stats
+    if rung is not None:
+        if rung.save_to is not None:
+            save_checkpoint(rung.save_to, stats.checkpoint)
+        stats.checkpoint = None  # its copies of the weights are not needed any more
     t0 = time.perf_counter()
     res = _evaluate(fitted, data.val, ev)
     eval_seconds = time.perf_counter() - t0
@@ -465,8 +495,81 @@ def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed:
     Raises :class:`~vprsearch.study.TrialFailed` when the configuration cannot be
     built or its training diverges.
     """
+    return _scored_trial(model_name, params, fixed, data_spec, seed, reference=reference,
+                         bcr_eps=bcr_eps, bcr_floor=bcr_floor, data_seed=data_seed,
+                         trial_dir=trial_dir, run_dir=run_dir)
+
+
+def rung_checkpoint_path(checkpoint_dir: str | Path, epoch: int) -> Path:
+    """Where a trial's training state after ``epoch`` epochs lives: ``epoch_0004.pt``."""
+    return Path(checkpoint_dir) / f"epoch_{int(epoch):04d}.pt"
+
+
+def run_trial_rung(model_name: str, params: dict, fixed: dict, data_spec: dict, seed: int, *,
+                   from_epoch: int, to_epoch: int, checkpoint_dir: str | Path,
+                   reference: dict | None = None, bcr_eps: float = 1e-3, bcr_floor: str = "noise",
+                   data_seed: int = 0, trial_dir: str | Path | None = None,
+                   run_dir: str | Path | None = None) -> dict:
+    """Train epochs [from_epoch, to_epoch) of a trial's schedule and score it at to_epoch.
+
+    The schedule is the configuration's ``epochs`` (the max fidelity: warm-up, cosine,
+    ``two_stage`` all refer to it); a rung from 0 starts from scratch, a later one
+    resumes from ``rung_checkpoint_path(checkpoint_dir, from_epoch)``, which the rung
+    that ended there wrote. When to_epoch < epochs, the state after to_epoch is written
+    (atomically) to ``rung_checkpoint_path(checkpoint_dir, to_epoch)`` before the
+    evaluation; nothing is deleted, so a rung killed part-way can be run again from the
+    same file (removing older checkpoints once a rung is recorded is the caller's job).
+    At max fidelity no checkpoint is written.
+
+    Returns :func:`run_trial`'s figures for the model at to_epoch (the EMA weights when
+    ``ema`` > 0), with ``epochs_run`` = to_epoch, ``epoch_losses`` / ``val_curve`` /
+    ``train_seconds`` cumulative over the rungs, and ``rung_epoch`` (to_epoch),
+    ``rung_from_epoch``, ``rung_train_seconds`` (this rung's training time) and
+    ``checkpoint`` (the file written, or None). BCR's R_F is the twin's full-fidelity
+    Recall@1 at every rung. ``trial_dir`` receives this rung's model and PR curve.
+
+    ValueError (one line) for a range outside 0 <= from_epoch < to_epoch <= epochs;
+    :class:`~vprsearch.errors.TrialFailed` (one line) when the checkpoint to resume from
+    is missing, unreadable, at another epoch or made with other training settings, and
+    for everything :func:`run_trial` fails on.
+    """
     config = {**fixed, **params}
-    threads = config.get("threads", os.environ.get("VPRSEARCH_THREADS"))
+    epochs = int(config.get("epochs", TRAIN_DEFAULTS["epochs"]))
+    from_epoch, to_epoch = int(from_epoch), int(to_epoch)
+    if not 0 <= from_epoch < to_epoch <= epochs:
+        raise ValueError(f"rung: need 0 <= from_epoch < to_epoch <= epochs; got from_epoch={from_epoch}, "
+                         f"to_epoch={to_epoch}, epochs={epochs}")
+    resume = None
+    if from_epoch > 0:
+        path = rung_checkpoint_path(checkpoint_dir, from_epoch)
+        if not path.is_file():
+            raise TrialFailed(f"rung [{from_epoch}, {to_epoch}): no training checkpoint at {path} "
+                              f"to resume from_epoch={from_epoch} from")
+        try:
+            resume = load_checkpoint(path)
+        except ValueError as e:
+            raise TrialFailed(str(e)) from None
+        if resume.epoch != from_epoch:
+            raise TrialFailed(f"rung [{from_epoch}, {to_epoch}): the checkpoint {path} is at "
+                              f"epoch {resume.epoch}, not from_epoch={from_epoch}")
+    save_to = rung_checkpoint_path(checkpoint_dir, to_epoch) if to_epoch < epochs else None
+    out = _scored_trial(model_name, params, fixed, data_spec, seed, reference=reference,
+                        bcr_eps=bcr_eps, bcr_floor=bcr_floor, data_seed=data_seed,
+                        trial_dir=trial_dir, run_dir=run_dir, rung=_Rung(to_epoch, resume, save_to))
+    before = 0.0 if resume is None else float(resume.stats["seconds"])
+    out.update(rung_epoch=to_epoch, rung_from_epoch=from_epoch,
+               rung_train_seconds=out["train_seconds"] - before,
+               checkpoint=None if save_to is None else str(save_to))
+    return out
+
+
+def _scored_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed: int, *,
+                  reference: dict | None, bcr_eps: float, bcr_floor: str, data_seed: int,
+                  trial_dir: str | Path | None, run_dir: str | Path | None,
+                  rung: _Rung | None = None) -> dict:
+    """The body of :func:`run_trial` (and of one rung, :func:`run_trial_rung`)."""
+    config = {**fixed, **params}
+    threads = config.get("threads")   # else the task's threads, set by study.execute_trial
     if threads:
         torch.set_num_threads(int(threads))
     t_start = time.perf_counter()
@@ -479,7 +582,8 @@ def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed:
                            None if run_dir is None else Path(run_dir), need_weights=distil)
     teacher = reference_teacher(model_name, ref, data) if distil else None
     out = _train_and_measure(model_name, config, data, seed,
-                             None if trial_dir is None else Path(trial_dir), teacher=teacher)
+                             None if trial_dir is None else Path(trial_dir), teacher=teacher,
+                             **({} if rung is None else {"rung": rung}))
     r1 = out["recall@1"]
     hits = out.pop("hits@1", None)
     n_q = int(out["val_queries"])
