@@ -19,8 +19,8 @@ each trial to an :class:`Executor` with :meth:`Executor.submit` and collects
     replaced too. Each worker gets ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS``,
     ``OPENBLAS_NUM_THREADS`` and ``VPRSEARCH_THREADS`` = ``threads_per_worker``
     (default ``max(1, os.cpu_count() // workers)``) in its environment before the
-    interpreter starts; trial code calls ``torch.set_num_threads`` from
-    ``VPRSEARCH_THREADS``. Workers ignore SIGINT (the driver stops them) and write
+    interpreter starts; :func:`vprsearch.study.execute_trial` calls
+    ``torch.set_num_threads`` with the task's ``threads``, else ``VPRSEARCH_THREADS``. Workers ignore SIGINT (the driver stops them) and write
     their stdout to the driver's *stderr* (the driver's stdout stays clean for
     tables/JSON); nothing is captured into the outcome. Workers die with the
     driver: on Linux the kernel sends them SIGKILL when it goes
@@ -79,7 +79,7 @@ __all__ = [
 
 EXECUTOR_KINDS = ("serial", "process", "dask")
 # Set in each worker's environment before it imports anything (BLAS/OpenMP read
-# them once, at load time); VPRSEARCH_THREADS is read by the trial code.
+# them once, at load time); VPRSEARCH_THREADS is read by study.execute_trial.
 THREAD_ENV_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "VPRSEARCH_THREADS")
 _TRACEBACK_LINES = 15       # traceback excerpt: its last lines ...
 _REASON_CHARS = 2000        # ... and at most this many characters in all

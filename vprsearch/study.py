@@ -180,11 +180,11 @@ def execute_trial(task: dict) -> Any:
     ``trial_dir``, ``run_dir`` and ``objective`` (a picklable callable, or None for
     the space's own objective, built once per process). Optional, from the driver,
     so that nothing is re-parsed per trial: ``fingerprint`` (of ``space``) and
-    ``accepts`` (whether ``objective`` takes ``seed`` and ``trial_dir``).
+    ``accepts`` (whether ``objective`` takes ``seed`` and ``trial_dir``); ``threads``,
+    the torch threads of this trial (the study's ``threads_per_worker``; None: the
+    worker's ``VPRSEARCH_THREADS``, which the process and Dask executors set when
+    they start a worker, or the user's own), applied once the objective is built.
     """
-    threads = os.environ.get("VPRSEARCH_THREADS")
-    if threads and "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(int(threads))
     fn = task.get("objective")
     if fn is None:
         space = None
@@ -203,6 +203,9 @@ def execute_trial(task: dict) -> Any:
         takes_seed, takes_dir = task["accepts"]
     else:
         takes_seed, takes_dir = _accepts(fn, "seed"), _accepts(fn, "trial_dir")
+    threads = task.get("threads") or os.environ.get("VPRSEARCH_THREADS")
+    if threads and "torch" in sys.modules:   # loaded by now when the objective uses it
+        sys.modules["torch"].set_num_threads(int(threads))
     kwargs: dict[str, Any] = {}
     if takes_seed:
         kwargs["seed"] = task["seed"]
@@ -223,6 +226,9 @@ class Study:
     metrics; ``metrics["seconds"]``, when given, is the trial's compute time (replays
     use it). Default: the space's own objective. With ``executor="process"`` or
     ``"dask"`` a custom objective must be picklable (a module-level function).
+    ``threads_per_worker``: torch threads per trial, passed with each task (nothing
+    is left in the process environment); None: the executor's default. An existing
+    Dask scheduler's workers keep their own.
     """
 
     def __init__(self, space: Space, optimizer: str | Optimizer = "roa", *, budget: int,
@@ -247,6 +253,9 @@ class Study:
         self.executor_kind = executor
         self.scheduler = scheduler
         self.threads_per_worker = threads_per_worker
+        # torch threads each task carries; an existing Dask scheduler's workers keep
+        # their own (threads_per_worker applies to the private cluster only)
+        self._task_threads = None if executor == "dask" and scheduler else threads_per_worker
         self.trial_timeout = trial_timeout
         self.max_failures = max_failures
         self.keep_models = _parse_keep(keep_models)
@@ -460,8 +469,6 @@ class Study:
         t_start = time.perf_counter()
         ex = make_executor(self.executor_kind, self.workers, scheduler=self.scheduler,
                            threads_per_worker=self.threads_per_worker)
-        if self.executor_kind == "serial" and self.threads_per_worker:
-            os.environ["VPRSEARCH_THREADS"] = str(self.threads_per_worker)
         bar = _Progress(self) if self.progress else None
         if self.journal is not None:
             self.journal.batch(True)   # the loop's writes go in one transaction per wait
@@ -573,7 +580,8 @@ class Study:
         return {"space": self._space_dict, "fingerprint": self._fingerprint,
                 "run_seed": self.seed, "params": cand.params, "seed": self._seed(cand.id),
                 "trial_dir": trial_dir, "run_dir": None if self.run_dir is None else str(self.run_dir),
-                "objective": self.objective, "accepts": self._objective_accepts}
+                "objective": self.objective, "accepts": self._objective_accepts,
+                "threads": self._task_threads}
 
     def _seed(self, number: int, done: bool = False) -> int:
         """Trial ``number``'s seed, computed once at its ask (``done``: forget it after)."""
