@@ -230,3 +230,16 @@ def test_study_best_is_the_leaderboards_first_row(tmp_path: Path, score: str, di
                                                 tiebreak=tiebreak))
     assert by_key.number == best.number
     assert any(tiebreak not in t.metrics for t in ranked)    # the case this is about
+
+
+# ------------------------------------------------------------------ statuses
+def test_trial_statuses_are_defined_once_and_stay_plain_strings() -> None:
+    from vprsearch.leaderboard import STATUSES as LISTED
+    from vprsearch.optimizers import STATUSES as TOLD
+    from vprsearch.status import TrialStatus
+
+    assert TOLD == ("ok", "failed", "timeout", "pruned")     # pruned kept for issue 15
+    assert LISTED == (*TOLD, "running")
+    assert {s.value for s in TrialStatus} >= set(LISTED)
+    assert TrialStatus.OK == "ok" and f"{TrialStatus.PRUNED}" == "pruned"
+    assert json.dumps([TrialStatus.TIMEOUT]) == '["timeout"]'

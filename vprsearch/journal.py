@@ -33,7 +33,7 @@ import math
 import sqlite3
 import time
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from .errors import VprsearchError
 
@@ -254,11 +254,6 @@ class Journal:
     def latest_state(self) -> tuple[int, dict] | None:
         row = self.db.execute("SELECT n_told, state FROM states ORDER BY n_told DESC LIMIT 1").fetchone()
         return None if row is None else (row[0], json.loads(row[1]))
-
-    def events(self) -> Iterator[tuple[float, str, int | None, Any]]:
-        for t, kind, trial, payload in self.db.execute(
-                "SELECT time, kind, trial, payload FROM events ORDER BY id"):
-            yield t, kind, trial, (json.loads(payload) if payload else None)
 
     def log(self, kind: str, payload: Any = None) -> None:
         with self._tx():

@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import VprsearchError
+from .status import FINISHED, LISTED
 
 __all__ = [
     "SCHEMA_VERSION", "STATUSES", "EXECUTORS", "LeaderboardError",
@@ -60,7 +61,7 @@ __all__ = [
 ]
 
 SCHEMA_VERSION = 1
-STATUSES = ("ok", "failed", "timeout", "pruned", "running")
+STATUSES = LISTED     # the finished statuses and running (vprsearch.status)
 DIRECTIONS = ("minimize", "maximize")
 EXECUTORS = ("serial", "process", "dask")
 # Tiebreak scores where smaller is better; every other tiebreak is maximised.
@@ -341,7 +342,7 @@ def val_to_test_gap(best: dict | None) -> float | None:
 def _counts(trials: list[dict]) -> dict:
     finished_originals = [t for t in trials if t["repeat_of"] is None and t["status"] != "running"]
     c = {"trials": len(trials)}
-    for s in ("ok", "failed", "timeout", "pruned"):
+    for s in FINISHED:
         c[s] = sum(1 for t in finished_originals if t["status"] == s)
     c["repeats"] = sum(1 for t in trials if t["repeat_of"] is not None)
     c["retries"] = sum(1 for t in trials if t["attempts"] > 1 or t["retry_of"] is not None)

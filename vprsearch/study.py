@@ -47,6 +47,7 @@ from .errors import TrialFailed, VprsearchError
 from .objectives import best_trial_hook, default_objective
 from .optimizers.base import Candidate, Optimizer, Result, make_optimizer, seed_sequence
 from .space import Space
+from .status import TrialStatus
 
 __all__ = ["Trial", "Study", "StudyError", "trial_seed", "config_key", "TrialFailed",
            "execute_trial", "default_objective", "default_run_dir", "run_space", "LOCK_FILE"]
@@ -146,7 +147,7 @@ class Trial:
     params: dict[str, Any]
     x: list[float]
     seed: int
-    status: str = "ok"               # ok | failed | timeout | pruned
+    status: str = TrialStatus.OK.value   # a vprsearch.status.FINISHED value
     value: float | None = None       # the score, in the objective's own direction
     loss: float | None = None        # what the optimizer minimises
     metrics: dict[str, Any] = field(default_factory=dict)
@@ -479,8 +480,7 @@ class Study:
             for row in self._retries:
                 cand = Candidate.from_dict(row["candidate"])
                 self._seeds[cand.id] = row["seed"]
-                self._submit(ex, cand, row["config_key"], retry=row["attempts"] > 0,
-                             attempts=row["attempts"])
+                self._submit(ex, cand, retry=row["attempts"] > 0, attempts=row["attempts"])
                 in_flight[cand.id] = cand
             self._retries = []
             while True:
@@ -500,7 +500,7 @@ class Study:
                         first = self._by_key.get(key)
                         if first is None:
                             self._by_key[key] = c.id
-                            self._submit(ex, c, key)
+                            self._submit(ex, c)
                             in_flight[c.id] = c
                         elif first in in_flight:
                             held.setdefault(first, []).append(c)
@@ -588,8 +588,7 @@ class Study:
         seed = self._seeds.pop(number, None) if done else self._seeds.get(number)
         return trial_seed(self.seed, number) if seed is None else seed
 
-    def _submit(self, ex: Any, cand: Candidate, key: str, retry: bool = False,
-                attempts: int = 0) -> None:
+    def _submit(self, ex: Any, cand: Candidate, retry: bool = False, attempts: int = 0) -> None:
         if self.journal:
             self.journal.record_start(cand.id, retry=retry)
         self._attempts[cand.id] = attempts + 1

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import VprsearchError
 from ..space import Space
+from ..status import FINISHED
 
 __all__ = [
     "Candidate", "Result", "Optimizer", "OptimizerError", "STATUSES",
@@ -27,7 +28,7 @@ __all__ = [
     "seed_sequence",
 ]
 
-STATUSES = ("ok", "failed", "timeout", "pruned")
+STATUSES = FINISHED   # what an optimizer is told: ok | failed | timeout | pruned
 ENTRY_POINT_GROUP = "vprsearch.optimizers"
 
 

@@ -78,7 +78,6 @@ CLAMPS = ("before_eval", "original")
 BESTS = ("all_evaluations", "original")
 FRAMES = ("centered", "unit")
 REMORA_FACTOR = 0.1  # C of Eq. 16, fixed to 0.1 in ROA
-PHASES = ("a", "b", "done")
 
 
 def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> str:
