@@ -243,3 +243,30 @@ def test_trial_statuses_are_defined_once_and_stay_plain_strings() -> None:
     assert {s.value for s in TrialStatus} >= set(LISTED)
     assert TrialStatus.OK == "ok" and f"{TrialStatus.PRUNED}" == "pruned"
     assert json.dumps([TrialStatus.TIMEOUT]) == '["timeout"]'
+
+
+# ------------------------------------------------------- one atomic write, one JSON clean
+def test_atomic_write_leaves_the_old_file_on_failure_and_no_temporary(tmp_path: Path) -> None:
+    from vprsearch.fileio import atomic_path, atomic_write_text
+
+    target = tmp_path / "sub" / "f.json"
+    atomic_write_text(target, "old\n")
+    assert target.read_text() == "old\n" and (target.stat().st_mode & 0o777) != 0o600
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("killed half-way")
+    assert target.read_text() == "old\n"
+    assert sorted(p.name for p in target.parent.iterdir()) == ["f.json"]
+
+
+def test_json_clean_makes_strict_json() -> None:
+    np = pytest.importorskip("numpy")
+    from vprsearch.fileio import json_clean
+
+    raw = {1: (np.float32(0.5), float("nan"), np.int64(3), np.array([1.0, np.inf])),
+           "p": Path("a/b"), "b": np.bool_(True)}
+    assert json_clean(raw) == {"1": [0.5, None, 3, [1.0, None]], "p": "a/b", "b": True}
+    with pytest.raises(TypeError):
+        json_clean({"x": object()})
+    keep = object()
+    assert json_clean([keep], unknown="keep") == [keep]

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +44,7 @@ from .data.formats import READERS, DataError
 from .data.loader import FORMAT_OPTIONS, INPUT_NORMS, EvalSet, InputNorm, load_data
 from .errors import VprsearchError
 from .evaluate import RECALL_LEVELS, encode_images, evaluate_retrieval
+from .fileio import atomic_path, json_clean
 from .vpr.codes import CODES, Calibration, encode as encode_codes
 from .vpr.size import FORMAT_VERSION, PackedFileError, load_packed, read_packed_header, save_packed
 
@@ -342,20 +342,18 @@ def export_trial(run_dir: str | os.PathLike, trial: str | int = "best",
         raise DeployError(f"output {out} is the trial's own model file; choose another path")
     out.parent.mkdir(parents=True, exist_ok=True)
     new_meta = deploy_metadata(meta, entry, lb, trial_file)
-    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
     try:
-        nbytes = save_packed(model, tmp, new_meta)
-        dst = read_packed_header(tmp)
-        # the weights must be exactly the trial's: same data section length and CRC32
-        if (dst["data_nbytes"], dst["crc32"]) != (src["data_nbytes"], src["crc32"]):
-            raise DeployError(f"export of {trial_file} changed the weights (data section differs); not written")
-        os.replace(tmp, out)
+        with atomic_path(out, fsync=False) as tmp:
+            nbytes = save_packed(model, tmp, new_meta)
+            dst = read_packed_header(tmp)
+            # the weights must be exactly the trial's: same data section length and CRC32
+            if (dst["data_nbytes"], dst["crc32"]) != (src["data_nbytes"], src["crc32"]):
+                raise DeployError(f"export of {trial_file} changed the weights (data section "
+                                  f"differs); not written")
     except (OSError, ValueError) as e:
         if isinstance(e, DeployError):
             raise
         raise DeployError(f"cannot write {out}: {e}") from None
-    finally:
-        tmp.unlink(missing_ok=True)
     return {"path": str(out), "bytes": nbytes, "trial": n, "value": entry.get("value"),
             "score": (lb.get("run") or {}).get("score"), "metadata": new_meta}
 
@@ -498,19 +496,6 @@ def _as_model(model_or_path: DeployedModel | str | os.PathLike, trial: str | int
     return load_model(p), {"model": str(p)}
 
 
-def _clean(x: Any) -> Any:
-    """JSON-strict copy: numpy scalars to Python, non-finite floats to None."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(float(x)) else None
-    return x
-
-
 def evaluate_model(model_or_path: DeployedModel | str | os.PathLike, data_path: str | os.PathLike | None,
                    data_format: str, queries: str | Sequence[str] | None = None, database: str | None = None,
                    tolerance: float | None = None, *, trial: str | int = "best", code: str | None = None,
@@ -552,7 +537,7 @@ def evaluate_model(model_or_path: DeployedModel | str | os.PathLike, data_path: 
         top1 = res["top1_correct"]
         conds = np.asarray(ev.query_conditions)
         out["recall@1_by_condition"] = {c: float(top1[conds == c].mean()) for c in dict.fromkeys(ev.query_conditions)}
-    return _clean(out)
+    return json_clean(out, unknown="keep")
 
 
 def format_summary(res: dict) -> str:

@@ -29,13 +29,13 @@ journal, read-only, so a foreign SQLite database is never given vprsearch tables
 from __future__ import annotations
 
 import json
-import math
 import sqlite3
 import time
 from pathlib import Path
 from typing import Any
 
 from .errors import VprsearchError
+from .fileio import json_clean, json_default
 
 __all__ = ["Journal", "JournalError", "read_meta", "REQUIRED_META"]
 
@@ -65,31 +65,17 @@ class JournalError(RuntimeError, VprsearchError):
 
 
 def _dumps(v: Any) -> str:
-    return json.dumps(v, sort_keys=True, default=_json_default, allow_nan=False)
+    return json.dumps(v, sort_keys=True, default=json_default, allow_nan=False)
 
 
 def _dumps_ordered(v: Any) -> str:
     """JSON keeping dict order: the space's parameter order must survive a resume."""
-    return json.dumps(v, default=_json_default, allow_nan=False)
-
-
-def _json_default(o: Any) -> Any:
-    if hasattr(o, "tolist"):
-        return o.tolist()
-    if hasattr(o, "item"):
-        return o.item()
-    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+    return json.dumps(v, default=json_default, allow_nan=False)
 
 
 def _clean(v: Any) -> Any:
-    """Non-finite floats become None so the journal stays strict JSON."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    return v
+    """Non-finite floats become None so the journal stays strict JSON (numpy values too)."""
+    return json_clean(v, unknown="keep")
 
 
 class Journal:

@@ -42,13 +42,13 @@ import os
 import platform
 import socket
 import subprocess
-import tempfile
 from datetime import datetime, timezone
 from importlib import metadata, resources
 from pathlib import Path
 from typing import Any
 
 from .errors import VprsearchError
+from .fileio import atomic_write_text, json_clean
 from .status import FINISHED, LISTED
 
 __all__ = [
@@ -102,27 +102,6 @@ def _finite(v: Any) -> float | None:
     except (TypeError, ValueError):
         return None
     return f if math.isfinite(f) else None
-
-
-def _jsonable(obj: Any) -> Any:
-    """Strict-JSON copy of ``obj``: NaN/inf -> None, numpy scalars/arrays -> Python, Path -> str."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
-        return obj
-    if isinstance(obj, int):
-        return int(obj)
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, Path):
-        return str(obj)
-    tolist = getattr(obj, "tolist", None)  # numpy scalar or array, without importing numpy
-    if callable(tolist):
-        return _jsonable(tolist())
-    raise TypeError(f"leaderboard value {obj!r} of type {type(obj).__name__} is not JSON: "
-                    f"allowed are dict, list, str, int, float, bool, None (and numpy values)")
 
 
 def _now_iso() -> str:
@@ -428,40 +407,19 @@ def build_leaderboard(meta: dict, trials: list[dict], references: list[dict]) ->
         "counts": _counts(norm),
         "trials": ordered,
     }
-    return _jsonable(lb)
-
-
-def _umask() -> int:
-    """The process umask (read by setting it and putting it back at once)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
+    return json_clean(lb)
 
 
 def write_leaderboard(leaderboard: dict, path: str | Path) -> Path:
-    """Write strict JSON (indent 1, NaN/inf -> null) atomically: temp file in the folder + os.replace.
+    """Write strict JSON (indent 1, NaN/inf -> null) atomically (:mod:`vprsearch.fileio`).
 
     Readers never see a half-written file: they get the old one or the new one. The
     file gets the mode of any other file we create (0666 less the umask, so 0644
-    usually): ``mkstemp`` alone would leave it 0600.
+    usually).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(_jsonable(leaderboard), indent=1, allow_nan=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    text = json.dumps(json_clean(leaderboard), indent=1, allow_nan=False)
+    atomic_write_text(path, text + "\n")
     return path
 
 

@@ -30,11 +30,12 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from ..fileio import atomic_path
 
 # Bump when the rendering changes: it is part of every cache key and fingerprint.
 GENERATOR_VERSION = 1
@@ -296,16 +297,8 @@ def render_bank(seed: int, triples: list[tuple[int, str, int]], size: tuple[int,
     images = np.stack([render_image(seed, p, c, v, size) for p, c, v in triples]) if triples else \
         np.zeros((0, int(size[0]), int(size[1]), 3), np.uint8)
     if use_cache:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".synthetic-", suffix=".npz", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, images=images)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_path(path, fsync=False) as tmp, open(tmp, "wb") as f:
+            np.savez(f, images=images)
     return images
 
 

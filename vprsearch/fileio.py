@@ -1,0 +1,95 @@
+"""Writing files that readers may open at any moment, and strict JSON (a leaf module).
+
+* :func:`atomic_path` / :func:`atomic_write_text`: write beside the target, then
+  ``os.replace``. A reader (or a driver killed half-way) sees the old file or the
+  new one, never a part; the file gets the mode of any other file we create
+  (0666 less the umask) rather than ``mkstemp``'s 0600.
+* :func:`json_clean`: a strict-JSON copy of a value (NaN/inf -> None, numpy
+  scalars and arrays -> Python, tuples -> lists, Path -> str); :func:`json_default`
+  is the ``default=`` hook for ``json.dumps`` where no cleaning pass is wanted.
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+__all__ = ["atomic_path", "atomic_write_text", "json_clean", "json_default"]
+
+
+def _umask() -> int:
+    """The process umask (read by setting it and putting it back at once)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+@contextmanager
+def atomic_path(path: str | Path, *, fsync: bool = True) -> Iterator[Path]:
+    """A temporary path beside ``path`` to write; on a clean exit it replaces ``path``.
+
+    The folder is created if needed. ``fsync``: flush the new file to disk before
+    the rename (so a crash cannot leave an empty file under the old name). On an
+    exception the temporary file is removed and ``path`` is left as it was.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = Path(name)
+    try:
+        os.fchmod(fd, 0o666 & ~_umask())
+        os.close(fd)
+        yield tmp
+        if fsync:
+            with open(tmp, "rb") as f:
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def atomic_write_text(path: str | Path, text: str, *, fsync: bool = True) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically (:func:`atomic_path`); return ``path``."""
+    with atomic_path(path, fsync=fsync) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def json_clean(obj: Any, *, unknown: str = "raise") -> Any:
+    """Strict-JSON copy of ``obj``: NaN/inf -> None, numpy values -> Python, Path -> str.
+
+    Dict keys become strings, tuples lists. ``unknown``: what to do with any other
+    type: ``"raise"`` (TypeError) or ``"keep"`` (left as it is).
+    """
+    if isinstance(obj, dict):
+        return {str(k): json_clean(v, unknown=unknown) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_clean(v, unknown=unknown) for v in obj]
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    tolist = getattr(obj, "tolist", None)  # numpy scalar or array, without importing numpy
+    if callable(tolist):
+        return json_clean(tolist(), unknown=unknown)
+    if unknown == "keep":
+        return obj
+    raise TypeError(f"value {obj!r} of type {type(obj).__name__} is not JSON: allowed are "
+                    f"dict, list, str, int, float, bool, None (and numpy values)")
+
+
+def json_default(o: Any) -> Any:
+    """``json.dumps(default=...)``: numpy values (and tensors) as Python values."""
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    if hasattr(o, "item"):
+        return o.item()
+    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
