@@ -43,7 +43,6 @@ parameters and optimiser state stay float32. On the CPU in precision 32 nothing 
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Callable
 from contextlib import contextmanager, nullcontext
@@ -56,6 +55,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .data.loader import InputNorm, TrainBatches, TrainSet
+from .fileio import atomic_path
 from .device import autocast, check_precision, grad_scaler, resolve_device
 from .errors import VprsearchError
 from .vpr.binarizers import ActivationBinarizer
@@ -141,17 +141,8 @@ def save_checkpoint(path: str | Path, ckpt: TrainCheckpoint) -> Path:
     A reader sees the old file or the new one, never a torn one; parent folders are made.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            torch.save(ckpt.to_dict(), f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp:
+        torch.save(ckpt.to_dict(), tmp)
     return path
 
 

@@ -64,6 +64,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..fileio import atomic_path, atomic_write_text, json_clean
 from ..device import DeviceError, check_precision, device_name, resolve_device
 from ..data.loader import INPUT_NORMS, VPR_AUGMENT, EvalSet, InputNorm, VPRData, load_data
 from ..errors import TrialFailed
@@ -144,17 +145,12 @@ def raw_pixel_recall(data: VPRData) -> float:
 
 
 def _jsonable(d: dict) -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, (np.ndarray, torch.Tensor)):
-            continue
+    """``d`` without its arrays and tensors (per-query data), as strict JSON (``fileio.json_clean``)."""
+    def drop(v):
         if isinstance(v, dict):
-            out[k] = _jsonable(v)
-        elif isinstance(v, (np.floating, np.integer)):
-            out[k] = v.item()
-        else:
-            out[k] = v
-    return out
+            return {k: drop(x) for k, x in v.items() if not isinstance(x, (np.ndarray, torch.Tensor))}
+        return v
+    return json_clean(drop(d))
 
 
 @dataclass
@@ -451,9 +447,8 @@ def reference_result(model_name: str, fixed: dict, reference: dict, params: dict
                    "keys": {k: params.get(k, fixed.get(k)) for k in reference.get("keys", ["depth"])},
                    "metrics": _jsonable(m)}
             pt = places[-1] / f"{key}.pt"
-            tmp = pt.with_suffix(f".tmp{os.getpid()}")
-            torch.save(weights, tmp)
-            os.replace(tmp, pt)
+            with atomic_path(pt) as tmp:
+                torch.save(weights, tmp)
             rec["weights"] = str(pt)
     _store(rec, places)
     return rec
@@ -465,15 +460,12 @@ def _store(rec: dict, places: list[Path]) -> None:
         folder.mkdir(parents=True, exist_ok=True)
         f = folder / f"{rec['key']}.json"
         if not f.is_file():
-            tmp = f.with_suffix(f".tmp{os.getpid()}")
-            tmp.write_text(json.dumps({k: v for k, v in rec.items() if k != "weights"},
-                                      indent=1, sort_keys=True))
-            os.replace(tmp, f)
+            atomic_write_text(f, json.dumps({k: v for k, v in rec.items() if k != "weights"},
+                                            indent=1, sort_keys=True))
         src, dst = rec.get("weights"), folder / f"{rec['key']}.pt"
         if src and Path(src) != dst and not dst.is_file():
-            tmp = dst.with_suffix(f".tmp{os.getpid()}")
-            shutil.copyfile(src, tmp)
-            os.replace(tmp, dst)
+            with atomic_path(dst) as tmp:
+                shutil.copyfile(src, tmp)
 
 
 def reference_teacher(model_name: str, rec: dict, data: VPRData) -> torch.nn.Module:
