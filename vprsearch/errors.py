@@ -17,11 +17,11 @@ class                         module                          other base
 ``ReplayError``               ``vprsearch.optimizers.bridge`` ``OptimizerError``
 ``BridgeError``               ``vprsearch.optimizers.bridge`` ``RuntimeError``
 ``StopBridge`` (a signal)     ``vprsearch.optimizers.bridge`` --
-``StudyError``                ``vprsearch.study``             ``RuntimeError``
+``StudyError``                ``vprsearch.study.trial``       ``RuntimeError``
 ``JournalError``              ``vprsearch.journal``           ``RuntimeError``
 ``LeaderboardError``          ``vprsearch.leaderboard``       ``ValueError``
-``ExecutorError``             ``vprsearch.executors``         ``RuntimeError``
-``ExecutorFull``              ``vprsearch.executors``         ``ExecutorError``
+``ExecutorError``             ``vprsearch.executors.base``    ``RuntimeError``
+``ExecutorFull``              ``vprsearch.executors.base``    ``ExecutorError``
 ``ConfigError``               ``vprsearch.objectives.checks`` ``ValueError``
 ``DataError``                 ``vprsearch.data.formats``      ``ValueError``
 ``UnsafePickleError``         ``vprsearch.data.safe_pickle``  ``UnpicklingError``

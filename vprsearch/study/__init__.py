@@ -1,0 +1,55 @@
+"""The study driver: optimizer <-> executor <-> journal; budget, seeds, failures, resume.
+
+One driver process owns the optimizer, the journal and the leaderboard; trials
+run on an executor (``serial``, ``process`` or ``dask``). The framework minimises
+``loss``; for a ``maximize`` objective ``loss = -value``.
+
+* **Numbers and seeds.** A trial's number is the optimizer's candidate id (ask
+  order, from 0), so a resumed optimizer asks the same numbers again; its seed
+  derives from (run seed, number).
+* **Repeats.** Identical decoded configurations are evaluated once: a repeat is
+  answered from the first trial's result, recorded as a repeat, costs no compute
+  and does not count as a new evaluation (the optimizer still spent an ask).
+* **Budget.** At most ``budget`` new evaluations. The optimizer gets the same
+  budget for its asks, plus one ask back for every repeat (up to 5x the budget in
+  all), so repeats are free and never shorten a run.
+* **Failures.** An exception, a non-finite score, a time-out or a dead worker is a
+  trial with that status and reason; the optimizer is told per its own policy and
+  the study goes on. ``max_failures`` consecutive non-ok trials stop it.
+* **Journal and resume.** With a ``run_dir`` every ask, start, finish and the
+  optimizer's ``state_dict`` after each tell go to ``journal.sqlite``.
+  ``resume=True`` reloads the optimizer state, re-runs trials that had started but
+  not finished (same parameters, same seed) and loses nothing that finished. The
+  journal keeps the space's parameter order and :func:`run_space` gives back exactly
+  the space a run started with (the order maps cube dimensions to parameters). A
+  resume may raise the budget (never lower it).
+* **One driver per run folder.** The driver holds an exclusive ``flock`` on
+  ``<run_dir>/driver.lock`` (which holds its pid) from the moment it opens the
+  folder until :meth:`Study.run` ends; a second driver is refused with that pid.
+
+The package's modules, one job each:
+
+* :mod:`~vprsearch.study.loop`: :class:`Study`, the loop (ask, tell, budget, failure policy);
+* :mod:`~vprsearch.study.run_folder`: the run folder (lock, journal, resume checks,
+  kept models, leaderboard and plots), the other half of :class:`Study`;
+* :mod:`~vprsearch.study.worker`: :func:`execute_trial`, what a worker runs;
+* :mod:`~vprsearch.study.seeds`: :func:`trial_seed` and :func:`config_key`;
+* :mod:`~vprsearch.study.trial`: :class:`Trial` and :class:`StudyError`;
+* :mod:`~vprsearch.study.progress`: the terminal's progress line.
+
+``default_objective`` and ``best_trial_hook`` are looked up in this namespace when
+a trial or a run's end needs them, so a test (or a user) may replace them here.
+"""
+from __future__ import annotations
+
+from ..errors import TrialFailed
+from ..objectives import best_trial_hook, default_objective
+from .loop import Study
+from .run_folder import LOCK_FILE, default_run_dir, run_space
+from .seeds import config_key, trial_seed
+from .trial import StudyError, Trial
+from .worker import execute_trial
+
+__all__ = ["LOCK_FILE", "Study", "StudyError", "Trial", "TrialFailed", "best_trial_hook",
+           "config_key", "default_objective", "default_run_dir", "execute_trial", "run_space",
+           "trial_seed"]

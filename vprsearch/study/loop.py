@@ -1,0 +1,384 @@
+"""The study loop: ask, de-duplicate, submit, wait, tell; the budget and the failure policy.
+
+:class:`Study` keeps an executor full of trials the optimizer asks for and tells it
+what came back; its run folder half (journal, resume, models, leaderboard) is
+:class:`~vprsearch.study.run_folder.RunFolder`. The rules (numbers and seeds,
+repeats, budget, failures) are in the package docstring, :mod:`vprsearch.study`.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import VprsearchError
+from ..optimizers.base import Candidate, Optimizer, Result, make_optimizer
+from ..space import Space
+from .progress import Progress
+from .run_folder import RunFolder, parse_keep
+from .seeds import config_key, trial_seed
+from .trial import StudyError, Trial
+from .worker import accepts, execute_trial
+
+__all__ = ["Study"]
+
+
+class Study(RunFolder):
+    """Drive an optimizer against an objective for a budget of evaluations.
+
+    ``objective(params[, seed][, trial_dir]) -> float | dict``: a float is the score;
+    a dict holds the space's score key (e.g. ``"bcr"``) or ``"value"`` and any other
+    metrics; ``metrics["seconds"]``, when given, is the trial's compute time (replays
+    use it). Default: the space's own objective. With ``executor="process"`` or
+    ``"dask"`` a custom objective must be picklable (a module-level function).
+    ``threads_per_worker``: torch threads per trial, passed with each task (nothing
+    is left in the process environment); None: the executor's default. An existing
+    Dask scheduler's workers keep their own.
+    """
+
+    def __init__(self, space: Space, optimizer: str | Optimizer = "roa", *, budget: int,
+                 seed: int = 0, objective: Callable | None = None,
+                 optimizer_options: dict[str, Any] | None = None, workers: int = 1,
+                 executor: str = "serial", scheduler: str | None = None,
+                 threads_per_worker: int | None = None, trial_timeout: float | None = None,
+                 max_failures: int | None = 10, run_dir: str | Path | None = None,
+                 resume: bool = False, keep_models: str | int = 5, progress: bool = False,
+                 plots: bool = True, test_best: bool = True,
+                 callbacks: list[Callable[[Trial], None]] | None = None):
+        if not isinstance(budget, (int, np.integer)) or budget < 1:
+            raise ValueError(f"budget must be an integer >= 1, got {budget!r}")
+        if not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        if trial_timeout is not None and trial_timeout <= 0:
+            raise ValueError(f"trial_timeout must be > 0 seconds, got {trial_timeout!r}")
+        self.space = space
+        self.budget = int(budget)
+        self.seed = int(seed)
+        self.workers = workers
+        self.executor_kind = executor
+        self.scheduler = scheduler
+        self.threads_per_worker = threads_per_worker
+        # torch threads each task carries; an existing Dask scheduler's workers keep
+        # their own (threads_per_worker applies to the private cluster only)
+        self._task_threads = None if executor == "dask" and scheduler else threads_per_worker
+        self.trial_timeout = trial_timeout
+        self.max_failures = max_failures
+        self.keep_models = parse_keep(keep_models)
+        self.progress = progress
+        self.plots = plots
+        self.test_best = test_best
+        self.callbacks = list(callbacks or [])
+        self.objective = objective
+        self.optimizer_name = optimizer.name if isinstance(optimizer, Optimizer) else optimizer
+        self.optimizer_options = dict(optimizer_options or {})
+        if isinstance(optimizer, Optimizer):
+            self.optimizer = optimizer
+            self.optimizer_options = {k: v for k, v in optimizer.options.items()
+                                      if v != optimizer.option_defaults.get(k)}
+        else:
+            self.optimizer = make_optimizer(optimizer, space, seed=self.seed, budget=self.budget,
+                                            **self.optimizer_options)
+        self.score_key = space.objective.get("score", "value")
+        self.sign = -1.0 if space.direction == "maximize" else 1.0
+        self.trials: dict[int, Trial] = {}
+        self._by_key: dict[str, int] = {}
+        # counters kept as trials are added (_add_trial), never recounted per trial
+        self._n_evaluations = 0
+        self._n_repeats = 0
+        self._seeds: dict[int, int] = {}          # trial number -> seed, from ask to finish
+        # what every task carries, worked out once: the space dict, its fingerprint and
+        # which keyword arguments a custom objective takes
+        self._space_dict = space.to_dict()
+        self._fingerprint = space.fingerprint()
+        self._objective_accepts = None if objective is None else (
+            accepts(objective, "seed"), accepts(objective, "trial_dir"))
+        self.wall_seconds = 0.0
+        self.stop_reason: str | None = None
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        self.journal = None
+        self._retries: list[dict] = []
+        self._last_board = 0.0
+        self._board_interval = 1.0
+        self._board_cost = 0.0                    # seconds the last leaderboard rewrite took
+        self._with_model: set[int] = set()
+        self._attempts: dict[int, int] = {}       # trial number -> attempt in flight
+        self._started = time.time()
+        self._lock: Any = None                    # the open driver.lock while we drive
+        self.budget_extended_from: int | None = None   # a resume that raised the budget
+        if self.run_dir is not None:
+            try:
+                self._open_run_dir(resume)
+            except BaseException:
+                self.close()
+                raise
+
+    # ------------------------------------------------------------ counters
+    @property
+    def history(self) -> list[Trial]:
+        return [self.trials[n] for n in sorted(self.trials)]
+
+    @property
+    def n_evaluations(self) -> int:
+        return self._n_evaluations
+
+    @property
+    def n_repeats(self) -> int:
+        return self._n_repeats
+
+    def _add_trial(self, t: Trial) -> None:
+        """Every trial enters ``self.trials`` here, so the counters stay exact."""
+        old = self.trials.get(t.number)
+        if old is not None:   # never happens in a run; keeps the counts right if it did
+            if old.repeat_of is None:
+                self._n_evaluations -= 1
+            else:
+                self._n_repeats -= 1
+        self.trials[t.number] = t
+        if t.repeat_of is None:
+            self._n_evaluations += 1
+        else:
+            self._n_repeats += 1
+
+    @property
+    def best(self) -> Trial | None:
+        ok = [t for t in self.trials.values()
+              if t.status == "ok" and t.repeat_of is None and t.value is not None]
+        if not ok:
+            return None
+        return min(ok, key=self._rank_key)
+
+    def _rank_key(self, t: Trial) -> tuple:
+        """The leaderboard's one sort (noise-aware BCR included), so best = its first row."""
+        from ..leaderboard import rank_key
+
+        tb = self.space.objective.get("tiebreak")
+        return rank_key(t.value, t.metrics.get(tb), t.number, t.metrics, score=self.score_key,
+                        direction=self.space.direction, tiebreak=tb)
+
+    @property
+    def overhead_seconds(self) -> float:
+        """Driver time not spent in the objective (serial executor: ask, tell, records)."""
+        return self.wall_seconds - sum(t.seconds for t in self.trials.values() if t.repeat_of is None)
+
+    # --------------------------------------------------------------- the loop
+    def run(self) -> Trial | None:
+        """Run until the optimizer finishes or the budget is spent; return the best trial."""
+        from ..executors import make_executor
+
+        t_start = time.perf_counter()
+        ex = make_executor(self.executor_kind, self.workers, scheduler=self.scheduler,
+                           threads_per_worker=self.threads_per_worker)
+        bar = Progress(self) if self.progress else None
+        if self.journal is not None:
+            self.journal.batch(True)   # the loop's writes go in one transaction per wait
+        in_flight: dict[int, Candidate] = {}
+        held: dict[int, list[Candidate]] = {}     # original number -> repeats waiting for it
+        self._consecutive_failures = 0
+        try:
+            self._submit_retries(ex, in_flight)
+            while True:
+                self._fill(ex, in_flight, held)
+                if ex.in_flight == 0:
+                    if self.optimizer.finished or self.stop_reason or \
+                            self.n_evaluations >= self.budget:
+                        break
+                    raise StudyError(f"optimizer {self.optimizer_name!r} asks nothing and is not "
+                                     f"finished, with no trial in flight to wait for")
+                if self.journal is not None:
+                    # one transaction for everything since the last wait (finishes, asks,
+                    # starts), committed before waiting: a kill loses at most what is in flight
+                    self.journal.flush()
+                for out in ex.wait(timeout=0.5):
+                    self._collect(out, in_flight, held, bar)
+                if bar:
+                    bar.refresh(len(in_flight))
+        finally:
+            self._end_run(ex, bar, in_flight, t_start)
+        return self.best
+
+    def _submit_retries(self, ex: Any, in_flight: dict[int, Candidate]) -> None:
+        """Submit again the trials a resume found asked or running, with their own seeds."""
+        for row in self._retries:
+            cand = Candidate.from_dict(row["candidate"])
+            self._seeds[cand.id] = row["seed"]
+            self._submit(ex, cand, retry=row["attempts"] > 0, attempts=row["attempts"])
+            in_flight[cand.id] = cand
+        self._retries = []
+
+    def _fill(self, ex: Any, in_flight: dict[int, Candidate],
+              held: dict[int, list[Candidate]]) -> None:
+        """Keep the workers busy, never over-asking; answer repeats from their first trial."""
+        while ex.in_flight < ex.capacity and self.stop_reason is None:
+            n_new = self.n_evaluations + len(in_flight)
+            if n_new >= self.budget:
+                break
+            cands = self.optimizer.ask(min(ex.capacity - ex.in_flight, self.budget - n_new))
+            if not cands:
+                break
+            for c in cands:
+                key = config_key(c.params)
+                seed = self._seeds[c.id] = trial_seed(self.seed, c.id)   # once per trial
+                if self.journal:
+                    self.journal.record_ask(c.id, c.to_dict(), key, seed)
+                first = self._by_key.get(key)
+                if first is None:
+                    self._by_key[key] = c.id
+                    self._submit(ex, c)
+                    in_flight[c.id] = c
+                elif first in in_flight:
+                    held.setdefault(first, []).append(c)
+                else:
+                    self._finish_repeat(c, self.trials[first])
+
+    def _collect(self, out: Any, in_flight: dict[int, Candidate],
+                 held: dict[int, list[Candidate]], bar: Progress | None) -> None:
+        """One outcome back from the executor: finish it, its repeats, the failure policy."""
+        cand = in_flight.pop(out.key)
+        trial = self._finish(cand, out)
+        self._consecutive_failures = 0 if trial.status == "ok" else self._consecutive_failures + 1
+        for rep in held.pop(cand.id, []):
+            self._finish_repeat(rep, trial)
+        if bar:
+            bar.update(trial, len(in_flight))
+        n = self._consecutive_failures
+        if self.max_failures and n >= self.max_failures and self.stop_reason is None:
+            self.stop_reason = (f"{n} trials in a row did not finish "
+                                f"ok (last: {trial.status}: "
+                                f"{(trial.reason or '').splitlines()[0][:200]})")
+
+    def _end_run(self, ex: Any, bar: Progress | None, in_flight: dict[int, Candidate],
+                 t_start: float) -> None:
+        """However the loop ended: commit, shut down, then the end-of-run outputs and the lock."""
+        if self.journal is not None:
+            self.journal.batch(False)   # commits what is pending: true facts, in order
+        ex.shutdown()
+        self.optimizer.close()
+        self.wall_seconds += time.perf_counter() - t_start
+        if bar:
+            bar.close()
+        try:
+            if self.journal is not None:
+                if self.stop_reason:
+                    self.journal.log("stop", {"reason": self.stop_reason})
+                done = self.stop_reason is None and not in_flight
+                if done and self.test_best:
+                    self._evaluate_best_on_test()
+                self.write_leaderboard(finished=done)
+                if self.plots:
+                    self._write_plots()
+        finally:
+            self.close()   # the run folder is free for the next driver
+
+    # --------------------------------------------------------------- a trial
+    def _task(self, cand: Candidate) -> dict:
+        trial_dir = None
+        if self.run_dir is not None:
+            trial_dir = str(self.run_dir / "trials" / str(cand.id))
+        return {"space": self._space_dict, "fingerprint": self._fingerprint,
+                "run_seed": self.seed, "params": cand.params, "seed": self._seed(cand.id),
+                "trial_dir": trial_dir, "run_dir": None if self.run_dir is None else str(self.run_dir),
+                "objective": self.objective, "accepts": self._objective_accepts,
+                "threads": self._task_threads}
+
+    def _seed(self, number: int, done: bool = False) -> int:
+        """Trial ``number``'s seed, computed once at its ask (``done``: forget it after)."""
+        seed = self._seeds.pop(number, None) if done else self._seeds.get(number)
+        return trial_seed(self.seed, number) if seed is None else seed
+
+    def _submit(self, ex: Any, cand: Candidate, retry: bool = False, attempts: int = 0) -> None:
+        if self.journal:
+            self.journal.record_start(cand.id, retry=retry)
+        self._attempts[cand.id] = attempts + 1
+        ex.submit(cand.id, execute_trial, self._task(cand), timeout=self.trial_timeout)
+
+    def _finish(self, cand: Candidate, out: Any) -> Trial:
+        trial = Trial(number=cand.id, params=cand.params, x=_floats(cand.x),
+                      seed=self._seed(cand.id, done=True), seconds=out.seconds,
+                      attempts=self._attempts.pop(cand.id, 1), worker=out.worker)
+        if out.status != "ok":
+            trial.status, trial.reason = out.status, out.reason
+        else:
+            try:
+                value, metrics = self._read(out.value)
+                trial.metrics = metrics
+                reported = metrics.get("seconds")
+                if isinstance(reported, (int, float)) and math.isfinite(reported):
+                    trial.seconds = float(reported)   # e.g. a replay's recorded time
+                if value is None or not math.isfinite(value):
+                    trial.status, trial.reason = "failed", f"score {self.score_key} is {value!r}"
+                else:
+                    trial.value, trial.loss = value, self.sign * value
+            except _Failed as e:
+                trial.status, trial.reason = "failed", str(e)
+        self._record(cand, trial)
+        self._prune_models(trial)
+        return trial
+
+    def _finish_repeat(self, cand: Candidate, first: Trial) -> None:
+        # A repeat costs no evaluation, so it does not use up the budget either: the
+        # optimizer gets its ask back (capped at 5x the budget in all, so an optimizer
+        # that only repeats itself still ends).
+        opt = self.optimizer
+        if opt.budget is not None and opt.budget < 5 * self.budget:
+            opt.budget += 1
+        trial = Trial(number=cand.id, params=cand.params, x=_floats(cand.x),
+                      seed=self._seed(cand.id, done=True), status=first.status, value=first.value,
+                      loss=first.loss, metrics={}, seconds=0.0, repeat_of=first.number,
+                      reason=first.reason, attempts=0)
+        self._record(cand, trial)
+
+    def _record(self, cand: Candidate, trial: Trial) -> None:
+        self._add_trial(trial)
+        self.optimizer.tell([Result(cand, trial.status,
+                                    trial.loss if trial.status == "ok" else None)])
+        if self.journal is not None:
+            # record_finish reads these fields only; Trial.to_dict (a deep asdict) is slow
+            self.journal.record_finish(
+                {k: getattr(trial, k) for k in _FINISH_FIELDS}, self.optimizer.state_dict(),
+                self.optimizer.n_told)
+            now = time.monotonic()
+            # A rewrite reads every trial (O(trials)), so it may cost at most ~10 % of
+            # the run: after a trial that took >= max(1 s, 10x the last rewrite), else
+            # at most once per interval (>= 10x the cost of one rewrite).
+            if (now - self._last_board >= self._board_interval
+                    or trial.seconds >= max(1.0, 10 * self._board_cost)):
+                self.write_leaderboard()
+                self._last_board = time.monotonic()
+                self._board_cost = self._last_board - now
+                self._board_interval = max(1.0, 10 * self._board_cost)
+        for cb in self.callbacks:
+            cb(trial)
+
+    def _read(self, out: Any) -> tuple[float | None, dict]:
+        if isinstance(out, dict):
+            if "__trial_failed__" in out:
+                raise _Failed(out["__trial_failed__"])
+            key = self.score_key if self.score_key in out else "value"
+            if key not in out:
+                raise _Failed(f"objective returned keys {sorted(out)[:12]} without the score "
+                              f"{self.score_key!r}")
+            v = out[key]
+            return (None if v is None else float(v)), {k: v for k, v in out.items()}
+        try:
+            return float(out), {}
+        except (TypeError, ValueError):
+            raise _Failed(f"objective returned {type(out).__name__}, not a number or a dict") from None
+
+
+class _Failed(VprsearchError):
+    pass
+
+
+# the Trial fields Journal.record_finish stores
+_FINISH_FIELDS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of",
+                  "reason", "worker")
+
+
+def _floats(x: Any) -> list[float]:
+    """A candidate's point as a list of Python floats (tolist: no per-item float())."""
+    return x.tolist() if isinstance(x, np.ndarray) and x.dtype == np.float64 else [float(v) for v in x]
+

@@ -1,0 +1,353 @@
+"""The run folder: its lock, journal, resume, packed models, leaderboard and plots.
+
+:class:`RunFolder` is the half of :class:`~vprsearch.study.Study` that owns
+``run_dir`` (the loop, :mod:`vprsearch.study.loop`, is the other half): it opens
+the folder once, takes ``driver.lock``, creates or resumes the journal (the resume
+checks live here and only here: the space, optimizer and seed must match, the budget
+may only go up), keeps the packed models of the best ``keep_models`` trials and
+writes ``leaderboard.json`` and the plots. The layout of a run folder is in
+docs/architecture.md, section 4.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import fcntl
+import importlib
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ..space import Space
+from .trial import StudyError, Trial
+
+if TYPE_CHECKING:
+    from ..journal import Journal
+    from ..optimizers.base import Optimizer
+
+__all__ = ["LOCK_FILE", "RunFolder", "check_resume", "default_run_dir", "leaderboard_row",
+           "parse_keep", "run_space"]
+
+LOCK_FILE = "driver.lock"
+
+
+def run_space(run_dir: str | Path, meta: dict[str, Any]) -> Space:
+    """The space a run started with, parameter order included, from its journal ``meta``.
+
+    Journals keep the order in ``param_order``. Older ones stored the space with
+    sorted keys; there ``space.yaml`` (written in the run's own order) gives it.
+    Raises :class:`StudyError` when the order cannot be recovered.
+    """
+    run_dir = Path(run_dir)
+    try:
+        space = Space.from_dict(meta["space"], source=str(run_dir / "space.yaml"))
+        order = meta.get("param_order")
+        if order is None:
+            import yaml  # a journal from before param_order: space.yaml has the order
+
+            order = list(yaml.safe_load((run_dir / "space.yaml").read_text())["params"])
+        return space.reordered(order)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise StudyError(f"cannot resume {run_dir}: the space it started with cannot be "
+                         f"recovered from its journal ({type(e).__name__}: {e})") from None
+
+
+def default_run_dir(space: Space, optimizer: str, seed: int, root: str | Path = "runs") -> Path:
+    """``runs/<space>-<optimizer>-s<seed>-<YYYYmmdd-HHMMSS>``."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path(root) / f"{space.name}-{optimizer.replace(':', '_')}-s{seed}-{stamp}"
+
+def parse_keep(v: str | int) -> int | None:
+    """``all`` -> None (keep every model), ``none`` -> 0, ``best`` -> 1, N -> N."""
+    if v == "all":
+        return None
+    if v == "none":
+        return 0
+    if v == "best":
+        return 1
+    try:
+        n = int(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"keep_models must be best, all, none or a count, got {v!r}") from None
+    if n < 0:
+        raise ValueError(f"keep_models must be >= 0, got {n}")
+    return n
+
+
+def check_resume(run_dir: Path, meta: dict[str, Any], space: Space, optimizer: str,
+                 seed: int, budget: int) -> None:
+    """Refuse a resume that would change the run: its space, optimizer or seed, or a lower budget.
+
+    ``meta``: the journal's, read before anything is written. Raises :class:`StudyError`.
+    """
+    saved = run_space(run_dir, meta)
+    if saved.fingerprint() != space.fingerprint():
+        diff = "; ".join(saved.differences(space)[:8])
+        raise StudyError(f"cannot resume {run_dir}: the space changed since the run "
+                         f"started ({diff})")
+    for k, mine in (("optimizer", optimizer), ("seed", seed)):
+        if meta.get(k) != mine:
+            raise StudyError(f"cannot resume {run_dir}: it was started with {k}="
+                             f"{meta.get(k)!r}, not {mine!r}")
+    if budget < meta["budget"]:
+        raise StudyError(f"cannot resume {run_dir} with budget {budget}: it was "
+                         f"started with budget {meta['budget']} (a resume can only raise it)")
+
+
+_ROW_FIELDS = ("number", "params", "x", "seed", "value", "loss", "metrics", "seconds", "started",
+               "finished", "repeat_of", "retry_of", "reason", "worker")
+
+
+def leaderboard_row(r: dict[str, Any]) -> dict[str, Any]:
+    """A journal row (or a trial's dict) as the leaderboard lists it: asked trials are running."""
+    status = "running" if r["status"] in ("asked", "running") else r["status"]
+    return {k: r.get(k) for k in _ROW_FIELDS} | {
+        "status": status, "attempts": r.get("attempts") or 0,
+        "seconds": r.get("seconds") or 0.0, "metrics": r.get("metrics") or {}}
+
+
+class RunFolder:
+    """The run-folder half of a study (a mixin: :class:`~vprsearch.study.Study` is one).
+
+    It reads the study's settings (``space``, ``optimizer``, ``seed``, ``budget``,
+    ...) and fills ``trials`` on a resume through the loop's ``_add_trial``.
+    """
+
+    # set by the study before any method here runs
+    space: Space
+    optimizer: Optimizer
+    optimizer_name: str
+    optimizer_options: dict[str, Any]
+    objective: Callable | None
+    seed: int
+    budget: int
+    executor_kind: str
+    workers: int
+    keep_models: int | None
+    score_key: str
+    wall_seconds: float
+    trials: dict[int, Trial]
+    run_dir: Path | None
+    journal: Journal | None
+    budget_extended_from: int | None
+    _by_key: dict[str, int]
+    _retries: list[dict]
+    _with_model: set[int]
+    _started: float
+    _lock: Any
+
+    # the loop's, used here
+    @property
+    def history(self) -> list[Trial]:
+        raise NotImplementedError
+
+    @property
+    def best(self) -> Trial | None:
+        raise NotImplementedError
+
+    def _add_trial(self, t: Trial) -> None:
+        raise NotImplementedError
+
+    def _rank_key(self, t: Trial) -> tuple:
+        raise NotImplementedError
+
+    # ------------------------------------------------------- open and resume
+    def _meta(self) -> dict:
+        """The run's meta as the journal stores it when the run starts."""
+        return {"space": self.space.to_dict(), "fingerprint": self.space.fingerprint(),
+                "space_file": self.space.source, "optimizer": self.optimizer_name,
+                "param_order": self.space.names,
+                "optimizer_options": self.optimizer_options, "seed": self.seed,
+                "budget": self.budget, "executor": self.executor_kind, "workers": self.workers,
+                "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds")}
+
+    def _open_run_dir(self, resume: bool) -> None:
+        """Create the run folder, or resume it after checking the journal's meta read-only."""
+        from ..journal import Journal
+
+        jpath = self.run_dir / "journal.sqlite"
+        if jpath.exists() and not resume:
+            raise StudyError(f"run folder {self.run_dir} already holds a run; resume it with "
+                             f"--resume {self.run_dir} or choose another --run-dir")
+        if resume and not jpath.exists():
+            raise StudyError(f"{self.run_dir}: no journal.sqlite to resume")
+        if resume:   # validated read-only before anything is written
+            from ..journal import JournalError, read_meta
+
+            try:
+                meta = read_meta(jpath)
+            except JournalError as e:
+                raise StudyError(str(e)) from None
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._acquire_lock()
+        self.journal = Journal(jpath, create=not resume)
+        if not resume:
+            self.journal.set_meta(**self._meta())
+            (self.run_dir / "space.yaml").write_text(self.space.to_yaml())
+            return
+        check_resume(self.run_dir, meta, self.space, self.optimizer_name, self.seed, self.budget)
+        self._restore()
+        if self.budget > meta["budget"]:
+            # the restored optimizer carries the old budget (plus asks given back for
+            # repeats): raise it by the same amount the run's budget goes up
+            if self.optimizer.budget is not None:
+                self.optimizer.budget += self.budget - meta["budget"]
+            self.budget_extended_from = meta["budget"]
+            self.journal.set_meta(budget=self.budget)
+            self.journal.log("budget", {"from": meta["budget"], "to": self.budget})
+
+    def _acquire_lock(self) -> None:
+        """Take ``driver.lock`` (exclusive, non-blocking) and write our pid into it.
+
+        The file is opened without truncating it, so a refused driver can still read
+        the pid of the one that holds it; the kernel drops the lock when we exit,
+        however we exit.
+        """
+        path = self.run_dir / LOCK_FILE
+        # held open, unclosed, as the lock itself until close()
+        f = open(os.open(path, os.O_RDWR | os.O_CREAT, 0o644), "r+", encoding="ascii")  # noqa: SIM115
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = f.read().strip() or "unknown"
+            f.close()
+            raise StudyError(f"run folder {self.run_dir} is in use by another vprsearch driver "
+                             f"(pid {holder}); wait for it to end or stop it, then resume with "
+                             f"--resume {self.run_dir}") from None
+        f.truncate(0)
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        self._lock = f
+
+    def close(self) -> None:
+        """Release the run folder (its lock); the journal stays open for reading. Safe twice."""
+        if self._lock is not None:
+            self._lock.close()   # closing the file releases the flock
+            self._lock = None
+
+    def _restore(self) -> None:
+        """Load the newest optimizer state and the finished trials; queue the unfinished."""
+        state = self.journal.latest_state()
+        next_id = 0
+        if state is not None:
+            self.optimizer.load_state_dict(state[1])
+            next_id = state[1]["next_id"]
+        self.journal.forget_unfinished_after(next_id)
+        for row in self.journal.trials():
+            t = Trial(number=row["number"], params=row["params"], x=row["x"], seed=row["seed"],
+                      status=row["status"], value=row["value"], loss=row["loss"],
+                      metrics=row["metrics"], seconds=row["seconds"] or 0.0,
+                      repeat_of=row["repeat_of"], reason=row["reason"],
+                      attempts=row["attempts"], worker=row["worker"])
+            if row["status"] in ("asked", "running"):
+                self._retries.append(row)   # told to nobody yet: run it again, same seed
+                continue
+            self._add_trial(t)
+            if t.repeat_of is None:
+                self._by_key.setdefault(row["config_key"], t.number)
+            if (self.run_dir / "trials" / str(t.number) / "model.vprs").exists():
+                self._with_model.add(t.number)
+        self.journal.log("resume", {"retries": [r["number"] for r in self._retries],
+                                    "next_id": next_id})
+
+    # ------------------------------------------------------------- outputs
+    def _evaluate_best_on_test(self) -> None:
+        """The objective's report on the best trial, once (model spaces: the test split).
+
+        The objective kind provides it (:func:`vprsearch.objectives.best_trial_hook`),
+        so the study never imports an objective itself.
+        """
+        best = self.best
+        # vprsearch.study's name, looked up at call time (patchable there)
+        report = importlib.import_module(__package__).best_trial_hook(self.space, self.objective)
+        if best is None or report is None or "test" in best.metrics:
+            return
+        try:
+            figures = report(self.space, self.run_dir / "trials" / str(best.number))
+        except Exception as e:  # noqa: BLE001 - never lose a finished run over it
+            self.journal.log("test_error", {"error": f"{type(e).__name__}: {e}"})
+            return
+        if not figures:
+            return
+        self.journal.update_metrics(best.number, figures)
+        best.metrics.update(figures)
+
+    def _prune_models(self, trial: Trial) -> None:
+        """Keep the packed models of the best ``keep_models`` trials (``--keep-models``)."""
+        if self.run_dir is None or self.keep_models is None:
+            return
+        if (self.run_dir / "trials" / str(trial.number) / "model.vprs").exists():
+            self._with_model.add(trial.number)
+        if len(self._with_model) <= self.keep_models:
+            return
+        ranked = sorted((self.trials[n] for n in self._with_model),
+                        key=lambda t: (0, self._rank_key(t)) if t.status == "ok" and t.value is not None
+                        else (1, (t.number,)))
+        for t in ranked[self.keep_models:]:
+            f = self.run_dir / "trials" / str(t.number) / "model.vprs"
+            f.unlink(missing_ok=True)
+            self._with_model.discard(t.number)
+
+    def leaderboard(self, finished: bool = False) -> dict:
+        """The leaderboard dict, derived from the journal (or memory without a run dir)."""
+        from ..leaderboard import build_leaderboard
+
+        if self.journal is not None:
+            rows = self.journal.trials()
+            meta = self.journal.meta()
+            started = meta.get("started")
+        else:
+            rows = [dict(t.to_dict(), retry_of=None, started=None, finished=None)
+                    for t in self.history]
+            started = _dt.datetime.fromtimestamp(self._started).astimezone().isoformat(timespec="seconds")
+        trials = [leaderboard_row(r) for r in rows]
+        refs = []
+        if self.run_dir is not None and (self.run_dir / "references").is_dir():
+            for f in sorted((self.run_dir / "references").glob("*.json")):
+                refs.append(json.loads(f.read_text()))
+        obj = self.space.objective
+        meta_block = {
+            "name": self.run_dir.name if self.run_dir else self.space.name,
+            "dir": str(self.run_dir) if self.run_dir else None,
+            "space": {"name": self.space.name, "fingerprint": self.space.fingerprint(),
+                      "file": self.space.source},
+            "objective": obj, "score": self.score_key, "direction": self.space.direction,
+            "tiebreak": obj.get("tiebreak"),
+            "optimizer": {"name": self.optimizer_name, "options": self.optimizer_options},
+            "seed": self.seed, "budget": self.budget, "executor": self.executor_kind,
+            "workers": self.workers, **self._environment(),
+            "started": started, "finished": finished, "wall_seconds": self.wall_seconds,
+        }
+        return build_leaderboard(meta_block, trials, refs)
+
+    def _environment(self) -> dict:
+        """Versions, git commit and machine: looked up once per study (a git call is slow)."""
+        if not hasattr(self, "_env_cache"):
+            from ..leaderboard import git_commit, machine_info, runtime_versions
+
+            package_dir = Path(__file__).parent.parent   # vprsearch/
+            self._env_cache = {"versions": runtime_versions(),
+                               "git_commit": git_commit(package_dir),
+                               "machine": machine_info()}
+        return self._env_cache
+
+    def write_leaderboard(self, finished: bool = False) -> Path | None:
+        """Rewrite ``leaderboard.json`` atomically (None without a run folder)."""
+        from ..leaderboard import write_leaderboard
+
+        if self.run_dir is None:
+            return None
+        path = self.run_dir / "leaderboard.json"
+        write_leaderboard(self.leaderboard(finished=finished), path)
+        return path
+
+    def _write_plots(self) -> None:
+        """The run's figures from its leaderboard; a failure is logged, never raised."""
+        try:
+            from ..plots import plot_run
+
+            plot_run(json.loads((self.run_dir / "leaderboard.json").read_text()), self.run_dir)
+        except Exception as e:  # noqa: BLE001 - a plot must never lose a run
+            self.journal.log("plot_error", {"error": f"{type(e).__name__}: {e}"})
+
