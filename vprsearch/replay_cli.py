@@ -14,7 +14,7 @@ from .replay import _specs, check_specs, parse_pair, run_replay
 from .replay_build import export_table, load_table
 from .replay_report import replay_report, to_markdown
 
-__all__ = ["replay_main", "table_main"]
+__all__ = ["fidelity_replay_main", "load_curve_table", "replay_main", "table_main"]
 
 
 def replay_main(table: str, optimizers: list[str], seeds: int, budget: int,
@@ -45,10 +45,106 @@ def replay_main(table: str, optimizers: list[str], seeds: int, budget: int,
     return 0
 
 
+def load_curve_table(table: str):
+    """A table of per-epoch curves: any table source (:func:`load_table`) whose seeds
+    carry ``curve``, or a JSON list of ``{"config", "curve" | "curves"}`` entries."""
+    from .fidelity_replay import curve_table
+    from .replay_table import _resolve
+
+    path = _resolve(table)
+    source = None
+    if path.is_file():
+        try:
+            raw = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ValueError(f"{path}: not a readable JSON table ({type(e).__name__}: {e})"
+                             ) from None
+        if isinstance(raw, list):
+            source = raw
+    if source is None:
+        source = load_table(path)
+    try:
+        return curve_table(source, name=Path(str(table)).stem or "curves")
+    except ValueError as e:
+        raise ValueError(f"{table}: {e}; replay --fidelity needs a table of per-epoch "
+                         f"validation curves (each seed's 'curve')") from None
+
+
+def fidelity_replay_main(table: str, fidelity: str, optimizers: list[str] | None,
+                         seeds: int, budget: int | None, out: str | None, *,
+                         min_epochs: int | None = None, max_epochs: int | None = None,
+                         eta: int | None = None, rope: float | None = None,
+                         workers: int = 1, as_json: bool = False) -> int:
+    """CLI entry of ``vprsearch replay --fidelity``: the scheduler against full fidelity
+    (``<out>/fidelity_replay.json``, ``fidelity_replay.md``), printed.
+
+    ``min_epochs`` default 1, ``max_epochs`` the table's curve length, ``eta`` 3;
+    ``budget``: epochs per replay run (default: configurations x max_epochs).
+    """
+    from .fidelity import FidelitySpec
+    from .fidelity_report import DEFAULT_OPTIMIZERS, fidelity_report, to_markdown
+    from .optimizers.base import get_optimizer
+
+    if eta is not None and eta < 2:
+        raise ValueError(f"--eta {eta}: must be an integer >= 2")
+    if min_epochs is not None and min_epochs < 1:
+        raise ValueError(f"--min-epochs {min_epochs}: must be an integer >= 1")
+    if min_epochs is not None and max_epochs is not None and min_epochs > max_epochs:
+        raise ValueError(f"--min-epochs {min_epochs} must be <= --max-epochs {max_epochs}")
+    names = list(optimizers or DEFAULT_OPTIMIZERS)
+    for n in names:
+        if "@" in n:
+            raise ValueError(f"--optimizers {n!r}: replay --fidelity takes plain optimizer "
+                             f"names (no @options)")
+        get_optimizer(n)          # an unknown name: OptimizerError, one line
+    if len(set(names)) != len(names):
+        raise ValueError(f"--optimizers: a name is given twice in {names}")
+    tab = load_curve_table(table)
+    hi = tab.epochs if max_epochs is None else max_epochs
+    lo = 1 if min_epochs is None else min_epochs
+    if hi > tab.epochs:
+        raise ValueError(f"--max-epochs {hi} exceeds the table's curves ({tab.epochs} epochs)")
+    if lo > hi:
+        raise ValueError(f"--min-epochs {lo} must be <= max_epochs {hi} (the table's curve "
+                         f"length; or give --max-epochs)")
+    spec = FidelitySpec.from_dict({"scheduler": fidelity, "min_epochs": lo, "max_epochs": hi,
+                                   "eta": 3 if eta is None else eta}, source="--fidelity")
+    epoch_budget = len(tab.configs) * hi if budget is None else budget
+    rep = fidelity_report(tab, spec, optimizers=names, seeds=seeds, epoch_budget=epoch_budget,
+                          workers=workers, rope=rope, source=str(table))
+    if out is None:
+        out = (f"runs/replay-fidelity-{tab.space.name}-{fidelity}-"
+               f"{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}")
+    outp = Path(out)
+    outp.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(rep, indent=1, allow_nan=False)
+    (outp / "fidelity_replay.json").write_text(text + "\n")
+    md = to_markdown(rep)
+    (outp / "fidelity_replay.md").write_text(md)
+    print(text if as_json else md)
+    print(f"written to {outp}/")
+    return 0
+
+
+def _git_commit() -> str | None:
+    """HEAD of the git checkout this package runs from, or None (not a checkout, no git)."""
+    import subprocess
+
+    try:
+        r = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
+                           cwd=Path(__file__).resolve().parent, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return r.stdout.strip() or None if r.returncode == 0 else None
+
+
 def table_main(run_dirs: list[str], out: str, command: str | None = None) -> int:
     """CLI entry of ``vprsearch table RUN_DIR... --out FILE``: write a version-2 table."""
-    prov = {"command": command} if command else None
-    path = export_table(run_dirs, out, prov)
+    prov = {"command": command} if command else {}
+    commit = _git_commit()
+    if commit:
+        prov["commit"] = commit  # the code that built the table (the runs' own is in their journals)
+    path = export_table(run_dirs, out, prov or None)
     tab = load_table(path)
     nz = tab.noise()
     print(f"table {path}: {nz['configs']} configs, {nz['results']} results "
