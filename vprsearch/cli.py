@@ -378,11 +378,28 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from .replay_cli import replay_main
+    from .replay_cli import fidelity_replay_main, replay_main
 
+    if args.fidelity is not None:
+        if args.seeds < 1 or args.workers < 1 or (args.budget is not None and args.budget < 1):
+            raise UsageError("--seeds, --workers and --budget must be >= 1")
+        if args.pairs is not None or args.runs:
+            raise UsageError("--pairs and --runs are not for replay --fidelity")
+        names = (None if args.optimizers is None else
+                 [n.strip() for n in args.optimizers.split(",") if n.strip()])
+        return _value_errors(lambda: fidelity_replay_main(
+            args.table, args.fidelity, names, args.seeds, args.budget, args.out,
+            min_epochs=args.min_epochs, max_epochs=args.max_epochs, eta=args.eta,
+            rope=args.rope, workers=args.workers, as_json=args.json))
+    for flag, v in (("--min-epochs", args.min_epochs), ("--max-epochs", args.max_epochs),
+                    ("--eta", args.eta)):
+        if v is not None:
+            raise UsageError(f"{flag} needs --fidelity sha|asha|hyperband")
+    if args.budget is None:
+        raise UsageError("replay needs --budget N (evaluations per replay)")
     if args.seeds < 1 or args.budget < 1:
         raise UsageError("--seeds and --budget must be >= 1")
-    names = [n.strip() for n in args.optimizers.split(",") if n.strip()]
+    names = [n.strip() for n in (args.optimizers or "all").split(",") if n.strip()]
     pairs = None if args.pairs is None else [p for p in args.pairs.split(",") if p.strip()]
     return _value_errors(lambda: replay_main(args.table, names, args.seeds, args.budget, args.out,
                                              rope=args.rope, pairs=pairs, runs=args.runs,
@@ -477,11 +494,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("replay", help="replay optimizers against a full-grid run used as a table")
     rp.add_argument("--table", required=True, help="a full-grid run folder or a table JSON")
-    rp.add_argument("--optimizers", default="all", help="comma-separated NAME[@key=value...], or all")
+    rp.add_argument("--optimizers", help="comma-separated NAME[@key=value...], or all (default "
+                    "all; with --fidelity: roa,random,sobol)")
     rp.add_argument("--seeds", type=int, default=30)
-    rp.add_argument("--budget", type=int, required=True)
+    rp.add_argument("--budget", type=int, help="evaluations per replay (required); with "
+                    "--fidelity: epochs per replay (default configurations x max epochs)")
+    rp.add_argument("--fidelity", choices=("sha", "asha", "hyperband"),
+                    help="replay this scheduler against full fidelity on a table of per-epoch "
+                    "curves, in epoch units")
+    rp.add_argument("--min-epochs", type=int, help="with --fidelity: the lowest rung (default 1)")
+    rp.add_argument("--max-epochs", type=int,
+                    help="with --fidelity: max fidelity (default the curves' length)")
+    rp.add_argument("--eta", type=int, help="with --fidelity: reduction factor (default 3)")
+    rp.add_argument("--workers", type=int, default=1,
+                    help="with --fidelity: simulated parallel workers (default 1)")
     rp.add_argument("--out", help="folder for the replay report (default runs/replay-<time>)")
-    rp.add_argument("--rope", type=float, help="ROPE on regret (default: the table's noise tolerance)")
+    rp.add_argument("--rope", type=float, help="ROPE on regret (default: the table's noise "
+                    "tolerance); with --fidelity: relative ROPE on epochs (default 0.1)")
     rp.add_argument("--pairs", help="comma-separated A/B pairs for BEST (default: ROA/grid/random variants)")
     rp.add_argument("--runs", action="store_true", help="also write run folders under OUT/runs for compare")
     rp.add_argument("--json", action="store_true")

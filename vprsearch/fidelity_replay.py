@@ -315,13 +315,29 @@ def compare_fidelity(table: CurveTable, spec: FidelitySpec, optimizers: list[str
     return out
 
 
+def _quantile(x: np.ndarray, q: float) -> float:
+    """``np.percentile`` (linear) where inf (an unreached seed) stays inf, never NaN."""
+    big = np.where(np.isfinite(x), x, 1e300)
+    v = float(np.percentile(big, q))
+    return math.inf if v >= 1e299 else v
+
+
 def summarize(runs: list[FidelityRun]) -> dict[str, Any]:
-    """Median epochs to target (unreached: inf), reached fraction, final regret."""
+    """Median (and quartiles) of epochs to target (unreached: inf), reached fraction,
+    final regret; ``epochs_to_target`` / ``final_regret`` / ``epochs_total`` per seed."""
     e = np.array([math.inf if r.epochs_to_target is None else r.epochs_to_target
                   for r in runs])
     fr = np.array([r.final_regret for r in runs])
     return {"runs": len(runs), "median_epochs_to_target": float(np.median(e)),
+            "q25_epochs_to_target": _quantile(e, 25), "q75_epochs_to_target": _quantile(e, 75),
             "reached": float(np.mean(np.isfinite(e))),
             "median_final_regret": float(np.median(fr)),
+            "q25_final_regret": float(np.percentile(fr, 25)),
+            "q75_final_regret": float(np.percentile(fr, 75)),
             "mean_epochs_total": float(np.mean([r.epochs_total for r in runs])),
-            "mean_trials": float(np.mean([r.trials for r in runs]))}
+            "mean_trials": float(np.mean([r.trials for r in runs])),
+            "mean_complete": float(np.mean([r.complete for r in runs])),
+            "mean_pruned": float(np.mean([r.pruned for r in runs])),
+            "epochs_to_target": [r.epochs_to_target for r in runs],
+            "final_regret": [float(v) for v in fr],
+            "epochs_total": [float(r.epochs_total) for r in runs]}
