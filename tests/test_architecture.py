@@ -113,7 +113,7 @@ def find_cycle(graph: dict[str, dict[str, int]]) -> list[str] | None:
 def test_the_graph_sees_relative_function_level_and_type_checking_imports() -> None:
     g = import_graph()
     assert "vprsearch.space" in g["vprsearch.optimizers.base"]          # from ..space import
-    assert "vprsearch.objectives.vpr" in g["vprsearch.objectives"]     # inside a function
+    assert "vprsearch.objectives.vpr" in g["vprsearch.objectives.builtin"]   # inside a function
     assert "vprsearch.errors" in g["vprsearch.objectives.vpr"]
     assert find_cycle({"a": {"b": 1}, "b": {"c": 1}, "c": {"a": 1}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b": 1}, "b": {}}) is None
@@ -131,11 +131,24 @@ def test_errors_is_a_leaf() -> None:
     assert import_graph()["vprsearch.errors"] == {}
 
 
-def test_importing_the_optimizers_does_not_import_torch() -> None:
-    code = "import sys, vprsearch.optimizers; print('torch' in sys.modules)"
+@pytest.mark.parametrize("module", ["vprsearch.optimizers", "vprsearch.space",
+                                    "vprsearch.objectives"])
+def test_importing_the_search_foundation_does_not_import_torch(module: str) -> None:
+    # the space is checked through the objective registry, which knows no model code
+    code = (f"import sys, {module}; from vprsearch.space import Space; "
+            "Space.from_dict({'name': 'm', 'objective': {'model': 'forestsnet'}, "
+            "'params': {'lr': {'type': 'float', 'low': 0.1, 'high': 1}}}); "
+            "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=120)
     assert out.stdout.strip() == "False", out.stderr
+
+
+def test_the_space_knows_objectives_only_through_their_registry() -> None:
+    # builtin_names: only for the deprecated aliases space.SCORES, ...
+    into_objectives = {m for m in import_graph()["vprsearch.space"] if ".objectives" in m}
+    assert into_objectives <= {"vprsearch.objectives.registry",
+                               "vprsearch.objectives.builtin_names"}
 
 
 # ---------------------------------------------------------------- the error root

@@ -51,24 +51,13 @@ from .errors import VprsearchError
 from .yaml_loader import load_yaml
 
 __all__ = [
-    "SpaceError", "FloatParam", "IntParam", "CategoricalParam", "Param", "Space",
-    "MODELS", "SCORES", "FORMATS",
+    "SpaceError", "FloatParam", "IntParam", "CategoricalParam", "Param", "Space", "FORMATS",
 ]
 
-MODELS = ("forestsnet", "capsnet")
-SCORES = (
-    "bcr", "mae", "recall@1", "recall@5", "recall@10", "recall@20", "auc_pr",
-    "extended_precision", "size_mib", "eta_m", "value",
-)
 FORMATS = ("sequence", "vprbench", "utm", "places")
 DIRECTIONS = ("minimize", "maximize")
-FUNCTION_VARIANTS = ("origin", "shifted", "shifted_rotated", "asymmetric")
 
 _TOP_KEYS = ("name", "description", "objective", "data", "fixed", "reference", "params", "grid")
-_OBJECTIVE_KEYS = ("model", "function", "variant", "score", "direction", "tiebreak", "bcr_eps",
-                   "bcr_floor")
-# objective.bcr_floor: the floor of BCR's loss (vprsearch.scores.bcr); absent means "noise".
-BCR_FLOORS = ("noise", "resolution", "paper")
 # reference.mode: how the full-precision twin's recipe is chosen; absent means "sweep".
 REFERENCE_MODES = ("sweep", "same_as_trial", "fixed")
 _GRID_KEYS = ("points",)
@@ -633,54 +622,28 @@ def _parse_categorical(source: str, key: str, name: str, spec: dict) -> Categori
 
 
 def _parse_objective(source: str, raw: Any, dim: int) -> dict:
-    if raw is None:
-        raise SpaceError(source, "objective", "missing: give {model: forestsnet|capsnet, "
-                         "score: ..., direction: ...} or {function: NAME, variant: ...}")
-    obj = _mapping(source, "objective", raw)
-    _check_keys(source, "objective", obj, _OBJECTIVE_KEYS)
-    if ("model" in obj) == ("function" in obj):
-        raise SpaceError(source, "objective", "give exactly one of 'model' (one of "
-                         f"{list(MODELS)}) or 'function' (a benchmark function)")
-    if "model" in obj:
-        if obj["model"] not in MODELS:
-            raise SpaceError(source, "objective.model", f"unknown model {obj['model']!r}; "
-                             f"allowed: {list(MODELS)}")
-        obj.setdefault("score", "bcr")
-        obj.setdefault("direction", "minimize" if obj["score"] in ("size_mib", "eta_m")
-                       else "maximize")
-        obj.setdefault("tiebreak", "recall@1")
-        if "variant" in obj:
-            raise SpaceError(source, "objective.variant", "only for function objectives")
-        for k in ("score", "tiebreak"):
-            if obj[k] not in SCORES or obj[k] == "value":
-                raise SpaceError(source, f"objective.{k}", f"unknown score {obj[k]!r}; "
-                                 f"allowed: {[s for s in SCORES if s != 'value']}")
-        eps = obj.setdefault("bcr_eps", 1e-3)
-        if not _is_number(eps) or eps <= 0:
-            raise SpaceError(source, "objective.bcr_eps", f"must be a number > 0, got {eps!r}")
-        # No default is written into the dict (absent = "noise"): a default here would
-        # change the fingerprint of every saved space (run folders, replay tables).
-        if "bcr_floor" in obj and obj["bcr_floor"] not in BCR_FLOORS:
-            raise SpaceError(source, "objective.bcr_floor", f"unknown floor {obj['bcr_floor']!r}; "
-                             f"allowed: {list(BCR_FLOORS)} (default noise)")
-    else:
-        from .objectives.functions import FUNCTIONS  # numpy only; no torch
+    """The objective block, checked through the objective registry (defaults filled in).
 
-        if obj["function"] not in FUNCTIONS:
-            raise SpaceError(source, "objective.function", f"unknown function "
-                             f"{obj['function']!r}; allowed: {sorted(FUNCTIONS)}")
-        obj.setdefault("variant", "origin")
-        if obj["variant"] not in FUNCTION_VARIANTS:
-            raise SpaceError(source, "objective.variant", f"unknown variant "
-                             f"{obj['variant']!r}; allowed: {list(FUNCTION_VARIANTS)}")
-        obj.setdefault("score", "value")
-        obj.setdefault("direction", "minimize")
-        if obj["score"] != "value":
-            raise SpaceError(source, "objective.score", "a function objective has the "
-                             "single score 'value'")
-        for k in ("tiebreak", "bcr_eps", "bcr_floor"):
-            if k in obj:
-                raise SpaceError(source, f"objective.{k}", "only for model objectives")
+    The kinds (``model``, ``function``, ...) and their names and fields are the
+    registry's (:mod:`vprsearch.objectives.registry`); a block naming none is a custom
+    objective for ``Study(space, objective=callable)``. The direction is checked here.
+    """
+    from .objectives.registry import (
+        ObjectiveSpecError,
+        check_objective,
+        objective_keys,
+        objective_kinds,
+    )
+
+    if raw is None:
+        examples = " or ".join(k.describe() for k in objective_kinds().values())
+        raise SpaceError(source, "objective", f"missing: give {examples}")
+    obj = _mapping(source, "objective", raw)
+    _check_keys(source, "objective", obj, objective_keys())
+    try:
+        check_objective(obj)
+    except ObjectiveSpecError as e:
+        raise SpaceError(source, e.key, e.message) from None
     if obj["direction"] not in DIRECTIONS:
         raise SpaceError(source, "objective.direction", f"must be one of {list(DIRECTIONS)}, "
                          f"got {obj['direction']!r}")
@@ -726,3 +689,24 @@ def _check_data(source: str, data: dict) -> None:
                              f"got {data.get('dataset')!r}; real data takes path + format")
         if "format" in data:
             raise SpaceError(source, "data.format", "needs data.path")
+
+
+# Names that lived here before the objective registry, kept for old imports.
+_DEPRECATED = {"MODELS": "vprsearch.objectives.registry.model_names()",
+               "SCORES": "vprsearch.objectives.builtin_names.SCORES",
+               "BCR_FLOORS": "vprsearch.objectives.builtin_names.BCR_FLOORS",
+               "FUNCTION_VARIANTS": "vprsearch.objectives.builtin_names.FUNCTION_VARIANTS"}
+
+
+def __getattr__(name: str) -> Any:
+    """``MODELS``, ``SCORES``, ... (deprecated): the objective registry's, with a warning."""
+    if name not in _DEPRECATED:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import warnings
+
+    warnings.warn(f"vprsearch.space.{name} is deprecated; use {_DEPRECATED[name]}",
+                  DeprecationWarning, stacklevel=2)
+    from .objectives import builtin_names
+    from .objectives.registry import model_names
+
+    return model_names() if name == "MODELS" else getattr(builtin_names, name)

@@ -1,10 +1,14 @@
 """The objectives a space can name, and what the study asks of each kind.
 
-A space's ``objective`` block names either a benchmark ``function``
-(:mod:`vprsearch.objectives.functions`) or a ``model`` (the VPR trial,
-:mod:`vprsearch.objectives.vpr`). The study imports this module only, never the
-objectives themselves, so the dependencies point one way (study -> objectives) and
-the heavy parts (torch) load only for the kind a run uses.
+A space's ``objective`` block names an *objective kind* by one of its keys:
+``function`` (a benchmark function, :mod:`vprsearch.objectives.functions`), ``model``
+(the VPR trial, :mod:`vprsearch.objectives.vpr`), or any kind a package registers
+(:mod:`vprsearch.objectives.registry`); a block naming none is a custom objective,
+run with the callable given to ``Study(space, objective=fn)``. The built-in kinds and
+models are registered on import (:mod:`vprsearch.objectives.builtin`), without torch.
+The study imports this module only, never the objectives themselves, so the
+dependencies point one way (study -> objectives) and the heavy parts (torch) load
+only for the kind a run uses.
 
 Two hooks per kind:
 
@@ -20,34 +24,38 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["BestTrialReport", "best_trial_hook", "default_objective", "objective_kind"]
+from . import builtin as _builtin  # noqa: F401 - registers the built-in kinds and models
+from .registry import (
+    ObjectiveSpecError,
+    kind_of,
+    register_model,
+    register_objective_kind,
+    resolve,
+)
+
+__all__ = ["BestTrialReport", "best_trial_hook", "default_objective", "objective_kind",
+           "register_model", "register_objective_kind"]
 
 BestTrialReport = Callable[[Any, Path], "dict | None"]
 
 
 def objective_kind(space: Any) -> str:
-    """``"function"`` for a benchmark-function space, else ``"model"`` (a VPR model)."""
-    return "function" if "function" in space.objective else "model"
+    """The key of the kind a space names (``"function"``, ``"model"``, ...), or ``"custom"``."""
+    kind = kind_of(space.objective)
+    return "custom" if kind is None else kind.key
 
 
 def default_objective(space: Any, seed: int, run_dir: str | Path | None = None) -> Callable:
-    """The objective a space names: a benchmark function, or the VPR trial."""
-    if objective_kind(space) == "function":
-        from .functions import function_objective
+    """The objective a space names: a benchmark function, the VPR trial, or a registered kind.
 
-        return function_objective(space, seed)
-    from .vpr import vpr_objective  # imports torch only for model spaces
-
-    return vpr_objective(space, run_dir=run_dir)
-
-
-def _vpr_test_report(space: Any, trial_dir: Path) -> dict | None:
-    """A model trial's packed model on the TEST split, once (None without a packed model)."""
-    if not (Path(trial_dir) / "model.vprs").is_file():
-        return None
-    from .vpr import test_metrics
-
-    return {"test": test_metrics(space, trial_dir)}
+    A custom objective (a space naming no kind) has none: give ``Study`` the callable.
+    """
+    kind = kind_of(space.objective)
+    if kind is None:
+        raise ObjectiveSpecError("objective", f"space {space.name!r} names no objective kind "
+                                 f"(model, function, ...): run it with its callable, "
+                                 f"Study(space, objective=fn)")
+    return resolve(kind.build)(space, seed, run_dir)
 
 
 def best_trial_hook(space: Any, objective: Callable | None = None) -> BestTrialReport | None:
@@ -60,4 +68,7 @@ def best_trial_hook(space: Any, objective: Callable | None = None) -> BestTrialR
     own = getattr(objective, "best_trial_report", None)
     if callable(own):
         return own
-    return _vpr_test_report if "model" in space.objective else None
+    kind = kind_of(space.objective)
+    if kind is None or kind.best_trial_report is None:
+        return None
+    return resolve(kind.best_trial_report)

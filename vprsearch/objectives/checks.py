@@ -82,6 +82,7 @@ def check_settings(objective: dict, settings: dict[str, Any], where: str) -> Non
     def name(key: str, value: Any) -> str:
         return f"--set {key}={value}" if where == "--set" else f"{where}.{key}"
 
+    _require_kind(objective, where.rpartition(": ")[0] or where)
     if "function" in objective:
         for key, value in settings.items():
             raise ConfigError(f"{name(key, value)}: a benchmark function "
@@ -98,9 +99,20 @@ def check_settings(objective: dict, settings: dict[str, Any], where: str) -> Non
                               f"default {allowed[key]!r}), got {type(value).__name__} {value!r}")
 
 
+def _require_kind(objective: dict, where: str) -> None:
+    """Refuse a custom objective (one naming no kind): only Python can hand over its callable."""
+    from .registry import kind_of
+
+    if kind_of(objective) is None:
+        raise ConfigError(f"{where}: objective names no model or function; a space with only "
+                          f"a score and a direction runs from Python, as "
+                          f"Study(space, objective=callable)")
+
+
 def check_space(space: Any) -> None:
     """Check a resolved :class:`~vprsearch.space.Space` against its objective (see module doc)."""
     src = space.source
+    _require_kind(space.objective, src)
     if "function" in space.objective:
         for p in space.params:
             if type(p).__name__ != "FloatParam" or p.log:

@@ -31,6 +31,10 @@ GeM / ...; CapsNet: the primary-conv map before its pooling to the capsule grid)
 ForestsNet also has the attribute ``aggregated_shape`` at its ``image_size``.
 
 Unknown keys raise ValueError listing the allowed ones (``config_keys(name)``).
+
+Other models come from the objective registry (``register_model(name, builder,
+config_keys=...)``, :mod:`vprsearch.objectives.registry`): ``builder(num_places=...,
+**config)`` returns the module, with the same ``forward`` and ``aggregated_shape_at``.
 """
 from __future__ import annotations
 
@@ -40,9 +44,11 @@ from typing import Any
 import numpy as np
 from torch import nn
 
+from ..objectives.registry import model_entry, resolve
+
 __all__ = ["MODELS", "FORESTSNET_DEFAULTS", "build_model", "config_keys", "full_precision_twin_config"]
 
-MODELS = ("forestsnet", "capsnet")
+MODELS = ("forestsnet", "capsnet")   # the models built here; others are registered
 
 FORESTSNET_DEFAULTS: dict[str, Any] = {
     "depth": 18,
@@ -82,7 +88,12 @@ def config_keys(name: str) -> dict[str, Any]:
             for k, p in sig.parameters.items()
             if k not in ("self", "num_places") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
         }
-    raise ValueError(f"unknown model {name!r}; allowed: {list(MODELS)}")
+    keys = model_entry(name).config_keys   # a registered model (ValueError if unknown)
+    if isinstance(keys, str):
+        keys = resolve(keys)
+    if callable(keys):
+        keys = keys()
+    return dict(keys or {})
 
 
 def _plain(value: Any) -> Any:
@@ -112,8 +123,13 @@ def build_model(name: str, config: dict[str, Any], num_places: int | None = None
         from .forestsnet import ForestsNet
 
         model: nn.Module = ForestsNet(num_places=num_places, **{**allowed, **config})
-    else:
+    elif name == "capsnet":
         model = _capsnet_cls()(num_places=num_places, **config)
+    else:   # a model registered with vprsearch.objectives.register_model
+        builder = model_entry(name).builder
+        if builder is None:
+            raise ValueError(f"model {name!r} is registered without a builder")
+        model = resolve(builder)(num_places=num_places, **config)
     # what ``size.save_packed`` records so ``load_packed`` can rebuild the model
     model.vprsearch_spec = {"model": name, "config": dict(config)}
     return model

@@ -1,0 +1,107 @@
+"""The objective registry: custom objectives without a model, registered models and kinds."""
+from __future__ import annotations
+
+import warnings
+
+import pytest
+
+from vprsearch.objectives import checks, default_objective, objective_kind
+from vprsearch.objectives import registry as R
+from vprsearch.space import Space, SpaceError
+from vprsearch.study import Study
+
+
+def custom_space(**objective):
+    return Space.from_dict({"name": "custom", "objective": objective,
+                            "params": {"a": {"type": "float", "low": 0.0, "high": 1.0},
+                                       "k": {"type": "categorical", "choices": [1, 2, 3]}}})
+
+
+def accuracy(params: dict) -> dict:
+    return {"accuracy": 1.0 - (params["a"] - 0.3) ** 2 + 0.01 * params["k"], "k": params["k"]}
+
+
+def test_a_study_runs_a_callable_on_a_space_with_only_params_and_a_direction(tmp_path):
+    space = custom_space(score="accuracy", direction="maximize")
+    assert space.objective == {"score": "accuracy", "direction": "maximize"}
+    assert objective_kind(space) == "custom"
+    study = Study(space, "random", budget=8, seed=3, objective=accuracy,
+                  run_dir=tmp_path / "run", plots=False)
+    best = study.run()
+    assert study.n_evaluations == 8 and best is not None
+    assert best.value == max(t.value for t in study.history)
+    # a direction alone: score "value", minimised unless told otherwise
+    assert custom_space(direction="maximize").objective == {"direction": "maximize",
+                                                            "score": "value"}
+    assert custom_space().objective == {"score": "value", "direction": "minimize"}
+
+
+def test_a_custom_objective_is_refused_where_no_callable_can_come():
+    space = custom_space(direction="minimize")
+    with pytest.raises(R.ObjectiveSpecError, match="Study\\(space, objective=fn\\)"):
+        default_objective(space, 0)
+    with pytest.raises(checks.ConfigError, match="names no model or function"):
+        checks.check_space(space)
+    with pytest.raises(SpaceError, match="objective.bcr_eps: only for model objectives"):
+        custom_space(direction="minimize", bcr_eps=0.1)
+    with pytest.raises(SpaceError, match="objective.score: must be the name of a metric"):
+        custom_space(score=3)
+
+
+def test_builtin_kinds_keep_their_names_and_messages():
+    assert list(R.objective_kinds()) == ["model", "function"]
+    assert R.model_names()[:2] == ("forestsnet", "capsnet")
+    with pytest.raises(SpaceError, match=r"unknown model 'vit'; allowed: \['forestsnet', 'capsnet'"):
+        custom_space(model="vit")
+    with pytest.raises(SpaceError, match="objective.variant: only for function objectives"):
+        custom_space(model="forestsnet", variant="shifted")
+    with pytest.raises(SpaceError, match="names 'model' and 'function'"):
+        custom_space(model="forestsnet", function="sphere")
+
+
+def test_a_registered_model_is_a_name_a_space_may_give(monkeypatch):
+    monkeypatch.setitem(R._MODELS, "tinynet", R.ModelEntry(
+        "tinynet", "vprsearch.vpr.forestsnet:ForestsNet", config_keys={"depth": 18}))
+    space = custom_space(model="tinynet", score="recall@1")
+    assert space.objective["direction"] == "maximize" and objective_kind(space) == "model"
+    assert "tinynet" in R.model_names()
+
+
+def test_the_old_space_names_still_import_with_a_warning():
+    import vprsearch.space as S
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert S.MODELS[:2] == ("forestsnet", "capsnet")
+        assert "bcr" in S.SCORES
+    assert all(issubclass(w.category, DeprecationWarning) for w in caught) and len(caught) == 2
+    with pytest.raises(AttributeError):
+        S.NOT_A_NAME  # noqa: B018
+
+
+def test_build_model_builds_a_registered_model(monkeypatch):
+    torch = pytest.importorskip("torch")
+    from vprsearch.vpr.build import build_model, config_keys, full_precision_twin_config
+
+    class Linear(torch.nn.Module):
+        def __init__(self, dim: int = 8, weight_binarizer: str = "dorefa", num_places=None):
+            super().__init__()
+            self.fc = torch.nn.Linear(3, dim)
+            self.binarizer = weight_binarizer
+            self.classifier = None
+
+        def forward(self, x):
+            return torch.nn.functional.normalize(self.fc(x.mean(dim=(2, 3))), dim=1)
+
+    monkeypatch.setitem(R._MODELS, "linear", R.ModelEntry(
+        "linear", Linear, config_keys=lambda: {"dim": 8, "weight_binarizer": "dorefa"}))
+    assert config_keys("linear") == {"dim": 8, "weight_binarizer": "dorefa"}
+    model = build_model("linear", {"dim": 4})
+    assert model(torch.zeros(2, 3, 5, 5)).shape == (2, 4)
+    assert model.vprsearch_spec == {"model": "linear", "config": {"dim": 4}}
+    assert full_precision_twin_config("linear", {"dim": 4})["weight_binarizer"] == "none"
+    assert checks.allowed_config_keys("linear")["dim"] == 8
+    with pytest.raises(ValueError, match="unknown config key"):
+        build_model("linear", {"depth": 18})
+    with pytest.raises(ValueError, match="unknown model 'nonet'"):
+        config_keys("nonet")
