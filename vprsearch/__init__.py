@@ -11,6 +11,9 @@ The public API::
     @vprsearch.register_optimizer("my-de")
     class MyDE(vprsearch.Optimizer): ...
 
+    vprsearch.register_model("tinynet", "my_package.tinynet:TinyNet",
+                             config_keys={"width": 32, "descriptor_dim": 256})
+
 Heavy parts (torch models, data) are imported only when used.
 """
 from __future__ import annotations
@@ -27,14 +30,18 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from ._version import __version__
 from .errors import VprsearchError
-from .optimizers.base import (Candidate, Optimizer, OptimizerError, Result, available_optimizers,
-                              get_optimizer, make_optimizer, register_optimizer)
+from .objectives.registry import register_model, register_objective_kind
+from .optimizers.base import (BatchedOptimizer, Candidate, Optimizer, OptimizerError, Result,
+                              available_optimizers, get_optimizer, make_optimizer,
+                              register_optimizer)
+from .optimizers.options import Option
 from .space import Space, SpaceError
 from .study import Study, StudyError, Trial, TrialFailed
 
 __all__ = ["Space", "SpaceError", "Study", "StudyError", "Trial", "TrialFailed", "Optimizer",
            "OptimizerError", "Candidate", "Result", "register_optimizer", "get_optimizer",
            "make_optimizer", "available_optimizers", "load_model", "VprsearchError",
+           "BatchedOptimizer", "Option", "register_model", "register_objective_kind",
            "__version__"]
 
 

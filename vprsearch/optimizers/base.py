@@ -21,9 +21,10 @@ import numpy as np
 from ..errors import VprsearchError
 from ..space import Space
 from ..status import FINISHED
+from .options import Option, option_error
 
 __all__ = [
-    "Candidate", "Result", "Optimizer", "OptimizerError", "STATUSES",
+    "Candidate", "Result", "Optimizer", "BatchedOptimizer", "OptimizerError", "STATUSES",
     "register_optimizer", "get_optimizer", "make_optimizer", "available_optimizers",
     "seed_sequence",
 ]
@@ -91,20 +92,32 @@ def seed_sequence(seed: int, *keys: int) -> np.random.SeedSequence:
 class Optimizer(ABC):
     """Base class of every optimizer.
 
-    Subclasses set ``name``, ``description`` (one line), ``option_defaults``
-    (option -> default) and ``option_docs`` (option -> one line), implement
-    :meth:`_ask`, :meth:`_tell`, :meth:`_state` and :meth:`_load_state`, and
-    document how they treat non-``ok`` results. The default penalty
-    (:meth:`penalised_loss`) makes a non-ok result worse than every ok result seen
-    so far.
+    Subclasses set ``name``, ``description`` (one line) and ``option_spec`` (option ->
+    :class:`~.options.Option`: default, one-line doc, check), implement :meth:`_ask`,
+    :meth:`_tell`, :meth:`_state` and :meth:`_load_state`, and document how they
+    treat non-``ok`` results. ``option_defaults`` and ``option_docs`` are derived from
+    the spec (a class may still give those two dicts instead, without checks). Every
+    check runs on the options in use before the subclass's own ``__init__`` goes on.
+    The default penalty (:meth:`penalised_loss`) makes a non-ok result worse than
+    every ok result seen so far.
     """
 
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""
-    option_defaults: ClassVar[dict[str, Any]] = {}
-    option_docs: ClassVar[dict[str, str]] = {}
+    option_spec: ClassVar[dict[str, Option]] = {}
+    option_defaults: ClassVar[dict[str, Any]] = {}    # derived from option_spec
+    option_docs: ClassVar[dict[str, str]] = {}        # derived from option_spec
     failure_policy: ClassVar[str] = ("a failed, timed-out or pruned trial counts as worse "
                                      "than every ok trial seen so far")
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "option_spec" in cls.__dict__:
+            cls.option_defaults = {k: o.default for k, o in cls.option_spec.items()}
+            cls.option_docs = {k: o.doc for k, o in cls.option_spec.items()}
+        elif "option_defaults" in cls.__dict__ or "option_docs" in cls.__dict__:
+            cls.option_spec = {k: Option(v, cls.option_docs.get(k, ""))
+                               for k, v in cls.option_defaults.items()}
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
         unknown = [k for k in options if k not in self.option_defaults]
@@ -120,6 +133,7 @@ class Optimizer(ABC):
         self.seed = int(seed)
         self.budget = None if budget is None else int(budget)
         self.options = {**self.option_defaults, **options}
+        self._check_options()
         self.rng = np.random.default_rng(seed_sequence(self.seed, 0))
         self.n_asked = 0
         self.n_told = 0
@@ -199,6 +213,15 @@ class Optimizer(ABC):
         """Release threads or other resources (bridged optimizers override)."""
 
     # ------------------------------------------------------------- helpers
+    def _check_options(self) -> None:
+        """Run each option's check (``option_spec``) on the value in use."""
+        for key, spec in self.option_spec.items():
+            if spec.check is None:
+                continue
+            problem = spec.check(self.options[key], self)
+            if problem is not None:
+                raise OptimizerError(option_error(self.name, key, problem, self.options[key]))
+
     def _candidate(self, x: np.ndarray, tag: dict | None = None) -> Candidate:
         """Clip ``x`` into the unit cube, decode it, and number it."""
         x = np.asarray(x, dtype=float).reshape(self.dim)
@@ -224,6 +247,110 @@ class Optimizer(ABC):
 
     def _load_state(self, state: dict) -> None:
         pass
+
+
+class BatchedOptimizer(Optimizer):
+    """An optimizer whose algorithm proposes a batch of points and moves on once all are told.
+
+    ROA (one engine batch per step) and the bridged libraries (one objective call of
+    nlopt or emcee per batch) share this bookkeeping. The open batch is handed out in
+    :meth:`ask` calls of any size, in slot order; results come back in any order and
+    grouping; when every slot is told, :meth:`_batch_done` gets the batch's points and
+    answers in slot order and opens the next batch (or none).
+
+    Candidates carry ``tag = {batch_tag[0]: b, batch_tag[1]: j}``: slot ``j`` of the
+    ``b``-th batch (batches numbered from 0 in the order they were opened).
+
+    Subclasses call :meth:`_open_batch` with the points of a new batch, implement
+    :meth:`_batch_done`, and may override :meth:`_answer` (default: the penalised
+    loss), :meth:`_batch_units` (points -> unit-cube vectors) and
+    :meth:`_ensure_batch` (open a batch lazily; False when none will come). Their
+    ``_state`` keeps the open batch in their own format; :meth:`_restore_batch` puts
+    it back.
+    """
+
+    batch_tag: ClassVar[tuple[str, str]] = ("batch", "slot")
+
+    def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
+        super().__init__(space, seed=seed, budget=budget, **options)
+        self._batch_points: Any = None        # the open batch's points [m] of [d]; None: none open
+        self._batches_done = 0                # batches told in full (the open one's number)
+        self._issued = 0                      # slots of the open batch handed out so far
+        self._answers: list[Any] = []         # per slot, what _answer gave (None until told)
+        self._told: list[bool] = []
+
+    # ---------------------------------------------------------- subclass API
+    def _open_batch(self, points: Any) -> None:
+        """Make ``points`` (a sequence of [d] points, possibly empty) the open batch."""
+        self._batch_points = points
+        self._issued = 0
+        self._answers = [None] * len(points)
+        self._told = [False] * len(points)
+
+    def _restore_batch(self, points: Any, issued: int, told: list[bool], answers: list[Any]) -> None:
+        """Put back an open batch saved mid-way (its slots asked, told and answered)."""
+        self._batch_points = points
+        self._issued = int(issued)
+        self._told = [bool(t) for t in told]
+        self._answers = list(answers)
+
+    @abstractmethod
+    def _batch_done(self, points: Any, answers: list[Any]) -> None:
+        """Every slot is told: advance the algorithm and open the next batch (or not)."""
+
+    def _answer(self, result: Result) -> Any:
+        """What a slot's result becomes for the algorithm (JSON-able)."""
+        return self.penalised_loss(result)
+
+    def _batch_units(self, points: Any) -> Any:
+        """The unit-cube vectors of some of the open batch's points (default: as they are)."""
+        return points
+
+    def _ensure_batch(self) -> bool:
+        """Called by ask: whether a batch is open (a subclass may open one lazily here)."""
+        return self._batch_points is not None
+
+    # ----------------------------------------------------------- Optimizer
+    def _ask(self, n: int) -> list[Candidate]:
+        if not self._ensure_batch():
+            return []
+        stop = min(len(self._batch_points), self._issued + n)
+        if stop <= self._issued:
+            return []
+        units = self._batch_units(self._batch_points[self._issued:stop])
+        kb, ks = self.batch_tag
+        b = self._batches_done
+        cands = [self._candidate(u, {kb: b, ks: j}) for j, u in zip(range(self._issued, stop), units)]
+        self._issued = stop
+        return cands
+
+    def _tell(self, results: list[Result]) -> None:
+        kb, ks = self.batch_tag
+        b = self._batches_done
+        for r in results:
+            tag = r.candidate.tag
+            j = tag.get(ks)
+            if (self._batch_points is None or tag.get(kb) != b or not isinstance(j, int)
+                    or not 0 <= j < self._issued):
+                raise OptimizerError(
+                    f"optimizer {self.name!r}: result for candidate {r.candidate.id} (tag "
+                    f"{tag}) is not from the open batch {b} (it does not belong to the "
+                    f"{self._issued} slot(s) asked so far)")
+            if self._told[j]:
+                raise OptimizerError(f"optimizer {self.name!r}: candidate {r.candidate.id} "
+                                     f"(tag {tag}) was told twice")
+            self._told[j] = True
+            self._answers[j] = self._answer(r)
+        if results and self._batch_points is not None and all(self._told):
+            points, answers = self._batch_points, self._answers
+            self._batch_points = None
+            self._batches_done += 1
+            self._batch_done(points, answers)
+
+    @property
+    def _outstanding(self) -> bool:
+        """Whether some slot handed out is not told yet."""
+        return self._batch_points is not None and not all(self._told[:self._issued])
 
 
 # ------------------------------------------------------------------ registry

@@ -33,7 +33,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..errors import VprsearchError
-from .base import Candidate, Optimizer, OptimizerError, Result
+from .base import BatchedOptimizer, OptimizerError, Result
 
 __all__ = ["Bridge", "BridgeError", "BridgedOptimizer", "ReplayError", "StopBridge"]
 
@@ -118,7 +118,7 @@ class Bridge:
                                    f"{_JOIN_TIMEOUT_S} s")
 
 
-class BridgedOptimizer(Optimizer):
+class BridgedOptimizer(BatchedOptimizer):
     """Base of optimizers whose library owns the loop (nlopt, emcee).
 
     Subclasses implement :meth:`_run_library` (runs the library in the worker
@@ -127,17 +127,16 @@ class BridgedOptimizer(Optimizer):
     library point -> unit-cube vector) and :meth:`_answer` (a result -> the value
     the library gets; JSON-able).
 
-    Tags: ``{"b": batch number, "i": index in the batch}``.
+    Each objective call of the library is one batch of the
+    :class:`~.base.BatchedOptimizer`; tags: ``{"b": batch number, "i": index in the batch}``.
     """
+
+    batch_tag = ("b", "i")
 
     def __init__(self, space, *, seed: int, budget: int | None = None, **options: Any):
         super().__init__(space, seed=seed, budget=budget, **options)
         self._bridge: Bridge | None = None
         self._history: list[dict] = []        # answered batches: {"x": [[..]], "a": [..]}
-        self._batch: list[np.ndarray] | None = None   # library points of the open batch
-        self._batch_asked = 0
-        self._batch_answers: list[Any] = []
-        self._batch_told: list[bool] = []
         self._lib_done = False
         self._lib_value: Any = None
         self._error: BaseException | None = None
@@ -166,12 +165,9 @@ class BridgedOptimizer(Optimizer):
         """Take the worker's next message: a new batch, done, or an error."""
         assert self._bridge is not None
         kind, payload = self._bridge.next_request()
-        self._batch = None
+        self._batch_points = None
         if kind == "batch":
-            self._batch = payload
-            self._batch_asked = 0
-            self._batch_answers = [None] * len(payload)
-            self._batch_told = [False] * len(payload)
+            self._open_batch(payload)
         elif kind == "done":
             self._lib_done, self._lib_value = True, payload
             self._finish_thread()
@@ -190,53 +186,35 @@ class BridgedOptimizer(Optimizer):
             f"optimizer {self.name!r}: its library raised {type(e).__name__}: {e} "
             f"(after {sum(len(h['a']) for h in self._history)} answered evaluations)") from e
 
-    # ----------------------------------------------------------- Optimizer
-    def _ask(self, n: int) -> list[Candidate]:
+    # ------------------------------------------------------ BatchedOptimizer
+    def _ensure_batch(self) -> bool:
+        """Start the library at the first ask; re-raise its error; False once it is over."""
         if self._error is not None:
             self._raise_error()
         if self._lib_done or self._stopped:
-            return []
+            return False
         if self._bridge is None:
             self._start()
             if self._error is not None:
                 self._raise_error()
             if self._lib_done:
-                return []
-        assert self._batch is not None
-        b = len(self._history)
-        out = []
-        while self._batch_asked < len(self._batch) and len(out) < n:
-            i = self._batch_asked
-            out.append(self._candidate(self._to_unit(self._batch[i]), {"b": b, "i": i}))
-            self._batch_asked += 1
-        return out
+                return False
+        assert self._batch_points is not None
+        return True
+
+    def _batch_units(self, points: list[np.ndarray]) -> list[np.ndarray]:
+        return [self._to_unit(p) for p in points]
+
+    def _batch_done(self, points: list[np.ndarray], answers: list[Any]) -> None:
+        # the whole batch, in the order the library asked for it
+        self._history.append({"x": [p.tolist() for p in points], "a": list(answers)})
+        if self._bridge is not None:
+            self._bridge.answer(self._history[-1]["a"])
+            self._fetch()
 
     def _tell(self, results: list[Result]) -> None:
-        b = len(self._history)
-        for r in results:
-            tag = r.candidate.tag
-            if (self._batch is None or tag.get("b") != b
-                    or not 0 <= tag.get("i", -1) < self._batch_asked):
-                raise OptimizerError(
-                    f"optimizer {self.name!r}: result for candidate {r.candidate.id} (tag "
-                    f"{tag}) is not from the open batch {b} (asked so far: "
-                    f"{self._batch_asked})")
-            i = tag["i"]
-            if self._batch_told[i]:
-                raise OptimizerError(f"optimizer {self.name!r}: candidate {r.candidate.id} "
-                                     f"(tag {tag}) was told twice")
-            self._batch_told[i] = True
-            self._batch_answers[i] = self._answer(r)
-        if self._batch is not None and all(self._batch_told):
-            # the whole batch, in the order the library asked for it
-            self._history.append({"x": [p.tolist() for p in self._batch],
-                                  "a": list(self._batch_answers)})
-            self._batch = None
-            if self._bridge is not None:
-                self._bridge.answer(self._history[-1]["a"])
-                self._fetch()
-        outstanding = self._batch is not None and not all(self._batch_told[:self._batch_asked])
-        if self.budget_exhausted and not outstanding:
+        super()._tell(results)
+        if self.budget_exhausted and not self._outstanding:
             self.close()
 
     def _done(self) -> bool:
@@ -251,9 +229,9 @@ class BridgedOptimizer(Optimizer):
     def _state(self) -> dict:
         return {
             "history": self._history,
-            "batch": None if self._batch is None else {
-                "x": [p.tolist() for p in self._batch], "asked": self._batch_asked,
-                "told": list(self._batch_told), "answers": list(self._batch_answers)},
+            "batch": None if self._batch_points is None else {
+                "x": [p.tolist() for p in self._batch_points], "asked": self._issued,
+                "told": list(self._told), "answers": list(self._answers)},
             "lib_done": self._lib_done, "stopped": self._stopped,
             "error": None if self._error is None else f"{type(self._error).__name__}: "
                                                        f"{self._error}",
@@ -262,13 +240,15 @@ class BridgedOptimizer(Optimizer):
     def _load_state(self, state: dict) -> None:
         self._finish_thread()
         self._history = [{"x": list(h["x"]), "a": list(h["a"])} for h in state["history"]]
-        self._batch, self._lib_done, self._error = None, False, None
+        self._batches_done = len(self._history)
+        self._batch_points, self._lib_done, self._error = None, False, None
         self._stopped = bool(state["stopped"])
         started = bool(self._history) or state["batch"] is not None or state["lib_done"]
         if self._stopped or not started:
             # nothing to replay: a stopped run never asks again; an unstarted one starts lazily
             if state["batch"] is not None:
-                self._restore_batch(state["batch"], [np.asarray(p) for p in state["batch"]["x"]])
+                self._restore_saved_batch(state["batch"],
+                                          [np.asarray(p) for p in state["batch"]["x"]])
             self._lib_done = bool(state["lib_done"])
             return
         self._reset_library_state()
@@ -279,7 +259,7 @@ class BridgedOptimizer(Optimizer):
         self._fetch()
         if state["batch"] is not None:
             self._expect(len(self._history), state["batch"]["x"], fetched=True)
-            self._restore_batch(state["batch"], self._batch)
+            self._restore_saved_batch(state["batch"], self._batch_points)
         elif state["lib_done"] and not self._lib_done:
             self._finish_thread()
             raise ReplayError(f"optimizer {self.name!r}: the saved run had finished but the "
@@ -289,7 +269,7 @@ class BridgedOptimizer(Optimizer):
         """Check that the library's request number ``k`` is exactly the recorded one."""
         if not fetched:
             self._fetch()
-        got = self._batch
+        got = self._batch_points
         if got is None:
             what = "finished" if self._lib_done else f"raised {self._error!r}"
             self._finish_thread()
@@ -302,8 +282,6 @@ class BridgedOptimizer(Optimizer):
                               f"library asked for {np.asarray(got).tolist()}, the saved run "
                               f"for {want.tolist()} (same seed and options?)")
 
-    def _restore_batch(self, saved: dict, points: list[np.ndarray]) -> None:
-        self._batch = [np.asarray(p, dtype=float) for p in points]
-        self._batch_asked = int(saved["asked"])
-        self._batch_told = [bool(t) for t in saved["told"]]
-        self._batch_answers = list(saved["answers"])
+    def _restore_saved_batch(self, saved: dict, points: list[np.ndarray]) -> None:
+        self._restore_batch([np.asarray(p, dtype=float) for p in points], saved["asked"],
+                            saved["told"], saved["answers"])

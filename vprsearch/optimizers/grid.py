@@ -25,7 +25,15 @@ from typing import Any
 import numpy as np
 
 from ..space import Space
-from .base import Candidate, Optimizer, OptimizerError, Result, register_optimizer, seed_sequence
+from .base import (
+    Candidate,
+    Optimizer,
+    OptimizerError,
+    Result,
+    register_optimizer,
+    seed_sequence,
+)
+from .options import Option, integer, one_of
 
 __all__ = ["GridSearch", "FeistelPermutation"]
 
@@ -80,27 +88,21 @@ class GridSearch(Optimizer):
     """Full factorial grid over ``space.grid_levels()``; lexicographic or shuffled."""
 
     description = "full factorial grid over the space's levels (lexicographic or shuffled)"
-    option_defaults = {"order": "lexicographic", "order_seed": None}
-    option_docs = {
-        "order": "lexicographic (first parameter slowest, like itertools.product) or "
-                 "shuffled (a seeded permutation of the grid)",
-        "order_seed": "seed of the shuffled order (default: the run seed); runs with other "
-                      "seeds but one order_seed visit the same points, e.g. to repeat the "
-                      "first N configurations of a table with more training seeds",
+    option_spec = {
+        "order": Option("lexicographic", "lexicographic (first parameter slowest, like "
+                        "itertools.product) or shuffled (a seeded permutation of the grid)",
+                        one_of(("lexicographic", "shuffled"))),
+        "order_seed": Option(None, "seed of the shuffled order (default: the run seed); runs "
+                             "with other seeds but one order_seed visit the same points, e.g. "
+                             "to repeat the first N configurations of a table with more "
+                             "training seeds", integer(0, none=True)),
     }
     failure_policy = "non-ok results are ignored: the grid does not adapt, each point is asked once"
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
-        super().__init__(space, seed=seed, budget=budget, **options)
+        super().__init__(space, seed=seed, budget=budget, **options)   # checks the options
         order = self.options["order"]
-        if order not in ("lexicographic", "shuffled"):
-            raise OptimizerError(f"optimizer 'grid': option order must be 'lexicographic' or "
-                                 f"'shuffled', got {order!r}")
         order_seed = self.options["order_seed"]
-        if order_seed is not None and (isinstance(order_seed, bool) or not isinstance(order_seed, int)
-                                       or order_seed < 0):
-            raise OptimizerError(f"optimizer 'grid': option order_seed must be an integer >= 0, "
-                                 f"got {order_seed!r}")
         self.levels = space.grid_levels()
         self.radices = [len(lv) for lv in self.levels]
         self.size = int(np.prod(self.radices, dtype=object))  # exact, may exceed int64

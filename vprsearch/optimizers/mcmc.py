@@ -50,13 +50,21 @@ import emcee
 import numpy as np
 from scipy.special import expit, log_expit, logit
 
-from .base import OptimizerError, Result, register_optimizer, seed_sequence
+from .base import Result, register_optimizer, seed_sequence
 from .bridge import BridgedOptimizer, Evaluate
+from .options import Option, is_integer, number, one_of
 
 __all__ = ["McmcOptimizer", "MOVES"]
 
 MOVES = ("stretch", "de")
 _U_EPS = 1e-12   # initial walkers stay strictly inside the cube (finite logit)
+
+
+def _check_walkers(w: Any, dim: int) -> str | None:
+    """The walkers option: null, or an even integer >= 2*dim."""
+    if w is None or (is_integer(w) and w >= 2 * dim and w % 2 == 0):
+        return None
+    return f"must be an even integer >= 2*dim = {2 * dim} or null"
 
 
 class _BridgedPool:
@@ -78,39 +86,25 @@ class McmcOptimizer(BridgedOptimizer):
     """emcee ensemble sampler on exp(-loss/T) over the logit of the unit cube."""
 
     description = "emcee's affine-invariant ensemble MCMC on exp(-loss/T), best-so-far reported"
-    option_defaults = {"walkers": None, "temperature": None, "temperature_scale": 0.1,
-                       "moves": "stretch"}
-    option_docs = {
-        "walkers": "ensemble size, even and >= 2*dim (null: max(2*dim, 8) rounded up to even)",
-        "temperature": "T in exp(-loss/T) (null: temperature_scale * std of the initial losses)",
-        "temperature_scale": "factor on the std of the initial losses when temperature is null",
-        "moves": f"emcee move, one of {list(MOVES)}",
+    option_spec = {
+        "walkers": Option(None, "ensemble size, even and >= 2*dim (null: max(2*dim, 8) rounded "
+                          "up to even)", lambda v, opt: _check_walkers(v, opt.dim)),
+        "temperature": Option(None, "T in exp(-loss/T) (null: temperature_scale * std of the "
+                              "initial losses)", number(finite=True, none=True)),
+        "temperature_scale": Option(0.1, "factor on the std of the initial losses when "
+                                    "temperature is null", number(finite=True)),
+        "moves": Option("stretch", f"emcee move, one of {list(MOVES)}", one_of(MOVES)),
     }
     failure_policy = ("a failed, timed-out or pruned trial gets log p = -inf: the proposal is "
                       "rejected")
 
     def __init__(self, space, *, seed: int, budget: int | None = None, **options: Any):
-        super().__init__(space, seed=seed, budget=budget, **options)
-        o, d = self.options, self.dim
-        w = o["walkers"]
+        super().__init__(space, seed=seed, budget=budget, **options)   # checks the options
+        w, d = self.options["walkers"], self.dim
         if w is None:
             w = max(2 * d, 8)
             w += w % 2
-        if not isinstance(w, (int, np.integer)) or w < 2 * d or w % 2:
-            raise OptimizerError(f"optimizer 'mcmc': option 'walkers' must be an even integer "
-                                 f">= 2*dim = {2 * d}, got {o['walkers']!r}")
         self.walkers = int(w)
-        t = o["temperature"]
-        if t is not None and not (isinstance(t, (int, float)) and math.isfinite(t) and t > 0):
-            raise OptimizerError(f"optimizer 'mcmc': option 'temperature' must be a finite "
-                                 f"number > 0 or null, got {t!r}")
-        s = o["temperature_scale"]
-        if not (isinstance(s, (int, float)) and math.isfinite(s) and s > 0):
-            raise OptimizerError(f"optimizer 'mcmc': option 'temperature_scale' must be a "
-                                 f"finite number > 0, got {s!r}")
-        if o["moves"] not in MOVES:
-            raise OptimizerError(f"optimizer 'mcmc': option 'moves' must be one of {list(MOVES)},"
-                                 f" got {o['moves']!r}")
         self._reset_library_state()
 
     # ------------------------------------------------------------ helpers

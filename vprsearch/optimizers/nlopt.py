@@ -30,8 +30,9 @@ from typing import Any
 import nlopt as _nlopt
 import numpy as np
 
-from .base import OptimizerError, Result, register_optimizer, seed_sequence
+from .base import Result, register_optimizer, seed_sequence
 from .bridge import BridgedOptimizer, Evaluate
+from .options import Option, is_integer, number, one_of
 
 __all__ = ["NloptOptimizer", "ALGORITHMS"]
 
@@ -53,8 +54,33 @@ ALGORITHMS: dict[str, tuple[str, bool]] = {
     # spins inside nlopt's C code holding the GIL, so neither the bridge nor a signal
     # can stop it (seen in benchmarks/optimizers.py); BOBYQA is its bounded successor.
 }
+_POPULATION_BASED = [k for k, (_, pop) in ALGORITHMS.items() if pop]
 _MLSL_LOCAL = "LN_BOBYQA"
 _MLSL_LOCAL_XTOL = 1e-4   # MLSL's local searches need their own stop, else the first never ends
+
+
+def _check_x0(x0: Any, dim: int) -> str | None:
+    """The x0 option: 'random', 'center', or d numbers in [0, 1]."""
+    if isinstance(x0, str) and x0 in ("random", "center"):
+        return None
+    try:
+        x = np.asarray(x0, dtype=float)
+    except (TypeError, ValueError):
+        x = None
+    if x is None or x.shape != (dim,) or np.any(x < 0) or np.any(x > 1):
+        return f"must be 'random', 'center' or a list of {dim} numbers in [0, 1]"
+    return None
+
+
+def _check_population(pop: Any, options: dict[str, Any]) -> str | None:
+    """The population option: null, or an integer >= 2 for a population-based algorithm."""
+    if pop is None:
+        return None
+    if not ALGORITHMS.get(options["algorithm"], ("", True))[1]:
+        return f"applies to {_POPULATION_BASED}, not {options['algorithm']!r}"
+    if not is_integer(pop) or pop < 2:
+        return "must be an integer >= 2 or null"
+    return None
 
 
 @register_optimizer("nlopt", family=True)
@@ -77,57 +103,37 @@ class NloptOptimizer(BridgedOptimizer):
         "cobyla": "COBYLA (Powell 1994): local, linear approximations",
         "praxis": "PRAXIS (Brent 1972): principal-axis local search",
     }
-    option_defaults = {"algorithm": "direct_l", "x0": "random", "initial_step": None,
-                       "population": None, "ftol_rel": None, "xtol_rel": None}
-    option_docs = {
-        "algorithm": f"nlopt algorithm, one of {list(ALGORITHMS)}",
-        "x0": "start point: 'random' (seeded uniform), 'center', or a list of d numbers in [0, 1]",
-        "initial_step": "initial step in unit-cube units (null: nlopt's heuristic)",
-        "population": "population size of crs2_lm / esch / isres / mlsl_lds (null: nlopt's default)",
-        "ftol_rel": "relative loss tolerance that stops the run (null: off, use the whole budget)",
-        "xtol_rel": "relative x tolerance that stops the run (null: off, use the whole budget)",
+    option_spec = {
+        "algorithm": Option("direct_l", f"nlopt algorithm, one of {list(ALGORITHMS)}",
+                            one_of(ALGORITHMS)),
+        "x0": Option("random", "start point: 'random' (seeded uniform), 'center', or a list of "
+                     "d numbers in [0, 1]", lambda v, opt: _check_x0(v, opt.dim)),
+        "initial_step": Option(None, "initial step in unit-cube units (null: nlopt's heuristic)",
+                               number(none=True)),
+        "population": Option(None, "population size of crs2_lm / esch / isres / mlsl_lds (null: "
+                             "nlopt's default)", lambda v, opt: _check_population(v, opt.options)),
+        "ftol_rel": Option(None, "relative loss tolerance that stops the run (null: off, use the "
+                           "whole budget)", number(none=True)),
+        "xtol_rel": Option(None, "relative x tolerance that stops the run (null: off, use the "
+                           "whole budget)", number(none=True)),
     }
     failure_policy = ("nlopt gets the penalised loss of a failed/timed-out/pruned trial: the worst "
                       "ok loss so far + max(1, |worst ok|) (1e12 before any ok result)")
 
     def __init__(self, space, *, seed: int, budget: int | None = None, **options: Any):
-        super().__init__(space, seed=seed, budget=budget, **options)
-        o = self.options
-        if o["algorithm"] not in ALGORITHMS:
-            raise OptimizerError(f"optimizer 'nlopt': unknown algorithm {o['algorithm']!r}; "
-                                 f"known: {list(ALGORITHMS)}")
-        self.algorithm = o["algorithm"]
-        self._x0 = self._start_point(o["x0"])
-        for key in ("initial_step", "ftol_rel", "xtol_rel"):
-            v = o[key]
-            if v is not None and not (isinstance(v, (int, float)) and v > 0):
-                raise OptimizerError(f"optimizer 'nlopt': option {key!r} must be a number > 0 "
-                                     f"or null, got {v!r}")
-        pop = o["population"]
-        if pop is not None:
-            if not ALGORITHMS[self.algorithm][1]:
-                raise OptimizerError(f"optimizer 'nlopt': option 'population' applies to "
-                                     f"{[k for k, v in ALGORITHMS.items() if v[1]]}, not "
-                                     f"{self.algorithm!r}")
-            if not isinstance(pop, (int, np.integer)) or pop < 2:
-                raise OptimizerError(f"optimizer 'nlopt': option 'population' must be an "
-                                     f"integer >= 2, got {pop!r}")
+        super().__init__(space, seed=seed, budget=budget, **options)   # checks the options
+        self.algorithm = self.options["algorithm"]
+        self._x0 = self._start_point(self.options["x0"])
         # nlopt.srand takes an unsigned integer; derive one from the run seed
         self._nlopt_seed = int(seed_sequence(self.seed, 2).generate_state(1)[0])
 
     def _start_point(self, x0: Any) -> np.ndarray:
-        if x0 == "random":
+        """The start point an (already checked) ``x0`` option stands for."""
+        if isinstance(x0, str) and x0 == "random":
             return np.random.default_rng(seed_sequence(self.seed, 1)).random(self.dim)
-        if x0 == "center":
+        if isinstance(x0, str) and x0 == "center":
             return np.full(self.dim, 0.5)
-        try:
-            x = np.asarray(x0, dtype=float)
-        except (TypeError, ValueError):
-            x = None
-        if x is None or x.shape != (self.dim,) or np.any(x < 0) or np.any(x > 1):
-            raise OptimizerError(f"optimizer 'nlopt': option 'x0' must be 'random', 'center' or "
-                                 f"a list of {self.dim} numbers in [0, 1], got {x0!r}")
-        return x
+        return np.asarray(x0, dtype=float)
 
     def _make(self) -> Any:
         name, _ = ALGORITHMS[self.algorithm]

@@ -30,12 +30,27 @@ from typing import Any
 import numpy as np
 
 from ..space import Space
-from .base import Candidate, Optimizer, OptimizerError, Result, register_optimizer, seed_sequence
+from .base import (
+    Candidate,
+    Optimizer,
+    OptimizerError,
+    Result,
+    register_optimizer,
+    seed_sequence,
+)
+from .options import Check, Option, integer, one_of
 
 __all__ = ["OptunaSearch"]
 
-_TPE_ONLY = ("multivariate", "constant_liar")
-_CMAES_ONLY = ("sigma0", "popsize")
+
+def _only_for(algorithm: str) -> Check:
+    """An option of one of the two samplers: null with the other."""
+    def check(value: Any, opt: Any) -> str | None:
+        if value is None or opt.options["algorithm"] == algorithm:
+            return None
+        return f"applies to optuna:{algorithm} only"
+
+    return check
 
 
 def _import_optuna(algorithm: str) -> Any:
@@ -59,38 +74,27 @@ class OptunaSearch(Optimizer):
 
     variants = ("tpe", "cmaes")
     description = "Optuna's TPE or CMA-ES sampler on the unit cube (optional extra)"
-    option_defaults: dict[str, Any] = {
-        "algorithm": "tpe", "n_startup_trials": None, "multivariate": None,
-        "constant_liar": None, "sigma0": None, "popsize": None,
-    }
-    option_docs = {
-        "algorithm": "tpe or cmaes (set by the name optuna:<algorithm>)",
-        "n_startup_trials": "random trials before the model is used (None: Optuna's "
-                            "default, 10 for TPE, 1 for CMA-ES)",
-        "multivariate": "tpe only: multivariate TPE (None: Optuna's default)",
-        "constant_liar": "tpe only: treat pending trials as bad to spread parallel asks "
-                         "(None: Optuna's default)",
-        "sigma0": "cmaes only: initial step size on the unit cube (None: 1/6)",
-        "popsize": "cmaes only: population size (None: 4 + floor(3 ln d))",
+    option_spec = {
+        "algorithm": Option("tpe", "tpe or cmaes (set by the name optuna:<algorithm>)",
+                            one_of(variants)),
+        "n_startup_trials": Option(None, "random trials before the model is used (None: "
+                                   "Optuna's default, 10 for TPE, 1 for CMA-ES)",
+                                   integer(0, none=True)),
+        "multivariate": Option(None, "tpe only: multivariate TPE (None: Optuna's default)",
+                               _only_for("tpe")),
+        "constant_liar": Option(None, "tpe only: treat pending trials as bad to spread "
+                                "parallel asks (None: Optuna's default)", _only_for("tpe")),
+        "sigma0": Option(None, "cmaes only: initial step size on the unit cube (None: 1/6)",
+                         _only_for("cmaes")),
+        "popsize": Option(None, "cmaes only: population size (None: 4 + floor(3 ln d))",
+                          _only_for("cmaes")),
     }
     failure_policy = ("non-ok results are told to Optuna as failed trials (TrialState.FAIL), "
                       "which its samplers leave out of their models")
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
-        super().__init__(space, seed=seed, budget=budget, **options)
+        super().__init__(space, seed=seed, budget=budget, **options)   # checks the options
         algo = self.options["algorithm"]
-        if algo not in self.variants:
-            raise OptimizerError(f"optimizer 'optuna': algorithm must be one of "
-                                 f"{list(self.variants)}, got {algo!r}")
-        wrong = _CMAES_ONLY if algo == "tpe" else _TPE_ONLY
-        bad = [k for k in wrong if self.options[k] is not None]
-        if bad:
-            raise OptimizerError(f"optimizer 'optuna:{algo}': option(s) {bad} do not apply "
-                                 f"to {algo}")
-        n0 = self.options["n_startup_trials"]
-        if n0 is not None and (not isinstance(n0, int) or isinstance(n0, bool) or n0 < 0):
-            raise OptimizerError(f"optimizer 'optuna:{algo}': n_startup_trials must be an "
-                                 f"integer >= 0, got {n0!r}")
         self._optuna = _import_optuna(algo)
         # Optuna logs every trial at INFO; keep only its warnings and errors
         self._optuna.logging.set_verbosity(self._optuna.logging.WARNING)

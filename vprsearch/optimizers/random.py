@@ -20,7 +20,15 @@ import numpy as np
 from scipy.stats import qmc
 
 from ..space import Space
-from .base import Candidate, Optimizer, OptimizerError, Result, register_optimizer, seed_sequence
+from .base import (
+    Candidate,
+    Optimizer,
+    OptimizerError,
+    Result,
+    register_optimizer,
+    seed_sequence,
+)
+from .options import Option
 
 __all__ = ["RandomSearch", "SobolSearch"]
 
@@ -30,8 +38,7 @@ class RandomSearch(Optimizer):
     """Uniform random search on the unit cube."""
 
     description = "uniform random search on the unit cube"
-    option_defaults: dict[str, Any] = {}
-    option_docs: dict[str, str] = {}
+    option_spec: dict[str, Option] = {}
     failure_policy = "results are ignored (non-ok included): random search does not adapt"
 
     def _ask(self, n: int) -> list[Candidate]:
@@ -47,8 +54,7 @@ class SobolSearch(Optimizer):
     """Scrambled Sobol' sequence (scipy's QMC); points in sequence order."""
 
     description = "scrambled Sobol' low-discrepancy sequence (scipy.stats.qmc)"
-    option_defaults: dict[str, Any] = {}
-    option_docs: dict[str, str] = {}
+    option_spec: dict[str, Option] = {}
     failure_policy = "results are ignored (non-ok included): the Sobol' sequence does not adapt"
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):

@@ -68,7 +68,8 @@ from typing import Any, Callable
 import numpy as np
 
 from ..space import Space
-from .base import Optimizer, OptimizerError, Result, register_optimizer
+from .base import BatchedOptimizer, OptimizerError, register_optimizer
+from .options import Option, integer, one_of
 
 __all__ = ["ROAEngine", "ROAResult", "roa_minimize", "ROA", "default_n_agents",
            "default_iterations", "UPDATES", "CLAMPS", "BESTS", "FRAMES"]
@@ -440,56 +441,52 @@ def default_iterations(budget: int | None, n_agents: int, reevaluate: bool) -> i
 
 
 @register_optimizer("roa")
-class ROA(Optimizer):
+class ROA(BatchedOptimizer):
     """ROA on the unit cube through :class:`ROAEngine` (see the module docstring).
 
-    Candidates carry ``tag = {"batch": b, "slot": j}``: slot j of the engine's b-th
-    pending batch. A batch is handed out in ``ask`` calls of any size; the engine moves
-    on once every slot of the batch is told (in any order). Budget left after iteration
-    T goes to evaluating the last population.
+    A :class:`~.base.BatchedOptimizer` over the engine's pending batches: candidates
+    carry ``tag = {"batch": b, "slot": j}``, slot j of the engine's b-th pending batch;
+    the engine moves on once every slot of the batch is told (in any order), with the
+    penalised losses. Budget left after iteration T goes to evaluating the last
+    population.
     """
 
     description = ("Remora Optimization Algorithm (Jia, Peng & Lang 2021) as the authors' "
                    "MATLAB code runs it, with clamping and a parallel update")
-    option_defaults = {"update": "synchronous", "clamp": "before_eval",
-                       "best": "all_evaluations", "n_agents": None, "iterations": None,
-                       "frame": "centered"}
-    option_docs = {
-        "update": "synchronous (all 2N V, V' of an iteration as one parallel batch) | "
-                  "sequential (the original agent-by-agent in-place order)",
-        "clamp": "before_eval (every evaluated point in the box) | original (V, V' "
-                 "unclamped in ROA's arithmetic; the candidate is the clipped point)",
-        "best": "all_evaluations (best moves on every evaluated point) | original (only "
-                "in step (a), on the population)",
-        "n_agents": "N, integer >= 4; default clip(round(sqrt(budget/3)), 4, 30), 30 "
-                    "without a budget",
-        "iterations": "T, integer >= 1; default ceil(budget / (e N)), e = 3 in the "
-                      "original mode (clamp and best original) else 2.7; 500 without a "
-                      "budget",
-        "frame": "centered (ROA in [-1, 1]^d, u = (z + 1)/2) | unit (ROA in [0, 1]^d: "
-                 "the origin is the lower corner of every range)",
+    option_spec = {
+        "update": Option("synchronous", "synchronous (all 2N V, V' of an iteration as one "
+                         "parallel batch) | sequential (the original agent-by-agent in-place "
+                         "order)", one_of(UPDATES)),
+        "clamp": Option("before_eval", "before_eval (every evaluated point in the box) | "
+                        "original (V, V' unclamped in ROA's arithmetic; the candidate is the "
+                        "clipped point)", one_of(CLAMPS)),
+        "best": Option("all_evaluations", "all_evaluations (best moves on every evaluated "
+                       "point) | original (only in step (a), on the population)", one_of(BESTS)),
+        "n_agents": Option(None, "N, integer >= 4; default clip(round(sqrt(budget/3)), 4, 30), "
+                           "30 without a budget", integer(4, none=True)),
+        "iterations": Option(None, "T, integer >= 1; default ceil(budget / (e N)), e = 3 in the "
+                             "original mode (clamp and best original) else 2.7; 500 without a "
+                             "budget", integer(1, none=True)),
+        "frame": Option("centered", "centered (ROA in [-1, 1]^d, u = (z + 1)/2) | unit (ROA in "
+                        "[0, 1]^d: the origin is the lower corner of every range)",
+                        one_of(FRAMES)),
     }
     failure_policy = ("a failed, timed-out or pruned trial gets penalised_loss (worse than "
                       "every ok trial seen so far) and then counts like any loss")
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
-        super().__init__(space, seed=seed, budget=budget, **options)
+        super().__init__(space, seed=seed, budget=budget, **options)   # checks the options
         o = self.options
-        update = _choice("update", o["update"], UPDATES)
-        clamp = _choice("clamp", o["clamp"], CLAMPS)
-        best = _choice("best", o["best"], BESTS)
-        self.frame = _choice("frame", o["frame"], FRAMES)
-        n = (default_n_agents(self.budget) if o["n_agents"] is None
-             else _int_at_least("n_agents", o["n_agents"], 4))
+        update, clamp, best = o["update"], o["clamp"], o["best"]
+        self.frame = o["frame"]
+        n = default_n_agents(self.budget) if o["n_agents"] is None else int(o["n_agents"])
         reevaluate = clamp == "original" and best == "original"
         T = (default_iterations(self.budget, n, reevaluate) if o["iterations"] is None
-             else _int_at_least("iterations", o["iterations"], 1))
+             else int(o["iterations"]))
         lo = -1.0 if self.frame == "centered" else 0.0
         self.engine = ROAEngine(np.full(self.dim, lo), np.ones(self.dim), n, T, self.rng,
                                 update=update, clamp=clamp, best=best, final_eval=True)
-        self._batch = 0
-        self._issued = 0
-        self._losses: list[float | None] = [None] * len(self.engine.pending)
+        self._open_batch(self.engine.pending)
 
     @property
     def n_agents(self) -> int:
@@ -503,40 +500,24 @@ class ROA(Optimizer):
         """Engine point(s) -> unit cube (not clipped): (z + 1)/2 or z."""
         return (z + 1.0) / 2.0 if self.frame == "centered" else np.array(z, float)
 
-    def _ask(self, n: int) -> list:
-        P = self.engine.pending                              # [m, d]
-        stop = min(len(P), self._issued + n)
-        U = self.to_unit(P[self._issued:stop])               # [<=n, d]
-        cands = [self._candidate(u, {"batch": self._batch, "slot": j})
-                 for j, u in zip(range(self._issued, stop), U)]
-        self._issued = stop
-        return cands
+    # ------------------------------------------------------ BatchedOptimizer
+    def _batch_units(self, points: np.ndarray) -> np.ndarray:
+        return self.to_unit(points)                          # [k, d], in one go
 
-    def _tell(self, results: list[Result]) -> None:
-        for r in results:
-            tag = r.candidate.tag
-            b, j = tag.get("batch"), tag.get("slot")
-            if b != self._batch or not isinstance(j, int) or not 0 <= j < self._issued:
-                raise OptimizerError(f"roa: result for candidate {r.candidate.id} with tag "
-                                     f"{tag} does not belong to the open batch "
-                                     f"{self._batch} (slots 0..{self._issued - 1})")
-            if self._losses[j] is not None:
-                raise OptimizerError(f"roa: slot {j} of batch {b} was already told")
-            self._losses[j] = self.penalised_loss(r)
-            if all(v is not None for v in self._losses):
-                self.engine.tell(np.array(self._losses, dtype=float))
-                self._batch += 1
-                self._issued = 0
-                self._losses = [None] * len(self.engine.pending)
+    def _batch_done(self, points: np.ndarray, answers: list) -> None:
+        self.engine.tell(np.array(answers, dtype=float))
+        self._open_batch(self.engine.pending)
 
     def _done(self) -> bool:
         return self.engine.done
 
     def _state(self) -> dict:
-        return {"engine": self.engine.state_dict(), "batch": self._batch,
-                "issued": self._issued, "losses": list(self._losses)}
+        return {"engine": self.engine.state_dict(), "batch": self._batches_done,
+                "issued": self._issued, "losses": list(self._answers)}
 
     def _load_state(self, state: dict) -> None:
         self.engine.load_state_dict(state["engine"])
-        self._batch, self._issued = state["batch"], state["issued"]
-        self._losses = list(state["losses"])
+        self._batches_done = state["batch"]
+        losses = list(state["losses"])   # None: a slot not told yet (a told loss is a float)
+        self._restore_batch(self.engine.pending, state["issued"], [v is not None for v in losses],
+                            losses)
