@@ -225,20 +225,24 @@ def _pl_blocks(groups: dict[str, list[RunData]], names: list[str], worst: float
     return blocks, "replicate"
 
 
-def compare_runs(run_dirs: list[str], *, target: float | None = None,
-                 rope: float | None = None,
-                 sampler: SamplerSettings = SamplerSettings()) -> tuple[dict, list[RunData]]:
-    """Every figure of the comparison (the ``comparison.json`` dict) and the runs read."""
-    runs = load_runs(run_dirs)
-    direction, score = runs[0].direction, runs[0].score
-    if any(r.direction != direction for r in runs):
-        raise ValueError(f"runs disagree on the direction: "
-                         f"{ {r.dir: r.direction for r in runs} }")
-    sign = runs[0].sign
-    names = sorted({r.optimizer for r in runs})
-    groups = {n: [r for r in runs if r.optimizer == n] for n in names}
-    warn: list[str] = []
+@dataclass
+class _Frame:
+    """What every figure is measured against: the goodness range, target and ROPE."""
+    g_min: float
+    g_max: float
+    target_g: float               # the target in goodness units (sign * score)
+    target_src: str               # "default" or "given"
+    rope: float
+    rope_src: str
 
+    @property
+    def span(self) -> float:
+        return self.g_max - self.g_min
+
+
+def _frame(runs: list[RunData], target: float | None, rope: float | None) -> _Frame:
+    """The range of goodness over every ok trial, and the target and ROPE (given or default)."""
+    sign = runs[0].sign
     all_g = np.concatenate([r.sign * r.values for r in runs])
     all_g = all_g[np.isfinite(all_g)]
     if all_g.size == 0:
@@ -257,6 +261,99 @@ def compare_runs(run_dirs: list[str], *, target: float | None = None,
         if not (math.isfinite(rope) and rope >= 0):
             raise ValueError(f"--rope must be a finite number >= 0, got {rope!r}")
         rope_v, rope_src = float(rope), "given"
+    return _Frame(g_min, g_max, target_g, target_src, rope_v, rope_src)
+
+
+def _optimizer_row(name: str, g: list[RunData], target_g: float,
+                   final_rank: float | None) -> dict[str, Any]:
+    """One optimizer's runs: final scores, reaching the target, failures, compute."""
+    finals = [r.final for r in g if r.final is not None]
+    reach = [_reach(r, target_g) for r in g]
+    r_trials = [t for t, _ in reach if t is not None]
+    r_secs = [s for _, s in reach if s is not None]
+    return {
+        "name": name, "n_runs": len(g), "seeds": [r.seed for r in g],
+        "runs": [r.dir for r in g],
+        "final": {**_summary(finals), "values": finals,
+                  "runs_without_ok": sum(r.final is None for r in g)},
+        "reach": {"fraction": len(r_trials) / len(g), "n_reached": len(r_trials),
+                  "trials": [t for t, _ in reach], "seconds": [s for _, s in reach],
+                  "median_trials": float(np.median(r_trials)) if r_trials else None,
+                  "median_seconds": float(np.median(r_secs)) if r_secs else None},
+        "failures": {key: int(sum(int(r.counts.get(key, 0)) for r in g))
+                     for key in ("trials", "failed", "timeout", "pruned", "repeats")},
+        "compute_seconds": _summary([float(r.seconds.sum()) for r in g]),
+        "final_rank": final_rank,
+    }
+
+
+def _pairwise_best(groups: dict[str, list[RunData]], names: list[str], direction: str,
+                   rope: float, sampler: SamplerSettings, warn: list[str]) -> list[dict]:
+    """BEST for every pair of optimizers on their final scores (warnings appended to ``warn``)."""
+    pairwise = []
+    for a, b in itertools.combinations(names, 2):
+        ya = [r.final for r in groups[a] if r.final is not None]
+        yb = [r.final for r in groups[b] if r.final is not None]
+        if not ya or not yb:
+            warn.append(f"BEST {a} vs {b} skipped: a group has no run with an ok trial")
+            continue
+        if min(len(ya), len(yb)) < 3:
+            # with 2 scores a group's posterior of (mu, sigma) keeps mass out to the
+            # prior's bounds (the integral over sigma of sigma^-n * sigma diverges slowly)
+            warn.append(f"BEST {a} vs {b}: fewer than 3 runs in a group, the posterior is "
+                        f"dominated by the vague prior; run more seeds")
+        res = best_pair(ya, yb, direction=direction, rope=rope, settings=sampler)
+        pairwise.append({"a": a, "b": b, **res})
+        d = res["diagnostics"]
+        if d and d["warning"]:
+            warn.append(f"BEST {a} vs {b}: {d['warning']}")
+    return pairwise
+
+
+def _plackett_luce(groups: dict[str, list[RunData]], names: list[str], direction: str,
+                   sampler: SamplerSettings, warn: list[str]) -> dict | None:
+    """Plackett-Luce over three or more optimizers (None for two, or when it cannot run)."""
+    if len(names) < 3:
+        return None
+    worst = -np.inf if direction == "maximize" else np.inf
+    blocks, kind = _pl_blocks(groups, names, worst)
+    try:
+        res = plackett_luce(blocks, len(names), direction=direction, settings=sampler)
+    except ValueError as e:
+        warn.append(f"Plackett-Luce skipped: {e}")
+        return None
+    if res["diagnostics"]["warning"]:
+        warn.append(f"Plackett-Luce: {res['diagnostics']['warning']}")
+    return {"blocks": kind, "n_blocks": res["n_blocks"],
+            "p_best": dict(zip(names, res["p_best"])),
+            "worth_mean": dict(zip(names, res["worth_mean"])),
+            "expected_rank": dict(zip(names, res["expected_rank"])),
+            "diagnostics": res["diagnostics"]}
+
+
+def _run_row(r: RunData) -> dict[str, Any]:
+    """One run as ``comparison.json`` lists it."""
+    return {"dir": r.dir, "name": r.name, "optimizer": r.optimizer, "seed": r.seed,
+            "trials": int(r.values.size), "final": r.final,
+            "compute_seconds": float(r.seconds.sum()),
+            "counts": {k: int(v) for k, v in r.counts.items()
+                       if isinstance(v, (int, np.integer))}}
+
+
+def compare_runs(run_dirs: list[str], *, target: float | None = None,
+                 rope: float | None = None,
+                 sampler: SamplerSettings = SamplerSettings()) -> tuple[dict, list[RunData]]:
+    """Every figure of the comparison (the ``comparison.json`` dict) and the runs read."""
+    runs = load_runs(run_dirs)
+    direction, score = runs[0].direction, runs[0].score
+    if any(r.direction != direction for r in runs):
+        raise ValueError(f"runs disagree on the direction: "
+                         f"{ {r.dir: r.direction for r in runs} }")
+    sign = runs[0].sign
+    names = sorted({r.optimizer for r in runs})
+    groups = {n: [r for r in runs if r.optimizer == n] for n in names}
+    warn: list[str] = []
+    frame = _frame(runs, target, rope)
 
     # ranks over time: all runs of all optimizers ranked at each t
     t_max = max(r.values.size for r in runs)
@@ -273,78 +370,25 @@ def compare_runs(run_dirs: list[str], *, target: float | None = None,
 
     optimizers, curves_t, curves_s = [], {}, {}
     for k, n in enumerate(names):
-        g = groups[n]
-        finals = [r.final for r in g if r.final is not None]
-        reach = [_reach(r, target_g) for r in g]
-        r_trials = [t for t, _ in reach if t is not None]
-        r_secs = [s for _, s in reach if s is not None]
-        optimizers.append({
-            "name": n, "n_runs": len(g), "seeds": [r.seed for r in g],
-            "runs": [r.dir for r in g],
-            "final": {**_summary(finals), "values": finals,
-                      "runs_without_ok": sum(r.final is None for r in g)},
-            "reach": {"fraction": len(r_trials) / len(g), "n_reached": len(r_trials),
-                      "trials": [t for t, _ in reach], "seconds": [s for _, s in reach],
-                      "median_trials": float(np.median(r_trials)) if r_trials else None,
-                      "median_seconds": float(np.median(r_secs)) if r_secs else None},
-            "failures": {key: int(sum(int(r.counts.get(key, 0)) for r in g))
-                         for key in ("trials", "failed", "timeout", "pruned", "repeats")},
-            "compute_seconds": _summary([float(r.seconds.sum()) for r in g]),
-            "final_rank": _num(float(mean_rank[n][-1])) if t_max else None,
-        })
+        final_rank = _num(float(mean_rank[n][-1])) if t_max else None
+        optimizers.append(_optimizer_row(n, groups[n], frame.target_g, final_rank))
         curves_t[n] = _bands(held[opt_of == k], sign)
-        curves_s[n] = _bands(np.array([_on_seconds(r, s_grid) for r in g]), sign)
+        curves_s[n] = _bands(np.array([_on_seconds(r, s_grid) for r in groups[n]]), sign)
 
-    # Bayesian comparison
-    pairwise = []
-    for a, b in itertools.combinations(names, 2):
-        ya = [r.final for r in groups[a] if r.final is not None]
-        yb = [r.final for r in groups[b] if r.final is not None]
-        if not ya or not yb:
-            warn.append(f"BEST {a} vs {b} skipped: a group has no run with an ok trial")
-            continue
-        if min(len(ya), len(yb)) < 3:
-            # with 2 scores a group's posterior of (mu, sigma) keeps mass out to the
-            # prior's bounds (the integral over sigma of sigma^-n * sigma diverges slowly)
-            warn.append(f"BEST {a} vs {b}: fewer than 3 runs in a group, the posterior is "
-                        f"dominated by the vague prior; run more seeds")
-        res = best_pair(ya, yb, direction=direction, rope=rope_v, settings=sampler)
-        pairwise.append({"a": a, "b": b, **res})
-        d = res["diagnostics"]
-        if d and d["warning"]:
-            warn.append(f"BEST {a} vs {b}: {d['warning']}")
-    pl = None
-    if len(names) >= 3:
-        worst = -np.inf if direction == "maximize" else np.inf
-        blocks, kind = _pl_blocks(groups, names, worst)
-        try:
-            res = plackett_luce(blocks, len(names), direction=direction, settings=sampler)
-        except ValueError as e:
-            warn.append(f"Plackett-Luce skipped: {e}")
-        else:
-            pl = {"blocks": kind, "n_blocks": res["n_blocks"],
-                  "p_best": dict(zip(names, res["p_best"])),
-                  "worth_mean": dict(zip(names, res["worth_mean"])),
-                  "expected_rank": dict(zip(names, res["expected_rank"])),
-                  "diagnostics": res["diagnostics"]}
-            if res["diagnostics"]["warning"]:
-                warn.append(f"Plackett-Luce: {res['diagnostics']['warning']}")
-
+    pairwise = _pairwise_best(groups, names, direction, frame.rope, sampler, warn)
+    pl = _plackett_luce(groups, names, direction, sampler, warn)
+    g_min, g_max = frame.g_min, frame.g_max
     out = {
         "schema_version": 1,
         "created": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
         "space": {"name": runs[0].space, "fingerprint": runs[0].fingerprint},
         "score": score, "direction": direction,
-        "runs": [{"dir": r.dir, "name": r.name, "optimizer": r.optimizer, "seed": r.seed,
-                  "trials": int(r.values.size), "final": r.final,
-                  "compute_seconds": float(r.seconds.sum()),
-                  "counts": {k: int(v) for k, v in r.counts.items()
-                             if isinstance(v, (int, np.integer))}} for r in runs],
+        "runs": [_run_row(r) for r in runs],
         "score_range": {"min": float(sign * (g_min if sign > 0 else g_max)),
                         "max": float(sign * (g_max if sign > 0 else g_min))},
-        "target": {"value": float(sign * target_g), "source": target_src,
-                   "tolerance": float(TARGET_FRACTION * span) if target is None else None},
-        "rope": {"value": rope_v, "source": rope_src},
+        "target": {"value": float(sign * frame.target_g), "source": frame.target_src,
+                   "tolerance": float(TARGET_FRACTION * frame.span) if target is None else None},
+        "rope": {"value": frame.rope, "source": frame.rope_src},
         "optimizers": optimizers,
         "ranks": {"trials": list(range(1, t_max + 1)),
                   "mean_rank": {n: _nums(v) for n, v in mean_rank.items()}},
