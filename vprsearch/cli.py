@@ -106,6 +106,39 @@ def _check_flags(args: argparse.Namespace) -> None:
         raise UsageError(f"--trial-timeout must be a finite number of seconds > 0, got {t}")
     if args.scheduler and args.executor != "dask":
         raise UsageError("--scheduler needs --executor dask")
+    if args.trials_per_gpu is not None and args.trials_per_gpu < 1:
+        raise UsageError(f"--trials-per-gpu must be >= 1, got {args.trials_per_gpu}")
+
+
+def _device_flags(args: argparse.Namespace, meta: dict, space: Any) -> dict[str, Any]:
+    """``--device/--precision/--deterministic/--trials-per-gpu``; on a resume, what the run
+    was started with where a flag is not given. Runtime settings: not part of the space."""
+    given = {"device": args.device, "precision": args.precision,
+             "deterministic": args.deterministic, "trials_per_gpu": args.trials_per_gpu}
+    if "function" in space.objective:
+        named = [f"--{k.replace('_', '-')}" for k, v in given.items() if v is not None]
+        if named:
+            raise UsageError(f"{', '.join(named)}: a benchmark-function space trains no model; "
+                             f"these are for model spaces")
+        return {}
+    saved = meta.get("runtime") or {}
+    out = {k: v if v is not None else saved.get(k) for k, v in given.items()}
+    out["trials_per_gpu"] = out["trials_per_gpu"] or 1
+    return out
+
+
+def _check_devices(flags: dict[str, Any], space: Any, executor: str, workers: int,
+                   scheduler: str | None, run_dir: Path, from_meta: bool) -> Any:
+    """The run's device plan, checked on this machine before anything is written."""
+    from .study.devices import plan_study_devices
+
+    try:
+        return plan_study_devices(space, executor=executor, workers=workers, scheduler=scheduler,
+                                  **flags)
+    except ValueError as e:   # DeviceError, GpuPlanError: one line
+        hint = (f" (the run in {run_dir} was started with these settings; give --device/"
+                f"--precision to run it on this machine)") if from_meta else ""
+        raise UsageError(f"{e}{hint}") from None
 
 
 def _check_run_folder(run_dir: Path, resume: bool) -> None:
@@ -204,9 +237,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
     # model trials take tens of seconds: by default one worker process per core
     # (1 torch thread each); benchmark functions are faster in the driver itself
     default_workers = 1 if "function" in space.objective else max(1, os.cpu_count() or 1)
+    device_flags = _device_flags(args, meta, space)
+    if device_flags and not args.workers and "workers" not in meta and not args.scheduler:
+        # a CUDA run: by default one worker per GPU slot, not one per core
+        from .study.devices import default_gpu_workers
+
+        default_workers = default_gpu_workers(space, device_flags, default_workers)
     workers = args.workers or meta.get("workers", default_workers)
     # several workers without an executor named: local processes
     executor = args.executor or meta.get("executor") or ("process" if workers > 1 else "serial")
+    plan = None
+    if device_flags:
+        from_meta = bool(meta.get("runtime")) and args.device is None and args.precision is None
+        plan = _check_devices(device_flags, space, executor, workers, args.scheduler, run_dir,
+                              from_meta)
     created = not run_dir.exists()
     try:
         study = Study(space, optimizer, budget=budget, seed=seed, optimizer_options=options,
@@ -214,7 +258,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                       threads_per_worker=args.threads, trial_timeout=args.trial_timeout,
                       max_failures=args.max_failures, run_dir=run_dir, resume=resume,
                       keep_models=args.keep_models,
-                      progress=not args.quiet and sys.stderr.isatty())
+                      progress=not args.quiet and sys.stderr.isatty(), **device_flags)
     except (OptimizerError, ValueError, StudyError, OSError, sqlite3.Error) as e:
         if created:
             _remove_if_empty(run_dir)
@@ -224,7 +268,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(str(e)) from None
     if not args.quiet:
         print(f"vprsearch: {'resuming' if resume else 'running'} {space.name} with {optimizer}, "
-              f"budget {budget}, seed {seed}, {executor} x{workers} -> {run_dir}", file=sys.stderr)
+              f"budget {budget}, seed {seed}, {executor} x{workers}{_plan_text(plan)} -> {run_dir}",
+              file=sys.stderr)
     if study.budget_extended_from is not None:
         print(f"vprsearch: budget raised from {study.budget_extended_from} to {budget} new "
               f"evaluations", file=sys.stderr)
@@ -260,6 +305,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"vprsearch: stopped: {study.stop_reason}", file=sys.stderr)
         return 1
     return 0 if best is not None else 1
+
+
+def _plan_text(plan: Any) -> str:
+    """``, device cuda (GPUs 0,1), precision bf16`` for the start line ('' without a plan)."""
+    if plan is None:
+        return ""
+    gpus = "" if plan.worker_gpus is None else f" (GPUs {','.join(dict.fromkeys(plan.worker_gpus))})"
+    det = ", deterministic" if plan.deterministic else ""
+    return f", device {plan.device}{gpus}, precision {plan.precision}{det}"
 
 
 def _check_saved_space(space: Any) -> None:
@@ -415,7 +469,7 @@ def _cmd_table(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     from .deploy import export_main
 
-    return _value_errors(export_main, args.run_dir, args.trial, args.out)
+    return _value_errors(export_main, args.run_dir, args.trial, args.out, args.device)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -424,7 +478,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     json_out = args.json if isinstance(args.json, str) else None
     return _value_errors(evaluate_main, args.target, args.trial, args.data, args.data_format,
                          args.queries, args.database, args.tolerance, args.json is not None,
-                         json_out)
+                         json_out, args.device)
 
 
 def _value_errors(fn: Any, *a: Any) -> int:
@@ -453,6 +507,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: a "
                    "LocalCluster on 127.0.0.1)")
     r.add_argument("--threads", type=int, help="torch threads per worker (default cores/workers)")
+    r.add_argument("--device", help="where trials train: auto (CUDA when present), cpu, cuda, "
+                   "cuda:N or mps; a runtime setting, not part of the space (default: the "
+                   "space's, else auto)")
+    r.add_argument("--precision", help="32 (default), bf16 or 16-mixed (CUDA only)")
+    r.add_argument("--deterministic", action="store_const", const=True, default=None,
+                   help="deterministic CUDA kernels (slower; the CPU always is)")
+    r.add_argument("--trials-per-gpu", type=int, help="workers sharing one GPU on a CUDA run "
+                   "(default 1: one trial per GPU)")
     r.add_argument("--trial-timeout", type=float, help="seconds before a trial is stopped")
     r.add_argument("--max-failures", type=int, default=10,
                    help="stop after this many trials in a row fail (default 10)")
@@ -525,6 +587,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("run_dir")
     e.add_argument("--trial", default="best", help="best or a trial number")
     e.add_argument("--out", required=True)
+    e.add_argument("--device", help="also load the written file back and encode two images on "
+                   "this device (auto, cpu, cuda, cuda:N, mps) to check it runs there")
     e.set_defaults(func=_cmd_export)
 
     ev = sub.add_parser("evaluate", help="evaluate a model file or run on a dataset folder")
@@ -536,6 +600,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--queries", help="query condition/folder name")
     ev.add_argument("--database", help="database condition/folder name")
     ev.add_argument("--tolerance", type=int, help="frames of tolerance (sequence)")
+    ev.add_argument("--device", help="encode the images on this device: auto, cpu, cuda, "
+                    "cuda:N or mps (faiss searches on the host; default: the CPU)")
     ev.add_argument("--json", nargs="?", const=True, default=None, metavar="FILE",
                     help="print the figures as JSON (or write them to FILE)")
     ev.set_defaults(func=_cmd_evaluate)

@@ -145,16 +145,22 @@ class DeployedModel:
                                                                   interpolation=cv2.INTER_AREA)
         return torch.from_numpy(np.ascontiguousarray(out.transpose(0, 3, 1, 2)))  # [N, 3, H, W]
 
-    def encode_timed(self, images: Any, batch_size: int | None = None) -> tuple[np.ndarray, float]:
-        """(float32 descriptors [N, D], encoding ms per image) of ``images`` (see ``prepare``)."""
+    def encode_timed(self, images: Any, batch_size: int | None = None,
+                     device: torch.device | str | None = None) -> tuple[np.ndarray, float]:
+        """(float32 descriptors [N, D], encoding ms per image) of ``images`` (see ``prepare``).
+
+        ``device``: encode there (the model moves to it); the descriptors come back to the host.
+        """
         x = self.prepare(images)
         if len(x) == 0:
             raise DeployError("no images to encode")
-        return encode_images(self.model, x, batch_size or self.eval_batch_size, self._normalise_fn())
+        return encode_images(self.model, x, batch_size or self.eval_batch_size, self._normalise_fn(),
+                             device=device)
 
-    def encode(self, images: Any, batch_size: int | None = None) -> np.ndarray:
+    def encode(self, images: Any, batch_size: int | None = None,
+               device: torch.device | str | None = None) -> np.ndarray:
         """float32 descriptors [N, D] of ``images`` (see ``prepare``)."""
-        return self.encode_timed(images, batch_size)[0]
+        return self.encode_timed(images, batch_size, device)[0]
 
     def codes(self, images: Any, code: str | None = None) -> np.ndarray:
         """Database codes of ``images`` with ``code`` (default: the trial's): float32 [N, D],
@@ -323,10 +329,13 @@ def deploy_metadata(meta: dict, entry: dict, lb: dict, trial_file: Path) -> dict
 
 
 def export_trial(run_dir: str | os.PathLike, trial: str | int = "best",
-                 out: str | os.PathLike = "model.vprs") -> dict:
+                 out: str | os.PathLike = "model.vprs", device: str | None = None) -> dict:
     """Write the deployable model of ``trial`` of a run to ``out`` (a file, or a folder:
     ``<out>/<run>-trial<n>.vprs``). Returns {"path", "bytes", "trial", "value", "score",
-    "metadata"}."""
+    "metadata"}; with ``device``, also ``"checked_on"``: the written file was loaded back
+    and encoded two images there (the export itself is CPU work, its bytes are the same
+    whatever the device)."""
+    dev = _device(device)   # checked before anything is written
     trial_file, entry, lb = resolve_trial_model(run_dir, trial)
     try:
         model, meta = load_packed(trial_file)
@@ -354,8 +363,36 @@ def export_trial(run_dir: str | os.PathLike, trial: str | int = "best",
         if isinstance(e, DeployError):
             raise
         raise DeployError(f"cannot write {out}: {e}") from None
-    return {"path": str(out), "bytes": nbytes, "trial": n, "value": entry.get("value"),
-            "score": (lb.get("run") or {}).get("score"), "metadata": new_meta}
+    result = {"path": str(out), "bytes": nbytes, "trial": n, "value": entry.get("value"),
+              "score": (lb.get("run") or {}).get("score"), "metadata": new_meta}
+    if dev is not None:
+        result["checked_on"] = _check_on_device(out, dev)
+    return result
+
+
+def _device(device: str | None) -> torch.device | None:
+    """``--device`` of export / evaluate, checked on this machine (a one-line DeployError)."""
+    if device is None:
+        return None
+    from .device import DeviceError, resolve_device
+
+    try:
+        return resolve_device(device)
+    except DeviceError as e:
+        raise DeployError(str(e)) from None
+
+
+def _check_on_device(path: Path, dev: torch.device) -> dict:
+    """Load an exported file back and encode two seeded random images on ``dev``."""
+    from .device import device_name
+
+    dm = load_model(path)
+    H, W = dm.image_size
+    images = np.random.default_rng(0).integers(0, 256, (2, 3, H, W), dtype=np.uint8)
+    desc = dm.encode(images, device=dev)
+    if not np.isfinite(desc).all():
+        raise DeployError(f"{path}: the exported model gives non-finite descriptors on {dev}")
+    return {"device": device_name(dev), "descriptor_dim": int(desc.shape[1])}
 
 
 # --------------------------------------------------------------------------- data
@@ -499,18 +536,23 @@ def _as_model(model_or_path: DeployedModel | str | os.PathLike, trial: str | int
 def evaluate_model(model_or_path: DeployedModel | str | os.PathLike, data_path: str | os.PathLike | None,
                    data_format: str, queries: str | Sequence[str] | None = None, database: str | None = None,
                    tolerance: float | None = None, *, trial: str | int = "best", code: str | None = None,
-                   seed: int = 0, data_options: dict | None = None) -> dict:
+                   seed: int = 0, data_options: dict | None = None,
+                   device: str | None = None) -> dict:
     """Recall@1/5/10/20, AUC-PR, P@R, timings and counts of a model on a whole folder.
 
     ``model_or_path``: a :class:`DeployedModel`, a model file, or a run folder (with
-    ``trial``). ``code`` overrides the trial's descriptor code. Returns a JSON-strict dict.
+    ``trial``). ``code`` overrides the trial's descriptor code. ``device``
+    (``auto``, ``cpu``, ``cuda``, ``cuda:N``, ``mps``): the images are encoded there,
+    the search runs with faiss on the host; recorded as ``"device"``. Returns a
+    JSON-strict dict.
     """
+    dev = _device(device)
     dm, where = _as_model(model_or_path, trial)
     code = _check_code(code or dm.code)
     ev, info = load_eval_set(data_path, data_format, dm.image_size, queries, database, tolerance, seed,
                              data_options)
-    db, ms_db = dm.encode_timed(ev.database)
-    q, ms_q = dm.encode_timed(ev.queries)
+    db, ms_db = dm.encode_timed(ev.database, device=dev)
+    q, ms_q = dm.encode_timed(ev.queries, device=dev)
     res = evaluate_retrieval(db, q, ev.positives, code=code, minkowski_p=dm.minkowski_p, ns=RECALL_NS,
                              calibration=dm.calibration)
     n_db, n_q = len(db), len(q)
@@ -533,6 +575,10 @@ def evaluate_model(model_or_path: DeployedModel | str | os.PathLike, data_path: 
         **where,
         "model_name": dm.metadata.get("model"),
     }
+    if dev is not None:
+        from .device import device_name
+
+        out["device"] = device_name(dev)
     if ev.query_conditions:  # Recall@1 per query condition (seasons, illumination, ...)
         top1 = res["top1_correct"]
         conds = np.asarray(ev.query_conditions)
@@ -555,33 +601,40 @@ def format_summary(res: dict) -> str:
     if res.get("recall@1_by_condition"):
         lines.append("R@1 by condition  " + "  ".join(f"{c} {100 * v:.1f}%"
                                                      for c, v in res["recall@1_by_condition"].items()))
-    lines.append(f"timing    encoding {res['encoding_ms_per_image']:.3f} ms/image, "
+    on = f" on {res['device']}" if res.get("device") else ""
+    lines.append(f"timing    encoding {res['encoding_ms_per_image']:.3f} ms/image{on}, "
                  f"matching {res['matching_ms_per_query']:.4f} ms/query; "
                  f"{res['bytes_per_descriptor']} bytes per database descriptor ({res['descriptor_dim']}-D)")
     return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------- CLI entry points
-def export_main(run_dir: str, trial: str, out: str) -> int:
-    """``vprsearch export RUN_DIR [--trial best|N] --out FILE``: print what was written, return 0."""
-    r = export_trial(run_dir, trial, out)
+def export_main(run_dir: str, trial: str, out: str, device: str | None = None) -> int:
+    """``vprsearch export RUN_DIR [--trial best|N] --out FILE [--device D]``: print what was
+    written, return 0."""
+    r = export_trial(run_dir, trial, out, device=device)
     src = r["metadata"]["source"]
     value = "n/a" if r["value"] is None else f"{r['value']:.6g}"
     m = src.get("metrics") or {}
     size = f", deployed size {m['size_mib']:.4f} MiB" if isinstance(m.get("size_mib"), (int, float)) else ""
     print(f"exported trial {r['trial']} of run {src.get('run')} ({r['score'] or 'score'} = {value}{size})")
     print(f"wrote {r['path']} ({r['bytes']:,} bytes, packed format v{FORMAT_VERSION}, code {r['metadata']['code']})")
+    if "checked_on" in r:
+        c = r["checked_on"]
+        print(f"checked: the exported file encodes on {c['device']} ({c['descriptor_dim']}-D descriptors)")
     return 0
 
 
 def evaluate_main(target: str, trial: str, data: str, data_format: str, queries: str | None,
-                  database: str | None, tolerance: int | None, as_json: bool, json_out: str | None) -> int:
+                  database: str | None, tolerance: int | None, as_json: bool, json_out: str | None,
+                  device: str | None = None) -> int:
     """``vprsearch evaluate MODEL|RUN_DIR --data PATH --data-format F ...``: print, return 0.
 
     ``as_json`` without ``json_out``: print the JSON only; with ``json_out``: write it
     there and print the summary.
     """
-    res = evaluate_model(target, data, data_format, queries, database, tolerance, trial=trial or "best")
+    res = evaluate_model(target, data, data_format, queries, database, tolerance, trial=trial or "best",
+                         device=device)
     text = json.dumps(res, indent=2, allow_nan=False)
     if json_out:
         try:

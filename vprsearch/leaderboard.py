@@ -70,7 +70,9 @@ _MINIMIZED_TIEBREAKS = ("size_mib", "eta_m")
 RUN_KEYS = ("name", "dir", "space", "objective", "score", "direction", "tiebreak",
             "optimizer", "seed", "budget", "executor", "workers", "versions",
             "git_commit", "machine", "started", "updated", "finished", "wall_seconds",
-            "splits")
+            "splits", "runtime")
+# run keys left out of the run block when the meta has none (runtime: --device etc.)
+_RUN_OPTIONAL = ("runtime",)
 _RUN_REQUIRED = ("name", "dir", "space", "objective", "optimizer", "seed", "budget",
                  "executor", "workers", "started")
 TRIAL_KEYS = ("number", "params", "x", "seed", "status", "value", "loss", "tiebreak_value",
@@ -370,7 +372,7 @@ def _run_block(meta: dict) -> dict:
         except (ValueError, TypeError):
             run["wall_seconds"] = 0.0
     run["dir"] = str(run["dir"])
-    return {k: run[k] for k in RUN_KEYS}
+    return {k: run[k] for k in RUN_KEYS if k in run or k not in _RUN_OPTIONAL}
 
 
 def build_leaderboard(meta: dict, trials: list[dict], references: list[dict]) -> dict:

@@ -56,6 +56,8 @@ dask is imported only by the dask executor, when one is made.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+
 from .base import (
     EXECUTOR_KINDS,
     THREAD_ENV_VARS,
@@ -86,21 +88,31 @@ __all__ = [
 
 
 def make_executor(kind: str, workers: int = 1, *, scheduler: str | None = None,
-                  threads_per_worker: int | None = None) -> Executor:
+                  threads_per_worker: int | None = None,
+                  worker_env: Sequence[Mapping[str, str]] | None = None,
+                  gpu_resource: bool = False) -> Executor:
     """An executor by name: ``"serial"``, ``"process"`` or ``"dask"`` (see the module docstring).
 
     ``scheduler`` (dask only): an existing cluster's ``tcp://HOST:PORT``; without it a
     private LocalCluster on 127.0.0.1. ``threads_per_worker``: BLAS/torch threads per
     worker (process, private dask cluster); default ``max(1, os.cpu_count() // workers)``.
+    ``worker_env``: one dict of extra variables per worker, set before it starts
+    (its GPU, ``CUDA_VISIBLE_DEVICES``; process and private dask cluster).
+    ``gpu_resource`` (dask): every task asks for ``resources={"GPU": 1}``.
     """
     if kind not in EXECUTOR_KINDS:
         raise ValueError(f"executor kind must be one of {', '.join(EXECUTOR_KINDS)}; got {kind!r}")
     if kind != "dask" and scheduler is not None:
         raise ValueError(f"scheduler={scheduler!r} is only for the dask executor, not {kind!r}")
+    if kind == "serial" and worker_env is not None:
+        raise ValueError("worker_env is for the process and dask executors (serial runs in the driver)")
+    if kind != "dask" and gpu_resource:
+        raise ValueError(f"gpu_resource is only for the dask executor, not {kind!r}")
     if kind == "serial":
         if workers != 1:
             raise ValueError(f"the serial executor has exactly 1 worker, got workers={workers!r}")
         return SerialExecutor()
     if kind == "process":
-        return ProcessExecutor(workers, threads_per_worker=threads_per_worker)
-    return DaskExecutor(workers, scheduler=scheduler, threads_per_worker=threads_per_worker)
+        return ProcessExecutor(workers, threads_per_worker=threads_per_worker, worker_env=worker_env)
+    return DaskExecutor(workers, scheduler=scheduler, threads_per_worker=threads_per_worker,
+                        worker_env=worker_env, gpu_resource=gpu_resource)

@@ -2,7 +2,18 @@
 
 An existing scheduler (``tcp://HOST:PORT``) or a private ``LocalCluster`` on
 127.0.0.1; see :mod:`vprsearch.executors` for what Dask can and cannot do about a
-time-out or a dead worker. ``dask`` and ``distributed`` are imported only here, and
+time-out or a dead worker.
+
+GPUs: with ``gpu_resource`` (a CUDA run) every task asks for ``resources={"GPU": 1}``,
+so a worker runs one trial per GPU resource it declares. On a cluster of your own,
+start one worker per GPU, each seeing only its GPU::
+
+    CUDA_VISIBLE_DEVICES=0 dask worker tcp://HOST:PORT --nthreads 1 --resources GPU=1
+    CUDA_VISIBLE_DEVICES=1 dask worker tcp://HOST:PORT --nthreads 1 --resources GPU=1
+
+(a scheduler none of whose workers has a GPU resource is refused, since the tasks
+would wait for ever). The private cluster of a CUDA run gets one worker per entry
+of ``worker_env`` (its ``CUDA_VISIBLE_DEVICES``), each with one GPU resource. ``dask`` and ``distributed`` are imported only here, and
 only when an executor is made or a scheduler probed.
 """
 from __future__ import annotations
@@ -12,7 +23,7 @@ import os
 import threading
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from .base import (
@@ -53,9 +64,17 @@ class DaskExecutor(Executor):
     kind = "dask"
 
     def __init__(self, workers: int = 1, scheduler: str | None = None,
-                 threads_per_worker: int | None = None) -> None:
+                 threads_per_worker: int | None = None,
+                 worker_env: Sequence[Mapping[str, str]] | None = None,
+                 gpu_resource: bool = False) -> None:
         if not (isinstance(workers, int) and workers >= 1):
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        if worker_env is not None and (scheduler is not None or len(worker_env) != workers):
+            raise ValueError("worker_env is for a private cluster, one environment per worker "
+                             f"({workers}); an existing scheduler's workers keep their own")
+        if gpu_resource and scheduler is None and worker_env is None:
+            raise ValueError("gpu_resource on a private cluster needs worker_env (each worker's "
+                             "GPU): its workers would declare no GPU resource")
         if scheduler is not None and (not isinstance(scheduler, str) or "://" not in scheduler):
             raise ValueError(f"scheduler must be an address like 'tcp://HOST:PORT', got {scheduler!r}")
         import dask
@@ -63,6 +82,8 @@ class DaskExecutor(Executor):
 
         self.workers = workers
         self.scheduler = scheduler
+        # model trials on CUDA: each task takes one "GPU" resource of a worker
+        self.gpu_resource = bool(gpu_resource)
         self._cluster = None
         self._futures: dict[int, tuple[Any, float, float | None, float | None]] = {}
         self._ready: list[TaskOutcome] = []
@@ -79,15 +100,20 @@ class DaskExecutor(Executor):
             try:
                 with dask.config.set(config):
                     self._cluster = LocalCluster(
-                        n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        n_workers=0 if worker_env is not None else workers, threads_per_worker=1,
+                        processes=True, host="127.0.0.1",
                         dashboard_address=None, silence_logs=logging.ERROR,
                         # no dashboard; its bare HTTP server on a free port of 127.0.0.1
                         scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+                    self._client = Client(self._cluster, set_as_default=False)
+                    if worker_env is not None:
+                        self._start_pinned_workers(worker_env, threads_per_worker)
             except Exception as exc:
                 msg = " ".join(str(exc).split()) or type(exc).__name__
+                if self._cluster is not None:
+                    self._cluster.close()
                 raise ExecutorError(f"cannot start a Dask LocalCluster on 127.0.0.1 with {workers} "
                                     f"workers: {msg}") from exc
-            self._client = Client(self._cluster, set_as_default=False)
             self.address = self._cluster.scheduler_address
         else:
             try:
@@ -96,12 +122,45 @@ class DaskExecutor(Executor):
                 msg = " ".join(str(exc).split()) or type(exc).__name__
                 raise ExecutorError(f"cannot reach Dask scheduler at {scheduler}: {msg}") from None
             self.address = scheduler
+            if self.gpu_resource:
+                self._check_gpu_workers()
+
+    def _start_pinned_workers(self, worker_env: Sequence[Mapping[str, str]],
+                              threads_per_worker: int) -> None:
+        """The private cluster's workers, each with its own variables (its GPU) and, for
+        CUDA trials, one ``GPU`` resource; set in the worker before it runs anything."""
+        from distributed.system import MEMORY_LIMIT
+
+        spec = self._cluster.new_spec
+        threads = {v: str(threads_per_worker) for v in THREAD_ENV_VARS}
+        for i, extra in enumerate(worker_env):
+            options = dict(spec["options"], env={**threads, **extra},
+                           memory_limit=MEMORY_LIMIT // len(worker_env))
+            if self.gpu_resource:
+                options["resources"] = {"GPU": 1}
+            self._cluster.worker_spec[i] = {"cls": spec["cls"], "options": options}
+        self._cluster.scale(len(worker_env))
+        self._client.wait_for_workers(len(worker_env), timeout=120)
+
+    def _check_gpu_workers(self) -> None:
+        """CUDA tasks need a worker with a ``GPU`` resource, or they would wait for ever."""
+        try:
+            info = self._client.scheduler_info(n_workers=-1).get("workers", {})
+        except Exception:  # noqa: BLE001 - the scheduler answered before; let the run go on
+            return
+        if info and not any((w.get("resources") or {}).get("GPU") for w in info.values()):
+            self._client.close()
+            raise ExecutorError(f"Dask scheduler at {self.address}: CUDA trials ask each worker "
+                                f"for a GPU resource and none of its {len(info)} worker(s) has one; "
+                                f"start one worker per GPU with CUDA_VISIBLE_DEVICES=<gpu> dask "
+                                f"worker {self.address} --nthreads 1 --resources GPU=1")
 
     def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None,
                **kwargs: Any) -> None:
         limit = self._check_submit(key, self._futures, timeout)
         fut = self._client.submit(_dask_task, fn, args, kwargs, pure=False, retries=0,
-                                  key=f"vprsearch-task-{key}-{uuid.uuid4().hex}")
+                                  key=f"vprsearch-task-{key}-{uuid.uuid4().hex}",
+                                  resources={"GPU": 1} if self.gpu_resource else None)
         start = time.monotonic()
         self._futures[key] = (fut, start, None if limit is None else start + limit, limit)
 

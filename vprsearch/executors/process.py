@@ -13,7 +13,7 @@ import pickle
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -174,15 +174,21 @@ class ProcessExecutor(Executor):
 
     kind = "process"
 
-    def __init__(self, workers: int = 1, threads_per_worker: int | None = None) -> None:
+    def __init__(self, workers: int = 1, threads_per_worker: int | None = None,
+                 worker_env: Sequence[Mapping[str, str]] | None = None) -> None:
         if not (isinstance(workers, int) and workers >= 1):
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        if worker_env is not None and len(worker_env) != workers:
+            raise ValueError(f"worker_env must hold one environment per worker ({workers}), "
+                             f"got {len(worker_env)}")
         if threads_per_worker is None:
             threads_per_worker = max(1, (os.cpu_count() or 1) // workers)
         if not (isinstance(threads_per_worker, int) and threads_per_worker >= 1):
             raise ValueError(f"threads_per_worker must be an integer >= 1, got {threads_per_worker!r}")
         self.workers = workers
         self.threads_per_worker = threads_per_worker
+        # worker i's own variables (its GPU: CUDA_VISIBLE_DEVICES), kept by its slot
+        self.worker_env = None if worker_env is None else [dict(e) for e in worker_env]
         self._ctx = mp.get_context("spawn")
         self._procs: list = []   # every live child, for the at-exit finalizer
         self._ready: list[TaskOutcome] = []
@@ -198,6 +204,8 @@ class ProcessExecutor(Executor):
         proc = self._ctx.Process(target=_worker_main, args=(child, os.getpid()),
                                  name=f"vprsearch-process-{index}")
         env = {v: str(self.threads_per_worker) for v in THREAD_ENV_VARS}
+        if self.worker_env is not None:   # a replaced worker keeps its slot's GPU
+            env.update(self.worker_env[index - 1])
         # The spawned interpreter inherits os.environ at exec time, i.e. before it
         # imports anything: the only point where BLAS/OpenMP thread counts are read.
         with _ENV_LOCK:

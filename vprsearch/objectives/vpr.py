@@ -65,9 +65,10 @@ import numpy as np
 import torch
 
 from ..fileio import atomic_path, atomic_write_text, json_clean
-from ..device import DeviceError, check_precision, device_name, resolve_device
+from ..device import DETERMINISTIC_CUBLAS, DeviceError, check_precision, device_name, resolve_device
 from ..data.loader import INPUT_NORMS, VPR_AUGMENT, EvalSet, InputNorm, VPRData, load_data
 from ..errors import TrialFailed
+from ..runtime import current as runtime_settings
 from ..evaluate import encode_images, evaluate_retrieval
 from ..intervals import mae_interval
 from ..scores import bcr, eta_m, mae, mae_resolution
@@ -188,7 +189,12 @@ def _evaluate(fitted: Fitted, split: EvalSet, ev: dict) -> dict:
 
 
 def _device_of(config: dict) -> tuple[torch.device, str]:
-    """(device, precision) of a trial configuration, checked (TrialFailed, one line)."""
+    """(device, precision) of a trial configuration, checked (TrialFailed, one line).
+
+    The run's runtime settings (``vprsearch run --device/--precision/--deterministic``,
+    :mod:`vprsearch.runtime`) win over the configuration's own keys.
+    """
+    config = {**config, **runtime_settings()}
     try:
         device = resolve_device(config.get("device", DEVICE_DEFAULTS["device"]))
         precision = check_precision(config.get("precision", DEVICE_DEFAULTS["precision"]), device)
@@ -196,7 +202,9 @@ def _device_of(config: dict) -> tuple[torch.device, str]:
         raise TrialFailed(str(e)) from None
     if config.get("deterministic", DEVICE_DEFAULTS["deterministic"]) and device.type == "cuda":
         # cuBLAS needs a fixed workspace for deterministic matmuls; set before its first use
-        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+        # (a pinned process worker has it from its start, executors/process.py)
+        for k, v in DETERMINISTIC_CUBLAS.items():
+            os.environ.setdefault(k, v)
         torch.use_deterministic_algorithms(True)
         torch.backends.cudnn.benchmark = False
     return device, precision
@@ -306,6 +314,7 @@ def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
     eval_seconds = time.perf_counter() - t0
     size = model_size(model)
     shape = getattr(model, "aggregated_shape", None)
+    device, precision = _device_of(config)
     out = {
         **retrieval_figures(res),
         "hits@1": res.get("hits@1"),  # per-query hits, for the paired bootstrap (not stored)
@@ -320,8 +329,10 @@ def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
         "bytes_per_descriptor": res["bytes_per_descriptor"],
         "aggregated_shape": None if shape is None else [int(v) for v in shape],
         "val_queries": int(len(data.val.queries)),
-        "device": device_name(_device_of(config)[0]), "precision": _device_of(config)[1],
+        "device": device_name(device), "precision": precision,
     }
+    if device.type == "cuda" and {**config, **runtime_settings()}.get("deterministic"):
+        out["deterministic"] = True   # torch's deterministic kernels were on (the CPU always is)
     if keep_weights:  # a reference: its weights may teach the trials (distill_weight)
         out["_state_dict"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
     if hook is not None:

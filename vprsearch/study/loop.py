@@ -18,6 +18,7 @@ import numpy as np
 from ..errors import VprsearchError
 from ..optimizers.base import Candidate, Optimizer, Result, make_optimizer
 from ..space import Space
+from .devices import plan_study_devices, task_runtime
 from .progress import Progress
 from .run_folder import RunFolder, parse_keep
 from .seeds import config_key, trial_seed
@@ -37,7 +38,9 @@ class Study(RunFolder):
     ``"dask"`` a custom objective must be picklable (a module-level function).
     ``threads_per_worker``: torch threads per trial, passed with each task (nothing
     is left in the process environment); None: the executor's default. An existing
-    Dask scheduler's workers keep their own.
+    Dask scheduler's workers keep their own. ``device``, ``precision``,
+    ``deterministic`` and ``trials_per_gpu``: runtime settings, like the threads
+    (see :mod:`vprsearch.study.devices`); checked here, before the run folder exists.
     """
 
     def __init__(self, space: Space, optimizer: str | Optimizer = "roa", *, budget: int,
@@ -48,7 +51,9 @@ class Study(RunFolder):
                  max_failures: int | None = 10, run_dir: str | Path | None = None,
                  resume: bool = False, keep_models: str | int = 5, progress: bool = False,
                  plots: bool = True, test_best: bool = True,
-                 callbacks: list[Callable[[Trial], None]] | None = None):
+                 callbacks: list[Callable[[Trial], None]] | None = None,
+                 device: str | None = None, precision: str | int | None = None,
+                 deterministic: bool | None = None, trials_per_gpu: int = 1):
         if not isinstance(budget, (int, np.integer)) or budget < 1:
             raise ValueError(f"budget must be an integer >= 1, got {budget!r}")
         if not isinstance(workers, int) or workers < 1:
@@ -65,6 +70,11 @@ class Study(RunFolder):
         # torch threads each task carries; an existing Dask scheduler's workers keep
         # their own (threads_per_worker applies to the private cluster only)
         self._task_threads = None if executor == "dask" and scheduler else threads_per_worker
+        # where trials run (None: nothing set, as before): checked before the run folder
+        self.devices = plan_study_devices(space, executor=executor, workers=workers,
+                                          scheduler=scheduler, device=device, precision=precision,
+                                          deterministic=deterministic, trials_per_gpu=trials_per_gpu)
+        self._task_runtime = task_runtime(self.devices, device, precision, deterministic)
         self.trial_timeout = trial_timeout
         self.max_failures = max_failures
         self.keep_models = parse_keep(keep_models)
@@ -170,8 +180,10 @@ class Study(RunFolder):
         from ..executors import make_executor
 
         t_start = time.perf_counter()
+        gpu = {} if self.devices is None or self.executor_kind == "serial" else {
+            "worker_env": self.devices.worker_env(), "gpu_resource": self.devices.gpu_resource}
         ex = make_executor(self.executor_kind, self.workers, scheduler=self.scheduler,
-                           threads_per_worker=self.threads_per_worker)
+                           threads_per_worker=self.threads_per_worker, **gpu)
         bar = Progress(self) if self.progress else None
         if self.journal is not None:
             self.journal.batch(True)   # the loop's writes go in one transaction per wait
@@ -282,7 +294,7 @@ class Study(RunFolder):
                 "run_seed": self.seed, "params": cand.params, "seed": self._seed(cand.id),
                 "trial_dir": trial_dir, "run_dir": None if self.run_dir is None else str(self.run_dir),
                 "objective": self.objective, "accepts": self._objective_accepts,
-                "threads": self._task_threads}
+                "threads": self._task_threads, "runtime": self._task_runtime}
 
     def _seed(self, number: int, done: bool = False) -> int:
         """Trial ``number``'s seed, computed once at its ask (``done``: forget it after)."""

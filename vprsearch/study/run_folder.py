@@ -160,7 +160,13 @@ class RunFolder:
                 "param_order": self.space.names,
                 "optimizer_options": self.optimizer_options, "seed": self.seed,
                 "budget": self.budget, "executor": self.executor_kind, "workers": self.workers,
-                "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds")}
+                "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+                **self._runtime_meta()}
+
+    def _runtime_meta(self) -> dict:
+        """``{"runtime": ...}``, the run's device settings (study/devices.py), or {} when unset."""
+        devices = getattr(self, "devices", None)
+        return {} if devices is None else {"runtime": devices.to_dict()}
 
     def _open_run_dir(self, resume: bool) -> None:
         """Create the run folder, or resume it after checking the journal's meta read-only."""
@@ -188,6 +194,10 @@ class RunFolder:
             return
         check_resume(self.run_dir, meta, self.space, self.optimizer_name, self.seed, self.budget)
         self._restore()
+        runtime = self._runtime_meta().get("runtime")
+        if runtime != meta.get("runtime"):   # resumed elsewhere: the meta holds the latest
+            self.journal.set_meta(runtime=runtime)
+            self.journal.log("runtime", {"from": meta.get("runtime"), "to": runtime})
         if self.budget > meta["budget"]:
             # the restored optimizer carries the old budget (plus asks given back for
             # repeats): raise it by the same amount the run's budget goes up
@@ -316,7 +326,7 @@ class RunFolder:
             "tiebreak": obj.get("tiebreak"),
             "optimizer": {"name": self.optimizer_name, "options": self.optimizer_options},
             "seed": self.seed, "budget": self.budget, "executor": self.executor_kind,
-            "workers": self.workers, **self._environment(),
+            "workers": self.workers, **self._environment(), **self._runtime_meta(),
             "started": started, "finished": finished, "wall_seconds": self.wall_seconds,
         }
         return build_leaderboard(meta_block, trials, refs)

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ..errors import TrialFailed
+from ..runtime import applied
 from ..space import Space
 
 __all__ = ["accepts", "execute_trial"]
@@ -40,7 +41,9 @@ def execute_trial(task: dict) -> Any:
     ``accepts`` (whether ``objective`` takes ``seed`` and ``trial_dir``); ``threads``,
     the torch threads of this trial (the study's ``threads_per_worker``; None: the
     worker's ``VPRSEARCH_THREADS``, which the process and Dask executors set when
-    they start a worker, or the user's own), applied once the objective is built.
+    they start a worker, or the user's own), applied once the objective is built;
+    ``runtime``, the run's device settings (:mod:`vprsearch.runtime`), current
+    while the objective runs.
     """
     fn = task.get("objective")
     if fn is None:
@@ -72,6 +75,7 @@ def execute_trial(task: dict) -> Any:
     if task.get("trial_dir") and takes_dir:
         kwargs["trial_dir"] = task["trial_dir"]
     try:
-        return fn(task["params"], **kwargs)
+        with applied(task.get("runtime")):
+            return fn(task["params"], **kwargs)
     except TrialFailed as e:
         return {"__trial_failed__": str(e)}
