@@ -97,6 +97,27 @@ def test_a_plan_on_two_simulated_gpus(monkeypatch: pytest.MonkeyPatch) -> None:
     assert plan_devices("cuda", executor="process", workers=2).worker_gpus == ("4", "6")
 
 
+def test_a_cuda_run_defaults_to_one_worker_per_gpu_slot(monkeypatch: pytest.MonkeyPatch) -> None:
+    from vprsearch.study.devices import default_gpu_workers
+
+    space = Space.from_dict(SPACE)
+    _gpus(monkeypatch, 2)
+    assert default_gpu_workers(space, {"device": "cuda", "trials_per_gpu": 1}, 16) == 2
+    assert default_gpu_workers(space, {"device": "auto", "trials_per_gpu": 3}, 16) == 6
+    assert default_gpu_workers(space, {"device": "cuda:1", "trials_per_gpu": 1}, 16) == 1
+    assert default_gpu_workers(space, {"device": "cpu", "trials_per_gpu": 1}, 16) == 16
+    assert default_gpu_workers(space, {}, 16) == 16   # nothing set: as before
+
+
+def test_deterministic_can_be_turned_off_on_a_resume() -> None:
+    from vprsearch.cli import build_parser
+
+    parse = build_parser().parse_args
+    assert parse(["run", "--deterministic"]).deterministic is True
+    assert parse(["run", "--no-deterministic"]).deterministic is False
+    assert parse(["run"]).deterministic is None   # a resume keeps the run's setting
+
+
 def test_bf16_where_the_gpu_has_none_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     _gpus(monkeypatch, 1)
     monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda *a, **k: False)

@@ -511,8 +511,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "cuda:N or mps; a runtime setting, not part of the space (default: the "
                    "space's, else auto)")
     r.add_argument("--precision", help="32 (default), bf16 or 16-mixed (CUDA only)")
-    r.add_argument("--deterministic", action="store_const", const=True, default=None,
-                   help="deterministic CUDA kernels (slower; the CPU always is)")
+    r.add_argument("--deterministic", action=argparse.BooleanOptionalAction, default=None,
+                   help="deterministic CUDA kernels (slower; the CPU always is; a resume keeps "
+                   "the run's unless --no-deterministic)")
     r.add_argument("--trials-per-gpu", type=int, help="workers sharing one GPU on a CUDA run "
                    "(default 1: one trial per GPU)")
     r.add_argument("--trial-timeout", type=float, help="seconds before a trial is stopped")
