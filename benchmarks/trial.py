@@ -143,7 +143,7 @@ def trial_timing(epochs: int | None, seed: int) -> dict:
                 fixed = dict(sp.fixed) if epochs is None else {**sp.fixed, "epochs": epochs}
                 vpr_mod._DATA_MEMO.clear()  # the first trial of each space loads the data
                 rows = []
-                for k, label in enumerate(("first", "second")):
+                for label in ("first", "second"):
                     r = run_trial(m, params, fixed, dict(sp.data), seed, reference=dict(sp.reference),
                                   bcr_eps=float(sp.objective.get("bcr_eps", 1e-3)))
                     row = {k2: r[k2] for k2 in ("seconds", "data_seconds", "train_seconds", "eval_seconds",

@@ -18,8 +18,8 @@ import re
 import struct
 import time
 import zlib
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import pytest
 import torch

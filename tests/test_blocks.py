@@ -9,7 +9,7 @@ from vprsearch.vpr import build_model
 from vprsearch.vpr.binarizers import IdentityWeight, PReluActivation, ReluActivation, RSign
 from vprsearch.vpr.build import full_precision_twin_config
 from vprsearch.vpr.layers import BLOCKS, BinaryConv2d, BinaryResidualUnit, RPReLU, avgpool_downsample
-from vprsearch.vpr.resnet import BiRealBasicBlock, BinaryResNet
+from vprsearch.vpr.resnet import BinaryResNet, BiRealBasicBlock
 
 TINY = {"depth": 18, "width": 4, "stem": "small", "image_size": [16, 16], "descriptor_dim": 32, "mixer_layers": 1}
 CAPS = {"depth": 3, "width": 8, "descriptor_dim": 32, "capsule_dim": 8, "primary_types": 2, "primary_grid": 2,

@@ -13,8 +13,15 @@ import torch
 
 from vprsearch import __version__
 from vprsearch.data.loader import normalise
-from vprsearch.deploy import (DeployError, evaluate_main, evaluate_model, export_main, export_trial,
-                              load_eval_set, load_model)
+from vprsearch.deploy import (
+    DeployError,
+    evaluate_main,
+    evaluate_model,
+    export_main,
+    export_trial,
+    load_eval_set,
+    load_model,
+)
 from vprsearch.vpr.build import build_model
 from vprsearch.vpr.codes import encode as encode_codes
 from vprsearch.vpr.size import read_packed_header, save_packed

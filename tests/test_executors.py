@@ -9,11 +9,16 @@ import os
 import time
 import traceback
 
+import executor_tasks as T
 import pytest
 
-import executor_tasks as T
 from vprsearch.executors import (
-    ExecutorError, ExecutorFull, ProcessExecutor, SerialExecutor, TaskOutcome, format_exception,
+    ExecutorError,
+    ExecutorFull,
+    ProcessExecutor,
+    SerialExecutor,
+    TaskOutcome,
+    format_exception,
     make_executor,
 )
 

@@ -66,7 +66,7 @@ def test_hyperband_bracket_sizes_and_epochs_by_hand():
     sched = Hyperband(spec("hyperband"))
     jobs, _ = run_serial(sched, lambda t, e: float(t), max_jobs=40 + 17 + 8 + 4)
     per_rung = {}
-    for t, rung, e0, e1 in jobs:
+    for t, rung, _, _ in jobs:
         bracket = 0 if t < 27 else 1 if t < 39 else 2 if t < 45 else 3
         per_rung.setdefault(bracket, []).append(rung)
     assert [per_rung[0].count(k) for k in range(4)] == [27, 9, 3, 1]
@@ -75,7 +75,7 @@ def test_hyperband_bracket_sizes_and_epochs_by_hand():
     assert [per_rung[3].count(k) for k in range(3, 4)] == [4]
     # epochs, a promoted trial resuming from its checkpoint: 81, 78, 90, 108
     cost = {b: 0 for b in range(4)}
-    for t, rung, e0, e1 in jobs:
+    for t, _, e0, e1 in jobs:
         cost[0 if t < 27 else 1 if t < 39 else 2 if t < 45 else 3] += e1 - e0
     assert cost == {0: 27 + 9 * 2 + 3 * 6 + 18, 1: 12 * 3 + 4 * 6 + 18, 2: 6 * 9 + 2 * 18,
                     3: 4 * 27}

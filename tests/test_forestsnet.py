@@ -12,7 +12,6 @@ from vprsearch.vpr.build import FORESTSNET_DEFAULTS, config_keys, full_precision
 from vprsearch.vpr.forestsnet import ForestsNet
 from vprsearch.vpr.layers import BinaryConv2d
 
-
 TINY = {"depth": 18, "width": 4, "stem": "small", "image_size": [16, 16], "descriptor_dim": 32, "mixer_layers": 1}
 
 

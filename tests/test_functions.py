@@ -7,8 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vprsearch.objectives.functions import (FUNCTIONS, VARIANTS, function_objective,
-                                            make_function)
+from vprsearch.objectives.functions import FUNCTIONS, VARIANTS, function_objective, make_function
 from vprsearch.space import Space
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,9 +11,16 @@ import numpy as np
 import pytest
 
 from vprsearch import leaderboard as L
-from vprsearch.leaderboard import (LeaderboardError, build_leaderboard, format_table,
-                                   git_commit, load_schema, runtime_versions,
-                                   validate_leaderboard, write_leaderboard)
+from vprsearch.leaderboard import (
+    LeaderboardError,
+    build_leaderboard,
+    format_table,
+    git_commit,
+    load_schema,
+    runtime_versions,
+    validate_leaderboard,
+    write_leaderboard,
+)
 
 VERSIONS = {k: "1.0" for k in ("vprsearch", "python", "numpy", "torch", "nlopt", "emcee",
                                "faiss", "scipy")}

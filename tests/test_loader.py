@@ -91,7 +91,7 @@ def test_train_batches_cover_each_image_once_in_p_by_k():
     for x, y in batches:
         assert x.dtype == torch.float32 and x.shape[1:] == (3, 8, 8) and len(x) <= 8
         assert len(set(y.tolist())) <= 2 and max(Counter(y.tolist()).values()) <= 4
-        ids = torch.round(((x[:, 0, 0, 0] * 0.229 + 0.485) * 255)).long()  # undo normalise on the id pixel
+        ids = torch.round((x[:, 0, 0, 0] * 0.229 + 0.485) * 255).long()  # undo normalise on the id pixel
         assert (train.labels[ids] == y).all()
         seen += ids.tolist()
     counts = Counter(seen)
@@ -113,8 +113,8 @@ def test_train_batches_seeded_and_epochs_differ():
 
 def test_train_batches_without_augment_are_normalised_images():
     train = _train_set([2, 2, 2])
-    for x, y in TrainBatches(train, 6, images_per_place=2, augment=False):
-        ids = torch.round(((x[:, 0, 0, 0] * 0.229 + 0.485) * 255)).long()
+    for x, _ in TrainBatches(train, 6, images_per_place=2, augment=False):
+        ids = torch.round((x[:, 0, 0, 0] * 0.229 + 0.485) * 255).long()
         torch.testing.assert_close(x, normalise(train.images[ids]))
 
 

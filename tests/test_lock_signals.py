@@ -127,7 +127,7 @@ def test_workers_die_with_a_killed_driver_and_write_nothing_after(tmp_path):
     os.kill(proc.pid, signal.SIGKILL)      # the driver only: its workers are mid-trial
     proc.wait()
     for pid in workers:
-        wait_for(lambda: not _alive(pid), limit=10)
+        wait_for(lambda: not _alive(pid), limit=10)  # noqa: B023  (called at once, inside this iteration)
     time.sleep(3.5)                        # past the moment the trials would have written
     assert list(run.glob("trials/*/model.vprs")) == []
 

@@ -5,8 +5,7 @@ import warnings
 
 import pytest
 
-from vprsearch.objectives import checks, default_objective, objective_kind
-from vprsearch.objectives import registry as R
+from vprsearch.objectives import checks, default_objective, objective_kind, registry as R
 from vprsearch.space import Space, SpaceError
 from vprsearch.study import Study
 

@@ -234,7 +234,7 @@ def test_sphere_vs_random(name, sphere_outcomes):
 
 def test_sphere_outcomes_complete(sphere_outcomes):
     assert set(sphere_outcomes) == set(NAMES)
-    for n, o in sphere_outcomes.items():
+    for _, o in sphere_outcomes.items():
         if "skipped" in o:
             continue
         assert o["n_seeds"] == SPHERE_SEEDS

@@ -1,7 +1,6 @@
 """Run plots: which files are written, that they are real PNGs, and the helpers' maths."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 

@@ -113,7 +113,7 @@ def test_tiny_noisy_table_runs_end_to_end_through_the_report(tmp_path):
         assert o["runs"] == 6 and len(o["final_regret"]["values"]) == 6
         assert all(v >= 0 for v in o["final_regret"]["values"])
         assert 0 <= o["reach"]["fraction"] <= 1
-        for t, fr in zip(o["reach"]["trials"], o["final_regret"]["values"]):
+        for t, _ in zip(o["reach"]["trials"], o["final_regret"]["values"]):
             assert t is None or 1 <= t <= 8
         # final regret = regret of the reported config's mean
         for params, fr in zip(o["final_configs"], o["final_regret"]["values"]):

@@ -269,7 +269,7 @@ def test_optimizer_runs_the_same_engine_as_roa_minimize():
                              frame=frame)
         cands = drive(opt, g, n=4)
         lo = -1.0 if frame == "centered" else 0.0
-        res = roa_minimize(lambda z: g(to_u(z)), lo, 1.0, 5, 6,
+        res = roa_minimize(lambda z: g(to_u(z)), lo, 1.0, 5, 6,  # noqa: B023  (used only inside this iteration)
                            np.random.default_rng(seed_sequence(7, 0)), dim=3,
                            final_eval=True)
         assert len(cands) == res.n_evals and opt.finished

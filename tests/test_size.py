@@ -12,7 +12,6 @@ from vprsearch.vpr import build_model, model_size
 from vprsearch.vpr.resnet import BinaryResNet
 from vprsearch.vpr.size import PackedFileError, load_packed, read_packed_header, save_packed
 
-
 TINY = {"depth": 18, "width": 4, "stem": "small", "image_size": [16, 16], "descriptor_dim": 32, "mixer_layers": 1}
 
 

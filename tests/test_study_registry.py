@@ -10,8 +10,14 @@ import numpy as np
 import pytest
 
 from vprsearch.optimizers import base
-from vprsearch.optimizers.base import (Optimizer, OptimizerError, Result, get_optimizer,
-                                       make_optimizer, register_optimizer)
+from vprsearch.optimizers.base import (
+    Optimizer,
+    OptimizerError,
+    Result,
+    get_optimizer,
+    make_optimizer,
+    register_optimizer,
+)
 from vprsearch.space import Space
 from vprsearch.study import Study, TrialFailed, trial_seed
 

@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 
 from vprsearch.baselines import raw_pixel_descriptors
-from vprsearch.data import load_data
-from vprsearch.data import synthetic
+from vprsearch.data import load_data, synthetic
 from vprsearch.data.synthetic import render_bank, render_image
 
 

@@ -93,7 +93,7 @@ def test_batches_by_position_visit_every_frame_once_with_its_neighbours():
     tb = TrainBatches(train, batch_size=8, images_per_place=4, augment=False,
                       input_norm=InputNorm("imagenet"), positive_radius=1, with_positions=True)
     seen_anchors = []
-    for x, labels, positions in tb:
+    for _, labels, positions in tb:
         for a in labels.unique().tolist():
             group = positions[labels == a]
             assert len(group) == 4 and (group - a).abs().max() <= 1  # within the radius

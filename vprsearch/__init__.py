@@ -31,9 +31,17 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from ._version import __version__
 from .errors import VprsearchError
 from .objectives.registry import register_model, register_objective_kind
-from .optimizers.base import (BatchedOptimizer, Candidate, Optimizer, OptimizerError, Result,
-                              available_optimizers, get_optimizer, make_optimizer,
-                              register_optimizer)
+from .optimizers.base import (
+    BatchedOptimizer,
+    Candidate,
+    Optimizer,
+    OptimizerError,
+    Result,
+    available_optimizers,
+    get_optimizer,
+    make_optimizer,
+    register_optimizer,
+)
 from .optimizers.options import Option
 from .space import Space, SpaceError
 from .study import Study, StudyError, Trial, TrialFailed

@@ -54,12 +54,12 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import faiss
 import numpy as np
-from scipy.integrate import trapezoid  # np.trapezoid needs numpy >= 2
 import torch
+from scipy.integrate import trapezoid  # np.trapezoid needs numpy >= 2
 
 from vprsearch.intervals import wilson
 from vprsearch.vpr.codes import BINARY_CODES, Calibration, bytes_per_descriptor, check_code, encode

@@ -44,20 +44,20 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from .data.loader import InputNorm, TrainBatches, TrainSet
-from .fileio import atomic_path
 from .device import autocast, check_precision, grad_scaler, resolve_device
 from .errors import VprsearchError
+from .fileio import atomic_path
 from .vpr.binarizers import ActivationBinarizer
 from .vpr.losses import LOSSES, multi_similarity_loss, pair_masks, similarity_distillation_loss
 
@@ -360,7 +360,7 @@ def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int
         stats.epoch_losses.append(total / max(count, 1))
         stats.final_train_accuracy = None if metric else correct / max(count, 1)
         if epoch_hook is not None:
-            stats.epoch_scores.append(_scored(model, averager, lambda m: epoch_hook(epoch + 1, m)))
+            stats.epoch_scores.append(_scored(model, averager, lambda m: epoch_hook(epoch + 1, m)))  # noqa: B023  (called at once)
     stats.seconds = seconds_before + (time.perf_counter() - t0)
     if stop_epoch is not None or resume is not None:  # before the EMA replaces the raw weights
         stats.checkpoint = TrainCheckpoint(

@@ -14,8 +14,8 @@ import inspect
 import json
 import math
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Iterator
 
 import numpy as np
 import torch
@@ -272,14 +272,14 @@ class InputNorm:
         self.std = list(STD) if mode == "imagenet" else std
 
     @classmethod
-    def for_training(cls, mode: str, train: "TrainSet") -> "InputNorm":
+    def for_training(cls, mode: str, train: TrainSet) -> InputNorm:
         """The normalisation of ``mode``, with statistics from ``train`` where it needs them."""
         if mode == "dataset":
             return cls(mode, *dataset_stats(train.images))
         return cls(mode)
 
     @classmethod
-    def from_dict(cls, d: dict | str | None) -> "InputNorm":
+    def from_dict(cls, d: dict | str | None) -> InputNorm:
         if d is None:
             return cls("imagenet")
         if isinstance(d, str):

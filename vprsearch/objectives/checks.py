@@ -154,7 +154,7 @@ def _check_build(space: Any) -> None:
 def check_data(spec: dict) -> None:
     """A ``data: {path, format}`` folder exists, is readable and has images (read once)."""
     from ..data.formats import IMAGE_EXTENSIONS, DataError
-    from ..data.loader import _check_spec   # the loader's own check of the spec's keys
+    from ..data.loader import _check_spec  # the loader's own check of the spec's keys
 
     try:
         _check_spec(dict(spec))

@@ -1,6 +1,16 @@
 """Optimizers on the unit cube, and the registry that names them."""
-from .base import (STATUSES, Candidate, Optimizer, OptimizerError, Result, available_optimizers,
-                   get_optimizer, make_optimizer, register_optimizer, seed_sequence)
+from .base import (
+    STATUSES,
+    Candidate,
+    Optimizer,
+    OptimizerError,
+    Result,
+    available_optimizers,
+    get_optimizer,
+    make_optimizer,
+    register_optimizer,
+    seed_sequence,
+)
 
 __all__ = ["STATUSES", "Candidate", "Optimizer", "OptimizerError", "Result",
            "available_optimizers", "get_optimizer", "make_optimizer", "register_optimizer",

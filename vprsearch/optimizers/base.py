@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -55,7 +56,7 @@ class Candidate:
                 "tag": self.tag}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Candidate":
+    def from_dict(cls, d: dict) -> Candidate:
         return cls(np.asarray(d["x"], dtype=float), dict(d["params"]), int(d["id"]),
                    dict(d.get("tag", {})))
 
@@ -80,7 +81,7 @@ class Result:
         return {"candidate": self.candidate.to_dict(), "status": self.status, "loss": self.loss}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Result":
+    def from_dict(cls, d: dict) -> Result:
         return cls(Candidate.from_dict(d["candidate"]), d["status"], d.get("loss"))
 
 
@@ -160,9 +161,11 @@ class Optimizer(ABC):
         """Report results of earlier candidates (any order, any grouping)."""
         for r in results:
             if r.status == "ok":
-                self.worst_ok = r.loss if self.worst_ok is None else max(self.worst_ok, r.loss)
-                if self.best_loss is None or r.loss < self.best_loss:
-                    self.best_loss, self.best_x = r.loss, np.array(r.candidate.x, dtype=float)
+                loss = r.loss
+                assert loss is not None  # an ok Result always has a finite loss (__post_init__)
+                self.worst_ok = loss if self.worst_ok is None else max(self.worst_ok, loss)
+                if self.best_loss is None or loss < self.best_loss:
+                    self.best_loss, self.best_x = loss, np.array(r.candidate.x, dtype=float)
         self.n_told += len(results)
         self._tell(results)
 
@@ -181,6 +184,7 @@ class Optimizer(ABC):
         Penalty = worst ok loss seen + max(1, |worst ok|); 1e12 when none is seen yet.
         """
         if r.status == "ok":
+            assert r.loss is not None  # an ok Result always has a finite loss (__post_init__)
             return float(r.loss)
         if self.worst_ok is None:
             return 1e12
@@ -209,7 +213,7 @@ class Optimizer(ABC):
         self.rng.bit_generator.state = state["rng"]
         self._load_state(state["impl"])
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027  (an optional hook: a no-op unless a subclass holds resources)
         """Release threads or other resources (bridged optimizers override)."""
 
     # ------------------------------------------------------------- helpers
@@ -245,7 +249,7 @@ class Optimizer(ABC):
     def _state(self) -> dict:
         return {}
 
-    def _load_state(self, state: dict) -> None:
+    def _load_state(self, state: dict) -> None:  # noqa: B027  (an optional hook, the pair of _state)
         pass
 
 
@@ -407,7 +411,7 @@ def _load_entry_points() -> None:
         except Exception as e:  # a broken plugin must not break the others
             import warnings
 
-            warnings.warn(f"optimizer plugin {ep.name!r} ({ep.value}) failed to load: {e}")
+            warnings.warn(f"optimizer plugin {ep.name!r} ({ep.value}) failed to load: {e}", stacklevel=1)
             continue
         if isinstance(obj, type) and issubclass(obj, Optimizer):
             if ep.name not in _REGISTRY and ep.name not in _FAMILIES:

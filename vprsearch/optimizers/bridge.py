@@ -28,7 +28,8 @@ from __future__ import annotations
 import queue
 import threading
 from abc import abstractmethod
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 

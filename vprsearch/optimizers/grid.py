@@ -134,7 +134,7 @@ class GridSearch(Optimizer):
                 zip(self.space.names, self.levels, self.level_indices(k))}
 
     def _ask(self, n: int) -> list[Candidate]:
-        out = []
+        out: list[Candidate] = []
         while len(out) < n and self.index < self.size:
             k = self.index if self._perm is None else self._perm(self.index)
             out.append(self._candidate(self.space.encode(self.point(k)),

@@ -70,7 +70,7 @@ def _check_walkers(w: Any, dim: int) -> str | None:
 class _BridgedPool:
     """A ``pool`` for emcee whose ``map`` sends the whole batch through the bridge."""
 
-    def __init__(self, opt: "McmcOptimizer", evaluate: Evaluate):
+    def __init__(self, opt: McmcOptimizer, evaluate: Evaluate):
         self.opt, self.evaluate = opt, evaluate
 
     def map(self, fn: Any, zs: Any) -> list[float]:  # fn: emcee's wrapper, replaced by us
@@ -125,10 +125,12 @@ class McmcOptimizer(BridgedOptimizer):
         """log p(z) = -loss(sigmoid z)/T + Σ log u(1-u); -inf for a non-ok trial."""
         if loss is None:
             return -math.inf
-        lp = -float(loss) / self._temperature
+        t = self._temperature
+        assert t is not None  # set from the options or by the pool's first map, before any log p
+        lp = -float(loss) / t
         if lp == math.inf:
             raise ValueError(f"mcmc: -loss/T overflowed to +inf (loss {loss!r}, T "
-                             f"{self._temperature!r}); set a larger 'temperature'")
+                             f"{t!r}); set a larger 'temperature'")
         return lp + float(np.sum(log_expit(z) + log_expit(-z)))
 
     @property
@@ -164,7 +166,10 @@ class McmcOptimizer(BridgedOptimizer):
         return expit(point)
 
     def _answer(self, result: Result) -> float | None:
-        return float(result.loss) if result.status == "ok" else None
+        if result.status != "ok":
+            return None
+        assert result.loss is not None  # an ok Result always has a finite loss (__post_init__)
+        return float(result.loss)
 
 
 def _unused_log_prob(z: np.ndarray) -> float:  # pragma: no cover - the pool replaces it

@@ -135,6 +135,7 @@ class OptunaSearch(Optimizer):
                                  f"told, or never asked)")
         TrialState = self._optuna.trial.TrialState
         if status == "ok":
+            assert loss is not None  # an ok result always has a finite loss
             self._study.tell(number, float(loss))
         else:
             self._study.tell(number, state=TrialState.FAIL)

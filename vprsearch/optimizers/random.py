@@ -14,7 +14,7 @@ Both ignore results (non-ok included): neither adapts.
 from __future__ import annotations
 
 import warnings
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from scipy.stats import qmc
@@ -38,7 +38,7 @@ class RandomSearch(Optimizer):
     """Uniform random search on the unit cube."""
 
     description = "uniform random search on the unit cube"
-    option_spec: dict[str, Option] = {}
+    option_spec: ClassVar[dict[str, Option]] = {}
     failure_policy = "results are ignored (non-ok included): random search does not adapt"
 
     def _ask(self, n: int) -> list[Candidate]:
@@ -54,7 +54,7 @@ class SobolSearch(Optimizer):
     """Scrambled Sobol' sequence (scipy's QMC); points in sequence order."""
 
     description = "scrambled Sobol' low-discrepancy sequence (scipy.stats.qmc)"
-    option_spec: dict[str, Option] = {}
+    option_spec: ClassVar[dict[str, Option]] = {}
     failure_policy = "results are ignored (non-ok included): the Sobol' sequence does not adapt"
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):

@@ -62,8 +62,9 @@ branch. ``round(rand)`` is MATLAB's round (half away from zero): ``rand >= 0.5``
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -273,7 +274,9 @@ class ROAEngine:
         # X_i = V - A (V - 0.1 best) here, as in the MATLAB code (A is symmetric about
         # 0, so only the draw-by-draw value changes), and "best" is the current best
         # (with best: all_evaluations it includes this step's V, V'), not X_best(T).
-        feed = self.V - A[:, None] * (self.V - REMORA_FACTOR * self.best_x)
+        best = self.best_x
+        assert best is not None  # step (a) sets the best before any step (b)
+        feed = self.V - A[:, None] * (self.V - REMORA_FACTOR * best)
         self.X = np.where(accept[:, None], self.Vp, feed)
         # A fresh coin for an agent whose V' won: it may keep its host.
         self.H = np.where(accept, (coin >= 0.5).astype(np.int64), self.H)
@@ -326,7 +329,9 @@ class ROAEngine:
             self.fX[i] = fvp
             self.draws["coin"] = coin
         else:
-            self.X[i] = self.V[i] - A * (self.V[i] - REMORA_FACTOR * self.best_x)  # Eq. 13
+            best = self.best_x
+            assert best is not None  # step (a) sets the best before any step (b)
+            self.X[i] = self.V[i] - A * (self.V[i] - REMORA_FACTOR * best)  # Eq. 13
             self.fX[i] = np.nan
         self.draws.update({"A": A, "accept": accept})
         self.i += 1
@@ -390,7 +395,7 @@ class ROAResult:
     curve: list[float] = field(default_factory=list)
 
 
-def roa_minimize(f: Callable[[np.ndarray], float], lb: np.ndarray | float,
+def roa_minimize(f: Callable[[np.ndarray], Any], lb: np.ndarray | float,
                  ub: np.ndarray | float, n_agents: int = 30, iterations: int = 500,
                  seed: int | np.random.Generator = 0, *, dim: int | None = None,
                  update: str = "synchronous", clamp: str = "before_eval",
@@ -398,7 +403,8 @@ def roa_minimize(f: Callable[[np.ndarray], float], lb: np.ndarray | float,
                  final_eval: bool = False) -> ROAResult:
     """Minimise ``f`` over ``[lb, ub]^d`` with ROA (the engine run directly).
 
-    ``f`` maps a point [d] to a loss, or with ``vectorized=True`` points [m, d] to [m].
+    ``f`` maps a point [d] to a loss, or with ``vectorized=True`` points [m, d] to [m]
+    (so its return type depends on the flag: ``Any`` in the annotation).
     ``clamp="original", update="sequential", best="original"`` is the authors' procedure
     (3 N T evaluations). ``curve[t-1]`` is the best loss after iteration t.
     """
@@ -414,6 +420,7 @@ def roa_minimize(f: Callable[[np.ndarray], float], lb: np.ndarray | float,
         if eng.t != t_seen:                                  # an iteration ended
             t_seen = eng.t
             curve.append(eng.best_f)
+    assert eng.best_x is not None  # the first step (a) sets it
     return ROAResult(eng.best_x.copy(), eng.best_f, eng.n_evals, curve)
 
 

@@ -22,7 +22,7 @@ Lookup by name: ``get_activation_binarizer(name, bits=1)``,
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import torch

@@ -56,7 +56,7 @@ class Calibration:
         return {"lo": [float(v) for v in self.lo], "hi": [float(v) for v in self.hi]}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Calibration":
+    def from_dict(cls, d: dict) -> Calibration:
         lo, hi = np.asarray(d["lo"], np.float32), np.asarray(d["hi"], np.float32)
         if lo.shape != hi.shape or lo.ndim != 1:
             raise ValueError(f"calibration: lo and hi must be 1-D of one length, got {lo.shape}, {hi.shape}")

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from torch import Tensor, nn
 
-from .heads import CosineClassifier
 from .aggregators import build_aggregator
+from .heads import CosineClassifier
 from .resnet import BinaryResNet
 
 __all__ = ["ForestsNet"]

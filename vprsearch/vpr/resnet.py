@@ -57,7 +57,12 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from .layers import (
-    BinaryConv2d, FoldedBatchNorm2d, RPReLU, avgpool_downsample, block_activation, check_block,
+    BinaryConv2d,
+    FoldedBatchNorm2d,
+    RPReLU,
+    avgpool_downsample,
+    block_activation,
+    check_block,
 )
 
 __all__ = [
