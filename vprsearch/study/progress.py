@@ -46,7 +46,7 @@ class Progress:
         if now - self._drawn < 0.1:   # a redraw costs more than a fast trial: 10 per second
             return
         self._drawn = now
-        post = {"running": running, "failed": self.failed}
+        post: dict[str, int | str] = {"running": running, "failed": self.failed}
         if self.best is not None:
             post["best"] = f"{self.best.value:.4g} (#{self.best.number})"
         self.bar.set_postfix(post, refresh=True)

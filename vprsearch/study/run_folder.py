@@ -172,6 +172,7 @@ class RunFolder:
         """Create the run folder, or resume it after checking the journal's meta read-only."""
         from ..journal import Journal
 
+        assert self.run_dir is not None  # the study calls this only with a run folder
         jpath = self.run_dir / "journal.sqlite"
         if jpath.exists() and not resume:
             raise StudyError(f"run folder {self.run_dir} already holds a run; resume it with "
@@ -214,6 +215,7 @@ class RunFolder:
         the pid of the one that holds it; the kernel drops the lock when we exit,
         however we exit.
         """
+        assert self.run_dir is not None  # the study calls this only with a run folder
         path = self.run_dir / LOCK_FILE
         # held open, unclosed, as the lock itself until close()
         f = open(os.open(path, os.O_RDWR | os.O_CREAT, 0o644), "r+", encoding="ascii")  # noqa: SIM115
@@ -238,6 +240,7 @@ class RunFolder:
 
     def _restore(self) -> None:
         """Load the newest optimizer state and the finished trials; queue the unfinished."""
+        assert self.run_dir is not None and self.journal is not None  # the study calls this only with a run folder
         state = self.journal.latest_state()
         next_id = 0
         if state is not None:
@@ -268,6 +271,7 @@ class RunFolder:
         The objective kind provides it (:func:`vprsearch.objectives.best_trial_hook`),
         so the study never imports an objective itself.
         """
+        assert self.run_dir is not None and self.journal is not None  # the study calls this only with a run folder
         best = self.best
         # vprsearch.study's name, looked up at call time (patchable there)
         report = importlib.import_module(__package__).best_trial_hook(self.space, self.objective)
@@ -354,6 +358,7 @@ class RunFolder:
 
     def _write_plots(self) -> None:
         """The run's figures from its leaderboard; a failure is logged, never raised."""
+        assert self.run_dir is not None and self.journal is not None  # the study calls this only with a run folder
         try:
             from ..plots import plot_run
 
