@@ -196,6 +196,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 diff = "; ".join(space.differences(saved)[:6])
                 raise UsageError(f"cannot resume {run_dir}: {args.space} differs from the run's "
                                  f"space ({diff})")
+        if _apply_fidelity(saved, args).fingerprint() != saved.fingerprint():
+            raise UsageError(f"--resume {run_dir} continues the run as it was started; "
+                             f"--fidelity cannot change it (start a new run for that)")
         space = saved
         _check_saved_space(space)
         optimizer, options = meta["optimizer"], meta["optimizer_options"]
@@ -208,8 +211,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     else:
         if not args.space:
             raise UsageError("give --space FILE (or --resume RUN_DIR)")
-        space = _load_space(args.space, parse_assignments(args.set, "--set"), args.data,
-                            args.data_format)
+        space = _apply_fidelity(_load_space(args.space, parse_assignments(args.set, "--set"),
+                                            args.data, args.data_format), args)
         optimizer = args.optimizer or DEFAULT_OPTIMIZER
         seed = args.seed if args.seed is not None else 0
         options = parse_assignments(args.opt, "--opt")
@@ -290,8 +293,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     lb = run_dir / "leaderboard.json"
     counts = json.loads(lb.read_text())["counts"]
     print(f"{study.n_evaluations} trials ({counts['ok']} ok, {counts['failed']} failed, "
-          f"{counts['timeout']} timed out, {counts['repeats']} repeats) in "
-          f"{study.wall_seconds:.1f} s")
+          f"{counts['timeout']} timed out, "
+          f"{str(counts['pruned']) + ' pruned, ' if counts['pruned'] else ''}"
+          f"{counts['repeats']} repeats) in {study.wall_seconds:.1f} s")
     if best is not None:
         print(f"best {study.score_key} = {best.value:.6g} (trial {best.number}): "
               f"{json.dumps(best.params)}")
@@ -314,6 +318,45 @@ def _plan_text(plan: Any) -> str:
     gpus = "" if plan.worker_gpus is None else f" (GPUs {','.join(dict.fromkeys(plan.worker_gpus))})"
     det = ", deterministic" if plan.deterministic else ""
     return f", device {plan.device}{gpus}, precision {plan.precision}{det}"
+
+
+def _apply_fidelity(space: Any, args: argparse.Namespace) -> Any:
+    """``--fidelity`` (with ``--min-epochs/--max-epochs/--eta``) over the space's fidelity
+    block: ``none`` drops the block (the plain loop); a scheduler keeps the block's other
+    keys, and without a block ``min_epochs`` is 1 and ``max_epochs`` the space's fixed
+    ``epochs``. Checked as a space file's block is (one line naming the key)."""
+    from .space import Space, SpaceError
+
+    flags = {"min_epochs": args.min_epochs, "max_epochs": args.max_epochs, "eta": args.eta}
+    given = [f"--{k.replace('_', '-')}" for k, v in flags.items() if v is not None]
+    if args.fidelity is None or args.fidelity == "none":
+        if given:
+            raise UsageError(f"{', '.join(given)} needs --fidelity sha|asha|hyperband")
+        if args.fidelity is None or space.fidelity is None:
+            return space
+    raw = space.to_dict()
+    if args.fidelity == "none":
+        raw.pop("fidelity")
+    else:
+        block = dict(raw.get("fidelity") or {})
+        block["scheduler"] = args.fidelity
+        if args.fidelity != "hyperband":
+            block.pop("brackets", None)
+        if args.fidelity != "sha":
+            block.pop("n_configs", None)
+        block.update({k: v for k, v in flags.items() if v is not None})
+        if "max_epochs" not in block:
+            epochs = space.fixed.get("epochs")
+            if isinstance(epochs, bool) or not isinstance(epochs, int):
+                raise UsageError(f"--fidelity {args.fidelity}: give --max-epochs (the space has "
+                                 f"no fidelity block and no fixed epochs)")
+            block["max_epochs"] = epochs
+        block.setdefault("min_epochs", 1)
+        raw["fidelity"] = block
+    try:
+        return Space.from_dict(raw, source=space.source)
+    except SpaceError as e:
+        raise UsageError(str(e)) from None
 
 
 def _check_saved_space(space: Any) -> None:
@@ -526,6 +569,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--run-dir", help="run folder (default runs/<space>-<optimizer>-s<seed>-<time>)")
     r.add_argument("--resume", metavar="RUN_DIR", help="resume the run in this folder "
                    "(with --budget N: raise its budget to N)")
+    r.add_argument("--fidelity", choices=("sha", "asha", "hyperband", "none"),
+                   help="multi-fidelity scheduler with epochs as the fidelity (overrides the "
+                   "space's fidelity block; none: every trial trains its full epochs)")
+    r.add_argument("--min-epochs", type=int, help="with --fidelity: the lowest rung (default: "
+                   "the space's fidelity block, else 1)")
+    r.add_argument("--max-epochs", type=int, help="with --fidelity: max fidelity (default: the "
+                   "space's fidelity block, else its fixed epochs)")
+    r.add_argument("--eta", type=int, help="with --fidelity: reduction factor (default 3)")
     r.add_argument("--keep-models", default="5",
                    help="packed models to keep: best, all, none or a count (default 5)")
     r.add_argument("--quiet", action="store_true", help="no progress display")

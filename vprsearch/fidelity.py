@@ -109,6 +109,7 @@ from .errors import VprsearchError
 
 __all__ = [
     "ASHA",
+    "GENERATION_OPTIMIZERS",
     "SCHEDULERS",
     "Decision",
     "FidelityError",
@@ -125,6 +126,7 @@ __all__ = [
     "make_scheduler",
     "parse_fidelity",
     "pruned_told_loss",
+    "uses_generations",
 ]
 
 SCHEDULERS = ("sha", "asha", "hyperband", "none")
@@ -706,6 +708,16 @@ class ASHA(Scheduler):
         self.results = [[list(r) for r in rs] for rs in state["results"]]
         self.promoted = [list(p) for p in state["promoted"]]
         self._index()
+
+
+GENERATION_OPTIMIZERS = ("roa",)      # population optimizers: run in generation mode
+
+
+def uses_generations(optimizer: Any) -> bool:
+    """Population optimizers (a ``generational`` attribute, else ROA) use generations."""
+    flag = getattr(optimizer, "generational", None)
+    return bool(flag) if flag is not None else getattr(optimizer, "name", "") in \
+        GENERATION_OPTIMIZERS
 
 
 def make_scheduler(spec: FidelitySpec | None, generation: bool = False,

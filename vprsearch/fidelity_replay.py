@@ -42,7 +42,13 @@ from typing import Any
 
 import numpy as np
 
-from .fidelity import FidelitySpec, Scheduler, make_scheduler
+from .fidelity import (
+    GENERATION_OPTIMIZERS,
+    FidelitySpec,
+    Scheduler,
+    make_scheduler,
+    uses_generations,
+)
 from .space import Space
 
 __all__ = [
@@ -56,7 +62,6 @@ __all__ = [
     "uses_generations",
 ]
 
-GENERATION_OPTIMIZERS = ("roa",)      # population optimizers run in generation mode
 DRAW_KEY = 11
 
 
@@ -182,13 +187,6 @@ def curve_table(source: Any, direction: str | None = None, name: str = "curves")
     return CurveTable(space, configs, curves, direction, index)
 
 
-def uses_generations(optimizer: Any) -> bool:
-    """Population optimizers (a ``generational`` attribute, else ROA) use generations."""
-    flag = getattr(optimizer, "generational", None)
-    return bool(flag) if flag is not None else getattr(optimizer, "name", "") in \
-        GENERATION_OPTIMIZERS
-
-
 @dataclass
 class FidelityRun:
     """One simulated run: trace of (epochs consumed, incumbent regret) at each report."""
@@ -203,6 +201,7 @@ class FidelityRun:
     trials: int
     complete: int
     pruned: int
+    incumbent: dict[str, Any] | None = None    # the best complete trial's configuration
 
 
 def _told(opt: Any, cand: Any, d: Any) -> None:
@@ -242,6 +241,7 @@ def simulate(table: CurveTable, spec: FidelitySpec, optimizer: str, seed: int,
     started = 0.0
     order = 0
     inc_loss, inc_regret = math.inf, math.inf
+    inc_params: dict[str, Any] | None = None
     trace_e: list[float] = []
     trace_r: list[float] = []
     reached: float | None = None
@@ -276,6 +276,7 @@ def simulate(table: CurveTable, spec: FidelitySpec, optimizer: str, seed: int,
         for d in sched.pop_decisions():
             if d.status == "complete" and d.loss < inc_loss:
                 inc_loss, inc_regret = d.loss, table.regret(draws[d.trial_id][0], E)
+                inc_params = table.configs[draws[d.trial_id][0]]
             if d.tell:
                 _told(opt, cands[d.trial_id], d)
         consumed = done_epochs + sum(now - s for _, _, s, _ in running)
@@ -288,7 +289,7 @@ def simulate(table: CurveTable, spec: FidelitySpec, optimizer: str, seed: int,
     opt.close()
     return FidelityRun(spec.scheduler, optimizer, seed, trace_e, trace_r, done_epochs,
                        reached, inc_regret, len(sched.trials), len(sched.complete),
-                       len(sched.pruned))
+                       len(sched.pruned), inc_params)
 
 
 def compare_fidelity(table: CurveTable, spec: FidelitySpec, optimizers: list[str],

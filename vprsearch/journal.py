@@ -14,6 +14,15 @@ Tables:
   (nlopt, mcmc) carry their whole answer log, so keeping all would grow
   quadratically.
 
+A multi-fidelity run (:mod:`vprsearch.study.fidelity_loop`) adds two tables, made on
+first use (a journal without them is an ordinary one):
+
+* ``rungs(id, number, rung, epochs, from_epoch, status, value, loss, seconds, metrics,
+  reason, worker, time)`` — every rung result, the trial's intermediate values, in order;
+* ``fidelity_states(n, state)`` — after each rung result, the scheduler's and the
+  optimizer's states and the loop's counters together (newest two kept), written in
+  the same transaction as the rung, so a resume starts from a consistent point.
+
 Each finish is written with its tell and the optimizer state that follows it, in
 one transaction: a crash leaves the journal at a consistent point. In batch mode
 (:meth:`Journal.batch`, the driver's loop) the records since the last
@@ -54,6 +63,14 @@ CREATE TABLE IF NOT EXISTS events (
 CREATE TABLE IF NOT EXISTS states (n_told INTEGER PRIMARY KEY, time REAL, state TEXT NOT NULL);
 """
 _KEEP_STATES = 2
+FIDELITY_SCHEMA = """
+CREATE TABLE IF NOT EXISTS rungs (
+    id INTEGER PRIMARY KEY AUTOINCREMENT, number INTEGER NOT NULL, rung INTEGER NOT NULL,
+    epochs INTEGER NOT NULL, from_epoch INTEGER NOT NULL, status TEXT NOT NULL, value REAL,
+    loss REAL, seconds REAL, metrics TEXT, reason TEXT, worker TEXT, time REAL NOT NULL);
+CREATE INDEX IF NOT EXISTS rungs_number ON rungs(number);
+CREATE TABLE IF NOT EXISTS fidelity_states (n INTEGER PRIMARY KEY, time REAL, state TEXT NOT NULL);
+"""
 _TABLES = ("meta", "trials", "events", "states")
 # meta keys a run cannot be resumed without, with the JSON type each must have
 REQUIRED_META: dict[str, type | tuple[type, ...]] = {
@@ -244,6 +261,95 @@ class Journal:
     def log(self, kind: str, payload: Any = None) -> None:
         with self._tx():
             self._event(kind, None, payload)
+
+    # ------------------------------------------------------ multi-fidelity
+    def _has_fidelity_tables(self) -> bool:
+        return self.db.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND "
+                               "name='fidelity_states'").fetchone() is not None
+
+    def ensure_fidelity_tables(self) -> None:
+        """Make the ``rungs`` and ``fidelity_states`` tables if the journal has none."""
+        if not self._has_fidelity_tables():
+            self.flush()
+            self.db.executescript(FIDELITY_SCHEMA)
+
+    def record_rung(self, number: int, rung: int, epochs: int, from_epoch: int, status: str,
+                    value: float | None, loss: float | None, seconds: float, metrics: dict,
+                    reason: str | None = None, worker: str | None = None) -> None:
+        """One rung result of trial ``number`` (its intermediate value at ``epochs``)."""
+        m = _dumps(_clean(metrics or {}))
+        value, loss = _clean(value), _clean(loss)
+        with self._tx():
+            self.db.execute(
+                "INSERT INTO rungs(number, rung, epochs, from_epoch, status, value, loss, seconds,"
+                " metrics, reason, worker, time) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                (number, rung, epochs, from_epoch, status, value, loss, seconds, m,
+                 (reason or "")[:2000] or None, worker, time.time()))
+            self._event("rung", number, {"rung": rung, "epochs": epochs, "status": status,
+                                         "value": value})
+
+    def rungs(self) -> list[dict[str, Any]]:
+        """Every rung result in order (none in a journal without the table)."""
+        if not self._has_fidelity_tables():
+            return []
+        cols = ("id", "number", "rung", "epochs", "from_epoch", "status", "value", "loss",
+                "seconds", "metrics", "reason", "worker", "time")
+        out = []
+        for row in self.db.execute(f"SELECT {', '.join(cols)} FROM rungs ORDER BY id"):
+            d = dict(zip(cols, row))
+            d["metrics"] = json.loads(d["metrics"]) if d["metrics"] else {}
+            out.append(d)
+        return out
+
+    def record_fidelity_state(self, n: int, state: dict) -> None:
+        """The loop's state after its ``n``-th rung result (the newest two are kept)."""
+        blob = _dumps(state)
+        with self._tx():
+            self.db.execute("INSERT OR REPLACE INTO fidelity_states(n, time, state) VALUES (?,?,?)",
+                            (n, time.time(), blob))
+            self.db.execute("DELETE FROM fidelity_states WHERE n NOT IN (SELECT n FROM "
+                            "fidelity_states ORDER BY n DESC LIMIT ?)", (_KEEP_STATES,))
+
+    def latest_fidelity_state(self) -> tuple[int, dict] | None:
+        if not self._has_fidelity_tables():
+            return None
+        row = self.db.execute("SELECT n, state FROM fidelity_states ORDER BY n DESC LIMIT 1"
+                              ).fetchone()
+        return None if row is None else (row[0], json.loads(row[1]))
+
+    def drop_rungs_after(self, n: int) -> int:
+        """Delete the rung rows after the first ``n`` (not covered by the newest
+        ``fidelity_states`` row); how many went."""
+        if not self._has_fidelity_tables():
+            return 0
+        with self._tx():
+            ids = [r[0] for r in self.db.execute("SELECT id FROM rungs ORDER BY id LIMIT -1 "
+                                                 "OFFSET ?", (n,))]
+            for i in ids:
+                self.db.execute("DELETE FROM rungs WHERE id=?", (i,))
+        return len(ids)
+
+    def record_trial_state(self, trial: dict, event: str | None, payload: Any = None) -> None:
+        """Set a trial row's outcome fields (status, value, loss, metrics, seconds, reason,
+        worker; ``finished`` when the status is final) without a tell or an optimizer
+        state, and log ``event`` (None: no event): how the multi-fidelity loop records a
+        trial whose rungs go on, stop or end."""
+        t = _clean({k: trial.get(k) for k in _FINISH_KEYS if k in trial})
+        metrics = _dumps(t.get("metrics") or {})
+        final = t["status"] not in ("asked", "running")
+        with self._tx():
+            cur = self.db.execute(
+                "UPDATE trials SET status=?, value=?, loss=?, metrics=?, seconds=?, reason=?,"
+                " worker=COALESCE(?, worker), finished=?, started=COALESCE(started, ?)"
+                " WHERE number=?",
+                (t["status"], t.get("value"), t.get("loss"), metrics, t.get("seconds", 0.0),
+                 t.get("reason"), t.get("worker"), time.time() if final else None, time.time(),
+                 t["number"]))
+            if cur.rowcount != 1:
+                raise JournalError(f"{self.path}: updating trial {t['number']} updated "
+                                   f"{cur.rowcount} rows, not 1")
+            if event is not None:
+                self._event(event, t["number"], payload)
 
 
 def _check_tables(path: Path) -> None:

@@ -53,7 +53,7 @@ from .status import FINISHED, LISTED
 
 __all__ = [
     "SCHEMA_VERSION", "STATUSES", "EXECUTORS", "LeaderboardError",
-    "build_leaderboard", "write_leaderboard", "read_leaderboard", "sort_trials",
+    "add_fidelity", "build_leaderboard", "write_leaderboard", "read_leaderboard", "sort_trials",
     "tiebreak_direction", "rank_key", "indistinguishable_from_best", "split_sizes",
     "val_to_test_gap", "runtime_versions", "git_commit", "machine_info",
     "load_schema", "validate_leaderboard", "check_leaderboard", "format_table",
@@ -412,6 +412,36 @@ def build_leaderboard(meta: dict, trials: list[dict], references: list[dict]) ->
     return json_clean(lb)
 
 
+def add_fidelity(lb: dict, spec: dict) -> dict:
+    """A multi-fidelity run's leaderboard gets ``fidelity``: the scheduler's settings
+    (``spec``: scheduler, min/max epochs, eta, rungs, epoch budget, epochs handed out),
+    ``epochs_trained`` (the epochs of every recorded rung: a trial's last rung's epochs,
+    since a promotion resumes from a checkpoint), how many trials were complete and
+    ``pruned``: the pruned trials apart, each with its last rung, epochs and score,
+    those that got furthest first, then by score in the objective's direction.
+    Complete trials are the ``ok`` ones, ranked by their score at max_epochs as usual."""
+    direction = lb["run"]["direction"]
+    sign = -1.0 if direction == "maximize" else 1.0
+    pruned, trained, complete = [], 0, 0
+    for t in lb["trials"]:
+        fid = _metrics(t).get("fidelity")
+        if not isinstance(fid, dict) or t.get("repeat_of") is not None:
+            continue
+        curve = fid.get("curve") or []
+        if curve:
+            trained += int(curve[-1][0])
+        complete += t["status"] == "ok"
+        if t["status"] == "pruned":
+            pruned.append({"number": t["number"], "rung": fid.get("rung"),
+                           "epochs": fid.get("epochs"), "value": t["value"]})
+    pruned.sort(key=lambda r: (-(r["epochs"] or 0), math.inf if r["value"] is None
+                               else sign * r["value"], r["number"]))
+    out = dict(lb)
+    out["fidelity"] = json_clean({**spec, "epochs_trained": trained, "complete": complete,
+                                  "pruned": pruned})
+    return out
+
+
 def write_leaderboard(leaderboard: dict, path: str | Path) -> Path:
     """Write strict JSON (indent 1, NaN/inf -> null) atomically (:mod:`vprsearch.fileio`).
 
@@ -762,6 +792,14 @@ def format_table(lb: dict, top: int = 10) -> str:
     rest = len(lb["trials"]) - max(0, int(top))
     if rest > 0:
         lines.append(f"... {rest} more trial{'s' if rest > 1 else ''}")
+    fid = lb.get("fidelity")
+    if isinstance(fid, dict):   # a multi-fidelity run: the pruned trials apart
+        lines += ["", f"fidelity {fid.get('scheduler')}: rungs {fid.get('rungs')} epochs, "
+                  f"{fid.get('epochs_trained')} epochs trained; {fid.get('complete')} complete, "
+                  f"{len(fid.get('pruned') or [])} pruned (ranked apart, by last rung, then score)"]
+        for r in (fid.get("pruned") or [])[:max(0, int(top))]:
+            lines.append(f"  pruned trial {r['number']:>5} at {r['epochs']} epochs (rung "
+                         f"{r['rung']}): {score}={_fmt(r['value'])}")
     if saturated:
         lines.append(f"* saturated BCR: within noise of (or better than) its full-precision twin; "
                      f"ranked by {tb_name or 'the tiebreak'}")

@@ -25,6 +25,9 @@ Written to ``<run_dir>/plots/`` (or ``out_dir``):
 * ``pr_curve.png``: the precision-recall curve of the best trial, read from
   ``<run_dir>/trials/<best>/pr_curve.csv`` (header ``recall,precision``); skipped
   when that file is absent.
+* ``learning_curves.png``: a multi-fidelity run's learning curves, the score at each
+  rung against epochs, one line per trial (``metrics.fidelity.curve``): complete
+  trials in blue, pruned ones in grey, the best in orange; skipped without curves.
 """
 from __future__ import annotations
 
@@ -39,6 +42,7 @@ from matplotlib.figure import Figure
 from .leaderboard import _finite, _interval, _saturated
 
 __all__ = ["plot_run", "plot_scores", "plot_parallel", "plot_pareto", "plot_pr_curve",
+           "plot_learning_curves",
            "pareto_front", "best_so_far", "error_bars", "read_pr_curve"]
 
 _DPI = 100
@@ -287,6 +291,32 @@ def plot_pr_curve(lb: dict, run_dir: Path, path: Path) -> Path | None:
     return _save(fig, path)
 
 
+# ------------------------------------------------------- (5) learning curves
+def plot_learning_curves(lb: dict, path: Path) -> Path | None:
+    """Score against epochs per trial of a multi-fidelity run (None without curves)."""
+    run, best = lb["run"], (lb.get("best") or {}).get("number")
+    fig, ax = None, None
+    for t in _by_number(lb):
+        fid = t.get("metrics", {}).get("fidelity") if isinstance(t.get("metrics"), dict) else None
+        curve = [p for p in (fid or {}).get("curve") or [] if _finite(p[1]) is not None]
+        if not curve:
+            continue
+        if fig is None:
+            fig, ax = _new_figure(7, 4.5)
+        e, v = zip(*curve)
+        style = ({"color": "tab:orange", "lw": 2, "zorder": 3} if t["number"] == best else
+                 {"color": "tab:blue", "lw": 1, "alpha": 0.7} if t["status"] == "ok" else
+                 {"color": "0.6", "lw": 0.8, "alpha": 0.6})
+        ax.plot(e, v, marker="o", ms=2.5, **style)
+    if fig is None:
+        return None
+    ax.set_xlabel("epochs")
+    ax.set_ylabel(f"{run['score']} ({run['direction']})")
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{run['name']}: learning curves (orange best, blue complete, grey pruned)")
+    return _save(fig, path)
+
+
 # ------------------------------------------------------------------- entry
 def plot_run(leaderboard: dict, run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
     """Write the run's plots (see the module docstring) and return the paths written."""
@@ -298,7 +328,8 @@ def plot_run(leaderboard: dict, run_dir: str | Path, out_dir: str | Path | None 
         written.append(plot_scores(leaderboard, out / "score.png"))
     for p in (plot_parallel(leaderboard, out / "parallel.png"),
               plot_pareto(leaderboard, out / "pareto.png"),
-              plot_pr_curve(leaderboard, run_dir, out / "pr_curve.png")):
+              plot_pr_curve(leaderboard, run_dir, out / "pr_curve.png"),
+              plot_learning_curves(leaderboard, out / "learning_curves.png")):
         if p is not None:
             written.append(p)
     return written

@@ -33,6 +33,11 @@ to parameter values and :meth:`Space.encode` maps values back:
 
 A float parameter may carry ``size: n`` to stand for ``n`` parameters named
 ``x0 .. x{n-1}`` (benchmark functions in many dimensions).
+
+``fidelity: {scheduler: sha | asha | hyperband | none, min_epochs, max_epochs, eta, ...}``
+makes the study multi-fidelity with epochs as the fidelity (:mod:`vprsearch.fidelity`
+has the keys and their checks; :mod:`vprsearch.study.fidelity_loop` the loop); absent, a
+run is what it always was.
 """
 from __future__ import annotations
 
@@ -57,7 +62,8 @@ __all__ = [
 FORMATS = ("sequence", "vprbench", "utm", "places")
 DIRECTIONS = ("minimize", "maximize")
 
-_TOP_KEYS = ("name", "description", "objective", "data", "fixed", "reference", "params", "grid")
+_TOP_KEYS = ("name", "description", "objective", "data", "fixed", "reference", "params", "grid",
+             "fidelity")
 # reference.mode: how the full-precision twin's recipe is chosen; absent means "sweep".
 REFERENCE_MODES = ("sweep", "same_as_trial", "fixed")
 _GRID_KEYS = ("points",)
@@ -292,7 +298,7 @@ class Space:
 
     def __init__(self, *, name: str, params: list[Param], objective: dict, data: dict,
                  fixed: dict, reference: dict, grid_points: int, description: str = "",
-                 source: str = "<dict>"):
+                 source: str = "<dict>", fidelity: Any = None):
         self.name = name
         self.params = params
         self.objective = objective
@@ -302,6 +308,7 @@ class Space:
         self.grid_points = grid_points
         self.description = description
         self.source = source
+        self.fidelity = fidelity          # a vprsearch.fidelity.FidelitySpec, or None
         self._by_name = {p.name: p for p in params}
 
     # ---------------------------------------------------------------- loading
@@ -377,9 +384,10 @@ class Space:
         description = raw.get("description", "")
         if not isinstance(description, str):
             raise SpaceError(source, "description", "must be a string")
+        fidelity = _parse_fidelity(source, raw.get("fidelity"), params)
         return cls(name=name, params=params, objective=objective, data=data, fixed=fixed,
                    reference=reference, grid_points=points, description=description,
-                   source=source)
+                   source=source, fidelity=fidelity)
 
     # ------------------------------------------------------------ properties
     @property
@@ -452,6 +460,8 @@ class Space:
             d["reference"] = copy.deepcopy(self.reference)
         if self.description:
             d["description"] = self.description
+        if self.fidelity is not None:   # absent stays absent: older fingerprints unchanged
+            d["fidelity"] = self.fidelity.to_dict()
         return d
 
     def to_yaml(self) -> str:
@@ -493,7 +503,7 @@ class Space:
         return Space(name=self.name, params=params, objective=dict(self.objective),
                      data=copy.deepcopy(self.data), fixed=copy.deepcopy(self.fixed),
                      reference=copy.deepcopy(self.reference), grid_points=self.grid_points,
-                     description=self.description, source=self.source)
+                     description=self.description, source=self.source, fidelity=self.fidelity)
 
     def __repr__(self) -> str:
         return f"Space({self.name!r}, dim={self.dim}, objective={self.objective})"
@@ -672,6 +682,22 @@ def _check_reference_mode(source: str, reference: dict) -> None:
                              f"rates > 0, got {lrs!r}")
         if len(set(lrs)) != len(lrs):
             raise SpaceError(source, "reference.lrs", f"lists a learning rate twice: {lrs!r}")
+
+
+def _parse_fidelity(source: str, raw: Any, params: list) -> Any:
+    """The ``fidelity:`` block (multi-fidelity scheduling with epochs as the fidelity,
+    :mod:`vprsearch.fidelity`), or None; ``epochs`` cannot be searched alongside it."""
+    from .fidelity import FidelityError, parse_fidelity
+
+    try:
+        spec = parse_fidelity(raw)
+    except FidelityError as e:
+        raise SpaceError(source, e.key, str(e).split(": ", 1)[1]) from None
+    if spec is not None and spec.scheduler != "none" and "epochs" in {p.name for p in params}:
+        raise SpaceError(source, "fidelity.max_epochs", "the space searches 'epochs'; with a "
+                         "fidelity every trial's schedule is max_epochs long: fix epochs or "
+                         "drop the fidelity block")
+    return spec
 
 
 def _check_data(source: str, data: dict) -> None:

@@ -653,3 +653,22 @@ class vpr_objective:  # noqa: N801 - used like a function: vpr_objective(space)
                          reference=self.reference, bcr_eps=self.eps, bcr_floor=self.floor,
                          trial_dir=trial_dir, run_dir=self.run_dir)
 
+    def rung(self, params: dict, *, from_epoch: int, to_epoch: int, max_epochs: int,
+             checkpoint_dir: str | Path, seed: int = 0,
+             trial_dir: str | Path | None = None) -> dict:
+        """One rung of a multi-fidelity trial (:func:`run_trial_rung`): epochs
+        [from_epoch, to_epoch) of a ``max_epochs``-long schedule (the fidelity's max_epochs
+        replaces the space's fixed ``epochs``, for the trial and for its twin)."""
+        fixed = {**self.fixed, "epochs": int(max_epochs)}
+        # a promotion whose checkpoint is gone (a finished run resumed with a higher
+        # budget, its paused trials' checkpoints deleted at its end): train from epoch 0
+        restart = from_epoch > 0 and not rung_checkpoint_path(checkpoint_dir, from_epoch).is_file()
+        out = run_trial_rung(self.model, params, fixed, self.data, seed,
+                             from_epoch=0 if restart else from_epoch, to_epoch=to_epoch,
+                             checkpoint_dir=checkpoint_dir, reference=self.reference,
+                             bcr_eps=self.eps, bcr_floor=self.floor, trial_dir=trial_dir,
+                             run_dir=self.run_dir)
+        if restart:
+            out["rung_restarted"] = True
+        return out
+

@@ -20,6 +20,7 @@ from ..optimizers.base import Candidate, Optimizer, Result, make_optimizer
 from ..space import Space
 from .devices import plan_study_devices, task_runtime
 from .progress import Progress
+from .fidelity_loop import FidelityLoop
 from .run_folder import RunFolder, parse_keep
 from .seeds import config_key, trial_seed
 from .trial import StudyError, Trial
@@ -28,7 +29,7 @@ from .worker import accepts, execute_trial
 __all__ = ["Study"]
 
 
-class Study(RunFolder):
+class Study(FidelityLoop, RunFolder):
     """Drive an optimizer against an objective for a budget of evaluations.
 
     ``objective(params[, seed][, trial_dir]) -> float | dict``: a float is the score;
@@ -83,6 +84,7 @@ class Study(RunFolder):
         self.test_best = test_best
         self.callbacks = list(callbacks or [])
         self.objective = objective
+        self._fidelity_init()   # the space's fidelity: a multi-fidelity run (fidelity_loop.py)
         self.optimizer_name = optimizer.name if isinstance(optimizer, Optimizer) else optimizer
         self.optimizer_options = dict(optimizer_options or {})
         if isinstance(optimizer, Optimizer):
@@ -90,7 +92,8 @@ class Study(RunFolder):
             self.optimizer_options = {k: v for k, v in optimizer.options.items()
                                       if v != optimizer.option_defaults.get(k)}
         else:
-            self.optimizer = make_optimizer(optimizer, space, seed=self.seed, budget=self.budget,
+            self.optimizer = make_optimizer(optimizer, space, seed=self.seed,
+                                            budget=self._optimizer_budget(),
                                             **self.optimizer_options)
         self.score_key = space.objective.get("score", "value")
         self.sign = -1.0 if space.direction == "maximize" else 1.0
@@ -191,6 +194,9 @@ class Study(RunFolder):
         held: dict[int, list[Candidate]] = {}     # original number -> repeats waiting for it
         self._consecutive_failures = 0
         try:
+            if self.fidelity is not None:   # the scheduler's loop (study/fidelity_loop.py)
+                self._fidelity_loop(ex, bar, in_flight)
+                return self.best
             self._submit_retries(ex, in_flight)
             while True:
                 self._fill(ex, in_flight, held)

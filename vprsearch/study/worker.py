@@ -16,7 +16,7 @@ from ..errors import TrialFailed
 from ..runtime import applied
 from ..space import Space
 
-__all__ = ["accepts", "execute_trial"]
+__all__ = ["accepts", "execute_rung", "execute_trial"]
 
 # key -> (objective, accepts seed, accepts trial_dir): built and inspected once per process
 _WORKER_OBJECTIVES: dict[str, tuple[Callable, bool, bool]] = {}
@@ -29,6 +29,26 @@ def accepts(fn: Callable, name: str) -> bool:
     except (TypeError, ValueError):
         return False
     return name in params or any(p.kind == p.VAR_KEYWORD for p in params.values())
+
+
+def _space_objective(task: dict) -> tuple[Callable, bool, bool]:
+    """The space's own objective, built once per process, and whether it takes
+    ``seed`` and ``trial_dir``."""
+    space = None
+    fp = task.get("fingerprint")
+    if fp is None:
+        space = Space.from_dict(task["space"], source="<run space>")
+        fp = space.fingerprint()
+    key = f"{fp}:{task['run_seed']}:{task.get('run_dir')}"
+    if key not in _WORKER_OBJECTIVES:
+        if space is None:
+            space = Space.from_dict(task["space"], source="<run space>")
+        # looked up in the vprsearch.study namespace at call time, so that a
+        # patched ``vprsearch.study.default_objective`` is the one a worker uses
+        package = importlib.import_module(__package__)
+        obj = package.default_objective(space, task["run_seed"], task.get("run_dir"))
+        _WORKER_OBJECTIVES[key] = (obj, accepts(obj, "seed"), accepts(obj, "trial_dir"))
+    return _WORKER_OBJECTIVES[key]
 
 
 def execute_trial(task: dict) -> Any:
@@ -47,21 +67,7 @@ def execute_trial(task: dict) -> Any:
     """
     fn = task.get("objective")
     if fn is None:
-        space = None
-        fp = task.get("fingerprint")
-        if fp is None:
-            space = Space.from_dict(task["space"], source="<run space>")
-            fp = space.fingerprint()
-        key = f"{fp}:{task['run_seed']}:{task.get('run_dir')}"
-        if key not in _WORKER_OBJECTIVES:
-            if space is None:
-                space = Space.from_dict(task["space"], source="<run space>")
-            # looked up in the vprsearch.study namespace at call time, so that a
-            # patched ``vprsearch.study.default_objective`` is the one a worker uses
-            package = importlib.import_module(__package__)
-            obj = package.default_objective(space, task["run_seed"], task.get("run_dir"))
-            _WORKER_OBJECTIVES[key] = (obj, accepts(obj, "seed"), accepts(obj, "trial_dir"))
-        fn, takes_seed, takes_dir = _WORKER_OBJECTIVES[key]
+        fn, takes_seed, takes_dir = _space_objective(task)
     elif task.get("accepts") is not None:
         takes_seed, takes_dir = task["accepts"]
     else:
@@ -79,3 +85,42 @@ def execute_trial(task: dict) -> Any:
             return fn(task["params"], **kwargs)
     except TrialFailed as e:
         return {"__trial_failed__": str(e)}
+
+
+class _RungCall:
+    """One rung of a trial as an ordinary objective call ``(params, seed, trial_dir)``."""
+
+    def __init__(self, fn: Callable, rung: dict):
+        self.fn, self.rung = fn, rung
+
+    def __call__(self, params: dict, seed: int = 0, trial_dir: str | None = None) -> Any:
+        r, fn = self.rung, self.fn
+        method = getattr(fn, "rung", None)
+        if callable(method):   # the VPR objective: train [from, to) from its checkpoint
+            return method(params, seed=seed, trial_dir=trial_dir, from_epoch=r["from_epoch"],
+                          to_epoch=r["to_epoch"], max_epochs=r["max_epochs"],
+                          checkpoint_dir=r["checkpoint_dir"])
+        kwargs: dict[str, Any] = {"epochs": r["to_epoch"]}
+        for k, v in (("seed", seed), ("trial_dir", trial_dir), ("from_epoch", r["from_epoch"]),
+                     ("max_epochs", r["max_epochs"]), ("checkpoint_dir", r["checkpoint_dir"])):
+            if v is not None and accepts(fn, k):
+                kwargs[k] = v
+        return fn(params, **kwargs)
+
+
+def execute_rung(task: dict) -> Any:
+    """Run one rung of a multi-fidelity trial (:mod:`vprsearch.study.fidelity_loop`).
+
+    ``task`` is :func:`execute_trial`'s with ``rung``: ``from_epoch``, ``to_epoch``,
+    ``max_epochs`` and ``checkpoint_dir``. An objective with a ``rung`` method (the VPR
+    objective) trains epochs [from_epoch, to_epoch) of a max_epochs-long schedule from
+    the checkpoint in checkpoint_dir; any other is called with ``epochs=to_epoch`` (and
+    ``from_epoch``, ``max_epochs``, ``checkpoint_dir`` where it takes them) and returns
+    its score after that many epochs. Threads, runtime settings and TrialFailed as in
+    :func:`execute_trial`.
+    """
+    fn = task.get("objective")
+    if fn is None:
+        fn = _space_objective(task)[0]
+    return execute_trial({**task, "objective": _RungCall(fn, task["rung"]),
+                          "accepts": (True, True)})
