@@ -129,10 +129,13 @@ def test_checkpoints_are_resumed_from_and_deleted(tmp_path):
     assert left and len({p.parent for p in left}) == len(left)
 
 
-def test_process_executor_two_workers(tmp_path):
+@pytest.mark.parametrize("executor", ["process", "dask"])
+def test_two_workers_process_and_dask(tmp_path, executor):
+    if executor == "dask":
+        pytest.importorskip("distributed")
     run = tmp_path / "run"
     study = Study(space("asha"), "random", budget=6, seed=1, objective=curve, workers=2,
-                  executor="process", run_dir=run, plots=False)
+                  executor=executor, run_dir=run, plots=False)
     best = study.run()
     lb = board(run)
     assert lb["counts"]["ok"] >= 1 and lb["counts"]["pruned"] >= 1
