@@ -143,7 +143,7 @@ def test_budgets_over_the_table_and_bad_orders(tmp_path, capsys):
     assert str(e.value) == ("grid@order=shuffled: --budget 13 is larger than the table's 12 "
                             "configurations and a grid asks each once; use --budget <= 12")
     with pytest.raises(ValueError, match=r"^grid@order=spiral: optimizer 'grid': option order "
-                                         r"must be 'lexicographic' or 'shuffled', got 'spiral'$"):
+                                         r"must be one of \['lexicographic', 'shuffled'\], got 'spiral'$"):
         replay_report(tab, [parse_spec("grid@order=spiral")], seeds=2, budget=5)
     with pytest.raises(ValueError, match=r"pair random/sobol: both must be replayed"):
         replay_report(tab, [parse_spec("random")], seeds=2, budget=5, pairs=[("random", "sobol")])
