@@ -24,13 +24,14 @@ from vprsearch.cli import main
 from vprsearch.fidelity import FidelityError, FidelitySpec
 from vprsearch.fidelity_replay import curve_table, simulate
 from vprsearch.journal import Journal
+from vprsearch.leaderboard import validate_leaderboard
 from vprsearch.space import Space, SpaceError
 from vprsearch.study import Study
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = ROOT / "tests"
 sys.path.insert(0, str(TESTS))
-from fidelity_objectives import checkpointed, curve, curve_value, no_epochs
+from fidelity_objectives import checkpointed, curve, curve_value, no_epochs  # noqa: E402
 
 E = 9
 LEVELS = list(range(6))
@@ -71,6 +72,7 @@ def test_serial_run_ends_pruned_and_complete_and_matches_its_replay(tmp_path, sc
                   run_dir=run)
     best = study.run()
     lb = board(run)
+    validate_leaderboard(lb)
     c = lb["counts"]
     assert c["ok"] >= 1 and c["pruned"] >= 1 and c["running"] == 0 and c["failed"] == 0
     assert lb["best"]["number"] == best.number and best.status == "ok"
