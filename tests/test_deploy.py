@@ -1,4 +1,4 @@
-"""Export a run's model, load it, evaluate it on a whole folder (vprsearch/deploy.py)."""
+"""Export a run's model, load it, evaluate it on a whole folder (vprsearch/deploy/)."""
 from __future__ import annotations
 
 import json
@@ -337,6 +337,35 @@ def test_whole_folder_other_layouts(tmp_path: Path) -> None:
     assert len(ev.database) == 4 and ev.positives[0].tolist() == [0, 1, 2]
     with pytest.raises(DeployError, match="folder not found"):
         load_eval_set(tmp_path / "nope", "utm", (H, W))
+
+
+def test_a_registered_format_needs_no_branch_in_evaluate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """docs/architecture.md 5.3's ``pairs`` reader, registered in data.formats only: evaluate
+    maps --queries / --database to its queries_dir / database_dir and refuses --tolerance."""
+    from vprsearch.data import formats, loader
+
+    def read_pairs(path, size, split=formats.DEFAULT_SPLIT, database_dir="database", queries_dir="queries"):
+        root = Path(path)
+        dfiles, qfiles = formats.list_images(root / database_dir), formats.list_images(root / queries_dir)
+        index = {p.stem: i for i, p in enumerate(dfiles)}
+        positives = [np.array([index[p.stem]] if p.stem in index else [], np.int64) for p in qfiles]
+        info = {"format": "pairs", "queries_total": len(qfiles), "database_total": len(dfiles)}
+        return formats._qdb_output(formats.read_images(qfiles, size), formats.read_images(dfiles, size),
+                                   [f"{queries_dir}/{p.name}" for p in qfiles],
+                                   [f"{database_dir}/{p.name}" for p in dfiles],
+                                   positives, lambda q, p: p[0], split, info, [*qfiles, *dfiles])
+
+    monkeypatch.setitem(formats.READERS, "pairs", read_pairs)
+    monkeypatch.setitem(loader.FORMAT_OPTIONS, "pairs", {"split", "database_dir", "queries_dir"})
+    f = _frames(3, seed=7)
+    for i in range(3):
+        _write(tmp_path / "pairs" / "db" / f"{i}.png", f[i])
+        _write(tmp_path / "pairs" / "q" / f"{2 - i}.png", f[i])
+    ev, info = load_eval_set(tmp_path / "pairs", "pairs", (H, W), queries="q", database="db")
+    assert (len(ev.database), len(ev.queries)) == (3, 3) and info["format"] == "pairs"
+    assert [p.tolist() for p in ev.positives] == [[0], [1], [2]]  # same stem
+    with pytest.raises(DeployError, match="tolerance does not apply to the 'pairs' format"):
+        load_eval_set(tmp_path / "pairs", "pairs", (H, W), tolerance=2)
 
 
 def test_evaluate_synthetic_test_split(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
