@@ -10,8 +10,10 @@ import signal
 import socket
 import sqlite3
 import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import yaml
 
@@ -173,95 +175,119 @@ def _refuse_with_resume(args: argparse.Namespace) -> None:
                          f"--budget N raises the budget)")
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    from .optimizers.base import OptimizerError, get_optimizer
-    from .study import Study, StudyError, default_run_dir, run_space
+@dataclass
+class _RunPlan:
+    """What ``vprsearch run`` starts or resumes, every setting checked."""
 
-    _check_flags(args)
-    resume = args.resume is not None
-    meta: dict[str, Any] = {}
-    if resume:
-        _refuse_with_resume(args)
-        run_dir = Path(args.resume)
-        _check_run_folder(run_dir, resume=True)
-        meta = _read_meta(run_dir)
-        try:
-            saved = run_space(run_dir, meta)
-        except StudyError as e:
-            raise UsageError(str(e)) from None
-        if args.space:
-            space = _load_space(args.space, parse_assignments(args.set, "--set"), args.data,
-                                args.data_format)
-            if space.fingerprint() != saved.fingerprint():
-                diff = "; ".join(space.differences(saved)[:6])
-                raise UsageError(f"cannot resume {run_dir}: {args.space} differs from the run's "
-                                 f"space ({diff})")
-        if _apply_fidelity(saved, args).fingerprint() != saved.fingerprint():
-            raise UsageError(f"--resume {run_dir} continues the run as it was started; "
-                             f"--fidelity cannot change it (start a new run for that)")
-        space = saved
-        _check_saved_space(space)
-        optimizer, options = meta["optimizer"], meta["optimizer_options"]
-        seed, budget = meta["seed"], meta["budget"]
-        if args.budget is not None:
-            if args.budget < budget:
-                raise UsageError(f"--budget {args.budget}: the run in {run_dir} was started with "
-                                 f"budget {budget}; a resume can raise it, not lower it")
-            budget = args.budget
-    else:
-        if not args.space:
-            raise UsageError("give --space FILE (or --resume RUN_DIR)")
-        space = _apply_fidelity(_load_space(args.space, parse_assignments(args.set, "--set"),
-                                            args.data, args.data_format), args)
-        optimizer = args.optimizer or DEFAULT_OPTIMIZER
-        seed = args.seed if args.seed is not None else 0
-        options = parse_assignments(args.opt, "--opt")
-        kind = "function" if "function" in space.objective else "model"
-        budget = args.budget or DEFAULT_BUDGET[kind]
-        run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(space, optimizer, seed)
-        _check_run_folder(run_dir, resume=False)
-        if (run_dir / "journal.sqlite").exists():
-            meta = _read_meta(run_dir)
-            same = (meta.get("fingerprint") == space.fingerprint() and meta.get("optimizer") == optimizer
-                    and meta.get("optimizer_options") == options and meta.get("seed") == seed
-                    and meta.get("budget") == budget)
-            if not same:
-                raise UsageError(f"run folder {run_dir} exists and holds a different run; resume "
-                                 f"it with --resume {run_dir} or choose another --run-dir")
-            resume = True                       # the same command again: carry on
-        elif run_dir.exists() and any(run_dir.iterdir()):
-            raise UsageError(f"run folder {run_dir} exists and is not a vprsearch run")
+    space: Any
+    run_dir: Path
+    optimizer: str
+    options: dict[str, Any]
+    seed: int
+    budget: int
+    resume: bool
+    meta: dict[str, Any]   # the journal's, {} for a new run
+
+
+def _resumed_run(args: argparse.Namespace) -> _RunPlan:
+    """``--resume RUN_DIR``: the run as it started (space, optimizer, seed), the budget
+    raised by ``--budget``; a change is refused by the study's own check, worded here
+    in terms of the flags."""
+    from .study import StudyError, run_space
+    from .study.run_folder import ResumeMismatch, check_resume
+
+    _refuse_with_resume(args)
+    run_dir = Path(args.resume)
+    _check_run_folder(run_dir, resume=True)
+    meta = _read_meta(run_dir)
     try:
-        get_optimizer(optimizer)
-    except OptimizerError as e:
+        saved = run_space(run_dir, meta)
+    except StudyError as e:
         raise UsageError(str(e)) from None
-    if args.executor == "dask" and args.scheduler:
-        _check_scheduler(args.scheduler)        # before the run folder is made
+    given = saved if not args.space else _load_space(args.space, parse_assignments(args.set, "--set"),
+                                                     args.data, args.data_format)
+    budget = meta["budget"] if args.budget is None else args.budget
+    try:
+        check_resume(run_dir, meta, given, meta["optimizer"], meta["seed"], budget, saved=saved)
+    except ResumeMismatch as e:
+        raise UsageError(_resume_refusal(e, args, run_dir)) from None
+    if _apply_fidelity(saved, args).fingerprint() != saved.fingerprint():
+        raise UsageError(f"--resume {run_dir} continues the run as it was started; "
+                         f"--fidelity cannot change it (start a new run for that)")
+    _check_saved_space(saved)
+    return _RunPlan(saved, run_dir, meta["optimizer"], meta["optimizer_options"], meta["seed"],
+                    budget, True, meta)
+
+
+def _resume_refusal(e: Any, args: argparse.Namespace, run_dir: Path) -> str:
+    """The study's :class:`ResumeMismatch` in the flags' terms (``--space``, ``--budget``)."""
+    if e.key == "space":
+        diff = "; ".join(e.given.differences(e.saved)[:6])
+        return f"cannot resume {run_dir}: {args.space} differs from the run's space ({diff})"
+    if e.key == "budget":
+        return (f"--budget {e.given}: the run in {run_dir} was started with budget {e.saved}; "
+                f"a resume can raise it, not lower it")
+    return str(e)
+
+
+def _new_run(args: argparse.Namespace) -> _RunPlan:
+    """``--space FILE``: a new run, or the same command again over its run folder (carried on)."""
+    from .study import default_run_dir
+    from .study.run_folder import same_run
+
+    if not args.space:
+        raise UsageError("give --space FILE (or --resume RUN_DIR)")
+    space = _apply_fidelity(_load_space(args.space, parse_assignments(args.set, "--set"),
+                                        args.data, args.data_format), args)
+    optimizer = args.optimizer or DEFAULT_OPTIMIZER
+    seed = args.seed if args.seed is not None else 0
+    options = parse_assignments(args.opt, "--opt")
+    budget = args.budget or DEFAULT_BUDGET["function" if "function" in space.objective else "model"]
+    run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(space, optimizer, seed)
+    _check_run_folder(run_dir, resume=False)
+    meta: dict[str, Any] = {}
+    if (run_dir / "journal.sqlite").exists():
+        meta = _read_meta(run_dir)
+        if not same_run(meta, space, optimizer, options, seed, budget):
+            raise UsageError(f"run folder {run_dir} exists and holds a different run; resume "
+                             f"it with --resume {run_dir} or choose another --run-dir")
+    elif run_dir.exists() and any(run_dir.iterdir()):
+        raise UsageError(f"run folder {run_dir} exists and is not a vprsearch run")
+    # the same command again over its journal: carry on
+    return _RunPlan(space, run_dir, optimizer, options, seed, budget, bool(meta), meta)
+
+
+def _workers_and_executor(args: argparse.Namespace, plan: _RunPlan,
+                          device_flags: dict[str, Any]) -> tuple[int, str]:
     # model trials take tens of seconds: by default one worker process per core
     # (1 torch thread each); benchmark functions are faster in the driver itself
-    default_workers = 1 if "function" in space.objective else max(1, os.cpu_count() or 1)
-    device_flags = _device_flags(args, meta, space)
-    if device_flags and not args.workers and "workers" not in meta and not args.scheduler:
+    default_workers = 1 if "function" in plan.space.objective else max(1, os.cpu_count() or 1)
+    if device_flags and not args.workers and "workers" not in plan.meta and not args.scheduler:
         # a CUDA run: by default one worker per GPU slot, not one per core
         from .study.devices import default_gpu_workers
 
-        default_workers = default_gpu_workers(space, device_flags, default_workers)
-    workers = args.workers or meta.get("workers", default_workers)
+        default_workers = default_gpu_workers(plan.space, device_flags, default_workers)
+    workers = args.workers or plan.meta.get("workers", default_workers)
     # several workers without an executor named: local processes
-    executor = args.executor or meta.get("executor") or ("process" if workers > 1 else "serial")
-    plan = None
-    if device_flags:
-        from_meta = bool(meta.get("runtime")) and args.device is None and args.precision is None
-        plan = _check_devices(device_flags, space, executor, workers, args.scheduler, run_dir,
-                              from_meta)
+    executor = args.executor or plan.meta.get("executor") or ("process" if workers > 1 else "serial")
+    return workers, executor
+
+
+def _open_study(args: argparse.Namespace, plan: _RunPlan, workers: int, executor: str,
+                device_flags: dict[str, Any]) -> Any:
+    """The :class:`Study` over the run folder (a folder made here is removed if it fails)."""
+    from .optimizers.base import OptimizerError
+    from .study import Study, StudyError
+
+    run_dir = plan.run_dir
     created = not run_dir.exists()
     try:
-        study = Study(space, optimizer, budget=budget, seed=seed, optimizer_options=options,
-                      workers=workers, executor=executor, scheduler=args.scheduler,
-                      threads_per_worker=args.threads, trial_timeout=args.trial_timeout,
-                      max_failures=args.max_failures, run_dir=run_dir, resume=resume,
-                      keep_models=args.keep_models,
-                      progress=not args.quiet and sys.stderr.isatty(), **device_flags)
+        return Study(plan.space, plan.optimizer, budget=plan.budget, seed=plan.seed,
+                     optimizer_options=plan.options, workers=workers, executor=executor,
+                     scheduler=args.scheduler, threads_per_worker=args.threads,
+                     trial_timeout=args.trial_timeout, max_failures=args.max_failures,
+                     run_dir=run_dir, resume=plan.resume, keep_models=args.keep_models,
+                     progress=not args.quiet and sys.stderr.isatty(), **device_flags)
     except (OptimizerError, ValueError, StudyError, OSError, sqlite3.Error) as e:
         if created:
             _remove_if_empty(run_dir)
@@ -269,12 +295,35 @@ def _cmd_run(args: argparse.Namespace) -> int:
             raise UsageError(f"run folder {run_dir}: {_os_message(e)}; check that it is "
                              f"writable and has free space") from None
         raise UsageError(str(e)) from None
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .optimizers.base import OptimizerError, get_optimizer
+    from .study import StudyError
+
+    _check_flags(args)
+    plan = _resumed_run(args) if args.resume is not None else _new_run(args)
+    try:
+        get_optimizer(plan.optimizer)
+    except OptimizerError as e:
+        raise UsageError(str(e)) from None
+    if args.executor == "dask" and args.scheduler:
+        _check_scheduler(args.scheduler)        # before the run folder is made
+    device_flags = _device_flags(args, plan.meta, plan.space)
+    workers, executor = _workers_and_executor(args, plan, device_flags)
+    devices = None
+    if device_flags:
+        from_meta = bool(plan.meta.get("runtime")) and args.device is None and args.precision is None
+        devices = _check_devices(device_flags, plan.space, executor, workers, args.scheduler,
+                                 plan.run_dir, from_meta)
+    study = _open_study(args, plan, workers, executor, device_flags)
+    run_dir = plan.run_dir
     if not args.quiet:
-        print(f"vprsearch: {'resuming' if resume else 'running'} {space.name} with {optimizer}, "
-              f"budget {budget}, seed {seed}, {executor} x{workers}{_plan_text(plan)} -> {run_dir}",
-              file=sys.stderr)
+        print(f"vprsearch: {'resuming' if plan.resume else 'running'} {plan.space.name} with "
+              f"{plan.optimizer}, budget {plan.budget}, seed {plan.seed}, {executor} x{workers}"
+              f"{_plan_text(devices)} -> {run_dir}", file=sys.stderr)
     if study.budget_extended_from is not None:
-        print(f"vprsearch: budget raised from {study.budget_extended_from} to {budget} new "
+        print(f"vprsearch: budget raised from {study.budget_extended_from} to {plan.budget} new "
               f"evaluations", file=sys.stderr)
     try:
         with _sigterm_as_interrupt():
@@ -290,6 +339,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"run folder {run_dir}: {_os_message(e)}; every finished trial is in "
                          f"the journal: free space (or fix permissions), then resume with "
                          f"--resume {run_dir}") from None
+    return _report_run(study, best, run_dir)
+
+
+def _report_run(study: Any, best: Any, run_dir: Path) -> int:
+    """The end of ``vprsearch run``: counts, the best trial, the first failure; the exit code."""
     lb = run_dir / "leaderboard.json"
     counts = json.loads(lb.read_text())["counts"]
     print(f"{study.n_evaluations} trials ({counts['ok']} ok, {counts['failed']} failed, "

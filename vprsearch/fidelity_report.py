@@ -35,6 +35,7 @@ import numpy as np
 
 from .bayes import SamplerSettings, best_pair
 from .compare import _f  # one number formatter for every report
+from .counts import count_error
 from .fidelity import FidelitySpec
 from .fidelity_replay import CurveTable, compare_fidelity
 
@@ -80,8 +81,8 @@ def fidelity_report(table: CurveTable, spec: FidelitySpec, *,
     if spec.scheduler == "none":
         raise ValueError("--fidelity: give a scheduler (sha, asha or hyperband) to compare "
                          "with full fidelity")
-    if not isinstance(seeds, int) or seeds < 1:
-        raise ValueError(f"--seeds must be an integer >= 1, got {seeds!r}")
+    if problem := count_error("--seeds", seeds):
+        raise ValueError(problem)
     if not isinstance(epoch_budget, int) or epoch_budget < spec.max_epochs:
         raise ValueError(f"--budget must be at least max_epochs ({spec.max_epochs}) epochs, "
                          f"got {epoch_budget!r}")

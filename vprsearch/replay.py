@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .counts import count_error
 from .replay_build import build_table, export_table, load_table
 from .replay_table import TABLE_DIR, ConfigEntry, SeedEntry, Table
 from .space import Space
@@ -135,8 +136,8 @@ def check_specs(table: Table, specs: list[OptimizerSpec], budget: int) -> None:
 
     if not specs:
         raise ValueError("replay needs at least one optimizer")
-    if not isinstance(budget, int) or budget < 1:
-        raise ValueError(f"--budget must be an integer >= 1, got {budget!r}")
+    if problem := count_error("--budget", budget):
+        raise ValueError(problem)
     n = len(table.configs)
     space = replay_space(table)
     for s in specs:
@@ -292,8 +293,8 @@ def simulate(table: Table, spec: OptimizerSpec, seed: int, budget: int) -> Repla
 def run_replay(table: str | Path | Table, optimizers: list[str | OptimizerSpec], seeds: int,
                budget: int, out_dir: str | Path) -> list[str]:
     """Replay every optimizer for seeds ``0..seeds-1`` into run folders; return them."""
-    if not isinstance(seeds, int) or seeds < 1:
-        raise ValueError(f"--seeds must be an integer >= 1, got {seeds!r}")
+    if problem := count_error("--seeds", seeds):
+        raise ValueError(problem)
     tab = table if isinstance(table, Table) else load_table(table)
     specs = _specs(optimizers) if optimizers else []
     check_specs(tab, specs, budget)              # fail before any replay runs

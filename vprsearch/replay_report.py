@@ -32,6 +32,7 @@ import numpy as np
 
 from .bayes import SamplerSettings, best_pair, plackett_luce
 from .compare import _f  # one number formatter for both reports
+from .counts import count_error
 from .replay import OptimizerSpec, ReplayRun, simulate
 from .replay_table import Table
 
@@ -85,8 +86,8 @@ def replay_report(table: Table, specs: list[OptimizerSpec], *, seeds: int = 30, 
     from .replay import check_specs
 
     sampler = sampler or SamplerSettings()
-    if not isinstance(seeds, int) or seeds < 1:
-        raise ValueError(f"--seeds must be an integer >= 1, got {seeds!r}")
+    if problem := count_error("--seeds", seeds):
+        raise ValueError(problem)
     check_specs(table, specs, budget)
     labels = [s.label for s in specs]
     if pairs is not None:

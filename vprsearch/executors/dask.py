@@ -26,6 +26,7 @@ import uuid
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+from ..counts import count_error
 from .base import (
     THREAD_ENV_VARS,
     Executor,
@@ -67,8 +68,8 @@ class DaskExecutor(Executor):
                  threads_per_worker: int | None = None,
                  worker_env: Sequence[Mapping[str, str]] | None = None,
                  gpu_resource: bool = False) -> None:
-        if not (isinstance(workers, int) and workers >= 1):
-            raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        if problem := count_error("workers", workers):
+            raise ValueError(problem)
         if worker_env is not None and (scheduler is not None or len(worker_env) != workers):
             raise ValueError("worker_env is for a private cluster, one environment per worker "
                              f"({workers}); an existing scheduler's workers keep their own")

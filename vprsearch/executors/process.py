@@ -17,6 +17,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from ..counts import count_error
 from .base import (
     THREAD_ENV_VARS,
     Executor,
@@ -176,15 +177,15 @@ class ProcessExecutor(Executor):
 
     def __init__(self, workers: int = 1, threads_per_worker: int | None = None,
                  worker_env: Sequence[Mapping[str, str]] | None = None) -> None:
-        if not (isinstance(workers, int) and workers >= 1):
-            raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        if problem := count_error("workers", workers):
+            raise ValueError(problem)
         if worker_env is not None and len(worker_env) != workers:
             raise ValueError(f"worker_env must hold one environment per worker ({workers}), "
                              f"got {len(worker_env)}")
         if threads_per_worker is None:
             threads_per_worker = max(1, (os.cpu_count() or 1) // workers)
-        if not (isinstance(threads_per_worker, int) and threads_per_worker >= 1):
-            raise ValueError(f"threads_per_worker must be an integer >= 1, got {threads_per_worker!r}")
+        if problem := count_error("threads_per_worker", threads_per_worker):
+            raise ValueError(problem)
         self.workers = workers
         self.threads_per_worker = threads_per_worker
         # worker i's own variables (its GPU: CUDA_VISIBLE_DEVICES), kept by its slot

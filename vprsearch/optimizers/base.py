@@ -19,6 +19,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ..counts import count_error
 from ..errors import VprsearchError
 from ..space import Space
 from ..status import FINISHED
@@ -126,9 +127,9 @@ class Optimizer(ABC):
             raise OptimizerError(
                 f"optimizer {self.name!r}: unknown option(s) {unknown}; allowed: "
                 f"{sorted(self.option_defaults) or 'none'}")
-        if budget is not None and (not isinstance(budget, (int, np.integer)) or budget < 1):
-            raise OptimizerError(f"optimizer {self.name!r}: budget must be an integer >= 1, "
-                                 f"got {budget!r}")
+        problem = None if budget is None else count_error("budget", budget, numpy_ints=True)
+        if problem:
+            raise OptimizerError(f"optimizer {self.name!r}: {problem}")
         self.space = space
         self.dim = space.dim
         self.seed = int(seed)

@@ -15,12 +15,13 @@ from typing import Any
 
 import numpy as np
 
+from ..counts import count_error
 from ..errors import VprsearchError
 from ..optimizers.base import Candidate, Optimizer, Result, make_optimizer
 from ..space import Space
 from .devices import plan_study_devices, task_runtime
-from .progress import Progress
 from .fidelity_loop import FidelityLoop
+from .progress import Progress
 from .run_folder import RunFolder, parse_keep
 from .seeds import config_key, trial_seed
 from .trial import StudyError, Trial
@@ -55,10 +56,9 @@ class Study(FidelityLoop, RunFolder):
                  callbacks: list[Callable[[Trial], None]] | None = None,
                  device: str | None = None, precision: str | int | None = None,
                  deterministic: bool | None = None, trials_per_gpu: int = 1):
-        if not isinstance(budget, (int, np.integer)) or budget < 1:
-            raise ValueError(f"budget must be an integer >= 1, got {budget!r}")
-        if not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        for problem in (count_error("budget", budget, numpy_ints=True), count_error("workers", workers)):
+            if problem:
+                raise ValueError(problem)
         if trial_timeout is not None and trial_timeout <= 0:
             raise ValueError(f"trial_timeout must be > 0 seconds, got {trial_timeout!r}")
         self.space = space

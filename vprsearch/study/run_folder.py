@@ -26,8 +26,8 @@ if TYPE_CHECKING:
     from ..journal import Journal
     from ..optimizers.base import Optimizer
 
-__all__ = ["LOCK_FILE", "RunFolder", "check_resume", "default_run_dir", "leaderboard_row",
-           "parse_keep", "run_space"]
+__all__ = ["LOCK_FILE", "ResumeMismatch", "RunFolder", "check_resume", "default_run_dir",
+           "leaderboard_row", "parse_keep", "run_space", "same_run"]
 
 LOCK_FILE = "driver.lock"
 
@@ -58,6 +58,7 @@ def default_run_dir(space: Space, optimizer: str, seed: int, root: str | Path = 
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     return Path(root) / f"{space.name}-{optimizer.replace(':', '_')}-s{seed}-{stamp}"
 
+
 def parse_keep(v: str | int) -> int | None:
     """``all`` -> None (keep every model), ``none`` -> 0, ``best`` -> 1, N -> N."""
     if v == "all":
@@ -75,24 +76,47 @@ def parse_keep(v: str | int) -> int | None:
     return n
 
 
+class ResumeMismatch(StudyError):
+    """A resume that would change the run. ``key`` names what differs (``space``,
+    ``optimizer``, ``seed`` or ``budget``); ``saved`` is the run's value, ``given`` the
+    resume's, so a caller (the CLI) can word the refusal in its own terms."""
+
+    def __init__(self, message: str, key: str, saved: Any, given: Any) -> None:
+        super().__init__(message)
+        self.key, self.saved, self.given = key, saved, given
+
+
 def check_resume(run_dir: Path, meta: dict[str, Any], space: Space, optimizer: str,
-                 seed: int, budget: int) -> None:
+                 seed: int, budget: int, *, saved: Space | None = None) -> None:
     """Refuse a resume that would change the run: its space, optimizer or seed, or a lower budget.
 
-    ``meta``: the journal's, read before anything is written. Raises :class:`StudyError`.
+    ``meta``: the journal's, read before anything is written; ``saved``: the run's space
+    when the caller has it already (else read with :func:`run_space`). Raises
+    :class:`ResumeMismatch` (a :class:`StudyError`), or :class:`StudyError` when the
+    run's space cannot be recovered.
     """
-    saved = run_space(run_dir, meta)
+    saved = run_space(run_dir, meta) if saved is None else saved
     if saved.fingerprint() != space.fingerprint():
         diff = "; ".join(saved.differences(space)[:8])
-        raise StudyError(f"cannot resume {run_dir}: the space changed since the run "
-                         f"started ({diff})")
+        raise ResumeMismatch(f"cannot resume {run_dir}: the space changed since the run "
+                             f"started ({diff})", "space", saved, space)
     for k, mine in (("optimizer", optimizer), ("seed", seed)):
         if meta.get(k) != mine:
-            raise StudyError(f"cannot resume {run_dir}: it was started with {k}="
-                             f"{meta.get(k)!r}, not {mine!r}")
+            raise ResumeMismatch(f"cannot resume {run_dir}: it was started with {k}="
+                                 f"{meta.get(k)!r}, not {mine!r}", k, meta.get(k), mine)
     if budget < meta["budget"]:
-        raise StudyError(f"cannot resume {run_dir} with budget {budget}: it was "
-                         f"started with budget {meta['budget']} (a resume can only raise it)")
+        raise ResumeMismatch(f"cannot resume {run_dir} with budget {budget}: it was "
+                             f"started with budget {meta['budget']} (a resume can only raise it)",
+                             "budget", meta["budget"], budget)
+
+
+def same_run(meta: dict[str, Any], space: Space, optimizer: str, options: dict[str, Any],
+             seed: int, budget: int) -> bool:
+    """Whether a journal's ``meta`` is the run these settings would start (the same
+    command given again over an existing run folder carries it on)."""
+    return (meta.get("fingerprint") == space.fingerprint() and meta.get("optimizer") == optimizer
+            and meta.get("optimizer_options") == options and meta.get("seed") == seed
+            and meta.get("budget") == budget)
 
 
 _ROW_FIELDS = ("number", "params", "x", "seed", "value", "loss", "metrics", "seconds", "started",
