@@ -436,10 +436,10 @@ class Scheduler(ABC):
         return not self.exhausted and not self.await_report
 
     # ------------------------------------------------------ for subclasses
-    def _declined(self, trial_id: int) -> None:
+    def _declined(self, trial_id: int) -> None:  # noqa: B027  (an optional hook: a trial the optimizer did not take)
         pass
 
-    def _reported(self, trial_id: int, rung: int, loss: float | None) -> None:
+    def _reported(self, trial_id: int, rung: int, loss: float | None) -> None:  # noqa: B027  (an optional hook: a rung result)
         pass
 
     def _has_pending(self) -> bool:
@@ -468,7 +468,7 @@ class Scheduler(ABC):
     def _state(self) -> dict:
         return {}
 
-    def _load_state(self, state: dict) -> None:
+    def _load_state(self, state: dict) -> None:  # noqa: B027  (an optional hook, the pair of _state)
         pass
 
 

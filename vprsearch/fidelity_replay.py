@@ -308,7 +308,7 @@ def compare_fidelity(table: CurveTable, spec: FidelitySpec, optimizers: list[str
                                             target=target) for k in range(seeds)])
         if "none" in rows:
             base = rows["none"]["median_epochs_to_target"]
-            for sch, r in rows.items():
+            for r in rows.values():
                 m = r["median_epochs_to_target"]
                 r["speedup_vs_full"] = (base / m if math.isfinite(base) and m > 0
                                         else math.nan)

@@ -114,7 +114,7 @@ class Journal:
         self._batching = False
 
     # ----------------------------------------------------------- plumbing
-    def _tx(self) -> "_Tx | _BatchTx":
+    def _tx(self) -> _Tx | _BatchTx:
         return _BatchTx(self.db) if self._batching else _Tx(self.db)
 
     def batch(self, on: bool) -> None:
@@ -136,7 +136,7 @@ class Journal:
     def close(self) -> None:
         self.db.close()
 
-    def __enter__(self) -> "Journal":
+    def __enter__(self) -> Journal:
         return self
 
     def __exit__(self, *exc: Any) -> None:

@@ -45,9 +45,9 @@ import copy
 import hashlib
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 import yaml
@@ -142,6 +142,9 @@ class FloatParam:
     low: float
     high: float
     log: bool = False
+    # decode's affine map v = _a + u * _b (in log space when log), set in __post_init__
+    _a: float = field(init=False, repr=False, compare=False)
+    _b: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # decode's affine map, computed once (the same float expressions it used to
@@ -229,16 +232,16 @@ class IntParam:
         return (i + 0.5) / self.n_values
 
     def contains(self, v: Any) -> bool:
-        return (isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-                and self.low <= v <= self.high and (v - self.low) % self.step == 0)
+        return bool(isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+                    and self.low <= v <= self.high and (v - self.low) % self.step == 0)
 
     def grid(self, points: int) -> list:
         vals = self.values()
         if len(vals) <= points:
             return vals
         if self.log:
-            picked = np.unique(np.round(np.geomspace(self.low, self.high, points)).astype(int))
-            picked = [int(self.decode(self.encode(int(p)))) for p in picked]
+            near = np.unique(np.round(np.geomspace(self.low, self.high, points)).astype(int))
+            picked = [int(self.decode(self.encode(int(p)))) for p in near]
             return sorted(set(picked))
         idx = np.unique(np.round(np.linspace(0, len(vals) - 1, points)).astype(int))
         return [vals[i] for i in idx]
@@ -290,7 +293,7 @@ class CategoricalParam:
         return {"type": "categorical", "choices": list(self.choices)}
 
 
-Param = Union[FloatParam, IntParam, CategoricalParam]
+Param = FloatParam | IntParam | CategoricalParam
 
 
 class Space:
@@ -313,7 +316,7 @@ class Space:
 
     # ---------------------------------------------------------------- loading
     @classmethod
-    def from_yaml(cls, path: str | Path) -> "Space":
+    def from_yaml(cls, path: str | Path) -> Space:
         """Load a space file: UTF-8 YAML read with ``vprsearch.yaml_loader`` (safe tags only,
         duplicate keys refused, aliases capped), then validated by :meth:`from_dict`.
         Every problem is one :class:`SpaceError` line naming the file (and the line)."""
@@ -341,7 +344,7 @@ class Space:
         return cls.from_dict(raw, source=source)
 
     @classmethod
-    def from_dict(cls, raw: Any, source: str = "<dict>") -> "Space":
+    def from_dict(cls, raw: Any, source: str = "<dict>") -> Space:
         if not isinstance(raw, dict):
             raise SpaceError(source, "", f"a space is a mapping with keys {list(_TOP_KEYS)}, "
                              f"got {type(raw).__name__}")
@@ -481,7 +484,7 @@ class Space:
         blob = json.dumps(d, sort_keys=True, separators=(",", ":"), default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
-    def differences(self, other: "Space") -> list[str]:
+    def differences(self, other: Space) -> list[str]:
         """Human-readable list of what differs from ``other`` (used to refuse resumes)."""
         a, b = _flatten(self.to_dict()), _flatten(other.to_dict())
         a.pop("description", None)
@@ -494,7 +497,7 @@ class Space:
             out.append(f"parameter order: {self.names} -> {other.names}")
         return out
 
-    def reordered(self, names: list[str]) -> "Space":
+    def reordered(self, names: list[str]) -> Space:
         """This space with its parameters in the order ``names`` (the same set of names)."""
         if sorted(names) != sorted(self.names):
             raise ValueError(f"space {self.name!r}: cannot reorder parameters {self.names} "

@@ -64,20 +64,28 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..fileio import atomic_path, atomic_write_text, json_clean
-from ..device import DETERMINISTIC_CUBLAS, DeviceError, check_precision, device_name, resolve_device
 from ..data.loader import INPUT_NORMS, VPR_AUGMENT, EvalSet, InputNorm, VPRData, load_data
+from ..device import DETERMINISTIC_CUBLAS, DeviceError, check_precision, device_name, resolve_device
 from ..errors import TrialFailed
-from ..runtime import current as runtime_settings
 from ..evaluate import encode_images, evaluate_retrieval
+from ..fileio import atomic_path, atomic_write_text, json_clean
 from ..intervals import mae_interval
+from ..runtime import current as runtime_settings
 from ..scores import bcr, eta_m, mae, mae_resolution
 from ..space import Space
-from ..train import (OPTIMIZERS, SCHEDULES, TrainCheckpoint, TrainingDiverged, TrainStats,
-                     load_checkpoint, save_checkpoint, train_model)
+from ..train import (
+    OPTIMIZERS,
+    SCHEDULES,
+    TrainCheckpoint,
+    TrainingDiverged,
+    TrainStats,
+    load_checkpoint,
+    save_checkpoint,
+    train_model,
+)
+from ..vpr.build import build_model, config_keys, full_precision_twin_config
 from ..vpr.codes import CODE_RANGES, CODES, Calibration, calibrate
 from ..vpr.losses import LOSSES
-from ..vpr.build import build_model, config_keys, full_precision_twin_config
 from ..vpr.size import model_size, save_packed
 
 __all__ = ["TRAIN_DEFAULTS", "EVAL_DEFAULTS", "split_config", "run_trial", "run_trial_rung",

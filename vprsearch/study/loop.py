@@ -168,8 +168,9 @@ class Study(FidelityLoop, RunFolder):
         """The leaderboard's one sort (noise-aware BCR included), so best = its first row."""
         from ..leaderboard import rank_key
 
+        assert t.value is not None, "only ok trials with a value are ranked"
         tb = self.space.objective.get("tiebreak")
-        return rank_key(t.value, t.metrics.get(tb), t.number, t.metrics, score=self.score_key,
+        return rank_key(t.value, None if tb is None else t.metrics.get(tb), t.number, t.metrics, score=self.score_key,
                         direction=self.space.direction, tiebreak=tb)
 
     @property
@@ -183,10 +184,12 @@ class Study(FidelityLoop, RunFolder):
         from ..executors import make_executor
 
         t_start = time.perf_counter()
-        gpu = {} if self.devices is None or self.executor_kind == "serial" else {
-            "worker_env": self.devices.worker_env(), "gpu_resource": self.devices.gpu_resource}
+        worker_env, gpu_resource = None, False   # a GPU run's pinned workers (not in the driver)
+        if self.devices is not None and self.executor_kind != "serial":
+            worker_env, gpu_resource = self.devices.worker_env(), self.devices.gpu_resource
         ex = make_executor(self.executor_kind, self.workers, scheduler=self.scheduler,
-                           threads_per_worker=self.threads_per_worker, **gpu)
+                           threads_per_worker=self.threads_per_worker, worker_env=worker_env,
+                           gpu_resource=gpu_resource)
         bar = Progress(self) if self.progress else None
         if self.journal is not None:
             self.journal.batch(True)   # the loop's writes go in one transaction per wait
