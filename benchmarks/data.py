@@ -5,6 +5,7 @@
 Raw-pixel baseline: grey, resized to 32x16 (W x H, INTER_AREA), z-normalised, cosine.
 Not run by CI.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,8 +48,13 @@ def main() -> None:
         t = time.perf_counter()
         load_data({"dataset": "synthetic"}, (64, 64), seed=args.seed, cache_dir=cache)
         cached = time.perf_counter() - t
-    n_img = d.info["train_images"] + d.info["val_database"] + d.info["val_queries"] + \
-        d.info["test_database"] + d.info["test_queries"]
+    n_img = (
+        d.info["train_images"]
+        + d.info["val_database"]
+        + d.info["val_queries"]
+        + d.info["test_database"]
+        + d.info["test_queries"]
+    )
     print(f"synthetic default: {n_img} images 64x64 rendered in {render:.2f} s, cache hit {cached:.3f} s")
     print({k: v for k, v in d.info.items() if k.endswith(("images", "places", "database", "queries"))})
     for split, ev in (("val", d.val), ("test", d.test)):
@@ -57,12 +63,14 @@ def main() -> None:
         print(f"synthetic {split} raw-pixel R@1 per condition: {rec} (chance {1 / len(ev.database):.3f})")
     root = Path(args.data)
     if (root / "nordland64").is_dir():
-        full = load_data({"path": str(root / "nordland64"), "format": "sequence", "split": [0.01, 0.01, 0.98],
-                          "gap": 0}, (32, 64))
+        full = load_data(
+            {"path": str(root / "nordland64"), "format": "sequence", "split": [0.01, 0.01, 0.98], "gap": 0}, (32, 64)
+        )
         print(f"nordland64 winter vs summer +-2, {len(full.test.queries)} frames: R@1 {recall_at_1(full.test):.3f}")
     if (root / "corridor").is_dir():
-        full = load_data({"path": str(root / "corridor"), "format": "vprbench", "split": [0.01, 0.01, 0.98]},
-                         (120, 160))
+        full = load_data(
+            {"path": str(root / "corridor"), "format": "vprbench", "split": [0.01, 0.01, 0.98]}, (120, 160)
+        )
         print(f"corridor {len(full.test.queries)} queries: R@1 {recall_at_1(full.test):.3f}")
 
 

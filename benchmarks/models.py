@@ -10,6 +10,7 @@ model costs <= 1.3x its twin per image. Sizes: deployed MiB (Larq's rule,
 descriptor_dim 256..4096, beside the paper's (ForestsNet Table 7: 1.53, 2.73, 3.99 MiB).
 Not run by the tests.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,25 +49,44 @@ def train_throughput(name: str, config: dict, image: int, batch: int, iters: int
 
 
 def throughput_table(sizes: list[tuple[int, int]], depths: list[int], args: argparse.Namespace) -> None:
-    print(f"\nTraining throughput (images/s; batch {args.batch}, {args.iters} steps, "
-          f"{torch.get_num_threads()} threads)")
+    print(
+        f"\nTraining throughput (images/s; batch {args.batch}, {args.iters} steps, {torch.get_num_threads()} threads)"
+    )
     print(f"{'model':<18}{'image':>6}{'width':>6}{'binary':>10}{'twin':>10}{'bin/twin time':>15}")
     for image, width in sizes:
         for depth in depths:
             if image >= 160 and args.quick and depth != 18:
                 continue  # 224 px on 2 cores: depth 18 only in quick mode
-            cfg = {"depth": depth, "width": width, "image_size": [image, image],
-                   "stem": "small" if image <= 96 else "imagenet"}
+            cfg = {
+                "depth": depth,
+                "width": width,
+                "image_size": [image, image],
+                "stem": "small" if image <= 96 else "imagenet",
+            }
             b = train_throughput("forestsnet", cfg, image, args.batch, args.iters, args.places, args.seed)
-            t = train_throughput("forestsnet", full_precision_twin_config("forestsnet", cfg), image,
-                                 args.batch, args.iters, args.places, args.seed)
+            t = train_throughput(
+                "forestsnet",
+                full_precision_twin_config("forestsnet", cfg),
+                image,
+                args.batch,
+                args.iters,
+                args.places,
+                args.seed,
+            )
             print(f"{'ForestsNet-' + str(depth):<18}{image:>6}{width:>6}{b:>10.1f}{t:>10.1f}{t / b:>15.2f}")
         if importlib.util.find_spec("vprsearch.vpr.capsnet") is not None and image <= 96:
             cfg = {"width": width, "activation_binarizer": "leaky_sign", "weight_binarizer": "dorefa"}
             try:
                 b = train_throughput("capsnet", cfg, image, args.batch, args.iters, args.places, args.seed)
-                t = train_throughput("capsnet", full_precision_twin_config("capsnet", cfg), image,
-                                     args.batch, args.iters, args.places, args.seed)
+                t = train_throughput(
+                    "capsnet",
+                    full_precision_twin_config("capsnet", cfg),
+                    image,
+                    args.batch,
+                    args.iters,
+                    args.places,
+                    args.seed,
+                )
                 print(f"{'CapsNet':<18}{image:>6}{width:>6}{b:>10.1f}{t:>10.1f}{t / b:>15.2f}")
             except (ValueError, RuntimeError) as exc:  # the other model may not take these keys
                 print(f"CapsNet skipped: {exc}")

@@ -31,6 +31,7 @@ table gives mean +- standard deviation over seeds, and every code of the descrip
 (float, uint8 / Gray bits / thermometer with calibrated Eq. 6, uint8 per descriptor,
 sign) for the models. Not run by the tests.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,23 +54,72 @@ from vprsearch.vpr.size import model_size
 
 NS = (1, 5, 10)
 IMAGE_SIZE = [32, 64]
-RECIPE = {"loss": "multi_similarity", "lr": 5e-3, "batch_size": 128, "images_per_place": 2,
-          "optimizer": "adamw", "schedule": "cosine", "warmup_epochs": 1.0, "weight_decay": 1e-4,
-          "ema": 0.0, "input_norm": "per_image", "positive_radius": 0, "image_size": IMAGE_SIZE}
+RECIPE = {
+    "loss": "multi_similarity",
+    "lr": 5e-3,
+    "batch_size": 128,
+    "images_per_place": 2,
+    "optimizer": "adamw",
+    "schedule": "cosine",
+    "warmup_epochs": 1.0,
+    "weight_decay": 1e-4,
+    "ema": 0.0,
+    "input_norm": "per_image",
+    "positive_radius": 0,
+    "image_size": IMAGE_SIZE,
+}
 # ForestsNet-18 at Nordland's 32x64: 3x3 stride-1 stem, width 16, three stride-2 stages
 # down to a 4x8 map, MixVPR-style head to 512-d.
-FORESTSNET = {"depth": 18, "width": 16, "stem": "small", "stage1_stride": 2, "out_stage": 3, "branch_gamma": 0.1,
-              "aggregator": "mixer_forests", "mixer_layers": 2, "descriptor_dim": 512, "out_rows": 4,
-              "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
-CAPSNET = {"depth": 4, "width": 32, "routing_iters": 3, "descriptor_dim": 512, "block": "bireal", "branch_gamma": 0.1,
-           "activation_binarizer": "leaky_sign", "weight_binarizer": "magnitude_aware_sign"}
-METHODS = ("raw", "linear", "linear_r1", "fp18", "paper18", "bireal18", "reactnet18", "bireal18_2s", "bireal18_kd",
-           "bireal18_kd2s", "reactnet18_kd2s",
-           "caps_fp", "caps_bin", "caps_bin_kd2s")
+FORESTSNET = {
+    "depth": 18,
+    "width": 16,
+    "stem": "small",
+    "stage1_stride": 2,
+    "out_stage": 3,
+    "branch_gamma": 0.1,
+    "aggregator": "mixer_forests",
+    "mixer_layers": 2,
+    "descriptor_dim": 512,
+    "out_rows": 4,
+    "activation_binarizer": "leaky_sign",
+    "weight_binarizer": "magnitude_aware_sign",
+}
+CAPSNET = {
+    "depth": 4,
+    "width": 32,
+    "routing_iters": 3,
+    "descriptor_dim": 512,
+    "block": "bireal",
+    "branch_gamma": 0.1,
+    "activation_binarizer": "leaky_sign",
+    "weight_binarizer": "magnitude_aware_sign",
+}
+METHODS = (
+    "raw",
+    "linear",
+    "linear_r1",
+    "fp18",
+    "paper18",
+    "bireal18",
+    "reactnet18",
+    "bireal18_2s",
+    "bireal18_kd",
+    "bireal18_kd2s",
+    "reactnet18_kd2s",
+    "caps_fp",
+    "caps_bin",
+    "caps_bin_kd2s",
+)
 BINARY_LR = 1e-2  # binary nets train best at a higher lr than their twins (measured on synthetic)
 DISTILL_WEIGHT = 10.0  # similarity-matrix MSE is ~0.01-0.1; x10 puts it beside the MS loss (~0.5)
-CODES = (("float", "calibrated"), ("uint8", "calibrated"), ("uint8", "per_descriptor"),
-         ("bits", "calibrated"), ("thermometer", "calibrated"), ("sign", "calibrated"))
+CODES = (
+    ("float", "calibrated"),
+    ("uint8", "calibrated"),
+    ("uint8", "per_descriptor"),
+    ("bits", "calibrated"),
+    ("thermometer", "calibrated"),
+    ("sign", "calibrated"),
+)
 
 
 def method_config(method: str) -> tuple[str, dict]:
@@ -79,9 +129,16 @@ def method_config(method: str) -> tuple[str, dict]:
         if method == "caps_fp":
             return "capsnet", {**cfg, **_twin("capsnet", cfg)}
         return "capsnet", {**cfg, "lr": BINARY_LR, **({"two_stage": 0.5} if method.endswith("_kd2s") else {})}
-    block = {"fp18": "bireal", "paper18": "paper", "bireal18": "bireal", "reactnet18": "reactnet",
-             "bireal18_2s": "bireal", "bireal18_kd": "bireal", "bireal18_kd2s": "bireal",
-             "reactnet18_kd2s": "reactnet"}[method]
+    block = {
+        "fp18": "bireal",
+        "paper18": "paper",
+        "bireal18": "bireal",
+        "reactnet18": "reactnet",
+        "bireal18_2s": "bireal",
+        "bireal18_kd": "bireal",
+        "bireal18_kd2s": "bireal",
+        "reactnet18_kd2s": "reactnet",
+    }[method]
     cfg = {**RECIPE, **FORESTSNET, "block": block, "lr": BINARY_LR}
     if method.endswith("_2s") or method.endswith("_kd2s"):
         cfg["two_stage"] = 0.5
@@ -150,31 +207,52 @@ def run_method(method: str, seed: int, data, epochs: int, teachers: dict) -> dic
         q = raw_pixel_descriptors(data.test.queries.numpy())
         vdb = raw_pixel_descriptors(data.val.database.numpy())
         vq = raw_pixel_descriptors(data.val.queries.numpy())
-        return {"test": recalls(db, q, data.test.positives),
-                "val_recall@1": recalls(vdb, vq, data.val.positives)["recall@1"],
-                "size_mib": 0.0, "train_minutes": 0.0, "epochs": 0}
+        return {
+            "test": recalls(db, q, data.test.positives),
+            "val_recall@1": recalls(vdb, vq, data.val.positives)["recall@1"],
+            "size_mib": 0.0,
+            "train_minutes": 0.0,
+            "epochs": 0,
+        }
     if method.startswith("linear"):
         torch.manual_seed(seed)
         model = LinearMapDescriptor(512)
         norm = InputNorm("per_image")
         r1 = method == "linear_r1"
-        stats = train_model(model, data.train, lr=2e-3 if r1 else RECIPE["lr"], batch_size=RECIPE["batch_size"],
-                            epochs=epochs * 3 // 2 if r1 else epochs, seed=seed,
-                            images_per_place=4 if r1 else RECIPE["images_per_place"], loss="multi_similarity",
-                            optimizer="adamw", schedule="cosine", warmup_epochs=1.0,
-                            weight_decay=RECIPE["weight_decay"], input_norm=norm, augment_options=VPR_AUGMENT,
-                            positive_radius=1 if r1 else RECIPE["positive_radius"])
+        stats = train_model(
+            model,
+            data.train,
+            lr=2e-3 if r1 else RECIPE["lr"],
+            batch_size=RECIPE["batch_size"],
+            epochs=epochs * 3 // 2 if r1 else epochs,
+            seed=seed,
+            images_per_place=4 if r1 else RECIPE["images_per_place"],
+            loss="multi_similarity",
+            optimizer="adamw",
+            schedule="cosine",
+            warmup_epochs=1.0,
+            weight_decay=RECIPE["weight_decay"],
+            input_norm=norm,
+            augment_options=VPR_AUGMENT,
+            positive_radius=1 if r1 else RECIPE["positive_radius"],
+        )
         fitted = Fitted(model, stats, norm, None)
     else:
         name, cfg = method_config(method)
         cfg["epochs"] = epochs
         teacher = _teacher(seed, epochs, data, teachers, _teacher_method(method)) if "_kd" in method else None
-        fitted = fit(name, cfg, data, seed, teacher=teacher, distill_weight=DISTILL_WEIGHT if teacher is not None else 0.0)
+        fitted = fit(
+            name, cfg, data, seed, teacher=teacher, distill_weight=DISTILL_WEIGHT if teacher is not None else 0.0
+        )
         if method in ("fp18", "caps_fp"):
             _save_teacher(fitted.model, seed, epochs, teachers, method)
     res = evaluate_fitted(fitted, data)
-    res.update(size_mib=model_size(fitted.model).mib, train_minutes=fitted.stats.seconds / 60,
-               epochs=fitted.stats.epochs, final_loss=fitted.stats.epoch_losses[-1] if fitted.stats.epoch_losses else None)
+    res.update(
+        size_mib=model_size(fitted.model).mib,
+        train_minutes=fitted.stats.seconds / 60,
+        epochs=fitted.stats.epochs,
+        final_loss=fitted.stats.epoch_losses[-1] if fitted.stats.epoch_losses else None,
+    )
     res["wall_minutes"] = (time.perf_counter() - t0) / 60
     return res
 
@@ -188,24 +266,31 @@ def _fmt(values: list[float]) -> str:
 
 def table(rows: list[dict]) -> str:
     """Markdown: one line per method, mean ± SD over seeds."""
-    lines = ["| method | block | seeds | R@1 test | R@5 test | R@10 test | R@1 val | size MiB | train min | epochs |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| method | block | seeds | R@1 test | R@5 test | R@10 test | R@1 val | size MiB | train min | epochs |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for method in METHODS:
         rs = [r for r in rows if r["method"] == method]
         if not rs:
             continue
         block = "-" if method in ("raw", "linear", "linear_r1") else method_config(method)[1].get("block", "-")
         t = [r["result"]["test"] for r in rs]
-        lines.append(f"| {method} | {block} | {len(rs)} | " + " | ".join(_fmt([x[f'recall@{n}'] for x in t]) for n in NS)
-                     + f" | {_fmt([r['result']['val_recall@1'] for r in rs])} | {rs[0]['result']['size_mib']:.3f}"
-                     f" | {np.mean([r['result']['train_minutes'] for r in rs]):.1f} | {rs[0]['result']['epochs']} |")
-    code_lines = ["", "| method | " + " | ".join(f"{c} ({r})" for c, r in CODES) + " |",
-                  "|---|" + "---|" * len(CODES)]
+        lines.append(
+            f"| {method} | {block} | {len(rs)} | "
+            + " | ".join(_fmt([x[f"recall@{n}"] for x in t]) for n in NS)
+            + f" | {_fmt([r['result']['val_recall@1'] for r in rs])} | {rs[0]['result']['size_mib']:.3f}"
+            f" | {np.mean([r['result']['train_minutes'] for r in rs]):.1f} | {rs[0]['result']['epochs']} |"
+        )
+    code_lines = ["", "| method | " + " | ".join(f"{c} ({r})" for c, r in CODES) + " |", "|---|" + "---|" * len(CODES)]
     for method in METHODS:
         rs = [r for r in rows if r["method"] == method and "float/calibrated" in r["result"]]
         if rs:
-            code_lines.append(f"| {method} | " + " | ".join(
-                _fmt([r["result"][f"{c}/{g}"]["recall@1"] for r in rs]) for c, g in CODES) + " |")
+            code_lines.append(
+                f"| {method} | "
+                + " | ".join(_fmt([r["result"][f"{c}/{g}"]["recall@1"] for r in rs]) for c, g in CODES)
+                + " |"
+            )
     return "\n".join(lines + (code_lines if len(code_lines) > 3 else []))
 
 
@@ -225,10 +310,15 @@ def main() -> None:
         if not Path(a.data).is_dir():
             raise SystemExit(f"skipped: no Nordland folder at {a.data} (pass --data)")
         torch.set_num_threads(a.threads)
-        data = load_data({"path": a.data, "format": "sequence", "database": "summer", "queries": "winter",
-                          "tolerance": 2}, tuple(IMAGE_SIZE))
-        print(f"train {len(data.train.images)} images, val {len(data.val.queries)} queries, "
-              f"test {len(data.test.queries)} queries", flush=True)
+        data = load_data(
+            {"path": a.data, "format": "sequence", "database": "summer", "queries": "winter", "tolerance": 2},
+            tuple(IMAGE_SIZE),
+        )
+        print(
+            f"train {len(data.train.images)} images, val {len(data.val.queries)} queries, "
+            f"test {len(data.test.queries)} queries",
+            flush=True,
+        )
         done = {(r["method"], r["seed"], r["epochs"]) for r in rows}
         teachers: dict = {"folder": "benchmarks/results/teachers"}  # git-ignored weights
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -242,8 +332,11 @@ def main() -> None:
                 rows.append(row)
                 with open(out, "a") as f:
                     f.write(json.dumps(row) + "\n")
-                print(f"{method} seed {seed}: test R@1 {res['test']['recall@1']:.3f} "
-                      f"(val {res['val_recall@1']:.3f}), {res['train_minutes']:.1f} min", flush=True)
+                print(
+                    f"{method} seed {seed}: test R@1 {res['test']['recall@1']:.3f} "
+                    f"(val {res['val_recall@1']:.3f}), {res['train_minutes']:.1f} min",
+                    flush=True,
+                )
     print(table(rows))
 
 

@@ -30,6 +30,7 @@ The non-I/O parts (:func:`score_value`, :func:`score_matrix`, :func:`mean_pairwi
 functions of a list of records, tested in ``tests/test_objective_noise.py``.
 Not run by the test suite at full size.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -73,13 +74,15 @@ def score_value(metrics: dict, score: str) -> float:
     if score == "bcr_paper":
         from vprsearch.scores import bcr
 
-        return float(bcr(metrics["S_F"], metrics["S_B"], metrics["R_F"], metrics["R_B"],
-                         eps=PAPER_EPS, floor="paper").value)
+        return float(
+            bcr(metrics["S_F"], metrics["S_B"], metrics["R_F"], metrics["R_B"], eps=PAPER_EPS, floor="paper").value
+        )
     return float(metrics[score])
 
 
-def score_matrix(records: Sequence[dict], score: str,
-                 seeds: Sequence[int] | None = None) -> tuple[list[int], list[int], np.ndarray]:
+def score_matrix(
+    records: Sequence[dict], score: str, seeds: Sequence[int] | None = None
+) -> tuple[list[int], list[int], np.ndarray]:
     """``(configs, seeds, values)``: the score of every complete configuration per seed.
 
     ``records`` are result lines (``config``, ``seed``, ``status``, ``metrics``); the
@@ -131,8 +134,9 @@ def mean_pairwise_spearman(values: np.ndarray) -> float:
     return float(np.mean(rhos))
 
 
-def bootstrap_interval(values: np.ndarray, n_boot: int = 2000, seed: int = 0,
-                       confidence: float = 0.95) -> tuple[float, float, int]:
+def bootstrap_interval(
+    values: np.ndarray, n_boot: int = 2000, seed: int = 0, confidence: float = 0.95
+) -> tuple[float, float, int]:
     """Percentile bootstrap interval of :func:`mean_pairwise_spearman` over configurations.
 
     Rows (configurations) are resampled with replacement, the same rows for every seed;
@@ -155,9 +159,14 @@ def bootstrap_interval(values: np.ndarray, n_boot: int = 2000, seed: int = 0,
     return float(lo), float(hi), int(rhos.size)
 
 
-def spearman_table(records: Sequence[dict], scores: Sequence[tuple[str, str]] = SCORES,
-                   seeds: Sequence[int] | None = None, goal: float = GOAL, n_boot: int = 2000,
-                   boot_seed: int = 0) -> list[dict]:
+def spearman_table(
+    records: Sequence[dict],
+    scores: Sequence[tuple[str, str]] = SCORES,
+    seeds: Sequence[int] | None = None,
+    goal: float = GOAL,
+    n_boot: int = 2000,
+    boot_seed: int = 0,
+) -> list[dict]:
     """One row per score: seed-to-seed Spearman of the per-config scores, its interval, the goal.
 
     Each row: ``score``, ``label``, ``n_configs`` (complete configurations), ``seeds``,
@@ -178,15 +187,27 @@ def spearman_table(records: Sequence[dict], scores: Sequence[tuple[str, str]] = 
             where = "above" if lo >= goal else "below" if hi < goal else "straddles"
         else:
             where = None
-        rows.append({"score": key, "label": label, "n_configs": len(configs), "seeds": used_seeds,
-                     "rho": rho, "ci": [lo, hi], "n_boot_valid": n_valid, "goal": goal,
-                     "passed": (rho >= goal) if defined else None,
-                     "margin": (rho - goal) if defined else None, "ci_vs_goal": where})
+        rows.append(
+            {
+                "score": key,
+                "label": label,
+                "n_configs": len(configs),
+                "seeds": used_seeds,
+                "rho": rho,
+                "ci": [lo, hi],
+                "n_boot_valid": n_valid,
+                "goal": goal,
+                "passed": (rho >= goal) if defined else None,
+                "margin": (rho - goal) if defined else None,
+                "ci_vs_goal": where,
+            }
+        )
     return rows
 
 
 def format_table(rows: Sequence[dict]) -> str:
     """The Spearman table as aligned text, one line per score."""
+
     def num(v: float) -> str:
         return "  n/a" if v is None or not math.isfinite(v) else f"{v:+.2f}"
 
@@ -228,9 +249,11 @@ def machine_line(workers: int, threads: int) -> str:
         load = " ".join(f"{v:.2f}" for v in os.getloadavg())
     except OSError:  # pragma: no cover - not on every platform
         load = "n/a"
-    return (f"machine: {os.cpu_count()} cores, {platform.machine()} {platform.system()}, "
-            f"python {platform.python_version()}; {workers} worker(s) x {threads} torch thread(s); "
-            f"load average now {load} (timings depend on whatever else runs on the machine)")
+    return (
+        f"machine: {os.cpu_count()} cores, {platform.machine()} {platform.system()}, "
+        f"python {platform.python_version()}; {workers} worker(s) x {threads} torch thread(s); "
+        f"load average now {load} (timings depend on whatever else runs on the machine)"
+    )
 
 
 # ------------------------------------------------------------------- I/O and runs
@@ -255,8 +278,13 @@ def run_one(space, params: dict, seed: int, run_dir: str | None) -> dict:
         status, error = "ok", None
     except TrialFailed as e:
         metrics, status, error = None, "failed", str(e)
-    return {"status": status, "error": error, "metrics": metrics,
-            "wall_seconds": time.perf_counter() - t0, "pid": os.getpid()}
+    return {
+        "status": status,
+        "error": error,
+        "metrics": metrics,
+        "wall_seconds": time.perf_counter() - t0,
+        "pid": os.getpid(),
+    }
 
 
 def load_records(path: Path) -> list[dict]:
@@ -295,17 +323,30 @@ def _check_resume(path: Path, records: list[dict], header: dict, configs: list[d
     for r in records:
         for k, v in header.items():
             if r.get(k) != v:
-                raise SystemExit(f"{path}: made with {k}={r.get(k)!r}, this run has {v!r}; "
-                                 f"pass another --out (or remove the file) to start afresh")
+                raise SystemExit(
+                    f"{path}: made with {k}={r.get(k)!r}, this run has {v!r}; "
+                    f"pass another --out (or remove the file) to start afresh"
+                )
         c = int(r["config"])
         if c < len(configs) and r.get("params") != configs[c]:
-            raise SystemExit(f"{path}: config {c} there is {r.get('params')}, this draw gives "
-                             f"{configs[c]}; pass another --out")
+            raise SystemExit(
+                f"{path}: config {c} there is {r.get('params')}, this draw gives {configs[c]}; pass another --out"
+            )
 
 
-def run_benchmark(space, *, configs: int, seeds: Sequence[int], workers: int, out: Path,
-                  sampler: str = "sobol", sample_seed: int = 0, run_dir: str | None = None,
-                  threads: int | None = None, quiet: bool = False) -> dict:
+def run_benchmark(
+    space,
+    *,
+    configs: int,
+    seeds: Sequence[int],
+    workers: int,
+    out: Path,
+    sampler: str = "sobol",
+    sample_seed: int = 0,
+    run_dir: str | None = None,
+    threads: int | None = None,
+    quiet: bool = False,
+) -> dict:
     """Train every missing (config, seed) and append its record to ``out``.
 
     Returns ``{"records": [...] (every record of this plan, old and new), "trained": n,
@@ -315,8 +356,13 @@ def run_benchmark(space, *, configs: int, seeds: Sequence[int], workers: int, ou
     out.parent.mkdir(parents=True, exist_ok=True)
     plan = plan_configs(space, configs, sampler, sample_seed)
     # everything a record's result depends on besides (config, seed)
-    header = {"version": RECORD_VERSION, "space": space.name, "space_fingerprint": space.fingerprint(),
-              "sampler": sampler, "sample_seed": int(sample_seed)}
+    header = {
+        "version": RECORD_VERSION,
+        "space": space.name,
+        "space_fingerprint": space.fingerprint(),
+        "sampler": sampler,
+        "sample_seed": int(sample_seed),
+    }
     old = load_records(out)
     _check_resume(out, old, header, plan)
     done = {(int(r["config"]), int(r["seed"])) for r in old}
@@ -326,8 +372,12 @@ def run_benchmark(space, *, configs: int, seeds: Sequence[int], workers: int, ou
     if todo:
         import multiprocessing as mp
 
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn"),
-                                   initializer=_worker_init, initargs=(threads,))
+        pool = ProcessPoolExecutor(
+            max_workers=min(workers, len(todo)),
+            mp_context=mp.get_context("spawn"),
+            initializer=_worker_init,
+            initargs=(threads,),
+        )
         try:
             futures = {pool.submit(run_one, space, plan[c], s, run_dir): (c, s) for c, s in todo}
             pending = set(futures)
@@ -335,58 +385,88 @@ def run_benchmark(space, *, configs: int, seeds: Sequence[int], workers: int, ou
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     c, s = futures[fut]
-                    rec = {**header, "config": c, "seed": s, "params": plan[c], "threads": threads,
-                           "workers": workers, **fut.result()}
+                    rec = {
+                        **header,
+                        "config": c,
+                        "seed": s,
+                        "params": plan[c],
+                        "threads": threads,
+                        "workers": workers,
+                        **fut.result(),
+                    }
                     _append(out, rec)
                     new.append(rec)
                     if not quiet:
                         m = rec["metrics"] or {}
-                        what = (f"bcr {m.get('bcr', float('nan')):.3g}  recall@1 {m.get('recall@1', float('nan')):.3f}"
-                                if rec["status"] == "ok" else f"FAILED: {rec['error']}")
-                        print(f"[{len(done) + len(new)}/{len(plan) * len(seeds)}] config {c} seed {s}: "
-                              f"{what}  ({rec['wall_seconds']:.1f} s)", flush=True)
+                        what = (
+                            f"bcr {m.get('bcr', float('nan')):.3g}  recall@1 {m.get('recall@1', float('nan')):.3f}"
+                            if rec["status"] == "ok"
+                            else f"FAILED: {rec['error']}"
+                        )
+                        print(
+                            f"[{len(done) + len(new)}/{len(plan) * len(seeds)}] config {c} seed {s}: "
+                            f"{what}  ({rec['wall_seconds']:.1f} s)",
+                            flush=True,
+                        )
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
         pool.shutdown(wait=True)
     wanted = {(c, int(s)) for c in range(len(plan)) for s in seeds}
     records = [r for r in old + new if (int(r["config"]), int(r["seed"])) in wanted]
-    return {"records": records, "trained": len(new), "skipped": len(wanted) - len(todo),
-            "threads": threads, "configs": plan}
+    return {
+        "records": records,
+        "trained": len(new),
+        "skipped": len(wanted) - len(todo),
+        "threads": threads,
+        "configs": plan,
+    }
 
 
-def report(result: dict, seeds: Sequence[int], workers: int, out: Path, n_boot: int = 2000,
-           boot_seed: int = 0) -> str:
+def report(result: dict, seeds: Sequence[int], workers: int, out: Path, n_boot: int = 2000, boot_seed: int = 0) -> str:
     """The printed summary: counts, timings, raw-pixel baseline, machine, the Spearman table."""
     records = result["records"]
     ok = [r for r in records if r["status"] == "ok"]
     failed = [r for r in records if r["status"] != "ok"]
     walls = [r["wall_seconds"] for r in ok]
-    raw = sorted({round(r["metrics"]["raw_pixels_recall_at_1"], 6) for r in ok
-                  if r["metrics"].get("raw_pixels_recall_at_1") is not None})
+    raw = sorted(
+        {
+            round(r["metrics"]["raw_pixels_recall_at_1"], 6)
+            for r in ok
+            if r["metrics"].get("raw_pixels_recall_at_1") is not None
+        }
+    )
     lines = [
-        (f"objective noise: {len(result['configs'])} configs x {len(seeds)} seeds {list(seeds)} "
-         f"({len(records)} records in {out}; trained now {result['trained']}, "
-         f"from the file {len(records) - result['trained']}; failed {len(failed)})"),
-        (f"median seconds per trial: {statistics.median(walls):.1f} s (wall, incl. waiting for the "
-         f"full-precision twin; min {min(walls):.1f}, max {max(walls):.1f})" if walls else
-         "median seconds per trial: n/a (no trial trained)"),
+        (
+            f"objective noise: {len(result['configs'])} configs x {len(seeds)} seeds {list(seeds)} "
+            f"({len(records)} records in {out}; trained now {result['trained']}, "
+            f"from the file {len(records) - result['trained']}; failed {len(failed)})"
+        ),
+        (
+            f"median seconds per trial: {statistics.median(walls):.1f} s (wall, incl. waiting for the "
+            f"full-precision twin; min {min(walls):.1f}, max {max(walls):.1f})"
+            if walls
+            else "median seconds per trial: n/a (no trial trained)"
+        ),
         f"raw-pixel baseline Recall@1 (validation): {', '.join(f'{v:.3f}' for v in raw) or 'n/a'}",
         machine_line(workers, result["threads"]),
     ]
     if ok:
         rows = spearman_table(records, seeds=seeds, n_boot=n_boot, boot_seed=boot_seed)
         n = rows[0]["n_configs"]
-        lines.append(f"Spearman rank correlation between seeds over {n} complete configs"
-                     + (" (mean over seed pairs)" if len(seeds) > 2 else "")
-                     + f", 95 % percentile bootstrap over configs ({n_boot} resamples, seed {boot_seed}):")
+        lines.append(
+            f"Spearman rank correlation between seeds over {n} complete configs"
+            + (" (mean over seed pairs)" if len(seeds) > 2 else "")
+            + f", 95 % percentile bootstrap over configs ({n_boot} resamples, seed {boot_seed}):"
+        )
         lines.append(format_table(rows))
     return "\n".join(lines)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--space", default="search_spaces/forestsnet.yaml")
     p.add_argument("--configs", type=int, default=12, help="configurations drawn (default 12)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="training seeds (default 0 1)")
@@ -398,8 +478,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run-dir", help="folder for the twins' reference records besides the user cache")
     p.add_argument("--data", help="a dataset folder (replaces the space's data)")
     p.add_argument("--data-format", help="its layout: sequence, vprbench, utm or places")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="fix a setting (or pin a searched parameter), repeatable")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="fix a setting (or pin a searched parameter), repeatable",
+    )
     p.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples (default 2000)")
     p.add_argument("--boot-seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")
@@ -423,9 +508,18 @@ def main(argv: Sequence[str] | None = None) -> dict:
     if args.configs < 2 or args.workers < 1:
         raise SystemExit("objective_noise: --configs must be >= 2 and --workers >= 1")
     out = Path(args.out or f"benchmarks/figures/objective_noise_{space.name}.jsonl")
-    result = run_benchmark(space, configs=args.configs, seeds=seeds, workers=args.workers, out=out,
-                           sampler=args.sampler, sample_seed=args.sample_seed, run_dir=args.run_dir,
-                           threads=args.threads, quiet=args.quiet)
+    result = run_benchmark(
+        space,
+        configs=args.configs,
+        seeds=seeds,
+        workers=args.workers,
+        out=out,
+        sampler=args.sampler,
+        sample_seed=args.sample_seed,
+        run_dir=args.run_dir,
+        threads=args.threads,
+        quiet=args.quiet,
+    )
     print(report(result, seeds, args.workers, out, n_boot=args.n_boot, boot_seed=args.boot_seed), flush=True)
     return result
 

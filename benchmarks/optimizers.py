@@ -32,6 +32,7 @@ against ~20-200 us for the others, so 2000-20000 evaluations take minutes to hou
 per run); skipped cells are listed, ``--caps none`` lifts the caps. ``grid`` gets ``grid.points`` = the largest p with p^d <= budget
 (at least 2), so it runs a complete grid where the budget allows one.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,15 +54,14 @@ from vprsearch.space import Space
 
 FLOOR = 1e-8
 BIAS_THRESHOLD = 10.0
-QUICK = {"dims": "2,10", "budgets": "200,2000", "seeds": 5,
-         "functions": "sphere,rastrigin,ackley,rosenbrock"}
+QUICK = {"dims": "2,10", "budgets": "200,2000", "seeds": 5, "functions": "sphere,rastrigin,ackley,rosenbrock"}
 DEFAULT_FUNCTIONS = "sphere,schwefel_2_22,schwefel_1_2,rosenbrock,rastrigin,ackley,griewank"
 
 
 def grid_points(budget: int, dim: int) -> int:
     """The largest p >= 2 with p^d <= budget (2 if even 2^d exceeds it)."""
     p = max(2, int(math.floor(budget ** (1.0 / dim) + 1e-9)))
-    while p > 2 and p ** dim > budget:
+    while p > 2 and p**dim > budget:
         p -= 1
     return p
 
@@ -72,14 +72,15 @@ def function_space(function: str, variant: str, dim: int, budget: int) -> Space:
     ``grid.points`` is the largest per-axis level count whose full grid fits the
     budget, so ``grid`` spends its budget on a complete grid where it can.
     """
-    p = make_function(function, dim, variant, seed=0)   # only for its box
-    return Space.from_dict({
-        "name": f"{function}_{variant}_{dim}",
-        "objective": {"function": function, "variant": variant},
-        "params": {"x": {"type": "float", "low": float(p.lb[0]), "high": float(p.ub[0]),
-                         "size": dim}},
-        "grid": {"points": grid_points(budget, dim)},
-    })
+    p = make_function(function, dim, variant, seed=0)  # only for its box
+    return Space.from_dict(
+        {
+            "name": f"{function}_{variant}_{dim}",
+            "objective": {"function": function, "variant": variant},
+            "params": {"x": {"type": "float", "low": float(p.lb[0]), "high": float(p.ub[0]), "size": dim}},
+            "grid": {"points": grid_points(budget, dim)},
+        }
+    )
 
 
 def run_one(job: dict) -> dict:
@@ -89,7 +90,7 @@ def run_one(job: dict) -> dict:
     out = dict(job)
     t_wall = time.perf_counter()
     try:
-        with warnings.catch_warnings():   # grid: "budget below the grid size" is expected
+        with warnings.catch_warnings():  # grid: "budget below the grid size" is expected
             warnings.simplefilter("ignore", UserWarning)
             opt = make_optimizer(job["optimizer"], space, seed=job["seed"], budget=job["budget"])
     except OptimizerError as e:
@@ -107,7 +108,7 @@ def run_one(job: dict) -> dict:
                     raise RuntimeError("ask() returned no candidate with nothing pending")
                 continue
             empty = 0
-            losses = [f(c.params) for c in cands]       # the function: not overhead
+            losses = [f(c.params) for c in cands]  # the function: not overhead
             evals += len(cands)
             best = min(best, *losses)
             t0 = time.perf_counter()
@@ -117,8 +118,9 @@ def run_one(job: dict) -> dict:
         out["failed"] = f"{type(e).__name__}: {e}"
     finally:
         opt.close()
-    out.update(error=float(best), evals=evals, seconds=time.perf_counter() - t_wall,
-               overhead_us=1e6 * overhead / max(evals, 1))
+    out.update(
+        error=float(best), evals=evals, seconds=time.perf_counter() - t_wall, overhead_us=1e6 * overhead / max(evals, 1)
+    )
     return out
 
 
@@ -127,14 +129,19 @@ def study_overhead(optimizer: str, dim: int, budget: int) -> dict:
     from vprsearch.study import Study
 
     space = function_space("sphere", "shifted", dim, budget)
-    with warnings.catch_warnings():   # grid: "budget below the grid size" is expected here
+    with warnings.catch_warnings():  # grid: "budget below the grid size" is expected here
         warnings.simplefilter("ignore", UserWarning)
         study = Study(space, optimizer=optimizer, budget=budget, seed=0)
     study.run()
     n = len(study.trials)
-    return {"optimizer": optimizer, "dim": dim, "budget": budget, "trials": n,
-            "evaluations": study.n_evaluations,
-            "ms_per_trial": 1e3 * study.overhead_seconds / max(n, 1)}
+    return {
+        "optimizer": optimizer,
+        "dim": dim,
+        "budget": budget,
+        "trials": n,
+        "evaluations": study.n_evaluations,
+        "ms_per_trial": 1e3 * study.overhead_seconds / max(n, 1),
+    }
 
 
 def _cheap_sphere(params: dict) -> float:
@@ -160,12 +167,26 @@ def driver_overhead(optimizer: str, evaluations: int, journal: bool, space_file:
     with tempfile.TemporaryDirectory(prefix="vprsearch-driver-") as tmp:
         # a short warm-up run first: imports and first calls (executors, journal,
         # leaderboard) would otherwise weigh on the smallest budget only
-        Study(space, optimizer=optimizer, budget=50, seed=1, objective=_cheap_sphere,
-              plots=False, test_best=False,
-              run_dir=Path(tmp) / "warm-up" if journal else None).run()
-        study = Study(space, optimizer=optimizer, budget=evaluations, seed=0,
-                      objective=_cheap_sphere, plots=False, test_best=False,
-                      run_dir=Path(tmp) / "run" if journal else None)
+        Study(
+            space,
+            optimizer=optimizer,
+            budget=50,
+            seed=1,
+            objective=_cheap_sphere,
+            plots=False,
+            test_best=False,
+            run_dir=Path(tmp) / "warm-up" if journal else None,
+        ).run()
+        study = Study(
+            space,
+            optimizer=optimizer,
+            budget=evaluations,
+            seed=0,
+            objective=_cheap_sphere,
+            plots=False,
+            test_best=False,
+            run_dir=Path(tmp) / "run" if journal else None,
+        )
         t0 = time.perf_counter()
         study.run()
         wall = time.perf_counter() - t0
@@ -174,10 +195,16 @@ def driver_overhead(optimizer: str, evaluations: int, journal: bool, space_file:
         for params in evals:
             _cheap_sphere(params)
         objective = time.perf_counter() - t0
-    return {"optimizer": optimizer, "evaluations": len(evals), "trials": len(study.trials),
-            "journal": journal, "seconds": wall, "objective_seconds": objective,
-            "us_per_eval": 1e6 * (wall - objective) / max(len(evals), 1),
-            "us_per_trial": 1e6 * (wall - objective) / max(len(study.trials), 1)}
+    return {
+        "optimizer": optimizer,
+        "evaluations": len(evals),
+        "trials": len(study.trials),
+        "journal": journal,
+        "seconds": wall,
+        "objective_seconds": objective,
+        "us_per_eval": 1e6 * (wall - objective) / max(len(evals), 1),
+        "us_per_trial": 1e6 * (wall - objective) / max(len(study.trials), 1),
+    }
 
 
 def driver_scaling(a: argparse.Namespace) -> int:
@@ -189,15 +216,19 @@ def driver_scaling(a: argparse.Namespace) -> int:
     sizes = [int(v) for v in a.driver_evals.split(",")]
     opts = a.driver_optimizers.split(",")
     rows: list[dict] = []
-    print(f"\n### Study overhead per evaluation ({a.driver_space}, cheap objective, serial "
-          f"executor; goal <= 30 µs without a run folder, <= 60 µs with the journal, "
-          f"ratio to {sizes[0]} <= 1.5)\n")
+    print(
+        f"\n### Study overhead per evaluation ({a.driver_space}, cheap objective, serial "
+        f"executor; goal <= 30 µs without a run folder, <= 60 µs with the journal, "
+        f"ratio to {sizes[0]} <= 1.5)\n"
+    )
     # A repeat (an identical decoded configuration) is a trial but not an evaluation:
     # an optimizer that converges (roa) spends many trials per evaluation, so µs per
     # trial is printed too.
-    print(f"| optimizer | evaluations | µs/eval no run folder | µs/eval with journal | "
-          f"ratio to {sizes[0]} (no run folder / journal) | trials | µs/trial (no run "
-          f"folder / journal) |")
+    print(
+        f"| optimizer | evaluations | µs/eval no run folder | µs/eval with journal | "
+        f"ratio to {sizes[0]} (no run folder / journal) | trials | µs/trial (no run "
+        f"folder / journal) |"
+    )
     print("|---|---|---|---|---|---|---|")
     first: dict[tuple, float] = {}
     for opt in opts:
@@ -206,8 +237,7 @@ def driver_scaling(a: argparse.Namespace) -> int:
             for journal in (False, True):
                 r = _killable(driver_overhead, (opt, n, journal, a.driver_space), a.run_timeout)
                 if isinstance(r, str):
-                    rows.append({"optimizer": opt, "evaluations": n, "journal": journal,
-                                 "failed": r})
+                    rows.append({"optimizer": opt, "evaluations": n, "journal": journal, "failed": r})
                     cells.append((None, r))
                     continue
                 rows.append(r)
@@ -217,12 +247,14 @@ def driver_scaling(a: argparse.Namespace) -> int:
                 cells.append((r["us_per_eval"], r["us_per_eval"] / first[(opt, journal)]))
             us = [f"{u:.1f}" if u is not None else f"({why})" for u, why in cells]
             ratio = [f"{q:.2f}" if u is not None else "-" for u, q in cells]
-            print(f"| {opt} | {n} | {us[0]} | {us[1]} | {ratio[0]} / {ratio[1]} | {trials} | "
-                  f"{' / '.join(per_trial) or '-'} |", flush=True)
+            print(
+                f"| {opt} | {n} | {us[0]} | {us[1]} | {ratio[0]} / {ratio[1]} | {trials} | "
+                f"{' / '.join(per_trial) or '-'} |",
+                flush=True,
+            )
     out = Path(a.driver_out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"argv": sys.argv[1:], "space": a.driver_space, "rows": rows},
-                              indent=1))
+    out.write_text(json.dumps({"argv": sys.argv[1:], "space": a.driver_space, "rows": rows}, indent=1))
     print(f"\nwrote {out}", file=sys.stderr)
     return 0
 
@@ -242,7 +274,7 @@ def run_all(jobs: list[dict], n_workers: int, timeout: float) -> list[dict]:
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     outbox = ctx.Queue()
     todo = list(enumerate(jobs))[::-1]
-    workers: dict[int, tuple] = {}           # slot -> (process, inbox, job index, start)
+    workers: dict[int, tuple] = {}  # slot -> (process, inbox, job index, start)
     runs: list[dict] = []
     t0 = time.perf_counter()
 
@@ -276,8 +308,7 @@ def run_all(jobs: list[dict], n_workers: int, timeout: float) -> list[dict]:
             runs.append(r)
             feed(slot)
             if len(runs) % 200 == 0:
-                print(f"  {len(runs)}/{len(jobs)} runs, {time.perf_counter() - t0:.0f} s",
-                      file=sys.stderr)
+                print(f"  {len(runs)}/{len(jobs)} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
         now = time.perf_counter()
         for slot, (proc, _, i, since) in list(workers.items()):
             if i is not None and now - since > timeout:
@@ -328,16 +359,21 @@ def summarise(runs: list[dict]) -> dict[tuple, dict]:
     for key, rs in cells.items():
         e = np.array([r["error"] for r in rs])
         q25, med, q75 = np.percentile(e, [25, 50, 75])
-        out[key] = {"median": float(med), "q25": float(q25), "q75": float(q75),
-                    "mean_floored": float(np.mean(np.maximum(e, FLOOR))),
-                    "evals": float(np.median([r["evals"] for r in rs])),
-                    "overhead_us": float(np.median([r["overhead_us"] for r in rs])),
-                    "seeds": len(rs)}
+        out[key] = {
+            "median": float(med),
+            "q25": float(q25),
+            "q75": float(q75),
+            "mean_floored": float(np.mean(np.maximum(e, FLOOR))),
+            "evals": float(np.median([r["evals"] for r in rs])),
+            "overhead_us": float(np.median([r["overhead_us"] for r in rs])),
+            "seeds": len(rs),
+        }
     return out
 
 
-def bias_ratio(summary: dict, optimizer: str, dim: int, budget: int, functions: list[str],
-               variant: str = "shifted") -> float | None:
+def bias_ratio(
+    summary: dict, optimizer: str, dim: int, budget: int, functions: list[str], variant: str = "shifted"
+) -> float | None:
     """Kudela's ratio: geometric mean over functions of mean error variant / origin."""
     logs = []
     for fn in functions:
@@ -354,10 +390,11 @@ def print_tables(summary: dict, cfg: dict) -> dict:
     cols = [(f, v) for f in cfg["functions"] for v in cfg["variants"]]
     for dim in cfg["dims"]:
         for budget in cfg["budgets"]:
-            print(f"\n### d = {dim}, budget = {budget} evaluations, {cfg['seeds']} seeds: "
-                  f"median (IQR) of the final error f - f*\n")
-            head = ["optimizer"] + [f"{f} {v}" for f, v in cols] + \
-                   ["evals", "µs/eval", "bias ratio"]
+            print(
+                f"\n### d = {dim}, budget = {budget} evaluations, {cfg['seeds']} seeds: "
+                f"median (IQR) of the final error f - f*\n"
+            )
+            head = ["optimizer"] + [f"{f} {v}" for f, v in cols] + ["evals", "µs/eval", "bias ratio"]
             print("| " + " | ".join(head) + " |")
             print("|" + "---|" * len(head))
             for opt in cfg["optimizers"]:
@@ -375,8 +412,7 @@ def print_tables(summary: dict, cfg: dict) -> dict:
                 r = bias_ratio(summary, opt, dim, budget, cfg["functions"])
                 ratios[f"{opt}|{dim}|{budget}"] = r
                 flag = " (biased)" if r is not None and r > BIAS_THRESHOLD else ""
-                row += [f"{np.median(evals):.0f}", f"{np.median(over):.0f}",
-                        (_fmt(r) + flag) if r is not None else "-"]
+                row += [f"{np.median(evals):.0f}", f"{np.median(over):.0f}", (_fmt(r) + flag) if r is not None else "-"]
                 print("| " + " | ".join(row) + " |")
     # The README table: one line per optimizer, the ratio at every (dim, budget).
     print("\n### Centre-bias ratio (Kudela 2022; > 10 = centre-biased) and overhead\n")
@@ -395,38 +431,52 @@ def print_tables(summary: dict, cfg: dict) -> dict:
 
 # ------------------------------------------------------------------ main
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--dims", default=None, help="comma list (default 2,10,30)")
-    p.add_argument("--budgets", default=None, help="function evaluations, comma list "
-                   "(default 200,2000,20000)")
+    p.add_argument("--budgets", default=None, help="function evaluations, comma list (default 200,2000,20000)")
     p.add_argument("--seeds", type=int, default=None, help="seeds 0..n-1 (default 10)")
-    p.add_argument("--functions", default=None, help=f"comma list from {sorted(FUNCTIONS)} "
-                   f"(default {DEFAULT_FUNCTIONS})")
+    p.add_argument(
+        "--functions", default=None, help=f"comma list from {sorted(FUNCTIONS)} (default {DEFAULT_FUNCTIONS})"
+    )
     p.add_argument("--optimizers", default=None, help="comma list (default: every registered)")
-    p.add_argument("--variants", default="origin,shifted", help=f"comma list from {VARIANTS}; "
-                   "origin and shifted are needed for the bias ratio")
+    p.add_argument(
+        "--variants",
+        default="origin,shifted",
+        help=f"comma list from {VARIANTS}; origin and shifted are needed for the bias ratio",
+    )
     p.add_argument("--batch", type=int, default=1, help="candidates per ask (default 1)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--run-timeout", type=float, default=120.0,
-                   help="seconds before a run is killed and recorded as failed (default 120)")
-    p.add_argument("--caps", default="optuna:tpe=500,optuna:cmaes=500",
-                   help="optimizer=max budget, comma list, or 'none'")
-    p.add_argument("--study-budget", type=int, default=1000,
-                   help="trials for the Study overhead measurement at d 10")
+    p.add_argument(
+        "--run-timeout",
+        type=float,
+        default=120.0,
+        help="seconds before a run is killed and recorded as failed (default 120)",
+    )
+    p.add_argument(
+        "--caps", default="optuna:tpe=500,optuna:cmaes=500", help="optimizer=max budget, comma list, or 'none'"
+    )
+    p.add_argument("--study-budget", type=int, default=1000, help="trials for the Study overhead measurement at d 10")
     p.add_argument("--out", default="benchmarks/results/optimizers.json")
     p.add_argument("--quick", action="store_true", help=f"defaults {QUICK}")
-    p.add_argument("--driver-scaling", action="store_true",
-                   help="only measure the Study's overhead per evaluation at --driver-evals "
-                        "evaluations, without and with a run folder (journal), and print a table")
-    p.add_argument("--driver-evals", default="1000,10000,100000",
-                   help="evaluations for --driver-scaling (comma list; the first is the "
-                        "reference of the ratio)")
-    p.add_argument("--driver-optimizers", default="roa,random",
-                   help="optimizers for --driver-scaling (comma list)")
-    p.add_argument("--driver-space", default="search_spaces/functions/sphere.yaml",
-                   help="space file for --driver-scaling (its objective is replaced by a cheap "
-                        "sum of squares)")
+    p.add_argument(
+        "--driver-scaling",
+        action="store_true",
+        help="only measure the Study's overhead per evaluation at --driver-evals "
+        "evaluations, without and with a run folder (journal), and print a table",
+    )
+    p.add_argument(
+        "--driver-evals",
+        default="1000,10000,100000",
+        help="evaluations for --driver-scaling (comma list; the first is the reference of the ratio)",
+    )
+    p.add_argument("--driver-optimizers", default="roa,random", help="optimizers for --driver-scaling (comma list)")
+    p.add_argument(
+        "--driver-space",
+        default="search_spaces/functions/sphere.yaml",
+        help="space file for --driver-scaling (its objective is replaced by a cheap sum of squares)",
+    )
     p.add_argument("--driver-out", default="benchmarks/results/driver_scaling.json")
     return p.parse_args(argv)
 
@@ -445,8 +495,7 @@ def _config(a: argparse.Namespace) -> dict:
         "optimizers": a.optimizers.split(",") if a.optimizers else avail,
         "variants": a.variants.split(","),
         "batch": a.batch,
-        "caps": {} if a.caps == "none" else {
-            k: int(v) for k, v in (c.split("=") for c in a.caps.split(",") if c)},
+        "caps": {} if a.caps == "none" else {k: int(v) for k, v in (c.split("=") for c in a.caps.split(",") if c)},
     }
     for f in cfg["functions"]:
         if f not in FUNCTIONS:
@@ -478,18 +527,27 @@ def main(argv: list[str] | None = None) -> int:
                         if dim < FUNCTIONS[fn].min_dim:
                             continue
                         for seed in range(cfg["seeds"]):
-                            jobs.append({"optimizer": opt, "function": fn, "variant": variant,
-                                         "dim": dim, "budget": budget, "seed": seed,
-                                         "batch": cfg["batch"]})
-    print(f"{len(jobs)} runs, {a.jobs} process(es); skipped by caps: {skipped or 'none'}",
-          file=sys.stderr)
+                            jobs.append(
+                                {
+                                    "optimizer": opt,
+                                    "function": fn,
+                                    "variant": variant,
+                                    "dim": dim,
+                                    "budget": budget,
+                                    "seed": seed,
+                                    "batch": cfg["batch"],
+                                }
+                            )
+    print(f"{len(jobs)} runs, {a.jobs} process(es); skipped by caps: {skipped or 'none'}", file=sys.stderr)
     t0 = time.perf_counter()
     runs = run_all(jobs, a.jobs, a.run_timeout)
     for r in runs:
         if "failed" in r or "skipped" in r:
-            print(f"  {r['optimizer']} {r['function']} {r['variant']} d{r['dim']} "
-                  f"n{r['budget']} seed {r['seed']}: {r.get('failed') or r.get('skipped')}",
-                  file=sys.stderr)
+            print(
+                f"  {r['optimizer']} {r['function']} {r['variant']} d{r['dim']} "
+                f"n{r['budget']} seed {r['seed']}: {r.get('failed') or r.get('skipped')}",
+                file=sys.stderr,
+            )
     summary = summarise(runs)
     ratios = print_tables(summary, cfg)
 
@@ -501,8 +559,10 @@ def main(argv: list[str] | None = None) -> int:
         study_rows = f"skipped: vprsearch.study not importable ({e})"
         print(f"\nStudy overhead {study_rows}")
     else:
-        print(f"\n### Serial framework overhead per trial (Study, d 10, shifted sphere, "
-              f"budget {a.study_budget}; goal <= 1 ms)\n")
+        print(
+            f"\n### Serial framework overhead per trial (Study, d 10, shifted sphere, "
+            f"budget {a.study_budget}; goal <= 1 ms)\n"
+        )
         print("| optimizer | trials | evaluations | ms/trial |")
         print("|---|---|---|---|")
         for opt in cfg["optimizers"]:
@@ -513,18 +573,28 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             study_rows.append(row)
             ok = "" if row["ms_per_trial"] <= 1.0 else " (over 1 ms)"
-            print(f"| {opt} | {row['trials']} | {row['evaluations']} | "
-                  f"{row['ms_per_trial']:.3f}{ok} |")
+            print(f"| {opt} | {row['trials']} | {row['evaluations']} | {row['ms_per_trial']:.3f}{ok} |")
 
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
-        "config": cfg, "argv": sys.argv[1:] if argv is None else argv,
-        "seconds": time.perf_counter() - t0, "skipped_by_caps": skipped,
-        "summary": [dict(zip(("optimizer", "function", "variant", "dim", "budget"), k), **v)
-                    for k, v in sorted(summary.items())],
-        "bias_ratio": ratios, "study_overhead": study_rows, "runs": runs,
-    }, indent=1))
+    out.write_text(
+        json.dumps(
+            {
+                "config": cfg,
+                "argv": sys.argv[1:] if argv is None else argv,
+                "seconds": time.perf_counter() - t0,
+                "skipped_by_caps": skipped,
+                "summary": [
+                    dict(zip(("optimizer", "function", "variant", "dim", "budget"), k), **v)
+                    for k, v in sorted(summary.items())
+                ],
+                "bias_ratio": ratios,
+                "study_overhead": study_rows,
+                "runs": runs,
+            },
+            indent=1,
+        )
+    )
     print(f"\nwrote {out} ({len(runs)} runs, {time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     return 0
 

@@ -13,6 +13,7 @@ Wilson interval of one trial beside it), BCR, training seconds per trial, and th
 raw-pixel baseline of the same split. Each finished (variant, seed) is appended to
 ``--out`` as it ends; a rerun skips what is there. Not run by the tests.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,8 +27,12 @@ import yaml
 from vprsearch.objectives.vpr import vpr_objective
 from vprsearch.space import Space
 
-VARIANTS = {"plain": {}, "two_stage": {"two_stage": 0.5}, "distill": {"distill_weight": 10.0},
-            "two_stage+distill": {"two_stage": 0.5, "distill_weight": 10.0}}
+VARIANTS = {
+    "plain": {},
+    "two_stage": {"two_stage": 0.5},
+    "distill": {"distill_weight": 10.0},
+    "two_stage+distill": {"two_stage": 0.5, "distill_weight": 10.0},
+}
 
 
 def middle_config(space: Space) -> dict:
@@ -37,8 +42,10 @@ def middle_config(space: Space) -> dict:
 
 def summary(rows: list[dict]) -> str:
     """The table of finished rows: one line per variant."""
-    lines = ["| variant | val Recall@1 mean +- sd (seeds) | one trial's 95 % interval | BCR mean | train s |",
-             "|---|---|---|---|---|"]
+    lines = [
+        "| variant | val Recall@1 mean +- sd (seeds) | one trial's 95 % interval | BCR mean | train s |",
+        "|---|---|---|---|---|",
+    ]
     for name in VARIANTS:
         rs = [r for r in rows if r["variant"] == name]
         if not rs:
@@ -46,11 +53,15 @@ def summary(rows: list[dict]) -> str:
         r1 = np.array([r["recall@1"] for r in rs])
         lo, hi = rs[0]["recall@1_ci"]
         sd = f" +- {r1.std(ddof=1):.3f}" if len(rs) > 1 else ""
-        lines.append(f"| {name} | {r1.mean():.3f}{sd} ({len(rs)}) | [{lo:.3f}, {hi:.3f}] | "
-                     f"{np.mean([r['bcr'] for r in rs]):.2f} | {np.mean([r['train_seconds'] for r in rs]):.0f} |")
+        lines.append(
+            f"| {name} | {r1.mean():.3f}{sd} ({len(rs)}) | [{lo:.3f}, {hi:.3f}] | "
+            f"{np.mean([r['bcr'] for r in rs]):.2f} | {np.mean([r['train_seconds'] for r in rs]):.0f} |"
+        )
     if rows:
-        lines.append(f"raw pixels on the same split: {rows[0]['raw_pixels_recall_at_1']:.3f}; "
-                     f"twin R_F {rows[0]['R_F']:.3f}; {rows[0]['val_queries']} validation queries")
+        lines.append(
+            f"raw pixels on the same split: {rows[0]['raw_pixels_recall_at_1']:.3f}; "
+            f"twin R_F {rows[0]['R_F']:.3f}; {rows[0]['val_queries']} validation queries"
+        )
     return "\n".join(lines)
 
 
@@ -75,7 +86,9 @@ def main() -> None:
         for kv in a.set:
             key, _, value = kv.partition("=")
             params[key] = yaml.safe_load(value)
-        objective = vpr_objective(space, run_dir=Path("benchmarks/results") / f"recipe_ablation_{space.name}")  # git-ignored
+        objective = vpr_objective(
+            space, run_dir=Path("benchmarks/results") / f"recipe_ablation_{space.name}"
+        )  # git-ignored
         done = {(r["variant"], r["seed"]) for r in rows}
         out.parent.mkdir(parents=True, exist_ok=True)
         print(f"{space.name}: {params}", flush=True)
@@ -85,14 +98,30 @@ def main() -> None:
                     continue
                 objective.fixed = {**space.fixed, **extra}
                 m = objective(params, seed=seed)
-                row = {"variant": name, "seed": seed, "params": params,
-                       **{k: m[k] for k in ("recall@1", "recall@1_ci", "bcr", "R_F", "train_seconds",
-                                            "raw_pixels_recall_at_1", "val_queries")}}
+                row = {
+                    "variant": name,
+                    "seed": seed,
+                    "params": params,
+                    **{
+                        k: m[k]
+                        for k in (
+                            "recall@1",
+                            "recall@1_ci",
+                            "bcr",
+                            "R_F",
+                            "train_seconds",
+                            "raw_pixels_recall_at_1",
+                            "val_queries",
+                        )
+                    },
+                }
                 rows.append(row)
                 with open(out, "a") as f:
                     f.write(json.dumps(row) + "\n")
-                print(f"{name} seed {seed}: val R@1 {m['recall@1']:.3f}, BCR {m['bcr']:.2f}, "
-                      f"{m['train_seconds']:.0f} s", flush=True)
+                print(
+                    f"{name} seed {seed}: val R@1 {m['recall@1']:.3f}, BCR {m['bcr']:.2f}, {m['train_seconds']:.0f} s",
+                    flush=True,
+                )
     print(summary(rows))
 
 

@@ -16,6 +16,7 @@ its config's stored seeds (:mod:`vprsearch.replay`). Printed: the markdown of
 table's best, final regret on config means, P(best) and pairwise probabilities);
 ``--out`` also gets ``replay.json`` and ``replay.md``. Not run by the tests.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,33 +35,35 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("table", help="table file, table name or full-grid run folder")
     p.add_argument("--seeds", type=int, default=30, help="replay seeds per optimizer (30)")
     p.add_argument("--budget", type=int, help="evaluations per replay (default: table size / 3)")
-    p.add_argument("--optimizers", default="all",
-                   help="comma-separated specs NAME[@key=value...], or all (default)")
-    p.add_argument("--pairs", help="comma-separated A/B pairs for BEST (default: the headline "
-                                   "optimizers' pairs)")
+    p.add_argument("--optimizers", default="all", help="comma-separated specs NAME[@key=value...], or all (default)")
+    p.add_argument("--pairs", help="comma-separated A/B pairs for BEST (default: the headline optimizers' pairs)")
     p.add_argument("--rope", type=float, help="ROPE on regret (default: the noise tolerance)")
-    p.add_argument("--steps", type=int, default=6000,
-                   help="emcee steps (default 6000: 21 optimizers need long chains)")
+    p.add_argument("--steps", type=int, default=6000, help="emcee steps (default 6000: 21 optimizers need long chains)")
     p.add_argument("--out", help="folder for replay.json and replay.md")
     a = p.parse_args(argv)
     try:
         tab = load_table(a.table)
         specs = _specs([s for s in a.optimizers.split(",") if s.strip()])
         budget = a.budget if a.budget is not None else max(1, len(tab.configs) // 3)
-        pairs = None if a.pairs is None else [parse_pair(x) for x in a.pairs.split(",")
-                                              if x.strip()]
+        pairs = None if a.pairs is None else [parse_pair(x) for x in a.pairs.split(",") if x.strip()]
         t0 = time.perf_counter()
-        rep = replay_report(tab, specs, seeds=a.seeds, budget=budget, rope=a.rope, pairs=pairs,
-                            sampler=SamplerSettings(steps=a.steps, burn=a.steps // 3),
-                            progress=True)
+        rep = replay_report(
+            tab,
+            specs,
+            seeds=a.seeds,
+            budget=budget,
+            rope=a.rope,
+            pairs=pairs,
+            sampler=SamplerSettings(steps=a.steps, burn=a.steps // 3),
+            progress=True,
+        )
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     rep["wall_seconds"] = time.perf_counter() - t0
     md = to_markdown(rep)
     print(md)
-    print(f"{len(specs)} optimizers x {a.seeds} seeds, budget {budget}: "
-          f"{rep['wall_seconds']:.0f} s")
+    print(f"{len(specs)} optimizers x {a.seeds} seeds, budget {budget}: {rep['wall_seconds']:.0f} s")
     if a.out:
         out = Path(a.out)
         out.mkdir(parents=True, exist_ok=True)

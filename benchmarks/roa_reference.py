@@ -19,6 +19,7 @@
 
 Run: ``python benchmarks/roa_reference.py [--seeds 10] [--speed-only]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,8 +49,12 @@ def rastrigin(X: np.ndarray) -> np.ndarray:
 def ackley(X: np.ndarray) -> np.ndarray:
     """-20 exp(-0.2 sqrt(mean x^2)) - exp(mean cos(2 pi x)) + 20 + e (4.44e-16 at 0)."""
     d = X.shape[-1]
-    return (-20.0 * np.exp(-0.2 * np.sqrt(np.sum(X * X, axis=-1) / d))
-            - np.exp(np.sum(np.cos(2.0 * np.pi * X), axis=-1) / d) + 20.0 + math.e)
+    return (
+        -20.0 * np.exp(-0.2 * np.sqrt(np.sum(X * X, axis=-1) / d))
+        - np.exp(np.sum(np.cos(2.0 * np.pi * X), axis=-1) / d)
+        + 20.0
+        + math.e
+    )
 
 
 # name -> (function, ub, reference unshifted bound, reference shifted (mean, sd))
@@ -65,14 +70,21 @@ def shift_of(seed: int, dim: int, ub: float) -> np.ndarray:
     return np.random.default_rng([seed, 1]).uniform(-0.8 * ub, 0.8 * ub, dim)
 
 
-def run_one(name: str, shifted: bool, seed: int, dim: int = 30, n_agents: int = 30,
-            iterations: int = 500) -> float:
+def run_one(name: str, shifted: bool, seed: int, dim: int = 30, n_agents: int = 30, iterations: int = 500) -> float:
     """Best loss of the original mode on one function and seed."""
     fn, ub = REFERENCE[name][0], REFERENCE[name][1]
     o = shift_of(seed, dim, ub) if shifted else np.zeros(dim)
-    res = roa_minimize(lambda P: fn(P - o), -ub, ub, n_agents, iterations,
-                       np.random.default_rng([seed, 0]), dim=dim, vectorized=True,
-                       **ORIGINAL)
+    res = roa_minimize(
+        lambda P: fn(P - o),
+        -ub,
+        ub,
+        n_agents,
+        iterations,
+        np.random.default_rng([seed, 0]),
+        dim=dim,
+        vectorized=True,
+        **ORIGINAL,
+    )
     assert res.n_evals == 3 * n_agents * iterations
     return res.fun
 
@@ -82,16 +94,20 @@ def compare(name: str, shifted: bool, values: list[float]) -> dict:
     bound, (mu, sd) = REFERENCE[name][2], REFERENCE[name][3]
     v = np.asarray(values, float)
     if shifted:
-        p = float(stats.ttest_ind_from_stats(v.mean(), v.std(ddof=1), len(v), mu, sd, 10,
-                                             equal_var=False).pvalue)
+        p = float(stats.ttest_ind_from_stats(v.mean(), v.std(ddof=1), len(v), mu, sd, 10, equal_var=False).pvalue)
         return {"ref": f"{mu:.4g} ± {sd:.2g}", "p": p, "ok": p >= 0.01}
     return {"ref": f"<= {bound:.2g}", "p": float("nan"), "ok": bool(np.all(v <= bound))}
 
 
-def reference_table(seeds: int = 10, dim: int = 30, n_agents: int = 30,
-                    iterations: int = 500, names: tuple[str, ...] = tuple(REFERENCE),
-                    origin_seeds: int | None = None,
-                    shifted: tuple[bool, ...] = (False, True)) -> list[dict]:
+def reference_table(
+    seeds: int = 10,
+    dim: int = 30,
+    n_agents: int = 30,
+    iterations: int = 500,
+    names: tuple[str, ...] = tuple(REFERENCE),
+    origin_seeds: int | None = None,
+    shifted: tuple[bool, ...] = (False, True),
+) -> list[dict]:
     """Rows (function, shifted, mean, sd, values, ref, p, ok); ``origin_seeds`` (default
     ``seeds``) runs fewer seeds at the origin, where every seed reaches the same value."""
     rows = []
@@ -99,15 +115,23 @@ def reference_table(seeds: int = 10, dim: int = 30, n_agents: int = 30,
         for sh in shifted:
             k = seeds if sh or origin_seeds is None else origin_seeds
             vals = [run_one(name, sh, s, dim, n_agents, iterations) for s in range(k)]
-            rows.append({"function": name, "shifted": sh, "mean": float(np.mean(vals)),
-                         "sd": float(np.std(vals, ddof=1)) if k > 1 else 0.0,
-                         "values": vals, **compare(name, sh, vals)})
+            rows.append(
+                {
+                    "function": name,
+                    "shifted": sh,
+                    "mean": float(np.mean(vals)),
+                    "sd": float(np.std(vals, ddof=1)) if k > 1 else 0.0,
+                    "values": vals,
+                    **compare(name, sh, vals),
+                }
+            )
     return rows
 
 
 # ------------------------------------------------------------ the loop port
-def loop_port(f: Callable[[np.ndarray], float], lb: float, ub: float, dim: int, N: int,
-              T: int, rng: np.random.Generator) -> tuple[float, np.ndarray, int]:
+def loop_port(
+    f: Callable[[np.ndarray], float], lb: float, ub: float, dim: int, N: int, T: int, rng: np.random.Generator
+) -> tuple[float, np.ndarray, int]:
     """A faithful per-agent port of the authors' MATLAB ROA (optimizers/roa.py), same draw order.
 
     Returns (best loss, best point, evaluations = 3 N T).
@@ -154,6 +178,7 @@ def _timed(f: Callable) -> tuple[Callable, list[float]]:
         y = f(x)
         spent[0] += time.perf_counter() - t0
         return y
+
     return g, spent
 
 
@@ -163,18 +188,15 @@ def speed(dim: int = 30, n_agents: int = 30, iterations: int = 500, repeats: int
     for r in range(repeats):
         g, spent = _timed(sphere)
         t0 = time.perf_counter()
-        res = roa_minimize(g, -100.0, 100.0, n_agents, iterations, r, dim=dim,
-                           vectorized=True)
+        res = roa_minimize(g, -100.0, 100.0, n_agents, iterations, r, dim=dim, vectorized=True)
         total = time.perf_counter() - t0
         best_sync = min(best_sync, (total - spent[0]) / res.n_evals * 1e6)
         g, spent = _timed(lambda x: float(x @ x))
         t0 = time.perf_counter()
-        _, _, n = loop_port(g, -100.0, 100.0, dim, n_agents, iterations,
-                            np.random.default_rng(r))
+        _, _, n = loop_port(g, -100.0, 100.0, dim, n_agents, iterations, np.random.default_rng(r))
         total = time.perf_counter() - t0
         best_port = min(best_port, (total - spent[0]) / n * 1e6)
-    return {"sync_us_per_eval": best_sync, "port_us_per_eval": best_port,
-            "ratio": best_port / best_sync}
+    return {"sync_us_per_eval": best_sync, "port_us_per_eval": best_port, "ratio": best_port / best_sync}
 
 
 def main() -> None:
@@ -183,21 +205,26 @@ def main() -> None:
     ap.add_argument("--speed-only", action="store_true")
     args = ap.parse_args()
     s = speed()
-    print(f"engine overhead, d 30 N 30 T 500 (best of 3): synchronous "
-          f"{s['sync_us_per_eval']:.2f} µs/eval, per-agent loop port "
-          f"{s['port_us_per_eval']:.2f} µs/eval, ratio {s['ratio']:.1f}x")
+    print(
+        f"engine overhead, d 30 N 30 T 500 (best of 3): synchronous "
+        f"{s['sync_us_per_eval']:.2f} µs/eval, per-agent loop port "
+        f"{s['port_us_per_eval']:.2f} µs/eval, ratio {s['ratio']:.1f}x"
+    )
     if args.speed_only:
         return
     t0 = time.perf_counter()
     rows = reference_table(args.seeds)
-    print(f"\nROA original mode, dim 30, N 30, T 500, {args.seeds} seeds "
-          f"({time.perf_counter() - t0:.0f} s); shifted: Welch t-test, ok when p >= 0.01")
-    print(f"{'function':10s} {'variant':9s} {'mean':>11s} {'sd':>10s} {'reference':>16s} "
-          f"{'p':>7s}  ok")
+    print(
+        f"\nROA original mode, dim 30, N 30, T 500, {args.seeds} seeds "
+        f"({time.perf_counter() - t0:.0f} s); shifted: Welch t-test, ok when p >= 0.01"
+    )
+    print(f"{'function':10s} {'variant':9s} {'mean':>11s} {'sd':>10s} {'reference':>16s} {'p':>7s}  ok")
     for r in rows:
-        print(f"{r['function']:10s} {'shifted' if r['shifted'] else 'origin':9s} "
-              f"{r['mean']:11.4g} {r['sd']:10.3g} {r['ref']:>16s} {r['p']:7.3f}  "
-              f"{'yes' if r['ok'] else 'NO'}")
+        print(
+            f"{r['function']:10s} {'shifted' if r['shifted'] else 'origin':9s} "
+            f"{r['mean']:11.4g} {r['sd']:10.3g} {r['ref']:>16s} {r['p']:7.3f}  "
+            f"{'yes' if r['ok'] else 'NO'}"
+        )
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ objective's time excluded) with and without a run folder, on a 10-d Sphere; and
 2 epochs) with 1 and 2 process workers.
 Not run by the tests.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,9 +53,18 @@ def run_sleep_tasks(kind: str, workers: int, tasks: int, sleep: float) -> dict:
         ex.shutdown()
     ideal = 60.0 * workers / sleep
     rate = 60.0 * tasks / wall
-    return {"executor": kind, "workers": workers, "tasks": tasks, "sleep_s": sleep,
-            "startup_s": startup, "wall_s": wall, "trials_per_min": rate,
-            "ideal_per_min": ideal, "efficiency": rate / ideal, "statuses": statuses}
+    return {
+        "executor": kind,
+        "workers": workers,
+        "tasks": tasks,
+        "sleep_s": sleep,
+        "startup_s": startup,
+        "wall_s": wall,
+        "trials_per_min": rate,
+        "ideal_per_min": ideal,
+        "efficiency": rate / ideal,
+        "statuses": statuses,
+    }
 
 
 def driver_overhead(trials: int = 400) -> list[dict]:
@@ -64,16 +74,21 @@ def driver_overhead(trials: int = 400) -> list[dict]:
     from vprsearch.space import Space
     from vprsearch.study import Study
 
-    space = Space.from_dict({"name": "sph10", "objective": {"function": "sphere"},
-                             "params": {"x": {"type": "float", "low": -5, "high": 5, "size": 10}}})
+    space = Space.from_dict(
+        {
+            "name": "sph10",
+            "objective": {"function": "sphere"},
+            "params": {"x": {"type": "float", "low": -5, "high": 5, "size": 10}},
+        }
+    )
     rows = []
     for journal in (False, True):
         with tempfile.TemporaryDirectory() as tmp:
-            study = Study(space, "random", budget=trials, seed=0, plots=False,
-                          run_dir=f"{tmp}/run" if journal else None)
+            study = Study(
+                space, "random", budget=trials, seed=0, plots=False, run_dir=f"{tmp}/run" if journal else None
+            )
             study.run()
-            rows.append({"journal": journal, "trials": trials,
-                         "ms_per_trial": 1000 * study.overhead_seconds / trials})
+            rows.append({"journal": journal, "trials": trials, "ms_per_trial": 1000 * study.overhead_seconds / trials})
     return rows
 
 
@@ -107,20 +122,31 @@ def vpr_throughput(workers: list[int], trials: int = 8) -> list[dict]:
         # warm the data and reference caches once, outside the timing
         Study(space, "random", budget=1, seed=99, plots=False, run_dir=f"{tmp}/warm").run()
         for w in workers:
-            study = Study(space, "random", budget=trials, seed=w, workers=w, executor="process",
-                          plots=False, test_best=False, run_dir=f"{tmp}/w{w}")
+            study = Study(
+                space,
+                "random",
+                budget=trials,
+                seed=w,
+                workers=w,
+                executor="process",
+                plots=False,
+                test_best=False,
+                run_dir=f"{tmp}/w{w}",
+            )
             t0 = time.perf_counter()
             study.run()
             wall = time.perf_counter() - t0
-            rows.append({"workers": w, "trials": trials, "wall_s": wall,
-                         "trials_per_min": 60 * trials / wall})
+            rows.append({"workers": w, "trials": trials, "wall_s": wall, "trials_per_min": 60 * trials / wall})
     return rows
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--executors", default="process,dask",
-                   help=f"comma-separated, of {', '.join(EXECUTOR_KINDS)} (default: process,dask)")
+    p.add_argument(
+        "--executors",
+        default="process,dask",
+        help=f"comma-separated, of {', '.join(EXECUTOR_KINDS)} (default: process,dask)",
+    )
     p.add_argument("--workers", default="1,2", help="comma-separated worker counts (default: 1,2)")
     p.add_argument("--tasks", type=int, default=8, help="tasks per cell (default: 8)")
     p.add_argument("--sleep", type=float, default=1.0, help="seconds each task sleeps (default: 1)")
@@ -150,22 +176,27 @@ def main(argv: list[str] | None = None) -> int:
         out["vpr"] = vpr_throughput(counts)
         print("tiny VPR space (ForestsNet-18, 32x32, width 8, 2 epochs), process executor:")
         for r in out["vpr"]:
-            print(f"  workers={r['workers']}  {r['trials']} trials in {r['wall_s']:.1f} s = "
-                  f"{r['trials_per_min']:.1f} trials/min")
+            print(
+                f"  workers={r['workers']}  {r['trials']} trials in {r['wall_s']:.1f} s = "
+                f"{r['trials_per_min']:.1f} trials/min"
+            )
     if a.skip_sleep:
         if a.out:
             with open(a.out, "w") as fh:
                 json.dump(out, fh, indent=2)
         return 0
-    rows = [run_sleep_tasks(k, w, a.tasks, a.sleep) for k in kinds for w in counts
-            if not (k == "serial" and w != 1)]
+    rows = [run_sleep_tasks(k, w, a.tasks, a.sleep) for k in kinds for w in counts if not (k == "serial" and w != 1)]
     out["sleep"] = rows
-    print(f"{'executor':<9} {'workers':>7} {'tasks':>5} {'start s':>8} {'wall s':>7} "
-          f"{'trials/min':>10} {'ideal':>6} {'eff':>5}  statuses")
+    print(
+        f"{'executor':<9} {'workers':>7} {'tasks':>5} {'start s':>8} {'wall s':>7} "
+        f"{'trials/min':>10} {'ideal':>6} {'eff':>5}  statuses"
+    )
     for r in rows:
-        print(f"{r['executor']:<9} {r['workers']:>7} {r['tasks']:>5} {r['startup_s']:>8.2f} "
-              f"{r['wall_s']:>7.2f} {r['trials_per_min']:>10.1f} {r['ideal_per_min']:>6.0f} "
-              f"{r['efficiency']:>5.1%}  {r['statuses']}")
+        print(
+            f"{r['executor']:<9} {r['workers']:>7} {r['tasks']:>5} {r['startup_s']:>8.2f} "
+            f"{r['wall_s']:>7.2f} {r['trials_per_min']:>10.1f} {r['ideal_per_min']:>6.0f} "
+            f"{r['efficiency']:>5.1%}  {r['statuses']}"
+        )
     if a.out:
         with open(a.out, "w") as fh:
             json.dump(out, fh, indent=2)

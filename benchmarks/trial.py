@@ -24,6 +24,7 @@
 ``--data-root`` defaults to ``$VPRSEARCH_DATA`` or ``../shared/datasets`` from the
 repository; a missing data set is skipped with a message. Not run by the tests.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,15 +50,34 @@ REPO = Path(__file__).resolve().parents[1]
 NS = (1, 5, 10)
 # Middle configurations named by the benchmark brief (searched params only).
 MIDDLE = {
-    "forestsnet": {"lr": 3e-3, "batch_size": 32, "depth": 18, "mixer_layers": 4, "descriptor_dim": 1024,
-                   "activation_binarizer": "leaky_sign", "weight_binarizer": "dorefa", "code": "float"},
-    "capsnet": {"lr": 3e-3, "batch_size": 32, "depth": 3, "routing_iters": 3, "descriptor_dim": 256,
-                "activation_binarizer": "none", "weight_binarizer": "none", "code": "float"},
+    "forestsnet": {
+        "lr": 3e-3,
+        "batch_size": 32,
+        "depth": 18,
+        "mixer_layers": 4,
+        "descriptor_dim": 1024,
+        "activation_binarizer": "leaky_sign",
+        "weight_binarizer": "dorefa",
+        "code": "float",
+    },
+    "capsnet": {
+        "lr": 3e-3,
+        "batch_size": 32,
+        "depth": 3,
+        "routing_iters": 3,
+        "descriptor_dim": 256,
+        "activation_binarizer": "none",
+        "weight_binarizer": "none",
+        "code": "float",
+    },
 }
 # name -> (spec without path, model image size (H, W), native size (H, W) for the raw baseline)
 DATASETS = {
-    "nordland64": ({"format": "sequence", "database": "summer", "queries": "winter", "tolerance": 2},
-                   [32, 64], [32, 64]),
+    "nordland64": (
+        {"format": "sequence", "database": "summer", "queries": "winter", "tolerance": 2},
+        [32, 64],
+        [32, 64],
+    ),
     "corridor": ({"format": "vprbench"}, [64, 64], [120, 160]),
 }
 
@@ -84,12 +104,25 @@ def train_and_test(model_name: str, fixed: dict, params: dict, data, seed: int, 
     tr, ev, _, model_cfg = split_config(model_name, config)
     torch.manual_seed(seed)
     model = build_model(model_name, model_cfg, num_places=data.train.num_places)
-    stats = train_model(model, data.train, lr=float(tr["lr"]), batch_size=int(tr["batch_size"]),
-                        epochs=int(tr["epochs"]), seed=seed, images_per_place=int(tr["images_per_place"]),
-                        augment=bool(tr["augment"]), weight_decay=float(tr["weight_decay"]))
-    out = {"train_seconds": stats.seconds, "epochs": stats.epochs, "steps": stats.steps,
-           "final_loss": stats.epoch_losses[-1] if stats.epoch_losses else None,
-           "train_accuracy": stats.final_train_accuracy, "config": {**model_cfg, **tr}}
+    stats = train_model(
+        model,
+        data.train,
+        lr=float(tr["lr"]),
+        batch_size=int(tr["batch_size"]),
+        epochs=int(tr["epochs"]),
+        seed=seed,
+        images_per_place=int(tr["images_per_place"]),
+        augment=bool(tr["augment"]),
+        weight_decay=float(tr["weight_decay"]),
+    )
+    out = {
+        "train_seconds": stats.seconds,
+        "epochs": stats.epochs,
+        "steps": stats.steps,
+        "final_loss": stats.epoch_losses[-1] if stats.epoch_losses else None,
+        "train_accuracy": stats.final_train_accuracy,
+        "config": {**model_cfg, **tr},
+    }
     t0 = time.perf_counter()
     for name, split in (("test", data.test), ("val", data.val)):
         db, _ = encode_images(model, split.database, int(ev["eval_batch_size"]), normalise)
@@ -112,20 +145,37 @@ def real_data(root: Path, names: list[str], epochs: int, seed: int) -> dict:
         spec = {"path": str(folder), **spec_base}
         t0 = time.perf_counter()
         raw_data = load_data(spec, tuple(native), seed=seed)
-        r = {"info": raw_data.info, "raw_pixel": {
-            "test": recalls(raw_pixel_descriptors(raw_data.test.database),
-                            raw_pixel_descriptors(raw_data.test.queries), raw_data.test),
-            "val": recalls(raw_pixel_descriptors(raw_data.val.database),
-                           raw_pixel_descriptors(raw_data.val.queries), raw_data.val),
-            "train_seconds": 0.0, "seconds": time.perf_counter() - t0}}
-        print(f"{name}: raw pixels test R@1 {r['raw_pixel']['test']['recall@1']:.3f} "
-              f"({raw_data.info['test_queries']} queries, {raw_data.info['test_database']} db)", flush=True)
+        r = {
+            "info": raw_data.info,
+            "raw_pixel": {
+                "test": recalls(
+                    raw_pixel_descriptors(raw_data.test.database),
+                    raw_pixel_descriptors(raw_data.test.queries),
+                    raw_data.test,
+                ),
+                "val": recalls(
+                    raw_pixel_descriptors(raw_data.val.database),
+                    raw_pixel_descriptors(raw_data.val.queries),
+                    raw_data.val,
+                ),
+                "train_seconds": 0.0,
+                "seconds": time.perf_counter() - t0,
+            },
+        }
+        print(
+            f"{name}: raw pixels test R@1 {r['raw_pixel']['test']['recall@1']:.3f} "
+            f"({raw_data.info['test_queries']} queries, {raw_data.info['test_database']} db)",
+            flush=True,
+        )
         data = load_data(spec, tuple(size), seed=seed)
         for model_name, sp in spaces.items():
             fixed = {**sp.fixed, "image_size": list(size)}
             r[model_name] = train_and_test(model_name, fixed, MIDDLE[model_name], data, seed, epochs)
-            print(f"{name}: {model_name} test R@1 {r[model_name]['test']['recall@1']:.3f} "
-                  f"train {r[model_name]['train_seconds']:.0f} s", flush=True)
+            print(
+                f"{name}: {model_name} test R@1 {r[model_name]['test']['recall@1']:.3f} "
+                f"train {r[model_name]['train_seconds']:.0f} s",
+                flush=True,
+            )
         results[name] = r
     return results
 
@@ -144,10 +194,29 @@ def trial_timing(epochs: int | None, seed: int) -> dict:
                 vpr_mod._DATA_MEMO.clear()  # the first trial of each space loads the data
                 rows = []
                 for label in ("first", "second"):
-                    r = run_trial(m, params, fixed, dict(sp.data), seed, reference=dict(sp.reference),
-                                  bcr_eps=float(sp.objective.get("bcr_eps", 1e-3)))
-                    row = {k2: r[k2] for k2 in ("seconds", "data_seconds", "train_seconds", "eval_seconds",
-                                                "recall@1", "bcr", "R_F", "epochs_run", "train_steps")}
+                    r = run_trial(
+                        m,
+                        params,
+                        fixed,
+                        dict(sp.data),
+                        seed,
+                        reference=dict(sp.reference),
+                        bcr_eps=float(sp.objective.get("bcr_eps", 1e-3)),
+                    )
+                    row = {
+                        k2: r[k2]
+                        for k2 in (
+                            "seconds",
+                            "data_seconds",
+                            "train_seconds",
+                            "eval_seconds",
+                            "recall@1",
+                            "bcr",
+                            "R_F",
+                            "epochs_run",
+                            "train_steps",
+                        )
+                    }
                     row["other_seconds"] = r["seconds"] - r["data_seconds"] - r["train_seconds"] - r["eval_seconds"]
                     row["trial"] = label
                     rows.append(row)
@@ -170,17 +239,24 @@ def print_tables(real: dict, timing: dict, epochs: int, timing_epochs: int | Non
             if "skipped" in r:
                 print(f"| {name} | skipped: {r['skipped']} | | | | |")
                 continue
-            for key, label in (("raw_pixel", "raw pixels 32x16"), ("forestsnet", "ForestsNet-18"),
-                               ("capsnet", "CapsNet")):
+            for key, label in (
+                ("raw_pixel", "raw pixels 32x16"),
+                ("forestsnet", "ForestsNet-18"),
+                ("capsnet", "CapsNet"),
+            ):
                 t = r[key]["test"]
-                print(f"| {name} | {label} | {t['recall@1']:.3f} | {t['recall@5']:.3f} | {t['recall@10']:.3f} "
-                      f"| {r[key]['train_seconds']:.0f} |")
+                print(
+                    f"| {name} | {label} | {t['recall@1']:.3f} | {t['recall@5']:.3f} | {t['recall@10']:.3f} "
+                    f"| {r[key]['train_seconds']:.0f} |"
+                )
         nord = real.get("nordland64", {})
         if "raw_pixel" in nord:
             raw, fn = nord["raw_pixel"]["test"]["recall@1"], nord["forestsnet"]["test"]["recall@1"]
             ratio = fn / raw if raw > 0 else float("inf")
-            print(f"\nNordland test: ForestsNet R@1 / raw-pixel R@1 = {fn:.3f} / {raw:.3f} = {ratio:.2f}x "
-                  f"-> goal (>= 2x) {'MET' if ratio >= 2 else 'NOT met'}")
+            print(
+                f"\nNordland test: ForestsNet R@1 / raw-pixel R@1 = {fn:.3f} / {raw:.3f} = {ratio:.2f}x "
+                f"-> goal (>= 2x) {'MET' if ratio >= 2 else 'NOT met'}"
+            )
     if timing:
         ep = "yaml default" if timing_epochs is None else str(timing_epochs)
         print(f"\n### Seconds per trial, median configuration, synthetic data (epochs: {ep})\n")
@@ -188,14 +264,18 @@ def print_tables(real: dict, timing: dict, epochs: int, timing_epochs: int | Non
         print("|---|---|---|---|---|---|---|---|")
         for m, t in timing.items():
             for row in t["trials"]:
-                print(f"| {m} | {row['trial']} | {row['seconds']:.1f} | {row['data_seconds']:.2f} | "
-                      f"{row['train_seconds']:.1f} | {row['eval_seconds']:.2f} | {row['other_seconds']:.1f} | "
-                      f"{row['recall@1']:.3f} |")
+                print(
+                    f"| {m} | {row['trial']} | {row['seconds']:.1f} | {row['data_seconds']:.2f} | "
+                    f"{row['train_seconds']:.1f} | {row['eval_seconds']:.2f} | {row['other_seconds']:.1f} | "
+                    f"{row['recall@1']:.3f} |"
+                )
         for m, t in timing.items():
             print(f"\n{m} median params: {t['params']}")
-        print("\nfirst trial: empty VPRSEARCH_CACHE for forestsnet (synthetic bank rendered, FP reference trained); "
-              "capsnet's first trial reads the bank from that cache and trains its reference; "
-              "second trial: data memoised in the process, reference read from the cache.")
+        print(
+            "\nfirst trial: empty VPRSEARCH_CACHE for forestsnet (synthetic bank rendered, FP reference trained); "
+            "capsnet's first trial reads the bank from that cache and trains its reference; "
+            "second trial: data memoised in the process, reference read from the cache."
+        )
 
 
 def main() -> None:
@@ -213,8 +293,11 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     timing_epochs = args.epochs if args.epochs is not None else (4 if args.quick else None)
-    epochs = timing_epochs if timing_epochs is not None else int(Space.from_yaml(
-        REPO / "search_spaces" / "forestsnet.yaml").fixed.get("epochs", 20))
+    epochs = (
+        timing_epochs
+        if timing_epochs is not None
+        else int(Space.from_yaml(REPO / "search_spaces" / "forestsnet.yaml").fixed.get("epochs", 20))
+    )
     names = [n for n in args.datasets.split(",") if n]
     unknown = sorted(set(names) - set(DATASETS))
     if unknown:
@@ -225,9 +308,20 @@ def main() -> None:
     print_tables(real, timing, epochs, timing_epochs)
     print(f"\nthreads {torch.get_num_threads()}, total {time.perf_counter() - t0:.0f} s")
     if args.out:
-        Path(args.out).write_text(json.dumps({"args": vars(args), "epochs": epochs, "timing_epochs": timing_epochs,
-                                              "threads": torch.get_num_threads(), "real": real, "timing": timing},
-                                             indent=1, default=str))
+        Path(args.out).write_text(
+            json.dumps(
+                {
+                    "args": vars(args),
+                    "epochs": epochs,
+                    "timing_epochs": timing_epochs,
+                    "threads": torch.get_num_threads(),
+                    "real": real,
+                    "timing": timing,
+                },
+                indent=1,
+                default=str,
+            )
+        )
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
 """Shared pytest configuration: markers, and a private cache folder per test session."""
+
 from __future__ import annotations
 
 import os

@@ -3,13 +3,14 @@
 They live in an importable module (not the test file) so that spawned process
 workers and Dask workers can unpickle them by reference.
 """
+
 from __future__ import annotations
 
 import os
 import signal
 import time
 
-COUNTER = 0   # module state: survives between tasks in a long-lived worker
+COUNTER = 0  # module state: survives between tasks in a long-lived worker
 
 
 def add(a: float, b: float = 0.0) -> float:

@@ -1,5 +1,6 @@
 """Module-level objectives with epochs for the multi-fidelity study tests (process
 workers and the SIGKILL subprocess import them)."""
+
 from __future__ import annotations
 
 import math
@@ -25,8 +26,7 @@ def curve(params: dict, epochs: int, seed: int = 0) -> dict:
     return {"value": curve_value(params, epochs)}
 
 
-def checkpointed(params: dict, epochs: int, from_epoch: int, checkpoint_dir: str,
-                 seed: int = 0) -> dict:
+def checkpointed(params: dict, epochs: int, from_epoch: int, checkpoint_dir: str, seed: int = 0) -> dict:
     """Like :func:`curve`, resuming "training" from the checkpoint of from_epoch (which
     must exist) and leaving one at ``epochs``, named as objectives/vpr.py names them."""
     time.sleep(float(os.environ.get("VPRSEARCH_TEST_SLEEP", "0")) * (epochs - from_epoch))

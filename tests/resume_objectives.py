@@ -1,4 +1,5 @@
 """Module-level stand-in objectives for the resume and signal tests (workers import them)."""
+
 from __future__ import annotations
 
 import hashlib
@@ -19,7 +20,7 @@ def order_sensitive(params: dict, seed: int = 0) -> dict:
     value = 0.0
     for name, v in params.items():
         digest = hashlib.sha256(json.dumps([name, v]).encode()).hexdigest()
-        value += int(digest[:8], 16) / 2 ** 32
+        value += int(digest[:8], 16) / 2**32
     log = os.environ.get("VPRSEARCH_TEST_LOG")
     if log:
         with open(log, "a") as f:

@@ -1,4 +1,5 @@
 """Module-level objectives for the driver tests (spawned workers import them by name)."""
+
 from __future__ import annotations
 
 import math

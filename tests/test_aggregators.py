@@ -1,4 +1,5 @@
 """Aggregators: dimensions, unit norm, hand-computed cases, gradient flow."""
+
 from __future__ import annotations
 
 import pytest

@@ -1,4 +1,5 @@
 """The package's shape: one error root, imports that point one way, no torch where none is needed."""
+
 from __future__ import annotations
 
 import ast
@@ -37,8 +38,9 @@ def _module_files() -> dict[str, Path]:
 
 
 def _type_checking(test: ast.expr) -> bool:
-    return ((isinstance(test, ast.Name) and test.id == "TYPE_CHECKING")
-            or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"))
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
 
 
 def _imports(node: ast.AST):
@@ -74,12 +76,11 @@ def import_graph() -> dict[str, dict[str, int]]:
             else:
                 if node.level:
                     parts = package.split(".")
-                    base = ".".join(parts[:len(parts) - node.level + 1] + [node.module or ""])
+                    base = ".".join(parts[: len(parts) - node.level + 1] + [node.module or ""])
                     base = base.rstrip(".")
                 else:
                     base = node.module or ""
-                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in files else base
-                           for a in node.names]
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in files else base for a in node.names]
             for t in targets:
                 if t in files and t != mod:
                     edges.setdefault(t, node.lineno)
@@ -89,7 +90,7 @@ def import_graph() -> dict[str, dict[str, int]]:
 
 def find_cycle(graph: dict[str, dict[str, int]]) -> list[str] | None:
     """One import cycle as ``[a, b, ..., a]``, or None (depth-first search, colours)."""
-    colour = dict.fromkeys(graph, 0)   # 0 new, 1 on the stack, 2 done
+    colour = dict.fromkeys(graph, 0)  # 0 new, 1 on the stack, 2 done
     stack: list[str] = []
 
     def visit(v: str) -> list[str] | None:
@@ -97,7 +98,7 @@ def find_cycle(graph: dict[str, dict[str, int]]) -> list[str] | None:
         stack.append(v)
         for w in sorted(graph[v]):
             if colour[w] == 1:
-                return stack[stack.index(w):] + [w]
+                return stack[stack.index(w) :] + [w]
             if colour[w] == 0 and (found := visit(w)):
                 return found
         stack.pop()
@@ -112,8 +113,8 @@ def find_cycle(graph: dict[str, dict[str, int]]) -> list[str] | None:
 
 def test_the_graph_sees_relative_function_level_and_type_checking_imports() -> None:
     g = import_graph()
-    assert "vprsearch.space" in g["vprsearch.optimizers.base"]          # from ..space import
-    assert "vprsearch.objectives.vpr" in g["vprsearch.objectives.builtin"]   # inside a function
+    assert "vprsearch.space" in g["vprsearch.optimizers.base"]  # from ..space import
+    assert "vprsearch.objectives.vpr" in g["vprsearch.objectives.builtin"]  # inside a function
     assert "vprsearch.errors" in g["vprsearch.objectives.vpr"]
     assert find_cycle({"a": {"b": 1}, "b": {"c": 1}, "c": {"a": 1}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b": 1}, "b": {}}) is None
@@ -131,24 +132,23 @@ def test_errors_is_a_leaf() -> None:
     assert import_graph()["vprsearch.errors"] == {}
 
 
-@pytest.mark.parametrize("module", ["vprsearch.optimizers", "vprsearch.space",
-                                    "vprsearch.objectives"])
+@pytest.mark.parametrize("module", ["vprsearch.optimizers", "vprsearch.space", "vprsearch.objectives"])
 def test_importing_the_search_foundation_does_not_import_torch(module: str) -> None:
     # the space is checked through the objective registry, which knows no model code
-    code = (f"import sys, {module}; from vprsearch.space import Space; "
-            "Space.from_dict({'name': 'm', 'objective': {'model': 'forestsnet'}, "
-            "'params': {'lr': {'type': 'float', 'low': 0.1, 'high': 1}}}); "
-            "print('torch' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, timeout=120)
+    code = (
+        f"import sys, {module}; from vprsearch.space import Space; "
+        "Space.from_dict({'name': 'm', 'objective': {'model': 'forestsnet'}, "
+        "'params': {'lr': {'type': 'float', 'low': 0.1, 'high': 1}}}); "
+        "print('torch' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "False", out.stderr
 
 
 def test_the_space_knows_objectives_only_through_their_registry() -> None:
     # builtin_names: only for the deprecated aliases space.SCORES, ...
     into_objectives = {m for m in import_graph()["vprsearch.space"] if ".objectives" in m}
-    assert into_objectives <= {"vprsearch.objectives.registry",
-                               "vprsearch.objectives.builtin_names"}
+    assert into_objectives <= {"vprsearch.objectives.registry", "vprsearch.objectives.builtin_names"}
 
 
 # ---------------------------------------------------------------- the error root
@@ -159,8 +159,12 @@ def test_every_exception_class_derives_from_the_root() -> None:
     for name in _all_modules():
         module = importlib.import_module(name)
         for obj_name, obj in vars(module).items():
-            if (inspect.isclass(obj) and issubclass(obj, Exception)
-                    and obj.__module__ == name and not issubclass(obj, VprsearchError)):
+            if (
+                inspect.isclass(obj)
+                and issubclass(obj, Exception)
+                and obj.__module__ == name
+                and not issubclass(obj, VprsearchError)
+            ):
                 strays.append(f"{name}.{obj_name}")
     assert not strays, f"exception classes outside VprsearchError: {strays}"
 
@@ -182,7 +186,8 @@ def test_trial_failed_is_one_class_wherever_it_is_imported() -> None:
 
 
 def test_cli_turns_any_vprsearch_error_into_one_line_and_exit_2(
-        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     from vprsearch import cli
     from vprsearch.journal import JournalError
 
@@ -206,6 +211,7 @@ _RANKINGS = [
 
 def _tied_objective(score: str, tiebreak: str):
     """Scores from three levels (many ties); the tiebreak missing, NaN or set by turns."""
+
     def objective(params: dict) -> dict:
         a = params["a"]
         out = {score: [0.5, 0.7, 0.7][a % 3], "bcr_saturated": a % 4 == 0}
@@ -214,22 +220,26 @@ def _tied_objective(score: str, tiebreak: str):
         elif a % 5 != 0:
             out[tiebreak] = float((a * 7) % 11)
         return out
+
     return objective
 
 
 @pytest.mark.parametrize(("score", "direction", "tiebreak"), _RANKINGS)
-def test_study_best_is_the_leaderboards_first_row(tmp_path: Path, score: str, direction: str,
-                                                 tiebreak: str) -> None:
+def test_study_best_is_the_leaderboards_first_row(tmp_path: Path, score: str, direction: str, tiebreak: str) -> None:
     from vprsearch.leaderboard import rank_key, sort_trials
     from vprsearch.space import Space
     from vprsearch.study import Study
 
-    space = Space.from_dict({
-        "name": "ties", "objective": {"model": "forestsnet", "score": score,
-                                      "direction": direction, "tiebreak": tiebreak},
-        "params": {"a": {"type": "categorical", "choices": list(range(20))}}})
-    study = Study(space, "grid", budget=20, objective=_tied_objective(score, tiebreak),
-                  run_dir=tmp_path / "run", plots=False)
+    space = Space.from_dict(
+        {
+            "name": "ties",
+            "objective": {"model": "forestsnet", "score": score, "direction": direction, "tiebreak": tiebreak},
+            "params": {"a": {"type": "categorical", "choices": list(range(20))}},
+        }
+    )
+    study = Study(
+        space, "grid", budget=20, objective=_tied_objective(score, tiebreak), run_dir=tmp_path / "run", plots=False
+    )
     best = study.run()
     lb = json.loads((tmp_path / "run" / "leaderboard.json").read_text())
     first = lb["trials"][0]
@@ -238,11 +248,14 @@ def test_study_best_is_the_leaderboards_first_row(tmp_path: Path, score: str, di
     again = sort_trials([dict(t) for t in lb["trials"]], direction, tiebreak, score)
     assert [t["number"] for t in again] == [t["number"] for t in lb["trials"]]
     ranked = [t for t in study.history if t.status == "ok"]
-    by_key = min(ranked, key=lambda t: rank_key(t.value, t.metrics.get(tiebreak), t.number,
-                                                t.metrics, score=score, direction=direction,
-                                                tiebreak=tiebreak))
+    by_key = min(
+        ranked,
+        key=lambda t: rank_key(
+            t.value, t.metrics.get(tiebreak), t.number, t.metrics, score=score, direction=direction, tiebreak=tiebreak
+        ),
+    )
     assert by_key.number == best.number
-    assert any(tiebreak not in t.metrics for t in ranked)    # the case this is about
+    assert any(tiebreak not in t.metrics for t in ranked)  # the case this is about
 
 
 # ------------------------------------------------------------------ statuses
@@ -251,7 +264,7 @@ def test_trial_statuses_are_defined_once_and_stay_plain_strings() -> None:
     from vprsearch.optimizers import STATUSES as TOLD
     from vprsearch.status import TrialStatus
 
-    assert TOLD == ("ok", "failed", "timeout", "pruned")     # pruned kept for issue 15
+    assert TOLD == ("ok", "failed", "timeout", "pruned")  # pruned kept for issue 15
     assert LISTED == (*TOLD, "running")
     assert {s.value for s in TrialStatus} >= set(LISTED)
     assert TrialStatus.OK == "ok" and f"{TrialStatus.PRUNED}" == "pruned"
@@ -276,8 +289,11 @@ def test_json_clean_makes_strict_json() -> None:
     np = pytest.importorskip("numpy")
     from vprsearch.fileio import json_clean
 
-    raw = {1: (np.float32(0.5), float("nan"), np.int64(3), np.array([1.0, np.inf])),
-           "p": Path("a/b"), "b": np.bool_(True)}
+    raw = {
+        1: (np.float32(0.5), float("nan"), np.int64(3), np.array([1.0, np.inf])),
+        "p": Path("a/b"),
+        "b": np.bool_(True),
+    }
     assert json_clean(raw) == {"1": [0.5, None, 3, [1.0, None]], "p": "a/b", "b": True}
     with pytest.raises(TypeError):
         json_clean({"x": object()})

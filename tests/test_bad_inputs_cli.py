@@ -4,6 +4,7 @@ Each case builds its inputs in a temporary folder and returns the command line,
 the phrases its error must contain and the folder that must stay as it was
 (absent for a new run; byte for byte the same for a resume).
 """
+
 from __future__ import annotations
 
 import errno
@@ -22,8 +23,7 @@ from vprsearch.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 FORESTSNET = ROOT / "search_spaces" / "forestsnet.yaml"
-SPHERE = ("name: sph\nobjective: {function: sphere}\n"
-          "params:\n  x: {type: float, low: -5, high: 5, size: 3}\n")
+SPHERE = "name: sph\nobjective: {function: sphere}\nparams:\n  x: {type: float, low: -5, high: 5, size: 3}\n"
 IS_ROOT = os.geteuid() == 0
 
 
@@ -41,8 +41,23 @@ def new_run(tmp: Path, *flags: str, space: str | None = None) -> list[str]:
 def template(tmp_path_factory) -> Path:
     """A small finished function run; resume cases work on copies of it."""
     run = tmp_path_factory.mktemp("template") / "run"
-    assert main(["run", "--space", sphere(run.parent), "--optimizer", "random", "--budget", "5",
-                 "--run-dir", str(run), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "--space",
+                sphere(run.parent),
+                "--optimizer",
+                "random",
+                "--budget",
+                "5",
+                "--run-dir",
+                str(run),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return run
 
 
@@ -69,8 +84,7 @@ def serve(kind: str) -> str:
     sock.bind(("127.0.0.1", 0))
     sock.listen(8)
     held: list = []
-    threading.Thread(target=lambda: [held.append(sock.accept()) for _ in range(8)],
-                     daemon=True).start()
+    threading.Thread(target=lambda: [held.append(sock.accept()) for _ in range(8)], daemon=True).start()
     return f"tcp://127.0.0.1:{sock.getsockname()[1]}"
 
 
@@ -189,18 +203,27 @@ def c_unknown_fixed_key(tmp, tpl):
 
 
 def c_unknown_set_key(tmp, tpl):
-    return new_run(tmp, "--set", "colour=red", space=str(FORESTSNET)), \
-        ["--set colour=red", "unknown setting for model forestsnet"], tmp / "run"
+    return (
+        new_run(tmp, "--set", "colour=red", space=str(FORESTSNET)),
+        ["--set colour=red", "unknown setting for model forestsnet"],
+        tmp / "run",
+    )
 
 
 def c_bad_set_type(tmp, tpl):
-    return new_run(tmp, "--set", "epochs=abc", space=str(FORESTSNET)), \
-        ["--set epochs=abc", "must be an integer"], tmp / "run"
+    return (
+        new_run(tmp, "--set", "epochs=abc", space=str(FORESTSNET)),
+        ["--set epochs=abc", "must be an integer"],
+        tmp / "run",
+    )
 
 
 def c_bad_set_value(tmp, tpl):
-    return new_run(tmp, "--set", "activation_binarizer=bogus", space=str(FORESTSNET)), \
-        ["do not build a forestsnet", "bogus"], tmp / "run"
+    return (
+        new_run(tmp, "--set", "activation_binarizer=bogus", space=str(FORESTSNET)),
+        ["do not build a forestsnet", "bogus"],
+        tmp / "run",
+    )
 
 
 def c_categorical_on_function(tmp, tpl):
@@ -214,34 +237,43 @@ def c_set_on_function(tmp, tpl):
 
 def c_empty_data_folder(tmp, tpl):
     (tmp / "data").mkdir()
-    return new_run(tmp, "--data", str(tmp / "data"), "--data-format", "sequence",
-                   space=str(FORESTSNET)), ["no images", str(tmp / "data")], tmp / "run"
+    return (
+        new_run(tmp, "--data", str(tmp / "data"), "--data-format", "sequence", space=str(FORESTSNET)),
+        ["no images", str(tmp / "data")],
+        tmp / "run",
+    )
 
 
 def c_data_folder_without_images(tmp, tpl):
     (tmp / "data" / "summer").mkdir(parents=True)
     (tmp / "data" / "summer" / "notes.txt").write_text("no pictures here")
-    return new_run(tmp, "--data", str(tmp / "data"), "--data-format", "sequence",
-                   space=str(FORESTSNET)), ["no images", str(tmp / "data")], tmp / "run"
+    return (
+        new_run(tmp, "--data", str(tmp / "data"), "--data-format", "sequence", space=str(FORESTSNET)),
+        ["no images", str(tmp / "data")],
+        tmp / "run",
+    )
 
 
 def c_scheduler_http(tmp, tpl):
     addr = serve("http")
-    return new_run(tmp, "--executor", "dask", "--scheduler", addr), \
-        [f"cannot reach Dask scheduler at {addr}"], tmp / "run"
+    return (
+        new_run(tmp, "--executor", "dask", "--scheduler", addr),
+        [f"cannot reach Dask scheduler at {addr}"],
+        tmp / "run",
+    )
 
 
 def c_scheduler_silent(tmp, tpl):
     addr = serve("silent")
-    return new_run(tmp, "--executor", "dask", "--scheduler", addr), \
-        [f"cannot reach Dask scheduler at {addr}"], tmp / "run"
+    return (
+        new_run(tmp, "--executor", "dask", "--scheduler", addr),
+        [f"cannot reach Dask scheduler at {addr}"],
+        tmp / "run",
+    )
 
 
 def c_scheduler_without_dask(tmp, tpl):
-    return new_run(tmp, "--scheduler", "tcp://127.0.0.1:1"), ["--scheduler needs --executor dask"], \
-        tmp / "run"
-
-
+    return new_run(tmp, "--scheduler", "tcp://127.0.0.1:1"), ["--scheduler needs --executor dask"], tmp / "run"
 
 
 def c_read_only_run_folder(tmp, tpl):
@@ -257,8 +289,11 @@ def c_unreadable_data_folder(tmp, tpl):
         pytest.skip("root may read any folder")
     (tmp / "data" / "summer").mkdir(parents=True)
     (tmp / "data" / "summer").chmod(0)
-    return new_run(tmp, "--data", str(tmp / "data"), "--data-format", "sequence",
-                   space=str(FORESTSNET)), [str(tmp / "data")], tmp / "run"
+    return (
+        new_run(tmp, "--data", str(tmp / "data"), "--data-format", "sequence", space=str(FORESTSNET)),
+        [str(tmp / "data")],
+        tmp / "run",
+    )
 
 
 CASES = {name[2:]: fn for name, fn in dict(globals()).items() if name.startswith("c_")}
@@ -273,7 +308,7 @@ def snapshot(path: Path) -> dict | None:
     out: dict = {}
     for p in sorted(path.rglob("*")):
         if p.name.endswith(("-shm", "-wal")):
-            continue   # SQLite's own index/log files: a reader may touch them
+            continue  # SQLite's own index/log files: a reader may touch them
         try:
             out[str(p.relative_to(path))] = _content(p) if p.is_file() else b"<dir>"
         except PermissionError:
@@ -303,7 +338,7 @@ def test_bad_input_exit_2_one_line_nothing_written(case, tmp_path, template, cap
     finally:
         for p in (tmp_path / "run", tmp_path / "data" / "summer"):
             if p.is_dir():
-                p.chmod(0o755)   # so pytest can clean up
+                p.chmod(0o755)  # so pytest can clean up
     err = capsys.readouterr().err.strip()
     assert code == 2, err
     assert err.startswith("vprsearch: error: ") and "\n" not in err, err
@@ -319,7 +354,7 @@ def test_full_disk_at_run_time_is_one_line_and_resumable(tmp_path, capsys, monke
     import importlib
 
     journal = importlib.import_module("vprsearch.journal")
-    leaderboard = importlib.import_module("vprsearch.leaderboard")   # not the package's function
+    leaderboard = importlib.import_module("vprsearch.leaderboard")  # not the package's function
 
     run = tmp_path / "run"
     argv = new_run(tmp_path, "--optimizer", "random", "--budget", "12", "--quiet")
@@ -348,7 +383,7 @@ def test_full_disk_at_run_time_is_one_line_and_resumable(tmp_path, capsys, monke
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "Traceback" not in err
     assert str(run) in err and f"--resume {run}" in err and "free space" in err
-    monkeypatch.undo()          # space freed
+    monkeypatch.undo()  # space freed
     assert main(["run", "--resume", str(run), "--quiet"]) == 0
     assert "12 trials (12 ok" in capsys.readouterr().out
 
@@ -361,14 +396,13 @@ def test_resume_with_budget_extends_it_and_says_so(tmp_path, capsys, template):
     assert "budget raised from 5 to 9" in captured.err
     assert "9 trials (9 ok" in captured.out
     after = _rows(run)
-    assert after[:len(before)] == before and len(after) == 9
+    assert after[: len(before)] == before and len(after) == 9
 
 
 def _rows(run: Path) -> list:
     con = sqlite3.connect(str(run / "journal.sqlite"))
     try:
-        return con.execute("SELECT number, params, value FROM trials WHERE status='ok' "
-                           "ORDER BY number").fetchall()
+        return con.execute("SELECT number, params, value FROM trials WHERE status='ok' ORDER BY number").fetchall()
     finally:
         con.close()
 
@@ -379,6 +413,7 @@ def test_the_first_failure_reason_is_printed(tmp_path, capsys, monkeypatch):
     def failing(space, seed, run_dir=None):
         def objective(params):
             raise RuntimeError("the data folder vanished")
+
         return objective
 
     monkeypatch.setattr(study, "default_objective", failing)

@@ -11,6 +11,7 @@ Tables (issue 10's audit, cases made in tmp_path):
 * space files: duplicate keys, an alias bomb inside ``fixed:``, non-UTF-8 bytes, ...
   for ``vprsearch run --space``.
 """
+
 from __future__ import annotations
 
 import json
@@ -31,8 +32,13 @@ from vprsearch.vpr.size import save_packed
 
 H = W = 16
 CONFIG = {"depth": 18, "width": 4, "stem": "small", "image_size": [H, W], "descriptor_dim": 32, "mixer_layers": 1}
-META = {"model": "forestsnet", "config": CONFIG, "eval": {"code": "bits", "minkowski_p": 2.0, "eval_batch_size": 8},
-        "image_size": [H, W], "normalisation": "imagenet"}
+META = {
+    "model": "forestsnet",
+    "config": CONFIG,
+    "eval": {"code": "bits", "minkowski_p": 2.0, "eval_batch_size": 8},
+    "image_size": [H, W],
+    "normalisation": "imagenet",
+}
 
 
 # --------------------------------------------------------------------------- the packed format, by the spec
@@ -40,7 +46,7 @@ def _split(blob: bytes) -> tuple[dict, bytes]:
     """(header, data section) of a version-2 file."""
     (jlen,) = struct.unpack_from("<I", blob, 12)
     start = 16 + jlen
-    return json.loads(blob[16:start]), blob[start + (-start % 8):-4]
+    return json.loads(blob[16:start]), blob[start + (-start % 8) : -4]
 
 
 def _pack(header: dict | bytes, data: bytes, version: int = 2) -> bytes:
@@ -52,10 +58,12 @@ def _pack(header: dict | bytes, data: bytes, version: int = 2) -> bytes:
 
 def _edit(change: Callable[[dict], None]) -> Callable[[bytes], bytes]:
     """A mutator: parse the header, ``change`` it, re-sign (valid CRC32: a crafted file)."""
+
     def mutate(blob: bytes) -> bytes:
         header, data = _split(blob)
         change(header)
         return _pack(header, data)
+
     return mutate
 
 
@@ -105,8 +113,11 @@ MODEL_CASES: list[tuple[str, Callable[[bytes], bytes], str]] = [
     ("giant_descriptor", _edit(_cfg(descriptor_dim=2**31)), r"metadata\.config\.descriptor_dim"),
     ("giant_image", _edit(_cfg(image_size=[4096, 4096])), r"metadata\.config\.image_size = \[4096, 4096\]"),
     ("giant_image_meta", _edit(_set_meta("image_size", [4096, 4096])), r"metadata\.image_size = \[4096, 4096\]"),
-    ("huge_model_in_bounds", _edit(_cfg(width=4096, depth=50, image_size=[2048, 2048])),
-     r"describes a forestsnet of [\d,]+ parameters, more than the [\d,]+-byte data section"),
+    (
+        "huge_model_in_bounds",
+        _edit(_cfg(width=4096, depth=50, image_size=[2048, 2048])),
+        r"describes a forestsnet of [\d,]+ parameters, more than the [\d,]+-byte data section",
+    ),
     ("unknown_config_key", _edit(_cfg(bogus=1)), r"cannot rebuild the model from its metadata \(unknown config"),
     ("tensor_nbytes_wrong", _edit(_tensor0(nbytes=3)), r"nbytes = 3, but"),
     ("tensor_past_the_data", _edit(_tensor0(offset=10**9)), r"offset = 1000000000 is out of bounds"),
@@ -115,8 +126,11 @@ MODEL_CASES: list[tuple[str, Callable[[bytes], bytes], str]] = [
     ("tensors_renamed", _edit(_tensor0(name="no.such.weight")), "tensors do not match the model"),
     ("data_nbytes_lies", _edit(lambda h: h.update(data_nbytes=h["data_nbytes"] + 8)), "truncated packed model"),
     ("crc_mismatch", _flip_data_byte, "CRC32 mismatch"),
-    ("header_edited_bits_to_sign", lambda b: b.replace(b'"code": "bits"', b'"code": "sign"'),
-     r"CRC32 mismatch: the header or the data was changed"),
+    (
+        "header_edited_bits_to_sign",
+        lambda b: b.replace(b'"code": "bits"', b'"code": "sign"'),
+        r"CRC32 mismatch: the header or the data was changed",
+    ),
     ("eval_code_unknown", _edit(_set_meta("eval", {"code": "hash"})), r"eval\.code 'hash' is not one of"),
     ("eval_not_object", _edit(_set_meta("eval", [1])), "metadata 'eval' must be an object"),
     ("eval_batch_giant", _edit(_set_meta("eval", {"eval_batch_size": 10**9})), r"eval\.eval_batch_size"),
@@ -165,8 +179,15 @@ def test_good_file_loads(tmp_path: Path, good_blob: bytes, capsys: pytest.Captur
 
 @pytest.mark.parametrize("command", ["export", "evaluate"])
 @pytest.mark.parametrize("case, mutate, message", MODEL_CASES, ids=[c[0] for c in MODEL_CASES])
-def test_bad_model_file(tmp_path: Path, good_blob: bytes, capsys: pytest.CaptureFixture, command: str,
-                        case: str, mutate: Callable[[bytes], bytes], message: str) -> None:
+def test_bad_model_file(
+    tmp_path: Path,
+    good_blob: bytes,
+    capsys: pytest.CaptureFixture,
+    command: str,
+    case: str,
+    mutate: Callable[[bytes], bytes],
+    message: str,
+) -> None:
     bad = mutate(good_blob)
     t0 = time.perf_counter()
     if command == "export":
@@ -180,8 +201,10 @@ def test_bad_model_file(tmp_path: Path, good_blob: bytes, capsys: pytest.Capture
         target = tmp_path / "bad.vprs"
         target.write_bytes(bad)
         report = tmp_path / "report.json"
-        line = _one_line_exit_2(["evaluate", str(target), "--data", str(tmp_path), "--data-format", "synthetic",
-                                 "--json", str(report)], capsys)
+        line = _one_line_exit_2(
+            ["evaluate", str(target), "--data", str(tmp_path), "--data-format", "synthetic", "--json", str(report)],
+            capsys,
+        )
         assert not report.exists()
     assert str(target) in line, line
     assert re.search(message, line), line
@@ -189,23 +212,40 @@ def test_bad_model_file(tmp_path: Path, good_blob: bytes, capsys: pytest.Capture
 
 
 def test_model_path_is_a_folder_or_missing(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    line = _one_line_exit_2(["evaluate", str(tmp_path), "--data", str(tmp_path), "--data-format", "synthetic"],
-                            capsys)
+    line = _one_line_exit_2(["evaluate", str(tmp_path), "--data", str(tmp_path), "--data-format", "synthetic"], capsys)
     assert "no leaderboard.json" in line
-    line = _one_line_exit_2(["evaluate", str(tmp_path / "nope.vprs"), "--data", str(tmp_path),
-                             "--data-format", "synthetic"], capsys)
+    line = _one_line_exit_2(
+        ["evaluate", str(tmp_path / "nope.vprs"), "--data", str(tmp_path), "--data-format", "synthetic"], capsys
+    )
     assert "model file not found" in line
 
 
 # --------------------------------------------------------------------------- leaderboards
-TRIAL = {"number": 1, "status": "ok", "params": {"lr": 0.1}, "value": 0.5, "tiebreak_value": None,
-         "seconds": 1.0, "repeat_of": None}
-GOOD_LB = {"schema_version": 1,
-           "run": {"name": "r", "space": {"name": "s"}, "optimizer": {"name": "roa"}, "score": "bcr",
-                   "direction": "maximize", "tiebreak": None, "seed": 0, "budget": 2},
-           "counts": {"trials": 1, "ok": 1, "failed": 0, "timeout": 0, "pruned": 0, "repeats": 0, "retries": 0,
-                      "running": 0},
-           "best": TRIAL, "trials": [TRIAL]}
+TRIAL = {
+    "number": 1,
+    "status": "ok",
+    "params": {"lr": 0.1},
+    "value": 0.5,
+    "tiebreak_value": None,
+    "seconds": 1.0,
+    "repeat_of": None,
+}
+GOOD_LB = {
+    "schema_version": 1,
+    "run": {
+        "name": "r",
+        "space": {"name": "s"},
+        "optimizer": {"name": "roa"},
+        "score": "bcr",
+        "direction": "maximize",
+        "tiebreak": None,
+        "seed": 0,
+        "budget": 2,
+    },
+    "counts": {"trials": 1, "ok": 1, "failed": 0, "timeout": 0, "pruned": 0, "repeats": 0, "retries": 0, "running": 0},
+    "best": TRIAL,
+    "trials": [TRIAL],
+}
 
 
 def _lb(**over) -> dict:
@@ -232,10 +272,16 @@ LEADERBOARD_CASES: list[tuple[str, bytes, str]] = [
     ("trials_an_object", json.dumps(_lb(trials={"1": TRIAL})).encode(), "trials is an object, expected a list"),
     ("trial_a_string", json.dumps(_lb(trials=["trial 1"])).encode(), r"trials\[0\] is a string, expected a trial"),
     ("trial_without_number", json.dumps(_lb(trials=[{"status": "ok"}])).encode(), r"trials\[0\] has no 'number'"),
-    ("trial_number_text", json.dumps(_lb(trials=[{**TRIAL, "number": "1"}])).encode(),
-     r"trials\[0\]\.number is a string, expected an integer"),
-    ("trial_status_unknown", json.dumps(_lb(trials=[{**TRIAL, "status": "done"}])).encode(),
-     r"trials\[0\]\.status is 'done'"),
+    (
+        "trial_number_text",
+        json.dumps(_lb(trials=[{**TRIAL, "number": "1"}])).encode(),
+        r"trials\[0\]\.number is a string, expected an integer",
+    ),
+    (
+        "trial_status_unknown",
+        json.dumps(_lb(trials=[{**TRIAL, "status": "done"}])).encode(),
+        r"trials\[0\]\.status is 'done'",
+    ),
     ("trial_value_text", json.dumps(_lb(trials=[{**TRIAL, "value": "high"}])).encode(), r"trials\[0\]\.value"),
     ("best_a_list", json.dumps(_lb(best=[1])).encode(), "best is a list, expected a trial"),
     ("run_a_list", json.dumps(_lb(run=[])).encode(), "run is a list, expected an object"),
@@ -279,13 +325,23 @@ def test_bad_leaderboard_cli(tmp_path: Path, capsys: pytest.CaptureFixture, case
     assert str(tmp_path / "leaderboard.json") in line
 
 
-EXPORT_LB_CASES = ["a_list", "trials_an_object", "trial_a_string", "trial_without_number", "trial_number_text",
-                   "best_a_list", "run_a_list", "not_json", "not_utf8"]
+EXPORT_LB_CASES = [
+    "a_list",
+    "trials_an_object",
+    "trial_a_string",
+    "trial_without_number",
+    "trial_number_text",
+    "best_a_list",
+    "run_a_list",
+    "not_json",
+    "not_utf8",
+]
 
 
 @pytest.mark.parametrize("case", EXPORT_LB_CASES)
-def test_export_of_a_run_with_a_bad_leaderboard(tmp_path: Path, good_blob: bytes, capsys: pytest.CaptureFixture,
-                                                case: str) -> None:
+def test_export_of_a_run_with_a_bad_leaderboard(
+    tmp_path: Path, good_blob: bytes, capsys: pytest.CaptureFixture, case: str
+) -> None:
     run = _fake_run(tmp_path, good_blob)
     (run / "leaderboard.json").write_bytes(LEADERBOARD_TEXT[case])
     line = _one_line_exit_2(["export", str(run), "--out", str(tmp_path / "o.vprs")], capsys)
@@ -299,18 +355,27 @@ params:
   x: {type: float, low: -1.0, high: 1.0, size: 2}
 """
 BOMB = "fixed:\n  a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + "".join(
-    f"  {chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]\n" for i in range(8))
+    f"  {chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]\n" for i in range(8)
+)
 
 SPACE_CASES: list[tuple[str, bytes, str]] = [
-    ("duplicate_top_key", (GOOD_SPACE + "name: again\n").encode(),
-     r"not valid YAML at line 5: duplicate key 'name' \(first at line 1\)"),
-    ("duplicate_param_key", GOOD_SPACE.replace("size: 2}", "size: 2}\n  x: {type: float, low: 0, high: 1}").encode(),
-     r"line 5: duplicate key 'x' \(first at line 4\)"),
-    ("duplicate_flow_key", GOOD_SPACE.replace("low: -1.0,", "low: -1.0, low: 0.0,").encode(),
-     r"duplicate key 'low'"),
+    (
+        "duplicate_top_key",
+        (GOOD_SPACE + "name: again\n").encode(),
+        r"not valid YAML at line 5: duplicate key 'name' \(first at line 1\)",
+    ),
+    (
+        "duplicate_param_key",
+        GOOD_SPACE.replace("size: 2}", "size: 2}\n  x: {type: float, low: 0, high: 1}").encode(),
+        r"line 5: duplicate key 'x' \(first at line 4\)",
+    ),
+    ("duplicate_flow_key", GOOD_SPACE.replace("low: -1.0,", "low: -1.0, low: 0.0,").encode(), r"duplicate key 'low'"),
     ("alias_bomb_in_fixed", (GOOD_SPACE + BOMB).encode(), r"expands to more than 100000 values .*alias bomb"),
-    ("many_aliases", (GOOD_SPACE + "fixed:\n  a: &a 1\n  b: [" + ", ".join(["*a"] * 150) + "]\n").encode(),
-     r"more than 100 aliases"),
+    (
+        "many_aliases",
+        (GOOD_SPACE + "fixed:\n  a: &a 1\n  b: [" + ", ".join(["*a"] * 150) + "]\n").encode(),
+        r"more than 100 aliases",
+    ),
     ("recursive_alias", (GOOD_SPACE + "fixed:\n  a: &a [1, *a]\n").encode(), "recursive alias"),
     ("deep_nesting", (GOOD_SPACE + "fixed:\n  a: " + "[" * 5000 + "]" * 5000 + "\n").encode(), "nested more than 100"),
     ("latin1", GOOD_SPACE.replace("demo", "d\xe9mo").encode("latin-1"), r"not UTF-8 text \(byte 0xe9 at offset 7\)"),

@@ -1,4 +1,5 @@
 """vprsearch.bayes: BEST and Plackett-Luce on synthetic data with a known truth."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -25,7 +26,7 @@ def test_best_clearly_better_and_direction_flips():
     d = up["diagnostics"]
     assert 0.1 < d["acceptance"] < 0.9
     assert all(t is not None and t > 1 for t in d["autocorr_time"])
-    assert d["warning"] is None          # 1500 kept steps > 50 tau (tau ~ 20 with DE moves)
+    assert d["warning"] is None  # 1500 kept steps > 50 tau (tau ~ 20 with DE moves)
 
 
 def test_best_same_distribution_is_practically_equal():
@@ -58,8 +59,7 @@ def test_best_identical_scores_and_reproducible_and_bad_input():
 
 def test_plackett_luce_known_order_and_direction():
     rng = np.random.default_rng(3)
-    blocks = [{0: rng.normal(0.0, 0.5), 1: rng.normal(2.0, 0.5), 2: rng.normal(1.0, 0.5)}
-              for _ in range(10)]
+    blocks = [{0: rng.normal(0.0, 0.5), 1: rng.normal(2.0, 0.5), 2: rng.normal(1.0, 0.5)} for _ in range(10)]
     up = plackett_luce(blocks, 3, direction="maximize", settings=FAST)
     assert int(np.argmax(up["p_best"])) == 1
     assert sum(up["p_best"]) == pytest.approx(1.0)
@@ -98,6 +98,6 @@ def test_plackett_luce_bad_input():
 
 def test_hdi():
     x = np.arange(100.0)
-    assert hdi(x, 0.5) == [0.0, 50.0]          # every window of 51 points has width 50
+    assert hdi(x, 0.5) == [0.0, 50.0]  # every window of 51 points has width 50
     skewed = np.concatenate([np.zeros(90), np.arange(1.0, 11.0)])
-    assert hdi(skewed, 0.9) == [0.0, 1.0]       # 91 points: the 90 zeros and the 1
+    assert hdi(skewed, 0.9) == [0.0, 1.0]  # 91 points: the 90 zeros and the 1

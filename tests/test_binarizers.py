@@ -1,4 +1,5 @@
 """Binarizers: forward values and gradients against the formulas in vpr/binarizers.py."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -210,7 +211,9 @@ def test_none_weight_is_identity() -> None:
     assert b.precision == 32
 
 
-@pytest.mark.parametrize("name,bits", [("ste_sign", 1), ("magnitude_aware_sign", 1), ("dorefa", 1), ("dorefa", 2), ("dorefa", 4)])
+@pytest.mark.parametrize(
+    "name,bits", [("ste_sign", 1), ("magnitude_aware_sign", 1), ("dorefa", 1), ("dorefa", 2), ("dorefa", 4)]
+)
 def test_encode_decode_is_bit_identical(name: str, bits: int) -> None:
     torch.manual_seed(0)
     w = torch.randn(5, 4, 3, 3)

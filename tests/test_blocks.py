@@ -1,4 +1,5 @@
 """Block layouts (paper, bireal, reactnet): shapes, gradient flow, formulas, twin, errors."""
+
 from __future__ import annotations
 
 import pytest
@@ -12,16 +13,26 @@ from vprsearch.vpr.layers import BLOCKS, BinaryConv2d, BinaryResidualUnit, RPReL
 from vprsearch.vpr.resnet import BinaryResNet, BiRealBasicBlock
 
 TINY = {"depth": 18, "width": 4, "stem": "small", "image_size": [16, 16], "descriptor_dim": 32, "mixer_layers": 1}
-CAPS = {"depth": 3, "width": 8, "descriptor_dim": 32, "capsule_dim": 8, "primary_types": 2, "primary_grid": 2,
-        "downsample": 2, "activation_binarizer": "ste_sign", "weight_binarizer": "ste_sign"}
+CAPS = {
+    "depth": 3,
+    "width": 8,
+    "descriptor_dim": 32,
+    "capsule_dim": 8,
+    "primary_types": 2,
+    "primary_grid": 2,
+    "downsample": 2,
+    "activation_binarizer": "ste_sign",
+    "weight_binarizer": "ste_sign",
+}
 
 
 @pytest.mark.parametrize("block", BLOCKS)
 @pytest.mark.parametrize("depth", [18, 50])
 @pytest.mark.parametrize("stem,stage1_stride,out_stage", [("small", 1, 3), ("small", 2, 3), ("imagenet", 1, 4)])
 @pytest.mark.parametrize("hw", [(32, 64), (64, 64), (30, 45)])
-def test_forward_shapes(block: str, depth: int, stem: str, stage1_stride: int, out_stage: int,
-                        hw: tuple[int, int]) -> None:
+def test_forward_shapes(
+    block: str, depth: int, stem: str, stage1_stride: int, out_stage: int, hw: tuple[int, int]
+) -> None:
     torch.manual_seed(0)
     net = BinaryResNet(depth, 4, stem, out_stage, block=block, stage1_stride=stage1_stride).eval()
     with torch.no_grad():
@@ -55,8 +66,11 @@ def _dead_parameters(m: torch.nn.Module, x: torch.Tensor) -> list[str]:
     m.train()
     d = m(x)  # [B, D]
     (d * torch.randn(d.shape, generator=torch.Generator().manual_seed(1))).sum().backward()
-    return [n for n, p in m.named_parameters()
-            if p.grad is None or not torch.isfinite(p.grad).all() or not p.grad.abs().sum() > 0]
+    return [
+        n
+        for n, p in m.named_parameters()
+        if p.grad is None or not torch.isfinite(p.grad).all() or not p.grad.abs().sum() > 0
+    ]
 
 
 @pytest.mark.parametrize("block", BLOCKS)
@@ -96,8 +110,14 @@ def test_layout_modules() -> None:
     assert isinstance(react.act1, RPReLU) and react.act1.weight.shape == (8,)
     # torchvision-like names
     sd = BinaryResNet(18, 4, "small", 3, block="reactnet").state_dict()
-    for k in ("layer2.0.conv1.weight", "layer2.0.bn1.running_var", "layer2.0.downsample.1.weight",
-              "layer2.0.conv1.act.threshold", "layer2.0.act2.shift_out", "layer1.1.bn2.weight"):
+    for k in (
+        "layer2.0.conv1.weight",
+        "layer2.0.bn1.running_var",
+        "layer2.0.downsample.1.weight",
+        "layer2.0.conv1.act.threshold",
+        "layer2.0.act2.shift_out",
+        "layer1.1.bn2.weight",
+    ):
         assert k in sd, k
 
 
@@ -216,8 +236,11 @@ def test_twin_has_no_binarizer(block: str) -> None:
         else:
             assert all(isinstance(c.act, ReluActivation) for c in convs)
         binary = build_model(name, cfg, None)
-        assert all(c.weight_precision == 1 and c.activation_precision == 1
-                   for c in binary.modules() if isinstance(c, BinaryConv2d))
+        assert all(
+            c.weight_precision == 1 and c.activation_precision == 1
+            for c in binary.modules()
+            if isinstance(c, BinaryConv2d)
+        )
         # the same network: same parameter names, shapes apart from the twin's PReLU slopes
         extra = {n for n, _ in twin.named_parameters()} - {n for n, _ in binary.named_parameters()}
         assert all(n.endswith("act.inner.weight") for n in extra) and (bool(extra) == (block == "reactnet"))
@@ -244,8 +267,16 @@ def test_unknown_block_is_one_line_error() -> None:
 def test_branch_gamma_scales_every_binary_branch_norm(block: str) -> None:
     from vprsearch.vpr.build import build_model
 
-    cfg = dict(block=block, branch_gamma=0.1, width=4, stem="small", image_size=[16, 16], descriptor_dim=16,
-               mixer_layers=1, out_rows=2)
+    cfg = dict(
+        block=block,
+        branch_gamma=0.1,
+        width=4,
+        stem="small",
+        image_size=[16, 16],
+        descriptor_dim=16,
+        mixer_layers=1,
+        out_rows=2,
+    )
     m = build_model("forestsnet", cfg)
     gammas = [mod.bn1.weight for mod in m.backbone.modules() if hasattr(mod, "bn2")]
     assert len(gammas) == 8 and all(torch.all(g == 0.1) for g in gammas)

@@ -1,4 +1,5 @@
 """vprsearch.compare: summaries, target, ranks, anytime curves, report and schema."""
+
 from __future__ import annotations
 
 import inspect
@@ -19,44 +20,91 @@ FAST = SamplerSettings(walkers=32, steps=1500, burn=500, seed=0)
 
 
 # ----------------------------------------------------- leaderboards by hand
-def _trial(number: int, value: float | None, seconds: float, status: str = "ok",
-           repeat_of: int | None = None, params: dict | None = None) -> dict:
-    return {"number": number, "params": params or {"x": number}, "x": [0.5], "seed": number,
-            "status": status, "value": value, "loss": value, "tiebreak_value": None,
-            "metrics": {}, "seconds": seconds, "started": None, "finished": None,
-            "repeat_of": repeat_of, "retry_of": None, "attempts": 1,
-            "reason": None if status == "ok" else "boom", "worker": None}
+def _trial(
+    number: int,
+    value: float | None,
+    seconds: float,
+    status: str = "ok",
+    repeat_of: int | None = None,
+    params: dict | None = None,
+) -> dict:
+    return {
+        "number": number,
+        "params": params or {"x": number},
+        "x": [0.5],
+        "seed": number,
+        "status": status,
+        "value": value,
+        "loss": value,
+        "tiebreak_value": None,
+        "metrics": {},
+        "seconds": seconds,
+        "started": None,
+        "finished": None,
+        "repeat_of": repeat_of,
+        "retry_of": None,
+        "attempts": 1,
+        "reason": None if status == "ok" else "boom",
+        "worker": None,
+    }
 
 
-def write_leaderboard(run_dir: Path, *, optimizer: str, seed: int, trials: list[dict],
-                      direction: str = "minimize", fingerprint: str = "0123456789abcdef",
-                      space_name: str = "toy", score: str = "value",
-                      space: Space | None = None) -> Path:
+def write_leaderboard(
+    run_dir: Path,
+    *,
+    optimizer: str,
+    seed: int,
+    trials: list[dict],
+    direction: str = "minimize",
+    fingerprint: str = "0123456789abcdef",
+    space_name: str = "toy",
+    score: str = "value",
+    space: Space | None = None,
+) -> Path:
     """A leaderboard.json following the run format (schema version 1), from trial dicts."""
     run_dir.mkdir(parents=True, exist_ok=True)
     sign = -1.0 if direction == "maximize" else 1.0
     ok = [t for t in trials if t["status"] == "ok"]
     ok_sorted = sorted(ok, key=lambda t: (sign * t["value"], t["number"]))
     rest = sorted([t for t in trials if t["status"] != "ok"], key=lambda t: t["number"])
-    counts = {"trials": len(trials), "ok": len(ok),
-              "failed": sum(t["status"] == "failed" for t in trials),
-              "timeout": sum(t["status"] == "timeout" for t in trials),
-              "pruned": sum(t["status"] == "pruned" for t in trials),
-              "repeats": sum(t["repeat_of"] is not None for t in trials),
-              "retries": 0, "running": 0}
-    lb = {"schema_version": 1,
-          "run": {"name": run_dir.name, "dir": str(run_dir),
-                  "space": {"name": space_name, "fingerprint": fingerprint, "file": None},
-                  "objective": {"function": "sphere", "score": score, "direction": direction},
-                  "score": score, "direction": direction, "tiebreak": None,
-                  "optimizer": {"name": optimizer, "options": {}}, "seed": seed,
-                  "budget": len(trials), "executor": "serial", "workers": 1,
-                  "versions": {}, "git_commit": None,
-                  "machine": {"cores": 2, "platform": "test", "hostname": "test"},
-                  "started": "2026-01-01T00:00:00", "updated": "2026-01-01T00:00:00",
-                  "finished": True, "wall_seconds": 1.0},
-          "references": [], "best": ok_sorted[0] if ok_sorted else None,
-          "counts": counts, "trials": ok_sorted + rest}
+    counts = {
+        "trials": len(trials),
+        "ok": len(ok),
+        "failed": sum(t["status"] == "failed" for t in trials),
+        "timeout": sum(t["status"] == "timeout" for t in trials),
+        "pruned": sum(t["status"] == "pruned" for t in trials),
+        "repeats": sum(t["repeat_of"] is not None for t in trials),
+        "retries": 0,
+        "running": 0,
+    }
+    lb = {
+        "schema_version": 1,
+        "run": {
+            "name": run_dir.name,
+            "dir": str(run_dir),
+            "space": {"name": space_name, "fingerprint": fingerprint, "file": None},
+            "objective": {"function": "sphere", "score": score, "direction": direction},
+            "score": score,
+            "direction": direction,
+            "tiebreak": None,
+            "optimizer": {"name": optimizer, "options": {}},
+            "seed": seed,
+            "budget": len(trials),
+            "executor": "serial",
+            "workers": 1,
+            "versions": {},
+            "git_commit": None,
+            "machine": {"cores": 2, "platform": "test", "hostname": "test"},
+            "started": "2026-01-01T00:00:00",
+            "updated": "2026-01-01T00:00:00",
+            "finished": True,
+            "wall_seconds": 1.0,
+        },
+        "references": [],
+        "best": ok_sorted[0] if ok_sorted else None,
+        "counts": counts,
+        "trials": ok_sorted + rest,
+    }
     (run_dir / "leaderboard.json").write_text(json.dumps(lb))
     if space is not None:
         (run_dir / "space.yaml").write_text(space.to_yaml())
@@ -71,11 +119,17 @@ def study_leaderboard(run_dir: Path, study: Study, optimizer: str) -> Path:
         d = _trial(t.number, t.value, sec, t.status, t.repeat_of, t.params)
         d["metrics"] = t.metrics
         trials.append(d)
-    return write_leaderboard(run_dir, optimizer=optimizer, seed=study.seed, trials=trials,
-                             direction=study.space.direction,
-                             fingerprint=study.space.fingerprint(), space_name=study.space.name,
-                             score=study.space.objective.get("score", "value"),
-                             space=study.space)
+    return write_leaderboard(
+        run_dir,
+        optimizer=optimizer,
+        seed=study.seed,
+        trials=trials,
+        direction=study.space.direction,
+        fingerprint=study.space.fingerprint(),
+        space_name=study.space.name,
+        score=study.space.objective.get("score", "value"),
+        space=study.space,
+    )
 
 
 def _validate(cmp: dict) -> None:
@@ -87,11 +141,15 @@ def _validate(cmp: dict) -> None:
 # -------------------------------------------------------------------- tests
 def test_hand_written_runs_target_reach_ranks_curves(tmp_path):
     # minimize. A: 5, 3, 1 (1 s each). B: 4, failed, 4 (repeat of 0), 2.
-    a = write_leaderboard(tmp_path / "a", optimizer="A", seed=0,
-                          trials=[_trial(0, 5, 1), _trial(1, 3, 1), _trial(2, 1, 1)])
-    b = write_leaderboard(tmp_path / "b", optimizer="B", seed=0,
-                          trials=[_trial(0, 4, 2), _trial(1, None, 2, "failed"),
-                                  _trial(2, 4, 0, repeat_of=0), _trial(3, 2, 2)])
+    a = write_leaderboard(
+        tmp_path / "a", optimizer="A", seed=0, trials=[_trial(0, 5, 1), _trial(1, 3, 1), _trial(2, 1, 1)]
+    )
+    b = write_leaderboard(
+        tmp_path / "b",
+        optimizer="B",
+        seed=0,
+        trials=[_trial(0, 4, 2), _trial(1, None, 2, "failed"), _trial(2, 4, 0, repeat_of=0), _trial(3, 2, 2)],
+    )
     cmp, _ = compare_runs([str(a), str(b)], sampler=FAST)
     _validate(cmp)
     assert cmp["score_range"] == {"min": 1.0, "max": 5.0}
@@ -117,7 +175,7 @@ def test_hand_written_runs_target_reach_ranks_curves(tmp_path):
     sa = cmp["anytime"]["seconds"]["curves"]["A"]["median"]
     sb = cmp["anytime"]["seconds"]["curves"]["B"]["median"]
     assert sa[0] is None and sb[0] is None
-    i = int(np.searchsorted(grid, 2.5))        # tau just above 2.4: A has done 2 trials
+    i = int(np.searchsorted(grid, 2.5))  # tau just above 2.4: A has done 2 trials
     assert sa[i] == 3.0 and sb[i] == 4.0
     assert sb[-1] == 2.0 and sa[-1] == 1.0
 
@@ -126,9 +184,17 @@ def test_maximize_and_given_target(tmp_path):
     dirs = []
     for opt, vals in (("hi", [0.2, 0.9]), ("lo", [0.1, 0.3])):
         for s in range(3):
-            dirs.append(str(write_leaderboard(
-                tmp_path / f"{opt}{s}", optimizer=opt, seed=s, direction="maximize",
-                trials=[_trial(i, v + 0.01 * s, 1) for i, v in enumerate(vals)])))
+            dirs.append(
+                str(
+                    write_leaderboard(
+                        tmp_path / f"{opt}{s}",
+                        optimizer=opt,
+                        seed=s,
+                        direction="maximize",
+                        trials=[_trial(i, v + 0.01 * s, 1) for i, v in enumerate(vals)],
+                    )
+                )
+            )
     cmp, _ = compare_runs(dirs, target=0.85, rope=0.01, sampler=FAST)
     _validate(cmp)
     hi, lo = cmp["optimizers"]
@@ -143,10 +209,14 @@ def test_maximize_and_given_target(tmp_path):
 
 
 def _function_space() -> Space:
-    return Space.from_dict({"name": "sphere2", "objective": {"function": "sphere",
-                            "variant": "origin"},
-                            "params": {"x": {"type": "float", "low": -5, "high": 5, "size": 2}},
-                            "grid": {"points": 5}})
+    return Space.from_dict(
+        {
+            "name": "sphere2",
+            "objective": {"function": "sphere", "variant": "origin"},
+            "params": {"x": {"type": "float", "low": -5, "high": 5, "size": 2}},
+            "grid": {"points": 5},
+        }
+    )
 
 
 def test_compare_on_study_runs_report_and_schema(tmp_path):
@@ -177,8 +247,7 @@ def test_compare_on_study_runs_report_and_schema(tmp_path):
         if d is not None:
             assert 0.05 < d["acceptance"] < 0.95
     out = write_report(cmp, tmp_path / "report")
-    for name in ("comparison.json", "comparison.md", "anytime_trials.png",
-                 "anytime_seconds.png", "ranks.png"):
+    for name in ("comparison.json", "comparison.md", "anytime_trials.png", "anytime_seconds.png", "ranks.png"):
         f = out / name
         assert f.is_file() and f.stat().st_size > 0, name
     for name in ("anytime_trials.png", "anytime_seconds.png", "ranks.png"):
@@ -189,10 +258,12 @@ def test_compare_on_study_runs_report_and_schema(tmp_path):
 
 
 def test_mismatched_fingerprints_is_a_clear_error(tmp_path):
-    a = write_leaderboard(tmp_path / "a", optimizer="A", seed=0, trials=[_trial(0, 1, 1)],
-                          fingerprint="aaaaaaaaaaaaaaaa")
-    b = write_leaderboard(tmp_path / "b", optimizer="B", seed=0, trials=[_trial(0, 1, 1)],
-                          fingerprint="bbbbbbbbbbbbbbbb")
+    a = write_leaderboard(
+        tmp_path / "a", optimizer="A", seed=0, trials=[_trial(0, 1, 1)], fingerprint="aaaaaaaaaaaaaaaa"
+    )
+    b = write_leaderboard(
+        tmp_path / "b", optimizer="B", seed=0, trials=[_trial(0, 1, 1)], fingerprint="bbbbbbbbbbbbbbbb"
+    )
     with pytest.raises(ValueError) as e:
         compare_runs([str(a), str(b)], sampler=FAST)
     msg = str(e.value)
@@ -213,10 +284,18 @@ def test_missing_or_invalid_leaderboard_names_the_folder(tmp_path):
 
 
 def test_compare_main_json_to_stdout(tmp_path, capsys):
-    dirs = [str(write_leaderboard(tmp_path / f"{o}{s}", optimizer=o, seed=s,
-                                  trials=[_trial(0, 5.0 + 0.1 * s, 1),
-                                          _trial(1, 1.0 + 0.1 * s + 2 * (o == "B"), 1)]))
-            for o in ("A", "B") for s in range(3)]
+    dirs = [
+        str(
+            write_leaderboard(
+                tmp_path / f"{o}{s}",
+                optimizer=o,
+                seed=s,
+                trials=[_trial(0, 5.0 + 0.1 * s, 1), _trial(1, 1.0 + 0.1 * s + 2 * (o == "B"), 1)],
+            )
+        )
+        for o in ("A", "B")
+        for s in range(3)
+    ]
     rc = compare_main(dirs, str(tmp_path / "out"), None, 0.1, True, steps=1500, burn=500)
     assert rc == 0
     printed = json.loads(capsys.readouterr().out)
@@ -227,8 +306,9 @@ def test_compare_main_json_to_stdout(tmp_path, capsys):
     assert printed["bayes"]["pairwise"][0]["p_a_better"] > 0.9
 
 
-@pytest.mark.skipif("run_dir" not in inspect.signature(Study.__init__).parameters,
-                    reason="Study(run_dir=...) not available yet")
+@pytest.mark.skipif(
+    "run_dir" not in inspect.signature(Study.__init__).parameters, reason="Study(run_dir=...) not available yet"
+)
 def test_compare_on_run_folders_written_by_study(tmp_path):
     space = _function_space()
     dirs = []

@@ -1,4 +1,5 @@
 """Export a run's model, load it, evaluate it on a whole folder (vprsearch/deploy/)."""
+
 from __future__ import annotations
 
 import json
@@ -27,10 +28,18 @@ from vprsearch.vpr.codes import encode as encode_codes
 from vprsearch.vpr.size import read_packed_header, save_packed
 
 H = W = 32
-FORESTS = {"depth": 18, "width": 8, "stem": "small", "image_size": [H, W], "descriptor_dim": 64,
-           "mixer_layers": 1}
-CAPS = {"depth": 2, "width": 8, "descriptor_dim": 32, "capsule_dim": 8, "primary_types": 2, "primary_grid": 2,
-        "downsample": 1, "activation_binarizer": "ste_sign", "weight_binarizer": "ste_sign"}
+FORESTS = {"depth": 18, "width": 8, "stem": "small", "image_size": [H, W], "descriptor_dim": 64, "mixer_layers": 1}
+CAPS = {
+    "depth": 2,
+    "width": 8,
+    "descriptor_dim": 32,
+    "capsule_dim": 8,
+    "primary_types": 2,
+    "primary_grid": 2,
+    "downsample": 1,
+    "activation_binarizer": "ste_sign",
+    "weight_binarizer": "ste_sign",
+}
 MODELS = {"forestsnet": FORESTS, "capsnet": CAPS}
 
 
@@ -42,26 +51,49 @@ def _model(name: str) -> torch.nn.Module:
     return m.eval()
 
 
-def _fake_run(root: Path, name: str = "forestsnet", code: str = "float", keep: bool = True) -> tuple[Path, torch.nn.Module]:
+def _fake_run(
+    root: Path, name: str = "forestsnet", code: str = "float", keep: bool = True
+) -> tuple[Path, torch.nn.Module]:
     """A run folder with trials/3/model.vprs (as the VPR trial writes it) and a leaderboard."""
     m = _model(name)
     run = root / "forestsnet-roa-s0-20260101-000000"
     metrics = {"recall@1": 0.75, "size_mib": 0.0123}
     if keep:
         (run / "trials" / "3").mkdir(parents=True)
-        meta = {"model": name, "config": MODELS[name],
-                "eval": {"code": code, "minkowski_p": 2.0, "eval_batch_size": 64},
-                "image_size": [H, W], "normalisation": "imagenet", "metrics": metrics}
+        meta = {
+            "model": name,
+            "config": MODELS[name],
+            "eval": {"code": code, "minkowski_p": 2.0, "eval_batch_size": 64},
+            "image_size": [H, W],
+            "normalisation": "imagenet",
+            "metrics": metrics,
+        }
         save_packed(m, run / "trials" / "3" / "model.vprs", meta)
     else:
         run.mkdir(parents=True)
-    trial = {"number": 3, "params": {"width": 8}, "seed": 12, "status": "ok", "value": 0.75,
-             "tiebreak_value": None, "metrics": metrics}
-    lb = {"schema_version": 1,
-          "run": {"name": run.name, "dir": str(run), "space": {"name": "forestsnet", "fingerprint": "0123456789abcdef",
-                                                              "file": None},
-                  "score": "recall@1", "direction": "maximize", "tiebreak": None, "optimizer": {"name": "roa"}},
-          "best": trial, "trials": [trial, {"number": 1, "status": "failed", "value": None, "reason": "NaN loss"}]}
+    trial = {
+        "number": 3,
+        "params": {"width": 8},
+        "seed": 12,
+        "status": "ok",
+        "value": 0.75,
+        "tiebreak_value": None,
+        "metrics": metrics,
+    }
+    lb = {
+        "schema_version": 1,
+        "run": {
+            "name": run.name,
+            "dir": str(run),
+            "space": {"name": "forestsnet", "fingerprint": "0123456789abcdef", "file": None},
+            "score": "recall@1",
+            "direction": "maximize",
+            "tiebreak": None,
+            "optimizer": {"name": "roa"},
+        },
+        "best": trial,
+        "trials": [trial, {"number": 1, "status": "failed", "value": None, "reason": "NaN loss"}],
+    }
     (run / "leaderboard.json").write_text(json.dumps(lb))
     return run, m
 
@@ -83,7 +115,7 @@ def test_export_then_load_is_bit_identical(tmp_path: Path, name: str) -> None:
     # the data section (weights, before the 4-byte CRC trailer) is byte-identical to the trial's file
     a, b = (run / "trials/3/model.vprs").read_bytes(), Path(r["path"]).read_bytes()
     na = read_packed_header(run / "trials/3/model.vprs")["data_nbytes"]
-    assert a[-4 - na:-4] == b[-4 - na:-4] and a[-4:] != b[-4:]  # new header, new trailer
+    assert a[-4 - na : -4] == b[-4 - na : -4] and a[-4:] != b[-4:]  # new header, new trailer
 
 
 def test_export_metadata_and_main(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -125,16 +157,19 @@ def _trial_blob(tmp_path: Path) -> bytes:
     return (run / "trials/3/model.vprs").read_bytes()
 
 
-@pytest.mark.parametrize("case, message", [
-    ("newer", "newer than this vprsearch reads"),
-    ("truncated", "truncated"),
-    ("flipped", "CRC32 mismatch"),
-    ("extra", "data size mismatch"),
-    ("header", "tensors do not match"),
-    ("edited", "CRC32 mismatch: the header or the data was changed"),
-    ("foreign", "not a vprsearch packed model"),
-    ("missing", "model file not found"),
-])
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("newer", "newer than this vprsearch reads"),
+        ("truncated", "truncated"),
+        ("flipped", "CRC32 mismatch"),
+        ("extra", "data size mismatch"),
+        ("header", "tensors do not match"),
+        ("edited", "CRC32 mismatch: the header or the data was changed"),
+        ("foreign", "not a vprsearch packed model"),
+        ("missing", "model file not found"),
+    ],
+)
 def test_bad_model_files(tmp_path: Path, case: str, message: str) -> None:
     blob = bytearray(_trial_blob(tmp_path))
     magic, version, jlen = struct.unpack_from("<8sII", blob)
@@ -147,11 +182,11 @@ def test_bad_model_files(tmp_path: Path, case: str, message: str) -> None:
     elif case == "extra":
         blob += b"\0" * 8
     elif case in ("header", "edited"):  # a header naming a tensor the payload / model does not have
-        header = json.loads(blob[16:16 + jlen])
+        header = json.loads(blob[16 : 16 + jlen])
         header["tensors"][0]["name"] = "no.such.weight"
         new = json.dumps(header).encode().ljust(jlen)  # same length keeps the data offset
         assert len(new) == jlen
-        blob[16:16 + jlen] = new
+        blob[16 : 16 + jlen] = new
         if case == "header":  # crafted: the CRC32 trailer (format v2) recomputed
             blob[-4:] = struct.pack("<I", zlib.crc32(bytes(blob[:-4])))
     elif case == "foreign":
@@ -224,8 +259,7 @@ def _jitter_top1(monkeypatch: pytest.MonkeyPatch) -> list[np.ndarray]:
 
 
 @pytest.mark.parametrize("jitter", [False, True])
-def test_recall_by_hand_on_permuted_sequence(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                             jitter: bool) -> None:
+def test_recall_by_hand_on_permuted_sequence(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, jitter: bool) -> None:
     """Winter frame i is summer frame perm[i] exactly: its top-1 is db perm[i] (identical
     descriptor, cosine 1), correct iff |perm[i] - i| <= tolerance. All 8 top-1 confidences
     are one tie, so precision at 100 % recall is Recall@1. The cosines are 1 only up to
@@ -255,8 +289,9 @@ def test_evaluate_matches_numpy_by_hand(tmp_path: Path) -> None:
     noise = np.random.default_rng(2).normal(0, 40, summer.shape)
     winter = np.clip(summer.astype(float) * 0.7 + noise, 0, 255).astype(np.uint8)
     root = _sequence(tmp_path / "seq", summer, winter)
-    res = evaluate_model(run / "trials/3/model.vprs", root, "sequence", queries="winter", database="summer",
-                         tolerance=tol)
+    res = evaluate_model(
+        run / "trials/3/model.vprs", root, "sequence", queries="winter", database="summer", tolerance=tol
+    )
     to_t = lambda a: torch.from_numpy(a.transpose(0, 3, 1, 2).copy())  # noqa: E731
     db = _direct(m, to_t(summer)).double().numpy()
     q = _direct(m, to_t(winter)).double().numpy()
@@ -329,7 +364,9 @@ def test_whole_folder_other_layouts(tmp_path: Path) -> None:
         gt[i, 0], gt[i, 1] = i, [i]
     np.save(tmp_path / "vb" / "ground_truth_new.npy", gt, allow_pickle=True)
     ev, _ = load_eval_set(tmp_path / "vb", "vprbench", (H, W))
-    assert (len(ev.database), len(ev.queries)) == (4, 4) and [p.tolist() for p in ev.positives] == [[i] for i in range(4)]
+    assert (len(ev.database), len(ev.queries)) == (4, 4) and [p.tolist() for p in ev.positives] == [
+        [i] for i in range(4)
+    ]
     assert torch.equal(ev.database, ev.queries)
     # sequence: no gap frames dropped at the start (the readers' val/test gap)
     _sequence(tmp_path / "seq", f, f)
@@ -350,10 +387,17 @@ def test_a_registered_format_needs_no_branch_in_evaluate(tmp_path: Path, monkeyp
         index = {p.stem: i for i, p in enumerate(dfiles)}
         positives = [np.array([index[p.stem]] if p.stem in index else [], np.int64) for p in qfiles]
         info = {"format": "pairs", "queries_total": len(qfiles), "database_total": len(dfiles)}
-        return formats._qdb_output(formats.read_images(qfiles, size), formats.read_images(dfiles, size),
-                                   [f"{queries_dir}/{p.name}" for p in qfiles],
-                                   [f"{database_dir}/{p.name}" for p in dfiles],
-                                   positives, lambda q, p: p[0], split, info, [*qfiles, *dfiles])
+        return formats._qdb_output(
+            formats.read_images(qfiles, size),
+            formats.read_images(dfiles, size),
+            [f"{queries_dir}/{p.name}" for p in qfiles],
+            [f"{database_dir}/{p.name}" for p in dfiles],
+            positives,
+            lambda q, p: p[0],
+            split,
+            info,
+            [*qfiles, *dfiles],
+        )
 
     monkeypatch.setitem(formats.READERS, "pairs", read_pairs)
     monkeypatch.setitem(loader.FORMAT_OPTIONS, "pairs", {"split", "database_dir", "queries_dir"})

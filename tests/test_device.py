@@ -1,5 +1,6 @@
 """Devices and precisions: checked settings with one-line errors, exact binary codes in
 bfloat16, and training that is unchanged on the CPU in precision 32."""
+
 from __future__ import annotations
 
 import pytest
@@ -37,8 +38,10 @@ def test_cuda_without_a_gpu_is_one_line(spec):
     assert "\n" not in str(e.value)
 
 
-@pytest.mark.parametrize("spec, message", [("tpu", "unknown; allowed: auto, cpu, cuda, cuda:N, mps"),
-                                           ("cuda:x", "the GPU index must be an integer")])
+@pytest.mark.parametrize(
+    "spec, message",
+    [("tpu", "unknown; allowed: auto, cpu, cuda, cuda:N, mps"), ("cuda:x", "the GPU index must be an integer")],
+)
 def test_unknown_devices_are_one_line(spec, message):
     with pytest.raises(DeviceError, match=message):
         resolve_device(spec)
@@ -78,8 +81,10 @@ def test_binary_conv_gives_the_same_codes_in_bf16(weights):
 def _tiny(seed=0):
     data = load_data({"dataset": "synthetic", "places": 12}, (32, 32), seed=seed)
     torch.manual_seed(seed)
-    model = build_model("forestsnet", {"depth": 18, "width": 8, "stem": "small", "descriptor_dim": 32,
-                                       "mixer_layers": 1, "image_size": [32, 32]})
+    model = build_model(
+        "forestsnet",
+        {"depth": 18, "width": 8, "stem": "small", "descriptor_dim": 32, "mixer_layers": 1, "image_size": [32, 32]},
+    )
     return data, model
 
 
@@ -115,17 +120,50 @@ def test_batches_live_on_their_device():
 
 @no_gpu
 def test_a_trial_on_a_missing_gpu_fails_in_one_line(tmp_path):
-    fixed = {"image_size": [32, 32], "epochs": 1, "width": 8, "stem": "small", "depth": 18,
-             "descriptor_dim": 32, "mixer_layers": 1, "batch_size": 16, "device": "cuda:1"}
+    fixed = {
+        "image_size": [32, 32],
+        "epochs": 1,
+        "width": 8,
+        "stem": "small",
+        "depth": 18,
+        "descriptor_dim": 32,
+        "mixer_layers": 1,
+        "batch_size": 16,
+        "device": "cuda:1",
+    }
     with pytest.raises(TrialFailed, match="device 'cuda:1': no CUDA GPU is visible"):
-        vpr.run_trial("forestsnet", {"lr": 1e-3}, fixed, {"dataset": "synthetic", "places": 12}, 0,
-                      reference={"mode": "fixed"}, run_dir=tmp_path)
+        vpr.run_trial(
+            "forestsnet",
+            {"lr": 1e-3},
+            fixed,
+            {"dataset": "synthetic", "places": 12},
+            0,
+            reference={"mode": "fixed"},
+            run_dir=tmp_path,
+        )
 
 
 def test_a_trial_records_its_device_and_precision(tmp_path, monkeypatch):
     monkeypatch.setenv("VPRSEARCH_CACHE", str(tmp_path / "cache"))
-    fixed = {"image_size": [32, 32], "epochs": 1, "width": 8, "stem": "small", "depth": 18,
-             "descriptor_dim": 32, "mixer_layers": 1, "batch_size": 16, "device": "cpu", "precision": "bf16"}
-    out = vpr.run_trial("forestsnet", {"lr": 1e-3}, fixed, {"dataset": "synthetic", "places": 12}, 0,
-                        reference={"mode": "fixed"}, run_dir=tmp_path)
+    fixed = {
+        "image_size": [32, 32],
+        "epochs": 1,
+        "width": 8,
+        "stem": "small",
+        "depth": 18,
+        "descriptor_dim": 32,
+        "mixer_layers": 1,
+        "batch_size": 16,
+        "device": "cpu",
+        "precision": "bf16",
+    }
+    out = vpr.run_trial(
+        "forestsnet",
+        {"lr": 1e-3},
+        fixed,
+        {"dataset": "synthetic", "places": 12},
+        0,
+        reference={"mode": "fixed"},
+        run_dir=tmp_path,
+    )
     assert out["device"] == "cpu" and out["precision"] == "bf16"

@@ -3,6 +3,7 @@
 journal and the leaderboard), checked before anything is written, and a CUDA run pins
 each worker to its own GPU. This machine has no GPU: CUDA is simulated by patching
 torch.cuda in the driver; the spawned workers only report what they were given."""
+
 from __future__ import annotations
 
 import json
@@ -33,8 +34,7 @@ from vprsearch.study import Study, execute_trial
 ROOT = Path(__file__).resolve().parents[1]
 FUNCTION_SPACE = ROOT / "search_spaces" / "functions" / "rastrigin.yaml"
 no_gpu = pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
-SPACE = {"name": "t", "objective": {"function": "sphere"},
-         "params": {"x": {"type": "float", "low": -1.0, "high": 1.0}}}
+SPACE = {"name": "t", "objective": {"function": "sphere"}, "params": {"x": {"type": "float", "low": -1.0, "high": 1.0}}}
 TINY = """\
 name: tiny
 objective: {model: forestsnet, score: bcr, direction: maximize, tiebreak: recall@1}
@@ -58,7 +58,7 @@ def _gpus(monkeypatch: pytest.MonkeyPatch, n: int) -> None:
 def test_visible_gpus_are_named_as_the_driver_sees_them() -> None:
     assert visible_gpu_ids(2, None) == ["0", "1"]
     assert visible_gpu_ids(2, "3, 5") == ["3", "5"]
-    assert visible_gpu_ids(1, "GPU-aaaa,GPU-bbbb") == ["GPU-aaaa"]   # CUDA stopped at a bad one
+    assert visible_gpu_ids(1, "GPU-aaaa,GPU-bbbb") == ["GPU-aaaa"]  # CUDA stopped at a bad one
     assert visible_gpu_ids(0, None) == []
 
 
@@ -67,8 +67,11 @@ def test_each_worker_gets_a_gpu_round_robin_and_never_more_than_the_slots() -> N
     assert worker_gpus(2, ["0", "1"]) == ["0", "1"]
     assert worker_gpus(1, ["0", "1"]) == ["0"]
     assert worker_gpus(4, ["2", "3"], trials_per_gpu=2) == ["2", "3", "2", "3"]
-    with pytest.raises(GpuPlanError, match=r"--workers 3 on CUDA: 2 visible GPU\(s\) x "
-                       r"--trials-per-gpu 1 = 2 trial\(s\) at once; lower --workers to 2") as e:
+    with pytest.raises(
+        GpuPlanError,
+        match=r"--workers 3 on CUDA: 2 visible GPU\(s\) x "
+        r"--trials-per-gpu 1 = 2 trial\(s\) at once; lower --workers to 2",
+    ) as e:
         worker_gpus(3, ["0", "1"])
     assert "\n" not in str(e.value)
     with pytest.raises(GpuPlanError, match="no visible GPU"):
@@ -80,15 +83,14 @@ def test_a_plan_on_two_simulated_gpus(monkeypatch: pytest.MonkeyPatch) -> None:
     plan = plan_devices("cuda", executor="process", workers=2)
     assert plan.worker_gpus == ("0", "1") and plan.resolved == "cuda" and not plan.gpu_resource
     assert plan.worker_env() == [{"CUDA_VISIBLE_DEVICES": "0"}, {"CUDA_VISIBLE_DEVICES": "1"}]
-    assert plan_devices(None, executor="process", workers=2).worker_gpus == ("0", "1")   # auto
-    assert plan_devices("cuda", executor="serial").worker_gpus is None   # in the driver: cuda:0
+    assert plan_devices(None, executor="process", workers=2).worker_gpus == ("0", "1")  # auto
+    assert plan_devices("cuda", executor="serial").worker_gpus is None  # in the driver: cuda:0
     assert plan_devices("cuda", executor="dask", workers=2).gpu_resource
     det = plan_devices("cuda", deterministic=True, executor="process", workers=1)
     assert det.worker_env() == [{"CUDA_VISIBLE_DEVICES": "0", "CUBLAS_WORKSPACE_CONFIG": ":4096:8"}]
     with pytest.raises(GpuPlanError, match="--workers 3 on CUDA: 2 visible GPU"):
         plan_devices("cuda", executor="process", workers=3)
-    assert plan_devices("cuda", executor="process", workers=3, trials_per_gpu=2).worker_gpus == \
-        ("0", "1", "0")
+    assert plan_devices("cuda", executor="process", workers=3, trials_per_gpu=2).worker_gpus == ("0", "1", "0")
     with pytest.raises(GpuPlanError, match=r"--workers 2 on device cuda:1 \(one GPU\)"):
         plan_devices("cuda:1", executor="process", workers=2)
     with pytest.raises(DeviceError, match=r"device 'cuda:3': this machine has 2 visible GPU\(s\)"):
@@ -106,7 +108,7 @@ def test_a_cuda_run_defaults_to_one_worker_per_gpu_slot(monkeypatch: pytest.Monk
     assert default_gpu_workers(space, {"device": "auto", "trials_per_gpu": 3}, 16) == 6
     assert default_gpu_workers(space, {"device": "cuda:1", "trials_per_gpu": 1}, 16) == 1
     assert default_gpu_workers(space, {"device": "cpu", "trials_per_gpu": 1}, 16) == 16
-    assert default_gpu_workers(space, {}, 16) == 16   # nothing set: as before
+    assert default_gpu_workers(space, {}, 16) == 16  # nothing set: as before
 
 
 def test_deterministic_can_be_turned_off_on_a_resume() -> None:
@@ -115,7 +117,7 @@ def test_deterministic_can_be_turned_off_on_a_resume() -> None:
     parse = build_parser().parse_args
     assert parse(["run", "--deterministic"]).deterministic is True
     assert parse(["run", "--no-deterministic"]).deterministic is False
-    assert parse(["run"]).deterministic is None   # a resume keeps the run's setting
+    assert parse(["run"]).deterministic is None  # a resume keeps the run's setting
 
 
 def test_bf16_where_the_gpu_has_none_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -154,13 +156,13 @@ def test_a_spawned_worker_gets_its_own_gpu_and_keeps_it_when_replaced(monkeypatc
             for o in ex.wait(timeout=60):
                 seen[o.worker.split(" ")[0]] = o.value
         assert seen == {"process-1": "0", "process-2": "1"}
-        ex.submit(3, T.hard_exit, 3)            # slot 1's worker dies ...
+        ex.submit(3, T.hard_exit, 3)  # slot 1's worker dies ...
         [o] = ex.wait(timeout=60)
         assert o.status == "failed" and o.worker.startswith("process-1")
-        ex.submit(4, T.env, "CUDA_VISIBLE_DEVICES")   # ... and its replacement has GPU 0 again
+        ex.submit(4, T.env, "CUDA_VISIBLE_DEVICES")  # ... and its replacement has GPU 0 again
         [o] = ex.wait(timeout=60)
         assert o.worker.startswith("process-1") and o.value == "0"
-    assert os.environ["CUDA_VISIBLE_DEVICES"] == "driver's"   # the driver's own is untouched
+    assert os.environ["CUDA_VISIBLE_DEVICES"] == "driver's"  # the driver's own is untouched
     with pytest.raises(ValueError, match="one environment per worker"):
         ProcessExecutor(2, worker_env=envs[:1])
     with pytest.raises(ValueError, match="serial runs in the driver"):
@@ -170,18 +172,34 @@ def test_a_spawned_worker_gets_its_own_gpu_and_keeps_it_when_replaced(monkeypatc
 def test_a_study_on_two_simulated_gpus_pins_its_workers(tmp_path, monkeypatch) -> None:
     _gpus(monkeypatch, 2)
     space = Space.from_dict(SPACE)
-    study = Study(space, "random", budget=4, objective=D.where_am_i, executor="process", workers=2,
-                  device="cuda", deterministic=True, run_dir=tmp_path / "run", plots=False)
+    study = Study(
+        space,
+        "random",
+        budget=4,
+        objective=D.where_am_i,
+        executor="process",
+        workers=2,
+        device="cuda",
+        deterministic=True,
+        run_dir=tmp_path / "run",
+        plots=False,
+    )
     study.run()
     by_worker: dict[str, set] = {}
     for t in study.history:
         assert t.status == "ok", t.reason
         by_worker.setdefault(t.worker.split(" ")[0], set()).add(t.metrics["cvd"])
         assert t.metrics["runtime"] == {"device": "cuda", "deterministic": True}
-        assert t.metrics["cublas"] == ":4096:8"   # in the worker's environment from its start
+        assert t.metrics["cublas"] == ":4096:8"  # in the worker's environment from its start
     assert by_worker.get("process-1", {"0"}) == {"0"} and by_worker.get("process-2", {"1"}) == {"1"}
-    runtime = {"device": "cuda", "resolved": "cuda", "precision": "32", "deterministic": True,
-               "trials_per_gpu": 1, "worker_gpus": ["0", "1"]}
+    runtime = {
+        "device": "cuda",
+        "resolved": "cuda",
+        "precision": "32",
+        "deterministic": True,
+        "trials_per_gpu": 1,
+        "worker_gpus": ["0", "1"],
+    }
     lb = json.loads((tmp_path / "run" / "leaderboard.json").read_text())
     validate_leaderboard(lb)
     assert lb["run"]["runtime"] == runtime
@@ -191,8 +209,12 @@ def test_a_study_on_two_simulated_gpus_pins_its_workers(tmp_path, monkeypatch) -
 
 
 def test_the_task_carries_the_runtime_settings_and_leaves_none_behind() -> None:
-    task = {"objective": D.where_am_i, "params": {"x": 0.5}, "seed": 0,
-            "runtime": {"device": "cpu", "precision": "bf16"}}
+    task = {
+        "objective": D.where_am_i,
+        "params": {"x": 0.5},
+        "seed": 0,
+        "runtime": {"device": "cpu", "precision": "bf16"},
+    }
     assert execute_trial(task)["runtime"] == {"device": "cpu", "precision": "bf16"}
     assert current() == {}
     assert execute_trial(dict(task, runtime=None))["runtime"] == {}
@@ -205,8 +227,9 @@ def test_runtime_settings_win_over_the_configuration() -> None:
 
 
 def test_a_study_without_device_settings_is_as_before(tmp_path) -> None:
-    study = Study(Space.from_dict(SPACE), "random", budget=2, objective=D.where_am_i,
-                  run_dir=tmp_path / "run", plots=False)
+    study = Study(
+        Space.from_dict(SPACE), "random", budget=2, objective=D.where_am_i, run_dir=tmp_path / "run", plots=False
+    )
     study.run()
     assert study.devices is None and study._task_runtime is None
     assert "runtime" not in json.loads((tmp_path / "run" / "leaderboard.json").read_text())["run"]
@@ -223,9 +246,11 @@ def test_dask_private_cluster_pins_its_workers_and_asks_for_gpus() -> None:
         got = []
         while len(got) < 2:
             got += [o.value for o in ex.wait(timeout=60)]
-        assert sorted(got) == ["0", "1"]   # one task per GPU resource: never both on one GPU
-    no_gpu_resource = r"none of its 1 worker\(s\) has one; start one worker per GPU with " \
+        assert sorted(got) == ["0", "1"]  # one task per GPU resource: never both on one GPU
+    no_gpu_resource = (
+        r"none of its 1 worker\(s\) has one; start one worker per GPU with "
         r"CUDA_VISIBLE_DEVICES=<gpu> dask worker tcp://"
+    )
     # a scheduler whose workers declare no GPU
     with make_executor("dask", 1) as plain, pytest.raises(ExecutorError, match=no_gpu_resource):
         make_executor("dask", 1, scheduler=plain.address, gpu_resource=True)
@@ -233,14 +258,17 @@ def test_dask_private_cluster_pins_its_workers_and_asks_for_gpus() -> None:
 
 # ------------------------------------------------------------------ the command line
 @no_gpu
-@pytest.mark.parametrize("flags, phrase", [
-    (["--device", "cuda"], "device 'cuda': no CUDA GPU is visible"),
-    (["--device", "cuda:3"], "device 'cuda:3': no CUDA GPU is visible"),
-    (["--device", "cpu", "--precision", "16-mixed"], "precision '16-mixed' needs a CUDA device, not cpu"),
-    (["--device", "tpu"], "device 'tpu': unknown; allowed: auto, cpu, cuda, cuda:N, mps"),
-    (["--precision", "64"], "precision '64': unknown; allowed: 32, bf16, 16-mixed"),
-    (["--trials-per-gpu", "0"], "--trials-per-gpu must be >= 1, got 0"),
-])
+@pytest.mark.parametrize(
+    "flags, phrase",
+    [
+        (["--device", "cuda"], "device 'cuda': no CUDA GPU is visible"),
+        (["--device", "cuda:3"], "device 'cuda:3': no CUDA GPU is visible"),
+        (["--device", "cpu", "--precision", "16-mixed"], "precision '16-mixed' needs a CUDA device, not cpu"),
+        (["--device", "tpu"], "device 'tpu': unknown; allowed: auto, cpu, cuda, cuda:N, mps"),
+        (["--precision", "64"], "precision '64': unknown; allowed: 32, bf16, 16-mixed"),
+        (["--trials-per-gpu", "0"], "--trials-per-gpu must be >= 1, got 0"),
+    ],
+)
 def test_bad_device_flags_are_one_line_exit_2_nothing_written(tmp_path, capsys, flags, phrase) -> None:
     space = tmp_path / "tiny.yaml"
     space.write_text(TINY)
@@ -251,13 +279,15 @@ def test_bad_device_flags_are_one_line_exit_2_nothing_written(tmp_path, capsys, 
     assert not run.exists()
 
 
-@pytest.mark.parametrize("gpus, flags, phrase", [
-    (1, ["--device", "cuda:3"], "device 'cuda:3': this machine has 1 visible GPU(s), cuda:0..cuda:0"),
-    (2, ["--device", "cuda", "--workers", "3"], "--workers 3 on CUDA: 2 visible GPU(s) x --trials-per-gpu 1"),
-    (1, ["--device", "cuda:0", "--workers", "2"], "--workers 2 on device cuda:0 (one GPU)"),
-])
-def test_gpu_flags_beyond_the_simulated_machine_are_refused(tmp_path, capsys, monkeypatch, gpus, flags,
-                                                            phrase) -> None:
+@pytest.mark.parametrize(
+    "gpus, flags, phrase",
+    [
+        (1, ["--device", "cuda:3"], "device 'cuda:3': this machine has 1 visible GPU(s), cuda:0..cuda:0"),
+        (2, ["--device", "cuda", "--workers", "3"], "--workers 3 on CUDA: 2 visible GPU(s) x --trials-per-gpu 1"),
+        (1, ["--device", "cuda:0", "--workers", "2"], "--workers 2 on device cuda:0 (one GPU)"),
+    ],
+)
+def test_gpu_flags_beyond_the_simulated_machine_are_refused(tmp_path, capsys, monkeypatch, gpus, flags, phrase) -> None:
     _gpus(monkeypatch, gpus)
     space = tmp_path / "tiny.yaml"
     space.write_text(TINY)
@@ -280,8 +310,21 @@ def test_export_and_evaluate_check_their_device_first(tmp_path, capsys) -> None:
     out = tmp_path / "m.vprs"
     assert main(["export", str(tmp_path / "nope"), "--out", str(out), "--device", "cuda"]) == 2
     assert "device 'cuda': no CUDA GPU is visible" in capsys.readouterr().err and not out.exists()
-    assert main(["evaluate", str(tmp_path / "nope"), "--data", str(tmp_path), "--data-format",
-                 "synthetic", "--device", "cuda:1"]) == 2
+    assert (
+        main(
+            [
+                "evaluate",
+                str(tmp_path / "nope"),
+                "--data",
+                str(tmp_path),
+                "--data-format",
+                "synthetic",
+                "--device",
+                "cuda:1",
+            ]
+        )
+        == 2
+    )
     assert "device 'cuda:1': no CUDA GPU is visible" in capsys.readouterr().err
 
 
@@ -291,15 +334,37 @@ def test_cli_run_records_its_device_and_resumes_with_other_settings(tmp_path, ca
     space.write_text(TINY)
     run = tmp_path / "run"
     base = ["run", "--workers", "1", "--quiet"]
-    assert main([*base, "--space", str(space), "--run-dir", str(run), "--budget", "1",
-                 "--device", "cpu", "--precision", "bf16"]) == 0, capsys.readouterr().err
+    assert (
+        main(
+            [
+                *base,
+                "--space",
+                str(space),
+                "--run-dir",
+                str(run),
+                "--budget",
+                "1",
+                "--device",
+                "cpu",
+                "--precision",
+                "bf16",
+            ]
+        )
+        == 0
+    ), capsys.readouterr().err
     lb = json.loads((run / "leaderboard.json").read_text())
     validate_leaderboard(lb)
     [t] = lb["trials"]
     assert (t["metrics"]["device"], t["metrics"]["precision"]) == ("cpu", "bf16")
-    assert "deterministic" not in t["metrics"]   # only recorded where it changes kernels (CUDA)
-    assert lb["run"]["runtime"] == {"device": "cpu", "resolved": "cpu", "precision": "bf16",
-                                    "deterministic": False, "trials_per_gpu": 1, "worker_gpus": None}
+    assert "deterministic" not in t["metrics"]  # only recorded where it changes kernels (CUDA)
+    assert lb["run"]["runtime"] == {
+        "device": "cpu",
+        "resolved": "cpu",
+        "precision": "bf16",
+        "deterministic": False,
+        "trials_per_gpu": 1,
+        "worker_gpus": None,
+    }
     # a runtime setting: the space (and its fingerprint) is the one a run without flags has
     assert lb["run"]["space"]["fingerprint"] == Space.from_yaml(str(space)).fingerprint()
     # resumed "on another machine" in another precision: allowed, recorded, used
@@ -319,7 +384,7 @@ def test_cli_run_records_its_device_and_resumes_with_other_settings(tmp_path, ca
     err = capsys.readouterr().err.strip()
     assert "device 'cuda': no CUDA GPU is visible" in err and "give --device/--precision" in err, err
     with Journal(run / "journal.sqlite") as j:
-        assert len(list(j.db.execute("SELECT kind FROM events"))) == n_events   # nothing written
+        assert len(list(j.db.execute("SELECT kind FROM events"))) == n_events  # nothing written
     # export checks the written file on the device; evaluate encodes there
     out = tmp_path / "m.vprs"
     assert main(["export", str(run), "--out", str(out), "--device", "cpu"]) == 0

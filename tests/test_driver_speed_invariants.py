@@ -8,6 +8,7 @@
 * The journal's composed JSON equals ``_dumps`` of the same objects.
 * ``Study`` keeps counters: ``n_evaluations``/``n_repeats`` equal a recount.
 """
+
 from __future__ import annotations
 
 import math
@@ -43,25 +44,53 @@ def _same(a: float, b: float) -> bool:
 
 def test_round_sig_is_bit_identical_to_the_string_rounding():
     rng = random.Random(0)
-    values = [0.0, -0.0, 1.0, -1.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
-              1e11, 1e12, 1e12 - 1, 1e11 + 0.5, 999999999999.5, 1000000000005.0,
-              0.1, 0.3, 2.5, 12.5, 9.999999999995, 9.9999999999950, 0.5e-5, 1e-5, 1e-2,
-              123456789012.5, 123456789013.5, 2.0 ** -40, 2.0 ** 60, 1e22, 1e23, 1e-12, 1e-11]
-    for _ in range(100_000):   # random magnitudes, random mantissas
+    values = [
+        0.0,
+        -0.0,
+        1.0,
+        -1.0,
+        5e-324,
+        2.2250738585072014e-308,
+        1.7976931348623157e308,
+        1e11,
+        1e12,
+        1e12 - 1,
+        1e11 + 0.5,
+        999999999999.5,
+        1000000000005.0,
+        0.1,
+        0.3,
+        2.5,
+        12.5,
+        9.999999999995,
+        9.9999999999950,
+        0.5e-5,
+        1e-5,
+        1e-2,
+        123456789012.5,
+        123456789013.5,
+        2.0**-40,
+        2.0**60,
+        1e22,
+        1e23,
+        1e-12,
+        1e-11,
+    ]
+    for _ in range(100_000):  # random magnitudes, random mantissas
         values.append(rng.uniform(-1, 1) * 10.0 ** rng.uniform(-30, 30))
-    for _ in range(20_000):    # exact decimal ties and near-ties at the 12th digit
-        n = rng.randrange(10 ** 12, 10 ** 13)
+    for _ in range(20_000):  # exact decimal ties and near-ties at the 12th digit
+        n = rng.randrange(10**12, 10**13)
         e = rng.randint(-20, 20)
         values.append(float(f"{n}e{e}"))
         values.append(float(f"{n // 10}5e{e}"))
         values.append(math.nextafter(float(f"{n // 10}5e{e}"), math.inf))
         values.append(math.nextafter(float(f"{n // 10}5e{e}"), -math.inf))
-    for _ in range(20_000):    # random bit patterns (finite)
+    for _ in range(20_000):  # random bit patterns (finite)
         v = struct.unpack("<d", struct.pack("<Q", rng.getrandbits(64)))[0]
         if math.isfinite(v):
             values.append(v)
-    for _ in range(20_000):    # dyadic numbers and powers of ten neighbours
-        values.append(rng.randrange(1, 2 ** 53) * 2.0 ** rng.randint(-80, 30))
+    for _ in range(20_000):  # dyadic numbers and powers of ten neighbours
+        values.append(rng.randrange(1, 2**53) * 2.0 ** rng.randint(-80, 30))
         p = 10.0 ** rng.randint(-25, 25)
         values.append(math.nextafter(p, 0.0))
         values.append(math.nextafter(p, math.inf))
@@ -91,9 +120,13 @@ def test_decode_is_bit_identical_to_the_string_based_decode():
     space = Space.from_dict(SPACE)
     rng = np.random.default_rng(0)
     points = list(rng.random((20_000, space.dim)))
-    points += [np.zeros(space.dim), np.ones(space.dim), np.full(space.dim, 0.5),
-               rng.uniform(-0.5, 1.5, space.dim)]          # clipped into the cube
-    points += list(np.round(rng.random((2_000, space.dim)), 3))   # grid-like points
+    points += [
+        np.zeros(space.dim),
+        np.ones(space.dim),
+        np.full(space.dim, 0.5),
+        rng.uniform(-0.5, 1.5, space.dim),
+    ]  # clipped into the cube
+    points += list(np.round(rng.random((2_000, space.dim)), 3))  # grid-like points
     for u in points:
         new, old = space.decode(u), _old_decode(space, u)
         assert list(new) == list(old)
@@ -120,9 +153,8 @@ def test_trial_seed_equals_numpys_seed_sequence():
         return int(np.random.SeedSequence([s, 1, n]).generate_state(1, dtype=np.uint32)[0] >> 1)
 
     rng = random.Random(0)
-    cases = [(0, 0), (0, 1), (7, 3), (2 ** 32 - 1, 2 ** 32 - 1), (2 ** 32, 5), (5, 2 ** 32),
-             (2 ** 40 + 3, 2 ** 33 + 1)]
-    cases += [(rng.randrange(2 ** 32), rng.randrange(2 ** 32)) for _ in range(5_000)]
+    cases = [(0, 0), (0, 1), (7, 3), (2**32 - 1, 2**32 - 1), (2**32, 5), (5, 2**32), (2**40 + 3, 2**33 + 1)]
+    cases += [(rng.randrange(2**32), rng.randrange(2**32)) for _ in range(5_000)]
     cases += [(s, n) for s in range(4) for n in range(1_000)]
     assert [trial_seed(s, n) for s, n in cases] == [ref(s, n) for s, n in cases]
 
@@ -133,32 +165,42 @@ def test_record_ask_writes_what_dumps_writes(tmp_path):
     from vprsearch.journal import Journal, _dumps
     from vprsearch.optimizers.base import Candidate
 
-    cands = [Candidate(np.array([0.1, 1 / 3, 0.0]), {"a": 0.1, "b": 2, "c": "x"}, 4,
-                       {"batch": 1, "slot": 0}),
-             Candidate(np.array([0.5]), {"z": True}, 0, {})]
+    cands = [
+        Candidate(np.array([0.1, 1 / 3, 0.0]), {"a": 0.1, "b": 2, "c": "x"}, 4, {"batch": 1, "slot": 0}),
+        Candidate(np.array([0.5]), {"z": True}, 0, {}),
+    ]
     with Journal(tmp_path / "j.sqlite", create=True) as j:
         for c in cands:
             j.record_ask(c.id, c.to_dict(), "k", 1)
-        j.record_ask(9, {"params": {"x": 1}, "x": [0.5]}, "k", 7)   # not a Candidate dict
+        j.record_ask(9, {"params": {"x": 1}, "x": [0.5]}, "k", 7)  # not a Candidate dict
     db = sqlite3.connect(tmp_path / "j.sqlite")
     rows = db.execute("SELECT params, x, candidate FROM trials ORDER BY number").fetchall()
     events = [r[0] for r in db.execute("SELECT payload FROM events WHERE kind='ask' ORDER BY id")]
-    want = [c.to_dict() for c in sorted(cands, key=lambda c: c.id)] + [
-        {"params": {"x": 1}, "x": [0.5]}]
+    want = [c.to_dict() for c in sorted(cands, key=lambda c: c.id)] + [{"params": {"x": 1}, "x": [0.5]}]
     assert rows == [(_dumps(d["params"]), _dumps(d["x"]), _dumps(d)) for d in want]
-    assert sorted(events) == sorted(_dumps({"params": d["params"]}) for d in
-                                    [c.to_dict() for c in cands] + [want[-1]])
+    assert sorted(events) == sorted(_dumps({"params": d["params"]}) for d in [c.to_dict() for c in cands] + [want[-1]])
 
 
 def test_counters_equal_a_recount_and_fingerprint_survives_the_round_trip(tmp_path):
     from vprsearch.study import Study
 
-    space = Space.from_dict({"name": "s", "objective": {"function": "sphere"},
-                             "params": {"x": {"type": "int", "low": 0, "high": 3},
-                                        "y": {"type": "categorical", "choices": [1, 2]}}})
+    space = Space.from_dict(
+        {
+            "name": "s",
+            "objective": {"function": "sphere"},
+            "params": {"x": {"type": "int", "low": 0, "high": 3}, "y": {"type": "categorical", "choices": [1, 2]}},
+        }
+    )
     assert Space.from_dict(space.to_dict()).fingerprint() == space.fingerprint()
-    study = Study(space, optimizer="random", budget=6, seed=3, run_dir=tmp_path / "run",
-                  objective=lambda p: float(p["x"] + p["y"]), plots=False)
+    study = Study(
+        space,
+        optimizer="random",
+        budget=6,
+        seed=3,
+        run_dir=tmp_path / "run",
+        objective=lambda p: float(p["x"] + p["y"]),
+        plots=False,
+    )
     study.run()
     trials = list(study.trials.values())
     assert study.n_evaluations == sum(t.repeat_of is None for t in trials) == 6

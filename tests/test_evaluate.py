@@ -21,12 +21,14 @@ def _query_ranking(order: list[int], dim: int = 8) -> np.ndarray:
 
 def test_recall_at_n_worked_example():
     db = np.eye(8, dtype=np.float32)
-    queries = np.stack([
-        _query_ranking([0, 1, 2, 3, 4, 5, 6, 7]),  # positive 0 at rank 1
-        _query_ranking([3, 0, 1, 2, 4, 5, 6, 7]),  # positive 3 at rank 1
-        _query_ranking([1, 2, 5, 0, 3, 4, 6, 7]),  # positive 5 at rank 3
-        _query_ranking([7, 6, 5, 4, 3, 2, 1, 0]),  # positive 3 at rank 5
-    ])
+    queries = np.stack(
+        [
+            _query_ranking([0, 1, 2, 3, 4, 5, 6, 7]),  # positive 0 at rank 1
+            _query_ranking([3, 0, 1, 2, 4, 5, 6, 7]),  # positive 3 at rank 1
+            _query_ranking([1, 2, 5, 0, 3, 4, 6, 7]),  # positive 5 at rank 3
+            _query_ranking([7, 6, 5, 4, 3, 2, 1, 0]),  # positive 3 at rank 5
+        ]
+    )
     positives = [np.array([0]), np.array([3]), np.array([5]), np.array([3])]
     out = evaluate_retrieval(db, queries, positives, code="float", ns=(1, 2, 3, 5, 10))
     assert out["recall@1"] == 0.5
@@ -68,9 +70,7 @@ def test_pr_curve_worked_by_hand():
     assert s["auc_pr"] == pytest.approx(1 / 3 + 2 / 9 + 1 / 4)
     # trapezoid from (0, 1): 1/3 * 1 + 1/3 * (1/2 + 2/3) / 2 + 1/3 * (2/3 + 3/4) / 2
     assert s["auc_pr_trapezoid"] == pytest.approx(1 / 3 + (7 / 6) / 6 + (17 / 12) / 6)
-    assert s["precision_at_recall"] == pytest.approx(
-        {0: 1.0, 20: 1.0, 40: 0.75, 60: 0.75, 80: 0.75, 100: 0.75}
-    )
+    assert s["precision_at_recall"] == pytest.approx({0: 1.0, 20: 1.0, 40: 0.75, 60: 0.75, 80: 0.75, 100: 0.75})
     assert s["p_r0"] == 1.0 and s["r_p100"] == pytest.approx(1 / 3)
     assert s["extended_precision"] == pytest.approx((1 + 1 / 3) / 2)
 
@@ -174,7 +174,9 @@ def test_minkowski_order_changes_the_ranking():
     np.testing.assert_array_equal(r1["topk_indices"][0], [1, 0])
     np.testing.assert_allclose(-r1["topk_scores"][0], [485, 495])
     np.testing.assert_array_equal(r2["topk_indices"][0], [0, 1])
-    np.testing.assert_allclose(-r2["topk_scores"][0], [np.sqrt(255**2 + 2 * 120**2), np.sqrt(255**2 + 230**2)], rtol=1e-6)
+    np.testing.assert_allclose(
+        -r2["topk_scores"][0], [np.sqrt(255**2 + 2 * 120**2), np.sqrt(255**2 + 230**2)], rtol=1e-6
+    )
 
 
 @pytest.mark.parametrize("code", ["sign", "bits"])

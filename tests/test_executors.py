@@ -2,6 +2,7 @@
 
 Task functions live in tests/executor_tasks.py so spawned workers can import them.
 """
+
 from __future__ import annotations
 
 import multiprocessing as mp
@@ -45,6 +46,7 @@ def pid_gone(pid: int) -> bool:
 
 # --------------------------------------------------------------------------- shared
 
+
 def test_format_exception_head_excerpt_and_limits():
     try:
         T.boom("bad input 42")
@@ -57,12 +59,13 @@ def test_format_exception_head_excerpt_and_limits():
         if n == 0:
             raise KeyError(msg)
         deep(n - 1, msg)
-    try:   # a huge message: cut to 2000 characters
+
+    try:  # a huge message: cut to 2000 characters
         deep(40, "x" * 5000)
     except KeyError as exc:
         r = format_exception(exc)
     assert len(r) <= 2000 and r.startswith("KeyError: ")
-    try:   # a chained error: a traceback of more than 15 lines
+    try:  # a chained error: a traceback of more than 15 lines
         try:
             deep(3, "inner")
         except KeyError as inner:
@@ -89,6 +92,7 @@ def test_make_executor_rejects_bad_arguments():
 
 # --------------------------------------------------------------------------- serial
 
+
 def test_serial_ok_failed_and_timeout_after_the_fact():
     ex = make_executor("serial")
     assert isinstance(ex, SerialExecutor) and ex.capacity == 1
@@ -109,7 +113,7 @@ def test_serial_ok_failed_and_timeout_after_the_fact():
     [o] = ex.wait()
     assert o.status == "timeout" and o.value is None and o.seconds >= 0.3
     assert o.reason.startswith("timed out after 0.1 s")
-    assert ex.wait() == []     # nothing in flight: at once
+    assert ex.wait() == []  # nothing in flight: at once
     ex.shutdown()
     with pytest.raises(ExecutorError, match="shut down"):
         ex.submit(10, T.add, 1)
@@ -122,6 +126,7 @@ def test_bad_timeout_is_rejected():
 
 
 # --------------------------------------------------------------------------- process
+
 
 def test_process_results_keys_values_and_capacity():
     with make_executor("process", 2) as ex:
@@ -154,7 +159,7 @@ def test_process_exception_is_failed_with_traceback():
         assert (o.key, o.status) == (3, "failed")
         assert o.reason.startswith("ValueError: bad input 42\n")
         assert "executor_tasks.py" in o.reason and "raise ValueError(message)" in o.reason
-        ex.submit(4, T.add, 1, 1)   # the same worker goes on
+        ex.submit(4, T.add, 1, 1)  # the same worker goes on
         [o] = ex.wait(timeout=20)
         assert o.value == 2
 
@@ -184,10 +189,13 @@ def test_process_timeout_kills_the_task_and_a_fresh_worker_goes_on(tmp_path):
         assert o.status == "ok" and o.value != killed
 
 
-@pytest.mark.parametrize("task,args,reason", [
-    (T.hard_exit, (3,), "worker process died (exit code 3)"),
-    (T.sigkill_self, (), "worker process died (exit code -9, SIGKILL)"),
-])
+@pytest.mark.parametrize(
+    "task,args,reason",
+    [
+        (T.hard_exit, (3,), "worker process died (exit code 3)"),
+        (T.sigkill_self, (), "worker process died (exit code -9, SIGKILL)"),
+    ],
+)
 def test_process_worker_death_is_failed_and_the_pool_goes_on(task, args, reason):
     with make_executor("process", 2) as ex:
         ex.submit(0, task, *args)
@@ -215,12 +223,11 @@ def test_process_worker_keeps_module_state_between_tasks():
 def test_process_thread_environment():
     before = os.environ.get("VPRSEARCH_THREADS")
     with make_executor("process", 1, threads_per_worker=3) as ex:
-        for k, name in enumerate(["VPRSEARCH_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
-                                  "OPENBLAS_NUM_THREADS"]):
+        for k, name in enumerate(["VPRSEARCH_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"]):
             ex.submit(k, T.env, name)
             [o] = ex.wait(timeout=20)
             assert (name, o.value) == (name, "3")
-    assert os.environ.get("VPRSEARCH_THREADS") == before   # the driver's env is restored
+    assert os.environ.get("VPRSEARCH_THREADS") == before  # the driver's env is restored
     ex = ProcessExecutor(2)
     try:
         ex.submit(0, T.env, "VPRSEARCH_THREADS")
@@ -243,7 +250,7 @@ def test_process_wait_timeout_returns_empty_and_shutdown_leaves_no_child():
     assert got[0].value in pids
     ex.shutdown(cancel=True)
     assert mp.active_children() == [] and all(pid_gone(p) for p in pids)
-    ex.shutdown()   # twice is fine
+    ex.shutdown()  # twice is fine
 
 
 def test_process_shutdown_without_cancel_lets_tasks_finish():
@@ -256,6 +263,7 @@ def test_process_shutdown_without_cancel_lets_tasks_finish():
 
 
 # --------------------------------------------------------------------------- dask
+
 
 @pytest.fixture(scope="module")
 def dask_ex():
@@ -289,7 +297,7 @@ def test_dask_dead_worker_is_failed_not_retried(dask_ex):
     dask_ex.submit(4, T.hard_exit, 3)
     [o] = dask_ex.wait(timeout=30)
     assert o.status == "failed" and o.reason.startswith("KilledWorker")
-    dask_ex.submit(5, T.add, 2, 2)   # the (restarted) cluster goes on
+    dask_ex.submit(5, T.add, 2, 2)  # the (restarted) cluster goes on
     [o] = dask_ex.wait(timeout=30)
     assert (o.status, o.value) == ("ok", 4)
 

@@ -1,5 +1,6 @@
 """Schedulers against hand-worked brackets (eta 3, budgets 1..27), bookkeeping, state
 round trips and bad input (vprsearch/fidelity.py)."""
+
 from __future__ import annotations
 
 import json
@@ -23,8 +24,7 @@ from vprsearch.fidelity import (
 
 
 def spec(sched: str, lo: int = 1, hi: int = 27, eta: int = 3, **kw) -> FidelitySpec:
-    return FidelitySpec.from_dict({"scheduler": sched, "min_epochs": lo, "max_epochs": hi,
-                                   "eta": eta, **kw})
+    return FidelitySpec.from_dict({"scheduler": sched, "min_epochs": lo, "max_epochs": hi, "eta": eta, **kw})
 
 
 def run_serial(sched, loss, max_jobs=10_000, stop_new_after=None):
@@ -55,7 +55,7 @@ def test_rungs_and_hyperband_brackets_eta3_1_to_27():
     assert hyperband_brackets(s) == [(3, 27, 0), (2, 12, 1), (1, 6, 2), (0, 4, 3)]
     assert [s.rungs[k] for _, _, k in hyperband_brackets(s)] == [1, 3, 9, 27]
     assert hyperband_brackets(spec("hyperband", brackets=2)) == [(3, 27, 0), (2, 12, 1)]
-    assert make_rungs(2, 20, 3) == [2, 6, 18, 20]          # capped at max_epochs
+    assert make_rungs(2, 20, 3) == [2, 6, 18, 20]  # capped at max_epochs
     assert make_rungs(5, 5, 3) == [5]
     assert make_rungs(1, 16, 2) == [1, 2, 4, 8, 16]
 
@@ -77,19 +77,17 @@ def test_hyperband_bracket_sizes_and_epochs_by_hand():
     cost = {b: 0 for b in range(4)}
     for t, _, e0, e1 in jobs:
         cost[0 if t < 27 else 1 if t < 39 else 2 if t < 45 else 3] += e1 - e0
-    assert cost == {0: 27 + 9 * 2 + 3 * 6 + 18, 1: 12 * 3 + 4 * 6 + 18, 2: 6 * 9 + 2 * 18,
-                    3: 4 * 27}
+    assert cost == {0: 27 + 9 * 2 + 3 * 6 + 18, 1: 12 * 3 + 4 * 6 + 18, 2: 6 * 9 + 2 * 18, 3: 4 * 27}
     # complete: the best of s=3 and s=2, the best two of s=1, all four of s=0
     assert sorted(sched.complete) == [0, 27, 39, 40, 45, 46, 47, 48]
     # brackets start their new configurations at r = 1, 3, 9, 27
     first = {t: (e0, e1) for t, _, e0, e1 in jobs if e0 == 0}
-    assert first[0] == (0, 1) and first[27] == (0, 3) and first[39] == (0, 9) \
-        and first[45] == (0, 27)
+    assert first[0] == (0, 1) and first[27] == (0, 3) and first[39] == (0, 9) and first[45] == (0, 27)
 
 
 # ------------------------------------------------------------------ SHA by hand
-SHA_R1 = [5, 3, 8, 1, 9, 2, 7, 4, 6]          # losses of trials 0..8 at epoch 1
-SHA_R3 = {3: 2.5, 5: 0.5, 1: 1.5}             # the promoted three at epoch 3
+SHA_R1 = [5, 3, 8, 1, 9, 2, 7, 4, 6]  # losses of trials 0..8 at epoch 1
+SHA_R3 = {3: 2.5, 5: 0.5, 1: 1.5}  # the promoted three at epoch 3
 SHA_R9 = {5: 0.2}
 
 
@@ -98,14 +96,15 @@ def sha_loss(t, e):
 
 
 def test_sha_promotions_hand_built():
-    sched = SuccessiveHalving(spec("sha", 1, 9))          # rungs 1, 3, 9; n = 9
+    sched = SuccessiveHalving(spec("sha", 1, 9))  # rungs 1, 3, 9; n = 9
     jobs, decisions = run_serial(sched, sha_loss, max_jobs=13)
-    assert jobs == ([(t, 0, 0, 1) for t in range(9)]
-                    + [(3, 1, 1, 3), (5, 1, 1, 3), (1, 1, 1, 3)]      # top 3 in rank order
-                    + [(5, 2, 3, 9)])
+    assert jobs == (
+        [(t, 0, 0, 1) for t in range(9)]
+        + [(3, 1, 1, 3), (5, 1, 1, 3), (1, 1, 1, 3)]  # top 3 in rank order
+        + [(5, 2, 3, 9)]
+    )
     assert sched.complete == {5: (9, 0.2)}
-    assert sched.pruned == {0: (1, 5), 2: (1, 8), 4: (1, 9), 6: (1, 7), 7: (1, 4),
-                            8: (1, 6), 1: (3, 1.5), 3: (3, 2.5)}
+    assert sched.pruned == {0: (1, 5), 2: (1, 8), 4: (1, 9), 6: (1, 7), 7: (1, 4), 8: (1, 6), 1: (3, 1.5), 3: (3, 2.5)}
     # what the optimizer is told: pruned at rung 0 after the first rung (lo 1, hi 9,
     # W 8, K 2): 9 + 2*8 + (l - 1); at rung 1 (lo 0.5, hi 9): 9 + 8.5 + (l - 0.5)
     told = {d.trial_id: d.told_loss for d in decisions}
@@ -122,7 +121,7 @@ def test_sha_ties_go_to_the_earlier_member_and_next_bracket_starts():
     sched = SuccessiveHalving(spec("sha", 1, 9))
     jobs, _ = run_serial(sched, lambda t, e: 1.0 if t < 9 else 2.0, max_jobs=13)
     assert [j[0] for j in jobs[9:12]] == [0, 1, 2] and jobs[12] == (0, 2, 3, 9)
-    job = sched.next_job()                      # bracket 2 starts with a new config
+    job = sched.next_job()  # bracket 2 starts with a new config
     assert job.config is None and job.trial_id == 9 and job.epochs_to == 1
 
 
@@ -133,11 +132,11 @@ def test_sha_parallel_starts_next_bracket_instead_of_idling():
         sched.attach(j.trial_id, {})
     for j in first[:8]:
         sched.report(j.trial_id, 0, float(j.trial_id))
-    nxt = sched.next_job()                      # rung 0 waits for trial 8: bracket 2
+    nxt = sched.next_job()  # rung 0 waits for trial 8: bracket 2
     assert nxt.config is None and nxt.trial_id == 9
     sched.attach(9, {})
     sched.report(8, 0, 8.0)
-    assert sched.next_job().trial_id == 0       # bracket 1's promotions come first
+    assert sched.next_job().trial_id == 0  # bracket 1's promotions come first
 
 
 def test_decline_closes_the_bottom_rung_and_waits_for_a_report():
@@ -147,17 +146,17 @@ def test_decline_closes_the_bottom_rung_and_waits_for_a_report():
         sched.attach(j.trial_id, {})
     j5 = sched.next_job()
     sched.decline(j5.trial_id, finished=False)
-    assert sched.next_job() is None             # nothing new before a report
+    assert sched.next_job() is None  # nothing new before a report
     for j in jobs:
         sched.report(j.trial_id, 0, [3.0, 1.0, 2.0, 4.0][j.trial_id])
     # 4 members: max(1, 4 // 3) = 1 promoted, the best
     assert sched.next_job().trial_id == 1
     assert sorted(sched.pruned) == [0, 2, 3]
-    assert sched.next_job().trial_id == 5       # a new bracket (id 4 not reused)
+    assert sched.next_job().trial_id == 5  # a new bracket (id 4 not reused)
 
 
 def test_failed_trials_are_never_promoted_and_are_told_failed():
-    sched = SuccessiveHalving(spec("sha", 1, 3))          # rungs 1, 3; n = 3
+    sched = SuccessiveHalving(spec("sha", 1, 3))  # rungs 1, 3; n = 3
     jobs, decisions = run_serial(sched, lambda t, e: [None, 2.0, 1.0][t], max_jobs=4)
     assert jobs[3] == (2, 1, 1, 3)
     d = {x.trial_id: x for x in decisions}
@@ -166,9 +165,23 @@ def test_failed_trials_are_never_promoted_and_are_told_failed():
 
 
 # ------------------------------------------------------------------ ASHA by hand
-ASHA_LOSS = {(0, 1): 5, (1, 1): 3, (2, 1): 4, (1, 3): 2, (3, 1): 3, (4, 1): 1, (4, 3): 1.5,
-             (5, 1): 6, (6, 1): 3, (7, 1): 0.5, (7, 3): 0.8, (7, 9): 0.3, (8, 1): 3,
-             (9, 1): 2.9, (9, 3): 0.9}
+ASHA_LOSS = {
+    (0, 1): 5,
+    (1, 1): 3,
+    (2, 1): 4,
+    (1, 3): 2,
+    (3, 1): 3,
+    (4, 1): 1,
+    (4, 3): 1.5,
+    (5, 1): 6,
+    (6, 1): 3,
+    (7, 1): 0.5,
+    (7, 3): 0.8,
+    (7, 9): 0.3,
+    (8, 1): 3,
+    (9, 1): 2.9,
+    (9, 3): 0.9,
+}
 
 
 def test_asha_promotions_by_hand():
@@ -181,14 +194,37 @@ def test_asha_promotions_by_hand():
     at rung 1 (t1 2, t4 1.5, t7 0.8, t9 0.9: top 1 = {t7}) -> paused."""
     sched = ASHA(spec("asha", 1, 9))
     jobs, decisions = run_serial(sched, lambda t, e: ASHA_LOSS[(t, e)], max_jobs=15)
-    assert jobs == [(0, 0, 0, 1), (1, 0, 0, 1), (2, 0, 0, 1), (1, 1, 1, 3), (3, 0, 0, 1),
-                    (4, 0, 0, 1), (4, 1, 1, 3), (5, 0, 0, 1), (6, 0, 0, 1), (7, 0, 0, 1),
-                    (7, 1, 1, 3), (7, 2, 3, 9), (8, 0, 0, 1), (9, 0, 0, 1), (9, 1, 1, 3)]
+    assert jobs == [
+        (0, 0, 0, 1),
+        (1, 0, 0, 1),
+        (2, 0, 0, 1),
+        (1, 1, 1, 3),
+        (3, 0, 0, 1),
+        (4, 0, 0, 1),
+        (4, 1, 1, 3),
+        (5, 0, 0, 1),
+        (6, 0, 0, 1),
+        (7, 0, 0, 1),
+        (7, 1, 1, 3),
+        (7, 2, 3, 9),
+        (8, 0, 0, 1),
+        (9, 0, 0, 1),
+        (9, 1, 1, 3),
+    ]
     seq = [(d.trial_id, d.status, d.epochs, d.tell) for d in decisions]
-    assert seq == [(0, "pruned", 1, True), (1, "pruned", 1, True), (2, "pruned", 1, True),
-                   (1, "pruned", 3, False), (3, "pruned", 1, True), (4, "pruned", 3, True),
-                   (5, "pruned", 1, True), (6, "pruned", 1, True), (7, "complete", 9, True),
-                   (8, "pruned", 1, True), (9, "pruned", 3, True)]
+    assert seq == [
+        (0, "pruned", 1, True),
+        (1, "pruned", 1, True),
+        (2, "pruned", 1, True),
+        (1, "pruned", 3, False),
+        (3, "pruned", 1, True),
+        (4, "pruned", 3, True),
+        (5, "pruned", 1, True),
+        (6, "pruned", 1, True),
+        (7, "complete", 9, True),
+        (8, "pruned", 1, True),
+        (9, "pruned", 3, True),
+    ]
     assert sched.top_of(0) == [7, 4, 9]
     assert sched.complete == {7: (9, 0.3)}
     assert set(sched.pruned) == {0, 1, 2, 3, 4, 5, 6, 8, 9}
@@ -202,19 +238,18 @@ def test_asha_promotions_by_hand():
 
 def test_asha_ties_go_to_the_earlier_result():
     sched = ASHA(spec("asha", 1, 9))
-    jobs, decisions = run_serial(sched, lambda t, e: {0: 2.0, 1: 1.0, 2: 1.0}.get(t, 0.5)
-                                 if e == 1 else 9.0, max_jobs=4)
-    assert jobs[3] == (1, 1, 1, 3) and sched.top_of(0) == [1]   # t1 and t2 tie: t1
+    jobs, decisions = run_serial(
+        sched, lambda t, e: {0: 2.0, 1: 1.0, 2: 1.0}.get(t, 0.5) if e == 1 else 9.0, max_jobs=4
+    )
+    assert jobs[3] == (1, 1, 1, 3) and sched.top_of(0) == [1]  # t1 and t2 tie: t1
     # t1 is told at its first stop (rung 0), not again when paused at rung 1
-    assert [(d.trial_id, d.tell) for d in decisions] == [(0, True), (1, True), (2, True),
-                                                         (1, False)]
+    assert [(d.trial_id, d.tell) for d in decisions] == [(0, True), (1, True), (2, True), (1, False)]
     assert sched.in_top(0, 1) and not sched.in_top(0, 2)
 
 
 def test_asha_promotes_from_the_highest_rung_first():
     sched = ASHA(spec("asha", 1, 9))
-    jobs, _ = run_serial(sched, lambda t, e: float(t) if e == 1 else 1.0 / (t + 1),
-                         max_jobs=30)
+    jobs, _ = run_serial(sched, lambda t, e: float(t) if e == 1 else 1.0 / (t + 1), max_jobs=30)
     # the first promotion to rung 2 comes as soon as rung 1 holds 3 results
     r1 = [j for j in jobs if j[1] == 1]
     r2 = [j for j in jobs if j[1] == 2]
@@ -238,20 +273,20 @@ def test_generation_sha_one_bracket_per_generation():
         sched.attach(j.trial_id, {})
         jobs.append(j)
     j = sched.next_job()
-    sched.decline(j.trial_id, finished=False)      # the generation holds 10
+    sched.decline(j.trial_id, finished=False)  # the generation holds 10
     for j in jobs:
         sched.report(j.trial_id, 0, float(j.trial_id))
-    assert sorted(sched.pruned) == list(range(3, 10))    # 10 -> 3 -> 1
+    assert sorted(sched.pruned) == list(range(3, 10))  # 10 -> 3 -> 1
     promoted = [sched.next_job() for _ in range(3)]
     assert [p.trial_id for p in promoted] == [0, 1, 2] and sched.next_job() is None
     for p in promoted:
         sched.report(p.trial_id, 1, float(p.trial_id))
     top = sched.next_job()
     assert top.trial_id == 0 and (top.epochs_from, top.epochs_to) == (3, 9)
-    assert sched.next_job() is None               # no new generation before the end
+    assert sched.next_job() is None  # no new generation before the end
     sched.report(0, 2, 0.0)
     assert sched.complete == {0: (9, 0.0)}
-    assert sched.next_job().config is None        # the next generation
+    assert sched.next_job().config is None  # the next generation
     tells = [d for d in sched.pop_decisions() if d.tell]
     assert sorted(d.trial_id for d in tells) == list(range(10))
 
@@ -267,9 +302,9 @@ def test_full_fidelity_trains_max_epochs_in_one_job():
 
 def test_pruned_told_loss_is_worse_than_every_loss_and_lexicographic():
     lo, hi = -0.9, -0.2
-    a = pruned_told_loss(-0.9, 2, 3, lo, hi)      # best loss, rung 2
-    b = pruned_told_loss(-0.2, 2, 3, lo, hi)      # worst loss, rung 2
-    c = pruned_told_loss(-0.9, 1, 3, lo, hi)      # best loss, rung 1
+    a = pruned_told_loss(-0.9, 2, 3, lo, hi)  # best loss, rung 2
+    b = pruned_told_loss(-0.2, 2, 3, lo, hi)  # worst loss, rung 2
+    c = pruned_told_loss(-0.9, 1, 3, lo, hi)  # best loss, rung 1
     assert hi < a < b <= c
     assert pruned_told_loss(1.0, 0, 2, 1.0, 1.0) == 1.0 + 2.0
 
@@ -289,6 +324,7 @@ def test_state_dict_round_trip_mid_bracket_continues_identically(name):
     a = make()
     # two workers: keep one job in flight across the snapshot
     inflight = []
+
     def step(s, log):
         while len(inflight) < 2:
             j = s.next_job()
@@ -340,33 +376,41 @@ def test_protocol_misuse():
 
 
 # ------------------------------------------------------------------ bad input
-@pytest.mark.parametrize("raw, key, what", [
-    ({"scheduler": "asha", "min_epochs": 5, "max_epochs": 2}, "fidelity.min_epochs",
-     "must be <= max_epochs (2), got 5"),
-    ({"scheduler": "asha", "min_epochs": 1, "max_epochs": 9, "eta": 1}, "fidelity.eta",
-     "integer >= 2"),
-    ({"scheduler": "asha", "min_epochs": 1, "max_epochs": 9, "eta": 2.5}, "fidelity.eta",
-     "integer >= 2, got 2.5"),
-    ({"scheduler": "sha", "min_epochs": 1.5, "max_epochs": 9}, "fidelity.min_epochs",
-     "integer"),
-    ({"scheduler": "sha", "min_epochs": "1", "max_epochs": 9}, "fidelity.min_epochs",
-     "integer"),
-    ({"scheduler": "sha", "min_epochs": 1, "max_epochs": True}, "fidelity.max_epochs",
-     "integer"),
-    ({"scheduler": "sha", "min_epochs": 0, "max_epochs": 9}, "fidelity.min_epochs", ">= 1"),
-    ({"scheduler": "bohb", "min_epochs": 1, "max_epochs": 9}, "fidelity.scheduler",
-     "unknown scheduler 'bohb'"),
-    ({"scheduler": "asha", "max_epochs": 9}, "fidelity.min_epochs", "missing"),
-    ({"scheduler": "asha", "min_epochs": 1, "max_epochs": 9, "rungs": 3}, "fidelity.rungs",
-     "unknown key"),
-    ({"scheduler": "sha", "min_epochs": 1, "max_epochs": 9, "brackets": 2},
-     "fidelity.brackets", "only for scheduler hyperband"),
-    ({"scheduler": "hyperband", "min_epochs": 1, "max_epochs": 9, "brackets": 4},
-     "fidelity.brackets", "at most s_max + 1 = 3"),
-    ({"scheduler": "asha", "min_epochs": 1, "max_epochs": 9, "n_configs": 9},
-     "fidelity.n_configs", "only for scheduler sha"),
-    ("asha", "fidelity", "must be a mapping"),
-])
+@pytest.mark.parametrize(
+    "raw, key, what",
+    [
+        (
+            {"scheduler": "asha", "min_epochs": 5, "max_epochs": 2},
+            "fidelity.min_epochs",
+            "must be <= max_epochs (2), got 5",
+        ),
+        ({"scheduler": "asha", "min_epochs": 1, "max_epochs": 9, "eta": 1}, "fidelity.eta", "integer >= 2"),
+        ({"scheduler": "asha", "min_epochs": 1, "max_epochs": 9, "eta": 2.5}, "fidelity.eta", "integer >= 2, got 2.5"),
+        ({"scheduler": "sha", "min_epochs": 1.5, "max_epochs": 9}, "fidelity.min_epochs", "integer"),
+        ({"scheduler": "sha", "min_epochs": "1", "max_epochs": 9}, "fidelity.min_epochs", "integer"),
+        ({"scheduler": "sha", "min_epochs": 1, "max_epochs": True}, "fidelity.max_epochs", "integer"),
+        ({"scheduler": "sha", "min_epochs": 0, "max_epochs": 9}, "fidelity.min_epochs", ">= 1"),
+        ({"scheduler": "bohb", "min_epochs": 1, "max_epochs": 9}, "fidelity.scheduler", "unknown scheduler 'bohb'"),
+        ({"scheduler": "asha", "max_epochs": 9}, "fidelity.min_epochs", "missing"),
+        ({"scheduler": "asha", "min_epochs": 1, "max_epochs": 9, "rungs": 3}, "fidelity.rungs", "unknown key"),
+        (
+            {"scheduler": "sha", "min_epochs": 1, "max_epochs": 9, "brackets": 2},
+            "fidelity.brackets",
+            "only for scheduler hyperband",
+        ),
+        (
+            {"scheduler": "hyperband", "min_epochs": 1, "max_epochs": 9, "brackets": 4},
+            "fidelity.brackets",
+            "at most s_max + 1 = 3",
+        ),
+        (
+            {"scheduler": "asha", "min_epochs": 1, "max_epochs": 9, "n_configs": 9},
+            "fidelity.n_configs",
+            "only for scheduler sha",
+        ),
+        ("asha", "fidelity", "must be a mapping"),
+    ],
+)
 def test_bad_fidelity_blocks_are_one_line_naming_the_key(raw, key, what):
     with pytest.raises(FidelityError) as e:
         FidelitySpec.from_dict(raw, source="space.yaml")

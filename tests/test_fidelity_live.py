@@ -6,6 +6,7 @@ curves); the journal's rung rows are the trial's intermediate values; checkpoint
 resumed from and tidied; process workers; a SIGKILL between rungs then --resume equals
 the uninterrupted run; bad input is one line naming the key; --fidelity none is the
 plain loop."""
+
 from __future__ import annotations
 
 import json
@@ -39,18 +40,28 @@ LEVELS = list(range(6))
 
 def space(scheduler: str = "asha", **fid) -> Space:
     """x, y in 0..5 as categoricals: the space a curve table of the grid replays on."""
-    return Space.from_dict({
-        "name": "curves", "objective": {"function": "sphere", "direction": "maximize"},
-        "params": {"x": {"type": "categorical", "choices": LEVELS},
-                   "y": {"type": "categorical", "choices": LEVELS}},
-        "grid": {"points": len(LEVELS)},
-        "fidelity": {"scheduler": scheduler, "min_epochs": 1, "max_epochs": E, "eta": 3, **fid}})
+    return Space.from_dict(
+        {
+            "name": "curves",
+            "objective": {"function": "sphere", "direction": "maximize"},
+            "params": {
+                "x": {"type": "categorical", "choices": LEVELS},
+                "y": {"type": "categorical", "choices": LEVELS},
+            },
+            "grid": {"points": len(LEVELS)},
+            "fidelity": {"scheduler": scheduler, "min_epochs": 1, "max_epochs": E, "eta": 3, **fid},
+        }
+    )
 
 
 def table():
-    return curve_table([{"config": {"x": x, "y": y},
-                         "curve": [curve_value({"x": x, "y": y}, e) for e in range(1, E + 1)]}
-                        for x in LEVELS for y in LEVELS])
+    return curve_table(
+        [
+            {"config": {"x": x, "y": y}, "curve": [curve_value({"x": x, "y": y}, e) for e in range(1, E + 1)]}
+            for x in LEVELS
+            for y in LEVELS
+        ]
+    )
 
 
 def board(run: Path) -> dict:
@@ -58,18 +69,16 @@ def board(run: Path) -> dict:
 
 
 def rows(run: Path) -> list[tuple]:
-    return sorted((t["number"], list(t["params"].items()), t["value"], t["status"])
-                  for t in board(run)["trials"])
+    return sorted((t["number"], list(t["params"].items()), t["value"], t["status"]) for t in board(run)["trials"])
 
 
-@pytest.mark.parametrize("scheduler, optimizer", [
-    ("sha", "random"), ("asha", "random"), ("hyperband", "sobol"), ("asha", "roa")])
-def test_serial_run_ends_pruned_and_complete_and_matches_its_replay(tmp_path, scheduler,
-                                                                    optimizer):
+@pytest.mark.parametrize(
+    "scheduler, optimizer", [("sha", "random"), ("asha", "random"), ("hyperband", "sobol"), ("asha", "roa")]
+)
+def test_serial_run_ends_pruned_and_complete_and_matches_its_replay(tmp_path, scheduler, optimizer):
     run = tmp_path / "run"
     budget = 8
-    study = Study(space(scheduler), optimizer, budget=budget, seed=3, objective=curve,
-                  run_dir=run)
+    study = Study(space(scheduler), optimizer, budget=budget, seed=3, objective=curve, run_dir=run)
     best = study.run()
     lb = board(run)
     validate_leaderboard(lb)
@@ -90,14 +99,13 @@ def test_serial_run_ends_pruned_and_complete_and_matches_its_replay(tmp_path, sc
     assert [t["value"] for t in ranked] == sorted((t["value"] for t in ranked), reverse=True)
     assert all(t["metrics"]["fidelity"]["epochs"] == E for t in ranked)
     pr = fid["pruned"]
-    assert len(pr) == c["pruned"] and [p["epochs"] for p in pr] == sorted(
-        (p["epochs"] for p in pr), reverse=True)
+    assert len(pr) == c["pruned"] and [p["epochs"] for p in pr] == sorted((p["epochs"] for p in pr), reverse=True)
     by_number = {t["number"]: t for t in lb["trials"]}
     for p in pr:
         t = by_number[p["number"]]
         assert t["status"] == "pruned" and p["value"] == t["value"] < best.value
         assert p["value"] == curve_value(t["params"], p["epochs"])
-        assert t["loss"] > -best.value        # told worse than every complete trial
+        assert t["loss"] > -best.value  # told worse than every complete trial
     # the journal's rung rows are each trial's intermediate values, in order
     with Journal(run / "journal.sqlite") as j:
         rungs = j.rungs()
@@ -117,14 +125,14 @@ def test_checkpoints_are_resumed_from_and_deleted(tmp_path):
     """Each promoted rung starts from its previous rung's checkpoint (the objective
     fails without it); checkpoints go when trials end, unless keep_models="all"."""
     run = tmp_path / "run"
-    Study(space("sha"), "random", budget=4, seed=0, objective=checkpointed, run_dir=run,
-          plots=False).run()
+    Study(space("sha"), "random", budget=4, seed=0, objective=checkpointed, run_dir=run, plots=False).run()
     lb = board(run)
     assert lb["counts"]["failed"] == 0 and lb["counts"]["ok"] >= 1
     assert not list(run.glob("trials/*/checkpoints/*.pt"))
     keep = tmp_path / "keep"
-    Study(space("asha"), "random", budget=4, seed=0, objective=checkpointed, run_dir=keep,
-          plots=False, keep_models="all").run()
+    Study(
+        space("asha"), "random", budget=4, seed=0, objective=checkpointed, run_dir=keep, plots=False, keep_models="all"
+    ).run()
     assert board(keep)["counts"]["failed"] == 0
     left = sorted(keep.glob("trials/*/checkpoints/*.pt"))
     # older checkpoints of a trial go once its next rung is recorded: one per trial left
@@ -136,8 +144,17 @@ def test_two_workers_process_and_dask(tmp_path, executor):
     if executor == "dask":
         pytest.importorskip("distributed")
     run = tmp_path / "run"
-    study = Study(space("asha"), "random", budget=6, seed=1, objective=curve, workers=2,
-                  executor=executor, run_dir=run, plots=False)
+    study = Study(
+        space("asha"),
+        "random",
+        budget=6,
+        seed=1,
+        objective=curve,
+        workers=2,
+        executor=executor,
+        run_dir=run,
+        plots=False,
+    )
     best = study.run()
     lb = board(run)
     assert lb["counts"]["ok"] >= 1 and lb["counts"]["pruned"] >= 1
@@ -148,8 +165,7 @@ def test_two_workers_process_and_dask(tmp_path, executor):
     assert all(w and "serial" not in w for w in workers)
     with Journal(run / "journal.sqlite") as j:
         params = {r["number"]: r["params"] for r in j.trials()}
-        assert all(r["value"] == curve_value(params[r["number"]], r["epochs"])
-                   for r in j.rungs())
+        assert all(r["value"] == curve_value(params[r["number"]], r["epochs"]) for r in j.rungs())
 
 
 SCRIPT = textwrap.dedent("""
@@ -182,8 +198,7 @@ def test_sigkill_between_rungs_then_resume_equals_uninterrupted(tmp_path, sched)
     env = dict(os.environ, VPRSEARCH_TEST_SLEEP="0.02")
 
     def script(run: Path, resume: bool) -> list[str]:
-        return [sys.executable, "-c", SCRIPT.format(tests=str(TESTS), run=str(run),
-                                                    resume=resume, sched=sched)]
+        return [sys.executable, "-c", SCRIPT.format(tests=str(TESTS), run=str(run), resume=resume, sched=sched)]
 
     ref, run = tmp_path / "ref", tmp_path / "crash"
     subprocess.run(script(ref, False), env=env, check=True, timeout=300)
@@ -207,32 +222,48 @@ def test_sigkill_between_rungs_then_resume_equals_uninterrupted(tmp_path, sched)
 # ------------------------------------------------------------------ bad input
 def _space_file(tmp_path, fidelity: str, objective: str = "{function: sphere}") -> str:
     f = tmp_path / "s.yaml"
-    f.write_text(f"name: s\nobjective: {objective}\nparams:\n"
-                 f"  x: {{type: float, low: 0, high: 1}}\n  y: {{type: float, low: 0, high: 1}}\n"
-                 + (f"fidelity: {fidelity}\n" if fidelity else ""))
+    f.write_text(
+        f"name: s\nobjective: {objective}\nparams:\n"
+        f"  x: {{type: float, low: 0, high: 1}}\n  y: {{type: float, low: 0, high: 1}}\n"
+        + (f"fidelity: {fidelity}\n" if fidelity else "")
+    )
     return str(f)
 
 
-@pytest.mark.parametrize("fidelity, flags, what", [
-    ("{scheduler: asha, min_epochs: 9, max_epochs: 3}", [],
-     "fidelity.min_epochs: must be <= max_epochs (3), got 9"),
-    ("{scheduler: asha, min_epochs: 1, max_epochs: 9, eta: 1}", [],
-     "fidelity.eta: must be an integer >= 2, got 1"),
-    ("{scheduler: asha, min_epochs: 1, max_epochs: 9}", [],
-     "fidelity.scheduler: 'asha' needs an objective trained in epochs"),
-    ("", ["--fidelity", "sha"], "--fidelity sha: give --max-epochs"),
-    ("", ["--fidelity", "sha", "--min-epochs", "5", "--max-epochs", "3"],
-     "fidelity.min_epochs: must be <= max_epochs (3), got 5"),
-    ("", ["--fidelity", "asha", "--max-epochs", "9", "--eta", "1"],
-     "fidelity.eta: must be an integer >= 2, got 1"),
-    ("", ["--fidelity", "hyperband", "--max-epochs", "9"],
-     "fidelity.scheduler: 'hyperband' needs an objective trained in epochs"),
-    ("", ["--eta", "3"], "--eta needs --fidelity"),
-])
+@pytest.mark.parametrize(
+    "fidelity, flags, what",
+    [
+        (
+            "{scheduler: asha, min_epochs: 9, max_epochs: 3}",
+            [],
+            "fidelity.min_epochs: must be <= max_epochs (3), got 9",
+        ),
+        ("{scheduler: asha, min_epochs: 1, max_epochs: 9, eta: 1}", [], "fidelity.eta: must be an integer >= 2, got 1"),
+        (
+            "{scheduler: asha, min_epochs: 1, max_epochs: 9}",
+            [],
+            "fidelity.scheduler: 'asha' needs an objective trained in epochs",
+        ),
+        ("", ["--fidelity", "sha"], "--fidelity sha: give --max-epochs"),
+        (
+            "",
+            ["--fidelity", "sha", "--min-epochs", "5", "--max-epochs", "3"],
+            "fidelity.min_epochs: must be <= max_epochs (3), got 5",
+        ),
+        ("", ["--fidelity", "asha", "--max-epochs", "9", "--eta", "1"], "fidelity.eta: must be an integer >= 2, got 1"),
+        (
+            "",
+            ["--fidelity", "hyperband", "--max-epochs", "9"],
+            "fidelity.scheduler: 'hyperband' needs an objective trained in epochs",
+        ),
+        ("", ["--eta", "3"], "--eta needs --fidelity"),
+    ],
+)
 def test_bad_fidelity_is_one_line_naming_the_key(tmp_path, capsys, fidelity, flags, what):
     run = tmp_path / "run"
-    rc = main(["run", "--space", _space_file(tmp_path, fidelity), "--budget", "3", "--quiet",
-               "--run-dir", str(run), *flags])
+    rc = main(
+        ["run", "--space", _space_file(tmp_path, fidelity), "--budget", "3", "--quiet", "--run-dir", str(run), *flags]
+    )
     err = capsys.readouterr().err.strip()
     assert rc == 2 and what in err and len(err.splitlines()) == 1, err
     assert not run.exists()
@@ -244,9 +275,14 @@ def test_python_api_errors():
     with pytest.raises(FidelityError, match="fidelity.scheduler: 'asha' needs an objective"):
         Study(space(), "random", budget=2, objective=no_epochs)
     with pytest.raises(SpaceError, match="fidelity.max_epochs: the space searches 'epochs'"):
-        Space.from_dict({"name": "m", "objective": {"model": "forestsnet"},
-                         "params": {"epochs": {"type": "int", "low": 1, "high": 9}},
-                         "fidelity": {"scheduler": "asha", "min_epochs": 1, "max_epochs": 9}})
+        Space.from_dict(
+            {
+                "name": "m",
+                "objective": {"model": "forestsnet"},
+                "params": {"epochs": {"type": "int", "low": 1, "high": 9}},
+                "fidelity": {"scheduler": "asha", "min_epochs": 1, "max_epochs": 9},
+            }
+        )
 
 
 def test_fidelity_none_is_the_plain_loop(tmp_path):
@@ -287,8 +323,27 @@ def test_model_space_cli_rungs_resume_from_checkpoints(tmp_path, monkeypatch, ca
     f = tmp_path / "tiny.yaml"
     f.write_text(TINY_MODEL)
     run = tmp_path / "run"
-    assert main(["run", "--space", str(f), "--optimizer", "random", "--budget", "2",
-                 "--fidelity", "asha", "--workers", "1", "--run-dir", str(run), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "--space",
+                str(f),
+                "--optimizer",
+                "random",
+                "--budget",
+                "2",
+                "--fidelity",
+                "asha",
+                "--workers",
+                "1",
+                "--run-dir",
+                str(run),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert "pruned" in capsys.readouterr().out
     lb = board(run)
     assert lb["counts"]["ok"] >= 1 and lb["counts"]["pruned"] >= 1
@@ -298,6 +353,7 @@ def test_model_space_cli_rungs_resume_from_checkpoints(tmp_path, monkeypatch, ca
     assert Space.from_yaml(run / "space.yaml").fidelity.scheduler == "asha"
     assert not list(run.glob("trials/*/checkpoints/*.pt"))
     sp = Space.from_yaml(f)
-    whole = vpr.run_trial("forestsnet", best["params"], sp.fixed, sp.data, best["seed"],
-                          reference=sp.reference, run_dir=run)
+    whole = vpr.run_trial(
+        "forestsnet", best["params"], sp.fixed, sp.data, best["seed"], reference=sp.reference, run_dir=run
+    )
     assert whole["recall@1"] == best["value"]

@@ -1,6 +1,7 @@
 """Replay of schedulers over per-epoch curve tables (vprsearch/fidelity_replay.py):
 epoch accounting, table reading, determinism, and ASHA/Hyperband against full
 fidelity on a synthetic table with a known best."""
+
 from __future__ import annotations
 
 import math
@@ -27,10 +28,12 @@ def synthetic(seeds: int = 1, n: int = 10, noise: float = 0.005) -> list[dict]:
             best = {"x": x, "y": y} == BEST
             a = 0.9 if best else 0.45 + 0.35 * rng.random()
             tau = 2.0 if best else 1.0 + 4.0 * rng.random()
-            curves = [(a * (1 - np.exp(-e / tau)) + noise * rng.standard_normal(E)).tolist()
-                      for _ in range(seeds)]
-            out.append({"config": {"x": x, "y": y}, "curves": curves} if seeds > 1
-                       else {"config": {"x": x, "y": y}, "curve": curves[0]})
+            curves = [(a * (1 - np.exp(-e / tau)) + noise * rng.standard_normal(E)).tolist() for _ in range(seeds)]
+            out.append(
+                {"config": {"x": x, "y": y}, "curves": curves}
+                if seeds > 1
+                else {"config": {"x": x, "y": y}, "curve": curves[0]}
+            )
     return out
 
 
@@ -44,12 +47,15 @@ def test_table_reading_formats_and_truth(table):
     assert table.epochs == E and table.direction == "maximize"
     best = int(np.argmax(table.means(E)))
     assert table.configs[best] == BEST and table.regret(best, E) == 0.0
-    assert table.target(E) == 0.0                          # one seed: no noise claimed
+    assert table.target(E) == 0.0  # one seed: no noise claimed
     multi = curve_table(synthetic(seeds=3, n=3))
     assert multi.curves[0].shape == (3, E) and multi.target(E) > 0
-    v2 = {"direction": "minimize", "configs": [
-        {"params": {"a": a}, "seeds": [{"seed": 0, "value": 1.0, "curve": [3.0, 2.0, a]}]}
-        for a in (1.0, 0.5)]}
+    v2 = {
+        "direction": "minimize",
+        "configs": [
+            {"params": {"a": a}, "seeds": [{"seed": 0, "value": 1.0, "curve": [3.0, 2.0, a]}]} for a in (1.0, 0.5)
+        ],
+    }
     t2 = curve_table(v2)
     assert t2.direction == "minimize" and t2.configs[int(np.argmin(t2.means(3)))] == {"a": 0.5}
     assert t2.space.names == ["a"] and t2.lookup({"a": 1.0}) == 0
@@ -58,25 +64,33 @@ def test_table_reading_formats_and_truth(table):
 def test_a_replay_table_object_is_read(table):
     from vprsearch.replay_table import ConfigEntry, SeedEntry, Table
 
-    configs = {(i,): ConfigEntry({"k": k}, [SeedEntry(0, 1.0, 1.0, curve=[0.1, 0.2 + i])])
-               for i, k in enumerate([4, 8])}
-    t = Table(curve_table([{"config": {"k": k}, "curve": [0.0]} for k in (4, 8)]).space,
-              [[4, 8]], configs, "recall@1", "maximize", "mem")
+    configs = {
+        (i,): ConfigEntry({"k": k}, [SeedEntry(0, 1.0, 1.0, curve=[0.1, 0.2 + i])]) for i, k in enumerate([4, 8])
+    }
+    t = Table(
+        curve_table([{"config": {"k": k}, "curve": [0.0]} for k in (4, 8)]).space,
+        [[4, 8]],
+        configs,
+        "recall@1",
+        "maximize",
+        "mem",
+    )
     ct = curve_table(t)
     assert ct.configs == [{"k": 4}, {"k": 8}] and ct.means(2).tolist() == [0.2, 1.2]
 
 
-@pytest.mark.parametrize("entries, match", [
-    ([{"config": {"x": 0}, "curve": [1.0]}, {"config": {"y": 1}, "curve": [1.0]}],
-     "parameters"),
-    ([{"config": {"x": 0, "y": 0}, "curve": [1.0]}, {"config": {"x": 1, "y": 1},
-                                                     "curve": [1.0]}], "full grid"),
-    ([{"config": {"x": 0}}], "needs 'curve'"),
-    ([{"curve": [1.0]}], "needs 'config'"),
-    ([{"config": {"x": 0}, "curve": []}], "non-empty"),
-    ([{"config": {"x": 0}, "curve": [1.0]}, {"config": {"x": 0}, "curve": [2.0]}], "twice"),
-    ([], "no entries"),
-])
+@pytest.mark.parametrize(
+    "entries, match",
+    [
+        ([{"config": {"x": 0}, "curve": [1.0]}, {"config": {"y": 1}, "curve": [1.0]}], "parameters"),
+        ([{"config": {"x": 0, "y": 0}, "curve": [1.0]}, {"config": {"x": 1, "y": 1}, "curve": [1.0]}], "full grid"),
+        ([{"config": {"x": 0}}], "needs 'curve'"),
+        ([{"curve": [1.0]}], "needs 'config'"),
+        ([{"config": {"x": 0}, "curve": []}], "non-empty"),
+        ([{"config": {"x": 0}, "curve": [1.0]}, {"config": {"x": 0}, "curve": [2.0]}], "twice"),
+        ([], "no entries"),
+    ],
+)
 def test_bad_tables(entries, match):
     with pytest.raises(ValueError, match=match):
         curve_table(entries)
@@ -117,8 +131,9 @@ def test_parallel_workers_consume_the_budget(table):
 def test_asha_and_hyperband_reach_the_best_with_far_fewer_epochs(table):
     """Random search, 8 seeds, 4000 epochs: epochs until the incumbent (best complete
     trial) is the table's best (regret 0.01 < the runner-up's gap)."""
-    res = compare_fidelity(table, SPEC, ["random"], ["none", "asha", "hyperband"], seeds=8,
-                           epoch_budget=4000, target=0.01)["random"]
+    res = compare_fidelity(
+        table, SPEC, ["random"], ["none", "asha", "hyperband"], seeds=8, epoch_budget=4000, target=0.01
+    )["random"]
     full, asha, hb = res["none"], res["asha"], res["hyperband"]
     assert full["reached"] == asha["reached"] == hb["reached"] == 1.0
     assert asha["median_final_regret"] == 0.0 and hb["median_final_regret"] == 0.0
@@ -132,12 +147,9 @@ def test_roa_in_generation_mode(table):
     generation is told once (ROA refuses a second tell); it reaches the best with
     fewer epochs than ROA at full fidelity."""
     asha = [simulate(table, SPEC, "roa", s, 2000, target=0.01) for s in range(4)]
-    full = [simulate(table, FidelitySpec("none", 1, E, 3), "roa", s, 2000, target=0.01)
-            for s in range(4)]
-    e_asha = np.median([math.inf if r.epochs_to_target is None else r.epochs_to_target
-                        for r in asha])
-    e_full = np.median([math.inf if r.epochs_to_target is None else r.epochs_to_target
-                        for r in full])
+    full = [simulate(table, FidelitySpec("none", 1, E, 3), "roa", s, 2000, target=0.01) for s in range(4)]
+    e_asha = np.median([math.inf if r.epochs_to_target is None else r.epochs_to_target for r in asha])
+    e_full = np.median([math.inf if r.epochs_to_target is None else r.epochs_to_target for r in full])
     assert all(r.epochs_to_target is not None for r in asha)
     assert all(r.complete >= 1 and r.pruned > r.complete for r in asha)
     assert all(r.trials == r.complete + r.pruned for r in asha)

@@ -1,6 +1,7 @@
 """``vprsearch replay --fidelity``: a scheduler against full fidelity on a tiny hand-built
 table of per-epoch curves (vprsearch/fidelity_report.py, replay_cli.fidelity_replay_main):
 the figures, the Bayesian comparison, the files, and the one-line errors."""
+
 from __future__ import annotations
 
 import json
@@ -29,25 +30,50 @@ def _entries(n: int = 5, seeds: int = 2) -> list[dict]:
     for x in range(n):
         for y in range(n):
             a = 0.9 if (x, y) == (3, 1) else 0.3 + 0.05 * (x + y)
-            out.append({"config": {"x": x, "y": y}, "curves": [
-                (a * (1 - np.exp(-e / 2.0)) + 0.002 * rng.standard_normal(E)).tolist()
-                for _ in range(seeds)]})
+            out.append(
+                {
+                    "config": {"x": x, "y": y},
+                    "curves": [
+                        (a * (1 - np.exp(-e / 2.0)) + 0.002 * rng.standard_normal(E)).tolist() for _ in range(seeds)
+                    ],
+                }
+            )
     return out
 
 
 def _v2(tmp_path, curves: bool = True):
     """The same table as a version-2 file (what `vprsearch table` writes)."""
-    space = Space.from_dict({"name": "tiny", "objective": {"model": "forestsnet",
-                                                           "score": "recall@1"},
-                             "params": {"x": {"type": "categorical", "choices": list(range(5))},
-                                        "y": {"type": "categorical", "choices": list(range(5))}},
-                             "grid": {"points": 5}})
-    configs = [{"params": e["config"], "seeds": [
-        {"seed": s, "value": c[-1], "seconds": 1.0, "curve": c if curves else None}
-        for s, c in enumerate(e["curves"])]} for e in _entries()]
-    raw = {"format": "vprsearch-table", "version": 2, "space": space.to_dict(),
-           "fingerprint": space.fingerprint(), "score": "recall@1", "direction": "maximize",
-           "source": "test", "configs": configs}
+    space = Space.from_dict(
+        {
+            "name": "tiny",
+            "objective": {"model": "forestsnet", "score": "recall@1"},
+            "params": {
+                "x": {"type": "categorical", "choices": list(range(5))},
+                "y": {"type": "categorical", "choices": list(range(5))},
+            },
+            "grid": {"points": 5},
+        }
+    )
+    configs = [
+        {
+            "params": e["config"],
+            "seeds": [
+                {"seed": s, "value": c[-1], "seconds": 1.0, "curve": c if curves else None}
+                for s, c in enumerate(e["curves"])
+            ],
+        }
+        for e in _entries()
+    ]
+    raw = {
+        "format": "vprsearch-table",
+        "version": 2,
+        "space": space.to_dict(),
+        "fingerprint": space.fingerprint(),
+        "score": "recall@1",
+        "direction": "maximize",
+        "source": "test",
+        "configs": configs,
+    }
     f = tmp_path / ("curves.json" if curves else "flat.json")
     f.write_text(json.dumps(raw))
     return f
@@ -56,10 +82,8 @@ def _v2(tmp_path, curves: bool = True):
 def test_report_figures_match_the_simulation_and_the_scheduler_wins():
     table = curve_table(_entries())
     spec = FidelitySpec.from_dict({"scheduler": "asha", "min_epochs": 1, "max_epochs": E})
-    rep = fidelity_report(table, spec, optimizers=["random"], seeds=8, epoch_budget=25 * E,
-                          sampler=FAST)
-    raw = compare_fidelity(table, spec, ["random"], ["none", "asha"], 8, 25 * E,
-                           target=table.target(E))["random"]
+    rep = fidelity_report(table, spec, optimizers=["random"], seeds=8, epoch_budget=25 * E, sampler=FAST)
+    raw = compare_fidelity(table, spec, ["random"], ["none", "asha"], 8, 25 * E, target=table.target(E))["random"]
     o = rep["optimizers"][0]
     assert o["name"] == "random" and rep["fidelity"]["rungs"] == [1, 3, 9]
     for mode in ("none", "asha"):
@@ -70,8 +94,7 @@ def test_report_figures_match_the_simulation_and_the_scheduler_wins():
         finite = np.array([math.inf if v is None else v for v in got])
         assert o[mode]["epochs_to_target"]["median"] == np.median(finite)
     assert o["none"]["n_reached"] == 8 and o["asha"]["n_reached"] == 8
-    assert o["epochs_ratio"] == (o["asha"]["epochs_to_target"]["median"]
-                                 / o["none"]["epochs_to_target"]["median"])
+    assert o["epochs_ratio"] == (o["asha"]["epochs_to_target"]["median"] / o["none"]["epochs_to_target"]["median"])
     assert o["speedup"] == pytest.approx(1 / o["epochs_ratio"]) and o["speedup"] > 1.5
     b = o["bayes"]
     assert b["p_fewer"] + b["p_equal"] + b["p_more"] == pytest.approx(1.0)
@@ -84,8 +107,21 @@ def test_report_figures_match_the_simulation_and_the_scheduler_wins():
 
 def test_cli_writes_json_and_markdown(tmp_path, capsys):
     out = tmp_path / "out"
-    rc = main(["replay", "--table", str(_v2(tmp_path)), "--fidelity", "hyperband",
-               "--optimizers", "random,sobol", "--seeds", "3", "--out", str(out)])
+    rc = main(
+        [
+            "replay",
+            "--table",
+            str(_v2(tmp_path)),
+            "--fidelity",
+            "hyperband",
+            "--optimizers",
+            "random,sobol",
+            "--seeds",
+            "3",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     rep = json.loads((out / "fidelity_replay.json").read_text())
     md = (out / "fidelity_replay.md").read_text()
@@ -101,24 +137,45 @@ def test_cli_writes_json_and_markdown(tmp_path, capsys):
 
 def test_default_optimizers_are_roa_random_sobol(tmp_path):
     out = tmp_path / "o"
-    assert main(["replay", "--table", str(_v2(tmp_path)), "--fidelity", "sha", "--seeds", "1",
-                 "--budget", "60", "--min-epochs", "3", "--out", str(out), "--json"]) == 0
+    assert (
+        main(
+            [
+                "replay",
+                "--table",
+                str(_v2(tmp_path)),
+                "--fidelity",
+                "sha",
+                "--seeds",
+                "1",
+                "--budget",
+                "60",
+                "--min-epochs",
+                "3",
+                "--out",
+                str(out),
+                "--json",
+            ]
+        )
+        == 0
+    )
     rep = json.loads((out / "fidelity_replay.json").read_text())
     assert [o["name"] for o in rep["optimizers"]] == ["roa", "random", "sobol"]
     assert rep["fidelity"]["rungs"] == [3, 9] and rep["epoch_budget"] == 60
 
 
-@pytest.mark.parametrize("extra, what", [
-    (["--min-epochs", "5", "--max-epochs", "3"], "--min-epochs 5 must be <= --max-epochs 3"),
-    (["--min-epochs", "12"], "--min-epochs 12 must be <= max_epochs 9"),
-    (["--eta", "1"], "--eta 1: must be an integer >= 2"),
-    (["--max-epochs", "27"], "--max-epochs 27 exceeds the table's curves (9 epochs)"),
-    (["--optimizers", "nope"], "nope"),
-])
+@pytest.mark.parametrize(
+    "extra, what",
+    [
+        (["--min-epochs", "5", "--max-epochs", "3"], "--min-epochs 5 must be <= --max-epochs 3"),
+        (["--min-epochs", "12"], "--min-epochs 12 must be <= max_epochs 9"),
+        (["--eta", "1"], "--eta 1: must be an integer >= 2"),
+        (["--max-epochs", "27"], "--max-epochs 27 exceeds the table's curves (9 epochs)"),
+        (["--optimizers", "nope"], "nope"),
+    ],
+)
 def test_bad_flags_are_one_line_errors(tmp_path, capsys, extra, what):
     out = tmp_path / "never"
-    rc = main(["replay", "--table", str(_v2(tmp_path)), "--fidelity", "asha", "--out", str(out),
-               *extra])
+    rc = main(["replay", "--table", str(_v2(tmp_path)), "--fidelity", "asha", "--out", str(out), *extra])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and what in err and len(err.splitlines()) == 1, err
     assert not out.exists()

@@ -1,4 +1,5 @@
 """ForestsNet and build_model: descriptors, classifier, twin, config errors."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -27,11 +28,23 @@ def test_descriptor_and_classifier() -> None:
 
 def test_defaults_are_the_documented_ones() -> None:
     assert FORESTSNET_DEFAULTS == {
-        "depth": 18, "width": 64, "stem": "imagenet", "out_stage": 4, "block": "bireal", "stage1_stride": 1,
+        "depth": 18,
+        "width": 64,
+        "stem": "imagenet",
+        "out_stage": 4,
+        "block": "bireal",
+        "stage1_stride": 1,
         "branch_gamma": 0.1,
-        "activation_binarizer": "leaky_sign", "weight_binarizer": "dorefa", "weight_bits": 1,
-        "activation_bits": 1, "aggregator": "mixer_forests", "mixer_layers": 4,
-        "descriptor_dim": 1024, "out_rows": 4, "mixer_layernorm": True, "image_size": [224, 224],
+        "activation_binarizer": "leaky_sign",
+        "weight_binarizer": "dorefa",
+        "weight_bits": 1,
+        "activation_bits": 1,
+        "aggregator": "mixer_forests",
+        "mixer_layers": 4,
+        "descriptor_dim": 1024,
+        "out_rows": 4,
+        "mixer_layernorm": True,
+        "image_size": [224, 224],
     }
     m = build_model("forestsnet", {}, None)
     assert m.descriptor_dim == 1024 and len(m.aggregator.mix) == 4

@@ -1,4 +1,5 @@
 """Readers of the standard layouts on tiny fixtures written into tmp_path, plus the real sets."""
+
 from __future__ import annotations
 
 import os
@@ -30,8 +31,11 @@ def make_sequence(root: Path, n: int = 20, dark: dict | None = None) -> Path:
     dark = dark or {}
     for c in ("summer", "winter"):
         for i in range(n):
-            write_image(root / c / f"images-{10 * (i + 1):05d}.png", seed=1000 * (c == "winter") + i,
-                        dark=(c, i) in dark.items() or dark.get(i) == c)
+            write_image(
+                root / c / f"images-{10 * (i + 1):05d}.png",
+                seed=1000 * (c == "winter") + i,
+                dark=(c, i) in dark.items() or dark.get(i) == c,
+            )
     return root
 
 
@@ -97,8 +101,11 @@ def test_sequence_errors_name_the_path(tmp_path):
 def _separated(out, tolerance: int) -> None:
     """No evaluated frame is within ``tolerance`` positions of a frame of another section."""
     frame = lambda name: int(name.split("-")[1].split(".")[0]) // 10 - 1
-    sections = [set(out.train.positions.tolist()), {frame(n) for n in out.val.database_names},
-                {frame(n) for n in out.test.database_names}]
+    sections = [
+        set(out.train.positions.tolist()),
+        {frame(n) for n in out.val.database_names},
+        {frame(n) for n in out.test.database_names},
+    ]
     for s in (1, 2):
         others = np.array(sorted(set().union(*(sections[t] for t in range(3) if t != s))))
         for p in sections[s]:
@@ -126,8 +133,9 @@ def test_sequence_blocks_worked_by_hand(tmp_path):
     # frame 14 is dark in winter: a quarter of val, nothing elsewhere; not dropped by default
     assert i["dark_threshold"] == 10.0 and i["dark_fraction"] == {"train": 0.0, "val": 0.25, "test": 0.0}
     assert i["dropped_dark"] == 0
-    dropped = read_sequence(root, (6, 8), tolerance=2, split_mode="blocks", split=(0.6, 0.2, 0.2),
-                            block_frames=20, drop_dark=10)
+    dropped = read_sequence(
+        root, (6, 8), tolerance=2, split_mode="blocks", split=(0.6, 0.2, 0.2), block_frames=20, drop_dark=10
+    )
     assert dropped.info["dropped_dark"] == 1 and len(dropped.val.queries) == 3
     assert dropped.info["dark_fraction"]["val"] == 0.25  # measured before the drop
 
@@ -148,14 +156,22 @@ def test_sequence_blocks_default_size_and_contiguous_default(tmp_path):
 
 def test_sequence_split_bad_input(tmp_path):
     root = make_sequence(tmp_path / "seq", n=40)
-    bad = [({"split": "zigzag"}, r"split must be 3 fractions \(train, val, test\) or one of \['contiguous', 'blocks'\], got 'zigzag'"),
-           ({"split_mode": "zigzag"}, r"split_mode must be one of \['contiguous', 'blocks'\], got 'zigzag'"),
-           ({"split": "blocks", "block_frames": 0}, r"block_frames must be an integer >= 1, got 0"),
-           ({"split": "blocks", "block_frames": 2.5}, r"block_frames must be an integer >= 1, got 2.5"),
-           ({"split": "blocks", "block_frames": 5}, r"block_frames=5 cuts blocks of \[3, 1, 1\] .* use block_frames >= 14"),
-           ({"block_frames": 20}, r"block_frames is used only with split_mode 'blocks'"),
-           ({"split": "blocks", "split_mode": "contiguous"}, r"disagree"),
-           ({"gap": -1}, r"gap must be >= 0")]
+    bad = [
+        (
+            {"split": "zigzag"},
+            r"split must be 3 fractions \(train, val, test\) or one of \['contiguous', 'blocks'\], got 'zigzag'",
+        ),
+        ({"split_mode": "zigzag"}, r"split_mode must be one of \['contiguous', 'blocks'\], got 'zigzag'"),
+        ({"split": "blocks", "block_frames": 0}, r"block_frames must be an integer >= 1, got 0"),
+        ({"split": "blocks", "block_frames": 2.5}, r"block_frames must be an integer >= 1, got 2.5"),
+        (
+            {"split": "blocks", "block_frames": 5},
+            r"block_frames=5 cuts blocks of \[3, 1, 1\] .* use block_frames >= 14",
+        ),
+        ({"block_frames": 20}, r"block_frames is used only with split_mode 'blocks'"),
+        ({"split": "blocks", "split_mode": "contiguous"}, r"disagree"),
+        ({"gap": -1}, r"gap must be >= 0"),
+    ]
     for kwargs, message in bad:
         with pytest.raises(ValueError, match=message):
             read_sequence(root, (6, 8), tolerance=2, **kwargs)

@@ -1,4 +1,5 @@
 """Benchmark functions: optima, hand-computed values, variants, space files."""
+
 from __future__ import annotations
 
 import math
@@ -12,8 +13,19 @@ from vprsearch.space import Space
 
 ROOT = Path(__file__).resolve().parents[1]
 SPACE_DIR = ROOT / "search_spaces" / "functions"
-REQUIRED = ["sphere", "schwefel_2_22", "schwefel_1_2", "rosenbrock", "rastrigin", "ackley",
-            "griewank", "step", "quartic", "schwefel_2_26", "styblinski_tang"]
+REQUIRED = [
+    "sphere",
+    "schwefel_2_22",
+    "schwefel_1_2",
+    "rosenbrock",
+    "rastrigin",
+    "ackley",
+    "griewank",
+    "step",
+    "quartic",
+    "schwefel_2_26",
+    "styblinski_tang",
+]
 
 
 def test_required_functions_are_registered():
@@ -44,7 +56,7 @@ def test_centred_is_classic_minus_optimum(name):
     assert f.fn(f.x_star(d)) - f.f_opt(d) == pytest.approx(0.0, abs=1e-9)
     rng = np.random.default_rng(0)
     z = rng.uniform(f.lb, f.ub, size=(500, d))
-    if name == "schwefel_2_26":   # the CEC fold starts where z + x* leaves [-500, 500]
+    if name == "schwefel_2_26":  # the CEC fold starts where z + x* leaves [-500, 500]
         z = z[np.all(np.abs(z + f.x_opt) <= 500, axis=1)]
     classic = f.fn(z + f.x_star(d)) - f.f_opt(d)
     np.testing.assert_allclose(f.centred(z), classic, rtol=1e-10, atol=1e-9)
@@ -58,25 +70,26 @@ def test_hand_computed_values():
     assert F["rastrigin"](a([0.5, 0.0])) == pytest.approx(0.25 + 20.0, abs=1e-12)
     assert abs(F["ackley"](np.zeros(5))) <= 1e-15
     assert F["ackley"](a([1.0, 1.0])) == pytest.approx(20 * (1 - math.exp(-0.2)), abs=1e-12)
-    assert F["griewank"](a([math.pi])) == pytest.approx(math.pi ** 2 / 4000 + 2.0, abs=1e-12)
-    assert F["step"](a([0.4, -0.6, 1.5])) == 5.0          # 0 + (-1)^2 + 2^2
+    assert F["griewank"](a([math.pi])) == pytest.approx(math.pi**2 / 4000 + 2.0, abs=1e-12)
+    assert F["step"](a([0.4, -0.6, 1.5])) == 5.0  # 0 + (-1)^2 + 2^2
     assert F["quartic"](a([0.5, -1.0])) == 0.0625 + 2.0
     assert F["schwefel_2_22"](a([1.0, -2.0, 3.0])) == 12.0  # 6 + 6
-    assert F["schwefel_1_2"](a([1.0, 2.0, 3.0])) == 46.0    # 1 + 9 + 36
+    assert F["schwefel_1_2"](a([1.0, 2.0, 3.0])) == 46.0  # 1 + 9 + 36
     assert F["rosenbrock"](a([1.0, 1.0, 1.0])) == 0.0
     assert F["rosenbrock"](a([-1.0, 1.0])) == 4.0
     # Published optima: Schwefel 2.26 -418.9829 d at 420.9687, Styblinski-Tang -39.16617 d.
     sw, st = FUNCTIONS["schwefel_2_26"], FUNCTIONS["styblinski_tang"]
     assert sw.x_opt == pytest.approx(420.9687, abs=1e-4)
-    assert sw.f_opt(30) == pytest.approx(-12569.487, abs=1e-2)   # Yao et al. 1999, f8
+    assert sw.f_opt(30) == pytest.approx(-12569.487, abs=1e-2)  # Yao et al. 1999, f8
     assert F["schwefel_2_26"](np.full(2, 420.9687)) == pytest.approx(-2 * 418.9829, abs=1e-3)
     assert st.x_opt == pytest.approx(-2.903534, abs=1e-6)
     assert st.f_opt(2) == pytest.approx(-78.33233, abs=1e-5)
     # Errors of the re-centred problems at hand-picked points.
-    assert make_function("rosenbrock", 2)(a([-1.0, -1.0])) == 1.0   # f(0, 0) = 1
+    assert make_function("rosenbrock", 2)(a([-1.0, -1.0])) == 1.0  # f(0, 0) = 1
     assert make_function("styblinski_tang", 1)(a([-st.x_opt])) == pytest.approx(-st.f_opt(1))
     assert make_function("schwefel_2_26", 2)(-np.full(2, sw.x_opt)) == pytest.approx(
-        2 * 418.98288727, abs=1e-6)                                 # f(0) - f* = -f*
+        2 * 418.98288727, abs=1e-6
+    )  # f(0) - f* = -f*
 
 
 def test_vectorised_over_leading_axes():
@@ -125,7 +138,7 @@ def test_asymmetric_box_contains_the_optimum_off_centre():
         np.testing.assert_array_equal(p.lb, 0.25 * f.lb)
         np.testing.assert_array_equal(p.ub, f.ub)
         assert np.all(p.lb < 0) and np.all(p.ub > 0)
-        assert np.all(np.abs((p.lb + p.ub) / 2) > 0.3 * f.ub)      # far from the centre
+        assert np.all(np.abs((p.lb + p.ub) / 2) > 0.3 * f.ub)  # far from the centre
         assert p(np.zeros(3)) == 0.0
 
 
@@ -145,8 +158,7 @@ def test_bad_input_is_a_clear_error():
 def test_function_objective_on_loaded_space_files():
     files = sorted(SPACE_DIR.glob("*.yaml"))
     names = {f.stem for f in files}
-    assert {"sphere", "rastrigin", "ackley", "rosenbrock", "griewank", "schwefel_2_26",
-            "styblinski_tang"} <= names
+    assert {"sphere", "rastrigin", "ackley", "rosenbrock", "griewank", "schwefel_2_26", "styblinski_tang"} <= names
     for f in files:
         space = Space.from_yaml(f)
         assert space.dim == 10 and space.names == [f"x{i}" for i in range(10)]
@@ -171,11 +183,17 @@ def test_function_objective_on_loaded_space_files():
 
 
 def test_function_objective_rejects_non_function_spaces():
-    model = Space.from_dict({"name": "m", "objective": {"model": "forestsnet"},
-                             "params": {"lr": {"type": "float", "low": 1e-4, "high": 1e-1}}})
+    model = Space.from_dict(
+        {
+            "name": "m",
+            "objective": {"model": "forestsnet"},
+            "params": {"lr": {"type": "float", "low": 1e-4, "high": 1e-1}},
+        }
+    )
     with pytest.raises(ValueError, match="not a function objective"):
         function_objective(model, 0)
-    ints = Space.from_dict({"name": "i", "objective": {"function": "sphere"},
-                            "params": {"n": {"type": "int", "low": -3, "high": 3}}})
+    ints = Space.from_dict(
+        {"name": "i", "objective": {"function": "sphere"}, "params": {"n": {"type": "int", "low": -3, "high": 3}}}
+    )
     with pytest.raises(ValueError, match="'n' must be a linear float"):
         function_objective(ints, 0)

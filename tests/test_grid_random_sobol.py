@@ -1,4 +1,5 @@
 """grid, random and sobol: coverage, order, seeding, budget, state round trips."""
+
 from __future__ import annotations
 
 import itertools
@@ -17,20 +18,26 @@ OBJ = {"model": "forestsnet", "score": "recall@1"}  # validation only; tests com
 
 
 def mixed_space(points: int = 3) -> Space:
-    return Space.from_dict({
-        "name": "mixed", "objective": OBJ, "grid": {"points": points},
-        "params": {
-            "lr": {"type": "float", "low": 1.0e-5, "high": 1.0e-2, "log": True},
-            "w": {"type": "float", "low": -1.0, "high": 1.0},
-            "batch": {"type": "int", "low": 8, "high": 128, "log": True},
-            "layers": {"type": "int", "low": 1, "high": 2},
-            "dim": {"type": "categorical", "choices": [256, 512, 1024, 2048, 4096]},
-        }})
+    return Space.from_dict(
+        {
+            "name": "mixed",
+            "objective": OBJ,
+            "grid": {"points": points},
+            "params": {
+                "lr": {"type": "float", "low": 1.0e-5, "high": 1.0e-2, "log": True},
+                "w": {"type": "float", "low": -1.0, "high": 1.0},
+                "batch": {"type": "int", "low": 8, "high": 128, "log": True},
+                "layers": {"type": "int", "low": 1, "high": 2},
+                "dim": {"type": "categorical", "choices": [256, 512, 1024, 2048, 4096]},
+            },
+        }
+    )
 
 
 def cube_space(d: int) -> Space:
-    return Space.from_dict({"name": "cube", "objective": OBJ,
-                            "params": {"x": {"type": "float", "low": -5, "high": 5, "size": d}}})
+    return Space.from_dict(
+        {"name": "cube", "objective": OBJ, "params": {"x": {"type": "float", "low": -5, "high": 5, "size": d}}}
+    )
 
 
 def drive(opt: Optimizer, batch: int = 3, n_max: int = 10_000, status: str = "ok") -> list:
@@ -41,8 +48,7 @@ def drive(opt: Optimizer, batch: int = 3, n_max: int = 10_000, status: str = "ok
         if not cands:
             break
         out.extend(cands)
-        opt.tell([Result(c, status, float(np.sum(c.x ** 2)) if status == "ok" else None)
-                  for c in reversed(cands)])
+        opt.tell([Result(c, status, float(np.sum(c.x**2)) if status == "ok" else None) for c in reversed(cands)])
     return out
 
 
@@ -61,7 +67,7 @@ def test_grid_levels_of_the_test_space() -> None:
     # worked by hand: geomspace(1e-5, 1e-2, 3), linspace(-1, 1, 3), log ints 8..128,
     # both ints of [1, 2], categorical thinned to indices round(linspace(0, 4, 3))
     levels = mixed_space().grid_levels()
-    assert levels[0] == pytest.approx([1e-5, 10 ** -3.5, 1e-2], rel=1e-11)
+    assert levels[0] == pytest.approx([1e-5, 10**-3.5, 1e-2], rel=1e-11)
     assert levels[1] == [-1.0, 0.0, 1.0]
     assert levels[2] == [8, 32, 128]
     assert levels[3] == [1, 2]
@@ -86,9 +92,13 @@ def test_grid_covers_exactly_the_product_in_lexicographic_order() -> None:
 
 
 def test_grid_lexicographic_small_case_by_hand() -> None:
-    space = Space.from_dict({"name": "s", "objective": OBJ, "params": {
-        "a": {"type": "categorical", "choices": ["p", "q"]},
-        "b": {"type": "int", "low": 1, "high": 3}}})
+    space = Space.from_dict(
+        {
+            "name": "s",
+            "objective": OBJ,
+            "params": {"a": {"type": "categorical", "choices": ["p", "q"]}, "b": {"type": "int", "low": 1, "high": 3}},
+        }
+    )
     opt = make_optimizer("grid", space, seed=0)
     got = [(c.params["a"], c.params["b"]) for c in opt.ask(10)]
     assert got == [("p", 1), ("p", 2), ("p", 3), ("q", 1), ("q", 2), ("q", 3)]
@@ -97,8 +107,9 @@ def test_grid_lexicographic_small_case_by_hand() -> None:
 
 def test_grid_shuffled_is_a_seeded_permutation() -> None:
     space = mixed_space()
-    order = lambda seed: [c.tag["grid_index"] for c in
-                          drive(make_optimizer("grid", space, seed=seed, order="shuffled"))]
+    order = lambda seed: [
+        c.tag["grid_index"] for c in drive(make_optimizer("grid", space, seed=seed, order="shuffled"))
+    ]
     a, b, c = order(1), order(1), order(2)
     n = space.grid_size
     assert sorted(a) == list(range(n)) and sorted(c) == list(range(n))
@@ -107,15 +118,15 @@ def test_grid_shuffled_is_a_seeded_permutation() -> None:
     assert a != list(range(n))
     # the shuffled grid visits the same set of configurations as the lexicographic one
     lex = {tuple(sorted(x.params.items())) for x in drive(make_optimizer("grid", space, seed=0))}
-    shuf = {tuple(sorted(x.params.items()))
-            for x in drive(make_optimizer("grid", space, seed=5, order="shuffled"))}
+    shuf = {tuple(sorted(x.params.items())) for x in drive(make_optimizer("grid", space, seed=5, order="shuffled"))}
     assert lex == shuf
 
 
 def test_grid_order_seed_fixes_the_order_whatever_the_run_seed() -> None:
     space = mixed_space()
-    order = lambda seed, **o: [c.tag["grid_index"] for c in
-                               drive(make_optimizer("grid", space, seed=seed, order="shuffled", **o))]
+    order = lambda seed, **o: [
+        c.tag["grid_index"] for c in drive(make_optimizer("grid", space, seed=seed, order="shuffled", **o))
+    ]
     # runs with seeds 1 and 2 visit the points in the order that seed 0 would
     assert order(1, order_seed=0) == order(2, order_seed=0) == order(0)
     assert order(1, order_seed=0) != order(1)
@@ -146,7 +157,7 @@ def test_grid_warns_when_budget_below_size() -> None:
 
 def test_grid_is_lazy_on_a_huge_grid() -> None:
     space = cube_space(40)  # 3^40 ~ 1.2e19 points: only enumerable lazily
-    assert space.grid_size == 3 ** 40
+    assert space.grid_size == 3**40
     with pytest.warns(UserWarning):
         opt = make_optimizer("grid", space, seed=0, budget=10)
     first = opt.ask(4)
@@ -156,8 +167,8 @@ def test_grid_is_lazy_on_a_huge_grid() -> None:
     with pytest.warns(UserWarning):
         shuf = make_optimizer("grid", space, seed=0, budget=10, order="shuffled")
     idx = [c.tag["grid_index"] for c in shuf.ask(10)]
-    assert len(set(idx)) == 10 and all(0 <= i < 3 ** 40 for i in idx)
-    assert max(idx) > 3 ** 39  # spread over the grid, not its first corner
+    assert len(set(idx)) == 10 and all(0 <= i < 3**40 for i in idx)
+    assert max(idx) > 3**39  # spread over the grid, not its first corner
 
 
 def test_grid_ignores_failures_and_state_round_trip() -> None:
@@ -221,7 +232,7 @@ def test_random_is_uniform() -> None:
 
 @pytest.mark.parametrize("m", [1, 2, 3, 4, 5])
 def test_sobol_first_2m_points_are_balanced(m: int) -> None:
-    d, n = 5, 2 ** m
+    d, n = 5, 2**m
     pts = xs(drive(make_optimizer("sobol", cube_space(d), seed=m, budget=n), batch=3))
     for j in range(d):  # each of the 2^m bins of every coordinate holds exactly one point
         counts = np.bincount(np.floor(pts[:, j] * n).astype(int), minlength=n)

@@ -1,4 +1,5 @@
 """Intervals against worked cases: Wilson (Newcombe 1998), paired bootstrap, MAE."""
+
 from __future__ import annotations
 
 import math
@@ -33,13 +34,16 @@ def test_wilson_zero_and_all_hits():
     assert lo == 0.0 and 0.0 < hi < 0.03  # never a zero-width interval
 
 
-@pytest.mark.parametrize("k,n,lo,hi", [
-    # Newcombe (1998), Stat. Med. 17, Table I, method 3 (score interval without continuity correction)
-    (81, 263, 0.2553, 0.3662),
-    (15, 148, 0.0624, 0.1605),
-    (0, 20, 0.0, 0.1611),
-    (1, 29, 0.0061, 0.1718),
-])
+@pytest.mark.parametrize(
+    "k,n,lo,hi",
+    [
+        # Newcombe (1998), Stat. Med. 17, Table I, method 3 (score interval without continuity correction)
+        (81, 263, 0.2553, 0.3662),
+        (15, 148, 0.0624, 0.1605),
+        (0, 20, 0.0, 0.1611),
+        (1, 29, 0.0061, 0.1718),
+    ],
+)
 def test_wilson_newcombe_table(k, n, lo, hi):
     got = wilson(k, n)
     assert got[0] == pytest.approx(lo, abs=5e-5) and got[1] == pytest.approx(hi, abs=5e-5)

@@ -1,4 +1,5 @@
 """load_data (spec checks, tensors, fingerprint), normalise and TrainBatches."""
+
 from __future__ import annotations
 
 import os
@@ -65,7 +66,9 @@ def test_load_sequence_tensors_and_fingerprint(tmp_path):
 
 def test_spec_errors(tmp_path):
     root = str(_sequence(tmp_path / "seq", n=10))
-    with pytest.raises(ValueError, match=r"unknown key\(s\) \['tolerence'\].*allowed: \['path', 'format',.*'tolerance'"):
+    with pytest.raises(
+        ValueError, match=r"unknown key\(s\) \['tolerence'\].*allowed: \['path', 'format',.*'tolerance'"
+    ):
         load_data({"path": root, "format": "sequence", "tolerence": 1}, (16, 16))
     with pytest.raises(ValueError, match=r"format 'kitti' is not one of"):
         load_data({"path": root, "format": "kitti"}, (16, 16))
@@ -81,8 +84,9 @@ def test_spec_errors(tmp_path):
 
 def test_train_batches_cover_each_image_once_in_p_by_k():
     train = _train_set([4, 4, 4, 6, 2, 1, 4, 4])  # 29 images, 8 places
-    tb = TrainBatches(train, batch_size=8, images_per_place=4, augment=False,
-                      generator=torch.Generator().manual_seed(0))
+    tb = TrainBatches(
+        train, batch_size=8, images_per_place=4, augment=False, generator=torch.Generator().manual_seed(0)
+    )
     # Groups: 1+1+1+2+1+1+1+1 = 9 groups of <= 4, 2 groups per batch -> 5 batches.
     assert len(tb) == 5
     seen = []
@@ -127,12 +131,17 @@ def test_augment_shift_and_photometric():
     assert y.shape == x.shape and 0 <= y.min() and y.max() <= 1
     # A pure integer shift of at most round(0.08 * 25) = 2 px: each output is a crop of the padded input.
     for b in range(6):
-        xp = torch.nn.functional.pad(x[b:b + 1], (2, 2, 2, 2), mode="reflect")[0]
-        err = min((xp[:, dy:dy + 25, dx:dx + 25] - y[b]).abs().max().item() for dy in range(5) for dx in range(5))
+        xp = torch.nn.functional.pad(x[b : b + 1], (2, 2, 2, 2), mode="reflect")[0]
+        err = min((xp[:, dy : dy + 25, dx : dx + 25] - y[b]).abs().max().item() for dy in range(5) for dx in range(5))
         assert err < 1e-6, (b, err)
     # Contrast / brightness: x' = (x - m) c + m + b keeps the per-image spatial correlation at 1.
-    c = augment(torch.full((4, 3, 5, 5), 0.5) + 0.1 * x[:4, :, :5, :5], torch.Generator().manual_seed(2),
-                shift=0.0, brightness=0.1, contrast=0.2)
+    c = augment(
+        torch.full((4, 3, 5, 5), 0.5) + 0.1 * x[:4, :, :5, :5],
+        torch.Generator().manual_seed(2),
+        shift=0.0,
+        brightness=0.1,
+        contrast=0.2,
+    )
     src = (0.5 + 0.1 * x[:4, :, :5, :5]).reshape(4, -1)
     for b in range(4):
         r = np.corrcoef(src[b].numpy(), c[b].reshape(-1).numpy())[0, 1]
@@ -147,8 +156,10 @@ def test_sequence_split_modes_accepted_and_fingerprinted(tmp_path):
     blocks = load_data({**base, "split": "blocks", "block_frames": 20}, (16, 16))
     assert blocks.fingerprint != contiguous.fingerprint
     # the same cut spelled three ways shares a fingerprint
-    same = [load_data({**base, "split_mode": "blocks", "block_frames": 20}, (16, 16)),
-            load_data({**base, "split": [0.6, 0.2, 0.2], "split_mode": "blocks", "block_frames": 20}, (16, 16))]
+    same = [
+        load_data({**base, "split_mode": "blocks", "block_frames": 20}, (16, 16)),
+        load_data({**base, "split": [0.6, 0.2, 0.2], "split_mode": "blocks", "block_frames": 20}, (16, 16)),
+    ]
     assert all(d.fingerprint == blocks.fingerprint for d in same)
     assert load_data({**base, "split": "contiguous"}, (16, 16)).fingerprint == contiguous.fingerprint
     assert load_data({**base, "split_mode": "contiguous"}, (16, 16)).fingerprint == contiguous.fingerprint
@@ -170,7 +181,9 @@ def test_split_mode_name_only_for_sequence_and_checked(tmp_path):
     with pytest.raises(ValueError) as info:
         load_data({"path": str(tmp_path), "format": "vprbench", "split": "blocks"}, (16, 16))
     assert "\n" not in str(info.value) and "only sequence data" in str(info.value)
-    with pytest.raises(ValueError, match="split must be 3 fractions .* or one of \\['contiguous', 'blocks'\\], got 'shuffled'"):
+    with pytest.raises(
+        ValueError, match="split must be 3 fractions .* or one of \\['contiguous', 'blocks'\\], got 'shuffled'"
+    ):
         load_data({"path": str(tmp_path), "format": "sequence", "split": "shuffled"}, (16, 16))
     with pytest.raises(ValueError, match="only sequence data"):
         load_data({"dataset": "synthetic", "split": "blocks"}, (16, 16))

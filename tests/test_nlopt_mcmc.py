@@ -1,4 +1,5 @@
 """Tests of the thread bridge, ``nlopt:<algorithm>`` and ``mcmc`` (driven by ask/tell)."""
+
 from __future__ import annotations
 
 import json
@@ -16,19 +17,23 @@ from vprsearch.space import Space
 
 NLOPT = ["direct_l", "crs2_lm", "bobyqa", "neldermead", "sbplx", "cobyla", "esch", "isres"]
 ALL = [f"nlopt:{a}" for a in NLOPT] + ["mcmc"]
-STOCHASTIC_START = {"direct_l": False}   # DIRECT ignores the seed entirely
+STOCHASTIC_START = {"direct_l": False}  # DIRECT ignores the seed entirely
 
 
 def space(d: int = 3) -> Space:
-    return Space.from_dict({"name": "t", "objective": {"model": "forestsnet", "score": "recall@1"},
-                            "params": {"x": {"type": "float", "low": -5, "high": 5, "size": d}}})
+    return Space.from_dict(
+        {
+            "name": "t",
+            "objective": {"model": "forestsnet", "score": "recall@1"},
+            "params": {"x": {"type": "float", "low": -5, "high": 5, "size": d}},
+        }
+    )
 
 
 def make(name: str, d: int = 3, seed: int = 0, budget: int | None = 60, **opts):
     if name == "mcmc":
         return McmcOptimizer(space(d), seed=seed, budget=budget, **opts)
-    return NloptOptimizer(space(d), seed=seed, budget=budget,
-                          algorithm=name.split(":")[1], **opts)
+    return NloptOptimizer(space(d), seed=seed, budget=budget, algorithm=name.split(":")[1], **opts)
 
 
 def shifted_sphere(d: int):
@@ -65,21 +70,21 @@ def test_same_seed_same_candidates_and_budget(name):
     assert a.n_asked <= 60 and len(xa) == a.n_asked
     # the budget is used up unless the library finished on its own
     assert a.n_asked == 60 or a._lib_done
-    X = np.array(xa)                                    # [n, d]
+    X = np.array(xa)  # [n, d]
     assert X.min() >= 0.0 and X.max() <= 1.0
     if STOCHASTIC_START.get(name.split(":")[-1], True):
         assert not np.array_equal(np.array(drive(make(name, seed=8), f))[:20], X[:20])
-    assert threading.active_count() == base             # no thread left behind
+    assert threading.active_count() == base  # no thread left behind
 
 
 @pytest.mark.parametrize("name", ALL)
 def test_state_round_trip_mid_run(name):
     f = shifted_sphere(3)
-    ref = np.array(drive(make(name, budget=60), f))     # the uninterrupted run
+    ref = np.array(drive(make(name, budget=60), f))  # the uninterrupted run
     assert len(ref) >= 55
     opt = make(name, budget=60)
     drive(opt, f, n_ask=3, limit=27)
-    pending = opt.ask(3)                                # asked, not told, when saved
+    pending = opt.ask(3)  # asked, not told, when saved
     state = json.loads(json.dumps(opt.state_dict(), allow_nan=False))
     opt.close()
     assert not any(t.is_alive() for t in threads(opt))
@@ -90,7 +95,7 @@ def test_state_round_trip_mid_run(name):
     rest = np.array(drive(new, f, limit=20))
     k = 27 + len(pending)
     assert np.array_equal(np.array([c.x for c in pending]), ref[27:k])
-    assert np.array_equal(rest, ref[k:k + 20])
+    assert np.array_equal(rest, ref[k : k + 20])
     new.close()
 
 
@@ -100,7 +105,7 @@ def test_replay_divergence_is_a_clear_error():
     drive(opt, f, limit=10)
     state = opt.state_dict()
     opt.close()
-    state["impl"]["history"][4]["a"][0] += 1.0          # a different answer at step 4 (bobyqa: the 2d+1 start points are fixed)
+    state["impl"]["history"][4]["a"][0] += 1.0  # a different answer at step 4 (bobyqa: the 2d+1 start points are fixed)
     with pytest.raises(ReplayError, match=r"replay diverged at batch [5-9]: the library asked for"):
         make("nlopt:bobyqa").load_state_dict(state)
 
@@ -109,10 +114,10 @@ def test_results_out_of_order_within_a_batch():
     f = shifted_sphere(3)
     ref = drive(make("mcmc", budget=40), f, n_ask=100)
     opt = make("mcmc", budget=40)
-    assert len(opt.ask(100)) == opt.walkers             # first batch: the initial ensemble
-    assert opt.ask(1) == []                             # waiting for that batch
+    assert len(opt.ask(100)) == opt.walkers  # first batch: the initial ensemble
+    assert opt.ask(1) == []  # waiting for that batch
     opt2 = make("mcmc", budget=40)
-    got = drive(opt2, f, n_ask=100, reverse=True)       # every batch told back to front
+    got = drive(opt2, f, n_ask=100, reverse=True)  # every batch told back to front
     assert np.array_equal(np.array(got), np.array(ref))
     opt.close(), opt2.close()
 
@@ -121,7 +126,7 @@ def test_bad_tells_are_refused():
     f = shifted_sphere(3)
     opt = make("nlopt:sbplx")
     c = opt.ask(5)
-    assert len(c) == 1                                  # nlopt asks one point at a time
+    assert len(c) == 1  # nlopt asks one point at a time
     opt.tell([Result(c[0], "ok", f(c[0].x))])
     with pytest.raises(OptimizerError, match="not from the open batch"):
         opt.tell([Result(c[0], "ok", 1.0)])
@@ -140,7 +145,7 @@ def test_no_thread_after_budget_and_close(name):
     drive(opt, f, limit=15)
     (t,) = threads(opt)
     assert t.is_alive() and threading.active_count() == base + 1
-    opt.close()                                         # the study stops early
+    opt.close()  # the study stops early
     assert not t.is_alive() and threading.active_count() == base
     assert opt.finished and opt.ask(3) == []
 
@@ -156,6 +161,7 @@ def test_library_finishing_on_its_own():
 
 class _Raising(BridgedOptimizer):
     """A toy library: evaluates 0.1, 0.2, ... and raises on a loss above 10."""
+
     name = "toy"
 
     def _run_library(self, evaluate):
@@ -172,7 +178,7 @@ def test_library_error_is_reraised_in_the_driver():
     opt = _Raising(space(2), seed=0, budget=50)
     losses = iter([1.0, 2.0, 11.0])
     drive(opt, lambda u: next(losses), limit=3)
-    assert threading.active_count() == base             # the worker ended with the error
+    assert threading.active_count() == base  # the worker ended with the error
     with pytest.raises(BridgeError, match="ArithmeticError: loss above 10.*after 3"):
         opt.ask(1)
     assert not opt.finished
@@ -190,22 +196,25 @@ def test_mcmc_loss_that_overflows_log_p_raises():
 
 def test_nlopt_invalid_population_raises_at_first_ask():
     base = threading.active_count()
-    opt = make("nlopt:crs2_lm", d=5, population=3)      # CRS2 needs more than d + 1
+    opt = make("nlopt:crs2_lm", d=5, population=3)  # CRS2 needs more than d + 1
     with pytest.raises(BridgeError, match="invalid_argument"):
         opt.ask(1)
     assert threading.active_count() == base
 
 
 # ---------------------------------------------------------- option checking
-@pytest.mark.parametrize("name,opts,match", [
-    ("nlopt:bobyqa", {"population": 10}, "population"),
-    ("nlopt:bobyqa", {"x0": [0.5, 2.0, 0.5]}, "x0"),
-    ("nlopt:bobyqa", {"initial_step": -1}, "initial_step"),
-    ("mcmc", {"walkers": 5}, "walkers"),
-    ("mcmc", {"walkers": 4}, "walkers"),
-    ("mcmc", {"moves": "kde"}, "moves"),
-    ("mcmc", {"temperature": 0}, "temperature"),
-])
+@pytest.mark.parametrize(
+    "name,opts,match",
+    [
+        ("nlopt:bobyqa", {"population": 10}, "population"),
+        ("nlopt:bobyqa", {"x0": [0.5, 2.0, 0.5]}, "x0"),
+        ("nlopt:bobyqa", {"initial_step": -1}, "initial_step"),
+        ("mcmc", {"walkers": 5}, "walkers"),
+        ("mcmc", {"walkers": 4}, "walkers"),
+        ("mcmc", {"moves": "kde"}, "moves"),
+        ("mcmc", {"temperature": 0}, "temperature"),
+    ],
+)
 def test_bad_options(name, opts, match):
     with pytest.raises(OptimizerError, match=match):
         make(name, **opts)
@@ -213,12 +222,13 @@ def test_bad_options(name, opts, match):
 
 def test_nlopt_x0_and_registry():
     from vprsearch.optimizers import available_optimizers, make_optimizer
+
     names = available_optimizers()
     for a in NLOPT:
         assert names[f"nlopt:{a}"] is NloptOptimizer
     assert names["mcmc"] is McmcOptimizer
     opt = make_optimizer("nlopt:neldermead", space(3), seed=0, budget=5, x0="center")
-    assert np.array_equal(opt.ask(1)[0].x, [0.5, 0.5, 0.5])   # NM evaluates x0 first
+    assert np.array_equal(opt.ask(1)[0].x, [0.5, 0.5, 0.5])  # NM evaluates x0 first
     opt.close()
     r = make("nlopt:neldermead", seed=4)
     assert np.array_equal(r.ask(1)[0].x, r._x0) and not np.allclose(r._x0, 0.5)
@@ -247,12 +257,11 @@ def test_failed_trials_policies():
     opt.tell([Result(c0, "ok", 4.0)])
     c1 = opt.ask(1)[0]
     opt.tell([Result(c1, "failed")])
-    assert opt.state_dict()["impl"]["history"][1]["a"] == [4.0 + 4.0]   # worst + max(1, |worst|)
+    assert opt.state_dict()["impl"]["history"][1]["a"] == [4.0 + 4.0]  # worst + max(1, |worst|)
     opt.close()
     m = make("mcmc")
     cands = m.ask(100)
-    m.tell([Result(c, "failed" if c.id == 0 else "ok", None if c.id == 0 else f(c.x))
-            for c in cands])
+    m.tell([Result(c, "failed" if c.id == 0 else "ok", None if c.id == 0 else f(c.x)) for c in cands])
     assert m.state_dict()["impl"]["history"][0]["a"][0] is None
     assert m._log_prob(np.zeros(3), None) == -math.inf
     m.close()
@@ -262,12 +271,12 @@ def test_failed_trials_policies():
 def test_mcmc_log_prob_temperature_and_acceptance():
     f = shifted_sphere(3)
     m = make("mcmc", budget=200)
-    assert m.walkers == 8                                # max(2*3, 8)
+    assert m.walkers == 8  # max(2*3, 8)
     assert make("mcmc", d=5).walkers == 10
     first = m.ask(100)
     m.tell([Result(c, "ok", f(c.x)) for c in first])
     losses = np.array([f(c.x) for c in first])
-    assert m.temperature == pytest.approx(0.1 * losses.std())   # temperature_scale * std
+    assert m.temperature == pytest.approx(0.1 * losses.std())  # temperature_scale * std
     # log p(z) = -loss/T + sum log(u (1 - u)), u = sigmoid(z)
     z = np.array([0.3, -1.2, 2.0])
     u = 1 / (1 + np.exp(-z))
@@ -275,7 +284,7 @@ def test_mcmc_log_prob_temperature_and_acceptance():
     assert m._log_prob(z, 2.5) == pytest.approx(want, rel=1e-12)
     xs = [c.x for c in first] + drive(m, f)
     assert 0.0 < m.acceptance_fraction < 1.0
-    assert m.best_loss == min(f(x) for x in xs)          # best-so-far over every evaluation
+    assert m.best_loss == min(f(x) for x in xs)  # best-so-far over every evaluation
     fixed = make("mcmc", temperature=2.5)
     fixed.tell([Result(c, "ok", f(c.x)) for c in fixed.ask(100)])
     assert fixed.temperature == 2.5
@@ -292,10 +301,16 @@ def test_beats_random_search_on_shifted_sphere(capsys):
     """
     d, budget, seeds = 5, 300, range(10)
     f = shifted_sphere(d)
-    rand = np.median([min(f(u) for u in np.random.default_rng(s).random((budget, d)))
-                      for s in seeds])
-    expect_win = {"nlopt:direct_l", "nlopt:crs2_lm", "nlopt:bobyqa", "nlopt:neldermead",
-                  "nlopt:sbplx", "nlopt:cobyla", "mcmc"}
+    rand = np.median([min(f(u) for u in np.random.default_rng(s).random((budget, d))) for s in seeds])
+    expect_win = {
+        "nlopt:direct_l",
+        "nlopt:crs2_lm",
+        "nlopt:bobyqa",
+        "nlopt:neldermead",
+        "nlopt:sbplx",
+        "nlopt:cobyla",
+        "mcmc",
+    }
     lines, wins = [f"random search median best {rand:.3g}"], {}
     for name in ALL:
         best = []

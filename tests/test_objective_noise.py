@@ -1,4 +1,5 @@
 """benchmarks/objective_noise.py: the seed-to-seed Spearman table, and a tiny resumable run."""
+
 from __future__ import annotations
 
 import json
@@ -26,8 +27,16 @@ params:
 
 def record(config, seed, r_b, *, r_f=0.6, s_f=1.0, s_b=0.25, status="ok"):
     """A result line with the fields the table reads; bcr is a stand-in monotone in R_B."""
-    m = {"R_F": r_f, "R_B": r_b, "S_F": s_f, "S_B": s_b, "recall@1": r_b,
-         "mae": r_b / s_b * 100, "bcr": 10 * r_b, "size_mib": s_b}
+    m = {
+        "R_F": r_f,
+        "R_B": r_b,
+        "S_F": s_f,
+        "S_B": s_b,
+        "recall@1": r_b,
+        "mae": r_b / s_b * 100,
+        "bcr": 10 * r_b,
+        "size_mib": s_b,
+    }
     return {"config": config, "seed": seed, "status": status, "metrics": m if status == "ok" else None}
 
 
@@ -87,20 +96,53 @@ def test_tiny_run_end_to_end_then_resume_trains_nothing(tmp_path, monkeypatch, c
     space = tmp_path / "tiny.yaml"
     space.write_text(TINY_SPACE)
     out = tmp_path / "noise.jsonl"
-    argv = ["--space", str(space), "--configs", "2", "--seeds", "0", "1", "--workers", "2",
-            "--threads", "1", "--out", str(out), "--n-boot", "100", "--quiet"]
+    argv = [
+        "--space",
+        str(space),
+        "--configs",
+        "2",
+        "--seeds",
+        "0",
+        "1",
+        "--workers",
+        "2",
+        "--threads",
+        "1",
+        "--out",
+        str(out),
+        "--n-boot",
+        "100",
+        "--quiet",
+    ]
     first = on.main(argv)
     assert first["trained"] == 4 and first["skipped"] == 0
     lines = [json.loads(x) for x in out.read_text().splitlines()]
     assert sorted((r["config"], r["seed"]) for r in lines) == [(0, 0), (0, 1), (1, 0), (1, 1)]
     assert all(r["status"] == "ok" for r in lines), [r["error"] for r in lines]
     for r in lines:
-        assert {"bcr", "recall@1", "mae", "R_F", "R_B", "S_F", "S_B", "bcr_floor_mode",
-                "raw_pixels_recall_at_1"} <= set(r["metrics"])
+        assert {
+            "bcr",
+            "recall@1",
+            "mae",
+            "R_F",
+            "R_B",
+            "S_F",
+            "S_B",
+            "bcr_floor_mode",
+            "raw_pixels_recall_at_1",
+        } <= set(r["metrics"])
         assert r["params"] == first["configs"][r["config"]] and r["sampler"] == "sobol"
     text = capsys.readouterr().out
-    for what in ("2 configs x 2 seeds", "median seconds per trial", "raw-pixel baseline",
-                 "cores", "BCR, paper eps = 0.001", "Recall@1", "MAE", ">= 0.8"):
+    for what in (
+        "2 configs x 2 seeds",
+        "median seconds per trial",
+        "raw-pixel baseline",
+        "cores",
+        "BCR, paper eps = 0.001",
+        "Recall@1",
+        "MAE",
+        ">= 0.8",
+    ):
         assert what in text, what
 
     # resume: nothing left to train, so no worker pool is even started

@@ -1,4 +1,5 @@
 """The objective registry: custom objectives without a model, registered models and kinds."""
+
 from __future__ import annotations
 
 import warnings
@@ -11,9 +12,16 @@ from vprsearch.study import Study
 
 
 def custom_space(**objective):
-    return Space.from_dict({"name": "custom", "objective": objective,
-                            "params": {"a": {"type": "float", "low": 0.0, "high": 1.0},
-                                       "k": {"type": "categorical", "choices": [1, 2, 3]}}})
+    return Space.from_dict(
+        {
+            "name": "custom",
+            "objective": objective,
+            "params": {
+                "a": {"type": "float", "low": 0.0, "high": 1.0},
+                "k": {"type": "categorical", "choices": [1, 2, 3]},
+            },
+        }
+    )
 
 
 def accuracy(params: dict) -> dict:
@@ -24,14 +32,12 @@ def test_a_study_runs_a_callable_on_a_space_with_only_params_and_a_direction(tmp
     space = custom_space(score="accuracy", direction="maximize")
     assert space.objective == {"score": "accuracy", "direction": "maximize"}
     assert objective_kind(space) == "custom"
-    study = Study(space, "random", budget=8, seed=3, objective=accuracy,
-                  run_dir=tmp_path / "run", plots=False)
+    study = Study(space, "random", budget=8, seed=3, objective=accuracy, run_dir=tmp_path / "run", plots=False)
     best = study.run()
     assert study.n_evaluations == 8 and best is not None
     assert best.value == max(t.value for t in study.history)
     # a direction alone: score "value", minimised unless told otherwise
-    assert custom_space(direction="maximize").objective == {"direction": "maximize",
-                                                            "score": "value"}
+    assert custom_space(direction="maximize").objective == {"direction": "maximize", "score": "value"}
     assert custom_space().objective == {"score": "value", "direction": "minimize"}
 
 
@@ -59,8 +65,9 @@ def test_builtin_kinds_keep_their_names_and_messages():
 
 
 def test_a_registered_model_is_a_name_a_space_may_give(monkeypatch):
-    monkeypatch.setitem(R._MODELS, "tinynet", R.ModelEntry(
-        "tinynet", "vprsearch.vpr.forestsnet:ForestsNet", config_keys={"depth": 18}))
+    monkeypatch.setitem(
+        R._MODELS, "tinynet", R.ModelEntry("tinynet", "vprsearch.vpr.forestsnet:ForestsNet", config_keys={"depth": 18})
+    )
     space = custom_space(model="tinynet", score="recall@1")
     assert space.objective["direction"] == "maximize" and objective_kind(space) == "model"
     assert "tinynet" in R.model_names()
@@ -92,8 +99,11 @@ def test_build_model_builds_a_registered_model(monkeypatch):
         def forward(self, x):
             return torch.nn.functional.normalize(self.fc(x.mean(dim=(2, 3))), dim=1)
 
-    monkeypatch.setitem(R._MODELS, "linear", R.ModelEntry(
-        "linear", Linear, config_keys=lambda: {"dim": 8, "weight_binarizer": "dorefa"}))
+    monkeypatch.setitem(
+        R._MODELS,
+        "linear",
+        R.ModelEntry("linear", Linear, config_keys=lambda: {"dim": 8, "weight_binarizer": "dorefa"}),
+    )
     assert config_keys("linear") == {"dim": 8, "weight_binarizer": "dorefa"}
     model = build_model("linear", {"dim": 4})
     assert model(torch.zeros(2, 3, 5, 5)).shape == (2, 4)

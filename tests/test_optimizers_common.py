@@ -11,6 +11,7 @@ are accepted. On the shifted Sphere (d 5, budget 300, 10 seeds) the median final
 error is compared with random search's: asserted for the optimizers listed in
 ``EXPECTED_TO_BEAT_RANDOM``, recorded (printed, and checked complete) for the others.
 """
+
 from __future__ import annotations
 
 import json
@@ -25,31 +26,42 @@ from vprsearch.optimizers import OptimizerError, Result, available_optimizers, m
 from vprsearch.space import Space
 
 NAMES = list(available_optimizers())
-ASK_SIZES = (1, 3, 2, 4)          # batch sizes, cycled
+ASK_SIZES = (1, 3, 2, 4)  # batch sizes, cycled
 EXPECTED_TO_BEAT_RANDOM = {
-    "nlopt:bobyqa", "nlopt:direct_l", "nlopt:neldermead", "nlopt:sbplx", "nlopt:cobyla",
-    "nlopt:crs2_lm", "optuna:tpe", "optuna:cmaes",
+    "nlopt:bobyqa",
+    "nlopt:direct_l",
+    "nlopt:neldermead",
+    "nlopt:sbplx",
+    "nlopt:cobyla",
+    "nlopt:crs2_lm",
+    "optuna:tpe",
+    "optuna:cmaes",
 }
 SPHERE_DIM, SPHERE_BUDGET, SPHERE_SEEDS = 5, 300, 10
 
 
 def _space(d: int, variant: str = "shifted", function: str = "sphere") -> Space:
-    return Space.from_dict({"name": "t", "objective": {"function": function, "variant": variant},
-                            "params": {"x": {"type": "float", "low": -5.0, "high": 5.0,
-                                             "size": d}}})
+    return Space.from_dict(
+        {
+            "name": "t",
+            "objective": {"function": function, "variant": variant},
+            "params": {"x": {"type": "float", "low": -5.0, "high": 5.0, "size": d}},
+        }
+    )
 
 
 def _make(name: str, space: Space, seed: int, budget: int):
     try:
         return make_optimizer(name, space, seed=seed, budget=budget)
-    except OptimizerError as e:      # an optional library (optuna, cmaes) is missing
+    except OptimizerError as e:  # an optional library (optuna, cmaes) is missing
         if "not installed" in str(e) or "needs" in str(e):
             pytest.skip(f"{name}: {e}")
         raise
 
 
-def _drive(opt, objective, n_evals: int | None = None, step0: int = 0,
-           fail_every: int = 0) -> list[tuple[int, list[float], float]]:
+def _drive(
+    opt, objective, n_evals: int | None = None, step0: int = 0, fail_every: int = 0
+) -> list[tuple[int, list[float], float]]:
     """Ask in batches of ASK_SIZES, tell each batch (in reverse order) at once.
 
     Returns [(id, x, loss)] in ask order; stops when the optimizer is finished or
@@ -67,8 +79,9 @@ def _drive(opt, objective, n_evals: int | None = None, step0: int = 0,
             # nothing is pending (every batch is told at once), so an empty ask must
             # mean "finished"; allow a bridged optimizer a few calls to notice.
             empty += 1
-            assert empty < 5 or opt.finished, f"{opt.name}: ask() keeps returning [] " \
-                                              f"with nothing pending and finished=False"
+            assert empty < 5 or opt.finished, (
+                f"{opt.name}: ask() keeps returning [] with nothing pending and finished=False"
+            )
             continue
         empty = 0
         results = []
@@ -87,14 +100,13 @@ def name(request):
 
 
 def test_there_are_optimizers_to_check():
-    assert "random" in NAMES and len(NAMES) >= 2, NAMES   # random is the baseline
+    assert "random" in NAMES and len(NAMES) >= 2, NAMES  # random is the baseline
 
 
 def test_expected_names_exist_where_their_family_does():
     """A renamed variant must not silently drop out of EXPECTED_TO_BEAT_RANDOM."""
     families = {n.split(":")[0] for n in NAMES if ":" in n}
-    missing = [n for n in EXPECTED_TO_BEAT_RANDOM
-               if n.split(":")[0] in families and n not in NAMES]
+    missing = [n for n in EXPECTED_TO_BEAT_RANDOM if n.split(":")[0] in families and n not in NAMES]
     assert not missing, f"expected optimizers not registered: {missing}"
 
 
@@ -108,7 +120,7 @@ def test_same_seed_same_candidates_and_within_budget(name):
             runs.append(_drive(opt, f))
             assert opt.n_asked <= 40
             assert opt.finished
-            assert opt.ask(4) == []             # nothing past the budget
+            assert opt.ask(4) == []  # nothing past the budget
         finally:
             opt.close()
     assert 0 < len(runs[0]) <= 40
@@ -129,10 +141,10 @@ def test_candidates_in_unit_cube_and_decoded(name):
                 assert c.x.shape == (4,)
                 assert np.all(c.x >= 0.0) and np.all(c.x <= 1.0), c.x
                 assert c.params == space.decode(c.x)
-                json.dumps(c.tag)                   # tags are JSON-able
+                json.dumps(c.tag)  # tags are JSON-able
                 seen.append(c.id)
             opt.tell([Result(c, "ok", f(c.params)) for c in cands])
-        assert len(seen) == len(set(seen)) <= 30    # ids unique
+        assert len(seen) == len(set(seen)) <= 30  # ids unique
     finally:
         opt.close()
 
@@ -173,10 +185,14 @@ def test_failed_results_are_accepted(name):
 def _final_error(job: tuple[str, int]) -> float | str:
     """Best error after SPHERE_BUDGET evaluations for (name, seed), or a skip reason."""
     name, seed = job
-    space = Space.from_dict({"name": "s", "objective": {"function": "sphere", "variant": "shifted"},
-                             "params": {"x": {"type": "float", "low": -100.0, "high": 100.0,
-                                              "size": SPHERE_DIM}}})
-    f = function_objective(space, seed)              # a different shift per seed
+    space = Space.from_dict(
+        {
+            "name": "s",
+            "objective": {"function": "sphere", "variant": "shifted"},
+            "params": {"x": {"type": "float", "low": -100.0, "high": 100.0, "size": SPHERE_DIM}},
+        }
+    )
+    f = function_objective(space, seed)  # a different shift per seed
     try:
         opt = make_optimizer(name, space, seed=seed, budget=SPHERE_BUDGET)
     except OptimizerError as e:
@@ -209,14 +225,11 @@ def sphere_outcomes() -> dict[str, dict]:
             out[n] = {"skipped": skipped[0]}
         else:
             med = float(np.median(errs))
-            out[n] = {"median": med, "random_median": rnd, "beats": med < rnd,
-                      "n_seeds": len(errs)}
-    print(f"\nshifted Sphere d={SPHERE_DIM}, budget {SPHERE_BUDGET}, {SPHERE_SEEDS} seeds: "
-          f"median final error")
+            out[n] = {"median": med, "random_median": rnd, "beats": med < rnd, "n_seeds": len(errs)}
+    print(f"\nshifted Sphere d={SPHERE_DIM}, budget {SPHERE_BUDGET}, {SPHERE_SEEDS} seeds: median final error")
     for n, o in out.items():
         tag = "expected" if n in EXPECTED_TO_BEAT_RANDOM else "recorded"
-        print(f"  {n:20s} {o.get('median', o.get('skipped'))!s:>24} "
-              f"beats random: {o.get('beats')} ({tag})")
+        print(f"  {n:20s} {o.get('median', o.get('skipped'))!s:>24} beats random: {o.get('beats')} ({tag})")
     return out
 
 
@@ -225,11 +238,14 @@ def test_sphere_vs_random(name, sphere_outcomes):
     if "skipped" in o:
         pytest.skip(o["skipped"])
     if name in EXPECTED_TO_BEAT_RANDOM:
-        assert o["beats"], f"{name}: median error {o['median']:.4g} is not below random " \
-                           f"search's {o['random_median']:.4g}"
+        assert o["beats"], (
+            f"{name}: median error {o['median']:.4g} is not below random search's {o['random_median']:.4g}"
+        )
     else:
-        print(f"{name}: median {o['median']:.4g} vs random {o['random_median']:.4g} "
-              f"-> beats random: {o['beats']} (recorded, not required)")
+        print(
+            f"{name}: median {o['median']:.4g} vs random {o['random_median']:.4g} "
+            f"-> beats random: {o['beats']} (recorded, not required)"
+        )
 
 
 def test_sphere_outcomes_complete(sphere_outcomes):

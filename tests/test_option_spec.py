@@ -1,4 +1,5 @@
 """One declarative option spec per optimizer, and the BatchedOptimizer base they share."""
+
 from __future__ import annotations
 
 from typing import ClassVar
@@ -18,8 +19,13 @@ from vprsearch.space import Space
 
 
 def space(d: int = 3) -> Space:
-    return Space.from_dict({"name": "t", "objective": {"function": "sphere"},
-                            "params": {"x": {"type": "float", "low": -1, "high": 1, "size": d}}})
+    return Space.from_dict(
+        {
+            "name": "t",
+            "objective": {"function": "sphere"},
+            "params": {"x": {"type": "float", "low": -1, "high": 1, "size": d}},
+        }
+    )
 
 
 def test_every_optimizer_derives_defaults_and_docs_from_its_spec():
@@ -29,13 +35,20 @@ def test_every_optimizer_derives_defaults_and_docs_from_its_spec():
         assert all(o.doc for o in cls.option_spec.values()), name
 
 
-@pytest.mark.parametrize(("name", "opts", "message"), [
-    ("roa", {"n_agents": 2}, "optimizer 'roa': option n_agents must be an integer >= 4 or null, got 2"),
-    ("roa", {"frame": "polar"}, "optimizer 'roa': option frame must be one of ['centered', 'unit'], got 'polar'"),
-    ("grid", {"order_seed": -1}, "optimizer 'grid': option order_seed must be an integer >= 0 or null, got -1"),
-    ("nlopt:bobyqa", {"population": 10}, "optimizer 'nlopt': option population applies to"),
-    ("mcmc", {"walkers": 5}, "optimizer 'mcmc': option walkers must be an even integer >= 2*dim = 6 or null, got 5"),
-])
+@pytest.mark.parametrize(
+    ("name", "opts", "message"),
+    [
+        ("roa", {"n_agents": 2}, "optimizer 'roa': option n_agents must be an integer >= 4 or null, got 2"),
+        ("roa", {"frame": "polar"}, "optimizer 'roa': option frame must be one of ['centered', 'unit'], got 'polar'"),
+        ("grid", {"order_seed": -1}, "optimizer 'grid': option order_seed must be an integer >= 0 or null, got -1"),
+        ("nlopt:bobyqa", {"population": 10}, "optimizer 'nlopt': option population applies to"),
+        (
+            "mcmc",
+            {"walkers": 5},
+            "optimizer 'mcmc': option walkers must be an even integer >= 2*dim = 6 or null, got 5",
+        ),
+    ],
+)
 def test_option_errors_are_built_from_the_spec(name, opts, message):
     with pytest.raises(OptimizerError) as e:
         make_optimizer(name, space(), seed=0, budget=20, **opts)
@@ -44,6 +57,7 @@ def test_option_errors_are_built_from_the_spec(name, opts, message):
 
 class Pairs(BatchedOptimizer):
     """A toy: batches of two points; the second of each batch moves by the first's loss."""
+
     name = "pairs-test"
     option_spec: ClassVar[dict[str, Option]] = {"batches": Option(3, "how many batches", integer(1))}
 
@@ -70,7 +84,7 @@ def test_a_batch_is_handed_out_in_any_sizes_and_told_in_any_order():
     opt.tell([Result(second[0], "ok", 2.0)])
     with pytest.raises(OptimizerError, match="was told twice"):
         opt.tell([Result(second[0], "ok", 2.0)])
-    opt.tell([Result(first[0], "failed")])           # penalised: worse than every ok
+    opt.tell([Result(first[0], "failed")])  # penalised: worse than every ok
     assert opt.seen == [[4.0, 2.0]]
     with pytest.raises(OptimizerError, match="not from the open batch 1"):
         opt.tell([Result(first[0], "ok", 1.0)])

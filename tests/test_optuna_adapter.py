@@ -1,4 +1,5 @@
 """optuna:tpe / optuna:cmaes adapter: mapping, failures, seeding, replayed state, quality."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -11,20 +12,27 @@ import pytest
 from vprsearch.optimizers import Optimizer, OptimizerError, Result, make_optimizer
 from vprsearch.space import Space
 
-optuna = pytest.importorskip("optuna", reason="optuna is not installed "
-                             "(pip install vprsearch[optuna]); adapter tests skipped")
+optuna = pytest.importorskip(
+    "optuna", reason="optuna is not installed (pip install vprsearch[optuna]); adapter tests skipped"
+)
 
 HAS_CMAES = importlib.util.find_spec("cmaes") is not None
-ALGOS = ["tpe", pytest.param("cmaes", marks=pytest.mark.skipif(
-    not HAS_CMAES, reason="the 'cmaes' package is not installed (pip install cmaes)"))]
+ALGOS = [
+    "tpe",
+    pytest.param(
+        "cmaes",
+        marks=pytest.mark.skipif(not HAS_CMAES, reason="the 'cmaes' package is not installed (pip install cmaes)"),
+    ),
+]
 
 OBJ = {"model": "forestsnet", "score": "recall@1"}  # validation only; tests compute losses
 SHIFT = np.array([3.1, -2.4, 1.7, -3.6, 0.8])  # optimum of the shifted sphere in [-5, 5]^5
 
 
 def space5() -> Space:
-    return Space.from_dict({"name": "cube", "objective": OBJ,
-                            "params": {"x": {"type": "float", "low": -5, "high": 5, "size": 5}}})
+    return Space.from_dict(
+        {"name": "cube", "objective": OBJ, "params": {"x": {"type": "float", "low": -5, "high": 5, "size": 5}}}
+    )
 
 
 def shifted_sphere(params: dict) -> float:
@@ -40,8 +48,14 @@ def drive(opt: Optimizer, batch: int = 1, fail_every: int = 0) -> list:
         if not cands:
             break
         out.extend(cands)
-        opt.tell([Result(c, "failed") if fail_every and c.id % fail_every == fail_every - 1
-                  else Result(c, "ok", shifted_sphere(c.params)) for c in reversed(cands)])
+        opt.tell(
+            [
+                Result(c, "failed")
+                if fail_every and c.id % fail_every == fail_every - 1
+                else Result(c, "ok", shifted_sphere(c.params))
+                for c in reversed(cands)
+            ]
+        )
     return out
 
 
@@ -67,8 +81,9 @@ def test_unit_cube_mapping_and_failed_trials(algo: str) -> None:
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_seeding(algo: str) -> None:
-    run = lambda seed: np.array([c.x for c in drive(
-        make_optimizer(f"optuna:{algo}", space5(), seed=seed, budget=15, n_startup_trials=5))])
+    run = lambda seed: np.array(
+        [c.x for c in drive(make_optimizer(f"optuna:{algo}", space5(), seed=seed, budget=15, n_startup_trials=5))]
+    )
     a, b, c = run(3), run(3), run(4)
     np.testing.assert_array_equal(a, b)
     assert not np.allclose(a, c)
@@ -83,8 +98,7 @@ def test_state_round_trip_by_replay(algo: str) -> None:
     for o in (ref, opt):  # identical histories up to the save point
         for _ in range(5):
             cs = o.ask(3)
-            o.tell([Result(c, "failed") if c.id == 4 else Result(c, "ok", shifted_sphere(c.params))
-                    for c in cs])
+            o.tell([Result(c, "failed") if c.id == 4 else Result(c, "ok", shifted_sphere(c.params)) for c in cs])
     pending = opt.ask(2)
     ref_pending = ref.ask(2)
     state = json.loads(json.dumps(opt.state_dict()))
@@ -116,8 +130,10 @@ def test_replay_mismatch_is_an_error() -> None:
 def test_beats_random_search_median_on_shifted_sphere(algo: str) -> None:
     best = {}
     for name in (f"optuna:{algo}", "random"):
-        best[name] = [min(shifted_sphere(c.params) for c in drive(
-            make_optimizer(name, space5(), seed=s, budget=100), batch=4)) for s in range(5)]
+        best[name] = [
+            min(shifted_sphere(c.params) for c in drive(make_optimizer(name, space5(), seed=s, budget=100), batch=4))
+            for s in range(5)
+        ]
     assert np.median(best[f"optuna:{algo}"]) < np.median(best["random"])
 
 

@@ -1,4 +1,5 @@
 """Run plots: which files are written, that they are real PNGs, and the helpers' maths."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -11,22 +12,42 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def meta(objective: dict) -> dict:
-    return {"name": "run-x", "dir": "/tmp/run-x",
-            "space": {"name": "s", "fingerprint": "0123456789abcdef", "file": None},
-            "objective": objective, "optimizer": {"name": "sobol", "options": {}},
-            "seed": 0, "budget": 10, "executor": "serial", "workers": 1,
-            "versions": {k: None for k in ("vprsearch", "python", "numpy", "torch", "nlopt",
-                                           "emcee", "faiss", "scipy")},
-            "git_commit": None, "machine": {"cores": 1, "platform": "p", "hostname": "h"},
-            "started": "2024-01-01T00:00:00+00:00"}
+    return {
+        "name": "run-x",
+        "dir": "/tmp/run-x",
+        "space": {"name": "s", "fingerprint": "0123456789abcdef", "file": None},
+        "objective": objective,
+        "optimizer": {"name": "sobol", "options": {}},
+        "seed": 0,
+        "budget": 10,
+        "executor": "serial",
+        "workers": 1,
+        "versions": {k: None for k in ("vprsearch", "python", "numpy", "torch", "nlopt", "emcee", "faiss", "scipy")},
+        "git_commit": None,
+        "machine": {"cores": 1, "platform": "p", "hostname": "h"},
+        "started": "2024-01-01T00:00:00+00:00",
+    }
 
 
-def base_trial(n: int, x: list[float], params: dict, status="ok", value=None, metrics=None,
-               **over) -> dict:
-    t = {"number": n, "params": params, "x": x, "seed": n, "status": status, "value": value,
-         "loss": value, "metrics": metrics or {}, "seconds": 0.5 + n, "started": None,
-         "finished": None, "repeat_of": None, "retry_of": None, "attempts": 1,
-         "reason": None, "worker": None}
+def base_trial(n: int, x: list[float], params: dict, status="ok", value=None, metrics=None, **over) -> dict:
+    t = {
+        "number": n,
+        "params": params,
+        "x": x,
+        "seed": n,
+        "status": status,
+        "value": value,
+        "loss": value,
+        "metrics": metrics or {},
+        "seconds": 0.5 + n,
+        "started": None,
+        "finished": None,
+        "repeat_of": None,
+        "retry_of": None,
+        "attempts": 1,
+        "reason": None,
+        "worker": None,
+    }
     t.update(over)
     return t
 
@@ -46,11 +67,11 @@ def test_function_space_writes_score_and_parallel_only(tmp_path):
         value = float(sum(p * p for p in params.values()))
         status = "failed" if n == 3 else "ok"
         trials.append(base_trial(n, x, params, status, None if status != "ok" else value))
-    trials.append(base_trial(8, trials[1]["x"], trials[1]["params"], value=trials[1]["value"],
-                             repeat_of=1, seconds=0.0))
+    trials.append(
+        base_trial(8, trials[1]["x"], trials[1]["params"], value=trials[1]["value"], repeat_of=1, seconds=0.0)
+    )
     trials.append(base_trial(9, [0.5, 0.5, 0.5], {"x0": 0, "x1": 0, "x2": 0}, "running"))
-    lb = build_leaderboard(meta({"function": "sphere", "score": "value",
-                                 "direction": "minimize"}), trials, [])
+    lb = build_leaderboard(meta({"function": "sphere", "score": "value", "direction": "minimize"}), trials, [])
     paths = plot_run(lb, tmp_path)
     assert [p.name for p in paths] == ["score.png", "parallel.png"]
     for p in paths:
@@ -70,18 +91,31 @@ def vpr_leaderboard(tmp_path, with_csv: bool = True):
         recall = 0.4 + 0.1 * n
         size = 0.5 + 0.3 * (n % 3) + (0.4 if depth == 34 else 0.0)
         status = "timeout" if n == 2 else "ok"
-        trials.append(base_trial(n, [lr_u, depth_u], {"lr": 1e-4 * (1 + 9 * lr_u), "depth": depth},
-                                 status, 1.0 if status == "ok" else None,
-                                 {"recall@1": recall, "size_mib": size}))
-    lb = build_leaderboard(meta({"model": "forestsnet", "score": "bcr", "direction": "maximize",
-                                 "tiebreak": "recall@1"}), trials, [])
-    assert lb["best"]["number"] == 5    # all BCR tie at 1.0, recall@1 decides
+        trials.append(
+            base_trial(
+                n,
+                [lr_u, depth_u],
+                {"lr": 1e-4 * (1 + 9 * lr_u), "depth": depth},
+                status,
+                1.0 if status == "ok" else None,
+                {"recall@1": recall, "size_mib": size},
+            )
+        )
+    lb = build_leaderboard(
+        meta({"model": "forestsnet", "score": "bcr", "direction": "maximize", "tiebreak": "recall@1"}), trials, []
+    )
+    assert lb["best"]["number"] == 5  # all BCR tie at 1.0, recall@1 decides
     if with_csv:
         d = tmp_path / "trials" / "5"
         d.mkdir(parents=True)
         r = np.linspace(0, 1, 21)
-        np.savetxt(d / "pr_curve.csv", np.column_stack([r, 1 - 0.5 * r ** 2]), delimiter=",",
-                   header="recall,precision", comments="")
+        np.savetxt(
+            d / "pr_curve.csv",
+            np.column_stack([r, 1 - 0.5 * r**2]),
+            delimiter=",",
+            header="recall,precision",
+            comments="",
+        )
     return lb
 
 
@@ -125,12 +159,18 @@ def test_best_so_far_both_directions():
 
 
 def test_categorical_axis_labels_at_mean_position():
-    trials = [{"x": [0.1], "params": {"depth": 18}}, {"x": [0.3], "params": {"depth": 18}},
-              {"x": [0.8], "params": {"depth": 34}}]
+    trials = [
+        {"x": [0.1], "params": {"depth": 18}},
+        {"x": [0.3], "params": {"depth": 18}},
+        {"x": [0.8], "params": {"depth": 34}},
+    ]
     labels = dict((text, pos) for pos, text in _axis_labels(trials, 0, "depth"))
     assert labels == pytest.approx({"18": 0.2, "34": 0.8})
-    floats = [{"x": [0.9], "params": {"lr": 0.01}}, {"x": [0.2], "params": {"lr": 0.001}},
-              {"x": [0.5], "params": {"lr": 0.003}}]
+    floats = [
+        {"x": [0.9], "params": {"lr": 0.01}},
+        {"x": [0.2], "params": {"lr": 0.001}},
+        {"x": [0.5], "params": {"lr": 0.003}},
+    ]
     assert _axis_labels(floats, 0, "lr") == [(0.2, "0.001"), (0.9, "0.01")]
 
 
@@ -144,14 +184,23 @@ def _interval_leaderboard() -> dict:
     trials = []
     for n in range(4):
         r1 = 0.30 + 0.02 * n
-        metrics = {"recall@1": r1, "recall@1_ci": [r1 - 0.04, r1 + 0.04], "size_mib": 0.5 + 0.2 * n,
-                   "bcr": 10.0 + n, "bcr_ci": [8.0 + n, 13.0 + n], "bcr_saturated": n == 3}
-        trials.append(base_trial(n, [0.2 * n, 0.5], {"lr": 1e-3 * (n + 1), "depth": 18}, value=10.0 + n,
-                                 metrics=metrics))
-    trials.append(base_trial(4, [0.9, 0.1], {"lr": 5e-3, "depth": 34}, value=3.0,
-                             metrics={"recall@1": 0.2, "size_mib": 0.9}))   # an old-style trial: no _ci
-    return build_leaderboard(meta({"model": "forestsnet", "score": "bcr", "direction": "maximize",
-                                   "tiebreak": "recall@1"}), trials, [])
+        metrics = {
+            "recall@1": r1,
+            "recall@1_ci": [r1 - 0.04, r1 + 0.04],
+            "size_mib": 0.5 + 0.2 * n,
+            "bcr": 10.0 + n,
+            "bcr_ci": [8.0 + n, 13.0 + n],
+            "bcr_saturated": n == 3,
+        }
+        trials.append(
+            base_trial(n, [0.2 * n, 0.5], {"lr": 1e-3 * (n + 1), "depth": 18}, value=10.0 + n, metrics=metrics)
+        )
+    trials.append(
+        base_trial(4, [0.9, 0.1], {"lr": 5e-3, "depth": 34}, value=3.0, metrics={"recall@1": 0.2, "size_mib": 0.9})
+    )  # an old-style trial: no _ci
+    return build_leaderboard(
+        meta({"model": "forestsnet", "score": "bcr", "direction": "maximize", "tiebreak": "recall@1"}), trials, []
+    )
 
 
 def _capture_errorbars(monkeypatch) -> dict:

@@ -1,4 +1,5 @@
 """The README's plug-in example is complete and works as printed."""
+
 from __future__ import annotations
 
 import re

@@ -1,4 +1,5 @@
 """vprsearch.replay / replay_table: seeded lookup tables, seeded draws, replay folders."""
+
 from __future__ import annotations
 
 import inspect
@@ -33,15 +34,17 @@ HAS_RUN_DIR = "run_dir" in inspect.signature(Study.__init__).parameters
 
 def _space(points: int = 4) -> Space:
     # 4 x 4 = 16 grid points: a float (4 levels), an int (4 of its 7 values)
-    return Space.from_dict({
-        "name": "toy", "objective": {"function": "sphere", "variant": "origin"},
-        "params": {"x0": {"type": "float", "low": -2, "high": 2},
-                   "x1": {"type": "int", "low": -3, "high": 3}},
-        "grid": {"points": points}})
+    return Space.from_dict(
+        {
+            "name": "toy",
+            "objective": {"function": "sphere", "variant": "origin"},
+            "params": {"x0": {"type": "float", "low": -2, "high": 2}, "x1": {"type": "int", "low": -3, "high": 3}},
+            "grid": {"points": points},
+        }
+    )
 
 
-def _table_run(tmp_path, space: Space, drop: int = 0, name: str = "grid-run",
-               seed: int = 0, noise: float = 0.0):
+def _table_run(tmp_path, space: Space, drop: int = 0, name: str = "grid-run", seed: int = 0, noise: float = 0.0):
     """A hand-written full-grid run folder: value = x0^2 + x1^2 (+ noise), seconds = 1 + v/10."""
     rng = np.random.default_rng(seed)
     trials = []
@@ -52,8 +55,15 @@ def _table_run(tmp_path, space: Space, drop: int = 0, name: str = "grid-run",
         t["metrics"] = {"value": v, "norm": float(np.hypot(a, b))}
         trials.append(t)
     trials = trials[drop:]
-    return write_leaderboard(tmp_path / name, optimizer="grid", seed=seed, trials=trials,
-                             fingerprint=space.fingerprint(), space_name=space.name, space=space)
+    return write_leaderboard(
+        tmp_path / name,
+        optimizer="grid",
+        seed=seed,
+        trials=trials,
+        fingerprint=space.fingerprint(),
+        space_name=space.name,
+        space=space,
+    )
 
 
 def test_load_and_export_table_version_2(tmp_path):
@@ -65,10 +75,25 @@ def test_load_and_export_table_version_2(tmp_path):
     assert len(tab.configs) == 16 and tab.off_grid == 0 and tab.fingerprint == space.fingerprint()
     f = export_table(run, tmp_path / "tables" / "toy.json")
     raw = json.loads(f.read_text())
-    assert raw["version"] == 2 and set(raw) >= {"space", "fingerprint", "score", "direction",
-                                                "configs", "noise", "provenance"}
-    assert set(raw["configs"][0]["seeds"][0]) == {"seed", "value", "seconds", "interval",
-                                                  "size_mib", "metrics", "test", "curve"}
+    assert raw["version"] == 2 and set(raw) >= {
+        "space",
+        "fingerprint",
+        "score",
+        "direction",
+        "configs",
+        "noise",
+        "provenance",
+    }
+    assert set(raw["configs"][0]["seeds"][0]) == {
+        "seed",
+        "value",
+        "seconds",
+        "interval",
+        "size_mib",
+        "metrics",
+        "test",
+        "curve",
+    }
     again = load_table(f)
     assert again.configs == tab.configs and again.version == 2
     e = again.lookup({"x0": levels[0][1], "x1": levels[1][2]})
@@ -84,14 +109,25 @@ def test_builder_groups_runs_and_reevaluations_into_seeds(tmp_path):
     lb = json.loads((b / "leaderboard.json").read_text())
     t0 = lb["trials"][0]
     # a free repeat (no metrics of its own) is not a result; a re-evaluation is
-    lb["trials"].append({**t0, "number": 100, "repeat_of": t0["number"], "metrics": {},
-                         "seed": 5})
-    lb["trials"].append({**t0, "number": 101, "repeat_of": t0["number"], "seed": 999,
-                         "value": t0["value"] + 1,
-                         "metrics": {**t0["metrics"], "value_ci": [0.0, 9.0], "size_mib": 0.5,
-                                     "test": {"recall@1": 0.4}, "val_curve": [3.0, 2.0]}})
+    lb["trials"].append({**t0, "number": 100, "repeat_of": t0["number"], "metrics": {}, "seed": 5})
+    lb["trials"].append(
+        {
+            **t0,
+            "number": 101,
+            "repeat_of": t0["number"],
+            "seed": 999,
+            "value": t0["value"] + 1,
+            "metrics": {
+                **t0["metrics"],
+                "value_ci": [0.0, 9.0],
+                "size_mib": 0.5,
+                "test": {"recall@1": 0.4},
+                "val_curve": [3.0, 2.0],
+            },
+        }
+    )
     (b / "leaderboard.json").write_text(json.dumps(lb))
-    tab = build_table([a, b, a])                  # a twice: the same seeds are kept once
+    tab = build_table([a, b, a])  # a twice: the same seeds are kept once
     assert tab.duplicates == 16
     conf = tab.lookup(t0["params"])
     assert sorted(s.seed for s in conf.seeds) == sorted([t0["seed"] - 1000, t0["seed"], 999])
@@ -109,7 +145,7 @@ def test_builder_groups_runs_and_reevaluations_into_seeds(tmp_path):
 
 
 def test_version_1_tables_load_as_one_seed_per_config(tmp_path):
-    shipped = load_table("forestsnet_grid")          # the shipped v1 table, by name
+    shipped = load_table("forestsnet_grid")  # the shipped v1 table, by name
     assert shipped.version == 1 and len(shipped.configs) == 54
     assert all(len(c.seeds) == 1 for c in shipped.configs.values())
     assert shipped.pooled_sd() is None and shipped.target()["tolerance"] == 0.0
@@ -155,26 +191,31 @@ def _set(raw: dict, path: list, value) -> dict:
     return raw
 
 
-@pytest.mark.parametrize("edit, message", [
-    (lambda r: _drop(r, ["configs", 3, "seeds", 0, "value"]),
-     r"config 3 seed 0: missing field 'value'$"),
-    (lambda r: _drop(r, ["configs", 5, "seeds", 0, "seconds"]),
-     r"config 5 seed 0: missing field 'seconds'$"),
-    (lambda r: _drop(r, ["configs", 2, "seeds", 0, "seed"]),
-     r"config 2 seed 0: missing field 'seed'$"),
-    (lambda r: _drop(r, ["configs", 7, "params"]), r"config 7: missing field 'params'$"),
-    (lambda r: _drop(r, ["configs", 1, "seeds"]), r"config 1: missing field 'seeds'$"),
-    (lambda r: _set(r, ["configs", 1, "seeds"], []),
-     r"config 1: field 'seeds' must be a non-empty list, got \[\]$"),
-    (lambda r: _set(r, ["configs", 4, "seeds", 0, "value"], "high"),
-     r"config 4 seed 0: field 'value' must be a finite number, got 'high'$"),
-    (lambda r: _set(r, ["configs", 4, "seeds", 0, "interval"], [1]),
-     r"config 4 seed 0: field 'interval' must be \[lo, hi\], got \[1\]$"),
-    (lambda r: _drop(r, ["configs"]), r"missing field 'configs'$"),
-    (lambda r: _drop(r, ["score"]), r"missing field 'score'$"),
-])
-def test_table_file_with_missing_fields_is_one_line_naming_file_config_field(
-        tmp_path, edit, message):
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda r: _drop(r, ["configs", 3, "seeds", 0, "value"]), r"config 3 seed 0: missing field 'value'$"),
+        (lambda r: _drop(r, ["configs", 5, "seeds", 0, "seconds"]), r"config 5 seed 0: missing field 'seconds'$"),
+        (lambda r: _drop(r, ["configs", 2, "seeds", 0, "seed"]), r"config 2 seed 0: missing field 'seed'$"),
+        (lambda r: _drop(r, ["configs", 7, "params"]), r"config 7: missing field 'params'$"),
+        (lambda r: _drop(r, ["configs", 1, "seeds"]), r"config 1: missing field 'seeds'$"),
+        (
+            lambda r: _set(r, ["configs", 1, "seeds"], []),
+            r"config 1: field 'seeds' must be a non-empty list, got \[\]$",
+        ),
+        (
+            lambda r: _set(r, ["configs", 4, "seeds", 0, "value"], "high"),
+            r"config 4 seed 0: field 'value' must be a finite number, got 'high'$",
+        ),
+        (
+            lambda r: _set(r, ["configs", 4, "seeds", 0, "interval"], [1]),
+            r"config 4 seed 0: field 'interval' must be \[lo, hi\], got \[1\]$",
+        ),
+        (lambda r: _drop(r, ["configs"]), r"missing field 'configs'$"),
+        (lambda r: _drop(r, ["score"]), r"missing field 'score'$"),
+    ],
+)
+def test_table_file_with_missing_fields_is_one_line_naming_file_config_field(tmp_path, edit, message):
     raw = load_table(_table_run(tmp_path, _space())).to_dict()
     f = tmp_path / "broken.json"
     f.write_text(json.dumps(edit(raw)))
@@ -200,8 +241,12 @@ def test_replay_space_decodes_onto_levels(tmp_path):
 
 def _two_seed_table(tmp_path, noise: float = 1.0):
     space = _space()
-    return build_table([_table_run(tmp_path, space, name="s0", seed=0, noise=noise),
-                        _table_run(tmp_path, space, name="s1", seed=1, noise=noise)])
+    return build_table(
+        [
+            _table_run(tmp_path, space, name="s0", seed=0, noise=noise),
+            _table_run(tmp_path, space, name="s1", seed=1, noise=noise),
+        ]
+    )
 
 
 def test_replay_draws_stored_seeds_deterministically_from_its_own_seed(tmp_path):
@@ -209,13 +254,16 @@ def test_replay_draws_stored_seeds_deterministically_from_its_own_seed(tmp_path)
 
     def draws(seed: int) -> list:
         st = replay_study(tab, "random", seed=seed, budget=12)
-        return [(t.number, tab.key(t.params), t.value, t.metrics.get("replay_draw"))
-                for t in st.history if t.repeat_of is None]
+        return [
+            (t.number, tab.key(t.params), t.value, t.metrics.get("replay_draw"))
+            for t in st.history
+            if t.repeat_of is None
+        ]
 
     a, again, other = draws(3), draws(3), draws(4)
-    assert a == again                               # same seed: the same draws
-    assert a != other                               # another seed: other draws
-    for _, key, value, i in a + other:              # every score is a stored one
+    assert a == again  # same seed: the same draws
+    assert a != other  # another seed: other draws
+    for _, key, value, i in a + other:  # every score is a stored one
         stored = [s.value for s in tab.configs[key].seeds]
         assert value in stored and value == stored[i]
     # both stored seeds are drawn, about equally often, across trial seeds
@@ -231,25 +279,42 @@ def test_replayed_grid_visits_every_config_once(tmp_path):
     hist = study.history
     assert len(hist) == 16 and all(t.status == "ok" and t.repeat_of is None for t in hist)
     keys = [tab.key(t.params) for t in hist]
-    assert sorted(keys) == sorted(tab.configs)              # every config exactly once
+    assert sorted(keys) == sorted(tab.configs)  # every config exactly once
     for t, k in zip(hist, keys):
         assert t.value == tab.configs[k].mean
-        assert t.seconds == pytest.approx(tab.configs[k].seeds[0].seconds)   # table's seconds
+        assert t.seconds == pytest.approx(tab.configs[k].seeds[0].seconds)  # table's seconds
     assert study.best.value == min(c.mean for c in tab.configs.values())
 
 
 def test_regret_is_on_config_means_not_the_lucky_draw(tmp_path):
     """Config a: seeds 100 and 0 (mean 50); config b: 40 and 40. Minimised: a lucky draw
     of a (0) is reported best, and its regret is 50 - 40 = 10, not 0 - 40."""
-    space = Space.from_dict({"name": "two", "objective": {"function": "sphere"},
-                             "params": {"c": {"type": "categorical", "choices": ["a", "b"]}}})
-    raw = {"format": "vprsearch-table", "version": 2, "space": space.to_dict(),
-           "fingerprint": space.fingerprint(), "score": "value", "direction": "minimize",
-           "source": "hand", "configs": [
-               {"params": {"c": "a"}, "seeds": [{"seed": 0, "value": 100.0, "seconds": 1.0},
-                                                {"seed": 1, "value": 0.0, "seconds": 1.0}]},
-               {"params": {"c": "b"}, "seeds": [{"seed": 0, "value": 40.0, "seconds": 1.0},
-                                                {"seed": 1, "value": 40.0, "seconds": 1.0}]}]}
+    space = Space.from_dict(
+        {
+            "name": "two",
+            "objective": {"function": "sphere"},
+            "params": {"c": {"type": "categorical", "choices": ["a", "b"]}},
+        }
+    )
+    raw = {
+        "format": "vprsearch-table",
+        "version": 2,
+        "space": space.to_dict(),
+        "fingerprint": space.fingerprint(),
+        "score": "value",
+        "direction": "minimize",
+        "source": "hand",
+        "configs": [
+            {
+                "params": {"c": "a"},
+                "seeds": [{"seed": 0, "value": 100.0, "seconds": 1.0}, {"seed": 1, "value": 0.0, "seconds": 1.0}],
+            },
+            {
+                "params": {"c": "b"},
+                "seeds": [{"seed": 0, "value": 40.0, "seconds": 1.0}, {"seed": 1, "value": 40.0, "seconds": 1.0}],
+            },
+        ],
+    }
     f = tmp_path / "two.json"
     f.write_text(json.dumps(raw))
     tab = load_table(f)
@@ -271,8 +336,16 @@ def test_specs_and_all_installed_optimizers():
     with pytest.raises(ValueError, match="is not key=value"):
         parse_spec("grid@shuffled")
     labels = [sp.label for sp in all_specs()]
-    for want in ("roa@frame=centered", "roa@frame=unit", "grid@order=lexicographic",
-                 "grid@order=shuffled", "random", "sobol", "mcmc", "nlopt:direct_l"):
+    for want in (
+        "roa@frame=centered",
+        "roa@frame=unit",
+        "grid@order=lexicographic",
+        "grid@order=shuffled",
+        "random",
+        "sobol",
+        "mcmc",
+        "nlopt:direct_l",
+    ):
         assert want in labels
     assert sum(lb.startswith("nlopt:") for lb in labels) >= 5
     import importlib.util
@@ -295,7 +368,7 @@ def test_run_replay_arguments_are_checked(tmp_path):
         run_replay(tab, ["random", "grid@order=spiral"], 1, 5, tmp_path / "out")
     with pytest.raises(ValueError, match=r"^grid: --budget 17 is larger than the table's 16 "):
         run_replay(tab, ["random", "grid"], 1, 17, tmp_path / "out")
-    assert not (tmp_path / "out").exists()          # nothing ran
+    assert not (tmp_path / "out").exists()  # nothing ran
 
 
 @pytest.mark.skipif(not HAS_RUN_DIR, reason="Study(run_dir=...) not available yet")
@@ -303,7 +376,7 @@ def test_run_replay_folders_then_compare(tmp_path):
     from vprsearch.bayes import SamplerSettings
     from vprsearch.compare import compare_runs
 
-    tab = load_table(_table_run(tmp_path, _space(points=7)))     # 49 grid points
+    tab = load_table(_table_run(tmp_path, _space(points=7)))  # 49 grid points
     dirs = run_replay(tab, ["grid", "random", "sobol"], 2, 10, tmp_path / "replays")
     names = sorted(p.split("/")[-1] for p in dirs)
     assert names[:3] == ["toy-grid-s0", "toy-grid-s1", "toy-random-s0"]
@@ -311,10 +384,8 @@ def test_run_replay_folders_then_compare(tmp_path):
     assert {o["name"] for o in cmp["optimizers"]} == {"grid", "random", "sobol"}
     # compute seconds come from the table: a run's total = sum of its entries' seconds
     for r in runs:
-        lb = json.loads((tmp_path / "replays" / r.dir.split("/")[-1] / "leaderboard.json")
-                        .read_text())
-        want = sum(tab.lookup(t["params"]).seeds[0].seconds for t in lb["trials"]
-                   if t["repeat_of"] is None)
+        lb = json.loads((tmp_path / "replays" / r.dir.split("/")[-1] / "leaderboard.json").read_text())
+        want = sum(tab.lookup(t["params"]).seeds[0].seconds for t in lb["trials"] if t["repeat_of"] is None)
         assert r.seconds.sum() == pytest.approx(want)
     assert cmp["bayes"]["plackett_luce"] is not None
 
@@ -324,11 +395,14 @@ def test_table_from_real_grid_runs_with_two_seeds(tmp_path):
     """`vprsearch table` on what `vprsearch run` writes: two grid runs, two seeds per config."""
     from vprsearch.replay_cli import table_main
 
-    space = Space.from_dict({                             # 3 x 3 = 9 configs
-        "name": "fn", "objective": {"function": "sphere", "variant": "origin"},
-        "params": {"x0": {"type": "float", "low": -2, "high": 2},
-                   "x1": {"type": "float", "low": -1, "high": 3}},
-        "grid": {"points": 3}})
+    space = Space.from_dict(
+        {  # 3 x 3 = 9 configs
+            "name": "fn",
+            "objective": {"function": "sphere", "variant": "origin"},
+            "params": {"x0": {"type": "float", "low": -2, "high": 2}, "x1": {"type": "float", "low": -1, "high": 3}},
+            "grid": {"points": 3},
+        }
+    )
     dirs = []
     for seed in (0, 1):
         d = tmp_path / f"grid-s{seed}"
@@ -339,6 +413,6 @@ def test_table_from_real_grid_runs_with_two_seeds(tmp_path):
     tab = load_table(out)
     assert len(tab.configs) == 9 and all(len(c.seeds) == 2 for c in tab.configs.values())
     assert {s.seed for c in tab.configs.values() for s in c.seeds} == {
-        t["seed"] for d in dirs for t in json.loads((Path(d) / "leaderboard.json").read_text())
-        ["trials"]}
+        t["seed"] for d in dirs for t in json.loads((Path(d) / "leaderboard.json").read_text())["trials"]
+    }
     assert tab.provenance["runs"] == dirs

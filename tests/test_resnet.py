@@ -1,4 +1,5 @@
 """Binary ResNets: shapes, binary conv inputs (padding included), the twin, names."""
+
 from __future__ import annotations
 
 import pytest
@@ -27,7 +28,9 @@ def test_output_shapes(depth: int, stem: str, hw: tuple[int, int]) -> None:
         assert net.feature_shape(hw) == expect[1:]
 
 
-def _record_convs(monkeypatch: pytest.MonkeyPatch, net: torch.nn.Module) -> list[tuple[torch.Tensor, torch.Tensor, int]]:
+def _record_convs(
+    monkeypatch: pytest.MonkeyPatch, net: torch.nn.Module
+) -> list[tuple[torch.Tensor, torch.Tensor, int]]:
     """Record (input, weight, padding) of every conv2d that a BinaryConv2d of ``net`` runs."""
     seen: list[tuple[torch.Tensor, torch.Tensor, int]] = []
     real = layers.F.conv2d

@@ -7,6 +7,7 @@ and a 12-d function space (``x10`` sorts before ``x2``; the real CLI end to end)
 is killed mid-run and resumed, and every row's parameters and values must equal
 those of a run that was never interrupted.
 """
+
 from __future__ import annotations
 
 import json
@@ -49,8 +50,9 @@ SCRIPT = textwrap.dedent("""
 def rows(run: Path) -> list[tuple]:
     """Every trial row: number, params (in order), value, status, repeat_of."""
     board = json.loads((run / "leaderboard.json").read_text())
-    return sorted((t["number"], list(t["params"].items()), t["value"], t["status"], t["repeat_of"])
-                  for t in board["trials"])
+    return sorted(
+        (t["number"], list(t["params"].items()), t["value"], t["status"], t["repeat_of"]) for t in board["trials"]
+    )
 
 
 def finished(run: Path) -> int:
@@ -81,14 +83,12 @@ def test_model_space_sigkill_resume_equals_uninterrupted(tmp_path, space_file):
     env = dict(os.environ, VPRSEARCH_TEST_SLEEP="0.15")
 
     def script(run: Path, resume: bool) -> str:
-        return SCRIPT.format(tests=str(TESTS), run=str(run), resume=resume, space=path,
-                             budget=budget)
+        return SCRIPT.format(tests=str(TESTS), run=str(run), resume=resume, space=path, budget=budget)
 
     ref = tmp_path / "ref"
     subprocess.run([sys.executable, "-c", script(ref, False)], env=env, check=True, timeout=300)
     run = tmp_path / "crash"
-    proc = subprocess.Popen([sys.executable, "-c", script(run, False)], env=env,
-                            start_new_session=True)
+    proc = subprocess.Popen([sys.executable, "-c", script(run, False)], env=env, start_new_session=True)
     at_kill = kill_when(proc, run, 6)
     assert 4 <= at_kill < budget
     # the space the resume decodes with is the file's, parameter for parameter
@@ -100,28 +100,36 @@ def test_model_space_sigkill_resume_equals_uninterrupted(tmp_path, space_file):
 
 def test_function_space_12d_cli_sigkill_resume_equals_uninterrupted(tmp_path):
     space = tmp_path / "sphere12.yaml"
-    space.write_text("name: sphere12\nobjective: {function: sphere}\n"
-                     "params:\n  x: {type: float, low: -5, high: 5, size: 12}\n")
-    assert Space.from_yaml(space).names[2] == "x2"   # x10 would sort before it
-    argv = ["run", "--space", str(space), "--optimizer", "roa", "--budget", "500", "--seed", "3",
-            "--quiet"]
+    space.write_text(
+        "name: sphere12\nobjective: {function: sphere}\nparams:\n  x: {type: float, low: -5, high: 5, size: 12}\n"
+    )
+    assert Space.from_yaml(space).names[2] == "x2"  # x10 would sort before it
+    argv = ["run", "--space", str(space), "--optimizer", "roa", "--budget", "500", "--seed", "3", "--quiet"]
     ref, run = tmp_path / "ref", tmp_path / "crash"
-    subprocess.run(VPRSEARCH + argv + ["--run-dir", str(ref)], check=True, timeout=300,
-                   capture_output=True)
-    proc = subprocess.Popen(VPRSEARCH + argv + ["--run-dir", str(run)], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(VPRSEARCH + argv + ["--run-dir", str(ref)], check=True, timeout=300, capture_output=True)
+    proc = subprocess.Popen(
+        VPRSEARCH + argv + ["--run-dir", str(run)],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     at_kill = kill_when(proc, run, 120)
     assert 60 <= at_kill < 480
-    done = subprocess.run(VPRSEARCH + ["run", "--resume", str(run), "--quiet"], timeout=300,
-                          capture_output=True, text=True)
+    done = subprocess.run(
+        VPRSEARCH + ["run", "--resume", str(run), "--quiet"], timeout=300, capture_output=True, text=True
+    )
     assert done.returncode == 0, done.stderr
     assert rows(run) == rows(ref)
 
 
 def test_fingerprint_covers_order_and_legacy_journal_order_comes_from_space_yaml(tmp_path):
-    a = Space.from_dict({"name": "s", "objective": {"function": "sphere"},
-                         "params": {"b": {"type": "float", "low": 0, "high": 1},
-                                    "a": {"type": "float", "low": 0, "high": 1}}})
+    a = Space.from_dict(
+        {
+            "name": "s",
+            "objective": {"function": "sphere"},
+            "params": {"b": {"type": "float", "low": 0, "high": 1}, "a": {"type": "float", "low": 0, "high": 1}},
+        }
+    )
     b = a.reordered(["a", "b"])
     assert a.fingerprint() != b.fingerprint() and b.names == ["a", "b"]
     assert a.differences(b) == ["parameter order: ['b', 'a'] -> ['a', 'b']"]

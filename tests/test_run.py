@@ -1,4 +1,5 @@
 """The run driver end to end: CLI, crash safety and resume, failure injection, Dask."""
+
 from __future__ import annotations
 
 import json
@@ -23,8 +24,13 @@ RASTRIGIN = ROOT / "search_spaces" / "functions" / "rastrigin.yaml"
 
 
 def sphere_space(d: int = 3) -> Space:
-    return Space.from_dict({"name": "sph", "objective": {"function": "sphere"},
-                            "params": {"x": {"type": "float", "low": -5, "high": 5, "size": d}}})
+    return Space.from_dict(
+        {
+            "name": "sph",
+            "objective": {"function": "sphere"},
+            "params": {"x": {"type": "float", "low": -5, "high": 5, "size": d}},
+        }
+    )
 
 
 def lb(run_dir: Path) -> dict:
@@ -34,15 +40,29 @@ def lb(run_dir: Path) -> dict:
 
 
 def by_number(board: dict) -> list[tuple]:
-    return sorted((t["number"], t["params"], t["value"], t["status"], t["repeat_of"])
-                  for t in board["trials"])
+    return sorted((t["number"], t["params"], t["value"], t["status"], t["repeat_of"]) for t in board["trials"])
 
 
 # ----------------------------------------------------------------- CLI
 def test_cli_function_space_end_to_end(tmp_path, capsys):
     run = tmp_path / "run"
-    assert main(["run", "--space", str(RASTRIGIN), "--optimizer", "random", "--budget", "25",
-                 "--run-dir", str(run), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "--space",
+                str(RASTRIGIN),
+                "--optimizer",
+                "random",
+                "--budget",
+                "25",
+                "--run-dir",
+                str(run),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert f"leaderboard: {run / 'leaderboard.json'}" in out
     board = lb(run)
@@ -53,24 +73,46 @@ def test_cli_function_space_end_to_end(tmp_path, capsys):
     assert (run / "space.yaml").is_file() and (run / "journal.sqlite").is_file()
     assert sorted(p.name for p in (run / "plots").glob("*.png"))
     # the same command again resumes a finished run: nothing is re-run
-    assert main(["run", "--space", str(RASTRIGIN), "--optimizer", "random", "--budget", "25",
-                 "--run-dir", str(run), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "--space",
+                str(RASTRIGIN),
+                "--optimizer",
+                "random",
+                "--budget",
+                "25",
+                "--run-dir",
+                str(run),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert by_number(lb(run)) == by_number(board)
     assert main(["leaderboard", str(run), "--top", "3"]) == 0
     assert f"best: trial {board['best']['number']}" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("argv,phrase", [
-    (["run", "--space", "nope.yaml"], "nope.yaml: no such file"),
-    (["run", "--space", str(RASTRIGIN), "--optimizer", "zzz"], "unknown optimizer 'zzz'; known: ["),
-    (["run", "--space", str(RASTRIGIN), "--opt", "colour=red"], "unknown option(s) ['colour']"),
-    (["run", "--space", str(RASTRIGIN), "--budget", "0"], "--budget must be >= 1, got 0"),
-    (["run", "--space", str(RASTRIGIN), "--workers", "0"], "--workers must be >= 1, got 0"),
-    (["run", "--space", str(RASTRIGIN), "--executor", "dask", "--scheduler", "tcp://127.0.0.1:1"],
-     "cannot reach Dask scheduler at tcp://127.0.0.1:1"),
-    (["run", "--space", str(RASTRIGIN), "--data", "/no/such/folder", "--data-format", "sequence"],
-     "--data /no/such/folder: no such folder"),
-])
+@pytest.mark.parametrize(
+    "argv,phrase",
+    [
+        (["run", "--space", "nope.yaml"], "nope.yaml: no such file"),
+        (["run", "--space", str(RASTRIGIN), "--optimizer", "zzz"], "unknown optimizer 'zzz'; known: ["),
+        (["run", "--space", str(RASTRIGIN), "--opt", "colour=red"], "unknown option(s) ['colour']"),
+        (["run", "--space", str(RASTRIGIN), "--budget", "0"], "--budget must be >= 1, got 0"),
+        (["run", "--space", str(RASTRIGIN), "--workers", "0"], "--workers must be >= 1, got 0"),
+        (
+            ["run", "--space", str(RASTRIGIN), "--executor", "dask", "--scheduler", "tcp://127.0.0.1:1"],
+            "cannot reach Dask scheduler at tcp://127.0.0.1:1",
+        ),
+        (
+            ["run", "--space", str(RASTRIGIN), "--data", "/no/such/folder", "--data-format", "sequence"],
+            "--data /no/such/folder: no such folder",
+        ),
+    ],
+)
 def test_cli_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, monkeypatch, argv, phrase):
     monkeypatch.chdir(tmp_path)
     assert main(argv + ["--quiet"]) == 2
@@ -81,19 +123,48 @@ def test_cli_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, monk
 
 def test_cli_existing_run_folder_with_other_settings_is_refused(tmp_path, capsys):
     run = tmp_path / "run"
-    assert main(["run", "--space", str(RASTRIGIN), "--budget", "5", "--optimizer", "random",
-                 "--run-dir", str(run), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "--space",
+                str(RASTRIGIN),
+                "--budget",
+                "5",
+                "--optimizer",
+                "random",
+                "--run-dir",
+                str(run),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     before = (run / "leaderboard.json").read_bytes()
-    assert main(["run", "--space", str(RASTRIGIN), "--budget", "5", "--optimizer", "sobol",
-                 "--run-dir", str(run), "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "run",
+                "--space",
+                str(RASTRIGIN),
+                "--budget",
+                "5",
+                "--optimizer",
+                "sobol",
+                "--run-dir",
+                str(run),
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     assert "exists and holds a different run" in capsys.readouterr().err
     assert (run / "leaderboard.json").read_bytes() == before
 
 
 def test_resume_with_changed_space_is_refused(tmp_path, capsys):
     run = tmp_path / "run"
-    assert main(["run", "--space", str(RASTRIGIN), "--budget", "5", "--run-dir", str(run),
-                 "--quiet"]) == 0
+    assert main(["run", "--space", str(RASTRIGIN), "--budget", "5", "--run-dir", str(run), "--quiet"]) == 0
     changed = tmp_path / "changed.yaml"
     changed.write_text(RASTRIGIN.read_text().replace("5.12", "5.0"))
     assert main(["run", "--resume", str(run), "--space", str(changed), "--quiet"]) == 2
@@ -130,8 +201,7 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path, opt):
     sys.path.insert(0, str(ROOT / "tests"))
     from run_objectives import slow_sphere
 
-    ref = Study(sphere_space(), opt, budget=24, seed=7, objective=slow_sphere,
-                run_dir=tmp_path / "ref")
+    ref = Study(sphere_space(), opt, budget=24, seed=7, objective=slow_sphere, run_dir=tmp_path / "ref")
     ref.run()
     run = tmp_path / "crash"
     log = tmp_path / "evals.log"
@@ -141,7 +211,7 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path, opt):
     deadline = time.time() + 60
     while len(_finished_numbers(run)) < 8 and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)          # the driver and its workers, mid-flight
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its workers, mid-flight
     proc.wait()
     done_at_kill = _finished_numbers(run)
     assert 8 <= len(done_at_kill) < 24
@@ -160,15 +230,27 @@ def test_failures_are_recorded_and_the_study_finishes_its_budget(tmp_path):
     sys.path.insert(0, str(ROOT / "tests"))
     from run_objectives import misbehave
 
-    space = Space.from_dict({
-        "name": "faults", "objective": {"model": "forestsnet", "score": "recall@1",
-                                        "direction": "minimize"},
-        "params": {"mode": {"type": "categorical",
-                            "choices": ["ok", "raise", "nan", "sleep", "die"]},
-                   "x": {"type": "categorical", "choices": [0.25, 0.5]}},
-        "grid": {"points": 5}})
-    study = Study(space, "grid", budget=10, objective=misbehave, workers=2, executor="process",
-                  trial_timeout=3.0, run_dir=tmp_path / "run")
+    space = Space.from_dict(
+        {
+            "name": "faults",
+            "objective": {"model": "forestsnet", "score": "recall@1", "direction": "minimize"},
+            "params": {
+                "mode": {"type": "categorical", "choices": ["ok", "raise", "nan", "sleep", "die"]},
+                "x": {"type": "categorical", "choices": [0.25, 0.5]},
+            },
+            "grid": {"points": 5},
+        }
+    )
+    study = Study(
+        space,
+        "grid",
+        budget=10,
+        objective=misbehave,
+        workers=2,
+        executor="process",
+        trial_timeout=3.0,
+        run_dir=tmp_path / "run",
+    )
     study.run()
     board = lb(tmp_path / "run")
     got = {(t["params"]["mode"], t["params"]["x"]): (t["status"], (t["reason"] or "")) for t in board["trials"]}
@@ -187,11 +269,17 @@ def test_max_failures_stops_a_study_that_only_fails(tmp_path):
     sys.path.insert(0, str(ROOT / "tests"))
     from run_objectives import misbehave
 
-    space = Space.from_dict({"name": "allfail", "objective": {"model": "forestsnet", "score": "recall@1"},
-                             "params": {"mode": {"type": "categorical", "choices": ["raise"]},
-                                        "x": {"type": "float", "low": 0, "high": 1}}})
-    study = Study(space, "random", budget=50, objective=misbehave, max_failures=4,
-                  run_dir=tmp_path / "run")
+    space = Space.from_dict(
+        {
+            "name": "allfail",
+            "objective": {"model": "forestsnet", "score": "recall@1"},
+            "params": {
+                "mode": {"type": "categorical", "choices": ["raise"]},
+                "x": {"type": "float", "low": 0, "high": 1},
+            },
+        }
+    )
+    study = Study(space, "random", budget=50, objective=misbehave, max_failures=4, run_dir=tmp_path / "run")
     assert study.run() is None
     assert study.n_evaluations == 4 and "4 trials in a row did not finish ok" in study.stop_reason
 
@@ -200,9 +288,14 @@ def test_max_failures_stops_a_study_that_only_fails(tmp_path):
 @pytest.mark.dask
 @pytest.mark.parametrize("opt", ["grid", "random"])
 def test_dask_local_cluster_equals_serial(tmp_path, opt):
-    space = Space.from_dict({"name": "sph", "objective": {"function": "sphere"},
-                             "params": {"x": {"type": "float", "low": -5, "high": 5, "size": 2}},
-                             "grid": {"points": 3}})
+    space = Space.from_dict(
+        {
+            "name": "sph",
+            "objective": {"function": "sphere"},
+            "params": {"x": {"type": "float", "low": -5, "high": 5, "size": 2}},
+            "grid": {"points": 3},
+        }
+    )
     serial = Study(space, opt, budget=9, seed=3, run_dir=tmp_path / "serial")
     serial.run()
     dask = Study(space, opt, budget=9, seed=3, workers=2, executor="dask", run_dir=tmp_path / "dask")
@@ -216,13 +309,16 @@ def test_keep_models_keeps_exactly_what_it_says(tmp_path, keep, expected):
     sys.path.insert(0, str(ROOT / "tests"))
     from run_objectives import writes_model
 
-    space = Space.from_dict({"name": "keep", "objective": {"model": "forestsnet", "score": "recall@1",
-                                                           "direction": "minimize"},
-                             "params": {"x": {"type": "categorical", "choices": [5, 3, 1, 6, 2, 4]}},
-                             "grid": {"points": 6}})
+    space = Space.from_dict(
+        {
+            "name": "keep",
+            "objective": {"model": "forestsnet", "score": "recall@1", "direction": "minimize"},
+            "params": {"x": {"type": "categorical", "choices": [5, 3, 1, 6, 2, 4]}},
+            "grid": {"points": 6},
+        }
+    )
     run = tmp_path / "run"
-    Study(space, "grid", budget=6, objective=writes_model, keep_models=keep, run_dir=run,
-          test_best=False).run()
+    Study(space, "grid", budget=6, objective=writes_model, keep_models=keep, run_dir=run, test_best=False).run()
     kept = sorted(int(p.parent.name) for p in run.glob("trials/*/model.vprs"))
     board = lb(run)
     best_numbers = [t["number"] for t in board["trials"]][:expected]
@@ -252,7 +348,8 @@ def test_data_flag_keeps_the_space_reading_options_for_the_same_layout(tmp_path,
     spec.write_text(
         "name: s\nobjective: {model: forestsnet, score: recall@1, direction: maximize}\n"
         f"data: {{path: {tmp_path / 'data'}, format: sequence, split: blocks, tolerance: 1}}\n"
-        "params:\n  lr: {type: float, low: 1.0e-4, high: 1.0e-2, log: true}\n")
+        "params:\n  lr: {type: float, low: 1.0e-4, high: 1.0e-2, log: true}\n"
+    )
     other = tmp_path / "other"
     other.mkdir()
     same = _load_space(str(spec), {}, str(other), "sequence").data

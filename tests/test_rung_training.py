@@ -6,6 +6,7 @@ scores and a bit-identical state_dict, for the metric recipe with augmentation, 
 and EMA. (b) ``run_trial_rung`` [0, 1) then [1, 2) ends with run_trial's figures for
 epochs=2. (c) bad ranges, missing or foreign checkpoints are one-line errors.
 """
+
 from __future__ import annotations
 
 import pytest
@@ -24,8 +25,7 @@ from vprsearch.train import (
 from vprsearch.vpr.build import build_model
 
 DATA = {"dataset": "synthetic", "places": 24}
-MODEL = {"width": 8, "stem": "small", "depth": 18, "descriptor_dim": 64, "mixer_layers": 1,
-         "image_size": [32, 32]}
+MODEL = {"width": 8, "stem": "small", "depth": 18, "descriptor_dim": 64, "mixer_layers": 1, "image_size": [32, 32]}
 FIXED = {**MODEL, "epochs": 2, "batch_size": 16}
 REFERENCE = {"keys": ["depth"], "lr": 1e-3, "batch_size": 16, "mode": "fixed"}
 
@@ -65,10 +65,23 @@ RECIPES = {
 
 @pytest.mark.parametrize("extra", RECIPES.values(), ids=RECIPES.keys())
 def test_stop_and_resume_equals_uninterrupted(data, tmp_path, extra):
-    kw = dict(lr=3e-3, batch_size=16, epochs=4, seed=7, loss="multi_similarity", optimizer="adamw",
-              schedule="cosine", warmup_epochs=1.0, weight_decay=1e-4, augment=True,
-              input_norm=InputNorm.for_training("per_image", data.train), augment_options=VPR_AUGMENT,
-              positive_radius=0, epoch_hook=_weight_sum, **extra)
+    kw = dict(
+        lr=3e-3,
+        batch_size=16,
+        epochs=4,
+        seed=7,
+        loss="multi_similarity",
+        optimizer="adamw",
+        schedule="cosine",
+        warmup_epochs=1.0,
+        weight_decay=1e-4,
+        augment=True,
+        input_norm=InputNorm.for_training("per_image", data.train),
+        augment_options=VPR_AUGMENT,
+        positive_radius=0,
+        epoch_hook=_weight_sum,
+        **extra,
+    )
     if extra.get("two_stage"):
         with real_activations(_model(data)) as swapped:
             assert swapped > 0  # the stage switch really changes the network
@@ -103,8 +116,16 @@ def test_stop_and_resume_equals_uninterrupted(data, tmp_path, extra):
 
 
 def test_stop_at_max_epochs_is_a_plain_call(data):
-    kw = {"lr": 3e-3, "batch_size": 16, "epochs": 2, "seed": 1, "loss": "multi_similarity",
-          "optimizer": "adamw", "schedule": "cosine", "warmup_epochs": 1.0}
+    kw = {
+        "lr": 3e-3,
+        "batch_size": 16,
+        "epochs": 2,
+        "seed": 1,
+        "loss": "multi_similarity",
+        "optimizer": "adamw",
+        "schedule": "cosine",
+        "warmup_epochs": 1.0,
+    }
     m1, m2 = _model(data), _model(data)
     s1 = train_model(m1, data.train, **kw)
     s2 = train_model(m2, data.train, stop_epoch=2, **kw)
@@ -113,8 +134,15 @@ def test_stop_at_max_epochs_is_a_plain_call(data):
 
 
 def test_bad_stop_or_foreign_checkpoint_is_one_line(data, tmp_path):
-    kw = {"lr": 3e-3, "batch_size": 16, "epochs": 3, "seed": 1, "loss": "multi_similarity",
-          "optimizer": "adamw", "schedule": "cosine"}
+    kw = {
+        "lr": 3e-3,
+        "batch_size": 16,
+        "epochs": 3,
+        "seed": 1,
+        "loss": "multi_similarity",
+        "optimizer": "adamw",
+        "schedule": "cosine",
+    }
     with pytest.raises(ValueError, match=r"start_epoch=0 \(no checkpoint\), stop_epoch=4, epochs=3"):
         train_model(_model(data), data.train, stop_epoch=4, **kw)
     with pytest.raises(ValueError, match=r"start_epoch=0 \(no checkpoint\), stop_epoch=0, epochs=3"):
@@ -140,35 +168,71 @@ def test_rungs_end_with_the_figures_of_one_trial(tmp_path):
     common = {"reference": REFERENCE, "run_dir": tmp_path / "run"}
     whole = vpr.run_trial("forestsnet", params, FIXED, DATA, seed=4, **common)
     ck_dir = tmp_path / "t0" / "checkpoints"
-    r1 = vpr.run_trial_rung("forestsnet", params, FIXED, DATA, seed=4, from_epoch=0, to_epoch=1,
-                            checkpoint_dir=ck_dir, trial_dir=tmp_path / "t0", **common)
+    r1 = vpr.run_trial_rung(
+        "forestsnet",
+        params,
+        FIXED,
+        DATA,
+        seed=4,
+        from_epoch=0,
+        to_epoch=1,
+        checkpoint_dir=ck_dir,
+        trial_dir=tmp_path / "t0",
+        **common,
+    )
     assert r1["rung_epoch"] == r1["epochs_run"] == 1 and r1["rung_from_epoch"] == 0
     assert r1["checkpoint"] == str(vpr.rung_checkpoint_path(ck_dir, 1))
     assert len(r1["epoch_losses"]) == 1 and r1["epoch_losses"][0] == whole["epoch_losses"][0]
     assert r1["val_curve"] == whole["val_curve"][:1]
     vpr._DATA_MEMO.clear()  # a later rung may run in another process
-    r2 = vpr.run_trial_rung("forestsnet", params, FIXED, DATA, seed=4, from_epoch=1, to_epoch=2,
-                            checkpoint_dir=ck_dir, trial_dir=tmp_path / "t0", **common)
+    r2 = vpr.run_trial_rung(
+        "forestsnet",
+        params,
+        FIXED,
+        DATA,
+        seed=4,
+        from_epoch=1,
+        to_epoch=2,
+        checkpoint_dir=ck_dir,
+        trial_dir=tmp_path / "t0",
+        **common,
+    )
     assert r2["rung_epoch"] == r2["epochs_run"] == 2 and r2["checkpoint"] is None
     assert sorted(p.name for p in ck_dir.iterdir()) == ["epoch_0001.pt"]  # none at max fidelity
-    for k in ("recall@1", "recall@5", "auc_pr", "bcr", "bcr_floor", "mae", "R_F", "size_bits",
-              "epoch_losses", "val_curve", "train_steps", "epochs_run", "reference"):
+    for k in (
+        "recall@1",
+        "recall@5",
+        "auc_pr",
+        "bcr",
+        "bcr_floor",
+        "mae",
+        "R_F",
+        "size_bits",
+        "epoch_losses",
+        "val_curve",
+        "train_steps",
+        "epochs_run",
+        "reference",
+    ):
         assert r2[k] == whole[k], k
     assert 0 < r2["rung_train_seconds"] <= r2["train_seconds"]
     assert (tmp_path / "t0" / "model.vprs").is_file()
     # the last rung again (a rung killed part-way runs again from the same file)
-    again = vpr.run_trial_rung("forestsnet", params, FIXED, DATA, seed=4, from_epoch=1, to_epoch=2,
-                               checkpoint_dir=ck_dir, **common)
+    again = vpr.run_trial_rung(
+        "forestsnet", params, FIXED, DATA, seed=4, from_epoch=1, to_epoch=2, checkpoint_dir=ck_dir, **common
+    )
     assert again["recall@1"] == r2["recall@1"] and again["epoch_losses"] == r2["epoch_losses"]
 
 
 def test_bad_rungs_are_one_line(tmp_path):
     kw = {"reference": REFERENCE, "run_dir": tmp_path / "run", "checkpoint_dir": tmp_path / "ck"}
-    cases = [((1, 1), ValueError, r"from_epoch=1, to_epoch=1, epochs=2"),
-             ((2, 1), ValueError, r"from_epoch=2, to_epoch=1, epochs=2"),
-             ((0, 3), ValueError, r"from_epoch=0, to_epoch=3, epochs=2"),
-             ((-1, 1), ValueError, r"from_epoch=-1, to_epoch=1, epochs=2"),
-             ((1, 2), TrialFailed, r"no training checkpoint at .*epoch_0001\.pt to resume from_epoch=1")]
+    cases = [
+        ((1, 1), ValueError, r"from_epoch=1, to_epoch=1, epochs=2"),
+        ((2, 1), ValueError, r"from_epoch=2, to_epoch=1, epochs=2"),
+        ((0, 3), ValueError, r"from_epoch=0, to_epoch=3, epochs=2"),
+        ((-1, 1), ValueError, r"from_epoch=-1, to_epoch=1, epochs=2"),
+        ((1, 2), TrialFailed, r"no training checkpoint at .*epoch_0001\.pt to resume from_epoch=1"),
+    ]
     for (lo, hi), cls, msg in cases:
         with pytest.raises(cls, match=msg) as e:
             vpr.run_trial_rung("forestsnet", {}, FIXED, DATA, seed=0, from_epoch=lo, to_epoch=hi, **kw)
@@ -189,5 +253,6 @@ def test_resuming_with_other_settings_is_a_failed_trial(tmp_path):
     ck = load_checkpoint(vpr.rung_checkpoint_path(tmp_path / "ck", 1))
     save_checkpoint(vpr.rung_checkpoint_path(tmp_path / "ck", 3), ck)
     with pytest.raises(TrialFailed, match="is at epoch 1, not from_epoch=3"):
-        vpr.run_trial_rung("forestsnet", {"lr": 1e-3}, {**FIXED, "epochs": 4}, DATA, seed=0,
-                           from_epoch=3, to_epoch=4, **kw)
+        vpr.run_trial_rung(
+            "forestsnet", {"lr": 1e-3}, {**FIXED, "epochs": 4}, DATA, seed=0, from_epoch=3, to_epoch=4, **kw
+        )

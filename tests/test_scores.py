@@ -219,6 +219,7 @@ def test_mae_resolution_and_interval():
     assert mae(54 / 150, 1.5) - mae(53 / 150, 1.5) == pytest.approx(mae_resolution(150, 1.5))
     lo, hi = wilson(54, 150)
     from vprsearch.intervals import mae_interval
+
     assert mae_interval(54, 150, 1.5) == (pytest.approx(lo / 1.5 * 100), pytest.approx(hi / 1.5 * 100))
     with pytest.raises(ValueError, match="n_queries"):
         mae_resolution(0, 1.5)

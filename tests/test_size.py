@@ -1,4 +1,5 @@
 """Size accounting (Larq's rule) and the bit-packed model file."""
+
 from __future__ import annotations
 
 import json
@@ -65,7 +66,8 @@ def test_block_size_by_hand(block: str, twin: bool) -> None:
     assert r.total_bits == _HAND_BITS[block, twin]
     g = r.by_group()
     assert g["full-precision downsampling"] + g["batchnorm"] + g["stem"] == _DOWN + _STEM + 32 * 2 * (
-        _SUM_CIN if block == "paper" else _SUM_COUT)
+        _SUM_CIN if block == "paper" else _SUM_COUT
+    )
     if block == "reactnet":
         assert g["other"] == 32 * 3 * _SUM_COUT  # RPReLU
         # thresholds (and the twin's PReLU slopes) count with the binary convs
@@ -132,8 +134,7 @@ def test_export_import_bit_identical(tmp_path: Path, extra: dict) -> None:
 @pytest.mark.parametrize("block", ["paper", "bireal", "reactnet"])
 @pytest.mark.parametrize("twin", [False, True])
 def test_export_import_bit_identical_per_block(tmp_path: Path, block: str, twin: bool) -> None:
-    cfg = {**TINY, "block": block, "stage1_stride": 2, "out_stage": 3,
-           "weight_binarizer": "magnitude_aware_sign"}
+    cfg = {**TINY, "block": block, "stage1_stride": 2, "out_stage": 3, "weight_binarizer": "magnitude_aware_sign"}
     if twin:
         cfg = {**cfg, "activation_binarizer": "none", "weight_binarizer": "none"}
     torch.manual_seed(0)
@@ -152,17 +153,30 @@ def test_export_import_bit_identical_per_block(tmp_path: Path, block: str, twin:
         assert torch.equal(m(x), m2(x))
     stored = {t["name"] for t in read_packed_header(tmp_path / "b.vpr")["tensors"]}
     if block == "reactnet":
-        assert {"backbone.layer2.0.conv1.act.threshold", "backbone.layer2.0.act1.shift_in",
-                "backbone.layer2.0.act1.weight", "backbone.layer2.0.act1.shift_out"} <= stored
+        assert {
+            "backbone.layer2.0.conv1.act.threshold",
+            "backbone.layer2.0.act1.shift_in",
+            "backbone.layer2.0.act1.weight",
+            "backbone.layer2.0.act1.shift_out",
+        } <= stored
     if block != "paper":
         assert {"backbone.layer2.0.bn1.folded_a", "backbone.layer2.0.downsample.1.weight"} <= stored
 
 
 @pytest.mark.parametrize("block", ["paper", "bireal", "reactnet"])
 def test_capsnet_export_import_bit_identical_per_block(tmp_path: Path, block: str) -> None:
-    cfg = {"depth": 3, "width": 8, "descriptor_dim": 32, "capsule_dim": 8, "primary_types": 2, "primary_grid": 2,
-           "downsample": 2, "activation_binarizer": "ste_sign", "weight_binarizer": "magnitude_aware_sign",
-           "block": block}
+    cfg = {
+        "depth": 3,
+        "width": 8,
+        "descriptor_dim": 32,
+        "capsule_dim": 8,
+        "primary_types": 2,
+        "primary_grid": 2,
+        "downsample": 2,
+        "activation_binarizer": "ste_sign",
+        "weight_binarizer": "magnitude_aware_sign",
+        "block": block,
+    }
     torch.manual_seed(0)
     m = build_model("capsnet", cfg, num_places=5)
     x = torch.randn(4, 3, 16, 16)
@@ -260,8 +274,7 @@ def test_save_refuses_what_load_would_refuse(tmp_path: Path) -> None:
 
 def _header(**over) -> dict:
     t = {"name": "w", "kind": "f32", "bits": 32, "shape": [2, 3], "offset": 0, "nbytes": 24}
-    h = {"metadata": {"model": "forestsnet", "config": dict(TINY)}, "tensors": [t], "data_nbytes": 24,
-         "crc32": 0}
+    h = {"metadata": {"model": "forestsnet", "config": dict(TINY)}, "tensors": [t], "data_nbytes": 24, "crc32": 0}
     for k, v in over.items():
         if k.startswith("t_"):
             t[k[2:]] = v
@@ -272,29 +285,32 @@ def _header(**over) -> dict:
     return h
 
 
-@pytest.mark.parametrize("over, message", [
-    ({}, None),
-    ({"c_width": 200000}, r"metadata\.config\.width = 200000 is out of bounds \(an integer in \[1, 4096\]\)"),
-    ({"c_width": True}, r"metadata\.config\.width = True is out of bounds"),
-    ({"c_depth": 10**9}, r"metadata\.config\.depth"),
-    ({"c_descriptor_dim": 2**20}, r"metadata\.config\.descriptor_dim"),
-    ({"c_image_size": [4096, 4096]}, r"metadata\.config\.image_size = \[4096, 4096\] is out of bounds"),
-    ({"c_image_size": [16]}, r"metadata\.config\.image_size = \[16\] must be \[H, W\]"),
-    ({"metadata": {"config": {}}}, r"metadata has no 'model'"),
-    ({"metadata": {"model": "forestsnet", "config": []}}, r"metadata\.config must be an object"),
-    ({"metadata": {"model": "forestsnet", "config": {}, "image_size": [64, 9999]}}, r"metadata\.image_size"),
-    ({"tensors": {}}, r"tensors must be a list"),
-    ({"t_kind": "f64"}, r"kind = 'f64' is not one of"),
-    ({"t_kind": "codes", "t_bits": 9}, r"tensor 'w' bits = 9 is out of bounds"),
-    ({"t_shape": [2, 4]}, r"tensor 'w' nbytes = 24, but f32/32 bit \[2, 4\] needs 32"),
-    ({"t_shape": [10**15, 10**15]}, r"tensor 'w' shape = 1000000000000000 is out of bounds"),
-    ({"t_shape": [2**40, 2**40, 2**40]}, r"nbytes = 24, but f32/32 bit"),  # no int64 overflow
-    ({"t_shape": [1] * 9}, r"shape = .* at most 8"),
-    ({"t_offset": 8}, r"tensor 'w' nbytes = 24 is out of bounds \(an integer in \[0, 16\]\)"),
-    ({"t_offset": -1}, r"tensor 'w' offset = -1"),
-    ({"data_nbytes": -5}, r"data_nbytes = -5"),
-    ({"crc32": 2**32}, r"crc32 = 4294967296"),
-])
+@pytest.mark.parametrize(
+    "over, message",
+    [
+        ({}, None),
+        ({"c_width": 200000}, r"metadata\.config\.width = 200000 is out of bounds \(an integer in \[1, 4096\]\)"),
+        ({"c_width": True}, r"metadata\.config\.width = True is out of bounds"),
+        ({"c_depth": 10**9}, r"metadata\.config\.depth"),
+        ({"c_descriptor_dim": 2**20}, r"metadata\.config\.descriptor_dim"),
+        ({"c_image_size": [4096, 4096]}, r"metadata\.config\.image_size = \[4096, 4096\] is out of bounds"),
+        ({"c_image_size": [16]}, r"metadata\.config\.image_size = \[16\] must be \[H, W\]"),
+        ({"metadata": {"config": {}}}, r"metadata has no 'model'"),
+        ({"metadata": {"model": "forestsnet", "config": []}}, r"metadata\.config must be an object"),
+        ({"metadata": {"model": "forestsnet", "config": {}, "image_size": [64, 9999]}}, r"metadata\.image_size"),
+        ({"tensors": {}}, r"tensors must be a list"),
+        ({"t_kind": "f64"}, r"kind = 'f64' is not one of"),
+        ({"t_kind": "codes", "t_bits": 9}, r"tensor 'w' bits = 9 is out of bounds"),
+        ({"t_shape": [2, 4]}, r"tensor 'w' nbytes = 24, but f32/32 bit \[2, 4\] needs 32"),
+        ({"t_shape": [10**15, 10**15]}, r"tensor 'w' shape = 1000000000000000 is out of bounds"),
+        ({"t_shape": [2**40, 2**40, 2**40]}, r"nbytes = 24, but f32/32 bit"),  # no int64 overflow
+        ({"t_shape": [1] * 9}, r"shape = .* at most 8"),
+        ({"t_offset": 8}, r"tensor 'w' nbytes = 24 is out of bounds \(an integer in \[0, 16\]\)"),
+        ({"t_offset": -1}, r"tensor 'w' offset = -1"),
+        ({"data_nbytes": -5}, r"data_nbytes = -5"),
+        ({"crc32": 2**32}, r"crc32 = 4294967296"),
+    ],
+)
 def test_validate_header_schema(over: dict, message: str | None) -> None:
     from vprsearch.vpr.size import validate_header
 
@@ -331,14 +347,17 @@ def test_config_within_bounds_but_too_big_for_the_data_is_refused_before_buildin
     _, _, path, _ = _roundtrip(tmp_path, TINY)
     blob = path.read_bytes()
     (jlen,) = struct.unpack_from("<I", blob, 12)
-    header = json.loads(blob[16:16 + jlen])
+    header = json.loads(blob[16 : 16 + jlen])
     header["metadata"]["config"].update(width=4096, depth=50, image_size=[2048, 2048])
     raw = json.dumps(header).encode()
     pad = -(16 + len(raw)) % 8
-    body = blob[:12] + struct.pack("<I", len(raw)) + raw + b"\0" * pad + blob[16 + jlen + (-(16 + jlen) % 8):-4]
+    body = blob[:12] + struct.pack("<I", len(raw)) + raw + b"\0" * pad + blob[16 + jlen + (-(16 + jlen) % 8) : -4]
     big = tmp_path / "big.vpr"
     big.write_bytes(body + struct.pack("<I", zlib.crc32(body)))
     read_packed_header(big)  # the header itself is well-formed
-    with pytest.raises(PackedFileError, match=r"big\.vpr: header metadata\.config describes a forestsnet of "
-                                              r"[\d,]+ parameters, more than the [\d,]+-byte data section"):
+    with pytest.raises(
+        PackedFileError,
+        match=r"big\.vpr: header metadata\.config describes a forestsnet of "
+        r"[\d,]+ parameters, more than the [\d,]+-byte data section",
+    ):
         load_packed(big)

@@ -1,4 +1,5 @@
 """Search spaces: encode/decode, grid levels, fingerprints, and every bad file."""
+
 from __future__ import annotations
 
 import math
@@ -91,12 +92,12 @@ def test_categorical_keeps_bool_apart_from_int():
 def test_grid_levels(tmp_path):
     s = Space.from_yaml(write(tmp_path, GOOD))
     levels = dict(zip(s.names, s.grid_levels()))
-    assert levels["lr"] == pytest.approx([1e-5, 10 ** -3.5, 1e-2], rel=1e-11)
+    assert levels["lr"] == pytest.approx([1e-5, 10**-3.5, 1e-2], rel=1e-11)
     assert levels["depth"] == [18, 34, 50]
     assert levels["mixer_layers"] == [1, 4, 8] or levels["mixer_layers"] == [1, 5, 8]
     assert levels["dropout"] == [0.0, 0.25, 0.5]
     assert levels["width"] == [16, 32, 64] or levels["width"] == [16, 48, 64]
-    assert s.grid_size == 3 ** 7
+    assert s.grid_size == 3**7
     # every level decodes back to itself through the cube
     for p, lv in zip(s.params, s.grid_levels()):
         for v in lv:
@@ -112,8 +113,13 @@ def test_grid_thinning_is_even():
 
 
 def test_size_expands_vector_params():
-    s = Space.from_dict({"name": "f", "objective": {"model": "capsnet", "score": "recall@1"},
-                         "params": {"x": {"type": "float", "low": -1, "high": 1, "size": 3}}})
+    s = Space.from_dict(
+        {
+            "name": "f",
+            "objective": {"model": "capsnet", "score": "recall@1"},
+            "params": {"x": {"type": "float", "low": -1, "high": 1, "size": 3}},
+        }
+    )
     assert s.names == ["x0", "x1", "x2"]
 
 
@@ -142,75 +148,149 @@ def test_encode_rejects_out_of_range(tmp_path):
 BASE_OBJ = "objective: {model: forestsnet, score: bcr}\n"
 BAD_FILES = [
     # (file text, expected key path in message, expected phrase)
-    (BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2, scale: log}\n",
-     "params.lr.scale", "unknown key; allowed keys are ['type', 'low', 'high', 'log', 'size']"),
-    (BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2}\nbudget: 3\n",
-     "budget", "unknown key; allowed keys are ['name'"),
-    (BASE_OBJ + "params:\n  lr: {type: float, low: 2, high: 1}\n",
-     "params.lr.low", "low must be < high, got low=2 high=1"),
-    (BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 1}\n",
-     "params.lr.low", "low must be < high"),
-    (BASE_OBJ + "params:\n  lr: {type: float, low: 0, high: 1, log: true}\n",
-     "params.lr.low", "log: true needs low > 0, got 0"),
-    (BASE_OBJ + "params:\n  lr: {type: float, low: abc, high: 1}\n",
-     "params.lr.low", "must be a finite number, got 'abc'"),
-    (BASE_OBJ + "params:\n  n: {type: int, low: 1.5, high: 4}\n",
-     "params.n.low", "must be an integer, got 1.5"),
-    (BASE_OBJ + "params:\n  n: {type: int, low: 0, high: 10, step: 3}\n",
-     "params.n.step", "step 3 does not divide the range high - low = 10"),
-    (BASE_OBJ + "params:\n  d: {type: categorical, choices: []}\n",
-     "params.d.choices", "must be a non-empty list"),
-    (BASE_OBJ + "params:\n  d: {type: categorical, choices: [18, 34, 18]}\n",
-     "params.d.choices", "duplicate choice 18"),
-    (BASE_OBJ + "params:\n  d: {type: categorical, choices: [18, [1, 2]]}\n",
-     "params.d.choices[1]", "must be a number, string or boolean"),
-    (BASE_OBJ + "params:\n  d: {type: choice, choices: [1]}\n",
-     "params.d.type", "must be one of ['float', 'int', 'categorical'], got 'choice'"),
-    (BASE_OBJ + "fixed: {epochs: 3}\n",
-     "params", "missing: a space needs a 'params' block"),
-    ("objective: {model: vit, score: bcr}\nparams:\n  lr: {type: float, low: 1, high: 2}\n",
-     "objective.model", "unknown model 'vit'; allowed: ['forestsnet', 'capsnet']"),
-    ("objective: {model: forestsnet, score: accuracy}\nparams:\n  lr: {type: float, low: 1, high: 2}\n",
-     "objective.score", "unknown score 'accuracy'; allowed: ['bcr'"),
-    ("objective: {model: forestsnet, direction: up}\nparams:\n  lr: {type: float, low: 1, high: 2}\n",
-     "objective.direction", "must be one of ['minimize', 'maximize'], got 'up'"),
-    ("params:\n  lr: {type: float, low: 1, high: 2}\n",
-     "objective", "missing: give {model: forestsnet|capsnet"),
-    (BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2}\ngrid: {points: 0}\n",
-     "grid.points", "must be an integer >= 1, got 0"),
-    (BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2}\nfixed: {lr: 3}\n",
-     "fixed.lr", "is also in params"),
-    (BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2}\nreference: {keys: [depth]}\n",
-     "reference.keys", "'depth' is neither a param nor a fixed setting"),
-    (BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2}\ndata: {path: /x, format: kitti}\n",
-     "data.format", "must be one of ['sequence', 'vprbench', 'utm', 'places']"),
-    (BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2, log: yes please}\n",
-     "params.lr.log", "must be true or false"),
-    (BASE_OBJ + "params:\n  n: {type: int, low: 1, high: 64, log: true, step: 3}\n",
-     "params.n.step", "log: true and step are exclusive"),
-    (BASE_OBJ + "params: [lr, batch_size]\n",
-     "params", "must be a non-empty mapping"),
-    (BASE_OBJ + "params:\n  lr: {type: float, high: 2}\n",
-     "params.lr.low", "missing (a numeric parameter needs low and high)"),
+    (
+        BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2, scale: log}\n",
+        "params.lr.scale",
+        "unknown key; allowed keys are ['type', 'low', 'high', 'log', 'size']",
+    ),
+    (
+        BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2}\nbudget: 3\n",
+        "budget",
+        "unknown key; allowed keys are ['name'",
+    ),
+    (
+        BASE_OBJ + "params:\n  lr: {type: float, low: 2, high: 1}\n",
+        "params.lr.low",
+        "low must be < high, got low=2 high=1",
+    ),
+    (BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 1}\n", "params.lr.low", "low must be < high"),
+    (
+        BASE_OBJ + "params:\n  lr: {type: float, low: 0, high: 1, log: true}\n",
+        "params.lr.low",
+        "log: true needs low > 0, got 0",
+    ),
+    (
+        BASE_OBJ + "params:\n  lr: {type: float, low: abc, high: 1}\n",
+        "params.lr.low",
+        "must be a finite number, got 'abc'",
+    ),
+    (BASE_OBJ + "params:\n  n: {type: int, low: 1.5, high: 4}\n", "params.n.low", "must be an integer, got 1.5"),
+    (
+        BASE_OBJ + "params:\n  n: {type: int, low: 0, high: 10, step: 3}\n",
+        "params.n.step",
+        "step 3 does not divide the range high - low = 10",
+    ),
+    (BASE_OBJ + "params:\n  d: {type: categorical, choices: []}\n", "params.d.choices", "must be a non-empty list"),
+    (
+        BASE_OBJ + "params:\n  d: {type: categorical, choices: [18, 34, 18]}\n",
+        "params.d.choices",
+        "duplicate choice 18",
+    ),
+    (
+        BASE_OBJ + "params:\n  d: {type: categorical, choices: [18, [1, 2]]}\n",
+        "params.d.choices[1]",
+        "must be a number, string or boolean",
+    ),
+    (
+        BASE_OBJ + "params:\n  d: {type: choice, choices: [1]}\n",
+        "params.d.type",
+        "must be one of ['float', 'int', 'categorical'], got 'choice'",
+    ),
+    (BASE_OBJ + "fixed: {epochs: 3}\n", "params", "missing: a space needs a 'params' block"),
+    (
+        "objective: {model: vit, score: bcr}\nparams:\n  lr: {type: float, low: 1, high: 2}\n",
+        "objective.model",
+        "unknown model 'vit'; allowed: ['forestsnet', 'capsnet']",
+    ),
+    (
+        "objective: {model: forestsnet, score: accuracy}\nparams:\n  lr: {type: float, low: 1, high: 2}\n",
+        "objective.score",
+        "unknown score 'accuracy'; allowed: ['bcr'",
+    ),
+    (
+        "objective: {model: forestsnet, direction: up}\nparams:\n  lr: {type: float, low: 1, high: 2}\n",
+        "objective.direction",
+        "must be one of ['minimize', 'maximize'], got 'up'",
+    ),
+    ("params:\n  lr: {type: float, low: 1, high: 2}\n", "objective", "missing: give {model: forestsnet|capsnet"),
+    (
+        BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2}\ngrid: {points: 0}\n",
+        "grid.points",
+        "must be an integer >= 1, got 0",
+    ),
+    (BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2}\nfixed: {lr: 3}\n", "fixed.lr", "is also in params"),
+    (
+        BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2}\nreference: {keys: [depth]}\n",
+        "reference.keys",
+        "'depth' is neither a param nor a fixed setting",
+    ),
+    (
+        BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2}\ndata: {path: /x, format: kitti}\n",
+        "data.format",
+        "must be one of ['sequence', 'vprbench', 'utm', 'places']",
+    ),
+    (
+        BASE_OBJ + "params:\n  lr: {type: float, low: 1, high: 2, log: yes please}\n",
+        "params.lr.log",
+        "must be true or false",
+    ),
+    (
+        BASE_OBJ + "params:\n  n: {type: int, low: 1, high: 64, log: true, step: 3}\n",
+        "params.n.step",
+        "log: true and step are exclusive",
+    ),
+    (BASE_OBJ + "params: [lr, batch_size]\n", "params", "must be a non-empty mapping"),
+    (
+        BASE_OBJ + "params:\n  lr: {type: float, high: 2}\n",
+        "params.lr.low",
+        "missing (a numeric parameter needs low and high)",
+    ),
     # issue 12: the BCR floor and the twin's recipe
-    ("objective: {model: forestsnet, score: bcr, bcr_floor: eps}\nparams:\n  lr: {type: float, low: 1, high: 2}\n",
-     "objective.bcr_floor", "unknown floor 'eps'; allowed: ['noise', 'resolution', 'paper']"),
-    ("objective: {function: sphere, bcr_floor: noise}\nparams:\n  x: {type: float, low: -1, high: 1}\n",
-     "objective.bcr_floor", "only for model objectives"),
-    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {keys: [depth], mode: tuned}\n",
-     "reference.mode", "unknown mode 'tuned'; allowed: ['sweep', 'same_as_trial', 'fixed']"),
-    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {mode: [sweep]}\n",
-     "reference.mode", "unknown mode ['sweep']"),
-    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: 0.001}\n",
-     "reference.lrs", "must be a non-empty list of learning rates > 0, got 0.001"),
-    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: [1.0e-3, -1]}\n",
-     "reference.lrs", "must be a non-empty list of learning rates > 0"),
-    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: []}\n",
-     "reference.lrs", "must be a non-empty list"),
-    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: [1.0e-3, 1.0e-3]}\n",
-     "reference.lrs", "lists a learning rate twice"),
-    (BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {mode: fixed, lrs: [1.0e-3]}\n",
-     "reference.lrs", "not of mode 'fixed'"),
+    (
+        "objective: {model: forestsnet, score: bcr, bcr_floor: eps}\nparams:\n  lr: {type: float, low: 1, high: 2}\n",
+        "objective.bcr_floor",
+        "unknown floor 'eps'; allowed: ['noise', 'resolution', 'paper']",
+    ),
+    (
+        "objective: {function: sphere, bcr_floor: noise}\nparams:\n  x: {type: float, low: -1, high: 1}\n",
+        "objective.bcr_floor",
+        "only for model objectives",
+    ),
+    (
+        BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {keys: [depth], mode: tuned}\n",
+        "reference.mode",
+        "unknown mode 'tuned'; allowed: ['sweep', 'same_as_trial', 'fixed']",
+    ),
+    (
+        BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {mode: [sweep]}\n",
+        "reference.mode",
+        "unknown mode ['sweep']",
+    ),
+    (
+        BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: 0.001}\n",
+        "reference.lrs",
+        "must be a non-empty list of learning rates > 0, got 0.001",
+    ),
+    (
+        BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: [1.0e-3, -1]}\n",
+        "reference.lrs",
+        "must be a non-empty list of learning rates > 0",
+    ),
+    (
+        BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: []}\n",
+        "reference.lrs",
+        "must be a non-empty list",
+    ),
+    (
+        BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {lrs: [1.0e-3, 1.0e-3]}\n",
+        "reference.lrs",
+        "lists a learning rate twice",
+    ),
+    (
+        BASE_OBJ + "params:\n  depth: {type: categorical, choices: [18]}\nreference: {mode: fixed, lrs: [1.0e-3]}\n",
+        "reference.lrs",
+        "not of mode 'fixed'",
+    ),
     ("- just\n- a list\n", "", "a space is a mapping"),
     ("objective: {model: forestsnet\nparams: {}\n", "", "not valid YAML at line"),
 ]
@@ -253,11 +333,15 @@ def test_bcr_floor_and_reference_mode_accepted_without_changing_old_fingerprints
     old = Space.from_yaml(write(tmp_path, GOOD))
     assert "bcr_floor" not in old.objective and "mode" not in old.reference
     for floor in ("noise", "resolution", "paper"):
-        s = Space.from_yaml(write(tmp_path, GOOD.replace("direction: maximize}",
-                                                         f"direction: maximize, bcr_floor: {floor}}}")))
+        s = Space.from_yaml(
+            write(tmp_path, GOOD.replace("direction: maximize}", f"direction: maximize, bcr_floor: {floor}}}"))
+        )
         assert s.objective["bcr_floor"] == floor and s.fingerprint() != old.fingerprint()
-    for ref in ("{keys: [depth], mode: sweep, lrs: [1.0e-3, 3.0e-3, 1.0e-2]}",
-                "{keys: [depth], mode: same_as_trial}", "{keys: [depth], mode: fixed, lr: 1.0e-3}",
-                "{keys: [depth], lrs: [3.0e-3]}"):
+    for ref in (
+        "{keys: [depth], mode: sweep, lrs: [1.0e-3, 3.0e-3, 1.0e-2]}",
+        "{keys: [depth], mode: same_as_trial}",
+        "{keys: [depth], mode: fixed, lr: 1.0e-3}",
+        "{keys: [depth], lrs: [3.0e-3]}",
+    ):
         s = Space.from_yaml(write(tmp_path, GOOD.replace("{keys: [depth], lr: 1.0e-3, batch_size: 32}", ref)))
-        assert Space.from_dict(s.to_dict()).fingerprint() == s.fingerprint()   # round trip
+        assert Space.from_dict(s.to_dict()).fingerprint() == s.fingerprint()  # round trip

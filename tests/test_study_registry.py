@@ -1,4 +1,5 @@
 """The serial Study (repeats, failures, direction, seeds) and the optimizer registry."""
+
 from __future__ import annotations
 
 import json
@@ -23,15 +24,21 @@ from vprsearch.study import Study, TrialFailed, trial_seed
 
 
 def cat_space(direction="maximize"):
-    return Space.from_dict({
-        "name": "tiny", "objective": {"model": "forestsnet", "score": "recall@1",
-                                      "direction": direction},
-        "params": {"a": {"type": "categorical", "choices": [1, 2, 3]},
-                   "b": {"type": "float", "low": 0.0, "high": 1.0}}})
+    return Space.from_dict(
+        {
+            "name": "tiny",
+            "objective": {"model": "forestsnet", "score": "recall@1", "direction": direction},
+            "params": {
+                "a": {"type": "categorical", "choices": [1, 2, 3]},
+                "b": {"type": "float", "low": 0.0, "high": 1.0},
+            },
+        }
+    )
 
 
 class ListOptimizer(Optimizer):
     """Asks a fixed list of unit-cube points, recording what it is told."""
+
     name = "list-test"
     option_defaults = {"points": None}
 
@@ -63,7 +70,7 @@ class ListOptimizer(Optimizer):
 
 def test_repeats_answered_from_memory_and_counted():
     space = cat_space()
-    pts = [[0.1, 0.5], [0.2, 0.5], [0.9, 0.5], [0.1, 0.5]]   # 1st, 2nd and 4th decode alike
+    pts = [[0.1, 0.5], [0.2, 0.5], [0.9, 0.5], [0.1, 0.5]]  # 1st, 2nd and 4th decode alike
     calls = []
 
     def objective(params):
@@ -73,7 +80,7 @@ def test_repeats_answered_from_memory_and_counted():
     opt = ListOptimizer(space, seed=0, budget=10, points=pts)
     study = Study(space, opt, budget=10, objective=objective)
     best = study.run()
-    assert len(calls) == 2                      # (1, .5) and (3, .5) evaluated once each
+    assert len(calls) == 2  # (1, .5) and (3, .5) evaluated once each
     assert study.n_evaluations == 2 and study.n_repeats == 2
     assert [t.repeat_of for t in study.history] == [None, 0, None, 0]
     assert best.params == {"a": 3, "b": 0.5} and best.value == pytest.approx(0.3)
@@ -130,14 +137,14 @@ def test_an_optimizer_that_only_repeats_still_ends():
     opt = ListOptimizer(space, seed=0, budget=4, points=[[0.1, 0.5]] * 100)
     study = Study(space, opt, budget=4, objective=lambda p: 1.0)
     study.run()
-    assert study.n_evaluations == 1 and opt.n_asked == 20     # capped at 5x the budget
+    assert study.n_evaluations == 1 and opt.n_asked == 20  # capped at 5x the budget
 
 
 def test_trial_seed_depends_on_run_seed_and_number():
     seeds = {trial_seed(s, n) for s in range(3) for n in range(50)}
     assert len(seeds) == 150
     assert trial_seed(4, 7) == trial_seed(4, 7)
-    assert 0 <= trial_seed(0, 0) < 2 ** 31
+    assert 0 <= trial_seed(0, 0) < 2**31
 
 
 def test_objective_seed_keyword_receives_trial_seed():
@@ -209,7 +216,8 @@ def test_register_needs_an_optimizer_class():
 
 def test_entry_point_plugin_is_discovered(tmp_path, monkeypatch):
     pkg = tmp_path / "my_plugin_opt.py"
-    pkg.write_text(textwrap.dedent("""
+    pkg.write_text(
+        textwrap.dedent("""
         import numpy as np
         from vprsearch.optimizers import Optimizer
 
@@ -219,12 +227,12 @@ def test_entry_point_plugin_is_discovered(tmp_path, monkeypatch):
                 return [self._candidate(np.full(self.dim, 0.5)) for _ in range(n)]
             def _tell(self, results):
                 pass
-    """))
+    """)
+    )
     dist = tmp_path / "my_plugin_opt-1.0.dist-info"
     dist.mkdir()
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: my-plugin-opt\nVersion: 1.0\n")
-    (dist / "entry_points.txt").write_text(
-        "[vprsearch.optimizers]\ncentre = my_plugin_opt:CentreOptimizer\n")
+    (dist / "entry_points.txt").write_text("[vprsearch.optimizers]\ncentre = my_plugin_opt:CentreOptimizer\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     base.reload_entry_points()
     try:
@@ -240,10 +248,13 @@ def test_entry_point_plugin_is_discovered(tmp_path, monkeypatch):
 def test_best_is_the_leaderboards_first_row_when_a_minimised_tiebreak_is_missing():
     # three trials tie on recall@1; the tiebreak size_mib (smaller is better) is missing on
     # the first, so the leaderboard ranks it last among the tied ones; Study.best must agree
-    space = Space.from_dict({
-        "name": "tiny", "objective": {"model": "forestsnet", "score": "recall@1", "direction": "maximize",
-                                      "tiebreak": "size_mib"},
-        "params": {"a": {"type": "categorical", "choices": [1, 2, 3]}}})
+    space = Space.from_dict(
+        {
+            "name": "tiny",
+            "objective": {"model": "forestsnet", "score": "recall@1", "direction": "maximize", "tiebreak": "size_mib"},
+            "params": {"a": {"type": "categorical", "choices": [1, 2, 3]}},
+        }
+    )
     sizes = {1: None, 2: 2.0, 3: 1.0}
 
     def objective(params):

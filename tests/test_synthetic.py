@@ -1,4 +1,5 @@
 """The embedded synthetic forest places: determinism, cache, difficulty, splits."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -109,10 +110,25 @@ def test_synthetic_spec_errors(tmp_path):
         load_data({"dataset": "synthetic", "trees": 3}, (32, 32), cache_dir=str(tmp_path))
     with pytest.raises(ValueError, match="monsoon"):
         load_data({"dataset": "synthetic", "queries": ["monsoon"]}, (32, 32), cache_dir=str(tmp_path))
-    small = load_data({"dataset": "synthetic", "places": 8, "conditions": ["summer", "winter"], "views": 2,
-                       "split": [0.5, 0.25, 0.25]}, (32, 32), cache_dir=str(tmp_path))
+    small = load_data(
+        {
+            "dataset": "synthetic",
+            "places": 8,
+            "conditions": ["summer", "winter"],
+            "views": 2,
+            "split": [0.5, 0.25, 0.25],
+        },
+        (32, 32),
+        cache_dir=str(tmp_path),
+    )
     assert small.train.images.shape == (16, 3, 32, 32) and small.val.query_conditions == ["winter"] * 2
-    spec = {"dataset": "synthetic", "places": 8, "conditions": ["summer", "winter"], "views": 2, "split": [0.5, 0.25, 0.25]}
+    spec = {
+        "dataset": "synthetic",
+        "places": 8,
+        "conditions": ["summer", "winter"],
+        "views": 2,
+        "split": [0.5, 0.25, 0.25],
+    }
     assert load_data(spec, (32, 32), cache_dir=str(tmp_path)).fingerprint == small.fingerprint
     assert load_data(spec, (32, 32), seed=1, cache_dir=str(tmp_path)).fingerprint != small.fingerprint
     assert load_data({**spec, "views": 1}, (32, 32), cache_dir=str(tmp_path)).fingerprint != small.fingerprint

@@ -1,4 +1,5 @@
 """A trial's per-epoch Recall@1 curve in the units of the table's score."""
+
 from __future__ import annotations
 
 import pytest
@@ -16,9 +17,21 @@ def test_bcr_curve_ends_at_the_trials_bcr():
 
 
 def test_trial_entry_moves_the_recall_curve_and_keeps_it():
-    t = {"number": 0, "seed": 4, "value": 9.0, "seconds": 10.0,
-         "metrics": {"recall@1": 0.5, "bcr_reduction": 0.9, "R_F": 0.6, "bcr_floor": 0.02, "size_mib": 0.5,
-                     "val_curve": [0.3, 0.5], "test": {"recall@1": 0.4}}}
+    t = {
+        "number": 0,
+        "seed": 4,
+        "value": 9.0,
+        "seconds": 10.0,
+        "metrics": {
+            "recall@1": 0.5,
+            "bcr_reduction": 0.9,
+            "R_F": 0.6,
+            "bcr_floor": 0.02,
+            "size_mib": 0.5,
+            "val_curve": [0.3, 0.5],
+            "test": {"recall@1": 0.4},
+        },
+    }
     e = _from_trial(t, "bcr")
     assert e.curve == pytest.approx([3.0, 9.0]) and e.curve[-1] == pytest.approx(e.value)
     assert e.metrics["val_recall_curve"] == [0.3, 0.5] and "val_curve" not in e.metrics

@@ -1,6 +1,7 @@
 """The metric-learning recipe: pair masks, the multi-similarity miner and loss, P x K
 batches by route position, input normalisation, two-stage binarisation, the weight
 average, and the errors of bad recipe values."""
+
 from __future__ import annotations
 
 import math
@@ -22,19 +23,23 @@ def test_pair_masks_on_a_hand_built_sequence():
     pos = torch.tensor([0, 0, 1, 3, 6, 6])
     labels = torch.arange(6)
     p, n = pair_masks(labels, pos, tolerance=2, positive_radius=1)
-    assert p.int().tolist() == [[0, 1, 1, 0, 0, 0],
-                                [1, 0, 1, 0, 0, 0],
-                                [1, 1, 0, 0, 0, 0],
-                                [0, 0, 0, 0, 0, 0],
-                                [0, 0, 0, 0, 0, 1],
-                                [0, 0, 0, 0, 1, 0]]
+    assert p.int().tolist() == [
+        [0, 1, 1, 0, 0, 0],
+        [1, 0, 1, 0, 0, 0],
+        [1, 1, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0, 1],
+        [0, 0, 0, 0, 1, 0],
+    ]
     # 0-3 and 1-3 are 3 apart (> tolerance): negatives; 1-3 (frame 1 vs 3) is 2 apart: neither
-    assert n.int().tolist() == [[0, 0, 0, 1, 1, 1],
-                                [0, 0, 0, 1, 1, 1],
-                                [0, 0, 0, 0, 1, 1],
-                                [1, 1, 0, 0, 1, 1],
-                                [1, 1, 1, 1, 0, 0],
-                                [1, 1, 1, 1, 0, 0]]
+    assert n.int().tolist() == [
+        [0, 0, 0, 1, 1, 1],
+        [0, 0, 0, 1, 1, 1],
+        [0, 0, 0, 0, 1, 1],
+        [1, 1, 0, 0, 1, 1],
+        [1, 1, 1, 1, 0, 0],
+        [1, 1, 1, 1, 0, 0],
+    ]
     # without positions: by label
     p2, n2 = pair_masks(torch.tensor([4, 4, 7]))
     assert p2.int().tolist() == [[0, 1, 0], [1, 0, 0], [0, 0, 0]]
@@ -60,8 +65,9 @@ def test_multi_similarity_loss_worked_by_hand():
     # S_13 = cos 120 = -0.5; min positive S_10 = 0.5: 0.966 > 0.5 keeps 2, -0.4 drops 3; the
     # positive is kept since 0.5 - 0.1 < max negative 0.866.
     s12 = math.cos(math.pi / 6)
-    expected = (math.log(1 + math.exp(-alpha * (0.5 - base))) / alpha
-                + math.log(1 + math.exp(beta * (s12 - base))) / beta)
+    expected = (
+        math.log(1 + math.exp(-alpha * (0.5 - base))) / alpha + math.log(1 + math.exp(beta * (s12 - base))) / beta
+    )
     assert used == 1
     assert loss.item() == pytest.approx(expected, rel=1e-5)
 
@@ -90,8 +96,15 @@ def _sequence_train(frames: int = 10, conditions: int = 2) -> TrainSet:
 
 def test_batches_by_position_visit_every_frame_once_with_its_neighbours():
     train = _sequence_train()
-    tb = TrainBatches(train, batch_size=8, images_per_place=4, augment=False,
-                      input_norm=InputNorm("imagenet"), positive_radius=1, with_positions=True)
+    tb = TrainBatches(
+        train,
+        batch_size=8,
+        images_per_place=4,
+        augment=False,
+        input_norm=InputNorm("imagenet"),
+        positive_radius=1,
+        with_positions=True,
+    )
     seen_anchors = []
     for _, labels, positions in tb:
         for a in labels.unique().tolist():
@@ -116,8 +129,18 @@ def test_input_norm_per_image_and_its_record():
 
 
 def test_real_activations_swaps_and_restores_binarizers():
-    m = build_model("forestsnet", {"width": 4, "stem": "small", "image_size": [16, 16], "descriptor_dim": 16,
-                                   "mixer_layers": 1, "out_rows": 2, "block": "bireal"})
+    m = build_model(
+        "forestsnet",
+        {
+            "width": 4,
+            "stem": "small",
+            "image_size": [16, 16],
+            "descriptor_dim": 16,
+            "mixer_layers": 1,
+            "out_rows": 2,
+            "block": "bireal",
+        },
+    )
     before = [id(x) for x in m.modules() if isinstance(x, ActivationBinarizer)]
     x = torch.randn(2, 3, 16, 16)
     with real_activations(m) as n:
@@ -147,15 +170,20 @@ def test_lr_schedule_warm_up_then_cosine():
     assert _lr_factor(50, 100, 10, "constant") == 1.0
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"loss": "triplet"}, "loss: unknown value 'triplet'; allowed: multi_similarity, cross_entropy"),
-    ({"optimizer": "sgd"}, "optimizer: unknown value 'sgd'; allowed: adamw, adam"),
-    ({"schedule": "step"}, "schedule: unknown value 'step'; allowed: cosine, constant"),
-    ({"images_per_place": 1}, "multi_similarity needs images_per_place >= 2"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"loss": "triplet"}, "loss: unknown value 'triplet'; allowed: multi_similarity, cross_entropy"),
+        ({"optimizer": "sgd"}, "optimizer: unknown value 'sgd'; allowed: adamw, adam"),
+        ({"schedule": "step"}, "schedule: unknown value 'step'; allowed: cosine, constant"),
+        ({"images_per_place": 1}, "multi_similarity needs images_per_place >= 2"),
+    ],
+)
 def test_bad_recipe_values_are_one_line_errors(kwargs, message):
-    m = build_model("forestsnet", {"width": 4, "stem": "small", "image_size": [16, 16], "descriptor_dim": 16,
-                                   "mixer_layers": 1, "out_rows": 2})
+    m = build_model(
+        "forestsnet",
+        {"width": 4, "stem": "small", "image_size": [16, 16], "descriptor_dim": 16, "mixer_layers": 1, "out_rows": 2},
+    )
     args = {"lr": 1e-3, "batch_size": 8, "epochs": 1, "seed": 0, "loss": "multi_similarity", **kwargs}
     with pytest.raises(ValueError, match=message):
         train_model(m, _sequence_train(), **args)
@@ -166,9 +194,14 @@ def test_trial_refuses_unknown_code_range_naming_the_key(tmp_path):
     from vprsearch.study import TrialFailed
 
     with pytest.raises(TrialFailed, match="code_range: unknown value 'global'; allowed: calibrated, per_descriptor"):
-        vpr.run_trial("forestsnet", {"code_range": "global"}, {"image_size": [32, 32], "epochs": 1, "width": 4,
-                                                               "stem": "small"},
-                      {"dataset": "synthetic", "places": 24}, seed=0, run_dir=tmp_path)
+        vpr.run_trial(
+            "forestsnet",
+            {"code_range": "global"},
+            {"image_size": [32, 32], "epochs": 1, "width": 4, "stem": "small"},
+            {"dataset": "synthetic", "places": 24},
+            seed=0,
+            run_dir=tmp_path,
+        )
 
 
 def test_metric_training_moves_the_loss_down():
@@ -177,11 +210,33 @@ def test_metric_training_moves_the_loss_down():
     protos = torch.rand(6, 3, 16, 16, generator=g)  # 6 places
     imgs = (protos.repeat(4, 1, 1, 1) + 0.1 * torch.rand(24, 3, 16, 16, generator=g)).clamp(0, 1)
     train = TrainSet((imgs * 255).to(torch.uint8), torch.arange(6).repeat(4), 6)
-    m = build_model("forestsnet", {"width": 8, "stem": "small", "image_size": [16, 16], "descriptor_dim": 32,
-                                   "mixer_layers": 1, "out_rows": 2, "block": "bireal", "branch_gamma": 0.1,
-                                   "weight_binarizer": "magnitude_aware_sign"})
-    stats = train_model(m, train, lr=3e-3, batch_size=12, epochs=12, seed=0, loss="multi_similarity",
-                        optimizer="adamw", schedule="cosine", warmup_epochs=1, input_norm=InputNorm("per_image"))
+    m = build_model(
+        "forestsnet",
+        {
+            "width": 8,
+            "stem": "small",
+            "image_size": [16, 16],
+            "descriptor_dim": 32,
+            "mixer_layers": 1,
+            "out_rows": 2,
+            "block": "bireal",
+            "branch_gamma": 0.1,
+            "weight_binarizer": "magnitude_aware_sign",
+        },
+    )
+    stats = train_model(
+        m,
+        train,
+        lr=3e-3,
+        batch_size=12,
+        epochs=12,
+        seed=0,
+        loss="multi_similarity",
+        optimizer="adamw",
+        schedule="cosine",
+        warmup_epochs=1,
+        input_norm=InputNorm("per_image"),
+    )
     first, last = np.mean(stats.epoch_losses[:2]), np.mean(stats.epoch_losses[-2:])
     assert last < 0.7 * first
 
@@ -189,13 +244,14 @@ def test_metric_training_moves_the_loss_down():
 def _shifted_places(gen: torch.Generator, places: int, views: int, size: int = 32, shift: int = 4) -> torch.Tensor:
     """[places, views, 3, size, size] in [0, 1]: view 0 a random pattern of 2x4-pixel cells,
     the others the same pattern shifted by up to ``shift`` pixels and gamma-changed."""
-    base = F.interpolate(torch.rand(places, 1, 8, 16, generator=gen), size=(size, size), mode="bilinear",
-                         align_corners=False)  # [P, 1, size, size]
+    base = F.interpolate(
+        torch.rand(places, 1, 8, 16, generator=gen), size=(size, size), mode="bilinear", align_corners=False
+    )  # [P, 1, size, size]
     big = F.pad(base, (shift, shift, shift, shift), mode="reflect")
     out = []
     for v in range(views):
         oy, ox = torch.randint(0, 2 * shift + 1, (2,), generator=gen).tolist() if v else (shift, shift)
-        x = big[:, :, oy:oy + size, ox:ox + size]
+        x = big[:, :, oy : oy + size, ox : ox + size]
         if v:
             x = x.clamp_min(1e-4) ** torch.exp(0.5 * (2 * torch.rand(places, 1, 1, 1, generator=gen) - 1))
         out.append(x.expand(-1, 3, -1, -1))
@@ -214,17 +270,41 @@ def test_tiny_binary_forestsnet_learns_places_raw_pixels_miss():
     train = TrainSet(u8(tr.flatten(0, 1)), torch.arange(48).repeat_interleave(4), 48)
     db, q = u8(te[:, 0]), u8(te[:, 1:].flatten(0, 1))  # query i shows place i // 3
     positives = [np.array([i // 3]) for i in range(len(q))]
-    raw = evaluate_retrieval(raw_pixel_descriptors(db.numpy()), raw_pixel_descriptors(q.numpy()),
-                             positives)["recall@1"]
+    raw = evaluate_retrieval(raw_pixel_descriptors(db.numpy()), raw_pixel_descriptors(q.numpy()), positives)["recall@1"]
     torch.manual_seed(0)
-    m = build_model("forestsnet", {"width": 8, "stem": "small", "stage1_stride": 2, "out_stage": 3,
-                                   "image_size": [32, 32], "descriptor_dim": 64, "mixer_layers": 1, "out_rows": 2,
-                                   "block": "bireal", "branch_gamma": 0.1,
-                                   "weight_binarizer": "magnitude_aware_sign"})
+    m = build_model(
+        "forestsnet",
+        {
+            "width": 8,
+            "stem": "small",
+            "stage1_stride": 2,
+            "out_stage": 3,
+            "image_size": [32, 32],
+            "descriptor_dim": 64,
+            "mixer_layers": 1,
+            "out_rows": 2,
+            "block": "bireal",
+            "branch_gamma": 0.1,
+            "weight_binarizer": "magnitude_aware_sign",
+        },
+    )
     norm = InputNorm("per_image")
-    train_model(m, train, lr=1e-2, batch_size=32, epochs=15, seed=0, loss="multi_similarity", optimizer="adamw",
-                schedule="cosine", warmup_epochs=1, input_norm=norm, augment=False)
-    learnt = evaluate_retrieval(encode_images(m, db, 64, norm)[0], encode_images(m, q, 64, norm)[0],
-                                positives)["recall@1"]
+    train_model(
+        m,
+        train,
+        lr=1e-2,
+        batch_size=32,
+        epochs=15,
+        seed=0,
+        loss="multi_similarity",
+        optimizer="adamw",
+        schedule="cosine",
+        warmup_epochs=1,
+        input_norm=norm,
+        augment=False,
+    )
+    learnt = evaluate_retrieval(encode_images(m, db, 64, norm)[0], encode_images(m, q, 64, norm)[0], positives)[
+        "recall@1"
+    ]
     assert raw < 0.15  # chance is 1/24
     assert learnt > raw + 0.3

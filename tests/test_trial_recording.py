@@ -1,5 +1,6 @@
 """What a trial records for lookup tables: the per-epoch validation curve, the test
 split, and distillation from its full-precision twin (whose weights the reference keeps)."""
+
 from __future__ import annotations
 
 import json
@@ -13,8 +14,16 @@ from vprsearch.objectives import vpr
 from vprsearch.objectives.checks import allowed_config_keys
 
 DATA = {"dataset": "synthetic", "places": 24}
-FIXED = {"image_size": [32, 32], "epochs": 2, "width": 8, "stem": "small", "depth": 18,
-         "descriptor_dim": 64, "mixer_layers": 1, "batch_size": 16}
+FIXED = {
+    "image_size": [32, 32],
+    "epochs": 2,
+    "width": 8,
+    "stem": "small",
+    "depth": 18,
+    "descriptor_dim": 64,
+    "mixer_layers": 1,
+    "batch_size": 16,
+}
 REFERENCE = {"keys": ["depth"], "mode": "fixed", "lr": 1e-3, "batch_size": 16}
 
 
@@ -31,8 +40,7 @@ def test_recording_keys_are_known_settings():
 
 def test_val_curve_ends_at_the_final_float_recall_and_test_split_is_recorded(tmp_path):
     fixed = {**FIXED, "val_curve": True, "test_split": True, "code": "float"}
-    out = vpr.run_trial("forestsnet", {"lr": 2e-3}, fixed, DATA, seed=3, reference=REFERENCE,
-                        run_dir=tmp_path)
+    out = vpr.run_trial("forestsnet", {"lr": 2e-3}, fixed, DATA, seed=3, reference=REFERENCE, run_dir=tmp_path)
     curve = out["val_curve"]
     assert len(curve) == FIXED["epochs"] and all(0.0 <= v <= 1.0 for v in curve)
     # the last epoch's hook saw the final weights, encoded as the trial evaluates (float code)
@@ -45,14 +53,12 @@ def test_val_curve_ends_at_the_final_float_recall_and_test_split_is_recorded(tmp
 
 
 def test_no_recording_by_default(tmp_path):
-    out = vpr.run_trial("forestsnet", {"lr": 2e-3}, FIXED, DATA, seed=3, reference=REFERENCE,
-                        run_dir=tmp_path)
+    out = vpr.run_trial("forestsnet", {"lr": 2e-3}, FIXED, DATA, seed=3, reference=REFERENCE, run_dir=tmp_path)
     assert "val_curve" not in out and "test" not in out and "_state_dict" not in out
 
 
 def test_reference_keeps_weights_that_reproduce_its_recall(tmp_path):
-    vpr.run_trial("forestsnet", {"lr": 2e-3}, FIXED, DATA, seed=3, reference=REFERENCE,
-                  run_dir=tmp_path / "run")
+    vpr.run_trial("forestsnet", {"lr": 2e-3}, FIXED, DATA, seed=3, reference=REFERENCE, run_dir=tmp_path / "run")
     (rec_file,) = (tmp_path / "run" / "references").glob("*.json")
     rec = json.loads(rec_file.read_text())
     assert (tmp_path / "run" / "references" / f"{rec['key']}.pt").is_file()
@@ -73,14 +79,21 @@ def test_distillation_uses_the_twin_as_teacher(tmp_path, monkeypatch):
 
     def spy(model_name, config, data, seed, teacher=None, distill_weight=0.0, epoch_hook=None):
         seen.append((teacher is not None, distill_weight))
-        return real_fit(model_name, config, data, seed, teacher=teacher,
-                        distill_weight=distill_weight, epoch_hook=epoch_hook)
+        return real_fit(
+            model_name, config, data, seed, teacher=teacher, distill_weight=distill_weight, epoch_hook=epoch_hook
+        )
 
     monkeypatch.setattr(vpr, "fit", spy)
-    plain = vpr.run_trial("forestsnet", {"lr": 2e-3}, FIXED, DATA, seed=3, reference=REFERENCE,
-                          run_dir=tmp_path)
-    kd = vpr.run_trial("forestsnet", {"lr": 2e-3}, {**FIXED, "distill_weight": 5.0}, DATA, seed=3,
-                       reference=REFERENCE, run_dir=tmp_path)
+    plain = vpr.run_trial("forestsnet", {"lr": 2e-3}, FIXED, DATA, seed=3, reference=REFERENCE, run_dir=tmp_path)
+    kd = vpr.run_trial(
+        "forestsnet",
+        {"lr": 2e-3},
+        {**FIXED, "distill_weight": 5.0},
+        DATA,
+        seed=3,
+        reference=REFERENCE,
+        run_dir=tmp_path,
+    )
     # the twin is trained once, without a teacher; then the two trials, the second taught
     assert seen == [(False, 0.0), (False, 0.0), (True, 5.0)]
     assert plain["reference"] == kd["reference"]
@@ -88,12 +101,18 @@ def test_distillation_uses_the_twin_as_teacher(tmp_path, monkeypatch):
 
 
 def test_a_cached_reference_without_weights_is_retrained_for_distillation(tmp_path):
-    vpr.run_trial("forestsnet", {"lr": 2e-3}, FIXED, DATA, seed=3, reference=REFERENCE,
-                  run_dir=tmp_path / "run")
+    vpr.run_trial("forestsnet", {"lr": 2e-3}, FIXED, DATA, seed=3, reference=REFERENCE, run_dir=tmp_path / "run")
     for pt in list((tmp_path / "run").rglob("*.pt")) + list((tmp_path / "cache").rglob("*.pt")):
         pt.unlink()  # a record written before references kept their weights
-    out = vpr.run_trial("forestsnet", {"lr": 2e-3}, {**FIXED, "distill_weight": 5.0}, DATA, seed=3,
-                        reference=REFERENCE, run_dir=tmp_path / "run")
+    out = vpr.run_trial(
+        "forestsnet",
+        {"lr": 2e-3},
+        {**FIXED, "distill_weight": 5.0},
+        DATA,
+        seed=3,
+        reference=REFERENCE,
+        run_dir=tmp_path / "run",
+    )
     assert np.isfinite(out["bcr"])
     assert len(list((tmp_path / "run" / "references").glob("*.pt"))) == 1
     assert torch.load(next((tmp_path / "run" / "references").glob("*.pt")), weights_only=True)

@@ -16,6 +16,7 @@ The public API::
 
 Heavy parts (torch models, data) are imported only when used.
 """
+
 from __future__ import annotations
 
 import os
@@ -46,11 +47,29 @@ from .optimizers.options import Option
 from .space import Space, SpaceError
 from .study import Study, StudyError, Trial, TrialFailed
 
-__all__ = ["Space", "SpaceError", "Study", "StudyError", "Trial", "TrialFailed", "Optimizer",
-           "OptimizerError", "Candidate", "Result", "register_optimizer", "get_optimizer",
-           "make_optimizer", "available_optimizers", "load_model", "VprsearchError",
-           "BatchedOptimizer", "Option", "register_model", "register_objective_kind",
-           "__version__"]
+__all__ = [
+    "Space",
+    "SpaceError",
+    "Study",
+    "StudyError",
+    "Trial",
+    "TrialFailed",
+    "Optimizer",
+    "OptimizerError",
+    "Candidate",
+    "Result",
+    "register_optimizer",
+    "get_optimizer",
+    "make_optimizer",
+    "available_optimizers",
+    "load_model",
+    "VprsearchError",
+    "BatchedOptimizer",
+    "Option",
+    "register_model",
+    "register_objective_kind",
+    "__version__",
+]
 
 
 def load_model(path: str) -> Any:

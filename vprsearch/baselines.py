@@ -4,6 +4,7 @@ descriptor = z-normalise(grey(resize(image, 32x16))), compared by cosine: each i
 becomes 512 numbers, resized with INTER_AREA, standardised per image and
 L2-normalised so that the inner product is the cosine similarity.
 """
+
 from __future__ import annotations
 
 import cv2

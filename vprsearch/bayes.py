@@ -33,6 +33,7 @@ moves (``emcee.moves.DEMove``), seeded from ``SamplerSettings.seed``. Diagnostic
 (``get_autocorr_time(quiet=True)``) of the kept chain; a warning when the kept chain
 is shorter than 50 autocorrelation times (emcee's own rule of thumb).
 """
+
 from __future__ import annotations
 
 import logging
@@ -47,14 +48,15 @@ from scipy.special import gammaln, logsumexp
 
 __all__ = ["SamplerSettings", "best_pair", "plackett_luce", "hdi", "run_emcee"]
 
-NU_MEAN_MINUS_ONE = 29.0     # Kruschke 2013: nu - 1 ~ Exp(mean 29)
+NU_MEAN_MINUS_ONE = 29.0  # Kruschke 2013: nu - 1 ~ Exp(mean 29)
 PL_PRIOR_SD = 1.5
-AUTOCORR_FACTOR = 50         # warn when kept steps < 50 tau
+AUTOCORR_FACTOR = 50  # warn when kept steps < 50 tau
 
 
 @dataclass(frozen=True)
 class SamplerSettings:
     """emcee settings: walkers, total steps, burn-in steps discarded, and the seed."""
+
     walkers: int = 32
     steps: int = 3000
     burn: int = 1000
@@ -62,8 +64,10 @@ class SamplerSettings:
 
     def __post_init__(self) -> None:
         if self.walkers < 4 or self.steps < 2 or not 0 <= self.burn < self.steps:
-            raise ValueError(f"sampler settings need walkers >= 4 and 0 <= burn < steps, got "
-                             f"walkers={self.walkers}, steps={self.steps}, burn={self.burn}")
+            raise ValueError(
+                f"sampler settings need walkers >= 4 and 0 <= burn < steps, got "
+                f"walkers={self.walkers}, steps={self.steps}, burn={self.burn}"
+            )
 
 
 def hdi(samples: np.ndarray, mass: float = 0.95) -> list[float]:
@@ -86,15 +90,14 @@ def run_emcee(log_prob, p0: np.ndarray, settings: SamplerSettings) -> tuple[np.n
     walkers, ndim = p0.shape
     # Differential-evolution proposals (ter Braak 2006): about 3x shorter autocorrelation
     # times than the default stretch move on these small models, at the same cost.
-    sampler = emcee.EnsembleSampler(walkers, ndim, log_prob, vectorize=True,
-                                    moves=emcee.moves.DEMove())
+    sampler = emcee.EnsembleSampler(walkers, ndim, log_prob, vectorize=True, moves=emcee.moves.DEMove())
     state = emcee.State(p0, random_state=np.random.RandomState(settings.seed).get_state())
     sampler.run_mcmc(state, settings.steps, progress=False)
     kept = settings.steps - settings.burn
     # quiet=True still logs a warning through the root logger; we report our own.
     logging.disable(logging.WARNING)
     try:
-        with np.errstate(invalid="ignore", divide="ignore"):   # a stuck walker: acf[0] = 0
+        with np.errstate(invalid="ignore", divide="ignore"):  # a stuck walker: acf[0] = 0
             tau = np.atleast_1d(sampler.get_autocorr_time(discard=settings.burn, quiet=True))
     finally:
         logging.disable(logging.NOTSET)
@@ -103,17 +106,24 @@ def run_emcee(log_prob, p0: np.ndarray, settings: SamplerSettings) -> tuple[np.n
     stuck = int(np.sum(sampler.acceptance_fraction == 0))
     warning = None
     if not finite.all():
-        warning = (f"autocorrelation time not estimable for parameter(s) "
-                   f"{np.nonzero(~finite)[0].tolist()} ({stuck} of {walkers} walkers never "
-                   f"moved): the posterior is degenerate (e.g. identical scores in a group); "
-                   f"read these probabilities with care")
+        warning = (
+            f"autocorrelation time not estimable for parameter(s) "
+            f"{np.nonzero(~finite)[0].tolist()} ({stuck} of {walkers} walkers never "
+            f"moved): the posterior is degenerate (e.g. identical scores in a group); "
+            f"read these probabilities with care"
+        )
     elif kept < AUTOCORR_FACTOR * tau_max:
-        warning = (f"chain of {kept} kept steps is shorter than {AUTOCORR_FACTOR} "
-                   f"autocorrelation times ({AUTOCORR_FACTOR} x {tau_max:.1f} = "
-                   f"{AUTOCORR_FACTOR * tau_max:.0f}): use more steps")
+        warning = (
+            f"chain of {kept} kept steps is shorter than {AUTOCORR_FACTOR} "
+            f"autocorrelation times ({AUTOCORR_FACTOR} x {tau_max:.1f} = "
+            f"{AUTOCORR_FACTOR * tau_max:.0f}): use more steps"
+        )
     diag = {
-        "walkers": walkers, "steps": settings.steps, "burn": settings.burn,
-        "seed": settings.seed, "kept_steps": kept,
+        "walkers": walkers,
+        "steps": settings.steps,
+        "burn": settings.burn,
+        "seed": settings.seed,
+        "kept_steps": kept,
         "acceptance": float(np.mean(sampler.acceptance_fraction)),
         "autocorr_time": [float(t) if math.isfinite(t) else None for t in tau],
         "autocorr_time_max": tau_max if math.isfinite(tau_max) else None,
@@ -126,13 +136,19 @@ def run_emcee(log_prob, p0: np.ndarray, settings: SamplerSettings) -> tuple[np.n
 # ------------------------------------------------------------------ BEST
 def _t_logpdf(y: np.ndarray, mu: np.ndarray, sigma: np.ndarray, nu: np.ndarray) -> np.ndarray:
     """Student-t log density summed over observations: y [n], params [W] -> [W]."""
-    z = (y[None, :] - mu[:, None]) / sigma[:, None]                        # [W, n]
+    z = (y[None, :] - mu[:, None]) / sigma[:, None]  # [W, n]
     const = gammaln((nu + 1) / 2) - gammaln(nu / 2) - 0.5 * np.log(nu * np.pi) - np.log(sigma)
     return y.size * const - (nu + 1) / 2 * np.log1p(z * z / nu[:, None]).sum(axis=1)
 
 
-def best_pair(y_a: Sequence[float], y_b: Sequence[float], *, direction: str, rope: float,
-              settings: SamplerSettings = SamplerSettings()) -> dict[str, Any]:
+def best_pair(
+    y_a: Sequence[float],
+    y_b: Sequence[float],
+    *,
+    direction: str,
+    rope: float,
+    settings: SamplerSettings = SamplerSettings(),
+) -> dict[str, Any]:
     """BEST comparison of two groups of final scores (Kruschke 2013), see module doc.
 
     Returns P(A better by more than ROPE), P(practically equal), P(B better), the
@@ -144,8 +160,7 @@ def best_pair(y_a: Sequence[float], y_b: Sequence[float], *, direction: str, rop
         raise ValueError(f"rope must be a finite number >= 0, got {rope!r}")
     ya, yb = np.asarray(y_a, dtype=float), np.asarray(y_b, dtype=float)
     if ya.size < 1 or yb.size < 1 or not (np.isfinite(ya).all() and np.isfinite(yb).all()):
-        raise ValueError(f"BEST needs at least one finite score per group, got "
-                         f"{ya.size} and {yb.size}")
+        raise ValueError(f"BEST needs at least one finite score per group, got {ya.size} and {yb.size}")
     sign = 1.0 if direction == "maximize" else -1.0
     pooled = np.concatenate([ya, yb])
     m = float(pooled.mean())
@@ -153,20 +168,32 @@ def best_pair(y_a: Sequence[float], y_b: Sequence[float], *, direction: str, rop
     base = {"n_a": int(ya.size), "n_b": int(yb.size), "rope": float(rope)}
     if not s > 0:
         # Every score identical: the difference is exactly 0, no sampling needed.
-        return {**base, "p_a_better": 0.0, "p_equal": 1.0, "p_b_better": 0.0,
-                "diff_mean": 0.0, "diff_hdi95": [0.0, 0.0],
-                "diagnostics": None, "note": "all scores identical: difference is 0"}
+        return {
+            **base,
+            "p_a_better": 0.0,
+            "p_equal": 1.0,
+            "p_b_better": 0.0,
+            "diff_mean": 0.0,
+            "diff_hdi95": [0.0, 0.0],
+            "diagnostics": None,
+            "note": "all scores identical: difference is 0",
+        }
     lo_s, hi_s = math.log(s / 1000), math.log(s * 1000)
     mu_sd = 1000 * s
 
-    def log_prob(p: np.ndarray) -> np.ndarray:               # p [W, 5]
+    def log_prob(p: np.ndarray) -> np.ndarray:  # p [W, 5]
         mu_a, mu_b, ls_a, ls_b, lnu = p.T
         inside = (ls_a > lo_s) & (ls_a < hi_s) & (ls_b > lo_s) & (ls_b < hi_s)
         ls_a_c, ls_b_c = np.clip(ls_a, lo_s, hi_s), np.clip(ls_b, lo_s, hi_s)
         nu = 1.0 + np.exp(np.clip(lnu, -20, 20))
-        lp = (-0.5 * ((mu_a - m) / mu_sd) ** 2 - 0.5 * ((mu_b - m) / mu_sd) ** 2
-              + ls_a_c + ls_b_c                               # U(sigma) in log sigma: Jacobian
-              - (nu - 1) / NU_MEAN_MINUS_ONE + lnu)           # Exp(nu - 1) in log: Jacobian
+        lp = (
+            -0.5 * ((mu_a - m) / mu_sd) ** 2
+            - 0.5 * ((mu_b - m) / mu_sd) ** 2
+            + ls_a_c
+            + ls_b_c  # U(sigma) in log sigma: Jacobian
+            - (nu - 1) / NU_MEAN_MINUS_ONE
+            + lnu
+        )  # Exp(nu - 1) in log: Jacobian
         lp = lp + _t_logpdf(ya, mu_a, np.exp(ls_a_c), nu) + _t_logpdf(yb, mu_b, np.exp(ls_b_c), nu)
         return np.where(inside & (np.abs(lnu) < 20), lp, -np.inf)
 
@@ -174,30 +201,38 @@ def best_pair(y_a: Sequence[float], y_b: Sequence[float], *, direction: str, rop
     # Start near the data (the vague priors do not help an initial guess).
     sd_a = float(ya.std(ddof=1)) if ya.size > 1 else s
     sd_b = float(yb.std(ddof=1)) if yb.size > 1 else s
-    centre = np.array([ya.mean(), yb.mean(),
-                       np.clip(math.log(max(sd_a, s / 100)), lo_s + 1, hi_s - 1),
-                       np.clip(math.log(max(sd_b, s / 100)), lo_s + 1, hi_s - 1),
-                       math.log(NU_MEAN_MINUS_ONE)])
+    centre = np.array(
+        [
+            ya.mean(),
+            yb.mean(),
+            np.clip(math.log(max(sd_a, s / 100)), lo_s + 1, hi_s - 1),
+            np.clip(math.log(max(sd_b, s / 100)), lo_s + 1, hi_s - 1),
+            math.log(NU_MEAN_MINUS_ONE),
+        ]
+    )
     scale = np.array([s / math.sqrt(ya.size), s / math.sqrt(yb.size), 0.3, 0.3, 0.5]) * 0.1
     p0 = centre + scale * rng.standard_normal((settings.walkers, 5))
     chain, diag = run_emcee(log_prob, p0, settings)
     d = sign * (chain[:, 0] - chain[:, 1])
-    return {**base,
-            "p_a_better": float(np.mean(d > rope)),
-            "p_equal": float(np.mean(np.abs(d) <= rope)),
-            "p_b_better": float(np.mean(d < -rope)),
-            "diff_mean": float(d.mean()), "diff_hdi95": hdi(d),
-            "diagnostics": diag, "note": None}
+    return {
+        **base,
+        "p_a_better": float(np.mean(d > rope)),
+        "p_equal": float(np.mean(np.abs(d) <= rope)),
+        "p_b_better": float(np.mean(d < -rope)),
+        "diff_mean": float(d.mean()),
+        "diff_hdi95": hdi(d),
+        "diagnostics": diag,
+        "note": None,
+    }
 
 
 # ---------------------------------------------------------- Plackett-Luce
-def _stages(blocks: Sequence[dict[int, float]], k: int, sign: float
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _stages(blocks: Sequence[dict[int, float]], k: int, sign: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per stage (block, tie group): member counts [S, K], remaining mask [S, K], |G| [S]."""
     num, mask, size = [], [], []
     for block in blocks:
         items = sorted(block)
-        vals = {i: sign * block[i] for i in items}            # larger = better
+        vals = {i: sign * block[i] for i in items}  # larger = better
         remaining = set(items)
         for v in sorted(set(vals.values()), reverse=True):
             group = [i for i in items if vals[i] == v]
@@ -205,7 +240,7 @@ def _stages(blocks: Sequence[dict[int, float]], k: int, sign: float
             row[group] = 1.0
             m = np.zeros(k, dtype=bool)
             m[list(remaining)] = True
-            if len(remaining) > len(group):                   # a last group adds 0
+            if len(remaining) > len(group):  # a last group adds 0
                 num.append(row)
                 mask.append(m)
                 size.append(len(group))
@@ -215,8 +250,9 @@ def _stages(blocks: Sequence[dict[int, float]], k: int, sign: float
     return np.array(num), np.array(mask), np.array(size, dtype=float)
 
 
-def plackett_luce(blocks: Sequence[dict[int, float]], k: int, *, direction: str,
-                  settings: SamplerSettings = SamplerSettings()) -> dict[str, Any]:
+def plackett_luce(
+    blocks: Sequence[dict[int, float]], k: int, *, direction: str, settings: SamplerSettings = SamplerSettings()
+) -> dict[str, Any]:
     """Plackett–Luce posterior over ``k`` optimizers from per-block scores.
 
     ``blocks``: one dict per block mapping optimizer index (0..k-1) -> final score;
@@ -232,29 +268,29 @@ def plackett_luce(blocks: Sequence[dict[int, float]], k: int, *, direction: str,
     sign = 1.0 if direction == "maximize" else -1.0
     num, mask, size = _stages([b for b in blocks if len(b) >= 2], k, sign)
     if num.shape[0] == 0:
-        raise ValueError("Plackett-Luce needs at least one block ranking two or more "
-                         "optimizers with different scores")
+        raise ValueError("Plackett-Luce needs at least one block ranking two or more optimizers with different scores")
 
-    def full(p: np.ndarray) -> np.ndarray:                    # [W, K-1] -> [W, K]
+    def full(p: np.ndarray) -> np.ndarray:  # [W, K-1] -> [W, K]
         return np.concatenate([p, -p.sum(axis=1, keepdims=True)], axis=1)
 
     def log_prob(p: np.ndarray) -> np.ndarray:
-        th = full(p)                                          # [W, K]
+        th = full(p)  # [W, K]
         lp = -0.5 * np.sum((th / PL_PRIOR_SD) ** 2, axis=1)
-        masked = np.where(mask[None, :, :], th[:, None, :], -np.inf)   # [W, S, K]
-        ll = th @ num.T - size[None, :] * logsumexp(masked, axis=2)     # [W, S]
+        masked = np.where(mask[None, :, :], th[:, None, :], -np.inf)  # [W, S, K]
+        ll = th @ num.T - size[None, :] * logsumexp(masked, axis=2)  # [W, S]
         return lp + ll.sum(axis=1)
 
     rng = np.random.default_rng(settings.seed)
     p0 = 0.1 * rng.standard_normal((settings.walkers, k - 1))
     chain, diag = run_emcee(log_prob, p0, settings)
-    th = full(chain)                                          # [N, K]
+    th = full(chain)  # [N, K]
     best = np.argmax(th, axis=1)
-    ranks = (-th).argsort(axis=1).argsort(axis=1) + 1         # 1 = largest worth
-    return {"p_best": [float(np.mean(best == i)) for i in range(k)],
-            "worth_mean": [float(v) for v in th.mean(axis=0)],
-            "expected_rank": [float(v) for v in ranks.mean(axis=0)],
-            "p_greater": [[float(np.mean(th[:, i] > th[:, j])) for j in range(k)]
-                          for i in range(k)],
-            "n_blocks": int(sum(1 for b in blocks if len(b) >= 2)),
-            "diagnostics": diag}
+    ranks = (-th).argsort(axis=1).argsort(axis=1) + 1  # 1 = largest worth
+    return {
+        "p_best": [float(np.mean(best == i)) for i in range(k)],
+        "worth_mean": [float(v) for v in th.mean(axis=0)],
+        "expected_rank": [float(v) for v in ranks.mean(axis=0)],
+        "p_greater": [[float(np.mean(th[:, i] > th[:, j])) for j in range(k)] for i in range(k)],
+        "n_blocks": int(sum(1 for b in blocks if len(b) >= 2)),
+        "diagnostics": diag,
+    }

@@ -1,4 +1,5 @@
 """vprsearch: hyperparameter search for visual place recognition models (argparse only)."""
+
 from __future__ import annotations
 
 import argparse
@@ -22,7 +23,7 @@ from .errors import VprsearchError
 EXECUTORS = ("serial", "process", "dask")
 DEFAULT_BUDGET = {"model": 12, "function": 200}
 DEFAULT_OPTIMIZER = "roa"
-SCHEDULER_TIMEOUT = 10.0    # s for an address to answer as a Dask scheduler
+SCHEDULER_TIMEOUT = 10.0  # s for an address to answer as a Dask scheduler
 
 
 class UsageError(VprsearchError):
@@ -49,12 +50,12 @@ def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: 
     from .space import FORMATS, Space, SpaceError
 
     try:
-        raw = Space.from_yaml(path).to_dict()   # validates the file itself first
+        raw = Space.from_yaml(path).to_dict()  # validates the file itself first
         check_settings(raw["objective"], raw["fixed"], f"{path}: fixed")
         check_settings(raw["objective"], sets, "--set")
     except (SpaceError, ConfigError) as e:
         raise UsageError(str(e)) from None
-    for key, value in sets.items():             # --set pins a setting (a searched one too)
+    for key, value in sets.items():  # --set pins a setting (a searched one too)
         raw["params"].pop(key, None)
         raw["fixed"][key] = value
     if not raw["params"]:
@@ -67,8 +68,11 @@ def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: 
         if not Path(data).is_dir():
             raise UsageError(f"--data {data}: no such folder")
         # the space's own reading options (split, tolerance, ...) stay when the layout is the same
-        keep = ({k: v for k, v in raw["data"].items() if k not in ("path", "format", "dataset")}
-                if raw["data"].get("format") == data_format else {})
+        keep = (
+            {k: v for k, v in raw["data"].items() if k not in ("path", "format", "dataset")}
+            if raw["data"].get("format") == data_format
+            else {}
+        )
         raw["data"] = {"path": str(Path(data).resolve()), "format": data_format, **keep}
     try:
         space = Space.from_dict(raw, source=path)
@@ -84,7 +88,7 @@ def _check_scheduler(address: str) -> None:
 
     hostport = address.split("://", 1)[-1]
     host, _, port = hostport.rpartition(":")
-    try:   # a closed port is told at once, without starting a Dask client
+    try:  # a closed port is told at once, without starting a Dask client
         with socket.create_connection((host or "127.0.0.1", int(port)), timeout=5):
             pass
     except (OSError, ValueError) as e:
@@ -97,8 +101,12 @@ def _check_scheduler(address: str) -> None:
 
 def _check_flags(args: argparse.Namespace) -> None:
     """Numbers that cannot be right, whatever the space: refused before anything else."""
-    for flag, v in (("--budget", args.budget), ("--workers", args.workers),
-                    ("--max-failures", args.max_failures), ("--threads", args.threads)):
+    for flag, v in (
+        ("--budget", args.budget),
+        ("--workers", args.workers),
+        ("--max-failures", args.max_failures),
+        ("--threads", args.threads),
+    ):
         if v is not None and v < 1:
             raise UsageError(f"{flag} must be >= 1, got {v}")
     if args.seed is not None and args.seed < 0:
@@ -115,13 +123,18 @@ def _check_flags(args: argparse.Namespace) -> None:
 def _device_flags(args: argparse.Namespace, meta: dict, space: Any) -> dict[str, Any]:
     """``--device/--precision/--deterministic/--trials-per-gpu``; on a resume, what the run
     was started with where a flag is not given. Runtime settings: not part of the space."""
-    given = {"device": args.device, "precision": args.precision,
-             "deterministic": args.deterministic, "trials_per_gpu": args.trials_per_gpu}
+    given = {
+        "device": args.device,
+        "precision": args.precision,
+        "deterministic": args.deterministic,
+        "trials_per_gpu": args.trials_per_gpu,
+    }
     if "function" in space.objective:
         named = [f"--{k.replace('_', '-')}" for k, v in given.items() if v is not None]
         if named:
-            raise UsageError(f"{', '.join(named)}: a benchmark-function space trains no model; "
-                             f"these are for model spaces")
+            raise UsageError(
+                f"{', '.join(named)}: a benchmark-function space trains no model; these are for model spaces"
+            )
         return {}
     saved = meta.get("runtime") or {}
     out = {k: v if v is not None else saved.get(k) for k, v in given.items()}
@@ -129,17 +142,29 @@ def _device_flags(args: argparse.Namespace, meta: dict, space: Any) -> dict[str,
     return out
 
 
-def _check_devices(flags: dict[str, Any], space: Any, executor: str, workers: int,
-                   scheduler: str | None, run_dir: Path, from_meta: bool) -> Any:
+def _check_devices(
+    flags: dict[str, Any],
+    space: Any,
+    executor: str,
+    workers: int,
+    scheduler: str | None,
+    run_dir: Path,
+    from_meta: bool,
+) -> Any:
     """The run's device plan, checked on this machine before anything is written."""
     from .study.devices import plan_study_devices
 
     try:
-        return plan_study_devices(space, executor=executor, workers=workers, scheduler=scheduler,
-                                  **flags)
-    except ValueError as e:   # DeviceError, GpuPlanError: one line
-        hint = (f" (the run in {run_dir} was started with these settings; give --device/"
-                f"--precision to run it on this machine)") if from_meta else ""
+        return plan_study_devices(space, executor=executor, workers=workers, scheduler=scheduler, **flags)
+    except ValueError as e:  # DeviceError, GpuPlanError: one line
+        hint = (
+            (
+                f" (the run in {run_dir} was started with these settings; give --device/"
+                f"--precision to run it on this machine)"
+            )
+            if from_meta
+            else ""
+        )
         raise UsageError(f"{e}{hint}") from None
 
 
@@ -152,27 +177,39 @@ def _check_run_folder(run_dir: Path, resume: bool) -> None:
         raise UsageError(f"--resume {run_dir}: no such folder")
     if run_dir.is_dir():
         if not os.access(run_dir, os.W_OK | os.X_OK):
-            raise UsageError(f"run folder {run_dir} is read-only; make it writable "
-                             f"(chmod u+w {run_dir}) or copy it elsewhere and resume the copy")
+            raise UsageError(
+                f"run folder {run_dir} is read-only; make it writable "
+                f"(chmod u+w {run_dir}) or copy it elsewhere and resume the copy"
+            )
         return
     parent = next((p for p in run_dir.absolute().parents if p.exists()), None)
     if parent is not None and not (parent.is_dir() and os.access(parent, os.W_OK | os.X_OK)):
-        raise UsageError(f"--run-dir {run_dir}: cannot create it, {parent} is not a writable "
-                         f"folder; choose another --run-dir")
+        raise UsageError(
+            f"--run-dir {run_dir}: cannot create it, {parent} is not a writable folder; choose another --run-dir"
+        )
 
 
 def _refuse_with_resume(args: argparse.Namespace) -> None:
     """``--resume`` continues a run exactly as it started: flags that would change it are refused."""
-    given = [flag for flag, on in (
-        ("--seed", args.seed is not None), ("--optimizer", args.optimizer is not None),
-        ("--opt", bool(args.opt)), ("--run-dir", args.run_dir is not None),
-        ("--set", bool(args.set) and not args.space),
-        ("--data", args.data is not None and not args.space),
-        ("--data-format", args.data_format is not None and not args.space)) if on]
+    given = [
+        flag
+        for flag, on in (
+            ("--seed", args.seed is not None),
+            ("--optimizer", args.optimizer is not None),
+            ("--opt", bool(args.opt)),
+            ("--run-dir", args.run_dir is not None),
+            ("--set", bool(args.set) and not args.space),
+            ("--data", args.data is not None and not args.space),
+            ("--data-format", args.data_format is not None and not args.space),
+        )
+        if on
+    ]
     if given:
-        raise UsageError(f"--resume {args.resume} continues the run as it was started; "
-                         f"{', '.join(given)} cannot change it (start a new run for that; "
-                         f"--budget N raises the budget)")
+        raise UsageError(
+            f"--resume {args.resume} continues the run as it was started; "
+            f"{', '.join(given)} cannot change it (start a new run for that; "
+            f"--budget N raises the budget)"
+        )
 
 
 @dataclass
@@ -186,7 +223,7 @@ class _RunPlan:
     seed: int
     budget: int
     resume: bool
-    meta: dict[str, Any]   # the journal's, {} for a new run
+    meta: dict[str, Any]  # the journal's, {} for a new run
 
 
 def _resumed_run(args: argparse.Namespace) -> _RunPlan:
@@ -204,19 +241,23 @@ def _resumed_run(args: argparse.Namespace) -> _RunPlan:
         saved = run_space(run_dir, meta)
     except StudyError as e:
         raise UsageError(str(e)) from None
-    given = saved if not args.space else _load_space(args.space, parse_assignments(args.set, "--set"),
-                                                     args.data, args.data_format)
+    given = (
+        saved
+        if not args.space
+        else _load_space(args.space, parse_assignments(args.set, "--set"), args.data, args.data_format)
+    )
     budget = meta["budget"] if args.budget is None else args.budget
     try:
         check_resume(run_dir, meta, given, meta["optimizer"], meta["seed"], budget, saved=saved)
     except ResumeMismatch as e:
         raise UsageError(_resume_refusal(e, args, run_dir)) from None
     if _apply_fidelity(saved, args).fingerprint() != saved.fingerprint():
-        raise UsageError(f"--resume {run_dir} continues the run as it was started; "
-                         f"--fidelity cannot change it (start a new run for that)")
+        raise UsageError(
+            f"--resume {run_dir} continues the run as it was started; "
+            f"--fidelity cannot change it (start a new run for that)"
+        )
     _check_saved_space(saved)
-    return _RunPlan(saved, run_dir, meta["optimizer"], meta["optimizer_options"], meta["seed"],
-                    budget, True, meta)
+    return _RunPlan(saved, run_dir, meta["optimizer"], meta["optimizer_options"], meta["seed"], budget, True, meta)
 
 
 def _resume_refusal(e: Any, args: argparse.Namespace, run_dir: Path) -> str:
@@ -225,8 +266,10 @@ def _resume_refusal(e: Any, args: argparse.Namespace, run_dir: Path) -> str:
         diff = "; ".join(e.given.differences(e.saved)[:6])
         return f"cannot resume {run_dir}: {args.space} differs from the run's space ({diff})"
     if e.key == "budget":
-        return (f"--budget {e.given}: the run in {run_dir} was started with budget {e.saved}; "
-                f"a resume can raise it, not lower it")
+        return (
+            f"--budget {e.given}: the run in {run_dir} was started with budget {e.saved}; "
+            f"a resume can raise it, not lower it"
+        )
     return str(e)
 
 
@@ -237,8 +280,9 @@ def _new_run(args: argparse.Namespace) -> _RunPlan:
 
     if not args.space:
         raise UsageError("give --space FILE (or --resume RUN_DIR)")
-    space = _apply_fidelity(_load_space(args.space, parse_assignments(args.set, "--set"),
-                                        args.data, args.data_format), args)
+    space = _apply_fidelity(
+        _load_space(args.space, parse_assignments(args.set, "--set"), args.data, args.data_format), args
+    )
     optimizer = args.optimizer or DEFAULT_OPTIMIZER
     seed = args.seed if args.seed is not None else 0
     options = parse_assignments(args.opt, "--opt")
@@ -249,16 +293,17 @@ def _new_run(args: argparse.Namespace) -> _RunPlan:
     if (run_dir / "journal.sqlite").exists():
         meta = _read_meta(run_dir)
         if not same_run(meta, space, optimizer, options, seed, budget):
-            raise UsageError(f"run folder {run_dir} exists and holds a different run; resume "
-                             f"it with --resume {run_dir} or choose another --run-dir")
+            raise UsageError(
+                f"run folder {run_dir} exists and holds a different run; resume "
+                f"it with --resume {run_dir} or choose another --run-dir"
+            )
     elif run_dir.exists() and any(run_dir.iterdir()):
         raise UsageError(f"run folder {run_dir} exists and is not a vprsearch run")
     # the same command again over its journal: carry on
     return _RunPlan(space, run_dir, optimizer, options, seed, budget, bool(meta), meta)
 
 
-def _workers_and_executor(args: argparse.Namespace, plan: _RunPlan,
-                          device_flags: dict[str, Any]) -> tuple[int, str]:
+def _workers_and_executor(args: argparse.Namespace, plan: _RunPlan, device_flags: dict[str, Any]) -> tuple[int, str]:
     # model trials take tens of seconds: by default one worker process per core
     # (1 torch thread each); benchmark functions are faster in the driver itself
     default_workers = 1 if "function" in plan.space.objective else max(1, os.cpu_count() or 1)
@@ -273,8 +318,9 @@ def _workers_and_executor(args: argparse.Namespace, plan: _RunPlan,
     return workers, executor
 
 
-def _open_study(args: argparse.Namespace, plan: _RunPlan, workers: int, executor: str,
-                device_flags: dict[str, Any]) -> Any:
+def _open_study(
+    args: argparse.Namespace, plan: _RunPlan, workers: int, executor: str, device_flags: dict[str, Any]
+) -> Any:
     """The :class:`Study` over the run folder (a folder made here is removed if it fails)."""
     from .optimizers.base import OptimizerError
     from .study import Study, StudyError
@@ -282,18 +328,31 @@ def _open_study(args: argparse.Namespace, plan: _RunPlan, workers: int, executor
     run_dir = plan.run_dir
     created = not run_dir.exists()
     try:
-        return Study(plan.space, plan.optimizer, budget=plan.budget, seed=plan.seed,
-                     optimizer_options=plan.options, workers=workers, executor=executor,
-                     scheduler=args.scheduler, threads_per_worker=args.threads,
-                     trial_timeout=args.trial_timeout, max_failures=args.max_failures,
-                     run_dir=run_dir, resume=plan.resume, keep_models=args.keep_models,
-                     progress=not args.quiet and sys.stderr.isatty(), **device_flags)
+        return Study(
+            plan.space,
+            plan.optimizer,
+            budget=plan.budget,
+            seed=plan.seed,
+            optimizer_options=plan.options,
+            workers=workers,
+            executor=executor,
+            scheduler=args.scheduler,
+            threads_per_worker=args.threads,
+            trial_timeout=args.trial_timeout,
+            max_failures=args.max_failures,
+            run_dir=run_dir,
+            resume=plan.resume,
+            keep_models=args.keep_models,
+            progress=not args.quiet and sys.stderr.isatty(),
+            **device_flags,
+        )
     except (OptimizerError, ValueError, StudyError, OSError, sqlite3.Error) as e:
         if created:
             _remove_if_empty(run_dir)
         if isinstance(e, (OSError, sqlite3.Error)):
-            raise UsageError(f"run folder {run_dir}: {_os_message(e)}; check that it is "
-                             f"writable and has free space") from None
+            raise UsageError(
+                f"run folder {run_dir}: {_os_message(e)}; check that it is writable and has free space"
+            ) from None
         raise UsageError(str(e)) from None
 
 
@@ -308,37 +367,46 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except OptimizerError as e:
         raise UsageError(str(e)) from None
     if args.executor == "dask" and args.scheduler:
-        _check_scheduler(args.scheduler)        # before the run folder is made
+        _check_scheduler(args.scheduler)  # before the run folder is made
     device_flags = _device_flags(args, plan.meta, plan.space)
     workers, executor = _workers_and_executor(args, plan, device_flags)
     devices = None
     if device_flags:
         from_meta = bool(plan.meta.get("runtime")) and args.device is None and args.precision is None
-        devices = _check_devices(device_flags, plan.space, executor, workers, args.scheduler,
-                                 plan.run_dir, from_meta)
+        devices = _check_devices(device_flags, plan.space, executor, workers, args.scheduler, plan.run_dir, from_meta)
     study = _open_study(args, plan, workers, executor, device_flags)
     run_dir = plan.run_dir
     if not args.quiet:
-        print(f"vprsearch: {'resuming' if plan.resume else 'running'} {plan.space.name} with "
-              f"{plan.optimizer}, budget {plan.budget}, seed {plan.seed}, {executor} x{workers}"
-              f"{_plan_text(devices)} -> {run_dir}", file=sys.stderr)
+        print(
+            f"vprsearch: {'resuming' if plan.resume else 'running'} {plan.space.name} with "
+            f"{plan.optimizer}, budget {plan.budget}, seed {plan.seed}, {executor} x{workers}"
+            f"{_plan_text(devices)} -> {run_dir}",
+            file=sys.stderr,
+        )
     if study.budget_extended_from is not None:
-        print(f"vprsearch: budget raised from {study.budget_extended_from} to {plan.budget} new "
-              f"evaluations", file=sys.stderr)
+        print(
+            f"vprsearch: budget raised from {study.budget_extended_from} to {plan.budget} new evaluations",
+            file=sys.stderr,
+        )
     try:
         with _sigterm_as_interrupt():
             best = study.run()
     except KeyboardInterrupt as e:
         name = "SIGTERM" if isinstance(e, _Terminated) else "interrupted"
-        print(f"vprsearch: {name}: stopped cleanly; leaderboard: {run_dir / 'leaderboard.json'}; "
-              f"resume with --resume {run_dir}", file=sys.stderr)
+        print(
+            f"vprsearch: {name}: stopped cleanly; leaderboard: {run_dir / 'leaderboard.json'}; "
+            f"resume with --resume {run_dir}",
+            file=sys.stderr,
+        )
         return 143 if isinstance(e, _Terminated) else 130
     except StudyError as e:
         raise UsageError(str(e)) from None
     except (OSError, sqlite3.Error) as e:
-        raise UsageError(f"run folder {run_dir}: {_os_message(e)}; every finished trial is in "
-                         f"the journal: free space (or fix permissions), then resume with "
-                         f"--resume {run_dir}") from None
+        raise UsageError(
+            f"run folder {run_dir}: {_os_message(e)}; every finished trial is in "
+            f"the journal: free space (or fix permissions), then resume with "
+            f"--resume {run_dir}"
+        ) from None
     return _report_run(study, best, run_dir)
 
 
@@ -346,13 +414,14 @@ def _report_run(study: Any, best: Any, run_dir: Path) -> int:
     """The end of ``vprsearch run``: counts, the best trial, the first failure; the exit code."""
     lb = run_dir / "leaderboard.json"
     counts = json.loads(lb.read_text())["counts"]
-    print(f"{study.n_evaluations} trials ({counts['ok']} ok, {counts['failed']} failed, "
-          f"{counts['timeout']} timed out, "
-          f"{str(counts['pruned']) + ' pruned, ' if counts['pruned'] else ''}"
-          f"{counts['repeats']} repeats) in {study.wall_seconds:.1f} s")
+    print(
+        f"{study.n_evaluations} trials ({counts['ok']} ok, {counts['failed']} failed, "
+        f"{counts['timeout']} timed out, "
+        f"{str(counts['pruned']) + ' pruned, ' if counts['pruned'] else ''}"
+        f"{counts['repeats']} repeats) in {study.wall_seconds:.1f} s"
+    )
     if best is not None:
-        print(f"best {study.score_key} = {best.value:.6g} (trial {best.number}): "
-              f"{json.dumps(best.params)}")
+        print(f"best {study.score_key} = {best.value:.6g} (trial {best.number}): {json.dumps(best.params)}")
     print(f"leaderboard: {lb}")
     failed = [t for t in study.history if t.status not in ("ok", "pruned") and t.repeat_of is None]
     if failed:
@@ -402,8 +471,10 @@ def _apply_fidelity(space: Any, args: argparse.Namespace) -> Any:
         if "max_epochs" not in block:
             epochs = space.fixed.get("epochs")
             if isinstance(epochs, bool) or not isinstance(epochs, int):
-                raise UsageError(f"--fidelity {args.fidelity}: give --max-epochs (the space has "
-                                 f"no fidelity block and no fixed epochs)")
+                raise UsageError(
+                    f"--fidelity {args.fidelity}: give --max-epochs (the space has "
+                    f"no fidelity block and no fixed epochs)"
+                )
             block["max_epochs"] = epochs
         block.setdefault("min_epochs", 1)
         raw["fidelity"] = block
@@ -488,7 +559,7 @@ def _load_leaderboard(run_dir: str) -> dict:
         raise UsageError(f"{path}: no leaderboard (is {run_dir} a vprsearch run folder?)")
     try:
         return read_leaderboard(path)
-    except (ValueError, OSError) as e:   # LeaderboardError is a ValueError
+    except (ValueError, OSError) as e:  # LeaderboardError is a ValueError
         raise UsageError(str(e)) from None
 
 
@@ -524,8 +595,11 @@ def _cmd_optimizers(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     from .compare import compare_main
 
-    return _value_errors(lambda: compare_main(args.run_dirs, args.out, args.target, args.rope,
-                                              args.json, seed=args.seed, steps=args.steps))
+    return _value_errors(
+        lambda: compare_main(
+            args.run_dirs, args.out, args.target, args.rope, args.json, seed=args.seed, steps=args.steps
+        )
+    )
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
@@ -536,14 +610,24 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             raise UsageError("--seeds, --workers and --budget must be >= 1")
         if args.pairs is not None or args.runs:
             raise UsageError("--pairs and --runs are not for replay --fidelity")
-        names = (None if args.optimizers is None else
-                 [n.strip() for n in args.optimizers.split(",") if n.strip()])
-        return _value_errors(lambda: fidelity_replay_main(
-            args.table, args.fidelity, names, args.seeds, args.budget, args.out,
-            min_epochs=args.min_epochs, max_epochs=args.max_epochs, eta=args.eta,
-            rope=args.rope, workers=args.workers, as_json=args.json))
-    for flag, v in (("--min-epochs", args.min_epochs), ("--max-epochs", args.max_epochs),
-                    ("--eta", args.eta)):
+        names = None if args.optimizers is None else [n.strip() for n in args.optimizers.split(",") if n.strip()]
+        return _value_errors(
+            lambda: fidelity_replay_main(
+                args.table,
+                args.fidelity,
+                names,
+                args.seeds,
+                args.budget,
+                args.out,
+                min_epochs=args.min_epochs,
+                max_epochs=args.max_epochs,
+                eta=args.eta,
+                rope=args.rope,
+                workers=args.workers,
+                as_json=args.json,
+            )
+        )
+    for flag, v in (("--min-epochs", args.min_epochs), ("--max-epochs", args.max_epochs), ("--eta", args.eta)):
         if v is not None:
             raise UsageError(f"{flag} needs --fidelity sha|asha|hyperband")
     if args.budget is None:
@@ -552,9 +636,19 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         raise UsageError("--seeds and --budget must be >= 1")
     names = [n.strip() for n in (args.optimizers or "all").split(",") if n.strip()]
     pairs = None if args.pairs is None else [p for p in args.pairs.split(",") if p.strip()]
-    return _value_errors(lambda: replay_main(args.table, names, args.seeds, args.budget, args.out,
-                                             rope=args.rope, pairs=pairs, runs=args.runs,
-                                             as_json=args.json))
+    return _value_errors(
+        lambda: replay_main(
+            args.table,
+            names,
+            args.seeds,
+            args.budget,
+            args.out,
+            rope=args.rope,
+            pairs=pairs,
+            runs=args.runs,
+            as_json=args.json,
+        )
+    )
 
 
 def _cmd_table(args: argparse.Namespace) -> int:
@@ -573,9 +667,19 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from .deploy import evaluate_main
 
     json_out = args.json if isinstance(args.json, str) else None
-    return _value_errors(evaluate_main, args.target, args.trial, args.data, args.data_format,
-                         args.queries, args.database, args.tolerance, args.json is not None,
-                         json_out, args.device)
+    return _value_errors(
+        evaluate_main,
+        args.target,
+        args.trial,
+        args.data,
+        args.data_format,
+        args.queries,
+        args.database,
+        args.tolerance,
+        args.json is not None,
+        json_out,
+        args.device,
+    )
 
 
 def _value_errors(fn: Any, *a: Any) -> int:
@@ -592,47 +696,67 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run (or resume) a search over a space file")
     r.add_argument("--space", help="search space YAML file")
     r.add_argument("--optimizer", help="optimizer name (see `vprsearch optimizers`; default roa)")
-    r.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
-                   help="optimizer option, repeatable")
-    r.add_argument("--budget", type=int, help="new evaluations (default 12 for model spaces, "
-                   "200 for function spaces)")
+    r.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE", help="optimizer option, repeatable")
+    r.add_argument("--budget", type=int, help="new evaluations (default 12 for model spaces, 200 for function spaces)")
     r.add_argument("--seed", type=int, help="run seed, an integer >= 0 (default 0)")
-    r.add_argument("--workers", type=int, help="trials in parallel (default: one per core for "
-                   "model spaces, 1 for function spaces)")
-    r.add_argument("--executor", choices=EXECUTORS,
-                   help="where trials run (default: serial, or process when --workers > 1)")
-    r.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: a "
-                   "LocalCluster on 127.0.0.1)")
+    r.add_argument(
+        "--workers", type=int, help="trials in parallel (default: one per core for model spaces, 1 for function spaces)"
+    )
+    r.add_argument(
+        "--executor", choices=EXECUTORS, help="where trials run (default: serial, or process when --workers > 1)"
+    )
+    r.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: a LocalCluster on 127.0.0.1)")
     r.add_argument("--threads", type=int, help="torch threads per worker (default cores/workers)")
-    r.add_argument("--device", help="where trials train: auto (CUDA when present), cpu, cuda, "
-                   "cuda:N or mps; a runtime setting, not part of the space (default: the "
-                   "space's, else auto)")
+    r.add_argument(
+        "--device",
+        help="where trials train: auto (CUDA when present), cpu, cuda, "
+        "cuda:N or mps; a runtime setting, not part of the space (default: the "
+        "space's, else auto)",
+    )
     r.add_argument("--precision", help="32 (default), bf16 or 16-mixed (CUDA only)")
-    r.add_argument("--deterministic", action=argparse.BooleanOptionalAction, default=None,
-                   help="deterministic CUDA kernels (slower; the CPU always is; a resume keeps "
-                   "the run's unless --no-deterministic)")
-    r.add_argument("--trials-per-gpu", type=int, help="workers sharing one GPU on a CUDA run "
-                   "(default 1: one trial per GPU)")
+    r.add_argument(
+        "--deterministic",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="deterministic CUDA kernels (slower; the CPU always is; a resume keeps "
+        "the run's unless --no-deterministic)",
+    )
+    r.add_argument(
+        "--trials-per-gpu", type=int, help="workers sharing one GPU on a CUDA run (default 1: one trial per GPU)"
+    )
     r.add_argument("--trial-timeout", type=float, help="seconds before a trial is stopped")
-    r.add_argument("--max-failures", type=int, default=10,
-                   help="stop after this many trials in a row fail (default 10)")
+    r.add_argument(
+        "--max-failures", type=int, default=10, help="stop after this many trials in a row fail (default 10)"
+    )
     r.add_argument("--data", help="a dataset folder (replaces the space's data)")
     r.add_argument("--data-format", help="its layout: sequence, vprbench, utm or places")
-    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="fix a setting (or pin a searched parameter), repeatable")
+    r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="fix a setting (or pin a searched parameter), repeatable",
+    )
     r.add_argument("--run-dir", help="run folder (default runs/<space>-<optimizer>-s<seed>-<time>)")
-    r.add_argument("--resume", metavar="RUN_DIR", help="resume the run in this folder "
-                   "(with --budget N: raise its budget to N)")
-    r.add_argument("--fidelity", choices=("sha", "asha", "hyperband", "none"),
-                   help="multi-fidelity scheduler with epochs as the fidelity (overrides the "
-                   "space's fidelity block; none: every trial trains its full epochs)")
-    r.add_argument("--min-epochs", type=int, help="with --fidelity: the lowest rung (default: "
-                   "the space's fidelity block, else 1)")
-    r.add_argument("--max-epochs", type=int, help="with --fidelity: max fidelity (default: the "
-                   "space's fidelity block, else its fixed epochs)")
+    r.add_argument(
+        "--resume", metavar="RUN_DIR", help="resume the run in this folder (with --budget N: raise its budget to N)"
+    )
+    r.add_argument(
+        "--fidelity",
+        choices=("sha", "asha", "hyperband", "none"),
+        help="multi-fidelity scheduler with epochs as the fidelity (overrides the "
+        "space's fidelity block; none: every trial trains its full epochs)",
+    )
+    r.add_argument(
+        "--min-epochs", type=int, help="with --fidelity: the lowest rung (default: the space's fidelity block, else 1)"
+    )
+    r.add_argument(
+        "--max-epochs",
+        type=int,
+        help="with --fidelity: max fidelity (default: the space's fidelity block, else its fixed epochs)",
+    )
     r.add_argument("--eta", type=int, help="with --fidelity: reduction factor (default 3)")
-    r.add_argument("--keep-models", default="5",
-                   help="packed models to keep: best, all, none or a count (default 5)")
+    r.add_argument("--keep-models", default="5", help="packed models to keep: best, all, none or a count (default 5)")
     r.add_argument("--quiet", action="store_true", help="no progress display")
     r.set_defaults(func=_cmd_run)
 
@@ -662,23 +786,33 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("replay", help="replay optimizers against a full-grid run used as a table")
     rp.add_argument("--table", required=True, help="a full-grid run folder or a table JSON")
-    rp.add_argument("--optimizers", help="comma-separated NAME[@key=value...], or all (default "
-                    "all; with --fidelity: roa,random,sobol)")
+    rp.add_argument(
+        "--optimizers",
+        help="comma-separated NAME[@key=value...], or all (default all; with --fidelity: roa,random,sobol)",
+    )
     rp.add_argument("--seeds", type=int, default=30)
-    rp.add_argument("--budget", type=int, help="evaluations per replay (required); with "
-                    "--fidelity: epochs per replay (default configurations x max epochs)")
-    rp.add_argument("--fidelity", choices=("sha", "asha", "hyperband"),
-                    help="replay this scheduler against full fidelity on a table of per-epoch "
-                    "curves, in epoch units")
+    rp.add_argument(
+        "--budget",
+        type=int,
+        help="evaluations per replay (required); with "
+        "--fidelity: epochs per replay (default configurations x max epochs)",
+    )
+    rp.add_argument(
+        "--fidelity",
+        choices=("sha", "asha", "hyperband"),
+        help="replay this scheduler against full fidelity on a table of per-epoch curves, in epoch units",
+    )
     rp.add_argument("--min-epochs", type=int, help="with --fidelity: the lowest rung (default 1)")
-    rp.add_argument("--max-epochs", type=int,
-                    help="with --fidelity: max fidelity (default the curves' length)")
+    rp.add_argument("--max-epochs", type=int, help="with --fidelity: max fidelity (default the curves' length)")
     rp.add_argument("--eta", type=int, help="with --fidelity: reduction factor (default 3)")
-    rp.add_argument("--workers", type=int, default=1,
-                    help="with --fidelity: simulated parallel workers (default 1)")
+    rp.add_argument("--workers", type=int, default=1, help="with --fidelity: simulated parallel workers (default 1)")
     rp.add_argument("--out", help="folder for the replay report (default runs/replay-<time>)")
-    rp.add_argument("--rope", type=float, help="ROPE on regret (default: the table's noise "
-                    "tolerance); with --fidelity: relative ROPE on epochs (default 0.1)")
+    rp.add_argument(
+        "--rope",
+        type=float,
+        help="ROPE on regret (default: the table's noise "
+        "tolerance); with --fidelity: relative ROPE on epochs (default 0.1)",
+    )
     rp.add_argument("--pairs", help="comma-separated A/B pairs for BEST (default: ROA/grid/random variants)")
     rp.add_argument("--runs", action="store_true", help="also write run folders under OUT/runs for compare")
     rp.add_argument("--json", action="store_true")
@@ -693,23 +827,34 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("run_dir")
     e.add_argument("--trial", default="best", help="best or a trial number")
     e.add_argument("--out", required=True)
-    e.add_argument("--device", help="also load the written file back and encode two images on "
-                   "this device (auto, cpu, cuda, cuda:N, mps) to check it runs there")
+    e.add_argument(
+        "--device",
+        help="also load the written file back and encode two images on "
+        "this device (auto, cpu, cuda, cuda:N, mps) to check it runs there",
+    )
     e.set_defaults(func=_cmd_export)
 
     ev = sub.add_parser("evaluate", help="evaluate a model file or run on a dataset folder")
     ev.add_argument("target", metavar="FILE_OR_RUN_DIR")
     ev.add_argument("--trial", default="best")
     ev.add_argument("--data", required=True)
-    ev.add_argument("--data-format", required=True,
-                    help="synthetic, sequence, vprbench, utm or places")
+    ev.add_argument("--data-format", required=True, help="synthetic, sequence, vprbench, utm or places")
     ev.add_argument("--queries", help="query condition/folder name")
     ev.add_argument("--database", help="database condition/folder name")
     ev.add_argument("--tolerance", type=int, help="frames of tolerance (sequence)")
-    ev.add_argument("--device", help="encode the images on this device: auto, cpu, cuda, "
-                    "cuda:N or mps (faiss searches on the host; default: the CPU)")
-    ev.add_argument("--json", nargs="?", const=True, default=None, metavar="FILE",
-                    help="print the figures as JSON (or write them to FILE)")
+    ev.add_argument(
+        "--device",
+        help="encode the images on this device: auto, cpu, cuda, "
+        "cuda:N or mps (faiss searches on the host; default: the CPU)",
+    )
+    ev.add_argument(
+        "--json",
+        nargs="?",
+        const=True,
+        default=None,
+        metavar="FILE",
+        help="print the figures as JSON (or write them to FILE)",
+    )
     ev.set_defaults(func=_cmd_evaluate)
     return p
 
@@ -719,7 +864,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except VprsearchError as e:   # UsageError and every other vprsearch error: one line
+    except VprsearchError as e:  # UsageError and every other vprsearch error: one line
         print(f"vprsearch: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -29,6 +29,7 @@ Output folder (default ``./comparison-<YYYYmmdd-HHMMSS>/``): ``comparison.json``
 (schema ``vprsearch/schemas/comparison.schema.json``), ``comparison.md``,
 ``anytime_trials.png``, ``anytime_seconds.png``, ``ranks.png``.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -46,20 +47,29 @@ from scipy.stats import rankdata
 
 from .bayes import SamplerSettings, best_pair, plackett_luce
 
-__all__ = ["RunData", "load_run", "load_runs", "compare_runs", "write_report",
-           "compare_main", "SCHEMA_PATH", "TARGET_FRACTION", "ROPE_FRACTION"]
+__all__ = [
+    "RunData",
+    "load_run",
+    "load_runs",
+    "compare_runs",
+    "write_report",
+    "compare_main",
+    "SCHEMA_PATH",
+    "TARGET_FRACTION",
+    "ROPE_FRACTION",
+]
 
 SCHEMA_PATH = Path(__file__).with_name("schemas") / "comparison.schema.json"
-TARGET_FRACTION = 0.01       # default target: 1 % of the observed range below the best
-ROPE_FRACTION = 0.005        # default ROPE: 0.5 % of the observed range
+TARGET_FRACTION = 0.01  # default target: 1 % of the observed range below the best
+ROPE_FRACTION = 0.005  # default ROPE: 0.5 % of the observed range
 SECONDS_POINTS = 101
-FIGURES = {"anytime_trials": "anytime_trials.png", "anytime_seconds": "anytime_seconds.png",
-           "ranks": "ranks.png"}
+FIGURES = {"anytime_trials": "anytime_trials.png", "anytime_seconds": "anytime_seconds.png", "ranks": "ranks.png"}
 
 
 @dataclass
 class RunData:
     """One run folder, read from its leaderboard: trials in ``number`` order."""
+
     dir: str
     name: str
     optimizer: str
@@ -68,8 +78,8 @@ class RunData:
     fingerprint: str
     score: str
     direction: str
-    values: np.ndarray            # [T] score per trial (nan if not ok)
-    seconds: np.ndarray           # [T] compute seconds per trial
+    values: np.ndarray  # [T] score per trial (nan if not ok)
+    seconds: np.ndarray  # [T] compute seconds per trial
     counts: dict[str, int] = field(default_factory=dict)
 
     @property
@@ -102,25 +112,32 @@ def load_run(run_dir: str | Path) -> RunData:
         fp = run["space"]["fingerprint"]
         direction = run["direction"]
         trials = sorted(lb["trials"], key=lambda t: int(t["number"]))
-        values = np.array([float(t["value"]) if t.get("status") == "ok"
-                           and t.get("value") is not None else np.nan for t in trials])
+        values = np.array(
+            [float(t["value"]) if t.get("status") == "ok" and t.get("value") is not None else np.nan for t in trials]
+        )
         seconds = np.array([float(t.get("seconds") or 0.0) for t in trials])
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-        raise ValueError(f"{run_dir}: leaderboard.json is not a valid leaderboard "
-                         f"({type(e).__name__}: {e})") from None
+        raise ValueError(f"{run_dir}: leaderboard.json is not a valid leaderboard ({type(e).__name__}: {e})") from None
     if direction not in ("minimize", "maximize"):
-        raise ValueError(f"{run_dir}: run.direction must be 'minimize' or 'maximize', "
-                         f"got {direction!r}")
+        raise ValueError(f"{run_dir}: run.direction must be 'minimize' or 'maximize', got {direction!r}")
     counts = dict(lb.get("counts") or {})
     counts.setdefault("trials", len(trials))
     for k in ("failed", "timeout", "pruned"):
         counts.setdefault(k, sum(t.get("status") == k for t in trials))
     counts.setdefault("repeats", sum(t.get("repeat_of") is not None for t in trials))
-    return RunData(dir=str(run_dir), name=str(run.get("name", Path(run_dir).name)),
-                   optimizer=str(opt), seed=run.get("seed"),
-                   space=str(run["space"].get("name", "")), fingerprint=str(fp),
-                   score=str(run.get("score", "value")), direction=direction,
-                   values=values, seconds=seconds, counts=counts)
+    return RunData(
+        dir=str(run_dir),
+        name=str(run.get("name", Path(run_dir).name)),
+        optimizer=str(opt),
+        seed=run.get("seed"),
+        space=str(run["space"].get("name", "")),
+        fingerprint=str(fp),
+        score=str(run.get("score", "value")),
+        direction=direction,
+        values=values,
+        seconds=seconds,
+        counts=counts,
+    )
 
 
 def load_runs(run_dirs: list[str]) -> list[RunData]:
@@ -151,13 +168,29 @@ def _nums(a: np.ndarray) -> list[float | None]:
 def _summary(values: list[float]) -> dict[str, Any]:
     x = np.asarray(values, dtype=float)
     if x.size == 0:
-        return {"n": 0, "median": None, "q25": None, "q75": None, "iqr": None,
-                "mean": None, "sd": None, "min": None, "max": None}
+        return {
+            "n": 0,
+            "median": None,
+            "q25": None,
+            "q75": None,
+            "iqr": None,
+            "mean": None,
+            "sd": None,
+            "min": None,
+            "max": None,
+        }
     q25, med, q75 = np.percentile(x, [25, 50, 75])
-    return {"n": int(x.size), "median": float(med), "q25": float(q25), "q75": float(q75),
-            "iqr": float(q75 - q25), "mean": float(x.mean()),
-            "sd": float(x.std(ddof=1)) if x.size > 1 else None,
-            "min": float(x.min()), "max": float(x.max())}
+    return {
+        "n": int(x.size),
+        "median": float(med),
+        "q25": float(q25),
+        "q75": float(q75),
+        "iqr": float(q75 - q25),
+        "mean": float(x.mean()),
+        "sd": float(x.std(ddof=1)) if x.size > 1 else None,
+        "min": float(x.min()),
+        "max": float(x.max()),
+    }
 
 
 def _held(runs: list[RunData], t_max: int) -> np.ndarray:
@@ -167,7 +200,7 @@ def _held(runs: list[RunData], t_max: int) -> np.ndarray:
         b = r.best_so_far
         if b.size:
             out[i, : b.size] = b
-            out[i, b.size:] = b[-1]
+            out[i, b.size :] = b[-1]
     return out
 
 
@@ -177,15 +210,15 @@ def _on_seconds(run: RunData, grid: np.ndarray) -> np.ndarray:
     if b.size == 0:
         return np.full(grid.size, np.nan)
     c = np.cumsum(run.seconds)
-    idx = np.searchsorted(c, grid, side="right") - 1           # last trial done by tau
+    idx = np.searchsorted(c, grid, side="right") - 1  # last trial done by tau
     return np.where(idx >= 0, b[np.clip(idx, 0, None)], np.nan)
 
 
 def _bands(mat: np.ndarray, sign: float) -> dict[str, list]:
     """Median and 25/75 % quantiles over rows (runs), in the score's own units."""
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)        # all-nan columns -> nan
-        q = np.nanpercentile(mat, [25, 50, 75], axis=0)        # [3, T] goodness
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-nan columns -> nan
+        q = np.nanpercentile(mat, [25, 50, 75], axis=0)  # [3, T] goodness
     lo, med, hi = sign * q
     # in own units, for minimize the 25 % goodness quantile is the 75 % score quantile
     if sign < 0:
@@ -195,24 +228,30 @@ def _bands(mat: np.ndarray, sign: float) -> dict[str, list]:
 
 def _reach(run: RunData, target_g: float) -> tuple[int | None, float | None]:
     b = run.best_so_far
-    hit = np.nonzero(b >= target_g)[0]                         # nan compares False
+    hit = np.nonzero(b >= target_g)[0]  # nan compares False
     if hit.size == 0:
         return None, None
     i = int(hit[0])
     return i + 1, float(np.cumsum(run.seconds)[i])
 
 
-def _pl_blocks(groups: dict[str, list[RunData]], names: list[str], worst: float
-               ) -> tuple[list[dict[int, float]], str]:
+def _pl_blocks(groups: dict[str, list[RunData]], names: list[str], worst: float) -> tuple[list[dict[int, float]], str]:
     """Per-seed blocks if every optimizer has the same seeds once each, else replicates."""
     seeds = [[r.seed for r in groups[n]] for n in names]
-    aligned = (all(len(set(s)) == len(s) and None not in s for s in seeds)
-               and all(set(s) == set(seeds[0]) for s in seeds))
+    aligned = all(len(set(s)) == len(s) and None not in s for s in seeds) and all(
+        set(s) == set(seeds[0]) for s in seeds
+    )
     blocks: list[dict[int, float]] = []
     if aligned:
         for seed in sorted(seeds[0]):
-            blocks.append({k: (r.final if r.final is not None else worst)
-                           for k, n in enumerate(names) for r in groups[n] if r.seed == seed})
+            blocks.append(
+                {
+                    k: (r.final if r.final is not None else worst)
+                    for k, n in enumerate(names)
+                    for r in groups[n]
+                    if r.seed == seed
+                }
+            )
         return blocks, "seed"
     reps = max(len(groups[n]) for n in names)
     for j in range(reps):
@@ -228,10 +267,11 @@ def _pl_blocks(groups: dict[str, list[RunData]], names: list[str], worst: float
 @dataclass
 class _Frame:
     """What every figure is measured against: the goodness range, target and ROPE."""
+
     g_min: float
     g_max: float
-    target_g: float               # the target in goodness units (sign * score)
-    target_src: str               # "default" or "given"
+    target_g: float  # the target in goodness units (sign * score)
+    target_src: str  # "default" or "given"
     rope: float
     rope_src: str
 
@@ -264,31 +304,43 @@ def _frame(runs: list[RunData], target: float | None, rope: float | None) -> _Fr
     return _Frame(g_min, g_max, target_g, target_src, rope_v, rope_src)
 
 
-def _optimizer_row(name: str, g: list[RunData], target_g: float,
-                   final_rank: float | None) -> dict[str, Any]:
+def _optimizer_row(name: str, g: list[RunData], target_g: float, final_rank: float | None) -> dict[str, Any]:
     """One optimizer's runs: final scores, reaching the target, failures, compute."""
     finals = [r.final for r in g if r.final is not None]
     reach = [_reach(r, target_g) for r in g]
     r_trials = [t for t, _ in reach if t is not None]
     r_secs = [s for _, s in reach if s is not None]
     return {
-        "name": name, "n_runs": len(g), "seeds": [r.seed for r in g],
+        "name": name,
+        "n_runs": len(g),
+        "seeds": [r.seed for r in g],
         "runs": [r.dir for r in g],
-        "final": {**_summary(finals), "values": finals,
-                  "runs_without_ok": sum(r.final is None for r in g)},
-        "reach": {"fraction": len(r_trials) / len(g), "n_reached": len(r_trials),
-                  "trials": [t for t, _ in reach], "seconds": [s for _, s in reach],
-                  "median_trials": float(np.median(r_trials)) if r_trials else None,
-                  "median_seconds": float(np.median(r_secs)) if r_secs else None},
-        "failures": {key: int(sum(int(r.counts.get(key, 0)) for r in g))
-                     for key in ("trials", "failed", "timeout", "pruned", "repeats")},
+        "final": {**_summary(finals), "values": finals, "runs_without_ok": sum(r.final is None for r in g)},
+        "reach": {
+            "fraction": len(r_trials) / len(g),
+            "n_reached": len(r_trials),
+            "trials": [t for t, _ in reach],
+            "seconds": [s for _, s in reach],
+            "median_trials": float(np.median(r_trials)) if r_trials else None,
+            "median_seconds": float(np.median(r_secs)) if r_secs else None,
+        },
+        "failures": {
+            key: int(sum(int(r.counts.get(key, 0)) for r in g))
+            for key in ("trials", "failed", "timeout", "pruned", "repeats")
+        },
         "compute_seconds": _summary([float(r.seconds.sum()) for r in g]),
         "final_rank": final_rank,
     }
 
 
-def _pairwise_best(groups: dict[str, list[RunData]], names: list[str], direction: str,
-                   rope: float, sampler: SamplerSettings, warn: list[str]) -> list[dict]:
+def _pairwise_best(
+    groups: dict[str, list[RunData]],
+    names: list[str],
+    direction: str,
+    rope: float,
+    sampler: SamplerSettings,
+    warn: list[str],
+) -> list[dict]:
     """BEST for every pair of optimizers on their final scores (warnings appended to ``warn``)."""
     pairwise = []
     for a, b in itertools.combinations(names, 2):
@@ -300,8 +352,10 @@ def _pairwise_best(groups: dict[str, list[RunData]], names: list[str], direction
         if min(len(ya), len(yb)) < 3:
             # with 2 scores a group's posterior of (mu, sigma) keeps mass out to the
             # prior's bounds (the integral over sigma of sigma^-n * sigma diverges slowly)
-            warn.append(f"BEST {a} vs {b}: fewer than 3 runs in a group, the posterior is "
-                        f"dominated by the vague prior; run more seeds")
+            warn.append(
+                f"BEST {a} vs {b}: fewer than 3 runs in a group, the posterior is "
+                f"dominated by the vague prior; run more seeds"
+            )
         res = best_pair(ya, yb, direction=direction, rope=rope, settings=sampler)
         pairwise.append({"a": a, "b": b, **res})
         d = res["diagnostics"]
@@ -310,8 +364,9 @@ def _pairwise_best(groups: dict[str, list[RunData]], names: list[str], direction
     return pairwise
 
 
-def _plackett_luce(groups: dict[str, list[RunData]], names: list[str], direction: str,
-                   sampler: SamplerSettings, warn: list[str]) -> dict | None:
+def _plackett_luce(
+    groups: dict[str, list[RunData]], names: list[str], direction: str, sampler: SamplerSettings, warn: list[str]
+) -> dict | None:
     """Plackett-Luce over three or more optimizers (None for two, or when it cannot run)."""
     if len(names) < 3:
         return None
@@ -324,31 +379,42 @@ def _plackett_luce(groups: dict[str, list[RunData]], names: list[str], direction
         return None
     if res["diagnostics"]["warning"]:
         warn.append(f"Plackett-Luce: {res['diagnostics']['warning']}")
-    return {"blocks": kind, "n_blocks": res["n_blocks"],
-            "p_best": dict(zip(names, res["p_best"])),
-            "worth_mean": dict(zip(names, res["worth_mean"])),
-            "expected_rank": dict(zip(names, res["expected_rank"])),
-            "diagnostics": res["diagnostics"]}
+    return {
+        "blocks": kind,
+        "n_blocks": res["n_blocks"],
+        "p_best": dict(zip(names, res["p_best"])),
+        "worth_mean": dict(zip(names, res["worth_mean"])),
+        "expected_rank": dict(zip(names, res["expected_rank"])),
+        "diagnostics": res["diagnostics"],
+    }
 
 
 def _run_row(r: RunData) -> dict[str, Any]:
     """One run as ``comparison.json`` lists it."""
-    return {"dir": r.dir, "name": r.name, "optimizer": r.optimizer, "seed": r.seed,
-            "trials": int(r.values.size), "final": r.final,
-            "compute_seconds": float(r.seconds.sum()),
-            "counts": {k: int(v) for k, v in r.counts.items()
-                       if isinstance(v, (int, np.integer))}}
+    return {
+        "dir": r.dir,
+        "name": r.name,
+        "optimizer": r.optimizer,
+        "seed": r.seed,
+        "trials": int(r.values.size),
+        "final": r.final,
+        "compute_seconds": float(r.seconds.sum()),
+        "counts": {k: int(v) for k, v in r.counts.items() if isinstance(v, (int, np.integer))},
+    }
 
 
-def compare_runs(run_dirs: list[str], *, target: float | None = None,
-                 rope: float | None = None,
-                 sampler: SamplerSettings = SamplerSettings()) -> tuple[dict, list[RunData]]:
+def compare_runs(
+    run_dirs: list[str],
+    *,
+    target: float | None = None,
+    rope: float | None = None,
+    sampler: SamplerSettings = SamplerSettings(),
+) -> tuple[dict, list[RunData]]:
     """Every figure of the comparison (the ``comparison.json`` dict) and the runs read."""
     runs = load_runs(run_dirs)
     direction, score = runs[0].direction, runs[0].score
     if any(r.direction != direction for r in runs):
-        raise ValueError(f"runs disagree on the direction: "
-                         f"{ {r.dir: r.direction for r in runs} }")
+        raise ValueError(f"runs disagree on the direction: { {r.dir: r.direction for r in runs} }")
     sign = runs[0].sign
     names = sorted({r.optimizer for r in runs})
     groups = {n: [r for r in runs if r.optimizer == n] for n in names}
@@ -357,7 +423,7 @@ def compare_runs(run_dirs: list[str], *, target: float | None = None,
 
     # ranks over time: all runs of all optimizers ranked at each t
     t_max = max(r.values.size for r in runs)
-    held = _held(runs, t_max)                                  # [R, T]
+    held = _held(runs, t_max)  # [R, T]
     if t_max:
         ranks = rankdata(-np.nan_to_num(held, nan=-np.inf), axis=0, method="average")
     else:
@@ -382,22 +448,36 @@ def compare_runs(run_dirs: list[str], *, target: float | None = None,
         "schema_version": 1,
         "created": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
         "space": {"name": runs[0].space, "fingerprint": runs[0].fingerprint},
-        "score": score, "direction": direction,
+        "score": score,
+        "direction": direction,
         "runs": [_run_row(r) for r in runs],
-        "score_range": {"min": float(sign * (g_min if sign > 0 else g_max)),
-                        "max": float(sign * (g_max if sign > 0 else g_min))},
-        "target": {"value": float(sign * frame.target_g), "source": frame.target_src,
-                   "tolerance": float(TARGET_FRACTION * frame.span) if target is None else None},
+        "score_range": {
+            "min": float(sign * (g_min if sign > 0 else g_max)),
+            "max": float(sign * (g_max if sign > 0 else g_min)),
+        },
+        "target": {
+            "value": float(sign * frame.target_g),
+            "source": frame.target_src,
+            "tolerance": float(TARGET_FRACTION * frame.span) if target is None else None,
+        },
         "rope": {"value": frame.rope, "source": frame.rope_src},
         "optimizers": optimizers,
-        "ranks": {"trials": list(range(1, t_max + 1)),
-                  "mean_rank": {n: _nums(v) for n, v in mean_rank.items()}},
-        "anytime": {"trials": {"grid": list(range(1, t_max + 1)), "curves": curves_t},
-                    "seconds": {"grid": [float(v) for v in s_grid], "curves": curves_s}},
-        "bayes": {"sampler": {"walkers": sampler.walkers, "steps": sampler.steps,
-                              "burn": sampler.burn, "seed": sampler.seed,
-                              "moves": "emcee.moves.DEMove"},
-                  "pairwise": pairwise, "plackett_luce": pl},
+        "ranks": {"trials": list(range(1, t_max + 1)), "mean_rank": {n: _nums(v) for n, v in mean_rank.items()}},
+        "anytime": {
+            "trials": {"grid": list(range(1, t_max + 1)), "curves": curves_t},
+            "seconds": {"grid": [float(v) for v in s_grid], "curves": curves_s},
+        },
+        "bayes": {
+            "sampler": {
+                "walkers": sampler.walkers,
+                "steps": sampler.steps,
+                "burn": sampler.burn,
+                "seed": sampler.seed,
+                "moves": "emcee.moves.DEMove",
+            },
+            "pairwise": pairwise,
+            "plackett_luce": pl,
+        },
         "warnings": warn,
         "figures": dict(FIGURES),
     }
@@ -444,8 +524,7 @@ def write_figures(cmp: dict, out_dir: Path) -> None:
         plt.close(fig)
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=100)
     for n, v in cmp["ranks"]["mean_rank"].items():
-        ax.step(cmp["ranks"]["trials"], [np.nan if x is None else x for x in v],
-                where="post", label=n)
+        ax.step(cmp["ranks"]["trials"], [np.nan if x is None else x for x in v], where="post", label=n)
     ax.set_xlabel("trials")
     ax.set_ylabel(f"average rank among {len(cmp['runs'])} runs (1 = best)")
     ax.invert_yaxis()
@@ -465,42 +544,57 @@ def _f(v: Any, digits: int = 4) -> str:
 
 def to_markdown(cmp: dict) -> str:
     """The tables a person reads: summary, pairwise probabilities, P(best)."""
-    L = [f"# Comparison on `{cmp['space']['name']}` ({cmp['space']['fingerprint']})", "",
-         f"Score `{cmp['score']}`, {cmp['direction']}. Target {_f(cmp['target']['value'])} "
-         f"({cmp['target']['source']}); ROPE {_f(cmp['rope']['value'])} "
-         f"({cmp['rope']['source']}).", "",
-         "| optimizer | runs | final median | IQR | mean ± sd | reached | median trials "
-         "| median seconds | failed | repeats | final avg rank |",
-         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    L = [
+        f"# Comparison on `{cmp['space']['name']}` ({cmp['space']['fingerprint']})",
+        "",
+        f"Score `{cmp['score']}`, {cmp['direction']}. Target {_f(cmp['target']['value'])} "
+        f"({cmp['target']['source']}); ROPE {_f(cmp['rope']['value'])} "
+        f"({cmp['rope']['source']}).",
+        "",
+        "| optimizer | runs | final median | IQR | mean ± sd | reached | median trials "
+        "| median seconds | failed | repeats | final avg rank |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for o in cmp["optimizers"]:
         fi, re_, fa = o["final"], o["reach"], o["failures"]
-        L.append(f"| {o['name']} | {o['n_runs']} | {_f(fi['median'])} | "
-                 f"{_f(fi['q25'])} – {_f(fi['q75'])} | {_f(fi['mean'])} ± {_f(fi['sd'])} | "
-                 f"{re_['n_reached']}/{o['n_runs']} | {_f(re_['median_trials'])} | "
-                 f"{_f(re_['median_seconds'])} | {fa['failed'] + fa['timeout']} | "
-                 f"{fa['repeats']} | {_f(o['final_rank'], 3)} |")
+        L.append(
+            f"| {o['name']} | {o['n_runs']} | {_f(fi['median'])} | "
+            f"{_f(fi['q25'])} – {_f(fi['q75'])} | {_f(fi['mean'])} ± {_f(fi['sd'])} | "
+            f"{re_['n_reached']}/{o['n_runs']} | {_f(re_['median_trials'])} | "
+            f"{_f(re_['median_seconds'])} | {fa['failed'] + fa['timeout']} | "
+            f"{fa['repeats']} | {_f(o['final_rank'], 3)} |"
+        )
     pw = cmp["bayes"]["pairwise"]
     if pw:
-        L += ["", "## Pairwise (BEST, Kruschke 2013)", "",
-              "| A | B | P(A better) | P(equal within ROPE) | P(B better) | diff (A-B, better>0) "
-              "| 95 % HDI | acceptance | max tau |",
-              "|---|---|---|---|---|---|---|---|---|"]
+        L += [
+            "",
+            "## Pairwise (BEST, Kruschke 2013)",
+            "",
+            "| A | B | P(A better) | P(equal within ROPE) | P(B better) | diff (A-B, better>0) "
+            "| 95 % HDI | acceptance | max tau |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         for p in pw:
             d = p["diagnostics"] or {}
-            L.append(f"| {p['a']} | {p['b']} | {p['p_a_better']:.3f} | {p['p_equal']:.3f} | "
-                     f"{p['p_b_better']:.3f} | {_f(p['diff_mean'])} | "
-                     f"[{_f(p['diff_hdi95'][0])}, {_f(p['diff_hdi95'][1])}] | "
-                     f"{_f(d.get('acceptance'), 3)} | {_f(d.get('autocorr_time_max'), 3)} |")
+            L.append(
+                f"| {p['a']} | {p['b']} | {p['p_a_better']:.3f} | {p['p_equal']:.3f} | "
+                f"{p['p_b_better']:.3f} | {_f(p['diff_mean'])} | "
+                f"[{_f(p['diff_hdi95'][0])}, {_f(p['diff_hdi95'][1])}] | "
+                f"{_f(d.get('acceptance'), 3)} | {_f(d.get('autocorr_time_max'), 3)} |"
+            )
     pl = cmp["bayes"]["plackett_luce"]
     if pl:
-        L += ["", f"## P(best) (Plackett–Luce over {pl['n_blocks']} {pl['blocks']} blocks)", "",
-              "| optimizer | P(best) | expected rank | mean log-worth |", "|---|---|---|---|"]
+        L += [
+            "",
+            f"## P(best) (Plackett–Luce over {pl['n_blocks']} {pl['blocks']} blocks)",
+            "",
+            "| optimizer | P(best) | expected rank | mean log-worth |",
+            "|---|---|---|---|",
+        ]
         for n in sorted(pl["p_best"], key=lambda n: -pl["p_best"][n]):
-            L.append(f"| {n} | {pl['p_best'][n]:.3f} | {pl['expected_rank'][n]:.2f} | "
-                     f"{pl['worth_mean'][n]:.3f} |")
+            L.append(f"| {n} | {pl['p_best'][n]:.3f} | {pl['expected_rank'][n]:.2f} | {pl['worth_mean'][n]:.3f} |")
         d = pl["diagnostics"]
-        L.append(f"\nacceptance {d['acceptance']:.3f}, max autocorrelation time "
-                 f"{_f(d['autocorr_time_max'], 3)}")
+        L.append(f"\nacceptance {d['acceptance']:.3f}, max autocorrelation time {_f(d['autocorr_time_max'], 3)}")
     if cmp["warnings"]:
         L += ["", "## Warnings", ""] + [f"- {w}" for w in cmp["warnings"]]
     L += ["", "Figures: " + ", ".join(f"![{k}]({v})" for k, v in cmp["figures"].items()), ""]
@@ -517,9 +611,18 @@ def write_report(cmp: dict, out_dir: str | Path) -> Path:
     return out
 
 
-def compare_main(run_dirs: list[str], out: str | None, target: float | None,
-                 rope: float | None, as_json: bool, *, seed: int = 0,
-                 steps: int = 3000, burn: int = 1000, walkers: int = 32) -> int:
+def compare_main(
+    run_dirs: list[str],
+    out: str | None,
+    target: float | None,
+    rope: float | None,
+    as_json: bool,
+    *,
+    seed: int = 0,
+    steps: int = 3000,
+    burn: int = 1000,
+    walkers: int = 32,
+) -> int:
     """CLI entry: compare, write the report, print the tables (or the JSON) to stdout."""
     sampler = SamplerSettings(walkers=walkers, steps=steps, burn=burn, seed=seed)
     cmp, _ = compare_runs(list(run_dirs), target=target, rope=rope, sampler=sampler)

@@ -6,6 +6,7 @@ same everywhere and is refused in the same words: ``<name> must be an integer >=
 <value>``. The layer raises its own error type with the message; the CLI checks its
 flags before any of them, in the flags' own words.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,6 +18,6 @@ def count_error(name: str, value: object, *, numpy_ints: bool = False) -> str | 
     """None when ``value`` is an integer >= 1 (``numpy_ints``: a numpy integer too), else
     the one-line refusal naming ``name``."""
     types: tuple[type, ...] = (int, np.integer) if numpy_ints else (int,)
-    if isinstance(value, types) and value >= 1:   # type: ignore[operator]
+    if isinstance(value, types) and value >= 1:  # type: ignore[operator]
         return None
     return f"{name} must be an integer >= 1, got {value!r}"

@@ -19,6 +19,7 @@ Every bad value is a one-line :class:`DeviceError` naming it and what is allowed
 machine before anything is written and, for a CUDA run with several workers, gives
 each worker its own GPU (:mod:`vprsearch.executors.gpus`).
 """
+
 from __future__ import annotations
 
 import os
@@ -76,8 +77,10 @@ def resolve_device(spec: str | torch.device | None = "auto") -> torch.device:
         return torch.device("cpu")
     if s == "mps":
         if not _mps_available():
-            raise DeviceError("device 'mps': this torch build or machine has no Apple GPU; "
-                              f"allowed here: {', '.join(available_devices())}")
+            raise DeviceError(
+                "device 'mps': this torch build or machine has no Apple GPU; "
+                f"allowed here: {', '.join(available_devices())}"
+            )
         return torch.device("mps")
     if s == "cuda" or s.startswith("cuda:"):
         index = 0
@@ -87,9 +90,11 @@ def resolve_device(spec: str | torch.device | None = "auto") -> torch.device:
                 raise DeviceError(f"device {spec!r}: the GPU index must be an integer, e.g. cuda:0")
             index = int(tail)
         if not torch.cuda.is_available():
-            raise DeviceError(f"device {spec!r}: no CUDA GPU is visible (torch {torch.__version__}, "
-                              f"CUDA build: {torch.version.cuda or 'none'}); allowed here: "
-                              f"{', '.join(available_devices())}")
+            raise DeviceError(
+                f"device {spec!r}: no CUDA GPU is visible (torch {torch.__version__}, "
+                f"CUDA build: {torch.version.cuda or 'none'}); allowed here: "
+                f"{', '.join(available_devices())}"
+            )
         n = torch.cuda.device_count()
         if index >= n:
             raise DeviceError(f"device {spec!r}: this machine has {n} visible GPU(s), cuda:0..cuda:{n - 1}")
@@ -116,8 +121,9 @@ def check_precision(precision: str | int, device: torch.device) -> str:
         raise DeviceError(f"precision '16-mixed' needs a CUDA device, not {device}; use bf16 or 32")
     if p == "bf16":
         if device.type == "cuda" and not torch.cuda.is_bf16_supported():
-            raise DeviceError(f"precision 'bf16': {torch.cuda.get_device_name(device)} has no "
-                              "bfloat16; use 16-mixed or 32")
+            raise DeviceError(
+                f"precision 'bf16': {torch.cuda.get_device_name(device)} has no bfloat16; use 16-mixed or 32"
+            )
         if device.type == "mps":
             raise DeviceError("precision 'bf16' is not supported on mps by this vprsearch; use 32")
     return p
@@ -181,14 +187,18 @@ class DevicePlan:
 
     def task_settings(self) -> dict[str, Any]:
         """What each task carries (``vprsearch.runtime``)."""
-        return {"device": self.device, "precision": self.precision,
-                "deterministic": self.deterministic}
+        return {"device": self.device, "precision": self.precision, "deterministic": self.deterministic}
 
     def to_dict(self) -> dict[str, Any]:
         """JSON for the journal's meta and the leaderboard's run block."""
-        return {"device": self.device, "resolved": self.resolved, "precision": self.precision,
-                "deterministic": self.deterministic, "trials_per_gpu": self.trials_per_gpu,
-                "worker_gpus": None if self.worker_gpus is None else list(self.worker_gpus)}
+        return {
+            "device": self.device,
+            "resolved": self.resolved,
+            "precision": self.precision,
+            "deterministic": self.deterministic,
+            "trials_per_gpu": self.trials_per_gpu,
+            "worker_gpus": None if self.worker_gpus is None else list(self.worker_gpus),
+        }
 
 
 def gpu_slots(device: str | None, trials_per_gpu: int = 1) -> int | None:
@@ -213,9 +223,16 @@ def _check_spec(spec: str) -> str:
     raise DeviceError(f"device {spec!r}: unknown; allowed: {', '.join(DEVICES)}")
 
 
-def plan_devices(device: str | None = None, precision: str | int | None = None,
-                 deterministic: bool | None = None, *, executor: str = "serial", workers: int = 1,
-                 trials_per_gpu: int = 1, remote: bool = False) -> DevicePlan:
+def plan_devices(
+    device: str | None = None,
+    precision: str | int | None = None,
+    deterministic: bool | None = None,
+    *,
+    executor: str = "serial",
+    workers: int = 1,
+    trials_per_gpu: int = 1,
+    remote: bool = False,
+) -> DevicePlan:
     """Check a run's device settings on this machine and pin its workers to GPUs.
 
     ``device`` (default ``auto``), ``precision`` (default ``32``): refused in one line
@@ -229,8 +246,7 @@ def plan_devices(device: str | None = None, precision: str | int | None = None,
     names are checked here, the workers resolve the device; CUDA tasks ask for a
     ``GPU`` resource. ``auto`` is resolved without creating a CUDA context here.
     """
-    if not (isinstance(trials_per_gpu, int) and not isinstance(trials_per_gpu, bool)
-            and trials_per_gpu >= 1):
+    if not (isinstance(trials_per_gpu, int) and not isinstance(trials_per_gpu, bool) and trials_per_gpu >= 1):
         raise GpuPlanError(f"--trials-per-gpu must be an integer >= 1, got {trials_per_gpu!r}")
     spec = _check_spec("auto" if device is None else str(device).strip().lower())
     det = bool(deterministic)
@@ -243,7 +259,7 @@ def plan_devices(device: str | None = None, precision: str | int | None = None,
             raise DeviceError(f"precision '16-mixed' needs a CUDA device, not {spec}; use bf16 or 32")
         return DevicePlan(spec, "remote", p, det, trials_per_gpu, None, cuda)
     if spec == "auto" and torch.cuda.is_available():
-        dev = torch.device("cuda", 0)   # not resolve_device: current_device() would start CUDA here
+        dev = torch.device("cuda", 0)  # not resolve_device: current_device() would start CUDA here
     else:
         dev = resolve_device(spec)
     p = check_precision("32" if precision is None else precision, dev)
@@ -251,10 +267,13 @@ def plan_devices(device: str | None = None, precision: str | int | None = None,
     if dev.type == "cuda" and executor != "serial":
         if spec.startswith("cuda:"):
             if workers > trials_per_gpu:
-                raise GpuPlanError(f"--workers {workers} on device {spec} (one GPU): at most "
-                                   f"--trials-per-gpu {trials_per_gpu} worker(s); lower --workers "
-                                   f"or give --device cuda to use every visible GPU")
+                raise GpuPlanError(
+                    f"--workers {workers} on device {spec} (one GPU): at most "
+                    f"--trials-per-gpu {trials_per_gpu} worker(s); lower --workers "
+                    f"or give --device cuda to use every visible GPU"
+                )
         else:
             gpus = tuple(worker_gpus(workers, visible_cuda_ids(), trials_per_gpu))
-    return DevicePlan(spec, dev.type, p, det, trials_per_gpu, gpus,
-                      gpu_resource=executor == "dask" and gpus is not None)
+    return DevicePlan(
+        spec, dev.type, p, det, trials_per_gpu, gpus, gpu_resource=executor == "dask" and gpus is not None
+    )

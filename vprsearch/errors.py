@@ -35,6 +35,7 @@ class                         module                          other base
 
 ``tests/test_architecture.py`` checks that no exception class escapes the root.
 """
+
 from __future__ import annotations
 
 __all__ = ["TrialFailed", "VprsearchError"]

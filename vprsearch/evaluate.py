@@ -50,6 +50,7 @@ every query) and stay in the PR curve, where their top-1 is always wrong (a fals
 positive when accepted). If no query has a correct top-1, recall is undefined;
 the curve is then all zeros and AUC, P@R and EP are 0.
 """
+
 from __future__ import annotations
 
 import math
@@ -88,7 +89,11 @@ def _check_inputs(db: np.ndarray, queries: np.ndarray, positives: Sequence) -> l
 
 
 def search(
-    db: np.ndarray, queries: np.ndarray, k: int, code: str = "float", minkowski_p: float = 2.0,
+    db: np.ndarray,
+    queries: np.ndarray,
+    k: int,
+    code: str = "float",
+    minkowski_p: float = 2.0,
     calibration: Calibration | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Top-k search with the index for ``code`` (``calibration``: Eq. 6's min / max, or per descriptor).

@@ -97,6 +97,7 @@ configurations) and no new configuration is asked again before the next report. 
 ids are the scheduler's own (0, 1, 2, ...; a declined id is not reused).
 ``state_dict()``/``load_state_dict()`` are JSON-able and restore identical behaviour.
 """
+
 from __future__ import annotations
 
 import bisect
@@ -160,53 +161,48 @@ def make_rungs(min_epochs: int, max_epochs: int, eta: int) -> list[int]:
 @dataclass(frozen=True)
 class FidelitySpec:
     """The space file's ``fidelity:`` mapping (see the module docstring)."""
+
     scheduler: str = "none"
     min_epochs: int = 1
     max_epochs: int = 1
     eta: int = 3
-    brackets: int | None = None      # hyperband: how many (most aggressive) brackets
-    n_configs: int | None = None     # sha: configurations per bracket (default eta^K)
+    brackets: int | None = None  # hyperband: how many (most aggressive) brackets
+    n_configs: int | None = None  # sha: configurations per bracket (default eta^K)
 
     @classmethod
     def from_dict(cls, raw: Any, source: str = "") -> FidelitySpec:
         """Parse and check; every mistake is a one-line :class:`FidelityError`."""
         if not isinstance(raw, dict):
-            raise FidelityError("", f"must be a mapping with keys {list(_KEYS)}, got "
-                                f"{type(raw).__name__}", source)
+            raise FidelityError("", f"must be a mapping with keys {list(_KEYS)}, got {type(raw).__name__}", source)
         for k in raw:
             if k not in _KEYS:
-                raise FidelityError(str(k), f"unknown key; allowed keys are {list(_KEYS)}",
-                                    source)
+                raise FidelityError(str(k), f"unknown key; allowed keys are {list(_KEYS)}", source)
         sched = raw.get("scheduler", "none")
         if sched not in SCHEDULERS:
-            raise FidelityError("scheduler", f"unknown scheduler {sched!r}; allowed: "
-                                f"{list(SCHEDULERS)}", source)
+            raise FidelityError("scheduler", f"unknown scheduler {sched!r}; allowed: {list(SCHEDULERS)}", source)
         if sched != "none":
             for k in ("min_epochs", "max_epochs"):
                 if k not in raw:
-                    raise FidelityError(k, f"missing: scheduler {sched!r} needs min_epochs "
-                                        f"and max_epochs", source)
+                    raise FidelityError(k, f"missing: scheduler {sched!r} needs min_epochs and max_epochs", source)
         lo = _int(source, "min_epochs", raw.get("min_epochs", 1), 1)
         hi = _int(source, "max_epochs", raw.get("max_epochs", lo), 1)
         if lo > hi:
-            raise FidelityError("min_epochs", f"must be <= max_epochs ({hi}), got {lo}",
-                                source)
+            raise FidelityError("min_epochs", f"must be <= max_epochs ({hi}), got {lo}", source)
         eta = _int(source, "eta", raw.get("eta", 3), 2)
         spec = cls(sched, lo, hi, eta)
         brackets = raw.get("brackets")
         if brackets is not None:
             if sched != "hyperband":
-                raise FidelityError("brackets", f"only for scheduler hyperband, not "
-                                    f"{sched!r}", source)
+                raise FidelityError("brackets", f"only for scheduler hyperband, not {sched!r}", source)
             brackets = _int(source, "brackets", brackets, 1)
             if brackets > spec.s_max + 1:
-                raise FidelityError("brackets", f"at most s_max + 1 = {spec.s_max + 1} for "
-                                    f"rungs {spec.rungs}, got {brackets}", source)
+                raise FidelityError(
+                    "brackets", f"at most s_max + 1 = {spec.s_max + 1} for rungs {spec.rungs}, got {brackets}", source
+                )
         n_configs = raw.get("n_configs")
         if n_configs is not None:
             if sched != "sha":
-                raise FidelityError("n_configs", f"only for scheduler sha, not {sched!r}",
-                                    source)
+                raise FidelityError("n_configs", f"only for scheduler sha, not {sched!r}", source)
             n_configs = _int(source, "n_configs", n_configs, 1)
         return cls(sched, lo, hi, eta, brackets, n_configs)
 
@@ -227,13 +223,16 @@ def parse_fidelity(raw: Any, source: str = "") -> FidelitySpec | None:
     return None if raw is None else FidelitySpec.from_dict(raw, source)
 
 
-def check_fidelity(spec: FidelitySpec | None, objective_has_epochs: bool,
-                   source: str = "") -> None:
+def check_fidelity(spec: FidelitySpec | None, objective_has_epochs: bool, source: str = "") -> None:
     """Refuse a scheduler on an objective without epochs (e.g. a benchmark function)."""
     if spec is not None and spec.scheduler != "none" and not objective_has_epochs:
-        raise FidelityError("scheduler", f"{spec.scheduler!r} needs an objective trained "
-                            f"in epochs; this objective has no epochs (use scheduler: none "
-                            f"or drop the fidelity block)", source)
+        raise FidelityError(
+            "scheduler",
+            f"{spec.scheduler!r} needs an objective trained "
+            f"in epochs; this objective has no epochs (use scheduler: none "
+            f"or drop the fidelity block)",
+            source,
+        )
 
 
 def hyperband_brackets(spec: FidelitySpec) -> list[tuple[int, int, int]]:
@@ -241,7 +240,7 @@ def hyperband_brackets(spec: FidelitySpec) -> list[tuple[int, int, int]]:
     2018, Algorithm 1: ``n = ceil((s_max + 1) / (s + 1) * eta^s)``)."""
     K, eta = spec.s_max, spec.eta
     nb = spec.brackets or K + 1
-    return [(s, -(-(K + 1) * eta ** s // (s + 1)), K - s) for s in range(K, K - nb, -1)]
+    return [(s, -(-(K + 1) * eta**s // (s + 1)), K - s) for s in range(K, K - nb, -1)]
 
 
 @dataclass(frozen=True)
@@ -249,6 +248,7 @@ class Job:
     """Train ``trial_id`` from ``epochs_from`` (its checkpoint; 0 = from scratch) to
     ``epochs_to`` = the epochs of rung index ``rung``. ``config`` None: a new trial,
     ask the optimizer (then :meth:`Scheduler.attach` or :meth:`Scheduler.decline`)."""
+
     trial_id: int
     config: Any
     rung: int
@@ -261,6 +261,7 @@ class Decision:
     """A trial stopped: ``status`` complete | pruned | failed at rung index ``rung``
     (``epochs``) with ``loss`` there; ``tell``: tell the optimizer now (once per trial),
     ``told_loss`` (None for failed; see the module docstring)."""
+
     trial_id: int
     status: str
     rung: int | None
@@ -298,8 +299,8 @@ class Scheduler(ABC):
         self.eta = spec.eta
         self.trials: dict[int, dict] = {}
         self.next_id = 0
-        self.exhausted = False        # the optimizer is finished: no new configurations
-        self.await_report = False     # a decline: ask nothing new before the next report
+        self.exhausted = False  # the optimizer is finished: no new configurations
+        self.await_report = False  # a decline: ask nothing new before the next report
         self.lo: float | None = None  # smallest / largest finite loss reported
         self.hi: float | None = None
         self._decisions: list[Decision] = []
@@ -329,8 +330,7 @@ class Scheduler(ABC):
         """The trial's loss at rung index ``rung`` (None or non-finite: it failed)."""
         t = self._trial(trial_id, "running")
         if rung != t["job_rung"]:
-            raise ValueError(f"report: trial {trial_id} runs to rung {t['job_rung']}, "
-                             f"got rung {rung}")
+            raise ValueError(f"report: trial {trial_id} runs to rung {t['job_rung']}, got rung {rung}")
         ok = loss is not None and math.isfinite(float(loss))
         loss = float(loss) if ok else None
         t["rung"], t["losses"][str(rung)] = rung, loss
@@ -362,8 +362,11 @@ class Scheduler(ABC):
     @property
     def done(self) -> bool:
         """True when the optimizer is finished, nothing runs and no job will come again."""
-        return (self.exhausted and not self._has_pending()
-                and not any(t["status"] in ("running", "asking") for t in self.trials.values()))
+        return (
+            self.exhausted
+            and not self._has_pending()
+            and not any(t["status"] in ("running", "asking") for t in self.trials.values())
+        )
 
     def running_jobs(self) -> list[Job]:
         """The jobs handed out and not reported (to submit again after a resume); a new
@@ -372,22 +375,27 @@ class Scheduler(ABC):
         for i, t in sorted(self.trials.items()):
             if t["status"] in ("running", "asking"):
                 r = t["job_rung"]
-                out.append(Job(i, t["config"], r, self.rungs[t["rung"]] if t["rung"] >= 0
-                               else 0, self.rungs[r]))
+                out.append(Job(i, t["config"], r, self.rungs[t["rung"]] if t["rung"] >= 0 else 0, self.rungs[r]))
         return out
 
     # ----------------------------------------------------------- book-keeping
     @property
     def complete(self) -> dict[int, tuple[int, float]]:
         """trial id -> (epochs, loss at max_epochs) of the complete trials."""
-        return {i: (self.rungs[t["rung"]], t["losses"][str(t["rung"])])
-                for i, t in self.trials.items() if t["status"] == "complete"}
+        return {
+            i: (self.rungs[t["rung"]], t["losses"][str(t["rung"])])
+            for i, t in self.trials.items()
+            if t["status"] == "complete"
+        }
 
     @property
     def pruned(self) -> dict[int, tuple[int, float]]:
         """trial id -> (epochs of its last rung, loss there) of the pruned trials."""
-        return {i: (self.rungs[t["rung"]], t["losses"][str(t["rung"])])
-                for i, t in self.trials.items() if t["status"] == "pruned"}
+        return {
+            i: (self.rungs[t["rung"]], t["losses"][str(t["rung"])])
+            for i, t in self.trials.items()
+            if t["status"] == "pruned"
+        }
 
     @property
     def failed(self) -> list[int]:
@@ -400,15 +408,20 @@ class Scheduler(ABC):
     def _trial(self, trial_id: int, status: str) -> dict:
         t = self.trials.get(trial_id)
         if t is None or t["status"] != status:
-            raise ValueError(f"trial {trial_id} is "
-                             f"{'unknown' if t is None else t['status']}, expected {status}")
+            raise ValueError(f"trial {trial_id} is {'unknown' if t is None else t['status']}, expected {status}")
         return t
 
     def _new_trial(self, rung: int) -> Job:
         tid = self.next_id
         self.next_id += 1
-        self.trials[tid] = {"config": None, "status": "asking", "rung": -1, "losses": {},
-                            "told": False, "job_rung": rung}
+        self.trials[tid] = {
+            "config": None,
+            "status": "asking",
+            "rung": -1,
+            "losses": {},
+            "told": False,
+            "job_rung": rung,
+        }
         return Job(tid, None, rung, 0, self.rungs[rung])
 
     def _resume(self, trial_id: int, rung: int) -> Job:
@@ -429,8 +442,9 @@ class Scheduler(ABC):
             told = pruned_told_loss(loss, r, self.top, self.lo, self.hi)
         tell = not t["told"]
         t["told"] = True
-        self._decisions.append(Decision(trial_id, status, r if r >= 0 else None,
-                                        self.rungs[r] if r >= 0 else None, loss, told, tell))
+        self._decisions.append(
+            Decision(trial_id, status, r if r >= 0 else None, self.rungs[r] if r >= 0 else None, loss, told, tell)
+        )
 
     def _may_ask(self) -> bool:
         return not self.exhausted and not self.await_report
@@ -448,17 +462,26 @@ class Scheduler(ABC):
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
-        return {"scheduler": self.name, "spec": self.spec.to_dict(),
-                "trials": [[i, t] for i, t in sorted(self.trials.items())],
-                "next_id": self.next_id, "exhausted": self.exhausted,
-                "await_report": self.await_report, "lo": self.lo, "hi": self.hi,
-                "decisions": [asdict(d) for d in self._decisions], "impl": self._state()}
+        return {
+            "scheduler": self.name,
+            "spec": self.spec.to_dict(),
+            "trials": [[i, t] for i, t in sorted(self.trials.items())],
+            "next_id": self.next_id,
+            "exhausted": self.exhausted,
+            "await_report": self.await_report,
+            "lo": self.lo,
+            "hi": self.hi,
+            "decisions": [asdict(d) for d in self._decisions],
+            "impl": self._state(),
+        }
 
     def load_state_dict(self, state: dict) -> None:
         if state.get("scheduler") != self.name or state.get("spec") != self.spec.to_dict():
-            raise ValueError(f"scheduler state {state.get('scheduler')!r} "
-                             f"{state.get('spec')} does not fit {self.name!r} "
-                             f"{self.spec.to_dict()}")
+            raise ValueError(
+                f"scheduler state {state.get('scheduler')!r} "
+                f"{state.get('spec')} does not fit {self.name!r} "
+                f"{self.spec.to_dict()}"
+            )
         self.trials = {int(i): dict(t) for i, t in state["trials"]}
         self.next_id, self.exhausted = state["next_id"], state["exhausted"]
         self.await_report, self.lo, self.hi = state["await_report"], state["lo"], state["hi"]
@@ -489,12 +512,12 @@ class _SyncBrackets(Scheduler):
     out at the current level), ``filled`` (the bottom is closed).
     """
 
-    serial = False          # a bracket starts only when no other is active
+    serial = False  # a bracket starts only when no other is active
 
     def __init__(self, spec: FidelitySpec):
         super().__init__(spec)
         self.active: list[dict] = []
-        self.n_started = 0          # brackets started so far
+        self.n_started = 0  # brackets started so far
 
     @abstractmethod
     def _plan(self, b: int) -> tuple[int, int | None]:
@@ -508,8 +531,7 @@ class _SyncBrackets(Scheduler):
         if self._may_ask() and not (self.serial and self.active):
             start, n = self._plan(self.n_started)
             self.n_started += 1
-            br = {"id": self.n_started - 1, "start": start, "n": n, "levels": [[]],
-                  "queue": [], "filled": False}
+            br = {"id": self.n_started - 1, "start": start, "n": n, "levels": [[]], "queue": [], "filled": False}
             self.active.append(br)
             return self._job_from(br)
         return None
@@ -549,18 +571,16 @@ class _SyncBrackets(Scheduler):
         members = br["levels"][-1]
         if len(br["levels"]) == 1 and not br["filled"]:
             return
-        if br["queue"] or any(self.trials[i]["status"] in ("running", "asking")
-                              for i in members):
+        if br["queue"] or any(self.trials[i]["status"] in ("running", "asking") for i in members):
             return
         rung = br["start"] + len(br["levels"]) - 1
-        if rung == self.top:                       # complete trials were decided at report
+        if rung == self.top:  # complete trials were decided at report
             self.active.remove(br)
             return
         alive = [i for i in members if self.trials[i]["status"] == "waiting"]
-        alive.sort(key=lambda i: _rank_key(self.trials[i]["losses"][str(rung)],
-                                           members.index(i)))
-        keep = alive[:max(1, len(members) // self.eta)]
-        for i in alive[len(keep):]:
+        alive.sort(key=lambda i: _rank_key(self.trials[i]["losses"][str(rung)], members.index(i)))
+        keep = alive[: max(1, len(members) // self.eta)]
+        for i in alive[len(keep) :]:
             self._decide(i, "pruned")
         if not keep:
             self.active.remove(br)
@@ -586,7 +606,7 @@ class SuccessiveHalving(_SyncBrackets):
     name = "sha"
 
     def _plan(self, b: int) -> tuple[int, int | None]:
-        return 0, self.spec.n_configs or self.eta ** self.top
+        return 0, self.spec.n_configs or self.eta**self.top
 
 
 class Hyperband(_SyncBrackets):
@@ -638,8 +658,7 @@ class ASHA(Scheduler):
     def _index(self) -> None:
         """Derived, not in the state: per rung the results sorted by (loss, arrival),
         the arrival index of each id, the promoted set, the waiting trials per rung."""
-        self._ranked = [sorted(_rank_key(loss, j) + (tid,) for j, (tid, loss) in enumerate(rs))
-                        for rs in self.results]
+        self._ranked = [sorted(_rank_key(loss, j) + (tid,) for j, (tid, loss) in enumerate(rs)) for rs in self.results]
         self._arrival = [{tid: j for j, (tid, _) in enumerate(rs)} for rs in self.results]
         self._promoted = [set(p) for p in self.promoted]
         self._watch: list[set[int]] = [set() for _ in self.rungs]
@@ -652,16 +671,15 @@ class ASHA(Scheduler):
 
     def top_of(self, k: int) -> list[int]:
         """Ids in the top floor(|rung k| / eta) of rung k so far (failed never count)."""
-        return [tid for loss, _, tid in self._ranked[k][:self._top_n(k)] if loss < math.inf]
+        return [tid for loss, _, tid in self._ranked[k][: self._top_n(k)] if loss < math.inf]
 
     def in_top(self, k: int, trial_id: int) -> bool:
         j = self._arrival[k][trial_id]
         loss = self.results[k][j][1]
-        return loss is not None and bisect.bisect_left(self._ranked[k], (loss, j)) < \
-            self._top_n(k)
+        return loss is not None and bisect.bisect_left(self._ranked[k], (loss, j)) < self._top_n(k)
 
     def _promotable(self, k: int) -> int | None:
-        for loss, _, tid in self._ranked[k][:self._top_n(k)]:
+        for loss, _, tid in self._ranked[k][: self._top_n(k)]:
             if loss == math.inf:
                 return None
             if tid not in self._promoted[k]:
@@ -710,18 +728,18 @@ class ASHA(Scheduler):
         self._index()
 
 
-GENERATION_OPTIMIZERS = ("roa",)      # population optimizers: run in generation mode
+GENERATION_OPTIMIZERS = ("roa",)  # population optimizers: run in generation mode
 
 
 def uses_generations(optimizer: Any) -> bool:
     """Population optimizers (a ``generational`` attribute, else ROA) use generations."""
     flag = getattr(optimizer, "generational", None)
-    return bool(flag) if flag is not None else getattr(optimizer, "name", "") in \
-        GENERATION_OPTIMIZERS
+    return bool(flag) if flag is not None else getattr(optimizer, "name", "") in GENERATION_OPTIMIZERS
 
 
-def make_scheduler(spec: FidelitySpec | None, generation: bool = False,
-                   generation_size: int | None = None) -> Scheduler:
+def make_scheduler(
+    spec: FidelitySpec | None, generation: bool = False, generation_size: int | None = None
+) -> Scheduler:
     """The scheduler of ``spec`` (None or ``none``: :class:`FullFidelity`); with
     ``generation`` (population optimizers, e.g. ROA) :class:`GenerationSHA`."""
     spec = spec or FidelitySpec()

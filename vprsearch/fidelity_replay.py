@@ -32,6 +32,7 @@ their max-fidelity loss, pruned trials the lexicographic surrogate ``told_loss``
 mode. Its budget (configurations it may propose) defaults to ``epoch_budget //
 min_epochs`` (``// max_epochs`` at full fidelity), i.e. more than can be spent.
 """
+
 from __future__ import annotations
 
 import heapq
@@ -72,9 +73,10 @@ def _key(values: list) -> str:
 @dataclass
 class CurveTable:
     """Configurations with per-seed curves on a full grid (see the module docstring)."""
+
     space: Space
     configs: list[dict[str, Any]]
-    curves: list[np.ndarray]          # per config [n_seeds, epochs]
+    curves: list[np.ndarray]  # per config [n_seeds, epochs]
     direction: str
     index: dict[str, int] = field(default_factory=dict)
     _means: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
@@ -124,8 +126,7 @@ def _entry_curves(e: dict, i: int) -> tuple[dict, list[list[float]]]:
     elif "curves" in e:
         curves = list(e["curves"])
     elif "seeds" in e:
-        curves = [s.get("curve") if isinstance(s, dict) else getattr(s, "curve", None)
-                  for s in e["seeds"]]
+        curves = [s.get("curve") if isinstance(s, dict) else getattr(s, "curve", None) for s in e["seeds"]]
     else:
         raise ValueError(f"table entry {i}: needs 'curve', 'curves' or 'seeds' with curves")
     if not curves or any(not isinstance(c, (list, tuple)) or not c for c in curves):
@@ -145,7 +146,7 @@ def _levels(values: list) -> list:
 
 def curve_table(source: Any, direction: str | None = None, name: str = "curves") -> CurveTable:
     """Read a table of per-epoch curves (list of dicts, a v2 table dict or Table)."""
-    if hasattr(source, "configs") and hasattr(source, "direction"):      # replay_table.Table
+    if hasattr(source, "configs") and hasattr(source, "direction"):  # replay_table.Table
         direction = direction or source.direction
         entries = [c.to_dict() for _, c in sorted(source.configs.items())]
     elif isinstance(source, dict) and "configs" in source:
@@ -162,14 +163,21 @@ def curve_table(source: Any, direction: str | None = None, name: str = "curves")
     names = list(parsed[0][0])
     for i, (params, _) in enumerate(parsed):
         if sorted(params) != sorted(names):
-            raise ValueError(f"table entry {i}: parameters {sorted(params)} differ from "
-                             f"{sorted(names)}")
+            raise ValueError(f"table entry {i}: parameters {sorted(params)} differ from {sorted(names)}")
     levels = [_levels([p.get(n) for p, _ in parsed]) for n in names]
-    space = Space.from_dict({
-        "name": name, "objective": {"model": "forestsnet", "score": "recall@1",
-                                    "direction": direction},   # a placeholder: never run
-        "params": {n: {"type": "categorical", "choices": lv} for n, lv in zip(names, levels)},
-        "grid": {"points": max(len(lv) for lv in levels)}}, source=f"curve table {name}")
+    space = Space.from_dict(
+        {
+            "name": name,
+            "objective": {
+                "model": "forestsnet",
+                "score": "recall@1",
+                "direction": direction,
+            },  # a placeholder: never run
+            "params": {n: {"type": "categorical", "choices": lv} for n, lv in zip(names, levels)},
+            "grid": {"points": max(len(lv) for lv in levels)},
+        },
+        source=f"curve table {name}",
+    )
     configs, curves, index = [], [], {}
     for i, (params, cs) in enumerate(parsed):
         if len({len(c) for c in cs}) != 1:
@@ -182,14 +190,16 @@ def curve_table(source: Any, direction: str | None = None, name: str = "curves")
         curves.append(np.asarray(cs, dtype=float))
     size = math.prod(len(lv) for lv in levels)
     if len(configs) != size:
-        raise ValueError(f"the table's {len(configs)} configurations are not the full grid "
-                         f"of {size} ({dict(zip(names, levels))})")
+        raise ValueError(
+            f"the table's {len(configs)} configurations are not the full grid of {size} ({dict(zip(names, levels))})"
+        )
     return CurveTable(space, configs, curves, direction, index)
 
 
 @dataclass
 class FidelityRun:
     """One simulated run: trace of (epochs consumed, incumbent regret) at each report."""
+
     scheduler: str
     optimizer: str
     seed: int
@@ -201,7 +211,7 @@ class FidelityRun:
     trials: int
     complete: int
     pruned: int
-    incumbent: dict[str, Any] | None = None    # the best complete trial's configuration
+    incumbent: dict[str, Any] | None = None  # the best complete trial's configuration
 
 
 def _told(opt: Any, cand: Any, d: Any) -> None:
@@ -213,30 +223,36 @@ def _told(opt: Any, cand: Any, d: Any) -> None:
         opt.tell([Result(cand, "ok", d.told_loss)])
 
 
-def simulate(table: CurveTable, spec: FidelitySpec, optimizer: str, seed: int,
-             epoch_budget: int, *, workers: int = 1, target: float | None = None,
-             optimizer_options: dict[str, Any] | None = None,
-             optimizer_budget: int | None = None,
-             generation: bool | None = None) -> FidelityRun:
+def simulate(
+    table: CurveTable,
+    spec: FidelitySpec,
+    optimizer: str,
+    seed: int,
+    epoch_budget: int,
+    *,
+    workers: int = 1,
+    target: float | None = None,
+    optimizer_options: dict[str, Any] | None = None,
+    optimizer_budget: int | None = None,
+    generation: bool | None = None,
+) -> FidelityRun:
     """Run ``optimizer`` under ``spec``'s scheduler for ``epoch_budget`` epochs."""
     from .optimizers.base import make_optimizer
 
     E = spec.max_epochs
     if E > table.epochs:
-        raise ValueError(f"fidelity.max_epochs {E} exceeds the table's curves "
-                         f"({table.epochs} epochs)")
+        raise ValueError(f"fidelity.max_epochs {E} exceeds the table's curves ({table.epochs} epochs)")
     if optimizer_budget is None:
         per = spec.max_epochs if spec.scheduler == "none" else spec.min_epochs
         optimizer_budget = max(1, epoch_budget // per)
-    opt = make_optimizer(optimizer, table.space, seed=seed, budget=optimizer_budget,
-                         **(optimizer_options or {}))
+    opt = make_optimizer(optimizer, table.space, seed=seed, budget=optimizer_budget, **(optimizer_options or {}))
     gen = uses_generations(opt) if generation is None else generation
     sched: Scheduler = make_scheduler(spec, generation=gen)
     tol = table.target(E) if target is None else float(target)
     sign = table.sign
     cands: dict[int, Any] = {}
-    draws: dict[int, np.ndarray] = {}           # trial id -> its seed's curve
-    running: list[tuple[float, int, float, Any]] = []   # (end, order, start, job)
+    draws: dict[int, np.ndarray] = {}  # trial id -> its seed's curve
+    running: list[tuple[float, int, float, Any]] = []  # (end, order, start, job)
     now = done_epochs = 0.0
     started = 0.0
     order = 0
@@ -259,8 +275,7 @@ def simulate(table: CurveTable, spec: FidelitySpec, optimizer: str, seed: int,
                 cands[job.trial_id] = c
                 sched.attach(job.trial_id, c.to_dict())
                 i = table.lookup(c.params)
-                rng = np.random.default_rng(np.random.SeedSequence([seed, job.trial_id,
-                                                                    DRAW_KEY]))
+                rng = np.random.default_rng(np.random.SeedSequence([seed, job.trial_id, DRAW_KEY]))
                 draws[job.trial_id] = (i, table.curves[i][rng.integers(len(table.curves[i]))])
             cost = job.epochs_to - job.epochs_from
             started += cost
@@ -287,31 +302,55 @@ def simulate(table: CurveTable, spec: FidelitySpec, optimizer: str, seed: int,
     sched.close()
     sched.pop_decisions()
     opt.close()
-    return FidelityRun(spec.scheduler, optimizer, seed, trace_e, trace_r, done_epochs,
-                       reached, inc_regret, len(sched.trials), len(sched.complete),
-                       len(sched.pruned), inc_params)
+    return FidelityRun(
+        spec.scheduler,
+        optimizer,
+        seed,
+        trace_e,
+        trace_r,
+        done_epochs,
+        reached,
+        inc_regret,
+        len(sched.trials),
+        len(sched.complete),
+        len(sched.pruned),
+        inc_params,
+    )
 
 
-def compare_fidelity(table: CurveTable, spec: FidelitySpec, optimizers: list[str],
-                     schedulers: list[str], seeds: int, epoch_budget: int, *,
-                     workers: int = 1, target: float | None = None) -> dict[str, Any]:
+def compare_fidelity(
+    table: CurveTable,
+    spec: FidelitySpec,
+    optimizers: list[str],
+    schedulers: list[str],
+    seeds: int,
+    epoch_budget: int,
+    *,
+    workers: int = 1,
+    target: float | None = None,
+) -> dict[str, Any]:
     """Every (optimizer, scheduler) over seeds 0..seeds-1; :func:`summarize`d, with the
     ratio of full fidelity's median epochs to target over each scheduler's."""
     out: dict[str, Any] = {}
     for name in optimizers:
         rows = {}
         for sch in schedulers:
-            s = FidelitySpec(sch, spec.min_epochs, spec.max_epochs, spec.eta,
-                             spec.brackets if sch == "hyperband" else None,
-                             spec.n_configs if sch == "sha" else None)
-            rows[sch] = summarize([simulate(table, s, name, k, epoch_budget, workers=workers,
-                                            target=target) for k in range(seeds)])
+            s = FidelitySpec(
+                sch,
+                spec.min_epochs,
+                spec.max_epochs,
+                spec.eta,
+                spec.brackets if sch == "hyperband" else None,
+                spec.n_configs if sch == "sha" else None,
+            )
+            rows[sch] = summarize(
+                [simulate(table, s, name, k, epoch_budget, workers=workers, target=target) for k in range(seeds)]
+            )
         if "none" in rows:
             base = rows["none"]["median_epochs_to_target"]
             for r in rows.values():
                 m = r["median_epochs_to_target"]
-                r["speedup_vs_full"] = (base / m if math.isfinite(base) and m > 0
-                                        else math.nan)
+                r["speedup_vs_full"] = base / m if math.isfinite(base) and m > 0 else math.nan
         out[name] = rows
     return out
 
@@ -326,19 +365,22 @@ def _quantile(x: np.ndarray, q: float) -> float:
 def summarize(runs: list[FidelityRun]) -> dict[str, Any]:
     """Median (and quartiles) of epochs to target (unreached: inf), reached fraction,
     final regret; ``epochs_to_target`` / ``final_regret`` / ``epochs_total`` per seed."""
-    e = np.array([math.inf if r.epochs_to_target is None else r.epochs_to_target
-                  for r in runs])
+    e = np.array([math.inf if r.epochs_to_target is None else r.epochs_to_target for r in runs])
     fr = np.array([r.final_regret for r in runs])
-    return {"runs": len(runs), "median_epochs_to_target": float(np.median(e)),
-            "q25_epochs_to_target": _quantile(e, 25), "q75_epochs_to_target": _quantile(e, 75),
-            "reached": float(np.mean(np.isfinite(e))),
-            "median_final_regret": float(np.median(fr)),
-            "q25_final_regret": float(np.percentile(fr, 25)),
-            "q75_final_regret": float(np.percentile(fr, 75)),
-            "mean_epochs_total": float(np.mean([r.epochs_total for r in runs])),
-            "mean_trials": float(np.mean([r.trials for r in runs])),
-            "mean_complete": float(np.mean([r.complete for r in runs])),
-            "mean_pruned": float(np.mean([r.pruned for r in runs])),
-            "epochs_to_target": [r.epochs_to_target for r in runs],
-            "final_regret": [float(v) for v in fr],
-            "epochs_total": [float(r.epochs_total) for r in runs]}
+    return {
+        "runs": len(runs),
+        "median_epochs_to_target": float(np.median(e)),
+        "q25_epochs_to_target": _quantile(e, 25),
+        "q75_epochs_to_target": _quantile(e, 75),
+        "reached": float(np.mean(np.isfinite(e))),
+        "median_final_regret": float(np.median(fr)),
+        "q25_final_regret": float(np.percentile(fr, 25)),
+        "q75_final_regret": float(np.percentile(fr, 75)),
+        "mean_epochs_total": float(np.mean([r.epochs_total for r in runs])),
+        "mean_trials": float(np.mean([r.trials for r in runs])),
+        "mean_complete": float(np.mean([r.complete for r in runs])),
+        "mean_pruned": float(np.mean([r.pruned for r in runs])),
+        "epochs_to_target": [r.epochs_to_target for r in runs],
+        "final_regret": [float(v) for v in fr],
+        "epochs_total": [float(r.epochs_total) for r in runs],
+    }

@@ -25,6 +25,7 @@ Per optimizer and scheduler the report gives
 
 :func:`fidelity_report` returns the JSON-ready dict, :func:`to_markdown` its tables.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -39,12 +40,11 @@ from .counts import count_error
 from .fidelity import FidelitySpec
 from .fidelity_replay import CurveTable, compare_fidelity
 
-__all__ = ["DEFAULT_GOAL", "DEFAULT_OPTIMIZERS", "DEFAULT_ROPE", "fidelity_report",
-           "to_markdown"]
+__all__ = ["DEFAULT_GOAL", "DEFAULT_OPTIMIZERS", "DEFAULT_ROPE", "fidelity_report", "to_markdown"]
 
 DEFAULT_OPTIMIZERS = ("roa", "random", "sobol")
-DEFAULT_ROPE = 0.1       # practically equal: epochs within a factor 1.1
-DEFAULT_GOAL = 3.0       # issue 15: >= 3x fewer epochs than full fidelity
+DEFAULT_ROPE = 0.1  # practically equal: epochs within a factor 1.1
+DEFAULT_GOAL = 3.0  # issue 15: >= 3x fewer epochs than full fidelity
 
 
 def _num(v: float | None) -> float | None:
@@ -55,15 +55,23 @@ def _row(s: dict[str, Any]) -> dict[str, Any]:
     """A summarize() dict in the report's shape (inf -> None, JSON-ready)."""
     return {
         "runs": s["runs"],
-        "epochs_to_target": {"median": _num(s["median_epochs_to_target"]),
-                             "q25": _num(s["q25_epochs_to_target"]),
-                             "q75": _num(s["q75_epochs_to_target"]),
-                             "values": [_num(v) for v in s["epochs_to_target"]]},
+        "epochs_to_target": {
+            "median": _num(s["median_epochs_to_target"]),
+            "q25": _num(s["q25_epochs_to_target"]),
+            "q75": _num(s["q75_epochs_to_target"]),
+            "values": [_num(v) for v in s["epochs_to_target"]],
+        },
         "n_reached": sum(v is not None for v in s["epochs_to_target"]),
-        "final_regret": {"median": s["median_final_regret"], "q25": s["q25_final_regret"],
-                         "q75": s["q75_final_regret"], "values": s["final_regret"]},
-        "epochs_total_mean": s["mean_epochs_total"], "trials_mean": s["mean_trials"],
-        "complete_mean": s["mean_complete"], "pruned_mean": s["mean_pruned"],
+        "final_regret": {
+            "median": s["median_final_regret"],
+            "q25": s["q25_final_regret"],
+            "q75": s["q75_final_regret"],
+            "values": s["final_regret"],
+        },
+        "epochs_total_mean": s["mean_epochs_total"],
+        "trials_mean": s["mean_trials"],
+        "complete_mean": s["mean_complete"],
+        "pruned_mean": s["mean_pruned"],
     }
 
 
@@ -71,35 +79,39 @@ def _censored_log(values: list[float | None], budget: float) -> list[float]:
     return [math.log(max(1.0, budget if v is None else v)) for v in values]
 
 
-def fidelity_report(table: CurveTable, spec: FidelitySpec, *,
-                    optimizers: list[str] | tuple[str, ...] = DEFAULT_OPTIMIZERS,
-                    seeds: int = 30, epoch_budget: int, workers: int = 1,
-                    rope: float | None = None, goal: float = DEFAULT_GOAL,
-                    sampler: SamplerSettings | None = None,
-                    source: str = "") -> dict[str, Any]:
+def fidelity_report(
+    table: CurveTable,
+    spec: FidelitySpec,
+    *,
+    optimizers: list[str] | tuple[str, ...] = DEFAULT_OPTIMIZERS,
+    seeds: int = 30,
+    epoch_budget: int,
+    workers: int = 1,
+    rope: float | None = None,
+    goal: float = DEFAULT_GOAL,
+    sampler: SamplerSettings | None = None,
+    source: str = "",
+) -> dict[str, Any]:
     """Replay ``spec``'s scheduler and full fidelity for every optimizer (module doc)."""
     if spec.scheduler == "none":
-        raise ValueError("--fidelity: give a scheduler (sha, asha or hyperband) to compare "
-                         "with full fidelity")
+        raise ValueError("--fidelity: give a scheduler (sha, asha or hyperband) to compare with full fidelity")
     if problem := count_error("--seeds", seeds):
         raise ValueError(problem)
     if not isinstance(epoch_budget, int) or epoch_budget < spec.max_epochs:
-        raise ValueError(f"--budget must be at least max_epochs ({spec.max_epochs}) epochs, "
-                         f"got {epoch_budget!r}")
+        raise ValueError(f"--budget must be at least max_epochs ({spec.max_epochs}) epochs, got {epoch_budget!r}")
     if spec.max_epochs > table.epochs:
-        raise ValueError(f"--max-epochs {spec.max_epochs} exceeds the table's curves "
-                         f"({table.epochs} epochs)")
+        raise ValueError(f"--max-epochs {spec.max_epochs} exceeds the table's curves ({table.epochs} epochs)")
     rope_v = DEFAULT_ROPE if rope is None else float(rope)
     if not (math.isfinite(rope_v) and rope_v >= 0):
-        raise ValueError(f"--rope must be a finite number >= 0 (a relative ROPE on epochs), "
-                         f"got {rope!r}")
+        raise ValueError(f"--rope must be a finite number >= 0 (a relative ROPE on epochs), got {rope!r}")
     sampler = sampler or SamplerSettings()
     E = spec.max_epochs
     tol = table.target(E)
     means = table.sign * table.means(E)
     best = int(np.argmax(means))
-    res = compare_fidelity(table, spec, list(optimizers), ["none", spec.scheduler], seeds,
-                           epoch_budget, workers=workers, target=tol)
+    res = compare_fidelity(
+        table, spec, list(optimizers), ["none", spec.scheduler], seeds, epoch_budget, workers=workers, target=tol
+    )
     opts, warnings = [], []
     for name in optimizers:
         full, sch = _row(res[name]["none"]), _row(res[name][spec.scheduler])
@@ -109,35 +121,57 @@ def fidelity_report(table: CurveTable, spec: FidelitySpec, *,
         yb = _censored_log(full["epochs_to_target"]["values"], epoch_budget)
         eq = best_pair(ya, yb, direction="minimize", rope=math.log1p(rope_v), settings=sampler)
         gl = best_pair(ya, yb, direction="minimize", rope=math.log(goal), settings=sampler)
-        if eq["diagnostics"] and eq["diagnostics"]["warning"]:   # gl: the same chain
-            warnings.append(f"BEST {name} {spec.scheduler} vs none: "
-                            f"{eq['diagnostics']['warning']}")
-        opts.append({
-            "name": name, "none": full, spec.scheduler: sch,
-            "epochs_ratio": ratio,
-            "speedup": None if ratio is None or ratio == 0 else 1.0 / ratio,
-            "bayes": {"p_fewer": eq["p_a_better"], "p_equal": eq["p_equal"],
-                      "p_more": eq["p_b_better"], "p_speedup_at_least": gl["p_a_better"],
-                      "log_speedup_mean": eq["diff_mean"],
-                      "speedup_hdi95": [math.exp(v) for v in eq["diff_hdi95"]],
-                      "note": eq["note"], "diagnostics": eq["diagnostics"]},
-        })
+        if eq["diagnostics"] and eq["diagnostics"]["warning"]:  # gl: the same chain
+            warnings.append(f"BEST {name} {spec.scheduler} vs none: {eq['diagnostics']['warning']}")
+        opts.append(
+            {
+                "name": name,
+                "none": full,
+                spec.scheduler: sch,
+                "epochs_ratio": ratio,
+                "speedup": None if ratio is None or ratio == 0 else 1.0 / ratio,
+                "bayes": {
+                    "p_fewer": eq["p_a_better"],
+                    "p_equal": eq["p_equal"],
+                    "p_more": eq["p_b_better"],
+                    "p_speedup_at_least": gl["p_a_better"],
+                    "log_speedup_mean": eq["diff_mean"],
+                    "speedup_hdi95": [math.exp(v) for v in eq["diff_hdi95"]],
+                    "note": eq["note"],
+                    "diagnostics": eq["diagnostics"],
+                },
+            }
+        )
     return {
-        "schema": "vprsearch-fidelity-replay-report", "version": 1,
+        "schema": "vprsearch-fidelity-replay-report",
+        "version": 1,
         "created": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "table": {"source": source, "configs": len(table.configs), "epochs": table.epochs,
-                  "direction": table.direction,
-                  "seeds_min": int(min(len(c) for c in table.curves)),
-                  "seeds_max": int(max(len(c) for c in table.curves))},
+        "table": {
+            "source": source,
+            "configs": len(table.configs),
+            "epochs": table.epochs,
+            "direction": table.direction,
+            "seeds_min": int(min(len(c) for c in table.curves)),
+            "seeds_max": int(max(len(c) for c in table.curves)),
+        },
         "fidelity": {**spec.to_dict(), "rungs": spec.rungs},
-        "target": {"tolerance": tol, "best_params": table.configs[best],
-                   "best_mean": float(table.means(E)[best]), "at_epochs": E},
-        "epoch_budget": epoch_budget, "seeds": seeds, "workers": workers,
-        "rope": {"relative": rope_v, "log": math.log1p(rope_v)}, "goal": goal,
-        "bayes": {"sampler": {"walkers": sampler.walkers, "steps": sampler.steps,
-                              "burn": sampler.burn, "seed": sampler.seed},
-                  "censoring": "a seed that never reaches counts as the epoch budget"},
-        "optimizers": opts, "warnings": warnings,
+        "target": {
+            "tolerance": tol,
+            "best_params": table.configs[best],
+            "best_mean": float(table.means(E)[best]),
+            "at_epochs": E,
+        },
+        "epoch_budget": epoch_budget,
+        "seeds": seeds,
+        "workers": workers,
+        "rope": {"relative": rope_v, "log": math.log1p(rope_v)},
+        "goal": goal,
+        "bayes": {
+            "sampler": {"walkers": sampler.walkers, "steps": sampler.steps, "burn": sampler.burn, "seed": sampler.seed},
+            "censoring": "a seed that never reaches counts as the epoch budget",
+        },
+        "optimizers": opts,
+        "warnings": warnings,
     }
 
 
@@ -150,34 +184,53 @@ def to_markdown(rep: dict[str, Any]) -> str:
     """The report as markdown: a summary paragraph and one table row per optimizer and mode."""
     t, fd, tg = rep["table"], rep["fidelity"], rep["target"]
     sch = fd["scheduler"]
-    L = [f"### Fidelity replay: {sch} against full fidelity on `{t['source'] or 'table'}`", "",
-         (f"{t['configs']} configurations, curves of {t['epochs']} epochs "
-          f"({t['seeds_min']}-{t['seeds_max']} seeds per config), {t['direction']}. "
-          f"Scheduler {sch}: rungs {fd['rungs']} (eta {fd['eta']}). Target: the incumbent "
-          f"(best complete trial) within noise of the table's best {tg['best_params']} "
-          f"(mean {_f(tg['best_mean'])} at {tg['at_epochs']} epochs; regret <= "
-          f"{_f(tg['tolerance'])}). Budget {rep['epoch_budget']} epochs per run, "
-          f"{rep['seeds']} seeds, {rep['workers']} worker(s)."), "",
-         ("| optimizer | mode | reached | epochs to target: median (IQR) | ratio to full "
-          "| final regret: median (IQR) | trials (mean) | P(fewer epochs) | P(equal) "
-          "| P(more) | P(speed-up >= {g:g}x) |").format(g=rep["goal"]),
-         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    L = [
+        f"### Fidelity replay: {sch} against full fidelity on `{t['source'] or 'table'}`",
+        "",
+        (
+            f"{t['configs']} configurations, curves of {t['epochs']} epochs "
+            f"({t['seeds_min']}-{t['seeds_max']} seeds per config), {t['direction']}. "
+            f"Scheduler {sch}: rungs {fd['rungs']} (eta {fd['eta']}). Target: the incumbent "
+            f"(best complete trial) within noise of the table's best {tg['best_params']} "
+            f"(mean {_f(tg['best_mean'])} at {tg['at_epochs']} epochs; regret <= "
+            f"{_f(tg['tolerance'])}). Budget {rep['epoch_budget']} epochs per run, "
+            f"{rep['seeds']} seeds, {rep['workers']} worker(s)."
+        ),
+        "",
+        (
+            "| optimizer | mode | reached | epochs to target: median (IQR) | ratio to full "
+            "| final regret: median (IQR) | trials (mean) | P(fewer epochs) | P(equal) "
+            "| P(more) | P(speed-up >= {g:g}x) |"
+        ).format(g=rep["goal"]),
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for o in rep["optimizers"]:
         for mode in (sch, "none"):
             r = o[mode]
             e, fr = r["epochs_to_target"], r["final_regret"]
             iqr = f"{_e(e['median'])} ({_e(e['q25'])}–{_e(e['q75'])})"
             b = o["bayes"]
-            probs = ("| {:.3f} | {:.3f} | {:.3f} | {:.3f} |".format(
-                b["p_fewer"], b["p_equal"], b["p_more"], b["p_speedup_at_least"])
-                if mode == sch else "| | | | |")
+            probs = (
+                "| {:.3f} | {:.3f} | {:.3f} | {:.3f} |".format(
+                    b["p_fewer"], b["p_equal"], b["p_more"], b["p_speedup_at_least"]
+                )
+                if mode == sch
+                else "| | | | |"
+            )
             ratio = _f(o["epochs_ratio"], 3) if mode == sch else "1"
-            L.append(f"| {o['name']} | {'full' if mode == 'none' else mode} | "
-                     f"{r['n_reached']}/{r['runs']} | {iqr} | {ratio} | {_f(fr['median'])} "
-                     f"({_f(fr['q25'])}–{_f(fr['q75'])}) | {_f(r['trials_mean'], 4)} {probs}")
-    L += ["", (f"Epochs to target: ∞ where too many seeds never reach it. Bayesian columns: "
-               f"BEST on log epochs to target ({sch} vs full; unreached seeds censored at the "
-               f"budget), ROPE a factor {1 + rep['rope']['relative']:g}.")]
+            L.append(
+                f"| {o['name']} | {'full' if mode == 'none' else mode} | "
+                f"{r['n_reached']}/{r['runs']} | {iqr} | {ratio} | {_f(fr['median'])} "
+                f"({_f(fr['q25'])}–{_f(fr['q75'])}) | {_f(r['trials_mean'], 4)} {probs}"
+            )
+    L += [
+        "",
+        (
+            f"Epochs to target: ∞ where too many seeds never reach it. Bayesian columns: "
+            f"BEST on log epochs to target ({sch} vs full; unreached seeds censored at the "
+            f"budget), ROPE a factor {1 + rep['rope']['relative']:g}."
+        ),
+    ]
     if rep["warnings"]:
         L += ["", "Warnings:", ""] + [f"- {w}" for w in rep["warnings"]]
     return "\n".join(L) + "\n"

@@ -8,6 +8,7 @@
   scalars and arrays -> Python, tuples -> lists, Path -> str); :func:`json_default`
   is the ``default=`` hook for ``json.dumps`` where no cleaning pass is wanted.
 """
+
 from __future__ import annotations
 
 import math
@@ -82,8 +83,10 @@ def json_clean(obj: Any, *, unknown: str = "raise") -> Any:
         return json_clean(tolist(), unknown=unknown)
     if unknown == "keep":
         return obj
-    raise TypeError(f"value {obj!r} of type {type(obj).__name__} is not JSON: allowed are "
-                    f"dict, list, str, int, float, bool, None (and numpy values)")
+    raise TypeError(
+        f"value {obj!r} of type {type(obj).__name__} is not JSON: allowed are "
+        f"dict, list, str, int, float, bool, None (and numpy values)"
+    )
 
 
 def json_default(o: Any) -> Any:

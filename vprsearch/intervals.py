@@ -32,6 +32,7 @@ its interval.
   monotone maps, so mapping the endpoints equals taking percentiles of the mapped
   replicates; BCR = reduction / max(loss, floor) is non-increasing in the loss.
 """
+
 from __future__ import annotations
 
 import math
@@ -96,8 +97,7 @@ class PairedDiff:
         return asdict(self)
 
 
-def paired_bootstrap_diff(hits_a, hits_b, n_boot: int = 2000, seed: int = 0,
-                          confidence: float = 0.95) -> PairedDiff:
+def paired_bootstrap_diff(hits_a, hits_b, n_boot: int = 2000, seed: int = 0, confidence: float = 0.95) -> PairedDiff:
     """Paired bootstrap over queries of ``recall_a - recall_b`` (module docstring).
 
     ``hits_a``, ``hits_b``: bool (or 0/1) [n], query i's hit for model a and b, the same
@@ -120,11 +120,18 @@ def paired_bootstrap_diff(hits_a, hits_b, n_boot: int = 2000, seed: int = 0,
     for start in range(0, n_boot, chunk):
         m = min(chunk, n_boot - start)
         idx = rng.integers(0, n, size=(m, n))
-        reps[start:start + m] = d[idx].mean(axis=1)
+        reps[start : start + m] = d[idx].mean(axis=1)
     alpha = (1.0 - confidence) / 2.0
     lo, hi = np.quantile(reps, [alpha, 1.0 - alpha])
-    return PairedDiff(diff=float(d.mean()), se=float(reps.std(ddof=1)), lo=float(lo), hi=float(hi),
-                      n=int(n), n_boot=n_boot, confidence=float(confidence))
+    return PairedDiff(
+        diff=float(d.mean()),
+        se=float(reps.std(ddof=1)),
+        lo=float(lo),
+        hi=float(hi),
+        n=int(n),
+        n_boot=n_boot,
+        confidence=float(confidence),
+    )
 
 
 def mae_interval(k: int, n: int, size_mib: float, confidence: float = 0.95) -> tuple[float, float]:
@@ -136,7 +143,9 @@ def mae_interval(k: int, n: int, size_mib: float, confidence: float = 0.95) -> t
     return lo / size * 100.0, hi / size * 100.0
 
 
-def monotone_interval(f: Callable[[float], float], lo: float, hi: float, decreasing: bool = True) -> tuple[float, float]:
+def monotone_interval(
+    f: Callable[[float], float], lo: float, hi: float, decreasing: bool = True
+) -> tuple[float, float]:
     """Interval of ``f(x)`` from the interval ``[lo, hi]`` of ``x`` for a monotone ``f`` (module docstring)."""
     a, b = f(lo), f(hi)
     return (b, a) if decreasing else (a, b)

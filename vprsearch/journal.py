@@ -35,6 +35,7 @@ is what maps the optimizer's unit-cube dimensions to parameters. Opening an
 existing journal (or :func:`read_meta`) first checks that the file is a vprsearch
 journal, read-only, so a foreign SQLite database is never given vprsearch tables.
 """
+
 from __future__ import annotations
 
 import json
@@ -74,7 +75,12 @@ CREATE TABLE IF NOT EXISTS fidelity_states (n INTEGER PRIMARY KEY, time REAL, st
 _TABLES = ("meta", "trials", "events", "states")
 # meta keys a run cannot be resumed without, with the JSON type each must have
 REQUIRED_META: dict[str, type | tuple[type, ...]] = {
-    "space": dict, "optimizer": str, "optimizer_options": dict, "seed": int, "budget": int}
+    "space": dict,
+    "optimizer": str,
+    "optimizer_options": dict,
+    "seed": int,
+    "budget": int,
+}
 
 
 class JournalError(RuntimeError, VprsearchError):
@@ -101,7 +107,7 @@ class Journal:
     def __init__(self, path: str | Path, *, create: bool = False):
         self.path = Path(path)
         if not create:
-            _check_tables(self.path)   # read-only: a foreign database stays untouched
+            _check_tables(self.path)  # read-only: a foreign database stays untouched
         try:
             self.db = sqlite3.connect(str(self.path), isolation_level=None, timeout=30)
             self.db.execute("PRAGMA journal_mode=WAL")
@@ -146,15 +152,15 @@ class Journal:
         self._event_json(kind, trial, None if payload is None else _dumps(_clean(payload)))
 
     def _event_json(self, kind: str, trial: int | None, payload: str | None) -> None:
-        self.db.execute("INSERT INTO events(time, kind, trial, payload) VALUES (?,?,?,?)",
-                        (time.time(), kind, trial, payload))
+        self.db.execute(
+            "INSERT INTO events(time, kind, trial, payload) VALUES (?,?,?,?)", (time.time(), kind, trial, payload)
+        )
 
     # --------------------------------------------------------------- meta
     def set_meta(self, **items: Any) -> None:
         with self._tx():
             for k, v in items.items():
-                self.db.execute("INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)",
-                                (k, _dumps_ordered(_clean(v))))
+                self.db.execute("INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)", (k, _dumps_ordered(_clean(v))))
 
     def meta(self) -> dict[str, Any]:
         return {k: json.loads(v) for k, v in self.db.execute("SELECT key, value FROM meta")}
@@ -168,21 +174,25 @@ class Journal:
         # a no-op, since _dumps(params) has already refused any non-finite value).
         params, x = _dumps(candidate["params"]), _dumps(candidate["x"])
         if candidate.keys() == _CANDIDATE_KEYS:
-            cand = (f'{{"id": {_dumps(candidate["id"])}, "params": {params}, '
-                    f'"tag": {_dumps(candidate["tag"])}, "x": {x}}}')
+            cand = (
+                f'{{"id": {_dumps(candidate["id"])}, "params": {params}, "tag": {_dumps(candidate["tag"])}, "x": {x}}}'
+            )
         else:
             cand = _dumps(candidate)
         with self._tx():
             self.db.execute(
                 "INSERT INTO trials(number, params, x, candidate, config_key, seed, status, asked)"
                 " VALUES (?,?,?,?,?,?,?,?)",
-                (number, params, x, cand, config_key, seed, "asked", time.time()))
+                (number, params, x, cand, config_key, seed, "asked", time.time()),
+            )
             self._event_json("ask", number, f'{{"params": {params}}}')
 
     def record_start(self, number: int, worker: str | None = None, retry: bool = False) -> None:
         with self._tx():
-            self.db.execute("UPDATE trials SET status='running', started=?, attempts=attempts+1,"
-                            " worker=? WHERE number=?", (time.time(), worker, number))
+            self.db.execute(
+                "UPDATE trials SET status='running', started=?, attempts=attempts+1, worker=? WHERE number=?",
+                (time.time(), worker, number),
+            )
             self._event("retry" if retry else "start", number, {"worker": worker})
 
     def record_finish(self, trial: dict, optimizer_state: dict | None, n_told: int) -> None:
@@ -200,23 +210,41 @@ class Journal:
                 "UPDATE trials SET status=?, value=?, loss=?, metrics=?, seconds=?, repeat_of=?,"
                 " retry_of=?, reason=?, worker=COALESCE(?, worker), finished=?,"
                 " started=COALESCE(started, ?) WHERE number=?",
-                (t["status"], t.get("value"), t.get("loss"), metrics,
-                 t.get("seconds", 0.0), t.get("repeat_of"), t.get("retry_of"), t.get("reason"),
-                 t.get("worker"), time.time(), time.time(), t["number"]))
-            if cur.rowcount != 1:   # raising here rolls the whole finish back
+                (
+                    t["status"],
+                    t.get("value"),
+                    t.get("loss"),
+                    metrics,
+                    t.get("seconds", 0.0),
+                    t.get("repeat_of"),
+                    t.get("retry_of"),
+                    t.get("reason"),
+                    t.get("worker"),
+                    time.time(),
+                    time.time(),
+                    t["number"],
+                ),
+            )
+            if cur.rowcount != 1:  # raising here rolls the whole finish back
                 raise JournalError(
                     f"{self.path}: finishing trial {t['number']} updated {cur.rowcount} rows, not 1 "
-                    f"(its row is gone: was the journal changed by another process?)")
-            kind = "repeat" if t.get("repeat_of") is not None else (
-                "finish" if t["status"] == "ok" else "failure")
-            self._event(kind, t["number"], {"status": t["status"], "value": t.get("value"),
-                                            "reason": (t.get("reason") or "")[:500] or None})
+                    f"(its row is gone: was the journal changed by another process?)"
+                )
+            kind = "repeat" if t.get("repeat_of") is not None else ("finish" if t["status"] == "ok" else "failure")
+            self._event(
+                kind,
+                t["number"],
+                {"status": t["status"], "value": t.get("value"), "reason": (t.get("reason") or "")[:500] or None},
+            )
             self._event("tell", t["number"], {"n_told": n_told})
             if state is not None:
-                self.db.execute("INSERT OR REPLACE INTO states(n_told, time, state) VALUES (?,?,?)",
-                                (n_told, time.time(), state))
-                self.db.execute("DELETE FROM states WHERE n_told NOT IN (SELECT n_told FROM states"
-                                " ORDER BY n_told DESC LIMIT ?)", (_KEEP_STATES,))
+                self.db.execute(
+                    "INSERT OR REPLACE INTO states(n_told, time, state) VALUES (?,?,?)", (n_told, time.time(), state)
+                )
+                self.db.execute(
+                    "DELETE FROM states WHERE n_told NOT IN (SELECT n_told FROM states ORDER BY n_told DESC LIMIT ?)",
+                    (_KEEP_STATES,),
+                )
 
     def update_metrics(self, number: int, extra: dict) -> None:
         """Merge ``extra`` into a finished trial's metrics (e.g. its test-split figures)."""
@@ -230,21 +258,43 @@ class Journal:
     def forget_unfinished_after(self, next_id: int) -> list[int]:
         """Drop asked/running trials the restored optimizer will ask again (number >= next_id)."""
         with self._tx():
-            rows = [r[0] for r in self.db.execute(
-                "SELECT number FROM trials WHERE number >= ? AND status IN ('asked','running')",
-                (next_id,))]
-            self.db.execute("DELETE FROM trials WHERE number >= ? AND status IN ('asked','running')",
-                            (next_id,))
+            rows = [
+                r[0]
+                for r in self.db.execute(
+                    "SELECT number FROM trials WHERE number >= ? AND status IN ('asked','running')", (next_id,)
+                )
+            ]
+            self.db.execute("DELETE FROM trials WHERE number >= ? AND status IN ('asked','running')", (next_id,))
             for n in rows:
-                self._event("forget", n, {"reason": "asked after the last saved optimizer state;"
-                                                    " the resumed optimizer asks it again"})
+                self._event(
+                    "forget",
+                    n,
+                    {"reason": "asked after the last saved optimizer state; the resumed optimizer asks it again"},
+                )
         return rows
 
     def trials(self) -> list[dict[str, Any]]:
         """Every trial, in number order, as <trial> dicts (status 'asked' shown as 'running')."""
-        cols = ("number", "params", "x", "seed", "status", "value", "loss", "metrics", "seconds",
-                "repeat_of", "retry_of", "attempts", "reason", "worker", "started", "finished",
-                "config_key", "candidate")
+        cols = (
+            "number",
+            "params",
+            "x",
+            "seed",
+            "status",
+            "value",
+            "loss",
+            "metrics",
+            "seconds",
+            "repeat_of",
+            "retry_of",
+            "attempts",
+            "reason",
+            "worker",
+            "started",
+            "finished",
+            "config_key",
+            "candidate",
+        )
         out = []
         for row in self.db.execute(f"SELECT {', '.join(cols)} FROM trials ORDER BY number"):
             d = dict(zip(cols, row))
@@ -264,8 +314,10 @@ class Journal:
 
     # ------------------------------------------------------ multi-fidelity
     def _has_fidelity_tables(self) -> bool:
-        return self.db.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND "
-                               "name='fidelity_states'").fetchone() is not None
+        return (
+            self.db.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='fidelity_states'").fetchone()
+            is not None
+        )
 
     def ensure_fidelity_tables(self) -> None:
         """Make the ``rungs`` and ``fidelity_states`` tables if the journal has none."""
@@ -273,9 +325,20 @@ class Journal:
             self.flush()
             self.db.executescript(FIDELITY_SCHEMA)
 
-    def record_rung(self, number: int, rung: int, epochs: int, from_epoch: int, status: str,
-                    value: float | None, loss: float | None, seconds: float, metrics: dict,
-                    reason: str | None = None, worker: str | None = None) -> None:
+    def record_rung(
+        self,
+        number: int,
+        rung: int,
+        epochs: int,
+        from_epoch: int,
+        status: str,
+        value: float | None,
+        loss: float | None,
+        seconds: float,
+        metrics: dict,
+        reason: str | None = None,
+        worker: str | None = None,
+    ) -> None:
         """One rung result of trial ``number`` (its intermediate value at ``epochs``)."""
         m = _dumps(_clean(metrics or {}))
         value, loss = _clean(value), _clean(loss)
@@ -283,17 +346,42 @@ class Journal:
             self.db.execute(
                 "INSERT INTO rungs(number, rung, epochs, from_epoch, status, value, loss, seconds,"
                 " metrics, reason, worker, time) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
-                (number, rung, epochs, from_epoch, status, value, loss, seconds, m,
-                 (reason or "")[:2000] or None, worker, time.time()))
-            self._event("rung", number, {"rung": rung, "epochs": epochs, "status": status,
-                                         "value": value})
+                (
+                    number,
+                    rung,
+                    epochs,
+                    from_epoch,
+                    status,
+                    value,
+                    loss,
+                    seconds,
+                    m,
+                    (reason or "")[:2000] or None,
+                    worker,
+                    time.time(),
+                ),
+            )
+            self._event("rung", number, {"rung": rung, "epochs": epochs, "status": status, "value": value})
 
     def rungs(self) -> list[dict[str, Any]]:
         """Every rung result in order (none in a journal without the table)."""
         if not self._has_fidelity_tables():
             return []
-        cols = ("id", "number", "rung", "epochs", "from_epoch", "status", "value", "loss",
-                "seconds", "metrics", "reason", "worker", "time")
+        cols = (
+            "id",
+            "number",
+            "rung",
+            "epochs",
+            "from_epoch",
+            "status",
+            "value",
+            "loss",
+            "seconds",
+            "metrics",
+            "reason",
+            "worker",
+            "time",
+        )
         out = []
         for row in self.db.execute(f"SELECT {', '.join(cols)} FROM rungs ORDER BY id"):
             d = dict(zip(cols, row))
@@ -305,16 +393,18 @@ class Journal:
         """The loop's state after its ``n``-th rung result (the newest two are kept)."""
         blob = _dumps(state)
         with self._tx():
-            self.db.execute("INSERT OR REPLACE INTO fidelity_states(n, time, state) VALUES (?,?,?)",
-                            (n, time.time(), blob))
-            self.db.execute("DELETE FROM fidelity_states WHERE n NOT IN (SELECT n FROM "
-                            "fidelity_states ORDER BY n DESC LIMIT ?)", (_KEEP_STATES,))
+            self.db.execute(
+                "INSERT OR REPLACE INTO fidelity_states(n, time, state) VALUES (?,?,?)", (n, time.time(), blob)
+            )
+            self.db.execute(
+                "DELETE FROM fidelity_states WHERE n NOT IN (SELECT n FROM fidelity_states ORDER BY n DESC LIMIT ?)",
+                (_KEEP_STATES,),
+            )
 
     def latest_fidelity_state(self) -> tuple[int, dict] | None:
         if not self._has_fidelity_tables():
             return None
-        row = self.db.execute("SELECT n, state FROM fidelity_states ORDER BY n DESC LIMIT 1"
-                              ).fetchone()
+        row = self.db.execute("SELECT n, state FROM fidelity_states ORDER BY n DESC LIMIT 1").fetchone()
         return None if row is None else (row[0], json.loads(row[1]))
 
     def drop_rungs_after(self, n: int) -> int:
@@ -323,8 +413,7 @@ class Journal:
         if not self._has_fidelity_tables():
             return 0
         with self._tx():
-            ids = [r[0] for r in self.db.execute("SELECT id FROM rungs ORDER BY id LIMIT -1 "
-                                                 "OFFSET ?", (n,))]
+            ids = [r[0] for r in self.db.execute("SELECT id FROM rungs ORDER BY id LIMIT -1 OFFSET ?", (n,))]
             for i in ids:
                 self.db.execute("DELETE FROM rungs WHERE id=?", (i,))
         return len(ids)
@@ -342,12 +431,21 @@ class Journal:
                 "UPDATE trials SET status=?, value=?, loss=?, metrics=?, seconds=?, reason=?,"
                 " worker=COALESCE(?, worker), finished=?, started=COALESCE(started, ?)"
                 " WHERE number=?",
-                (t["status"], t.get("value"), t.get("loss"), metrics, t.get("seconds", 0.0),
-                 t.get("reason"), t.get("worker"), time.time() if final else None, time.time(),
-                 t["number"]))
+                (
+                    t["status"],
+                    t.get("value"),
+                    t.get("loss"),
+                    metrics,
+                    t.get("seconds", 0.0),
+                    t.get("reason"),
+                    t.get("worker"),
+                    time.time() if final else None,
+                    time.time(),
+                    t["number"],
+                ),
+            )
             if cur.rowcount != 1:
-                raise JournalError(f"{self.path}: updating trial {t['number']} updated "
-                                   f"{cur.rowcount} rows, not 1")
+                raise JournalError(f"{self.path}: updating trial {t['number']} updated {cur.rowcount} rows, not 1")
             if event is not None:
                 self._event(event, t["number"], payload)
 
@@ -370,8 +468,9 @@ def _check_tables(path: Path) -> None:
         raise JournalError(f"{path}: not a readable vprsearch journal ({e})") from None
     missing = [t for t in _TABLES if t not in tables]
     if missing:
-        raise JournalError(f"{path}: not a vprsearch journal (no {', '.join(missing)} table); "
-                           f"give the folder of a vprsearch run")
+        raise JournalError(
+            f"{path}: not a vprsearch journal (no {', '.join(missing)} table); give the folder of a vprsearch run"
+        )
 
 
 def read_meta(path: str | Path) -> dict[str, Any]:
@@ -395,23 +494,27 @@ def read_meta(path: str | Path) -> dict[str, Any]:
         try:
             meta[key] = json.loads(value)
         except (TypeError, ValueError):
-            raise JournalError(f"{path}: meta {key!r} is not JSON: the journal is damaged and "
-                               f"cannot be resumed; start a new run") from None
+            raise JournalError(
+                f"{path}: meta {key!r} is not JSON: the journal is damaged and cannot be resumed; start a new run"
+            ) from None
     missing = [k for k in REQUIRED_META if k not in meta]
     if missing:
-        raise JournalError(f"{path}: the journal's meta lacks {missing} (the run never started "
-                           f"properly, or this is not a vprsearch journal); start a new run")
+        raise JournalError(
+            f"{path}: the journal's meta lacks {missing} (the run never started "
+            f"properly, or this is not a vprsearch journal); start a new run"
+        )
     for key, kind in REQUIRED_META.items():
         v = meta[key]
         if not isinstance(v, kind) or isinstance(v, bool):
-            raise JournalError(f"{path}: meta {key!r} is {type(v).__name__} {v!r:.60}, not "
-                               f"{getattr(kind, '__name__', kind)}: the journal is damaged")
+            raise JournalError(
+                f"{path}: meta {key!r} is {type(v).__name__} {v!r:.60}, not "
+                f"{getattr(kind, '__name__', kind)}: the journal is damaged"
+            )
     return meta
 
 
-_CANDIDATE_KEYS = frozenset(("x", "params", "id", "tag"))   # Candidate.to_dict()
-_FINISH_KEYS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of",
-                "retry_of", "reason", "worker")
+_CANDIDATE_KEYS = frozenset(("x", "params", "id", "tag"))  # Candidate.to_dict()
+_FINISH_KEYS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of", "retry_of", "reason", "worker")
 
 
 class _BatchTx:

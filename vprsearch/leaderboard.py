@@ -34,6 +34,7 @@ Uncertainty (issue 12): trials may carry 95 % intervals in their metrics
   interval overlaps the best's (:func:`indistinguishable_from_best`);
 - ``best.val_to_test_gap``: validation Recall@1 minus test Recall@1 of the best.
 """
+
 from __future__ import annotations
 
 import json
@@ -52,40 +53,94 @@ from .fileio import atomic_write_text, json_clean
 from .status import FINISHED, LISTED
 
 __all__ = [
-    "SCHEMA_VERSION", "STATUSES", "EXECUTORS", "LeaderboardError",
-    "add_fidelity", "build_leaderboard", "write_leaderboard", "read_leaderboard", "sort_trials",
-    "tiebreak_direction", "rank_key", "indistinguishable_from_best", "split_sizes",
-    "val_to_test_gap", "runtime_versions", "git_commit", "machine_info",
-    "load_schema", "validate_leaderboard", "check_leaderboard", "format_table",
+    "SCHEMA_VERSION",
+    "STATUSES",
+    "EXECUTORS",
+    "LeaderboardError",
+    "add_fidelity",
+    "build_leaderboard",
+    "write_leaderboard",
+    "read_leaderboard",
+    "sort_trials",
+    "tiebreak_direction",
+    "rank_key",
+    "indistinguishable_from_best",
+    "split_sizes",
+    "val_to_test_gap",
+    "runtime_versions",
+    "git_commit",
+    "machine_info",
+    "load_schema",
+    "validate_leaderboard",
+    "check_leaderboard",
+    "format_table",
     "format_interval",
 ]
 
 SCHEMA_VERSION = 1
-STATUSES = LISTED     # the finished statuses and running (vprsearch.status)
+STATUSES = LISTED  # the finished statuses and running (vprsearch.status)
 DIRECTIONS = ("minimize", "maximize")
 EXECUTORS = ("serial", "process", "dask")
 # Tiebreak scores where smaller is better; every other tiebreak is maximised.
 _MINIMIZED_TIEBREAKS = ("size_mib", "eta_m")
 
-RUN_KEYS = ("name", "dir", "space", "objective", "score", "direction", "tiebreak",
-            "optimizer", "seed", "budget", "executor", "workers", "versions",
-            "git_commit", "machine", "started", "updated", "finished", "wall_seconds",
-            "splits", "runtime")
+RUN_KEYS = (
+    "name",
+    "dir",
+    "space",
+    "objective",
+    "score",
+    "direction",
+    "tiebreak",
+    "optimizer",
+    "seed",
+    "budget",
+    "executor",
+    "workers",
+    "versions",
+    "git_commit",
+    "machine",
+    "started",
+    "updated",
+    "finished",
+    "wall_seconds",
+    "splits",
+    "runtime",
+)
 # run keys left out of the run block when the meta has none (runtime: --device etc.)
 _RUN_OPTIONAL = ("runtime",)
-_RUN_REQUIRED = ("name", "dir", "space", "objective", "optimizer", "seed", "budget",
-                 "executor", "workers", "started")
-TRIAL_KEYS = ("number", "params", "x", "seed", "status", "value", "loss", "tiebreak_value",
-              "metrics", "seconds", "started", "finished", "repeat_of", "retry_of",
-              "attempts", "reason", "worker")
+_RUN_REQUIRED = ("name", "dir", "space", "objective", "optimizer", "seed", "budget", "executor", "workers", "started")
+TRIAL_KEYS = (
+    "number",
+    "params",
+    "x",
+    "seed",
+    "status",
+    "value",
+    "loss",
+    "tiebreak_value",
+    "metrics",
+    "seconds",
+    "started",
+    "finished",
+    "repeat_of",
+    "retry_of",
+    "attempts",
+    "reason",
+    "worker",
+)
 # Split sizes recorded in run.splits, read from the trials' metrics.
 SPLIT_KEYS = ("train_images", "val_queries", "val_database", "test_queries", "test_database")
 CONFIDENCE = 0.95  # of every ``*_ci`` interval
 COUNT_KEYS = ("trials", "ok", "failed", "timeout", "pruned", "repeats", "retries", "running")
 # Distribution names on PyPI for each reported package.
 _DISTRIBUTIONS = {
-    "vprsearch": ("vprsearch",), "numpy": ("numpy",), "torch": ("torch",),
-    "nlopt": ("nlopt",), "emcee": ("emcee",), "faiss": ("faiss-cpu", "faiss-gpu", "faiss"),
+    "vprsearch": ("vprsearch",),
+    "numpy": ("numpy",),
+    "torch": ("torch",),
+    "nlopt": ("nlopt",),
+    "emcee": ("emcee",),
+    "faiss": ("faiss-cpu", "faiss-gpu", "faiss"),
     "scipy": ("scipy",),
 }
 
@@ -135,19 +190,27 @@ def _normalise_trial(t: dict, tiebreak: str | None, i: int) -> dict:
     if tb is None and tiebreak is not None:
         tb = metrics.get(tiebreak)
     attempts = t.get("attempts", 1)
-    out.update({
-        "number": int(number), "status": status,
-        "params": dict(t.get("params") or {}),
-        "x": [float(v) for v in (t.get("x") or [])],
-        "seed": int(t.get("seed", 0)),
-        "value": _finite(t.get("value")), "loss": _finite(t.get("loss")),
-        "tiebreak_value": _finite(tb), "metrics": metrics,
-        "seconds": _finite(t.get("seconds")) or 0.0,
-        "started": _finite(t.get("started")), "finished": _finite(t.get("finished")),
-        "repeat_of": t.get("repeat_of"), "retry_of": t.get("retry_of"),
-        "attempts": int(attempts if attempts is not None else 1),
-        "reason": t.get("reason"), "worker": t.get("worker"),
-    })
+    out.update(
+        {
+            "number": int(number),
+            "status": status,
+            "params": dict(t.get("params") or {}),
+            "x": [float(v) for v in (t.get("x") or [])],
+            "seed": int(t.get("seed", 0)),
+            "value": _finite(t.get("value")),
+            "loss": _finite(t.get("loss")),
+            "tiebreak_value": _finite(tb),
+            "metrics": metrics,
+            "seconds": _finite(t.get("seconds")) or 0.0,
+            "started": _finite(t.get("started")),
+            "finished": _finite(t.get("finished")),
+            "repeat_of": t.get("repeat_of"),
+            "retry_of": t.get("retry_of"),
+            "attempts": int(attempts if attempts is not None else 1),
+            "reason": t.get("reason"),
+            "worker": t.get("worker"),
+        }
+    )
     return out
 
 
@@ -160,8 +223,16 @@ def _saturated(metrics: dict | None) -> bool:
     return isinstance(metrics, dict) and metrics.get("bcr_saturated") is True
 
 
-def rank_key(value: float, tiebreak_value: float | None, number: int, metrics: dict | None, *,
-             score: str | None, direction: str, tiebreak: str | None) -> tuple:
+def rank_key(
+    value: float,
+    tiebreak_value: float | None,
+    number: int,
+    metrics: dict | None,
+    *,
+    score: str | None,
+    direction: str,
+    tiebreak: str | None,
+) -> tuple:
     """Sort key (ascending = best first) of one ranked trial: the leaderboard's one rule.
 
     ``value``: the finite score; ``tiebreak_value``: the tiebreak score or None;
@@ -188,8 +259,7 @@ def rank_key(value: float, tiebreak_value: float | None, number: int, metrics: d
     return (*head, tb is None, st * tb if tb is not None else 0.0, number)
 
 
-def sort_trials(trials: list[dict], direction: str, tiebreak: str | None,
-                score: str | None = None) -> list[dict]:
+def sort_trials(trials: list[dict], direction: str, tiebreak: str | None, score: str | None = None) -> list[dict]:
     """Leaderboard order (see the module docstring); ``trials`` must be normalised.
 
     ``score``: the optimised score's name; ``"bcr"`` turns on the saturated-BCR rule
@@ -199,12 +269,18 @@ def sort_trials(trials: list[dict], direction: str, tiebreak: str | None,
         raise LeaderboardError(f"direction must be one of {list(DIRECTIONS)}, got {direction!r}")
 
     def key(t: dict) -> tuple:
-        return rank_key(t["value"], t["tiebreak_value"], t["number"], t.get("metrics"),
-                        score=score, direction=direction, tiebreak=tiebreak)
+        return rank_key(
+            t["value"],
+            t["tiebreak_value"],
+            t["number"],
+            t.get("metrics"),
+            score=score,
+            direction=direction,
+            tiebreak=tiebreak,
+        )
 
     ranked = sorted((t for t in trials if _ranked(t)), key=key)
-    done = sorted((t for t in trials if not _ranked(t) and t["status"] != "running"),
-                  key=lambda t: t["number"])
+    done = sorted((t for t in trials if not _ranked(t) and t["status"] != "running"), key=lambda t: t["number"])
     running = sorted((t for t in trials if t["status"] == "running"), key=lambda t: t["number"])
     return ranked + done + running
 
@@ -278,8 +354,7 @@ def indistinguishable_from_best(ordered: list[dict], score: str, tiebreak: str |
             why = "both saturated BCR" if best_sat else "tied score"
             parts.append(f"{by_tb} on {tiebreak} ({why})")
         reason = f"other trials whose {pct} interval overlaps the best's: " + ", ".join(parts)
-    return {"n": len(members), "trials": members,
-            "score": tiebreak if best_sat else score, "reason": reason}
+    return {"n": len(members), "trials": members, "score": tiebreak if best_sat else score, "reason": reason}
 
 
 def _count(v: Any) -> int | None:
@@ -301,7 +376,7 @@ def split_sizes(trials: list[dict]) -> dict | None:
             v = _count(m.get(k))
             if v is None and k.startswith("test_"):
                 v = _count(test.get(k))
-                v = _count(test.get(k[len("test_"):])) if v is None else v
+                v = _count(test.get(k[len("test_") :])) if v is None else v
             if v is not None:
                 out.setdefault(k, v)
     return {k: out[k] for k in SPLIT_KEYS if k in out} or None
@@ -340,8 +415,7 @@ def _run_block(meta: dict) -> dict:
         raise LeaderboardError(f"meta has unknown keys {unknown}; allowed: {list(RUN_KEYS)}")
     missing = [k for k in _RUN_REQUIRED if k not in meta]
     if missing:
-        raise LeaderboardError(f"meta is missing the run keys {missing} (required: "
-                               f"{list(_RUN_REQUIRED)})")
+        raise LeaderboardError(f"meta is missing the run keys {missing} (required: {list(_RUN_REQUIRED)})")
     obj = meta["objective"]
     if not isinstance(obj, dict):
         raise LeaderboardError(f"meta['objective'] must be the space's objective dict, got {obj!r}")
@@ -350,11 +424,9 @@ def _run_block(meta: dict) -> dict:
     run.setdefault("direction", obj.get("direction", "minimize"))
     run.setdefault("tiebreak", obj.get("tiebreak"))
     if run["direction"] not in DIRECTIONS:
-        raise LeaderboardError(f"run direction must be one of {list(DIRECTIONS)}, "
-                               f"got {run['direction']!r}")
+        raise LeaderboardError(f"run direction must be one of {list(DIRECTIONS)}, got {run['direction']!r}")
     if run["executor"] not in EXECUTORS:
-        raise LeaderboardError(f"run executor must be one of {list(EXECUTORS)}, "
-                               f"got {run['executor']!r}")
+        raise LeaderboardError(f"run executor must be one of {list(EXECUTORS)}, got {run['executor']!r}")
     if "versions" not in run:
         run["versions"] = runtime_versions()
     if "machine" not in run:
@@ -432,13 +504,12 @@ def add_fidelity(lb: dict, spec: dict) -> dict:
             trained += int(curve[-1][0])
         complete += t["status"] == "ok"
         if t["status"] == "pruned":
-            pruned.append({"number": t["number"], "rung": fid.get("rung"),
-                           "epochs": fid.get("epochs"), "value": t["value"]})
-    pruned.sort(key=lambda r: (-(r["epochs"] or 0), math.inf if r["value"] is None
-                               else sign * r["value"], r["number"]))
+            pruned.append(
+                {"number": t["number"], "rung": fid.get("rung"), "epochs": fid.get("epochs"), "value": t["value"]}
+            )
+    pruned.sort(key=lambda r: (-(r["epochs"] or 0), math.inf if r["value"] is None else sign * r["value"], r["number"]))
     out = dict(lb)
-    out["fidelity"] = json_clean({**spec, "epochs_trained": trained, "complete": complete,
-                                  "pruned": pruned})
+    out["fidelity"] = json_clean({**spec, "epochs_trained": trained, "complete": complete, "pruned": pruned})
     return out
 
 
@@ -472,8 +543,9 @@ def read_leaderboard(path: str | Path, check: bool = True) -> dict:
     except FileNotFoundError:
         raise FileNotFoundError(f"no leaderboard at {path}") from None
     except UnicodeDecodeError as e:
-        raise LeaderboardError(f"{path}: not UTF-8 text (byte offset {e.start}); "
-                               "expected a vprsearch leaderboard.json") from None
+        raise LeaderboardError(
+            f"{path}: not UTF-8 text (byte offset {e.start}); expected a vprsearch leaderboard.json"
+        ) from None
     except OSError as e:
         raise LeaderboardError(f"{path}: cannot read the leaderboard ({e.strerror or e})") from None
     try:
@@ -499,8 +571,9 @@ def _kind(v: Any) -> str:
         return "null"
     if isinstance(v, bool):
         return "a boolean"
-    return {dict: "an object", list: "a list", str: "a string", int: "a number",
-            float: "a number"}.get(type(v), type(v).__name__)
+    return {dict: "an object", list: "a list", str: "a string", int: "a number", float: "a number"}.get(
+        type(v), type(v).__name__
+    )
 
 
 def _need(source: Any, where: str, value: Any, types: tuple, what: str) -> None:
@@ -515,8 +588,9 @@ def _check_trial(source: Any, where: str, t: Any) -> None:
             raise LeaderboardError(f"{source}: {where} has no {key!r} key; expected a trial in {_EXPECTED}")
     _need(source, f"{where}.number", t["number"], (int,), "an integer")
     if t["status"] not in STATUSES:
-        raise LeaderboardError(f"{source}: {where}.status is {t['status']!r}, expected one of "
-                               f"{list(STATUSES)} in {_EXPECTED}")
+        raise LeaderboardError(
+            f"{source}: {where}.status is {t['status']!r}, expected one of {list(STATUSES)} in {_EXPECTED}"
+        )
     for key in ("value", "tiebreak_value"):
         if t[key] is not None:
             _need(source, f"{where}.{key}", t[key], _NUMBER, "a number or null")
@@ -582,8 +656,9 @@ def runtime_versions() -> dict[str, str | None]:
 def git_commit(path: str | Path, timeout: float = 5.0) -> str | None:
     """``git rev-parse HEAD`` in ``path``; None when not a repository, git is missing or slow."""
     try:
-        res = subprocess.run(["git", "-C", str(path), "rev-parse", "HEAD"],
-                             capture_output=True, text=True, timeout=timeout, check=False)
+        res = subprocess.run(
+            ["git", "-C", str(path), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=timeout, check=False
+        )
     except (OSError, subprocess.SubprocessError):
         return None
     sha = res.stdout.strip()
@@ -594,8 +669,7 @@ def git_commit(path: str | Path, timeout: float = 5.0) -> str | None:
 
 def machine_info() -> dict:
     """``{"cores", "platform", "hostname"}`` of this machine."""
-    return {"cores": int(os.cpu_count() or 1), "platform": platform.platform(),
-            "hostname": socket.gethostname()}
+    return {"cores": int(os.cpu_count() or 1), "platform": platform.platform(), "hostname": socket.gethostname()}
 
 
 # ------------------------------------------------------------------- schema
@@ -613,17 +687,20 @@ def validate_leaderboard(lb: dict) -> None:
     try:
         import jsonschema
     except ImportError:
-        raise ImportError("validate_leaderboard needs the 'jsonschema' package: "
-                          "pip install 'vprsearch[test]' (or pip install jsonschema)") from None
+        raise ImportError(
+            "validate_leaderboard needs the 'jsonschema' package: "
+            "pip install 'vprsearch[test]' (or pip install jsonschema)"
+        ) from None
     validator = jsonschema.Draft202012Validator(load_schema())
-    problems = [f"{'/'.join(str(p) for p in e.absolute_path) or '<root>'}: {e.message}"
-                for e in sorted(validator.iter_errors(lb), key=lambda e: list(map(str, e.path)))]
+    problems = [
+        f"{'/'.join(str(p) for p in e.absolute_path) or '<root>'}: {e.message}"
+        for e in sorted(validator.iter_errors(lb), key=lambda e: list(map(str, e.path)))
+    ]
     if not problems:
         # What a schema cannot say: the counts and the best agree with the trial list.
         trials = lb["trials"]
         if lb["counts"]["trials"] != len(trials):
-            problems.append(f"counts/trials: {lb['counts']['trials']} but the list holds "
-                            f"{len(trials)} trials")
+            problems.append(f"counts/trials: {lb['counts']['trials']} but the list holds {len(trials)} trials")
         if lb["best"] is not None:
             if lb["best"]["number"] not in {t["number"] for t in trials}:
                 problems.append(f"best: trial {lb['best']['number']} is not in the trial list")
@@ -717,11 +794,16 @@ def _baseline_line(trials: list) -> str | None:
         return None
     base = pairs[0][1]
     recalls = sorted(r for r, _ in pairs)
-    median = recalls[len(recalls) // 2] if len(recalls) % 2 else 0.5 * (recalls[len(recalls) // 2 - 1]
-                                                                        + recalls[len(recalls) // 2])
+    median = (
+        recalls[len(recalls) // 2]
+        if len(recalls) % 2
+        else 0.5 * (recalls[len(recalls) // 2 - 1] + recalls[len(recalls) // 2])
+    )
     above = sum(r > b for r, b in pairs)
-    return (f"raw-pixel baseline recall@1 {base:.3f} on the same validation split; median trial "
-            f"{median:.3f}, {above} of {len(pairs)} trials above it")
+    return (
+        f"raw-pixel baseline recall@1 {base:.3f} on the same validation split; median trial "
+        f"{median:.3f}, {above} of {len(pairs)} trials above it"
+    )
 
 
 def format_table(lb: dict, top: int = 10) -> str:
@@ -748,8 +830,10 @@ def format_table(lb: dict, top: int = 10) -> str:
     if best is None:
         lines.append("best: none yet")
     else:
-        line = (f"best: trial {best['number']}  {score}={_cell(best, score, score, tb_name)}"
-                f"  {tb_name or 'tiebreak'}={_cell(best, tb_name, score, tb_name)}")
+        line = (
+            f"best: trial {best['number']}  {score}={_cell(best, score, score, tb_name)}"
+            f"  {tb_name or 'tiebreak'}={_cell(best, tb_name, score, tb_name)}"
+        )
         test = _metrics(best).get("test")
         if isinstance(test, dict) and _finite(test.get("recall@1")) is not None:
             line += f"  test recall@1={format_interval(test['recall@1'], test.get('recall@1_ci'))}"
@@ -763,18 +847,19 @@ def format_table(lb: dict, top: int = 10) -> str:
     same = lb.get("top_indistinguishable")
     if isinstance(same, dict) and isinstance(same.get("n"), int) and same["n"] > 1:
         numbers = ", ".join(f"#{n}" for n in same.get("trials", []))
-        lines.append(f"top {same['n']} trials indistinguishable at 95 % ({numbers}): "
-                     f"{same.get('reason', '')}")
-    shown = lb["trials"][:max(0, int(top))]
+        lines.append(f"top {same['n']} trials indistinguishable at 95 % ({numbers}): {same.get('reason', '')}")
+    shown = lb["trials"][: max(0, int(top))]
     cols = [score] + ([tb_name] if tb_name else [])
-    cols += [k for k in _EXTRA_COLUMNS if k not in cols
-             and any(k in _metrics(t) for t in shown)]
+    cols += [k for k in _EXTRA_COLUMNS if k not in cols and any(k in _metrics(t) for t in shown)]
     cells = [[_cell(t, k, score, tb_name) for k in cols] for t in shown]
     widths = [max([10, len(k[:18])] + [len(row[j]) for row in cells]) for j, k in enumerate(cols)]
-    if not tb_name:   # the old layout: an empty tiebreak column
+    if not tb_name:  # the old layout: an empty tiebreak column
         cols, widths, cells = cols + ["tiebreak"], widths + [10], [row + ["-"] for row in cells]
-    head = (f"{'rank':>4} {'trial':>5} " + " ".join(f"{k[:18]:>{w}}" for k, w in zip(cols, widths))
-            + f" {'status':<12} {'seconds':>8}  params")
+    head = (
+        f"{'rank':>4} {'trial':>5} "
+        + " ".join(f"{k[:18]:>{w}}" for k, w in zip(cols, widths))
+        + f" {'status':<12} {'seconds':>8}  params"
+    )
     lines += ["", head, "-" * len(head)]
     rank, saturated = 0, False
     for t, row in zip(shown, cells):
@@ -787,20 +872,30 @@ def format_table(lb: dict, top: int = 10) -> str:
             r = "-"
         saturated = saturated or any(x.endswith("*") for x in row)
         status = t["status"] if t["repeat_of"] is None else f"{t['status']} =#{t['repeat_of']}"
-        lines.append(f"{r:>4} {t['number']:>5} " + " ".join(x.rjust(w) for x, w in zip(row, widths))
-                     + f" {status:<12} {t['seconds']:>8.2f}  {_params_text(t['params'])}")
+        lines.append(
+            f"{r:>4} {t['number']:>5} "
+            + " ".join(x.rjust(w) for x, w in zip(row, widths))
+            + f" {status:<12} {t['seconds']:>8.2f}  {_params_text(t['params'])}"
+        )
     rest = len(lb["trials"]) - max(0, int(top))
     if rest > 0:
         lines.append(f"... {rest} more trial{'s' if rest > 1 else ''}")
     fid = lb.get("fidelity")
-    if isinstance(fid, dict):   # a multi-fidelity run: the pruned trials apart
-        lines += ["", f"fidelity {fid.get('scheduler')}: rungs {fid.get('rungs')} epochs, "
-                  f"{fid.get('epochs_trained')} epochs trained; {fid.get('complete')} complete, "
-                  f"{len(fid.get('pruned') or [])} pruned (ranked apart, by last rung, then score)"]
-        for r in (fid.get("pruned") or [])[:max(0, int(top))]:
-            lines.append(f"  pruned trial {r['number']:>5} at {r['epochs']} epochs (rung "
-                         f"{r['rung']}): {score}={_fmt(r['value'])}")
+    if isinstance(fid, dict):  # a multi-fidelity run: the pruned trials apart
+        lines += [
+            "",
+            f"fidelity {fid.get('scheduler')}: rungs {fid.get('rungs')} epochs, "
+            f"{fid.get('epochs_trained')} epochs trained; {fid.get('complete')} complete, "
+            f"{len(fid.get('pruned') or [])} pruned (ranked apart, by last rung, then score)",
+        ]
+        for r in (fid.get("pruned") or [])[: max(0, int(top))]:
+            lines.append(
+                f"  pruned trial {r['number']:>5} at {r['epochs']} epochs (rung "
+                f"{r['rung']}): {score}={_fmt(r['value'])}"
+            )
     if saturated:
-        lines.append(f"* saturated BCR: within noise of (or better than) its full-precision twin; "
-                     f"ranked by {tb_name or 'the tiebreak'}")
+        lines.append(
+            f"* saturated BCR: within noise of (or better than) its full-precision twin; "
+            f"ranked by {tb_name or 'the tiebreak'}"
+        )
     return "\n".join(lines)

@@ -29,6 +29,7 @@ Written to ``<run_dir>/plots/`` (or ``out_dir``):
   rung against epochs, one line per trial (``metrics.fidelity.curve``): complete
   trials in blue, pruned ones in grey, the best in orange; skipped without curves.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -41,13 +42,22 @@ from matplotlib.figure import Figure
 
 from .leaderboard import _finite, _interval, _saturated
 
-__all__ = ["plot_run", "plot_scores", "plot_parallel", "plot_pareto", "plot_pr_curve",
-           "plot_learning_curves",
-           "pareto_front", "best_so_far", "error_bars", "read_pr_curve"]
+__all__ = [
+    "plot_run",
+    "plot_scores",
+    "plot_parallel",
+    "plot_pareto",
+    "plot_pr_curve",
+    "plot_learning_curves",
+    "pareto_front",
+    "best_so_far",
+    "error_bars",
+    "read_pr_curve",
+]
 
 _DPI = 100
-_MAX_LABELLED_VALUES = 8   # an axis with at most this many distinct values gets them as labels
-_MAX_LABELLED_AXES = 16    # beyond this many parameters, only axis names are written
+_MAX_LABELLED_VALUES = 8  # an axis with at most this many distinct values gets them as labels
+_MAX_LABELLED_AXES = 16  # beyond this many parameters, only axis names are written
 
 
 # ------------------------------------------------------------------ helpers
@@ -62,8 +72,6 @@ def _save(fig: Figure, path: Path) -> Path:
     fig.savefig(path, format="png")
     fig.clear()  # release artists now; the figure is not in any registry
     return path
-
-
 
 
 def _by_number(lb: dict) -> list[dict]:
@@ -113,8 +121,9 @@ def plot_scores(lb: dict, path: Path) -> Path:
     run = lb["run"]
     trials = [t for t in _by_number(lb) if t["status"] != "running"]
     numbers = np.array([t["number"] for t in trials], dtype=float)
-    values = np.array([np.nan if t["status"] != "ok" or _finite(t["value"]) is None
-                       else float(t["value"]) for t in trials])
+    values = np.array(
+        [np.nan if t["status"] != "ok" or _finite(t["value"]) is None else float(t["value"]) for t in trials]
+    )
     seconds = np.cumsum([_finite(t["seconds"]) or 0.0 for t in trials])
     bsf = best_so_far(values, run["direction"])
     failed = np.array([t["status"] != "ok" for t in trials], dtype=bool)
@@ -135,25 +144,45 @@ def plot_scores(lb: dict, path: Path) -> Path:
         pad = 0.05 * (hi - lo) if hi > lo else 1e-3
         ylim = (lo - pad, hi + pad)
     yerr = error_bars(values, intervals)
-    saturated = np.array([run["score"] == "bcr" and _saturated(t.get("metrics")) for t in trials],
-                         dtype=bool)
-    for ax, xs, xlabel in ((axes[0], numbers, "trial number"),
-                           (axes[1], seconds, "cumulative compute seconds")):
+    saturated = np.array([run["score"] == "bcr" and _saturated(t.get("metrics")) for t in trials], dtype=bool)
+    for ax, xs, xlabel in ((axes[0], numbers, "trial number"), (axes[1], seconds, "cumulative compute seconds")):
         orig = ok & ~repeat
         if has_ci.any():
-            ax.errorbar(xs[has_ci], values[has_ci], yerr=yerr[:, has_ci], fmt="none",
-                        ecolor="tab:blue", alpha=0.4, elinewidth=1, capsize=2, label="95 % interval")
+            ax.errorbar(
+                xs[has_ci],
+                values[has_ci],
+                yerr=yerr[:, has_ci],
+                fmt="none",
+                ecolor="tab:blue",
+                alpha=0.4,
+                elinewidth=1,
+                capsize=2,
+                label="95 % interval",
+            )
         ax.scatter(xs[orig & ~saturated], values[orig & ~saturated], s=14, color="tab:blue", label="trial")
         if (orig & saturated).any():
-            ax.scatter(xs[orig & saturated], values[orig & saturated], s=18, facecolors="none",
-                       edgecolors="tab:green", label="saturated BCR")
+            ax.scatter(
+                xs[orig & saturated],
+                values[orig & saturated],
+                s=18,
+                facecolors="none",
+                edgecolors="tab:green",
+                label="saturated BCR",
+            )
         if (ok & repeat).any():
-            ax.scatter(xs[ok & repeat], values[ok & repeat], s=14, facecolors="none",
-                       edgecolors="tab:blue", label="repeat")
+            ax.scatter(
+                xs[ok & repeat], values[ok & repeat], s=14, facecolors="none", edgecolors="tab:blue", label="repeat"
+            )
         ax.step(xs, bsf, where="post", color="tab:orange", label="best so far")
         if failed.any():
-            ax.scatter(xs[failed], np.full(failed.sum(), ylim[0] + 0.02 * (ylim[1] - ylim[0])),
-                       marker="x", color="tab:red", s=18, label="failed/timeout/pruned")
+            ax.scatter(
+                xs[failed],
+                np.full(failed.sum(), ylim[0] + 0.02 * (ylim[1] - ylim[0])),
+                marker="x",
+                color="tab:red",
+                s=18,
+                label="failed/timeout/pruned",
+            )
         ax.set_ylim(*ylim)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(f"{run['score']} ({run['direction']})")
@@ -177,7 +206,7 @@ def _axis_labels(trials: list[dict], j: int, name: str) -> list[tuple[float, str
         return [(float(np.mean(xs)), k) for k, xs in distinct.items()]
     lo = min(pairs, key=lambda p: p[0])
     hi = max(pairs, key=lambda p: p[0])
-    fmt = (lambda v: f"{v:.3g}" if isinstance(v, float) else str(v))
+    fmt = lambda v: f"{v:.3g}" if isinstance(v, float) else str(v)
     return [(lo[0], fmt(lo[1])), (hi[0], fmt(hi[1]))]
 
 
@@ -197,9 +226,8 @@ def plot_parallel(lb: dict, path: Path) -> Path | None:
     fig, ax = _new_figure(max(6.0, 1.1 * d + 2), 4.5)
     axis_x = np.arange(d, dtype=float)
     if bad:
-        segs = [np.column_stack([axis_x, t["x"]]) for t in bad]   # [d, 2] each
-        ax.add_collection(LineCollection(segs, colors="0.6", linewidths=0.6, linestyles=":",
-                                         label="failed"))
+        segs = [np.column_stack([axis_x, t["x"]]) for t in bad]  # [d, 2] each
+        ax.add_collection(LineCollection(segs, colors="0.6", linewidths=0.6, linestyles=":", label="failed"))
     if good:
         vals = np.array([float(t["value"]) for t in good])
         order = np.argsort(vals if run["direction"] == "maximize" else -vals)  # best drawn last
@@ -239,17 +267,34 @@ def plot_pareto(lb: dict, path: Path) -> Path | None:
     has_ci = np.array([p[3] is not None for p in pts], dtype=bool)
     if has_ci.any():
         yerr = error_bars(recall, [p[3] for p in pts])
-        ax.errorbar(size[has_ci], recall[has_ci], yerr=yerr[:, has_ci], fmt="none", ecolor="tab:blue",
-                    alpha=0.35, elinewidth=1, capsize=2, label="95 % interval")
+        ax.errorbar(
+            size[has_ci],
+            recall[has_ci],
+            yerr=yerr[:, has_ci],
+            fmt="none",
+            ecolor="tab:blue",
+            alpha=0.35,
+            elinewidth=1,
+            capsize=2,
+            label="95 % interval",
+        )
     ax.scatter(size, recall, s=16, color="tab:blue", alpha=0.7, label="trial")
-    ax.step(size[front], recall[front], where="post", color="tab:orange", marker="o",
-            markersize=4, label="Pareto front")
+    ax.step(
+        size[front], recall[front], where="post", color="tab:orange", marker="o", markersize=4, label="Pareto front"
+    )
     best = lb.get("best")
     if best is not None:
         for s, r, n, _ci in pts:
             if n == best["number"]:
-                ax.scatter([s], [r], marker="*", s=160, color="tab:red", zorder=5,
-                           label=f"best {lb['run']['score']} (trial {n})")
+                ax.scatter(
+                    [s],
+                    [r],
+                    marker="*",
+                    s=160,
+                    color="tab:red",
+                    zorder=5,
+                    label=f"best {lb['run']['score']} (trial {n})",
+                )
     ax.set_xlabel("model size (MiB)")
     ax.set_ylabel("Recall@1")
     ax.grid(alpha=0.3)
@@ -264,8 +309,7 @@ def read_pr_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
     data = np.genfromtxt(path, delimiter=",", names=True, dtype=float)
     names = data.dtype.names or ()
     if "recall" not in names or "precision" not in names:
-        raise ValueError(f"{path}: header must name the columns 'recall' and 'precision', "
-                         f"got {list(names)}")
+        raise ValueError(f"{path}: header must name the columns 'recall' and 'precision', got {list(names)}")
     return np.atleast_1d(data["recall"]), np.atleast_1d(data["precision"])
 
 
@@ -286,8 +330,7 @@ def plot_pr_curve(lb: dict, run_dir: Path, path: Path) -> Path | None:
     ax.set_ylabel("precision")
     ax.grid(alpha=0.3)
     auc = _finite(best["metrics"].get("auc_pr"))
-    ax.set_title(f"trial {best['number']} precision-recall"
-                 + (f" (AUC-PR {auc:.3f})" if auc is not None else ""))
+    ax.set_title(f"trial {best['number']} precision-recall" + (f" (AUC-PR {auc:.3f})" if auc is not None else ""))
     return _save(fig, path)
 
 
@@ -304,9 +347,13 @@ def plot_learning_curves(lb: dict, path: Path) -> Path | None:
         if fig is None:
             fig, ax = _new_figure(7, 4.5)
         e, v = zip(*curve)
-        style = ({"color": "tab:orange", "lw": 2, "zorder": 3} if t["number"] == best else
-                 {"color": "tab:blue", "lw": 1, "alpha": 0.7} if t["status"] == "ok" else
-                 {"color": "0.6", "lw": 0.8, "alpha": 0.6})
+        style = (
+            {"color": "tab:orange", "lw": 2, "zorder": 3}
+            if t["number"] == best
+            else {"color": "tab:blue", "lw": 1, "alpha": 0.7}
+            if t["status"] == "ok"
+            else {"color": "0.6", "lw": 0.8, "alpha": 0.6}
+        )
         ax.plot(e, v, marker="o", ms=2.5, **style)
     if fig is None:
         return None
@@ -326,10 +373,12 @@ def plot_run(leaderboard: dict, run_dir: str | Path, out_dir: str | Path | None 
     written: list[Path] = []
     if any(t["status"] != "running" for t in leaderboard["trials"]):
         written.append(plot_scores(leaderboard, out / "score.png"))
-    for p in (plot_parallel(leaderboard, out / "parallel.png"),
-              plot_pareto(leaderboard, out / "pareto.png"),
-              plot_pr_curve(leaderboard, run_dir, out / "pr_curve.png"),
-              plot_learning_curves(leaderboard, out / "learning_curves.png")):
+    for p in (
+        plot_parallel(leaderboard, out / "parallel.png"),
+        plot_pareto(leaderboard, out / "pareto.png"),
+        plot_pr_curve(leaderboard, run_dir, out / "pr_curve.png"),
+        plot_learning_curves(leaderboard, out / "learning_curves.png"),
+    ):
         if p is not None:
             written.append(p)
     return written

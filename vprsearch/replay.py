@@ -29,6 +29,7 @@ replacement and are allowed, but a run evaluates at most every config once (the
 report says so). The report (trials to reach within noise, regret on config means,
 Bayesian probabilities) is :mod:`vprsearch.replay_report`.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -46,18 +47,36 @@ from .replay_build import build_table, export_table, load_table
 from .replay_table import TABLE_DIR, ConfigEntry, SeedEntry, Table
 from .space import Space
 
-__all__ = ["TABLE_DIR", "ConfigEntry", "OptimizerSpec", "ReplayRun", "SeedEntry", "Table",
-           "all_specs", "build_table", "check_specs", "draw_index", "export_table",
-           "load_table", "parse_pair", "parse_spec", "replay_objective", "replay_space",
-           "replay_study", "run_replay", "simulate"]
+__all__ = [
+    "TABLE_DIR",
+    "ConfigEntry",
+    "OptimizerSpec",
+    "ReplayRun",
+    "SeedEntry",
+    "Table",
+    "all_specs",
+    "build_table",
+    "check_specs",
+    "draw_index",
+    "export_table",
+    "load_table",
+    "parse_pair",
+    "parse_spec",
+    "replay_objective",
+    "replay_space",
+    "replay_study",
+    "run_replay",
+    "simulate",
+]
 
-DRAW_KEY = 7          # the draw's stream: SeedSequence([trial seed, DRAW_KEY])
+DRAW_KEY = 7  # the draw's stream: SeedSequence([trial seed, DRAW_KEY])
 
 
 # ------------------------------------------------------------------ specs
 @dataclass(frozen=True)
 class OptimizerSpec:
     """An optimizer name with options, and the label the report uses."""
+
     name: str
     options: dict[str, Any] = field(default_factory=dict)
 
@@ -142,8 +161,10 @@ def check_specs(table: Table, specs: list[OptimizerSpec], budget: int) -> None:
     space = replay_space(table)
     for s in specs:
         if s.name == "grid" and budget > n:
-            raise ValueError(f"{s.label}: --budget {budget} is larger than the table's {n} "
-                             f"configurations and a grid asks each once; use --budget <= {n}")
+            raise ValueError(
+                f"{s.label}: --budget {budget} is larger than the table's {n} "
+                f"configurations and a grid asks each once; use --budget <= {n}"
+            )
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -164,8 +185,7 @@ def draw_index(trial_seed: int, n: int) -> int:
 def replay_space(table: Table) -> Space:
     """The table's space with every parameter a categorical of its grid levels."""
     d = table.space.to_dict()
-    d["params"] = {n: {"type": "categorical", "choices": list(lv)}
-                   for n, lv in zip(table.space.names, table.levels)}
+    d["params"] = {n: {"type": "categorical", "choices": list(lv)} for n, lv in zip(table.space.names, table.levels)}
     d["grid"] = {"points": max(len(lv) for lv in table.levels)}
     d["description"] = f"replay of table {table.source} ({table.fingerprint})"
     return Space.from_dict(d, source=f"replay:{table.source}")
@@ -189,28 +209,40 @@ def replay_objective(table: Table):
             raise TrialFailed(str(err)) from None
         i = draw_index(seed, len(conf.seeds))
         e = conf.seeds[i]
-        return {**e.metrics, table.score: e.value, "seconds": e.seconds,
-                "replay_draw": i, "replay_seed": e.seed}
+        return {**e.metrics, table.score: e.value, "seconds": e.seconds, "replay_draw": i, "replay_seed": e.seed}
 
     objective.misses = []
     return objective
 
 
-def _make_study(table: Table, spec: OptimizerSpec, *, seed: int, budget: int,
-                run_dir: str | Path | None = None, callbacks: list | None = None):
+def _make_study(
+    table: Table,
+    spec: OptimizerSpec,
+    *,
+    seed: int,
+    budget: int,
+    run_dir: str | Path | None = None,
+    callbacks: list | None = None,
+):
     """A replay Study (not run yet) and its objective."""
     from .study import Study
 
     accepted = inspect.signature(Study.__init__).parameters
-    kwargs: dict[str, Any] = {k: v for k, v in (("plots", False), ("test_best", False))
-                              if k in accepted}
+    kwargs: dict[str, Any] = {k: v for k, v in (("plots", False), ("test_best", False)) if k in accepted}
     if callbacks:
         kwargs["callbacks"] = callbacks
     if run_dir is not None:
         kwargs["run_dir"] = str(run_dir)
     objective = replay_objective(table)
-    study = Study(replay_space(table), spec.name, budget=budget, seed=seed,
-                  objective=objective, optimizer_options=dict(spec.options), **kwargs)
+    study = Study(
+        replay_space(table),
+        spec.name,
+        budget=budget,
+        seed=seed,
+        objective=objective,
+        optimizer_options=dict(spec.options),
+        **kwargs,
+    )
     return study, objective
 
 
@@ -222,9 +254,15 @@ def _run(study, objective) -> None:
         raise ValueError(objective.misses[0])
 
 
-def replay_study(table: Table, optimizer: str | OptimizerSpec, *, seed: int, budget: int,
-                 run_dir: str | Path | None = None,
-                 optimizer_options: dict[str, Any] | None = None):
+def replay_study(
+    table: Table,
+    optimizer: str | OptimizerSpec,
+    *,
+    seed: int,
+    budget: int,
+    run_dir: str | Path | None = None,
+    optimizer_options: dict[str, Any] | None = None,
+):
     """Run one replay study (``run_dir`` writes a run folder that ``compare`` reads)."""
     spec = optimizer if isinstance(optimizer, OptimizerSpec) else parse_spec(optimizer)
     if optimizer_options:
@@ -244,6 +282,7 @@ class ReplayRun:
     best after ``t + 1`` evaluations (repeats do not count), ``seconds[t]`` the compute
     seconds spent by then; ``final_*`` describe the config reported at the end.
     """
+
     label: str
     seed: int
     evaluations: int
@@ -251,7 +290,7 @@ class ReplayRun:
     regret: list[float]
     seconds: list[float]
     final_params: dict[str, Any] | None
-    final_observed: float | None       # the draw the optimizer saw for it
+    final_observed: float | None  # the draw the optimizer saw for it
     final_regret: float | None
 
     def reach(self, tol: float) -> tuple[int | None, float | None]:
@@ -283,29 +322,36 @@ def simulate(table: Table, spec: OptimizerSpec, seed: int, budget: int) -> Repla
     _run(study, objective)
     best = study.best
     return ReplayRun(
-        label=spec.label, seed=seed, evaluations=study.n_evaluations, repeats=study.n_repeats,
-        regret=regret, seconds=seconds,
+        label=spec.label,
+        seed=seed,
+        evaluations=study.n_evaluations,
+        repeats=study.n_repeats,
+        regret=regret,
+        seconds=seconds,
         final_params=None if best is None else dict(best.params),
         final_observed=None if best is None else float(best.value),
-        final_regret=None if best is None else table.regret(table.key(best.params)))
+        final_regret=None if best is None else table.regret(table.key(best.params)),
+    )
 
 
-def run_replay(table: str | Path | Table, optimizers: list[str | OptimizerSpec], seeds: int,
-               budget: int, out_dir: str | Path) -> list[str]:
+def run_replay(
+    table: str | Path | Table, optimizers: list[str | OptimizerSpec], seeds: int, budget: int, out_dir: str | Path
+) -> list[str]:
     """Replay every optimizer for seeds ``0..seeds-1`` into run folders; return them."""
     if problem := count_error("--seeds", seeds):
         raise ValueError(problem)
     tab = table if isinstance(table, Table) else load_table(table)
     specs = _specs(optimizers) if optimizers else []
-    check_specs(tab, specs, budget)              # fail before any replay runs
+    check_specs(tab, specs, budget)  # fail before any replay runs
     out = Path(out_dir)
     dirs = []
     for spec in specs:
         for s in range(seeds):
             d = out / f"{tab.space.name}-{spec.label.replace(':', '_')}-s{s}"
             if d.exists() and any(d.iterdir()):
-                raise ValueError(f"replay folder {d} already exists and is not empty: "
-                                 f"choose another --out or remove it")
+                raise ValueError(
+                    f"replay folder {d} already exists and is not empty: choose another --out or remove it"
+                )
             replay_study(tab, spec, seed=s, budget=budget, run_dir=d)
             dirs.append(str(d))
     return dirs

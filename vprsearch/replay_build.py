@@ -11,6 +11,7 @@ list to ``curve``, ``<score>_ci`` / ``<score>_interval`` / ``intervals[<score>]`
 :func:`export_table` writes the version-2 file (:mod:`vprsearch.replay_table`);
 :func:`load_table` reads any table source: a file, a shipped table's name or a run folder.
 """
+
 from __future__ import annotations
 
 import json
@@ -21,7 +22,7 @@ from .space import Space, SpaceError
 
 __all__ = ["CURVE_KEYS", "build_table", "export_table", "load_table", "score_curve"]
 
-CURVE_KEYS = ("val_curve", "epoch_scores")     # where a trial's per-epoch curve may be
+CURVE_KEYS = ("val_curve", "epoch_scores")  # where a trial's per-epoch curve may be
 
 
 def score_curve(recall_curve: list[float], metrics: dict, score: str) -> list[float] | None:
@@ -35,8 +36,7 @@ def score_curve(recall_curve: list[float], metrics: dict, score: str) -> list[fl
         return [float(v) for v in recall_curve]
     if score == "mae" and isinstance(metrics.get("size_mib"), (int, float)) and metrics["size_mib"] > 0:
         return [float(v) / float(metrics["size_mib"]) * 100.0 for v in recall_curve]
-    if score == "bcr" and all(isinstance(metrics.get(k), (int, float))
-                              for k in ("bcr_reduction", "R_F", "bcr_floor")):
+    if score == "bcr" and all(isinstance(metrics.get(k), (int, float)) for k in ("bcr_reduction", "R_F", "bcr_floor")):
         red, r_f, floor = max(float(metrics["bcr_reduction"]), 0.0), float(metrics["R_F"]), float(metrics["bcr_floor"])
         return [red / max(r_f - float(v), floor) for v in recall_curve]
     return None
@@ -59,18 +59,25 @@ def _from_trial(t: dict, score: str) -> SeedEntry:
     if curve is None:  # a curve already in the score's units (any objective)
         curve = next((m.pop(k) for k in CURVE_KEYS if isinstance(m.get(k), list) and m[k]), None)
     iv = None
-    for cand in (m.get(f"{score}_ci"), m.get(f"{score}_interval"),
-                 (m.get("intervals") or {}).get(score) if isinstance(m.get("intervals"), dict)
-                 else None):
+    for cand in (
+        m.get(f"{score}_ci"),
+        m.get(f"{score}_interval"),
+        (m.get("intervals") or {}).get(score) if isinstance(m.get("intervals"), dict) else None,
+    ):
         if isinstance(cand, (list, tuple)) and len(cand) == 2 and None not in cand:
             iv = (float(cand[0]), float(cand[1]))
             break
     size = m.get("size_mib")
-    return SeedEntry(seed=t.get("seed"), value=float(t["value"]),
-                     seconds=float(t.get("seconds") or m.get("seconds") or 0.0),
-                     interval=iv, size_mib=float(size) if isinstance(size, (int, float)) else None,
-                     metrics=m, test=dict(test) if isinstance(test, dict) else {},
-                     curve=None if curve is None else [float(v) for v in curve])
+    return SeedEntry(
+        seed=t.get("seed"),
+        value=float(t["value"]),
+        seconds=float(t.get("seconds") or m.get("seconds") or 0.0),
+        interval=iv,
+        size_mib=float(size) if isinstance(size, (int, float)) else None,
+        metrics=m,
+        test=dict(test) if isinstance(test, dict) else {},
+        curve=None if curve is None else [float(v) for v in curve],
+    )
 
 
 def _read_run(path: Path) -> tuple[Space, list[dict], str, str]:
@@ -86,19 +93,18 @@ def _read_run(path: Path) -> tuple[Space, list[dict], str, str]:
     try:
         lb = json.loads(lb_path.read_text())
         run = lb["run"]
-        trials = [t for t in lb["trials"] if t.get("status") == "ok"
-                  and (t.get("repeat_of") is None or t.get("metrics"))]
+        trials = [
+            t for t in lb["trials"] if t.get("status") == "ok" and (t.get("repeat_of") is None or t.get("metrics"))
+        ]
         trials.sort(key=lambda t: int(t["number"]))
         for t in trials:
             float(t["value"]), t["params"]
         score, direction = run["score"], run["direction"]
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-        raise ValueError(f"{lb_path}: not a valid leaderboard ({type(e).__name__}: {e})"
-                         ) from None
+        raise ValueError(f"{lb_path}: not a valid leaderboard ({type(e).__name__}: {e})") from None
     fp = (run.get("space") or {}).get("fingerprint")
     if fp is not None and fp != space.fingerprint():
-        raise ValueError(f"{path}: leaderboard fingerprint {fp} differs from space.yaml's "
-                         f"{space.fingerprint()}")
+        raise ValueError(f"{path}: leaderboard fingerprint {fp} differs from space.yaml's {space.fingerprint()}")
     return space, trials, score, direction
 
 
@@ -113,17 +119,17 @@ def build_table(run_dirs: list[str | Path], provenance: dict | None = None) -> T
         if first is None:
             first = (space, score, direction, d)
         elif space.fingerprint() != first[0].fingerprint():
-            raise ValueError(f"{d}: space fingerprint {space.fingerprint()} differs from "
-                             f"{first[3]}'s {first[0].fingerprint()}: one table, one space")
+            raise ValueError(
+                f"{d}: space fingerprint {space.fingerprint()} differs from "
+                f"{first[3]}'s {first[0].fingerprint()}: one table, one space"
+            )
         results += [(t["params"], _from_trial(t, score)) for t in trials]
     space, score, direction, _ = first
     prov = {"runs": [str(d) for d in run_dirs], **(provenance or {})}
-    return _assemble(space, results, score, direction, ", ".join(map(str, run_dirs)),
-                     provenance=prov)
+    return _assemble(space, results, score, direction, ", ".join(map(str, run_dirs)), provenance=prov)
 
 
-def export_table(run_dirs: str | Path | list[str | Path], out_file: str | Path,
-                 provenance: dict | None = None) -> Path:
+def export_table(run_dirs: str | Path | list[str | Path], out_file: str | Path, provenance: dict | None = None) -> Path:
     """Write the version-2 table file of full-grid run folder(s) (coverage checked)."""
     dirs = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
     table = build_table(dirs, provenance)

@@ -4,6 +4,7 @@ Apart from :mod:`vprsearch.replay` (the simulation) and :mod:`vprsearch.replay_r
 (the report built on it), so that the report imports the simulation and nothing
 imports back.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -17,9 +18,18 @@ from .replay_report import replay_report, to_markdown
 __all__ = ["fidelity_replay_main", "load_curve_table", "replay_main", "table_main"]
 
 
-def replay_main(table: str, optimizers: list[str], seeds: int, budget: int,
-                out: str | None, *, rope: float | None = None, pairs: list[str] | None = None,
-                runs: bool = False, as_json: bool = False) -> int:
+def replay_main(
+    table: str,
+    optimizers: list[str],
+    seeds: int,
+    budget: int,
+    out: str | None,
+    *,
+    rope: float | None = None,
+    pairs: list[str] | None = None,
+    runs: bool = False,
+    as_json: bool = False,
+) -> int:
     """CLI entry: the replay report (``<out>/replay.json``, ``replay.md``), printed.
 
     ``optimizers``: specs or ``all``; ``pairs``: ``A/B`` label pairs for BEST (default
@@ -57,8 +67,7 @@ def load_curve_table(table: str):
         try:
             raw = json.loads(path.read_text())
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise ValueError(f"{path}: not a readable JSON table ({type(e).__name__}: {e})"
-                             ) from None
+            raise ValueError(f"{path}: not a readable JSON table ({type(e).__name__}: {e})") from None
         if isinstance(raw, list):
             source = raw
     if source is None:
@@ -66,15 +75,26 @@ def load_curve_table(table: str):
     try:
         return curve_table(source, name=Path(str(table)).stem or "curves")
     except ValueError as e:
-        raise ValueError(f"{table}: {e}; replay --fidelity needs a table of per-epoch "
-                         f"validation curves (each seed's 'curve')") from None
+        raise ValueError(
+            f"{table}: {e}; replay --fidelity needs a table of per-epoch validation curves (each seed's 'curve')"
+        ) from None
 
 
-def fidelity_replay_main(table: str, fidelity: str, optimizers: list[str] | None,
-                         seeds: int, budget: int | None, out: str | None, *,
-                         min_epochs: int | None = None, max_epochs: int | None = None,
-                         eta: int | None = None, rope: float | None = None,
-                         workers: int = 1, as_json: bool = False) -> int:
+def fidelity_replay_main(
+    table: str,
+    fidelity: str,
+    optimizers: list[str] | None,
+    seeds: int,
+    budget: int | None,
+    out: str | None,
+    *,
+    min_epochs: int | None = None,
+    max_epochs: int | None = None,
+    eta: int | None = None,
+    rope: float | None = None,
+    workers: int = 1,
+    as_json: bool = False,
+) -> int:
     """CLI entry of ``vprsearch replay --fidelity``: the scheduler against full fidelity
     (``<out>/fidelity_replay.json``, ``fidelity_replay.md``), printed.
 
@@ -94,9 +114,8 @@ def fidelity_replay_main(table: str, fidelity: str, optimizers: list[str] | None
     names = list(optimizers or DEFAULT_OPTIMIZERS)
     for n in names:
         if "@" in n:
-            raise ValueError(f"--optimizers {n!r}: replay --fidelity takes plain optimizer "
-                             f"names (no @options)")
-        get_optimizer(n)          # an unknown name: OptimizerError, one line
+            raise ValueError(f"--optimizers {n!r}: replay --fidelity takes plain optimizer names (no @options)")
+        get_optimizer(n)  # an unknown name: OptimizerError, one line
     if len(set(names)) != len(names):
         raise ValueError(f"--optimizers: a name is given twice in {names}")
     tab = load_curve_table(table)
@@ -105,16 +124,26 @@ def fidelity_replay_main(table: str, fidelity: str, optimizers: list[str] | None
     if hi > tab.epochs:
         raise ValueError(f"--max-epochs {hi} exceeds the table's curves ({tab.epochs} epochs)")
     if lo > hi:
-        raise ValueError(f"--min-epochs {lo} must be <= max_epochs {hi} (the table's curve "
-                         f"length; or give --max-epochs)")
-    spec = FidelitySpec.from_dict({"scheduler": fidelity, "min_epochs": lo, "max_epochs": hi,
-                                   "eta": 3 if eta is None else eta}, source="--fidelity")
+        raise ValueError(
+            f"--min-epochs {lo} must be <= max_epochs {hi} (the table's curve length; or give --max-epochs)"
+        )
+    spec = FidelitySpec.from_dict(
+        {"scheduler": fidelity, "min_epochs": lo, "max_epochs": hi, "eta": 3 if eta is None else eta},
+        source="--fidelity",
+    )
     epoch_budget = len(tab.configs) * hi if budget is None else budget
-    rep = fidelity_report(tab, spec, optimizers=names, seeds=seeds, epoch_budget=epoch_budget,
-                          workers=workers, rope=rope, source=str(table))
+    rep = fidelity_report(
+        tab,
+        spec,
+        optimizers=names,
+        seeds=seeds,
+        epoch_budget=epoch_budget,
+        workers=workers,
+        rope=rope,
+        source=str(table),
+    )
     if out is None:
-        out = (f"runs/replay-fidelity-{tab.space.name}-{fidelity}-"
-               f"{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}")
+        out = f"runs/replay-fidelity-{tab.space.name}-{fidelity}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
     outp = Path(out)
     outp.mkdir(parents=True, exist_ok=True)
     text = json.dumps(rep, indent=1, allow_nan=False)
@@ -131,8 +160,14 @@ def _git_commit() -> str | None:
     import subprocess
 
     try:
-        r = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
-                           cwd=Path(__file__).resolve().parent, check=False)
+        r = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            cwd=Path(__file__).resolve().parent,
+            check=False,
+        )
     except (OSError, subprocess.SubprocessError):
         return None
     return r.stdout.strip() or None if r.returncode == 0 else None
@@ -147,8 +182,10 @@ def table_main(run_dirs: list[str], out: str, command: str | None = None) -> int
     path = export_table(run_dirs, out, prov or None)
     tab = load_table(path)
     nz = tab.noise()
-    print(f"table {path}: {nz['configs']} configs, {nz['results']} results "
-          f"({nz['repeated_configs']} configs with 2+ seeds, pooled seed SD "
-          f"{nz['pooled_sd'] if nz['pooled_sd'] is not None else 'n/a'}); "
-          f"{tab.off_grid} off-grid and {tab.duplicates} duplicate results ignored")
+    print(
+        f"table {path}: {nz['configs']} configs, {nz['results']} results "
+        f"({nz['repeated_configs']} configs with 2+ seeds, pooled seed SD "
+        f"{nz['pooled_sd'] if nz['pooled_sd'] is not None else 'n/a'}); "
+        f"{tab.off_grid} off-grid and {tab.duplicates} duplicate results ignored"
+    )
     return 0

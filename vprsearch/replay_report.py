@@ -21,6 +21,7 @@ study's own rule) and scores it by the table's config **means**, not by the draw
 
 :func:`replay_report` returns the JSON-ready dict, :func:`to_markdown` its tables.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -38,7 +39,7 @@ from .replay_table import Table
 
 __all__ = ["HEADLINE", "ROPE_FRACTION", "replay_report", "to_markdown"]
 
-HEADLINE = ("roa", "grid", "random")     # default BEST pairs: every pair of these optimizers
+HEADLINE = ("roa", "grid", "random")  # default BEST pairs: every pair of these optimizers
 ROPE_FRACTION = 0.005
 
 
@@ -60,28 +61,54 @@ def _summary(label: str, runs: list[ReplayRun], tol: float, worst: float) -> dic
     secs = [s for _, s in reach if s is not None]
     f = np.asarray(finals)
     return {
-        "name": label, "runs": len(runs), "seeds": [r.seed for r in runs],
+        "name": label,
+        "runs": len(runs),
+        "seeds": [r.seed for r in runs],
         "evaluations": _quartiles([r.evaluations for r in runs]),
         "repeats": int(sum(r.repeats for r in runs)),
-        "reach": {"n_reached": len(hit), "fraction": len(hit) / len(runs),
-                  "trials": [t for t, _ in reach], "seconds": [s for _, s in reach],
-                  **{f"trials_{k}": v for k, v in _quartiles(hit).items()},
-                  "seconds_median": _quartiles(secs)["median"]},
-        "final_regret": {"values": [float(v) for v in finals], **_quartiles(finals),
-                         "mean": float(f.mean()),
-                         "se": float(f.std(ddof=1) / math.sqrt(f.size)) if f.size > 1 else None},
+        "reach": {
+            "n_reached": len(hit),
+            "fraction": len(hit) / len(runs),
+            "trials": [t for t, _ in reach],
+            "seconds": [s for _, s in reach],
+            **{f"trials_{k}": v for k, v in _quartiles(hit).items()},
+            "seconds_median": _quartiles(secs)["median"],
+        },
+        "final_regret": {
+            "values": [float(v) for v in finals],
+            **_quartiles(finals),
+            "mean": float(f.mean()),
+            "se": float(f.std(ddof=1) / math.sqrt(f.size)) if f.size > 1 else None,
+        },
         "final_within_noise": float(np.mean(f <= tol)),
         "final_configs": [r.final_params for r in runs],
-        "anytime_regret_median": [_num(v) for v in np.median(
-            [r.regret + [r.regret[-1]] * (max(len(q.regret) for q in runs) - len(r.regret))
-             for r in runs if r.regret], axis=0)] if any(r.regret for r in runs) else [],
+        "anytime_regret_median": [
+            _num(v)
+            for v in np.median(
+                [
+                    r.regret + [r.regret[-1]] * (max(len(q.regret) for q in runs) - len(r.regret))
+                    for r in runs
+                    if r.regret
+                ],
+                axis=0,
+            )
+        ]
+        if any(r.regret for r in runs)
+        else [],
     }
 
 
-def replay_report(table: Table, specs: list[OptimizerSpec], *, seeds: int = 30, budget: int,
-                  rope: float | None = None, pairs: list[tuple[str, str]] | None = None,
-                  sampler: SamplerSettings | None = None,
-                  progress: bool = False) -> dict[str, Any]:
+def replay_report(
+    table: Table,
+    specs: list[OptimizerSpec],
+    *,
+    seeds: int = 30,
+    budget: int,
+    rope: float | None = None,
+    pairs: list[tuple[str, str]] | None = None,
+    sampler: SamplerSettings | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
     """Replay every spec for seeds ``0..seeds-1``; every figure of the report (module doc)."""
     from .replay import check_specs
 
@@ -99,8 +126,7 @@ def replay_report(table: Table, specs: list[OptimizerSpec], *, seeds: int = 30, 
     means = np.array([c.mean for c in table.configs.values()])
     worst = float(means.max() - means.min())
     if rope is None:
-        rope_v, rope_src = (tol, "tolerance") if tol > 0 else (ROPE_FRACTION * worst,
-                                                               "0.5 % of the config-mean range")
+        rope_v, rope_src = (tol, "tolerance") if tol > 0 else (ROPE_FRACTION * worst, "0.5 % of the config-mean range")
     else:
         if not (math.isfinite(rope) and rope >= 0):
             raise ValueError(f"--rope must be a finite number >= 0, got {rope!r}")
@@ -108,9 +134,11 @@ def replay_report(table: Table, specs: list[OptimizerSpec], *, seeds: int = 30, 
     n = len(table.configs)
     notes = []
     if budget > n:
-        notes.append(f"budget {budget} is larger than the table's {n} configurations: the "
-                     f"optimizers ask with replacement; a repeated config is answered from its "
-                     f"first draw at no cost (as in a real run), so a run evaluates at most {n}")
+        notes.append(
+            f"budget {budget} is larger than the table's {n} configurations: the "
+            f"optimizers ask with replacement; a repeated config is answered from its "
+            f"first draw at no cost (as in a real run), so a run evaluates at most {n}"
+        )
     all_runs: dict[str, list[ReplayRun]] = {}
     for spec in specs:
         all_runs[spec.label] = [simulate(table, spec, s, budget) for s in range(seeds)]
@@ -124,20 +152,20 @@ def replay_report(table: Table, specs: list[OptimizerSpec], *, seeds: int = 30, 
         k = len(labels)
         walkers = max(sampler.walkers, 2 * k + 2 - (k % 2))
         walkers += walkers % 2
-        pl_sampler = SamplerSettings(walkers=walkers, steps=sampler.steps, burn=sampler.burn,
-                                     seed=sampler.seed)
-        blocks = [{i: opts[i]["final_regret"]["values"][s] for i in range(k)}
-                  for s in range(seeds)]
+        pl_sampler = SamplerSettings(walkers=walkers, steps=sampler.steps, burn=sampler.burn, seed=sampler.seed)
+        blocks = [{i: opts[i]["final_regret"]["values"][s] for i in range(k)} for s in range(seeds)]
         try:
             res = plackett_luce(blocks, k, direction="minimize", settings=pl_sampler)
         except ValueError as e:
             warn.append(f"Plackett-Luce skipped: {e}")
         else:
-            pl = {"n_blocks": res["n_blocks"], "p_best": dict(zip(labels, res["p_best"])),
-                  "expected_rank": dict(zip(labels, res["expected_rank"])),
-                  "p_above": {a: dict(zip(labels, row)) for a, row in
-                              zip(labels, res["p_greater"])},
-                  "diagnostics": res["diagnostics"]}
+            pl = {
+                "n_blocks": res["n_blocks"],
+                "p_best": dict(zip(labels, res["p_best"])),
+                "expected_rank": dict(zip(labels, res["expected_rank"])),
+                "p_above": {a: dict(zip(labels, row)) for a, row in zip(labels, res["p_greater"])},
+                "diagnostics": res["diagnostics"],
+            }
             if res["diagnostics"]["warning"]:
                 warn.append(f"Plackett-Luce: {res['diagnostics']['warning']}")
     if pairs is None:
@@ -148,24 +176,34 @@ def replay_report(table: Table, specs: list[OptimizerSpec], *, seeds: int = 30, 
         ya = opts[labels.index(a)]["final_regret"]["values"]
         yb = opts[labels.index(b)]["final_regret"]["values"]
         res = best_pair(ya, yb, direction="minimize", rope=rope_v, settings=sampler)
-        pairwise.append({"a": a, "b": b, **res,
-                         "pl_p_a_above": None if pl is None else pl["p_above"][a][b]})
+        pairwise.append({"a": a, "b": b, **res, "pl_p_a_above": None if pl is None else pl["p_above"][a][b]})
         if res["diagnostics"] and res["diagnostics"]["warning"]:
             warn.append(f"BEST {a} vs {b}: {res['diagnostics']['warning']}")
     nz = table.noise()
     return {
-        "schema": "vprsearch-replay-report", "version": 1,
+        "schema": "vprsearch-replay-report",
+        "version": 1,
         "created": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "table": {"source": table.source, "version": table.version, "space": table.space.name,
-                  "fingerprint": table.fingerprint, "score": table.score,
-                  "direction": table.direction, **{k: v for k, v in nz.items() if k != "target"}},
+        "table": {
+            "source": table.source,
+            "version": table.version,
+            "space": table.space.name,
+            "fingerprint": table.fingerprint,
+            "score": table.score,
+            "direction": table.direction,
+            **{k: v for k, v in nz.items() if k != "target"},
+        },
         "target": {**tgt, "regret_range": worst},
-        "budget": budget, "seeds": seeds, "budget_notes": notes,
+        "budget": budget,
+        "seeds": seeds,
+        "budget_notes": notes,
         "rope": {"value": rope_v, "source": rope_src},
         "optimizers": opts,
-        "bayes": {"sampler": {"walkers": sampler.walkers, "steps": sampler.steps,
-                              "burn": sampler.burn, "seed": sampler.seed},
-                  "plackett_luce": pl, "pairwise": pairwise},
+        "bayes": {
+            "sampler": {"walkers": sampler.walkers, "steps": sampler.steps, "burn": sampler.burn, "seed": sampler.seed},
+            "plackett_luce": pl,
+            "pairwise": pairwise,
+        },
         "warnings": warn,
     }
 
@@ -173,40 +211,66 @@ def replay_report(table: Table, specs: list[OptimizerSpec], *, seeds: int = 30, 
 def to_markdown(rep: dict[str, Any]) -> str:
     """The report as markdown: a summary line, the optimizer table, the pairwise table."""
     t, tg = rep["table"], rep["target"]
-    seeds_txt = (f"{t['seeds_min']} seed each" if t["seeds_max"] == 1 else
-                 f"{t['seeds_min']}-{t['seeds_max']} seeds per config, "
-                 f"{t['repeated_configs']} configs repeated, pooled seed SD {_f(t['pooled_sd'])}")
-    L = [f"### Replay on `{t['space']}` ({t['source']}, table v{t['version']})", "",
-         (f"{t['configs']} configurations ({seeds_txt}); score `{t['score']}` ({t['direction']}). "
-         f"Best config {tg['best_params']}: mean {_f(tg['best_mean'])} over {tg['best_seeds']} "
-         f"seed(s). Within noise = regret <= {_f(tg['tolerance'])} ({tg['rule']}). "
-         f"Budget {rep['budget']} evaluations, {rep['seeds']} replay seeds per optimizer. "
-         f"Regret = best config mean - mean of the config the optimizer reports best "
-         f"(lower is better; range of config means {_f(tg['regret_range'])})."), ""]
+    seeds_txt = (
+        f"{t['seeds_min']} seed each"
+        if t["seeds_max"] == 1
+        else f"{t['seeds_min']}-{t['seeds_max']} seeds per config, "
+        f"{t['repeated_configs']} configs repeated, pooled seed SD {_f(t['pooled_sd'])}"
+    )
+    L = [
+        f"### Replay on `{t['space']}` ({t['source']}, table v{t['version']})",
+        "",
+        (
+            f"{t['configs']} configurations ({seeds_txt}); score `{t['score']}` ({t['direction']}). "
+            f"Best config {tg['best_params']}: mean {_f(tg['best_mean'])} over {tg['best_seeds']} "
+            f"seed(s). Within noise = regret <= {_f(tg['tolerance'])} ({tg['rule']}). "
+            f"Budget {rep['budget']} evaluations, {rep['seeds']} replay seeds per optimizer. "
+            f"Regret = best config mean - mean of the config the optimizer reports best "
+            f"(lower is better; range of config means {_f(tg['regret_range'])})."
+        ),
+        "",
+    ]
     L += [f"Note: {n}." for n in rep["budget_notes"]]
     pl = rep["bayes"]["plackett_luce"]
-    L += [("| optimizer | reached | trials to reach: median (IQR) | seconds to reach (median) "
-          "| final regret: median (IQR) | mean ± se | final within noise | evaluations (median) "
-          "| P(best) |"), "|---|---|---|---|---|---|---|---|---|"]
-    order = sorted(rep["optimizers"], key=lambda o: (o["final_regret"]["mean"],
-                                                     -o["reach"]["fraction"]))
+    L += [
+        (
+            "| optimizer | reached | trials to reach: median (IQR) | seconds to reach (median) "
+            "| final regret: median (IQR) | mean ± se | final within noise | evaluations (median) "
+            "| P(best) |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    order = sorted(rep["optimizers"], key=lambda o: (o["final_regret"]["mean"], -o["reach"]["fraction"]))
     for o in order:
         r, fr = o["reach"], o["final_regret"]
-        iqr = (f"{_f(r['trials_median'], 3)} ({_f(r['trials_q25'], 3)}–{_f(r['trials_q75'], 3)})"
-               if r["n_reached"] else "—")
-        L.append(f"| {o['name']} | {r['n_reached']}/{o['runs']} | {iqr} | "
-                 f"{_f(r['seconds_median'])} | {_f(fr['median'])} ({_f(fr['q25'])}–"
-                 f"{_f(fr['q75'])}) | {_f(fr['mean'])} ± {_f(fr['se'], 2)} | "
-                 f"{o['final_within_noise']:.2f} | {_f(o['evaluations']['median'], 3)} | "
-                 f"{'—' if pl is None else format(pl['p_best'][o['name']], '.3f')} |")
+        iqr = (
+            f"{_f(r['trials_median'], 3)} ({_f(r['trials_q25'], 3)}–{_f(r['trials_q75'], 3)})"
+            if r["n_reached"]
+            else "—"
+        )
+        L.append(
+            f"| {o['name']} | {r['n_reached']}/{o['runs']} | {iqr} | "
+            f"{_f(r['seconds_median'])} | {_f(fr['median'])} ({_f(fr['q25'])}–"
+            f"{_f(fr['q75'])}) | {_f(fr['mean'])} ± {_f(fr['se'], 2)} | "
+            f"{o['final_within_noise']:.2f} | {_f(o['evaluations']['median'], 3)} | "
+            f"{'—' if pl is None else format(pl['p_best'][o['name']], '.3f')} |"
+        )
     if rep["bayes"]["pairwise"]:
-        L += ["", (f"Pairwise on final regret (BEST, ROPE {_f(rep['rope']['value'])}, "
-                  f"{rep['rope']['source']}; P-L: P(A ranks above B)):"), "",
-              "| A | B | P(A better) | P(equal) | P(B better) | P-L P(A above B) |",
-              "|---|---|---|---|---|---|"]
+        L += [
+            "",
+            (
+                f"Pairwise on final regret (BEST, ROPE {_f(rep['rope']['value'])}, "
+                f"{rep['rope']['source']}; P-L: P(A ranks above B)):"
+            ),
+            "",
+            "| A | B | P(A better) | P(equal) | P(B better) | P-L P(A above B) |",
+            "|---|---|---|---|---|---|",
+        ]
         for p in rep["bayes"]["pairwise"]:
-            L.append(f"| {p['a']} | {p['b']} | {p['p_a_better']:.3f} | {p['p_equal']:.3f} | "
-                     f"{p['p_b_better']:.3f} | {_f(p['pl_p_a_above'], 3)} |")
+            L.append(
+                f"| {p['a']} | {p['b']} | {p['p_a_better']:.3f} | {p['p_equal']:.3f} | "
+                f"{p['p_b_better']:.3f} | {_f(p['pl_p_a_above'], 3)} |"
+            )
     if rep["warnings"]:
         L += ["", "Warnings:", ""] + [f"- {w}" for w in rep["warnings"]]
     return "\n".join(L) + "\n"

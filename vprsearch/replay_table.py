@@ -41,6 +41,7 @@ A config is within noise when its regret ``s (mean_best - mean_c)`` (``s = +1`` 
 Sources of a table: a file as above (a bare ``NAME`` is ``search_spaces/tables/NAME.json``)
 or finished run folders (:mod:`vprsearch.replay_build`, which writes version-2 files).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -55,8 +56,7 @@ import numpy as np
 
 from .space import Space, SpaceError
 
-__all__ = ["TABLE_DIR", "TABLE_FORMAT", "TABLE_VERSION", "ConfigEntry", "SeedEntry",
-           "Table"]
+__all__ = ["TABLE_DIR", "TABLE_FORMAT", "TABLE_VERSION", "ConfigEntry", "SeedEntry", "Table"]
 
 TABLE_FORMAT = "vprsearch-table"
 TABLE_VERSION = 2
@@ -67,6 +67,7 @@ _SHOW_MISSING = 5
 @dataclass
 class SeedEntry:
     """One seeded result of a configuration."""
+
     seed: int | None
     value: float
     seconds: float
@@ -77,15 +78,22 @@ class SeedEntry:
     curve: list[float] | None = None
 
     def to_dict(self) -> dict:
-        return {"seed": self.seed, "value": self.value, "seconds": self.seconds,
-                "interval": None if self.interval is None else list(self.interval),
-                "size_mib": self.size_mib, "metrics": self.metrics, "test": self.test,
-                "curve": self.curve}
+        return {
+            "seed": self.seed,
+            "value": self.value,
+            "seconds": self.seconds,
+            "interval": None if self.interval is None else list(self.interval),
+            "size_mib": self.size_mib,
+            "metrics": self.metrics,
+            "test": self.test,
+            "curve": self.curve,
+        }
 
 
 @dataclass
 class ConfigEntry:
     """A grid point and its seeded results."""
+
     params: dict[str, Any]
     seeds: list[SeedEntry]
 
@@ -119,8 +127,11 @@ def _level_index(levels: list, v: Any) -> int | None:
             return i
     if isinstance(v, (int, float)) and not isinstance(v, bool):
         for i, c in enumerate(levels):
-            if (isinstance(c, (int, float)) and not isinstance(c, bool)
-                    and math.isclose(c, v, rel_tol=1e-9, abs_tol=1e-300)):
+            if (
+                isinstance(c, (int, float))
+                and not isinstance(c, bool)
+                and math.isclose(c, v, rel_tol=1e-9, abs_tol=1e-300)
+            ):
                 return i
     return None
 
@@ -128,16 +139,17 @@ def _level_index(levels: list, v: Any) -> int | None:
 @dataclass
 class Table:
     """A full-grid lookup table: grid-level indices -> :class:`ConfigEntry`."""
-    space: Space                     # the table's own (original) space
-    levels: list[list]               # grid levels per parameter, in parameter order
+
+    space: Space  # the table's own (original) space
+    levels: list[list]  # grid levels per parameter, in parameter order
     configs: dict[tuple, ConfigEntry]
     score: str
     direction: str
     source: str
-    version: int = TABLE_VERSION     # of the file it came from
+    version: int = TABLE_VERSION  # of the file it came from
     provenance: dict[str, Any] = field(default_factory=dict)
-    off_grid: int = 0                # results ignored: not on the grid
-    duplicates: int = 0              # results ignored: a (config, seed) seen before
+    off_grid: int = 0  # results ignored: not on the grid
+    duplicates: int = 0  # results ignored: a (config, seed) seen before
 
     @property
     def fingerprint(self) -> str:
@@ -164,8 +176,10 @@ class Table:
         """The entry of ``params``; a configuration outside the table is a ValueError."""
         k = self.key(params)
         if k is None or k not in self.configs:
-            raise ValueError(f"configuration {params} is not in the table {self.source} "
-                             f"(grid levels: {dict(zip(self.space.names, self.levels))})")
+            raise ValueError(
+                f"configuration {params} is not in the table {self.source} "
+                f"(grid levels: {dict(zip(self.space.names, self.levels))})"
+            )
         return self.configs[k]
 
     # ------------------------------------------------------------- noise
@@ -174,7 +188,7 @@ class Table:
         ss = df = 0.0
         for c in self.configs.values():
             if len(c.seeds) > 1:
-                ss += (len(c.seeds) - 1) * c.sd ** 2
+                ss += (len(c.seeds) - 1) * c.sd**2
                 df += len(c.seeds) - 1
         return math.sqrt(ss / df) if df else None
 
@@ -188,7 +202,7 @@ class Table:
         return max(0.0, self.sign * (best - self.configs[key].mean))
 
     def target(self) -> dict[str, Any]:
-        """"Within noise of the table's best": best config, tolerance and the rule used."""
+        """ "Within noise of the table's best": best config, tolerance and the rule used."""
         best = self.configs[self.best_key()]
         pooled = self.pooled_sd()
         if best.se is not None:
@@ -197,23 +211,42 @@ class Table:
             tol, rule = pooled, "the pooled seed SD (the best config has one seed)"
         else:
             tol, rule = 0.0, "0: every config has one seed, the table claims no noise"
-        return {"best_params": best.params, "best_mean": best.mean, "best_seeds": len(best.seeds),
-                "tolerance": tol, "rule": rule, "value": best.mean - self.sign * tol}
+        return {
+            "best_params": best.params,
+            "best_mean": best.mean,
+            "best_seeds": len(best.seeds),
+            "tolerance": tol,
+            "rule": rule,
+            "value": best.mean - self.sign * tol,
+        }
 
     def noise(self) -> dict[str, Any]:
         """Seeds per config, the pooled SD and the target (written into table files)."""
         n = [len(c.seeds) for c in self.configs.values()]
-        return {"configs": len(n), "results": int(sum(n)), "seeds_min": min(n),
-                "seeds_max": max(n), "repeated_configs": sum(k > 1 for k in n),
-                "pooled_sd": self.pooled_sd(), "target": self.target()}
+        return {
+            "configs": len(n),
+            "results": int(sum(n)),
+            "seeds_min": min(n),
+            "seeds_max": max(n),
+            "repeated_configs": sum(k > 1 for k in n),
+            "pooled_sd": self.pooled_sd(),
+            "target": self.target(),
+        }
 
     def to_dict(self) -> dict:
         """The version-2 file content."""
-        return {"format": TABLE_FORMAT, "version": TABLE_VERSION, "space": self.space.to_dict(),
-                "fingerprint": self.fingerprint, "score": self.score,
-                "direction": self.direction, "source": self.source,
-                "provenance": self.provenance, "noise": self.noise(),
-                "configs": [self.configs[k].to_dict() for k in sorted(self.configs)]}
+        return {
+            "format": TABLE_FORMAT,
+            "version": TABLE_VERSION,
+            "space": self.space.to_dict(),
+            "fingerprint": self.fingerprint,
+            "score": self.score,
+            "direction": self.direction,
+            "source": self.source,
+            "provenance": self.provenance,
+            "noise": self.noise(),
+            "configs": [self.configs[k].to_dict() for k in sorted(self.configs)],
+        }
 
 
 # ------------------------------------------------------------------ parsing
@@ -226,15 +259,17 @@ def _need(d: Any, name: str, where: str, kind: str = "number", nullable: bool = 
     v = d[name]
     if v is None and nullable:
         return None
-    ok = {"number": isinstance(v, (int, float)) and not isinstance(v, bool)
-                    and math.isfinite(v),
-          "seed": isinstance(v, int) and not isinstance(v, bool),
-          "dict": isinstance(v, dict), "list": isinstance(v, list) and len(v) > 0}[kind]
+    ok = {
+        "number": isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
+        "seed": isinstance(v, int) and not isinstance(v, bool),
+        "dict": isinstance(v, dict),
+        "list": isinstance(v, list) and len(v) > 0,
+    }[kind]
     if not ok:
-        want = {"number": "a finite number", "seed": "an integer", "dict": "an object",
-                "list": "a non-empty list"}[kind]
-        raise ValueError(f"{where}: field {name!r} must be {want}"
-                         f"{' or null' if nullable else ''}, got {v!r}"[:300])
+        want = {"number": "a finite number", "seed": "an integer", "dict": "an object", "list": "a non-empty list"}[
+            kind
+        ]
+        raise ValueError(f"{where}: field {name!r} must be {want}{' or null' if nullable else ''}, got {v!r}"[:300])
     return v
 
 
@@ -257,20 +292,32 @@ def _seed_entry(d: Any, where: str) -> SeedEntry:
     curve = _opt(d, "curve", where, "list")
     if curve is not None and not all(isinstance(v, (int, float)) for v in curve):
         raise ValueError(f"{where}: field 'curve' must be a list of numbers"[:300])
-    return SeedEntry(seed=seed, value=value, seconds=seconds, interval=iv,
-                     size_mib=None if size is None else float(size),
-                     metrics=dict(_opt(d, "metrics", where, "dict") or {}),
-                     test=dict(_opt(d, "test", where, "dict") or {}),
-                     curve=None if curve is None else [float(v) for v in curve])
+    return SeedEntry(
+        seed=seed,
+        value=value,
+        seconds=seconds,
+        interval=iv,
+        size_mib=None if size is None else float(size),
+        metrics=dict(_opt(d, "metrics", where, "dict") or {}),
+        test=dict(_opt(d, "test", where, "dict") or {}),
+        curve=None if curve is None else [float(v) for v in curve],
+    )
 
 
-def _assemble(space: Space, results: list[tuple[dict, SeedEntry]], score: str, direction: str,
-              source: str, version: int = TABLE_VERSION,
-              provenance: dict | None = None) -> Table:
+def _assemble(
+    space: Space,
+    results: list[tuple[dict, SeedEntry]],
+    score: str,
+    direction: str,
+    source: str,
+    version: int = TABLE_VERSION,
+    provenance: dict | None = None,
+) -> Table:
     """Group (params, seed entry) pairs into grid configs; check full grid coverage."""
     if space.objective.get("score", "value") != score or space.direction != direction:
-        raise ValueError(f"{source}: score/direction {score!r}/{direction!r} disagree with "
-                         f"the space's objective {space.objective}")
+        raise ValueError(
+            f"{source}: score/direction {score!r}/{direction!r} disagree with the space's objective {space.objective}"
+        )
     levels = space.grid_levels()
     table = Table(space, levels, {}, score, direction, source, version, dict(provenance or {}))
     for params, entry in results:
@@ -291,9 +338,11 @@ def _assemble(space: Space, results: list[tuple[dict, SeedEntry]], score: str, d
                 missing.append({n: lv[j] for n, lv, j in zip(space.names, levels, idx)})
                 if len(missing) == _SHOW_MISSING:
                     break
-        raise ValueError(f"{source}: the table does not cover the grid of space "
-                         f"{space.name!r}: {size - len(table.configs)} of {size} grid points "
-                         f"missing, first: {missing}")
+        raise ValueError(
+            f"{source}: the table does not cover the grid of space "
+            f"{space.name!r}: {size - len(table.configs)} of {size} grid points "
+            f"missing, first: {missing}"
+        )
     return table
 
 
@@ -313,8 +362,7 @@ def _resolve(table: str | Path) -> Path:
         cand = root / TABLE_DIR / f"{table}.json"
         if cand.is_file():
             return cand
-    raise ValueError(f"table {str(table)!r}: no such run folder or table file (nor "
-                     f"{TABLE_DIR}/{table}.json)")
+    raise ValueError(f"table {str(table)!r}: no such run folder or table file (nor {TABLE_DIR}/{table}.json)")
 
 
 def _parse_file(path: Path) -> Table:
@@ -329,8 +377,7 @@ def _parse_file(path: Path) -> Table:
     version = raw.get("version", 1)
     if version not in (1, 2):
         raise ValueError(f"{src}: table version {version!r} is not supported (1 or 2)")
-    for k in ("space", "fingerprint", "score", "direction", "configs" if version == 2
-              else "entries"):
+    for k in ("space", "fingerprint", "score", "direction", "configs" if version == 2 else "entries"):
         if k not in raw:
             raise ValueError(f"{src}: missing field {k!r}")
     try:
@@ -339,8 +386,10 @@ def _parse_file(path: Path) -> Table:
         raise ValueError(f"{src}: field 'space' is not a valid space ({e})") from None
     fps = {space.fingerprint()} | ({_legacy_fingerprint(space)} if version == 1 else set())
     if raw["fingerprint"] not in fps:
-        raise ValueError(f"{src}: fingerprint {raw['fingerprint']!r} does not match its "
-                         f"space ({space.fingerprint()}): the table was edited or is corrupt")
+        raise ValueError(
+            f"{src}: fingerprint {raw['fingerprint']!r} does not match its "
+            f"space ({space.fingerprint()}): the table was edited or is corrupt"
+        )
     results = []
     if version == 1:
         for i, e in enumerate(raw["entries"]):
@@ -349,10 +398,19 @@ def _parse_file(path: Path) -> Table:
             value = float(_need(e, "value", where))
             m = dict(_opt(e, "metrics", where, "dict") or {})
             size = m.get("size_mib")
-            results.append((params, SeedEntry(
-                seed=None, value=value, seconds=float(_opt(e, "seconds", where, "number") or 0),
-                size_mib=float(size) if isinstance(size, (int, float)) else None, metrics=m,
-                test=dict(m.pop("test", None) or {}))))
+            results.append(
+                (
+                    params,
+                    SeedEntry(
+                        seed=None,
+                        value=value,
+                        seconds=float(_opt(e, "seconds", where, "number") or 0),
+                        size_mib=float(size) if isinstance(size, (int, float)) else None,
+                        metrics=m,
+                        test=dict(m.pop("test", None) or {}),
+                    ),
+                )
+            )
     else:
         if not isinstance(raw["configs"], list):
             raise ValueError(f"{src}: field 'configs' must be a list")
@@ -361,6 +419,12 @@ def _parse_file(path: Path) -> Table:
             params = _need(c, "params", where, "dict")
             for j, s in enumerate(_need(c, "seeds", where, "list")):
                 results.append((params, _seed_entry(s, f"{where} seed {j}")))
-    return _assemble(space, results, raw["score"], raw["direction"], src, version,
-                     raw.get("provenance") if isinstance(raw.get("provenance"), dict) else None)
-
+    return _assemble(
+        space,
+        results,
+        raw["score"],
+        raw["direction"],
+        src,
+        version,
+        raw.get("provenance") if isinstance(raw.get("provenance"), dict) else None,
+    )

@@ -12,6 +12,7 @@ custom objective may read :func:`current` too.
 
 No torch here: the study and the workers' task code stay light.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping

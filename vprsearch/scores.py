@@ -36,6 +36,7 @@ about 0.6 x Eq. 13 applied to its own reduction and loss columns (measured
 factor: median 0.605, mean 0.607, range 0.596-0.630 over the 10 rows). We implement Eq. 13,
 not the table.
 """
+
 from __future__ import annotations
 
 import math
@@ -116,9 +117,19 @@ class BCRResult:
 
 
 def bcr(
-    size_fp: float, size_bin: float, recall_fp: float, recall_bin: float, eps: float | None = None, *,
-    floor: str | None = None, hits_fp=None, hits_bin=None, n_queries: int | None = None,
-    n_boot: int = 2000, seed: int = 0, confidence: float = 0.95,
+    size_fp: float,
+    size_bin: float,
+    recall_fp: float,
+    recall_bin: float,
+    eps: float | None = None,
+    *,
+    floor: str | None = None,
+    hits_fp=None,
+    hits_bin=None,
+    n_queries: int | None = None,
+    n_boot: int = 2000,
+    seed: int = 0,
+    confidence: float = 0.95,
 ) -> BCRResult:
     """Balance of Compression and Recall, ForestsNet Eq. 13 with a noise-aware floor.
 
@@ -181,8 +192,10 @@ def bcr(
     if n_queries is not None and int(n_queries) < 1:
         raise ValueError(f"bcr: n_queries must be >= 1, got {n_queries!r}")
     if floor == "noise" and diff is None:
-        raise ValueError("bcr: floor='noise' needs hits_fp and hits_bin (per-query Recall@1 hits over the same "
-                         "validation queries); use floor='resolution' with n_queries, or floor='paper'")
+        raise ValueError(
+            "bcr: floor='noise' needs hits_fp and hits_bin (per-query Recall@1 hits over the same "
+            "validation queries); use floor='resolution' with n_queries, or floor='paper'"
+        )
     if floor == "resolution" and n_queries is None:
         raise ValueError("bcr: floor='resolution' needs n_queries (or the hit vectors)")
     resolution = None if n_queries is None else 1.0 / int(n_queries)
@@ -197,8 +210,17 @@ def bcr(
     else:
         saturated = raw_loss <= 0.0
     return BCRResult(
-        value=score(raw_loss), raw_loss=raw_loss, reduction=reduction, S_F=S_F, S_B=S_B, R_F=R_F, R_B=R_B,
-        floor=fl, floor_mode=floor, not_worse_than_twin=R_B >= R_F, saturated=bool(saturated),
+        value=score(raw_loss),
+        raw_loss=raw_loss,
+        reduction=reduction,
+        S_F=S_F,
+        S_B=S_B,
+        R_F=R_F,
+        R_B=R_B,
+        floor=fl,
+        floor_mode=floor,
+        not_worse_than_twin=R_B >= R_F,
+        saturated=bool(saturated),
         n_queries=None if n_queries is None else int(n_queries),
         loss_se=None if diff is None else diff.se,
         loss_ci=None if diff is None else (diff.lo, diff.hi),

@@ -39,6 +39,7 @@ makes the study multi-fidelity with epochs as the fidelity (:mod:`vprsearch.fide
 has the keys and their checks; :mod:`vprsearch.study.fidelity_loop` the loop); absent, a
 run is what it always was.
 """
+
 from __future__ import annotations
 
 import copy
@@ -56,14 +57,19 @@ from .errors import VprsearchError
 from .yaml_loader import load_yaml
 
 __all__ = [
-    "SpaceError", "FloatParam", "IntParam", "CategoricalParam", "Param", "Space", "FORMATS",
+    "SpaceError",
+    "FloatParam",
+    "IntParam",
+    "CategoricalParam",
+    "Param",
+    "Space",
+    "FORMATS",
 ]
 
 FORMATS = ("sequence", "vprbench", "utm", "places")
 DIRECTIONS = ("minimize", "maximize")
 
-_TOP_KEYS = ("name", "description", "objective", "data", "fixed", "reference", "params", "grid",
-             "fidelity")
+_TOP_KEYS = ("name", "description", "objective", "data", "fixed", "reference", "params", "grid", "fidelity")
 # reference.mode: how the full-precision twin's recipe is chosen; absent means "sweep".
 REFERENCE_MODES = ("sweep", "same_as_trial", "fixed")
 _GRID_KEYS = ("points",)
@@ -90,8 +96,8 @@ def _round_sig_str(v: float) -> float:
 
 
 # 10^k is exactly representable as a float for 0 <= k <= 22 (5^22 < 2^53).
-_POW10 = tuple(10.0 ** k for k in range(23))
-_LOW, _HIGH = 10.0 ** (_SIG_DIGITS - 1), 10.0 ** _SIG_DIGITS
+_POW10 = tuple(10.0**k for k in range(23))
+_LOW, _HIGH = 10.0 ** (_SIG_DIGITS - 1), 10.0**_SIG_DIGITS
 
 
 def _round_sig(v: float) -> float:
@@ -123,8 +129,8 @@ def _round_sig(v: float) -> float:
     if not _LOW + 1.0 <= p < _HIGH - 1.0:
         return _round_sig_str(v)
     n = math.floor(p)
-    frac = p - n                        # exact: p < 2^40 has no bits below 2^-13 lost
-    if abs(frac - 0.5) < 1e-3:          # too close to a tie (half-even) to decide here
+    frac = p - n  # exact: p < 2^40 has no bits below 2^-13 lost
+    if abs(frac - 0.5) < 1e-3:  # too close to a tie (half-even) to decide here
         return _round_sig_str(v)
     if frac > 0.5:
         n += 1
@@ -232,8 +238,12 @@ class IntParam:
         return (i + 0.5) / self.n_values
 
     def contains(self, v: Any) -> bool:
-        return bool(isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-                    and self.low <= v <= self.high and (v - self.low) % self.step == 0)
+        return bool(
+            isinstance(v, (int, np.integer))
+            and not isinstance(v, bool)
+            and self.low <= v <= self.high
+            and (v - self.low) % self.step == 0
+        )
 
     def grid(self, points: int) -> list:
         vals = self.values()
@@ -299,9 +309,20 @@ Param = FloatParam | IntParam | CategoricalParam
 class Space:
     """A validated search space. Build with :meth:`from_yaml` or :meth:`from_dict`."""
 
-    def __init__(self, *, name: str, params: list[Param], objective: dict, data: dict,
-                 fixed: dict, reference: dict, grid_points: int, description: str = "",
-                 source: str = "<dict>", fidelity: Any = None):
+    def __init__(
+        self,
+        *,
+        name: str,
+        params: list[Param],
+        objective: dict,
+        data: dict,
+        fixed: dict,
+        reference: dict,
+        grid_points: int,
+        description: str = "",
+        source: str = "<dict>",
+        fidelity: Any = None,
+    ):
         self.name = name
         self.params = params
         self.objective = objective
@@ -311,7 +332,7 @@ class Space:
         self.grid_points = grid_points
         self.description = description
         self.source = source
-        self.fidelity = fidelity          # a vprsearch.fidelity.FidelitySpec, or None
+        self.fidelity = fidelity  # a vprsearch.fidelity.FidelitySpec, or None
         self._by_name = {p.name: p for p in params}
 
     # ---------------------------------------------------------------- loading
@@ -323,8 +344,9 @@ class Space:
         path = Path(path)
         source = str(path)
         if not path.is_file():
-            raise SpaceError(source, "", "no such file (a search space is a YAML file, "
-                             "e.g. search_spaces/forestsnet.yaml)")
+            raise SpaceError(
+                source, "", "no such file (a search space is a YAML file, e.g. search_spaces/forestsnet.yaml)"
+            )
         try:
             blob = path.read_bytes()
         except OSError as e:
@@ -332,8 +354,11 @@ class Space:
         try:
             text = blob.decode("utf-8")
         except UnicodeDecodeError as e:
-            raise SpaceError(source, "", f"not UTF-8 text (byte 0x{blob[e.start]:02x} at offset {e.start}); "
-                             "save the space file as UTF-8") from None
+            raise SpaceError(
+                source,
+                "",
+                f"not UTF-8 text (byte 0x{blob[e.start]:02x} at offset {e.start}); save the space file as UTF-8",
+            ) from None
         try:
             raw = load_yaml(text)
         except yaml.YAMLError as e:
@@ -346,17 +371,18 @@ class Space:
     @classmethod
     def from_dict(cls, raw: Any, source: str = "<dict>") -> Space:
         if not isinstance(raw, dict):
-            raise SpaceError(source, "", f"a space is a mapping with keys {list(_TOP_KEYS)}, "
-                             f"got {type(raw).__name__}")
+            raise SpaceError(source, "", f"a space is a mapping with keys {list(_TOP_KEYS)}, got {type(raw).__name__}")
         raw = copy.deepcopy(raw)
         _check_keys(source, "", raw, _TOP_KEYS)
         name = raw.get("name", Path(source).stem if source != "<dict>" else "space")
         if not isinstance(name, str) or not name or any(c in name for c in "/\\ "):
-            raise SpaceError(source, "name", f"must be a non-empty string without '/', '\\' "
-                             f"or spaces, got {name!r}")
+            raise SpaceError(source, "name", f"must be a non-empty string without '/', '\\' or spaces, got {name!r}")
         if "params" not in raw:
-            raise SpaceError(source, "params", "missing: a space needs a 'params' block "
-                             "mapping parameter names to {type: float|int|categorical, ...}")
+            raise SpaceError(
+                source,
+                "params",
+                "missing: a space needs a 'params' block mapping parameter names to {type: float|int|categorical, ...}",
+            )
         params = _parse_params(source, raw["params"])
         objective = _parse_objective(source, raw.get("objective"), len(params))
         data = _mapping(source, "data", raw.get("data", {"dataset": "synthetic"}))
@@ -364,19 +390,22 @@ class Space:
         fixed = _mapping(source, "fixed", raw.get("fixed", {}))
         for k in fixed:
             if k in {p.name for p in params}:
-                raise SpaceError(source, f"fixed.{k}", "is also in params: a setting is "
-                                 "either fixed or searched, not both")
+                raise SpaceError(
+                    source, f"fixed.{k}", "is also in params: a setting is either fixed or searched, not both"
+                )
         reference = _mapping(source, "reference", raw.get("reference", {}))
         if reference:
             keys = reference.get("keys", ["depth"])
             if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
-                raise SpaceError(source, "reference.keys", f"must be a list of parameter "
-                                 f"names, got {keys!r}")
+                raise SpaceError(source, "reference.keys", f"must be a list of parameter names, got {keys!r}")
             known = {p.name for p in params} | set(fixed)
             for k in keys:
                 if k not in known:
-                    raise SpaceError(source, "reference.keys", f"{k!r} is neither a param "
-                                     f"nor a fixed setting; known: {sorted(known)}")
+                    raise SpaceError(
+                        source,
+                        "reference.keys",
+                        f"{k!r} is neither a param nor a fixed setting; known: {sorted(known)}",
+                    )
             reference["keys"] = keys
             _check_reference_mode(source, reference)
         grid = _mapping(source, "grid", raw.get("grid", {}))
@@ -388,9 +417,18 @@ class Space:
         if not isinstance(description, str):
             raise SpaceError(source, "description", "must be a string")
         fidelity = _parse_fidelity(source, raw.get("fidelity"), params)
-        return cls(name=name, params=params, objective=objective, data=data, fixed=fixed,
-                   reference=reference, grid_points=points, description=description,
-                   source=source, fidelity=fidelity)
+        return cls(
+            name=name,
+            params=params,
+            objective=objective,
+            data=data,
+            fixed=fixed,
+            reference=reference,
+            grid_points=points,
+            description=description,
+            source=source,
+            fidelity=fidelity,
+        )
 
     # ------------------------------------------------------------ properties
     @property
@@ -413,8 +451,7 @@ class Space:
         """Unit-cube point ``u`` [d] -> parameter dict (values clipped into range)."""
         u = np.asarray(u, dtype=float).reshape(-1)
         if u.shape[0] != self.dim:
-            raise ValueError(f"space {self.name!r} has {self.dim} dimensions, got a point "
-                             f"with {u.shape[0]}")
+            raise ValueError(f"space {self.name!r} has {self.dim} dimensions, got a point with {u.shape[0]}")
         # tolist(): Python floats, several times cheaper to work on than numpy scalars
         return {p.name: p.decode(ui) for p, ui in zip(self.params, u.tolist())}
 
@@ -423,14 +460,12 @@ class Space:
         missing = [n for n in self.names if n not in values]
         extra = [n for n in values if n not in self._by_name]
         if missing or extra:
-            raise ValueError(f"space {self.name!r}: missing parameters {missing}, "
-                             f"unknown parameters {extra}")
+            raise ValueError(f"space {self.name!r}: missing parameters {missing}, unknown parameters {extra}")
         out = np.empty(self.dim)
         for i, p in enumerate(self.params):
             v = values[p.name]
             if not p.contains(v):
-                raise ValueError(f"space {self.name!r}: {p.name}={v!r} is outside "
-                                 f"{p.to_dict()}")
+                raise ValueError(f"space {self.name!r}: {p.name}={v!r} is outside {p.to_dict()}")
             out[i] = p.encode(v)
         return out
 
@@ -463,7 +498,7 @@ class Space:
             d["reference"] = copy.deepcopy(self.reference)
         if self.description:
             d["description"] = self.description
-        if self.fidelity is not None:   # absent stays absent: older fingerprints unchanged
+        if self.fidelity is not None:  # absent stays absent: older fingerprints unchanged
             d["fidelity"] = self.fidelity.to_dict()
         return d
 
@@ -480,7 +515,7 @@ class Space:
         """
         d = self.to_dict()
         d.pop("description", None)
-        d["param_order"] = self.names   # sort_keys below would otherwise hide the order
+        d["param_order"] = self.names  # sort_keys below would otherwise hide the order
         blob = json.dumps(d, sort_keys=True, separators=(",", ":"), default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -500,13 +535,22 @@ class Space:
     def reordered(self, names: list[str]) -> Space:
         """This space with its parameters in the order ``names`` (the same set of names)."""
         if sorted(names) != sorted(self.names):
-            raise ValueError(f"space {self.name!r}: cannot reorder parameters {self.names} "
-                             f"as {list(names)} (not the same names)")
+            raise ValueError(
+                f"space {self.name!r}: cannot reorder parameters {self.names} as {list(names)} (not the same names)"
+            )
         params = [self._by_name[n] for n in names]
-        return Space(name=self.name, params=params, objective=dict(self.objective),
-                     data=copy.deepcopy(self.data), fixed=copy.deepcopy(self.fixed),
-                     reference=copy.deepcopy(self.reference), grid_points=self.grid_points,
-                     description=self.description, source=self.source, fidelity=self.fidelity)
+        return Space(
+            name=self.name,
+            params=params,
+            objective=dict(self.objective),
+            data=copy.deepcopy(self.data),
+            fixed=copy.deepcopy(self.fixed),
+            reference=copy.deepcopy(self.reference),
+            grid_points=self.grid_points,
+            description=self.description,
+            source=self.source,
+            fidelity=self.fidelity,
+        )
 
     def __repr__(self) -> str:
         return f"Space({self.name!r}, dim={self.dim}, objective={self.objective})"
@@ -539,17 +583,16 @@ def _mapping(source: str, key: str, v: Any) -> dict:
 
 def _parse_params(source: str, raw: Any) -> list[Param]:
     if not isinstance(raw, dict) or not raw:
-        raise SpaceError(source, "params", "must be a non-empty mapping of parameter names "
-                         "to {type: float|int|categorical, ...}")
+        raise SpaceError(
+            source, "params", "must be a non-empty mapping of parameter names to {type: float|int|categorical, ...}"
+        )
     params: list[Param] = []
     for name, spec in raw.items():
         key = f"params.{name}"
         if not isinstance(name, str) or not name.isidentifier():
-            raise SpaceError(source, key, "a parameter name must be an identifier "
-                             "(letters, digits, underscores)")
+            raise SpaceError(source, key, "a parameter name must be an identifier (letters, digits, underscores)")
         if not isinstance(spec, dict):
-            raise SpaceError(source, key, f"must be a mapping like {{type: float, low: 0, "
-                             f"high: 1}}, got {spec!r}")
+            raise SpaceError(source, key, f"must be a mapping like {{type: float, low: 0, high: 1}}, got {spec!r}")
         kind = spec.get("type")
         if kind == "float":
             params.extend(_parse_float(source, key, name, spec))
@@ -558,21 +601,20 @@ def _parse_params(source: str, raw: Any) -> list[Param]:
         elif kind == "categorical":
             params.append(_parse_categorical(source, key, name, spec))
         else:
-            raise SpaceError(source, f"{key}.type", f"must be one of ['float', 'int', "
-                             f"'categorical'], got {kind!r}")
+            raise SpaceError(source, f"{key}.type", f"must be one of ['float', 'int', 'categorical'], got {kind!r}")
     names = [p.name for p in params]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise SpaceError(source, "params", f"parameter names {dup} appear twice (a 'size' "
-                         f"vector expands to name0, name1, ...)")
+        raise SpaceError(
+            source, "params", f"parameter names {dup} appear twice (a 'size' vector expands to name0, name1, ...)"
+        )
     return params
 
 
 def _bounds(source: str, key: str, spec: dict, integer: bool) -> tuple:
     for b in ("low", "high"):
         if b not in spec:
-            raise SpaceError(source, f"{key}.{b}", "missing (a numeric parameter needs low "
-                             "and high)")
+            raise SpaceError(source, f"{key}.{b}", "missing (a numeric parameter needs low and high)")
         v = spec[b]
         ok = (isinstance(v, int) and not isinstance(v, bool)) if integer else _is_number(v)
         if not ok or (not integer and not math.isfinite(v)):
@@ -580,8 +622,7 @@ def _bounds(source: str, key: str, spec: dict, integer: bool) -> tuple:
             raise SpaceError(source, f"{key}.{b}", f"must be {kind}, got {v!r}")
     low, high = spec["low"], spec["high"]
     if low >= high:
-        raise SpaceError(source, f"{key}.low", f"low must be < high, got low={low!r} "
-                         f"high={high!r}")
+        raise SpaceError(source, f"{key}.low", f"low must be < high, got low={low!r} high={high!r}")
     log = spec.get("log", False)
     if not isinstance(log, bool):
         raise SpaceError(source, f"{key}.log", f"must be true or false, got {log!r}")
@@ -608,11 +649,9 @@ def _parse_int(source: str, key: str, name: str, spec: dict) -> IntParam:
     if not isinstance(step, int) or isinstance(step, bool) or step < 1:
         raise SpaceError(source, f"{key}.step", f"must be an integer >= 1, got {step!r}")
     if (high - low) % step != 0:
-        raise SpaceError(source, f"{key}.step", f"step {step} does not divide the range "
-                         f"high - low = {high - low}")
+        raise SpaceError(source, f"{key}.step", f"step {step} does not divide the range high - low = {high - low}")
     if log and step != 1:
-        raise SpaceError(source, f"{key}.step", "log: true and step are exclusive "
-                         "(a log-scaled int has no fixed step)")
+        raise SpaceError(source, f"{key}.step", "log: true and step are exclusive (a log-scaled int has no fixed step)")
     return IntParam(name, low, high, log, step)
 
 
@@ -623,8 +662,7 @@ def _parse_categorical(source: str, key: str, name: str, spec: dict) -> Categori
         raise SpaceError(source, f"{key}.choices", f"must be a non-empty list, got {choices!r}")
     for i, c in enumerate(choices):
         if not isinstance(c, (int, float, str, bool)) or (isinstance(c, float) and not math.isfinite(c)):
-            raise SpaceError(source, f"{key}.choices[{i}]", f"must be a number, string or "
-                             f"boolean, got {c!r}")
+            raise SpaceError(source, f"{key}.choices[{i}]", f"must be a number, string or boolean, got {c!r}")
     seen = []
     for c in choices:
         key_c = (type(c).__name__ if isinstance(c, (bool, str)) else "num", c)
@@ -658,8 +696,7 @@ def _parse_objective(source: str, raw: Any, dim: int) -> dict:
     except ObjectiveSpecError as e:
         raise SpaceError(source, e.key, e.message) from None
     if obj["direction"] not in DIRECTIONS:
-        raise SpaceError(source, "objective.direction", f"must be one of {list(DIRECTIONS)}, "
-                         f"got {obj['direction']!r}")
+        raise SpaceError(source, "objective.direction", f"must be one of {list(DIRECTIONS)}, got {obj['direction']!r}")
     return obj
 
 
@@ -672,17 +709,17 @@ def _check_reference_mode(source: str, reference: dict) -> None:
     """
     mode = reference.get("mode", "sweep")
     if not isinstance(mode, str) or mode not in REFERENCE_MODES:
-        raise SpaceError(source, "reference.mode", f"unknown mode {mode!r}; allowed: "
-                         f"{list(REFERENCE_MODES)} (default sweep)")
+        raise SpaceError(
+            source, "reference.mode", f"unknown mode {mode!r}; allowed: {list(REFERENCE_MODES)} (default sweep)"
+        )
     if "lrs" in reference:
         lrs = reference["lrs"]
         if mode != "sweep":
-            raise SpaceError(source, "reference.lrs", f"is the learning-rate sweep of mode 'sweep', "
-                             f"not of mode {mode!r}")
-        if (not isinstance(lrs, list) or not lrs
-                or not all(_is_number(v) and math.isfinite(v) and v > 0 for v in lrs)):
-            raise SpaceError(source, "reference.lrs", f"must be a non-empty list of learning "
-                             f"rates > 0, got {lrs!r}")
+            raise SpaceError(
+                source, "reference.lrs", f"is the learning-rate sweep of mode 'sweep', not of mode {mode!r}"
+            )
+        if not isinstance(lrs, list) or not lrs or not all(_is_number(v) and math.isfinite(v) and v > 0 for v in lrs):
+            raise SpaceError(source, "reference.lrs", f"must be a non-empty list of learning rates > 0, got {lrs!r}")
         if len(set(lrs)) != len(lrs):
             raise SpaceError(source, "reference.lrs", f"lists a learning rate twice: {lrs!r}")
 
@@ -697,9 +734,13 @@ def _parse_fidelity(source: str, raw: Any, params: list) -> Any:
     except FidelityError as e:
         raise SpaceError(source, e.key, str(e).split(": ", 1)[1]) from None
     if spec is not None and spec.scheduler != "none" and "epochs" in {p.name for p in params}:
-        raise SpaceError(source, "fidelity.max_epochs", "the space searches 'epochs'; with a "
-                         "fidelity every trial's schedule is max_epochs long: fix epochs or "
-                         "drop the fidelity block")
+        raise SpaceError(
+            source,
+            "fidelity.max_epochs",
+            "the space searches 'epochs'; with a "
+            "fidelity every trial's schedule is max_epochs long: fix epochs or "
+            "drop the fidelity block",
+        )
     return spec
 
 
@@ -707,24 +748,29 @@ def _check_data(source: str, data: dict) -> None:
     if "path" in data:
         fmt = data.get("format")
         if fmt not in FORMATS:
-            raise SpaceError(source, "data.format", f"must be one of {list(FORMATS)} when "
-                             f"data.path is given, got {fmt!r}")
+            raise SpaceError(
+                source, "data.format", f"must be one of {list(FORMATS)} when data.path is given, got {fmt!r}"
+            )
         if "dataset" in data:
-            raise SpaceError(source, "data", "give either 'dataset: synthetic' or "
-                             "'path' + 'format', not both")
+            raise SpaceError(source, "data", "give either 'dataset: synthetic' or 'path' + 'format', not both")
     else:
         if data.get("dataset", "synthetic") != "synthetic":
-            raise SpaceError(source, "data.dataset", f"the embedded dataset is 'synthetic', "
-                             f"got {data.get('dataset')!r}; real data takes path + format")
+            raise SpaceError(
+                source,
+                "data.dataset",
+                f"the embedded dataset is 'synthetic', got {data.get('dataset')!r}; real data takes path + format",
+            )
         if "format" in data:
             raise SpaceError(source, "data.format", "needs data.path")
 
 
 # Names that lived here before the objective registry, kept for old imports.
-_DEPRECATED = {"MODELS": "vprsearch.objectives.registry.model_names()",
-               "SCORES": "vprsearch.objectives.builtin_names.SCORES",
-               "BCR_FLOORS": "vprsearch.objectives.builtin_names.BCR_FLOORS",
-               "FUNCTION_VARIANTS": "vprsearch.objectives.builtin_names.FUNCTION_VARIANTS"}
+_DEPRECATED = {
+    "MODELS": "vprsearch.objectives.registry.model_names()",
+    "SCORES": "vprsearch.objectives.builtin_names.SCORES",
+    "BCR_FLOORS": "vprsearch.objectives.builtin_names.BCR_FLOORS",
+    "FUNCTION_VARIANTS": "vprsearch.objectives.builtin_names.FUNCTION_VARIANTS",
+}
 
 
 def __getattr__(name: str) -> Any:
@@ -733,8 +779,7 @@ def __getattr__(name: str) -> Any:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     import warnings
 
-    warnings.warn(f"vprsearch.space.{name} is deprecated; use {_DEPRECATED[name]}",
-                  DeprecationWarning, stacklevel=2)
+    warnings.warn(f"vprsearch.space.{name} is deprecated; use {_DEPRECATED[name]}", DeprecationWarning, stacklevel=2)
     from .objectives import builtin_names
     from .objectives.registry import model_names
 

@@ -9,6 +9,7 @@ is told, :data:`FINISHED`); the leaderboard adds ``running`` for a trial in flig
 (:data:`LISTED`), and the journal's ``asked`` (asked, not yet started) is shown as
 ``running`` outside it.
 """
+
 from __future__ import annotations
 
 from enum import Enum
@@ -19,20 +20,21 @@ __all__ = ["FINISHED", "LISTED", "TrialStatus"]
 class TrialStatus(str, Enum):
     """The state of one trial."""
 
-    OK = "ok"                 # finished with a finite score
-    FAILED = "failed"         # raised, returned no finite score, or its worker died
-    TIMEOUT = "timeout"       # ran past the trial time limit
+    OK = "ok"  # finished with a finite score
+    FAILED = "failed"  # raised, returned no finite score, or its worker died
+    TIMEOUT = "timeout"  # ran past the trial time limit
     # Stopped early on purpose. No code path sets it yet: kept for the multi-fidelity
     # schedulers of issue 15 (a rung that is not promoted), which the optimizers,
     # the journal and the leaderboard already accept.
     PRUNED = "pruned"
-    RUNNING = "running"       # started (or asked) and not finished: leaderboard only
-    ASKED = "asked"           # journal only: asked by the optimizer, not yet started
+    RUNNING = "running"  # started (or asked) and not finished: leaderboard only
+    ASKED = "asked"  # journal only: asked by the optimizer, not yet started
 
     def __str__(self) -> str:
         return self.value
 
 
-FINISHED: tuple[str, ...] = tuple(s.value for s in (
-    TrialStatus.OK, TrialStatus.FAILED, TrialStatus.TIMEOUT, TrialStatus.PRUNED))
+FINISHED: tuple[str, ...] = tuple(
+    s.value for s in (TrialStatus.OK, TrialStatus.FAILED, TrialStatus.TIMEOUT, TrialStatus.PRUNED)
+)
 LISTED: tuple[str, ...] = (*FINISHED, TrialStatus.RUNNING.value)

@@ -40,6 +40,7 @@ TrainStats so far; :func:`save_checkpoint` / :func:`load_checkpoint` write and r
 passes run under autocast for ``bf16`` / ``16-mixed`` while the descriptors, losses,
 parameters and optimiser state stay float32. On the CPU in precision 32 nothing changes.
 """
+
 from __future__ import annotations
 
 import math
@@ -61,8 +62,16 @@ from .fileio import atomic_path
 from .vpr.binarizers import ActivationBinarizer
 from .vpr.losses import LOSSES, multi_similarity_loss, pair_masks, similarity_distillation_loss
 
-__all__ = ["TrainingDiverged", "TrainStats", "TrainCheckpoint", "train_model", "save_checkpoint",
-           "load_checkpoint", "OPTIMIZERS", "SCHEDULES"]
+__all__ = [
+    "TrainingDiverged",
+    "TrainStats",
+    "TrainCheckpoint",
+    "train_model",
+    "save_checkpoint",
+    "load_checkpoint",
+    "OPTIMIZERS",
+    "SCHEDULES",
+]
 
 OPTIMIZERS = ("adamw", "adam")
 SCHEDULES = ("cosine", "constant")
@@ -85,15 +94,30 @@ class TrainStats:
 
     def _progress(self) -> dict:
         """The figures a checkpoint carries (everything but the checkpoint itself)."""
-        return {"epochs": int(self.epochs), "steps": int(self.steps), "seconds": float(self.seconds),
-                "epoch_losses": [float(v) for v in self.epoch_losses],
-                "final_train_accuracy": self.final_train_accuracy,
-                "epoch_scores": [float(v) for v in self.epoch_scores]}
+        return {
+            "epochs": int(self.epochs),
+            "steps": int(self.steps),
+            "seconds": float(self.seconds),
+            "epoch_losses": [float(v) for v in self.epoch_losses],
+            "final_train_accuracy": self.final_train_accuracy,
+            "epoch_scores": [float(v) for v in self.epoch_scores],
+        }
 
 
 CHECKPOINT_VERSION = 1
-_CHECKPOINT_FIELDS = ("epoch", "epochs", "recipe", "model", "optimizer", "scheduler", "generator",
-                      "torch_rng", "ema", "scaler", "stats")
+_CHECKPOINT_FIELDS = (
+    "epoch",
+    "epochs",
+    "recipe",
+    "model",
+    "optimizer",
+    "scheduler",
+    "generator",
+    "torch_rng",
+    "ema",
+    "scaler",
+    "stats",
+)
 
 
 @dataclass
@@ -108,16 +132,16 @@ class TrainCheckpoint:
     the :class:`TrainStats` so far (``seconds`` summed over the calls).
     """
 
-    epoch: int                        # epochs done = the 0-based index of the next one
-    epochs: int                       # the schedule's length (the max fidelity)
+    epoch: int  # epochs done = the 0-based index of the next one
+    epochs: int  # the schedule's length (the max fidelity)
     recipe: dict[str, Any]
-    model: dict[str, torch.Tensor]    # raw weights, state_dict
-    optimizer: dict[str, Any]         # optimiser.state_dict()
-    scheduler: dict[str, Any]         # LambdaLR.state_dict() (step count; the lambda is rebuilt)
-    generator: torch.Tensor           # uint8 [N]: the batch / augmentation generator's state
-    torch_rng: torch.Tensor           # uint8 [M]: torch.get_rng_state() (global CPU stream)
+    model: dict[str, torch.Tensor]  # raw weights, state_dict
+    optimizer: dict[str, Any]  # optimiser.state_dict()
+    scheduler: dict[str, Any]  # LambdaLR.state_dict() (step count; the lambda is rebuilt)
+    generator: torch.Tensor  # uint8 [N]: the batch / augmentation generator's state
+    torch_rng: torch.Tensor  # uint8 [M]: torch.get_rng_state() (global CPU stream)
     ema: dict[str, Any] | None
-    scaler: dict[str, Any] | None     # GradScaler.state_dict() under 16-mixed, else None
+    scaler: dict[str, Any] | None  # GradScaler.state_dict() under 16-mixed, else None
     stats: dict[str, Any]
 
     def to_dict(self) -> dict[str, Any]:
@@ -179,19 +203,23 @@ def _epoch_range(epochs: int, stop_epoch: int | None, resume: TrainCheckpoint | 
     start = 0 if resume is None else int(resume.epoch)
     stop = int(epochs) if stop_epoch is None else int(stop_epoch)
     if resume is not None and int(resume.epochs) != int(epochs):
-        raise ValueError(f"resume: the checkpoint's schedule has epochs={resume.epochs}, "
-                         f"this call epochs={epochs}")
+        raise ValueError(f"resume: the checkpoint's schedule has epochs={resume.epochs}, this call epochs={epochs}")
     if not 0 <= start < stop <= int(epochs) and (stop_epoch is not None or resume is not None):
-        raise ValueError(f"need start_epoch < stop_epoch <= epochs; got start_epoch={start} "
-                         f"({'the checkpoint' if resume is not None else 'no checkpoint'}), "
-                         f"stop_epoch={stop}, epochs={epochs}")
+        raise ValueError(
+            f"need start_epoch < stop_epoch <= epochs; got start_epoch={start} "
+            f"({'the checkpoint' if resume is not None else 'no checkpoint'}), "
+            f"stop_epoch={stop}, epochs={epochs}"
+        )
     return start, stop
 
 
 def _check_recipe(saved: dict[str, Any], now: dict[str, Any]) -> None:
     """ValueError naming every training setting that differs from the checkpoint's."""
-    diff = [f"{k}={saved.get(k)!r} in the checkpoint, {now.get(k)!r} now"
-            for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)]
+    diff = [
+        f"{k}={saved.get(k)!r} in the checkpoint, {now.get(k)!r} now"
+        for k in sorted(set(saved) | set(now))
+        if saved.get(k) != now.get(k)
+    ]
     if diff:
         raise ValueError("resume: the training settings differ from the checkpoint's: " + "; ".join(diff))
 
@@ -264,17 +292,38 @@ class _Ema:
         model.load_state_dict(self.state)
 
 
-def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int, epochs: int,
-                seed: int, images_per_place: int = 4, augment: bool = True,
-                weight_decay: float = 0.0, loss: str = "cross_entropy", optimizer: str = "adam",
-                schedule: str = "constant", warmup_epochs: float = 0.0, ema: float = 0.0,
-                input_norm: InputNorm | None = None, augment_options: dict | None = None,
-                positive_radius: int | None = None, ms_alpha: float = 2.0, ms_beta: float = 50.0,
-                ms_base: float = 0.5, ms_epsilon: float = 0.1, two_stage: float = 0.0,
-                teacher: nn.Module | None = None, distill_weight: float = 0.0,
-                epoch_hook: Callable[[int, nn.Module], float] | None = None,
-                device: str | torch.device = "cpu", precision: str = "32",
-                stop_epoch: int | None = None, resume: TrainCheckpoint | None = None) -> TrainStats:
+def train_model(
+    model: nn.Module,
+    train: TrainSet,
+    *,
+    lr: float,
+    batch_size: int,
+    epochs: int,
+    seed: int,
+    images_per_place: int = 4,
+    augment: bool = True,
+    weight_decay: float = 0.0,
+    loss: str = "cross_entropy",
+    optimizer: str = "adam",
+    schedule: str = "constant",
+    warmup_epochs: float = 0.0,
+    ema: float = 0.0,
+    input_norm: InputNorm | None = None,
+    augment_options: dict | None = None,
+    positive_radius: int | None = None,
+    ms_alpha: float = 2.0,
+    ms_beta: float = 50.0,
+    ms_base: float = 0.5,
+    ms_epsilon: float = 0.1,
+    two_stage: float = 0.0,
+    teacher: nn.Module | None = None,
+    distill_weight: float = 0.0,
+    epoch_hook: Callable[[int, nn.Module], float] | None = None,
+    device: str | torch.device = "cpu",
+    precision: str = "32",
+    stop_epoch: int | None = None,
+    resume: TrainCheckpoint | None = None,
+) -> TrainStats:
     """Train ``model`` in place (module docstring); return the loss per epoch.
 
     ``epoch_hook(epoch, model)``, if given, is called after each epoch (with the EMA
@@ -299,21 +348,33 @@ def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int
     if loss == "cross_entropy" and getattr(model, "classifier", None) is None:
         raise ValueError("the model has no classifier head: build it with num_places")
     if epochs < 0 or batch_size < 2 or lr <= 0:
-        raise ValueError(f"need epochs >= 0, batch_size >= 2, lr > 0; got epochs={epochs}, "
-                         f"batch_size={batch_size}, lr={lr}")
+        raise ValueError(
+            f"need epochs >= 0, batch_size >= 2, lr > 0; got epochs={epochs}, batch_size={batch_size}, lr={lr}"
+        )
     if not 0.0 <= two_stage < 1.0 or not 0.0 <= ema < 1.0:
         raise ValueError(f"need 0 <= two_stage < 1 and 0 <= ema < 1; got {two_stage}, {ema}")
     start, stop = _epoch_range(int(epochs), stop_epoch, resume)
-    recipe = {"lr": float(lr), "batch_size": int(batch_size), "epochs": int(epochs), "seed": int(seed),
-              "images_per_place": int(images_per_place), "augment": bool(augment),
-              "weight_decay": float(weight_decay), "loss": loss, "optimizer": optimizer,
-              "schedule": schedule, "warmup_epochs": float(warmup_epochs), "ema": float(ema),
-              "input_norm": None if input_norm is None else input_norm.to_dict(),
-              "augment_options": None if augment_options is None else dict(augment_options),
-              "positive_radius": positive_radius, "ms": [float(ms_alpha), float(ms_beta),
-                                                         float(ms_base), float(ms_epsilon)],
-              "two_stage": float(two_stage), "teacher": teacher is not None,
-              "distill_weight": float(distill_weight)}
+    recipe = {
+        "lr": float(lr),
+        "batch_size": int(batch_size),
+        "epochs": int(epochs),
+        "seed": int(seed),
+        "images_per_place": int(images_per_place),
+        "augment": bool(augment),
+        "weight_decay": float(weight_decay),
+        "loss": loss,
+        "optimizer": optimizer,
+        "schedule": schedule,
+        "warmup_epochs": float(warmup_epochs),
+        "ema": float(ema),
+        "input_norm": None if input_norm is None else input_norm.to_dict(),
+        "augment_options": None if augment_options is None else dict(augment_options),
+        "positive_radius": positive_radius,
+        "ms": [float(ms_alpha), float(ms_beta), float(ms_base), float(ms_epsilon)],
+        "two_stage": float(two_stage),
+        "teacher": teacher is not None,
+        "distill_weight": float(distill_weight),
+    }
     if resume is not None:
         _check_recipe(resume.recipe, recipe)
     dev = resolve_device(device)
@@ -326,17 +387,24 @@ def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int
     metric = loss == "multi_similarity"
     if metric and ipp < 2:
         raise ValueError("loss multi_similarity needs images_per_place >= 2 (a place needs positives)")
-    batches = TrainBatches(train, int(batch_size), images_per_place=ipp, augment=augment,
-                           generator=gen, input_norm=input_norm, augment_options=augment_options,
-                           positive_radius=positive_radius if metric else None, with_positions=True,
-                           device=dev)
+    batches = TrainBatches(
+        train,
+        int(batch_size),
+        images_per_place=ipp,
+        augment=augment,
+        generator=gen,
+        input_norm=input_norm,
+        augment_options=augment_options,
+        positive_radius=positive_radius if metric else None,
+        with_positions=True,
+        device=dev,
+    )
     params = [p for n, p in model.named_parameters() if not (metric and n.startswith("classifier."))]
     cls = torch.optim.AdamW if optimizer == "adamw" else torch.optim.Adam
     opt = cls(params, lr=lr, betas=(0.9, 0.999), weight_decay=weight_decay)
     total_steps = int(epochs) * len(batches)
     warmup = int(round(float(warmup_epochs) * len(batches)))
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: _lr_factor(s, total_steps, warmup, schedule))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: _lr_factor(s, total_steps, warmup, schedule))
     averager = _Ema(model, float(ema)) if ema > 0 else None
     scaler = grad_scaler(dev, prec)
     real_epochs = int(math.floor(float(two_stage) * int(epochs)))
@@ -350,12 +418,24 @@ def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int
     t0 = time.perf_counter()
     for epoch in range(start, stop):
         model.train()
-        with (real_activations(model) if epoch < real_epochs else nullcontext()):
+        with real_activations(model) if epoch < real_epochs else nullcontext():
             total, count, correct = _one_epoch(
-                model, batches, opt, sched, averager, stats, epoch, lr, metric=metric,
-                tolerance=train.tolerance, positive_radius=positive_radius or 0,
-                ms=(ms_alpha, ms_beta, ms_base, ms_epsilon), teacher=teacher,
-                distill_weight=distill_weight, precision=(dev, prec, scaler))
+                model,
+                batches,
+                opt,
+                sched,
+                averager,
+                stats,
+                epoch,
+                lr,
+                metric=metric,
+                tolerance=train.tolerance,
+                positive_radius=positive_radius or 0,
+                ms=(ms_alpha, ms_beta, ms_base, ms_epsilon),
+                teacher=teacher,
+                distill_weight=distill_weight,
+                precision=(dev, prec, scaler),
+            )
         stats.epochs = epoch + 1
         stats.epoch_losses.append(total / max(count, 1))
         stats.final_train_accuracy = None if metric else correct / max(count, 1)
@@ -364,22 +444,34 @@ def train_model(model: nn.Module, train: TrainSet, *, lr: float, batch_size: int
     stats.seconds = seconds_before + (time.perf_counter() - t0)
     if stop_epoch is not None or resume is not None:  # before the EMA replaces the raw weights
         stats.checkpoint = TrainCheckpoint(
-            epoch=stop, epochs=int(epochs), recipe=recipe, model=_to_cpu(model.state_dict()),
-            optimizer=_to_cpu(opt.state_dict()), scheduler=_to_cpu(sched.state_dict()),
-            generator=gen.get_state().clone(), torch_rng=torch.get_rng_state().clone(),
-            ema=None if averager is None else {"state": _to_cpu(averager.state),
-                                               "updates": int(averager.updates)},
+            epoch=stop,
+            epochs=int(epochs),
+            recipe=recipe,
+            model=_to_cpu(model.state_dict()),
+            optimizer=_to_cpu(opt.state_dict()),
+            scheduler=_to_cpu(sched.state_dict()),
+            generator=gen.get_state().clone(),
+            torch_rng=torch.get_rng_state().clone(),
+            ema=None if averager is None else {"state": _to_cpu(averager.state), "updates": int(averager.updates)},
             scaler=None if scaler is None else _to_cpu(scaler.state_dict()),
-            stats=stats._progress())
+            stats=stats._progress(),
+        )
     if averager is not None:
         averager.copy_to(model)
     model.eval()
     return stats
 
 
-def _restore(ckpt: TrainCheckpoint, model: nn.Module, opt: torch.optim.Optimizer,
-             sched: torch.optim.lr_scheduler.LRScheduler, gen: torch.Generator,
-             averager: _Ema | None, scaler: torch.amp.GradScaler | None, dev: torch.device) -> None:
+def _restore(
+    ckpt: TrainCheckpoint,
+    model: nn.Module,
+    opt: torch.optim.Optimizer,
+    sched: torch.optim.lr_scheduler.LRScheduler,
+    gen: torch.Generator,
+    averager: _Ema | None,
+    scaler: torch.amp.GradScaler | None,
+    dev: torch.device,
+) -> None:
     """Load a checkpoint's states into a freshly built training loop (see :func:`train_model`)."""
     model.load_state_dict(ckpt.model)
     opt.load_state_dict(ckpt.optimizer)  # moves the moments to the parameters' device
@@ -408,13 +500,24 @@ def _scored(model: nn.Module, averager: _Ema | None, fn: Callable[[nn.Module], f
             model.load_state_dict(raw)
 
 
-def _one_epoch(model: nn.Module, batches: TrainBatches, opt: torch.optim.Optimizer,
-               sched: torch.optim.lr_scheduler.LRScheduler, averager: _Ema | None,
-               stats: TrainStats, epoch: int, lr: float, *, metric: bool, tolerance: int,
-               positive_radius: int, ms: tuple[float, float, float, float],
-               teacher: nn.Module | None, distill_weight: float,
-               precision: tuple[torch.device, str, torch.amp.GradScaler | None] | None = None
-               ) -> tuple[float, int, int]:
+def _one_epoch(
+    model: nn.Module,
+    batches: TrainBatches,
+    opt: torch.optim.Optimizer,
+    sched: torch.optim.lr_scheduler.LRScheduler,
+    averager: _Ema | None,
+    stats: TrainStats,
+    epoch: int,
+    lr: float,
+    *,
+    metric: bool,
+    tolerance: int,
+    positive_radius: int,
+    ms: tuple[float, float, float, float],
+    teacher: nn.Module | None,
+    distill_weight: float,
+    precision: tuple[torch.device, str, torch.amp.GradScaler | None] | None = None,
+) -> tuple[float, int, int]:
     """One pass over ``batches``; returns (summed loss, images, correct top-1 for CE).
 
     ``precision`` = (device, precision, scaler): forward passes under its autocast; the
@@ -428,8 +531,7 @@ def _one_epoch(model: nn.Module, batches: TrainBatches, opt: torch.optim.Optimiz
         desc = desc.float()
         if metric:
             pos, neg = pair_masks(labels, positions, tolerance=tolerance, positive_radius=positive_radius)
-            loss, _ = multi_similarity_loss(desc, pos, neg, alpha=ms[0], beta=ms[1], base=ms[2],
-                                            epsilon=ms[3])
+            loss, _ = multi_similarity_loss(desc, pos, neg, alpha=ms[0], beta=ms[1], base=ms[2], epsilon=ms[3])
         else:
             with autocast(dev, prec):
                 logits = model.classifier(desc)  # [B, num_places]
@@ -442,8 +544,9 @@ def _one_epoch(model: nn.Module, batches: TrainBatches, opt: torch.optim.Optimiz
             t_desc = t_desc.float()
             loss = loss + distill_weight * similarity_distillation_loss(desc, t_desc)
         if not math.isfinite(loss.item()):
-            raise TrainingDiverged(f"training loss is {loss.item()} at epoch {epoch + 1}, "
-                                   f"step {stats.steps + 1} (lr={lr:g})")
+            raise TrainingDiverged(
+                f"training loss is {loss.item()} at epoch {epoch + 1}, step {stats.steps + 1} (lr={lr:g})"
+            )
         opt.zero_grad(set_to_none=True)
         if scaler is None:
             loss.backward()

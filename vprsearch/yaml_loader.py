@@ -21,6 +21,7 @@ and ``problem_mark`` set, so callers that report ``line N: problem`` for PyYAML'
 errors report these the same way (``Space.from_yaml`` adds the file name, and refuses
 a file that is not UTF-8 before parsing).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -30,12 +31,11 @@ from yaml.nodes import MappingNode, Node, SequenceNode
 
 from .errors import VprsearchError
 
-__all__ = ["StrictSafeLoader", "YAMLLoadError", "load_yaml",
-           "MAX_ALIASES", "MAX_EXPANDED_NODES", "MAX_DEPTH"]
+__all__ = ["StrictSafeLoader", "YAMLLoadError", "load_yaml", "MAX_ALIASES", "MAX_EXPANDED_NODES", "MAX_DEPTH"]
 
-MAX_ALIASES = 100            # a space file needs a handful at most
+MAX_ALIASES = 100  # a space file needs a handful at most
 MAX_EXPANDED_NODES = 100_000  # the largest shipped space has a few hundred nodes
-MAX_DEPTH = 100              # nesting levels (mappings / sequences)
+MAX_DEPTH = 100  # nesting levels (mappings / sequences)
 _MERGE_TAG = "tag:yaml.org,2002:merge"
 
 
@@ -68,8 +68,9 @@ class StrictSafeLoader(yaml.SafeLoader):
         if is_alias:
             self._aliases += 1
             if self._aliases > MAX_ALIASES:
-                raise YAMLLoadError(f"more than {MAX_ALIASES} aliases (*name); "
-                                    "a space file does not need that many (alias bomb?)", mark)
+                raise YAMLLoadError(
+                    f"more than {MAX_ALIASES} aliases (*name); a space file does not need that many (alias bomb?)", mark
+                )
         self._depth += 1
         try:
             if self._depth > MAX_DEPTH:
@@ -85,8 +86,11 @@ class StrictSafeLoader(yaml.SafeLoader):
             size = 1 + sum(self._expanded[id(child)] for child in self._children(node))
             self._expanded[id(node)] = size
         if size > MAX_EXPANDED_NODES:
-            raise YAMLLoadError(f"the document expands to more than {MAX_EXPANDED_NODES} values "
-                                "once its aliases are expanded (alias bomb?)", mark)
+            raise YAMLLoadError(
+                f"the document expands to more than {MAX_EXPANDED_NODES} values "
+                "once its aliases are expanded (alias bomb?)",
+                mark,
+            )
         return node
 
     @staticmethod
@@ -111,8 +115,7 @@ class StrictSafeLoader(yaml.SafeLoader):
                 except TypeError:  # unhashable: the base class reports it
                     continue
                 if first is not None:
-                    raise YAMLLoadError(f"duplicate key {key!r} (first at line {first.line + 1})",
-                                        key_node.start_mark)
+                    raise YAMLLoadError(f"duplicate key {key!r} (first at line {first.line + 1})", key_node.start_mark)
                 seen[key] = key_node.start_mark
         return super().construct_mapping(node, deep=deep)
 

@@ -46,6 +46,7 @@ train images are those queries and their linked database images.
 Images are read once with opencv (BGR -> RGB) and resized to ``(H, W)`` with
 ``cv2.INTER_AREA``. Every problem with the files is a ``DataError`` naming the path.
 """
+
 from __future__ import annotations
 
 import math
@@ -75,6 +76,7 @@ class DataError(ValueError, VprsearchError):
 @dataclass
 class EvalArrays:
     """One retrieval problem in numpy form (images uint8 [N, H, W, 3] RGB)."""
+
     database: np.ndarray
     queries: np.ndarray
     positives: list[np.ndarray]
@@ -92,6 +94,7 @@ class TrainArrays:
     condition index of each image, 0 = the database condition, 1.. the query conditions in
     the order given.
     """
+
     images: np.ndarray
     labels: np.ndarray
     num_places: int
@@ -179,8 +182,9 @@ def _split_mode(split, split_mode: str | None) -> tuple[tuple[float, float, floa
     """(fractions, mode) from ``split`` (3 fractions, or a mode name) and ``split_mode``."""
     if isinstance(split, str):
         if split not in SPLIT_MODES:
-            raise ValueError(f"sequence: split must be 3 fractions (train, val, test) or one of {list(SPLIT_MODES)}, "
-                             f"got {split!r}")
+            raise ValueError(
+                f"sequence: split must be 3 fractions (train, val, test) or one of {list(SPLIT_MODES)}, got {split!r}"
+            )
         if split_mode is not None and split_mode != split:
             raise ValueError(f"sequence: split={split!r} and split_mode={split_mode!r} disagree; give one of them")
         return DEFAULT_SPLIT, split
@@ -198,8 +202,9 @@ def _min_block_frames(fractions, gap: int, limit: int) -> int | None:
     return None
 
 
-def sequence_sections(n: int, fractions=DEFAULT_SPLIT, mode: str = "contiguous", block_frames: int | None = None,
-                      gap: int = 0) -> dict:
+def sequence_sections(
+    n: int, fractions=DEFAULT_SPLIT, mode: str = "contiguous", block_frames: int | None = None, gap: int = 0
+) -> dict:
     """Cut ``n`` route frames into train / val / test blocks (read_sequence's rule).
 
     ``contiguous``: three blocks, the route cut by ``fractions`` (train, val, test in route
@@ -225,8 +230,10 @@ def sequence_sections(n: int, fractions=DEFAULT_SPLIT, mode: str = "contiguous",
         smallest = _min_block_frames(fractions, gap, max(n, 1))
         if block_frames is None:
             if smallest is None:
-                raise ValueError(f"sequence: {n} frames are too few for split_mode 'blocks' with gap {gap} "
-                                 f"and split {tuple(fractions)}")
+                raise ValueError(
+                    f"sequence: {n} frames are too few for split_mode 'blocks' with gap {gap} "
+                    f"and split {tuple(fractions)}"
+                )
             block_frames = max(math.ceil(n / BLOCKS_PER_SECTION), smallest)
         if isinstance(block_frames, bool) or int(block_frames) != block_frames or int(block_frames) < 1:
             raise ValueError(f"sequence: block_frames must be an integer >= 1, got {block_frames!r}")
@@ -234,10 +241,13 @@ def sequence_sections(n: int, fractions=DEFAULT_SPLIT, mode: str = "contiguous",
         cyc = split_bounds(block_frames, fractions)
         if np.diff(cyc).min() <= gap:
             hint = f"use block_frames >= {smallest}" if smallest else f"the route has only {n} frames"
-            raise ValueError(f"sequence: block_frames={block_frames} cuts blocks of {np.diff(cyc).tolist()} frames "
-                             f"(train, val, test); each must be longer than the gap ({gap} frames): {hint}")
-        blocks = [(c + int(cyc[s]), min(c + int(cyc[s + 1]), n), s)
-                  for c in range(0, n, block_frames) for s in range(3)]
+            raise ValueError(
+                f"sequence: block_frames={block_frames} cuts blocks of {np.diff(cyc).tolist()} frames "
+                f"(train, val, test); each must be longer than the gap ({gap} frames): {hint}"
+            )
+        blocks = [
+            (c + int(cyc[s]), min(c + int(cyc[s + 1]), n), s) for c in range(0, n, block_frames) for s in range(3)
+        ]
     else:
         raise ValueError(f"sequence: split_mode must be one of {list(SPLIT_MODES)}, got {mode!r}")
     section, block = np.zeros(n, np.int64), np.zeros(n, np.int64)
@@ -246,15 +256,29 @@ def sequence_sections(n: int, fractions=DEFAULT_SPLIT, mode: str = "contiguous",
     for i, (a, e, s) in enumerate(blocks):
         g = gap if i > 0 and blocks[i - 1][2] != s else 0
         section[a:e], block[a:e], origin[a:e] = s, i, a + g
-        in_gap[a:min(a + g, e)] = True
-    return {"section": section, "block": block, "in_gap": in_gap, "origin": origin,
-            "block_frames": block_frames if mode == "blocks" else None}
+        in_gap[a : min(a + g, e)] = True
+    return {
+        "section": section,
+        "block": block,
+        "in_gap": in_gap,
+        "origin": origin,
+        "block_frames": block_frames if mode == "blocks" else None,
+    }
 
 
-def read_sequence(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_SPLIT, database: str = "summer",
-                  queries: str | list[str] = "winter", tolerance: int = 2, drop_dark: float | None = None,
-                  place_frames: int | None = None, gap: int | None = None, split_mode: str | None = None,
-                  block_frames: int | None = None) -> ReaderOutput:
+def read_sequence(
+    path: str | os.PathLike,
+    size: tuple[int, int],
+    split=DEFAULT_SPLIT,
+    database: str = "summer",
+    queries: str | list[str] = "winter",
+    tolerance: int = 2,
+    drop_dark: float | None = None,
+    place_frames: int | None = None,
+    gap: int | None = None,
+    split_mode: str | None = None,
+    block_frames: int | None = None,
+) -> ReaderOutput:
     """Read a ``sequence`` folder (module docstring).
 
     ``split``: 3 fractions, or ``"contiguous"`` / ``"blocks"`` (the mode with the
@@ -286,8 +310,10 @@ def read_sequence(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_
         if other != names:
             missing = sorted(set(names) - set(other))[:3]
             extra = sorted(set(other) - set(names))[:3]
-            raise DataError(f"sequence: {root / c} has {len(other)} images and {root / database} has {len(names)}; "
-                            f"the file names must match (missing in {c}: {missing}, not in {database}: {extra})")
+            raise DataError(
+                f"sequence: {root / c} has {len(other)} images and {root / database} has {len(names)}; "
+                f"the file names must match (missing in {c}: {missing}, not in {database}: {extra})"
+            )
     n = len(names)
     cut = sequence_sections(n, fractions, mode, block_frames, gap)  # checked before the images are read
     images = {c: read_images(listing[c], size) for c in conds}  # each [n, H, W, 3]
@@ -309,28 +335,41 @@ def read_sequence(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_
                 qname.append(f"{c}/{names[p]}")
                 qcond.append(c)
                 posl.append(np.flatnonzero(np.abs(idx - p) <= tolerance).astype(np.int64))
-        return EvalArrays(images[database][idx], np.concatenate(qimg), posl,
-                          [f"{database}/{names[p]}" for p in idx], qname, qcond)
+        return EvalArrays(
+            images[database][idx], np.concatenate(qimg), posl, [f"{database}/{names[p]}" for p in idx], qname, qcond
+        )
 
     tidx = pos[usable & (section == 0)]
     # A training place: place_frames consecutive frames of one train block, counted from its first non-gap frame.
     chunk = (tidx - cut["origin"][tidx]) // int(place_frames)
     _, place = np.unique(cut["block"][tidx] * (n + 1) + chunk, return_inverse=True)
     place = place.reshape(-1).astype(np.int64)
-    train = TrainArrays(np.concatenate([images[c][tidx] for c in conds]), np.tile(place, len(conds)),
-                        int(place.max()) + 1 if len(place) else 0,
-                        positions=np.tile(tidx.astype(np.int64), len(conds)),
-                        conditions=np.repeat(np.arange(len(conds), dtype=np.int64), len(tidx)))
+    train = TrainArrays(
+        np.concatenate([images[c][tidx] for c in conds]),
+        np.tile(place, len(conds)),
+        int(place.max()) + 1 if len(place) else 0,
+        positions=np.tile(tidx.astype(np.int64), len(conds)),
+        conditions=np.repeat(np.arange(len(conds), dtype=np.int64), len(tidx)),
+    )
     names_s = ("train", "val", "test")
     in_section = [(section == s) & ~in_gap for s in range(3)]
-    info = {"format": "sequence", "conditions": conds, "database_condition": database, "query_conditions": qconds,
-            "frames": n, "dropped_dark": int((~keep).sum()), "gap_frames": int((in_gap & keep).sum()),
-            "tolerance": int(tolerance), "split_mode": mode, "split": list(fractions),
-            "block_frames": cut["block_frames"], "blocks": {k: len(np.unique(cut["block"][m]))
-                                                            for k, m in zip(names_s, in_section)},
-            "section_frames": {k: int(m.sum()) for k, m in zip(names_s, in_section)},
-            "dark_threshold": dark_threshold,
-            "dark_fraction": {k: float(dark[m].mean()) if m.any() else 0.0 for k, m in zip(names_s, in_section)}}
+    info = {
+        "format": "sequence",
+        "conditions": conds,
+        "database_condition": database,
+        "query_conditions": qconds,
+        "frames": n,
+        "dropped_dark": int((~keep).sum()),
+        "gap_frames": int((in_gap & keep).sum()),
+        "tolerance": int(tolerance),
+        "split_mode": mode,
+        "split": list(fractions),
+        "block_frames": cut["block_frames"],
+        "blocks": {k: len(np.unique(cut["block"][m])) for k, m in zip(names_s, in_section)},
+        "section_frames": {k: int(m.sum()) for k, m in zip(names_s, in_section)},
+        "dark_threshold": dark_threshold,
+        "dark_fraction": {k: float(dark[m].mean()) if m.any() else 0.0 for k, m in zip(names_s, in_section)},
+    }
     return ReaderOutput(train, eval_set(1), eval_set(2), [p for c in conds for p in listing[c]], info)
 
 
@@ -352,8 +391,17 @@ def _split_query_database(positives: list[np.ndarray], n_db: int, split) -> tupl
     return qsec, dsec
 
 
-def _qdb_output(qimgs: np.ndarray, dimgs: np.ndarray, qnames: list[str], dnames: list[str],
-                positives: list[np.ndarray], link, split, info: dict, files: list[Path]) -> ReaderOutput:
+def _qdb_output(
+    qimgs: np.ndarray,
+    dimgs: np.ndarray,
+    qnames: list[str],
+    dnames: list[str],
+    positives: list[np.ndarray],
+    link,
+    split,
+    info: dict,
+    files: list[Path],
+) -> ReaderOutput:
     """Cut a query/database set into sections and derive training places (module docstring)."""
     qsec, dsec = _split_query_database(positives, len(dnames), split)
     dropped = 0
@@ -378,13 +426,15 @@ def _qdb_output(qimgs: np.ndarray, dimgs: np.ndarray, qnames: list[str], dnames:
         p = positives[q][dsec[positives[q]] == 0]
         links[int(q)] = int(link(q, p))
     qs, dbs, labels = _labels_from_links(len(qnames), links) if links else ([], [], np.zeros(0, np.int64))
-    train = TrainArrays(np.concatenate([_take(qimgs, qs), _take(dimgs, dbs)]), labels,
-                        int(labels.max()) + 1 if len(labels) else 0)
+    train = TrainArrays(
+        np.concatenate([_take(qimgs, qs), _take(dimgs, dbs)]), labels, int(labels.max()) + 1 if len(labels) else 0
+    )
 
     def eval_set(s: int) -> EvalArrays:
         didx, qidx, posl = sets[s]
-        return EvalArrays(_take(dimgs, didx), _take(qimgs, qidx), posl, [dnames[i] for i in didx],
-                          [qnames[i] for i in qidx], None)
+        return EvalArrays(
+            _take(dimgs, didx), _take(qimgs, qidx), posl, [dnames[i] for i in didx], [qnames[i] for i in qidx], None
+        )
 
     info = {**info, "dropped_queries": dropped}
     return ReaderOutput(train, eval_set(1), eval_set(2), files, info)
@@ -400,8 +450,14 @@ def _gt_index(value, limit: int, what: str, gt_path: Path, folder: Path) -> int:
     return i
 
 
-def read_vprbench(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_SPLIT, query_dir: str = "query",
-                  ref_dir: str = "ref", ground_truth: str = "ground_truth_new.npy") -> ReaderOutput:
+def read_vprbench(
+    path: str | os.PathLike,
+    size: tuple[int, int],
+    split=DEFAULT_SPLIT,
+    query_dir: str = "query",
+    ref_dir: str = "ref",
+    ground_truth: str = "ground_truth_new.npy",
+) -> ReaderOutput:
     root = Path(path)
     qdir, ddir, gt_path = root / query_dir, root / ref_dir, root / ground_truth
     qfiles, dfiles = list_images(qdir), list_images(ddir)
@@ -423,8 +479,17 @@ def read_vprbench(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_
     qimgs, dimgs = read_images(qfiles, size), read_images(dfiles, size)
     middle = lambda q, p: p[(len(p) - 1) // 2]  # p is sorted: the middle positive
     info = {"format": "vprbench", "queries_total": len(qfiles), "database_total": len(dfiles)}
-    return _qdb_output(qimgs, dimgs, [f"{query_dir}/{p.name}" for p in qfiles], [f"{ref_dir}/{p.name}" for p in dfiles],
-                       positives, middle, split, info, [*qfiles, *dfiles, gt_path])
+    return _qdb_output(
+        qimgs,
+        dimgs,
+        [f"{query_dir}/{p.name}" for p in qfiles],
+        [f"{ref_dir}/{p.name}" for p in dfiles],
+        positives,
+        middle,
+        split,
+        info,
+        [*qfiles, *dfiles, gt_path],
+    )
 
 
 def parse_utm(path: Path) -> tuple[float, float]:
@@ -436,8 +501,14 @@ def parse_utm(path: Path) -> tuple[float, float]:
         raise DataError(f"{path}: file name is not '@UTM_east@UTM_north@...' (utm format)") from None
 
 
-def read_utm(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_SPLIT, radius: float = 25.0,
-             database_dir: str = "database", queries_dir: str = "queries") -> ReaderOutput:
+def read_utm(
+    path: str | os.PathLike,
+    size: tuple[int, int],
+    split=DEFAULT_SPLIT,
+    radius: float = 25.0,
+    database_dir: str = "database",
+    queries_dir: str = "queries",
+) -> ReaderOutput:
     root = Path(path)
     dfiles, qfiles = list_images(root / database_dir), list_images(root / queries_dir)
     dutm = np.array([parse_utm(p) for p in dfiles])  # [Nd, 2]
@@ -447,13 +518,23 @@ def read_utm(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_SPLIT
     qimgs, dimgs = read_images(qfiles, size), read_images(dfiles, size)
     nearest = lambda q, p: p[np.argmin(np.linalg.norm(dutm[p] - qutm[q], axis=1))]
     info = {"format": "utm", "radius_m": float(radius), "queries_total": len(qfiles), "database_total": len(dfiles)}
-    return _qdb_output(qimgs, dimgs, [f"{queries_dir}/{p.name}" for p in qfiles],
-                       [f"{database_dir}/{p.name}" for p in dfiles], positives, nearest, split, info, [*qfiles, *dfiles])
+    return _qdb_output(
+        qimgs,
+        dimgs,
+        [f"{queries_dir}/{p.name}" for p in qfiles],
+        [f"{database_dir}/{p.name}" for p in dfiles],
+        positives,
+        nearest,
+        split,
+        info,
+        [*qfiles, *dfiles],
+    )
 
 
 # --------------------------------------------------------------------------- places
-def read_places(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_SPLIT, database: str | None = None,
-                seed: int = 0) -> ReaderOutput:
+def read_places(
+    path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_SPLIT, database: str | None = None, seed: int = 0
+) -> ReaderOutput:
     root = Path(path)
     if not root.is_dir():
         raise DataError(f"folder not found: {root}")
@@ -463,7 +544,7 @@ def read_places(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_SP
     listing = [list_images(f) for f in folders]
     order = np.random.default_rng(seed).permutation(len(folders))  # places are unordered: shuffle, then cut
     bounds = split_bounds(len(folders), split)
-    sections = [order[bounds[s]:bounds[s + 1]] for s in range(3)]
+    sections = [order[bounds[s] : bounds[s + 1]] for s in range(3)]
     files = [p for files in listing for p in files]
 
     def is_db(files: list[Path]) -> np.ndarray:
@@ -489,8 +570,14 @@ def read_places(path: str | os.PathLike, size: tuple[int, int], split=DEFAULT_SP
         posl = [np.flatnonzero(dplace == k).astype(np.int64) for k in qplace]
         keepq = [i for i, p in enumerate(posl) if len(p)]
         rel = lambda p: f"{p.parent.name}/{p.name}"
-        return EvalArrays(read_images(dfiles, size), read_images([qfiles[i] for i in keepq], size),
-                          [posl[i] for i in keepq], [rel(p) for p in dfiles], [rel(qfiles[i]) for i in keepq], None)
+        return EvalArrays(
+            read_images(dfiles, size),
+            read_images([qfiles[i] for i in keepq], size),
+            [posl[i] for i in keepq],
+            [rel(p) for p in dfiles],
+            [rel(qfiles[i]) for i in keepq],
+            None,
+        )
 
     info = {"format": "places", "places": len(folders)}
     return ReaderOutput(train, eval_set(1), eval_set(2), files, info)

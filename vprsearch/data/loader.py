@@ -7,6 +7,7 @@ have disjoint places; the HPO objective uses ``val``, ``test`` is for the best
 configuration only. ``TrainBatches`` yields P places x K images per batch with light
 tensor augmentation; ``normalise`` maps uint8 to the ImageNet statistics.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -32,8 +33,17 @@ SPLIT_KEY = "split"
 # Allowed spec keys per source (besides "dataset" / "path" + "format").
 FORMAT_OPTIONS = {
     "synthetic": set(SYNTHETIC_DEFAULTS),
-    "sequence": {"split", "database", "queries", "tolerance", "drop_dark", "place_frames", "gap",
-                 "split_mode", "block_frames"},
+    "sequence": {
+        "split",
+        "database",
+        "queries",
+        "tolerance",
+        "drop_dark",
+        "place_frames",
+        "gap",
+        "split_mode",
+        "block_frames",
+    },
     "vprbench": {"split", "query_dir", "ref_dir", "ground_truth"},
     "utm": {"split", "radius", "database_dir", "queries_dir"},
     "places": {"split", "database"},
@@ -47,6 +57,7 @@ class EvalSet:
     ``query_conditions`` (extra, may be None) names each query's condition so recall can
     be reported per condition.
     """
+
     database: torch.Tensor
     queries: torch.Tensor
     positives: list[np.ndarray]
@@ -63,6 +74,7 @@ class TrainSet:
     that metric-learning batches can take neighbouring frames as positives and never use
     frames within ``tolerance`` of each other as negatives (``vpr.losses.pair_masks``).
     """
+
     images: torch.Tensor
     labels: torch.Tensor
     num_places: int
@@ -92,11 +104,14 @@ def _check_split(value, source: str) -> tuple[float, float, float] | str:
         from .formats import SPLIT_MODES
 
         if source != "sequence":
-            raise ValueError(f"data spec: split {value!r} names a split mode, which only sequence data "
-                             f"has; {source!r} takes 3 fractions (train, val, test)")
+            raise ValueError(
+                f"data spec: split {value!r} names a split mode, which only sequence data "
+                f"has; {source!r} takes 3 fractions (train, val, test)"
+            )
         if value not in SPLIT_MODES:
-            raise ValueError(f"data spec: split must be 3 fractions (train, val, test) or one of "
-                             f"{list(SPLIT_MODES)}, got {value!r}")
+            raise ValueError(
+                f"data spec: split must be 3 fractions (train, val, test) or one of {list(SPLIT_MODES)}, got {value!r}"
+            )
         return value
     if isinstance(value, dict):
         if set(value) != {"train", "val", "test"}:
@@ -134,8 +149,10 @@ def _check_spec(spec: dict) -> tuple[str, dict]:
         raise ValueError("data spec: give either 'dataset' (embedded) or 'path' + 'format', not both")
     if "dataset" in spec:
         if spec["dataset"] != "synthetic":
-            raise ValueError(f"data spec: unknown dataset {spec['dataset']!r}; allowed: ['synthetic'] "
-                             f"(or 'path' + 'format' for a folder)")
+            raise ValueError(
+                f"data spec: unknown dataset {spec['dataset']!r}; allowed: ['synthetic'] "
+                f"(or 'path' + 'format' for a folder)"
+            )
         source, opts = "synthetic", {k: v for k, v in spec.items() if k != "dataset"}
     elif "path" in spec:
         source = spec.get("format")
@@ -147,8 +164,9 @@ def _check_spec(spec: dict) -> tuple[str, dict]:
     unknown = sorted(set(opts) - FORMAT_OPTIONS[source])
     if unknown:
         base = ["dataset"] if source == "synthetic" else ["path", "format"]
-        raise ValueError(f"data spec: unknown key(s) {unknown} for {source!r}; allowed: "
-                         f"{base + sorted(FORMAT_OPTIONS[source])}")
+        raise ValueError(
+            f"data spec: unknown key(s) {unknown} for {source!r}; allowed: {base + sorted(FORMAT_OPTIONS[source])}"
+        )
     if SPLIT_KEY in opts:
         opts[SPLIT_KEY] = _check_split(opts[SPLIT_KEY], source)
     return source, opts
@@ -157,10 +175,14 @@ def _check_spec(spec: dict) -> tuple[str, dict]:
 def _resolved_spec(source: str, spec: dict, opts: dict) -> dict:
     """The spec with every default filled in, so that spelling a default out keeps the fingerprint."""
     fn = build_synthetic if source == "synthetic" else READERS[source]
-    defaults = {k: v.default for k, v in inspect.signature(fn).parameters.items()
-                if k in FORMAT_OPTIONS[source] and v.default is not inspect.Parameter.empty}
-    base = {"dataset": "synthetic"} if source == "synthetic" else \
-        {"path": os.path.abspath(spec["path"]), "format": source}
+    defaults = {
+        k: v.default
+        for k, v in inspect.signature(fn).parameters.items()
+        if k in FORMAT_OPTIONS[source] and v.default is not inspect.Parameter.empty
+    }
+    base = (
+        {"dataset": "synthetic"} if source == "synthetic" else {"path": os.path.abspath(spec["path"]), "format": source}
+    )
     merged = _canonical_split({**defaults, **opts})
     if "split" in merged:
         merged["split"] = [float(f) for f in merged["split"]]
@@ -173,8 +195,13 @@ def _fingerprint(spec: dict, image_size: tuple[int, int], seed: int | None, out:
     for p in out.files:
         st = os.stat(p)
         files.append([os.path.abspath(p), st.st_size, st.st_mtime_ns])
-    payload = {"spec": spec, "image_size": list(image_size), "seed": seed, "files": files,
-               "generator": out.info.get("cache_key")}
+    payload = {
+        "spec": spec,
+        "image_size": list(image_size),
+        "seed": seed,
+        "files": files,
+        "generator": out.info.get("cache_key"),
+    }
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -198,22 +225,35 @@ def load_data(spec: dict, image_size: tuple[int, int], seed: int = 0, cache_dir:
             kwargs["seed"] = seed
         out = READERS[source](spec["path"], size, **kwargs)
         fp_seed = seed if source == "places" else None
-    ev = lambda e: EvalSet(_to_tensor(e.database), _to_tensor(e.queries), e.positives, e.database_names,
-                           e.query_names, e.query_conditions)
+    ev = lambda e: EvalSet(
+        _to_tensor(e.database), _to_tensor(e.queries), e.positives, e.database_names, e.query_names, e.query_conditions
+    )
     positions = getattr(out.train, "positions", None)
-    train = TrainSet(_to_tensor(out.train.images), torch.from_numpy(out.train.labels.astype(np.int64)),
-                     out.train.num_places,
-                     None if positions is None else torch.from_numpy(np.asarray(positions, np.int64)),
-                     int(out.info.get("tolerance", 0)))
+    train = TrainSet(
+        _to_tensor(out.train.images),
+        torch.from_numpy(out.train.labels.astype(np.int64)),
+        out.train.num_places,
+        None if positions is None else torch.from_numpy(np.asarray(positions, np.int64)),
+        int(out.info.get("tolerance", 0)),
+    )
     val, test = ev(out.val), ev(out.test)
     for name, e in (("val", val), ("test", test)):
         if len(e.database) == 0 or len(e.queries) == 0:
-            raise DataError(f"{spec.get('path', source)}: the {name} split has no database images or no queries "
-                            f"(database {len(e.database)}, queries {len(e.queries)}); adjust 'split'")
-    info = {**out.info, "source": str(spec.get("path", "synthetic")), "image_size": list(size),
-            "train_images": len(train.images), "train_places": train.num_places,
-            "val_database": len(val.database), "val_queries": len(val.queries),
-            "test_database": len(test.database), "test_queries": len(test.queries)}
+            raise DataError(
+                f"{spec.get('path', source)}: the {name} split has no database images or no queries "
+                f"(database {len(e.database)}, queries {len(e.queries)}); adjust 'split'"
+            )
+    info = {
+        **out.info,
+        "source": str(spec.get("path", "synthetic")),
+        "image_size": list(size),
+        "train_images": len(train.images),
+        "train_places": train.num_places,
+        "val_database": len(val.database),
+        "val_queries": len(val.queries),
+        "test_database": len(test.database),
+        "test_queries": len(test.queries),
+    }
     return VPRData(train, val, test, _fingerprint(_resolved_spec(source, spec, opts), size, fp_seed, out), info)
 
 
@@ -261,8 +301,9 @@ class InputNorm:
     so evaluation applies exactly the training transform.
     """
 
-    def __init__(self, mode: str = "per_image", mean: list[float] | None = None,
-                 std: list[float] | None = None) -> None:
+    def __init__(
+        self, mode: str = "per_image", mean: list[float] | None = None, std: list[float] | None = None
+    ) -> None:
         if mode not in INPUT_NORMS:
             raise ValueError(f"input_norm: unknown value {mode!r}; allowed: {', '.join(INPUT_NORMS)}")
         if mode == "dataset" and (mean is None or std is None or len(mean) != 3 or len(std) != 3):
@@ -305,8 +346,16 @@ class InputNorm:
         return self.from_unit(images_uint8.float() / 255.0)
 
 
-def augment(x: torch.Tensor, generator: torch.Generator, shift: float = 0.08, brightness: float = 0.15,
-            contrast: float = 0.2, gamma: float = 0.0, gradient: float = 0.0, noise: float = 0.0) -> torch.Tensor:
+def augment(
+    x: torch.Tensor,
+    generator: torch.Generator,
+    shift: float = 0.08,
+    brightness: float = 0.15,
+    contrast: float = 0.2,
+    gamma: float = 0.0,
+    gradient: float = 0.0,
+    noise: float = 0.0,
+) -> torch.Tensor:
     """Seeded augmentation of float images in [0, 1], [B, 3, H, W] -> [B, 3, H, W].
 
     Random crop/shift: reflection-pad by m = round(shift * size) pixels and crop the
@@ -329,7 +378,9 @@ def augment(x: torch.Tensor, generator: torch.Generator, shift: float = 0.08, br
         ox = torch.randint(0, 2 * mx + 1, (B,), generator=generator).to(dev)
         rows = (oy[:, None] + torch.arange(H, device=dev))[:, :, None]  # [B, H, 1]
         cols = (ox[:, None] + torch.arange(W, device=dev))[:, None, :]  # [B, 1, W]
-        x = xp.permute(0, 2, 3, 1)[torch.arange(B, device=dev)[:, None, None], rows, cols].permute(0, 3, 1, 2)  # [B, C, H, W]
+        x = xp.permute(0, 2, 3, 1)[torch.arange(B, device=dev)[:, None, None], rows, cols].permute(
+            0, 3, 1, 2
+        )  # [B, C, H, W]
     u = torch.rand(B, 2, generator=generator).to(dev)  # [B, 2]
     c = (1 + contrast * (2 * u[:, 0] - 1)).view(B, 1, 1, 1)
     b = (brightness * (2 * u[:, 1] - 1)).view(B, 1, 1, 1)
@@ -379,13 +430,24 @@ class TrainBatches:
     keyword arguments of :func:`augment`.
     """
 
-    def __init__(self, train: TrainSet, batch_size: int, images_per_place: int = 4, augment: bool = True,
-                 generator: torch.Generator | None = None, *, input_norm: InputNorm | None = None,
-                 augment_options: dict | None = None, positive_radius: int | None = None,
-                 with_positions: bool = False, device: torch.device | str = "cpu") -> None:
+    def __init__(
+        self,
+        train: TrainSet,
+        batch_size: int,
+        images_per_place: int = 4,
+        augment: bool = True,
+        generator: torch.Generator | None = None,
+        *,
+        input_norm: InputNorm | None = None,
+        augment_options: dict | None = None,
+        positive_radius: int | None = None,
+        with_positions: bool = False,
+        device: torch.device | str = "cpu",
+    ) -> None:
         if int(batch_size) < 1 or int(images_per_place) < 1:
-            raise ValueError(f"TrainBatches: batch_size and images_per_place must be >= 1, "
-                             f"got {batch_size}, {images_per_place}")
+            raise ValueError(
+                f"TrainBatches: batch_size and images_per_place must be >= 1, got {batch_size}, {images_per_place}"
+            )
         if len(train.images) == 0:
             raise ValueError("TrainBatches: the training set is empty")
         self.train = train
@@ -425,14 +487,14 @@ class TrainBatches:
         for place, idx in enumerate(self.places):
             idx = idx[torch.randperm(len(idx), generator=g)]
             if self.by_position:
-                groups.append((idx[:self.k], place))
+                groups.append((idx[: self.k], place))
             else:
                 groups += [(part, -1) for part in torch.split(idx, self.k)]
         perm = torch.randperm(len(groups), generator=g).tolist()
         groups = [groups[i] for i in perm]
         batches = []
         for i in range(0, len(groups), self.p):
-            chunk = groups[i:i + self.p]
+            chunk = groups[i : i + self.p]
             idx = torch.cat([c[0] for c in chunk])
             if self.by_position:
                 labels = torch.cat([torch.full((len(c[0]),), c[1], dtype=torch.int64) for c in chunk])

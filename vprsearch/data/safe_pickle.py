@@ -7,6 +7,7 @@ pickle is read with a ``pickle.Unpickler`` whose ``find_class`` admits only the 
 that numpy arrays of ints and lists need; anything else is refused with an
 ``UnsafePickleError`` that names the file and the global.
 """
+
 from __future__ import annotations
 
 import os
@@ -49,7 +50,8 @@ class RestrictedUnpickler(pickle.Unpickler):
             allowed = sorted({f"{m}.{n}" for m, n in _ALLOWED})
             raise UnsafePickleError(
                 f"{self.source}: refused to load global {module}.{name} from a pickle "
-                f"(only numpy arrays, lists and integers are allowed: {allowed})") from None
+                f"(only numpy arrays, lists and integers are allowed: {allowed})"
+            ) from None
 
 
 def load_npy(path: str | os.PathLike) -> np.ndarray:
@@ -78,5 +80,7 @@ def load_npy(path: str | os.PathLike) -> np.ndarray:
         except Exception as e:  # truncated or corrupt pickle stream
             raise UnsafePickleError(f"{path}: cannot read the pickled object array ({type(e).__name__}: {e})") from e
     if not isinstance(arr, np.ndarray) or arr.shape != tuple(shape):
-        raise UnsafePickleError(f"{path}: the pickle does not hold the array of shape {tuple(shape)} its header declares")
+        raise UnsafePickleError(
+            f"{path}: the pickle does not hold the array of shape {tuple(shape)} its header declares"
+        )
     return arr

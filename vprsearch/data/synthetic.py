@@ -23,6 +23,7 @@ view) triples and caches it as an ``.npz`` (atomic write) under ``cache_dir``, t
 ``VPRSEARCH_CACHE`` or ``~/.cache/vprsearch``, keyed by every setting and
 ``GENERATOR_VERSION``.
 """
+
 from __future__ import annotations
 
 import functools
@@ -68,29 +69,52 @@ def place_layout(seed: int, place: int) -> dict:
     trees = []
     for _ in range(int(rng.integers(3, 9))):
         depth = rng.uniform(0.25, 1.0)  # 1 = near the camera: wide, tall, low base
-        trees.append({
-            "x": rng.uniform(-0.05, 1.05),
-            "depth": depth,
-            "width": rng.uniform(0.025, 0.07) * (0.4 + depth),
-            "lean": rng.uniform(-0.06, 0.06),
-            "bark": rng.uniform(0.12, 0.95) if rng.random() < 0.25 else rng.uniform(0.1, 0.4),  # some birches
-            "conifer": bool(rng.random() < 0.35),
-            "crown": rng.uniform(0.12, 0.3) * (0.5 + depth),
-            "crown_h": rng.uniform(0.05, 0.35),  # how high the crown starts above the base
-            "branches": [(rng.uniform(0.35, 0.9), rng.choice([-1, 1]) * rng.uniform(0.4, 1.2), rng.uniform(0.08, 0.2))
-                         for _ in range(int(rng.integers(2, 5)))],
-            "blobs": [(rng.normal(0, 0.5), rng.normal(0, 0.35), rng.uniform(0.35, 0.7)) for _ in range(int(rng.integers(4, 8)))],
-        })
+        trees.append(
+            {
+                "x": rng.uniform(-0.05, 1.05),
+                "depth": depth,
+                "width": rng.uniform(0.025, 0.07) * (0.4 + depth),
+                "lean": rng.uniform(-0.06, 0.06),
+                "bark": rng.uniform(0.12, 0.95) if rng.random() < 0.25 else rng.uniform(0.1, 0.4),  # some birches
+                "conifer": bool(rng.random() < 0.35),
+                "crown": rng.uniform(0.12, 0.3) * (0.5 + depth),
+                "crown_h": rng.uniform(0.05, 0.35),  # how high the crown starts above the base
+                "branches": [
+                    (rng.uniform(0.35, 0.9), rng.choice([-1, 1]) * rng.uniform(0.4, 1.2), rng.uniform(0.08, 0.2))
+                    for _ in range(int(rng.integers(2, 5)))
+                ],
+                "blobs": [
+                    (rng.normal(0, 0.5), rng.normal(0, 0.35), rng.uniform(0.35, 0.7))
+                    for _ in range(int(rng.integers(4, 8)))
+                ],
+            }
+        )
     trees.sort(key=lambda t: t["depth"])  # far trees first (painter's order)
-    rocks = [(rng.uniform(0, 1), rng.uniform(0.1, 0.95), rng.uniform(0.03, 0.1), rng.uniform(0.35, 0.75))
-             for _ in range(int(rng.integers(0, 5)))]
-    bushes = [(rng.uniform(0, 1), rng.uniform(0.2, 1.0), rng.uniform(0.03, 0.09)) for _ in range(int(rng.integers(1, 7)))]
+    rocks = [
+        (rng.uniform(0, 1), rng.uniform(0.1, 0.95), rng.uniform(0.03, 0.1), rng.uniform(0.35, 0.75))
+        for _ in range(int(rng.integers(0, 5)))
+    ]
+    bushes = [
+        (rng.uniform(0, 1), rng.uniform(0.2, 1.0), rng.uniform(0.03, 0.09)) for _ in range(int(rng.integers(1, 7)))
+    ]
     path = None
     if rng.random() < 0.4:
-        path = (rng.uniform(0.2, 0.8), rng.uniform(0.15, 0.5), rng.uniform(0.01, 0.05))  # bottom x, bottom width, top width
-    return {"horizon": horizon, "hills": np.stack([hill_x, hill_y], 1), "far": far, "trees": trees,
-            "rocks": rocks, "bushes": bushes, "path": path,
-            "ground_tone": rng.uniform(-0.15, 0.15), "sky_tone": rng.uniform(-0.1, 0.1)}
+        path = (
+            rng.uniform(0.2, 0.8),
+            rng.uniform(0.15, 0.5),
+            rng.uniform(0.01, 0.05),
+        )  # bottom x, bottom width, top width
+    return {
+        "horizon": horizon,
+        "hills": np.stack([hill_x, hill_y], 1),
+        "far": far,
+        "trees": trees,
+        "rocks": rocks,
+        "bushes": bushes,
+        "path": path,
+        "ground_tone": rng.uniform(-0.15, 0.15),
+        "sky_tone": rng.uniform(-0.1, 0.1),
+    }
 
 
 # --------------------------------------------------------------------------- palettes
@@ -99,25 +123,71 @@ def _season_palette(condition: str, rng: np.random.Generator, layout: dict) -> d
     g = layout["ground_tone"]
     if condition == "summer":
         leaf = lambda: (rng.uniform(30, 70), rng.uniform(90, 140), rng.uniform(25, 60))
-        return {"sky_top": (90, 140, 215), "sky_bottom": (175, 205, 235), "ground": (70 + 60 * g, 120 + 40 * g, 45),
-                "far": (45, 85, 50), "leaf": leaf, "keep": 1.0, "crown_scale": 1.0, "snow": False,
-                "bush": (40, 105, 35), "rock": (120, 120, 115), "path": (150, 125, 90), "conifer": (25, 70, 40)}
+        return {
+            "sky_top": (90, 140, 215),
+            "sky_bottom": (175, 205, 235),
+            "ground": (70 + 60 * g, 120 + 40 * g, 45),
+            "far": (45, 85, 50),
+            "leaf": leaf,
+            "keep": 1.0,
+            "crown_scale": 1.0,
+            "snow": False,
+            "bush": (40, 105, 35),
+            "rock": (120, 120, 115),
+            "path": (150, 125, 90),
+            "conifer": (25, 70, 40),
+        }
     if condition == "autumn":
+
         def leaf():
             hue = rng.choice(3)
             return [(200, 80, 20), (225, 160, 30), (160, 40, 25)][hue] + rng.uniform(-25, 25, 3)
-        return {"sky_top": (120, 145, 190), "sky_bottom": (200, 200, 210), "ground": (140 + 40 * g, 95 + 30 * g, 45),
-                "far": (110, 80, 45), "leaf": leaf, "keep": 0.6, "crown_scale": 0.8, "snow": False,
-                "bush": (150, 90, 30), "rock": (115, 110, 100), "path": (130, 100, 70), "conifer": (30, 65, 40)}
+
+        return {
+            "sky_top": (120, 145, 190),
+            "sky_bottom": (200, 200, 210),
+            "ground": (140 + 40 * g, 95 + 30 * g, 45),
+            "far": (110, 80, 45),
+            "leaf": leaf,
+            "keep": 0.6,
+            "crown_scale": 0.8,
+            "snow": False,
+            "bush": (150, 90, 30),
+            "rock": (115, 110, 100),
+            "path": (130, 100, 70),
+            "conifer": (30, 65, 40),
+        }
     if condition == "winter":
-        return {"sky_top": (175, 180, 190), "sky_bottom": (215, 218, 225), "ground": (232, 236, 242),
-                "far": (95, 95, 100), "leaf": None, "keep": 0.0, "crown_scale": 0.0, "snow": True,
-                "bush": (220, 225, 232), "rock": (100, 100, 105), "path": (200, 200, 205), "conifer": (35, 55, 45)}
+        return {
+            "sky_top": (175, 180, 190),
+            "sky_bottom": (215, 218, 225),
+            "ground": (232, 236, 242),
+            "far": (95, 95, 100),
+            "leaf": None,
+            "keep": 0.0,
+            "crown_scale": 0.0,
+            "snow": True,
+            "bush": (220, 225, 232),
+            "rock": (100, 100, 105),
+            "path": (200, 200, 205),
+            "conifer": (35, 55, 45),
+        }
     if condition == "spring":
         leaf = lambda: (rng.uniform(100, 150), rng.uniform(160, 210), rng.uniform(50, 90))
-        return {"sky_top": (130, 170, 225), "sky_bottom": (205, 225, 240), "ground": (110 + 50 * g, 150 + 30 * g, 70),
-                "far": (80, 120, 70), "leaf": leaf, "keep": 0.75, "crown_scale": 0.75, "snow": False,
-                "bush": (95, 160, 60), "rock": (125, 125, 120), "path": (160, 140, 105), "conifer": (30, 80, 45)}
+        return {
+            "sky_top": (130, 170, 225),
+            "sky_bottom": (205, 225, 240),
+            "ground": (110 + 50 * g, 150 + 30 * g, 70),
+            "far": (80, 120, 70),
+            "leaf": leaf,
+            "keep": 0.75,
+            "crown_scale": 0.75,
+            "snow": False,
+            "bush": (95, 160, 60),
+            "rock": (125, 125, 120),
+            "path": (160, 140, 105),
+            "conifer": (30, 80, 45),
+        }
     raise ValueError(f"unknown synthetic condition {condition!r}; allowed: {list(KNOWN_CONDITIONS)}")
 
 
@@ -154,7 +224,9 @@ def _draw_scene(layout: dict, pal: dict, rng: np.random.Generator, h: int, w: in
     # Path: a trapezoid narrowing towards the horizon.
     if layout["path"] is not None:
         bx, bw, tw = layout["path"]
-        quad = np.array([[bx - bw / 2, 1.0], [bx + bw / 2, 1.0], [0.5 + tw, layout["horizon"]], [0.5 - tw, layout["horizon"]]])
+        quad = np.array(
+            [[bx - bw / 2, 1.0], [bx + bw / 2, 1.0], [0.5 + tw, layout["horizon"]], [0.5 - tw, layout["horizon"]]]
+        )
         cv2.fillPoly(img, [(quad * [w, h]).astype(np.int32)], _c(pal["path"]), aa)
     # Rocks and bushes on the ground, far ones (higher) first.
     ground_y = lambda v: layout["horizon"] + (1 - layout["horizon"]) * v
@@ -197,7 +269,9 @@ def _draw_tree(img: np.ndarray, tree: dict, layout: dict, pal: dict, rng: np.ran
             cy = crown_y - k * size * 0.45
             sw = size * (0.55 - 0.12 * k)
             tri = np.array([[x1 - sw, cy + size * 0.35], [x1 + sw, cy + size * 0.35], [x1, cy - size * 0.35]])
-            cv2.fillPoly(img, [(tri * [w, h]).astype(np.int32)], _c(np.array(pal["conifer"]) * rng.uniform(0.9, 1.1)), aa)
+            cv2.fillPoly(
+                img, [(tri * [w, h]).astype(np.int32)], _c(np.array(pal["conifer"]) * rng.uniform(0.9, 1.1)), aa
+            )
             if pal["snow"]:
                 cap = np.array([[x1 - sw * 0.5, cy], [x1 + sw * 0.5, cy], [x1, cy - size * 0.35]])
                 cv2.fillPoly(img, [(cap * [w, h]).astype(np.int32)], _c((235, 238, 244)), aa)
@@ -211,7 +285,14 @@ def _draw_tree(img: np.ndarray, tree: dict, layout: dict, pal: dict, rng: np.ran
         cv2.line(img, (int(sx * w), int(sy * h)), (int(ex * w), int(ey * h)), _c(bark_col), thick, aa)
         if pal["snow"]:  # snow lies on the upper side of the branch
             off = max(1, thick // 2 + 1)
-            cv2.line(img, (int(sx * w), int(sy * h) - off), (int(ex * w), int(ey * h) - off), _c((240, 242, 247)), max(1, thick // 2 + 1), aa)
+            cv2.line(
+                img,
+                (int(sx * w), int(sy * h) - off),
+                (int(ex * w), int(ey * h) - off),
+                _c((240, 242, 247)),
+                max(1, thick // 2 + 1),
+                aa,
+            )
     if pal["leaf"] is None:
         return
     r_crown = tree["crown"] * pal["crown_scale"]
@@ -253,8 +334,15 @@ def render_image(seed: int, place: int, condition: str, view: int, size: tuple[i
         mask = np.zeros((h, w), np.float32)
         for _ in range(int(rng.integers(1, 4))):
             x = rng.uniform(0, w)
-            pts = np.array([[x, h * layout["horizon"]], [x + rng.uniform(0.05, 0.2) * w, h * layout["horizon"]],
-                            [x + rng.uniform(0.1, 0.5) * w, h], [x + rng.uniform(-0.2, 0.1) * w, h]], np.int32)
+            pts = np.array(
+                [
+                    [x, h * layout["horizon"]],
+                    [x + rng.uniform(0.05, 0.2) * w, h * layout["horizon"]],
+                    [x + rng.uniform(0.1, 0.5) * w, h],
+                    [x + rng.uniform(-0.2, 0.1) * w, h],
+                ],
+                np.int32,
+            )
             cv2.fillPoly(mask, [pts], 1.0)
         mask = cv2.GaussianBlur(mask, (0, 0), 0.02 * w + 0.5)
         img *= (1 - rng.uniform(0.2, 0.45) * mask)[..., None]
@@ -274,13 +362,25 @@ def render_image(seed: int, place: int, condition: str, view: int, size: tuple[i
 # --------------------------------------------------------------------------- banks
 def bank_key(seed: int, triples: list[tuple[int, str, int]], size: tuple[int, int]) -> str:
     """Hash of everything that decides a bank's pixels."""
-    payload = json.dumps({"v": GENERATOR_VERSION, "ss": SUPERSAMPLE, "seed": int(seed),
-                          "size": [int(size[0]), int(size[1])], "triples": [list(t) for t in triples]})
+    payload = json.dumps(
+        {
+            "v": GENERATOR_VERSION,
+            "ss": SUPERSAMPLE,
+            "seed": int(seed),
+            "size": [int(size[0]), int(size[1])],
+            "triples": [list(t) for t in triples],
+        }
+    )
     return hashlib.sha256(payload.encode()).hexdigest()[:20]
 
 
-def render_bank(seed: int, triples: list[tuple[int, str, int]], size: tuple[int, int],
-                cache_dir: str | os.PathLike | None = None, use_cache: bool = True) -> np.ndarray:
+def render_bank(
+    seed: int,
+    triples: list[tuple[int, str, int]],
+    size: tuple[int, int],
+    cache_dir: str | os.PathLike | None = None,
+    use_cache: bool = True,
+) -> np.ndarray:
     """Render (place, condition, view) triples: uint8 [N, H, W, 3] RGB, in the given order.
 
     With ``use_cache`` the bank is read from / written to ``<cache_root>/synthetic-<key>.npz``
@@ -294,8 +394,11 @@ def render_bank(seed: int, triples: list[tuple[int, str, int]], size: tuple[int,
                 return z["images"]
         except (OSError, ValueError, KeyError):
             pass  # a damaged cache file is re-rendered and replaced
-    images = np.stack([render_image(seed, p, c, v, size) for p, c, v in triples]) if triples else \
-        np.zeros((0, int(size[0]), int(size[1]), 3), np.uint8)
+    images = (
+        np.stack([render_image(seed, p, c, v, size) for p, c, v in triples])
+        if triples
+        else np.zeros((0, int(size[0]), int(size[1]), 3), np.uint8)
+    )
     if use_cache:
         with atomic_path(path, fsync=False) as tmp, open(tmp, "wb") as f:
             np.savez(f, images=images)
@@ -313,13 +416,28 @@ def render_bank(seed: int, triples: list[tuple[int, str, int]], size: tuple[int,
 # 3.2 % / 3.2 % with 800, i.e. about 2 % extra per trial; the paired bootstrap of BCR adds
 # 0.03 s. Rendering the 2000-image bank takes about 12 s once, then it is cached. The
 # bank's cache key hashes every (place, condition, view), so it changed with the defaults.
-SYNTHETIC_DEFAULTS = {"places": 500, "conditions": list(KNOWN_CONDITIONS), "database": "summer", "queries": None,
-                      "views": 1, "split": (0.2, 0.4, 0.4)}
+SYNTHETIC_DEFAULTS = {
+    "places": 500,
+    "conditions": list(KNOWN_CONDITIONS),
+    "database": "summer",
+    "queries": None,
+    "views": 1,
+    "split": (0.2, 0.4, 0.4),
+}
 
 
-def build_synthetic(size: tuple[int, int], seed: int = 0, places: int = 500, conditions: list[str] | None = None,
-                    database: str = "summer", queries: list[str] | None = None, views: int = 1,
-                    split=(0.2, 0.4, 0.4), cache_dir: str | os.PathLike | None = None, use_cache: bool = True):
+def build_synthetic(
+    size: tuple[int, int],
+    seed: int = 0,
+    places: int = 500,
+    conditions: list[str] | None = None,
+    database: str = "summer",
+    queries: list[str] | None = None,
+    views: int = 1,
+    split=(0.2, 0.4, 0.4),
+    cache_dir: str | os.PathLike | None = None,
+    use_cache: bool = True,
+):
     """The synthetic train / val / test splits (``formats.ReaderOutput``).
 
     Defaults (``SYNTHETIC_DEFAULTS``): 500 places cut 20/40/40, i.e. 100 training places
@@ -345,8 +463,10 @@ def build_synthetic(size: tuple[int, int], seed: int = 0, places: int = 500, con
     queries = [c for c in conditions if c != database] if queries is None else list(queries)
     bad = [c for c in queries if c not in conditions or c == database]
     if bad or not queries:
-        raise ValueError(f"synthetic: query conditions {queries} must be a non-empty subset of {conditions} "
-                         f"without the database condition {database!r}")
+        raise ValueError(
+            f"synthetic: query conditions {queries} must be a non-empty subset of {conditions} "
+            f"without the database condition {database!r}"
+        )
     if int(places) < 3 or int(views) < 1:
         raise ValueError(f"synthetic: places must be >= 3 and views >= 1, got places={places}, views={views}")
     bounds = split_bounds(int(places), split)
@@ -357,22 +477,36 @@ def build_synthetic(size: tuple[int, int], seed: int = 0, places: int = 500, con
     train_t = [(p, c, v) for p in blocks[0] for c in used for v in range(int(views))]
     eval_t = [(p, c, 0) for s in (1, 2) for c in used for p in blocks[s]]
     bank = render_bank(seed, train_t + eval_t, size, cache_dir=cache_dir, use_cache=use_cache)
-    train = TrainArrays(bank[:len(train_t)], np.array([p - bounds[0] for p, _, _ in train_t], np.int64), len(blocks[0]))
+    train = TrainArrays(
+        bank[: len(train_t)], np.array([p - bounds[0] for p, _, _ in train_t], np.int64), len(blocks[0])
+    )
     offset = len(train_t)
 
     def eval_set(s: int) -> EvalArrays:
         nonlocal offset
         n = len(blocks[s])
-        db = bank[offset:offset + n]
-        qs = bank[offset + n:offset + n * len(used)]
+        db = bank[offset : offset + n]
+        qs = bank[offset + n : offset + n * len(used)]
         offset += n * len(used)
         name = lambda p, c: f"place{p:05d}/{c}"
-        return EvalArrays(db, qs, [np.array([i], np.int64) for _ in queries for i in range(n)],
-                          [name(p, database) for p in blocks[s]], [name(p, c) for c in queries for p in blocks[s]],
-                          [c for c in queries for _ in blocks[s]])
+        return EvalArrays(
+            db,
+            qs,
+            [np.array([i], np.int64) for _ in queries for i in range(n)],
+            [name(p, database) for p in blocks[s]],
+            [name(p, c) for c in queries for p in blocks[s]],
+            [c for c in queries for _ in blocks[s]],
+        )
 
     val, test = eval_set(1), eval_set(2)
-    info = {"format": "synthetic", "generator_version": GENERATOR_VERSION, "places": int(places),
-            "conditions": used, "database_condition": database, "query_conditions": queries, "views": int(views),
-            "cache_key": bank_key(seed, train_t + eval_t, size)}
+    info = {
+        "format": "synthetic",
+        "generator_version": GENERATOR_VERSION,
+        "places": int(places),
+        "conditions": used,
+        "database_condition": database,
+        "query_conditions": queries,
+        "views": int(views),
+        "cache_key": bank_key(seed, train_t + eval_t, size),
+    }
     return ReaderOutput(train, val, test, [], info)

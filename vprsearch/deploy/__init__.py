@@ -20,6 +20,7 @@ the path / value and what is allowed; a model file is untrusted input (truncated
 edited or crafted headers are refused by ``vprsearch.vpr.size``, and the evaluation
 settings in its metadata are checked before they are used).
 """
+
 from __future__ import annotations
 
 from .eval_sets import DATA_FORMATS, WHOLE, load_eval_set
@@ -28,7 +29,18 @@ from .export import deploy_metadata, export_main, export_trial, resolve_trial_mo
 from .model import DeployedModel, DeployError, load_model
 
 __all__ = [
-    "DeployError", "DeployedModel", "load_model", "export_trial", "resolve_trial_model",
-    "load_eval_set", "evaluate_model", "export_main", "evaluate_main", "format_summary",
-    "DATA_FORMATS", "RECALL_NS", "deploy_metadata", "WHOLE",
+    "DeployError",
+    "DeployedModel",
+    "load_model",
+    "export_trial",
+    "resolve_trial_model",
+    "load_eval_set",
+    "evaluate_model",
+    "export_main",
+    "evaluate_main",
+    "format_summary",
+    "DATA_FORMATS",
+    "RECALL_NS",
+    "deploy_metadata",
+    "WHOLE",
 ]

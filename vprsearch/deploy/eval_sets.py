@@ -8,6 +8,7 @@ an entry there gets the generic mapping (``_generic_options``: ``--queries`` and
 ``--database`` to the reader's ``queries_dir`` / ``database_dir`` options when it has
 them), so it needs no branch here.
 """
+
 from __future__ import annotations
 
 import inspect
@@ -59,8 +60,7 @@ def _sequence_conditions(root: Path, database: str | None, queries: list[str] | 
         else:
             queries = [f for f in folders if f != database]
         if not queries:
-            raise DeployError(f"{root}: no query condition folder besides the database {database!r} "
-                              f"(found {folders})")
+            raise DeployError(f"{root}: no query condition folder besides the database {database!r} (found {folders})")
     return database, queries
 
 
@@ -151,7 +151,9 @@ def _generic_options(r: EvalRequest) -> dict[str, Any]:
 
 # the reader's keyword arguments for --queries / --database / --tolerance, per format
 EVAL_OPTIONS: dict[str, Callable[[EvalRequest], dict[str, Any]]] = {
-    "sequence": _sequence_options, "vprbench": _vprbench_options, "utm": _utm_options,
+    "sequence": _sequence_options,
+    "vprbench": _vprbench_options,
+    "utm": _utm_options,
     "places": _places_options,
 }
 
@@ -166,8 +168,9 @@ def _check_data_options(data_format: str, opts: dict) -> None:
         raise DeployError(f"data option(s) {bad} do not apply to {data_format!r}; allowed: {sorted(allowed)}")
 
 
-def _synthetic_set(opts: dict, size: tuple[int, int], database: str | None, qlist: list[str] | None,
-                   tolerance: float | None, seed: int) -> tuple[EvalSet, dict]:
+def _synthetic_set(
+    opts: dict, size: tuple[int, int], database: str | None, qlist: list[str] | None, tolerance: float | None, seed: int
+) -> tuple[EvalSet, dict]:
     if tolerance is not None:
         raise DeployError(f"tolerance does not apply to the 'synthetic' format (got {tolerance!r})")
     if database is not None:
@@ -187,10 +190,16 @@ def _data_root(data_path: str | os.PathLike | None, data_format: str) -> Path:
     return root
 
 
-def load_eval_set(data_path: str | os.PathLike | None, data_format: str, image_size: Sequence[int],
-                  queries: str | Sequence[str] | None = None, database: str | None = None,
-                  tolerance: float | None = None, seed: int = 0,
-                  data_options: dict | None = None) -> tuple[EvalSet, dict]:
+def load_eval_set(
+    data_path: str | os.PathLike | None,
+    data_format: str,
+    image_size: Sequence[int],
+    queries: str | Sequence[str] | None = None,
+    database: str | None = None,
+    tolerance: float | None = None,
+    seed: int = 0,
+    data_options: dict | None = None,
+) -> tuple[EvalSet, dict]:
     """The WHOLE folder as one retrieval problem (database, queries, positives) and info.
 
     The folder readers are called with split fractions (0, 0, 1) so every frame lands in
@@ -218,9 +227,10 @@ def load_eval_set(data_path: str | os.PathLike | None, data_format: str, image_s
         raise DeployError(str(e)) from None
     e = out.test
     to_t = lambda a: torch.from_numpy(np.ascontiguousarray(a.transpose(0, 3, 1, 2)))  # [N,H,W,3] -> [N,3,H,W]
-    ev = EvalSet(to_t(e.database), to_t(e.queries), e.positives, e.database_names, e.query_names,
-                 e.query_conditions)
+    ev = EvalSet(to_t(e.database), to_t(e.queries), e.positives, e.database_names, e.query_names, e.query_conditions)
     if len(ev.database) == 0 or len(ev.queries) == 0:
-        raise DeployError(f"{root}: no database images or no queries with a positive "
-                          f"(database {len(ev.database)}, queries {len(ev.queries)})")
+        raise DeployError(
+            f"{root}: no database images or no queries with a positive "
+            f"(database {len(ev.database)}, queries {len(ev.queries)})"
+        )
     return ev, {**out.info, "split": "whole folder", "source": str(root)}

@@ -5,6 +5,7 @@ folder (every frame: split fractions (0, 0, 1), no gap; ``synthetic``: its test 
 and reports Recall@1/5/10/20, AUC-PR, precision at recall 0..100 %, timings and storage
 (definitions in ``vprsearch.evaluate``).
 """
+
 from __future__ import annotations
 
 import json
@@ -30,16 +31,29 @@ def _as_model(model_or_path: DeployedModel | str | os.PathLike, trial: str | int
     p = Path(model_or_path)
     if p.is_dir():
         f, entry, _ = resolve_trial_model(p, trial)
-        return load_model(f), {"model": str(f), "run_dir": str(p), "trial": int(entry["number"]),
-                               "run_value": entry.get("value")}
+        return load_model(f), {
+            "model": str(f),
+            "run_dir": str(p),
+            "trial": int(entry["number"]),
+            "run_value": entry.get("value"),
+        }
     return load_model(p), {"model": str(p)}
 
 
-def evaluate_model(model_or_path: DeployedModel | str | os.PathLike, data_path: str | os.PathLike | None,
-                   data_format: str, queries: str | Sequence[str] | None = None, database: str | None = None,
-                   tolerance: float | None = None, *, trial: str | int = "best", code: str | None = None,
-                   seed: int = 0, data_options: dict | None = None,
-                   device: str | None = None) -> dict:
+def evaluate_model(
+    model_or_path: DeployedModel | str | os.PathLike,
+    data_path: str | os.PathLike | None,
+    data_format: str,
+    queries: str | Sequence[str] | None = None,
+    database: str | None = None,
+    tolerance: float | None = None,
+    *,
+    trial: str | int = "best",
+    code: str | None = None,
+    seed: int = 0,
+    data_options: dict | None = None,
+    device: str | None = None,
+) -> dict:
     """Recall@1/5/10/20, AUC-PR, P@R, timings and counts of a model on a whole folder.
 
     ``model_or_path``: a :class:`DeployedModel`, a model file, or a run folder (with
@@ -51,29 +65,35 @@ def evaluate_model(model_or_path: DeployedModel | str | os.PathLike, data_path: 
     dev = _device(device)
     dm, where = _as_model(model_or_path, trial)
     code = _check_code(code or dm.code)
-    ev, info = load_eval_set(data_path, data_format, dm.image_size, queries, database, tolerance, seed,
-                             data_options)
+    ev, info = load_eval_set(data_path, data_format, dm.image_size, queries, database, tolerance, seed, data_options)
     db, ms_db = dm.encode_timed(ev.database, device=dev)
     q, ms_q = dm.encode_timed(ev.queries, device=dev)
-    res = evaluate_retrieval(db, q, ev.positives, code=code, minkowski_p=dm.minkowski_p, ns=RECALL_NS,
-                             calibration=dm.calibration)
+    res = evaluate_retrieval(
+        db, q, ev.positives, code=code, minkowski_p=dm.minkowski_p, ns=RECALL_NS, calibration=dm.calibration
+    )
     n_db, n_q = len(db), len(q)
     out: dict[str, Any] = {
         **{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},
-        "auc_pr": res["auc_pr"], "auc_pr_trapezoid": res["auc_pr_trapezoid"],
+        "auc_pr": res["auc_pr"],
+        "auc_pr_trapezoid": res["auc_pr_trapezoid"],
         "precision_at_recall": {str(k): res["precision_at_recall"][k] for k in RECALL_LEVELS},
         "extended_precision": res["extended_precision"],
         "encoding_ms_per_image": (ms_db * n_db + ms_q * n_q) / (n_db + n_q),
         "matching_ms_per_query": res["matching_ms_per_query"],
         "bytes_per_descriptor": res["bytes_per_descriptor"],
         "descriptor_dim": int(db.shape[1]),
-        "num_database": n_db, "num_queries": n_q,
+        "num_database": n_db,
+        "num_queries": n_q,
         "num_queries_without_positives": res["num_queries_without_positives"],
         "dropped_queries": int(info.get("dropped_queries", 0)),
-        "code": code, "minkowski_p": res["minkowski_p"],
+        "code": code,
+        "minkowski_p": res["minkowski_p"],
         "image_size": list(dm.image_size),
-        "data": {"path": None if data_path is None else str(data_path), "format": data_format,
-                 **{k: v for k, v in info.items() if k not in ("format", "cache_key")}},
+        "data": {
+            "path": None if data_path is None else str(data_path),
+            "format": data_format,
+            **{k: v for k, v in info.items() if k not in ("format", "cache_key")},
+        },
         **where,
         "model_name": dm.metadata.get("model"),
     }
@@ -94,32 +114,45 @@ def format_summary(res: dict) -> str:
     p = "" if res.get("minkowski_p") is None else f", p={res['minkowski_p']}"
     H, W = res["image_size"]
     dropped = f", {res['dropped_queries']} dropped (no positive)" if res.get("dropped_queries") else ""
-    lines = [f"model     {res.get('model')} ({res.get('model_name')}, image {H}x{W}, code {res['code']}{p})",
-             f"data      {d.get('path') or d.get('source')} [{d.get('format')}, {d.get('split')}]: "
-             f"{res['num_database']} database, {res['num_queries']} queries{dropped}"]
+    lines = [
+        f"model     {res.get('model')} ({res.get('model_name')}, image {H}x{W}, code {res['code']}{p})",
+        f"data      {d.get('path') or d.get('source')} [{d.get('format')}, {d.get('split')}]: "
+        f"{res['num_database']} database, {res['num_queries']} queries{dropped}",
+    ]
     lines.append("recall    " + "  ".join(f"R@{n} {100 * res[f'recall@{n}']:.1f}%" for n in RECALL_NS))
     lines.append(f"AUC-PR    {res['auc_pr']:.4f}   extended precision {res['extended_precision']:.4f}")
     lines.append("P@R       " + "  ".join(f"{k}%: {v:.3f}" for k, v in res["precision_at_recall"].items()))
     if res.get("recall@1_by_condition"):
-        lines.append("R@1 by condition  " + "  ".join(f"{c} {100 * v:.1f}%"
-                                                     for c, v in res["recall@1_by_condition"].items()))
+        lines.append(
+            "R@1 by condition  " + "  ".join(f"{c} {100 * v:.1f}%" for c, v in res["recall@1_by_condition"].items())
+        )
     on = f" on {res['device']}" if res.get("device") else ""
-    lines.append(f"timing    encoding {res['encoding_ms_per_image']:.3f} ms/image{on}, "
-                 f"matching {res['matching_ms_per_query']:.4f} ms/query; "
-                 f"{res['bytes_per_descriptor']} bytes per database descriptor ({res['descriptor_dim']}-D)")
+    lines.append(
+        f"timing    encoding {res['encoding_ms_per_image']:.3f} ms/image{on}, "
+        f"matching {res['matching_ms_per_query']:.4f} ms/query; "
+        f"{res['bytes_per_descriptor']} bytes per database descriptor ({res['descriptor_dim']}-D)"
+    )
     return "\n".join(lines)
 
 
-def evaluate_main(target: str, trial: str, data: str, data_format: str, queries: str | None,
-                  database: str | None, tolerance: int | None, as_json: bool, json_out: str | None,
-                  device: str | None = None) -> int:
+def evaluate_main(
+    target: str,
+    trial: str,
+    data: str,
+    data_format: str,
+    queries: str | None,
+    database: str | None,
+    tolerance: int | None,
+    as_json: bool,
+    json_out: str | None,
+    device: str | None = None,
+) -> int:
     """``vprsearch evaluate MODEL|RUN_DIR --data PATH --data-format F ...``: print, return 0.
 
     ``as_json`` without ``json_out``: print the JSON only; with ``json_out``: write it
     there and print the summary.
     """
-    res = evaluate_model(target, data, data_format, queries, database, tolerance, trial=trial or "best",
-                         device=device)
+    res = evaluate_model(target, data, data_format, queries, database, tolerance, trial=trial or "best", device=device)
     text = json.dumps(res, indent=2, allow_nan=False)
     if json_out:
         try:
@@ -133,4 +166,3 @@ def evaluate_main(target: str, trial: str, data: str, data_format: str, queries:
         if json_out:
             print(f"wrote {json_out}")
     return 0
-

@@ -10,6 +10,7 @@ rebuilt by ``load_packed``, with the metadata extended (see ``deploy_metadata``)
 data section is checked to be byte-identical to the trial's (same length and CRC32), so
 export changes no weight.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -44,8 +45,9 @@ def _read_leaderboard(run_dir: Path) -> dict:
     entries += [(f"trials[{i}]", t) for i, t in enumerate(lb.get("trials", []))]
     for where, t in entries:
         if not isinstance(t, dict) or isinstance(t.get("number"), bool) or not isinstance(t.get("number"), int):
-            raise DeployError(f"{f}: {where} is not a trial object with an integer 'number' "
-                              "(not a vprsearch leaderboard?)")
+            raise DeployError(
+                f"{f}: {where} is not a trial object with an integer 'number' (not a vprsearch leaderboard?)"
+            )
     if lb.get("run") is not None and not isinstance(lb["run"], dict):
         raise DeployError(f"{f}: 'run' is not an object (not a vprsearch leaderboard?)")
     return lb
@@ -83,8 +85,10 @@ def resolve_trial_model(run_dir: str | os.PathLike, trial: str | int = "best") -
     if not f.is_file():
         status = entry.get("status")
         why = f" (status {status}: {entry.get('reason')})" if status not in (None, "ok") else ""
-        raise DeployError(f"run {run_dir} kept no model for trial {n}{why}: {f} is missing; "
-                          f"models are kept only for runs started with --keep-models")
+        raise DeployError(
+            f"run {run_dir} kept no model for trial {n}{why}: {f} is missing; "
+            f"models are kept only for runs started with --keep-models"
+        )
     return f, entry, lb
 
 
@@ -101,38 +105,53 @@ def deploy_metadata(meta: dict, entry: dict, lb: dict, trial_file: Path) -> dict
     run = _obj(lb.get("run"))
     space = _obj(run.get("space"))
     out = dict(meta)
-    out.update({
-        "vprsearch_version": __version__,
-        "packed_format_version": FORMAT_VERSION,
-        "architecture": {"model": meta.get("model"), "config": cfg},
-        "binarizers": {k: cfg.get(k) for k in ("activation_binarizer", "weight_binarizer",
-                                               "activation_bits", "weight_bits", "binary") if k in cfg},
-        "code": ev.get("code", "float"),
-        "minkowski_p": ev.get("minkowski_p"),
-        "source": {
-            "run": run.get("name"), "run_dir": run.get("dir"),
-            "space": {"name": space.get("name"), "fingerprint": space.get("fingerprint")},
-            "optimizer": _obj(run.get("optimizer")).get("name"),
-            "score": run.get("score"), "direction": run.get("direction"), "tiebreak": run.get("tiebreak"),
-            "trial": int(entry["number"]), "params": entry.get("params"), "seed": entry.get("seed"),
-            "value": entry.get("value"), "tiebreak_value": entry.get("tiebreak_value"),
-            "metrics": entry.get("metrics"),
-            "is_best": bool(lb.get("best")) and int(lb["best"].get("number", -1)) == int(entry["number"]),
-            "trial_file": str(trial_file),
-        },
-        "exported": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-    })
+    out.update(
+        {
+            "vprsearch_version": __version__,
+            "packed_format_version": FORMAT_VERSION,
+            "architecture": {"model": meta.get("model"), "config": cfg},
+            "binarizers": {
+                k: cfg.get(k)
+                for k in ("activation_binarizer", "weight_binarizer", "activation_bits", "weight_bits", "binary")
+                if k in cfg
+            },
+            "code": ev.get("code", "float"),
+            "minkowski_p": ev.get("minkowski_p"),
+            "source": {
+                "run": run.get("name"),
+                "run_dir": run.get("dir"),
+                "space": {"name": space.get("name"), "fingerprint": space.get("fingerprint")},
+                "optimizer": _obj(run.get("optimizer")).get("name"),
+                "score": run.get("score"),
+                "direction": run.get("direction"),
+                "tiebreak": run.get("tiebreak"),
+                "trial": int(entry["number"]),
+                "params": entry.get("params"),
+                "seed": entry.get("seed"),
+                "value": entry.get("value"),
+                "tiebreak_value": entry.get("tiebreak_value"),
+                "metrics": entry.get("metrics"),
+                "is_best": bool(lb.get("best")) and int(lb["best"].get("number", -1)) == int(entry["number"]),
+                "trial_file": str(trial_file),
+            },
+            "exported": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        }
+    )
     return out
 
 
-def export_trial(run_dir: str | os.PathLike, trial: str | int = "best",
-                 out: str | os.PathLike = "model.vprs", device: str | None = None) -> dict:
+def export_trial(
+    run_dir: str | os.PathLike,
+    trial: str | int = "best",
+    out: str | os.PathLike = "model.vprs",
+    device: str | None = None,
+) -> dict:
     """Write the deployable model of ``trial`` of a run to ``out`` (a file, or a folder:
     ``<out>/<run>-trial<n>.vprs``). Returns {"path", "bytes", "trial", "value", "score",
     "metadata"}; with ``device``, also ``"checked_on"``: the written file was loaded back
     and encoded two images there (the export itself is CPU work, its bytes are the same
     whatever the device)."""
-    dev = _device(device)   # checked before anything is written
+    dev = _device(device)  # checked before anything is written
     trial_file, entry, lb = resolve_trial_model(run_dir, trial)
     try:
         model, meta = load_packed(trial_file)
@@ -154,14 +173,19 @@ def export_trial(run_dir: str | os.PathLike, trial: str | int = "best",
             dst = read_packed_header(tmp)
             # the weights must be exactly the trial's: same data section length and CRC32
             if (dst["data_nbytes"], dst["crc32"]) != (src["data_nbytes"], src["crc32"]):
-                raise DeployError(f"export of {trial_file} changed the weights (data section "
-                                  f"differs); not written")
+                raise DeployError(f"export of {trial_file} changed the weights (data section differs); not written")
     except (OSError, ValueError) as e:
         if isinstance(e, DeployError):
             raise
         raise DeployError(f"cannot write {out}: {e}") from None
-    result = {"path": str(out), "bytes": nbytes, "trial": n, "value": entry.get("value"),
-              "score": (lb.get("run") or {}).get("score"), "metadata": new_meta}
+    result = {
+        "path": str(out),
+        "bytes": nbytes,
+        "trial": n,
+        "value": entry.get("value"),
+        "score": (lb.get("run") or {}).get("score"),
+        "metadata": new_meta,
+    }
     if dev is not None:
         result["checked_on"] = _check_on_device(out, dev)
     return result
@@ -194,5 +218,3 @@ def export_main(run_dir: str, trial: str, out: str, device: str | None = None) -
         c = r["checked_on"]
         print(f"checked: the exported file encodes on {c['device']} ({c['descriptor_dim']}-D descriptors)")
     return 0
-
-

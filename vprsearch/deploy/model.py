@@ -8,6 +8,7 @@ sign). A model file is untrusted input: truncated, foreign, edited or crafted he
 refused by ``vprsearch.vpr.size``, and the evaluation settings in its metadata are checked
 here before they are used.
 """
+
 from __future__ import annotations
 
 import os
@@ -94,8 +95,10 @@ class DeployedModel:
         if isinstance(images, (torch.Tensor, np.ndarray)) and images.ndim == 4:
             arr = images.detach().cpu().numpy() if isinstance(images, torch.Tensor) else images
             if arr.dtype != np.uint8 or arr.shape[1] != 3:
-                raise DeployError(f"images must be uint8 [N, 3, H, W] or a list of HxWx3 uint8 RGB arrays, "
-                                  f"got {arr.dtype} {tuple(arr.shape)}")
+                raise DeployError(
+                    f"images must be uint8 [N, 3, H, W] or a list of HxWx3 uint8 RGB arrays, "
+                    f"got {arr.dtype} {tuple(arr.shape)}"
+                )
             if arr.shape[2:] == (H, W):
                 return torch.from_numpy(np.ascontiguousarray(arr))
             hwc = list(arr.transpose(0, 2, 3, 1))  # N x [h, w, 3]
@@ -107,12 +110,16 @@ class DeployedModel:
         for i, im in enumerate(hwc):
             if im.dtype != np.uint8 or im.ndim != 3 or im.shape[2] != 3:
                 raise DeployError(f"image {i} must be an HxWx3 uint8 RGB array, got {im.dtype} {tuple(im.shape)}")
-            out[i] = im if im.shape[:2] == (H, W) else cv2.resize(np.ascontiguousarray(im), (W, H),
-                                                                  interpolation=cv2.INTER_AREA)
+            out[i] = (
+                im
+                if im.shape[:2] == (H, W)
+                else cv2.resize(np.ascontiguousarray(im), (W, H), interpolation=cv2.INTER_AREA)
+            )
         return torch.from_numpy(np.ascontiguousarray(out.transpose(0, 3, 1, 2)))  # [N, 3, H, W]
 
-    def encode_timed(self, images: Any, batch_size: int | None = None,
-                     device: torch.device | str | None = None) -> tuple[np.ndarray, float]:
+    def encode_timed(
+        self, images: Any, batch_size: int | None = None, device: torch.device | str | None = None
+    ) -> tuple[np.ndarray, float]:
         """(float32 descriptors [N, D], encoding ms per image) of ``images`` (see ``prepare``).
 
         ``device``: encode there (the model moves to it); the descriptors come back to the host.
@@ -120,11 +127,11 @@ class DeployedModel:
         x = self.prepare(images)
         if len(x) == 0:
             raise DeployError("no images to encode")
-        return encode_images(self.model, x, batch_size or self.eval_batch_size, self._normalise_fn(),
-                             device=device)
+        return encode_images(self.model, x, batch_size or self.eval_batch_size, self._normalise_fn(), device=device)
 
-    def encode(self, images: Any, batch_size: int | None = None,
-               device: torch.device | str | None = None) -> np.ndarray:
+    def encode(
+        self, images: Any, batch_size: int | None = None, device: torch.device | str | None = None
+    ) -> np.ndarray:
         """float32 descriptors [N, D] of ``images`` (see ``prepare``)."""
         return self.encode_timed(images, batch_size, device)[0]
 
@@ -148,8 +155,10 @@ def _image_size(meta: dict, path: Path | None) -> tuple[int, int]:
     try:
         H, W = (int(s) for s in size)
     except (TypeError, ValueError):
-        raise DeployError(f"{path}: metadata has no valid image_size [H, W] (got {size!r}); "
-                          "not a model written by a vprsearch trial or export") from None
+        raise DeployError(
+            f"{path}: metadata has no valid image_size [H, W] (got {size!r}); "
+            "not a model written by a vprsearch trial or export"
+        ) from None
     return H, W
 
 
@@ -205,5 +214,3 @@ def _device(device: str | None) -> torch.device | None:
         return resolve_device(device)
     except DeviceError as e:
         raise DeployError(str(e)) from None
-
-

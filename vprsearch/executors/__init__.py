@@ -54,6 +54,7 @@ outcome, the errors), :mod:`~vprsearch.executors.serial`,
 :func:`make_executor` here. Nothing here imports torch (the driver stays light);
 dask is imported only by the dask executor, when one is made.
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
@@ -87,10 +88,15 @@ __all__ = [
 ]
 
 
-def make_executor(kind: str, workers: int = 1, *, scheduler: str | None = None,
-                  threads_per_worker: int | None = None,
-                  worker_env: Sequence[Mapping[str, str]] | None = None,
-                  gpu_resource: bool = False) -> Executor:
+def make_executor(
+    kind: str,
+    workers: int = 1,
+    *,
+    scheduler: str | None = None,
+    threads_per_worker: int | None = None,
+    worker_env: Sequence[Mapping[str, str]] | None = None,
+    gpu_resource: bool = False,
+) -> Executor:
     """An executor by name: ``"serial"``, ``"process"`` or ``"dask"`` (see the module docstring).
 
     ``scheduler`` (dask only): an existing cluster's ``tcp://HOST:PORT``; without it a
@@ -114,5 +120,10 @@ def make_executor(kind: str, workers: int = 1, *, scheduler: str | None = None,
         return SerialExecutor()
     if kind == "process":
         return ProcessExecutor(workers, threads_per_worker=threads_per_worker, worker_env=worker_env)
-    return DaskExecutor(workers, scheduler=scheduler, threads_per_worker=threads_per_worker,
-                        worker_env=worker_env, gpu_resource=gpu_resource)
+    return DaskExecutor(
+        workers,
+        scheduler=scheduler,
+        threads_per_worker=threads_per_worker,
+        worker_env=worker_env,
+        gpu_resource=gpu_resource,
+    )

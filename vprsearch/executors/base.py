@@ -2,6 +2,7 @@
 
 See :mod:`vprsearch.executors` for the three kinds and the capacity rule.
 """
+
 from __future__ import annotations
 
 import math
@@ -13,15 +14,24 @@ from typing import Any
 
 from ..errors import VprsearchError
 
-__all__ = ["EXECUTOR_KINDS", "THREAD_ENV_VARS", "Executor", "ExecutorError", "ExecutorFull",
-           "TaskOutcome", "check_wait_timeout", "format_exception", "timeout_reason"]
+__all__ = [
+    "EXECUTOR_KINDS",
+    "THREAD_ENV_VARS",
+    "Executor",
+    "ExecutorError",
+    "ExecutorFull",
+    "TaskOutcome",
+    "check_wait_timeout",
+    "format_exception",
+    "timeout_reason",
+]
 
 EXECUTOR_KINDS = ("serial", "process", "dask")
 # Set in each worker's environment before it imports anything (BLAS/OpenMP read
 # them once, at load time); VPRSEARCH_THREADS is read by study.execute_trial.
 THREAD_ENV_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "VPRSEARCH_THREADS")
-_TRACEBACK_LINES = 15       # traceback excerpt: its last lines ...
-_REASON_CHARS = 2000        # ... and at most this many characters in all
+_TRACEBACK_LINES = 15  # traceback excerpt: its last lines ...
+_REASON_CHARS = 2000  # ... and at most this many characters in all
 
 
 class ExecutorError(RuntimeError, VprsearchError):
@@ -40,6 +50,7 @@ class TaskOutcome:
     died) or ``"timeout"``; ``reason`` says why for the last two; ``seconds`` is the
     task's wall time as seen by the driver; ``worker`` names where it ran.
     """
+
     key: int
     status: str
     value: Any = None
@@ -55,7 +66,7 @@ def format_exception(exc: BaseException) -> str:
     the frames nearest the error.
     """
     head = f"{type(exc).__name__}: {exc}".rstrip()
-    if exc.__traceback__ is None:   # e.g. Dask's KilledWorker: no frames to show
+    if exc.__traceback__ is None:  # e.g. Dask's KilledWorker: no frames to show
         return head if len(head) <= _REASON_CHARS else head[: _REASON_CHARS - 3] + "..."
     lines = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)).splitlines()
     tail = "\n".join(lines[-_TRACEBACK_LINES:])
@@ -63,7 +74,7 @@ def format_exception(exc: BaseException) -> str:
         return head[: _REASON_CHARS - 3] + "..."
     room = _REASON_CHARS - len(head) - 1
     if len(tail) > room:
-        tail = "..." + tail[-(room - 3):]
+        tail = "..." + tail[-(room - 3) :]
     return f"{head}\n{tail}"
 
 
@@ -97,8 +108,7 @@ class Executor(ABC):
     workers: int = 1
 
     @abstractmethod
-    def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None,
-               **kwargs: Any) -> None:
+    def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None, **kwargs: Any) -> None:
         """Start ``fn(*args, **kwargs)`` as task ``key`` (a trial number, unique while in
         flight), limited to ``timeout`` seconds. Raises :class:`ExecutorFull` when
         ``in_flight == capacity``."""
@@ -130,8 +140,10 @@ class Executor(ABC):
         if key in keys:
             raise ValueError(f"task key {key!r} is already in flight")
         if self.in_flight >= self.capacity:
-            raise ExecutorFull(f"{self.kind} executor is full ({self.in_flight} of {self.capacity} "
-                               f"in flight); wait() for a slot before submitting task {key}")
+            raise ExecutorFull(
+                f"{self.kind} executor is full ({self.in_flight} of {self.capacity} "
+                f"in flight); wait() for a slot before submitting task {key}"
+            )
         return _check_timeout(timeout)
 
     def __enter__(self) -> Executor:  # noqa: PYI034 - Self needs Python 3.11
@@ -142,4 +154,3 @@ class Executor(ABC):
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} workers={self.workers} in_flight={self.in_flight}>"
-

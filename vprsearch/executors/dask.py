@@ -16,6 +16,7 @@ would wait for ever). The private cluster of a CUDA run gets one worker per entr
 of ``worker_env`` (its ``CUDA_VISIBLE_DEVICES``), each with one GPU resource. ``dask`` and ``distributed`` are imported only here, and
 only when an executor is made or a scheduler probed.
 """
+
 from __future__ import annotations
 
 import logging
@@ -50,6 +51,7 @@ def _dask_task(fn: Callable, args: tuple, kwargs: dict) -> tuple:
     """
     try:
         from distributed import get_worker
+
         worker = f"{get_worker().address} (pid {os.getpid()})"
     except Exception:  # noqa: BLE001 - run outside a worker (tests)
         worker = f"pid {os.getpid()}"
@@ -64,18 +66,26 @@ class DaskExecutor(Executor):
 
     kind = "dask"
 
-    def __init__(self, workers: int = 1, scheduler: str | None = None,
-                 threads_per_worker: int | None = None,
-                 worker_env: Sequence[Mapping[str, str]] | None = None,
-                 gpu_resource: bool = False) -> None:
+    def __init__(
+        self,
+        workers: int = 1,
+        scheduler: str | None = None,
+        threads_per_worker: int | None = None,
+        worker_env: Sequence[Mapping[str, str]] | None = None,
+        gpu_resource: bool = False,
+    ) -> None:
         if problem := count_error("workers", workers):
             raise ValueError(problem)
         if worker_env is not None and (scheduler is not None or len(worker_env) != workers):
-            raise ValueError("worker_env is for a private cluster, one environment per worker "
-                             f"({workers}); an existing scheduler's workers keep their own")
+            raise ValueError(
+                "worker_env is for a private cluster, one environment per worker "
+                f"({workers}); an existing scheduler's workers keep their own"
+            )
         if gpu_resource and scheduler is None and worker_env is None:
-            raise ValueError("gpu_resource on a private cluster needs worker_env (each worker's "
-                             "GPU): its workers would declare no GPU resource")
+            raise ValueError(
+                "gpu_resource on a private cluster needs worker_env (each worker's "
+                "GPU): its workers would declare no GPU resource"
+            )
         if scheduler is not None and (not isinstance(scheduler, str) or "://" not in scheduler):
             raise ValueError(f"scheduler must be an address like 'tcp://HOST:PORT', got {scheduler!r}")
         import dask
@@ -96,16 +106,21 @@ class DaskExecutor(Executor):
             # kills its worker fails at once with KilledWorker (no retry). Thread
             # counts go in pre-spawn-environ: set before the worker interpreter starts.
             config: dict[str, Any] = {"distributed.scheduler.allowed-failures": 0}
-            config.update({f"distributed.nanny.pre-spawn-environ.{v}": str(threads_per_worker)
-                           for v in THREAD_ENV_VARS})
+            config.update(
+                {f"distributed.nanny.pre-spawn-environ.{v}": str(threads_per_worker) for v in THREAD_ENV_VARS}
+            )
             try:
                 with dask.config.set(config):
                     self._cluster = LocalCluster(
-                        n_workers=0 if worker_env is not None else workers, threads_per_worker=1,
-                        processes=True, host="127.0.0.1",
-                        dashboard_address=None, silence_logs=logging.ERROR,
+                        n_workers=0 if worker_env is not None else workers,
+                        threads_per_worker=1,
+                        processes=True,
+                        host="127.0.0.1",
+                        dashboard_address=None,
+                        silence_logs=logging.ERROR,
                         # no dashboard; its bare HTTP server on a free port of 127.0.0.1
-                        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+                        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                    )
                     self._client = Client(self._cluster, set_as_default=False)
                     if worker_env is not None:
                         self._start_pinned_workers(worker_env, threads_per_worker)
@@ -113,8 +128,9 @@ class DaskExecutor(Executor):
                 msg = " ".join(str(exc).split()) or type(exc).__name__
                 if self._cluster is not None:
                     self._cluster.close()
-                raise ExecutorError(f"cannot start a Dask LocalCluster on 127.0.0.1 with {workers} "
-                                    f"workers: {msg}") from exc
+                raise ExecutorError(
+                    f"cannot start a Dask LocalCluster on 127.0.0.1 with {workers} workers: {msg}"
+                ) from exc
             self.address = self._cluster.scheduler_address
         else:
             try:
@@ -126,8 +142,7 @@ class DaskExecutor(Executor):
             if self.gpu_resource:
                 self._check_gpu_workers()
 
-    def _start_pinned_workers(self, worker_env: Sequence[Mapping[str, str]],
-                              threads_per_worker: int) -> None:
+    def _start_pinned_workers(self, worker_env: Sequence[Mapping[str, str]], threads_per_worker: int) -> None:
         """The private cluster's workers, each with its own variables (its GPU) and, for
         CUDA trials, one ``GPU`` resource; set in the worker before it runs anything."""
         from distributed.system import MEMORY_LIMIT
@@ -135,8 +150,7 @@ class DaskExecutor(Executor):
         spec = self._cluster.new_spec
         threads = {v: str(threads_per_worker) for v in THREAD_ENV_VARS}
         for i, extra in enumerate(worker_env):
-            options = dict(spec["options"], env={**threads, **extra},
-                           memory_limit=MEMORY_LIMIT // len(worker_env))
+            options = dict(spec["options"], env={**threads, **extra}, memory_limit=MEMORY_LIMIT // len(worker_env))
             if self.gpu_resource:
                 options["resources"] = {"GPU": 1}
             self._cluster.worker_spec[i] = {"cls": spec["cls"], "options": options}
@@ -151,17 +165,25 @@ class DaskExecutor(Executor):
             return
         if info and not any((w.get("resources") or {}).get("GPU") for w in info.values()):
             self._client.close()
-            raise ExecutorError(f"Dask scheduler at {self.address}: CUDA trials ask each worker "
-                                f"for a GPU resource and none of its {len(info)} worker(s) has one; "
-                                f"start one worker per GPU with CUDA_VISIBLE_DEVICES=<gpu> dask "
-                                f"worker {self.address} --nthreads 1 --resources GPU=1")
+            raise ExecutorError(
+                f"Dask scheduler at {self.address}: CUDA trials ask each worker "
+                f"for a GPU resource and none of its {len(info)} worker(s) has one; "
+                f"start one worker per GPU with CUDA_VISIBLE_DEVICES=<gpu> dask "
+                f"worker {self.address} --nthreads 1 --resources GPU=1"
+            )
 
-    def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None,
-               **kwargs: Any) -> None:
+    def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None, **kwargs: Any) -> None:
         limit = self._check_submit(key, self._futures, timeout)
-        fut = self._client.submit(_dask_task, fn, args, kwargs, pure=False, retries=0,
-                                  key=f"vprsearch-task-{key}-{uuid.uuid4().hex}",
-                                  resources={"GPU": 1} if self.gpu_resource else None)
+        fut = self._client.submit(
+            _dask_task,
+            fn,
+            args,
+            kwargs,
+            pure=False,
+            retries=0,
+            key=f"vprsearch-task-{key}-{uuid.uuid4().hex}",
+            resources={"GPU": 1} if self.gpu_resource else None,
+        )
         start = time.monotonic()
         self._futures[key] = (fut, start, None if limit is None else start + limit, limit)
 
@@ -173,23 +195,21 @@ class DaskExecutor(Executor):
             try:
                 status, payload, worker = fut.result()
             except Exception as exc:  # noqa: BLE001 - result cannot be fetched/unpickled
-                self._ready.append(TaskOutcome(key, "failed", reason=format_exception(exc),
-                                               seconds=seconds))
+                self._ready.append(TaskOutcome(key, "failed", reason=format_exception(exc), seconds=seconds))
                 return
             if status == "ok":
                 self._ready.append(TaskOutcome(key, "ok", value=payload, seconds=seconds, worker=worker))
             else:
-                self._ready.append(TaskOutcome(key, "failed", reason=payload, seconds=seconds,
-                                               worker=worker))
-        elif fut.status == "error":   # KilledWorker (the worker died), unpicklable task, ...
+                self._ready.append(TaskOutcome(key, "failed", reason=payload, seconds=seconds, worker=worker))
+        elif fut.status == "error":  # KilledWorker (the worker died), unpicklable task, ...
             exc = fut.exception()
-            last = getattr(exc, "last_worker", None)   # KilledWorker names the worker
+            last = getattr(exc, "last_worker", None)  # KilledWorker names the worker
             worker = None if last is None else str(getattr(last, "address", last))
-            self._ready.append(TaskOutcome(key, "failed", reason=format_exception(exc),
-                                           seconds=seconds, worker=worker))
-        else:   # cancelled by someone else, or lost
-            self._ready.append(TaskOutcome(key, "failed", reason=f"dask future {fut.key} {fut.status}",
-                                           seconds=seconds))
+            self._ready.append(TaskOutcome(key, "failed", reason=format_exception(exc), seconds=seconds, worker=worker))
+        else:  # cancelled by someone else, or lost
+            self._ready.append(
+                TaskOutcome(key, "failed", reason=f"dask future {fut.key} {fut.status}", seconds=seconds)
+            )
 
     def wait(self, timeout: float | None = None) -> list[TaskOutcome]:
         from distributed import wait as dask_wait
@@ -204,8 +224,7 @@ class DaskExecutor(Executor):
                     # worker may still finish it in the background.
                     fut.cancel()
                     _, start, _, _ = self._futures.pop(key)
-                    self._ready.append(TaskOutcome(key, "timeout", reason=timeout_reason(limit),
-                                                   seconds=now - start))
+                    self._ready.append(TaskOutcome(key, "timeout", reason=timeout_reason(limit), seconds=now - start))
             if self._ready:
                 break
             limits = [d for (_f, _s, d, _l) in self._futures.values() if d is not None]
@@ -214,7 +233,7 @@ class DaskExecutor(Executor):
             block = None if not limits else max(0.0, min(limits) - now)
             futs = [f for (f, _s, _d, _l) in self._futures.values()]
             try:
-                with self._client.as_current():   # our client, not a global default
+                with self._client.as_current():  # our client, not a global default
                     dask_wait(futs, timeout=block, return_when="FIRST_COMPLETED")
             except TimeoutError:
                 pass
@@ -270,7 +289,7 @@ def probe_scheduler(address: str, timeout: float = _DASK_CONNECT_TIMEOUT) -> Non
 
             client = Client(address, timeout=timeout, set_as_default=False)
             try:
-                client.scheduler_info()   # a real answer from the scheduler itself
+                client.scheduler_info()  # a real answer from the scheduler itself
             finally:
                 client.close()
             outcome.append(None)
@@ -281,11 +300,13 @@ def probe_scheduler(address: str, timeout: float = _DASK_CONNECT_TIMEOUT) -> Non
     thread.start()
     thread.join(timeout + 2.0)
     if not outcome:
-        raise ExecutorError(f"cannot reach Dask scheduler at {address}: no Dask answer within "
-                            f"{timeout:g} s (is it a Dask scheduler address?)")
+        raise ExecutorError(
+            f"cannot reach Dask scheduler at {address}: no Dask answer within "
+            f"{timeout:g} s (is it a Dask scheduler address?)"
+        )
     if outcome[0] is not None:
         exc = outcome[0]
         msg = " ".join(str(exc).split())[:300] or type(exc).__name__
-        raise ExecutorError(f"cannot reach Dask scheduler at {address}: {type(exc).__name__}: "
-                            f"{msg} (is it a Dask scheduler address?)")
-
+        raise ExecutorError(
+            f"cannot reach Dask scheduler at {address}: {type(exc).__name__}: {msg} (is it a Dask scheduler address?)"
+        )

@@ -11,6 +11,7 @@ The GPUs are named as the driver sees them: the entries of its own
 ``CUDA_VISIBLE_DEVICES`` when set (indices, ``GPU-<uuid>`` or ``MIG-<uuid>``), else
 ``0 .. N-1``, so a driver restricted to GPUs 2 and 3 pins its workers to 2 and 3.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -63,5 +64,6 @@ def worker_gpus(workers: int, gpus: Sequence[str], trials_per_gpu: int = 1) -> l
         raise GpuPlanError(
             f"--workers {workers} on CUDA: {len(gpus)} visible GPU(s) x --trials-per-gpu "
             f"{trials_per_gpu} = {slots} trial(s) at once; lower --workers to {slots} or raise "
-            f"--trials-per-gpu to share a GPU")
+            f"--trials-per-gpu to share a GPU"
+        )
     return [gpu_for_worker(i, gpus) for i in range(workers)]

@@ -3,6 +3,7 @@
 See :mod:`vprsearch.executors` for what a worker gets (threads, stdout, dying with
 the driver) and how a time-out or a dead worker is reported.
 """
+
 from __future__ import annotations
 
 import multiprocessing as mp
@@ -30,9 +31,9 @@ from .base import (
 
 __all__ = ["ProcessExecutor"]
 
-_PARENT_POLL = 0.5          # s between a worker's checks that its driver is alive
-_ENV_LOCK = threading.Lock()   # os.environ is patched around a worker's start
-_STARTUP_GRACE = 120.0   # s a (fresh) worker may take to pick a task up, on top of its limit
+_PARENT_POLL = 0.5  # s between a worker's checks that its driver is alive
+_ENV_LOCK = threading.Lock()  # os.environ is patched around a worker's start
+_STARTUP_GRACE = 120.0  # s a (fresh) worker may take to pick a task up, on top of its limit
 
 
 def _died_reason(exitcode: int | None) -> str:
@@ -59,16 +60,16 @@ def _die_with_parent(parent_pid: int) -> None:
             import ctypes
 
             libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, signal.SIGKILL, 0, 0, 0)   # 1 = PR_SET_PDEATHSIG
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
         except (OSError, AttributeError):
-            pass   # the watchdog below still covers it
+            pass  # the watchdog below still covers it
     if os.getppid() != parent_pid:
         os._exit(1)
 
     def watch() -> None:
         while True:
             if os.getppid() != parent_pid:
-                os._exit(1)   # no clean-up: nothing more may reach the run folder
+                os._exit(1)  # no clean-up: nothing more may reach the run folder
             time.sleep(_PARENT_POLL)
 
     threading.Thread(target=watch, name="vprsearch-parent-watch", daemon=True).start()
@@ -87,8 +88,8 @@ def _worker_main(conn: mpc.Connection, parent_pid: int | None = None) -> None:
 
     if parent_pid is not None:
         _die_with_parent(parent_pid)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C goes to the driver, which stops us
-    try:   # keep the driver's stdout for its own output
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the driver, which stops us
+    try:  # keep the driver's stdout for its own output
         os.dup2(2, 1)
     except OSError:
         pass
@@ -97,7 +98,7 @@ def _worker_main(conn: mpc.Connection, parent_pid: int | None = None) -> None:
         try:
             msg = conn.recv_bytes()
         except (EOFError, OSError):
-            return   # the driver went away
+            return  # the driver went away
         t0 = time.perf_counter()
         try:
             task = pickle.loads(msg)
@@ -108,7 +109,7 @@ def _worker_main(conn: mpc.Connection, parent_pid: int | None = None) -> None:
             if task is None:
                 return
             if parent_pid is not None and os.getppid() != parent_pid:
-                os._exit(1)   # the driver is gone: never start writing into its run
+                os._exit(1)  # the driver is gone: never start writing into its run
             conn.send_bytes(pickle.dumps(("start",)))
             _key, fn, args, kwargs = task
             try:
@@ -119,8 +120,9 @@ def _worker_main(conn: mpc.Connection, parent_pid: int | None = None) -> None:
         try:
             data = pickle.dumps(reply)
         except Exception as exc:  # noqa: BLE001
-            data = pickle.dumps(("failed", "the task's return value cannot be pickled: "
-                                 + format_exception(exc), reply[-1]))
+            data = pickle.dumps(
+                ("failed", "the task's return value cannot be pickled: " + format_exception(exc), reply[-1])
+            )
         sys.stdout.flush()
         conn.send_bytes(data)
 
@@ -142,6 +144,7 @@ def _kill_processes(procs: list) -> None:
 @dataclass
 class _Task:
     """A task on a process worker: sent at ``sent``; ``started`` once the worker says so."""
+
     key: int
     limit: float | None
     sent: float
@@ -175,13 +178,16 @@ class ProcessExecutor(Executor):
 
     kind = "process"
 
-    def __init__(self, workers: int = 1, threads_per_worker: int | None = None,
-                 worker_env: Sequence[Mapping[str, str]] | None = None) -> None:
+    def __init__(
+        self,
+        workers: int = 1,
+        threads_per_worker: int | None = None,
+        worker_env: Sequence[Mapping[str, str]] | None = None,
+    ) -> None:
         if problem := count_error("workers", workers):
             raise ValueError(problem)
         if worker_env is not None and len(worker_env) != workers:
-            raise ValueError(f"worker_env must hold one environment per worker ({workers}), "
-                             f"got {len(worker_env)}")
+            raise ValueError(f"worker_env must hold one environment per worker ({workers}), got {len(worker_env)}")
         if threads_per_worker is None:
             threads_per_worker = max(1, (os.cpu_count() or 1) // workers)
         if problem := count_error("threads_per_worker", threads_per_worker):
@@ -191,7 +197,7 @@ class ProcessExecutor(Executor):
         # worker i's own variables (its GPU: CUDA_VISIBLE_DEVICES), kept by its slot
         self.worker_env = None if worker_env is None else [dict(e) for e in worker_env]
         self._ctx = mp.get_context("spawn")
-        self._procs: list = []   # every live child, for the at-exit finalizer
+        self._procs: list = []  # every live child, for the at-exit finalizer
         self._ready: list[TaskOutcome] = []
         self._closed = False
         # Runs before multiprocessing's own at-exit join of non-daemon children
@@ -202,10 +208,9 @@ class ProcessExecutor(Executor):
 
     def _start_worker(self, index: int) -> _Slot:
         parent, child = self._ctx.Pipe(duplex=True)
-        proc = self._ctx.Process(target=_worker_main, args=(child, os.getpid()),
-                                 name=f"vprsearch-process-{index}")
+        proc = self._ctx.Process(target=_worker_main, args=(child, os.getpid()), name=f"vprsearch-process-{index}")
         env = {v: str(self.threads_per_worker) for v in THREAD_ENV_VARS}
-        if self.worker_env is not None:   # a replaced worker keeps its slot's GPU
+        if self.worker_env is not None:  # a replaced worker keeps its slot's GPU
             env.update(self.worker_env[index - 1])
         # The spawned interpreter inherits os.environ at exec time, i.e. before it
         # imports anything: the only point where BLAS/OpenMP thread counts are read.
@@ -234,36 +239,38 @@ class ProcessExecutor(Executor):
         self._slots[self._slots.index(slot)] = fresh
         return fresh
 
-    def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None,
-               **kwargs: Any) -> None:
+    def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None, **kwargs: Any) -> None:
         limit = self._check_submit(key, {s.task.key for s in self._slots if s.task}, timeout)
         try:
             data = pickle.dumps((key, fn, args, kwargs))
         except Exception as exc:
-            raise TypeError(f"process executor: task {key}: fn and its arguments must be picklable "
-                            f"(module-level functions, plain data); {fn!r}: "
-                            f"{type(exc).__name__}: {exc}") from exc
+            raise TypeError(
+                f"process executor: task {key}: fn and its arguments must be picklable "
+                f"(module-level functions, plain data); {fn!r}: "
+                f"{type(exc).__name__}: {exc}"
+            ) from exc
         slot = next(s for s in self._slots if s.task is None)
-        for attempt in (0, 1):   # a worker that died while idle is replaced, once
+        for attempt in (0, 1):  # a worker that died while idle is replaced, once
             if not slot.proc.is_alive():
                 slot = self._replace(slot)
             try:
                 slot.conn.send_bytes(data)
                 break
-            except OSError:   # BrokenPipeError: it died just now
+            except OSError:  # BrokenPipeError: it died just now
                 if attempt:
-                    raise ExecutorError(f"process executor: cannot send task {key} to a fresh "
-                                        f"worker {slot.name}") from None
+                    raise ExecutorError(
+                        f"process executor: cannot send task {key} to a fresh worker {slot.name}"
+                    ) from None
                 _kill_processes([slot.proc])
         slot.task = _Task(key, limit, sent=time.monotonic())
 
-    def _finish(self, slot: _Slot, status: str, value: Any = None, reason: str | None = None,
-                seconds: float | None = None) -> None:
+    def _finish(
+        self, slot: _Slot, status: str, value: Any = None, reason: str | None = None, seconds: float | None = None
+    ) -> None:
         task = slot.task
-        if seconds is None:   # time-out, death: the driver's clock
+        if seconds is None:  # time-out, death: the driver's clock
             seconds = time.monotonic() - (task.started if task.started is not None else task.sent)
-        self._ready.append(TaskOutcome(task.key, status, value=value, reason=reason,
-                                       seconds=seconds, worker=slot.name))
+        self._ready.append(TaskOutcome(task.key, status, value=value, reason=reason, seconds=seconds, worker=slot.name))
         slot.task = None
 
     def _collect(self, slot: _Slot) -> None:
@@ -279,8 +286,9 @@ class ProcessExecutor(Executor):
             try:
                 msg = pickle.loads(data)
             except Exception as exc:  # noqa: BLE001 - e.g. a result class the driver cannot import
-                self._finish(slot, "failed", reason="cannot load the task's result in the driver: "
-                             + format_exception(exc))
+                self._finish(
+                    slot, "failed", reason="cannot load the task's result in the driver: " + format_exception(exc)
+                )
                 return
             if msg[0] == "start":
                 slot.task.started = time.monotonic()
@@ -297,7 +305,7 @@ class ProcessExecutor(Executor):
         for s in list(self._slots):
             if s.task is None or s.task.deadline is None or now < s.task.deadline:
                 continue
-            self._collect(s)   # a reply that came in just in time still counts
+            self._collect(s)  # a reply that came in just in time still counts
             if s.task is not None:
                 extra = "" if s.task.started is not None else " (the worker had not started the task)"
                 self._finish(s, "timeout", reason=timeout_reason(s.task.limit) + extra)
@@ -337,7 +345,7 @@ class ProcessExecutor(Executor):
             while self.in_flight:
                 kept += self.wait()
             self._ready = kept + self._ready
-            for s in self._slots:   # ask politely; the kill below reaps stragglers
+            for s in self._slots:  # ask politely; the kill below reaps stragglers
                 try:
                     s.conn.send_bytes(pickle.dumps(None))
                 except OSError:
@@ -350,5 +358,3 @@ class ProcessExecutor(Executor):
             s.task = None
         self._closed = True
         self._finalizer.cancel()
-
-

@@ -1,4 +1,5 @@
 """The ``serial`` executor: one task at a time, in the driver's own thread."""
+
 from __future__ import annotations
 
 import os
@@ -22,8 +23,7 @@ class SerialExecutor(Executor):
         self._ready: list[TaskOutcome] = []
         self._closed = False
 
-    def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None,
-               **kwargs: Any) -> None:
+    def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None, **kwargs: Any) -> None:
         limit = self._check_submit(key, {self._queued[0]} if self._queued else set(), timeout)
         if not callable(fn):
             raise TypeError(f"fn must be callable, got {fn!r}")
@@ -45,9 +45,14 @@ class SerialExecutor(Executor):
                 out = TaskOutcome(key, "ok", value=value, worker=worker)
             out.seconds = time.perf_counter() - t0
             if limit is not None and out.seconds > limit:
-                out = TaskOutcome(key, "timeout", reason=timeout_reason(limit)
-                                  + f" (serial executor: checked after the task ended, it took "
-                                  f"{out.seconds:.2f} s)", seconds=out.seconds, worker=worker)
+                out = TaskOutcome(
+                    key,
+                    "timeout",
+                    reason=timeout_reason(limit) + f" (serial executor: checked after the task ended, it took "
+                    f"{out.seconds:.2f} s)",
+                    seconds=out.seconds,
+                    worker=worker,
+                )
             self._queued = None
             self._ready.append(out)
         ready, self._ready = self._ready, []
@@ -62,4 +67,3 @@ class SerialExecutor(Executor):
             self.wait()
         self._queued = None
         self._closed = True
-

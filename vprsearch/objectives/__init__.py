@@ -18,6 +18,7 @@ Two hooks per kind:
   kind: its packed model on the test split, under ``"test"``). A custom objective
   provides its own by carrying a ``best_trial_report`` attribute.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -33,8 +34,14 @@ from .registry import (
     resolve,
 )
 
-__all__ = ["BestTrialReport", "best_trial_hook", "default_objective", "objective_kind",
-           "register_model", "register_objective_kind"]
+__all__ = [
+    "BestTrialReport",
+    "best_trial_hook",
+    "default_objective",
+    "objective_kind",
+    "register_model",
+    "register_objective_kind",
+]
 
 BestTrialReport = Callable[[Any, Path], "dict | None"]
 
@@ -52,9 +59,12 @@ def default_objective(space: Any, seed: int, run_dir: str | Path | None = None) 
     """
     kind = kind_of(space.objective)
     if kind is None:
-        raise ObjectiveSpecError("objective", f"space {space.name!r} names no objective kind "
-                                 f"(model, function, ...): run it with its callable, "
-                                 f"Study(space, objective=fn)")
+        raise ObjectiveSpecError(
+            "objective",
+            f"space {space.name!r} names no objective kind "
+            f"(model, function, ...): run it with its callable, "
+            f"Study(space, objective=fn)",
+        )
     return resolve(kind.build)(space, seed, run_dir)
 
 

@@ -22,6 +22,7 @@ reason hidden in ``leaderboard.json``:
 
 Model checks import torch (through the VPR objective); function checks do not.
 """
+
 from __future__ import annotations
 
 import os
@@ -35,7 +36,7 @@ __all__ = ["ConfigError", "allowed_config_keys", "check_settings", "check_space"
 # split_config (objectives/vpr.py) keeps "threads" out of the model config: a
 # per-trial torch thread count, read by run_trial.
 _RUNTIME_KEYS = {"threads": None, "device": "auto", "precision": None, "deterministic": False}
-_DATA_SCAN_DEPTH = 3     # folder levels searched for images (layouts nest at most 2 deep)
+_DATA_SCAN_DEPTH = 3  # folder levels searched for images (layouts nest at most 2 deep)
 
 
 class ConfigError(ValueError, VprsearchError):
@@ -47,8 +48,14 @@ def allowed_config_keys(model: str) -> dict[str, Any]:
     from ..vpr.build import config_keys
     from .vpr import DATA_DEFAULTS, EVAL_DEFAULTS, RECORD_DEFAULTS, TRAIN_DEFAULTS
 
-    return {**config_keys(model), **TRAIN_DEFAULTS, **EVAL_DEFAULTS, **DATA_DEFAULTS, **RECORD_DEFAULTS,
-            **_RUNTIME_KEYS}
+    return {
+        **config_keys(model),
+        **TRAIN_DEFAULTS,
+        **EVAL_DEFAULTS,
+        **DATA_DEFAULTS,
+        **RECORD_DEFAULTS,
+        **_RUNTIME_KEYS,
+    }
 
 
 def _type_ok(value: Any, default: Any) -> bool:
@@ -69,8 +76,14 @@ def _type_ok(value: Any, default: Any) -> bool:
 
 
 def _kind(default: Any) -> str:
-    return {bool: "true or false", int: "an integer", float: "a number", str: "a string",
-            list: "a list", tuple: "a list"}.get(type(default), type(default).__name__)
+    return {
+        bool: "true or false",
+        int: "an integer",
+        float: "a number",
+        str: "a string",
+        list: "a list",
+        tuple: "a list",
+    }.get(type(default), type(default).__name__)
 
 
 def check_settings(objective: dict, settings: dict[str, Any], where: str) -> None:
@@ -79,24 +92,28 @@ def check_settings(objective: dict, settings: dict[str, Any], where: str) -> Non
     ``where`` prefixes each message: ``"--set"`` (the message then shows
     ``--set key=value``) or a key path such as ``"search_spaces/x.yaml: fixed"``.
     """
+
     def name(key: str, value: Any) -> str:
         return f"--set {key}={value}" if where == "--set" else f"{where}.{key}"
 
     _require_kind(objective, where.rpartition(": ")[0] or where)
     if "function" in objective:
         for key, value in settings.items():
-            raise ConfigError(f"{name(key, value)}: a benchmark function "
-                              f"({objective['function']}) takes no settings; search or drop it")
+            raise ConfigError(
+                f"{name(key, value)}: a benchmark function "
+                f"({objective['function']}) takes no settings; search or drop it"
+            )
         return
     model = objective["model"]
     allowed = allowed_config_keys(model)
     for key, value in settings.items():
         if key not in allowed:
-            raise ConfigError(f"{name(key, value)}: unknown setting for model {model}; "
-                              f"allowed: {sorted(allowed)}")
+            raise ConfigError(f"{name(key, value)}: unknown setting for model {model}; allowed: {sorted(allowed)}")
         if not _type_ok(value, allowed[key]):
-            raise ConfigError(f"{name(key, value)}: must be {_kind(allowed[key])} (like its "
-                              f"default {allowed[key]!r}), got {type(value).__name__} {value!r}")
+            raise ConfigError(
+                f"{name(key, value)}: must be {_kind(allowed[key])} (like its "
+                f"default {allowed[key]!r}), got {type(value).__name__} {value!r}"
+            )
 
 
 def _require_kind(objective: dict, where: str) -> None:
@@ -104,9 +121,11 @@ def _require_kind(objective: dict, where: str) -> None:
     from .registry import kind_of
 
     if kind_of(objective) is None:
-        raise ConfigError(f"{where}: objective names no model or function; a space with only "
-                          f"a score and a direction runs from Python, as "
-                          f"Study(space, objective=callable)")
+        raise ConfigError(
+            f"{where}: objective names no model or function; a space with only "
+            f"a score and a direction runs from Python, as "
+            f"Study(space, objective=callable)"
+        )
 
 
 def check_space(space: Any) -> None:
@@ -116,9 +135,11 @@ def check_space(space: Any) -> None:
     if "function" in space.objective:
         for p in space.params:
             if type(p).__name__ != "FloatParam" or p.log:
-                raise ConfigError(f"{src}: params.{p.name}: a benchmark function's coordinates "
-                                  f"are linear floats (type: float, no log); got "
-                                  f"{p.to_dict()}")
+                raise ConfigError(
+                    f"{src}: params.{p.name}: a benchmark function's coordinates "
+                    f"are linear floats (type: float, no log); got "
+                    f"{p.to_dict()}"
+                )
         check_settings(space.objective, space.fixed, f"{src}: fixed")
         return
     check_settings(space.objective, space.fixed, f"{src}: fixed")
@@ -126,8 +147,7 @@ def check_space(space: Any) -> None:
     allowed = allowed_config_keys(model)
     for p in space.params:
         if p.name not in allowed:
-            raise ConfigError(f"{src}: params.{p.name}: unknown setting for model {model}; "
-                              f"allowed: {sorted(allowed)}")
+            raise ConfigError(f"{src}: params.{p.name}: unknown setting for model {model}; allowed: {sorted(allowed)}")
     _check_build(space)
     if "path" in space.data:
         check_data(space.data)
@@ -147,8 +167,9 @@ def _check_build(space: Any) -> None:
     except (ValueError, TypeError, KeyError) as e:
         fixed = {k: v for k, v in space.fixed.items() if k in model_cfg}
         msg = " ".join(str(e).split())[:300]
-        raise ConfigError(f"{space.source}: fixed settings {fixed} do not build a {model}: "
-                          f"{type(e).__name__}: {msg}") from None
+        raise ConfigError(
+            f"{space.source}: fixed settings {fixed} do not build a {model}: {type(e).__name__}: {msg}"
+        ) from None
 
 
 def check_data(spec: dict) -> None:
@@ -162,8 +183,7 @@ def check_data(spec: dict) -> None:
         raise ConfigError(str(e)) from None
     root = Path(spec["path"])
     if not root.is_dir():
-        raise ConfigError(str(DataError(f"folder not found: {root} (give --data a dataset "
-                                        f"folder)")))
+        raise ConfigError(str(DataError(f"folder not found: {root} (give --data a dataset folder)")))
     if not os.access(root, os.R_OK | os.X_OK):
         raise ConfigError(f"{root}: data folder is not readable (check its permissions)")
     errors: list[str] = []
@@ -174,7 +194,8 @@ def check_data(spec: dict) -> None:
             dirs.clear()
     else:
         why = f" ({errors[0]})" if errors else ""
-        raise ConfigError(str(DataError(f"no images ({', '.join(IMAGE_EXTENSIONS)}) in folder "
-                                        f"{root} or its sub-folders{why}")))
-    if errors:   # an unreadable sub-folder: its images would be missing from the data set
+        raise ConfigError(
+            str(DataError(f"no images ({', '.join(IMAGE_EXTENSIONS)}) in folder {root} or its sub-folders{why}"))
+        )
+    if errors:  # an unreadable sub-folder: its images would be missing from the data set
         raise ConfigError(f"{root}: part of the data folder cannot be read: {errors[0]}")

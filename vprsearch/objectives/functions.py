@@ -42,6 +42,7 @@ unless given):
 The shift and rotation come from ``np.random.SeedSequence([seed, dim, crc32(name)])``:
 same seed, same problem; each seed, a different problem.
 """
+
 from __future__ import annotations
 
 import math
@@ -54,12 +55,19 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.stats import ortho_group
 
-__all__ = ["BenchmarkFunction", "FunctionProblem", "FunctionObjective", "FUNCTIONS",
-           "VARIANTS", "make_function", "function_objective"]
+__all__ = [
+    "BenchmarkFunction",
+    "FunctionProblem",
+    "FunctionObjective",
+    "FUNCTIONS",
+    "VARIANTS",
+    "make_function",
+    "function_objective",
+]
 
 VARIANTS = ("origin", "shifted", "shifted_rotated", "asymmetric")
-_SHIFT_FRACTION = 0.8      # o within the inner 80 % of the box (Kudela 2022)
-_ASYM_LOWER = 0.25         # asymmetric box: [0.25 lb, ub]
+_SHIFT_FRACTION = 0.8  # o within the inner 80 % of the box (Kudela 2022)
+_ASYM_LOWER = 0.25  # asymmetric box: [0.25 lb, ub]
 
 Array = np.ndarray
 
@@ -72,6 +80,7 @@ class BenchmarkFunction:
     both map x [..., d] -> [...]. The optimum is ``x* = x_opt * ones(d)`` with value
     ``f* = f_opt_per_dim * d``; the classic box is ``[lb, ub]^d``.
     """
+
     name: str
     fn: Callable[[Array], Array]
     centred: Callable[[Array], Array]
@@ -106,8 +115,7 @@ def _schwefel_1_2(x: Array) -> Array:
 
 
 def _rosenbrock(x: Array) -> Array:
-    return np.sum(100.0 * (x[..., 1:] - x[..., :-1] ** 2) ** 2 + (x[..., :-1] - 1.0) ** 2,
-                  axis=-1)
+    return np.sum(100.0 * (x[..., 1:] - x[..., :-1] ** 2) ** 2 + (x[..., :-1] - 1.0) ** 2, axis=-1)
 
 
 def _rastrigin(x: Array) -> Array:
@@ -136,7 +144,7 @@ def _step(x: Array) -> Array:
 def _quartic(x: Array) -> Array:
     # Yao et al.'s f7 without its random[0, 1) noise term (deterministic here).
     i = np.arange(1, x.shape[-1] + 1)
-    return np.sum(i * x ** 4, axis=-1)
+    return np.sum(i * x**4, axis=-1)
 
 
 def _schwefel_2_26(x: Array) -> Array:
@@ -144,15 +152,20 @@ def _schwefel_2_26(x: Array) -> Array:
 
 
 def _styblinski_tang(x: Array) -> Array:
-    return 0.5 * np.sum(x ** 4 - 16.0 * x * x + 5.0 * x, axis=-1)
+    return 0.5 * np.sum(x**4 - 16.0 * x * x + 5.0 * x, axis=-1)
 
 
 # Optima to full double precision (roots of the first derivative).
-_ST_C = brentq(lambda t: 4 * t ** 3 - 32 * t + 5, -3.5, -2.5, xtol=1e-300, rtol=1e-15)
-_SW_C = brentq(lambda t: math.sin(math.sqrt(t)) + 0.5 * math.sqrt(t) * math.cos(math.sqrt(t)),
-               400.0, 440.0, xtol=1e-300, rtol=1e-15)
-_SW_S = _SW_C * math.sin(math.sqrt(_SW_C))          # 418.9828872724...
-_ST_F = 0.5 * (_ST_C ** 4 - 16 * _ST_C ** 2 + 5 * _ST_C)   # -39.1661657037...
+_ST_C = brentq(lambda t: 4 * t**3 - 32 * t + 5, -3.5, -2.5, xtol=1e-300, rtol=1e-15)
+_SW_C = brentq(
+    lambda t: math.sin(math.sqrt(t)) + 0.5 * math.sqrt(t) * math.cos(math.sqrt(t)),
+    400.0,
+    440.0,
+    xtol=1e-300,
+    rtol=1e-15,
+)
+_SW_S = _SW_C * math.sin(math.sqrt(_SW_C))  # 418.9828872724...
+_ST_F = 0.5 * (_ST_C**4 - 16 * _ST_C**2 + 5 * _ST_C)  # -39.1661657037...
 
 
 def _rosenbrock_centred(z: Array) -> Array:
@@ -179,35 +192,57 @@ def _schwefel_2_26_centred(z: Array) -> Array:
     return np.maximum(np.sum(_SW_S - s, axis=-1), 0.0)
 
 
-def _spec(name: str, fn: Callable, lb: float, ub: float, formula: str, **kw: Any
-          ) -> BenchmarkFunction:
-    return BenchmarkFunction(name=name, fn=fn, centred=kw.pop("centred", fn), lb=lb, ub=ub,
-                             formula=formula, **kw)
+def _spec(name: str, fn: Callable, lb: float, ub: float, formula: str, **kw: Any) -> BenchmarkFunction:
+    return BenchmarkFunction(name=name, fn=fn, centred=kw.pop("centred", fn), lb=lb, ub=ub, formula=formula, **kw)
 
 
-FUNCTIONS: dict[str, BenchmarkFunction] = {f.name: f for f in (
-    _spec("sphere", _sphere, -100.0, 100.0, "sum x_i^2"),
-    _spec("schwefel_2_22", _schwefel_2_22, -10.0, 10.0, "sum |x_i| + prod |x_i|"),
-    _spec("schwefel_1_2", _schwefel_1_2, -100.0, 100.0, "sum_i (sum_{j<=i} x_j)^2"),
-    _spec("rosenbrock", _rosenbrock, -30.0, 30.0,
-          "sum 100 (x_{i+1} - x_i^2)^2 + (x_i - 1)^2", centred=_rosenbrock_centred,
-          x_opt=1.0, min_dim=2, recentring="x* = 1: g(z) = f(z + 1); box [-30, 30] kept for z"),
-    _spec("rastrigin", _rastrigin, -5.12, 5.12, "sum x_i^2 - 10 cos(2 pi x_i) + 10"),
-    _spec("ackley", _ackley, -32.0, 32.0,
-          "-20 exp(-0.2 sqrt(mean x^2)) - exp(mean cos 2 pi x) + 20 + e"),
-    _spec("griewank", _griewank, -600.0, 600.0,
-          "sum x_i^2 / 4000 - prod cos(x_i / sqrt i) + 1"),
-    _spec("step", _step, -100.0, 100.0, "sum floor(x_i + 0.5)^2"),
-    _spec("quartic", _quartic, -1.28, 1.28, "sum i x_i^4 (no noise)"),
-    _spec("schwefel_2_26", _schwefel_2_26, -500.0, 500.0, "-sum x_i sin sqrt|x_i|",
-          centred=_schwefel_2_26_centred, x_opt=_SW_C, f_opt_per_dim=-_SW_S,
-          recentring="x* = 420.9687: g(z) = f(z + x*) - f*, CEC 2014 fold outside "
-                     "[-500, 500]; box [-500, 500] kept for z"),
-    _spec("styblinski_tang", _styblinski_tang, -5.0, 5.0, "0.5 sum x_i^4 - 16 x_i^2 + 5 x_i",
-          centred=_styblinski_tang_centred, x_opt=_ST_C, f_opt_per_dim=_ST_F,
-          recentring="x* = -2.903534: g(z) = f(z + x*) - f* (exact Taylor form); "
-                     "box [-5, 5] kept for z"),
-)}
+FUNCTIONS: dict[str, BenchmarkFunction] = {
+    f.name: f
+    for f in (
+        _spec("sphere", _sphere, -100.0, 100.0, "sum x_i^2"),
+        _spec("schwefel_2_22", _schwefel_2_22, -10.0, 10.0, "sum |x_i| + prod |x_i|"),
+        _spec("schwefel_1_2", _schwefel_1_2, -100.0, 100.0, "sum_i (sum_{j<=i} x_j)^2"),
+        _spec(
+            "rosenbrock",
+            _rosenbrock,
+            -30.0,
+            30.0,
+            "sum 100 (x_{i+1} - x_i^2)^2 + (x_i - 1)^2",
+            centred=_rosenbrock_centred,
+            x_opt=1.0,
+            min_dim=2,
+            recentring="x* = 1: g(z) = f(z + 1); box [-30, 30] kept for z",
+        ),
+        _spec("rastrigin", _rastrigin, -5.12, 5.12, "sum x_i^2 - 10 cos(2 pi x_i) + 10"),
+        _spec("ackley", _ackley, -32.0, 32.0, "-20 exp(-0.2 sqrt(mean x^2)) - exp(mean cos 2 pi x) + 20 + e"),
+        _spec("griewank", _griewank, -600.0, 600.0, "sum x_i^2 / 4000 - prod cos(x_i / sqrt i) + 1"),
+        _spec("step", _step, -100.0, 100.0, "sum floor(x_i + 0.5)^2"),
+        _spec("quartic", _quartic, -1.28, 1.28, "sum i x_i^4 (no noise)"),
+        _spec(
+            "schwefel_2_26",
+            _schwefel_2_26,
+            -500.0,
+            500.0,
+            "-sum x_i sin sqrt|x_i|",
+            centred=_schwefel_2_26_centred,
+            x_opt=_SW_C,
+            f_opt_per_dim=-_SW_S,
+            recentring="x* = 420.9687: g(z) = f(z + x*) - f*, CEC 2014 fold outside "
+            "[-500, 500]; box [-500, 500] kept for z",
+        ),
+        _spec(
+            "styblinski_tang",
+            _styblinski_tang,
+            -5.0,
+            5.0,
+            "0.5 sum x_i^4 - 16 x_i^2 + 5 x_i",
+            centred=_styblinski_tang_centred,
+            x_opt=_ST_C,
+            f_opt_per_dim=_ST_F,
+            recentring="x* = -2.903534: g(z) = f(z + x*) - f* (exact Taylor form); box [-5, 5] kept for z",
+        ),
+    )
+}
 
 
 # ------------------------------------------------------------- problems
@@ -219,6 +254,7 @@ class FunctionProblem:
     unshifted), ``rotation`` R [d, d] (None = identity); the optimum (error 0) is at
     ``optimum`` = o.
     """
+
     name: str
     variant: str
     dim: int
@@ -236,12 +272,11 @@ class FunctionProblem:
     def __call__(self, x: Array | list) -> Any:
         x = np.asarray(x, dtype=float)
         if x.ndim == 0 or x.shape[-1] != self.dim:
-            raise ValueError(f"{self.name} ({self.variant}) has {self.dim} dimensions, got "
-                             f"x of shape {x.shape}")
-        z = x - self.shift                          # [..., d]
+            raise ValueError(f"{self.name} ({self.variant}) has {self.dim} dimensions, got x of shape {x.shape}")
+        z = x - self.shift  # [..., d]
         if self.rotation is not None:
-            z = z @ self.rotation.T                 # [..., d]: R (x - o) for each point
-        e = self.function.centred(z)                # [...]
+            z = z @ self.rotation.T  # [..., d]: R (x - o) for each point
+        e = self.function.centred(z)  # [...]
         return float(e) if e.ndim == 0 else e
 
 
@@ -250,9 +285,15 @@ def _problem_rng(name: str, dim: int, seed: int, stream: int) -> np.random.Gener
     return np.random.default_rng(ss)
 
 
-def make_function(name: str, dim: int, variant: str = "origin", seed: int = 0, *,
-                  lb: Array | list | float | None = None,
-                  ub: Array | list | float | None = None) -> FunctionProblem:
+def make_function(
+    name: str,
+    dim: int,
+    variant: str = "origin",
+    seed: int = 0,
+    *,
+    lb: Array | list | float | None = None,
+    ub: Array | list | float | None = None,
+) -> FunctionProblem:
     """Build a problem (see the module docstring for the variants).
 
     ``lb``/``ub`` override the box (default: the classic box, or ``[0.25 lb, ub]`` for
@@ -278,13 +319,17 @@ def make_function(name: str, dim: int, variant: str = "origin", seed: int = 0, *
         u = _problem_rng(name, dim, seed, 0).uniform(-1.0, 1.0, dim)
         shift = mid + _SHIFT_FRACTION * half * u
     if variant == "shifted_rotated":
-        rotation = np.asarray(ortho_group.rvs(dim, random_state=_problem_rng(name, dim, seed, 1)),
-                              dtype=float).reshape(dim, dim)
+        rotation = np.asarray(ortho_group.rvs(dim, random_state=_problem_rng(name, dim, seed, 1)), dtype=float).reshape(
+            dim, dim
+        )
     if np.any(shift < lo) or np.any(shift > hi):
-        raise ValueError(f"{name} ({variant}): the optimum {shift.tolist()} is outside the "
-                         f"box lb={lo.tolist()}, ub={hi.tolist()}; give a box containing it")
-    return FunctionProblem(name=name, variant=variant, dim=dim, seed=int(seed), lb=lo, ub=hi,
-                           shift=shift, rotation=rotation, function=spec)
+        raise ValueError(
+            f"{name} ({variant}): the optimum {shift.tolist()} is outside the "
+            f"box lb={lo.tolist()}, ub={hi.tolist()}; give a box containing it"
+        )
+    return FunctionProblem(
+        name=name, variant=variant, dim=dim, seed=int(seed), lb=lo, ub=hi, shift=shift, rotation=rotation, function=spec
+    )
 
 
 class FunctionObjective:
@@ -298,8 +343,9 @@ class FunctionObjective:
         try:
             x = np.array([params[n] for n in self.names], dtype=float)
         except KeyError as e:
-            raise ValueError(f"function objective {self.problem.name}: parameter {e.args[0]!r} "
-                             f"missing; expected {self.names}") from None
+            raise ValueError(
+                f"function objective {self.problem.name}: parameter {e.args[0]!r} missing; expected {self.names}"
+            ) from None
         return float(self.problem(x))
 
 
@@ -312,15 +358,18 @@ def function_objective(space: Any, seed: int) -> FunctionObjective:
     """
     obj = getattr(space, "objective", {})
     if "function" not in obj:
-        raise ValueError(f"space {getattr(space, 'name', space)!r}: objective {obj!r} is not "
-                         f"a function objective ({{function: NAME, variant: V}})")
+        raise ValueError(
+            f"space {getattr(space, 'name', space)!r}: objective {obj!r} is not "
+            f"a function objective ({{function: NAME, variant: V}})"
+        )
     lo, hi = [], []
     for p in space.params:
         if type(p).__name__ != "FloatParam" or getattr(p, "log", False):
-            raise ValueError(f"space {space.name!r}: parameter {p.name!r} must be a linear "
-                             f"float (type: float, log: false) to be a function coordinate")
+            raise ValueError(
+                f"space {space.name!r}: parameter {p.name!r} must be a linear "
+                f"float (type: float, log: false) to be a function coordinate"
+            )
         lo.append(p.low)
         hi.append(p.high)
-    problem = make_function(obj["function"], space.dim, obj.get("variant", "origin"), seed,
-                            lb=lo, ub=hi)
+    problem = make_function(obj["function"], space.dim, obj.get("variant", "origin"), seed, lb=lo, ub=hi)
     return FunctionObjective(problem, space.names)

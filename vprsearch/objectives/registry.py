@@ -21,6 +21,7 @@ itself (docs/architecture.md, "Extension points").
 The built-in kinds and models are registered by :mod:`vprsearch.objectives.builtin`,
 which importing :mod:`vprsearch.objectives` (or this module) loads.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -31,13 +32,25 @@ from typing import Any
 from ..errors import VprsearchError
 
 __all__ = [
-    "COMMON_FIELDS", "CUSTOM_FIELDS", "ModelEntry", "ObjectiveKind", "ObjectiveSpecError",
-    "check_objective", "kind_of", "load_plugins", "model_entry", "model_names", "objective_keys",
-    "objective_kinds", "register_model", "register_objective_kind", "resolve",
+    "COMMON_FIELDS",
+    "CUSTOM_FIELDS",
+    "ModelEntry",
+    "ObjectiveKind",
+    "ObjectiveSpecError",
+    "check_objective",
+    "kind_of",
+    "load_plugins",
+    "model_entry",
+    "model_names",
+    "objective_keys",
+    "objective_kinds",
+    "register_model",
+    "register_objective_kind",
+    "resolve",
 ]
 
-COMMON_FIELDS = ("score", "direction")     # every objective block may set these
-CUSTOM_FIELDS = ("tiebreak",)              # what a custom (callable) objective may add
+COMMON_FIELDS = ("score", "direction")  # every objective block may set these
+CUSTOM_FIELDS = ("tiebreak",)  # what a custom (callable) objective may add
 MODEL_ENTRY_POINTS = "vprsearch.models"
 _BUILTIN_MODULE = "vprsearch.objectives.builtin"
 
@@ -122,9 +135,13 @@ def register_objective_kind(kind: ObjectiveKind) -> ObjectiveKind:
     return kind
 
 
-def register_model(name: str, builder: Loader | None = None, *,
-                   config_keys: Loader | Mapping[str, Any] | None = None,
-                   description: str = "") -> ModelEntry:
+def register_model(
+    name: str,
+    builder: Loader | None = None,
+    *,
+    config_keys: Loader | Mapping[str, Any] | None = None,
+    description: str = "",
+) -> ModelEntry:
     """Let spaces name ``model: <name>``; see :class:`ModelEntry` for the arguments."""
     if not isinstance(name, str) or not name or ":" in name:
         raise ValueError(f"model name must be a non-empty string without ':', got {name!r}")
@@ -159,8 +176,7 @@ def load_plugins() -> None:
         except Exception as e:  # noqa: BLE001 - a broken plugin must not break the others
             import warnings
 
-            warnings.warn(f"model plugin {ep.name!r} ({ep.value}) failed to load: {e}",
-                          stacklevel=2)
+            warnings.warn(f"model plugin {ep.name!r} ({ep.value}) failed to load: {e}", stacklevel=2)
             continue
         if isinstance(obj, ModelEntry) and obj.name not in _MODELS:
             _MODELS[obj.name] = obj
@@ -216,17 +232,19 @@ def check_objective(obj: dict) -> ObjectiveKind | None:
     named = [k for k in kinds.values() if k.key in obj]
     if len(named) > 1:
         keys = " and ".join(repr(k.key) for k in named)
-        raise ObjectiveSpecError("objective", f"names {keys}; give one of them (or none, "
-                                 f"for a custom objective callable)")
+        raise ObjectiveSpecError(
+            "objective", f"names {keys}; give one of them (or none, for a custom objective callable)"
+        )
     kind = named[0] if named else None
     if kind is not None:
         allowed = list(kind.names())
         if obj[kind.key] not in allowed:
-            load_plugins()   # a name an installed package registers
+            load_plugins()  # a name an installed package registers
             allowed = list(kind.names())
         if obj[kind.key] not in allowed:
-            raise ObjectiveSpecError(f"objective.{kind.key}", f"unknown {kind.key} "
-                                     f"{obj[kind.key]!r}; allowed: {allowed}")
+            raise ObjectiveSpecError(
+                f"objective.{kind.key}", f"unknown {kind.key} {obj[kind.key]!r}; allowed: {allowed}"
+            )
     own = kind.fields if kind is not None else CUSTOM_FIELDS
     for name in obj:
         if name in COMMON_FIELDS or name in own or (kind is not None and name == kind.key):
@@ -246,5 +264,6 @@ def _check_custom(obj: dict) -> None:
     obj.setdefault("direction", "minimize")
     for name in ("score", *CUSTOM_FIELDS):
         if name in obj and (not isinstance(obj[name], str) or not obj[name]):
-            raise ObjectiveSpecError(f"objective.{name}", f"must be the name of a metric the "
-                                     f"objective returns, got {obj[name]!r}")
+            raise ObjectiveSpecError(
+                f"objective.{name}", f"must be the name of a metric the objective returns, got {obj[name]!r}"
+            )

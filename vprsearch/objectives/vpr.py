@@ -47,6 +47,7 @@ left in ``checkpoint_dir`` (:func:`rung_checkpoint_path`), and scores the model 
 to_epoch exactly as :func:`run_trial` scores a finished one; rungs [0, a), [a, b), ...
 end with the figures of one uninterrupted run_trial (timings aside).
 """
+
 from __future__ import annotations
 
 import csv
@@ -88,20 +89,43 @@ from ..vpr.codes import CODE_RANGES, CODES, Calibration, calibrate
 from ..vpr.losses import LOSSES
 from ..vpr.size import model_size, save_packed
 
-__all__ = ["TRAIN_DEFAULTS", "EVAL_DEFAULTS", "split_config", "run_trial", "run_trial_rung",
-           "rung_checkpoint_path", "vpr_objective", "reference_result", "cache_root", "get_data"]
+__all__ = [
+    "TRAIN_DEFAULTS",
+    "EVAL_DEFAULTS",
+    "split_config",
+    "run_trial",
+    "run_trial_rung",
+    "rung_checkpoint_path",
+    "vpr_objective",
+    "reference_result",
+    "cache_root",
+    "get_data",
+]
 
 TRAIN_DEFAULTS: dict[str, Any] = {
-    "loss": "multi_similarity", "lr": 1e-3, "batch_size": 64, "epochs": 3, "images_per_place": 4,
-    "optimizer": "adamw", "schedule": "cosine", "warmup_epochs": 1.0, "weight_decay": 1e-4,
-    "ema": 0.0, "augment": True, "input_norm": "per_image", "positive_radius": 0,
-    "ms_alpha": 2.0, "ms_beta": 50.0, "ms_base": 0.5, "ms_epsilon": 0.1, "two_stage": 0.0,
+    "loss": "multi_similarity",
+    "lr": 1e-3,
+    "batch_size": 64,
+    "epochs": 3,
+    "images_per_place": 4,
+    "optimizer": "adamw",
+    "schedule": "cosine",
+    "warmup_epochs": 1.0,
+    "weight_decay": 1e-4,
+    "ema": 0.0,
+    "augment": True,
+    "input_norm": "per_image",
+    "positive_radius": 0,
+    "ms_alpha": 2.0,
+    "ms_beta": 50.0,
+    "ms_base": 0.5,
+    "ms_epsilon": 0.1,
+    "two_stage": 0.0,
     "distill_weight": 0.0,
 }
 RECORD_DEFAULTS: dict[str, Any] = {"val_curve": False, "test_split": False}
 DEVICE_DEFAULTS: dict[str, Any] = {"device": "auto", "precision": "32", "deterministic": False}
-EVAL_DEFAULTS: dict[str, Any] = {"code": "float", "code_range": "calibrated", "minkowski_p": 2.0,
-                                 "eval_batch_size": 64}
+EVAL_DEFAULTS: dict[str, Any] = {"code": "float", "code_range": "calibrated", "minkowski_p": 2.0, "eval_batch_size": 64}
 DATA_DEFAULTS: dict[str, Any] = {"image_size": [64, 64]}
 RECALL_NS = (1, 5, 10, 20)
 REFERENCE_VERSION = 2  # 2: the metric-learning recipe
@@ -120,8 +144,14 @@ def split_config(model: str, config: dict[str, Any]) -> tuple[dict, dict, dict, 
     train = {k: config.get(k, v) for k, v in TRAIN_DEFAULTS.items()}
     ev = {k: config.get(k, v) for k, v in EVAL_DEFAULTS.items()}
     data = {k: config.get(k, v) for k, v in DATA_DEFAULTS.items()}
-    own = (set(TRAIN_DEFAULTS) | set(EVAL_DEFAULTS) | set(DATA_DEFAULTS) | set(RECORD_DEFAULTS)
-           | set(DEVICE_DEFAULTS) | {"threads"})
+    own = (
+        set(TRAIN_DEFAULTS)
+        | set(EVAL_DEFAULTS)
+        | set(DATA_DEFAULTS)
+        | set(RECORD_DEFAULTS)
+        | set(DEVICE_DEFAULTS)
+        | {"threads"}
+    )
     model_cfg = {k: v for k, v in config.items() if k not in own}
     if "image_size" in config_keys(model):  # mixer weights depend on the feature map size
         model_cfg["image_size"] = list(data["image_size"])
@@ -149,16 +179,19 @@ def raw_pixel_recall(data: VPRData) -> float:
         db = raw_pixel_descriptors(data.val.database.numpy())
         q = raw_pixel_descriptors(data.val.queries.numpy())
         _BASELINE_MEMO[data.fingerprint] = float(
-            evaluate_retrieval(db, q, data.val.positives, code="float", ns=(1,))["recall@1"])
+            evaluate_retrieval(db, q, data.val.positives, code="float", ns=(1,))["recall@1"]
+        )
     return _BASELINE_MEMO[data.fingerprint]
 
 
 def _jsonable(d: dict) -> dict:
     """``d`` without its arrays and tensors (per-query data), as strict JSON (``fileio.json_clean``)."""
+
     def drop(v):
         if isinstance(v, dict):
             return {k: drop(x) for k, x in v.items() if not isinstance(x, (np.ndarray, torch.Tensor))}
         return v
+
     return json_clean(drop(d))
 
 
@@ -188,9 +221,15 @@ def _evaluate(fitted: Fitted, split: EvalSet, ev: dict) -> dict:
     model, norm = fitted.model, fitted.input_norm
     db, enc_db = encode_images(model, split.database, ev["eval_batch_size"], norm)
     q, enc_q = encode_images(model, split.queries, ev["eval_batch_size"], norm)
-    res = evaluate_retrieval(db, q, split.positives, code=ev["code"],
-                             minkowski_p=float(ev["minkowski_p"]), ns=RECALL_NS,
-                             calibration=fitted.calibration)
+    res = evaluate_retrieval(
+        db,
+        q,
+        split.positives,
+        code=ev["code"],
+        minkowski_p=float(ev["minkowski_p"]),
+        ns=RECALL_NS,
+        calibration=fitted.calibration,
+    )
     n = len(split.database) + len(split.queries)
     res["encoding_ms_per_image"] = (enc_db * len(split.database) + enc_q * len(split.queries)) / n
     return res
@@ -220,18 +259,29 @@ def _device_of(config: dict) -> tuple[torch.device, str]:
 
 def check_choices(train_cfg: dict, ev: dict) -> None:
     """One-line errors for unknown recipe or code values (before any training)."""
-    for key, value, allowed in (("loss", train_cfg["loss"], LOSSES), ("optimizer", train_cfg["optimizer"], OPTIMIZERS),
-                                ("schedule", train_cfg["schedule"], SCHEDULES),
-                                ("input_norm", train_cfg["input_norm"], INPUT_NORMS),
-                                ("code", ev["code"], CODES), ("code_range", ev["code_range"], CODE_RANGES)):
+    for key, value, allowed in (
+        ("loss", train_cfg["loss"], LOSSES),
+        ("optimizer", train_cfg["optimizer"], OPTIMIZERS),
+        ("schedule", train_cfg["schedule"], SCHEDULES),
+        ("input_norm", train_cfg["input_norm"], INPUT_NORMS),
+        ("code", ev["code"], CODES),
+        ("code_range", ev["code_range"], CODE_RANGES),
+    ):
         if value not in allowed:
             raise TrialFailed(f"{key}: unknown value {value!r}; allowed: {', '.join(allowed)}")
 
 
-def fit(model_name: str, config: dict, data: VPRData, seed: int,
-        teacher: torch.nn.Module | None = None, distill_weight: float = 0.0,
-        epoch_hook=None, stop_epoch: int | None = None,
-        resume: TrainCheckpoint | None = None) -> Fitted:
+def fit(
+    model_name: str,
+    config: dict,
+    data: VPRData,
+    seed: int,
+    teacher: torch.nn.Module | None = None,
+    distill_weight: float = 0.0,
+    epoch_hook=None,
+    stop_epoch: int | None = None,
+    resume: TrainCheckpoint | None = None,
+) -> Fitted:
     """Build and train one configuration (no evaluation); TrialFailed if it cannot.
 
     ``stop_epoch`` / ``resume``: train one rung only (:func:`vprsearch.train.train_model`);
@@ -246,23 +296,35 @@ def fit(model_name: str, config: dict, data: VPRData, seed: int,
         raise TrialFailed(f"cannot build {model_name}: {e}") from None
     norm = InputNorm.for_training(train_cfg["input_norm"], data.train)
     device, precision = _device_of(config)
-    options = {k: train_cfg[k] for k in ("loss", "optimizer", "schedule", "ms_alpha", "ms_beta",
-                                          "ms_base", "ms_epsilon")}
+    options = {
+        k: train_cfg[k] for k in ("loss", "optimizer", "schedule", "ms_alpha", "ms_beta", "ms_base", "ms_epsilon")
+    }
     try:
-        stats = train_model(model, data.train, lr=float(train_cfg["lr"]),
-                            batch_size=int(train_cfg["batch_size"]),
-                            epochs=int(train_cfg["epochs"]), seed=seed,
-                            images_per_place=int(train_cfg["images_per_place"]),
-                            augment=bool(train_cfg["augment"]),
-                            weight_decay=float(train_cfg["weight_decay"]),
-                            warmup_epochs=float(train_cfg["warmup_epochs"]), ema=float(train_cfg["ema"]),
-                            input_norm=norm,
-                            augment_options=VPR_AUGMENT if train_cfg["input_norm"] == "per_image" else None,
-                            positive_radius=int(train_cfg["positive_radius"]),
-                            two_stage=float(train_cfg["two_stage"]), teacher=teacher,
-                            distill_weight=distill_weight if teacher is not None else 0.0,
-                            epoch_hook=epoch_hook, device=device, precision=precision,
-                            stop_epoch=stop_epoch, resume=resume, **options)
+        stats = train_model(
+            model,
+            data.train,
+            lr=float(train_cfg["lr"]),
+            batch_size=int(train_cfg["batch_size"]),
+            epochs=int(train_cfg["epochs"]),
+            seed=seed,
+            images_per_place=int(train_cfg["images_per_place"]),
+            augment=bool(train_cfg["augment"]),
+            weight_decay=float(train_cfg["weight_decay"]),
+            warmup_epochs=float(train_cfg["warmup_epochs"]),
+            ema=float(train_cfg["ema"]),
+            input_norm=norm,
+            augment_options=VPR_AUGMENT if train_cfg["input_norm"] == "per_image" else None,
+            positive_radius=int(train_cfg["positive_radius"]),
+            two_stage=float(train_cfg["two_stage"]),
+            teacher=teacher,
+            distill_weight=distill_weight if teacher is not None else 0.0,
+            epoch_hook=epoch_hook,
+            device=device,
+            precision=precision,
+            stop_epoch=stop_epoch,
+            resume=resume,
+            **options,
+        )
     except TrainingDiverged as e:
         raise TrialFailed(str(e)) from None
     except ValueError as e:  # a recipe value the loop refuses (e.g. multi_similarity with K = 1)
@@ -272,10 +334,13 @@ def fit(model_name: str, config: dict, data: VPRData, seed: int,
 
 def retrieval_figures(res: dict) -> dict:
     """The recall / PR figures of one evaluation (with Wilson 95 % intervals), as a trial records them."""
-    return {**{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},
-            **{f"recall@{n}_ci": res.get(f"recall@{n}_ci") for n in RECALL_NS},
-            "auc_pr": res["auc_pr"], "extended_precision": res["extended_precision"],
-            "precision_at_recall": {str(k): v for k, v in res["precision_at_recall"].items()}}
+    return {
+        **{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},
+        **{f"recall@{n}_ci": res.get(f"recall@{n}_ci") for n in RECALL_NS},
+        "auc_pr": res["auc_pr"],
+        "extended_precision": res["extended_precision"],
+        "precision_at_recall": {str(k): v for k, v in res["precision_at_recall"].items()},
+    }
 
 
 def _val_recall_hook(data: VPRData, ev: dict, norm_mode: str):
@@ -286,6 +351,7 @@ def _val_recall_hook(data: VPRData, ev: dict, norm_mode: str):
         db, _ = encode_images(model, data.val.database, ev["eval_batch_size"], norm)
         q, _ = encode_images(model, data.val.queries, ev["eval_batch_size"], norm)
         return float(evaluate_retrieval(db, q, data.val.positives, code="float", ns=(1,))["recall@1"])
+
     return hook
 
 
@@ -298,20 +364,37 @@ class _Rung:
     save_to: Path | None
 
 
-def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
-                       trial_dir: Path | None, teacher: torch.nn.Module | None = None,
-                       keep_weights: bool = False, rung: _Rung | None = None) -> dict:
+def _train_and_measure(
+    model_name: str,
+    config: dict,
+    data: VPRData,
+    seed: int,
+    trial_dir: Path | None,
+    teacher: torch.nn.Module | None = None,
+    keep_weights: bool = False,
+    rung: _Rung | None = None,
+) -> dict:
     """Build, train and evaluate one configuration on the validation split
     (and on the test split too when ``test_split`` is set).
 
     ``rung``: train one rung only; its checkpoint is saved before the evaluation.
     """
     train_cfg, ev, _, model_cfg = split_config(model_name, config)
-    hook = (_val_recall_hook(data, ev, train_cfg["input_norm"])
-            if config.get("val_curve", RECORD_DEFAULTS["val_curve"]) else None)
-    fitted = fit(model_name, config, data, seed, teacher=teacher,
-                 distill_weight=float(train_cfg["distill_weight"]), epoch_hook=hook,
-                 **({} if rung is None else {"stop_epoch": rung.stop, "resume": rung.resume}))
+    hook = (
+        _val_recall_hook(data, ev, train_cfg["input_norm"])
+        if config.get("val_curve", RECORD_DEFAULTS["val_curve"])
+        else None
+    )
+    fitted = fit(
+        model_name,
+        config,
+        data,
+        seed,
+        teacher=teacher,
+        distill_weight=float(train_cfg["distill_weight"]),
+        epoch_hook=hook,
+        **({} if rung is None else {"stop_epoch": rung.stop, "resume": rung.resume}),
+    )
     model, stats = fitted.model, fitted.stats
     if rung is not None:
         if rung.save_to is not None:
@@ -326,29 +409,37 @@ def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
     out = {
         **retrieval_figures(res),
         "hits@1": res.get("hits@1"),  # per-query hits, for the paired bootstrap (not stored)
-        "size_mib": size.mib, "size_bits": size.total_bits,
+        "size_mib": size.mib,
+        "size_bits": size.total_bits,
         "fp32_equivalent_mib": size.fp32_equivalent_mib,
         "classifier_mib": size.classifier_mib,
-        "train_seconds": stats.seconds, "eval_seconds": eval_seconds,
-        "epochs_run": stats.epochs, "train_steps": stats.steps,
-        "epoch_losses": stats.epoch_losses, "train_accuracy": stats.final_train_accuracy,
+        "train_seconds": stats.seconds,
+        "eval_seconds": eval_seconds,
+        "epochs_run": stats.epochs,
+        "train_steps": stats.steps,
+        "epoch_losses": stats.epoch_losses,
+        "train_accuracy": stats.final_train_accuracy,
         "encoding_ms_per_image": res["encoding_ms_per_image"],
         "matching_ms_per_query": res["matching_ms_per_query"],
         "bytes_per_descriptor": res["bytes_per_descriptor"],
         "aggregated_shape": None if shape is None else [int(v) for v in shape],
         "val_queries": int(len(data.val.queries)),
-        "device": device_name(device), "precision": precision,
+        "device": device_name(device),
+        "precision": precision,
     }
     if device.type == "cuda" and {**config, **runtime_settings()}.get("deterministic"):
-        out["deterministic"] = True   # torch's deterministic kernels were on (the CPU always is)
+        out["deterministic"] = True  # torch's deterministic kernels were on (the CPU always is)
     if keep_weights:  # a reference: its weights may teach the trials (distill_weight)
         out["_state_dict"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
     if hook is not None:
         out["val_curve"] = [float(v) for v in stats.epoch_scores]
     if config.get("test_split", RECORD_DEFAULTS["test_split"]):
         tres = _evaluate(fitted, data.test, ev)
-        out["test"] = {**retrieval_figures(tres), "queries": int(len(data.test.queries)),
-                       "database": int(len(data.test.database))}
+        out["test"] = {
+            **retrieval_figures(tres),
+            "queries": int(len(data.test.queries)),
+            "database": int(len(data.test.database)),
+        }
     if trial_dir is not None:
         trial_dir.mkdir(parents=True, exist_ok=True)
         curve = res["pr_curve"]
@@ -357,11 +448,16 @@ def _train_and_measure(model_name: str, config: dict, data: VPRData, seed: int,
             w.writerow(["recall", "precision"])
             for r, p in zip(curve["recall"], curve["precision"]):
                 w.writerow([f"{float(r):.6g}", f"{float(p):.6g}"])
-        meta = {"model": model_name, "config": model_cfg, "eval": ev,
-                "image_size": list(config.get("image_size", DATA_DEFAULTS["image_size"])),
-                "normalisation": fitted.input_norm.mode, "input_norm": fitted.input_norm.to_dict(),
-                "calibration": None if fitted.calibration is None else fitted.calibration.to_dict(),
-                "metrics": _jsonable(out)}
+        meta = {
+            "model": model_name,
+            "config": model_cfg,
+            "eval": ev,
+            "image_size": list(config.get("image_size", DATA_DEFAULTS["image_size"])),
+            "normalisation": fitted.input_norm.mode,
+            "input_norm": fitted.input_norm.to_dict(),
+            "calibration": None if fitted.calibration is None else fitted.calibration.to_dict(),
+            "metrics": _jsonable(out),
+        }
         out["packed_file_bytes"] = save_packed(model, trial_dir / "model.vprs", meta)
     return out
 
@@ -389,8 +485,9 @@ def _reference_config(model_name: str, fixed: dict, reference: dict, params: dic
     return cfg
 
 
-def _measure_reference(model_name: str, cfg: dict, data: VPRData, seed: int, mode: str,
-                       lrs: list[float]) -> tuple[dict, list[dict], dict]:
+def _measure_reference(
+    model_name: str, cfg: dict, data: VPRData, seed: int, mode: str, lrs: list[float]
+) -> tuple[dict, list[dict], dict]:
     """(metrics of the twin, the sweep: [{lr, recall@1}], its weights); hits@1 kept as a 0/1 list."""
     candidates = [dict(cfg, lr=float(lr)) for lr in lrs] if mode == "sweep" else [cfg]
     best, sweep, weights = None, [], {}
@@ -405,8 +502,15 @@ def _measure_reference(model_name: str, cfg: dict, data: VPRData, seed: int, mod
     return best, sweep, weights
 
 
-def reference_result(model_name: str, fixed: dict, reference: dict, params: dict,
-                     data: VPRData, run_dir: Path | None = None, need_weights: bool = False) -> dict:
+def reference_result(
+    model_name: str,
+    fixed: dict,
+    reference: dict,
+    params: dict,
+    data: VPRData,
+    run_dir: Path | None = None,
+    need_weights: bool = False,
+) -> dict:
     """Train (or load from cache) the full-precision twin of a trial, for BCR.
 
     ``reference.mode``:
@@ -433,12 +537,24 @@ def reference_result(model_name: str, fixed: dict, reference: dict, params: dict
     except ValueError as e:  # a model key the builder refuses: the trial's own error
         raise TrialFailed(f"cannot build {model_name}: {e}") from None
     seed = int(reference.get("seed", 0))
-    blob = json.dumps({"v": REFERENCE_VERSION, "model": model_name, "config": cfg, "mode": mode, "lrs": lrs,
-                       "seed": seed, "data": data.fingerprint}, sort_keys=True, default=str)
+    blob = json.dumps(
+        {
+            "v": REFERENCE_VERSION,
+            "model": model_name,
+            "config": cfg,
+            "mode": mode,
+            "lrs": lrs,
+            "seed": seed,
+            "data": data.fingerprint,
+        },
+        sort_keys=True,
+        default=str,
+    )
     key = hashlib.sha256(blob.encode()).hexdigest()[:20]
     places = [cache_root() / "references"]
     if run_dir is not None:
         places.insert(0, Path(run_dir) / "references")
+
     def cached(folder: Path) -> dict | None:
         f = folder / f"{key}.json"
         if not f.is_file() or (need_weights and not (folder / f"{key}.pt").is_file()):
@@ -461,10 +577,17 @@ def reference_result(model_name: str, fixed: dict, reference: dict, params: dict
                 m, sweep, weights = _measure_reference(model_name, cfg, data, seed, mode, lrs)
             except TrialFailed as e:
                 raise TrialFailed(f"full-precision reference failed: {e}") from None
-            rec = {"key": key, "model": model_name, "config": cfg, "seed": seed, "mode": mode,
-                   "sweep": sweep, "data_fingerprint": data.fingerprint,
-                   "keys": {k: params.get(k, fixed.get(k)) for k in reference.get("keys", ["depth"])},
-                   "metrics": _jsonable(m)}
+            rec = {
+                "key": key,
+                "model": model_name,
+                "config": cfg,
+                "seed": seed,
+                "mode": mode,
+                "sweep": sweep,
+                "data_fingerprint": data.fingerprint,
+                "keys": {k: params.get(k, fixed.get(k)) for k in reference.get("keys", ["depth"])},
+                "metrics": _jsonable(m),
+            }
             pt = places[-1] / f"{key}.pt"
             with atomic_path(pt) as tmp:
                 torch.save(weights, tmp)
@@ -479,8 +602,7 @@ def _store(rec: dict, places: list[Path]) -> None:
         folder.mkdir(parents=True, exist_ok=True)
         f = folder / f"{rec['key']}.json"
         if not f.is_file():
-            atomic_write_text(f, json.dumps({k: v for k, v in rec.items() if k != "weights"},
-                                            indent=1, sort_keys=True))
+            atomic_write_text(f, json.dumps({k: v for k, v in rec.items() if k != "weights"}, indent=1, sort_keys=True))
         src, dst = rec.get("weights"), folder / f"{rec['key']}.pt"
         if src and Path(src) != dst and not dst.is_file():
             with atomic_path(dst) as tmp:
@@ -491,24 +613,43 @@ def reference_teacher(model_name: str, rec: dict, data: VPRData) -> torch.nn.Mod
     """The full-precision twin of a reference record, rebuilt with its trained weights."""
     if not rec.get("weights"):
         raise TrialFailed(f"reference {rec['key']}: no stored weights to distil from")
-    model = build_model(model_name, split_config(model_name, rec["config"])[3],
-                        num_places=data.train.num_places)
+    model = build_model(model_name, split_config(model_name, rec["config"])[3], num_places=data.train.num_places)
     model.load_state_dict(torch.load(rec["weights"], weights_only=True, map_location="cpu"))
     return model.eval()
 
 
-def run_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed: int, *,
-              reference: dict | None = None, bcr_eps: float = 1e-3, bcr_floor: str = "noise",
-              data_seed: int = 0,
-              trial_dir: str | Path | None = None, run_dir: str | Path | None = None) -> dict:
+def run_trial(
+    model_name: str,
+    params: dict,
+    fixed: dict,
+    data_spec: dict,
+    seed: int,
+    *,
+    reference: dict | None = None,
+    bcr_eps: float = 1e-3,
+    bcr_floor: str = "noise",
+    data_seed: int = 0,
+    trial_dir: str | Path | None = None,
+    run_dir: str | Path | None = None,
+) -> dict:
     """Train and score one configuration; returns every figure (JSON-able).
 
     Raises :class:`~vprsearch.study.TrialFailed` when the configuration cannot be
     built or its training diverges.
     """
-    return _scored_trial(model_name, params, fixed, data_spec, seed, reference=reference,
-                         bcr_eps=bcr_eps, bcr_floor=bcr_floor, data_seed=data_seed,
-                         trial_dir=trial_dir, run_dir=run_dir)
+    return _scored_trial(
+        model_name,
+        params,
+        fixed,
+        data_spec,
+        seed,
+        reference=reference,
+        bcr_eps=bcr_eps,
+        bcr_floor=bcr_floor,
+        data_seed=data_seed,
+        trial_dir=trial_dir,
+        run_dir=run_dir,
+    )
 
 
 def rung_checkpoint_path(checkpoint_dir: str | Path, epoch: int) -> Path:
@@ -516,11 +657,23 @@ def rung_checkpoint_path(checkpoint_dir: str | Path, epoch: int) -> Path:
     return Path(checkpoint_dir) / f"epoch_{int(epoch):04d}.pt"
 
 
-def run_trial_rung(model_name: str, params: dict, fixed: dict, data_spec: dict, seed: int, *,
-                   from_epoch: int, to_epoch: int, checkpoint_dir: str | Path,
-                   reference: dict | None = None, bcr_eps: float = 1e-3, bcr_floor: str = "noise",
-                   data_seed: int = 0, trial_dir: str | Path | None = None,
-                   run_dir: str | Path | None = None) -> dict:
+def run_trial_rung(
+    model_name: str,
+    params: dict,
+    fixed: dict,
+    data_spec: dict,
+    seed: int,
+    *,
+    from_epoch: int,
+    to_epoch: int,
+    checkpoint_dir: str | Path,
+    reference: dict | None = None,
+    bcr_eps: float = 1e-3,
+    bcr_floor: str = "noise",
+    data_seed: int = 0,
+    trial_dir: str | Path | None = None,
+    run_dir: str | Path | None = None,
+) -> dict:
     """Train epochs [from_epoch, to_epoch) of a trial's schedule and score it at to_epoch.
 
     The schedule is the configuration's ``epochs`` (the max fidelity: warm-up, cosine,
@@ -548,39 +701,70 @@ def run_trial_rung(model_name: str, params: dict, fixed: dict, data_spec: dict, 
     epochs = int(config.get("epochs", TRAIN_DEFAULTS["epochs"]))
     from_epoch, to_epoch = int(from_epoch), int(to_epoch)
     if not 0 <= from_epoch < to_epoch <= epochs:
-        raise ValueError(f"rung: need 0 <= from_epoch < to_epoch <= epochs; got from_epoch={from_epoch}, "
-                         f"to_epoch={to_epoch}, epochs={epochs}")
+        raise ValueError(
+            f"rung: need 0 <= from_epoch < to_epoch <= epochs; got from_epoch={from_epoch}, "
+            f"to_epoch={to_epoch}, epochs={epochs}"
+        )
     resume = None
     if from_epoch > 0:
         path = rung_checkpoint_path(checkpoint_dir, from_epoch)
         if not path.is_file():
-            raise TrialFailed(f"rung [{from_epoch}, {to_epoch}): no training checkpoint at {path} "
-                              f"to resume from_epoch={from_epoch} from")
+            raise TrialFailed(
+                f"rung [{from_epoch}, {to_epoch}): no training checkpoint at {path} "
+                f"to resume from_epoch={from_epoch} from"
+            )
         try:
             resume = load_checkpoint(path)
         except ValueError as e:
             raise TrialFailed(str(e)) from None
         if resume.epoch != from_epoch:
-            raise TrialFailed(f"rung [{from_epoch}, {to_epoch}): the checkpoint {path} is at "
-                              f"epoch {resume.epoch}, not from_epoch={from_epoch}")
+            raise TrialFailed(
+                f"rung [{from_epoch}, {to_epoch}): the checkpoint {path} is at "
+                f"epoch {resume.epoch}, not from_epoch={from_epoch}"
+            )
     save_to = rung_checkpoint_path(checkpoint_dir, to_epoch) if to_epoch < epochs else None
-    out = _scored_trial(model_name, params, fixed, data_spec, seed, reference=reference,
-                        bcr_eps=bcr_eps, bcr_floor=bcr_floor, data_seed=data_seed,
-                        trial_dir=trial_dir, run_dir=run_dir, rung=_Rung(to_epoch, resume, save_to))
+    out = _scored_trial(
+        model_name,
+        params,
+        fixed,
+        data_spec,
+        seed,
+        reference=reference,
+        bcr_eps=bcr_eps,
+        bcr_floor=bcr_floor,
+        data_seed=data_seed,
+        trial_dir=trial_dir,
+        run_dir=run_dir,
+        rung=_Rung(to_epoch, resume, save_to),
+    )
     before = 0.0 if resume is None else float(resume.stats["seconds"])
-    out.update(rung_epoch=to_epoch, rung_from_epoch=from_epoch,
-               rung_train_seconds=out["train_seconds"] - before,
-               checkpoint=None if save_to is None else str(save_to))
+    out.update(
+        rung_epoch=to_epoch,
+        rung_from_epoch=from_epoch,
+        rung_train_seconds=out["train_seconds"] - before,
+        checkpoint=None if save_to is None else str(save_to),
+    )
     return out
 
 
-def _scored_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, seed: int, *,
-                  reference: dict | None, bcr_eps: float, bcr_floor: str, data_seed: int,
-                  trial_dir: str | Path | None, run_dir: str | Path | None,
-                  rung: _Rung | None = None) -> dict:
+def _scored_trial(
+    model_name: str,
+    params: dict,
+    fixed: dict,
+    data_spec: dict,
+    seed: int,
+    *,
+    reference: dict | None,
+    bcr_eps: float,
+    bcr_floor: str,
+    data_seed: int,
+    trial_dir: str | Path | None,
+    run_dir: str | Path | None,
+    rung: _Rung | None = None,
+) -> dict:
     """The body of :func:`run_trial` (and of one rung, :func:`run_trial_rung`)."""
     config = {**fixed, **params}
-    threads = config.get("threads")   # else the task's threads, set by study.execute_trial
+    threads = config.get("threads")  # else the task's threads, set by study.execute_trial
     if threads:
         torch.set_num_threads(int(threads))
     t_start = time.perf_counter()
@@ -589,12 +773,25 @@ def _scored_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, s
     data = get_data(data_spec, data_cfg["image_size"], data_seed)
     data_seconds = time.perf_counter() - t0
     distil = float(config.get("distill_weight", TRAIN_DEFAULTS["distill_weight"])) > 0
-    ref = reference_result(model_name, fixed, reference or {}, params, data,
-                           None if run_dir is None else Path(run_dir), need_weights=distil)
+    ref = reference_result(
+        model_name,
+        fixed,
+        reference or {},
+        params,
+        data,
+        None if run_dir is None else Path(run_dir),
+        need_weights=distil,
+    )
     teacher = reference_teacher(model_name, ref, data) if distil else None
-    out = _train_and_measure(model_name, config, data, seed,
-                             None if trial_dir is None else Path(trial_dir), teacher=teacher,
-                             **({} if rung is None else {"rung": rung}))
+    out = _train_and_measure(
+        model_name,
+        config,
+        data,
+        seed,
+        None if trial_dir is None else Path(trial_dir),
+        teacher=teacher,
+        **({} if rung is None else {"rung": rung}),
+    )
     r1 = out["recall@1"]
     hits = out.pop("hits@1", None)
     n_q = int(out["val_queries"])
@@ -606,22 +803,42 @@ def _scored_trial(model_name: str, params: dict, fixed: dict, data_spec: dict, s
     ref_hits = rm.get("hits@1")
     noisy = bcr_floor == "noise" and hits is not None and ref_hits is not None and len(ref_hits) == len(hits)
     mode = bcr_floor if bcr_floor != "noise" or noisy else "resolution"
-    b = bcr(out["fp32_equivalent_mib"], out["size_mib"], rm["recall@1"], r1,
-            eps=bcr_eps if mode == "paper" else None, floor=mode,
-            hits_fp=np.asarray(ref_hits, bool) if noisy else None, hits_bin=hits if noisy else None,
-            n_queries=n_q, seed=seed)
-    out.update(bcr=b.value, bcr_raw_loss=b.raw_loss, bcr_reduction=b.reduction,
-               bcr_not_worse_than_twin=b.not_worse_than_twin, bcr_saturated=b.saturated,
-               bcr_floor=b.floor, bcr_floor_mode=b.floor_mode, bcr_loss_se=b.loss_se,
-               bcr_ci=None if b.ci is None else list(b.ci),
-               S_F=out["fp32_equivalent_mib"], S_B=out["size_mib"],
-               R_F=rm["recall@1"], R_F_ci=rm.get("recall@1_ci"), R_B=r1, reference=ref["key"],
-               val_database=int(data.info.get("val_database", len(data.val.database))),
-               raw_pixels_recall_at_1=raw_pixel_recall(data),
-               train_images=int(len(data.train.images)),
-               data_seconds=data_seconds, data_fingerprint=data.fingerprint,
-               peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-               seconds=time.perf_counter() - t_start)
+    b = bcr(
+        out["fp32_equivalent_mib"],
+        out["size_mib"],
+        rm["recall@1"],
+        r1,
+        eps=bcr_eps if mode == "paper" else None,
+        floor=mode,
+        hits_fp=np.asarray(ref_hits, bool) if noisy else None,
+        hits_bin=hits if noisy else None,
+        n_queries=n_q,
+        seed=seed,
+    )
+    out.update(
+        bcr=b.value,
+        bcr_raw_loss=b.raw_loss,
+        bcr_reduction=b.reduction,
+        bcr_not_worse_than_twin=b.not_worse_than_twin,
+        bcr_saturated=b.saturated,
+        bcr_floor=b.floor,
+        bcr_floor_mode=b.floor_mode,
+        bcr_loss_se=b.loss_se,
+        bcr_ci=None if b.ci is None else list(b.ci),
+        S_F=out["fp32_equivalent_mib"],
+        S_B=out["size_mib"],
+        R_F=rm["recall@1"],
+        R_F_ci=rm.get("recall@1_ci"),
+        R_B=r1,
+        reference=ref["key"],
+        val_database=int(data.info.get("val_database", len(data.val.database))),
+        raw_pixels_recall_at_1=raw_pixel_recall(data),
+        train_images=int(len(data.train.images)),
+        data_seconds=data_seconds,
+        data_fingerprint=data.fingerprint,
+        peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        seconds=time.perf_counter() - t_start,
+    )
     return out
 
 
@@ -637,11 +854,14 @@ def test_metrics(space: Space, trial_dir: str | Path) -> dict:
     data = get_data(dict(space.data), meta.get("image_size", DATA_DEFAULTS["image_size"]), 0)
     ev = {**EVAL_DEFAULTS, **meta.get("eval", {})}
     cal = meta.get("calibration")
-    fitted = Fitted(model, TrainStats(0, 0, 0.0), InputNorm.from_dict(meta.get("input_norm")),
-                    None if cal is None else Calibration.from_dict(cal))
+    fitted = Fitted(
+        model,
+        TrainStats(0, 0, 0.0),
+        InputNorm.from_dict(meta.get("input_norm")),
+        None if cal is None else Calibration.from_dict(cal),
+    )
     res = _evaluate(fitted, data.test, ev)
-    return {**retrieval_figures(res),
-            "queries": int(len(data.test.queries)), "database": int(len(data.test.database))}
+    return {**retrieval_figures(res), "queries": int(len(data.test.queries)), "database": int(len(data.test.database))}
 
 
 class vpr_objective:  # noqa: N801 - used like a function: vpr_objective(space)
@@ -657,13 +877,30 @@ class vpr_objective:  # noqa: N801 - used like a function: vpr_objective(space)
         self.run_dir = run_dir
 
     def __call__(self, params: dict, seed: int = 0, trial_dir: str | Path | None = None) -> dict:
-        return run_trial(self.model, params, self.fixed, self.data, seed,
-                         reference=self.reference, bcr_eps=self.eps, bcr_floor=self.floor,
-                         trial_dir=trial_dir, run_dir=self.run_dir)
+        return run_trial(
+            self.model,
+            params,
+            self.fixed,
+            self.data,
+            seed,
+            reference=self.reference,
+            bcr_eps=self.eps,
+            bcr_floor=self.floor,
+            trial_dir=trial_dir,
+            run_dir=self.run_dir,
+        )
 
-    def rung(self, params: dict, *, from_epoch: int, to_epoch: int, max_epochs: int,
-             checkpoint_dir: str | Path, seed: int = 0,
-             trial_dir: str | Path | None = None) -> dict:
+    def rung(
+        self,
+        params: dict,
+        *,
+        from_epoch: int,
+        to_epoch: int,
+        max_epochs: int,
+        checkpoint_dir: str | Path,
+        seed: int = 0,
+        trial_dir: str | Path | None = None,
+    ) -> dict:
         """One rung of a multi-fidelity trial (:func:`run_trial_rung`): epochs
         [from_epoch, to_epoch) of a ``max_epochs``-long schedule (the fidelity's max_epochs
         replaces the space's fixed ``epochs``, for the trial and for its twin)."""
@@ -671,12 +908,21 @@ class vpr_objective:  # noqa: N801 - used like a function: vpr_objective(space)
         # a promotion whose checkpoint is gone (a finished run resumed with a higher
         # budget, its paused trials' checkpoints deleted at its end): train from epoch 0
         restart = from_epoch > 0 and not rung_checkpoint_path(checkpoint_dir, from_epoch).is_file()
-        out = run_trial_rung(self.model, params, fixed, self.data, seed,
-                             from_epoch=0 if restart else from_epoch, to_epoch=to_epoch,
-                             checkpoint_dir=checkpoint_dir, reference=self.reference,
-                             bcr_eps=self.eps, bcr_floor=self.floor, trial_dir=trial_dir,
-                             run_dir=self.run_dir)
+        out = run_trial_rung(
+            self.model,
+            params,
+            fixed,
+            self.data,
+            seed,
+            from_epoch=0 if restart else from_epoch,
+            to_epoch=to_epoch,
+            checkpoint_dir=checkpoint_dir,
+            reference=self.reference,
+            bcr_eps=self.eps,
+            bcr_floor=self.floor,
+            trial_dir=trial_dir,
+            run_dir=self.run_dir,
+        )
         if restart:
             out["rung_restarted"] = True
         return out
-

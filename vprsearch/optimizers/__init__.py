@@ -1,4 +1,5 @@
 """Optimizers on the unit cube, and the registry that names them."""
+
 from .base import (
     STATUSES,
     Candidate,
@@ -12,6 +13,15 @@ from .base import (
     seed_sequence,
 )
 
-__all__ = ["STATUSES", "Candidate", "Optimizer", "OptimizerError", "Result",
-           "available_optimizers", "get_optimizer", "make_optimizer", "register_optimizer",
-           "seed_sequence"]
+__all__ = [
+    "STATUSES",
+    "Candidate",
+    "Optimizer",
+    "OptimizerError",
+    "Result",
+    "available_optimizers",
+    "get_optimizer",
+    "make_optimizer",
+    "register_optimizer",
+    "seed_sequence",
+]

@@ -9,6 +9,7 @@ allowed, e.g. at the end of a generation). An empty list means either "waiting
 for results of candidates already asked" or "finished"; :attr:`Optimizer.finished`
 tells them apart.
 """
+
 from __future__ import annotations
 
 import math
@@ -26,12 +27,20 @@ from ..status import FINISHED
 from .options import Option, option_error
 
 __all__ = [
-    "Candidate", "Result", "Optimizer", "BatchedOptimizer", "OptimizerError", "STATUSES",
-    "register_optimizer", "get_optimizer", "make_optimizer", "available_optimizers",
+    "Candidate",
+    "Result",
+    "Optimizer",
+    "BatchedOptimizer",
+    "OptimizerError",
+    "STATUSES",
+    "register_optimizer",
+    "get_optimizer",
+    "make_optimizer",
+    "available_optimizers",
     "seed_sequence",
 ]
 
-STATUSES = FINISHED   # what an optimizer is told: ok | failed | timeout | pruned
+STATUSES = FINISHED  # what an optimizer is told: ok | failed | timeout | pruned
 ENTRY_POINT_GROUP = "vprsearch.optimizers"
 
 
@@ -47,24 +56,24 @@ class Candidate:
     optimizer's own sequence number (0, 1, 2, ... in ask order); ``tag`` is private,
     JSON-able data the optimizer needs back with the result (e.g. agent and phase).
     """
+
     x: np.ndarray
     params: dict[str, Any]
     id: int
     tag: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return {"x": [float(v) for v in self.x], "params": self.params, "id": self.id,
-                "tag": self.tag}
+        return {"x": [float(v) for v in self.x], "params": self.params, "id": self.id, "tag": self.tag}
 
     @classmethod
     def from_dict(cls, d: dict) -> Candidate:
-        return cls(np.asarray(d["x"], dtype=float), dict(d["params"]), int(d["id"]),
-                   dict(d.get("tag", {})))
+        return cls(np.asarray(d["x"], dtype=float), dict(d["params"]), int(d["id"]), dict(d.get("tag", {})))
 
 
 @dataclass
 class Result:
     """The outcome of one candidate: status in :data:`STATUSES` and the loss (ok only)."""
+
     candidate: Candidate
     status: str
     loss: float | None = None
@@ -74,8 +83,9 @@ class Result:
             raise ValueError(f"result status must be one of {STATUSES}, got {self.status!r}")
         if self.status == "ok":
             if self.loss is None or not math.isfinite(float(self.loss)):
-                raise ValueError(f"an 'ok' result needs a finite loss, got {self.loss!r}; "
-                                 f"report NaN/inf as status 'failed'")
+                raise ValueError(
+                    f"an 'ok' result needs a finite loss, got {self.loss!r}; report NaN/inf as status 'failed'"
+                )
             self.loss = float(self.loss)
 
     def to_dict(self) -> dict:
@@ -107,10 +117,11 @@ class Optimizer(ABC):
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""
     option_spec: ClassVar[dict[str, Option]] = {}
-    option_defaults: ClassVar[dict[str, Any]] = {}    # derived from option_spec
-    option_docs: ClassVar[dict[str, str]] = {}        # derived from option_spec
-    failure_policy: ClassVar[str] = ("a failed, timed-out or pruned trial counts as worse "
-                                     "than every ok trial seen so far")
+    option_defaults: ClassVar[dict[str, Any]] = {}  # derived from option_spec
+    option_docs: ClassVar[dict[str, str]] = {}  # derived from option_spec
+    failure_policy: ClassVar[str] = (
+        "a failed, timed-out or pruned trial counts as worse than every ok trial seen so far"
+    )
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -118,15 +129,15 @@ class Optimizer(ABC):
             cls.option_defaults = {k: o.default for k, o in cls.option_spec.items()}
             cls.option_docs = {k: o.doc for k, o in cls.option_spec.items()}
         elif "option_defaults" in cls.__dict__ or "option_docs" in cls.__dict__:
-            cls.option_spec = {k: Option(v, cls.option_docs.get(k, ""))
-                               for k, v in cls.option_defaults.items()}
+            cls.option_spec = {k: Option(v, cls.option_docs.get(k, "")) for k, v in cls.option_defaults.items()}
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
         unknown = [k for k in options if k not in self.option_defaults]
         if unknown:
             raise OptimizerError(
                 f"optimizer {self.name!r}: unknown option(s) {unknown}; allowed: "
-                f"{sorted(self.option_defaults) or 'none'}")
+                f"{sorted(self.option_defaults) or 'none'}"
+            )
         problem = None if budget is None else count_error("budget", budget, numpy_ints=True)
         if problem:
             raise OptimizerError(f"optimizer {self.name!r}: {problem}")
@@ -194,20 +205,25 @@ class Optimizer(ABC):
     def state_dict(self) -> dict:
         """JSON-serialisable state that restores the exact same future behaviour."""
         return {
-            "name": self.name, "seed": self.seed, "budget": self.budget,
-            "options": self.options, "n_asked": self.n_asked, "n_told": self.n_told,
+            "name": self.name,
+            "seed": self.seed,
+            "budget": self.budget,
+            "options": self.options,
+            "n_asked": self.n_asked,
+            "n_told": self.n_told,
             "next_id": self._next_id,
-            "worst_ok": self.worst_ok, "best_loss": self.best_loss,
+            "worst_ok": self.worst_ok,
+            "best_loss": self.best_loss,
             "best_x": None if self.best_x is None else self.best_x.tolist(),
-            "rng": self.rng.bit_generator.state, "impl": self._state(),
+            "rng": self.rng.bit_generator.state,
+            "impl": self._state(),
         }
 
     def load_state_dict(self, state: dict) -> None:
         if state.get("name") != self.name:
-            raise OptimizerError(f"state of optimizer {state.get('name')!r} cannot be loaded "
-                                 f"into {self.name!r}")
+            raise OptimizerError(f"state of optimizer {state.get('name')!r} cannot be loaded into {self.name!r}")
         self.n_asked, self.n_told = state["n_asked"], state["n_told"]
-        self.budget = state["budget"]   # the driver may have extended it (free repeats)
+        self.budget = state["budget"]  # the driver may have extended it (free repeats)
         self._next_id = state["next_id"]
         self.worst_ok, self.best_loss = state["worst_ok"], state["best_loss"]
         self.best_x = None if state["best_x"] is None else np.asarray(state["best_x"])
@@ -278,10 +294,10 @@ class BatchedOptimizer(Optimizer):
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
         super().__init__(space, seed=seed, budget=budget, **options)
-        self._batch_points: Any = None        # the open batch's points [m] of [d]; None: none open
-        self._batches_done = 0                # batches told in full (the open one's number)
-        self._issued = 0                      # slots of the open batch handed out so far
-        self._answers: list[Any] = []         # per slot, what _answer gave (None until told)
+        self._batch_points: Any = None  # the open batch's points [m] of [d]; None: none open
+        self._batches_done = 0  # batches told in full (the open one's number)
+        self._issued = 0  # slots of the open batch handed out so far
+        self._answers: list[Any] = []  # per slot, what _answer gave (None until told)
         self._told: list[bool] = []
 
     # ---------------------------------------------------------- subclass API
@@ -322,7 +338,7 @@ class BatchedOptimizer(Optimizer):
         stop = min(len(self._batch_points), self._issued + n)
         if stop <= self._issued:
             return []
-        units = self._batch_units(self._batch_points[self._issued:stop])
+        units = self._batch_units(self._batch_points[self._issued : stop])
         kb, ks = self.batch_tag
         b = self._batches_done
         cands = [self._candidate(u, {kb: b, ks: j}) for j, u in zip(range(self._issued, stop), units)]
@@ -335,15 +351,14 @@ class BatchedOptimizer(Optimizer):
         for r in results:
             tag = r.candidate.tag
             j = tag.get(ks)
-            if (self._batch_points is None or tag.get(kb) != b or not isinstance(j, int)
-                    or not 0 <= j < self._issued):
+            if self._batch_points is None or tag.get(kb) != b or not isinstance(j, int) or not 0 <= j < self._issued:
                 raise OptimizerError(
                     f"optimizer {self.name!r}: result for candidate {r.candidate.id} (tag "
                     f"{tag}) is not from the open batch {b} (it does not belong to the "
-                    f"{self._issued} slot(s) asked so far)")
+                    f"{self._issued} slot(s) asked so far)"
+                )
             if self._told[j]:
-                raise OptimizerError(f"optimizer {self.name!r}: candidate {r.candidate.id} "
-                                     f"(tag {tag}) was told twice")
+                raise OptimizerError(f"optimizer {self.name!r}: candidate {r.candidate.id} (tag {tag}) was told twice")
             self._told[j] = True
             self._answers[j] = self._answer(r)
         if results and self._batch_points is not None and all(self._told):
@@ -355,7 +370,7 @@ class BatchedOptimizer(Optimizer):
     @property
     def _outstanding(self) -> bool:
         """Whether some slot handed out is not told yet."""
-        return self._batch_points is not None and not all(self._told[:self._issued])
+        return self._batch_points is not None and not all(self._told[: self._issued])
 
 
 # ------------------------------------------------------------------ registry
@@ -377,8 +392,7 @@ def register_optimizer(name: str, *, family: bool = False) -> Callable[[type], t
 
     def deco(cls: type) -> type:
         if not (isinstance(cls, type) and issubclass(cls, Optimizer)):
-            raise TypeError(f"@register_optimizer({name!r}) needs an Optimizer subclass, "
-                            f"got {cls!r}")
+            raise TypeError(f"@register_optimizer({name!r}) needs an Optimizer subclass, got {cls!r}")
         cls.name = name
         (_FAMILIES if family else _REGISTRY)[name] = cls
         return cls
@@ -450,14 +464,14 @@ def get_optimizer(name: str) -> tuple[type[Optimizer], dict[str, Any]]:
         cls = _FAMILIES[fam]
         variants = list(getattr(cls, "variants", ()))
         if not variant or variant not in variants:
-            raise OptimizerError(f"unknown {fam} algorithm {variant!r} in {name!r}; "
-                                 f"known: {[f'{fam}:{v}' for v in variants]}")
+            raise OptimizerError(
+                f"unknown {fam} algorithm {variant!r} in {name!r}; known: {[f'{fam}:{v}' for v in variants]}"
+            )
         return cls, {"algorithm": variant}
     raise OptimizerError(f"unknown optimizer {name!r}; known: {list(available_optimizers())}")
 
 
-def make_optimizer(name: str, space: Space, *, seed: int, budget: int | None = None,
-                   **options: Any) -> Optimizer:
+def make_optimizer(name: str, space: Space, *, seed: int, budget: int | None = None, **options: Any) -> Optimizer:
     """Instantiate a registered optimizer by name."""
     cls, implied = get_optimizer(name)
     opts = {**implied, **options}

@@ -23,6 +23,7 @@ same seed and replays the answers, checking each replayed request against the
 recorded points *exactly* (:class:`ReplayError` if they differ). The library's
 future behaviour is then exactly that of the original run.
 """
+
 from __future__ import annotations
 
 import queue
@@ -38,8 +39,8 @@ from .base import BatchedOptimizer, OptimizerError, Result
 
 __all__ = ["Bridge", "BridgeError", "BridgedOptimizer", "ReplayError", "StopBridge"]
 
-_STOP = object()          # the stop token on the answers queue
-_JOIN_TIMEOUT_S = 30.0    # a library step between two objective calls is far shorter
+_STOP = object()  # the stop token on the answers queue
+_JOIN_TIMEOUT_S = 30.0  # a library step between two objective calls is far shorter
 
 
 class StopBridge(VprsearchError):
@@ -74,7 +75,7 @@ class Bridge:
 
     # ------------------------------------------------------------ worker side
     def _evaluate(self, points: list[np.ndarray]) -> list[Any]:
-        if self._stopping.is_set():   # the library keeps calling after a stop (nlopt's CRS2)
+        if self._stopping.is_set():  # the library keeps calling after a stop (nlopt's CRS2)
             raise StopBridge()
         self.requests.put(("batch", [np.array(p, dtype=float, copy=True) for p in points]))
         msg = self.answers.get()
@@ -89,7 +90,7 @@ class Bridge:
         except StopBridge:
             self.requests.put(("stopped", None))
         except BaseException as e:  # noqa: BLE001 — handed to the driver thread
-            if self._stopping.is_set():   # a library may wrap our StopBridge in its own error
+            if self._stopping.is_set():  # a library may wrap our StopBridge in its own error
                 self.requests.put(("stopped", None))
             else:
                 self.requests.put(("error", e))
@@ -115,8 +116,7 @@ class Bridge:
             self.answers.put(_STOP)
             self.thread.join(_JOIN_TIMEOUT_S)
             if self.thread.is_alive():
-                raise RuntimeError(f"bridge thread {self.thread.name!r} did not stop within "
-                                   f"{_JOIN_TIMEOUT_S} s")
+                raise RuntimeError(f"bridge thread {self.thread.name!r} did not stop within {_JOIN_TIMEOUT_S} s")
 
 
 class BridgedOptimizer(BatchedOptimizer):
@@ -137,11 +137,11 @@ class BridgedOptimizer(BatchedOptimizer):
     def __init__(self, space, *, seed: int, budget: int | None = None, **options: Any):
         super().__init__(space, seed=seed, budget=budget, **options)
         self._bridge: Bridge | None = None
-        self._history: list[dict] = []        # answered batches: {"x": [[..]], "a": [..]}
+        self._history: list[dict] = []  # answered batches: {"x": [[..]], "a": [..]}
         self._lib_done = False
         self._lib_value: Any = None
         self._error: BaseException | None = None
-        self._stopped = False                 # bridge stopped for good (budget, close)
+        self._stopped = False  # bridge stopped for good (budget, close)
 
     # ---------------------------------------------------------- subclass API
     @abstractmethod
@@ -185,7 +185,8 @@ class BridgedOptimizer(BatchedOptimizer):
         e = self._error
         raise BridgeError(
             f"optimizer {self.name!r}: its library raised {type(e).__name__}: {e} "
-            f"(after {sum(len(h['a']) for h in self._history)} answered evaluations)") from e
+            f"(after {sum(len(h['a']) for h in self._history)} answered evaluations)"
+        ) from e
 
     # ------------------------------------------------------ BatchedOptimizer
     def _ensure_batch(self) -> bool:
@@ -230,12 +231,17 @@ class BridgedOptimizer(BatchedOptimizer):
     def _state(self) -> dict:
         return {
             "history": self._history,
-            "batch": None if self._batch_points is None else {
-                "x": [p.tolist() for p in self._batch_points], "asked": self._issued,
-                "told": list(self._told), "answers": list(self._answers)},
-            "lib_done": self._lib_done, "stopped": self._stopped,
-            "error": None if self._error is None else f"{type(self._error).__name__}: "
-                                                       f"{self._error}",
+            "batch": None
+            if self._batch_points is None
+            else {
+                "x": [p.tolist() for p in self._batch_points],
+                "asked": self._issued,
+                "told": list(self._told),
+                "answers": list(self._answers),
+            },
+            "lib_done": self._lib_done,
+            "stopped": self._stopped,
+            "error": None if self._error is None else f"{type(self._error).__name__}: {self._error}",
         }
 
     def _load_state(self, state: dict) -> None:
@@ -248,8 +254,7 @@ class BridgedOptimizer(BatchedOptimizer):
         if self._stopped or not started:
             # nothing to replay: a stopped run never asks again; an unstarted one starts lazily
             if state["batch"] is not None:
-                self._restore_saved_batch(state["batch"],
-                                          [np.asarray(p) for p in state["batch"]["x"]])
+                self._restore_saved_batch(state["batch"], [np.asarray(p) for p in state["batch"]["x"]])
             self._lib_done = bool(state["lib_done"])
             return
         self._reset_library_state()
@@ -263,8 +268,9 @@ class BridgedOptimizer(BatchedOptimizer):
             self._restore_saved_batch(state["batch"], self._batch_points)
         elif state["lib_done"] and not self._lib_done:
             self._finish_thread()
-            raise ReplayError(f"optimizer {self.name!r}: the saved run had finished but the "
-                              f"replayed library asks again")
+            raise ReplayError(
+                f"optimizer {self.name!r}: the saved run had finished but the replayed library asks again"
+            )
 
     def _expect(self, k: int, xs: list, fetched: bool = False) -> None:
         """Check that the library's request number ``k`` is exactly the recorded one."""
@@ -274,15 +280,20 @@ class BridgedOptimizer(BatchedOptimizer):
         if got is None:
             what = "finished" if self._lib_done else f"raised {self._error!r}"
             self._finish_thread()
-            raise ReplayError(f"optimizer {self.name!r}: replay diverged at batch {k}: the "
-                              f"library {what} instead of asking for {len(xs)} point(s)")
+            raise ReplayError(
+                f"optimizer {self.name!r}: replay diverged at batch {k}: the "
+                f"library {what} instead of asking for {len(xs)} point(s)"
+            )
         want = np.asarray(xs, dtype=float)
         if np.asarray(got).shape != want.shape or not np.array_equal(np.asarray(got), want):
             self._finish_thread()
-            raise ReplayError(f"optimizer {self.name!r}: replay diverged at batch {k}: the "
-                              f"library asked for {np.asarray(got).tolist()}, the saved run "
-                              f"for {want.tolist()} (same seed and options?)")
+            raise ReplayError(
+                f"optimizer {self.name!r}: replay diverged at batch {k}: the "
+                f"library asked for {np.asarray(got).tolist()}, the saved run "
+                f"for {want.tolist()} (same seed and options?)"
+            )
 
     def _restore_saved_batch(self, saved: dict, points: list[np.ndarray]) -> None:
-        self._restore_batch([np.asarray(p, dtype=float) for p in points], saved["asked"],
-                            saved["told"], saved["answers"])
+        self._restore_batch(
+            [np.asarray(p, dtype=float) for p in points], saved["asked"], saved["told"], saved["answers"]
+        )

@@ -17,6 +17,7 @@ exactly the level values.
 
 Non-ok results are ignored: the grid does not adapt, every point is asked once.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -89,18 +90,25 @@ class GridSearch(Optimizer):
 
     description = "full factorial grid over the space's levels (lexicographic or shuffled)"
     option_spec = {
-        "order": Option("lexicographic", "lexicographic (first parameter slowest, like "
-                        "itertools.product) or shuffled (a seeded permutation of the grid)",
-                        one_of(("lexicographic", "shuffled"))),
-        "order_seed": Option(None, "seed of the shuffled order (default: the run seed); runs "
-                             "with other seeds but one order_seed visit the same points, e.g. "
-                             "to repeat the first N configurations of a table with more "
-                             "training seeds", integer(0, none=True)),
+        "order": Option(
+            "lexicographic",
+            "lexicographic (first parameter slowest, like "
+            "itertools.product) or shuffled (a seeded permutation of the grid)",
+            one_of(("lexicographic", "shuffled")),
+        ),
+        "order_seed": Option(
+            None,
+            "seed of the shuffled order (default: the run seed); runs "
+            "with other seeds but one order_seed visit the same points, e.g. "
+            "to repeat the first N configurations of a table with more "
+            "training seeds",
+            integer(0, none=True),
+        ),
     }
     failure_policy = "non-ok results are ignored: the grid does not adapt, each point is asked once"
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
-        super().__init__(space, seed=seed, budget=budget, **options)   # checks the options
+        super().__init__(space, seed=seed, budget=budget, **options)  # checks the options
         order = self.options["order"]
         order_seed = self.options["order_seed"]
         self.levels = space.grid_levels()
@@ -108,15 +116,16 @@ class GridSearch(Optimizer):
         self.size = int(np.prod(self.radices, dtype=object))  # exact, may exceed int64
         # a stream of its own (key 1), so the base rng stays untouched
         perm_seed = self.seed if order_seed is None else int(order_seed)
-        self._perm = (FeistelPermutation(self.size, seed_sequence(perm_seed, 1))
-                      if order == "shuffled" else None)
+        self._perm = FeistelPermutation(self.size, seed_sequence(perm_seed, 1)) if order == "shuffled" else None
         self.index = 0  # next position in visiting order
         if self.budget is not None and self.budget < self.size:
             warnings.warn(
                 f"grid search on space {space.name!r}: the grid has {self.size} points "
                 f"(levels per parameter {dict(zip(space.names, self.radices))}) but the "
                 f"budget is {self.budget}; only {self.budget} points "
-                f"({100 * self.budget / self.size:.3g}%) will be evaluated", stacklevel=2)
+                f"({100 * self.budget / self.size:.3g}%) will be evaluated",
+                stacklevel=2,
+            )
 
     def level_indices(self, k: int) -> list[int]:
         """Mixed-radix digits of grid point ``k``, first parameter most significant."""
@@ -130,15 +139,13 @@ class GridSearch(Optimizer):
         """Parameter values of grid point ``k`` (lexicographic numbering)."""
         if not 0 <= k < self.size:
             raise IndexError(f"grid point {k} outside [0, {self.size})")
-        return {name: lv[i] for name, lv, i in
-                zip(self.space.names, self.levels, self.level_indices(k))}
+        return {name: lv[i] for name, lv, i in zip(self.space.names, self.levels, self.level_indices(k))}
 
     def _ask(self, n: int) -> list[Candidate]:
         out: list[Candidate] = []
         while len(out) < n and self.index < self.size:
             k = self.index if self._perm is None else self._perm(self.index)
-            out.append(self._candidate(self.space.encode(self.point(k)),
-                                       {"grid_index": int(k)}))
+            out.append(self._candidate(self.space.encode(self.point(k)), {"grid_index": int(k)}))
             self.index += 1
         return out
 
@@ -154,6 +161,7 @@ class GridSearch(Optimizer):
 
     def _load_state(self, state: dict) -> None:
         if state["size"] != self.size:
-            raise OptimizerError(f"optimizer 'grid': saved grid has {state['size']} points, "
-                                 f"this space's grid has {self.size}")
+            raise OptimizerError(
+                f"optimizer 'grid': saved grid has {state['size']} points, this space's grid has {self.size}"
+            )
         self.index = int(state["index"])

@@ -41,6 +41,7 @@ Best-so-far is tracked by the base class (``best_loss``, ``best_x``);
 emcee's generator is ``numpy.random.RandomState`` seeded from
 ``seed_sequence(seed, 4)``, set with ``sampler.random_state``.
 """
+
 from __future__ import annotations
 
 import math
@@ -57,7 +58,7 @@ from .options import Option, is_integer, number, one_of
 __all__ = ["McmcOptimizer", "MOVES"]
 
 MOVES = ("stretch", "de")
-_U_EPS = 1e-12   # initial walkers stay strictly inside the cube (finite logit)
+_U_EPS = 1e-12  # initial walkers stay strictly inside the cube (finite logit)
 
 
 def _check_walkers(w: Any, dim: int) -> str | None:
@@ -74,9 +75,9 @@ class _BridgedPool:
         self.opt, self.evaluate = opt, evaluate
 
     def map(self, fn: Any, zs: Any) -> list[float]:  # fn: emcee's wrapper, replaced by us
-        zs = [np.asarray(z, dtype=float) for z in zs]   # [W/2 or W] of [d]
+        zs = [np.asarray(z, dtype=float) for z in zs]  # [W/2 or W] of [d]
         answers = self.evaluate(zs)
-        if self.opt._temperature is None:   # first call: the initial ensemble
+        if self.opt._temperature is None:  # first call: the initial ensemble
             self.opt._temperature = self.opt._auto_temperature(answers)
         return [self.opt._log_prob(z, a) for z, a in zip(zs, answers)]
 
@@ -87,19 +88,25 @@ class McmcOptimizer(BridgedOptimizer):
 
     description = "emcee's affine-invariant ensemble MCMC on exp(-loss/T), best-so-far reported"
     option_spec = {
-        "walkers": Option(None, "ensemble size, even and >= 2*dim (null: max(2*dim, 8) rounded "
-                          "up to even)", lambda v, opt: _check_walkers(v, opt.dim)),
-        "temperature": Option(None, "T in exp(-loss/T) (null: temperature_scale * std of the "
-                              "initial losses)", number(finite=True, none=True)),
-        "temperature_scale": Option(0.1, "factor on the std of the initial losses when "
-                                    "temperature is null", number(finite=True)),
+        "walkers": Option(
+            None,
+            "ensemble size, even and >= 2*dim (null: max(2*dim, 8) rounded up to even)",
+            lambda v, opt: _check_walkers(v, opt.dim),
+        ),
+        "temperature": Option(
+            None,
+            "T in exp(-loss/T) (null: temperature_scale * std of the initial losses)",
+            number(finite=True, none=True),
+        ),
+        "temperature_scale": Option(
+            0.1, "factor on the std of the initial losses when temperature is null", number(finite=True)
+        ),
         "moves": Option("stretch", f"emcee move, one of {list(MOVES)}", one_of(MOVES)),
     }
-    failure_policy = ("a failed, timed-out or pruned trial gets log p = -inf: the proposal is "
-                      "rejected")
+    failure_policy = "a failed, timed-out or pruned trial gets log p = -inf: the proposal is rejected"
 
     def __init__(self, space, *, seed: int, budget: int | None = None, **options: Any):
-        super().__init__(space, seed=seed, budget=budget, **options)   # checks the options
+        super().__init__(space, seed=seed, budget=budget, **options)  # checks the options
         w, d = self.options["walkers"], self.dim
         if w is None:
             w = max(2 * d, 8)
@@ -129,8 +136,7 @@ class McmcOptimizer(BridgedOptimizer):
         assert t is not None  # set from the options or by the pool's first map, before any log p
         lp = -float(loss) / t
         if lp == math.inf:
-            raise ValueError(f"mcmc: -loss/T overflowed to +inf (loss {loss!r}, T "
-                             f"{t!r}); set a larger 'temperature'")
+            raise ValueError(f"mcmc: -loss/T overflowed to +inf (loss {loss!r}, T {t!r}); set a larger 'temperature'")
         return lp + float(np.sum(log_expit(z) + log_expit(-z)))
 
     @property
@@ -146,18 +152,15 @@ class McmcOptimizer(BridgedOptimizer):
     # ------------------------------------------------------ bridge hooks
     def _run_library(self, evaluate: Evaluate) -> None:
         w, d = self.walkers, self.dim
-        u0 = np.random.default_rng(seed_sequence(self.seed, 3)).random((w, d))   # [W, d]
-        z0 = logit(np.clip(u0, _U_EPS, 1 - _U_EPS))                               # [W, d]
-        move = emcee.moves.StretchMove() if self.options["moves"] == "stretch" \
-            else emcee.moves.DEMove()
-        sampler = emcee.EnsembleSampler(w, d, _unused_log_prob, moves=move,
-                                        pool=_BridgedPool(self, evaluate))
-        sampler.random_state = np.random.RandomState(
-            seed_sequence(self.seed, 4).generate_state(1)).get_state()
+        u0 = np.random.default_rng(seed_sequence(self.seed, 3)).random((w, d))  # [W, d]
+        z0 = logit(np.clip(u0, _U_EPS, 1 - _U_EPS))  # [W, d]
+        move = emcee.moves.StretchMove() if self.options["moves"] == "stretch" else emcee.moves.DEMove()
+        sampler = emcee.EnsembleSampler(w, d, _unused_log_prob, moves=move, pool=_BridgedPool(self, evaluate))
+        sampler.random_state = np.random.RandomState(seed_sequence(self.seed, 4).generate_state(1)).get_state()
         prev = z0
         # iterations=None: sample until the bridge stops it (budget spent or closed)
         for state in sampler.sample(z0, iterations=None, store=False):
-            moved = np.any(state.coords != prev, axis=1)   # [W]: accepted walkers
+            moved = np.any(state.coords != prev, axis=1)  # [W]: accepted walkers
             self._n_accepted += int(moved.sum())
             self._n_proposed += w
             prev = state.coords.copy()

@@ -23,6 +23,7 @@ Tolerances ``ftol_rel`` / ``xtol_rel`` are off by default so the whole budget is
 used; a local method that converges anyway (or is stopped by round-off) ends the
 run early (``finished`` is True).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -56,7 +57,7 @@ ALGORITHMS: dict[str, tuple[str, bool]] = {
 }
 _POPULATION_BASED = [k for k, (_, pop) in ALGORITHMS.items() if pop]
 _MLSL_LOCAL = "LN_BOBYQA"
-_MLSL_LOCAL_XTOL = 1e-4   # MLSL's local searches need their own stop, else the first never ends
+_MLSL_LOCAL_XTOL = 1e-4  # MLSL's local searches need their own stop, else the first never ends
 
 
 def _check_x0(x0: Any, dim: int) -> str | None:
@@ -104,24 +105,32 @@ class NloptOptimizer(BridgedOptimizer):
         "praxis": "PRAXIS (Brent 1972): principal-axis local search",
     }
     option_spec = {
-        "algorithm": Option("direct_l", f"nlopt algorithm, one of {list(ALGORITHMS)}",
-                            one_of(ALGORITHMS)),
-        "x0": Option("random", "start point: 'random' (seeded uniform), 'center', or a list of "
-                     "d numbers in [0, 1]", lambda v, opt: _check_x0(v, opt.dim)),
-        "initial_step": Option(None, "initial step in unit-cube units (null: nlopt's heuristic)",
-                               number(none=True)),
-        "population": Option(None, "population size of crs2_lm / esch / isres / mlsl_lds (null: "
-                             "nlopt's default)", lambda v, opt: _check_population(v, opt.options)),
-        "ftol_rel": Option(None, "relative loss tolerance that stops the run (null: off, use the "
-                           "whole budget)", number(none=True)),
-        "xtol_rel": Option(None, "relative x tolerance that stops the run (null: off, use the "
-                           "whole budget)", number(none=True)),
+        "algorithm": Option("direct_l", f"nlopt algorithm, one of {list(ALGORITHMS)}", one_of(ALGORITHMS)),
+        "x0": Option(
+            "random",
+            "start point: 'random' (seeded uniform), 'center', or a list of d numbers in [0, 1]",
+            lambda v, opt: _check_x0(v, opt.dim),
+        ),
+        "initial_step": Option(None, "initial step in unit-cube units (null: nlopt's heuristic)", number(none=True)),
+        "population": Option(
+            None,
+            "population size of crs2_lm / esch / isres / mlsl_lds (null: nlopt's default)",
+            lambda v, opt: _check_population(v, opt.options),
+        ),
+        "ftol_rel": Option(
+            None, "relative loss tolerance that stops the run (null: off, use the whole budget)", number(none=True)
+        ),
+        "xtol_rel": Option(
+            None, "relative x tolerance that stops the run (null: off, use the whole budget)", number(none=True)
+        ),
     }
-    failure_policy = ("nlopt gets the penalised loss of a failed/timed-out/pruned trial: the worst "
-                      "ok loss so far + max(1, |worst ok|) (1e12 before any ok result)")
+    failure_policy = (
+        "nlopt gets the penalised loss of a failed/timed-out/pruned trial: the worst "
+        "ok loss so far + max(1, |worst ok|) (1e12 before any ok result)"
+    )
 
     def __init__(self, space, *, seed: int, budget: int | None = None, **options: Any):
-        super().__init__(space, seed=seed, budget=budget, **options)   # checks the options
+        super().__init__(space, seed=seed, budget=budget, **options)  # checks the options
         self.algorithm = self.options["algorithm"]
         self._x0 = self._start_point(self.options["x0"])
         # nlopt.srand takes an unsigned integer; derive one from the run seed
@@ -170,13 +179,12 @@ class NloptOptimizer(BridgedOptimizer):
             return float(evaluate([x])[0])
 
         opt.set_min_objective(objective)
-        _nlopt.srand(self._nlopt_seed)   # right before optimize, in this thread
+        _nlopt.srand(self._nlopt_seed)  # right before optimize, in this thread
         try:
             x = opt.optimize(self._x0.copy())
-        except _nlopt.RoundoffLimited:    # a normal end of a local search, not an error
+        except _nlopt.RoundoffLimited:  # a normal end of a local search, not an error
             x = None
-        return {"x": None if x is None else [float(v) for v in x],
-                "result": int(opt.last_optimize_result())}
+        return {"x": None if x is None else [float(v) for v in x], "result": int(opt.last_optimize_result())}
 
     def _answer(self, result: Result) -> float:
         return self.penalised_loss(result)

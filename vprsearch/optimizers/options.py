@@ -12,6 +12,7 @@ else the rest of the sentence after ``option <name>`` ("must be ...", "applies t
 ...only"). It may read the optimizer's ``dim`` and ``options`` (every option is set
 before any check runs). The helpers below build the common ones.
 """
+
 from __future__ import annotations
 
 import math
@@ -57,6 +58,7 @@ def is_integer(value: Any) -> bool:
 
 def integer(low: int, *, none: bool = False) -> Check:
     """An integer >= ``low`` (``none``: or null)."""
+
     def check(value: Any, _opt: Any) -> str | None:
         if value is None and none:
             return None
@@ -69,6 +71,7 @@ def integer(low: int, *, none: bool = False) -> Check:
 
 def number(*, positive: bool = True, finite: bool = False, none: bool = False) -> Check:
     """A number > 0 (``finite``: and finite; ``none``: or null)."""
+
     def check(value: Any, _opt: Any) -> str | None:
         if value is None and none:
             return None

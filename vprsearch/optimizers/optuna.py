@@ -22,6 +22,7 @@ equal those of an uninterrupted run. Trials asked but not told at save time are
 asked again and stay pending under the same trial numbers. Replay costs about as
 much sampler time as the original run (no objective evaluations).
 """
+
 from __future__ import annotations
 
 import warnings
@@ -45,6 +46,7 @@ __all__ = ["OptunaSearch"]
 
 def _only_for(algorithm: str) -> Check:
     """An option of one of the two samplers: null with the other."""
+
     def check(value: Any, opt: Any) -> str | None:
         if value is None or opt.options["algorithm"] == algorithm:
             return None
@@ -57,14 +59,16 @@ def _import_optuna(algorithm: str) -> Any:
     try:
         import optuna
     except ImportError as e:
-        raise OptimizerError(f"optimizer 'optuna:{algorithm}' needs Optuna, which is not "
-                             f"installed: pip install vprsearch[optuna]") from e
+        raise OptimizerError(
+            f"optimizer 'optuna:{algorithm}' needs Optuna, which is not installed: pip install vprsearch[optuna]"
+        ) from e
     if algorithm == "cmaes":
         try:
             import cmaes  # noqa: F401  (Optuna's CmaEsSampler imports it lazily)
         except ImportError as e:
-            raise OptimizerError("optimizer 'optuna:cmaes' needs the 'cmaes' package, which "
-                                 "is not installed: pip install cmaes") from e
+            raise OptimizerError(
+                "optimizer 'optuna:cmaes' needs the 'cmaes' package, which is not installed: pip install cmaes"
+            ) from e
     return optuna
 
 
@@ -75,25 +79,28 @@ class OptunaSearch(Optimizer):
     variants = ("tpe", "cmaes")
     description = "Optuna's TPE or CMA-ES sampler on the unit cube (optional extra)"
     option_spec = {
-        "algorithm": Option("tpe", "tpe or cmaes (set by the name optuna:<algorithm>)",
-                            one_of(variants)),
-        "n_startup_trials": Option(None, "random trials before the model is used (None: "
-                                   "Optuna's default, 10 for TPE, 1 for CMA-ES)",
-                                   integer(0, none=True)),
-        "multivariate": Option(None, "tpe only: multivariate TPE (None: Optuna's default)",
-                               _only_for("tpe")),
-        "constant_liar": Option(None, "tpe only: treat pending trials as bad to spread "
-                                "parallel asks (None: Optuna's default)", _only_for("tpe")),
-        "sigma0": Option(None, "cmaes only: initial step size on the unit cube (None: 1/6)",
-                         _only_for("cmaes")),
-        "popsize": Option(None, "cmaes only: population size (None: 4 + floor(3 ln d))",
-                          _only_for("cmaes")),
+        "algorithm": Option("tpe", "tpe or cmaes (set by the name optuna:<algorithm>)", one_of(variants)),
+        "n_startup_trials": Option(
+            None,
+            "random trials before the model is used (None: Optuna's default, 10 for TPE, 1 for CMA-ES)",
+            integer(0, none=True),
+        ),
+        "multivariate": Option(None, "tpe only: multivariate TPE (None: Optuna's default)", _only_for("tpe")),
+        "constant_liar": Option(
+            None,
+            "tpe only: treat pending trials as bad to spread parallel asks (None: Optuna's default)",
+            _only_for("tpe"),
+        ),
+        "sigma0": Option(None, "cmaes only: initial step size on the unit cube (None: 1/6)", _only_for("cmaes")),
+        "popsize": Option(None, "cmaes only: population size (None: 4 + floor(3 ln d))", _only_for("cmaes")),
     }
-    failure_policy = ("non-ok results are told to Optuna as failed trials (TrialState.FAIL), "
-                      "which its samplers leave out of their models")
+    failure_policy = (
+        "non-ok results are told to Optuna as failed trials (TrialState.FAIL), "
+        "which its samplers leave out of their models"
+    )
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
-        super().__init__(space, seed=seed, budget=budget, **options)   # checks the options
+        super().__init__(space, seed=seed, budget=budget, **options)  # checks the options
         algo = self.options["algorithm"]
         self._optuna = _import_optuna(algo)
         # Optuna logs every trial at INFO; keep only its warnings and errors
@@ -110,14 +117,12 @@ class OptunaSearch(Optimizer):
             return samplers.TPESampler(seed=self._sampler_seed, **opts)
         # every dimension is a float in [0, 1]: nothing falls back to independent sampling
         # after the startup trials, so that warning is noise
-        return samplers.CmaEsSampler(seed=self._sampler_seed, warn_independent_sampling=False,
-                                     **opts)
+        return samplers.CmaEsSampler(seed=self._sampler_seed, warn_independent_sampling=False, **opts)
 
     def _new_study(self) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", self._optuna.exceptions.ExperimentalWarning)
-            self._study = self._optuna.create_study(direction="minimize",
-                                                    sampler=self._make_sampler())
+            self._study = self._optuna.create_study(direction="minimize", sampler=self._make_sampler())
         self._pending: dict[int, Any] = {}  # trial number -> optuna Trial
 
     def _ask_one(self) -> tuple[int, np.ndarray]:
@@ -130,9 +135,11 @@ class OptunaSearch(Optimizer):
 
     def _tell_one(self, number: int, status: str, loss: float | None) -> None:
         if number not in self._pending:
-            raise OptimizerError(f"optimizer '{self.name}:{self.options['algorithm']}': "
-                                 f"result for trial {number}, which is not pending (already "
-                                 f"told, or never asked)")
+            raise OptimizerError(
+                f"optimizer '{self.name}:{self.options['algorithm']}': "
+                f"result for trial {number}, which is not pending (already "
+                f"told, or never asked)"
+            )
         TrialState = self._optuna.trial.TrialState
         if status == "ok":
             assert loss is not None  # an ok result always has a finite loss
@@ -160,9 +167,11 @@ class OptunaSearch(Optimizer):
         for r in results:
             number = r.candidate.tag.get("trial")
             if number is None:
-                raise OptimizerError(f"optimizer '{self.name}:{self.options['algorithm']}': "
-                                     f"a result's candidate has no 'trial' tag; tell only "
-                                     f"candidates this optimizer asked")
+                raise OptimizerError(
+                    f"optimizer '{self.name}:{self.options['algorithm']}': "
+                    f"a result's candidate has no 'trial' tag; tell only "
+                    f"candidates this optimizer asked"
+                )
             self._tell_one(int(number), r.status, r.loss)
             self._log.append(["t", int(number), r.status, r.loss])
 
@@ -181,7 +190,8 @@ class OptunaSearch(Optimizer):
                         f"optimizer '{self.name}:{self.options['algorithm']}': replaying the "
                         f"saved state, trial {event[1]} came back as trial {number} at "
                         f"{x.tolist()} instead of {event[2]}; Optuna (version "
-                        f"{self._optuna.__version__}) does not reproduce this history")
+                        f"{self._optuna.__version__}) does not reproduce this history"
+                    )
             else:
                 self._tell_one(int(event[1]), event[2], event[3])
         self._log = log

@@ -11,6 +11,7 @@
 
 Both ignore results (non-ok included): neither adapts.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -60,15 +61,16 @@ class SobolSearch(Optimizer):
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
         super().__init__(space, seed=seed, budget=budget, **options)
         if self.dim > qmc.Sobol.MAXDIM:
-            raise OptimizerError(f"optimizer 'sobol': scipy's Sobol' supports at most "
-                                 f"{qmc.Sobol.MAXDIM} dimensions, the space has {self.dim}")
+            raise OptimizerError(
+                f"optimizer 'sobol': scipy's Sobol' supports at most "
+                f"{qmc.Sobol.MAXDIM} dimensions, the space has {self.dim}"
+            )
         self.n_drawn = 0
         self._engine = self._new_engine()
 
     def _new_engine(self) -> qmc.Sobol:
         # scrambling from its own stream (key 1), so the base rng is never touched
-        return qmc.Sobol(self.dim, scramble=True,
-                         seed=np.random.default_rng(seed_sequence(self.seed, 1)))
+        return qmc.Sobol(self.dim, scramble=True, seed=np.random.default_rng(seed_sequence(self.seed, 1)))
 
     def _ask(self, n: int) -> list[Candidate]:
         with warnings.catch_warnings():

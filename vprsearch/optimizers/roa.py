@@ -59,6 +59,7 @@ the same order: rand(N) (r1), rand(N) (a), integers(N) [N] (k), rand(N, d), rand
 then rand(N) (H coins) after the evaluations; an agent uses only the draws of its
 branch. ``round(rand)`` is MATLAB's round (half away from zero): ``rand >= 0.5``.
 """
+
 from __future__ import annotations
 
 import math
@@ -72,8 +73,18 @@ from ..space import Space
 from .base import BatchedOptimizer, OptimizerError, register_optimizer
 from .options import Option, integer, one_of
 
-__all__ = ["ROAEngine", "ROAResult", "roa_minimize", "ROA", "default_n_agents",
-           "default_iterations", "UPDATES", "CLAMPS", "BESTS", "FRAMES"]
+__all__ = [
+    "ROAEngine",
+    "ROAResult",
+    "roa_minimize",
+    "ROA",
+    "default_n_agents",
+    "default_iterations",
+    "UPDATES",
+    "CLAMPS",
+    "BESTS",
+    "FRAMES",
+]
 
 UPDATES = ("synchronous", "sequential")
 CLAMPS = ("before_eval", "original")
@@ -84,8 +95,7 @@ REMORA_FACTOR = 0.1  # C of Eq. 16, fixed to 0.1 in ROA
 
 def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> str:
     if value not in allowed:
-        raise OptimizerError(f"roa: option {name}={value!r} is not allowed; allowed: "
-                             f"{list(allowed)}")
+        raise OptimizerError(f"roa: option {name}={value!r} is not allowed; allowed: {list(allowed)}")
     return value
 
 
@@ -119,19 +129,30 @@ class ROAEngine:
     phase "a"); the original (False) ends after step (b) of iteration T.
     """
 
-    def __init__(self, lb: np.ndarray | float, ub: np.ndarray | float, n_agents: int,
-                 iterations: int, rng: np.random.Generator, *, dim: int | None = None,
-                 update: str = "synchronous", clamp: str = "before_eval",
-                 best: str = "all_evaluations", final_eval: bool = False):
+    def __init__(
+        self,
+        lb: np.ndarray | float,
+        ub: np.ndarray | float,
+        n_agents: int,
+        iterations: int,
+        rng: np.random.Generator,
+        *,
+        dim: int | None = None,
+        update: str = "synchronous",
+        clamp: str = "before_eval",
+        best: str = "all_evaluations",
+        final_eval: bool = False,
+    ):
         lb_a, ub_a = np.atleast_1d(np.asarray(lb, float)), np.atleast_1d(np.asarray(ub, float))
         if dim is not None:
             lb_a, ub_a = np.broadcast_to(lb_a, (dim,)).copy(), np.broadcast_to(ub_a, (dim,)).copy()
         if lb_a.shape != ub_a.shape or lb_a.ndim != 1:
-            raise ValueError(f"roa: lb {lb_a.shape} and ub {ub_a.shape} must be vectors of the "
-                             f"same length (or scalars with dim=)")
+            raise ValueError(
+                f"roa: lb {lb_a.shape} and ub {ub_a.shape} must be vectors of the same length (or scalars with dim=)"
+            )
         if not np.all(lb_a < ub_a):
             raise ValueError(f"roa: need lb < ub in every dimension, got lb={lb_a}, ub={ub_a}")
-        self.lb, self.ub = lb_a, ub_a                        # [d]
+        self.lb, self.ub = lb_a, ub_a  # [d]
         self.dim = d = lb_a.shape[0]
         self.N = N = _int_at_least("n_agents", n_agents, 4)
         self.T = _int_at_least("iterations", iterations, 1)
@@ -143,17 +164,17 @@ class ROAEngine:
         self.reevaluate = self.clamp == "original" and self.best_mode == "original"
         self.rng = rng
         span = ub_a - lb_a
-        self.X = lb_a + rng.random((N, d)) * span           # [N, d]
+        self.X = lb_a + rng.random((N, d)) * span  # [N, d]
         # DEVIATION (Eq. 8): the paper's V' = V + randn (V - X_i(t)) uses X_prev_i here,
         # the position at the end of the previous iteration (X_prev = X after step (b),
         # before (a)'s clamp); at t = 1 the MATLAB code draws it as a second,
         # independent population. randn is one scalar per agent.
-        self.X_prev = lb_a + rng.random((N, d)) * span      # [N, d]
-        self.H = (rng.random(N) >= 0.5).astype(np.int64)    # [N], round(rand)
-        self.fX = np.full(N, np.nan)                        # [N]
+        self.X_prev = lb_a + rng.random((N, d)) * span  # [N, d]
+        self.H = (rng.random(N) >= 0.5).astype(np.int64)  # [N], round(rand)
+        self.fX = np.full(N, np.nan)  # [N]
         self.V = np.zeros((N, d))
         self.Vp = np.zeros((N, d))
-        self.R1 = np.zeros(N)                               # [N], the rand of A, drawn in (b)
+        self.R1 = np.zeros(N)  # [N], the rand of A, drawn in (b)
         self.best_x: np.ndarray | None = None
         self.best_f = math.inf
         self.t, self.i, self.phase = 1, 0, "a"
@@ -177,8 +198,7 @@ class ROAEngine:
         if self.phase == "done":
             raise RuntimeError("roa: the engine is done; nothing is pending")
         if f.shape[0] != self.pending.shape[0]:
-            raise ValueError(f"roa: got {f.shape[0]} losses for {self.pending.shape[0]} "
-                             f"pending points")
+            raise ValueError(f"roa: got {f.shape[0]} losses for {self.pending.shape[0]} pending points")
         if np.isnan(f).any():
             f = np.where(np.isnan(f), np.inf, f)
         self.n_evals += f.shape[0]
@@ -201,12 +221,11 @@ class ROAEngine:
                 return
             if self.phase == "a":
                 Xc = np.clip(self.X, self.lb, self.ub)
-                moved = np.any(Xc != self.X, axis=1)         # [N]
-                self.fX[moved] = np.nan                      # a clamped point is a new point
+                moved = np.any(Xc != self.X, axis=1)  # [N]
+                self.fX[moved] = np.nan  # a clamped point is a new point
                 self.X = Xc
-                need = (np.arange(self.N) if self.reevaluate
-                        else np.flatnonzero(np.isnan(self.fX)))
-                if need.size == 0:                           # every X already evaluated
+                need = np.arange(self.N) if self.reevaluate else np.flatnonzero(np.isnan(self.fX))
+                if need.size == 0:  # every X already evaluated
                     self._finish_a()
                     continue
                 self.pending_agents = need
@@ -217,7 +236,7 @@ class ROAEngine:
                 # [2N, d], agent-major: V_1, V'_1, V_2, V'_2, ...
                 self.pending = np.stack([self.V, self.Vp], axis=1).reshape(2 * self.N, self.dim)
             else:
-                self.pending = self._propose_one(self.i)    # [2, d]: V_i, V'_i
+                self.pending = self._propose_one(self.i)  # [2, d]: V_i, V'_i
             self.pending_agents = np.zeros(0, dtype=np.int64)
             return
 
@@ -228,30 +247,30 @@ class ROAEngine:
             self.best_f, self.best_x = float(f[k]), x[k].copy()
 
     def _finish_a(self) -> None:
-        self._update_best(self.X, self.fX)   # both best modes move the best here
+        self._update_best(self.X, self.fX)  # both best modes move the best here
         self.phase = "done" if self.t > self.T else "b"
 
     def _propose_all(self) -> None:
         """Step (b), synchronous: V [N, d] and V' [N, d] from the same population."""
         N, d, t, T, rng = self.N, self.dim, self.t, self.T, self.rng
-        best, X = self.best_x, self.X                        # [d], [N, d]
-        r1 = rng.random(N)                                   # [N], for A (Eq. 14)
-        b = -(1.0 + t / T)                                   # Eq. 12
+        best, X = self.best_x, self.X  # [d], [N, d]
+        r1 = rng.random(N)  # [N], for A (Eq. 14)
+        b = -(1.0 + t / T)  # Eq. 12
         # DEVIATION (Eq. 11): a = (b - 1) rand + 1 is uniform on [b, 1] (the paper says
         # "between -2 and 1"); one scalar per agent, as in the MATLAB code.
-        a = (b - 1.0) * rng.random(N) + 1.0                  # [N]
-        k = rng.integers(N, size=N)                          # [N], may equal i
-        r = rng.random((N, d))                               # [N, d], rand per dimension
-        n = rng.standard_normal(N)                           # [N], one randn per agent
-        woa = self.H == 0                                    # [N]
+        a = (b - 1.0) * rng.random(N) + 1.0  # [N]
+        k = rng.integers(N, size=N)  # [N], may equal i
+        r = rng.random((N, d))  # [N, d], rand per dimension
+        n = rng.standard_normal(N)  # [N], one randn per agent
+        woa = self.H == 0  # [N]
         # Eqs. 9-10 (WOA): V = D e^a cos(2 pi a) + best, D = |best - X_i|
         v_woa = np.abs(best - X) * (np.exp(a) * np.cos(2 * np.pi * a))[:, None] + best
         # DEVIATION (Eq. 7): the paper's V = X_best - (rand (X_best + X_rand)/2 - X_rand)
         # has one scalar rand; here rand(d), one per dimension, and X_rand = X_k with k
         # uniform over all agents (i included).
-        Xk = X[k]                                            # [N, d]
+        Xk = X[k]  # [N, d]
         v_sfo = best - (r * (best + Xk) / 2.0 - Xk)
-        V = np.where(woa[:, None], v_woa, v_sfo)             # [N, d]
+        V = np.where(woa[:, None], v_woa, v_sfo)  # [N, d]
         if self.clamp == "before_eval":
             V = np.clip(V, self.lb, self.ub)
         # Eq. 8: V' = V + randn (V - X_prev_i)
@@ -265,11 +284,11 @@ class ROAEngine:
     def _finish_b_all(self, fV: np.ndarray, fVp: np.ndarray, f: np.ndarray) -> None:
         if self.best_mode == "all_evaluations":
             self._update_best(self.pending, f)
-        coin = self.rng.random(self.N)                       # [N], new H if V' won
-        accept = fVp < fV                                    # [N]
+        coin = self.rng.random(self.N)  # [N], new H if V' won
+        accept = fVp < fV  # [N]
         # Eq. 15: B = 2(1 - t/T), the MATLAB code's a1 = 2 - 2t/T.
         a1 = 2.0 - 2.0 * self.t / self.T
-        A = 2.0 * a1 * self.R1 - a1                          # [N], Eq. 14
+        A = 2.0 * a1 * self.R1 - a1  # [N], Eq. 14
         # DEVIATION (Eqs. 13, 16): the paper's X_i = V + A D', D' = V - C X_best(T), is
         # X_i = V - A (V - 0.1 best) here, as in the MATLAB code (A is symmetric about
         # 0, so only the draw-by-draw value changes), and "best" is the current best
@@ -290,21 +309,21 @@ class ROAEngine:
     def _propose_one(self, i: int) -> np.ndarray:
         """Step (b), sequential, agent i: V_i and V'_i [2, d] from the in-place population."""
         rng, best = self.rng, self.best_x
-        r1 = self.R1[i] = rng.random()                       # for A (Eq. 14)
+        r1 = self.R1[i] = rng.random()  # for A (Eq. 14)
         if self.H[i] == 0:
-            b = -(1.0 + self.t / self.T)                     # Eq. 12
-            a = (b - 1.0) * rng.random() + 1.0               # Eq. 11 (uniform on [b, 1])
+            b = -(1.0 + self.t / self.T)  # Eq. 12
+            a = (b - 1.0) * rng.random() + 1.0  # Eq. 11 (uniform on [b, 1])
             v = np.abs(best - self.X[i]) * (math.exp(a) * math.cos(2 * math.pi * a)) + best
             self.draws = {"r1": r1, "a": a}
         else:
             k = int(rng.integers(self.N))
             r = rng.random(self.dim)
-            v = best - (r * (best + self.X[k]) / 2.0 - self.X[k])   # Eq. 7
+            v = best - (r * (best + self.X[k]) / 2.0 - self.X[k])  # Eq. 7
             self.draws = {"r1": r1, "k": k, "r": r}
         if self.clamp == "before_eval":
             v = self._clip(v)
         n = rng.standard_normal()
-        vp = v + (v - self.X_prev[i]) * n                    # Eq. 8
+        vp = v + (v - self.X_prev[i]) * n  # Eq. 8
         if self.clamp == "before_eval":
             vp = self._clip(vp)
         P = np.empty((2, self.dim))
@@ -319,12 +338,12 @@ class ROAEngine:
             j = 1 if fvp < fv else 0
             if min(fv, fvp) < self.best_f:
                 self.best_f, self.best_x = min(fv, fvp), self.pending[j].copy()
-        a1 = 2.0 - 2.0 * self.t / self.T                     # Eq. 15
-        A = 2.0 * a1 * self.R1[i] - a1                       # Eq. 14
+        a1 = 2.0 - 2.0 * self.t / self.T  # Eq. 15
+        A = 2.0 * a1 * self.R1[i] - a1  # Eq. 14
         accept = fvp < fv
         if accept:
             self.X[i] = self.Vp[i]
-            coin = self.rng.random()                         # drawn only when V' won
+            coin = self.rng.random()  # drawn only when V' won
             self.H[i] = int(coin >= 0.5)
             self.fX[i] = fvp
             self.draws["coin"] = coin
@@ -348,22 +367,37 @@ class ROAEngine:
     def state_dict(self) -> dict:
         """JSON-able state (the rng is the caller's: save it alongside)."""
         return {
-            "lb": self.lb.tolist(), "ub": self.ub.tolist(), "N": self.N, "T": self.T,
-            "update": self.update, "clamp": self.clamp, "best": self.best_mode,
-            "final_eval": self.final_eval, "phase": self.phase, "t": self.t, "i": self.i,
-            "X": self.X.tolist(), "X_prev": self.X_prev.tolist(), "H": self.H.tolist(),
-            "fX": [_enc(v) for v in self.fX], "V": self.V.tolist(), "Vp": self.Vp.tolist(),
+            "lb": self.lb.tolist(),
+            "ub": self.ub.tolist(),
+            "N": self.N,
+            "T": self.T,
+            "update": self.update,
+            "clamp": self.clamp,
+            "best": self.best_mode,
+            "final_eval": self.final_eval,
+            "phase": self.phase,
+            "t": self.t,
+            "i": self.i,
+            "X": self.X.tolist(),
+            "X_prev": self.X_prev.tolist(),
+            "H": self.H.tolist(),
+            "fX": [_enc(v) for v in self.fX],
+            "V": self.V.tolist(),
+            "Vp": self.Vp.tolist(),
             "R1": self.R1.tolist(),
             "best_x": None if self.best_x is None else self.best_x.tolist(),
             "best_f": _enc(self.best_f),
-            "pending": self.pending.tolist(), "pending_agents": self.pending_agents.tolist(),
+            "pending": self.pending.tolist(),
+            "pending_agents": self.pending_agents.tolist(),
             "n_evals": self.n_evals,
         }
 
     def load_state_dict(self, s: dict) -> None:
         if s["N"] != self.N or s["T"] != self.T or len(s["lb"]) != self.dim:
-            raise ValueError(f"roa: state for N={s['N']}, T={s['T']}, d={len(s['lb'])} cannot "
-                             f"be loaded into N={self.N}, T={self.T}, d={self.dim}")
+            raise ValueError(
+                f"roa: state for N={s['N']}, T={s['T']}, d={len(s['lb'])} cannot "
+                f"be loaded into N={self.N}, T={self.T}, d={self.dim}"
+            )
         self.lb, self.ub = np.array(s["lb"], float), np.array(s["ub"], float)
         self.update, self.clamp, self.best_mode = s["update"], s["clamp"], s["best"]
         self.reevaluate = self.clamp == "original" and self.best_mode == "original"
@@ -389,18 +423,28 @@ class ROAEngine:
 @dataclass
 class ROAResult:
     """Outcome of :func:`roa_minimize`: best point, its loss, evaluations, best per iteration."""
+
     x: np.ndarray
     fun: float
     n_evals: int
     curve: list[float] = field(default_factory=list)
 
 
-def roa_minimize(f: Callable[[np.ndarray], Any], lb: np.ndarray | float,
-                 ub: np.ndarray | float, n_agents: int = 30, iterations: int = 500,
-                 seed: int | np.random.Generator = 0, *, dim: int | None = None,
-                 update: str = "synchronous", clamp: str = "before_eval",
-                 best: str = "all_evaluations", vectorized: bool = False,
-                 final_eval: bool = False) -> ROAResult:
+def roa_minimize(
+    f: Callable[[np.ndarray], Any],
+    lb: np.ndarray | float,
+    ub: np.ndarray | float,
+    n_agents: int = 30,
+    iterations: int = 500,
+    seed: int | np.random.Generator = 0,
+    *,
+    dim: int | None = None,
+    update: str = "synchronous",
+    clamp: str = "before_eval",
+    best: str = "all_evaluations",
+    vectorized: bool = False,
+    final_eval: bool = False,
+) -> ROAResult:
     """Minimise ``f`` over ``[lb, ub]^d`` with ROA (the engine run directly).
 
     ``f`` maps a point [d] to a loss, or with ``vectorized=True`` points [m, d] to [m]
@@ -409,15 +453,16 @@ def roa_minimize(f: Callable[[np.ndarray], Any], lb: np.ndarray | float,
     (3 N T evaluations). ``curve[t-1]`` is the best loss after iteration t.
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    eng = ROAEngine(lb, ub, n_agents, iterations, rng, dim=dim, update=update, clamp=clamp,
-                    best=best, final_eval=final_eval)
+    eng = ROAEngine(
+        lb, ub, n_agents, iterations, rng, dim=dim, update=update, clamp=clamp, best=best, final_eval=final_eval
+    )
     curve: list[float] = []
     t_seen = eng.t
     while not eng.done:
-        P = eng.pending                                      # [m, d]
+        P = eng.pending  # [m, d]
         losses = f(P) if vectorized else [f(p) for p in P]
         eng.tell(losses)
-        if eng.t != t_seen:                                  # an iteration ended
+        if eng.t != t_seen:  # an iteration ended
             t_seen = eng.t
             curve.append(eng.best_f)
     assert eng.best_x is not None  # the first step (a) sets it
@@ -458,41 +503,74 @@ class ROA(BatchedOptimizer):
     population.
     """
 
-    description = ("Remora Optimization Algorithm (Jia, Peng & Lang 2021) as the authors' "
-                   "MATLAB code runs it, with clamping and a parallel update")
+    description = (
+        "Remora Optimization Algorithm (Jia, Peng & Lang 2021) as the authors' "
+        "MATLAB code runs it, with clamping and a parallel update"
+    )
     option_spec = {
-        "update": Option("synchronous", "synchronous (all 2N V, V' of an iteration as one "
-                         "parallel batch) | sequential (the original agent-by-agent in-place "
-                         "order)", one_of(UPDATES)),
-        "clamp": Option("before_eval", "before_eval (every evaluated point in the box) | "
-                        "original (V, V' unclamped in ROA's arithmetic; the candidate is the "
-                        "clipped point)", one_of(CLAMPS)),
-        "best": Option("all_evaluations", "all_evaluations (best moves on every evaluated "
-                       "point) | original (only in step (a), on the population)", one_of(BESTS)),
-        "n_agents": Option(None, "N, integer >= 4; default clip(round(sqrt(budget/3)), 4, 30), "
-                           "30 without a budget", integer(4, none=True)),
-        "iterations": Option(None, "T, integer >= 1; default ceil(budget / (e N)), e = 3 in the "
-                             "original mode (clamp and best original) else 2.7; 500 without a "
-                             "budget", integer(1, none=True)),
-        "frame": Option("centered", "centered (ROA in [-1, 1]^d, u = (z + 1)/2) | unit (ROA in "
-                        "[0, 1]^d: the origin is the lower corner of every range)",
-                        one_of(FRAMES)),
+        "update": Option(
+            "synchronous",
+            "synchronous (all 2N V, V' of an iteration as one "
+            "parallel batch) | sequential (the original agent-by-agent in-place "
+            "order)",
+            one_of(UPDATES),
+        ),
+        "clamp": Option(
+            "before_eval",
+            "before_eval (every evaluated point in the box) | "
+            "original (V, V' unclamped in ROA's arithmetic; the candidate is the "
+            "clipped point)",
+            one_of(CLAMPS),
+        ),
+        "best": Option(
+            "all_evaluations",
+            "all_evaluations (best moves on every evaluated point) | original (only in step (a), on the population)",
+            one_of(BESTS),
+        ),
+        "n_agents": Option(
+            None,
+            "N, integer >= 4; default clip(round(sqrt(budget/3)), 4, 30), 30 without a budget",
+            integer(4, none=True),
+        ),
+        "iterations": Option(
+            None,
+            "T, integer >= 1; default ceil(budget / (e N)), e = 3 in the "
+            "original mode (clamp and best original) else 2.7; 500 without a "
+            "budget",
+            integer(1, none=True),
+        ),
+        "frame": Option(
+            "centered",
+            "centered (ROA in [-1, 1]^d, u = (z + 1)/2) | unit (ROA in "
+            "[0, 1]^d: the origin is the lower corner of every range)",
+            one_of(FRAMES),
+        ),
     }
-    failure_policy = ("a failed, timed-out or pruned trial gets penalised_loss (worse than "
-                      "every ok trial seen so far) and then counts like any loss")
+    failure_policy = (
+        "a failed, timed-out or pruned trial gets penalised_loss (worse than "
+        "every ok trial seen so far) and then counts like any loss"
+    )
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
-        super().__init__(space, seed=seed, budget=budget, **options)   # checks the options
+        super().__init__(space, seed=seed, budget=budget, **options)  # checks the options
         o = self.options
         update, clamp, best = o["update"], o["clamp"], o["best"]
         self.frame = o["frame"]
         n = default_n_agents(self.budget) if o["n_agents"] is None else int(o["n_agents"])
         reevaluate = clamp == "original" and best == "original"
-        T = (default_iterations(self.budget, n, reevaluate) if o["iterations"] is None
-             else int(o["iterations"]))
+        T = default_iterations(self.budget, n, reevaluate) if o["iterations"] is None else int(o["iterations"])
         lo = -1.0 if self.frame == "centered" else 0.0
-        self.engine = ROAEngine(np.full(self.dim, lo), np.ones(self.dim), n, T, self.rng,
-                                update=update, clamp=clamp, best=best, final_eval=True)
+        self.engine = ROAEngine(
+            np.full(self.dim, lo),
+            np.ones(self.dim),
+            n,
+            T,
+            self.rng,
+            update=update,
+            clamp=clamp,
+            best=best,
+            final_eval=True,
+        )
         self._open_batch(self.engine.pending)
 
     @property
@@ -509,7 +587,7 @@ class ROA(BatchedOptimizer):
 
     # ------------------------------------------------------ BatchedOptimizer
     def _batch_units(self, points: np.ndarray) -> np.ndarray:
-        return self.to_unit(points)                          # [k, d], in one go
+        return self.to_unit(points)  # [k, d], in one go
 
     def _batch_done(self, points: np.ndarray, answers: list) -> None:
         self.engine.tell(np.array(answers, dtype=float))
@@ -519,12 +597,15 @@ class ROA(BatchedOptimizer):
         return self.engine.done
 
     def _state(self) -> dict:
-        return {"engine": self.engine.state_dict(), "batch": self._batches_done,
-                "issued": self._issued, "losses": list(self._answers)}
+        return {
+            "engine": self.engine.state_dict(),
+            "batch": self._batches_done,
+            "issued": self._issued,
+            "losses": list(self._answers),
+        }
 
     def _load_state(self, state: dict) -> None:
         self.engine.load_state_dict(state["engine"])
         self._batches_done = state["batch"]
-        losses = list(state["losses"])   # None: a slot not told yet (a told loss is a float)
-        self._restore_batch(self.engine.pending, state["issued"], [v is not None for v in losses],
-                            losses)
+        losses = list(state["losses"])  # None: a slot not told yet (a told loss is a float)
+        self._restore_batch(self.engine.pending, state["issued"], [v is not None for v in losses], losses)

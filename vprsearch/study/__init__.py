@@ -40,6 +40,7 @@ The package's modules, one job each:
 ``default_objective`` and ``best_trial_hook`` are looked up in this namespace when
 a trial or a run's end needs them, so a test (or a user) may replace them here.
 """
+
 from __future__ import annotations
 
 from ..errors import TrialFailed
@@ -50,6 +51,17 @@ from .seeds import config_key, trial_seed
 from .trial import StudyError, Trial
 from .worker import execute_trial
 
-__all__ = ["LOCK_FILE", "Study", "StudyError", "Trial", "TrialFailed", "best_trial_hook",
-           "config_key", "default_objective", "default_run_dir", "execute_trial", "run_space",
-           "trial_seed"]
+__all__ = [
+    "LOCK_FILE",
+    "Study",
+    "StudyError",
+    "Trial",
+    "TrialFailed",
+    "best_trial_hook",
+    "config_key",
+    "default_objective",
+    "default_run_dir",
+    "execute_trial",
+    "run_space",
+    "trial_seed",
+]

@@ -13,6 +13,7 @@ device and precision it actually used.
 Torch is imported (through :mod:`vprsearch.device`) only when a device setting is
 given here or in the space; a run without any is exactly as before.
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
@@ -26,10 +27,17 @@ if TYPE_CHECKING:
 __all__ = ["default_gpu_workers", "plan_study_devices", "task_runtime"]
 
 
-def plan_study_devices(space: Space, *, executor: str, workers: int, scheduler: str | None,
-                       device: str | None = None, precision: str | int | None = None,
-                       deterministic: bool | None = None,
-                       trials_per_gpu: int = 1) -> DevicePlan | None:
+def plan_study_devices(
+    space: Space,
+    *,
+    executor: str,
+    workers: int,
+    scheduler: str | None,
+    device: str | None = None,
+    precision: str | int | None = None,
+    deterministic: bool | None = None,
+    trials_per_gpu: int = 1,
+) -> DevicePlan | None:
     """The run's :class:`~vprsearch.device.DevicePlan`, or None when nothing is set.
 
     The settings given win over the space's ``fixed:`` ones. Raises (one line)
@@ -42,9 +50,15 @@ def plan_study_devices(space: Space, *, executor: str, workers: int, scheduler: 
     settings = settings or dict.fromkeys(RUNTIME_KEYS)
     from ..device import plan_devices
 
-    return plan_devices(settings["device"], settings["precision"], settings["deterministic"],
-                        executor=executor, workers=workers, trials_per_gpu=trials_per_gpu,
-                        remote=executor == "dask" and scheduler is not None)
+    return plan_devices(
+        settings["device"],
+        settings["precision"],
+        settings["deterministic"],
+        executor=executor,
+        workers=workers,
+        trials_per_gpu=trials_per_gpu,
+        remote=executor == "dask" and scheduler is not None,
+    )
 
 
 def _settings(space: Space, device: Any, precision: Any, deterministic: Any) -> dict | None:
@@ -58,8 +72,7 @@ def _settings(space: Space, device: Any, precision: Any, deterministic: Any) -> 
 def default_gpu_workers(space: Space, flags: dict[str, Any], default: int) -> int:
     """Workers when ``--workers`` is not given: on a CUDA run one per GPU slot (GPUs x
     trials per GPU) instead of one per core; ``default`` otherwise (nothing set: as before)."""
-    settings = _settings(space, flags.get("device"), flags.get("precision"),
-                         flags.get("deterministic"))
+    settings = _settings(space, flags.get("device"), flags.get("precision"), flags.get("deterministic"))
     trials_per_gpu = flags.get("trials_per_gpu") or 1
     if settings is None and trials_per_gpu == 1:
         return default
@@ -69,13 +82,15 @@ def default_gpu_workers(space: Space, flags: dict[str, Any], default: int) -> in
     return default if slots is None else max(1, min(default, slots))
 
 
-def task_runtime(plan: DevicePlan | None, device: Any, precision: Any,
-                 deterministic: Any) -> dict[str, Any] | None:
+def task_runtime(plan: DevicePlan | None, device: Any, precision: Any, deterministic: Any) -> dict[str, Any] | None:
     """What each task carries: the settings given to the study, as the plan checked them
     (those left to the space's ``fixed:`` the objective reads itself)."""
     if plan is None:
         return None
     checked = plan.task_settings()
-    out = {k: checked[k] for k, v in (("device", device), ("precision", precision),
-                                      ("deterministic", deterministic)) if v is not None}
+    out = {
+        k: checked[k]
+        for k, v in (("device", device), ("precision", precision), ("deterministic", deterministic))
+        if v is not None
+    }
     return out or None

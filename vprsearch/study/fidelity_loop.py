@@ -47,6 +47,7 @@ agree trial for trial).
   back to what it says, and rung rows past it are dropped. With the serial executor
   the resumed run ends with the same leaderboard as an uninterrupted one.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -78,7 +79,7 @@ from .worker import accepts, execute_rung
 
 __all__ = ["FidelityLoop", "objective_has_epochs"]
 
-_CKPT = re.compile(r"^epoch_(\d+)\.pt$")    # objectives/vpr.py's rung_checkpoint_path names
+_CKPT = re.compile(r"^epoch_(\d+)\.pt$")  # objectives/vpr.py's rung_checkpoint_path names
 _EVENTS = {"ok": "complete", "pruned": "prune", "failed": "failure", "timeout": "failure"}
 
 
@@ -122,25 +123,23 @@ class FidelityLoop(RunFolder):
     def _fidelity_init(self) -> None:
         """Before the optimizer is made: the spec, its check, the epoch budget."""
         spec = getattr(self.space, "fidelity", None)
-        self.fidelity: FidelitySpec | None = (spec if spec is not None and spec.scheduler != "none"
-                                              else None)
+        self.fidelity: FidelitySpec | None = spec if spec is not None and spec.scheduler != "none" else None
         self._sched: Scheduler | None = None
         if spec is None or self.fidelity is None:
             return
-        check_fidelity(spec, objective_has_epochs(self.space, self.objective),
-                       source=self.space.source)
+        check_fidelity(spec, objective_has_epochs(self.space, self.objective), source=self.space.source)
         self._epoch_budget = self.budget * spec.max_epochs
         self._epochs_started = 0
         self._fid_reports = 0
-        self._fid_told: dict[int, float] = {}            # trial number -> told loss (pruned)
-        self._fid_cands: dict[int, Candidate] = {}       # scheduler id -> candidate
-        self._fid_info: dict[int, dict] = {}             # trial number -> its rungs so far
+        self._fid_told: dict[int, float] = {}  # trial number -> told loss (pruned)
+        self._fid_cands: dict[int, Candidate] = {}  # scheduler id -> candidate
+        self._fid_info: dict[int, dict] = {}  # trial number -> its rungs so far
         self._fid_retry: list[Job] = []
-        self._fid_delete: list[tuple[Path, int | None]] = []   # after the next commit
+        self._fid_delete: list[tuple[Path, int | None]] = []  # after the next commit
         self._fid_tmp: str | None = None
         self._fid_bar: Any = None
         self._fid_in_flight: dict[int, Job] = {}
-        self._fid_failures = 0                           # consecutive non-ok rungs, restored
+        self._fid_failures = 0  # consecutive non-ok rungs, restored
 
     def _optimizer_budget(self) -> int:
         """Configurations the optimizer may propose (the run's budget without a fidelity)."""
@@ -158,7 +157,7 @@ class FidelityLoop(RunFolder):
         """Run jobs until the epochs are spent or no job comes; then prune what waits."""
         sched = self._scheduler()
         self._fid_bar, self._fid_in_flight = bar, in_flight
-        self._consecutive_failures = self._fid_failures   # run() set it to 0
+        self._consecutive_failures = self._fid_failures  # run() set it to 0
         if self.journal is not None:
             self.journal.ensure_fidelity_tables()
         for job in self._fid_retry:
@@ -177,9 +176,8 @@ class FidelityLoop(RunFolder):
         for d in sched.pop_decisions():
             self._fid_decide(d, final=True)
         self._fid_snapshot()
-        if self.keep_models is not None:   # every trial is final now (ASHA's paused too)
-            self._fid_delete += [(self._checkpoint_dir(c.id), None)
-                                 for c in self._fid_cands.values()]
+        if self.keep_models is not None:  # every trial is final now (ASHA's paused too)
+            self._fid_delete += [(self._checkpoint_dir(c.id), None) for c in self._fid_cands.values()]
         self._fid_commit()
         if self._fid_tmp is not None:
             shutil.rmtree(self._fid_tmp, ignore_errors=True)
@@ -200,8 +198,7 @@ class FidelityLoop(RunFolder):
 
     def _fid_fill(self, ex: Any, in_flight: dict) -> None:
         sched = self._scheduler()
-        while (ex.in_flight < ex.capacity and self.stop_reason is None
-               and self._epochs_started < self._epoch_budget):
+        while ex.in_flight < ex.capacity and self.stop_reason is None and self._epochs_started < self._epoch_budget:
             job = sched.next_job()
             if job is None:
                 break
@@ -230,39 +227,54 @@ class FidelityLoop(RunFolder):
     def _fid_submit(self, ex: Any, job: Job, in_flight: dict, retry: bool = False) -> None:
         c = self._fid_cands[job.trial_id]
         n = c.id
-        info = self._fid_info.setdefault(n, {"curve": [], "seconds": 0.0, "metrics": {},
-                                             "worker": None, "attempts": 0, "status": None,
-                                             "reason": None})
+        info = self._fid_info.setdefault(
+            n,
+            {"curve": [], "seconds": 0.0, "metrics": {}, "worker": None, "attempts": 0, "status": None, "reason": None},
+        )
         j = self.journal
         if job.epochs_from == 0 or retry:
             info["attempts"] += 1
             if j is not None:
                 j.record_start(n, retry=retry)
-        elif j is not None:      # a promotion: the row is running again (ASHA: from pruned)
-            j.record_trial_state(self._fid_row(n, "running"), "promote",
-                                 {"rung": job.rung, "from": job.epochs_from,
-                                  "to": job.epochs_to})
+        elif j is not None:  # a promotion: the row is running again (ASHA: from pruned)
+            j.record_trial_state(
+                self._fid_row(n, "running"), "promote", {"rung": job.rung, "from": job.epochs_from, "to": job.epochs_to}
+            )
         task = self._task(c)
         assert self.fidelity is not None
-        task["rung"] = {"from_epoch": job.epochs_from, "to_epoch": job.epochs_to,
-                        "max_epochs": self.fidelity.max_epochs,
-                        "checkpoint_dir": str(self._checkpoint_dir(n))}
+        task["rung"] = {
+            "from_epoch": job.epochs_from,
+            "to_epoch": job.epochs_to,
+            "max_epochs": self.fidelity.max_epochs,
+            "checkpoint_dir": str(self._checkpoint_dir(n)),
+        }
         ex.submit(n, execute_rung, task, timeout=self.trial_timeout)
         in_flight[n] = job
 
     def _fid_row(self, n: int, status: str, **kw: Any) -> dict:
         info = self._fid_info[n]
-        return {"number": n, "status": status, "value": kw.get("value"), "loss": kw.get("loss"),
-                "metrics": kw.get("metrics", self._fid_metrics(n)), "seconds": info["seconds"],
-                "reason": kw.get("reason"), "worker": info["worker"]}
+        return {
+            "number": n,
+            "status": status,
+            "value": kw.get("value"),
+            "loss": kw.get("loss"),
+            "metrics": kw.get("metrics", self._fid_metrics(n)),
+            "seconds": info["seconds"],
+            "reason": kw.get("reason"),
+            "worker": info["worker"],
+        }
 
-    def _fid_metrics(self, n: int, rung: int | None = None, epochs: int | None = None,
-                     told: float | None = None) -> dict:
+    def _fid_metrics(
+        self, n: int, rung: int | None = None, epochs: int | None = None, told: float | None = None
+    ) -> dict:
         info = self._fid_info[n]
         curve = info["curve"]
-        fid = {"scheduler": self._scheduler().name, "curve": [list(p) for p in curve],
-               "rung": rung, "epochs": epochs if epochs is not None else (
-                   curve[-1][0] if curve else None)}
+        fid = {
+            "scheduler": self._scheduler().name,
+            "curve": [list(p) for p in curve],
+            "rung": rung,
+            "epochs": epochs if epochs is not None else (curve[-1][0] if curve else None),
+        }
         if told is not None:
             fid["told_loss"] = told
         return {**info["metrics"], "fidelity": fid}
@@ -286,7 +298,7 @@ class FidelityLoop(RunFolder):
                     seconds = float(reported)
                 if value is None or not math.isfinite(value):
                     status, reason = "failed", f"score {self.score_key} is {value!r}"
-            except VprsearchError as e:   # the study's _Failed: no score in what came back
+            except VprsearchError as e:  # the study's _Failed: no score in what came back
                 status, reason = "failed", str(e)
         loss = self.sign * value if status == "ok" and value is not None else None
         info["seconds"] += seconds
@@ -299,9 +311,19 @@ class FidelityLoop(RunFolder):
         sched.report(job.trial_id, job.rung, loss)
         self._fid_reports += 1
         if self.journal is not None:
-            self.journal.record_rung(n, job.rung, job.epochs_to, job.epochs_from, status,
-                                     value if status == "ok" else None, loss, seconds, metrics,
-                                     reason, out.worker)
+            self.journal.record_rung(
+                n,
+                job.rung,
+                job.epochs_to,
+                job.epochs_from,
+                status,
+                value if status == "ok" else None,
+                loss,
+                seconds,
+                metrics,
+                reason,
+                out.worker,
+            )
         self._consecutive_failures = 0 if status == "ok" else self._consecutive_failures + 1
         decisions = sched.pop_decisions()
         if status == "ok":
@@ -315,17 +337,19 @@ class FidelityLoop(RunFolder):
         self._fid_snapshot()
         k = self._consecutive_failures
         if self.max_failures and k >= self.max_failures and self.stop_reason is None:
-            self.stop_reason = (f"{k} rungs in a row did not finish ok (last: {status}: "
-                                f"{(reason or '').splitlines()[0][:200] if reason else ''})")
+            self.stop_reason = (
+                f"{k} rungs in a row did not finish ok (last: {status}: "
+                f"{(reason or '').splitlines()[0][:200] if reason else ''})"
+            )
 
-    def _fid_trial(self, tid: int, status: str, rung: int | None, loss: float | None,
-                   told: float | None) -> Trial:
+    def _fid_trial(self, tid: int, status: str, rung: int | None, loss: float | None, told: float | None) -> Trial:
         """The study's record of a stopped trial (``status`` the scheduler's)."""
         c = self._fid_cands[tid]
         n = c.id
-        info = self._fid_info.setdefault(n, {"curve": [], "seconds": 0.0, "metrics": {},
-                                             "worker": None, "attempts": 1, "status": None,
-                                             "reason": None})
+        info = self._fid_info.setdefault(
+            n,
+            {"curve": [], "seconds": 0.0, "metrics": {}, "worker": None, "attempts": 1, "status": None, "reason": None},
+        )
         epochs = None if rung is None else self._scheduler().rungs[rung]
         value = None if loss is None else self.sign * loss
         tl: float | None
@@ -337,10 +361,20 @@ class FidelityLoop(RunFolder):
             st = info["status"] if info["status"] in ("failed", "timeout") else "failed"
             value = tl = None
         metrics = self._fid_metrics(n, rung, epochs, told if st == "pruned" else None)
-        return Trial(number=n, params=c.params, x=[float(v) for v in c.x], seed=self._seed(n),
-                     status=st, value=value, loss=tl, metrics=metrics, seconds=info["seconds"],
-                     reason=info["reason"] if st in ("failed", "timeout") else None,
-                     attempts=max(1, info["attempts"]), worker=info["worker"])
+        return Trial(
+            number=n,
+            params=c.params,
+            x=[float(v) for v in c.x],
+            seed=self._seed(n),
+            status=st,
+            value=value,
+            loss=tl,
+            metrics=metrics,
+            seconds=info["seconds"],
+            reason=info["reason"] if st in ("failed", "timeout") else None,
+            attempts=max(1, info["attempts"]),
+            worker=info["worker"],
+        )
 
     def _fid_decide(self, d: Decision, final: bool = False) -> None:
         """A trial stopped: record it, tell the optimizer (once), tidy its checkpoints."""
@@ -356,10 +390,13 @@ class FidelityLoop(RunFolder):
                 self.optimizer.tell([Result(c, "ok", d.told_loss)])
         if self.journal is not None:
             self.journal.record_trial_state(
-                {k: getattr(trial, k) for k in ("number", "status", "value", "loss", "metrics",
-                                                "seconds", "reason", "worker")},
-                _EVENTS[trial.status], {"rung": d.rung, "epochs": d.epochs, "value": trial.value,
-                                        "told_loss": d.told_loss, "tell": d.tell})
+                {
+                    k: getattr(trial, k)
+                    for k in ("number", "status", "value", "loss", "metrics", "seconds", "reason", "worker")
+                },
+                _EVENTS[trial.status],
+                {"rung": d.rung, "epochs": d.epochs, "value": trial.value, "told_loss": d.told_loss, "tell": d.tell},
+            )
         paused = d.status == "pruned" and isinstance(self._scheduler(), ASHA) and not final
         if not paused and self.keep_models is not None:
             self._fid_delete.append((self._checkpoint_dir(c.id), None))
@@ -375,8 +412,7 @@ class FidelityLoop(RunFolder):
         if self.journal is None:
             return
         now = time.monotonic()
-        if (now - self._last_board >= self._board_interval
-                or trial.seconds >= max(1.0, 10 * self._board_cost)):
+        if now - self._last_board >= self._board_interval or trial.seconds >= max(1.0, 10 * self._board_cost):
             self.write_leaderboard()
             self._last_board = time.monotonic()
             self._board_cost = self._last_board - now
@@ -385,11 +421,18 @@ class FidelityLoop(RunFolder):
     def _fid_snapshot(self) -> None:
         if self.journal is None:
             return
-        self.journal.record_fidelity_state(self._fid_reports, {
-            "version": 1, "scheduler": self._scheduler().state_dict(),
-            "optimizer": self.optimizer.state_dict(), "epochs_started": self._epochs_started,
-            "reports": self._fid_reports, "told": {str(k): v for k, v in self._fid_told.items()},
-            "consecutive_failures": getattr(self, "_consecutive_failures", 0)})
+        self.journal.record_fidelity_state(
+            self._fid_reports,
+            {
+                "version": 1,
+                "scheduler": self._scheduler().state_dict(),
+                "optimizer": self.optimizer.state_dict(),
+                "epochs_started": self._epochs_started,
+                "reports": self._fid_reports,
+                "told": {str(k): v for k, v in self._fid_told.items()},
+                "consecutive_failures": getattr(self, "_consecutive_failures", 0),
+            },
+        )
 
     # --------------------------------------------------------------- resume
     def _restore(self) -> None:
@@ -397,7 +440,7 @@ class FidelityLoop(RunFolder):
         if self.fidelity is None:
             return super()._restore()
         j = self.journal
-        assert j is not None and self.run_dir is not None   # a resume has both
+        assert j is not None and self.run_dir is not None  # a resume has both
         j.ensure_fidelity_tables()
         sched = self._scheduler()
         snap = j.latest_fidelity_state()
@@ -416,8 +459,7 @@ class FidelityLoop(RunFolder):
             # the study raises the optimizer's budget by the budget's rise after this;
             # here the rest of it, so that it rises by the rise in configurations
             rise = self.budget - meta_budget
-            self.optimizer.budget += rise * self.fidelity.max_epochs // self.fidelity.min_epochs \
-                - rise
+            self.optimizer.budget += rise * self.fidelity.max_epochs // self.fidelity.min_epochs - rise
         j.forget_unfinished_after(next_id)
         dropped = j.drop_rungs_after(self._fid_reports)
         for tid, t in sched.trials.items():
@@ -425,10 +467,18 @@ class FidelityLoop(RunFolder):
                 self._fid_cands[tid] = Candidate.from_dict(t["config"])
         rows = {r["number"]: r for r in j.trials()}
         for r in j.rungs():
-            info = self._fid_info.setdefault(r["number"], {
-                "curve": [], "seconds": 0.0, "metrics": {}, "worker": None,
-                "attempts": (rows.get(r["number"]) or {}).get("attempts") or 1,
-                "status": None, "reason": None})
+            info = self._fid_info.setdefault(
+                r["number"],
+                {
+                    "curve": [],
+                    "seconds": 0.0,
+                    "metrics": {},
+                    "worker": None,
+                    "attempts": (rows.get(r["number"]) or {}).get("attempts") or 1,
+                    "status": None,
+                    "reason": None,
+                },
+            )
             info["seconds"] += r["seconds"] or 0.0
             info["worker"], info["status"], info["reason"] = r["worker"], r["status"], r["reason"]
             if r["status"] == "ok":
@@ -443,25 +493,35 @@ class FidelityLoop(RunFolder):
             if t["status"] in ("complete", "pruned", "failed"):
                 r = t["rung"]
                 loss = t["losses"].get(str(r)) if r >= 0 else None
-                trial = self._fid_trial(tid, t["status"], r if r >= 0 else None, loss,
-                                        self._fid_told.get(n))
+                trial = self._fid_trial(tid, t["status"], r if r >= 0 else None, loss, self._fid_told.get(n))
                 self._add_trial(trial)
                 if row is not None and row["status"] != trial.status:
-                    j.record_trial_state({k: getattr(trial, k) for k in (
-                        "number", "status", "value", "loss", "metrics", "seconds", "reason",
-                        "worker")}, "restore", {"status": trial.status})
+                    j.record_trial_state(
+                        {
+                            k: getattr(trial, k)
+                            for k in ("number", "status", "value", "loss", "metrics", "seconds", "reason", "worker")
+                        },
+                        "restore",
+                        {"status": trial.status},
+                    )
                 if (self.run_dir / "trials" / str(n) / "model.vprs").exists():
                     self._with_model.add(n)
             elif row is not None and row["status"] not in ("asked", "running"):
-                j.record_trial_state(self._fid_row(n, "running"), "restore",
-                                     {"status": "running"})
+                j.record_trial_state(self._fid_row(n, "running"), "restore", {"status": "running"})
         self._fid_retry = sched.running_jobs()
         for job in self._fid_retry:
-            if job.config is None:   # never attached (cannot be in a saved state)
+            if job.config is None:  # never attached (cannot be in a saved state)
                 sched.decline(job.trial_id, finished=False)
         self._fid_retry = [job for job in self._fid_retry if job.config is not None]
-        j.log("resume", {"retries": [self._fid_cands[job.trial_id].id for job in self._fid_retry],
-                         "next_id": next_id, "rungs": self._fid_reports, "dropped_rungs": dropped})
+        j.log(
+            "resume",
+            {
+                "retries": [self._fid_cands[job.trial_id].id for job in self._fid_retry],
+                "next_id": next_id,
+                "rungs": self._fid_reports,
+                "dropped_rungs": dropped,
+            },
+        )
         return None
 
     # ----------------------------------------------------------- leaderboard
@@ -472,6 +532,12 @@ class FidelityLoop(RunFolder):
             return lb
         from ..leaderboard import add_fidelity
 
-        return add_fidelity(lb, {**self.fidelity.to_dict(), "rungs": self.fidelity.rungs,
-                                 "epoch_budget": self._epoch_budget,
-                                 "epochs_started": self._epochs_started})
+        return add_fidelity(
+            lb,
+            {
+                **self.fidelity.to_dict(),
+                "rungs": self.fidelity.rungs,
+                "epoch_budget": self._epoch_budget,
+                "epochs_started": self._epochs_started,
+            },
+        )

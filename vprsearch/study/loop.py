@@ -5,6 +5,7 @@ what came back; its run folder half (journal, resume, models, leaderboard) is
 :class:`~vprsearch.study.run_folder.RunFolder`. The rules (numbers and seeds,
 repeats, budget, failures) are in the package docstring, :mod:`vprsearch.study`.
 """
+
 from __future__ import annotations
 
 import math
@@ -45,17 +46,33 @@ class Study(FidelityLoop, RunFolder):
     (see :mod:`vprsearch.study.devices`); checked here, before the run folder exists.
     """
 
-    def __init__(self, space: Space, optimizer: str | Optimizer = "roa", *, budget: int,
-                 seed: int = 0, objective: Callable | None = None,
-                 optimizer_options: dict[str, Any] | None = None, workers: int = 1,
-                 executor: str = "serial", scheduler: str | None = None,
-                 threads_per_worker: int | None = None, trial_timeout: float | None = None,
-                 max_failures: int | None = 10, run_dir: str | Path | None = None,
-                 resume: bool = False, keep_models: str | int = 5, progress: bool = False,
-                 plots: bool = True, test_best: bool = True,
-                 callbacks: list[Callable[[Trial], None]] | None = None,
-                 device: str | None = None, precision: str | int | None = None,
-                 deterministic: bool | None = None, trials_per_gpu: int = 1):
+    def __init__(
+        self,
+        space: Space,
+        optimizer: str | Optimizer = "roa",
+        *,
+        budget: int,
+        seed: int = 0,
+        objective: Callable | None = None,
+        optimizer_options: dict[str, Any] | None = None,
+        workers: int = 1,
+        executor: str = "serial",
+        scheduler: str | None = None,
+        threads_per_worker: int | None = None,
+        trial_timeout: float | None = None,
+        max_failures: int | None = 10,
+        run_dir: str | Path | None = None,
+        resume: bool = False,
+        keep_models: str | int = 5,
+        progress: bool = False,
+        plots: bool = True,
+        test_best: bool = True,
+        callbacks: list[Callable[[Trial], None]] | None = None,
+        device: str | None = None,
+        precision: str | int | None = None,
+        deterministic: bool | None = None,
+        trials_per_gpu: int = 1,
+    ):
         for problem in (count_error("budget", budget, numpy_ints=True), count_error("workers", workers)):
             if problem:
                 raise ValueError(problem)
@@ -72,9 +89,16 @@ class Study(FidelityLoop, RunFolder):
         # their own (threads_per_worker applies to the private cluster only)
         self._task_threads = None if executor == "dask" and scheduler else threads_per_worker
         # where trials run (None: nothing set, as before): checked before the run folder
-        self.devices = plan_study_devices(space, executor=executor, workers=workers,
-                                          scheduler=scheduler, device=device, precision=precision,
-                                          deterministic=deterministic, trials_per_gpu=trials_per_gpu)
+        self.devices = plan_study_devices(
+            space,
+            executor=executor,
+            workers=workers,
+            scheduler=scheduler,
+            device=device,
+            precision=precision,
+            deterministic=deterministic,
+            trials_per_gpu=trials_per_gpu,
+        )
         self._task_runtime = task_runtime(self.devices, device, precision, deterministic)
         self.trial_timeout = trial_timeout
         self.max_failures = max_failures
@@ -84,17 +108,18 @@ class Study(FidelityLoop, RunFolder):
         self.test_best = test_best
         self.callbacks = list(callbacks or [])
         self.objective = objective
-        self._fidelity_init()   # the space's fidelity: a multi-fidelity run (fidelity_loop.py)
+        self._fidelity_init()  # the space's fidelity: a multi-fidelity run (fidelity_loop.py)
         self.optimizer_name = optimizer.name if isinstance(optimizer, Optimizer) else optimizer
         self.optimizer_options = dict(optimizer_options or {})
         if isinstance(optimizer, Optimizer):
             self.optimizer = optimizer
-            self.optimizer_options = {k: v for k, v in optimizer.options.items()
-                                      if v != optimizer.option_defaults.get(k)}
+            self.optimizer_options = {
+                k: v for k, v in optimizer.options.items() if v != optimizer.option_defaults.get(k)
+            }
         else:
-            self.optimizer = make_optimizer(optimizer, space, seed=self.seed,
-                                            budget=self._optimizer_budget(),
-                                            **self.optimizer_options)
+            self.optimizer = make_optimizer(
+                optimizer, space, seed=self.seed, budget=self._optimizer_budget(), **self.optimizer_options
+            )
         self.score_key = space.objective.get("score", "value")
         self.sign = -1.0 if space.direction == "maximize" else 1.0
         self.trials: dict[int, Trial] = {}
@@ -102,13 +127,14 @@ class Study(FidelityLoop, RunFolder):
         # counters kept as trials are added (_add_trial), never recounted per trial
         self._n_evaluations = 0
         self._n_repeats = 0
-        self._seeds: dict[int, int] = {}          # trial number -> seed, from ask to finish
+        self._seeds: dict[int, int] = {}  # trial number -> seed, from ask to finish
         # what every task carries, worked out once: the space dict, its fingerprint and
         # which keyword arguments a custom objective takes
         self._space_dict = space.to_dict()
         self._fingerprint = space.fingerprint()
-        self._objective_accepts = None if objective is None else (
-            accepts(objective, "seed"), accepts(objective, "trial_dir"))
+        self._objective_accepts = (
+            None if objective is None else (accepts(objective, "seed"), accepts(objective, "trial_dir"))
+        )
         self.wall_seconds = 0.0
         self.stop_reason: str | None = None
         self.run_dir = Path(run_dir) if run_dir is not None else None
@@ -116,12 +142,12 @@ class Study(FidelityLoop, RunFolder):
         self._retries: list[dict] = []
         self._last_board = 0.0
         self._board_interval = 1.0
-        self._board_cost = 0.0                    # seconds the last leaderboard rewrite took
+        self._board_cost = 0.0  # seconds the last leaderboard rewrite took
         self._with_model: set[int] = set()
-        self._attempts: dict[int, int] = {}       # trial number -> attempt in flight
+        self._attempts: dict[int, int] = {}  # trial number -> attempt in flight
         self._started = time.time()
-        self._lock: Any = None                    # the open driver.lock while we drive
-        self.budget_extended_from: int | None = None   # a resume that raised the budget
+        self._lock: Any = None  # the open driver.lock while we drive
+        self.budget_extended_from: int | None = None  # a resume that raised the budget
         if self.run_dir is not None:
             try:
                 self._open_run_dir(resume)
@@ -145,7 +171,7 @@ class Study(FidelityLoop, RunFolder):
     def _add_trial(self, t: Trial) -> None:
         """Every trial enters ``self.trials`` here, so the counters stay exact."""
         old = self.trials.get(t.number)
-        if old is not None:   # never happens in a run; keeps the counts right if it did
+        if old is not None:  # never happens in a run; keeps the counts right if it did
             if old.repeat_of is None:
                 self._n_evaluations -= 1
             else:
@@ -158,8 +184,7 @@ class Study(FidelityLoop, RunFolder):
 
     @property
     def best(self) -> Trial | None:
-        ok = [t for t in self.trials.values()
-              if t.status == "ok" and t.repeat_of is None and t.value is not None]
+        ok = [t for t in self.trials.values() if t.status == "ok" and t.repeat_of is None and t.value is not None]
         if not ok:
             return None
         return min(ok, key=self._rank_key)
@@ -170,8 +195,15 @@ class Study(FidelityLoop, RunFolder):
 
         assert t.value is not None, "only ok trials with a value are ranked"
         tb = self.space.objective.get("tiebreak")
-        return rank_key(t.value, None if tb is None else t.metrics.get(tb), t.number, t.metrics, score=self.score_key,
-                        direction=self.space.direction, tiebreak=tb)
+        return rank_key(
+            t.value,
+            None if tb is None else t.metrics.get(tb),
+            t.number,
+            t.metrics,
+            score=self.score_key,
+            direction=self.space.direction,
+            tiebreak=tb,
+        )
 
     @property
     def overhead_seconds(self) -> float:
@@ -184,31 +216,37 @@ class Study(FidelityLoop, RunFolder):
         from ..executors import make_executor
 
         t_start = time.perf_counter()
-        worker_env, gpu_resource = None, False   # a GPU run's pinned workers (not in the driver)
+        worker_env, gpu_resource = None, False  # a GPU run's pinned workers (not in the driver)
         if self.devices is not None and self.executor_kind != "serial":
             worker_env, gpu_resource = self.devices.worker_env(), self.devices.gpu_resource
-        ex = make_executor(self.executor_kind, self.workers, scheduler=self.scheduler,
-                           threads_per_worker=self.threads_per_worker, worker_env=worker_env,
-                           gpu_resource=gpu_resource)
+        ex = make_executor(
+            self.executor_kind,
+            self.workers,
+            scheduler=self.scheduler,
+            threads_per_worker=self.threads_per_worker,
+            worker_env=worker_env,
+            gpu_resource=gpu_resource,
+        )
         bar = Progress(self) if self.progress else None
         if self.journal is not None:
-            self.journal.batch(True)   # the loop's writes go in one transaction per wait
+            self.journal.batch(True)  # the loop's writes go in one transaction per wait
         in_flight: dict[int, Candidate] = {}
-        held: dict[int, list[Candidate]] = {}     # original number -> repeats waiting for it
+        held: dict[int, list[Candidate]] = {}  # original number -> repeats waiting for it
         self._consecutive_failures = 0
         try:
-            if self.fidelity is not None:   # the scheduler's loop (study/fidelity_loop.py)
+            if self.fidelity is not None:  # the scheduler's loop (study/fidelity_loop.py)
                 self._fidelity_loop(ex, bar, in_flight)
                 return self.best
             self._submit_retries(ex, in_flight)
             while True:
                 self._fill(ex, in_flight, held)
                 if ex.in_flight == 0:
-                    if self.optimizer.finished or self.stop_reason or \
-                            self.n_evaluations >= self.budget:
+                    if self.optimizer.finished or self.stop_reason or self.n_evaluations >= self.budget:
                         break
-                    raise StudyError(f"optimizer {self.optimizer_name!r} asks nothing and is not "
-                                     f"finished, with no trial in flight to wait for")
+                    raise StudyError(
+                        f"optimizer {self.optimizer_name!r} asks nothing and is not "
+                        f"finished, with no trial in flight to wait for"
+                    )
                 if self.journal is not None:
                     # one transaction for everything since the last wait (finishes, asks,
                     # starts), committed before waiting: a kill loses at most what is in flight
@@ -230,8 +268,7 @@ class Study(FidelityLoop, RunFolder):
             in_flight[cand.id] = cand
         self._retries = []
 
-    def _fill(self, ex: Any, in_flight: dict[int, Candidate],
-              held: dict[int, list[Candidate]]) -> None:
+    def _fill(self, ex: Any, in_flight: dict[int, Candidate], held: dict[int, list[Candidate]]) -> None:
         """Keep the workers busy, never over-asking; answer repeats from their first trial."""
         while ex.in_flight < ex.capacity and self.stop_reason is None:
             n_new = self.n_evaluations + len(in_flight)
@@ -242,7 +279,7 @@ class Study(FidelityLoop, RunFolder):
                 break
             for c in cands:
                 key = config_key(c.params)
-                seed = self._seeds[c.id] = trial_seed(self.seed, c.id)   # once per trial
+                seed = self._seeds[c.id] = trial_seed(self.seed, c.id)  # once per trial
                 if self.journal:
                     self.journal.record_ask(c.id, c.to_dict(), key, seed)
                 first = self._by_key.get(key)
@@ -255,8 +292,9 @@ class Study(FidelityLoop, RunFolder):
                 else:
                     self._finish_repeat(c, self.trials[first])
 
-    def _collect(self, out: Any, in_flight: dict[int, Candidate],
-                 held: dict[int, list[Candidate]], bar: Progress | None) -> None:
+    def _collect(
+        self, out: Any, in_flight: dict[int, Candidate], held: dict[int, list[Candidate]], bar: Progress | None
+    ) -> None:
         """One outcome back from the executor: finish it, its repeats, the failure policy."""
         cand = in_flight.pop(out.key)
         trial = self._finish(cand, out)
@@ -267,15 +305,16 @@ class Study(FidelityLoop, RunFolder):
             bar.update(trial, len(in_flight))
         n = self._consecutive_failures
         if self.max_failures and n >= self.max_failures and self.stop_reason is None:
-            self.stop_reason = (f"{n} trials in a row did not finish "
-                                f"ok (last: {trial.status}: "
-                                f"{(trial.reason or '').splitlines()[0][:200]})")
+            self.stop_reason = (
+                f"{n} trials in a row did not finish "
+                f"ok (last: {trial.status}: "
+                f"{(trial.reason or '').splitlines()[0][:200]})"
+            )
 
-    def _end_run(self, ex: Any, bar: Progress | None, in_flight: dict[int, Candidate],
-                 t_start: float) -> None:
+    def _end_run(self, ex: Any, bar: Progress | None, in_flight: dict[int, Candidate], t_start: float) -> None:
         """However the loop ended: commit, shut down, then the end-of-run outputs and the lock."""
         if self.journal is not None:
-            self.journal.batch(False)   # commits what is pending: true facts, in order
+            self.journal.batch(False)  # commits what is pending: true facts, in order
         ex.shutdown()
         self.optimizer.close()
         self.wall_seconds += time.perf_counter() - t_start
@@ -292,18 +331,26 @@ class Study(FidelityLoop, RunFolder):
                 if self.plots:
                     self._write_plots()
         finally:
-            self.close()   # the run folder is free for the next driver
+            self.close()  # the run folder is free for the next driver
 
     # --------------------------------------------------------------- a trial
     def _task(self, cand: Candidate) -> dict:
         trial_dir = None
         if self.run_dir is not None:
             trial_dir = str(self.run_dir / "trials" / str(cand.id))
-        return {"space": self._space_dict, "fingerprint": self._fingerprint,
-                "run_seed": self.seed, "params": cand.params, "seed": self._seed(cand.id),
-                "trial_dir": trial_dir, "run_dir": None if self.run_dir is None else str(self.run_dir),
-                "objective": self.objective, "accepts": self._objective_accepts,
-                "threads": self._task_threads, "runtime": self._task_runtime}
+        return {
+            "space": self._space_dict,
+            "fingerprint": self._fingerprint,
+            "run_seed": self.seed,
+            "params": cand.params,
+            "seed": self._seed(cand.id),
+            "trial_dir": trial_dir,
+            "run_dir": None if self.run_dir is None else str(self.run_dir),
+            "objective": self.objective,
+            "accepts": self._objective_accepts,
+            "threads": self._task_threads,
+            "runtime": self._task_runtime,
+        }
 
     def _seed(self, number: int, done: bool = False) -> int:
         """Trial ``number``'s seed, computed once at its ask (``done``: forget it after)."""
@@ -317,9 +364,15 @@ class Study(FidelityLoop, RunFolder):
         ex.submit(cand.id, execute_trial, self._task(cand), timeout=self.trial_timeout)
 
     def _finish(self, cand: Candidate, out: Any) -> Trial:
-        trial = Trial(number=cand.id, params=cand.params, x=_floats(cand.x),
-                      seed=self._seed(cand.id, done=True), seconds=out.seconds,
-                      attempts=self._attempts.pop(cand.id, 1), worker=out.worker)
+        trial = Trial(
+            number=cand.id,
+            params=cand.params,
+            x=_floats(cand.x),
+            seed=self._seed(cand.id, done=True),
+            seconds=out.seconds,
+            attempts=self._attempts.pop(cand.id, 1),
+            worker=out.worker,
+        )
         if out.status != "ok":
             trial.status, trial.reason = out.status, out.reason
         else:
@@ -328,7 +381,7 @@ class Study(FidelityLoop, RunFolder):
                 trial.metrics = metrics
                 reported = metrics.get("seconds")
                 if isinstance(reported, (int, float)) and math.isfinite(reported):
-                    trial.seconds = float(reported)   # e.g. a replay's recorded time
+                    trial.seconds = float(reported)  # e.g. a replay's recorded time
                 if value is None or not math.isfinite(value):
                     trial.status, trial.reason = "failed", f"score {self.score_key} is {value!r}"
                 else:
@@ -346,27 +399,35 @@ class Study(FidelityLoop, RunFolder):
         opt = self.optimizer
         if opt.budget is not None and opt.budget < 5 * self.budget:
             opt.budget += 1
-        trial = Trial(number=cand.id, params=cand.params, x=_floats(cand.x),
-                      seed=self._seed(cand.id, done=True), status=first.status, value=first.value,
-                      loss=first.loss, metrics={}, seconds=0.0, repeat_of=first.number,
-                      reason=first.reason, attempts=0)
+        trial = Trial(
+            number=cand.id,
+            params=cand.params,
+            x=_floats(cand.x),
+            seed=self._seed(cand.id, done=True),
+            status=first.status,
+            value=first.value,
+            loss=first.loss,
+            metrics={},
+            seconds=0.0,
+            repeat_of=first.number,
+            reason=first.reason,
+            attempts=0,
+        )
         self._record(cand, trial)
 
     def _record(self, cand: Candidate, trial: Trial) -> None:
         self._add_trial(trial)
-        self.optimizer.tell([Result(cand, trial.status,
-                                    trial.loss if trial.status == "ok" else None)])
+        self.optimizer.tell([Result(cand, trial.status, trial.loss if trial.status == "ok" else None)])
         if self.journal is not None:
             # record_finish reads these fields only; Trial.to_dict (a deep asdict) is slow
             self.journal.record_finish(
-                {k: getattr(trial, k) for k in _FINISH_FIELDS}, self.optimizer.state_dict(),
-                self.optimizer.n_told)
+                {k: getattr(trial, k) for k in _FINISH_FIELDS}, self.optimizer.state_dict(), self.optimizer.n_told
+            )
             now = time.monotonic()
             # A rewrite reads every trial (O(trials)), so it may cost at most ~10 % of
             # the run: after a trial that took >= max(1 s, 10x the last rewrite), else
             # at most once per interval (>= 10x the cost of one rewrite).
-            if (now - self._last_board >= self._board_interval
-                    or trial.seconds >= max(1.0, 10 * self._board_cost)):
+            if now - self._last_board >= self._board_interval or trial.seconds >= max(1.0, 10 * self._board_cost):
                 self.write_leaderboard()
                 self._last_board = time.monotonic()
                 self._board_cost = self._last_board - now
@@ -380,8 +441,7 @@ class Study(FidelityLoop, RunFolder):
                 raise _Failed(out["__trial_failed__"])
             key = self.score_key if self.score_key in out else "value"
             if key not in out:
-                raise _Failed(f"objective returned keys {sorted(out)[:12]} without the score "
-                              f"{self.score_key!r}")
+                raise _Failed(f"objective returned keys {sorted(out)[:12]} without the score {self.score_key!r}")
             v = out[key]
             return (None if v is None else float(v)), {k: v for k, v in out.items()}
         try:
@@ -395,11 +455,9 @@ class _Failed(VprsearchError):
 
 
 # the Trial fields Journal.record_finish stores
-_FINISH_FIELDS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of",
-                  "reason", "worker")
+_FINISH_FIELDS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of", "reason", "worker")
 
 
 def _floats(x: Any) -> list[float]:
     """A candidate's point as a list of Python floats (tolist: no per-item float())."""
     return x.tolist() if isinstance(x, np.ndarray) and x.dtype == np.float64 else [float(v) for v in x]
-

@@ -1,4 +1,5 @@
 """The live progress line of a study on a terminal (tqdm on stderr)."""
+
 from __future__ import annotations
 
 import sys
@@ -20,8 +21,14 @@ class Progress:
         from tqdm import tqdm
 
         self.study = study
-        self.bar = tqdm(total=study.budget, initial=study.n_evaluations, unit="trial",
-                        dynamic_ncols=True, file=sys.stderr, leave=True)
+        self.bar = tqdm(
+            total=study.budget,
+            initial=study.n_evaluations,
+            unit="trial",
+            dynamic_ncols=True,
+            file=sys.stderr,
+            leave=True,
+        )
         # best and failed count kept up to date trial by trial (a recount per trial
         # made the line O(trials) per trial); the trials of a resume are counted once
         self.best = study.best
@@ -32,10 +39,13 @@ class Progress:
     def update(self, trial: Trial, running: int) -> None:
         """Count a finished trial (a repeat adds nothing to done) and redraw."""
         self.failed += trial.status != "ok"
-        if trial.status == "ok" and trial.repeat_of is None and trial.value is not None and (
-                self.best is None
-                or self.study._rank_key(trial) < self.study._rank_key(self.best)):
-            self.best = trial   # the same trial as Study.best: the same key, a running min
+        if (
+            trial.status == "ok"
+            and trial.repeat_of is None
+            and trial.value is not None
+            and (self.best is None or self.study._rank_key(trial) < self.study._rank_key(self.best))
+        ):
+            self.best = trial  # the same trial as Study.best: the same key, a running min
         self.bar.update(1 if trial.repeat_of is None else 0)
         self.refresh(running)
 
@@ -43,7 +53,7 @@ class Progress:
         """Redraw with ``running`` trials in flight, at most 10 times a second."""
         self._running = running
         now = time.monotonic()
-        if now - self._drawn < 0.1:   # a redraw costs more than a fast trial: 10 per second
+        if now - self._drawn < 0.1:  # a redraw costs more than a fast trial: 10 per second
             return
         self._drawn = now
         post: dict[str, int | str] = {"running": running, "failed": self.failed}
@@ -54,5 +64,5 @@ class Progress:
     def close(self) -> None:
         """Draw the final figures and close the bar."""
         self._drawn = 0.0
-        self.refresh(self._running)   # the final figures, whatever the redraw rate
+        self.refresh(self._running)  # the final figures, whatever the redraw rate
         self.bar.close()

@@ -8,6 +8,7 @@ may only go up), keeps the packed models of the best ``keep_models`` trials and
 writes ``leaderboard.json`` and the plots. The layout of a run folder is in
 docs/architecture.md, section 4.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -26,8 +27,17 @@ if TYPE_CHECKING:
     from ..journal import Journal
     from ..optimizers.base import Optimizer
 
-__all__ = ["LOCK_FILE", "ResumeMismatch", "RunFolder", "check_resume", "default_run_dir",
-           "leaderboard_row", "parse_keep", "run_space", "same_run"]
+__all__ = [
+    "LOCK_FILE",
+    "ResumeMismatch",
+    "RunFolder",
+    "check_resume",
+    "default_run_dir",
+    "leaderboard_row",
+    "parse_keep",
+    "run_space",
+    "same_run",
+]
 
 LOCK_FILE = "driver.lock"
 
@@ -49,8 +59,10 @@ def run_space(run_dir: str | Path, meta: dict[str, Any]) -> Space:
             order = list(yaml.safe_load((run_dir / "space.yaml").read_text())["params"])
         return space.reordered(order)
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
-        raise StudyError(f"cannot resume {run_dir}: the space it started with cannot be "
-                         f"recovered from its journal ({type(e).__name__}: {e})") from None
+        raise StudyError(
+            f"cannot resume {run_dir}: the space it started with cannot be "
+            f"recovered from its journal ({type(e).__name__}: {e})"
+        ) from None
 
 
 def default_run_dir(space: Space, optimizer: str, seed: int, root: str | Path = "runs") -> Path:
@@ -86,8 +98,16 @@ class ResumeMismatch(StudyError):
         self.key, self.saved, self.given = key, saved, given
 
 
-def check_resume(run_dir: Path, meta: dict[str, Any], space: Space, optimizer: str,
-                 seed: int, budget: int, *, saved: Space | None = None) -> None:
+def check_resume(
+    run_dir: Path,
+    meta: dict[str, Any],
+    space: Space,
+    optimizer: str,
+    seed: int,
+    budget: int,
+    *,
+    saved: Space | None = None,
+) -> None:
     """Refuse a resume that would change the run: its space, optimizer or seed, or a lower budget.
 
     ``meta``: the journal's, read before anything is written; ``saved``: the run's space
@@ -98,37 +118,65 @@ def check_resume(run_dir: Path, meta: dict[str, Any], space: Space, optimizer: s
     saved = run_space(run_dir, meta) if saved is None else saved
     if saved.fingerprint() != space.fingerprint():
         diff = "; ".join(saved.differences(space)[:8])
-        raise ResumeMismatch(f"cannot resume {run_dir}: the space changed since the run "
-                             f"started ({diff})", "space", saved, space)
+        raise ResumeMismatch(
+            f"cannot resume {run_dir}: the space changed since the run started ({diff})", "space", saved, space
+        )
     for k, mine in (("optimizer", optimizer), ("seed", seed)):
         if meta.get(k) != mine:
-            raise ResumeMismatch(f"cannot resume {run_dir}: it was started with {k}="
-                                 f"{meta.get(k)!r}, not {mine!r}", k, meta.get(k), mine)
+            raise ResumeMismatch(
+                f"cannot resume {run_dir}: it was started with {k}={meta.get(k)!r}, not {mine!r}", k, meta.get(k), mine
+            )
     if budget < meta["budget"]:
-        raise ResumeMismatch(f"cannot resume {run_dir} with budget {budget}: it was "
-                             f"started with budget {meta['budget']} (a resume can only raise it)",
-                             "budget", meta["budget"], budget)
+        raise ResumeMismatch(
+            f"cannot resume {run_dir} with budget {budget}: it was "
+            f"started with budget {meta['budget']} (a resume can only raise it)",
+            "budget",
+            meta["budget"],
+            budget,
+        )
 
 
-def same_run(meta: dict[str, Any], space: Space, optimizer: str, options: dict[str, Any],
-             seed: int, budget: int) -> bool:
+def same_run(
+    meta: dict[str, Any], space: Space, optimizer: str, options: dict[str, Any], seed: int, budget: int
+) -> bool:
     """Whether a journal's ``meta`` is the run these settings would start (the same
     command given again over an existing run folder carries it on)."""
-    return (meta.get("fingerprint") == space.fingerprint() and meta.get("optimizer") == optimizer
-            and meta.get("optimizer_options") == options and meta.get("seed") == seed
-            and meta.get("budget") == budget)
+    return (
+        meta.get("fingerprint") == space.fingerprint()
+        and meta.get("optimizer") == optimizer
+        and meta.get("optimizer_options") == options
+        and meta.get("seed") == seed
+        and meta.get("budget") == budget
+    )
 
 
-_ROW_FIELDS = ("number", "params", "x", "seed", "value", "loss", "metrics", "seconds", "started",
-               "finished", "repeat_of", "retry_of", "reason", "worker")
+_ROW_FIELDS = (
+    "number",
+    "params",
+    "x",
+    "seed",
+    "value",
+    "loss",
+    "metrics",
+    "seconds",
+    "started",
+    "finished",
+    "repeat_of",
+    "retry_of",
+    "reason",
+    "worker",
+)
 
 
 def leaderboard_row(r: dict[str, Any]) -> dict[str, Any]:
     """A journal row (or a trial's dict) as the leaderboard lists it: asked trials are running."""
     status = "running" if r["status"] in ("asked", "running") else r["status"]
     return {k: r.get(k) for k in _ROW_FIELDS} | {
-        "status": status, "attempts": r.get("attempts") or 0,
-        "seconds": r.get("seconds") or 0.0, "metrics": r.get("metrics") or {}}
+        "status": status,
+        "attempts": r.get("attempts") or 0,
+        "seconds": r.get("seconds") or 0.0,
+        "metrics": r.get("metrics") or {},
+    }
 
 
 class RunFolder:
@@ -179,13 +227,20 @@ class RunFolder:
     # ------------------------------------------------------- open and resume
     def _meta(self) -> dict:
         """The run's meta as the journal stores it when the run starts."""
-        return {"space": self.space.to_dict(), "fingerprint": self.space.fingerprint(),
-                "space_file": self.space.source, "optimizer": self.optimizer_name,
-                "param_order": self.space.names,
-                "optimizer_options": self.optimizer_options, "seed": self.seed,
-                "budget": self.budget, "executor": self.executor_kind, "workers": self.workers,
-                "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
-                **self._runtime_meta()}
+        return {
+            "space": self.space.to_dict(),
+            "fingerprint": self.space.fingerprint(),
+            "space_file": self.space.source,
+            "optimizer": self.optimizer_name,
+            "param_order": self.space.names,
+            "optimizer_options": self.optimizer_options,
+            "seed": self.seed,
+            "budget": self.budget,
+            "executor": self.executor_kind,
+            "workers": self.workers,
+            "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+            **self._runtime_meta(),
+        }
 
     def _runtime_meta(self) -> dict:
         """``{"runtime": ...}``, the run's device settings (study/devices.py), or {} when unset."""
@@ -199,11 +254,13 @@ class RunFolder:
         assert self.run_dir is not None  # the study calls this only with a run folder
         jpath = self.run_dir / "journal.sqlite"
         if jpath.exists() and not resume:
-            raise StudyError(f"run folder {self.run_dir} already holds a run; resume it with "
-                             f"--resume {self.run_dir} or choose another --run-dir")
+            raise StudyError(
+                f"run folder {self.run_dir} already holds a run; resume it with "
+                f"--resume {self.run_dir} or choose another --run-dir"
+            )
         if resume and not jpath.exists():
             raise StudyError(f"{self.run_dir}: no journal.sqlite to resume")
-        if resume:   # validated read-only before anything is written
+        if resume:  # validated read-only before anything is written
             from ..journal import JournalError, read_meta
 
             try:
@@ -220,7 +277,7 @@ class RunFolder:
         check_resume(self.run_dir, meta, self.space, self.optimizer_name, self.seed, self.budget)
         self._restore()
         runtime = self._runtime_meta().get("runtime")
-        if runtime != meta.get("runtime"):   # resumed elsewhere: the meta holds the latest
+        if runtime != meta.get("runtime"):  # resumed elsewhere: the meta holds the latest
             self.journal.set_meta(runtime=runtime)
             self.journal.log("runtime", {"from": meta.get("runtime"), "to": runtime})
         if self.budget > meta["budget"]:
@@ -248,9 +305,11 @@ class RunFolder:
         except BlockingIOError:
             holder = f.read().strip() or "unknown"
             f.close()
-            raise StudyError(f"run folder {self.run_dir} is in use by another vprsearch driver "
-                             f"(pid {holder}); wait for it to end or stop it, then resume with "
-                             f"--resume {self.run_dir}") from None
+            raise StudyError(
+                f"run folder {self.run_dir} is in use by another vprsearch driver "
+                f"(pid {holder}); wait for it to end or stop it, then resume with "
+                f"--resume {self.run_dir}"
+            ) from None
         f.truncate(0)
         f.write(f"{os.getpid()}\n")
         f.flush()
@@ -259,7 +318,7 @@ class RunFolder:
     def close(self) -> None:
         """Release the run folder (its lock); the journal stays open for reading. Safe twice."""
         if self._lock is not None:
-            self._lock.close()   # closing the file releases the flock
+            self._lock.close()  # closing the file releases the flock
             self._lock = None
 
     def _restore(self) -> None:
@@ -272,21 +331,30 @@ class RunFolder:
             next_id = state[1]["next_id"]
         self.journal.forget_unfinished_after(next_id)
         for row in self.journal.trials():
-            t = Trial(number=row["number"], params=row["params"], x=row["x"], seed=row["seed"],
-                      status=row["status"], value=row["value"], loss=row["loss"],
-                      metrics=row["metrics"], seconds=row["seconds"] or 0.0,
-                      repeat_of=row["repeat_of"], reason=row["reason"],
-                      attempts=row["attempts"], worker=row["worker"])
+            t = Trial(
+                number=row["number"],
+                params=row["params"],
+                x=row["x"],
+                seed=row["seed"],
+                status=row["status"],
+                value=row["value"],
+                loss=row["loss"],
+                metrics=row["metrics"],
+                seconds=row["seconds"] or 0.0,
+                repeat_of=row["repeat_of"],
+                reason=row["reason"],
+                attempts=row["attempts"],
+                worker=row["worker"],
+            )
             if row["status"] in ("asked", "running"):
-                self._retries.append(row)   # told to nobody yet: run it again, same seed
+                self._retries.append(row)  # told to nobody yet: run it again, same seed
                 continue
             self._add_trial(t)
             if t.repeat_of is None:
                 self._by_key.setdefault(row["config_key"], t.number)
             if (self.run_dir / "trials" / str(t.number) / "model.vprs").exists():
                 self._with_model.add(t.number)
-        self.journal.log("resume", {"retries": [r["number"] for r in self._retries],
-                                    "next_id": next_id})
+        self.journal.log("resume", {"retries": [r["number"] for r in self._retries], "next_id": next_id})
 
     # ------------------------------------------------------------- outputs
     def _evaluate_best_on_test(self) -> None:
@@ -319,10 +387,11 @@ class RunFolder:
             self._with_model.add(trial.number)
         if len(self._with_model) <= self.keep_models:
             return
-        ranked = sorted((self.trials[n] for n in self._with_model),
-                        key=lambda t: (0, self._rank_key(t)) if t.status == "ok" and t.value is not None
-                        else (1, (t.number,)))
-        for t in ranked[self.keep_models:]:
+        ranked = sorted(
+            (self.trials[n] for n in self._with_model),
+            key=lambda t: (0, self._rank_key(t)) if t.status == "ok" and t.value is not None else (1, (t.number,)),
+        )
+        for t in ranked[self.keep_models :]:
             f = self.run_dir / "trials" / str(t.number) / "model.vprs"
             f.unlink(missing_ok=True)
             self._with_model.discard(t.number)
@@ -336,8 +405,7 @@ class RunFolder:
             meta = self.journal.meta()
             started = meta.get("started")
         else:
-            rows = [dict(t.to_dict(), retry_of=None, started=None, finished=None)
-                    for t in self.history]
+            rows = [dict(t.to_dict(), retry_of=None, started=None, finished=None) for t in self.history]
             started = _dt.datetime.fromtimestamp(self._started).astimezone().isoformat(timespec="seconds")
         trials = [leaderboard_row(r) for r in rows]
         refs = []
@@ -348,14 +416,21 @@ class RunFolder:
         meta_block = {
             "name": self.run_dir.name if self.run_dir else self.space.name,
             "dir": str(self.run_dir) if self.run_dir else None,
-            "space": {"name": self.space.name, "fingerprint": self.space.fingerprint(),
-                      "file": self.space.source},
-            "objective": obj, "score": self.score_key, "direction": self.space.direction,
+            "space": {"name": self.space.name, "fingerprint": self.space.fingerprint(), "file": self.space.source},
+            "objective": obj,
+            "score": self.score_key,
+            "direction": self.space.direction,
             "tiebreak": obj.get("tiebreak"),
             "optimizer": {"name": self.optimizer_name, "options": self.optimizer_options},
-            "seed": self.seed, "budget": self.budget, "executor": self.executor_kind,
-            "workers": self.workers, **self._environment(), **self._runtime_meta(),
-            "started": started, "finished": finished, "wall_seconds": self.wall_seconds,
+            "seed": self.seed,
+            "budget": self.budget,
+            "executor": self.executor_kind,
+            "workers": self.workers,
+            **self._environment(),
+            **self._runtime_meta(),
+            "started": started,
+            "finished": finished,
+            "wall_seconds": self.wall_seconds,
         }
         return build_leaderboard(meta_block, trials, refs)
 
@@ -364,10 +439,12 @@ class RunFolder:
         if not hasattr(self, "_env_cache"):
             from ..leaderboard import git_commit, machine_info, runtime_versions
 
-            package_dir = Path(__file__).parent.parent   # vprsearch/
-            self._env_cache = {"versions": runtime_versions(),
-                               "git_commit": git_commit(package_dir),
-                               "machine": machine_info()}
+            package_dir = Path(__file__).parent.parent  # vprsearch/
+            self._env_cache = {
+                "versions": runtime_versions(),
+                "git_commit": git_commit(package_dir),
+                "machine": machine_info(),
+            }
         return self._env_cache
 
     def write_leaderboard(self, finished: bool = False) -> Path | None:
@@ -389,4 +466,3 @@ class RunFolder:
             plot_run(json.loads((self.run_dir / "leaderboard.json").read_text()), self.run_dir)
         except Exception as e:  # noqa: BLE001 - a plot must never lose a run
             self.journal.log("plot_error", {"error": f"{type(e).__name__}: {e}"})
-

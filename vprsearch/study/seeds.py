@@ -4,6 +4,7 @@ A trial's seed derives from (run seed, trial number) only, so it does not depend
 timing, on the executor or on a resume; :func:`config_key` is the canonical JSON of
 a decoded configuration, by which the study answers a repeat from its first trial.
 """
+
 from __future__ import annotations
 
 import json
@@ -18,8 +19,8 @@ __all__ = ["config_key", "trial_seed"]
 _M32 = 0xFFFFFFFF
 # numpy's SeedSequence (numpy/random/bit_generator.pyx): hashmix(value) xors value
 # with a running multiplier h, steps h *= MULT_A, multiplies, folds the high half.
-_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43b0d7e5, 0x931e8875, 0x8b51f9dd, 0x58f38ded
-_MIX_L, _MIX_R = 0xca01f9dd, 0x4973f715
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
+_MIX_L, _MIX_R = 0xCA01F9DD, 0x4973F715
 
 
 def _hash_steps() -> tuple[list[tuple[int, int]], list[tuple[int, int, int, int]]]:
@@ -38,7 +39,7 @@ def _hash_steps() -> tuple[list[tuple[int, int]], list[tuple[int, int, int, int]
 
 
 _FILL, _MIX = _hash_steps()
-_GEN_MULT = (_INIT_B * _MULT_B) & _M32   # generate_state's multiplier for word 0
+_GEN_MULT = (_INIT_B * _MULT_B) & _M32  # generate_state's multiplier for word 0
 
 
 def trial_seed(run_seed: int, number: int) -> int:
@@ -52,15 +53,15 @@ def trial_seed(run_seed: int, number: int) -> int:
     run_seed, number = int(run_seed), int(number)
     if not (0 <= run_seed <= _M32 and 0 <= number <= _M32):
         return int(seed_sequence(run_seed, 1, number).generate_state(1, dtype=np.uint32)[0] >> 1)
-    pool = [run_seed, 1, number, 0]          # the entropy, padded with 0 to the pool size
+    pool = [run_seed, 1, number, 0]  # the entropy, padded with 0 to the pool size
     for i, (x, m) in enumerate(_FILL):
         v = ((pool[i] ^ x) * m) & _M32
         pool[i] = v ^ (v >> 16)
-    for src, dst, x, m in _MIX:              # mix(pool[dst], hashmix(pool[src]))
+    for src, dst, x, m in _MIX:  # mix(pool[dst], hashmix(pool[src]))
         v = ((pool[src] ^ x) * m) & _M32
         r = (_MIX_L * pool[dst] - _MIX_R * (v ^ (v >> 16))) & _M32
         pool[dst] = r ^ (r >> 16)
-    v = ((pool[0] ^ _INIT_B) * _GEN_MULT) & _M32   # generate_state(1)
+    v = ((pool[0] ^ _INIT_B) * _GEN_MULT) & _M32  # generate_state(1)
     return (v ^ (v >> 16)) >> 1
 
 

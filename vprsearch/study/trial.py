@@ -1,4 +1,5 @@
 """The study's record of one trial, and the study's own error."""
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
@@ -14,21 +15,21 @@ class StudyError(RuntimeError, VprsearchError):
     """A study that cannot start, resume or go on (the message says why)."""
 
 
-
 @dataclass
 class Trial:
     """One evaluated (or repeated) configuration."""
+
     number: int
     params: dict[str, Any]
     x: list[float]
     seed: int
-    status: str = TrialStatus.OK.value   # a vprsearch.status.FINISHED value
-    value: float | None = None       # the score, in the objective's own direction
-    loss: float | None = None        # what the optimizer minimises
+    status: str = TrialStatus.OK.value  # a vprsearch.status.FINISHED value
+    value: float | None = None  # the score, in the objective's own direction
+    loss: float | None = None  # what the optimizer minimises
     metrics: dict[str, Any] = field(default_factory=dict)
-    seconds: float = 0.0             # compute seconds (0 for a repeat)
-    repeat_of: int | None = None     # number of the trial this one repeats
-    reason: str | None = None        # why a trial failed
+    seconds: float = 0.0  # compute seconds (0 for a repeat)
+    repeat_of: int | None = None  # number of the trial this one repeats
+    reason: str | None = None  # why a trial failed
     attempts: int = 1
     worker: str | None = None
 

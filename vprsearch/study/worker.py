@@ -3,6 +3,7 @@
 :func:`execute_trial` is what every executor runs, in a worker process, a Dask
 worker or the driver itself. It is the only part of the study a worker imports.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -73,7 +74,7 @@ def execute_trial(task: dict) -> Any:
     else:
         takes_seed, takes_dir = accepts(fn, "seed"), accepts(fn, "trial_dir")
     threads = task.get("threads") or os.environ.get("VPRSEARCH_THREADS")
-    if threads and "torch" in sys.modules:   # loaded by now when the objective uses it
+    if threads and "torch" in sys.modules:  # loaded by now when the objective uses it
         sys.modules["torch"].set_num_threads(int(threads))
     kwargs: dict[str, Any] = {}
     if takes_seed:
@@ -96,13 +97,24 @@ class _RungCall:
     def __call__(self, params: dict, seed: int = 0, trial_dir: str | None = None) -> Any:
         r, fn = self.rung, self.fn
         method = getattr(fn, "rung", None)
-        if callable(method):   # the VPR objective: train [from, to) from its checkpoint
-            return method(params, seed=seed, trial_dir=trial_dir, from_epoch=r["from_epoch"],
-                          to_epoch=r["to_epoch"], max_epochs=r["max_epochs"],
-                          checkpoint_dir=r["checkpoint_dir"])
+        if callable(method):  # the VPR objective: train [from, to) from its checkpoint
+            return method(
+                params,
+                seed=seed,
+                trial_dir=trial_dir,
+                from_epoch=r["from_epoch"],
+                to_epoch=r["to_epoch"],
+                max_epochs=r["max_epochs"],
+                checkpoint_dir=r["checkpoint_dir"],
+            )
         kwargs: dict[str, Any] = {"epochs": r["to_epoch"]}
-        for k, v in (("seed", seed), ("trial_dir", trial_dir), ("from_epoch", r["from_epoch"]),
-                     ("max_epochs", r["max_epochs"]), ("checkpoint_dir", r["checkpoint_dir"])):
+        for k, v in (
+            ("seed", seed),
+            ("trial_dir", trial_dir),
+            ("from_epoch", r["from_epoch"]),
+            ("max_epochs", r["max_epochs"]),
+            ("checkpoint_dir", r["checkpoint_dir"]),
+        ):
             if v is not None and accepts(fn, k):
                 kwargs[k] = v
         return fn(params, **kwargs)
@@ -122,5 +134,4 @@ def execute_rung(task: dict) -> Any:
     fn = task.get("objective")
     if fn is None:
         fn = _space_objective(task)[0]
-    return execute_trial({**task, "objective": _RungCall(fn, task["rung"]),
-                          "accepts": (True, True)})
+    return execute_trial({**task, "objective": _RungCall(fn, task["rung"]), "accepts": (True, True)})

@@ -3,6 +3,7 @@
 Light on purpose: ``build_model`` and ``model_size`` are re-exported; the modules
 are imported when first used.
 """
+
 from __future__ import annotations
 
 from typing import Any

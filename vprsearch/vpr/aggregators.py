@@ -10,6 +10,7 @@
   W1, W2: n -> n (MixVPR mlp_ratio 1); channel projection c -> d/r (Eq. 9),
   row projection n -> r, flatten to d = descriptor_dim, L2.
 """
+
 from __future__ import annotations
 
 import torch

@@ -20,6 +20,7 @@ pass computes it with the same float32 operations).
 Lookup by name: ``get_activation_binarizer(name, bits=1)``,
 ``get_weight_binarizer(name, bits=1)``.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -506,9 +507,7 @@ _BITS_AWARE = {"dorefa"}
 def get_activation_binarizer(name: str, bits: int = 1) -> ActivationBinarizer:
     """A new activation binarizer module by name (``bits`` used by ``dorefa`` only)."""
     if name not in ACTIVATION_BINARIZERS:
-        raise ValueError(
-            f"unknown activation binarizer {name!r}; allowed: {sorted(ACTIVATION_BINARIZERS)}"
-        )
+        raise ValueError(f"unknown activation binarizer {name!r}; allowed: {sorted(ACTIVATION_BINARIZERS)}")
     cls = ACTIVATION_BINARIZERS[name]
     return cls(bits) if name in _BITS_AWARE else cls()
 
@@ -516,8 +515,6 @@ def get_activation_binarizer(name: str, bits: int = 1) -> ActivationBinarizer:
 def get_weight_binarizer(name: str, bits: int = 1) -> WeightBinarizer:
     """A new weight binarizer module by name (``bits`` used by ``dorefa`` only)."""
     if name not in WEIGHT_BINARIZERS:
-        raise ValueError(
-            f"unknown weight binarizer {name!r}; allowed: {sorted(WEIGHT_BINARIZERS)}"
-        )
+        raise ValueError(f"unknown weight binarizer {name!r}; allowed: {sorted(WEIGHT_BINARIZERS)}")
     cls = WEIGHT_BINARIZERS[name]
     return cls(bits) if name in _BITS_AWARE else cls()

@@ -36,6 +36,7 @@ Other models come from the objective registry (``register_model(name, builder,
 config_keys=...)``, :mod:`vprsearch.objectives.registry`): ``builder(num_places=...,
 **config)`` returns the module, with the same ``forward`` and ``aggregated_shape_at``.
 """
+
 from __future__ import annotations
 
 import inspect
@@ -48,7 +49,7 @@ from ..objectives.registry import model_entry, resolve
 
 __all__ = ["MODELS", "FORESTSNET_DEFAULTS", "build_model", "config_keys", "full_precision_twin_config"]
 
-MODELS = ("forestsnet", "capsnet")   # the models built here; others are registered
+MODELS = ("forestsnet", "capsnet")  # the models built here; others are registered
 
 FORESTSNET_DEFAULTS: dict[str, Any] = {
     "depth": 18,
@@ -88,7 +89,7 @@ def config_keys(name: str) -> dict[str, Any]:
             for k, p in sig.parameters.items()
             if k not in ("self", "num_places") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
         }
-    keys = model_entry(name).config_keys   # a registered model (ValueError if unknown)
+    keys = model_entry(name).config_keys  # a registered model (ValueError if unknown)
     if isinstance(keys, str):
         keys = resolve(keys)
     if callable(keys):
@@ -125,7 +126,7 @@ def build_model(name: str, config: dict[str, Any], num_places: int | None = None
         model: nn.Module = ForestsNet(num_places=num_places, **{**allowed, **config})
     elif name == "capsnet":
         model = _capsnet_cls()(num_places=num_places, **config)
-    else:   # a model registered with vprsearch.objectives.register_model
+    else:  # a model registered with vprsearch.objectives.register_model
         builder = model_entry(name).builder
         if builder is None:
             raise ValueError(f"model {name!r} is registered without a builder")

@@ -33,6 +33,7 @@ Architecture (``forward(x [B,3,H,W]) -> [B, descriptor_dim]``, unit L2 norm):
 with cross-entropy on the training places; training only (None when
 ``num_places`` is None), not part of the deployed descriptor model.
 """
+
 from __future__ import annotations
 
 import math
@@ -151,15 +152,30 @@ class CapsNetDescriptor(nn.Module):
         if block == "paper":
             stem.append(nn.ReLU(inplace=True))
         layers: list[nn.Module] = [nn.Sequential(*stem)]
+
         def binary_conv(cin: int, cout: int, s: int) -> nn.Module:
             if block == "paper":
                 return BinaryConv2d(
-                    cin, cout, 3, s, 1, activation_binarizer, weight_binarizer,
-                    activation_bits=activation_bits, weight_bits=weight_bits,
+                    cin,
+                    cout,
+                    3,
+                    s,
+                    1,
+                    activation_binarizer,
+                    weight_binarizer,
+                    activation_bits=activation_bits,
+                    weight_bits=weight_bits,
                 )
             return BinaryResidualUnit(
-                cin, cout, 3, s, block, activation_binarizer, weight_binarizer,
-                activation_bits=activation_bits, weight_bits=weight_bits,
+                cin,
+                cout,
+                3,
+                s,
+                block,
+                activation_binarizer,
+                weight_binarizer,
+                activation_bits=activation_bits,
+                weight_bits=weight_bits,
             )
 
         for i in range(1, depth):
@@ -176,9 +192,7 @@ class CapsNetDescriptor(nn.Module):
             torch.randn(self.num_primary, self.num_capsules, capsule_dim, self.primary_dim)
             / math.sqrt(self.primary_dim)
         )
-        self.classifier: nn.Module | None = (
-            None if num_places is None else CosineClassifier(descriptor_dim, num_places)
-        )
+        self.classifier: nn.Module | None = None if num_places is None else CosineClassifier(descriptor_dim, num_places)
 
     def aggregated_shape_at(self, image_size: tuple[int, int]) -> tuple[int, int, int]:
         """(C, h, w) of the primary-conv map for (H, W) input, before its pooling to

@@ -33,6 +33,7 @@ bright pixel rescales the whole descriptor; calibrated keeps the float figure.
 Constant descriptor rule (max == min, Eq. 6 divides by zero): every value maps
 to 0, the value Eq. 6's numerator gives; no NaN is produced.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -128,8 +129,9 @@ def minmax_uint8(desc: np.ndarray, calibration: Calibration | None = None) -> np
     return np.rint(unit_range(desc, calibration) * 255.0).astype(np.uint8)
 
 
-def thermometer_pack(desc: np.ndarray, calibration: Calibration | None = None,
-                     levels: int = THERMOMETER_LEVELS) -> np.ndarray:
+def thermometer_pack(
+    desc: np.ndarray, calibration: Calibration | None = None, levels: int = THERMOMETER_LEVELS
+) -> np.ndarray:
     """Eq. 6 on ``levels`` levels, v -> v ones then zeros ((levels - 1) bits), packed [N, D * (levels-1) / 8].
 
     Hamming distance of two codes = sum over dimensions of |v_a - v_b|.

@@ -4,6 +4,7 @@ ForestsNet §3 (Fig. 2): descriptor = L2(aggregator(BNN(I))); a cosine classifie
 over the training places (``classifier``: descriptor -> logits, see heads.py) trains it
 and is not part of the deployed model (not counted in its size).
 """
+
 from __future__ import annotations
 
 from torch import Tensor, nn
@@ -55,8 +56,16 @@ class ForestsNet(nn.Module):
         image_size = _check_image_size(image_size)
         self.image_size = image_size
         self.backbone = BinaryResNet(
-            depth, width, stem, out_stage, activation_binarizer, weight_binarizer,
-            activation_bits=activation_bits, weight_bits=weight_bits, block=block, stage1_stride=stage1_stride,
+            depth,
+            width,
+            stem,
+            out_stage,
+            activation_binarizer,
+            weight_binarizer,
+            activation_bits=activation_bits,
+            weight_bits=weight_bits,
+            block=block,
+            stage1_stride=stage1_stride,
             branch_gamma=branch_gamma,
         )
         c, h, w = self.backbone.feature_shape(image_size)

@@ -10,6 +10,7 @@ steps. The head is therefore a scaled cosine classifier (NormFace, Wang et al.
 It is used only to train the descriptor by cross-entropy over training places
 (ForestsNet §5.1.2) and is excluded from the deployed size.
 """
+
 from __future__ import annotations
 
 import torch
@@ -24,7 +25,7 @@ class CosineClassifier(nn.Module):
 
     def __init__(self, dim: int, num_places: int, scale: float = 16.0):
         super().__init__()
-        self.weight = nn.Parameter(torch.randn(num_places, dim) / dim ** 0.5)  # [P, D]
+        self.weight = nn.Parameter(torch.randn(num_places, dim) / dim**0.5)  # [P, D]
         self.scale = nn.Parameter(torch.tensor(float(scale)))
 
     @property

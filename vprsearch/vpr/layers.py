@@ -25,6 +25,7 @@ y = x * a + b with a = gamma / sqrt(var + eps), b = beta - mean * a (the two
 numbers per channel that the size accounting counts and the packed file stores),
 so a model re-imported from those two numbers gives bit-identical outputs.
 """
+
 from __future__ import annotations
 
 import torch
@@ -41,8 +42,14 @@ from .binarizers import (
 )
 
 __all__ = [
-    "BLOCKS", "check_block", "block_activation", "FoldedBatchNorm2d", "BinaryConv2d", "RPReLU",
-    "avgpool_downsample", "BinaryResidualUnit",
+    "BLOCKS",
+    "check_block",
+    "block_activation",
+    "FoldedBatchNorm2d",
+    "BinaryConv2d",
+    "RPReLU",
+    "avgpool_downsample",
+    "BinaryResidualUnit",
 ]
 
 BLOCKS = ("paper", "bireal", "reactnet")
@@ -272,9 +279,15 @@ class BinaryResidualUnit(nn.Module):
         if check_block(block) == "paper":
             raise ValueError("BinaryResidualUnit is for block 'bireal' or 'reactnet'; 'paper' uses BinaryConv2d")
         self.conv = BinaryConv2d(
-            cin, cout, kernel_size, stride, kernel_size // 2,
-            block_activation(block, activation_binarizer, cin, activation_bits), weight_binarizer,
-            weight_bits=weight_bits, pre_norm=False,
+            cin,
+            cout,
+            kernel_size,
+            stride,
+            kernel_size // 2,
+            block_activation(block, activation_binarizer, cin, activation_bits),
+            weight_binarizer,
+            weight_bits=weight_bits,
+            pre_norm=False,
         )
         self.bn = FoldedBatchNorm2d(cout)
         self.downsample = avgpool_downsample(cin, cout, stride)

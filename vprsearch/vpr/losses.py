@@ -25,6 +25,7 @@ module gives the pieces:
 * :func:`similarity_distillation_loss` — matching the student's batch similarity matrix
   to a (frozen) teacher's: mean((S_student - S_teacher)^2) over off-diagonal pairs.
 """
+
 from __future__ import annotations
 
 import torch
@@ -35,8 +36,9 @@ __all__ = ["LOSSES", "pair_masks", "multi_similarity_loss", "similarity_distilla
 LOSSES = ("multi_similarity", "cross_entropy")
 
 
-def pair_masks(labels: Tensor, positions: Tensor | None = None, *, tolerance: int = 0,
-               positive_radius: int = 0) -> tuple[Tensor, Tensor]:
+def pair_masks(
+    labels: Tensor, positions: Tensor | None = None, *, tolerance: int = 0, positive_radius: int = 0
+) -> tuple[Tensor, Tensor]:
     """(positive, negative) bool masks [B, B] of a batch; the diagonal is in neither.
 
     ``labels`` int64 [B]: place labels. ``positions`` int64 [B] or None: route position of
@@ -54,8 +56,16 @@ def pair_masks(labels: Tensor, positions: Tensor | None = None, *, tolerance: in
     return pos, neg
 
 
-def multi_similarity_loss(desc: Tensor, pos_mask: Tensor, neg_mask: Tensor, *, alpha: float = 2.0,
-                          beta: float = 50.0, base: float = 0.5, epsilon: float = 0.1) -> tuple[Tensor, int]:
+def multi_similarity_loss(
+    desc: Tensor,
+    pos_mask: Tensor,
+    neg_mask: Tensor,
+    *,
+    alpha: float = 2.0,
+    beta: float = 50.0,
+    base: float = 0.5,
+    epsilon: float = 0.1,
+) -> tuple[Tensor, int]:
     """Multi-similarity loss with its online miner (module docstring); returns (loss, anchors used).
 
     ``desc`` [B, D] unit-norm descriptors; masks [B, B] from :func:`pair_masks`. When no

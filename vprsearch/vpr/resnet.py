@@ -51,6 +51,7 @@ stage1_stride x 2^(out_stage - 1); e.g. 32x64 input, small stem, stage1_stride 2
 out_stage 3 gives a 4x8 map (the issue-11 prototype: stride-1 stem, three
 stride-2 stages), and 8x8 at 64x64.
 """
+
 from __future__ import annotations
 
 import torch.nn.functional as F
@@ -66,7 +67,13 @@ from .layers import (
 )
 
 __all__ = [
-    "BinaryResNet", "BasicBlock", "Bottleneck", "BiRealBasicBlock", "BiRealBottleneck", "LAYERS", "STEMS",
+    "BinaryResNet",
+    "BasicBlock",
+    "Bottleneck",
+    "BiRealBasicBlock",
+    "BiRealBottleneck",
+    "LAYERS",
+    "STEMS",
 ]
 
 # blocks per stage (He et al. 2016, Table 1)
@@ -88,8 +95,15 @@ class _Binarizers:
     def conv(self, cin: int, cout: int, k: int, stride: int = 1) -> BinaryConv2d:
         """``paper``: BN -> A -> conv; ``bireal``: A -> conv; ``reactnet``: RSign -> conv."""
         return BinaryConv2d(
-            cin, cout, k, stride, k // 2, block_activation(self.block, self.act, cin, self.act_bits),
-            self.weight, weight_bits=self.weight_bits, pre_norm=self.block == "paper",
+            cin,
+            cout,
+            k,
+            stride,
+            k // 2,
+            block_activation(self.block, self.act, cin, self.act_bits),
+            self.weight,
+            weight_bits=self.weight_bits,
+            pre_norm=self.block == "paper",
         )
 
     def post(self, channels: int) -> nn.Module:

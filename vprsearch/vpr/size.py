@@ -37,6 +37,7 @@ build. Every failure is one :class:`PackedFileError` line naming the file and th
 The file size is the computed size plus the header, the trailer and at most one
 byte of padding per code tensor.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -58,9 +59,20 @@ from .binarizers import ActivationBinarizer
 from .layers import BinaryConv2d, FoldedBatchNorm2d
 
 __all__ = [
-    "SizeRow", "SizeReport", "model_size", "save_packed", "load_packed", "read_packed_header",
-    "PackedFileError", "MAGIC", "FORMAT_VERSION", "GROUPS", "validate_header", "CONFIG_BOUNDS",
-    "MAX_IMAGE_SIDE", "MAX_HEADER_BYTES",
+    "SizeRow",
+    "SizeReport",
+    "model_size",
+    "save_packed",
+    "load_packed",
+    "read_packed_header",
+    "PackedFileError",
+    "MAGIC",
+    "FORMAT_VERSION",
+    "GROUPS",
+    "validate_header",
+    "CONFIG_BOUNDS",
+    "MAX_IMAGE_SIDE",
+    "MAX_HEADER_BYTES",
 ]
 
 MAGIC = b"VPRSPACK"
@@ -78,11 +90,20 @@ MAX_IMAGE_SIDE = 2048
 # Generous for real models, small enough that no single key can ask for an
 # absurd allocation; the meta-device parameter count in load_packed covers the rest.
 CONFIG_BOUNDS: dict[str, tuple[int, int]] = {
-    "width": (1, 4096), "depth": (1, 200), "descriptor_dim": (1, 65536),
-    "mixer_layers": (0, 64), "out_rows": (1, 1024), "out_stage": (1, 8),
-    "weight_bits": (1, 32), "activation_bits": (1, 32),
-    "capsule_dim": (1, 4096), "primary_dim": (1, 4096), "primary_types": (1, 4096),
-    "primary_grid": (1, 512), "routing_iters": (1, 100), "downsample": (0, 16),
+    "width": (1, 4096),
+    "depth": (1, 200),
+    "descriptor_dim": (1, 65536),
+    "mixer_layers": (0, 64),
+    "out_rows": (1, 1024),
+    "out_stage": (1, 8),
+    "weight_bits": (1, 32),
+    "activation_bits": (1, 32),
+    "capsule_dim": (1, 4096),
+    "primary_dim": (1, 4096),
+    "primary_types": (1, 4096),
+    "primary_grid": (1, 512),
+    "routing_iters": (1, 100),
+    "downsample": (0, 16),
 }
 _KINDS = ("f32", "codes")
 GROUPS = ("stem", "binary convs", "full-precision downsampling", "batchnorm", "aggregator", "other")
@@ -141,7 +162,9 @@ class SizeReport:
             lines.append(f"{g:<30}{n:>12,}{bits:>14,}{bits / 8 / 2**20:>10.3f}")
         lines.append(f"{'total (deployed)':<30}{'':>12}{self.total_bits:>14,}{self.mib:>10.3f}")
         lines.append(f"{'fp32 equivalent':<30}{'':>12}{'':>14}{self.fp32_equivalent_mib:>10.3f}")
-        lines.append(f"{'classifier (training only)':<30}{'':>12}{self.classifier_bits:>14,}{self.classifier_mib:>10.3f}")
+        lines.append(
+            f"{'classifier (training only)':<30}{'':>12}{self.classifier_bits:>14,}{self.classifier_mib:>10.3f}"
+        )
         return "\n".join(lines)
 
 
@@ -217,14 +240,14 @@ def model_size(model: nn.Module) -> SizeReport:
 def _pack_codes(codes: np.ndarray, bits: int) -> bytes:
     """uint8 codes (< 2^bits) -> k bits each, MSB first, np.packbits."""
     flat = codes.reshape(-1, 1).astype(np.uint8)  # [n, 1]
-    bitmat = np.unpackbits(flat, axis=1)[:, 8 - bits:]  # [n, k]
+    bitmat = np.unpackbits(flat, axis=1)[:, 8 - bits :]  # [n, k]
     return np.packbits(bitmat.reshape(-1)).tobytes()
 
 
 def _unpack_codes(buf: bytes, n: int, bits: int) -> np.ndarray:
     bitmat = np.unpackbits(np.frombuffer(buf, np.uint8), count=n * bits).reshape(n, bits)  # [n, k]
     full = np.zeros((n, 8), np.uint8)
-    full[:, 8 - bits:] = bitmat
+    full[:, 8 - bits :] = bitmat
     return np.packbits(full, axis=1).reshape(-1)  # [n]
 
 
@@ -257,14 +280,23 @@ def save_packed(model: nn.Module, path: str | Path, metadata: dict[str, Any] | N
             raw = _pack_codes(e.value.cpu().numpy(), e.bits)
         else:
             raw = e.value.to(torch.float32).cpu().contiguous().numpy().astype("<f4").tobytes()
-        tensors.append({"name": e.name, "kind": e.kind, "bits": e.bits, "shape": list(e.value.shape),
-                        "offset": offset, "nbytes": len(raw)})
+        tensors.append(
+            {
+                "name": e.name,
+                "kind": e.kind,
+                "bits": e.bits,
+                "shape": list(e.value.shape),
+                "offset": offset,
+                "nbytes": len(raw),
+            }
+        )
         chunks.append(raw)
         offset += len(raw)
     data = b"".join(chunks)
     try:
-        header = json.dumps({"metadata": meta, "tensors": tensors, "data_nbytes": len(data),
-                             "crc32": zlib.crc32(data)}).encode()
+        header = json.dumps(
+            {"metadata": meta, "tensors": tensors, "data_nbytes": len(data), "crc32": zlib.crc32(data)}
+        ).encode()
     except (TypeError, ValueError) as exc:
         raise ValueError(f"save_packed: metadata must be JSON-serialisable ({exc})") from None
     validate_header(json.loads(header), path, len(data))
@@ -302,8 +334,9 @@ def _image_size(path: str | Path, key: str, value: Any) -> None:
         _fail(path, f"header {key} = {_show(value)} must be [H, W]")
     for side in value:
         if isinstance(side, bool) or not isinstance(side, int) or not 1 <= side <= MAX_IMAGE_SIDE:
-            _fail(path, f"header {key} = {_show(value)} is out of bounds "
-                        f"(each side an integer in [1, {MAX_IMAGE_SIDE}])")
+            _fail(
+                path, f"header {key} = {_show(value)} is out of bounds (each side an integer in [1, {MAX_IMAGE_SIDE}])"
+            )
 
 
 def _validate_metadata(path: str | Path, meta: Any) -> None:
@@ -313,8 +346,11 @@ def _validate_metadata(path: str | Path, meta: Any) -> None:
         if key not in meta:
             _fail(path, f"header metadata has no {key!r} (the model name and config to rebuild it)")
         if not isinstance(meta[key], kind):
-            _fail(path, f"header metadata.{key} must be a{'n object' if kind is dict else ' string'}, "
-                        f"got {type(meta[key]).__name__}")
+            _fail(
+                path,
+                f"header metadata.{key} must be a{'n object' if kind is dict else ' string'}, "
+                f"got {type(meta[key]).__name__}",
+            )
     if "image_size" in meta:
         _image_size(path, "metadata.image_size", meta["image_size"])
     config = meta["config"]
@@ -422,7 +458,7 @@ def _read(path: Path) -> tuple[dict[str, Any], bytes]:
     if len(blob) < start:
         _fail(path, f"truncated packed model (header cut at {len(blob)} of {start} bytes)")
     try:
-        header = json.loads(blob[_PREFIX.size:start])
+        header = json.loads(blob[_PREFIX.size : start])
     except (ValueError, RecursionError) as exc:  # UnicodeDecodeError is a ValueError
         _fail(path, f"corrupt packed model header (not JSON: {_clip(str(exc), 80)})")
     if not isinstance(header, dict):
@@ -437,8 +473,9 @@ def _read(path: Path) -> tuple[dict[str, Any], bytes]:
         got = max(0, len(blob) - trailer - data_start)
         _fail(path, f"truncated packed model (data {got} of {nbytes} bytes)")
     if len(blob) > end + trailer:
-        _fail(path, f"corrupt packed model (data size mismatch: {len(blob) - end - trailer} bytes "
-                    "after the data section)")
+        _fail(
+            path, f"corrupt packed model (data size mismatch: {len(blob) - end - trailer} bytes after the data section)"
+        )
     if trailer and zlib.crc32(blob[:end]) != _TRAILER.unpack_from(blob, end)[0]:
         _fail(path, "corrupt packed model (CRC32 mismatch: the header or the data was changed)")
     data = blob[data_start:end]
@@ -476,8 +513,11 @@ def _rebuild(path: Path, meta: dict[str, Any], data_nbytes: int) -> nn.Module:
         n_params = sum(p.numel() for p in probe.parameters())
         del probe
         if n_params > 8 * data_nbytes:
-            _fail(path, f"header metadata.config describes a {name} of {n_params:,} parameters, "
-                        f"more than the {data_nbytes:,}-byte data section can hold")
+            _fail(
+                path,
+                f"header metadata.config describes a {name} of {n_params:,} parameters, "
+                f"more than the {data_nbytes:,}-byte data section can hold",
+            )
         return build_model(name, config, num_places=None)
     except PackedFileError:
         raise
@@ -500,9 +540,11 @@ def load_packed(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
     for name, t in stored.items():
         e, shape = expected[name], tuple(t["shape"])
         if (t["kind"], t["bits"], shape) != (e.kind, e.bits, tuple(e.value.shape)):
-            raise PackedFileError(f"{path}: tensor {name} is {t['kind']}/{t['bits']} bit {shape}, "
-                                  f"model needs {e.kind}/{e.bits} bit {tuple(e.value.shape)}")
-        raw = data[t["offset"]: t["offset"] + t["nbytes"]]
+            raise PackedFileError(
+                f"{path}: tensor {name} is {t['kind']}/{t['bits']} bit {shape}, "
+                f"model needs {e.kind}/{e.bits} bit {tuple(e.value.shape)}"
+            )
+        raw = data[t["offset"] : t["offset"] + t["nbytes"]]
         n = int(np.prod(shape, dtype=np.int64))
         arr = _unpack_codes(raw, n, t["bits"]) if t["kind"] == "codes" else np.frombuffer(raw, "<f4", count=n)
         values[name] = torch.from_numpy(arr.reshape(shape).copy())
