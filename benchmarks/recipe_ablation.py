@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -78,7 +77,6 @@ def main() -> None:
     out = Path(a.out or f"benchmarks/figures/recipe_ablation_{space.name}.jsonl")
     rows = [json.loads(x) for x in out.read_text().splitlines() if x.strip()] if out.is_file() else []
     if not a.table_only:
-        os.environ["VPRSEARCH_THREADS"] = str(a.threads)
         import torch
 
         torch.set_num_threads(a.threads)

@@ -22,6 +22,17 @@ from vprsearch.vpr.layers import BinaryConv2d
 
 no_gpu = pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
 CPU = torch.device("cpu")
+# the fixed settings of a trial that trains in about a second
+TINY_TRIAL = {
+    "image_size": [32, 32],
+    "epochs": 1,
+    "width": 8,
+    "stem": "small",
+    "depth": 18,
+    "descriptor_dim": 32,
+    "mixer_layers": 1,
+    "batch_size": 16,
+}
 
 
 def test_cpu_and_auto_resolve_on_a_cpu_machine():
@@ -120,17 +131,7 @@ def test_batches_live_on_their_device():
 
 @no_gpu
 def test_a_trial_on_a_missing_gpu_fails_in_one_line(tmp_path):
-    fixed = {
-        "image_size": [32, 32],
-        "epochs": 1,
-        "width": 8,
-        "stem": "small",
-        "depth": 18,
-        "descriptor_dim": 32,
-        "mixer_layers": 1,
-        "batch_size": 16,
-        "device": "cuda:1",
-    }
+    fixed = {**TINY_TRIAL, "device": "cuda:1"}
     with pytest.raises(TrialFailed, match="device 'cuda:1': no CUDA GPU is visible"):
         vpr.run_trial(
             "forestsnet",
@@ -145,18 +146,7 @@ def test_a_trial_on_a_missing_gpu_fails_in_one_line(tmp_path):
 
 def test_a_trial_records_its_device_and_precision(tmp_path, monkeypatch):
     monkeypatch.setenv("VPRSEARCH_CACHE", str(tmp_path / "cache"))
-    fixed = {
-        "image_size": [32, 32],
-        "epochs": 1,
-        "width": 8,
-        "stem": "small",
-        "depth": 18,
-        "descriptor_dim": 32,
-        "mixer_layers": 1,
-        "batch_size": 16,
-        "device": "cpu",
-        "precision": "bf16",
-    }
+    fixed = {**TINY_TRIAL, "device": "cpu", "precision": "bf16"}
     out = vpr.run_trial(
         "forestsnet",
         {"lr": 1e-3},

@@ -26,24 +26,25 @@ def _tool(name: str) -> str:
     return found
 
 
-def _run(tool: str, *args: str) -> None:
+def _run(tool: str, *args: str) -> tuple[int, str]:
+    """(exit code, what the tool printed) of ``tool args`` run from the repository root."""
     proc = subprocess.run(
         [_tool(tool), *args], cwd=REPO, capture_output=True, text=True, timeout=280
     )  # under the suite's 300 s per test
-    if proc.returncode != 0:
-        pytest.fail(
-            f"{' '.join([tool, *args])} exited with {proc.returncode}:\n{proc.stdout}\n{proc.stderr}", pytrace=False
-        )
+    return proc.returncode, f"{' '.join([tool, *args])} exited with {proc.returncode}:\n{proc.stdout}\n{proc.stderr}"
 
 
 def test_ruff_check():
-    _run("ruff", "check", *PATHS)
+    code, output = _run("ruff", "check", *PATHS)
+    assert code == 0, output
 
 
 def test_ruff_format_check():
-    _run("ruff", "format", "--check", *PATHS)
+    code, output = _run("ruff", "format", "--check", *PATHS)
+    assert code == 0, output
 
 
 def test_mypy():
     # no paths: the files to check are [tool.mypy] files in pyproject.toml
-    _run("mypy")
+    code, output = _run("mypy")
+    assert code == 0, output

@@ -46,23 +46,9 @@ def by_number(board: dict) -> list[tuple]:
 # ----------------------------------------------------------------- CLI
 def test_cli_function_space_end_to_end(tmp_path, capsys):
     run = tmp_path / "run"
-    assert (
-        main(
-            [
-                "run",
-                "--space",
-                str(RASTRIGIN),
-                "--optimizer",
-                "random",
-                "--budget",
-                "25",
-                "--run-dir",
-                str(run),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    command = ["run", "--space", str(RASTRIGIN), "--optimizer", "random", "--budget", "25"]
+    command += ["--run-dir", str(run), "--quiet"]
+    assert main(command) == 0
     out = capsys.readouterr().out
     assert f"leaderboard: {run / 'leaderboard.json'}" in out
     board = lb(run)
@@ -73,23 +59,7 @@ def test_cli_function_space_end_to_end(tmp_path, capsys):
     assert (run / "space.yaml").is_file() and (run / "journal.sqlite").is_file()
     assert sorted(p.name for p in (run / "plots").glob("*.png"))
     # the same command again resumes a finished run: nothing is re-run
-    assert (
-        main(
-            [
-                "run",
-                "--space",
-                str(RASTRIGIN),
-                "--optimizer",
-                "random",
-                "--budget",
-                "25",
-                "--run-dir",
-                str(run),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    assert main(command) == 0
     assert by_number(lb(run)) == by_number(board)
     assert main(["leaderboard", str(run), "--top", "3"]) == 0
     assert f"best: trial {board['best']['number']}" in capsys.readouterr().out

@@ -344,10 +344,16 @@ def retrieval_figures(res: dict) -> dict:
 
 
 def _val_recall_hook(data: VPRData, ev: dict, norm_mode: str):
-    """``epoch_hook`` for ``val_curve``: validation Recall@1 of float descriptors."""
-    norm = InputNorm.for_training(norm_mode, data.train)
+    """``epoch_hook`` for ``val_curve``: validation Recall@1 of float descriptors.
+
+    The input norm is built at the first call, after ``fit`` has checked the mode.
+    """
+    norms: list[InputNorm] = []
 
     def hook(_epoch: int, model: torch.nn.Module) -> float:
+        if not norms:
+            norms.append(InputNorm.for_training(norm_mode, data.train))
+        norm = norms[0]
         db, _ = encode_images(model, data.val.database, ev["eval_batch_size"], norm)
         q, _ = encode_images(model, data.val.queries, ev["eval_batch_size"], norm)
         return float(evaluate_retrieval(db, q, data.val.positives, code="float", ns=(1,))["recall@1"])
