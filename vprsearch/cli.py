@@ -658,13 +658,14 @@ def _cmd_table(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from .deploy import export_main
+    # the run folder is read here (run_records), the deploy code gets the trial record
+    from .run_records import export_main
 
     return _value_errors(export_main, args.run_dir, args.trial, args.out, args.device)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from .deploy import evaluate_main
+    from .run_records import evaluate_main
 
     json_out = args.json if isinstance(args.json, str) else None
     return _value_errors(

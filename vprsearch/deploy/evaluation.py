@@ -1,4 +1,4 @@
-"""Evaluate a deployed model on a whole folder: ``evaluate_model`` and ``vprsearch evaluate``.
+"""Evaluate a deployed model on a whole folder: ``evaluate_model`` and what ``vprsearch evaluate`` prints.
 
 ``evaluate_model(model, data, format)`` encodes the database and the queries of a whole
 folder (every frame: split fractions (0, 0, 1), no gap; ``synthetic``: its test split)
@@ -19,36 +19,33 @@ import numpy as np
 from ..evaluate import RECALL_LEVELS, evaluate_retrieval
 from ..fileio import json_clean
 from .eval_sets import load_eval_set
-from .export import resolve_trial_model
-from .model import DeployedModel, DeployError, _check_code, _device, load_model
+from .model import DeployedModel, DeployError, _check_code, check_device, load_model
 
 RECALL_NS = (1, 5, 10, 20)
 
 
-def _as_model(model_or_path: DeployedModel | str | os.PathLike, trial: str | int) -> tuple[DeployedModel, dict]:
-    if isinstance(model_or_path, DeployedModel):
-        return model_or_path, {"model": str(model_or_path.path) if model_or_path.path else None}
-    p = Path(model_or_path)
-    if p.is_dir():
-        f, entry, _ = resolve_trial_model(p, trial)
-        return load_model(f), {
-            "model": str(f),
-            "run_dir": str(p),
-            "trial": int(entry["number"]),
-            "run_value": entry.get("value"),
+def _as_model(model: DeployedModel | dict | str | os.PathLike) -> tuple[DeployedModel, dict]:
+    """The model to evaluate and where it came from (recorded in the result)."""
+    if isinstance(model, DeployedModel):
+        return model, {"model": str(model.path) if model.path else None}
+    if isinstance(model, dict):  # a trial record (vprsearch.run_records)
+        return load_model(model["model_file"]), {
+            "model": str(model["model_file"]),
+            "run_dir": str(model["run_dir"]),
+            "trial": int(model["number"]),
+            "run_value": model.get("value"),
         }
-    return load_model(p), {"model": str(p)}
+    return load_model(model), {"model": str(Path(model))}
 
 
 def evaluate_model(
-    model_or_path: DeployedModel | str | os.PathLike,
+    model: DeployedModel | dict | str | os.PathLike,
     data_path: str | os.PathLike | None,
     data_format: str,
     queries: str | Sequence[str] | None = None,
     database: str | None = None,
     tolerance: float | None = None,
     *,
-    trial: str | int = "best",
     code: str | None = None,
     seed: int = 0,
     data_options: dict | None = None,
@@ -56,34 +53,30 @@ def evaluate_model(
 ) -> dict:
     """Recall@1/5/10/20, AUC-PR, P@R, timings and counts of a model on a whole folder.
 
-    ``model_or_path``: a :class:`DeployedModel`, a model file, or a run folder (with
-    ``trial``). ``code`` overrides the trial's descriptor code. ``device``
+    ``model``: a :class:`DeployedModel`, a model file, or a trial record
+    (``vprsearch.run_records``; ``vprsearch.deploy.evaluate_model`` also takes a run
+    folder). ``code`` overrides the trial's descriptor code. ``device``
     (``auto``, ``cpu``, ``cuda``, ``cuda:N``, ``mps``): the images are encoded there,
     the search runs with faiss on the host; recorded as ``"device"``. Returns a
     JSON-strict dict.
     """
-    dev = _device(device)
-    dm, where = _as_model(model_or_path, trial)
+    dev = check_device(device)
+    dm, where = _as_model(model)
     code = _check_code(code or dm.code)
     ev, info = load_eval_set(data_path, data_format, dm.image_size, queries, database, tolerance, seed, data_options)
-    db, ms_db = dm.encode_timed(ev.database, device=dev)
-    q, ms_q = dm.encode_timed(ev.queries, device=dev)
-    res = evaluate_retrieval(
-        db, q, ev.positives, code=code, minkowski_p=dm.minkowski_p, ns=RECALL_NS, calibration=dm.calibration
-    )
-    n_db, n_q = len(db), len(q)
+    res = _timed_retrieval(dm, ev, code, dev)
     out: dict[str, Any] = {
         **{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},
         "auc_pr": res["auc_pr"],
         "auc_pr_trapezoid": res["auc_pr_trapezoid"],
         "precision_at_recall": {str(k): res["precision_at_recall"][k] for k in RECALL_LEVELS},
         "extended_precision": res["extended_precision"],
-        "encoding_ms_per_image": (ms_db * n_db + ms_q * n_q) / (n_db + n_q),
+        "encoding_ms_per_image": res["encoding_ms_per_image"],
         "matching_ms_per_query": res["matching_ms_per_query"],
         "bytes_per_descriptor": res["bytes_per_descriptor"],
-        "descriptor_dim": int(db.shape[1]),
-        "num_database": n_db,
-        "num_queries": n_q,
+        "descriptor_dim": res["descriptor_dim"],
+        "num_database": res["num_database"],
+        "num_queries": res["num_queries"],
         "num_queries_without_positives": res["num_queries_without_positives"],
         "dropped_queries": int(info.get("dropped_queries", 0)),
         "code": code,
@@ -102,10 +95,32 @@ def evaluate_model(
 
         out["device"] = device_name(dev)
     if ev.query_conditions:  # Recall@1 per query condition (seasons, illumination, ...)
-        top1 = res["top1_correct"]
-        conds = np.asarray(ev.query_conditions)
-        out["recall@1_by_condition"] = {c: float(top1[conds == c].mean()) for c in dict.fromkeys(ev.query_conditions)}
+        out["recall@1_by_condition"] = _recall_by_condition(res["top1_correct"], ev.query_conditions)
     return json_clean(out, unknown="keep")
+
+
+def _recall_by_condition(top1: np.ndarray, conditions: Sequence[str]) -> dict[str, float]:
+    """Recall@1 of the queries of each condition, in the order the conditions first appear."""
+    conds = np.asarray(conditions)
+    return {c: float(top1[conds == c].mean()) for c in dict.fromkeys(conditions)}
+
+
+def _timed_retrieval(dm: DeployedModel, ev: Any, code: str, dev: Any) -> dict[str, Any]:
+    """``evaluate_retrieval`` of the set's queries against its database, encoded on ``dev``,
+    with the encoding time per image and the descriptor counts added."""
+    db, ms_db = dm.encode_timed(ev.database, device=dev)
+    q, ms_q = dm.encode_timed(ev.queries, device=dev)
+    res = evaluate_retrieval(
+        db, q, ev.positives, code=code, minkowski_p=dm.minkowski_p, ns=RECALL_NS, calibration=dm.calibration
+    )
+    n_db, n_q = len(db), len(q)
+    return {
+        **res,
+        "encoding_ms_per_image": (ms_db * n_db + ms_q * n_q) / (n_db + n_q),
+        "descriptor_dim": int(db.shape[1]),
+        "num_database": n_db,
+        "num_queries": n_q,
+    }
 
 
 def format_summary(res: dict) -> str:
@@ -135,24 +150,12 @@ def format_summary(res: dict) -> str:
     return "\n".join(lines)
 
 
-def evaluate_main(
-    target: str,
-    trial: str,
-    data: str,
-    data_format: str,
-    queries: str | None,
-    database: str | None,
-    tolerance: int | None,
-    as_json: bool,
-    json_out: str | None,
-    device: str | None = None,
-) -> int:
-    """``vprsearch evaluate MODEL|RUN_DIR --data PATH --data-format F ...``: print, return 0.
+def print_evaluation(res: dict, as_json: bool, json_out: str | None) -> None:
+    """What ``vprsearch evaluate`` prints (and writes) of an :func:`evaluate_model` result.
 
     ``as_json`` without ``json_out``: print the JSON only; with ``json_out``: write it
     there and print the summary.
     """
-    res = evaluate_model(target, data, data_format, queries, database, tolerance, trial=trial or "best", device=device)
     text = json.dumps(res, indent=2, allow_nan=False)
     if json_out:
         try:
@@ -165,4 +168,3 @@ def evaluate_main(
         print(format_summary(res))
         if json_out:
             print(f"wrote {json_out}")
-    return 0

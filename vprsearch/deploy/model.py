@@ -204,7 +204,7 @@ def _check_eval_metadata(meta: dict, path: Path) -> None:
         raise DeployError(f"{path}: metadata normalisation must be one of {list(INPUT_NORMS)}, got {norm!r}")
 
 
-def _device(device: str | None) -> torch.device | None:
+def check_device(device: str | None) -> torch.device | None:
     """``--device`` of export / evaluate, checked on this machine (a one-line DeployError)."""
     if device is None:
         return None
