@@ -33,6 +33,13 @@ Uncertainty (issue 12): trials may carry 95 % intervals in their metrics
 - ``top_indistinguishable``: the best trial and every ranked trial whose 95 %
   interval overlaps the best's (:func:`indistinguishable_from_best`);
 - ``best.val_to_test_gap``: validation Recall@1 minus test Recall@1 of the best.
+
+Seed repeats (``objective: {repeats: N}``, :mod:`vprsearch.study.repeats`): a
+trial's value is the mean of N seeded runs and ``metrics.repeats`` holds their
+spread. Its row carries ``repeats``: ``{"n", "sd", "se"}`` of the score (sample SD,
+standard error of the mean), the table shows the score as ``mean ± SD (n=N)``, and
+the spread widens the trial's interval in the indistinguishability judgement
+(:func:`judged_interval`); ``run.objective.repeats`` records N.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ import platform
 import socket
 import subprocess
 from datetime import datetime, timezone
+from functools import lru_cache
 from importlib import metadata, resources
 from pathlib import Path
 from typing import Any
@@ -65,6 +73,8 @@ __all__ = [
     "tiebreak_direction",
     "rank_key",
     "indistinguishable_from_best",
+    "judged_interval",
+    "repeat_spread",
     "split_sizes",
     "val_to_test_gap",
     "runtime_versions",
@@ -75,6 +85,7 @@ __all__ = [
     "check_leaderboard",
     "format_table",
     "format_interval",
+    "format_mean_sd",
 ]
 
 SCHEMA_VERSION = 1
@@ -211,7 +222,24 @@ def _normalise_trial(t: dict, tiebreak: str | None, i: int) -> dict:
             "worker": t.get("worker"),
         }
     )
+    spread = repeat_spread(metrics)
+    if spread is not None:
+        out["repeats"] = spread
     return out
+
+
+def repeat_spread(metrics: Any, key: str | None = None) -> dict | None:
+    """``{"n", "sd", "se"}`` of ``key`` (default: the score the repeats were run for)
+    from ``metrics["repeats"]`` (:mod:`vprsearch.study.repeats`): ``sd`` the sample SD
+    over the n runs, ``se = sd / sqrt(n)``. None without n >= 2 runs and a finite SD."""
+    rep = metrics.get("repeats") if isinstance(metrics, dict) else None
+    if not isinstance(rep, dict) or not isinstance(rep.get("sd"), dict):
+        return None
+    n = _count(rep.get("n"))
+    sd = _finite(rep["sd"].get(rep.get("score") if key is None else key))
+    if n is None or n < 2 or sd is None:
+        return None
+    return {"n": n, "sd": sd, "se": sd / math.sqrt(n)}
 
 
 def _ranked(t: dict) -> bool:
@@ -303,6 +331,42 @@ def _overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:
     return a[0] <= b[1] and b[0] <= a[1]
 
 
+@lru_cache(maxsize=64)
+def _t_quantile(df: int) -> float:
+    """Student's t quantile of ``(1 + CONFIDENCE) / 2`` at ``df`` degrees of freedom."""
+    from scipy.stats import t as student_t  # only for runs with seed repeats
+
+    return float(student_t.ppf(0.5 + CONFIDENCE / 2, df))
+
+
+def judged_interval(t: dict, key: str | None, centre: Any) -> tuple[float, float] | None:
+    """The 95 % interval of ``key`` (value ``centre``) that :func:`indistinguishable_from_best`
+    compares: ``metrics[key + "_ci"]``, widened by the seed spread when the trial has repeats.
+
+    Without repeats it is ``[lo, hi]`` as recorded. With n >= 2 seeded runs (mean
+    ``m``, standard error ``se``, :func:`repeat_spread`) two independent sources of
+    error are combined in quadrature, on each side of the mean::
+
+        s  = t_{0.975, n-1} * se                       (the seed noise of the mean)
+        lo' = m - sqrt((m - lo)^2 + s^2),   hi' = m + sqrt((hi - m)^2 + s^2)
+
+    where ``[lo, hi]`` (the mean of the runs' endpoints) is the evaluation's own
+    interval (which queries happen to be in the validation split); a trial without
+    one gets ``[m - s, m + s]``. Student's t, not the normal quantile, because the SD
+    itself is estimated from a few runs (t = 12.7 at n = 2, 4.30 at n = 3).
+    """
+    m = t.get("metrics")
+    ci = _interval(m, key) if key else None
+    spread = repeat_spread(m, key) if key else None
+    c = _finite(centre)
+    if spread is None or c is None:
+        return ci
+    s = _t_quantile(spread["n"] - 1) * spread["se"]
+    if ci is None:
+        return c - s, c + s
+    return c - math.hypot(max(0.0, c - ci[0]), s), c + math.hypot(max(0.0, ci[1] - c), s)
+
+
 def indistinguishable_from_best(ordered: list[dict], score: str, tiebreak: str | None) -> dict | None:
     """Which ranked trials the best cannot be told apart from, at 95 %.
 
@@ -312,7 +376,8 @@ def indistinguishable_from_best(ordered: list[dict], score: str, tiebreak: str |
     overlaps the best's. When both are saturated BCR trials (so their BCRs differ only
     by noise and the tiebreak ranked them) or their scores tie exactly, the interval of
     the tiebreak (default Recall@1, ``metrics[tiebreak + "_ci"]``) is compared instead.
-    A trial without the interval needed is left out.
+    A trial with seed repeats has its interval widened by their spread, or one made
+    from it (:func:`judged_interval`). A trial without the interval needed is left out.
 
     Returns ``{"n", "trials", "score", "reason"}`` (``trials``: numbers in
     leaderboard order, the best first; ``n`` = their count, 1 when the best stands
@@ -323,8 +388,8 @@ def indistinguishable_from_best(ordered: list[dict], score: str, tiebreak: str |
         return None
     best = ranked[0]
     best_sat = score == "bcr" and _saturated(best.get("metrics"))
-    b_score = _interval(best.get("metrics"), score)
-    b_tb = _interval(best.get("metrics"), tiebreak) if tiebreak else None
+    b_score = judged_interval(best, score, best["value"])
+    b_tb = judged_interval(best, tiebreak, best["tiebreak_value"])
     if b_score is None and b_tb is None:
         return None
     if best_sat and b_tb is None:
@@ -334,12 +399,12 @@ def indistinguishable_from_best(ordered: list[dict], score: str, tiebreak: str |
         m = t.get("metrics")
         use_tb = (best_sat and _saturated(m)) or t["value"] == best["value"]
         if use_tb and b_tb is not None:
-            ci = _interval(m, tiebreak)
+            ci = judged_interval(t, tiebreak, t["tiebreak_value"])
             if ci is not None and _overlap(ci, b_tb):
                 members.append(t["number"])
                 by_tb += 1
         elif b_score is not None:
-            ci = _interval(m, score)
+            ci = judged_interval(t, score, t["value"])
             if ci is not None and _overlap(ci, b_score):
                 members.append(t["number"])
                 by_score += 1
@@ -354,6 +419,8 @@ def indistinguishable_from_best(ordered: list[dict], score: str, tiebreak: str |
             why = "both saturated BCR" if best_sat else "tied score"
             parts.append(f"{by_tb} on {tiebreak} ({why})")
         reason = f"other trials whose {pct} interval overlaps the best's: " + ", ".join(parts)
+    if repeat_spread(best.get("metrics")) is not None:
+        reason += " (intervals widened by the seed spread of the repeats)"
     return {"n": len(members), "trials": members, "score": tiebreak if best_sat else score, "reason": reason}
 
 
@@ -746,6 +813,19 @@ def format_interval(value: Any, ci: Any = None) -> str:
     return f"{_short(v, 3)} [{_short(iv[0], 2)}, {_short(iv[1], 2)}]"
 
 
+def format_mean_sd(mean: float, sd: float, n: int, ci: Any = None) -> str:
+    """``0.510 ± 0.089 (n=3)``: a mean over n seeded runs and their sample SD (2
+    significant digits), the mean to the SD's last decimal; with an interval,
+    ``0.353 [0.28, 0.43] ± 0.021 (n=3)`` (:func:`format_interval`)."""
+    if _interval({"x_ci": ci}, "x") is not None:
+        head = format_interval(mean, ci)
+    elif sd > 0:
+        head = f"{mean:.{max(0, 1 - math.floor(math.log10(sd)))}f}"
+    else:
+        head = _fmt(float(mean))
+    return f"{head} ± {_short(sd, 2)} (n={n})"
+
+
 # shown beside the score and the tiebreak when the trials carry them
 _EXTRA_COLUMNS = ("bcr", "recall@1", "mae")
 
@@ -758,7 +838,8 @@ def _metrics(t: dict) -> dict:
 
 def _cell(t: dict, key: str, score: str, tiebreak: str | None) -> str:
     """A table cell: ``key``'s value (the trial's value / tiebreak_value for the score /
-    tiebreak, else ``metrics[key]``) with its interval and, for a saturated BCR, ``*``."""
+    tiebreak, else ``metrics[key]``) with its interval, for a score averaged over seed
+    repeats ``± SD (n=N)``, and for a saturated BCR ``*``."""
     m = _metrics(t)
     if key == score:
         v = t["value"]
@@ -766,10 +847,26 @@ def _cell(t: dict, key: str, score: str, tiebreak: str | None) -> str:
         v = t["tiebreak_value"]
     else:
         v = m.get(key)
-    text = format_interval(v, m.get(f"{key}_ci"))
+    spread = repeat_spread(m) if key == score and _finite(v) is not None else None
+    if spread is not None:
+        text = format_mean_sd(v, spread["sd"], spread["n"], m.get(f"{key}_ci"))
+    else:
+        text = format_interval(v, m.get(f"{key}_ci"))
     if key == "bcr" and _saturated(m):
         text += "*"
     return text
+
+
+def _repeats_line(run: dict) -> str | None:
+    """'objective.repeats N: ...' when the run scores every trial over N seeded runs."""
+    obj = run.get("objective")
+    n = _count(obj.get("repeats")) if isinstance(obj, dict) else None
+    if n is None or n < 2:
+        return None
+    return (
+        f"objective.repeats {n}: each trial's {run['score']} is the mean of {n} runs with "
+        f"their own seeds, shown ± its sample SD"
+    )
 
 
 def _splits_text(splits: Any) -> str | None:
@@ -810,8 +907,9 @@ def format_table(lb: dict, top: int = 10) -> str:
     """A terminal table of the ``top`` first trials, under a header with run, counts, best.
 
     Recall@1, BCR and MAE are shown with their 95 % intervals where the trials carry
-    them (``0.353 [0.28, 0.43]``), a saturated BCR is marked ``*``; the header gives the
-    split sizes, the best's val-to-test gap and, when the top trials are
+    them (``0.353 [0.28, 0.43]``), a score averaged over seed repeats with its sample
+    SD (``0.353 ± 0.021 (n=3)``), a saturated BCR is marked ``*``; the header gives the
+    repeats, the split sizes, the best's val-to-test gap and, when the top trials are
     indistinguishable, which ones (``top_indistinguishable``).
     """
     run, c, best = lb["run"], lb["counts"], lb["best"]
@@ -824,9 +922,9 @@ def format_table(lb: dict, top: int = 10) -> str:
         "trials {trials}: ok {ok}, failed {failed}, timeout {timeout}, pruned {pruned}, "
         "repeats {repeats}, retries {retries}, running {running}".format(**c),
     ]
-    splits = _splits_text(run.get("splits"))
-    if splits:
-        lines.append(splits)
+    for extra in (_repeats_line(run), _splits_text(run.get("splits"))):
+        if extra:
+            lines.append(extra)
     if best is None:
         lines.append("best: none yet")
     else:

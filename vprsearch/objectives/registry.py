@@ -17,6 +17,9 @@ itself (docs/architecture.md, "Extension points").
 * A block that names **no kind** (only ``score``, ``direction`` and optionally
   ``tiebreak``) is a *custom* objective: the space runs with the callable handed to
   ``Study(space, objective=fn)``.
+* ``repeats: N`` (any kind, custom included; an integer >= 1, default 1): every
+  trial runs its objective N times with N seeds and scores the mean
+  (:mod:`vprsearch.study.repeats`).
 
 The built-in kinds and models are registered by :mod:`vprsearch.objectives.builtin`,
 which importing :mod:`vprsearch.objectives` (or this module) loads.
@@ -49,7 +52,7 @@ __all__ = [
     "resolve",
 ]
 
-COMMON_FIELDS = ("score", "direction")  # every objective block may set these
+COMMON_FIELDS = ("score", "direction", "repeats")  # every objective block may set these
 CUSTOM_FIELDS = ("tiebreak",)  # what a custom (callable) objective may add
 MODEL_ENTRY_POINTS = "vprsearch.models"
 _BUILTIN_MODULE = "vprsearch.objectives.builtin"
@@ -251,11 +254,31 @@ def check_objective(obj: dict) -> ObjectiveKind | None:
             continue
         owner = next((k.key for k in kinds.values() if name in k.fields), "other")
         raise ObjectiveSpecError(f"objective.{name}", f"only for {owner} objectives")
+    _check_repeats(obj)
     if kind is None:
         _check_custom(obj)
     elif kind.check is not None:
         kind.check(obj)
     return kind
+
+
+def _check_repeats(obj: dict) -> None:
+    """``repeats``: an integer >= 1 (a bool, a float or a string is refused).
+
+    No default is written into the block, and an explicit ``repeats: 1`` is dropped:
+    both mean one run per trial, as before the key existed, so the space's
+    fingerprint (run folders, resumes, replay tables) stays what it was.
+    """
+    if "repeats" not in obj:
+        return
+    n = obj["repeats"]
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ObjectiveSpecError(
+            "objective.repeats",
+            f"must be an integer >= 1 (the runs per trial, each with its own seed; default 1), got {n!r}",
+        )
+    if n == 1:
+        del obj["repeats"]
 
 
 def _check_custom(obj: dict) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 from ..errors import TrialFailed
 from ..runtime import applied
 from ..space import Space
+from .repeats import FAILED, repeat_count, run_repeats
 
 __all__ = ["accepts", "execute_rung", "execute_trial"]
 
@@ -65,7 +66,25 @@ def execute_trial(task: dict) -> Any:
     they start a worker, or the user's own), applied once the objective is built;
     ``runtime``, the run's device settings (:mod:`vprsearch.runtime`), current
     while the objective runs.
+
+    ``space["objective"]["repeats"]`` = N > 1 (custom objectives too): the objective
+    runs N times, repeat r with :func:`~.repeats.repeat_seed` (trial seed, r) and
+    ``<trial_dir>/repeats/<r>`` (repeat 0: the trial's own seed and folder), and the
+    trial's result is their mean with the spread (:mod:`vprsearch.study.repeats`).
     """
+    n = repeat_count(task.get("space"))
+    if n == 1:
+        return _run_once(task)
+    score = task["space"]["objective"].get("score", "value")
+
+    def once(seed: int, trial_dir: str | None) -> Any:
+        return _run_once({**task, "seed": seed, "trial_dir": trial_dir})
+
+    return run_repeats(once, n, task["seed"], task.get("trial_dir"), score)
+
+
+def _run_once(task: dict) -> Any:
+    """One call of the objective for ``task`` (:func:`execute_trial`'s keys)."""
     fn = task.get("objective")
     if fn is None:
         fn, takes_seed, takes_dir = _space_objective(task)
@@ -85,7 +104,7 @@ def execute_trial(task: dict) -> Any:
         with applied(task.get("runtime")):
             return fn(task["params"], **kwargs)
     except TrialFailed as e:
-        return {"__trial_failed__": str(e)}
+        return {FAILED: str(e)}
 
 
 class _RungCall:
@@ -129,9 +148,13 @@ def execute_rung(task: dict) -> Any:
     the checkpoint in checkpoint_dir; any other is called with ``epochs=to_epoch`` (and
     ``from_epoch``, ``max_epochs``, ``checkpoint_dir`` where it takes them) and returns
     its score after that many epochs. Threads, runtime settings and TrialFailed as in
-    :func:`execute_trial`.
+    :func:`execute_trial`. ``objective.repeats`` > 1 is not run by rungs (a promotion
+    resumes one checkpoint, not N): such a rung fails, saying so.
     """
+    n = repeat_count(task.get("space"))
+    if n > 1:
+        return {FAILED: f"objective.repeats: {n} is not supported with a fidelity scheduler; drop one of the two"}
     fn = task.get("objective")
     if fn is None:
         fn = _space_objective(task)[0]
-    return execute_trial({**task, "objective": _RungCall(fn, task["rung"]), "accepts": (True, True)})
+    return _run_once({**task, "objective": _RungCall(fn, task["rung"]), "accepts": (True, True)})
