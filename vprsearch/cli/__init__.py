@@ -1,0 +1,131 @@
+"""vprsearch: hyperparameter search for visual place recognition models (argparse only).
+
+The ``vprsearch`` command: :func:`main` parses the sub-command, runs its handler and
+turns every :class:`~vprsearch.errors.VprsearchError` into one line on stderr and exit
+code 2. The package has one module per job:
+
+- ``parser.py``: the sub-commands' arguments, one function each;
+- ``plan.py``: what ``run`` starts or resumes (space, flags, run folder), checked;
+- ``run.py``: the rest of ``run``: devices, workers, the study, its end report;
+- ``commands.py``: every other sub-command;
+- ``common.py``: :class:`UsageError`, ``KEY=VALUE`` flags, one-line messages, readers.
+
+``_cmd_run`` and the Dask scheduler probe stay here, with the handlers bound in
+:func:`build_parser`, so that the names a caller (or a test) replaces on this module are
+the ones the command uses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import sys
+from collections.abc import Sequence
+
+from ..errors import VprsearchError
+from . import parser as _parser
+from .commands import (
+    _cmd_compare as _cmd_compare,
+    _cmd_evaluate as _cmd_evaluate,
+    _cmd_export as _cmd_export,
+    _cmd_leaderboard as _cmd_leaderboard,
+    _cmd_optimizers as _cmd_optimizers,
+    _cmd_plot as _cmd_plot,
+    _cmd_replay as _cmd_replay,
+    _cmd_table as _cmd_table,
+)
+from .common import UsageError as UsageError, _one_line, parse_assignments as parse_assignments
+from .parser import EXECUTORS as EXECUTORS
+from .plan import (
+    DEFAULT_BUDGET as DEFAULT_BUDGET,
+    DEFAULT_OPTIMIZER as DEFAULT_OPTIMIZER,
+    _load_space as _load_space,
+    _new_run,
+    _resumed_run,
+)
+from .run import (
+    _announce,
+    _check_devices,
+    _check_flags,
+    _device_flags,
+    _open_study,
+    _plan_text,
+    _run_study,
+    _workers_and_executor,
+)
+
+SCHEDULER_TIMEOUT = 10.0  # s for an address to answer as a Dask scheduler
+
+
+def _check_scheduler(address: str) -> None:
+    """Fail fast (and before writing anything) when ``address`` is not a live Dask scheduler."""
+    from ..executors import ExecutorError, probe_scheduler
+
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    try:  # a closed port is told at once, without starting a Dask client
+        with socket.create_connection((host or "127.0.0.1", int(port)), timeout=5):
+            pass
+    except (OSError, ValueError) as e:
+        raise UsageError(f"cannot reach Dask scheduler at {address}: {e}") from None
+    try:
+        probe_scheduler(address, timeout=SCHEDULER_TIMEOUT)
+    except ExecutorError as e:
+        raise UsageError(str(e)) from None
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    """``vprsearch run``: every setting checked before the run folder is made, then the study."""
+    from ..optimizers.base import OptimizerError, get_optimizer
+
+    _check_flags(args)
+    plan = _resumed_run(args) if args.resume is not None else _new_run(args)
+    try:
+        get_optimizer(plan.optimizer)
+    except OptimizerError as e:
+        raise UsageError(str(e)) from None
+    if args.executor == "dask" and args.scheduler:
+        _check_scheduler(args.scheduler)  # before the run folder is made
+    device_flags = _device_flags(args, plan.meta, plan.space)
+    workers, executor = _workers_and_executor(args, plan, device_flags)
+    devices = None
+    if device_flags:
+        from_meta = bool(plan.meta.get("runtime")) and args.device is None and args.precision is None
+        devices = _check_devices(device_flags, plan.space, executor, workers, args.scheduler, plan.run_dir, from_meta)
+    study = _open_study(args, plan, workers, executor, device_flags)
+    _announce(args, plan, study, f"{executor} x{workers}{_plan_text(devices)}")
+    return _run_study(study, plan.run_dir)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``vprsearch`` parser, each sub-command's handler bound as ``func``."""
+    p = argparse.ArgumentParser(prog="vprsearch", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    # the handlers are read from this module's namespace when the parser is built
+    for add, func in (
+        (_parser.add_run, _cmd_run),
+        (_parser.add_leaderboard, _cmd_leaderboard),
+        (_parser.add_plot, _cmd_plot),
+        (_parser.add_optimizers, _cmd_optimizers),
+        (_parser.add_compare, _cmd_compare),
+        (_parser.add_replay, _cmd_replay),
+        (_parser.add_table, _cmd_table),
+        (_parser.add_export, _cmd_export),
+        (_parser.add_evaluate, _cmd_evaluate),
+    ):
+        add(sub).set_defaults(func=func)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``vprsearch`` command: the handler's exit code; 2 for any vprsearch error, 130
+    for Ctrl-C outside a run."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except VprsearchError as e:  # UsageError and every other vprsearch error: one line
+        print(f"vprsearch: error: {_one_line(e)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vprsearch: interrupted; resume with --resume RUN_DIR", file=sys.stderr)
+        return 130

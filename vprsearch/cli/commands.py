@@ -1,0 +1,141 @@
+"""The sub-commands other than ``run``: leaderboard, plot, optimizers, compare, replay,
+table, export and evaluate. Each turns its flags into one library call; a ValueError
+from it is a one-line :class:`UsageError`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+from .common import UsageError, _load_leaderboard, _value_errors
+
+
+def _cmd_leaderboard(args: argparse.Namespace) -> int:
+    from ..leaderboard import format_table
+
+    lb = _load_leaderboard(args.run_dir)
+    print(json.dumps(lb, indent=1) if args.json else format_table(lb, top=args.top))
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from ..plots import plot_run
+
+    for p in plot_run(_load_leaderboard(args.run_dir), Path(args.run_dir)):
+        print(p)
+    return 0
+
+
+def _cmd_optimizers(args: argparse.Namespace) -> int:
+    from ..optimizers.base import available_optimizers
+
+    for name, cls in available_optimizers().items():
+        variant = name.partition(":")[2]
+        print(f"{name:22s} {getattr(cls, 'variant_descriptions', {}).get(variant, cls.description)}")
+        if args.verbose:
+            for opt, default in cls.option_defaults.items():
+                if opt != "algorithm":
+                    print(f"{'':24s}{opt}={default!r}  {cls.option_docs.get(opt, '')}")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from ..compare import compare_main
+
+    return _value_errors(
+        lambda: compare_main(
+            args.run_dirs, args.out, args.target, args.rope, args.json, seed=args.seed, steps=args.steps
+        )
+    )
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    """``vprsearch replay``: optimizers against a table (``--fidelity``: a scheduler against full fidelity)."""
+    from ..replay_cli import replay_main
+
+    if args.fidelity is not None:
+        return _replay_fidelity(args)
+    for flag, v in (("--min-epochs", args.min_epochs), ("--max-epochs", args.max_epochs), ("--eta", args.eta)):
+        if v is not None:
+            raise UsageError(f"{flag} needs --fidelity sha|asha|hyperband")
+    if args.budget is None:
+        raise UsageError("replay needs --budget N (evaluations per replay)")
+    if args.seeds < 1 or args.budget < 1:
+        raise UsageError("--seeds and --budget must be >= 1")
+    names = [n.strip() for n in (args.optimizers or "all").split(",") if n.strip()]
+    pairs = None if args.pairs is None else [p for p in args.pairs.split(",") if p.strip()]
+    return _value_errors(
+        lambda: replay_main(
+            args.table,
+            names,
+            args.seeds,
+            args.budget,
+            args.out,
+            rope=args.rope,
+            pairs=pairs,
+            runs=args.runs,
+            as_json=args.json,
+        )
+    )
+
+
+def _replay_fidelity(args: argparse.Namespace) -> int:
+    """``vprsearch replay --fidelity sha|asha|hyperband``: the scheduler's replay, in epoch units."""
+    from ..replay_cli import fidelity_replay_main
+
+    if args.seeds < 1 or args.workers < 1 or (args.budget is not None and args.budget < 1):
+        raise UsageError("--seeds, --workers and --budget must be >= 1")
+    if args.pairs is not None or args.runs:
+        raise UsageError("--pairs and --runs are not for replay --fidelity")
+    names = None if args.optimizers is None else [n.strip() for n in args.optimizers.split(",") if n.strip()]
+    return _value_errors(
+        lambda: fidelity_replay_main(
+            args.table,
+            args.fidelity,
+            names,
+            args.seeds,
+            args.budget,
+            args.out,
+            min_epochs=args.min_epochs,
+            max_epochs=args.max_epochs,
+            eta=args.eta,
+            rope=args.rope,
+            workers=args.workers,
+            as_json=args.json,
+        )
+    )
+
+
+def _cmd_table(args: argparse.Namespace) -> int:
+    from ..replay_cli import table_main
+
+    return _value_errors(table_main, args.run_dirs, args.out, "vprsearch " + shlex.join(sys.argv[1:]))
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    # the run folder is read here (run_records), the deploy code gets the trial record
+    from ..run_records import export_main
+
+    return _value_errors(export_main, args.run_dir, args.trial, args.out, args.device)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from ..run_records import evaluate_main
+
+    json_out = args.json if isinstance(args.json, str) else None
+    return _value_errors(
+        evaluate_main,
+        args.target,
+        args.trial,
+        args.data,
+        args.data_format,
+        args.queries,
+        args.database,
+        args.tolerance,
+        args.json is not None,
+        json_out,
+        args.device,
+    )
