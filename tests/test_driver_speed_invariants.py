@@ -205,3 +205,156 @@ def test_counters_equal_a_recount_and_fingerprint_survives_the_round_trip(tmp_pa
     trials = list(study.trials.values())
     assert study.n_evaluations == sum(t.repeat_of is None for t in trials) == 6
     assert study.n_repeats == sum(t.repeat_of is not None for t in trials) > 0
+
+
+def test_trial_seed_table_equals_trial_seed_in_blocks_and_at_the_edges():
+    from vprsearch.study import trial_seed
+    from vprsearch.study.seeds import TrialSeeds
+
+    for run_seed in (0, 7, 2**32 - 1, 2**32 + 5):
+        table = TrialSeeds(run_seed, block=64, keep=2)
+        numbers = list(range(300)) + [5, 0, 299, 2**32 - 70, 2**32 - 1, 2**32, 2**33 + 3]
+        assert [table(n) for n in numbers] == [trial_seed(run_seed, n) for n in numbers]
+        assert len(table._blocks) <= 2
+
+
+def test_dedup_key_is_equal_exactly_when_config_key_is():
+    from vprsearch.study.seeds import config_key, dedup_key
+
+    rng = random.Random(1)
+    values = [0, 1, 1.0, True, False, 0.0, -0.0, None, "1", "a", 2.5, 1e-300, [1], np.float64(1.0)]
+    dicts = [{"a": rng.choice(values), "b": rng.choice(values)} for _ in range(3000)]
+    for d, e in zip(dicts, dicts[1:] + dicts[:1]):
+        assert (dedup_key(d) == dedup_key(e)) == (config_key(d) == config_key(e)), (d, e)
+        hash(dedup_key(d))  # a dict key, whatever the values
+
+
+def _journal_dump(path) -> tuple[list, list]:
+    import sqlite3
+
+    db = sqlite3.connect(path)
+    try:
+        trials = db.execute(
+            "SELECT number, params, x, candidate, config_key, seed, status, value, loss, metrics, seconds,"
+            " repeat_of, retry_of, attempts, reason, worker FROM trials ORDER BY number"
+        ).fetchall()
+        events = db.execute("SELECT kind, trial, payload FROM events ORDER BY id").fetchall()
+    finally:
+        db.close()
+    return trials, events
+
+
+def test_a_batch_held_in_memory_writes_what_record_by_record_writes(tmp_path):
+    """Trials asked, started and finished in one batch, one finished in a later batch
+    (its row committed before), a retry and a repeat: the same rows and events."""
+    from vprsearch.journal import Journal
+    from vprsearch.optimizers.base import Candidate
+
+    def records(j: Journal, batched: bool) -> None:
+        j.batch(batched)
+        for n in range(4):
+            c = Candidate(np.array([n / 4, 0.5]), {"a": n / 4, "b": "x"}, n, {"batch": 0, "slot": n})
+            j.record_ask(n, c.to_dict(), f"k{n}", 10 + n)
+            j.record_start(n, worker="w1")
+        for n in (0, 1):
+            fields = {"number": n, "status": "ok", "value": 1.5 * n, "loss": -1.5 * n, "metrics": {"m": [1, 2]}}
+            j.record_finish({**fields, "seconds": 0.1, "worker": "w1"}, None, n + 1)
+        j.record_state(2, {"opt": [1, 2, 3]})
+        j.flush()
+        j.record_start(2, worker="w2", retry=True)  # a row committed in the batch before
+        j.record_finish({"number": 2, "status": "failed", "reason": "boom", "metrics": {}}, None, 3)
+        j.record_finish({"number": 3, "status": "ok", "value": 0.0, "loss": 0.0, "repeat_of": 0}, None, 4)
+        j.log("note", {"x": 1})
+        j.batch(False)
+
+    for name, batched in (("plain", False), ("batched", True)):
+        with Journal(tmp_path / f"{name}.sqlite", create=True) as j:
+            records(j, batched)
+            assert j.latest_state() == (2, {"opt": [1, 2, 3]})
+    assert _journal_dump(tmp_path / "plain.sqlite") == _journal_dump(tmp_path / "batched.sqlite")
+
+
+def test_a_batch_reads_its_own_pending_records(tmp_path):
+    from vprsearch.journal import Journal
+
+    with Journal(tmp_path / "j.sqlite", create=True) as j:
+        j.batch(True)
+        j.record_ask(0, {"params": {"a": 1}, "x": [0.5]}, "k", 3)
+        j.record_start(0, worker="w")
+        assert [(t["number"], t["status"], t["attempts"]) for t in j.trials()] == [(0, "running", 1)]
+        j.record_finish({"number": 0, "status": "ok", "value": 2.0, "loss": -2.0}, None, 1)
+        assert j.trials()[0]["value"] == 2.0
+        j.batch(False)
+
+
+def test_an_update_of_a_missing_committed_row_is_a_journal_error_and_rolls_back(tmp_path):
+    import pytest
+
+    from vprsearch.journal import Journal, JournalError
+
+    with Journal(tmp_path / "j.sqlite", create=True) as j:
+        j.batch(True)
+        j.record_ask(0, {"params": {"a": 1}, "x": [0.5]}, "k", 3)
+        j.record_finish({"number": 7, "status": "ok", "value": 1.0, "loss": -1.0}, None, 1)
+        with pytest.raises(JournalError, match="updating trial 7 updated 0 rows"):
+            j.flush()
+        assert j.trials() == []  # the whole batch rolled back: nothing half-written
+
+
+def _committed_ok(path) -> int:
+    import sqlite3
+
+    db = sqlite3.connect(path, timeout=5)
+    try:
+        return db.execute("SELECT COUNT(*) FROM trials WHERE status='ok'").fetchone()[0]
+    finally:
+        db.close()
+
+
+def test_a_trial_that_is_not_cheap_is_committed_before_the_next_one_runs(tmp_path):
+    """The group commit defers only trials under COMMIT_CHEAP_SECONDS: with a 20 ms
+    objective, every trial sees all the trials before it committed (read by another
+    connection, as a resume after a kill would read them)."""
+    import time
+
+    from vprsearch.study import Study
+    from vprsearch.study.loop import COMMIT_CHEAP_SECONDS
+
+    run = tmp_path / "run"
+    seen: list[int] = []
+
+    def objective(params: dict) -> float:
+        if (run / "journal.sqlite").exists():
+            seen.append(_committed_ok(run / "journal.sqlite"))
+        time.sleep(2 * COMMIT_CHEAP_SECONDS)
+        return float(params["x"])
+
+    space = Space.from_dict(
+        {"name": "s", "objective": {"function": "sphere"}, "params": {"x": {"type": "float", "low": 0, "high": 1}}}
+    )
+    Study(space, optimizer="random", budget=8, seed=0, objective=objective, run_dir=run, plots=False).run()
+    assert seen == list(range(8))
+
+
+def test_the_journal_ends_with_the_state_of_the_last_tell_after_cheap_trials(tmp_path):
+    from vprsearch.journal import Journal
+    from vprsearch.optimizers.base import make_optimizer
+    from vprsearch.study import Study
+
+    space = Space.from_yaml("search_spaces/functions/rastrigin.yaml")
+    study = Study(
+        space,
+        optimizer="roa",
+        budget=300,
+        seed=2,
+        objective=lambda p: sum(v * v for v in p.values()),
+        run_dir=tmp_path / "run",
+        plots=False,
+    )
+    study.run()
+    with Journal(tmp_path / "run" / "journal.sqlite") as j:
+        n_told, state = j.latest_state()
+    assert n_told == study.optimizer.n_told == len(study.trials)
+    fresh = make_optimizer("roa", space, seed=2, budget=300)
+    fresh.load_state_dict(state)
+    assert fresh.state_dict() == study.optimizer.state_dict()

@@ -39,13 +39,16 @@ journal, read-only, so a foreign SQLite database is never given vprsearch tables
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 import time
+from json.encoder import encode_basestring_ascii
 from pathlib import Path
 from typing import Any
 
 from .errors import VprsearchError
 from .fileio import json_clean, json_default
+from .journal_pending import MissingRow, PendingTrials
 
 __all__ = ["Journal", "JournalError", "read_meta", "REQUIRED_META"]
 
@@ -96,6 +99,23 @@ def _dumps_ordered(v: Any) -> str:
     return json.dumps(v, default=json_default, allow_nan=False)
 
 
+def _scalar(v: Any) -> str:
+    """``_dumps(_clean(v))`` for one value, spelled directly for the plain scalars
+    (the journal's per-trial payloads are made of them; json costs ~10 us a call)."""
+    t = type(v)
+    if t is str:
+        return encode_basestring_ascii(v)
+    if v is None:
+        return "null"
+    if t is float:
+        return float.__repr__(v) if math.isfinite(v) else "null"
+    if t is int:
+        return int.__repr__(v)
+    if t is bool:
+        return "true" if v else "false"
+    return _dumps(_clean(v))
+
+
 def _clean(v: Any) -> Any:
     """Non-finite floats become None so the journal stays strict JSON (numpy values too)."""
     return json_clean(v, unknown="keep")
@@ -118,10 +138,35 @@ class Journal:
         except sqlite3.DatabaseError as e:
             raise JournalError(f"{self.path}: not a vprsearch journal ({e})") from None
         self._batching = False
+        self._pending = PendingTrials()  # batch mode's trial records, written at the commit
 
     # ----------------------------------------------------------- plumbing
     def _tx(self) -> _Tx | _BatchTx:
-        return _BatchTx(self.db) if self._batching else _Tx(self.db)
+        """A transaction for one record; in batch mode the open batch, pending records first."""
+        if not self._batching:
+            return _Tx(self.db)
+        tx = _BatchTx(self.db)
+        if self._pending:
+            with tx:
+                self._write_pending()
+        return tx
+
+    def _write_pending(self) -> None:
+        """The batch's pending trial records into the open transaction (batch mode)."""
+        try:
+            self._pending.write(self.db)
+        except MissingRow as e:
+            raise JournalError(
+                f"{self.path}: updating trial {e.args[0]} updated {e.args[1]} rows, not 1 "
+                f"(its row is gone: was the journal changed by another process?)"
+            ) from None
+
+    def _read(self, sql: str, args: tuple = ()) -> sqlite3.Cursor:
+        """A query that sees the pending records too (they are written first)."""
+        if self._pending:
+            with self._tx():
+                pass
+        return self.db.execute(sql, args)
 
     def batch(self, on: bool) -> None:
         """Batch mode on: records join one open transaction until :meth:`flush`.
@@ -135,7 +180,10 @@ class Journal:
         self._batching = on
 
     def flush(self) -> None:
-        """Commit the open batch, if any."""
+        """Commit the open batch, if any (its pending records written first)."""
+        if self._pending:
+            with _BatchTx(self.db):
+                self._write_pending()
         if self.db.in_transaction:
             self.db.execute("COMMIT")
 
@@ -174,11 +222,14 @@ class Journal:
         # a no-op, since _dumps(params) has already refused any non-finite value).
         params, x = _dumps(candidate["params"]), _dumps(candidate["x"])
         if candidate.keys() == _CANDIDATE_KEYS:
-            cand = (
-                f'{{"id": {_dumps(candidate["id"])}, "params": {params}, "tag": {_dumps(candidate["tag"])}, "x": {x}}}'
-            )
+            tag = _dumps(candidate["tag"]) if candidate["tag"] else "{}"
+            cand = f'{{"id": {_scalar(candidate["id"])}, "params": {params}, "tag": {tag}, "x": {x}}}'
         else:
             cand = _dumps(candidate)
+        if self._batching:
+            self._pending.ask(number, params, x, cand, config_key, seed)
+            self._pending.event("ask", number, f'{{"params": {params}}}')
+            return
         with self._tx():
             self.db.execute(
                 "INSERT INTO trials(number, params, x, candidate, config_key, seed, status, asked)"
@@ -188,6 +239,10 @@ class Journal:
             self._event_json("ask", number, f'{{"params": {params}}}')
 
     def record_start(self, number: int, worker: str | None = None, retry: bool = False) -> None:
+        if self._batching:
+            self._pending.start(number, worker)
+            self._pending.event("retry" if retry else "start", number, f'{{"worker": {_scalar(worker)}}}')
+            return
         with self._tx():
             self.db.execute(
                 "UPDATE trials SET status='running', started=?, attempts=attempts+1, worker=? WHERE number=?",
@@ -203,8 +258,11 @@ class Journal:
         """
         t = _clean({k: trial.get(k) for k in _FINISH_KEYS if k in trial})
         # everything encoded before the first write, so an encoding error writes nothing
-        metrics = _dumps(t.get("metrics") or {})
+        metrics = _dumps(t["metrics"]) if t.get("metrics") else "{}"
         state = None if optimizer_state is None else _dumps(optimizer_state)
+        if self._batching and state is None:
+            self._finish_pending(t, metrics, n_told)
+            return
         with self._tx():
             cur = self.db.execute(
                 "UPDATE trials SET status=?, value=?, loss=?, metrics=?, seconds=?, repeat_of=?,"
@@ -238,13 +296,40 @@ class Journal:
             )
             self._event("tell", t["number"], {"n_told": n_told})
             if state is not None:
-                self.db.execute(
-                    "INSERT OR REPLACE INTO states(n_told, time, state) VALUES (?,?,?)", (n_told, time.time(), state)
-                )
-                self.db.execute(
-                    "DELETE FROM states WHERE n_told NOT IN (SELECT n_told FROM states ORDER BY n_told DESC LIMIT ?)",
-                    (_KEEP_STATES,),
-                )
+                self._write_state(n_told, state)
+
+    def _finish_pending(self, t: dict[str, Any], metrics: str, n_told: int) -> None:
+        """record_finish in batch mode: the row and its events wait for the commit."""
+        self._pending.finish(t, metrics)
+        kind = "repeat" if t.get("repeat_of") is not None else ("finish" if t["status"] == "ok" else "failure")
+        reason = (t.get("reason") or "")[:500] or None
+        # _dumps of {"status", "value", "reason"} (sorted keys) and of {"n_told"}, spelled out
+        payload = (
+            f'{{"reason": {_scalar(reason)}, "status": {_scalar(t["status"])}, "value": {_scalar(t.get("value"))}}}'
+        )
+        self._pending.event(kind, t["number"], payload)
+        self._pending.event("tell", t["number"], f'{{"n_told": {_scalar(n_told)}}}')
+
+    def record_state(self, n_told: int, optimizer_state: dict) -> None:
+        """The optimizer's state after ``n_told`` tells, on its own.
+
+        The driver's loop in batch mode finishes trials without a state and saves
+        the state once, just before the batch is committed: serialising it per trial
+        would cost more than a cheap trial (an ROA population, a bridged optimizer's
+        answer log), and only a committed state can ever be read back.
+        """
+        state = _dumps(optimizer_state)
+        with self._tx():
+            self._write_state(n_told, state)
+
+    def _write_state(self, n_told: int, state: str) -> None:
+        self.db.execute(
+            "INSERT OR REPLACE INTO states(n_told, time, state) VALUES (?,?,?)", (n_told, time.time(), state)
+        )
+        self.db.execute(
+            "DELETE FROM states WHERE n_told NOT IN (SELECT n_told FROM states ORDER BY n_told DESC LIMIT ?)",
+            (_KEEP_STATES,),
+        )
 
     def update_metrics(self, number: int, extra: dict) -> None:
         """Merge ``extra`` into a finished trial's metrics (e.g. its test-split figures)."""
@@ -296,7 +381,7 @@ class Journal:
             "candidate",
         )
         out = []
-        for row in self.db.execute(f"SELECT {', '.join(cols)} FROM trials ORDER BY number"):
+        for row in self._read(f"SELECT {', '.join(cols)} FROM trials ORDER BY number"):
             d = dict(zip(cols, row))
             for k in ("params", "x", "candidate"):
                 d[k] = json.loads(d[k])
@@ -305,7 +390,7 @@ class Journal:
         return out
 
     def latest_state(self) -> tuple[int, dict] | None:
-        row = self.db.execute("SELECT n_told, state FROM states ORDER BY n_told DESC LIMIT 1").fetchone()
+        row = self._read("SELECT n_told, state FROM states ORDER BY n_told DESC LIMIT 1").fetchone()
         return None if row is None else (row[0], json.loads(row[1]))
 
     def log(self, kind: str, payload: Any = None) -> None:
@@ -383,7 +468,7 @@ class Journal:
             "time",
         )
         out = []
-        for row in self.db.execute(f"SELECT {', '.join(cols)} FROM rungs ORDER BY id"):
+        for row in self._read(f"SELECT {', '.join(cols)} FROM rungs ORDER BY id"):
             d = dict(zip(cols, row))
             d["metrics"] = json.loads(d["metrics"]) if d["metrics"] else {}
             out.append(d)
@@ -404,7 +489,7 @@ class Journal:
     def latest_fidelity_state(self) -> tuple[int, dict] | None:
         if not self._has_fidelity_tables():
             return None
-        row = self.db.execute("SELECT n, state FROM fidelity_states ORDER BY n DESC LIMIT 1").fetchone()
+        row = self._read("SELECT n, state FROM fidelity_states ORDER BY n DESC LIMIT 1").fetchone()
         return None if row is None else (row[0], json.loads(row[1]))
 
     def drop_rungs_after(self, n: int) -> int:

@@ -15,8 +15,7 @@ No torch here: the study and the workers' task code stay light.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Mapping
 from typing import Any
 
 __all__ = ["RUNTIME_KEYS", "applied", "current"]
@@ -30,17 +29,31 @@ def current() -> dict[str, Any]:
     return dict(_CURRENT)
 
 
-@contextmanager
-def applied(settings: Mapping[str, Any] | None) -> Iterator[None]:
+class applied:  # noqa: N801 - used like the context-manager function it replaces
     """Make ``settings`` (keys of :data:`RUNTIME_KEYS`; None values left out) current
-    for the ``with`` block, and restore what was current before."""
-    unknown = sorted(set(settings or {}) - set(RUNTIME_KEYS))
-    if unknown:
-        raise ValueError(f"unknown runtime settings {unknown}; allowed: {list(RUNTIME_KEYS)}")
-    saved = dict(_CURRENT)
-    _CURRENT.update({k: v for k, v in (settings or {}).items() if v is not None})
-    try:
-        yield
-    finally:
-        _CURRENT.clear()
-        _CURRENT.update(saved)
+    for the ``with`` block, and restore what was current before.
+
+    A class rather than a ``@contextmanager`` generator: the driver enters it once
+    per trial, and with no settings (the CPU default) it does nothing at all.
+    """
+
+    __slots__ = ("_settings", "_saved")
+
+    def __init__(self, settings: Mapping[str, Any] | None) -> None:
+        if settings:
+            unknown = sorted(set(settings) - set(RUNTIME_KEYS))
+            if unknown:
+                raise ValueError(f"unknown runtime settings {unknown}; allowed: {list(RUNTIME_KEYS)}")
+        self._settings = settings
+        self._saved: dict[str, Any] | None = None
+
+    def __enter__(self) -> None:
+        if self._settings:
+            self._saved = dict(_CURRENT)
+            _CURRENT.update({k: v for k, v in self._settings.items() if v is not None})
+
+    def __exit__(self, *exc: object) -> None:
+        if self._saved is not None:
+            _CURRENT.clear()
+            _CURRENT.update(self._saved)
+            self._saved = None

@@ -22,6 +22,7 @@ class SerialExecutor(Executor):
         self._queued: tuple | None = None
         self._ready: list[TaskOutcome] = []
         self._closed = False
+        self._worker = f"serial (pid {os.getpid()})"
 
     def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None, **kwargs: Any) -> None:
         limit = self._check_submit(key, {self._queued[0]} if self._queued else set(), timeout)
@@ -34,7 +35,7 @@ class SerialExecutor(Executor):
         # for the common interface.
         if self._queued is not None:
             key, fn, args, kwargs, limit = self._queued
-            worker = f"serial (pid {os.getpid()})"
+            worker = self._worker
             t0 = time.perf_counter()
             try:
                 value = fn(*args, **kwargs)

@@ -246,9 +246,11 @@ class Optimizer(ABC):
     def _candidate(self, x: np.ndarray, tag: dict | None = None) -> Candidate:
         """Clip ``x`` into the unit cube, decode it, and number it."""
         x = np.asarray(x, dtype=float).reshape(self.dim)
-        if not np.all(np.isfinite(x)):
+        # a finite sum means every entry is finite (a NaN or an inf would carry into
+        # it); only a non-finite sum (or an overflow) needs the entry-wise check
+        if not math.isfinite(x.sum()) and not np.isfinite(x).all():
             raise OptimizerError(f"optimizer {self.name!r} proposed a non-finite point {x.tolist()}")
-        x = np.clip(x, 0.0, 1.0)
+        x = x.clip(0.0, 1.0)
         cid = self._next_id
         self._next_id += 1
         return Candidate(x, self.space.decode(x), cid, tag or {})

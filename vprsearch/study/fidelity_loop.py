@@ -73,7 +73,7 @@ from ..fidelity import (
 )
 from ..optimizers.base import Candidate, Result
 from .run_folder import RunFolder
-from .seeds import config_key, trial_seed
+from .seeds import config_key
 from .trial import Trial
 from .worker import accepts, execute_rung
 
@@ -117,6 +117,9 @@ class FidelityLoop(RunFolder):
         raise NotImplementedError
 
     def _seed(self, number: int, done: bool = False) -> int:
+        raise NotImplementedError
+
+    def trial_seed(self, number: int) -> int:
         raise NotImplementedError
 
     # --------------------------------------------------------------- set-up
@@ -210,7 +213,7 @@ class FidelityLoop(RunFolder):
                 c = got[0]
                 sched.attach(job.trial_id, c.to_dict())
                 self._fid_cands[job.trial_id] = c
-                seed = self._seeds[c.id] = trial_seed(self.seed, c.id)
+                seed = self._seeds[c.id] = self.trial_seed(c.id)
                 if self.journal is not None:
                     self.journal.record_ask(c.id, c.to_dict(), config_key(c.params), seed)
                 job = dataclasses.replace(job, config=c.to_dict())

@@ -9,6 +9,7 @@ repeats, budget, failures) are in the package docstring, :mod:`vprsearch.study`.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,11 +25,17 @@ from .devices import plan_study_devices, task_runtime
 from .fidelity_loop import FidelityLoop
 from .progress import Progress
 from .run_folder import RunFolder, parse_keep
-from .seeds import config_key, trial_seed
+from .seeds import TrialSeeds, config_key, dedup_key
 from .trial import StudyError, Trial
 from .worker import accepts, execute_trial
 
-__all__ = ["Study"]
+__all__ = ["COMMIT_CHEAP_SECONDS", "COMMIT_INTERVAL_SECONDS", "Study"]
+
+# A trial under COMMIT_CHEAP_SECONDS does not make the driver commit the journal
+# before its next wait while the open batch is younger than COMMIT_INTERVAL_SECONDS
+# (Study._commit_if_due): the most a kill can lose is that interval of cheap trials.
+COMMIT_CHEAP_SECONDS = 0.01
+COMMIT_INTERVAL_SECONDS = 0.05
 
 
 class Study(FidelityLoop, RunFolder):
@@ -123,11 +130,12 @@ class Study(FidelityLoop, RunFolder):
         self.score_key = space.objective.get("score", "value")
         self.sign = -1.0 if space.direction == "maximize" else 1.0
         self.trials: dict[int, Trial] = {}
-        self._by_key: dict[str, int] = {}
+        self._by_key: dict[tuple | str, int] = {}  # dedup_key -> the first trial of it
         # counters kept as trials are added (_add_trial), never recounted per trial
         self._n_evaluations = 0
         self._n_repeats = 0
         self._seeds: dict[int, int] = {}  # trial number -> seed, from ask to finish
+        self._seed_table = TrialSeeds(self.seed)
         # what every task carries, worked out once: the space dict, its fingerprint and
         # which keyword arguments a custom objective takes
         self._space_dict = space.to_dict()
@@ -146,6 +154,9 @@ class Study(FidelityLoop, RunFolder):
         self._with_model: set[int] = set()
         self._attempts: dict[int, int] = {}  # trial number -> attempt in flight
         self._started = time.time()
+        self._state_pending = False  # a tell since the optimizer state was last journaled
+        self._committed_at = -math.inf  # time.monotonic() of the journal's last commit
+        self._last_trial_seconds = math.inf  # the last finished trial's seconds (inf: none yet)
         self._lock: Any = None  # the open driver.lock while we drive
         self.budget_extended_from: int | None = None  # a resume that raised the budget
         if self.run_dir is not None:
@@ -248,9 +259,7 @@ class Study(FidelityLoop, RunFolder):
                         f"finished, with no trial in flight to wait for"
                     )
                 if self.journal is not None:
-                    # one transaction for everything since the last wait (finishes, asks,
-                    # starts), committed before waiting: a kill loses at most what is in flight
-                    self.journal.flush()
+                    self._commit_if_due()
                 for out in ex.wait(timeout=0.5):
                     self._collect(out, in_flight, held, bar)
                 if bar:
@@ -258,6 +267,33 @@ class Study(FidelityLoop, RunFolder):
         finally:
             self._end_run(ex, bar, in_flight, t_start)
         return self.best
+
+    def _commit_if_due(self) -> None:
+        """Commit the journal's open batch before waiting, unless the trials are cheap.
+
+        One transaction holds everything since the last commit (finishes, asks,
+        starts) and the optimizer state after it, so a kill leaves the journal at a
+        consistent point and a resume is exact. The commit is made before every wait
+        unless the last trial took under :data:`COMMIT_CHEAP_SECONDS` and the batch
+        is younger than :data:`COMMIT_INTERVAL_SECONDS`: a commit (and the state it
+        carries) costs more than a trial of a cheap function, and what a kill can
+        lose then is at most that interval's worth of such trials, which a resume
+        runs again with the same seeds. A trial that costs more is committed before
+        the next wait, so it is never lost.
+        """
+        assert self.journal is not None
+        now = time.monotonic()
+        if self._last_trial_seconds < COMMIT_CHEAP_SECONDS and now - self._committed_at < COMMIT_INTERVAL_SECONDS:
+            return
+        self._save_state()
+        self.journal.flush()
+        self._committed_at = now
+
+    def _save_state(self) -> None:
+        """The optimizer's state into the open batch, once per commit (not per tell)."""
+        if self._state_pending and self.journal is not None:
+            self.journal.record_state(self.optimizer.n_told, self.optimizer.state_dict())
+            self._state_pending = False
 
     def _submit_retries(self, ex: Any, in_flight: dict[int, Candidate]) -> None:
         """Submit again the trials a resume found asked or running, with their own seeds."""
@@ -278,10 +314,10 @@ class Study(FidelityLoop, RunFolder):
             if not cands:
                 break
             for c in cands:
-                key = config_key(c.params)
-                seed = self._seeds[c.id] = trial_seed(self.seed, c.id)  # once per trial
+                key = dedup_key(c.params)
+                seed = self._seeds[c.id] = self.trial_seed(c.id)  # once per trial
                 if self.journal:
-                    self.journal.record_ask(c.id, c.to_dict(), key, seed)
+                    self.journal.record_ask(c.id, c.to_dict(), config_key(c.params), seed)
                 first = self._by_key.get(key)
                 if first is None:
                     self._by_key[key] = c.id
@@ -314,6 +350,7 @@ class Study(FidelityLoop, RunFolder):
     def _end_run(self, ex: Any, bar: Progress | None, in_flight: dict[int, Candidate], t_start: float) -> None:
         """However the loop ended: commit, shut down, then the end-of-run outputs and the lock."""
         if self.journal is not None:
+            self._save_state()
             self.journal.batch(False)  # commits what is pending: true facts, in order
         ex.shutdown()
         self.optimizer.close()
@@ -337,7 +374,7 @@ class Study(FidelityLoop, RunFolder):
     def _task(self, cand: Candidate) -> dict:
         trial_dir = None
         if self.run_dir is not None:
-            trial_dir = str(self.run_dir / "trials" / str(cand.id))
+            trial_dir = os.path.join(self.run_dir, "trials", str(cand.id))  # str: no pathlib per trial
         return {
             "space": self._space_dict,
             "fingerprint": self._fingerprint,
@@ -355,7 +392,13 @@ class Study(FidelityLoop, RunFolder):
     def _seed(self, number: int, done: bool = False) -> int:
         """Trial ``number``'s seed, computed once at its ask (``done``: forget it after)."""
         seed = self._seeds.pop(number, None) if done else self._seeds.get(number)
-        return trial_seed(self.seed, number) if seed is None else seed
+        return self.trial_seed(number) if seed is None else seed
+
+    def trial_seed(self, number: int) -> int:
+        """:func:`~vprsearch.study.seeds.trial_seed` of this run's seed, from a block table."""
+        if self._seed_table.run_seed != self.seed:
+            self._seed_table = TrialSeeds(self.seed)
+        return self._seed_table(number)
 
     def _submit(self, ex: Any, cand: Candidate, retry: bool = False, attempts: int = 0) -> None:
         if self.journal:
@@ -373,6 +416,7 @@ class Study(FidelityLoop, RunFolder):
             attempts=self._attempts.pop(cand.id, 1),
             worker=out.worker,
         )
+        self._last_trial_seconds = out.seconds
         if out.status != "ok":
             trial.status, trial.reason = out.status, out.reason
         else:
@@ -420,9 +464,9 @@ class Study(FidelityLoop, RunFolder):
         self.optimizer.tell([Result(cand, trial.status, trial.loss if trial.status == "ok" else None)])
         if self.journal is not None:
             # record_finish reads these fields only; Trial.to_dict (a deep asdict) is slow
-            self.journal.record_finish(
-                {k: getattr(trial, k) for k in _FINISH_FIELDS}, self.optimizer.state_dict(), self.optimizer.n_told
-            )
+            # the state follows at the batch's commit (_commit_if_due), not per tell
+            self.journal.record_finish({k: getattr(trial, k) for k in _FINISH_FIELDS}, None, self.optimizer.n_told)
+            self._state_pending = True
             now = time.monotonic()
             # A rewrite reads every trial (O(trials)), so it may cost at most ~10 % of
             # the run: after a trial that took >= max(1 s, 10x the last rewrite), else

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..space import Space
+from .seeds import dedup_key
 from .trial import StudyError, Trial
 
 if TYPE_CHECKING:
@@ -203,7 +204,7 @@ class RunFolder:
     run_dir: Path | None
     journal: Journal | None
     budget_extended_from: int | None
-    _by_key: dict[str, int]
+    _by_key: dict[tuple | str, int]
     _retries: list[dict]
     _with_model: set[int]
     _started: float
@@ -330,6 +331,7 @@ class RunFolder:
             self.optimizer.load_state_dict(state[1])
             next_id = state[1]["next_id"]
         self.journal.forget_unfinished_after(next_id)
+        names = self.space.names
         for row in self.journal.trials():
             t = Trial(
                 number=row["number"],
@@ -351,7 +353,8 @@ class RunFolder:
                 continue
             self._add_trial(t)
             if t.repeat_of is None:
-                self._by_key.setdefault(row["config_key"], t.number)
+                # in the space's order, as decode gives them (the journal sorts keys)
+                self._by_key.setdefault(dedup_key({n: t.params[n] for n in names}), t.number)
             if (self.run_dir / "trials" / str(t.number) / "model.vprs").exists():
                 self._with_model.add(t.number)
         self.journal.log("resume", {"retries": [r["number"] for r in self._retries], "next_id": next_id})
@@ -383,7 +386,8 @@ class RunFolder:
         """Keep the packed models of the best ``keep_models`` trials (``--keep-models``)."""
         if self.run_dir is None or self.keep_models is None:
             return
-        if (self.run_dir / "trials" / str(trial.number) / "model.vprs").exists():
+        # os.path on a string: pathlib's joins cost more than a cheap trial
+        if os.path.exists(os.path.join(self.run_dir, "trials", str(trial.number), "model.vprs")):
             self._with_model.add(trial.number)
         if len(self._with_model) <= self.keep_models:
             return

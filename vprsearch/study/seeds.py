@@ -8,13 +8,14 @@ a decoded configuration, by which the study answers a repeat from its first tria
 from __future__ import annotations
 
 import json
+import math
 from typing import Any
 
 import numpy as np
 
 from ..optimizers.base import seed_sequence
 
-__all__ = ["config_key", "trial_seed"]
+__all__ = ["TrialSeeds", "config_key", "dedup_key", "trial_seed"]
 
 _M32 = 0xFFFFFFFF
 # numpy's SeedSequence (numpy/random/bit_generator.pyx): hashmix(value) xors value
@@ -63,6 +64,81 @@ def trial_seed(run_seed: int, number: int) -> int:
         pool[dst] = r ^ (r >> 16)
     v = ((pool[0] ^ _INIT_B) * _GEN_MULT) & _M32  # generate_state(1)
     return (v ^ (v >> 16)) >> 1
+
+
+class TrialSeeds:
+    """:func:`trial_seed` of one run, computed for blocks of trial numbers at a time.
+
+    The driver needs a seed per trial, and numbers come mostly in order: a block of
+    ``block`` consecutive numbers is hashed at once in numpy ``uint64`` arrays (the
+    same 32-bit words as :func:`trial_seed`; a product of two words < 2^64 keeps its
+    low 32 bits exact), about 0.25 us a seed instead of 6 us. The last ``keep``
+    blocks are kept. Numbers or seeds outside [0, 2^32) go to :func:`trial_seed`.
+    """
+
+    def __init__(self, run_seed: int, block: int = 1024, keep: int = 4):
+        self.run_seed, self.block, self.keep = int(run_seed), int(block), int(keep)
+        self._blocks: dict[int, list[int]] = {}
+
+    def __call__(self, number: int) -> int:
+        b, i = divmod(int(number), self.block)
+        seeds = self._blocks.get(b)
+        if seeds is None:
+            start = b * self.block
+            if not (0 <= self.run_seed <= _M32 and 0 <= start and start + self.block - 1 <= _M32):
+                return trial_seed(self.run_seed, number)
+            if len(self._blocks) >= self.keep:
+                del self._blocks[next(iter(self._blocks))]  # the oldest block
+            seeds = self._blocks[b] = _seed_block(self.run_seed, start, self.block)
+        return seeds[i]
+
+
+def _seed_block(run_seed: int, start: int, count: int) -> list[int]:
+    """[trial_seed(run_seed, n) for n in range(start, start + count)], vectorised."""
+    u = np.uint64
+    m32, s16 = u(_M32), u(16)
+    pool = [
+        np.full(count, run_seed, u),
+        np.ones(count, u),
+        np.arange(start, start + count, dtype=u),
+        np.zeros(count, u),
+    ]
+    for i, (x, m) in enumerate(_FILL):
+        v = ((pool[i] ^ u(x)) * u(m)) & m32
+        pool[i] = v ^ (v >> s16)
+    for src, dst, x, m in _MIX:
+        v = ((pool[src] ^ u(x)) * u(m)) & m32
+        r = (u(_MIX_L) * pool[dst] - u(_MIX_R) * (v ^ (v >> s16))) & m32  # wraps mod 2^64: low bits exact
+        pool[dst] = r ^ (r >> s16)
+    v = ((pool[0] ^ u(_INIT_B)) * u(_GEN_MULT)) & m32
+    return ((v ^ (v >> s16)) >> u(1)).tolist()
+
+
+def dedup_key(params: dict[str, Any]) -> tuple | str:
+    """The in-memory de-duplication key: the values with their types, in the dict's order.
+
+    Equal exactly when :func:`config_key` is equal for dicts with the same keys in
+    the same order (one space's decoded points): the type is part of it, as JSON
+    tells 1, 1.0 and true apart, and -0.0 is told from 0.0 by its sign; numpy
+    scalars count as the Python values JSON writes for them. About 2 us against 8
+    for the JSON, which stays what the journal stores. A value of any other type (a
+    list) makes the key :func:`config_key` itself.
+    """
+    key: list[tuple] = []
+    for v in params.values():
+        if isinstance(v, np.generic):
+            v = v.item()  # what json writes for it (json_default: tolist)
+        t = type(v)
+        if t is float:
+            key.append((t, v, math.copysign(1.0, v)))
+        elif t in _PLAIN:
+            key.append((t, v))
+        else:
+            return config_key(params)
+    return tuple(key)
+
+
+_PLAIN = (int, str, bool, type(None))
 
 
 def config_key(params: dict[str, Any]) -> str:
