@@ -20,6 +20,8 @@ import sqlite3
 import time
 from typing import Any
 
+from .errors import VprsearchError
+
 __all__ = ["MissingRow", "PendingTrials", "TRIAL_COLUMNS"]
 
 # the trials table's columns, in the order a pending row holds them
@@ -57,7 +59,7 @@ _FINISH = (
 _FINISH_FIELDS = ("status", "value", "loss", "metrics", "seconds", "repeat_of", "retry_of", "reason")
 
 
-class MissingRow(LookupError):
+class MissingRow(LookupError, VprsearchError):
     """An update of a committed trial row found no row: ``args = (number, rowcount)``."""
 
 
