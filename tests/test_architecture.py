@@ -299,3 +299,46 @@ def test_json_clean_makes_strict_json() -> None:
         json_clean({"x": object()})
     keep = object()
     assert json_clean([keep], unknown="keep") == [keep]
+
+
+def test_the_study_imports_no_plotting_and_draws_through_a_finish_hook(tmp_path):
+    from vprsearch.space import Space
+    from vprsearch.study import FINISH_HOOKS, Study, register_finish_hook
+
+    files = _module_files()
+    for name, path in files.items():
+        if name.startswith("vprsearch.study"):
+            tree = ast.parse(path.read_text())
+            names = {getattr(n, "module", None) or "" for n in _imports(tree)} | {
+                a.name for n in _imports(tree) for a in n.names
+            }
+            assert not any("plots" in n or "matplotlib" in n for n in names), name
+    assert "plot" in FINISH_HOOKS  # attached by the top package
+
+    seen = []
+    register_finish_hook("test_seen", lambda board, run_dir: seen.append((board["counts"]["trials"], run_dir)))
+    register_finish_hook("test_fails", lambda board, run_dir: 1 / 0)
+    try:
+        space = Space.from_dict(
+            {"name": "s", "objective": {"function": "sphere"}, "params": {"x": {"type": "float", "low": 0, "high": 1}}}
+        )
+        run = tmp_path / "run"
+        Study(
+            space,
+            "random",
+            budget=3,
+            objective=lambda p: p["x"],
+            run_dir=run,
+            plots=False,
+            finish_hooks=["test_seen", "test_fails", "nope"],
+        ).run()
+        assert seen == [(3, run)]
+        assert not (run / "plots").exists()
+        from vprsearch.journal import Journal
+
+        with Journal(run / "journal.sqlite") as j:
+            kinds = [k for (k,) in j.db.execute("SELECT kind FROM events WHERE kind LIKE '%_error'")]
+        assert kinds == ["test_fails_error", "nope_error"]
+    finally:
+        FINISH_HOOKS.pop("test_seen", None)
+        FINISH_HOOKS.pop("test_fails", None)

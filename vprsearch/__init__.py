@@ -46,6 +46,7 @@ from .optimizers.base import (
 from .optimizers.options import Option
 from .space import Space, SpaceError
 from .study import Study, StudyError, Trial, TrialFailed
+from .study.run_folder import register_finish_hook
 
 __all__ = [
     "Space",
@@ -68,8 +69,20 @@ __all__ = [
     "Option",
     "register_model",
     "register_objective_kind",
+    "register_finish_hook",
     "__version__",
 ]
+
+
+def _plot_run(board: dict, run_dir: Any) -> None:
+    """The ``"plot"`` finish hook: the run's figures (matplotlib is imported only here)."""
+    from .plots import plot_run
+
+    plot_run(board, run_dir)
+
+
+# The study draws nothing itself: the analysis side's plots are attached here, on top.
+register_finish_hook("plot", _plot_run)
 
 
 def load_model(path: str) -> Any:

@@ -46,12 +46,13 @@ from __future__ import annotations
 from ..errors import TrialFailed
 from ..objectives import best_trial_hook, default_objective
 from .loop import Study
-from .run_folder import LOCK_FILE, default_run_dir, run_space
+from .run_folder import FINISH_HOOKS, LOCK_FILE, default_run_dir, register_finish_hook, run_space
 from .seeds import config_key, trial_seed
 from .trial import StudyError, Trial
 from .worker import execute_trial
 
 __all__ = [
+    "FINISH_HOOKS",
     "LOCK_FILE",
     "Study",
     "StudyError",
@@ -62,6 +63,7 @@ __all__ = [
     "default_objective",
     "default_run_dir",
     "execute_trial",
+    "register_finish_hook",
     "run_space",
     "trial_seed",
 ]

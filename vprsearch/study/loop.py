@@ -51,6 +51,10 @@ class Study(FidelityLoop, RunFolder):
     Dask scheduler's workers keep their own. ``device``, ``precision``,
     ``deterministic`` and ``trials_per_gpu``: runtime settings, like the threads
     (see :mod:`vprsearch.study.devices`); checked here, before the run folder exists.
+    ``plots``: draw the run's figures at its end (the ``"plot"`` finish hook);
+    ``finish_hooks``: more hooks by the name they were registered under
+    (:func:`~vprsearch.study.run_folder.register_finish_hook`), each called with the
+    final leaderboard and the run folder.
     """
 
     def __init__(
@@ -75,6 +79,7 @@ class Study(FidelityLoop, RunFolder):
         plots: bool = True,
         test_best: bool = True,
         callbacks: list[Callable[[Trial], None]] | None = None,
+        finish_hooks: list[str] | None = None,
         device: str | None = None,
         precision: str | int | None = None,
         deterministic: bool | None = None,
@@ -112,6 +117,9 @@ class Study(FidelityLoop, RunFolder):
         self.keep_models = parse_keep(keep_models)
         self.progress = progress
         self.plots = plots
+        # end-of-run hooks by name (run_folder.FINISH_HOOKS): the plots are one, attached
+        # by the top package, so that the study itself draws nothing
+        self.finish_hooks = (["plot"] if plots else []) + [h for h in finish_hooks or [] if not (plots and h == "plot")]
         self.test_best = test_best
         self.callbacks = list(callbacks or [])
         self.objective = objective
@@ -365,8 +373,7 @@ class Study(FidelityLoop, RunFolder):
                 if done and self.test_best:
                     self._evaluate_best_on_test()
                 self.write_leaderboard(finished=done)
-                if self.plots:
-                    self._write_plots()
+                self._run_finish_hooks()
         finally:
             self.close()  # the run folder is free for the next driver
 

@@ -180,6 +180,21 @@ def leaderboard_row(r: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+FinishHook = Callable[[dict, Path], None]
+# name -> hook(leaderboard dict, run folder), run after a run's final leaderboard; the
+# top package registers "plot" (vprsearch/__init__.py), so the study imports no plotting
+FINISH_HOOKS: dict[str, FinishHook] = {}
+
+
+def register_finish_hook(name: str, hook: FinishHook) -> FinishHook:
+    """Register ``hook(board, run_dir)`` under ``name`` for :class:`~vprsearch.study.Study`'s
+    ``finish_hooks`` (a later registration under the same name replaces it)."""
+    if not callable(hook):
+        raise TypeError(f"finish hook {name!r} must be callable, got {hook!r}")
+    FINISH_HOOKS[name] = hook
+    return hook
+
+
 class RunFolder:
     """The run-folder half of a study (a mixin: :class:`~vprsearch.study.Study` is one).
 
@@ -209,6 +224,7 @@ class RunFolder:
     _with_model: set[int]
     _started: float
     _lock: Any
+    finish_hooks: list[str]
 
     # the loop's, used here
     @property
@@ -461,12 +477,23 @@ class RunFolder:
         write_leaderboard(self.leaderboard(finished=finished), path)
         return path
 
-    def _write_plots(self) -> None:
-        """The run's figures from its leaderboard; a failure is logged, never raised."""
-        assert self.run_dir is not None and self.journal is not None  # the study calls this only with a run folder
-        try:
-            from ..plots import plot_run
+    def _run_finish_hooks(self) -> None:
+        """The run's end-of-run hooks, after its final leaderboard: ``hook(board, run_dir)``.
 
-            plot_run(json.loads((self.run_dir / "leaderboard.json").read_text()), self.run_dir)
-        except Exception as e:  # noqa: BLE001 - a plot must never lose a run
-            self.journal.log("plot_error", {"error": f"{type(e).__name__}: {e}"})
+        The hooks named in :attr:`finish_hooks` (``plots=True`` adds ``"plot"``) are
+        looked up in the registry (:func:`register_finish_hook`); the study itself
+        knows no plotting. A hook that fails is logged (``<name>_error``), never
+        raised: drawing a figure must never lose a run.
+        """
+        assert self.run_dir is not None and self.journal is not None  # the study calls this only with a run folder
+        if not self.finish_hooks:
+            return
+        board = json.loads((self.run_dir / "leaderboard.json").read_text())
+        for name in self.finish_hooks:
+            hook = FINISH_HOOKS.get(name)
+            try:
+                if hook is None:
+                    raise LookupError(f"no finish hook {name!r} is registered (known: {sorted(FINISH_HOOKS)})")
+                hook(board, self.run_dir)
+            except Exception as e:  # noqa: BLE001 - a hook must never lose a run
+                self.journal.log(f"{name}_error", {"error": f"{type(e).__name__}: {e}"})
