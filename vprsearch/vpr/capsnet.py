@@ -85,6 +85,45 @@ def _positive_int(name: str, value: object, minimum: int = 1) -> int:
     return value
 
 
+def _check_gamma(branch_gamma: object) -> None:
+    if isinstance(branch_gamma, bool) or not isinstance(branch_gamma, (int, float)) or not 0 <= branch_gamma <= 1:
+        raise ValueError(f"branch_gamma must be a number in [0, 1], got {branch_gamma!r}")
+
+
+def _check_capsules(descriptor_dim: int, capsule_dim: int) -> None:
+    if descriptor_dim % capsule_dim:
+        raise ValueError(
+            f"CapsNetDescriptor: descriptor_dim ({descriptor_dim}) must be a multiple of "
+            f"capsule_dim ({capsule_dim}): descriptor = K capsules of capsule_dim values"
+        )
+
+
+def _stem(width: int, stride: int, block: str) -> nn.Module:
+    """Layer 0: a full precision stem, conv -> BN -> ReLU; no ReLU for bireal/reactnet
+    (their first unit binarizes the stem output directly: sign(ReLU(x)) = +1)."""
+    stem: list[nn.Module] = [nn.Conv2d(3, width, 3, stride=stride, padding=1, bias=False), nn.BatchNorm2d(width)]
+    if block == "paper":
+        stem.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*stem)
+
+
+def _binary_conv(
+    block: str,
+    cin: int,
+    cout: int,
+    s: int,
+    activation_binarizer: str,
+    weight_binarizer: str,
+    activation_bits: int,
+    weight_bits: int,
+) -> nn.Module:
+    """A 3x3 binary layer: a plain binary conv (``paper``) or a residual unit (bireal, reactnet)."""
+    bits = {"activation_bits": activation_bits, "weight_bits": weight_bits}
+    if block == "paper":
+        return BinaryConv2d(cin, cout, 3, s, 1, activation_binarizer, weight_binarizer, **bits)
+    return BinaryResidualUnit(cin, cout, 3, s, block, activation_binarizer, weight_binarizer, **bits)
+
+
 class CapsNetDescriptor(nn.Module):
     """Convs -> primary capsules -> dynamic routing -> K capsules -> L2 descriptor.
 
@@ -115,8 +154,7 @@ class CapsNetDescriptor(nn.Module):
     ) -> None:
         super().__init__()
         self.block = check_block(block)
-        if isinstance(branch_gamma, bool) or not isinstance(branch_gamma, (int, float)) or not 0 <= branch_gamma <= 1:
-            raise ValueError(f"branch_gamma must be a number in [0, 1], got {branch_gamma!r}")
+        _check_gamma(branch_gamma)
         depth = _positive_int("depth", depth)
         width = _positive_int("width", width)
         self.routing_iters = _positive_int("routing_iters", routing_iters)
@@ -126,11 +164,7 @@ class CapsNetDescriptor(nn.Module):
         primary_types = _positive_int("primary_types", primary_types)
         self.primary_grid = _positive_int("primary_grid", primary_grid)
         downsample = _positive_int("downsample", downsample, minimum=0)
-        if descriptor_dim % capsule_dim:
-            raise ValueError(
-                f"CapsNetDescriptor: descriptor_dim ({descriptor_dim}) must be a multiple of "
-                f"capsule_dim ({capsule_dim}): descriptor = K capsules of capsule_dim values"
-            )
+        _check_capsules(descriptor_dim, capsule_dim)
         if num_places is not None:
             _positive_int("num_places", num_places)
         self.descriptor_dim = descriptor_dim
@@ -140,52 +174,17 @@ class CapsNetDescriptor(nn.Module):
         self.squash_eps = float(squash_eps)
         self.binary = activation_binarizer != "none" or weight_binarizer != "none"
 
-        def stride(i: int) -> int:
-            return 2 if i < downsample else 1
-
-        # layer 0: full precision stem, conv -> BN -> ReLU; no ReLU for bireal/reactnet
-        # (their first unit binarizes the stem output directly: sign(ReLU(x)) = +1)
-        stem: list[nn.Module] = [
-            nn.Conv2d(3, width, 3, stride=stride(0), padding=1, bias=False),
-            nn.BatchNorm2d(width),
-        ]
-        if block == "paper":
-            stem.append(nn.ReLU(inplace=True))
-        layers: list[nn.Module] = [nn.Sequential(*stem)]
-
-        def binary_conv(cin: int, cout: int, s: int) -> nn.Module:
-            if block == "paper":
-                return BinaryConv2d(
-                    cin,
-                    cout,
-                    3,
-                    s,
-                    1,
-                    activation_binarizer,
-                    weight_binarizer,
-                    activation_bits=activation_bits,
-                    weight_bits=weight_bits,
-                )
-            return BinaryResidualUnit(
-                cin,
-                cout,
-                3,
-                s,
-                block,
-                activation_binarizer,
-                weight_binarizer,
-                activation_bits=activation_bits,
-                weight_bits=weight_bits,
-            )
-
-        for i in range(1, depth):
-            layers.append(binary_conv(width, width, stride(i)))
-        self.features = nn.Sequential(*layers)
-        self.primary_conv = binary_conv(width, primary_types * self.primary_dim, 1)
+        strides = [2 if i < downsample else 1 for i in range(depth)]
+        binarize = (activation_binarizer, weight_binarizer, activation_bits, weight_bits)
+        # made in this order (stem, units, primary conv): the order the seeded init draws in
+        stem = _stem(width, strides[0], block)
+        units = [_binary_conv(block, width, width, strides[i], *binarize) for i in range(1, depth)]
+        self.features = nn.Sequential(stem, *units)
+        self.primary_conv = _binary_conv(block, width, primary_types * self.primary_dim, 1, *binarize)
         for m in self.modules():  # bireal / reactnet: each binary branch starts small (resnet.py)
             if isinstance(m, BinaryResidualUnit):
                 nn.init.constant_(m.bn.weight, float(branch_gamma))
-        self._strides = [stride(i) for i in range(depth)]
+        self._strides = strides
         self._primary_channels = primary_types * self.primary_dim
         # W_ij [N, K, D_c, primary_dim]; std 1/sqrt(primary_dim) keeps |u_hat| ~ |u|
         self.route_weight = nn.Parameter(
