@@ -61,6 +61,26 @@ def _dask_task(fn: Callable, args: tuple, kwargs: dict) -> tuple:
         return ("failed", format_exception(exc), worker)
 
 
+def _check_settings(
+    workers: int, scheduler: str | None, worker_env: Sequence[Mapping[str, str]] | None, gpu_resource: bool
+) -> None:
+    """:class:`DaskExecutor`'s arguments that cannot work together (ValueError, one line)."""
+    if problem := count_error("workers", workers):
+        raise ValueError(problem)
+    if worker_env is not None and (scheduler is not None or len(worker_env) != workers):
+        raise ValueError(
+            "worker_env is for a private cluster, one environment per worker "
+            f"({workers}); an existing scheduler's workers keep their own"
+        )
+    if gpu_resource and scheduler is None and worker_env is None:
+        raise ValueError(
+            "gpu_resource on a private cluster needs worker_env (each worker's "
+            "GPU): its workers would declare no GPU resource"
+        )
+    if scheduler is not None and (not isinstance(scheduler, str) or "://" not in scheduler):
+        raise ValueError(f"scheduler must be an address like 'tcp://HOST:PORT', got {scheduler!r}")
+
+
 class DaskExecutor(Executor):
     """Tasks on a Dask cluster: an existing scheduler, or a private LocalCluster on 127.0.0.1."""
 
@@ -74,23 +94,7 @@ class DaskExecutor(Executor):
         worker_env: Sequence[Mapping[str, str]] | None = None,
         gpu_resource: bool = False,
     ) -> None:
-        if problem := count_error("workers", workers):
-            raise ValueError(problem)
-        if worker_env is not None and (scheduler is not None or len(worker_env) != workers):
-            raise ValueError(
-                "worker_env is for a private cluster, one environment per worker "
-                f"({workers}); an existing scheduler's workers keep their own"
-            )
-        if gpu_resource and scheduler is None and worker_env is None:
-            raise ValueError(
-                "gpu_resource on a private cluster needs worker_env (each worker's "
-                "GPU): its workers would declare no GPU resource"
-            )
-        if scheduler is not None and (not isinstance(scheduler, str) or "://" not in scheduler):
-            raise ValueError(f"scheduler must be an address like 'tcp://HOST:PORT', got {scheduler!r}")
-        import dask
-        from distributed import Client, LocalCluster
-
+        _check_settings(workers, scheduler, worker_env, gpu_resource)
         self.workers = workers
         self.scheduler = scheduler
         # model trials on CUDA: each task takes one "GPU" resource of a worker
@@ -102,37 +106,11 @@ class DaskExecutor(Executor):
         if scheduler is None:
             if threads_per_worker is None:
                 threads_per_worker = max(1, (os.cpu_count() or 1) // workers)
-            # allowed-failures is read when the scheduler starts: 0 -> a task that
-            # kills its worker fails at once with KilledWorker (no retry). Thread
-            # counts go in pre-spawn-environ: set before the worker interpreter starts.
-            config: dict[str, Any] = {"distributed.scheduler.allowed-failures": 0}
-            config.update(
-                {f"distributed.nanny.pre-spawn-environ.{v}": str(threads_per_worker) for v in THREAD_ENV_VARS}
-            )
-            try:
-                with dask.config.set(config):
-                    self._cluster = LocalCluster(
-                        n_workers=0 if worker_env is not None else workers,
-                        threads_per_worker=1,
-                        processes=True,
-                        host="127.0.0.1",
-                        dashboard_address=None,
-                        silence_logs=logging.ERROR,
-                        # no dashboard; its bare HTTP server on a free port of 127.0.0.1
-                        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                    )
-                    self._client = Client(self._cluster, set_as_default=False)
-                    if worker_env is not None:
-                        self._start_pinned_workers(worker_env, threads_per_worker)
-            except Exception as exc:
-                msg = " ".join(str(exc).split()) or type(exc).__name__
-                if self._cluster is not None:
-                    self._cluster.close()
-                raise ExecutorError(
-                    f"cannot start a Dask LocalCluster on 127.0.0.1 with {workers} workers: {msg}"
-                ) from exc
+            self._start_local_cluster(threads_per_worker, worker_env)
             self.address = self._cluster.scheduler_address
         else:
+            from distributed import Client
+
             try:
                 self._client = Client(scheduler, timeout=_DASK_CONNECT_TIMEOUT, set_as_default=False)
             except Exception as exc:  # noqa: BLE001 - OSError, TimeoutError, ...
@@ -141,6 +119,40 @@ class DaskExecutor(Executor):
             self.address = scheduler
             if self.gpu_resource:
                 self._check_gpu_workers()
+
+    def _start_local_cluster(self, threads_per_worker: int, worker_env: Sequence[Mapping[str, str]] | None) -> None:
+        """The private LocalCluster on 127.0.0.1 and its client (ExecutorError, one line, if
+        it cannot start; a cluster half started is closed)."""
+        import dask
+        from distributed import Client, LocalCluster
+
+        # allowed-failures is read when the scheduler starts: 0 -> a task that
+        # kills its worker fails at once with KilledWorker (no retry). Thread
+        # counts go in pre-spawn-environ: set before the worker interpreter starts.
+        config: dict[str, Any] = {"distributed.scheduler.allowed-failures": 0}
+        config.update({f"distributed.nanny.pre-spawn-environ.{v}": str(threads_per_worker) for v in THREAD_ENV_VARS})
+        try:
+            with dask.config.set(config):
+                self._cluster = LocalCluster(
+                    n_workers=0 if worker_env is not None else self.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                    # no dashboard; its bare HTTP server on a free port of 127.0.0.1
+                    scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                )
+                self._client = Client(self._cluster, set_as_default=False)
+                if worker_env is not None:
+                    self._start_pinned_workers(worker_env, threads_per_worker)
+        except Exception as exc:
+            msg = " ".join(str(exc).split()) or type(exc).__name__
+            if self._cluster is not None:
+                self._cluster.close()
+            raise ExecutorError(
+                f"cannot start a Dask LocalCluster on 127.0.0.1 with {self.workers} workers: {msg}"
+            ) from exc
 
     def _start_pinned_workers(self, worker_env: Sequence[Mapping[str, str]], threads_per_worker: int) -> None:
         """The private cluster's workers, each with its own variables (its GPU) and, for
