@@ -163,41 +163,32 @@ def bcr(
     Other rules (never negative, never infinite): zero size reduction gives 0, a binary
     model larger than its twin (negative reduction) also gives 0.
     """
-    from .intervals import monotone_interval, paired_bootstrap_diff, z_value
-
     S_F = _check_size("size_fp", size_fp)
     S_B = _check_size("size_bin", size_bin)
     R_F = _check_recall("recall_fp", recall_fp)
     R_B = _check_recall("recall_bin", recall_bin)
-    if floor is None:
-        floor = "paper" if eps is not None else "noise"
-    if floor not in FLOOR_MODES:
-        raise ValueError(f"bcr: floor must be one of {list(FLOOR_MODES)}, got {floor!r}")
-    if eps is not None and floor != "paper":
-        raise ValueError(f"bcr: eps is the floor of floor='paper' only, got eps={eps!r} with floor={floor!r}")
-    eps = PAPER_EPS if eps is None else float(eps)
-    if not (eps > 0.0 and math.isfinite(eps)):
-        raise ValueError(f"eps must be a positive finite number, got {eps!r}")
-    if (hits_fp is None) != (hits_bin is None):
-        raise ValueError("bcr: give both hits_fp and hits_bin (per-query hits over the same validation queries)")
-    diff = None
-    if hits_fp is not None:
-        diff = paired_bootstrap_diff(hits_fp, hits_bin, n_boot=n_boot, seed=seed, confidence=confidence)
-        if n_queries is not None and int(n_queries) != diff.n:
-            raise ValueError(f"bcr: n_queries={n_queries} but the hit vectors have {diff.n} entries")
+    floor, eps = _floor_mode(floor, eps)
+    diff = _paired_loss(hits_fp, hits_bin, R_F, R_B, n_queries, n_boot=n_boot, seed=seed, confidence=confidence)
+    if diff is not None:
         n_queries = diff.n
-        for name, r, h in (("recall_fp", R_F, hits_fp), ("recall_bin", R_B, hits_bin)):
-            if abs(float(np.mean(np.asarray(h, dtype=float))) - r) > 1e-9:
-                raise ValueError(f"bcr: {name}={r} is not the mean of its hit vector ({np.mean(h):.6g})")
-    if n_queries is not None and int(n_queries) < 1:
-        raise ValueError(f"bcr: n_queries must be >= 1, got {n_queries!r}")
-    if floor == "noise" and diff is None:
-        raise ValueError(
-            "bcr: floor='noise' needs hits_fp and hits_bin (per-query Recall@1 hits over the same "
-            "validation queries); use floor='resolution' with n_queries, or floor='paper'"
-        )
-    if floor == "resolution" and n_queries is None:
-        raise ValueError("bcr: floor='resolution' needs n_queries (or the hit vectors)")
+    _check_floor_inputs(floor, diff is not None, n_queries)
+    return _bcr_result(S_F, S_B, R_F, R_B, floor, eps, diff, n_queries, confidence)
+
+
+def _bcr_result(
+    S_F: float,
+    S_B: float,
+    R_F: float,
+    R_B: float,
+    floor: str,
+    eps: float,
+    diff,
+    n_queries: int | None,
+    confidence: float,
+) -> BCRResult:
+    """:func:`bcr` of checked inputs (``diff``: the paired bootstrap of the loss, or None)."""
+    from .intervals import monotone_interval, z_value
+
     resolution = None if n_queries is None else 1.0 / int(n_queries)
     fl = {"noise": lambda: max(resolution, diff.se), "resolution": lambda: resolution, "paper": lambda: eps}[floor]()
     reduction = (S_F - S_B) / S_F
@@ -226,6 +217,54 @@ def bcr(
         loss_ci=None if diff is None else (diff.lo, diff.hi),
         ci=None if diff is None else monotone_interval(score, diff.lo, diff.hi),
     )
+
+
+def _floor_mode(floor: str | None, eps: float | None) -> tuple[str, float]:
+    """(floor mode, paper eps) of :func:`bcr`'s ``floor`` / ``eps`` arguments, checked:
+    ``eps`` alone selects the paper's reading (the old signature)."""
+    if floor is None:
+        floor = "paper" if eps is not None else "noise"
+    if floor not in FLOOR_MODES:
+        raise ValueError(f"bcr: floor must be one of {list(FLOOR_MODES)}, got {floor!r}")
+    if eps is not None and floor != "paper":
+        raise ValueError(f"bcr: eps is the floor of floor='paper' only, got eps={eps!r} with floor={floor!r}")
+    eps = PAPER_EPS if eps is None else float(eps)
+    if not (eps > 0.0 and math.isfinite(eps)):
+        raise ValueError(f"eps must be a positive finite number, got {eps!r}")
+    return floor, eps
+
+
+def _paired_loss(
+    hits_fp, hits_bin, R_F: float, R_B: float, n_queries: int | None, *, n_boot: int, seed: int, confidence: float
+):
+    """The paired bootstrap of R_F - R_B over the per-query hits (None without hits),
+    checked against the recalls and ``n_queries`` they must agree with."""
+    from .intervals import paired_bootstrap_diff
+
+    if (hits_fp is None) != (hits_bin is None):
+        raise ValueError("bcr: give both hits_fp and hits_bin (per-query hits over the same validation queries)")
+    if hits_fp is None:
+        return None
+    diff = paired_bootstrap_diff(hits_fp, hits_bin, n_boot=n_boot, seed=seed, confidence=confidence)
+    if n_queries is not None and int(n_queries) != diff.n:
+        raise ValueError(f"bcr: n_queries={n_queries} but the hit vectors have {diff.n} entries")
+    for name, r, h in (("recall_fp", R_F, hits_fp), ("recall_bin", R_B, hits_bin)):
+        if abs(float(np.mean(np.asarray(h, dtype=float))) - r) > 1e-9:
+            raise ValueError(f"bcr: {name}={r} is not the mean of its hit vector ({np.mean(h):.6g})")
+    return diff
+
+
+def _check_floor_inputs(floor: str, has_hits: bool, n_queries: int | None) -> None:
+    """What the floor mode needs: the hits for "noise", a query count for "resolution"."""
+    if n_queries is not None and int(n_queries) < 1:
+        raise ValueError(f"bcr: n_queries must be >= 1, got {n_queries!r}")
+    if floor == "noise" and not has_hits:
+        raise ValueError(
+            "bcr: floor='noise' needs hits_fp and hits_bin (per-query Recall@1 hits over the same "
+            "validation queries); use floor='resolution' with n_queries, or floor='paper'"
+        )
+    if floor == "resolution" and n_queries is None:
+        raise ValueError("bcr: floor='resolution' needs n_queries (or the hit vectors)")
 
 
 def bcr_sort_key(value: float, saturated: bool, tiebreak: float) -> tuple[int, float]:
