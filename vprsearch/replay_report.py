@@ -98,6 +98,87 @@ def _summary(label: str, runs: list[ReplayRun], tol: float, worst: float) -> dic
     }
 
 
+def _rope(rope: float | None, tol: float, worst: float) -> tuple[float, str]:
+    """(ROPE on regret, where it came from): given, else the table's noise tolerance, else
+    0.5 % of the config-mean range."""
+    if rope is None:
+        return (tol, "tolerance") if tol > 0 else (ROPE_FRACTION * worst, "0.5 % of the config-mean range")
+    if not (math.isfinite(rope) and rope >= 0):
+        raise ValueError(f"--rope must be a finite number >= 0, got {rope!r}")
+    return float(rope), "given"
+
+
+def _budget_notes(budget: int, n: int) -> list[str]:
+    """What the report says about a budget larger than the table (asks with replacement)."""
+    if budget <= n:
+        return []
+    return [
+        f"budget {budget} is larger than the table's {n} configurations: the "
+        f"optimizers ask with replacement; a repeated config is answered from its "
+        f"first draw at no cost (as in a real run), so a run evaluates at most {n}"
+    ]
+
+
+def _plackett_luce(
+    labels: list[str], opts: list[dict], seeds: int, sampler: SamplerSettings, warn: list[str]
+) -> dict | None:
+    """The Plackett-Luce ranking of the optimizers over the seeds (one block per seed, by
+    final regret); None, with a warning, when it cannot be fitted."""
+    k = len(labels)
+    walkers = max(sampler.walkers, 2 * k + 2 - (k % 2))
+    walkers += walkers % 2
+    pl_sampler = SamplerSettings(walkers=walkers, steps=sampler.steps, burn=sampler.burn, seed=sampler.seed)
+    blocks = [{i: opts[i]["final_regret"]["values"][s] for i in range(k)} for s in range(seeds)]
+    try:
+        res = plackett_luce(blocks, k, direction="minimize", settings=pl_sampler)
+    except ValueError as e:
+        warn.append(f"Plackett-Luce skipped: {e}")
+        return None
+    if res["diagnostics"]["warning"]:
+        warn.append(f"Plackett-Luce: {res['diagnostics']['warning']}")
+    return {
+        "n_blocks": res["n_blocks"],
+        "p_best": dict(zip(labels, res["p_best"])),
+        "expected_rank": dict(zip(labels, res["expected_rank"])),
+        "p_above": {a: dict(zip(labels, row)) for a, row in zip(labels, res["p_greater"])},
+        "diagnostics": res["diagnostics"],
+    }
+
+
+def _pairwise(
+    pairs: list[tuple[str, str]],
+    labels: list[str],
+    opts: list[dict],
+    rope: float,
+    sampler: SamplerSettings,
+    pl: dict | None,
+    warn: list[str],
+) -> list[dict]:
+    """BEST of each pair's final regrets (with Plackett-Luce's P(a above b) beside it)."""
+    pairwise = []
+    for a, b in pairs:
+        ya = opts[labels.index(a)]["final_regret"]["values"]
+        yb = opts[labels.index(b)]["final_regret"]["values"]
+        res = best_pair(ya, yb, direction="minimize", rope=rope, settings=sampler)
+        pairwise.append({"a": a, "b": b, **res, "pl_p_a_above": None if pl is None else pl["p_above"][a][b]})
+        if res["diagnostics"] and res["diagnostics"]["warning"]:
+            warn.append(f"BEST {a} vs {b}: {res['diagnostics']['warning']}")
+    return pairwise
+
+
+def _table_block(table: Table) -> dict[str, Any]:
+    """The report's ``table``: where the table came from and its noise figures."""
+    return {
+        "source": table.source,
+        "version": table.version,
+        "space": table.space.name,
+        "fingerprint": table.fingerprint,
+        "score": table.score,
+        "direction": table.direction,
+        **{k: v for k, v in table.noise().items() if k != "target"},
+    }
+
+
 def replay_report(
     table: Table,
     specs: list[OptimizerSpec],
@@ -117,28 +198,15 @@ def replay_report(
         raise ValueError(problem)
     check_specs(table, specs, budget)
     labels = [s.label for s in specs]
-    if pairs is not None:
-        for a, b in pairs:
-            if a not in labels or b not in labels:
-                raise ValueError(f"pair {a}/{b}: both must be replayed optimizers {labels}")
+    for a, b in pairs or ():
+        if a not in labels or b not in labels:
+            raise ValueError(f"pair {a}/{b}: both must be replayed optimizers {labels}")
     tgt = table.target()
     tol = float(tgt["tolerance"])
     means = np.array([c.mean for c in table.configs.values()])
     worst = float(means.max() - means.min())
-    if rope is None:
-        rope_v, rope_src = (tol, "tolerance") if tol > 0 else (ROPE_FRACTION * worst, "0.5 % of the config-mean range")
-    else:
-        if not (math.isfinite(rope) and rope >= 0):
-            raise ValueError(f"--rope must be a finite number >= 0, got {rope!r}")
-        rope_v, rope_src = float(rope), "given"
-    n = len(table.configs)
-    notes = []
-    if budget > n:
-        notes.append(
-            f"budget {budget} is larger than the table's {n} configurations: the "
-            f"optimizers ask with replacement; a repeated config is answered from its "
-            f"first draw at no cost (as in a real run), so a run evaluates at most {n}"
-        )
+    rope_v, rope_src = _rope(rope, tol, worst)
+    notes = _budget_notes(budget, len(table.configs))
     all_runs: dict[str, list[ReplayRun]] = {}
     for spec in specs:
         all_runs[spec.label] = [simulate(table, spec, s, budget) for s in range(seeds)]
@@ -147,52 +215,16 @@ def replay_report(
     opts = [_summary(lb, all_runs[lb], tol, worst) for lb in labels]
 
     warn: list[str] = []
-    pl = None
-    if len(labels) >= 2:
-        k = len(labels)
-        walkers = max(sampler.walkers, 2 * k + 2 - (k % 2))
-        walkers += walkers % 2
-        pl_sampler = SamplerSettings(walkers=walkers, steps=sampler.steps, burn=sampler.burn, seed=sampler.seed)
-        blocks = [{i: opts[i]["final_regret"]["values"][s] for i in range(k)} for s in range(seeds)]
-        try:
-            res = plackett_luce(blocks, k, direction="minimize", settings=pl_sampler)
-        except ValueError as e:
-            warn.append(f"Plackett-Luce skipped: {e}")
-        else:
-            pl = {
-                "n_blocks": res["n_blocks"],
-                "p_best": dict(zip(labels, res["p_best"])),
-                "expected_rank": dict(zip(labels, res["expected_rank"])),
-                "p_above": {a: dict(zip(labels, row)) for a, row in zip(labels, res["p_greater"])},
-                "diagnostics": res["diagnostics"],
-            }
-            if res["diagnostics"]["warning"]:
-                warn.append(f"Plackett-Luce: {res['diagnostics']['warning']}")
+    pl = _plackett_luce(labels, opts, seeds, sampler, warn) if len(labels) >= 2 else None
     if pairs is None:
         head = [s.label for s in specs if s.name in HEADLINE]
         pairs = list(itertools.combinations(head, 2))
-    pairwise = []
-    for a, b in pairs:
-        ya = opts[labels.index(a)]["final_regret"]["values"]
-        yb = opts[labels.index(b)]["final_regret"]["values"]
-        res = best_pair(ya, yb, direction="minimize", rope=rope_v, settings=sampler)
-        pairwise.append({"a": a, "b": b, **res, "pl_p_a_above": None if pl is None else pl["p_above"][a][b]})
-        if res["diagnostics"] and res["diagnostics"]["warning"]:
-            warn.append(f"BEST {a} vs {b}: {res['diagnostics']['warning']}")
-    nz = table.noise()
+    pairwise = _pairwise(pairs, labels, opts, rope_v, sampler, pl, warn)
     return {
         "schema": "vprsearch-replay-report",
         "version": 1,
         "created": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "table": {
-            "source": table.source,
-            "version": table.version,
-            "space": table.space.name,
-            "fingerprint": table.fingerprint,
-            "score": table.score,
-            "direction": table.direction,
-            **{k: v for k, v in nz.items() if k != "target"},
-        },
+        "table": _table_block(table),
         "target": {**tgt, "regret_range": worst},
         "budget": budget,
         "seeds": seeds,
@@ -231,6 +263,15 @@ def to_markdown(rep: dict[str, Any]) -> str:
         "",
     ]
     L += [f"Note: {n}." for n in rep["budget_notes"]]
+    L += _optimizer_table(rep) + _pairwise_table(rep)
+    if rep["warnings"]:
+        L += ["", "Warnings:", ""] + [f"- {w}" for w in rep["warnings"]]
+    return "\n".join(L) + "\n"
+
+
+def _optimizer_table(rep: dict[str, Any]) -> list[str]:
+    """The markdown table of the optimizers, lowest mean final regret first."""
+    L: list[str] = []
     pl = rep["bayes"]["plackett_luce"]
     L += [
         (
@@ -255,6 +296,12 @@ def to_markdown(rep: dict[str, Any]) -> str:
             f"{o['final_within_noise']:.2f} | {_f(o['evaluations']['median'], 3)} | "
             f"{'—' if pl is None else format(pl['p_best'][o['name']], '.3f')} |"
         )
+    return L
+
+
+def _pairwise_table(rep: dict[str, Any]) -> list[str]:
+    """The markdown table of the BEST pairs (none without pairs)."""
+    L: list[str] = []
     if rep["bayes"]["pairwise"]:
         L += [
             "",
@@ -271,6 +318,4 @@ def to_markdown(rep: dict[str, Any]) -> str:
                 f"| {p['a']} | {p['b']} | {p['p_a_better']:.3f} | {p['p_equal']:.3f} | "
                 f"{p['p_b_better']:.3f} | {_f(p['pl_p_a_above'], 3)} |"
             )
-    if rep["warnings"]:
-        L += ["", "Warnings:", ""] + [f"- {w}" for w in rep["warnings"]]
-    return "\n".join(L) + "\n"
+    return L
