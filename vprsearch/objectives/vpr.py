@@ -46,48 +46,57 @@ the trial's ``epochs``-long schedule, resuming from the checkpoint its previous 
 left in ``checkpoint_dir`` (:func:`rung_checkpoint_path`), and scores the model at
 to_epoch exactly as :func:`run_trial` scores a finished one; rungs [0, a), [a, b), ...
 end with the figures of one uninterrupted run_trial (timings aside).
+
+The trial's parts live beside this module: ``vpr_config.py`` (the settings' defaults and
+split), ``vpr_fit.py`` (data, device, training, evaluation), ``reference.py`` (the
+twin and its cache), ``vpr_record.py`` (a trained trial's figures and files),
+``vpr_scoring.py`` (MAE, eta_m, BCR); their public names are re-exported here.
 """
 
 from __future__ import annotations
 
-import csv
-import fcntl
-import hashlib
-import json
-import os
 import resource
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-import numpy as np
 import torch
 
-from ..data.loader import INPUT_NORMS, VPR_AUGMENT, EvalSet, InputNorm, VPRData, load_data
-from ..device import DETERMINISTIC_CUBLAS, DeviceError, check_precision, device_name, resolve_device
+from ..data.loader import InputNorm as InputNorm, VPRData
 from ..errors import TrialFailed
-from ..evaluate import encode_images, evaluate_retrieval
-from ..fileio import atomic_path, atomic_write_text, json_clean
-from ..intervals import mae_interval
-from ..runtime import current as runtime_settings
-from ..scores import bcr, eta_m, mae, mae_resolution
 from ..space import Space
-from ..train import (
-    OPTIMIZERS,
-    SCHEDULES,
-    TrainCheckpoint,
-    TrainingDiverged,
-    TrainStats,
-    load_checkpoint,
-    save_checkpoint,
-    train_model,
+from ..train import TrainCheckpoint, load_checkpoint, save_checkpoint
+from . import reference as _reference
+from .reference import (
+    DEFAULT_SWEEP_LRS as DEFAULT_SWEEP_LRS,
+    REFERENCE_MODES as REFERENCE_MODES,
+    REFERENCE_VERSION as REFERENCE_VERSION,
+    reference_teacher as reference_teacher,
 )
-from ..vpr.build import build_model, config_keys, full_precision_twin_config
-from ..vpr.codes import CODE_RANGES, CODES, Calibration, calibrate
-from ..vpr.losses import LOSSES
-from ..vpr.size import model_size, save_packed
+from .vpr_config import (
+    DATA_DEFAULTS as DATA_DEFAULTS,
+    DEVICE_DEFAULTS as DEVICE_DEFAULTS,
+    EVAL_DEFAULTS as EVAL_DEFAULTS,
+    RECALL_NS as RECALL_NS,
+    RECORD_DEFAULTS as RECORD_DEFAULTS,
+    TRAIN_DEFAULTS as TRAIN_DEFAULTS,
+    cache_root as cache_root,
+    check_choices as check_choices,
+    retrieval_figures,
+    split_config as split_config,
+)
+from .vpr_fit import (
+    _DATA_MEMO as _DATA_MEMO,
+    Fitted as Fitted,
+    _device_of as _device_of,
+    _evaluate,
+    _val_recall_hook,
+    fit as fit,
+    get_data as get_data,
+    test_metrics as test_metrics,
+)
+from .vpr_record import _figures, _packed_metadata, _write_trial_files
+from .vpr_scoring import raw_pixel_recall, score_trial
 
 __all__ = [
     "TRAIN_DEFAULTS",
@@ -102,272 +111,15 @@ __all__ = [
     "get_data",
 ]
 
-TRAIN_DEFAULTS: dict[str, Any] = {
-    "loss": "multi_similarity",
-    "lr": 1e-3,
-    "batch_size": 64,
-    "epochs": 3,
-    "images_per_place": 4,
-    "optimizer": "adamw",
-    "schedule": "cosine",
-    "warmup_epochs": 1.0,
-    "weight_decay": 1e-4,
-    "ema": 0.0,
-    "augment": True,
-    "input_norm": "per_image",
-    "positive_radius": 0,
-    "ms_alpha": 2.0,
-    "ms_beta": 50.0,
-    "ms_base": 0.5,
-    "ms_epsilon": 0.1,
-    "two_stage": 0.0,
-    "distill_weight": 0.0,
-}
-RECORD_DEFAULTS: dict[str, Any] = {"val_curve": False, "test_split": False}
-DEVICE_DEFAULTS: dict[str, Any] = {"device": "auto", "precision": "32", "deterministic": False}
-EVAL_DEFAULTS: dict[str, Any] = {"code": "float", "code_range": "calibrated", "minkowski_p": 2.0, "eval_batch_size": 64}
-DATA_DEFAULTS: dict[str, Any] = {"image_size": [64, 64]}
-RECALL_NS = (1, 5, 10, 20)
-REFERENCE_VERSION = 2  # 2: the metric-learning recipe
-
-_DATA_MEMO: dict[str, VPRData] = {}
-_BASELINE_MEMO: dict[str, float] = {}
-
-
-def cache_root() -> Path:
-    """The user cache folder: ``$VPRSEARCH_CACHE`` or ``~/.cache/vprsearch``."""
-    return Path(os.environ.get("VPRSEARCH_CACHE", Path.home() / ".cache" / "vprsearch"))
-
-
-def split_config(model: str, config: dict[str, Any]) -> tuple[dict, dict, dict, dict]:
-    """Split a trial configuration into (train, eval, data, model) settings with defaults."""
-    train = {k: config.get(k, v) for k, v in TRAIN_DEFAULTS.items()}
-    ev = {k: config.get(k, v) for k, v in EVAL_DEFAULTS.items()}
-    data = {k: config.get(k, v) for k, v in DATA_DEFAULTS.items()}
-    own = (
-        set(TRAIN_DEFAULTS)
-        | set(EVAL_DEFAULTS)
-        | set(DATA_DEFAULTS)
-        | set(RECORD_DEFAULTS)
-        | set(DEVICE_DEFAULTS)
-        | {"threads"}
-    )
-    model_cfg = {k: v for k, v in config.items() if k not in own}
-    if "image_size" in config_keys(model):  # mixer weights depend on the feature map size
-        model_cfg["image_size"] = list(data["image_size"])
-    return train, ev, data, model_cfg
-
-
-def get_data(spec: dict, image_size: list[int] | tuple[int, int], seed: int = 0) -> VPRData:
-    """Load (once per process) the data a spec names, at ``image_size`` (H, W)."""
-    key = json.dumps([spec, list(image_size), seed], sort_keys=True, default=str)
-    if key not in _DATA_MEMO:
-        _DATA_MEMO.clear()  # one data set per process at a time: they are large
-        _DATA_MEMO[key] = load_data(spec, tuple(image_size), seed=seed)
-    return _DATA_MEMO[key]
-
-
-def raw_pixel_recall(data: VPRData) -> float:
-    """Recall@1 of the raw-pixel baseline on the validation split (memoised per data set).
-
-    Grey, 32x16, z-normalised, cosine (``baselines.raw_pixel_descriptors``): the floor
-    every trial is recorded beside, on the same split.
-    """
-    if data.fingerprint not in _BASELINE_MEMO:
-        from ..baselines import raw_pixel_descriptors
-
-        db = raw_pixel_descriptors(data.val.database.numpy())
-        q = raw_pixel_descriptors(data.val.queries.numpy())
-        _BASELINE_MEMO[data.fingerprint] = float(
-            evaluate_retrieval(db, q, data.val.positives, code="float", ns=(1,))["recall@1"]
-        )
-    return _BASELINE_MEMO[data.fingerprint]
-
-
-def _jsonable(d: dict) -> dict:
-    """``d`` without its arrays and tensors (per-query data), as strict JSON (``fileio.json_clean``)."""
-
-    def drop(v):
-        if isinstance(v, dict):
-            return {k: drop(x) for k, x in v.items() if not isinstance(x, (np.ndarray, torch.Tensor))}
-        return v
-
-    return json_clean(drop(d))
-
-
-@dataclass
-class Fitted:
-    """A trained model with what evaluation needs to encode exactly as training did."""
-
-    model: torch.nn.Module
-    stats: TrainStats
-    input_norm: InputNorm
-    calibration: Calibration | None
-
-
-def _calibration(model: torch.nn.Module, data: VPRData, norm: InputNorm, ev: dict) -> Calibration | None:
-    """Eq. 6's per-dimension min / max on the training descriptors (``code_range: calibrated``).
-
-    Measured whatever the trial's code, so an exported float model can be evaluated with
-    any code (``vprsearch evaluate --code``) under the same calibration.
-    """
-    if ev["code_range"] == "per_descriptor":
-        return None
-    desc, _ = encode_images(model, data.train.images, ev["eval_batch_size"], norm)
-    return calibrate(desc)
-
-
-def _evaluate(fitted: Fitted, split: EvalSet, ev: dict) -> dict:
-    model, norm = fitted.model, fitted.input_norm
-    db, enc_db = encode_images(model, split.database, ev["eval_batch_size"], norm)
-    q, enc_q = encode_images(model, split.queries, ev["eval_batch_size"], norm)
-    res = evaluate_retrieval(
-        db,
-        q,
-        split.positives,
-        code=ev["code"],
-        minkowski_p=float(ev["minkowski_p"]),
-        ns=RECALL_NS,
-        calibration=fitted.calibration,
-    )
-    n = len(split.database) + len(split.queries)
-    res["encoding_ms_per_image"] = (enc_db * len(split.database) + enc_q * len(split.queries)) / n
-    return res
-
-
-def _device_of(config: dict) -> tuple[torch.device, str]:
-    """(device, precision) of a trial configuration, checked (TrialFailed, one line).
-
-    The run's runtime settings (``vprsearch run --device/--precision/--deterministic``,
-    :mod:`vprsearch.runtime`) win over the configuration's own keys.
-    """
-    config = {**config, **runtime_settings()}
-    try:
-        device = resolve_device(config.get("device", DEVICE_DEFAULTS["device"]))
-        precision = check_precision(config.get("precision", DEVICE_DEFAULTS["precision"]), device)
-    except DeviceError as e:
-        raise TrialFailed(str(e)) from None
-    if config.get("deterministic", DEVICE_DEFAULTS["deterministic"]) and device.type == "cuda":
-        # cuBLAS needs a fixed workspace for deterministic matmuls; set before its first use
-        # (a pinned process worker has it from its start, executors/process.py)
-        for k, v in DETERMINISTIC_CUBLAS.items():
-            os.environ.setdefault(k, v)
-        torch.use_deterministic_algorithms(True)
-        torch.backends.cudnn.benchmark = False
-    return device, precision
-
-
-def check_choices(train_cfg: dict, ev: dict) -> None:
-    """One-line errors for unknown recipe or code values (before any training)."""
-    for key, value, allowed in (
-        ("loss", train_cfg["loss"], LOSSES),
-        ("optimizer", train_cfg["optimizer"], OPTIMIZERS),
-        ("schedule", train_cfg["schedule"], SCHEDULES),
-        ("input_norm", train_cfg["input_norm"], INPUT_NORMS),
-        ("code", ev["code"], CODES),
-        ("code_range", ev["code_range"], CODE_RANGES),
-    ):
-        if value not in allowed:
-            raise TrialFailed(f"{key}: unknown value {value!r}; allowed: {', '.join(allowed)}")
-
-
-def fit(
-    model_name: str,
-    config: dict,
-    data: VPRData,
-    seed: int,
-    teacher: torch.nn.Module | None = None,
-    distill_weight: float = 0.0,
-    epoch_hook=None,
-    stop_epoch: int | None = None,
-    resume: TrainCheckpoint | None = None,
-) -> Fitted:
-    """Build and train one configuration (no evaluation); TrialFailed if it cannot.
-
-    ``stop_epoch`` / ``resume``: train one rung only (:func:`vprsearch.train.train_model`);
-    ``Fitted.stats.checkpoint`` is then the state to continue from.
-    """
-    train_cfg, ev, _, model_cfg = split_config(model_name, config)
-    check_choices(train_cfg, ev)
-    torch.manual_seed(seed)
-    try:
-        model = build_model(model_name, model_cfg, num_places=data.train.num_places)
-    except ValueError as e:
-        raise TrialFailed(f"cannot build {model_name}: {e}") from None
-    norm = InputNorm.for_training(train_cfg["input_norm"], data.train)
-    device, precision = _device_of(config)
-    options = {
-        k: train_cfg[k] for k in ("loss", "optimizer", "schedule", "ms_alpha", "ms_beta", "ms_base", "ms_epsilon")
-    }
-    try:
-        stats = train_model(
-            model,
-            data.train,
-            lr=float(train_cfg["lr"]),
-            batch_size=int(train_cfg["batch_size"]),
-            epochs=int(train_cfg["epochs"]),
-            seed=seed,
-            images_per_place=int(train_cfg["images_per_place"]),
-            augment=bool(train_cfg["augment"]),
-            weight_decay=float(train_cfg["weight_decay"]),
-            warmup_epochs=float(train_cfg["warmup_epochs"]),
-            ema=float(train_cfg["ema"]),
-            input_norm=norm,
-            augment_options=VPR_AUGMENT if train_cfg["input_norm"] == "per_image" else None,
-            positive_radius=int(train_cfg["positive_radius"]),
-            two_stage=float(train_cfg["two_stage"]),
-            teacher=teacher,
-            distill_weight=distill_weight if teacher is not None else 0.0,
-            epoch_hook=epoch_hook,
-            device=device,
-            precision=precision,
-            stop_epoch=stop_epoch,
-            resume=resume,
-            **options,
-        )
-    except TrainingDiverged as e:
-        raise TrialFailed(str(e)) from None
-    except ValueError as e:  # a recipe value the loop refuses (e.g. multi_similarity with K = 1)
-        raise TrialFailed(str(e)) from None
-    return Fitted(model, stats, norm, _calibration(model, data, norm, ev))
-
-
-def retrieval_figures(res: dict) -> dict:
-    """The recall / PR figures of one evaluation (with Wilson 95 % intervals), as a trial records them."""
-    return {
-        **{f"recall@{n}": res[f"recall@{n}"] for n in RECALL_NS},
-        **{f"recall@{n}_ci": res.get(f"recall@{n}_ci") for n in RECALL_NS},
-        "auc_pr": res["auc_pr"],
-        "extended_precision": res["extended_precision"],
-        "precision_at_recall": {str(k): v for k, v in res["precision_at_recall"].items()},
-    }
-
-
-def _val_recall_hook(data: VPRData, ev: dict, norm_mode: str):
-    """``epoch_hook`` for ``val_curve``: validation Recall@1 of float descriptors.
-
-    The input norm is built at the first call, after ``fit`` has checked the mode.
-    """
-    norms: list[InputNorm] = []
-
-    def hook(_epoch: int, model: torch.nn.Module) -> float:
-        if not norms:
-            norms.append(InputNorm.for_training(norm_mode, data.train))
-        norm = norms[0]
-        db, _ = encode_images(model, data.val.database, ev["eval_batch_size"], norm)
-        q, _ = encode_images(model, data.val.queries, ev["eval_batch_size"], norm)
-        return float(evaluate_retrieval(db, q, data.val.positives, code="float", ns=(1,))["recall@1"])
-
-    return hook
-
 
 @dataclass(frozen=True)
 class _Rung:
-    """Train only up to ``stop``, from ``resume`` (None: from scratch); save to ``save_to``."""
+    """Train only up to ``stop``, from ``resume`` (None: from scratch, ``start`` 0); save to ``save_to``."""
 
     stop: int
     resume: TrainCheckpoint | None
     save_to: Path | None
+    start: int = 0
 
 
 def _train_and_measure(
@@ -408,33 +160,7 @@ def _train_and_measure(
         stats.checkpoint = None  # its copies of the weights are not needed any more
     t0 = time.perf_counter()
     res = _evaluate(fitted, data.val, ev)
-    eval_seconds = time.perf_counter() - t0
-    size = model_size(model)
-    shape = getattr(model, "aggregated_shape", None)
-    device, precision = _device_of(config)
-    out = {
-        **retrieval_figures(res),
-        "hits@1": res.get("hits@1"),  # per-query hits, for the paired bootstrap (not stored)
-        "size_mib": size.mib,
-        "size_bits": size.total_bits,
-        "fp32_equivalent_mib": size.fp32_equivalent_mib,
-        "classifier_mib": size.classifier_mib,
-        "train_seconds": stats.seconds,
-        "eval_seconds": eval_seconds,
-        "epochs_run": stats.epochs,
-        "train_steps": stats.steps,
-        "epoch_losses": stats.epoch_losses,
-        "train_accuracy": stats.final_train_accuracy,
-        "encoding_ms_per_image": res["encoding_ms_per_image"],
-        "matching_ms_per_query": res["matching_ms_per_query"],
-        "bytes_per_descriptor": res["bytes_per_descriptor"],
-        "aggregated_shape": None if shape is None else [int(v) for v in shape],
-        "val_queries": int(len(data.val.queries)),
-        "device": device_name(device),
-        "precision": precision,
-    }
-    if device.type == "cuda" and {**config, **runtime_settings()}.get("deterministic"):
-        out["deterministic"] = True  # torch's deterministic kernels were on (the CPU always is)
+    out = _figures(fitted, res, data, config, eval_seconds=time.perf_counter() - t0)
     if keep_weights:  # a reference: its weights may teach the trials (distill_weight)
         out["_state_dict"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
     if hook is not None:
@@ -447,65 +173,9 @@ def _train_and_measure(
             "database": int(len(data.test.database)),
         }
     if trial_dir is not None:
-        trial_dir.mkdir(parents=True, exist_ok=True)
-        curve = res["pr_curve"]
-        with open(trial_dir / "pr_curve.csv", "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["recall", "precision"])
-            for r, p in zip(curve["recall"], curve["precision"]):
-                w.writerow([f"{float(r):.6g}", f"{float(p):.6g}"])
-        meta = {
-            "model": model_name,
-            "config": model_cfg,
-            "eval": ev,
-            "image_size": list(config.get("image_size", DATA_DEFAULTS["image_size"])),
-            "normalisation": fitted.input_norm.mode,
-            "input_norm": fitted.input_norm.to_dict(),
-            "calibration": None if fitted.calibration is None else fitted.calibration.to_dict(),
-            "metrics": _jsonable(out),
-        }
-        out["packed_file_bytes"] = save_packed(model, trial_dir / "model.vprs", meta)
+        meta = _packed_metadata(model_name, config, model_cfg, ev, fitted, out)
+        out["packed_file_bytes"] = _write_trial_files(trial_dir, model, res["pr_curve"], meta)
     return out
-
-
-REFERENCE_MODES = ("sweep", "same_as_trial", "fixed")
-DEFAULT_SWEEP_LRS = (1e-3, 3e-3)
-_REFERENCE_META = ("keys", "seed", "mode", "lrs")  # reference: keys that are not trial settings
-
-
-def _reference_config(model_name: str, fixed: dict, reference: dict, params: dict) -> dict:
-    """The twin's configuration (before any lr sweep): see :func:`reference_result`."""
-    mode = reference.get("mode", "sweep")
-    keys = reference.get("keys", ["depth"])
-    cfg = dict(fixed)
-    if mode == "same_as_trial":
-        cfg.update(params)
-    else:
-        cfg.update({k: v for k, v in reference.items() if k not in _REFERENCE_META})
-        cfg.update({k: params[k] for k in keys if k in params})
-    model_cfg = split_config(model_name, cfg)[3]
-    cfg = {**cfg, **full_precision_twin_config(model_name, model_cfg)}
-    cfg.pop("code", None)  # the twin's recall is measured on float descriptors
-    for key in ("distill_weight", *RECORD_DEFAULTS):  # the twin has no teacher, records no extras
-        cfg.pop(key, None)
-    return cfg
-
-
-def _measure_reference(
-    model_name: str, cfg: dict, data: VPRData, seed: int, mode: str, lrs: list[float]
-) -> tuple[dict, list[dict], dict]:
-    """(metrics of the twin, the sweep: [{lr, recall@1}], its weights); hits@1 kept as a 0/1 list."""
-    candidates = [dict(cfg, lr=float(lr)) for lr in lrs] if mode == "sweep" else [cfg]
-    best, sweep, weights = None, [], {}
-    for c in candidates:
-        m = _train_and_measure(model_name, c, data, seed, None, keep_weights=True)
-        sweep.append({"lr": float(c.get("lr", TRAIN_DEFAULTS["lr"])), "recall@1": m["recall@1"]})
-        if best is None or m["recall@1"] > best["recall@1"]:  # ties keep the lower lr (listed first)
-            best, weights = m, m.pop("_state_dict")
-        m.pop("_state_dict", None)
-    hits = best.get("hits@1")
-    best["hits@1"] = None if hits is None else [int(h) for h in np.asarray(hits).ravel()]
-    return best, sweep, weights
 
 
 def reference_result(
@@ -517,111 +187,11 @@ def reference_result(
     run_dir: Path | None = None,
     need_weights: bool = False,
 ) -> dict:
-    """Train (or load from cache) the full-precision twin of a trial, for BCR.
-
-    ``reference.mode``:
-
-    * ``sweep`` (default, a fair twin): the trials' own recipe (the space's ``fixed``
-      settings) with the trial's values of ``reference.keys`` (default: depth), its lr
-      chosen by validation Recall@1 over ``reference.lrs`` (default 1e-3, 3e-3); trained
-      once per value of the keys. A twin trained with one fixed lr once reached 0.207
-      where a binary trial reached 0.353, which made BCR reward a poor reference.
-    * ``same_as_trial``: every searched value of the trial (one twin per configuration).
-    * ``fixed``: the ``reference`` hyperparameters (``lr``, ``batch_size``, ...) as given.
-
-    Cached in the run folder and the user cache, keyed by everything that changes it.
-    The record keeps the twin's per-query Recall@1 hits for the paired bootstrap of
-    R_F - R_B (noise-aware BCR), and its weights (``<key>.pt``, ``rec["weights"]``) so
-    it can teach the trials; ``need_weights`` treats a record without them as missing.
-    """
-    mode = reference.get("mode", "sweep")
-    if mode not in REFERENCE_MODES:
-        raise TrialFailed(f"reference.mode: unknown value {mode!r}; allowed: {', '.join(REFERENCE_MODES)}")
-    lrs = [float(v) for v in reference.get("lrs", DEFAULT_SWEEP_LRS)] if mode == "sweep" else []
-    try:
-        cfg = _reference_config(model_name, fixed, reference, params)
-    except ValueError as e:  # a model key the builder refuses: the trial's own error
-        raise TrialFailed(f"cannot build {model_name}: {e}") from None
-    seed = int(reference.get("seed", 0))
-    blob = json.dumps(
-        {
-            "v": REFERENCE_VERSION,
-            "model": model_name,
-            "config": cfg,
-            "mode": mode,
-            "lrs": lrs,
-            "seed": seed,
-            "data": data.fingerprint,
-        },
-        sort_keys=True,
-        default=str,
+    """The full-precision twin of a trial, for BCR (:func:`.reference.reference_result`),
+    trained by :func:`_train_and_measure` exactly as a trial is."""
+    return _reference.reference_result(
+        model_name, fixed, reference, params, data, run_dir, need_weights, measure=_train_and_measure
     )
-    key = hashlib.sha256(blob.encode()).hexdigest()[:20]
-    places = [cache_root() / "references"]
-    if run_dir is not None:
-        places.insert(0, Path(run_dir) / "references")
-
-    def cached(folder: Path) -> dict | None:
-        f = folder / f"{key}.json"
-        if not f.is_file() or (need_weights and not (folder / f"{key}.pt").is_file()):
-            return None
-        rec = json.loads(f.read_text())
-        rec["weights"] = str(folder / f"{key}.pt") if (folder / f"{key}.pt").is_file() else None
-        return rec
-
-    for folder in places:
-        rec = cached(folder)
-        if rec is not None:
-            _store(rec, places)
-            return rec
-    places[-1].mkdir(parents=True, exist_ok=True)
-    with open(places[-1] / f"{key}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # two workers never train the same reference
-        rec = cached(places[-1])
-        if rec is None:
-            try:
-                m, sweep, weights = _measure_reference(model_name, cfg, data, seed, mode, lrs)
-            except TrialFailed as e:
-                raise TrialFailed(f"full-precision reference failed: {e}") from None
-            rec = {
-                "key": key,
-                "model": model_name,
-                "config": cfg,
-                "seed": seed,
-                "mode": mode,
-                "sweep": sweep,
-                "data_fingerprint": data.fingerprint,
-                "keys": {k: params.get(k, fixed.get(k)) for k in reference.get("keys", ["depth"])},
-                "metrics": _jsonable(m),
-            }
-            pt = places[-1] / f"{key}.pt"
-            with atomic_path(pt) as tmp:
-                torch.save(weights, tmp)
-            rec["weights"] = str(pt)
-    _store(rec, places)
-    return rec
-
-
-def _store(rec: dict, places: list[Path]) -> None:
-    """Copy a reference record (and its weights, when it has them) into every place."""
-    for folder in places:
-        folder.mkdir(parents=True, exist_ok=True)
-        f = folder / f"{rec['key']}.json"
-        if not f.is_file():
-            atomic_write_text(f, json.dumps({k: v for k, v in rec.items() if k != "weights"}, indent=1, sort_keys=True))
-        src, dst = rec.get("weights"), folder / f"{rec['key']}.pt"
-        if src and Path(src) != dst and not dst.is_file():
-            with atomic_path(dst) as tmp:
-                shutil.copyfile(src, tmp)
-
-
-def reference_teacher(model_name: str, rec: dict, data: VPRData) -> torch.nn.Module:
-    """The full-precision twin of a reference record, rebuilt with its trained weights."""
-    if not rec.get("weights"):
-        raise TrialFailed(f"reference {rec['key']}: no stored weights to distil from")
-    model = build_model(model_name, split_config(model_name, rec["config"])[3], num_places=data.train.num_places)
-    model.load_state_dict(torch.load(rec["weights"], weights_only=True, map_location="cpu"))
-    return model.eval()
 
 
 def run_trial(
@@ -661,6 +231,26 @@ def run_trial(
 def rung_checkpoint_path(checkpoint_dir: str | Path, epoch: int) -> Path:
     """Where a trial's training state after ``epoch`` epochs lives: ``epoch_0004.pt``."""
     return Path(checkpoint_dir) / f"epoch_{int(epoch):04d}.pt"
+
+
+def load_rung_checkpoint(checkpoint_dir: str | Path, from_epoch: int, to_epoch: int) -> TrainCheckpoint:
+    """The training state a rung [from_epoch, to_epoch) resumes from, checked to be there,
+    readable and at from_epoch (TrialFailed, one line, when it is not)."""
+    path = rung_checkpoint_path(checkpoint_dir, from_epoch)
+    if not path.is_file():
+        raise TrialFailed(
+            f"rung [{from_epoch}, {to_epoch}): no training checkpoint at {path} to resume from_epoch={from_epoch} from"
+        )
+    try:
+        resume = load_checkpoint(path)
+    except ValueError as e:
+        raise TrialFailed(str(e)) from None
+    if resume.epoch != from_epoch:
+        raise TrialFailed(
+            f"rung [{from_epoch}, {to_epoch}): the checkpoint {path} is at "
+            f"epoch {resume.epoch}, not from_epoch={from_epoch}"
+        )
+    return resume
 
 
 def run_trial_rung(
@@ -703,32 +293,7 @@ def run_trial_rung(
     is missing, unreadable, at another epoch or made with other training settings, and
     for everything :func:`run_trial` fails on.
     """
-    config = {**fixed, **params}
-    epochs = int(config.get("epochs", TRAIN_DEFAULTS["epochs"]))
-    from_epoch, to_epoch = int(from_epoch), int(to_epoch)
-    if not 0 <= from_epoch < to_epoch <= epochs:
-        raise ValueError(
-            f"rung: need 0 <= from_epoch < to_epoch <= epochs; got from_epoch={from_epoch}, "
-            f"to_epoch={to_epoch}, epochs={epochs}"
-        )
-    resume = None
-    if from_epoch > 0:
-        path = rung_checkpoint_path(checkpoint_dir, from_epoch)
-        if not path.is_file():
-            raise TrialFailed(
-                f"rung [{from_epoch}, {to_epoch}): no training checkpoint at {path} "
-                f"to resume from_epoch={from_epoch} from"
-            )
-        try:
-            resume = load_checkpoint(path)
-        except ValueError as e:
-            raise TrialFailed(str(e)) from None
-        if resume.epoch != from_epoch:
-            raise TrialFailed(
-                f"rung [{from_epoch}, {to_epoch}): the checkpoint {path} is at "
-                f"epoch {resume.epoch}, not from_epoch={from_epoch}"
-            )
-    save_to = rung_checkpoint_path(checkpoint_dir, to_epoch) if to_epoch < epochs else None
+    rung = _plan_rung({**fixed, **params}, checkpoint_dir, int(from_epoch), int(to_epoch))
     out = _scored_trial(
         model_name,
         params,
@@ -741,16 +306,35 @@ def run_trial_rung(
         data_seed=data_seed,
         trial_dir=trial_dir,
         run_dir=run_dir,
-        rung=_Rung(to_epoch, resume, save_to),
+        rung=rung,
     )
-    before = 0.0 if resume is None else float(resume.stats["seconds"])
+    return _with_rung_figures(out, rung)
+
+
+def _with_rung_figures(out: dict, rung: _Rung) -> dict:
+    """A rung's figures: ``out`` with the rung's range, its own training time and its checkpoint."""
+    before = 0.0 if rung.resume is None else float(rung.resume.stats["seconds"])
     out.update(
-        rung_epoch=to_epoch,
-        rung_from_epoch=from_epoch,
+        rung_epoch=rung.stop,
+        rung_from_epoch=rung.start,
         rung_train_seconds=out["train_seconds"] - before,
-        checkpoint=None if save_to is None else str(save_to),
+        checkpoint=None if rung.save_to is None else str(rung.save_to),
     )
     return out
+
+
+def _plan_rung(config: dict, checkpoint_dir: str | Path, from_epoch: int, to_epoch: int) -> _Rung:
+    """Rung [from_epoch, to_epoch) of ``config``'s schedule: the range checked (ValueError),
+    the checkpoint it resumes from loaded, where its own goes (None at max fidelity)."""
+    epochs = int(config.get("epochs", TRAIN_DEFAULTS["epochs"]))
+    if not 0 <= from_epoch < to_epoch <= epochs:
+        raise ValueError(
+            f"rung: need 0 <= from_epoch < to_epoch <= epochs; got from_epoch={from_epoch}, "
+            f"to_epoch={to_epoch}, epochs={epochs}"
+        )
+    resume = load_rung_checkpoint(checkpoint_dir, from_epoch, to_epoch) if from_epoch > 0 else None
+    save_to = rung_checkpoint_path(checkpoint_dir, to_epoch) if to_epoch < epochs else None
+    return _Rung(to_epoch, resume, save_to, start=from_epoch)
 
 
 def _scored_trial(
@@ -798,45 +382,8 @@ def _scored_trial(
         teacher=teacher,
         **({} if rung is None else {"rung": rung}),
     )
-    r1 = out["recall@1"]
-    hits = out.pop("hits@1", None)
-    n_q = int(out["val_queries"])
-    out["mae"] = mae(r1, out["size_mib"])
-    out["mae_ci"] = list(mae_interval(int(round(r1 * n_q)), n_q, out["size_mib"])) if out["size_mib"] > 0 else None
-    out["mae_resolution"] = mae_resolution(n_q, out["size_mib"]) if out["size_mib"] > 0 else None
-    out["eta_m"] = eta_m(out["size_mib"], out["precision_at_recall"]["100"])
-    rm = ref["metrics"]
-    ref_hits = rm.get("hits@1")
-    noisy = bcr_floor == "noise" and hits is not None and ref_hits is not None and len(ref_hits) == len(hits)
-    mode = bcr_floor if bcr_floor != "noise" or noisy else "resolution"
-    b = bcr(
-        out["fp32_equivalent_mib"],
-        out["size_mib"],
-        rm["recall@1"],
-        r1,
-        eps=bcr_eps if mode == "paper" else None,
-        floor=mode,
-        hits_fp=np.asarray(ref_hits, bool) if noisy else None,
-        hits_bin=hits if noisy else None,
-        n_queries=n_q,
-        seed=seed,
-    )
+    score_trial(out, ref, bcr_eps=bcr_eps, bcr_floor=bcr_floor, seed=seed)
     out.update(
-        bcr=b.value,
-        bcr_raw_loss=b.raw_loss,
-        bcr_reduction=b.reduction,
-        bcr_not_worse_than_twin=b.not_worse_than_twin,
-        bcr_saturated=b.saturated,
-        bcr_floor=b.floor,
-        bcr_floor_mode=b.floor_mode,
-        bcr_loss_se=b.loss_se,
-        bcr_ci=None if b.ci is None else list(b.ci),
-        S_F=out["fp32_equivalent_mib"],
-        S_B=out["size_mib"],
-        R_F=rm["recall@1"],
-        R_F_ci=rm.get("recall@1_ci"),
-        R_B=r1,
-        reference=ref["key"],
         val_database=int(data.info.get("val_database", len(data.val.database))),
         raw_pixels_recall_at_1=raw_pixel_recall(data),
         train_images=int(len(data.train.images)),
@@ -846,28 +393,6 @@ def _scored_trial(
         seconds=time.perf_counter() - t_start,
     )
     return out
-
-
-def test_metrics(space: Space, trial_dir: str | Path) -> dict:
-    """Recall@N and PR figures of a trial's packed model on the TEST split.
-
-    The search only ever sees the validation split; this is run once, for the best
-    configuration, at the end of a run.
-    """
-    from ..vpr.size import load_packed
-
-    model, meta = load_packed(Path(trial_dir) / "model.vprs")
-    data = get_data(dict(space.data), meta.get("image_size", DATA_DEFAULTS["image_size"]), 0)
-    ev = {**EVAL_DEFAULTS, **meta.get("eval", {})}
-    cal = meta.get("calibration")
-    fitted = Fitted(
-        model,
-        TrainStats(0, 0, 0.0),
-        InputNorm.from_dict(meta.get("input_norm")),
-        None if cal is None else Calibration.from_dict(cal),
-    )
-    res = _evaluate(fitted, data.test, ev)
-    return {**retrieval_figures(res), "queries": int(len(data.test.queries)), "database": int(len(data.test.database))}
 
 
 class vpr_objective:  # noqa: N801 - used like a function: vpr_objective(space)
