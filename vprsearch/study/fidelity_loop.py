@@ -446,7 +446,36 @@ class FidelityLoop(RunFolder):
         assert j is not None and self.run_dir is not None  # a resume has both
         j.ensure_fidelity_tables()
         sched = self._scheduler()
-        snap = j.latest_fidelity_state()
+        next_id = self._load_fidelity_state(sched)
+        j.forget_unfinished_after(next_id)
+        dropped = j.drop_rungs_after(self._fid_reports)
+        for tid, t in sched.trials.items():
+            if t["config"] is not None:
+                self._fid_cands[tid] = Candidate.from_dict(t["config"])
+        rows = {r["number"]: r for r in j.trials()}
+        self._restore_rung_info(rows)
+        self._restore_trials(sched, rows)
+        self._fid_retry = sched.running_jobs()
+        for job in self._fid_retry:
+            if job.config is None:  # never attached (cannot be in a saved state)
+                sched.decline(job.trial_id, finished=False)
+        self._fid_retry = [job for job in self._fid_retry if job.config is not None]
+        j.log(
+            "resume",
+            {
+                "retries": [self._fid_cands[job.trial_id].id for job in self._fid_retry],
+                "next_id": next_id,
+                "rungs": self._fid_reports,
+                "dropped_rungs": dropped,
+            },
+        )
+        return None
+
+    def _load_fidelity_state(self, sched: Any) -> int:
+        """The newest saved loop state into the optimizer, the scheduler and the counters;
+        the optimizer's next trial number (0 without a state)."""
+        assert self.journal is not None and self.fidelity is not None
+        snap = self.journal.latest_fidelity_state()
         next_id = 0
         if snap is not None:
             st = snap[1]
@@ -457,19 +486,18 @@ class FidelityLoop(RunFolder):
             self._fid_reports = st["reports"]
             self._fid_told = {int(k): v for k, v in st["told"].items()}
             self._fid_failures = st.get("consecutive_failures", 0)
-        meta_budget = j.meta().get("budget", self.budget)
+        meta_budget = self.journal.meta().get("budget", self.budget)
         if self.budget > meta_budget and self.optimizer.budget is not None:
             # the study raises the optimizer's budget by the budget's rise after this;
             # here the rest of it, so that it rises by the rise in configurations
             rise = self.budget - meta_budget
             self.optimizer.budget += rise * self.fidelity.max_epochs // self.fidelity.min_epochs - rise
-        j.forget_unfinished_after(next_id)
-        dropped = j.drop_rungs_after(self._fid_reports)
-        for tid, t in sched.trials.items():
-            if t["config"] is not None:
-                self._fid_cands[tid] = Candidate.from_dict(t["config"])
-        rows = {r["number"]: r for r in j.trials()}
-        for r in j.rungs():
+        return next_id
+
+    def _restore_rung_info(self, rows: dict[int, dict]) -> None:
+        """Each trial's curve, seconds and last rung outcome, from the journal's rungs."""
+        assert self.journal is not None
+        for r in self.journal.rungs():
             info = self._fid_info.setdefault(
                 r["number"],
                 {
@@ -487,6 +515,11 @@ class FidelityLoop(RunFolder):
             if r["status"] == "ok":
                 info["curve"].append([r["epochs"], r["value"]])
                 info["metrics"] = r["metrics"]
+
+    def _restore_trials(self, sched: Any, rows: dict[int, dict]) -> None:
+        """The scheduler's ended trials into the study; journal rows set to what it says."""
+        j = self.journal
+        assert j is not None and self.run_dir is not None
         for tid, t in sorted(sched.trials.items()):
             c = self._fid_cands.get(tid)
             if c is None:
@@ -511,21 +544,6 @@ class FidelityLoop(RunFolder):
                     self._with_model.add(n)
             elif row is not None and row["status"] not in ("asked", "running"):
                 j.record_trial_state(self._fid_row(n, "running"), "restore", {"status": "running"})
-        self._fid_retry = sched.running_jobs()
-        for job in self._fid_retry:
-            if job.config is None:  # never attached (cannot be in a saved state)
-                sched.decline(job.trial_id, finished=False)
-        self._fid_retry = [job for job in self._fid_retry if job.config is not None]
-        j.log(
-            "resume",
-            {
-                "retries": [self._fid_cands[job.trial_id].id for job in self._fid_retry],
-                "next_id": next_id,
-                "rungs": self._fid_reports,
-                "dropped_rungs": dropped,
-            },
-        )
-        return None
 
     # ----------------------------------------------------------- leaderboard
     def leaderboard(self, finished: bool = False) -> dict:

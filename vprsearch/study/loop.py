@@ -85,11 +85,7 @@ class Study(FidelityLoop, RunFolder):
         deterministic: bool | None = None,
         trials_per_gpu: int = 1,
     ):
-        for problem in (count_error("budget", budget, numpy_ints=True), count_error("workers", workers)):
-            if problem:
-                raise ValueError(problem)
-        if trial_timeout is not None and trial_timeout <= 0:
-            raise ValueError(f"trial_timeout must be > 0 seconds, got {trial_timeout!r}")
+        _check_limits(budget, workers, trial_timeout)
         self.space = space
         self.budget = int(budget)
         self.seed = int(seed)
@@ -97,21 +93,14 @@ class Study(FidelityLoop, RunFolder):
         self.executor_kind = executor
         self.scheduler = scheduler
         self.threads_per_worker = threads_per_worker
-        # torch threads each task carries; an existing Dask scheduler's workers keep
-        # their own (threads_per_worker applies to the private cluster only)
+        # torch threads per task; an existing Dask scheduler's workers keep their own
         self._task_threads = None if executor == "dask" and scheduler else threads_per_worker
         # where trials run (None: nothing set, as before): checked before the run folder
+        runtime: dict[str, Any] = {"device": device, "precision": precision, "deterministic": deterministic}
         self.devices = plan_study_devices(
-            space,
-            executor=executor,
-            workers=workers,
-            scheduler=scheduler,
-            device=device,
-            precision=precision,
-            deterministic=deterministic,
-            trials_per_gpu=trials_per_gpu,
+            space, executor=executor, workers=workers, scheduler=scheduler, trials_per_gpu=trials_per_gpu, **runtime
         )
-        self._task_runtime = task_runtime(self.devices, device, precision, deterministic)
+        self._task_runtime = task_runtime(self.devices, **runtime)
         self.trial_timeout = trial_timeout
         self.max_failures = max_failures
         self.keep_models = parse_keep(keep_models)
@@ -124,8 +113,20 @@ class Study(FidelityLoop, RunFolder):
         self.callbacks = list(callbacks or [])
         self.objective = objective
         self._fidelity_init()  # the space's fidelity: a multi-fidelity run (fidelity_loop.py)
+        self._set_optimizer(optimizer, optimizer_options)
+        self._init_bookkeeping()
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        if self.run_dir is not None:
+            try:
+                self._open_run_dir(resume)
+            except BaseException:
+                self.close()
+                raise
+
+    def _set_optimizer(self, optimizer: str | Optimizer, options: dict[str, Any] | None) -> None:
+        """The optimizer: made from its name (with the study's seed and budget) or given."""
         self.optimizer_name = optimizer.name if isinstance(optimizer, Optimizer) else optimizer
-        self.optimizer_options = dict(optimizer_options or {})
+        self.optimizer_options = dict(options or {})
         if isinstance(optimizer, Optimizer):
             self.optimizer = optimizer
             self.optimizer_options = {
@@ -133,8 +134,12 @@ class Study(FidelityLoop, RunFolder):
             }
         else:
             self.optimizer = make_optimizer(
-                optimizer, space, seed=self.seed, budget=self._optimizer_budget(), **self.optimizer_options
+                optimizer, self.space, seed=self.seed, budget=self._optimizer_budget(), **self.optimizer_options
             )
+
+    def _init_bookkeeping(self) -> None:
+        """The loop's records and counters, empty; what every task carries, worked out once."""
+        space = self.space
         self.score_key = space.objective.get("score", "value")
         self.sign = -1.0 if space.direction == "maximize" else 1.0
         self.trials: dict[int, Trial] = {}
@@ -144,16 +149,13 @@ class Study(FidelityLoop, RunFolder):
         self._n_repeats = 0
         self._seeds: dict[int, int] = {}  # trial number -> seed, from ask to finish
         self._seed_table = TrialSeeds(self.seed)
-        # what every task carries, worked out once: the space dict, its fingerprint and
-        # which keyword arguments a custom objective takes
+        # the space dict, its fingerprint and which keyword arguments a custom objective takes
         self._space_dict = space.to_dict()
         self._fingerprint = space.fingerprint()
-        self._objective_accepts = (
-            None if objective is None else (accepts(objective, "seed"), accepts(objective, "trial_dir"))
-        )
+        obj = self.objective
+        self._objective_accepts = None if obj is None else (accepts(obj, "seed"), accepts(obj, "trial_dir"))
         self.wall_seconds = 0.0
         self.stop_reason: str | None = None
-        self.run_dir = Path(run_dir) if run_dir is not None else None
         self.journal = None
         self._retries: list[dict] = []
         self._last_board = 0.0
@@ -167,12 +169,6 @@ class Study(FidelityLoop, RunFolder):
         self._last_trial_seconds = math.inf  # the last finished trial's seconds (inf: none yet)
         self._lock: Any = None  # the open driver.lock while we drive
         self.budget_extended_from: int | None = None  # a resume that raised the budget
-        if self.run_dir is not None:
-            try:
-                self._open_run_dir(resume)
-            except BaseException:
-                self.close()
-                raise
 
     # ------------------------------------------------------------ counters
     @property
@@ -499,6 +495,15 @@ class Study(FidelityLoop, RunFolder):
             return float(out), {}
         except (TypeError, ValueError):
             raise _Failed(f"objective returned {type(out).__name__}, not a number or a dict") from None
+
+
+def _check_limits(budget: Any, workers: Any, trial_timeout: float | None) -> None:
+    """The study's counts and time-out, checked before anything is made."""
+    for problem in (count_error("budget", budget, numpy_ints=True), count_error("workers", workers)):
+        if problem:
+            raise ValueError(problem)
+    if trial_timeout is not None and trial_timeout <= 0:
+        raise ValueError(f"trial_timeout must be > 0 seconds, got {trial_timeout!r}")
 
 
 class _Failed(VprsearchError):
