@@ -216,3 +216,17 @@ def test_resumed_run_gives_the_uninterrupted_leaderboard(tmp_path):
     assert rows(resumed) == rows(whole)
     assert [t.get("repeats") for t in resumed["trials"]] == [t.get("repeats") for t in whole["trials"]]
     assert resumed["best"]["number"] == whole["best"]["number"]
+
+
+def test_a_space_with_repeats_and_a_fidelity_scheduler_is_refused_before_anything_runs():
+    raw = {
+        "name": "r",
+        "objective": {"function": "sphere", "repeats": 2},
+        "fixed": {"epochs": 8},
+        "params": {"x": {"type": "float", "low": 0, "high": 1}},
+        "fidelity": {"scheduler": "asha", "min_epochs": 1, "max_epochs": 8},
+    }
+    with pytest.raises(SpaceError, match=r"f\.yaml: objective\.repeats: is not supported with a fidelity scheduler"):
+        Space.from_dict(raw, source="f.yaml")
+    raw["fidelity"]["scheduler"] = "none"  # the plain loop: allowed
+    assert Space.from_dict(raw, source="f.yaml").objective["repeats"] == 2

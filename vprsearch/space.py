@@ -417,6 +417,13 @@ class Space:
         if not isinstance(description, str):
             raise SpaceError(source, "description", "must be a string")
         fidelity = _parse_fidelity(source, raw.get("fidelity"), params)
+        if fidelity is not None and fidelity.scheduler != "none" and objective.get("repeats", 1) > 1:
+            raise SpaceError(
+                source,
+                "objective.repeats",
+                "is not supported with a fidelity scheduler (a promotion resumes one checkpoint, "
+                "not N of them); drop one of the two",
+            )
         return cls(
             name=name,
             params=params,
