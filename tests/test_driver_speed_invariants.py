@@ -358,3 +358,67 @@ def test_the_journal_ends_with_the_state_of_the_last_tell_after_cheap_trials(tmp
     fresh = make_optimizer("roa", space, seed=2, budget=300)
     fresh.load_state_dict(state)
     assert fresh.state_dict() == study.optimizer.state_dict()
+
+
+def _json_clean_reference(obj, unknown="raise"):
+    """json_clean as it was written before its type dispatch: isinstance in order."""
+    from pathlib import Path
+
+    if isinstance(obj, dict):
+        return {str(k): _json_clean_reference(v, unknown) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_clean_reference(v, unknown) for v in obj]
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    if callable(getattr(obj, "tolist", None)):
+        return _json_clean_reference(obj.tolist(), unknown)
+    return obj
+
+
+def test_json_clean_fast_paths_give_the_general_paths_values_and_types():
+    from pathlib import Path
+
+    from vprsearch.fileio import json_clean
+
+    leaves = [1, -0.0, 1.5, math.nan, -math.inf, True, None, "s", np.float32(2.5), np.int64(3), np.bool_(True)]
+    leaves += [np.array([1.0, np.nan]), Path("/a"), (1, 2.0)]
+    rng = random.Random(0)
+
+    def tree(depth: int = 0):
+        if depth > 3 or rng.random() < 0.4:
+            return rng.choice(leaves)
+        if rng.random() < 0.5:
+            return {rng.choice(["a", 1, 2.5, True]): tree(depth + 1) for _ in range(3)}
+        return [tree(depth + 1) for _ in range(3)]
+
+    def typed(o):  # the value with every type spelled out, to compare exactly
+        if isinstance(o, dict):
+            return {k: typed(v) for k, v in o.items()}
+        if isinstance(o, list):
+            return [typed(v) for v in o]
+        return (type(o).__name__, repr(o))
+
+    for _ in range(2000):
+        o = tree()
+        assert typed(json_clean(o, unknown="keep")) == typed(_json_clean_reference(o))
+
+
+def test_the_leaderboard_text_parses_to_what_indented_json_gives(tmp_path):
+    import json
+
+    from vprsearch.leaderboard import read_leaderboard
+    from vprsearch.study import Study
+
+    space = Space.from_yaml("search_spaces/functions/rastrigin.yaml")
+    run = tmp_path / "run"
+    Study(space, optimizer="random", budget=30, seed=1, objective=lambda p: p["x0"], run_dir=run, plots=False).run()
+    text = (run / "leaderboard.json").read_text()
+    board = json.loads(text)
+    assert text.startswith('{\n "schema_version": 1') and text.count("\n  {") == len(board["trials"]) == 30
+    assert json.loads(json.dumps(board, indent=1)) == board == read_leaderboard(run)

@@ -64,13 +64,31 @@ def json_clean(obj: Any, *, unknown: str = "raise") -> Any:
     """Strict-JSON copy of ``obj``: NaN/inf -> None, numpy values -> Python, Path -> str.
 
     Dict keys become strings, tuples lists. ``unknown``: what to do with any other
-    type: ``"raise"`` (TypeError) or ``"keep"`` (left as it is).
+    type: ``"raise"`` (TypeError) or ``"keep"`` (left as it is). The exact built-in
+    types are dispatched first (a leaderboard holds hundreds of thousands of them);
+    subclasses and everything else take the general path.
     """
+    t = type(obj)
+    if t is str or t is bool or obj is None:
+        return obj
+    if t is float:
+        return obj if math.isfinite(obj) else None
+    if t is int:
+        return obj
+    if t is dict:
+        return {(k if type(k) is str else str(k)): json_clean(v, unknown=unknown) for k, v in obj.items()}
+    if t is list:
+        return [json_clean(v, unknown=unknown) for v in obj]
+    return _json_clean_other(obj, unknown)
+
+
+def _json_clean_other(obj: Any, unknown: str) -> Any:
+    """:func:`json_clean` for subclasses of the built-in types and everything else."""
     if isinstance(obj, dict):
         return {str(k): json_clean(v, unknown=unknown) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [json_clean(v, unknown=unknown) for v in obj]
-    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+    if isinstance(obj, bool) or isinstance(obj, str):
         return obj
     if isinstance(obj, int):
         return int(obj)

@@ -588,9 +588,28 @@ def write_leaderboard(leaderboard: dict, path: str | Path) -> Path:
     usually).
     """
     path = Path(path)
-    text = json.dumps(json_clean(leaderboard), indent=1, allow_nan=False)
-    atomic_write_text(path, text + "\n")
+    atomic_write_text(path, leaderboard_text(json_clean(leaderboard)))
     return path
+
+
+def leaderboard_text(lb: dict) -> str:
+    """The file's text: the blocks indented by 1 as before, each trial on one line.
+
+    ``json.dumps(indent=...)`` takes json's pure-Python encoder, ~10x slower than
+    its C one; a trial on a line of its own is the C encoder's work and still reads
+    (and greps) one trial at a time, so a 100 000-trial leaderboard is written in
+    seconds. The text parses to the same object as ``json.dumps(lb, indent=1)``.
+    """
+    parts = []
+    for key, value in lb.items():
+        name = json.dumps(key)
+        if key == "trials" and isinstance(value, list) and value:
+            rows = ",\n".join("  " + json.dumps(t, allow_nan=False) for t in value)
+            parts.append(f" {name}: [\n{rows}\n ]")
+        else:
+            block = json.dumps(value, indent=1, allow_nan=False).replace("\n", "\n ")
+            parts.append(f" {name}: {block}")
+    return "{\n" + ",\n".join(parts) + "\n}\n"
 
 
 def read_leaderboard(path: str | Path, check: bool = True) -> dict:
