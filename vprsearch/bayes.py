@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -154,13 +154,7 @@ def best_pair(
     Returns P(A better by more than ROPE), P(practically equal), P(B better), the
     posterior mean and 95 % HDI of the sign-adjusted difference ``d``, and diagnostics.
     """
-    if direction not in ("minimize", "maximize"):
-        raise ValueError(f"direction must be 'minimize' or 'maximize', got {direction!r}")
-    if not (isinstance(rope, (int, float)) and math.isfinite(rope) and rope >= 0):
-        raise ValueError(f"rope must be a finite number >= 0, got {rope!r}")
-    ya, yb = np.asarray(y_a, dtype=float), np.asarray(y_b, dtype=float)
-    if ya.size < 1 or yb.size < 1 or not (np.isfinite(ya).all() and np.isfinite(yb).all()):
-        raise ValueError(f"BEST needs at least one finite score per group, got {ya.size} and {yb.size}")
+    ya, yb = _best_inputs(y_a, y_b, direction, rope)
     sign = 1.0 if direction == "maximize" else -1.0
     pooled = np.concatenate([ya, yb])
     m = float(pooled.mean())
@@ -178,7 +172,44 @@ def best_pair(
             "diagnostics": None,
             "note": "all scores identical: difference is 0",
         }
-    lo_s, hi_s = math.log(s / 1000), math.log(s * 1000)
+    p0 = _best_start(ya, yb, s, np.random.default_rng(settings.seed), settings.walkers)
+    chain, diag = run_emcee(_best_log_prob(ya, yb, m, s), p0, settings)
+    d = sign * (chain[:, 0] - chain[:, 1])
+    return {
+        **base,
+        "p_a_better": float(np.mean(d > rope)),
+        "p_equal": float(np.mean(np.abs(d) <= rope)),
+        "p_b_better": float(np.mean(d < -rope)),
+        "diff_mean": float(d.mean()),
+        "diff_hdi95": hdi(d),
+        "diagnostics": diag,
+        "note": None,
+    }
+
+
+def _best_inputs(
+    y_a: Sequence[float], y_b: Sequence[float], direction: str, rope: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The two groups as float arrays; ValueError for a bad direction, ROPE or group."""
+    if direction not in ("minimize", "maximize"):
+        raise ValueError(f"direction must be 'minimize' or 'maximize', got {direction!r}")
+    if not (isinstance(rope, (int, float)) and math.isfinite(rope) and rope >= 0):
+        raise ValueError(f"rope must be a finite number >= 0, got {rope!r}")
+    ya, yb = np.asarray(y_a, dtype=float), np.asarray(y_b, dtype=float)
+    if ya.size < 1 or yb.size < 1 or not (np.isfinite(ya).all() and np.isfinite(yb).all()):
+        raise ValueError(f"BEST needs at least one finite score per group, got {ya.size} and {yb.size}")
+    return ya, yb
+
+
+def _log_sigma_bounds(s: float) -> tuple[float, float]:
+    """log of sigma's uniform prior's bounds, U(S / 1000, 1000 S)."""
+    return math.log(s / 1000), math.log(s * 1000)
+
+
+def _best_log_prob(ya: np.ndarray, yb: np.ndarray, m: float, s: float) -> Callable[[np.ndarray], np.ndarray]:
+    """BEST's log posterior (module doc) over walkers p [W, 5] = (mu_a, mu_b, log sigma_a,
+    log sigma_b, log(nu - 1)), up to a constant; -inf outside the priors' support."""
+    lo_s, hi_s = _log_sigma_bounds(s)
     mu_sd = 1000 * s
 
     def log_prob(p: np.ndarray) -> np.ndarray:  # p [W, 5]
@@ -197,8 +228,13 @@ def best_pair(
         lp = lp + _t_logpdf(ya, mu_a, np.exp(ls_a_c), nu) + _t_logpdf(yb, mu_b, np.exp(ls_b_c), nu)
         return np.where(inside & (np.abs(lnu) < 20), lp, -np.inf)
 
-    rng = np.random.default_rng(settings.seed)
-    # Start near the data (the vague priors do not help an initial guess).
+    return log_prob
+
+
+def _best_start(ya: np.ndarray, yb: np.ndarray, s: float, rng: np.random.Generator, walkers: int) -> np.ndarray:
+    """Initial walkers [walkers, 5], a small ball near the data (the vague priors do not
+    help an initial guess); ``s`` is the pooled sd."""
+    lo_s, hi_s = _log_sigma_bounds(s)
     sd_a = float(ya.std(ddof=1)) if ya.size > 1 else s
     sd_b = float(yb.std(ddof=1)) if yb.size > 1 else s
     centre = np.array(
@@ -211,19 +247,7 @@ def best_pair(
         ]
     )
     scale = np.array([s / math.sqrt(ya.size), s / math.sqrt(yb.size), 0.3, 0.3, 0.5]) * 0.1
-    p0 = centre + scale * rng.standard_normal((settings.walkers, 5))
-    chain, diag = run_emcee(log_prob, p0, settings)
-    d = sign * (chain[:, 0] - chain[:, 1])
-    return {
-        **base,
-        "p_a_better": float(np.mean(d > rope)),
-        "p_equal": float(np.mean(np.abs(d) <= rope)),
-        "p_b_better": float(np.mean(d < -rope)),
-        "diff_mean": float(d.mean()),
-        "diff_hdi95": hdi(d),
-        "diagnostics": diag,
-        "note": None,
-    }
+    return centre + scale * rng.standard_normal((walkers, 5))
 
 
 # ---------------------------------------------------------- Plackett-Luce
