@@ -32,6 +32,7 @@ Written to ``<run_dir>/plots/`` (or ``out_dir``):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -116,77 +117,116 @@ def pareto_front(size: np.ndarray, recall: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------- (1) scores
-def plot_scores(lb: dict, path: Path) -> Path:
-    """Score and best-so-far against trial number and against cumulative compute seconds."""
+@dataclass
+class _ScoreSeries:
+    """What the score plot draws, one entry per trial (number order, running trials left out)."""
+
+    numbers: np.ndarray  # [n] trial numbers
+    seconds: np.ndarray  # [n] cumulative compute seconds
+    values: np.ndarray  # [n] scores, NaN where not ok
+    bsf: np.ndarray  # [n] best so far
+    ok: np.ndarray  # [n] bool: has a score
+    failed: np.ndarray  # [n] bool: failed / timeout / pruned
+    repeat: np.ndarray  # [n] bool: a repeat of an earlier trial
+    saturated: np.ndarray  # [n] bool: saturated BCR (drawn hollow)
+    has_ci: np.ndarray  # [n] bool: scored, with a 95 % interval
+    yerr: np.ndarray  # [2, n] error-bar lengths
+    ylim: tuple[float, float]
+
+
+def _score_series(lb: dict) -> _ScoreSeries:
+    """The arrays of :func:`plot_scores` from the leaderboard ``lb``."""
     run = lb["run"]
     trials = [t for t in _by_number(lb) if t["status"] != "running"]
-    numbers = np.array([t["number"] for t in trials], dtype=float)
     values = np.array(
         [np.nan if t["status"] != "ok" or _finite(t["value"]) is None else float(t["value"]) for t in trials]
     )
-    seconds = np.cumsum([_finite(t["seconds"]) or 0.0 for t in trials])
-    bsf = best_so_far(values, run["direction"])
-    failed = np.array([t["status"] != "ok" for t in trials], dtype=bool)
-    repeat = np.array([t["repeat_of"] is not None for t in trials], dtype=bool)
-    fig, axes = _new_figure(11, 4, ncols=2)
     ok = ~np.isnan(values)
+    intervals = [_interval(t.get("metrics"), run["score"]) for t in trials]
+    has_ci = np.array([ci is not None for ci in intervals], dtype=bool) & ok
+    return _ScoreSeries(
+        numbers=np.array([t["number"] for t in trials], dtype=float),
+        seconds=np.cumsum([_finite(t["seconds"]) or 0.0 for t in trials]),
+        values=values,
+        bsf=best_so_far(values, run["direction"]),
+        ok=ok,
+        failed=np.array([t["status"] != "ok" for t in trials], dtype=bool),
+        repeat=np.array([t["repeat_of"] is not None for t in trials], dtype=bool),
+        saturated=np.array([run["score"] == "bcr" and _saturated(t.get("metrics")) for t in trials], dtype=bool),
+        has_ci=has_ci,
+        yerr=error_bars(values, intervals),
+        ylim=_score_ylim(values, ok, intervals, has_ci),
+    )
+
+
+def _score_ylim(
+    values: np.ndarray, ok: np.ndarray, intervals: list[tuple[float, float] | None], has_ci: np.ndarray
+) -> tuple[float, float]:
+    """The y range: the scores with 5 % padding (twice below, where the failed crosses sit),
+    widened to hold the interval ends; (0, 1) without any score."""
     if ok.any():
         lo, hi = np.nanmin(values), np.nanmax(values)
         pad = 0.05 * (hi - lo) if hi > lo else max(abs(hi) * 0.05, 1e-3)
         ylim = (lo - 2 * pad, hi + pad)
     else:
         ylim = (0.0, 1.0)
-    intervals = [_interval(t.get("metrics"), run["score"]) for t in trials]
-    has_ci = np.array([ci is not None for ci in intervals], dtype=bool) & ok
     if has_ci.any():  # the interval ends belong on the plot too
         ends = [e for ci, keep in zip(intervals, has_ci) if keep for e in ci]
         lo, hi = min(ylim[0], min(ends)), max(ylim[1], max(ends))
         pad = 0.05 * (hi - lo) if hi > lo else 1e-3
         ylim = (lo - pad, hi + pad)
-    yerr = error_bars(values, intervals)
-    saturated = np.array([run["score"] == "bcr" and _saturated(t.get("metrics")) for t in trials], dtype=bool)
-    for ax, xs, xlabel in ((axes[0], numbers, "trial number"), (axes[1], seconds, "cumulative compute seconds")):
-        orig = ok & ~repeat
-        if has_ci.any():
-            ax.errorbar(
-                xs[has_ci],
-                values[has_ci],
-                yerr=yerr[:, has_ci],
-                fmt="none",
-                ecolor="tab:blue",
-                alpha=0.4,
-                elinewidth=1,
-                capsize=2,
-                label="95 % interval",
-            )
-        ax.scatter(xs[orig & ~saturated], values[orig & ~saturated], s=14, color="tab:blue", label="trial")
-        if (orig & saturated).any():
-            ax.scatter(
-                xs[orig & saturated],
-                values[orig & saturated],
-                s=18,
-                facecolors="none",
-                edgecolors="tab:green",
-                label="saturated BCR",
-            )
-        if (ok & repeat).any():
-            ax.scatter(
-                xs[ok & repeat], values[ok & repeat], s=14, facecolors="none", edgecolors="tab:blue", label="repeat"
-            )
-        ax.step(xs, bsf, where="post", color="tab:orange", label="best so far")
-        if failed.any():
-            ax.scatter(
-                xs[failed],
-                np.full(failed.sum(), ylim[0] + 0.02 * (ylim[1] - ylim[0])),
-                marker="x",
-                color="tab:red",
-                s=18,
-                label="failed/timeout/pruned",
-            )
-        ax.set_ylim(*ylim)
-        ax.set_xlabel(xlabel)
-        ax.set_ylabel(f"{run['score']} ({run['direction']})")
-        ax.grid(alpha=0.3)
+    return ylim
+
+
+def _draw_score_panel(ax: Any, xs: np.ndarray, xlabel: str, s: _ScoreSeries, run: dict) -> None:
+    """One panel of the score plot: intervals, trials, repeats, best so far, failures."""
+    orig = s.ok & ~s.repeat
+    if s.has_ci.any():
+        ax.errorbar(
+            xs[s.has_ci],
+            s.values[s.has_ci],
+            yerr=s.yerr[:, s.has_ci],
+            fmt="none",
+            ecolor="tab:blue",
+            alpha=0.4,
+            elinewidth=1,
+            capsize=2,
+            label="95 % interval",
+        )
+    plain, hollow = orig & ~s.saturated, orig & s.saturated
+    ax.scatter(xs[plain], s.values[plain], s=14, color="tab:blue", label="trial")
+    if hollow.any():
+        ax.scatter(xs[hollow], s.values[hollow], s=18, facecolors="none", edgecolors="tab:green", label="saturated BCR")
+    again = s.ok & s.repeat
+    if again.any():
+        ax.scatter(xs[again], s.values[again], s=14, facecolors="none", edgecolors="tab:blue", label="repeat")
+    ax.step(xs, s.bsf, where="post", color="tab:orange", label="best so far")
+    lo, hi = s.ylim
+    if s.failed.any():
+        ax.scatter(
+            xs[s.failed],
+            np.full(s.failed.sum(), lo + 0.02 * (hi - lo)),
+            marker="x",
+            color="tab:red",
+            s=18,
+            label="failed/timeout/pruned",
+        )
+    ax.set_ylim(lo, hi)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(f"{run['score']} ({run['direction']})")
+    ax.grid(alpha=0.3)
+
+
+def plot_scores(lb: dict, path: Path) -> Path:
+    """Score and best-so-far against trial number and against cumulative compute seconds."""
+    run = lb["run"]
+    series = _score_series(lb)
+    fig, axes = _new_figure(11, 4, ncols=2)
+    for ax, xs, xlabel in (
+        (axes[0], series.numbers, "trial number"),
+        (axes[1], series.seconds, "cumulative compute seconds"),
+    ):
+        _draw_score_panel(ax, xs, xlabel, series, run)
     axes[0].legend(fontsize=8, loc="best")
     fig.suptitle(f"{run['name']}: {run['optimizer']['name']}")
     return _save(fig, path)
