@@ -358,34 +358,22 @@ class Journal:
                 )
         return rows
 
-    def trials(self) -> list[dict[str, Any]]:
-        """Every trial, in number order, as <trial> dicts (status 'asked' shown as 'running')."""
-        cols = (
-            "number",
-            "params",
-            "x",
-            "seed",
-            "status",
-            "value",
-            "loss",
-            "metrics",
-            "seconds",
-            "repeat_of",
-            "retry_of",
-            "attempts",
-            "reason",
-            "worker",
-            "started",
-            "finished",
-            "config_key",
-            "candidate",
-        )
+    def trials(self, candidates: bool = True) -> list[dict[str, Any]]:
+        """Every trial, in number order, as <trial> dicts (status 'asked' shown as 'running').
+
+        ``candidates=False`` leaves the ``candidate`` column out (the leaderboard does
+        not need it). params, x and metrics come as one JSON array a row, built by
+        SQLite, so a row costs one ``json.loads`` instead of three.
+        """
+        cols = _TRIAL_ROW_COLUMNS + (("candidate",) if candidates else ())
+        blob = "'[' || params || ',' || x || ',' || COALESCE(NULLIF(metrics, ''), '{}') || ']'"
         out = []
-        for row in self._read(f"SELECT {', '.join(cols)} FROM trials ORDER BY number"):
+        loads = json.loads
+        for row in self._read(f"SELECT {', '.join(cols)}, {blob} FROM trials ORDER BY number"):
             d = dict(zip(cols, row))
-            for k in ("params", "x", "candidate"):
-                d[k] = json.loads(d[k])
-            d["metrics"] = json.loads(d["metrics"]) if d["metrics"] else {}
+            d["params"], d["x"], d["metrics"] = loads(row[-1])
+            if candidates:
+                d["candidate"] = loads(d["candidate"])
             out.append(d)
         return out
 
@@ -598,6 +586,23 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     return meta
 
 
+# Journal.trials' plain columns (params, x and metrics are decoded from one array)
+_TRIAL_ROW_COLUMNS = (
+    "number",
+    "seed",
+    "status",
+    "value",
+    "loss",
+    "seconds",
+    "repeat_of",
+    "retry_of",
+    "attempts",
+    "reason",
+    "worker",
+    "started",
+    "finished",
+    "config_key",
+)
 _CANDIDATE_KEYS = frozenset(("x", "params", "id", "tag"))  # Candidate.to_dict()
 _FINISH_KEYS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of", "retry_of", "reason", "worker")
 

@@ -421,7 +421,7 @@ class RunFolder:
         from ..leaderboard import build_leaderboard
 
         if self.journal is not None:
-            rows = self.journal.trials()
+            rows = self.journal.trials(candidates=False)
             meta = self.journal.meta()
             started = meta.get("started")
         else:
