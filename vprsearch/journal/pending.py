@@ -20,7 +20,7 @@ import sqlite3
 import time
 from typing import Any
 
-from .errors import VprsearchError
+from ..errors import VprsearchError
 
 __all__ = ["MissingRow", "PendingTrials", "TRIAL_COLUMNS"]
 
@@ -98,7 +98,7 @@ class PendingTrials:
     def finish(self, t: dict[str, Any], metrics: str) -> None:
         """``t``: the cleaned finish fields (as :meth:`Journal.record_finish` takes them)."""
         now = time.time()
-        values = (t["status"], t.get("value"), t.get("loss"), metrics, t.get("seconds", 0.0))
+        values: tuple[Any, ...] = (t["status"], t.get("value"), t.get("loss"), metrics, t.get("seconds", 0.0))
         values += (t.get("repeat_of"), t.get("retry_of"), t.get("reason"))
         row = self.rows.get(t["number"])
         if row is None:
