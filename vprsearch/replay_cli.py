@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 from .replay import _specs, check_specs, parse_pair, run_replay
@@ -44,13 +45,10 @@ def replay_main(
     pair_list = None if pairs is None else [parse_pair(p) for p in pairs]
     rep = replay_report(tab, specs, seeds=seeds, budget=budget, rope=rope, pairs=pair_list)
     outp = Path(out)
-    outp.mkdir(parents=True, exist_ok=True)
-    (outp / "replay.json").write_text(json.dumps(rep, indent=1, allow_nan=False) + "\n")
-    md = to_markdown(rep)
-    (outp / "replay.md").write_text(md)
+    text, md = _write_report(outp, "replay", rep, to_markdown)
     if runs:
         run_replay(tab, specs, seeds, budget, outp / "runs")
-    print(json.dumps(rep, indent=1, allow_nan=False) if as_json else md)
+    print(text if as_json else md)
     print(f"written to {outp}/")
     return 0
 
@@ -102,31 +100,12 @@ def fidelity_replay_main(
     ``budget``: epochs per replay run (default: configurations x max_epochs).
     """
     from .fidelity import FidelitySpec
-    from .fidelity_report import DEFAULT_OPTIMIZERS, fidelity_report, to_markdown
-    from .optimizers.base import get_optimizer
+    from .fidelity_report import fidelity_report, to_markdown
 
-    if eta is not None and eta < 2:
-        raise ValueError(f"--eta {eta}: must be an integer >= 2")
-    if min_epochs is not None and min_epochs < 1:
-        raise ValueError(f"--min-epochs {min_epochs}: must be an integer >= 1")
-    if min_epochs is not None and max_epochs is not None and min_epochs > max_epochs:
-        raise ValueError(f"--min-epochs {min_epochs} must be <= --max-epochs {max_epochs}")
-    names = list(optimizers or DEFAULT_OPTIMIZERS)
-    for n in names:
-        if "@" in n:
-            raise ValueError(f"--optimizers {n!r}: replay --fidelity takes plain optimizer names (no @options)")
-        get_optimizer(n)  # an unknown name: OptimizerError, one line
-    if len(set(names)) != len(names):
-        raise ValueError(f"--optimizers: a name is given twice in {names}")
+    _check_rung_flags(eta, min_epochs, max_epochs)
+    names = _plain_optimizer_names(optimizers)
     tab = load_curve_table(table)
-    hi = tab.epochs if max_epochs is None else max_epochs
-    lo = 1 if min_epochs is None else min_epochs
-    if hi > tab.epochs:
-        raise ValueError(f"--max-epochs {hi} exceeds the table's curves ({tab.epochs} epochs)")
-    if lo > hi:
-        raise ValueError(
-            f"--min-epochs {lo} must be <= max_epochs {hi} (the table's curve length; or give --max-epochs)"
-        )
+    lo, hi = _epoch_bounds(tab.epochs, min_epochs, max_epochs)
     spec = FidelitySpec.from_dict(
         {"scheduler": fidelity, "min_epochs": lo, "max_epochs": hi, "eta": 3 if eta is None else eta},
         source="--fidelity",
@@ -145,14 +124,59 @@ def fidelity_replay_main(
     if out is None:
         out = f"runs/replay-fidelity-{tab.space.name}-{fidelity}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
     outp = Path(out)
-    outp.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(rep, indent=1, allow_nan=False)
-    (outp / "fidelity_replay.json").write_text(text + "\n")
-    md = to_markdown(rep)
-    (outp / "fidelity_replay.md").write_text(md)
+    text, md = _write_report(outp, "fidelity_replay", rep, to_markdown)
     print(text if as_json else md)
     print(f"written to {outp}/")
     return 0
+
+
+def _check_rung_flags(eta: int | None, min_epochs: int | None, max_epochs: int | None) -> None:
+    """ValueError (one line, naming the flag) for --eta < 2, --min-epochs < 1 or above --max-epochs."""
+    if eta is not None and eta < 2:
+        raise ValueError(f"--eta {eta}: must be an integer >= 2")
+    if min_epochs is not None and min_epochs < 1:
+        raise ValueError(f"--min-epochs {min_epochs}: must be an integer >= 1")
+    if min_epochs is not None and max_epochs is not None and min_epochs > max_epochs:
+        raise ValueError(f"--min-epochs {min_epochs} must be <= --max-epochs {max_epochs}")
+
+
+def _plain_optimizer_names(optimizers: list[str] | None) -> list[str]:
+    """The --optimizers of replay --fidelity (default: the report's), each a known plain name, none twice."""
+    from .fidelity_report import DEFAULT_OPTIMIZERS
+    from .optimizers.base import get_optimizer
+
+    names = list(optimizers or DEFAULT_OPTIMIZERS)
+    for n in names:
+        if "@" in n:
+            raise ValueError(f"--optimizers {n!r}: replay --fidelity takes plain optimizer names (no @options)")
+        get_optimizer(n)  # an unknown name: OptimizerError, one line
+    if len(set(names)) != len(names):
+        raise ValueError(f"--optimizers: a name is given twice in {names}")
+    return names
+
+
+def _epoch_bounds(epochs: int, min_epochs: int | None, max_epochs: int | None) -> tuple[int, int]:
+    """(min_epochs, max_epochs) of the replayed scheduler: default 1 and the table's curve length."""
+    hi = epochs if max_epochs is None else max_epochs
+    lo = 1 if min_epochs is None else min_epochs
+    if hi > epochs:
+        raise ValueError(f"--max-epochs {hi} exceeds the table's curves ({epochs} epochs)")
+    if lo > hi:
+        raise ValueError(
+            f"--min-epochs {lo} must be <= max_epochs {hi} (the table's curve length; or give --max-epochs)"
+        )
+    return lo, hi
+
+
+def _write_report(outp: Path, stem: str, rep: dict, markdown: Callable[[dict], str]) -> tuple[str, str]:
+    """Write ``<outp>/<stem>.json`` (strict JSON), then ``<stem>.md`` (``markdown(rep)``);
+    return both texts."""
+    outp.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(rep, indent=1, allow_nan=False)
+    (outp / f"{stem}.json").write_text(text + "\n")
+    md = markdown(rep)
+    (outp / f"{stem}.md").write_text(md)
+    return text, md
 
 
 def _git_commit() -> str | None:
