@@ -1,4 +1,4 @@
-"""Replay lookup tables: every grid point of a space with one or more seeded results.
+"""Replay lookup tables: every grid point of a space with one or more seeded results (the file).
 
 A table maps every grid point of a space (``Space.grid_levels()``, full factorial) to a
 :class:`ConfigEntry`: the configuration and its seeded results (:class:`SeedEntry`),
@@ -29,14 +29,8 @@ the config index (and seed index) and the field. **Version 1** files (``entries`
 config; their fingerprint may be the one computed before the fingerprint covered the
 parameter order (the stored space's key order is the order).
 
-**Noise** (:meth:`Table.noise`): per config the mean, the seed SD (``ddof=1``) and the
-standard error ``SD / sqrt(n)``; the *pooled seed SD* ``sqrt(sum (n_c - 1) s_c^2 /
-sum (n_c - 1))`` over configs with two or more seeds. **Within noise of the best**
-(:meth:`Table.target`): ``best`` = the config with the best mean; tolerance ``tol`` =
-the best config's standard error when it has two or more seeds, else the pooled seed
-SD (the noise of one draw), else 0 (a table with one seed everywhere claims no noise).
-A config is within noise when its regret ``s (mean_best - mean_c)`` (``s = +1`` for
-``maximize``, ``-1`` for ``minimize``) is ``<= tol``.
+The table in memory (:class:`Table`, its noise and "within noise of the best"):
+:mod:`vprsearch.replay_table_model`, re-exported here.
 
 Sources of a table: a file as above (a bare ``NAME`` is ``search_spaces/tables/NAME.json``)
 or finished run folders (:mod:`vprsearch.replay_build`, which writes version-2 files).
@@ -48,205 +42,16 @@ import hashlib
 import itertools
 import json
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from .replay_table_model import TABLE_FORMAT, TABLE_VERSION, ConfigEntry, SeedEntry, Table
 from .space import Space, SpaceError
 
 __all__ = ["TABLE_DIR", "TABLE_FORMAT", "TABLE_VERSION", "ConfigEntry", "SeedEntry", "Table"]
 
-TABLE_FORMAT = "vprsearch-table"
-TABLE_VERSION = 2
 TABLE_DIR = Path("search_spaces") / "tables"
 _SHOW_MISSING = 5
-
-
-@dataclass
-class SeedEntry:
-    """One seeded result of a configuration."""
-
-    seed: int | None
-    value: float
-    seconds: float
-    interval: tuple[float, float] | None = None
-    size_mib: float | None = None
-    metrics: dict[str, Any] = field(default_factory=dict)
-    test: dict[str, Any] = field(default_factory=dict)
-    curve: list[float] | None = None
-
-    def to_dict(self) -> dict:
-        return {
-            "seed": self.seed,
-            "value": self.value,
-            "seconds": self.seconds,
-            "interval": None if self.interval is None else list(self.interval),
-            "size_mib": self.size_mib,
-            "metrics": self.metrics,
-            "test": self.test,
-            "curve": self.curve,
-        }
-
-
-@dataclass
-class ConfigEntry:
-    """A grid point and its seeded results."""
-
-    params: dict[str, Any]
-    seeds: list[SeedEntry]
-
-    @property
-    def values(self) -> np.ndarray:
-        return np.array([s.value for s in self.seeds], dtype=float)
-
-    @property
-    def mean(self) -> float:
-        return float(self.values.mean())
-
-    @property
-    def sd(self) -> float | None:
-        """Seed-to-seed SD (ddof=1); None with one seed."""
-        return float(self.values.std(ddof=1)) if len(self.seeds) > 1 else None
-
-    @property
-    def se(self) -> float | None:
-        """Standard error of the mean; None with one seed."""
-        return None if self.sd is None else self.sd / math.sqrt(len(self.seeds))
-
-    def to_dict(self) -> dict:
-        return {"params": self.params, "seeds": [s.to_dict() for s in self.seeds]}
-
-
-def _level_index(levels: list, v: Any) -> int | None:
-    """Index of ``v`` among ``levels``: same type first, then numbers (64 == 64.0, or
-    floats equal to 1e-9 relative, for values that went through text)."""
-    for i, c in enumerate(levels):
-        if type(c) is type(v) and c == v:
-            return i
-    if isinstance(v, (int, float)) and not isinstance(v, bool):
-        for i, c in enumerate(levels):
-            if (
-                isinstance(c, (int, float))
-                and not isinstance(c, bool)
-                and math.isclose(c, v, rel_tol=1e-9, abs_tol=1e-300)
-            ):
-                return i
-    return None
-
-
-@dataclass
-class Table:
-    """A full-grid lookup table: grid-level indices -> :class:`ConfigEntry`."""
-
-    space: Space  # the table's own (original) space
-    levels: list[list]  # grid levels per parameter, in parameter order
-    configs: dict[tuple, ConfigEntry]
-    score: str
-    direction: str
-    source: str
-    version: int = TABLE_VERSION  # of the file it came from
-    provenance: dict[str, Any] = field(default_factory=dict)
-    off_grid: int = 0  # results ignored: not on the grid
-    duplicates: int = 0  # results ignored: a (config, seed) seen before
-
-    @property
-    def fingerprint(self) -> str:
-        return self.space.fingerprint()
-
-    @property
-    def sign(self) -> float:
-        """+1 for maximize, -1 for minimize: ``sign * value`` is larger-is-better."""
-        return 1.0 if self.direction == "maximize" else -1.0
-
-    def key(self, params: dict[str, Any]) -> tuple | None:
-        """Level indices of a configuration, or None when it is not a grid point."""
-        out = []
-        for name, lv in zip(self.space.names, self.levels):
-            if name not in params:
-                return None
-            i = _level_index(lv, params[name])
-            if i is None:
-                return None
-            out.append(i)
-        return tuple(out) if len(params) == len(self.levels) else None
-
-    def lookup(self, params: dict[str, Any]) -> ConfigEntry:
-        """The entry of ``params``; a configuration outside the table is a ValueError."""
-        k = self.key(params)
-        if k is None or k not in self.configs:
-            raise ValueError(
-                f"configuration {params} is not in the table {self.source} "
-                f"(grid levels: {dict(zip(self.space.names, self.levels))})"
-            )
-        return self.configs[k]
-
-    # ------------------------------------------------------------- noise
-    def pooled_sd(self) -> float | None:
-        """Pooled seed-to-seed SD over configs with 2+ seeds; None if there are none."""
-        ss = df = 0.0
-        for c in self.configs.values():
-            if len(c.seeds) > 1:
-                ss += (len(c.seeds) - 1) * c.sd**2
-                df += len(c.seeds) - 1
-        return math.sqrt(ss / df) if df else None
-
-    def best_key(self) -> tuple:
-        """Key of the config with the best mean (the first in key order on a tie)."""
-        return max(sorted(self.configs), key=lambda k: self.sign * self.configs[k].mean)
-
-    def regret(self, key: tuple) -> float:
-        """``s (mean_best - mean_key)`` >= 0, in the score's units."""
-        best = self.configs[self.best_key()].mean
-        return max(0.0, self.sign * (best - self.configs[key].mean))
-
-    def target(self) -> dict[str, Any]:
-        """ "Within noise of the table's best": best config, tolerance and the rule used."""
-        best = self.configs[self.best_key()]
-        pooled = self.pooled_sd()
-        if best.se is not None:
-            tol, rule = best.se, f"the best config's standard error ({len(best.seeds)} seeds)"
-        elif pooled is not None:
-            tol, rule = pooled, "the pooled seed SD (the best config has one seed)"
-        else:
-            tol, rule = 0.0, "0: every config has one seed, the table claims no noise"
-        return {
-            "best_params": best.params,
-            "best_mean": best.mean,
-            "best_seeds": len(best.seeds),
-            "tolerance": tol,
-            "rule": rule,
-            "value": best.mean - self.sign * tol,
-        }
-
-    def noise(self) -> dict[str, Any]:
-        """Seeds per config, the pooled SD and the target (written into table files)."""
-        n = [len(c.seeds) for c in self.configs.values()]
-        return {
-            "configs": len(n),
-            "results": int(sum(n)),
-            "seeds_min": min(n),
-            "seeds_max": max(n),
-            "repeated_configs": sum(k > 1 for k in n),
-            "pooled_sd": self.pooled_sd(),
-            "target": self.target(),
-        }
-
-    def to_dict(self) -> dict:
-        """The version-2 file content."""
-        return {
-            "format": TABLE_FORMAT,
-            "version": TABLE_VERSION,
-            "space": self.space.to_dict(),
-            "fingerprint": self.fingerprint,
-            "score": self.score,
-            "direction": self.direction,
-            "source": self.source,
-            "provenance": self.provenance,
-            "noise": self.noise(),
-            "configs": [self.configs[k].to_dict() for k in sorted(self.configs)],
-        }
 
 
 # ------------------------------------------------------------------ parsing
@@ -366,6 +171,25 @@ def _resolve(table: str | Path) -> Path:
 
 
 def _parse_file(path: Path) -> Table:
+    """A table file (version 1 or 2, module doc), every field checked; ValueError of one
+    line naming the file (and the config, seed and field) otherwise."""
+    src = str(path)
+    raw, version = _read_header(path)
+    space = _table_space(raw, version, src)
+    results = _v1_results(raw["entries"], src) if version == 1 else _v2_results(raw["configs"], src)
+    return _assemble(
+        space,
+        results,
+        raw["score"],
+        raw["direction"],
+        src,
+        version,
+        raw.get("provenance") if isinstance(raw.get("provenance"), dict) else None,
+    )
+
+
+def _read_header(path: Path) -> tuple[dict, int]:
+    """The file's JSON object and its version, with the format and the top-level fields checked."""
     src = str(path)
     try:
         raw = json.loads(path.read_text())
@@ -380,6 +204,11 @@ def _parse_file(path: Path) -> Table:
     for k in ("space", "fingerprint", "score", "direction", "configs" if version == 2 else "entries"):
         if k not in raw:
             raise ValueError(f"{src}: missing field {k!r}")
+    return raw, version
+
+
+def _table_space(raw: dict, version: int, src: str) -> Space:
+    """The table's space, checked against the stored fingerprint (version 1: the legacy one too)."""
     try:
         space = Space.from_dict(raw["space"], source=src)
     except (SpaceError, TypeError, ValueError, AttributeError) as e:
@@ -390,41 +219,38 @@ def _parse_file(path: Path) -> Table:
             f"{src}: fingerprint {raw['fingerprint']!r} does not match its "
             f"space ({space.fingerprint()}): the table was edited or is corrupt"
         )
+    return space
+
+
+def _v1_results(entries: Any, src: str) -> list[tuple[dict, SeedEntry]]:
+    """Version 1: one unseeded result per entry; ``size_mib`` and ``test`` read from its metrics."""
     results = []
-    if version == 1:
-        for i, e in enumerate(raw["entries"]):
-            where = f"{src}: entry {i}"
-            params = _need(e, "params", where, "dict")
-            value = float(_need(e, "value", where))
-            m = dict(_opt(e, "metrics", where, "dict") or {})
-            size = m.get("size_mib")
-            results.append(
-                (
-                    params,
-                    SeedEntry(
-                        seed=None,
-                        value=value,
-                        seconds=float(_opt(e, "seconds", where, "number") or 0),
-                        size_mib=float(size) if isinstance(size, (int, float)) else None,
-                        metrics=m,
-                        test=dict(m.pop("test", None) or {}),
-                    ),
-                )
-            )
-    else:
-        if not isinstance(raw["configs"], list):
-            raise ValueError(f"{src}: field 'configs' must be a list")
-        for i, c in enumerate(raw["configs"]):
-            where = f"{src}: config {i}"
-            params = _need(c, "params", where, "dict")
-            for j, s in enumerate(_need(c, "seeds", where, "list")):
-                results.append((params, _seed_entry(s, f"{where} seed {j}")))
-    return _assemble(
-        space,
-        results,
-        raw["score"],
-        raw["direction"],
-        src,
-        version,
-        raw.get("provenance") if isinstance(raw.get("provenance"), dict) else None,
-    )
+    for i, e in enumerate(entries):
+        where = f"{src}: entry {i}"
+        params = _need(e, "params", where, "dict")
+        value = float(_need(e, "value", where))
+        m = dict(_opt(e, "metrics", where, "dict") or {})
+        size = m.get("size_mib")
+        entry = SeedEntry(
+            seed=None,
+            value=value,
+            seconds=float(_opt(e, "seconds", where, "number") or 0),
+            size_mib=float(size) if isinstance(size, (int, float)) else None,
+            metrics=m,
+            test=dict(m.pop("test", None) or {}),
+        )
+        results.append((params, entry))
+    return results
+
+
+def _v2_results(configs: Any, src: str) -> list[tuple[dict, SeedEntry]]:
+    """Version 2: every seed entry of every config, each checked (:func:`_seed_entry`)."""
+    if not isinstance(configs, list):
+        raise ValueError(f"{src}: field 'configs' must be a list")
+    results = []
+    for i, c in enumerate(configs):
+        where = f"{src}: config {i}"
+        params = _need(c, "params", where, "dict")
+        for j, s in enumerate(_need(c, "seeds", where, "list")):
+            results.append((params, _seed_entry(s, f"{where} seed {j}")))
+    return results
