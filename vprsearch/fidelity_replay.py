@@ -249,56 +249,8 @@ def simulate(
     gen = uses_generations(opt) if generation is None else generation
     sched: Scheduler = make_scheduler(spec, generation=gen)
     tol = table.target(E) if target is None else float(target)
-    sign = table.sign
-    cands: dict[int, Any] = {}
-    draws: dict[int, np.ndarray] = {}  # trial id -> its seed's curve
-    running: list[tuple[float, int, float, Any]] = []  # (end, order, start, job)
-    now = done_epochs = 0.0
-    started = 0.0
-    order = 0
-    inc_loss, inc_regret = math.inf, math.inf
-    inc_params: dict[str, Any] | None = None
-    trace_e: list[float] = []
-    trace_r: list[float] = []
-    reached: float | None = None
-    while True:
-        while len(running) < workers and started < epoch_budget:
-            job = sched.next_job()
-            if job is None:
-                break
-            if job.config is None:
-                got = opt.ask(1)
-                if not got:
-                    sched.decline(job.trial_id, finished=opt.finished)
-                    continue
-                c = got[0]
-                cands[job.trial_id] = c
-                sched.attach(job.trial_id, c.to_dict())
-                i = table.lookup(c.params)
-                rng = np.random.default_rng(np.random.SeedSequence([seed, job.trial_id, DRAW_KEY]))
-                draws[job.trial_id] = (i, table.curves[i][rng.integers(len(table.curves[i]))])
-            cost = job.epochs_to - job.epochs_from
-            started += cost
-            heapq.heappush(running, (now + cost, order, now, job))
-            order += 1
-        if not running:
-            break
-        end, _, start, job = heapq.heappop(running)
-        now = end
-        done_epochs += end - start
-        i, curve = draws[job.trial_id]
-        sched.report(job.trial_id, job.rung, -sign * curve[job.epochs_to - 1])
-        for d in sched.pop_decisions():
-            if d.status == "complete" and d.loss < inc_loss:
-                inc_loss, inc_regret = d.loss, table.regret(draws[d.trial_id][0], E)
-                inc_params = table.configs[draws[d.trial_id][0]]
-            if d.tell:
-                _told(opt, cands[d.trial_id], d)
-        consumed = done_epochs + sum(now - s for _, _, s, _ in running)
-        trace_e.append(consumed)
-        trace_r.append(inc_regret)
-        if reached is None and inc_regret <= tol:
-            reached = consumed
+    sim = _Simulation(table, sched, opt, seed, E, tol)
+    sim.run(workers, epoch_budget)
     sched.close()
     sched.pop_decisions()
     opt.close()
@@ -306,16 +258,97 @@ def simulate(
         spec.scheduler,
         optimizer,
         seed,
-        trace_e,
-        trace_r,
-        done_epochs,
-        reached,
-        inc_regret,
+        sim.trace_e,
+        sim.trace_r,
+        sim.done_epochs,
+        sim.reached,
+        sim.inc_regret,
         len(sched.trials),
         len(sched.complete),
         len(sched.pruned),
-        inc_params,
+        sim.inc_params,
     )
+
+
+class _Simulation:
+    """One replayed run in simulated time (module doc): the scheduler's jobs on the
+    workers, each trial's drawn seed curve, and the incumbent's regret trace.
+
+    ``E`` is max_epochs (the incumbent's regret is on config means there); ``tol`` the
+    regret that counts as reaching the target.
+    """
+
+    def __init__(self, table: CurveTable, sched: Scheduler, opt: Any, seed: int, E: int, tol: float) -> None:
+        self.table, self.sched, self.opt, self.seed, self.E, self.tol = table, sched, opt, seed, E, tol
+        self.cands: dict[int, Any] = {}
+        self.draws: dict[int, tuple[int, np.ndarray]] = {}  # trial id -> (config, its seed's curve)
+        self.running: list[tuple[float, int, float, Any]] = []  # (end, order, start, job)
+        self.now = self.done_epochs = 0.0
+        self.started = 0.0  # epochs of every job started
+        self.order = 0  # start order: ties in end time finish in it
+        self.inc_loss, self.inc_regret = math.inf, math.inf
+        self.inc_params: dict[str, Any] | None = None
+        self.trace_e: list[float] = []
+        self.trace_r: list[float] = []
+        self.reached: float | None = None
+
+    def run(self, workers: int, epoch_budget: int) -> None:
+        """Fill the free workers, then finish the job that ends first; until no job runs."""
+        while True:
+            self._start_jobs(workers, epoch_budget)
+            if not self.running:
+                break
+            self._finish_next()
+
+    def _start_jobs(self, workers: int, epoch_budget: int) -> None:
+        """Start the scheduler's next jobs (a new trial asks the optimizer) while a worker is
+        free and less than ``epoch_budget`` epochs have been started."""
+        while len(self.running) < workers and self.started < epoch_budget:
+            job = self.sched.next_job()
+            if job is None:
+                break
+            if job.config is None and not self._new_trial(job):
+                continue
+            cost = job.epochs_to - job.epochs_from
+            self.started += cost
+            heapq.heappush(self.running, (self.now + cost, self.order, self.now, job))
+            self.order += 1
+
+    def _new_trial(self, job: Any) -> bool:
+        """Ask the optimizer for the job's configuration and draw the seed whose curve the
+        trial sees; False (the trial declined) when the optimizer has none to give."""
+        got = self.opt.ask(1)
+        if not got:
+            self.sched.decline(job.trial_id, finished=self.opt.finished)
+            return False
+        c = got[0]
+        self.cands[job.trial_id] = c
+        self.sched.attach(job.trial_id, c.to_dict())
+        i = self.table.lookup(c.params)
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, job.trial_id, DRAW_KEY]))
+        self.draws[job.trial_id] = (i, self.table.curves[i][rng.integers(len(self.table.curves[i]))])
+        return True
+
+    def _finish_next(self) -> None:
+        """The job that ends first reports its rung; the decisions update the incumbent and
+        tell the optimizer; the trace gets the epochs consumed so far and the regret."""
+        end, _, start, job = heapq.heappop(self.running)
+        self.now = end
+        self.done_epochs += end - start
+        _, curve = self.draws[job.trial_id]
+        self.sched.report(job.trial_id, job.rung, -self.table.sign * curve[job.epochs_to - 1])
+        for d in self.sched.pop_decisions():
+            if d.status == "complete" and d.loss < self.inc_loss:
+                i = self.draws[d.trial_id][0]
+                self.inc_loss, self.inc_regret = d.loss, self.table.regret(i, self.E)
+                self.inc_params = self.table.configs[i]
+            if d.tell:
+                _told(self.opt, self.cands[d.trial_id], d)
+        consumed = self.done_epochs + sum(self.now - s for _, _, s, _ in self.running)
+        self.trace_e.append(consumed)
+        self.trace_r.append(self.inc_regret)
+        if self.reached is None and self.inc_regret <= self.tol:
+            self.reached = consumed
 
 
 def compare_fidelity(
