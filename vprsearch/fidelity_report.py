@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from .bayes import SamplerSettings, best_pair
-from .compare import _f  # one number formatter for every report
+from .compare_report import _f  # one number formatter for every report
 from .counts import count_error
 from .fidelity import FidelitySpec
 from .fidelity_replay import CurveTable, compare_fidelity
@@ -48,6 +48,7 @@ DEFAULT_GOAL = 3.0  # issue 15: >= 3x fewer epochs than full fidelity
 
 
 def _num(v: float | None) -> float | None:
+    """JSON-safe number: nan / inf -> None."""
     return None if v is None or not math.isfinite(v) else float(v)
 
 
@@ -76,6 +77,7 @@ def _row(s: dict[str, Any]) -> dict[str, Any]:
 
 
 def _censored_log(values: list[float | None], budget: float) -> list[float]:
+    """``log`` epochs to target, a seed that never reached censored at ``budget`` (and at least 1 epoch)."""
     return [math.log(max(1.0, budget if v is None else v)) for v in values]
 
 
@@ -93,17 +95,7 @@ def fidelity_report(
     source: str = "",
 ) -> dict[str, Any]:
     """Replay ``spec``'s scheduler and full fidelity for every optimizer (module doc)."""
-    if spec.scheduler == "none":
-        raise ValueError("--fidelity: give a scheduler (sha, asha or hyperband) to compare with full fidelity")
-    if problem := count_error("--seeds", seeds):
-        raise ValueError(problem)
-    if not isinstance(epoch_budget, int) or epoch_budget < spec.max_epochs:
-        raise ValueError(f"--budget must be at least max_epochs ({spec.max_epochs}) epochs, got {epoch_budget!r}")
-    if spec.max_epochs > table.epochs:
-        raise ValueError(f"--max-epochs {spec.max_epochs} exceeds the table's curves ({table.epochs} epochs)")
-    rope_v = DEFAULT_ROPE if rope is None else float(rope)
-    if not (math.isfinite(rope_v) and rope_v >= 0):
-        raise ValueError(f"--rope must be a finite number >= 0 (a relative ROPE on epochs), got {rope!r}")
+    rope_v = _checked_rope(table, spec, seeds, epoch_budget, rope)
     sampler = sampler or SamplerSettings()
     E = spec.max_epochs
     tol = table.target(E)
@@ -112,48 +104,16 @@ def fidelity_report(
     res = compare_fidelity(
         table, spec, list(optimizers), ["none", spec.scheduler], seeds, epoch_budget, workers=workers, target=tol
     )
-    opts, warnings = [], []
-    for name in optimizers:
-        full, sch = _row(res[name]["none"]), _row(res[name][spec.scheduler])
-        fm, sm = full["epochs_to_target"]["median"], sch["epochs_to_target"]["median"]
-        ratio = sm / fm if fm and sm is not None else None
-        ya = _censored_log(sch["epochs_to_target"]["values"], epoch_budget)
-        yb = _censored_log(full["epochs_to_target"]["values"], epoch_budget)
-        eq = best_pair(ya, yb, direction="minimize", rope=math.log1p(rope_v), settings=sampler)
-        gl = best_pair(ya, yb, direction="minimize", rope=math.log(goal), settings=sampler)
-        if eq["diagnostics"] and eq["diagnostics"]["warning"]:  # gl: the same chain
-            warnings.append(f"BEST {name} {spec.scheduler} vs none: {eq['diagnostics']['warning']}")
-        opts.append(
-            {
-                "name": name,
-                "none": full,
-                spec.scheduler: sch,
-                "epochs_ratio": ratio,
-                "speedup": None if ratio is None or ratio == 0 else 1.0 / ratio,
-                "bayes": {
-                    "p_fewer": eq["p_a_better"],
-                    "p_equal": eq["p_equal"],
-                    "p_more": eq["p_b_better"],
-                    "p_speedup_at_least": gl["p_a_better"],
-                    "log_speedup_mean": eq["diff_mean"],
-                    "speedup_hdi95": [math.exp(v) for v in eq["diff_hdi95"]],
-                    "note": eq["note"],
-                    "diagnostics": eq["diagnostics"],
-                },
-            }
-        )
+    warnings: list[str] = []
+    opts = [
+        _optimizer_entry(name, res[name], spec.scheduler, epoch_budget, rope_v, goal, sampler, warnings)
+        for name in optimizers
+    ]
     return {
         "schema": "vprsearch-fidelity-replay-report",
         "version": 1,
         "created": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "table": {
-            "source": source,
-            "configs": len(table.configs),
-            "epochs": table.epochs,
-            "direction": table.direction,
-            "seeds_min": int(min(len(c) for c in table.curves)),
-            "seeds_max": int(max(len(c) for c in table.curves)),
-        },
+        "table": _table_block(table, source),
         "fidelity": {**spec.to_dict(), "rungs": spec.rungs},
         "target": {
             "tolerance": tol,
@@ -175,9 +135,97 @@ def fidelity_report(
     }
 
 
+def _checked_rope(table: CurveTable, spec: FidelitySpec, seeds: int, epoch_budget: int, rope: float | None) -> float:
+    """Refuse what the replay cannot compare (one line naming the option); the relative ROPE to use."""
+    if spec.scheduler == "none":
+        raise ValueError("--fidelity: give a scheduler (sha, asha or hyperband) to compare with full fidelity")
+    if problem := count_error("--seeds", seeds):
+        raise ValueError(problem)
+    if not isinstance(epoch_budget, int) or epoch_budget < spec.max_epochs:
+        raise ValueError(f"--budget must be at least max_epochs ({spec.max_epochs}) epochs, got {epoch_budget!r}")
+    if spec.max_epochs > table.epochs:
+        raise ValueError(f"--max-epochs {spec.max_epochs} exceeds the table's curves ({table.epochs} epochs)")
+    rope_v = DEFAULT_ROPE if rope is None else float(rope)
+    if not (math.isfinite(rope_v) and rope_v >= 0):
+        raise ValueError(f"--rope must be a finite number >= 0 (a relative ROPE on epochs), got {rope!r}")
+    return rope_v
+
+
+def _optimizer_entry(
+    name: str,
+    res: dict[str, dict[str, Any]],
+    scheduler: str,
+    epoch_budget: int,
+    rope_v: float,
+    goal: float,
+    sampler: SamplerSettings,
+    warnings: list[str],
+) -> dict[str, Any]:
+    """One optimizer: its rows under the scheduler and at full fidelity, their ratio and
+    BEST on log epochs to target (a sampler warning appended to ``warnings``)."""
+    full, sch = _row(res["none"]), _row(res[scheduler])
+    fm, sm = full["epochs_to_target"]["median"], sch["epochs_to_target"]["median"]
+    ratio = sm / fm if fm and sm is not None else None
+    ya = _censored_log(sch["epochs_to_target"]["values"], epoch_budget)
+    yb = _censored_log(full["epochs_to_target"]["values"], epoch_budget)
+    eq = best_pair(ya, yb, direction="minimize", rope=math.log1p(rope_v), settings=sampler)
+    gl = best_pair(ya, yb, direction="minimize", rope=math.log(goal), settings=sampler)
+    if eq["diagnostics"] and eq["diagnostics"]["warning"]:  # gl: the same chain
+        warnings.append(f"BEST {name} {scheduler} vs none: {eq['diagnostics']['warning']}")
+    return {
+        "name": name,
+        "none": full,
+        scheduler: sch,
+        "epochs_ratio": ratio,
+        "speedup": None if ratio is None or ratio == 0 else 1.0 / ratio,
+        "bayes": {
+            "p_fewer": eq["p_a_better"],
+            "p_equal": eq["p_equal"],
+            "p_more": eq["p_b_better"],
+            "p_speedup_at_least": gl["p_a_better"],
+            "log_speedup_mean": eq["diff_mean"],
+            "speedup_hdi95": [math.exp(v) for v in eq["diff_hdi95"]],
+            "note": eq["note"],
+            "diagnostics": eq["diagnostics"],
+        },
+    }
+
+
+def _table_block(table: CurveTable, source: str) -> dict[str, Any]:
+    """What the curve table replayed is: its source, size, direction and seeds per config."""
+    return {
+        "source": source,
+        "configs": len(table.configs),
+        "epochs": table.epochs,
+        "direction": table.direction,
+        "seeds_min": int(min(len(c) for c in table.curves)),
+        "seeds_max": int(max(len(c) for c in table.curves)),
+    }
+
+
 def _e(v: float | None) -> str:
     """Epochs to target for the table: None (some seeds never reach) is infinite."""
     return "∞" if v is None else _f(v, 4)
+
+
+def _mode_row(o: dict[str, Any], mode: str, sch: str) -> str:
+    """One optimizer's table row under ``mode`` (the scheduler, or ``none``: full fidelity,
+    which carries no Bayesian columns and a ratio of 1)."""
+    r = o[mode]
+    e, fr = r["epochs_to_target"], r["final_regret"]
+    iqr = f"{_e(e['median'])} ({_e(e['q25'])}–{_e(e['q75'])})"
+    b = o["bayes"]
+    probs = (
+        "| {:.3f} | {:.3f} | {:.3f} | {:.3f} |".format(b["p_fewer"], b["p_equal"], b["p_more"], b["p_speedup_at_least"])
+        if mode == sch
+        else "| | | | |"
+    )
+    ratio = _f(o["epochs_ratio"], 3) if mode == sch else "1"
+    return (
+        f"| {o['name']} | {'full' if mode == 'none' else mode} | "
+        f"{r['n_reached']}/{r['runs']} | {iqr} | {ratio} | {_f(fr['median'])} "
+        f"({_f(fr['q25'])}–{_f(fr['q75'])}) | {_f(r['trials_mean'], 4)} {probs}"
+    )
 
 
 def to_markdown(rep: dict[str, Any]) -> str:
@@ -204,25 +252,7 @@ def to_markdown(rep: dict[str, Any]) -> str:
         ).format(g=rep["goal"]),
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for o in rep["optimizers"]:
-        for mode in (sch, "none"):
-            r = o[mode]
-            e, fr = r["epochs_to_target"], r["final_regret"]
-            iqr = f"{_e(e['median'])} ({_e(e['q25'])}–{_e(e['q75'])})"
-            b = o["bayes"]
-            probs = (
-                "| {:.3f} | {:.3f} | {:.3f} | {:.3f} |".format(
-                    b["p_fewer"], b["p_equal"], b["p_more"], b["p_speedup_at_least"]
-                )
-                if mode == sch
-                else "| | | | |"
-            )
-            ratio = _f(o["epochs_ratio"], 3) if mode == sch else "1"
-            L.append(
-                f"| {o['name']} | {'full' if mode == 'none' else mode} | "
-                f"{r['n_reached']}/{r['runs']} | {iqr} | {ratio} | {_f(fr['median'])} "
-                f"({_f(fr['q25'])}–{_f(fr['q75'])}) | {_f(r['trials_mean'], 4)} {probs}"
-            )
+    L += [_mode_row(o, mode, sch) for o in rep["optimizers"] for mode in (sch, "none")]
     L += [
         "",
         (
