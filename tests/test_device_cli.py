@@ -14,6 +14,7 @@ import device_tasks as D
 import executor_tasks as T
 import pytest
 import torch
+import yaml
 
 from vprsearch.cli import main
 from vprsearch.device import DeviceError, plan_devices
@@ -394,3 +395,32 @@ def test_cli_run_records_its_device_and_resumes_with_other_settings(tmp_path, ca
     res = evaluate_model(out, None, "synthetic", data_options={"places": 12}, device="cpu")
     assert res["device"] == "cpu" and 0.0 <= res["recall@1"] <= 1.0
     assert "device" not in evaluate_model(out, None, "synthetic", data_options={"places": 12})
+
+
+@pytest.mark.parametrize(("gpus", "workers", "expected"), [(2, 2, ["0", "1"]), (2, 3, ["0", "1", "0"]), (1, 2, None)])
+def test_a_parallel_model_run_without_device_flags_spreads_over_the_gpus(monkeypatch, gpus, workers, expected) -> None:
+    """auto alone would put every worker on cuda:0: with two or more GPUs each worker
+    gets its own, round robin (ceil(workers / GPUs) per GPU); one GPU stays as before."""
+    from vprsearch.study import devices
+
+    _gpus(monkeypatch, gpus)
+    monkeypatch.setattr(devices, "nvidia_gpus_present", lambda: True)
+    model = Space.from_dict(yaml.safe_load(TINY))
+    study = Study(model, "random", budget=2, objective=D.where_am_i, executor="process", workers=workers)
+    if expected is None:
+        assert study.devices is None
+    else:
+        assert study.devices is not None and study._task_runtime is None
+        assert list(study.devices.worker_gpus or ()) == expected
+        assert study.devices.to_dict()["trials_per_gpu"] == -(-workers // gpus)
+    assert Study(model, "random", budget=2, objective=D.where_am_i, workers=1).devices is None  # in the driver
+    function = Space.from_dict(SPACE)  # a function trains nothing on a GPU
+    assert Study(function, "random", budget=2, objective=D.where_am_i, executor="process", workers=2).devices is None
+
+
+def test_nvidia_gpus_present_reads_cuda_visible_devices_first(monkeypatch) -> None:
+    from vprsearch.study.devices import nvidia_gpus_present
+
+    for value, present in (("0,1", True), ("", False), ("-1", False), ("GPU-abc", True)):
+        monkeypatch.setenv("CUDA_VISIBLE_DEVICES", value)
+        assert nvidia_gpus_present() is present

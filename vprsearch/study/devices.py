@@ -11,11 +11,14 @@ meta (``runtime``) and the leaderboard's run block; each trial's metrics record 
 device and precision it actually used.
 
 Torch is imported (through :mod:`vprsearch.device`) only when a device setting is
-given here or in the space; a run without any is exactly as before.
+given here or in the space, or when a parallel model run on a machine that shows
+NVIDIA GPUs would otherwise put every worker on ``cuda:0`` (:func:`_default_spread`:
+one worker per GPU instead); any other run without settings is exactly as before.
 """
 
 from __future__ import annotations
 
+import os
 from typing import TYPE_CHECKING, Any
 
 from ..runtime import RUNTIME_KEYS
@@ -46,7 +49,10 @@ def plan_study_devices(
     """
     settings = _settings(space, device, precision, deterministic)
     if settings is None and trials_per_gpu == 1:
-        return None
+        spread = _default_spread(space, executor, workers, scheduler)
+        if spread is None:
+            return None
+        trials_per_gpu = spread
     settings = settings or dict.fromkeys(RUNTIME_KEYS)
     from ..device import plan_devices
 
@@ -59,6 +65,37 @@ def plan_study_devices(
         trials_per_gpu=trials_per_gpu,
         remote=executor == "dask" and scheduler is not None,
     )
+
+
+def _default_spread(space: Space, executor: str, workers: int, scheduler: str | None) -> int | None:
+    """Trials per GPU when a parallel model run names no device on a machine with GPUs.
+
+    ``auto`` alone would put every worker on ``cuda:0``; like Ray Tune or Syne Tune, the
+    run then gets one worker per GPU instead, round robin, ``ceil(workers / GPUs)`` on
+    each (so no run that used to start is refused). None (nothing set, as before) for
+    a serial run, one worker, an existing Dask scheduler's workers, a function space,
+    or fewer than two GPUs; torch is imported only when this machine shows NVIDIA GPUs.
+    """
+    if executor == "serial" or workers < 2 or scheduler is not None or "model" not in space.objective:
+        return None
+    if not nvidia_gpus_present():
+        return None
+    from ..device import visible_cuda_ids
+
+    gpus = len(visible_cuda_ids())
+    return None if gpus < 2 else -(-workers // gpus)
+
+
+def nvidia_gpus_present() -> bool:
+    """Whether this machine shows NVIDIA GPUs, without importing torch: a non-empty
+    ``CUDA_VISIBLE_DEVICES`` (not ``-1``), else the driver's ``/proc/driver/nvidia/gpus``."""
+    visible = os.environ.get("CUDA_VISIBLE_DEVICES")
+    if visible is not None:
+        return bool(visible.strip()) and not visible.strip().startswith("-1")
+    try:
+        return any(os.scandir("/proc/driver/nvidia/gpus"))
+    except OSError:
+        return False
 
 
 def _settings(space: Space, device: Any, precision: Any, deterministic: Any) -> dict | None:
