@@ -25,7 +25,7 @@ class SerialExecutor(Executor):
         self._worker = f"serial (pid {os.getpid()})"
 
     def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None, **kwargs: Any) -> None:
-        limit = self._check_submit(key, {self._queued[0]} if self._queued else set(), timeout)
+        limit = self._check_submit(key, (self._queued[0],) if self._queued else (), timeout)
         if not callable(fn):
             raise TypeError(f"fn must be callable, got {fn!r}")
         self._queued = (key, fn, args, kwargs, limit)

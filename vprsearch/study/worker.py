@@ -92,9 +92,10 @@ def _run_once(task: dict) -> Any:
         takes_seed, takes_dir = task["accepts"]
     else:
         takes_seed, takes_dir = accepts(fn, "seed"), accepts(fn, "trial_dir")
-    threads = task.get("threads") or os.environ.get("VPRSEARCH_THREADS")
-    if threads and "torch" in sys.modules:  # loaded by now when the objective uses it
-        sys.modules["torch"].set_num_threads(int(threads))
+    if "torch" in sys.modules:  # loaded by now when the objective uses it
+        threads = task.get("threads") or os.environ.get("VPRSEARCH_THREADS")
+        if threads:
+            sys.modules["torch"].set_num_threads(int(threads))
     kwargs: dict[str, Any] = {}
     if takes_seed:
         kwargs["seed"] = task["seed"]
