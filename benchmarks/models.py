@@ -2,6 +2,7 @@
 
     python benchmarks/models.py --quick
     python benchmarks/models.py --sizes 64:32,224:64 --depths 18,34,50 --iters 5
+    python benchmarks/models.py --cpu-variants --threads 2     # eager vs channels_last vs torch.compile
 
 Throughput: images/s of one training step (forward + backward + Adam step, cross
 entropy over ``--places`` classes), after one warm-up step. Goal: the binary
@@ -46,6 +47,65 @@ def train_throughput(name: str, config: dict, image: int, batch: int, iters: int
     for _ in range(iters):
         step()
     return batch * iters / (time.perf_counter() - t0)
+
+
+def _variant_step(name: str, config: dict, variant: str, batch: int, places: int, seed: int):
+    """One training step of ForestsNet at 64x64 in ``variant`` (eager, channels_last,
+    compile), and the model it trains; the data and initial weights depend on the seed only."""
+    torch.manual_seed(seed)
+    model = build_model(name, config, num_places=places).train()
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(batch, 3, 64, 64, generator=g)  # [B, 3, 64, 64]
+    y = torch.randint(0, places, (batch,), generator=g)
+    if variant == "channels_last":
+        model = model.to(memory_format=torch.channels_last)
+        x = x.contiguous(memory_format=torch.channels_last)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    forward = torch.compile(model) if variant == "compile" else model
+
+    def step() -> float:
+        loss = F.cross_entropy(model.classifier(forward(x)), y)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        return float(loss.detach())
+
+    return step
+
+
+def cpu_variants(args: argparse.Namespace) -> None:
+    """``--cpu-variants``: images/s of ForestsNet-18 at 64x64 (batch ``--batch``, default
+    64), binary and its full-precision twin, eager against channels_last and
+    torch.compile, with each variant's loss after the timed steps beside eager's (the
+    same seed, so a difference is the variant's numerics)."""
+    cfg = {"depth": 18, "width": 8, "image_size": [64, 64], "stem": "small", "stage1_stride": 2, "out_stage": 3}
+    print(
+        f"\nCPU training throughput, ForestsNet-18 64x64 width 8 (the main job's), batch {args.batch}, "
+        f"{args.iters} steps after {args.warmup} warm-up, {torch.get_num_threads()} threads"
+    )
+    print(f"{'model':<8}{'variant':<15}{'img/s':>9}{'x eager':>9}{'loss':>10}{'eager loss':>12}{'first step s':>14}")
+    for label, config in (("binary", cfg), ("FP twin", full_precision_twin_config("forestsnet", cfg))):
+        base = None
+        for variant in ("eager", "channels_last", "compile"):
+            try:
+                step = _variant_step("forestsnet", config, variant, args.batch, args.places, args.seed)
+                t0 = time.perf_counter()
+                for _ in range(args.warmup):
+                    step()
+                first = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                for _ in range(args.iters):
+                    loss = step()
+                ips = args.batch * args.iters / (time.perf_counter() - t0)
+            except Exception as exc:  # noqa: BLE001 - a variant this machine cannot run is reported
+                print(f"{label:<8}{variant:<15} failed: {type(exc).__name__}: {str(exc).splitlines()[0][:80]}")
+                continue
+            if base is None:
+                base = (ips, loss)
+            print(
+                f"{label:<8}{variant:<15}{ips:>9.1f}{ips / base[0]:>9.2f}{loss:>10.4f}{base[1]:>12.4f}{first:>14.1f}",
+                flush=True,
+            )
 
 
 def throughput_table(sizes: list[tuple[int, int]], depths: list[int], args: argparse.Namespace) -> None:
@@ -118,7 +178,16 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-throughput", action="store_true")
+    p.add_argument("--cpu-variants", action="store_true", help="only eager vs channels_last vs torch.compile")
+    p.add_argument("--warmup", type=int, default=2, help="untimed steps first (--cpu-variants)")
     args = p.parse_args()
+    if args.cpu_variants:
+        args.batch = args.batch or 64
+        args.iters = args.iters or 5
+        if args.threads:
+            torch.set_num_threads(args.threads)
+        cpu_variants(args)
+        return
     args.batch = args.batch or (8 if args.quick else 16)
     args.iters = args.iters or (2 if args.quick else 5)
     if args.threads:
