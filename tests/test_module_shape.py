@@ -1,6 +1,6 @@
-"""Issue 13, "a house that reads one way": short functions, modules of one job, and the
-names that moved between modules still importable (the very same objects) from where
-they used to live."""
+"""Issue 13, "a house that reads one way": short functions and modules of one job across
+the whole package, and the names that moved between modules still importable (the very
+same objects) from where they used to live."""
 
 from __future__ import annotations
 
@@ -14,32 +14,23 @@ import vprsearch
 
 PACKAGE = Path(vprsearch.__file__).parent
 
-# the modules issue 13 cut (and the ones split off them)
-MODULES = [
-    "train.py",
-    "train_state.py",
-    "train_recipe.py",
-    "bayes.py",
-    "plots.py",
-    "replay_cli.py",
-    "replay_table.py",
-    "replay_table_model.py",
-    "fidelity_replay.py",
-    "data/synthetic.py",
-    "data/synthetic_scene.py",
-    "data/loader.py",
-    "data/norm.py",
-    "data/batches.py",
-    "vpr/size.py",
-    "vpr/stored.py",
-    "vpr/packed.py",
-    "vpr/binarizers.py",
-    "vpr/ste.py",
-    "vpr/activation_binarizers.py",
-    "vpr/weight_binarizers.py",
-]
+# Every module of the package is checked; these few are one job each at more than
+# about 400 lines, and say which (issue 13: "no module over about 400 lines unless one
+# job needs it").
+ONE_JOB_OVER_400 = {
+    "study/fidelity_loop.py": "the multi-fidelity half of Study: jobs, rungs, decisions, snapshots and their resume",
+    "study/loop.py": "the study loop: ask, de-duplicate, submit, wait, tell, the budget, failures, the commit rule",
+    "optimizers/base.py": "the optimizer contract: Candidate, Result, Optimizer, BatchedOptimizer and the registry",
+    "objectives/vpr.py": "the VPR trial (one call, its rungs, the twin) over the vpr_* modules it re-exports",
+    "optimizers/roa_engine.py": "the ROA procedure as the authors' MATLAB runs it, most lines its write-up",
+    "vpr/packed.py": "the bit-packed model file: header, packing, and the checks of a file from elsewhere",
+    "plots.py": "a run's five figures from its leaderboard",
+    "fidelity_replay.py": "a scheduler plus an optimizer replayed over per-epoch curves in simulated time",
+}
+MODULES = sorted(str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob("*.py"))
 MAX_FUNCTION_LINES = 60
-MAX_MODULE_LINES = 450  # "about 400": the larger ones are one job each
+MAX_MODULE_LINES = 400  # "about 400"; ONE_JOB_OVER_400 may take up to 600
+MAX_ONE_JOB_LINES = 600
 
 
 def function_lengths(source: str) -> dict[str, int]:
@@ -71,7 +62,13 @@ def test_functions_are_short_and_modules_small(module: str) -> None:
     source = (PACKAGE / module).read_text()
     long = {k: n for k, n in function_lengths(source).items() if n > MAX_FUNCTION_LINES}
     assert not long, f"{module}: functions over {MAX_FUNCTION_LINES} lines: {long}"
-    assert len(source.splitlines()) <= MAX_MODULE_LINES
+    limit = MAX_ONE_JOB_LINES if module in ONE_JOB_OVER_400 else MAX_MODULE_LINES
+    assert len(source.splitlines()) <= limit, f"{module}: {len(source.splitlines())} lines"
+
+
+def test_the_one_job_list_names_only_modules_that_need_it() -> None:
+    for module in ONE_JOB_OVER_400:
+        assert len((PACKAGE / module).read_text().splitlines()) > MAX_MODULE_LINES, f"{module} fits 400 now"
 
 
 MOVED = {

@@ -15,15 +15,17 @@ from .leaderboard_checks import check_leaderboard
 from .leaderboard_values import LeaderboardError
 
 
-def write_leaderboard(leaderboard: dict, path: str | Path) -> Path:
+def write_leaderboard(leaderboard: dict, path: str | Path, *, clean: bool = True) -> Path:
     """Write strict JSON (indent 1, NaN/inf -> null) atomically (:mod:`vprsearch.fileio`).
 
     Readers never see a half-written file: they get the old one or the new one. The
     file gets the mode of any other file we create (0666 less the umask, so 0644
-    usually).
+    usually). ``clean=False`` skips the strict-JSON copy for a dict that is one
+    already (what ``build_leaderboard`` returns: the study's rewrites); a NaN left in
+    it would still be refused by the encoder, never written.
     """
     path = Path(path)
-    atomic_write_text(path, leaderboard_text(json_clean(leaderboard)))
+    atomic_write_text(path, leaderboard_text(json_clean(leaderboard) if clean else leaderboard))
     return path
 
 

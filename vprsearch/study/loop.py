@@ -86,12 +86,8 @@ class Study(FidelityLoop, RunFolder):
         trials_per_gpu: int = 1,
     ):
         _check_limits(budget, workers, trial_timeout)
-        self.space = space
-        self.budget = int(budget)
-        self.seed = int(seed)
-        self.workers = workers
-        self.executor_kind = executor
-        self.scheduler = scheduler
+        self.space, self.budget, self.seed = space, int(budget), int(seed)
+        self.workers, self.executor_kind, self.scheduler = workers, executor, scheduler
         self.threads_per_worker = threads_per_worker
         # torch threads per task; an existing Dask scheduler's workers keep their own
         self._task_threads = None if executor == "dask" and scheduler else threads_per_worker

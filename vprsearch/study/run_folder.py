@@ -353,7 +353,8 @@ class RunFolder:
         if self.run_dir is None:
             return None
         path = self.run_dir / "leaderboard.json"
-        write_leaderboard(self.leaderboard(finished=finished), path)
+        # build_leaderboard's (and add_fidelity's) dict is strict JSON already
+        write_leaderboard(self.leaderboard(finished=finished), path, clean=False)
         return path
 
     def _run_finish_hooks(self) -> None:
