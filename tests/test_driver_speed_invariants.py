@@ -422,3 +422,49 @@ def test_the_leaderboard_text_parses_to_what_indented_json_gives(tmp_path):
     board = json.loads(text)
     assert text.startswith('{\n "schema_version": 1') and text.count("\n  {") == len(board["trials"]) == 30
     assert json.loads(json.dumps(board, indent=1)) == board == read_leaderboard(run)
+
+
+def test_leaderboard_rewrites_stay_within_their_share_of_a_run_and_follow_a_slow_trial(tmp_path, monkeypatch):
+    """A fake clock: trials of 100 us and rewrites that cost 2 us a listed trial. All
+    rewrites together stay within BOARD_SHARE of the run (the rule before let them take
+    about half of it); a trial of 5 s is followed by a rewrite at once."""
+    from vprsearch.study import Study, run_folder as RF
+
+    clock = [1000.0]
+    monkeypatch.setattr(RF.time, "monotonic", lambda: clock[0])
+    space = Space.from_dict(
+        {"name": "s", "objective": {"function": "sphere"}, "params": {"x": {"type": "float", "low": 0, "high": 1}}}
+    )
+    study = Study(space, optimizer="random", budget=1, objective=lambda p: p["x"], run_dir=tmp_path / "run")
+    study._board_since = clock[0]
+    writes: list[int] = []
+
+    def fake_write(finished: bool = False) -> None:
+        writes.append(len(study.trials))
+        clock[0] += 2e-6 * len(study.trials)
+
+    monkeypatch.setattr(study, "write_leaderboard", fake_write)
+    spent = 0.0
+    for n in range(1, 200_001):
+        study.trials[n] = None  # only their number counts here
+        clock[0] += 100e-6
+        before = clock[0]
+        study._rewrite_leaderboard_if_due(100e-6)
+        spent += clock[0] - before
+    elapsed = clock[0] - 1000.0
+    assert len(writes) >= 3 and spent <= RF.BOARD_SHARE * elapsed * 1.05, (writes, spent, elapsed)
+    count = len(writes)
+    study._rewrite_leaderboard_if_due(5.0)  # slower than 10x a rewrite (0.4 s): shows at once
+    assert len(writes) == count + 1
+    study.close()
+
+
+def test_a_rewrite_never_writes_a_nan_even_unchecked(tmp_path):
+    import json
+
+    from vprsearch.leaderboard import write_leaderboard
+
+    path = write_leaderboard(
+        {"trials": [{"value": float("nan"), "x": np.float32(0.5)}]}, tmp_path / "l.json", clean=False
+    )
+    assert json.loads(path.read_text()) == {"trials": [{"value": None, "x": 0.5}]}

@@ -297,7 +297,7 @@ def _run_block(meta: dict) -> dict:
     return {k: run[k] for k in RUN_KEYS if k in run or k not in _RUN_OPTIONAL}
 
 
-def build_leaderboard(meta: dict, trials: list[dict], references: list[dict]) -> dict:
+def build_leaderboard(meta: dict, trials: list[dict], references: list[dict], *, clean: bool = True) -> dict:
     """The schema-1 leaderboard of a run.
 
     ``meta``: the "run" block fields; ``updated`` (default: now, UTC ISO-8601),
@@ -309,6 +309,8 @@ def build_leaderboard(meta: dict, trials: list[dict], references: list[dict]) ->
     ``meta["splits"]`` (optional) gives the split sizes; left out they are read from
     the trials' metrics (:func:`split_sizes`). Adds ``top_indistinguishable`` and
     ``best.val_to_test_gap`` (module docstring).
+    ``clean=False`` skips the final strict-JSON copy, for trials read back from the
+    journal (strict JSON already); :func:`write_leaderboard` still refuses a NaN.
     """
     run = _run_block(meta)
     norm = [_normalise_trial(t, run["tiebreak"], i) for i, t in enumerate(trials)]
@@ -331,7 +333,7 @@ def build_leaderboard(meta: dict, trials: list[dict], references: list[dict]) ->
         "counts": _counts(norm),
         "trials": ordered,
     }
-    return json_clean(lb)
+    return json_clean(lb) if clean else lb
 
 
 def add_fidelity(lb: dict, spec: dict) -> dict:

@@ -20,12 +20,20 @@ def write_leaderboard(leaderboard: dict, path: str | Path, *, clean: bool = True
 
     Readers never see a half-written file: they get the old one or the new one. The
     file gets the mode of any other file we create (0666 less the umask, so 0644
-    usually). ``clean=False`` skips the strict-JSON copy for a dict that is one
-    already (what ``build_leaderboard`` returns: the study's rewrites); a NaN left in
-    it would still be refused by the encoder, never written.
+    usually). ``clean=False`` skips the strict-JSON copy for a dict that should be one
+    already (the study's rewrites of what it read from its journal); should a NaN or
+    a numpy value be left in it after all, the copy is made then, so a rewrite never
+    fails and never writes a NaN.
     """
     path = Path(path)
-    atomic_write_text(path, leaderboard_text(json_clean(leaderboard) if clean else leaderboard))
+    if clean:
+        text = leaderboard_text(json_clean(leaderboard))
+    else:
+        try:
+            text = leaderboard_text(leaderboard)
+        except (TypeError, ValueError):  # a NaN or a numpy value after all: clean it, never fail
+            text = leaderboard_text(json_clean(leaderboard))
+    atomic_write_text(path, text)
     return path
 
 

@@ -28,6 +28,8 @@ __all__ = [
     "read_meta",
 ]
 
+# No index on trials.config_key: the study de-duplicates in memory (study/seeds.py), and
+# an index's inserts at random places made every commit dearer as the run grew.
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS trials (
@@ -36,7 +38,6 @@ CREATE TABLE IF NOT EXISTS trials (
     value REAL, loss REAL, metrics TEXT, seconds REAL, repeat_of INTEGER, retry_of INTEGER,
     attempts INTEGER NOT NULL DEFAULT 0, reason TEXT, worker TEXT,
     asked REAL, started REAL, finished REAL);
-CREATE INDEX IF NOT EXISTS trials_key ON trials(config_key);
 CREATE TABLE IF NOT EXISTS events (
     id INTEGER PRIMARY KEY AUTOINCREMENT, time REAL NOT NULL, kind TEXT NOT NULL,
     trial INTEGER, payload TEXT);

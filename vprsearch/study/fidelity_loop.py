@@ -55,7 +55,6 @@ import math
 import re
 import shutil
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -106,9 +105,6 @@ class FidelityLoop(RunFolder):
     callbacks: list[Callable[[Trial], None]]
     _seeds: dict[int, int]
     _consecutive_failures: int
-    _last_board: float
-    _board_interval: float
-    _board_cost: float
 
     def _read(self, out: Any) -> tuple[float | None, dict]:
         raise NotImplementedError
@@ -414,12 +410,7 @@ class FidelityLoop(RunFolder):
         """Rewrite the leaderboard as the plain loop does: rarely enough to cost little."""
         if self.journal is None:
             return
-        now = time.monotonic()
-        if now - self._last_board >= self._board_interval or trial.seconds >= max(1.0, 10 * self._board_cost):
-            self.write_leaderboard()
-            self._last_board = time.monotonic()
-            self._board_cost = self._last_board - now
-            self._board_interval = max(1.0, 10 * self._board_cost)
+        self._rewrite_leaderboard_if_due(trial.seconds)
 
     def _fid_snapshot(self) -> None:
         if self.journal is None:

@@ -154,9 +154,12 @@ class Study(FidelityLoop, RunFolder):
         self.stop_reason: str | None = None
         self.journal = None
         self._retries: list[dict] = []
-        self._last_board = 0.0
-        self._board_interval = 1.0
-        self._board_cost = 0.0  # seconds the last leaderboard rewrite took
+        # the run's leaderboard rewrites (RunFolder._rewrite_leaderboard_if_due)
+        self._board_last = -math.inf  # time.monotonic() of the last rewrite
+        self._board_cost = 0.0  # seconds the last rewrite took
+        self._board_trials = 0  # trials it listed
+        self._board_spent = 0.0  # seconds all rewrites took
+        self._board_since = time.monotonic()  # when the study began
         self._with_model: set[int] = set()
         self._attempts: dict[int, int] = {}  # trial number -> attempt in flight
         self._started = time.time()
@@ -466,15 +469,7 @@ class Study(FidelityLoop, RunFolder):
             # the state follows at the batch's commit (_commit_if_due), not per tell
             self.journal.record_finish({k: getattr(trial, k) for k in _FINISH_FIELDS}, None, self.optimizer.n_told)
             self._state_pending = True
-            now = time.monotonic()
-            # A rewrite reads every trial (O(trials)), so it may cost at most ~10 % of
-            # the run: after a trial that took >= max(1 s, 10x the last rewrite), else
-            # at most once per interval (>= 10x the cost of one rewrite).
-            if now - self._last_board >= self._board_interval or trial.seconds >= max(1.0, 10 * self._board_cost):
-                self.write_leaderboard()
-                self._last_board = time.monotonic()
-                self._board_cost = self._last_board - now
-                self._board_interval = max(1.0, 10 * self._board_cost)
+            self._rewrite_leaderboard_if_due(trial.seconds)
         for cb in self.callbacks:
             cb(trial)
 

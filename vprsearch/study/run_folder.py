@@ -17,6 +17,7 @@ import fcntl
 import importlib
 import json
 import os
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -74,6 +75,11 @@ def leaderboard_row(r: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+# the most of a run's time its leaderboard rewrites may take (the final one aside)
+BOARD_SHARE = 0.1
+BOARD_FIXED_TRIALS = 1000
+
+
 class RunFolder:
     """The run-folder half of a study (a mixin: :class:`~vprsearch.study.Study` is one).
 
@@ -104,6 +110,11 @@ class RunFolder:
     _started: float
     _lock: Any
     finish_hooks: list[str]
+    _board_last: float
+    _board_cost: float
+    _board_trials: int
+    _board_spent: float
+    _board_since: float
 
     # the loop's, used here
     @property
@@ -331,7 +342,8 @@ class RunFolder:
             "finished": finished,
             "wall_seconds": self.wall_seconds,
         }
-        return build_leaderboard(meta_block, trials, refs)
+        # rows read back from the journal are strict JSON already (the writer checks)
+        return build_leaderboard(meta_block, trials, refs, clean=self.journal is None)
 
     def _environment(self) -> dict:
         """Versions, git commit and machine: looked up once per study (a git call is slow)."""
@@ -346,6 +358,32 @@ class RunFolder:
             }
         return self._env_cache
 
+    def _rewrite_leaderboard_if_due(self, trial_seconds: float) -> None:
+        """Rewrite ``leaderboard.json`` during a run, at a bounded share of its time.
+
+        A rewrite reads every trial, so its cost grows with the run. It is made right
+        after a trial that took >= max(1 s, 10x the last rewrite) (a slow objective:
+        each result shows at once), else at most once a second and only while all
+        rewrites, the next one counted at the last one's cost per trial, stay within
+        :data:`BOARD_SHARE` of the time since the study began. Waiting 10x the last
+        rewrite's cost instead (the rule before) let the share approach 50 % on a
+        fast objective, since the next rewrite lists several times as many trials.
+        """
+        now = time.monotonic()
+        if trial_seconds < max(1.0, 10 * self._board_cost):
+            if now - self._board_last < 1.0:
+                return
+            # cost ~ fixed + per trial: scaled from the last one with the first
+            # BOARD_FIXED_TRIALS counted as fixed cost (a 1-trial rewrite is all fixed)
+            grow = (len(self.trials) + BOARD_FIXED_TRIALS) / (self._board_trials + BOARD_FIXED_TRIALS)
+            if self._board_spent + self._board_cost * grow > BOARD_SHARE * (now - self._board_since):
+                return
+        self.write_leaderboard()
+        self._board_last = time.monotonic()
+        self._board_cost = self._board_last - now
+        self._board_trials = len(self.trials)
+        self._board_spent += self._board_cost
+
     def write_leaderboard(self, finished: bool = False) -> Path | None:
         """Rewrite ``leaderboard.json`` atomically (None without a run folder)."""
         from ..leaderboard import write_leaderboard
@@ -353,7 +391,7 @@ class RunFolder:
         if self.run_dir is None:
             return None
         path = self.run_dir / "leaderboard.json"
-        # build_leaderboard's (and add_fidelity's) dict is strict JSON already
+        # strict JSON already (read from the journal, or cleaned by build_leaderboard)
         write_leaderboard(self.leaderboard(finished=finished), path, clean=False)
         return path
 
