@@ -308,3 +308,38 @@ def test_tiny_binary_forestsnet_learns_places_raw_pixels_miss():
     ]
     assert raw < 0.15  # chance is 1/24
     assert learnt > raw + 0.3
+
+
+def test_channels_last_trains_the_same_model_up_to_rounding_and_hands_it_back_as_usual():
+    """channels_last (NHWC convolutions, faster on CPUs) starts on the default layout's loss
+    curve up to float rounding and learns as it does, gives back the usual layout, and a
+    checkpoint records it only when on (a checkpoint of before still matches)."""
+    g = torch.Generator().manual_seed(1)
+    protos = torch.rand(6, 3, 16, 16, generator=g)
+    imgs = (protos.repeat(4, 1, 1, 1) + 0.1 * torch.rand(24, 3, 16, 16, generator=g)).clamp(0, 1)
+    train = TrainSet((imgs * 255).to(torch.uint8), torch.arange(6).repeat(4), 6)
+    cfg = {"width": 8, "stem": "small", "image_size": [16, 16], "descriptor_dim": 32, "mixer_layers": 1, "out_rows": 2}
+    curves, models = [], []
+    for layout in (False, True):
+        torch.manual_seed(0)
+        m = build_model("forestsnet", cfg, num_places=6)
+        stats = train_model(
+            m,
+            train,
+            lr=3e-3,
+            batch_size=12,
+            epochs=3,
+            seed=0,
+            stop_epoch=3,
+            channels_last=layout,
+            input_norm=InputNorm("per_image"),
+        )
+        curves.append(stats.epoch_losses)
+        models.append(m)
+        assert ("channels_last" in stats.checkpoint.recipe) is layout
+    # the first epoch agrees to float rounding; after it a binary net's signs near zero
+    # flip apart, so the curves are two trainings of the same model, not one
+    np.testing.assert_allclose(curves[1][0], curves[0][0], rtol=1e-4)
+    assert curves[1][-1] < 0.2 * curves[1][0] and abs(curves[1][-1] - curves[0][-1]) < 0.1 * curves[0][0]
+    for p in models[1].parameters():
+        assert p.dim() != 4 or p.is_contiguous()  # the usual (NCHW) layout again

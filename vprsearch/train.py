@@ -89,9 +89,12 @@ class _Loop:
         self.model, self.s, self.tolerance = model, s, train.tolerance
         self.dev = resolve_device(device)
         self.prec = check_precision(precision, self.dev)
-        model.to(self.dev)
-        if s.teacher is not None:
-            s.teacher.to(self.dev)
+        # channels_last: NHWC convolutions, ~1.4x a binary ForestsNet's CPU step
+        # (benchmarks/models.py --cpu-variants); float sums in another order, so off by default
+        self.memory = torch.channels_last if s.channels_last else None
+        for net in (model, s.teacher):
+            if net is not None:
+                net.to(self.dev) if self.memory is None else net.to(self.dev, memory_format=self.memory)
         self.gen = torch.Generator().manual_seed(int(s.seed))  # on the host: the same stream on every device
         self.batches = self._batches(train)
         self.opt = self._optimizer()
@@ -198,6 +201,8 @@ class _Loop:
         float32 before any loss.
         """
         s = self.s
+        if self.memory is not None:
+            images = images.contiguous(memory_format=self.memory)  # [B, 3, H, W], stored NHWC
         with autocast(self.dev, self.prec):
             desc = self.model(images)  # [B, D], unit norm
         desc = desc.float()
@@ -249,6 +254,8 @@ class _Loop:
         """Leave the model as it is to be evaluated: the EMA weights when kept, in eval mode."""
         if self.averager is not None:
             self.averager.copy_to(self.model)
+        if self.memory is not None:  # what is evaluated, packed or saved is laid out as always
+            self.model.to(memory_format=torch.contiguous_format)
         self.model.eval()
 
 
@@ -283,6 +290,7 @@ def train_model(
     precision: str = "32",
     stop_epoch: int | None = None,
     resume: TrainCheckpoint | None = None,
+    channels_last: bool = False,
 ) -> TrainStats:
     """Train ``model`` in place (module docstring); return the loss per epoch.
 
@@ -301,6 +309,8 @@ def train_model(
     At the end of every call, the last included, the model holds what is to be
     evaluated: the EMA weights when ``ema`` > 0 (the raw ones otherwise), in eval mode.
     Without ``stop_epoch`` and ``resume`` nothing differs from a plain call.
+    ``channels_last``: train in the NHWC memory layout (faster on CPUs, the same model
+    up to float rounding); the model is handed back in the usual layout.
     """
     # the first statement: locals() holds exactly the arguments, picked by name
     settings = Settings.of(locals())

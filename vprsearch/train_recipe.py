@@ -122,6 +122,7 @@ class Settings:
     two_stage: float
     teacher: nn.Module | None
     distill_weight: float
+    channels_last: bool
 
     @classmethod
     def of(cls, arguments: dict[str, Any]) -> Settings:
@@ -182,4 +183,6 @@ class Settings:
             "two_stage": float(self.two_stage),
             "teacher": self.teacher is not None,
             "distill_weight": float(self.distill_weight),
+            # only when on, so a checkpoint of before matches a call that leaves it off
+            **({"channels_last": True} if self.channels_last else {}),
         }

@@ -44,6 +44,7 @@ TRAIN_DEFAULTS: dict[str, Any] = {
     "ms_epsilon": 0.1,
     "two_stage": 0.0,
     "distill_weight": 0.0,
+    "channels_last": False,
 }
 RECORD_DEFAULTS: dict[str, Any] = {"val_curve": False, "test_split": False}
 DEVICE_DEFAULTS: dict[str, Any] = {"device": "auto", "precision": "32", "deterministic": False}

@@ -161,6 +161,7 @@ def fit(
             precision=precision,
             stop_epoch=stop_epoch,
             resume=resume,
+            channels_last=bool(train_cfg["channels_last"]),
             **options,
         )
     except TrainingDiverged as e:
