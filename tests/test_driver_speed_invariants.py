@@ -428,7 +428,7 @@ def test_leaderboard_rewrites_stay_within_their_share_of_a_run_and_follow_a_slow
     """A fake clock: trials of 100 us and rewrites that cost 2 us a listed trial. All
     rewrites together stay within BOARD_SHARE of the run (the rule before let them take
     about half of it); a trial of 5 s is followed by a rewrite at once."""
-    from vprsearch.study import Study, run_folder as RF
+    from vprsearch.study import Study, board as RF
 
     clock = [1000.0]
     monkeypatch.setattr(RF.time, "monotonic", lambda: clock[0])

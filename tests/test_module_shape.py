@@ -164,3 +164,22 @@ def test_the_private_names_tests_import_from_train_still_work() -> None:
     from vprsearch import train, train_recipe
 
     assert train._Ema is train_recipe.Ema and train._lr_factor is train_recipe.lr_factor
+
+
+BRITISH = ("normalis", "standardis", "summaris", "optimis", "binaris", "minimis", "maximis", "initialis", "serialis")
+
+
+def test_public_names_spell_ize_as_optimizer_binarizer_and_minimize_do() -> None:
+    """One spelling in public names; the old -ise ones stay only as plain aliases."""
+    found = []
+    for module in MODULES:
+        tree = ast.parse((PACKAGE / module).read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and not node.name.startswith("_"):
+                if any(stem in node.name.lower() for stem in BRITISH):
+                    found.append(f"{module}: {node.name}")
+    assert not found
+    from vprsearch.data import normalise, normalize
+    from vprsearch.vpr.codes import l2_normalise, l2_normalize
+
+    assert normalise is normalize and l2_normalise is l2_normalize

@@ -309,8 +309,7 @@ def build_leaderboard(meta: dict, trials: list[dict], references: list[dict], *,
     ``meta["splits"]`` (optional) gives the split sizes; left out they are read from
     the trials' metrics (:func:`split_sizes`). Adds ``top_indistinguishable`` and
     ``best.val_to_test_gap`` (module docstring).
-    ``clean=False`` skips the final strict-JSON copy, for trials read back from the
-    journal (strict JSON already); :func:`write_leaderboard` still refuses a NaN.
+    ``clean=False`` skips the final strict-JSON copy (trials read back from the journal).
     """
     run = _run_block(meta)
     norm = [_normalise_trial(t, run["tiebreak"], i) for i, t in enumerate(trials)]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .formats import DataError
-from .loader import EvalSet, TrainBatches, TrainSet, VPRData, load_data, normalise
+from .loader import EvalSet, TrainBatches, TrainSet, VPRData, load_data, normalise, normalize
 from .safe_pickle import UnsafePickleError, load_npy
 
 __all__ = [
@@ -15,5 +15,6 @@ __all__ = [
     "VPRData",
     "load_data",
     "load_npy",
+    "normalize",
     "normalise",
 ]

@@ -24,7 +24,7 @@ import torch
 
 from .batches import VPR_AUGMENT, TrainBatches, augment  # noqa: F401 - re-exported, for callers
 from .formats import READERS, DataError, ReaderOutput
-from .norm import INPUT_NORMS, MEAN, STD, InputNorm, dataset_stats, normalise, per_image_zscore  # noqa: F401 - re-exported
+from .norm import INPUT_NORMS, MEAN, STD, InputNorm, dataset_stats, normalise, normalize, per_image_zscore  # noqa: F401 - re-exported
 from .synthetic import SYNTHETIC_DEFAULTS, build_synthetic
 
 SPLIT_KEY = "split"

@@ -1,6 +1,6 @@
 """Input normalisation: uint8 or [0, 1] float images -> the network's input.
 
-``normalise`` maps uint8 images to the ImageNet statistics; :class:`InputNorm` is a
+``normalize`` maps uint8 images to the ImageNet statistics; :class:`InputNorm` is a
 model's recorded normalisation (per-image z-score, the training set's channel
 statistics, or the ImageNet constants), applied the same way in training and evaluation.
 """
@@ -14,20 +14,24 @@ import torch
 if TYPE_CHECKING:
     from .loader import TrainSet
 
-__all__ = ["MEAN", "STD", "INPUT_NORMS", "InputNorm", "normalise", "per_image_zscore", "dataset_stats"]
+__all__ = ["MEAN", "STD", "INPUT_NORMS", "InputNorm", "normalize", "normalise", "per_image_zscore", "dataset_stats"]
 
 # ImageNet channel statistics (RGB, images in [0, 1]): the usual choice for ResNets.
 MEAN = (0.485, 0.456, 0.406)
 STD = (0.229, 0.224, 0.225)
 
 
-def normalise(images_uint8: torch.Tensor) -> torch.Tensor:
+def normalize(images_uint8: torch.Tensor) -> torch.Tensor:
     """uint8 [B, 3, H, W] -> float32 [B, 3, H, W]: (x / 255 - MEAN) / STD, ImageNet MEAN / STD per channel."""
     x = images_uint8.float() / 255.0
-    return _standardise(x)
+    return _standardize(x)
 
 
-def _standardise(x: torch.Tensor) -> torch.Tensor:
+# the public names spell -ize, as optimizer, binarizer and minimize do; the old spelling stays
+normalise = normalize
+
+
+def _standardize(x: torch.Tensor) -> torch.Tensor:
     mean = torch.tensor(MEAN, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
     std = torch.tensor(STD, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
     return (x - mean) / std

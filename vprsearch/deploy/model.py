@@ -61,15 +61,18 @@ class DeployedModel:
         return int(self.metadata.get("eval", {}).get("eval_batch_size", 64))
 
     @property
-    def normalisation(self) -> str:
+    def normalization(self) -> str:
+        """The input normalisation's name (the file's ``normalisation`` metadata key)."""
         return str(self.metadata.get("normalisation", "imagenet"))
+
+    normalisation = normalization  # the old spelling (public names spell -ize)
 
     @property
     def input_norm(self) -> InputNorm:
         """The training input normalisation (``input_norm`` metadata; ImageNet constants before it existed)."""
         rec = self.metadata.get("input_norm")
         try:
-            return InputNorm.from_dict(rec if rec is not None else self.normalisation)
+            return InputNorm.from_dict(rec if rec is not None else self.normalization)
         except ValueError as e:
             raise DeployError(f"{self.path}: metadata input_norm: {e}") from None
 

@@ -95,10 +95,13 @@ def _check_desc(desc: np.ndarray) -> np.ndarray:
     return desc.astype(np.float32, copy=False)
 
 
-def l2_normalise(desc: np.ndarray) -> np.ndarray:
+def l2_normalize(desc: np.ndarray) -> np.ndarray:
     """Row-wise L2 normalisation; an all-zero row stays zero (norm floored at 1e-12)."""
     norms = np.linalg.norm(desc, axis=1, keepdims=True)  # [N, 1]
     return (desc / np.maximum(norms, 1e-12)).astype(np.float32)
+
+
+l2_normalise = l2_normalize  # the old spelling (public names spell -ize)
 
 
 def unit_range(desc: np.ndarray, calibration: Calibration | None = None) -> np.ndarray:
@@ -175,7 +178,7 @@ def encode(desc: np.ndarray, code: str, calibration: Calibration | None = None) 
     """
     check_code(code)
     if code == "float":
-        return l2_normalise(_check_desc(desc))
+        return l2_normalize(_check_desc(desc))
     if code == "uint8":
         return minmax_uint8(desc, calibration)
     if code == "bits":
