@@ -4,12 +4,13 @@
 # Sized for CPUs (the README main job fits 10 minutes on 2 cores): 64x64 images, 8 first-stage channels, a 3x3 stride-1 stem and three
 # stride-2 stages, so Mixer Forests aggregates an 8x8 map; trained with the
 # multi-similarity recipe (vprsearch/train.py). The twin's lr is chosen by a sweep.
+# channels_last: NHWC convolutions, 1.4x faster on CPUs (README, Models).
 name: forestsnet
 description: ForestsNet hyperparameters (lr, batch size, depth, L, descriptor size, binarizers, code) on synthetic forest places
 objective: {model: forestsnet, score: bcr, direction: maximize, tiebreak: recall@1}
 data: {dataset: synthetic}
 fixed: {image_size: [64, 64], epochs: 10, width: 8, stem: small, stage1_stride: 2, out_stage: 3,
-        block: bireal, branch_gamma: 0.1}
+        block: bireal, branch_gamma: 0.1, channels_last: true}
 reference: {keys: [depth], mode: sweep, lrs: [3.0e-3, 1.0e-2]}
 params:
   lr:                   {type: float, low: 1.0e-3, high: 3.0e-2, log: true}
