@@ -22,6 +22,7 @@ __all__ = [
     "REQUIRED_META",
     "SCHEMA",
     "TABLES",
+    "TRIAL_COLUMNS",
     "TRIAL_ROW_COLUMNS",
     "JournalError",
     "check_tables",
@@ -130,22 +131,29 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     return meta
 
 
-# Journal.trials' plain columns (params, x and metrics are decoded from one array)
-TRIAL_ROW_COLUMNS = (
+# the trials table's columns, in the order of SCHEMA
+TRIAL_COLUMNS = (
     "number",
+    "params",
+    "x",
+    "candidate",
+    "config_key",
     "seed",
     "status",
     "value",
     "loss",
+    "metrics",
     "seconds",
     "repeat_of",
     "retry_of",
     "attempts",
     "reason",
     "worker",
+    "asked",
     "started",
     "finished",
-    "config_key",
 )
+# Journal.trials' plain columns (params, x and metrics are decoded from one array)
+TRIAL_ROW_COLUMNS = tuple(c for c in TRIAL_COLUMNS if c not in ("params", "x", "candidate", "metrics", "asked"))
 CANDIDATE_KEYS = frozenset(("x", "params", "id", "tag"))  # Candidate.to_dict()
 FINISH_KEYS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of", "retry_of", "reason", "worker")

@@ -21,31 +21,10 @@ import time
 from typing import Any
 
 from ..errors import VprsearchError
+from .files import TRIAL_COLUMNS
 
 __all__ = ["MissingRow", "PendingTrials", "TRIAL_COLUMNS"]
 
-# the trials table's columns, in the order a pending row holds them
-TRIAL_COLUMNS = (
-    "number",
-    "params",
-    "x",
-    "candidate",
-    "config_key",
-    "seed",
-    "status",
-    "value",
-    "loss",
-    "metrics",
-    "seconds",
-    "repeat_of",
-    "retry_of",
-    "attempts",
-    "reason",
-    "worker",
-    "asked",
-    "started",
-    "finished",
-)
 _COL = {c: i for i, c in enumerate(TRIAL_COLUMNS)}
 _INSERT = f"INSERT INTO trials({', '.join(TRIAL_COLUMNS)}) VALUES ({','.join('?' * len(TRIAL_COLUMNS))})"
 _EVENT = "INSERT INTO events(time, kind, trial, payload) VALUES (?,?,?,?)"
