@@ -41,16 +41,16 @@ class Journal(FidelityRecords):
         """A transaction for one record; in batch mode the open batch, pending records first."""
         if not self._batching:
             return Tx(self.db)
-        tx = BatchTx(self.db)
-        if self._pending:
-            with tx:
-                self._write_pending()
-        return tx
+        self._write_pending()
+        return BatchTx(self.db)
 
     def _write_pending(self) -> None:
-        """The batch's pending trial records into the open transaction (batch mode)."""
+        """The batch's pending trial records into the open batch (a no-op without any)."""
+        if not self._pending:
+            return
         try:
-            self._pending.write(self.db)
+            with BatchTx(self.db):  # rolls the batch back on an error
+                self._pending.write(self.db)
         except MissingRow as e:
             raise JournalError(
                 f"{self.path}: updating trial {e.args[0]} updated {e.args[1]} rows, not 1 "
@@ -59,9 +59,7 @@ class Journal(FidelityRecords):
 
     def _read(self, sql: str, args: tuple = ()) -> sqlite3.Cursor:
         """A query that sees the pending records too (they are written first)."""
-        if self._pending:
-            with self._tx():
-                pass
+        self._write_pending()
         return self.db.execute(sql, args)
 
     def batch(self, on: bool) -> None:
@@ -77,9 +75,7 @@ class Journal(FidelityRecords):
 
     def flush(self) -> None:
         """Commit the open batch, if any (its pending records written first)."""
-        if self._pending:
-            with BatchTx(self.db):
-                self._write_pending()
+        self._write_pending()
         if self.db.in_transaction:
             self.db.execute("COMMIT")
 
@@ -184,25 +180,16 @@ class Journal(FidelityRecords):
                     f"{self.path}: finishing trial {t['number']} updated {cur.rowcount} rows, not 1 "
                     f"(its row is gone: was the journal changed by another process?)"
                 )
-            kind = "repeat" if t.get("repeat_of") is not None else ("finish" if t["status"] == "ok" else "failure")
-            self._event(
-                kind,
-                t["number"],
-                {"status": t["status"], "value": t.get("value"), "reason": (t.get("reason") or "")[:500] or None},
-            )
-            self._event("tell", t["number"], {"n_told": n_told})
+            for kind, number, payload in _finish_events(t, n_told):
+                self._event_json(kind, number, payload)
             if state is not None:
                 self._write_state(n_told, state)
 
     def _finish_pending(self, t: dict[str, Any], metrics: str, n_told: int) -> None:
         """record_finish in batch mode: the row and its events wait for the commit."""
         self._pending.finish(t, metrics)
-        kind = "repeat" if t.get("repeat_of") is not None else ("finish" if t["status"] == "ok" else "failure")
-        reason = (t.get("reason") or "")[:500] or None
-        # _dumps of {"status", "value", "reason"} (sorted keys) and of {"n_told"}, spelled out
-        payload = f'{{"reason": {scalar(reason)}, "status": {scalar(t["status"])}, "value": {scalar(t.get("value"))}}}'
-        self._pending.event(kind, t["number"], payload)
-        self._pending.event("tell", t["number"], f'{{"n_told": {scalar(n_told)}}}')
+        for kind, number, payload in _finish_events(t, n_told):
+            self._pending.event(kind, number, payload)
 
     def record_state(self, n_told: int, optimizer_state: dict) -> None:
         """The optimizer's state after ``n_told`` tells, on its own.
@@ -278,3 +265,12 @@ class Journal(FidelityRecords):
     def log(self, kind: str, payload: Any = None) -> None:
         with self._tx():
             self._event(kind, None, payload)
+
+
+def _finish_events(t: dict[str, Any], n_told: int) -> list[tuple[str, int, str]]:
+    """The events of a finished trial (its outcome, then its tell), payloads as JSON:
+    what ``dumps`` gives for {"status", "value", "reason"} and {"n_told"}, spelled out."""
+    kind = "repeat" if t.get("repeat_of") is not None else ("finish" if t["status"] == "ok" else "failure")
+    reason = (t.get("reason") or "")[:500] or None
+    outcome = f'{{"reason": {scalar(reason)}, "status": {scalar(t["status"])}, "value": {scalar(t.get("value"))}}}'
+    return [(kind, t["number"], outcome), ("tell", t["number"], f'{{"n_told": {scalar(n_told)}}}')]
