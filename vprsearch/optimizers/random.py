@@ -29,7 +29,7 @@ from .base import (
     register_optimizer,
     seed_sequence,
 )
-from .options import Option
+from .options import Option, integer
 
 __all__ = ["RandomSearch", "SobolSearch"]
 
@@ -55,7 +55,15 @@ class SobolSearch(Optimizer):
     """Scrambled Sobol' sequence (scipy's QMC); points in sequence order."""
 
     description = "scrambled Sobol' low-discrepancy sequence (scipy.stats.qmc)"
-    option_spec: ClassVar[dict[str, Option]] = {}
+    option_spec: ClassVar[dict[str, Option]] = {
+        "scramble_seed": Option(
+            None,
+            "seed of the scrambling (default: the run seed); runs with other seeds but "
+            "one scramble_seed visit the same points, e.g. to repeat the first N points "
+            "of a design with more training seeds",
+            integer(0, none=True),
+        ),
+    }
     failure_policy = "results are ignored (non-ok included): the Sobol' sequence does not adapt"
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
@@ -70,7 +78,9 @@ class SobolSearch(Optimizer):
 
     def _new_engine(self) -> qmc.Sobol:
         # scrambling from its own stream (key 1), so the base rng is never touched
-        return qmc.Sobol(self.dim, scramble=True, seed=np.random.default_rng(seed_sequence(self.seed, 1)))
+        scramble_seed = self.options["scramble_seed"]
+        seed = self.seed if scramble_seed is None else int(scramble_seed)
+        return qmc.Sobol(self.dim, scramble=True, seed=np.random.default_rng(seed_sequence(seed, 1)))
 
     def _ask(self, n: int) -> list[Candidate]:
         with warnings.catch_warnings():
