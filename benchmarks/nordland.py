@@ -98,6 +98,7 @@ METHODS = (
     "raw",
     "linear",
     "linear_r1",
+    "linear_small",
     "fp18",
     "paper18",
     "bireal18",
@@ -110,6 +111,10 @@ METHODS = (
     "caps_bin",
     "caps_bin_kd2s",
 )
+# ``linear_small``: a linear map with as few stored bytes as a small binary net (set by
+# --small-dim; 16 outputs x 513 floats = 32.1 KiB, the size of a width-8 binary
+# ForestsNet-18 with a 256-d descriptor, 0.028 MiB): the fair floor of a binary model.
+SMALL_DIM = [16]
 BINARY_LR = 1e-2  # binary nets train best at a higher lr than their twins (measured on synthetic)
 DISTILL_WEIGHT = 10.0  # similarity-matrix MSE is ~0.01-0.1; x10 puts it beside the MS loss (~0.5)
 CODES = (
@@ -216,7 +221,7 @@ def run_method(method: str, seed: int, data, epochs: int, teachers: dict) -> dic
         }
     if method.startswith("linear"):
         torch.manual_seed(seed)
-        model = LinearMapDescriptor(512)
+        model = LinearMapDescriptor(SMALL_DIM[0] if method == "linear_small" else 512)
         norm = InputNorm("per_image")
         r1 = method == "linear_r1"
         stats = train_model(
@@ -274,7 +279,11 @@ def table(rows: list[dict]) -> str:
         rs = [r for r in rows if r["method"] == method]
         if not rs:
             continue
-        block = "-" if method in ("raw", "linear", "linear_r1") else method_config(method)[1].get("block", "-")
+        block = (
+            "-"
+            if method in ("raw", "linear", "linear_r1", "linear_small")
+            else method_config(method)[1].get("block", "-")
+        )
         t = [r["result"]["test"] for r in rs]
         lines.append(
             f"| {method} | {block} | {len(rs)} | "
@@ -302,6 +311,13 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=40)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", default="benchmarks/figures/nordland.jsonl")
+    ap.add_argument(
+        "--split",
+        default="contiguous",
+        choices=("contiguous", "blocks"),
+        help="the route split: contiguous sections (default) or interleaved blocks (the tables' split)",
+    )
+    ap.add_argument("--small-dim", type=int, default=16, help="outputs of linear_small (default 16)")
     ap.add_argument("--table-only", action="store_true", help="print the table of --out and stop")
     a = ap.parse_args()
     out = Path(a.out)
@@ -310,10 +326,11 @@ def main() -> None:
         if not Path(a.data).is_dir():
             raise SystemExit(f"skipped: no Nordland folder at {a.data} (pass --data)")
         torch.set_num_threads(a.threads)
-        data = load_data(
-            {"path": a.data, "format": "sequence", "database": "summer", "queries": "winter", "tolerance": 2},
-            tuple(IMAGE_SIZE),
-        )
+        spec = {"path": a.data, "format": "sequence", "database": "summer", "queries": "winter", "tolerance": 2}
+        if a.split == "blocks":
+            spec["split"] = "blocks"
+        SMALL_DIM[0] = a.small_dim
+        data = load_data(spec, tuple(IMAGE_SIZE))
         print(
             f"train {len(data.train.images)} images, val {len(data.val.queries)} queries, "
             f"test {len(data.test.queries)} queries",
