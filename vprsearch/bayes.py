@@ -46,7 +46,7 @@ import emcee
 import numpy as np
 from scipy.special import gammaln, logsumexp
 
-__all__ = ["SamplerSettings", "best_pair", "plackett_luce", "hdi", "run_emcee"]
+__all__ = ["SamplerSettings", "best_pair", "guarded", "plackett_luce", "hdi", "run_emcee"]
 
 NU_MEAN_MINUS_ONE = 29.0  # Kruschke 2013: nu - 1 ~ Exp(mean 29)
 PL_PRIOR_SD = 1.5
@@ -131,6 +131,21 @@ def run_emcee(log_prob, p0: np.ndarray, settings: SamplerSettings) -> tuple[np.n
         "warning": warning,
     }
     return sampler.get_chain(discard=settings.burn, flat=True), diag
+
+
+def guarded(what: str, warn: list[str], fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """``fn(*args, **kwargs)``, or None with one line appended to ``warn`` when it fails.
+
+    A statistics step must not lose a replay or a comparison that took minutes: emcee
+    refuses a degenerate start ("Initial state has a large condition number") when a
+    group's scores agree to rounding, a linear-algebra step can fail on such data, and
+    so on. The report is written without that figure and says why.
+    """
+    try:
+        return fn(*args, **kwargs)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
+        warn.append(f"{what} skipped ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else e!r}); the rest is reported")
+        return None
 
 
 # ------------------------------------------------------------------ BEST

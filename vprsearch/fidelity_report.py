@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .bayes import SamplerSettings, best_pair
+from .bayes import SamplerSettings, best_pair, guarded
 from .compare_report import _f  # one number formatter for every report
 from .counts import count_error
 from .fidelity import FidelitySpec
@@ -63,11 +63,13 @@ def _row(s: dict[str, Any]) -> dict[str, Any]:
             "values": [_num(v) for v in s["epochs_to_target"]],
         },
         "n_reached": sum(v is not None for v in s["epochs_to_target"]),
+        # a seed with no complete trial within the budget has infinite regret: JSON null
         "final_regret": {
-            "median": s["median_final_regret"],
-            "q25": s["q25_final_regret"],
-            "q75": s["q75_final_regret"],
-            "values": s["final_regret"],
+            "median": _num(s["median_final_regret"]),
+            "q25": _num(s["q25_final_regret"]),
+            "q75": _num(s["q75_final_regret"]),
+            "values": [_num(v) for v in s["final_regret"]],
+            "without_complete_trial": sum(not math.isfinite(v) for v in s["final_regret"]),
         },
         "epochs_total_mean": s["mean_epochs_total"],
         "trials_mean": s["mean_trials"],
@@ -168,26 +170,35 @@ def _optimizer_entry(
     ratio = sm / fm if fm and sm is not None else None
     ya = _censored_log(sch["epochs_to_target"]["values"], epoch_budget)
     yb = _censored_log(full["epochs_to_target"]["values"], epoch_budget)
-    eq = best_pair(ya, yb, direction="minimize", rope=math.log1p(rope_v), settings=sampler)
-    gl = best_pair(ya, yb, direction="minimize", rope=math.log(goal), settings=sampler)
-    if eq["diagnostics"] and eq["diagnostics"]["warning"]:  # gl: the same chain
-        warnings.append(f"BEST {name} {scheduler} vs none: {eq['diagnostics']['warning']}")
+    what = f"BEST {name} {scheduler} vs none"
+    eq = guarded(what, warnings, best_pair, ya, yb, direction="minimize", rope=math.log1p(rope_v), settings=sampler)
+    gl = None if eq is None else best_pair(ya, yb, direction="minimize", rope=math.log(goal), settings=sampler)
+    if eq is not None and eq["diagnostics"] and eq["diagnostics"]["warning"]:  # gl: the same chain
+        warnings.append(f"{what}: {eq['diagnostics']['warning']}")
     return {
         "name": name,
         "none": full,
         scheduler: sch,
         "epochs_ratio": ratio,
         "speedup": None if ratio is None or ratio == 0 else 1.0 / ratio,
-        "bayes": {
-            "p_fewer": eq["p_a_better"],
-            "p_equal": eq["p_equal"],
-            "p_more": eq["p_b_better"],
-            "p_speedup_at_least": gl["p_a_better"],
-            "log_speedup_mean": eq["diff_mean"],
-            "speedup_hdi95": [math.exp(v) for v in eq["diff_hdi95"]],
-            "note": eq["note"],
-            "diagnostics": eq["diagnostics"],
-        },
+        "bayes": _bayes_block(eq, gl),
+    }
+
+
+def _bayes_block(eq: dict | None, gl: dict | None) -> dict[str, Any]:
+    """The BEST figures of one optimizer; every figure None when the sampler failed (warned)."""
+    if eq is None or gl is None:
+        keys = ("p_fewer", "p_equal", "p_more", "p_speedup_at_least", "log_speedup_mean", "speedup_hdi95", "diagnostics")
+        return {**dict.fromkeys(keys), "note": "BEST failed: see warnings"}
+    return {
+        "p_fewer": eq["p_a_better"],
+        "p_equal": eq["p_equal"],
+        "p_more": eq["p_b_better"],
+        "p_speedup_at_least": gl["p_a_better"],
+        "log_speedup_mean": eq["diff_mean"],
+        "speedup_hdi95": [math.exp(v) for v in eq["diff_hdi95"]],
+        "note": eq["note"],
+        "diagnostics": eq["diagnostics"],
     }
 
 
@@ -216,7 +227,7 @@ def _mode_row(o: dict[str, Any], mode: str, sch: str) -> str:
     iqr = f"{_e(e['median'])} ({_e(e['q25'])}–{_e(e['q75'])})"
     b = o["bayes"]
     probs = (
-        "| {:.3f} | {:.3f} | {:.3f} | {:.3f} |".format(b["p_fewer"], b["p_equal"], b["p_more"], b["p_speedup_at_least"])
+        "| " + " | ".join("—" if b[k] is None else f"{b[k]:.3f}" for k in ("p_fewer", "p_equal", "p_more", "p_speedup_at_least")) + " |"
         if mode == sch
         else "| | | | |"
     )
