@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from .replay_table_model import TABLE_FORMAT, TABLE_VERSION, ConfigEntry, SeedEntry, Table
+from .shipped import table_path
 from .space import Space, SpaceError
 
 __all__ = ["TABLE_DIR", "TABLE_FORMAT", "TABLE_VERSION", "ConfigEntry", "SeedEntry", "Table"]
@@ -163,10 +164,12 @@ def _resolve(table: str | Path) -> Path:
     p = Path(table)
     if p.exists():
         return p
-    for root in (Path.cwd(), Path(__file__).resolve().parents[1]):
-        cand = root / TABLE_DIR / f"{table}.json"
-        if cand.is_file():
-            return cand
+    cand = Path.cwd() / TABLE_DIR / f"{table}.json"
+    if cand.is_file():
+        return cand
+    shipped = table_path(table)  # the tables installed with the package (vprsearch.shipped)
+    if shipped is not None:
+        return shipped
     raise ValueError(f"table {str(table)!r}: no such run folder or table file (nor {TABLE_DIR}/{table}.json)")
 
 

@@ -16,7 +16,9 @@ from typing import Any
 import yaml
 
 from .errors import VprsearchError
+from .limits import MAX_CHOICES, MAX_PARAMS, MAX_SPACE_FILE_BYTES, MAX_SPACE_NAME_CHARS
 from .params import CategoricalParam, FloatParam, IntParam, Param, _is_number
+from .shipped import space_path
 from .yaml_loader import load_yaml
 
 __all__ = ["DIRECTIONS", "FORMATS", "REFERENCE_MODES", "SpaceError", "parse_space", "read_space_file"]
@@ -64,6 +66,8 @@ def _parse_params(source: str, raw: Any) -> list[Param]:
         )
     params: list[Param] = []
     for name, spec in raw.items():
+        if len(params) >= MAX_PARAMS:
+            raise SpaceError(source, "params", f"more than {MAX_PARAMS} parameters (the limit of a space's dimensions)")
         key = f"params.{name}"
         if not isinstance(name, str) or not name.isidentifier():
             raise SpaceError(source, key, "a parameter name must be an identifier (letters, digits, underscores)")
@@ -78,6 +82,8 @@ def _parse_params(source: str, raw: Any) -> list[Param]:
             params.append(_parse_categorical(source, key, name, spec))
         else:
             raise SpaceError(source, f"{key}.type", f"must be one of ['float', 'int', 'categorical'], got {kind!r}")
+    if len(params) > MAX_PARAMS:
+        raise SpaceError(source, "params", f"{len(params)} parameters, above the limit of {MAX_PARAMS} dimensions")
     names = [p.name for p in params]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
@@ -95,7 +101,7 @@ def _bounds(source: str, key: str, spec: dict, integer: bool) -> tuple:
         ok = (isinstance(v, int) and not isinstance(v, bool)) if integer else _is_number(v)
         if not ok or (not integer and not math.isfinite(v)):
             kind = "an integer" if integer else "a finite number"
-            raise SpaceError(source, f"{key}.{b}", f"must be {kind}, got {v!r}")
+            raise SpaceError(source, f"{key}.{b}", f"must be {kind}, got {v!r}{_yaml11_hint(v)}")
     low, high = spec["low"], spec["high"]
     if low >= high:
         raise SpaceError(source, f"{key}.low", f"low must be < high, got low={low!r} high={high!r}")
@@ -107,6 +113,18 @@ def _bounds(source: str, key: str, spec: dict, integer: bool) -> tuple:
     return low, high, log
 
 
+def _yaml11_hint(v: Any) -> str:
+    """Why a number came out a string: YAML 1.1 (PyYAML) reads ``1e5`` and ``-1.0e5`` as text
+    (its floats need a point in the mantissa and a sign in the exponent)."""
+    try:
+        f = float(v) if isinstance(v, str) else math.nan
+    except ValueError:
+        return ""
+    if not math.isfinite(f):
+        return ""
+    return f" (YAML 1.1 reads {v} as a string; write {f:.1e} or {f!r})"
+
+
 def _parse_float(source: str, key: str, name: str, spec: dict) -> list[FloatParam]:
     _check_keys(source, key, spec, _FLOAT_KEYS)
     low, high, log = _bounds(source, key, spec, integer=False)
@@ -115,6 +133,8 @@ def _parse_float(source: str, key: str, name: str, spec: dict) -> list[FloatPara
         return [FloatParam(name, float(low), float(high), log)]
     if not isinstance(size, int) or isinstance(size, bool) or size < 1:
         raise SpaceError(source, f"{key}.size", f"must be an integer >= 1, got {size!r}")
+    if size > MAX_PARAMS:
+        raise SpaceError(source, f"{key}.size", f"{size} is above the limit of {MAX_PARAMS} dimensions")
     return [FloatParam(f"{name}{i}", float(low), float(high), log) for i in range(size)]
 
 
@@ -136,6 +156,8 @@ def _parse_categorical(source: str, key: str, name: str, spec: dict) -> Categori
     choices = spec.get("choices")
     if not isinstance(choices, list) or not choices:
         raise SpaceError(source, f"{key}.choices", f"must be a non-empty list, got {choices!r}")
+    if len(choices) > MAX_CHOICES:
+        raise SpaceError(source, f"{key}.choices", f"{len(choices)} choices, above the limit of {MAX_CHOICES}")
     for i, c in enumerate(choices):
         if not isinstance(c, (int, float, str, bool)) or (isinstance(c, float) and not math.isfinite(c)):
             raise SpaceError(source, f"{key}.choices[{i}]", f"must be a number, string or boolean, got {c!r}")
@@ -244,14 +266,17 @@ def read_space_file(path: str | Path) -> tuple[Any, str]:
     """A space file's mapping and its source name: UTF-8 YAML read with
     ``vprsearch.yaml_loader`` (safe tags only, duplicate keys refused, aliases capped).
     Every problem is one :class:`SpaceError` line naming the file (and the line)."""
-    path = Path(path)
+    path = space_path(path)  # a file, else a shipped space's name (forestsnet, functions/sphere)
     source = str(path)
     if not path.is_file():
-        raise SpaceError(source, "", "no such file (a search space is a YAML file, e.g. search_spaces/forestsnet.yaml)")
+        raise SpaceError(source, "", "no such file or shipped space (`vprsearch spaces` lists the shipped names)")
     try:
-        blob = path.read_bytes()
+        with path.open("rb") as f:  # one byte past the limit at most, whatever the file's size
+            blob = f.read(MAX_SPACE_FILE_BYTES + 1)
     except OSError as e:
         raise SpaceError(source, "", f"cannot read the file ({e.strerror or e})") from None
+    if len(blob) > MAX_SPACE_FILE_BYTES:
+        raise SpaceError(source, "", f"larger than the {MAX_SPACE_FILE_BYTES // 1024} KiB limit of a space file (not parsed)")
     try:
         text = blob.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -276,8 +301,16 @@ def parse_space(raw: Any, source: str) -> dict[str, Any]:
     raw = copy.deepcopy(raw)
     _check_keys(source, "", raw, _TOP_KEYS)
     name = raw.get("name", Path(source).stem if source != "<dict>" else "space")
-    if not isinstance(name, str) or not name or any(c in name for c in "/\\ "):
-        raise SpaceError(source, "name", f"must be a non-empty string without '/', '\\' or spaces, got {name!r}")
+    if not isinstance(name, str) or not name or any(c in name for c in "/\\ ") or not name.isprintable():
+        raise SpaceError(
+            source,
+            "name",
+            f"must be a non-empty string of printable characters without '/', '\\' or spaces, got {name!r}",
+        )
+    if len(name) > MAX_SPACE_NAME_CHARS:
+        raise SpaceError(
+            source, "name", f"{len(name)} characters, above the limit of {MAX_SPACE_NAME_CHARS} (it names run folders)"
+        )
     if "params" not in raw:
         raise SpaceError(
             source,

@@ -32,6 +32,7 @@ from .commands import (
     _cmd_optimizers as _cmd_optimizers,
     _cmd_plot as _cmd_plot,
     _cmd_replay as _cmd_replay,
+    _cmd_spaces as _cmd_spaces,
     _cmd_table as _cmd_table,
 )
 from .common import UsageError as UsageError, _one_line, parse_assignments as parse_assignments
@@ -107,6 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
         (_parser.add_leaderboard, _cmd_leaderboard),
         (_parser.add_plot, _cmd_plot),
         (_parser.add_optimizers, _cmd_optimizers),
+        (_parser.add_spaces, _cmd_spaces),
         (_parser.add_compare, _cmd_compare),
         (_parser.add_replay, _cmd_replay),
         (_parser.add_table, _cmd_table),

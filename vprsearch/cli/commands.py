@@ -42,6 +42,24 @@ def _cmd_optimizers(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_spaces(args: argparse.Namespace) -> int:
+    """The shipped spaces with their descriptions, then the tables (``vprsearch.shipped``)."""
+    from ..shipped import SHIPPED_DIR, shipped_spaces, shipped_tables
+    from ..space_file import read_space_file
+
+    spaces, tables = shipped_spaces(), shipped_tables()
+    width = max(map(len, [*spaces, *tables]), default=0)
+    print(f"shipped search spaces (vprsearch run --space NAME), in {SHIPPED_DIR}:")
+    for name, path in spaces.items():
+        print(f"  {name:{width}s}  {read_space_file(path)[0].get('description', '')}")
+    print("shipped replay tables (vprsearch replay --table NAME):")
+    for name, path in tables.items():
+        table = json.loads(path.read_text())
+        n = len(table.get("configs", table.get("entries", [])))
+        print(f"  {name:{width}s}  {n} configurations of the space {table['space'].get('name', '?')!r}")
+    return 0
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from ..compare import compare_main
 

@@ -121,6 +121,11 @@ def add_optimizers(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return o
 
 
+def add_spaces(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """``vprsearch spaces``: the shipped search spaces and replay tables, by name."""
+    return sub.add_parser("spaces", help="list the shipped search spaces and replay tables (for --space/--table NAME)")
+
+
 def add_compare(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """``vprsearch compare RUN_DIR...``."""
     c = sub.add_parser("compare", help="compare optimizers over runs of one space")

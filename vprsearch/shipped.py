@@ -1,0 +1,75 @@
+"""The search spaces and replay tables that ship with vprsearch, found by name.
+
+The files live in the repository's ``search_spaces/`` folder (``forestsnet.yaml``,
+``capsnet.yaml``, the ablation grids, ``functions/*.yaml``, ``tables/*.json``). The
+package reaches them as ``vprsearch/search_spaces``: in a source checkout (and an
+editable install) that is a symbolic link to ``../search_spaces``; in a wheel it is a
+folder of real files, since setuptools copies what the link points at
+(``[tool.setuptools.package-data]`` in ``pyproject.toml``). So the repository's paths
+(``search_spaces/forestsnet.yaml``) keep working, and an installed package has the same
+files.
+
+A *shipped name* is a file's path below that folder without its suffix:
+``forestsnet``, ``functions/sphere``, ``nordland_grid`` (a table). Resolution, used by
+:func:`vprsearch.space_file.read_space_file` (so by ``Space.from_yaml`` and
+``vprsearch run --space``): an existing file always wins; otherwise the name, with or
+without ``.yaml`` and with or without a leading ``search_spaces/``, is looked up among
+the shipped spaces. A leaf module: it imports nothing from vprsearch.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["SHIPPED_DIR", "shipped_spaces", "shipped_tables", "space_path", "table_path"]
+
+#: The folder of the shipped files, inside the package.
+SHIPPED_DIR = Path(__file__).resolve().parent / "search_spaces"
+_PREFIX = "search_spaces/"
+
+
+def _files(pattern: str, root: Path) -> dict[str, Path]:
+    """``{name: path}`` of the files matching ``pattern`` below ``root``, the name being
+    the path relative to ``root`` without its suffix, ``/``-separated, sorted."""
+    if not root.is_dir():
+        return {}
+    found = {p.relative_to(root).with_suffix("").as_posix(): p for p in root.glob(pattern) if p.is_file()}
+    return dict(sorted(found.items()))
+
+
+def shipped_spaces() -> dict[str, Path]:
+    """Every shipped search space: ``{"capsnet": .../capsnet.yaml, "functions/ackley": ...}``."""
+    return {**_files("*.yaml", SHIPPED_DIR), **_files("functions/*.yaml", SHIPPED_DIR)}
+
+
+def shipped_tables() -> dict[str, Path]:
+    """Every shipped replay table (``tables/*.json``) by its bare name: ``{"forestsnet_grid": ...}``."""
+    return _files("*.json", SHIPPED_DIR / "tables")
+
+
+def _bare(name: str, suffix: str) -> str:
+    """``search_spaces/forestsnet.yaml`` -> ``forestsnet`` (the prefix and the suffix off)."""
+    name = name.replace("\\", "/")
+    if name.startswith(_PREFIX):
+        name = name[len(_PREFIX) :]
+    return name[: -len(suffix)] if name.endswith(suffix) else name
+
+
+def space_path(name: str | Path) -> Path:
+    """The space file that ``name`` means: ``name`` itself when it is a file, else the
+    shipped space of that name (``forestsnet``, ``forestsnet.yaml``,
+    ``search_spaces/forestsnet.yaml`` from any folder), else ``Path(name)`` unchanged,
+    so that the reader reports the missing file as it always has."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    return shipped_spaces().get(_bare(str(name), ".yaml"), path)
+
+
+def table_path(name: str | Path) -> Path | None:
+    """The shipped table that ``name`` means (``nordland_grid``, ``nordland_grid.json``,
+    ``search_spaces/tables/nordland_grid.json``), or None when there is none."""
+    bare = _bare(str(name), ".json")
+    if bare.startswith("tables/"):
+        bare = bare[len("tables/") :]
+    return shipped_tables().get(bare)
