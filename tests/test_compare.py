@@ -162,13 +162,16 @@ def test_hand_written_runs_target_reach_ranks_curves(tmp_path):
     assert ob["reach"]["trials"] == [None] and ob["reach"]["fraction"] == 0.0
     assert oa["final"]["median"] == 1.0 and ob["final"]["median"] == 2.0
     assert ob["failures"]["failed"] == 1 and ob["failures"]["repeats"] == 1
-    # ranks per t (1 = best): t1 A5 vs B4 -> A 2, B 1; t2 A3 vs B4 -> A 1; t3 A1 vs B4;
-    # t4 A held at 1 vs B 2 -> A 1
-    assert cmp["ranks"]["mean_rank"]["A"] == [2.0, 1.0, 1.0, 1.0]
-    assert cmp["ranks"]["mean_rank"]["B"] == [1.0, 2.0, 2.0, 2.0]
+    # the axis counts distinct evaluations: B's free repeat (trial 2) is not one, so B
+    # spent 3 (4, failed, 2) and A 3; budgets 3 and 4 recorded (write_leaderboard: trials)
+    assert oa["evaluations"] == {"median": 3.0, "min": 3, "max": 3, "values": [3]}
+    assert ob["evaluations"]["values"] == [3] and ob["budget"] == 4
+    # ranks per t (1 = best): t1 A5 vs B4 -> A 2, B 1; t2 A3 vs B4 -> A 1; t3 A1 vs B2 -> A 1
+    assert cmp["ranks"]["mean_rank"]["A"] == [2.0, 1.0, 1.0]
+    assert cmp["ranks"]["mean_rank"]["B"] == [1.0, 2.0, 2.0]
     assert oa["final_rank"] == 1.0
-    assert cmp["anytime"]["trials"]["curves"]["A"]["median"] == [5.0, 3.0, 1.0, 1.0]
-    assert cmp["anytime"]["trials"]["curves"]["B"]["median"] == [4.0, 4.0, 4.0, 2.0]
+    assert cmp["anytime"]["trials"]["curves"]["A"]["median"] == [5.0, 3.0, 1.0]
+    assert cmp["anytime"]["trials"]["curves"]["B"]["median"] == [4.0, 4.0, 2.0]
     # seconds grid 0..6 (B's total); at tau = 0 neither has a finished trial
     grid = np.array(cmp["anytime"]["seconds"]["grid"])
     assert grid[0] == 0 and grid[-1] == pytest.approx(6.0)

@@ -144,7 +144,9 @@ def guarded(what: str, warn: list[str], fn: Callable[..., Any], *args: Any, **kw
     try:
         return fn(*args, **kwargs)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
-        warn.append(f"{what} skipped ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else e!r}); the rest is reported")
+        warn.append(
+            f"{what} skipped ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else e!r}); the rest is reported"
+        )
         return None
 
 

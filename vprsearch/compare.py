@@ -25,7 +25,15 @@ found nothing more), on both the trial and the seconds axis.
   per-seed rankings (:mod:`vprsearch.bayes`). ROPE default: 0.5 % of the observed
   score range (max - min over every ok trial of every run).
 
-Output folder (default ``./comparison-<YYYYmmdd-HHMMSS>/``): ``comparison.json``
+**Equal budgets.** The trial axis counts distinct evaluations (a free repeat is not an
+evaluation, :mod:`vprsearch.compare_data`); every optimizer row gives the distinct
+evaluations its runs spent (median, min, max) beside their budget, and the report warns
+(a ``warnings`` entry, and a line on stderr) about a single run, an optimizer with one
+run, runs that repeat a seed, unequal budgets, and runs whose distinct evaluations differ
+from their budget (:func:`vprsearch.compare_stats.fairness_warnings`).
+
+Output folder (default ``comparison-<YYYYmmdd-HHMMSS>/`` beside the runs, in the deepest
+folder that holds them all; ``--out`` to choose): ``comparison.json``
 (schema ``vprsearch/schemas/comparison.schema.json``), ``comparison.md``,
 ``anytime_trials.png``, ``anytime_seconds.png``, ``ranks.png``.
 
@@ -38,6 +46,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -51,6 +60,7 @@ from .compare_stats import (
     _anytime,
     _Frame,
     _frame,
+    fairness_warnings,
     _num,
     _nums,
     _optimizer_row,
@@ -89,7 +99,7 @@ def compare_runs(
         raise ValueError(f"runs disagree on the direction: { {r.dir: r.direction for r in runs} }")
     names = sorted({r.optimizer for r in runs})
     groups = {n: [r for r in runs if r.optimizer == n] for n in names}
-    warn: list[str] = []
+    warn: list[str] = fairness_warnings(groups)
     frame = _frame(runs, target, rope)
     ranks = _ranks(runs, names)
     optimizers = [
@@ -156,22 +166,31 @@ def compare_main(
     *,
     seed: int = 0,
     steps: int = 3000,
-    burn: int = 1000,
+    burn: int | None = None,
     walkers: int = 32,
 ) -> int:
-    """CLI entry: compare, write the report, print the tables (or the JSON) to stdout."""
-    sampler = SamplerSettings(walkers=walkers, steps=steps, burn=burn, seed=seed)
+    """CLI entry: compare, write the report, print the tables (or the JSON) to stdout.
+
+    ``burn`` default: a third of ``steps`` (1000 of the default 3000)."""
+    sampler = SamplerSettings(walkers=walkers, steps=steps, burn=steps // 3 if burn is None else burn, seed=seed)
     cmp, _ = compare_runs(list(run_dirs), target=target, rope=rope, sampler=sampler)
     if out is None:
-        out = f"comparison-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    path = write_report(cmp, out)
-    if as_json:
-        print(json.dumps(cmp, indent=1, allow_nan=False))
-        for w in cmp["warnings"]:
-            print(f"WARNING: {w}", file=sys.stderr)
-    else:
-        print(to_markdown(cmp))
-        for w in cmp["warnings"]:
-            print(f"WARNING: {w}")
-        print(f"written to {path}/")
+        out = str(default_out(run_dirs))
+    try:
+        path = write_report(cmp, out)
+    except OSError as e:
+        raise ValueError(
+            f"cannot write the comparison to {out}: {e.strerror or e}; choose a folder with --out"
+        ) from None
+    print(json.dumps(cmp, indent=1, allow_nan=False) if as_json else to_markdown(cmp))
+    for w in cmp["warnings"]:
+        print(f"WARNING: {w}", file=sys.stderr)
+    print(f"written to {path}/", file=sys.stderr if as_json else sys.stdout)
     return 0
+
+
+def default_out(run_dirs: list[str]) -> Path:
+    """``<folder>/comparison-<YYYYmmdd-HHMMSS>``, ``<folder>`` the deepest one holding every run
+    (the runs' parent when they are siblings), never the current folder by accident."""
+    parents = [str(Path(d).resolve().parent) for d in run_dirs]
+    return Path(os.path.commonpath(parents)) / f"comparison-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"

@@ -1,8 +1,18 @@
 """The runs a comparison reads: one :class:`RunData` per run folder, from its ``leaderboard.json``.
 
-Only what the comparison needs is kept (the scores and compute seconds in trial
-``number`` order, the counts), and every way a folder can fail to be a run of the
-same space is reported naming the folder.
+Only what the comparison needs is kept (the scores and compute seconds of the distinct
+evaluations in trial ``number`` order, the budget, the counts), and every way a folder
+can fail to be a run of the same space is reported naming the folder.
+
+**The trial axis counts distinct evaluations.** A repeat (``repeat_of`` set: an ask the
+study answered from the journal at no cost, and handed back to the optimizer) is not an
+evaluation, so it is left out of ``values`` and ``seconds``: "trials to reach" and every
+curve are in evaluations, the unit of the budget, and a run that repeated itself is not
+credited with trials it never paid for. The repeats are still counted (``counts``).
+
+**An optimizer's label** is its name, with its options when the run had any
+(``grid@order=shuffled``, as ``vprsearch replay`` spells them): two settings of one
+optimizer are two contestants.
 """
 
 from __future__ import annotations
@@ -27,9 +37,15 @@ class RunData:
     fingerprint: str
     score: str
     direction: str
-    values: np.ndarray  # [T] score per trial (nan if not ok)
-    seconds: np.ndarray  # [T] compute seconds per trial
+    values: np.ndarray  # [T] score per distinct evaluation (nan if not ok), repeats left out
+    seconds: np.ndarray  # [T] compute seconds per distinct evaluation
     counts: dict[str, int] = field(default_factory=dict)
+    budget: int | None = None  # the run's budget of evaluations (run.budget), None if not recorded
+
+    @property
+    def evaluations(self) -> int:
+        """Distinct evaluations the run spent (trials that are not repeats)."""
+        return int(self.values.size)
 
     @property
     def sign(self) -> float:
@@ -57,14 +73,17 @@ def load_run(run_dir: str | Path) -> RunData:
     try:
         lb = json.loads(path.read_text())
         run = lb["run"]
-        opt = run["optimizer"]["name"]
+        opt = optimizer_label(run["optimizer"])
         fp = run["space"]["fingerprint"]
         direction = run["direction"]
         trials = sorted(lb["trials"], key=lambda t: int(t["number"]))
+        evaluated = [t for t in trials if t.get("repeat_of") is None]
         values = np.array(
-            [float(t["value"]) if t.get("status") == "ok" and t.get("value") is not None else np.nan for t in trials]
+            [float(t["value"]) if t.get("status") == "ok" and t.get("value") is not None else np.nan for t in evaluated]
         )
-        seconds = np.array([float(t.get("seconds") or 0.0) for t in trials])
+        seconds = np.array([float(t.get("seconds") or 0.0) for t in evaluated])
+        budget = run.get("budget")
+        budget = None if budget is None or isinstance(budget, bool) else int(budget)
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
         raise ValueError(f"{run_dir}: leaderboard.json is not a valid leaderboard ({type(e).__name__}: {e})") from None
     if direction not in ("minimize", "maximize"):
@@ -86,7 +105,17 @@ def load_run(run_dir: str | Path) -> RunData:
         values=values,
         seconds=seconds,
         counts=counts,
+        budget=budget,
     )
+
+
+def optimizer_label(optimizer: dict) -> str:
+    """``NAME`` or ``NAME@key=value@...`` (the run's options in their order) of a leaderboard's ``run.optimizer``."""
+    name = str(optimizer["name"])
+    opts = optimizer.get("options") or {}
+    if not isinstance(opts, dict):
+        raise TypeError(f"run.optimizer.options must be a mapping, got {type(opts).__name__}")
+    return "@".join([name] + [f"{k}={v}" for k, v in opts.items()])
 
 
 def load_runs(run_dirs: list[str]) -> list[RunData]:

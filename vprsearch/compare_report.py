@@ -88,20 +88,28 @@ def _summary_table(cmp: dict) -> list[str]:
         f"({cmp['target']['source']}); ROPE {_f(cmp['rope']['value'])} "
         f"({cmp['rope']['source']}).",
         "",
-        "| optimizer | runs | final median | IQR | mean ± sd | reached | median trials "
-        "| median seconds | failed | repeats | final avg rank |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| optimizer | runs | evaluations: median (min–max) / budget | final median | IQR | mean ± sd "
+        "| reached | median trials | median seconds | failed | repeats | final avg rank |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for o in cmp["optimizers"]:
         fi, re_, fa = o["final"], o["reach"], o["failures"]
         L.append(
-            f"| {o['name']} | {o['n_runs']} | {_f(fi['median'])} | "
+            f"| {o['name']} | {o['n_runs']} | {evaluations_cell(o)} | {_f(fi['median'])} | "
             f"{_f(fi['q25'])} – {_f(fi['q75'])} | {_f(fi['mean'])} ± {_f(fi['sd'])} | "
             f"{re_['n_reached']}/{o['n_runs']} | {_f(re_['median_trials'])} | "
             f"{_f(re_['median_seconds'])} | {fa['failed'] + fa['timeout']} | "
             f"{fa['repeats']} | {_f(o['final_rank'], 3)} |"
         )
     return L
+
+
+def evaluations_cell(o: dict) -> str:
+    """``median (min–max) / budget`` of an optimizer row's distinct evaluations (``/ mixed`` for
+    unequal budgets, ``/ ?`` when none was recorded)."""
+    e = o["evaluations"]
+    budget = o["budget"] if o["budget"] is not None else ("mixed" if o.get("budgets") else "?")
+    return f"{_f(e['median'], 4)} ({e['min']}–{e['max']}) / {budget}"
 
 
 def _pairwise_table(pw: list[dict]) -> list[str]:

@@ -201,7 +201,55 @@ def _optimizer_row(name: str, g: list[RunData], target_g: float, final_rank: flo
         },
         "compute_seconds": _summary([float(r.seconds.sum()) for r in g]),
         "final_rank": final_rank,
+        **budget_row([r.evaluations for r in g], [r.budget for r in g]),
     }
+
+
+def budget_row(evaluations: list[int], budgets: list[int | None]) -> dict[str, Any]:
+    """``evaluations`` (distinct ones: median, min, max over the runs) and ``budget`` (the one
+    budget of the runs, or None when they differ or none recorded one) of an optimizer."""
+    e = np.asarray(evaluations, dtype=float)
+    known = {b for b in budgets if b is not None}
+    return {
+        "evaluations": {
+            "median": float(np.median(e)) if e.size else None,
+            "min": int(e.min()) if e.size else None,
+            "max": int(e.max()) if e.size else None,
+            "values": [int(v) for v in evaluations],
+        },
+        "budget": known.pop() if len(known) == 1 and None not in budgets else None,
+        "budgets": sorted(known),
+    }
+
+
+def fairness_warnings(groups: dict[str, list[RunData]]) -> list[str]:
+    """What makes a comparison unfair or thin, one line each: a single run, an optimizer
+    with one run, runs that repeat a seed, budgets that differ, and runs that spent fewer
+    (or more) distinct evaluations than their budget."""
+    warn: list[str] = []
+    runs = [r for g in groups.values() for r in g]
+    if len(runs) == 1:
+        warn.append(f"a single run ({runs[0].dir}): nothing to compare it with")
+    for name, g in groups.items():
+        seeds = [r.seed for r in g if r.seed is not None]
+        dup = sorted({s for s in seeds if seeds.count(s) > 1})
+        if dup:
+            dirs = [r.dir for r in g if r.seed in dup]
+            warn.append(f"{name}: runs repeat seed(s) {dup} ({', '.join(dirs)}): they are not independent samples")
+        if len(g) == 1 and len(runs) > 1:
+            warn.append(f"{name}: one run only; its probabilities rest on a single seed")
+    budgets = sorted({r.budget for r in runs if r.budget is not None})
+    if len(budgets) > 1:
+        by = {b: [r.dir for r in runs if r.budget == b] for b in budgets}
+        warn.append("unequal budgets: " + "; ".join(f"{b} ({len(d)} runs, e.g. {d[0]})" for b, d in by.items()))
+    short = [r for r in runs if r.budget is not None and r.evaluations != r.budget]
+    if short:
+        eg = ", ".join(f"{r.dir}: {r.evaluations} of {r.budget}" for r in short[:3])
+        warn.append(
+            f"{len(short)} run(s) spent a number of distinct evaluations other than their budget "
+            f"({eg}{', ...' if len(short) > 3 else ''}): the optimizers did not spend equal budgets"
+        )
+    return warn
 
 
 def _pairwise_best(

@@ -188,7 +188,15 @@ def _optimizer_entry(
 def _bayes_block(eq: dict | None, gl: dict | None) -> dict[str, Any]:
     """The BEST figures of one optimizer; every figure None when the sampler failed (warned)."""
     if eq is None or gl is None:
-        keys = ("p_fewer", "p_equal", "p_more", "p_speedup_at_least", "log_speedup_mean", "speedup_hdi95", "diagnostics")
+        keys = (
+            "p_fewer",
+            "p_equal",
+            "p_more",
+            "p_speedup_at_least",
+            "log_speedup_mean",
+            "speedup_hdi95",
+            "diagnostics",
+        )
         return {**dict.fromkeys(keys), "note": "BEST failed: see warnings"}
     return {
         "p_fewer": eq["p_a_better"],
@@ -227,7 +235,11 @@ def _mode_row(o: dict[str, Any], mode: str, sch: str) -> str:
     iqr = f"{_e(e['median'])} ({_e(e['q25'])}–{_e(e['q75'])})"
     b = o["bayes"]
     probs = (
-        "| " + " | ".join("—" if b[k] is None else f"{b[k]:.3f}" for k in ("p_fewer", "p_equal", "p_more", "p_speedup_at_least")) + " |"
+        "| "
+        + " | ".join(
+            "—" if b[k] is None else f"{b[k]:.3f}" for k in ("p_fewer", "p_equal", "p_more", "p_speedup_at_least")
+        )
+        + " |"
         if mode == sch
         else "| | | | |"
     )
