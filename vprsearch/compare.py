@@ -60,7 +60,6 @@ from .compare_stats import (
     _anytime,
     _Frame,
     _frame,
-    fairness_warnings,
     _num,
     _nums,
     _optimizer_row,
@@ -68,6 +67,7 @@ from .compare_stats import (
     _plackett_luce,
     _ranks,
     _run_row,
+    fairness_warnings,
 )
 
 __all__ = [
