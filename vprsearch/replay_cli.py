@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from .bayes import SamplerSettings
 from .replay import _specs, check_specs, parse_pair, run_replay
 from .replay_build import export_table, load_table
 from .replay_report import replay_report, to_markdown
@@ -30,12 +32,14 @@ def replay_main(
     pairs: list[str] | None = None,
     runs: bool = False,
     as_json: bool = False,
+    steps: int | None = None,
 ) -> int:
     """CLI entry: the replay report (``<out>/replay.json``, ``replay.md``), printed.
 
     ``optimizers``: specs or ``all``; ``pairs``: ``A/B`` label pairs for BEST (default
     :data:`vprsearch.replay_report.HEADLINE`); ``runs``: also write run folders under
-    ``<out>/runs`` for ``vprsearch compare``.
+    ``<out>/runs`` for ``vprsearch compare``; ``steps``: emcee steps per chain (default
+    3000; burn-in a third), what the "use more steps" warning asks for.
     """
     tab = load_table(table)
     specs = _specs(optimizers or ["all"])
@@ -43,14 +47,32 @@ def replay_main(
     if out is None:
         out = f"runs/replay-{tab.space.name}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
     pair_list = None if pairs is None else [parse_pair(p) for p in pairs]
-    rep = replay_report(tab, specs, seeds=seeds, budget=budget, rope=rope, pairs=pair_list)
+    rep = replay_report(
+        tab, specs, seeds=seeds, budget=budget, rope=rope, pairs=pair_list, sampler=sampler_settings(steps)
+    )
     outp = Path(out)
     text, md = _write_report(outp, "replay", rep, to_markdown)
     if runs:
         run_replay(tab, specs, seeds, budget, outp / "runs")
-    print(text if as_json else md)
-    print(f"written to {outp}/")
+    _print_report(text if as_json else md, rep["warnings"], outp)
     return 0
+
+
+def sampler_settings(steps: int | None) -> SamplerSettings:
+    """The Bayesian figures' emcee settings: ``steps`` per chain (default 3000), burn-in a third."""
+    if steps is None:
+        return SamplerSettings()
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 30:
+        raise ValueError(f"--steps {steps!r}: must be an integer >= 30 (emcee steps per chain)")
+    return SamplerSettings(steps=steps, burn=steps // 3)
+
+
+def _print_report(text: str, warnings: list[str], outp: Path) -> None:
+    """The report on stdout, each warning a line on stderr, then where it was written."""
+    print(text)
+    for w in warnings:
+        print(f"WARNING: {w}", file=sys.stderr)
+    print(f"written to {outp}/")
 
 
 def load_curve_table(table: str):
@@ -92,6 +114,7 @@ def fidelity_replay_main(
     rope: float | None = None,
     workers: int = 1,
     as_json: bool = False,
+    steps: int | None = None,
 ) -> int:
     """CLI entry of ``vprsearch replay --fidelity``: the scheduler against full fidelity
     (``<out>/fidelity_replay.json``, ``fidelity_replay.md``), printed.
@@ -120,13 +143,13 @@ def fidelity_replay_main(
         workers=workers,
         rope=rope,
         source=str(table),
+        sampler=sampler_settings(steps),
     )
     if out is None:
         out = f"runs/replay-fidelity-{tab.space.name}-{fidelity}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
     outp = Path(out)
     text, md = _write_report(outp, "fidelity_replay", rep, to_markdown)
-    print(text if as_json else md)
-    print(f"written to {outp}/")
+    _print_report(text if as_json else md, rep["warnings"], outp)
     return 0
 
 

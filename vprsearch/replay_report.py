@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .bayes import SamplerSettings, best_pair, plackett_luce
+from .bayes import SamplerSettings, best_pair, guarded, plackett_luce
 from .compare import _f  # one number formatter for both reports
 from .counts import count_error
 from .replay import OptimizerSpec, ReplayRun, simulate
@@ -54,6 +54,25 @@ def _quartiles(x: list[float]) -> dict[str, float | None]:
     return {"median": float(med), "q25": float(q25), "q75": float(q75)}
 
 
+def _extremes(x: list[int]) -> dict[str, int | None]:
+    return {"min": min(x) if x else None, "max": max(x) if x else None}
+
+
+def budget_warnings(opts: list[dict], budget: int, seeds: int, configs: int | None = None) -> list[str]:
+    """One line per optimizer whose runs spent fewer distinct evaluations than the budget
+    (beyond what a table of ``configs`` allows), and one for a single replay seed."""
+    warn = [] if seeds > 1 else ["a single replay seed per optimizer: the probabilities rest on one run each"]
+    cap = budget if configs is None else min(budget, configs)
+    for o in opts:
+        e = o["evaluations"]
+        if e["min"] is not None and e["min"] < cap:
+            warn.append(
+                f"{o['name']} spent {_f(e['median'], 4)} distinct evaluations (median; {e['min']}–{e['max']}) "
+                f"of the budget {budget}: it was compared at a smaller budget than the others"
+            )
+    return warn
+
+
 def _summary(label: str, runs: list[ReplayRun], tol: float, worst: float) -> dict[str, Any]:
     finals = [worst if r.final_regret is None else r.final_regret for r in runs]
     reach = [r.reach(tol) for r in runs]
@@ -64,7 +83,8 @@ def _summary(label: str, runs: list[ReplayRun], tol: float, worst: float) -> dic
         "name": label,
         "runs": len(runs),
         "seeds": [r.seed for r in runs],
-        "evaluations": _quartiles([r.evaluations for r in runs]),
+        # distinct evaluations (a free repeat is not one): median, min, max beside the budget
+        "evaluations": {**_quartiles([r.evaluations for r in runs]), **_extremes([r.evaluations for r in runs])},
         "repeats": int(sum(r.repeats for r in runs)),
         "reach": {
             "n_reached": len(hit),
@@ -129,10 +149,8 @@ def _plackett_luce(
     walkers += walkers % 2
     pl_sampler = SamplerSettings(walkers=walkers, steps=sampler.steps, burn=sampler.burn, seed=sampler.seed)
     blocks = [{i: opts[i]["final_regret"]["values"][s] for i in range(k)} for s in range(seeds)]
-    try:
-        res = plackett_luce(blocks, k, direction="minimize", settings=pl_sampler)
-    except ValueError as e:
-        warn.append(f"Plackett-Luce skipped: {e}")
+    res = guarded("Plackett-Luce", warn, plackett_luce, blocks, k, direction="minimize", settings=pl_sampler)
+    if res is None:
         return None
     if res["diagnostics"]["warning"]:
         warn.append(f"Plackett-Luce: {res['diagnostics']['warning']}")
@@ -159,11 +177,32 @@ def _pairwise(
     for a, b in pairs:
         ya = opts[labels.index(a)]["final_regret"]["values"]
         yb = opts[labels.index(b)]["final_regret"]["values"]
-        res = best_pair(ya, yb, direction="minimize", rope=rope, settings=sampler)
+        res = guarded(f"BEST {a} vs {b}", warn, best_pair, ya, yb, direction="minimize", rope=rope, settings=sampler)
+        if res is None:
+            continue
         pairwise.append({"a": a, "b": b, **res, "pl_p_a_above": None if pl is None else pl["p_above"][a][b]})
         if res["diagnostics"] and res["diagnostics"]["warning"]:
             warn.append(f"BEST {a} vs {b}: {res['diagnostics']['warning']}")
     return pairwise
+
+
+def bayes_figures(
+    specs: list[OptimizerSpec],
+    opts: list[dict],
+    seeds: int,
+    rope: float,
+    sampler: SamplerSettings,
+    pairs: list[tuple[str, str]] | None,
+    warn: list[str],
+) -> tuple[dict | None, list[dict]]:
+    """Plackett-Luce over the optimizers and BEST for the pairs (default: every pair of the
+    :data:`HEADLINE` optimizers' specs); a step that fails is a warning, not an error."""
+    labels = [s.label for s in specs]
+    pl = _plackett_luce(labels, opts, seeds, sampler, warn) if len(labels) >= 2 else None
+    if pairs is None:
+        head = [s.label for s in specs if s.name in HEADLINE]
+        pairs = list(itertools.combinations(head, 2))
+    return pl, _pairwise(pairs, labels, opts, rope, sampler, pl, warn)
 
 
 def _table_block(table: Table) -> dict[str, Any]:
@@ -214,12 +253,8 @@ def replay_report(
             print(f"  replayed {spec.label} x {seeds}", flush=True)
     opts = [_summary(lb, all_runs[lb], tol, worst) for lb in labels]
 
-    warn: list[str] = []
-    pl = _plackett_luce(labels, opts, seeds, sampler, warn) if len(labels) >= 2 else None
-    if pairs is None:
-        head = [s.label for s in specs if s.name in HEADLINE]
-        pairs = list(itertools.combinations(head, 2))
-    pairwise = _pairwise(pairs, labels, opts, rope_v, sampler, pl, warn)
+    warn: list[str] = budget_warnings(opts, budget, seeds, len(table.configs))
+    pl, pairwise = bayes_figures(specs, opts, seeds, rope_v, sampler, pairs, warn)
     return {
         "schema": "vprsearch-replay-report",
         "version": 1,
@@ -276,8 +311,8 @@ def _optimizer_table(rep: dict[str, Any]) -> list[str]:
     L += [
         (
             "| optimizer | reached | trials to reach: median (IQR) | seconds to reach (median) "
-            "| final regret: median (IQR) | mean ± se | final within noise | evaluations (median) "
-            "| P(best) |"
+            "| final regret: median (IQR) | mean ± se | final within noise "
+            "| evaluations: median (min–max) / budget | P(best) |"
         ),
         "|---|---|---|---|---|---|---|---|---|",
     ]
@@ -293,10 +328,14 @@ def _optimizer_table(rep: dict[str, Any]) -> list[str]:
             f"| {o['name']} | {r['n_reached']}/{o['runs']} | {iqr} | "
             f"{_f(r['seconds_median'])} | {_f(fr['median'])} ({_f(fr['q25'])}–"
             f"{_f(fr['q75'])}) | {_f(fr['mean'])} ± {_f(fr['se'], 2)} | "
-            f"{o['final_within_noise']:.2f} | {_f(o['evaluations']['median'], 3)} | "
+            f"{o['final_within_noise']:.2f} | {_evaluations(o['evaluations'], rep['budget'])} | "
             f"{'—' if pl is None else format(pl['p_best'][o['name']], '.3f')} |"
         )
     return L
+
+
+def _evaluations(e: dict, budget: int) -> str:
+    return f"{_f(e['median'], 4)} ({e['min']}–{e['max']}) / {budget}"
 
 
 def _pairwise_table(rep: dict[str, Any]) -> list[str]:

@@ -30,15 +30,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_optimizers(args: argparse.Namespace) -> int:
-    from ..optimizers.base import available_optimizers
+    from ..optimizers.listing import optimizer_lines
 
-    for name, cls in available_optimizers().items():
-        variant = name.partition(":")[2]
-        print(f"{name:22s} {getattr(cls, 'variant_descriptions', {}).get(variant, cls.description)}")
-        if args.verbose:
-            for opt, default in cls.option_defaults.items():
-                if opt != "algorithm":
-                    print(f"{'':24s}{opt}={default!r}  {cls.option_docs.get(opt, '')}")
+    print("\n".join(optimizer_lines(args.verbose)))
     return 0
 
 
@@ -96,6 +90,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             pairs=pairs,
             runs=args.runs,
             as_json=args.json,
+            steps=args.steps,
         )
     )
 
@@ -123,6 +118,7 @@ def _replay_fidelity(args: argparse.Namespace) -> int:
             rope=args.rope,
             workers=args.workers,
             as_json=args.json,
+            steps=args.steps,
         )
     )
 

@@ -16,8 +16,7 @@ def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     _run_data_flags(r)
     _run_fidelity_flags(r)
     r.add_argument("--keep-models", default="5", help="packed models to keep: best, all, none or a count (default 5)")
-    r.add_argument("--quiet", action="store_true", help="no progress display")
-    return r
+    return r  # --quiet and --log-level: every sub-command's (cli/__init__.py, _global_flags)
 
 
 def _run_search_flags(r: argparse.ArgumentParser) -> None:
@@ -172,6 +171,7 @@ def add_replay(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     rp.add_argument("--pairs", help="comma-separated A/B pairs for BEST (default: ROA/grid/random variants)")
     rp.add_argument("--runs", action="store_true", help="also write run folders under OUT/runs for compare")
+    rp.add_argument("--steps", type=int, help="emcee steps per chain of the Bayesian figures (default 3000)")
     rp.add_argument("--json", action="store_true")
     return rp
 
