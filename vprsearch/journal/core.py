@@ -10,7 +10,17 @@ from typing import Any
 
 from .codec import clean, dumps, dumps_ordered, scalar
 from .fidelity import FidelityRecords
-from .files import CANDIDATE_KEYS, FINISH_KEYS, KEEP_STATES, SCHEMA, TRIAL_ROW_COLUMNS, JournalError, check_tables
+from .files import (
+    CANDIDATE_KEYS,
+    FINISH_KEYS,
+    KEEP_STATES,
+    SCHEMA,
+    TRIAL_ROW_COLUMNS,
+    JournalError,
+    check_tables,
+    sqlite_problem,
+)
+from .lease import LEASE_KEY, Lease
 from .pending import MissingRow, PendingTrials
 from .transactions import BatchTx, Tx
 
@@ -31,16 +41,17 @@ class Journal(FidelityRecords):
             # never corrupt; a power cut may lose the last commits, a killed process loses nothing.
             if create:
                 self.db.executescript(SCHEMA)
-        except sqlite3.DatabaseError as e:
-            raise JournalError(f"{self.path}: not a vprsearch journal ({e})") from None
+        except sqlite3.Error as e:
+            raise JournalError(sqlite_problem(self.path, e)) from None
         self._batching = False
+        self._lease: Lease | None = None  # set by claim(): every commit checks it
         self._pending = PendingTrials()  # batch mode's trial records, written at the commit
 
     # ----------------------------------------------------------- plumbing
     def _tx(self) -> Tx | BatchTx:
         """A transaction for one record; in batch mode the open batch, pending records first."""
         if not self._batching:
-            return Tx(self.db)
+            return Tx(self.db, None if self._lease is None else self._check_lease)
         self._write_pending()
         return BatchTx(self.db)
 
@@ -74,10 +85,34 @@ class Journal(FidelityRecords):
         self._batching = on
 
     def flush(self) -> None:
-        """Commit the open batch, if any (its pending records written first)."""
+        """Commit the open batch, if any (its pending records written first).
+
+        With a lease (:meth:`claim`) it is checked first; if it is lost, the batch is
+        rolled back and :class:`~.lease.LeaseLost` raised.
+        """
         self._write_pending()
         if self.db.in_transaction:
+            if self._lease is not None:
+                try:
+                    self._check_lease()
+                except BaseException:
+                    self.db.execute("ROLLBACK")
+                    raise
             self.db.execute("COMMIT")
+
+    def claim(self, holder: dict[str, Any]) -> None:
+        """Take the journal for this driver: ``holder`` (pid, start, token) becomes
+        ``meta.driver``, and from now on every commit checks that the file is still
+        the one opened and the lease still ours (:mod:`.lease`)."""
+        with Tx(self.db):
+            self.db.execute(
+                "INSERT OR REPLACE INTO meta(key, value) VALUES (?, ?)", (LEASE_KEY, dumps_ordered(clean(holder)))
+            )
+        self._lease = Lease(self.path, holder)
+
+    def _check_lease(self) -> None:
+        assert self._lease is not None
+        self._lease.check(self.db)
 
     def close(self) -> None:
         self.db.close()

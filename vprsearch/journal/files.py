@@ -27,6 +27,7 @@ __all__ = [
     "JournalError",
     "check_tables",
     "read_meta",
+    "sqlite_problem",
 ]
 
 # No index on trials.config_key: the study de-duplicates in memory (study/seeds.py), and
@@ -68,6 +69,33 @@ class JournalError(RuntimeError, VprsearchError):
     """The journal file is missing, locked or not a vprsearch journal."""
 
 
+# SQLite's primary result codes, by what they mean for the user (sqlite3.Error.sqlite_errorcode & 0xFF)
+_DAMAGED = {11: "SQLITE_CORRUPT", 26: "SQLITE_NOTADB"}
+_NO_SPACE = {13: "SQLITE_FULL"}
+_IO = {10: "SQLITE_IOERR"}
+
+
+def sqlite_problem(path: Path, e: BaseException) -> str:
+    """One line for an SQLite error on the journal at ``path``, saying what the user can do.
+
+    A damaged file (corrupt page, not a database) is told as damage, never as a full
+    disk; a full disk or an I/O error as that, never as "not a vprsearch journal".
+    """
+    code = getattr(e, "sqlite_errorcode", None)
+    primary = None if code is None else code & 0xFF
+    text = " ".join(str(e).split()) or type(e).__name__
+    if primary in _DAMAGED or "malformed" in text or "not a database" in text:
+        return (
+            f"{path}: the journal is damaged ({text}); it cannot be trusted: start a new run, or "
+            f"recover its rows with `sqlite3 {path} .recover` into a copy"
+        )
+    if primary in _NO_SPACE or "disk is full" in text:
+        return f"{path}: the disk is full ({text}); free space, then run the command again"
+    if primary in _IO or "disk I/O error" in text:
+        return f"{path}: disk I/O error ({text}); check the disk (full? removed? read-only?), then run it again"
+    return f"{path}: cannot use the journal ({text}); check that it is a readable file in a writable folder"
+
+
 def check_tables(path: Path) -> None:
     """Raise :class:`JournalError` unless ``path`` is a SQLite file with vprsearch's tables.
 
@@ -83,7 +111,7 @@ def check_tables(path: Path) -> None:
         finally:
             db.close()
     except sqlite3.Error as e:
-        raise JournalError(f"{path}: not a readable vprsearch journal ({e})") from None
+        raise JournalError(sqlite_problem(path, e)) from None
     missing = [t for t in TABLES if t not in tables]
     if missing:
         raise JournalError(
@@ -106,7 +134,7 @@ def read_meta(path: str | Path) -> dict[str, Any]:
         finally:
             db.close()
     except sqlite3.Error as e:
-        raise JournalError(f"{path}: cannot read the journal's meta ({e})") from None
+        raise JournalError(sqlite_problem(path, e)) from None
     meta: dict[str, Any] = {}
     for key, value in rows:
         try:

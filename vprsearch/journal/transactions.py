@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sqlite3
+from collections.abc import Callable
 from typing import Any
 
 __all__ = ["BatchTx", "Tx"]
@@ -28,13 +29,24 @@ class BatchTx:
 
 
 class Tx:
-    """BEGIN IMMEDIATE ... COMMIT (ROLLBACK on error) on an autocommit connection."""
+    """BEGIN IMMEDIATE ... COMMIT (ROLLBACK on error) on an autocommit connection.
 
-    def __init__(self, db: sqlite3.Connection):
+    ``check``: called inside the transaction just before its COMMIT (the journal's
+    lease check); if it raises, the transaction is rolled back and the error goes on.
+    """
+
+    def __init__(self, db: sqlite3.Connection, check: Callable[[], None] | None = None):
         self.db = db
+        self.check = check
 
     def __enter__(self) -> None:
         self.db.execute("BEGIN IMMEDIATE")
 
     def __exit__(self, exc_type: Any, *_: Any) -> None:
+        if exc_type is None and self.check is not None:
+            try:
+                self.check()
+            except BaseException:
+                self.db.execute("ROLLBACK")
+                raise
         self.db.execute("ROLLBACK" if exc_type else "COMMIT")

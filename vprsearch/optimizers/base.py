@@ -219,7 +219,11 @@ class Optimizer(ABC):
             "impl": self._state(),
         }
 
-    def load_state_dict(self, state: dict) -> None:
+    def load_state_dict(self, state: dict, *, budget: int | None = None) -> None:
+        """Restore a :meth:`state_dict`. ``budget``: a resume that raises the run's budget
+        passes the new one (the saved budget plus the raise); the optimizer then asks on
+        past its old end (:meth:`_budget_raised`), or raises :class:`OptimizerError`
+        saying why it cannot."""
         if state.get("name") != self.name:
             raise OptimizerError(f"state of optimizer {state.get('name')!r} cannot be loaded into {self.name!r}")
         self.n_asked, self.n_told = state["n_asked"], state["n_told"]
@@ -229,6 +233,11 @@ class Optimizer(ABC):
         self.best_x = None if state["best_x"] is None else np.asarray(state["best_x"])
         self.rng.bit_generator.state = state["rng"]
         self._load_state(state["impl"])
+        if budget is not None and self.budget is not None and budget > self.budget:
+            if problem := count_error("budget", budget, numpy_ints=True):
+                raise OptimizerError(f"optimizer {self.name!r}: {problem}")
+            old, self.budget = self.budget, int(budget)
+            self._budget_raised(old)
 
     def close(self) -> None:  # noqa: B027  (an optional hook: a no-op unless a subclass holds resources)
         """Release threads or other resources (bridged optimizers override)."""
@@ -270,6 +279,15 @@ class Optimizer(ABC):
 
     def _load_state(self, state: dict) -> None:  # noqa: B027  (an optional hook, the pair of _state)
         pass
+
+    def _budget_raised(self, old: int) -> None:  # noqa: B027  (an optional hook)
+        """Called after :meth:`_load_state` when a resume raised ``self.budget`` from ``old``.
+
+        The default does nothing: an optimizer whose asks are bounded only by
+        ``self.budget`` (random, sobol) simply asks on. One whose plan was sized by the
+        old budget, or whose library has stopped, continues it here, or raises
+        :class:`OptimizerError` saying why it cannot (before the resume writes anything).
+        """
 
 
 class BatchedOptimizer(Optimizer):

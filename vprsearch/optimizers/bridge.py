@@ -248,6 +248,7 @@ class BridgedOptimizer(BatchedOptimizer):
         self._finish_thread()
         self._history = [{"x": list(h["x"]), "a": list(h["a"])} for h in state["history"]]
         self._batches_done = len(self._history)
+        self._saved = state  # replayed again if a resume raises the budget (_budget_raised)
         self._batch_points, self._lib_done, self._error = None, False, None
         self._stopped = bool(state["stopped"])
         started = bool(self._history) or state["batch"] is not None or state["lib_done"]
@@ -257,6 +258,10 @@ class BridgedOptimizer(BatchedOptimizer):
                 self._restore_saved_batch(state["batch"], [np.asarray(p) for p in state["batch"]["x"]])
             self._lib_done = bool(state["lib_done"])
             return
+        self._replay(state)
+
+    def _replay(self, state: dict) -> None:
+        """Restart the library and give it the recorded answers (each request checked)."""
         self._reset_library_state()
         self._bridge = Bridge(self._run_library, name=self.name)
         for k, h in enumerate(self._history):
@@ -271,6 +276,41 @@ class BridgedOptimizer(BatchedOptimizer):
             raise ReplayError(
                 f"optimizer {self.name!r}: the saved run had finished but the replayed library asks again"
             )
+
+    def _budget_raised(self, old: int) -> None:
+        """A resume raised the budget: replay the library under the new one and go on.
+
+        A run stopped by its budget (the bridge was closed) is restarted from the seed
+        and replayed, so the library (which reads ``self.budget``, e.g. nlopt's
+        ``maxeval``) continues past the old end exactly as one run with the larger
+        budget would, as long as its requests do not depend on the budget
+        (:class:`ReplayError` otherwise). A library that had finished on its own, or
+        raised, is refused: it would ask nothing more.
+        """
+        saved = self._saved
+        n = sum(len(h["a"]) for h in self._history)
+        if saved.get("error"):
+            raise OptimizerError(
+                f"optimizer {self.name!r} cannot go on past its budget of {old}: its library "
+                f"stopped with an error after {n} evaluations ({saved['error']})"
+            )
+        if not (self._history or saved["batch"] is not None or saved["lib_done"]):
+            return  # never started: it starts at the first ask, with the new budget
+        self._finish_thread()
+        self._stopped = self._lib_done = False
+        self._lib_value = None
+        self._replay({**saved, "lib_done": False})
+        if self._lib_done or self._error is not None:
+            why = self._finished_reason() if self._lib_done else f"its library raised {self._error!r}"
+            self._finish_thread()
+            raise OptimizerError(
+                f"optimizer {self.name!r} cannot use a budget above {old}: it {why} after {n} "
+                f"evaluations and would ask nothing more; start a new run with the budget you want"
+            )
+
+    def _finished_reason(self) -> str:
+        """Why the library ended on its own (a subclass names its own stop criterion)."""
+        return "finished on its own"
 
     def _expect(self, k: int, xs: list, fetched: bool = False) -> None:
         """Check that the library's request number ``k`` is exactly the recorded one."""

@@ -165,3 +165,10 @@ class GridSearch(Optimizer):
                 f"optimizer 'grid': saved grid has {state['size']} points, this space's grid has {self.size}"
             )
         self.index = int(state["index"])
+
+    def _budget_raised(self, old: int) -> None:
+        if self.index >= self.size:
+            raise OptimizerError(
+                f"optimizer 'grid' cannot use a budget above {old}: every one of its {self.size} points "
+                f"has been asked, so it has nothing left to evaluate (raise grid.points for a finer grid)"
+            )

@@ -58,6 +58,21 @@ ALGORITHMS: dict[str, tuple[str, bool]] = {
 _POPULATION_BASED = [k for k, (_, pop) in ALGORITHMS.items() if pop]
 _MLSL_LOCAL = "LN_BOBYQA"
 _MLSL_LOCAL_XTOL = 1e-4  # MLSL's local searches need their own stop, else the first never ends
+_MAXEVAL_LIMIT = 2**31 - 1
+# nlopt's return codes (nlopt.h), for the line that says why a run ended on its own
+_RESULTS = {
+    1: "SUCCESS",
+    2: "STOPVAL_REACHED",
+    3: "FTOL_REACHED",
+    4: "XTOL_REACHED",
+    5: "MAXEVAL_REACHED",
+    6: "MAXTIME_REACHED",
+    -1: "FAILURE",
+    -2: "INVALID_ARGS",
+    -3: "OUT_OF_MEMORY",
+    -4: "ROUNDOFF_LIMITED",
+    -5: "FORCED_STOP",
+}
 
 
 def _check_x0(x0: Any, dim: int) -> str | None:
@@ -151,7 +166,8 @@ class NloptOptimizer(BridgedOptimizer):
         opt.set_lower_bounds(np.zeros(d))
         opt.set_upper_bounds(np.ones(d))
         if self.budget is not None:
-            opt.set_maxeval(self.budget)
+            # nlopt's maxeval is a C int; the framework's budget stops the run anyway
+            opt.set_maxeval(min(self.budget, _MAXEVAL_LIMIT))
         if o["ftol_rel"] is not None:
             opt.set_ftol_rel(float(o["ftol_rel"]))
         if o["xtol_rel"] is not None:
@@ -188,6 +204,10 @@ class NloptOptimizer(BridgedOptimizer):
 
     def _answer(self, result: Result) -> float:
         return self.penalised_loss(result)
+
+    def _finished_reason(self) -> str:
+        code = self.nlopt_result
+        return f"finished on its own (nlopt result {_RESULTS.get(code, code)})"
 
     @property
     def nlopt_result(self) -> int | None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -351,15 +352,22 @@ class Study(FidelityLoop, RunFolder):
             )
 
     def _end_run(self, ex: Any, bar: Progress | None, in_flight: dict[int, Candidate], t_start: float) -> None:
-        """However the loop ended: commit, shut down, then the end-of-run outputs and the lock."""
-        if self.journal is not None:
-            self._save_state()
-            self.journal.batch(False)  # commits what is pending: true facts, in order
-        ex.shutdown()
-        self.optimizer.close()
-        self.wall_seconds += time.perf_counter() - t_start
-        if bar:
-            bar.close()
+        """However the loop ended: commit, shut down, then the end-of-run outputs and the lock.
+
+        Interrupted (Ctrl-C, SIGTERM) it stops in bounded time: the final leaderboard is
+        written, the finish hooks (the plots) are skipped with a line saying so. A lost
+        lease (:mod:`vprsearch.journal.lease`) writes nothing more: the run is another's.
+        """
+        interrupted = isinstance(sys.exc_info()[1], KeyboardInterrupt)
+        try:
+            if self.journal is not None:
+                self._save_state()
+                self.journal.batch(False)  # commits what is pending: true facts, in order
+        except BaseException:
+            self._shut_down(ex, bar, t_start)
+            self.close()
+            raise
+        self._shut_down(ex, bar, t_start)
         try:
             if self.journal is not None:
                 if self.stop_reason:
@@ -368,9 +376,21 @@ class Study(FidelityLoop, RunFolder):
                 if done and self.test_best:
                     self._evaluate_best_on_test()
                 self.write_leaderboard(finished=done)
-                self._run_finish_hooks()
+                self._run_finish_hooks(skip="the run was interrupted" if interrupted else None)
         finally:
             self.close()  # the run folder is free for the next driver
+
+    def _shut_down(self, ex: Any, bar: Progress | None, t_start: float) -> None:
+        """The executor and the optimizer's threads stopped, the wall time counted."""
+        try:
+            ex.shutdown()
+        finally:
+            self.optimizer.close()
+            self.wall_seconds += time.perf_counter() - t_start
+            if bar:
+                bar.close()
+            if bar:
+                bar.finish()  # the study's last line, then run.log closed
 
     # --------------------------------------------------------------- a trial
     def _task(self, cand: Candidate) -> dict:

@@ -13,17 +13,20 @@ are in :mod:`.resume`. The layout of a run folder is in docs/architecture.md, se
 from __future__ import annotations
 
 import datetime as _dt
-import fcntl
 import importlib
 import json
+import logging
 import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ..fileio import atomic_write_text
 from ..space import Space
 from .board import RunBoard, leaderboard_row
 from .hooks import FINISH_HOOKS, register_finish_hook
+from .journal_checks import check_journal
+from .lock import DriverLock, driver_identity
 from .resume import LOCK_FILE, ResumeMismatch, check_resume, default_run_dir, parse_keep, run_space, same_run
 from .seeds import dedup_key
 from .trial import StudyError, Trial
@@ -31,6 +34,8 @@ from .trial import StudyError, Trial
 if TYPE_CHECKING:
     from ..journal import Journal
     from ..optimizers.base import Optimizer
+
+_log = logging.getLogger("vprsearch.study")
 
 __all__ = [
     "FINISH_HOOKS",
@@ -75,7 +80,9 @@ class RunFolder(RunBoard):
     _retries: list[dict]
     _with_model: set[int]
     _started: float
-    _lock: Any
+    _lock: DriverLock | None
+    _budget_from: int | None  # a resume that raises the budget: the run's old one
+    _budget_applied: bool  # the raise went into the loaded optimizer state
     finish_hooks: list[str]
 
     # the loop's, used here
@@ -112,7 +119,8 @@ class RunFolder(RunBoard):
         }
 
     def _open_run_dir(self, resume: bool) -> None:
-        """Create the run folder, or resume it after checking the journal's meta read-only."""
+        """Create the run folder, or resume it: the meta, the lock, then the journal checked
+        read-only (:mod:`.journal_checks`) and the optimizer loaded, before anything is written."""
         from ..journal import Journal
 
         assert self.run_dir is not None  # the study calls this only with a run folder
@@ -124,75 +132,87 @@ class RunFolder(RunBoard):
             )
         if resume and not jpath.exists():
             raise StudyError(f"{self.run_dir}: no journal.sqlite to resume")
-        if resume:  # validated read-only before anything is written
-            from ..journal import JournalError, read_meta
-
-            try:
-                meta = read_meta(jpath)
-            except JournalError as e:
-                raise StudyError(str(e)) from None
+        meta = self._read_meta(jpath) if resume else {}
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self._acquire_lock()
+        self._lock = DriverLock(self.run_dir).acquire()
+        if resume:  # under the lock: no other driver changes the journal while it is read
+            check_resume(self.run_dir, meta, self.space, self.optimizer_name, self.seed, self.budget)
+            self._check_journal(jpath)
         self.journal = Journal(jpath, create=not resume)
         if not resume:
+            self.journal.claim(driver_identity())
             self.journal.set_meta(**self._meta())
-            (self.run_dir / "space.yaml").write_text(self.space.to_yaml())
+            atomic_write_text(self.run_dir / "space.yaml", self.space.to_yaml(), fsync=False)
             return
-        check_resume(self.run_dir, meta, self.space, self.optimizer_name, self.seed, self.budget)
-        self._restore()
+        self._budget_from = meta["budget"] if self.budget > meta["budget"] else None
+        self._budget_applied = False
+        self._restore()  # refuses a state it cannot load before its first write
+        self.journal.claim(driver_identity())
         runtime = self._runtime_meta().get("runtime")
         if runtime != meta.get("runtime"):  # resumed elsewhere: the meta holds the latest
             self.journal.set_meta(runtime=runtime)
             self.journal.log("runtime", {"from": meta.get("runtime"), "to": runtime})
-        if self.budget > meta["budget"]:
-            # the restored optimizer carries the old budget (plus asks given back for
-            # repeats): raise it by the same amount the run's budget goes up
-            if self.optimizer.budget is not None:
+        if self._budget_from is not None:
+            if not self._budget_applied and self.optimizer.budget is not None:
+                # a multi-fidelity resume: its restored optimizer carries the old budget
+                # (plus asks given back for repeats): raise it by what the run's goes up
                 self.optimizer.budget += self.budget - meta["budget"]
             self.budget_extended_from = meta["budget"]
             self.journal.set_meta(budget=self.budget)
             self.journal.log("budget", {"from": meta["budget"], "to": self.budget})
 
-    def _acquire_lock(self) -> None:
-        """Take ``driver.lock`` (exclusive, non-blocking) and write our pid into it.
+    @staticmethod
+    def _read_meta(jpath: Path) -> dict:
+        from ..journal import JournalError, read_meta
 
-        The file is opened without truncating it, so a refused driver can still read
-        the pid of the one that holds it; the kernel drops the lock when we exit,
-        however we exit.
-        """
-        assert self.run_dir is not None  # the study calls this only with a run folder
-        path = self.run_dir / LOCK_FILE
-        # held open, unclosed, as the lock itself until close()
-        f = open(os.open(path, os.O_RDWR | os.O_CREAT, 0o644), "r+", encoding="ascii")  # noqa: SIM115
         try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = f.read().strip() or "unknown"
-            f.close()
-            raise StudyError(
-                f"run folder {self.run_dir} is in use by another vprsearch driver "
-                f"(pid {holder}); wait for it to end or stop it, then resume with "
-                f"--resume {self.run_dir}"
-            ) from None
-        f.truncate(0)
-        f.write(f"{os.getpid()}\n")
-        f.flush()
-        self._lock = f
+            return read_meta(jpath)
+        except JournalError as e:
+            raise StudyError(str(e)) from None
+
+    def _check_journal(self, jpath: Path) -> None:
+        from ..journal import JournalError
+
+        try:
+            check_journal(jpath, self.space)
+        except JournalError as e:
+            raise StudyError(f"cannot resume {self.run_dir}: {e}") from None
 
     def close(self) -> None:
         """Release the run folder (its lock); the journal stays open for reading. Safe twice."""
         if self._lock is not None:
-            self._lock.close()  # closing the file releases the flock
+            self._lock.release()
             self._lock = None
+
+    def _load_optimizer(self) -> int:
+        """The newest optimizer state into the optimizer (with a raised budget, if the resume
+        raises it); the next trial number. Refused in one line if it cannot be loaded."""
+        from ..optimizers.base import OptimizerError
+
+        assert self.journal is not None
+        self._budget_applied = True
+        state = self.journal.latest_state()
+        if state is None:
+            return 0  # nothing told yet: the optimizer was made with the new budget
+        n_told, saved = state
+        budget = None
+        if self._budget_from is not None and isinstance(saved.get("budget"), int):
+            budget = saved["budget"] + self.budget - self._budget_from
+        try:
+            self.optimizer.load_state_dict(saved, budget=budget)
+        except OptimizerError as e:
+            raise StudyError(f"cannot resume {self.run_dir} with budget {self.budget}: {e}") from None
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as e:
+            raise StudyError(
+                f"cannot resume {self.run_dir}: the optimizer state saved after {n_told} tells does not load "
+                f"into {self.optimizer_name!r} ({type(e).__name__}: {e}); was the journal changed?"
+            ) from None
+        return int(saved["next_id"])
 
     def _restore(self) -> None:
         """Load the newest optimizer state and the finished trials; queue the unfinished."""
         assert self.run_dir is not None and self.journal is not None  # the study calls this only with a run folder
-        state = self.journal.latest_state()
-        next_id = 0
-        if state is not None:
-            self.optimizer.load_state_dict(state[1])
-            next_id = state[1]["next_id"]
+        next_id = self._load_optimizer()
         self.journal.forget_unfinished_after(next_id)
         names = self.space.names
         for row in self.journal.trials():
@@ -263,16 +283,27 @@ class RunFolder(RunBoard):
             f.unlink(missing_ok=True)
             self._with_model.discard(t.number)
 
-    def _run_finish_hooks(self) -> None:
+    def _run_finish_hooks(self, skip: str | None = None) -> None:
         """The run's end-of-run hooks, after its final leaderboard: ``hook(board, run_dir)``.
 
         The hooks named in :attr:`finish_hooks` (``plots=True`` adds ``"plot"``) are
         looked up in the registry (:func:`register_finish_hook`); the study itself
         knows no plotting. A hook that fails is logged (``<name>_error``), never
-        raised: drawing a figure must never lose a run.
+        raised: drawing a figure must never lose a run. ``skip``: why not to run them
+        now (an interrupted run must stop in bounded time): one warning line and a
+        ``hooks_skipped`` event say so, and ``vprsearch plot`` draws the plots later.
         """
         assert self.run_dir is not None and self.journal is not None  # the study calls this only with a run folder
         if not self.finish_hooks:
+            return
+        if skip is not None:
+            self.journal.log("hooks_skipped", {"hooks": self.finish_hooks, "reason": skip})
+            _log.warning(
+                "finish hooks %s not run (%s); draw the plots with: vprsearch plot %s",
+                ", ".join(self.finish_hooks),
+                skip,
+                self.run_dir,
+            )
             return
         board = json.loads((self.run_dir / "leaderboard.json").read_text())
         for name in self.finish_hooks:

@@ -1,0 +1,178 @@
+"""A journal checked before a resume trusts it: the file, the trial numbering, every row.
+
+A resume rebuilds the optimizer and the trials from the journal, so a damaged journal
+would otherwise resume "fine" and go on from a wrong state. :func:`check_journal`
+reads it read-only, before anything is written or locked, and refuses it with one
+line naming what is wrong:
+
+1. the file: SQLite's ``PRAGMA quick_check`` (every page and index well formed; the
+   O(N) half of ``integrity_check``, without its slower cross-checks of each index);
+2. the numbering: trial numbers are the optimizer's candidate ids, handed out from 0
+   without a gap and never deleted by vprsearch below the newest state, so a gap
+   (rows deleted by hand, a lost page) means the run's history is incomplete; the
+   missing numbers are named;
+3. each row, decoded with the run's own space: a known status, ``params`` with
+   exactly the space's parameters and values each parameter allows, ``x`` a point of
+   the unit cube of the space's dimension, numbers where numbers belong, metrics an
+   object, a repeat pointing at an earlier trial; the trial is named;
+4. the newest optimizer state: a JSON object with an integer ``next_id``.
+
+The cost is one pass over the rows (a few µs each): about a second for 10^5 trials.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+from ..journal import JournalError
+from ..journal.files import sqlite_problem
+from ..space import Space
+from ..status import FINISHED, TrialStatus
+
+__all__ = ["check_journal", "number_ranges"]
+
+_STATUSES = frozenset((*FINISHED, TrialStatus.RUNNING.value, TrialStatus.ASKED.value))
+_COLUMNS = "number, params, x, seed, status, value, loss, metrics, attempts, repeat_of"
+
+
+def number_ranges(numbers: list[int]) -> str:
+    """``[3, 4, 5, 9]`` -> ``'3-5, 9'`` (at most 8 ranges, then a count)."""
+    out: list[str] = []
+    start = prev = None
+    for n in [*numbers, None]:
+        if start is not None and (n is None or n != prev + 1):
+            out.append(str(start) if start == prev else f"{start}-{prev}")
+            start = None
+        if n is not None and start is None:
+            start = n
+        prev = n
+    return ", ".join(out[:8]) + (f" and {len(out) - 8} more ranges" if len(out) > 8 else "")
+
+
+def _damaged(path: Path, what: str) -> JournalError:
+    return JournalError(
+        f"{path}: {what}; the journal was changed outside vprsearch (or damaged) and cannot be "
+        f"resumed exactly: start a new run, or repair the row and resume again"
+    )
+
+
+def check_journal(path: str | Path, space: Space) -> None:
+    """Raise :class:`~vprsearch.journal.JournalError` (one line) unless the journal at
+    ``path`` can be trusted for a resume of a run over ``space`` (see the module docstring)."""
+    path = Path(path)
+    try:
+        db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=30)
+        try:
+            problems = [r[0] for r in db.execute("PRAGMA quick_check(5)")]
+            if problems != ["ok"]:
+                raise JournalError(sqlite_problem(path, sqlite3.DatabaseError("malformed: " + "; ".join(problems))))
+            rows = db.execute(f"SELECT {_COLUMNS} FROM trials ORDER BY number").fetchall()
+            state = db.execute("SELECT n_told, state FROM states ORDER BY n_told DESC LIMIT 1").fetchone()
+        finally:
+            db.close()
+    except sqlite3.Error as e:
+        raise JournalError(sqlite_problem(path, e)) from None
+    next_id = 0 if state is None else _check_state(path, state)
+    _check_numbering(path, [r[0] for r in rows], next_id)
+    check = _RowCheck(path, space)
+    for row in rows:
+        check(row)
+
+
+def _check_numbering(path: Path, numbers: list[int], next_id: int) -> None:
+    """Every number below the newest row's (and below the state's ``next_id``: each id the
+    optimizer handed out was journaled with the state that counts it) must have its row."""
+    top = max(numbers[-1] + 1 if numbers else 0, next_id)
+    if len(numbers) == top and (not numbers or numbers[0] == 0):
+        return
+    present = set(numbers)
+    missing = [n for n in range(top) if n not in present]
+    if not missing:  # numbers outside 0..top-1: negative ones
+        raise _damaged(path, f"trial number {numbers[0]} is negative")
+    raise _damaged(
+        path,
+        f"trials {number_ranges(missing)} are missing ({len(missing)} of the numbers 0-{top - 1}): "
+        f"their rows were deleted, so the run's history is incomplete",
+    )
+
+
+def _check_state(path: Path, state: tuple[Any, Any]) -> int:
+    """The newest state's ``next_id`` (the state must be a JSON object with one)."""
+    n_told, text = state
+    try:
+        s = json.loads(text)
+    except (TypeError, ValueError):
+        s = text
+    if not isinstance(s, dict) or type(s.get("next_id")) is not int or not isinstance(s.get("impl", {}), dict):
+        shown = repr(s)[:60]
+        raise _damaged(path, f"the optimizer state saved after {n_told} tells is {shown}, not a vprsearch state")
+    if s["next_id"] < 0:
+        raise _damaged(path, f"the optimizer state saved after {n_told} tells has next_id {s['next_id']}")
+    return int(s["next_id"])
+
+
+def _number(v: Any) -> bool:
+    return v is None or (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v))
+
+
+class _RowCheck:
+    """One trial row against the run's space; raises :func:`_damaged` naming the trial."""
+
+    def __init__(self, path: Path, space: Space):
+        self.path, self.space = path, space
+        self.names = space.names
+        self.name_set = set(space.names)
+        self.params = [space[n] for n in space.names]
+
+    def __call__(self, row: tuple) -> None:
+        number, params, x, seed, status, value, loss, metrics, attempts, repeat_of = row
+        problem = self._problem(number, params, x, seed, status, value, loss, metrics, attempts, repeat_of)
+        if problem:
+            raise _damaged(self.path, f"trial {number}: {problem}")
+
+    def _problem(self, number, params, x, seed, status, value, loss, metrics, attempts, repeat_of) -> str | None:  # noqa: ANN001
+        if status not in _STATUSES:
+            return f"status {status!r} is not one of {sorted(_STATUSES)}"
+        p = _loads(params)
+        if not isinstance(p, dict):
+            return f"params {str(params)[:60]!r} is not a JSON object"
+        if p.keys() != self.name_set:
+            missing, unknown = sorted(self.name_set - p.keys()), sorted(p.keys() - self.name_set)
+            return f"params {str(params)[:60]} do not match the run's space (missing {missing}, unknown {unknown})"
+        for prm in self.params:
+            if not prm.contains(p[prm.name]):
+                return f"params[{prm.name!r}] = {p[prm.name]!r:.40} is not a value the run's space allows"
+        u = _loads(x)
+        if not (isinstance(u, list) and len(u) == len(self.names) and all(_unit(v) for v in u)):
+            return f"x {str(x)[:60]} is not a point of [0, 1]^{len(self.names)}"
+        for key, v in (("value", value), ("loss", loss)):
+            if not _number(v):
+                return f"{key} {v!r:.40} is not a finite number"
+        if status == "ok" and repeat_of is None and value is None:
+            return "status ok without a value"
+        if type(seed) is not int or type(attempts) is not int or attempts < 0:
+            return f"seed {seed!r:.30} and attempts {attempts!r:.30} must be integers"
+        m = _loads(metrics) if metrics not in (None, "") else {}
+        if not isinstance(m, dict):
+            return f"metrics {str(metrics)[:60]!r} is not a JSON object"
+        if repeat_of is not None and not (type(repeat_of) is int and 0 <= repeat_of < number):
+            return f"repeat_of {repeat_of!r:.30} is not an earlier trial"
+        return None
+
+
+_BAD = object()
+
+
+def _loads(text: Any) -> Any:
+    try:
+        return json.loads(text)
+    except (TypeError, ValueError):
+        return _BAD
+
+
+def _unit(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0
