@@ -64,7 +64,8 @@ class ROA(BatchedOptimizer):
     carry ``tag = {"batch": b, "slot": j}``, slot j of the engine's b-th pending batch;
     the engine moves on once every slot of the batch is told (in any order), with the
     penalised losses. Budget left after iteration T goes to evaluating the last
-    population.
+    population, then to further iterations (:meth:`_ensure_batch`): with a budget,
+    ROA spends all of it.
     """
 
     description = (
@@ -94,14 +95,14 @@ class ROA(BatchedOptimizer):
         "n_agents": Option(
             None,
             "N, integer >= 4; default clip(round(sqrt(budget/3)), 4, 30), 30 without a budget",
-            integer(4, none=True),
+            per_dimension(4, MAX_AGENTS, MAX_POPULATION_VALUES, none=True),
         ),
         "iterations": Option(
             None,
             "T, integer >= 1; default ceil(budget / (e N)), e = 3 in the "
             "original mode (clamp and best original) else 2.7; 500 without a "
             "budget",
-            integer(1, none=True),
+            integer(1, none=True, high=MAX_BUDGET),
         ),
         "frame": Option(
             "centered",
@@ -157,8 +158,30 @@ class ROA(BatchedOptimizer):
         self.engine.tell(np.array(answers, dtype=float))
         self._open_batch(self.engine.pending)
 
+    def _budget_left(self) -> int:
+        """Asks the budget still allows (0 without a budget)."""
+        return 0 if self.budget is None else max(0, self.budget - self.n_asked)
+
+    def _ensure_batch(self) -> bool:
+        """Extend a done engine while the budget lasts (see :meth:`ROAEngine.extend`).
+
+        T = ceil(budget / (e N)) is an estimate: the study gives an ask back for every
+        free repeat of an evaluated configuration, and a resume may raise the budget,
+        so the budget can outlast T. ROA then goes on into new iterations with the
+        same N, k = ceil(left / (e N)) more (the same rule as T, on what is left), as
+        a restart that keeps the best (:meth:`ROAEngine.extend` says why), again if
+        needed, until the budget is spent. Iterations 1..T, and the final evaluation
+        of the last population, are exactly those of a run without the extension.
+        """
+        left = self._budget_left()
+        if self.engine.done and left > 0:
+            self.engine.extend(default_iterations(left, self.engine.N, self.engine.reevaluate))
+            self._open_batch(self.engine.pending)
+        return self._batch_points is not None
+
     def _done(self) -> bool:
-        return self.engine.done
+        # with a budget, ROA ends when the budget is spent (finished), never on its own
+        return self.engine.done and self._budget_left() == 0
 
     def _state(self) -> dict:
         return {
