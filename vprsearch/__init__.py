@@ -44,6 +44,7 @@ from .optimizers.base import (
     register_optimizer,
 )
 from .optimizers.options import Option
+from .run_records import load_run
 from .space import Space, SpaceError
 from .study import Study, StudyError, Trial, TrialFailed
 from .study.run_folder import register_finish_hook
@@ -64,6 +65,7 @@ __all__ = [
     "make_optimizer",
     "available_optimizers",
     "load_model",
+    "load_run",
     "VprsearchError",
     "BatchedOptimizer",
     "Option",
@@ -74,15 +76,28 @@ __all__ = [
 ]
 
 
+def _report_run(board: dict, run_dir: Any) -> None:
+    """The ``"report"`` finish hook: the run's self-contained ``report.html``."""
+    from .report import write_report
+
+    write_report(run_dir, board)
+
+
 def _plot_run(board: dict, run_dir: Any) -> None:
-    """The ``"plot"`` finish hook: the run's figures (matplotlib is imported only here)."""
+    """The ``"plot"`` finish hook: the run's figures (matplotlib is imported only here),
+    then its ``report.html`` (the ``"report"`` hook), so that every run that draws its
+    plots (``Study(plots=True)``, the default) leaves its page too."""
     from .plots import plot_run
 
-    plot_run(board, run_dir)
+    try:
+        plot_run(board, run_dir)
+    finally:  # the page does not need the PNG files: it draws its own copies
+        _report_run(board, run_dir)
 
 
-# The study draws nothing itself: the analysis side's plots are attached here, on top.
+# The study draws nothing itself: the analysis side's plots and page are attached here, on top.
 register_finish_hook("plot", _plot_run)
+register_finish_hook("report", _report_run)
 
 
 def load_model(path: str) -> Any:

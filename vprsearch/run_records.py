@@ -17,6 +17,12 @@ The run-folder forms of the deploy functions (``export_trial(run_dir, ...)``,
 ``vprsearch export`` / ``vprsearch evaluate`` call them, and ``vprsearch.deploy``
 re-exports them so library code that passes a run folder works as it always has.
 Every bad run folder is a :class:`~vprsearch.deploy.DeployError` naming it.
+
+``load_run(run_dir)`` reads a run folder for analysis: a :class:`RunRecords` with the
+leaderboard, its ``run`` block and best trial, ``rows()`` (one flat row per trial,
+params and metrics as columns, in the leaderboard's units: :mod:`vprsearch.trials_table`),
+``to_dataframe()`` (pandas, optional) and ``write(fmt, out)`` (csv, json, parquet). It
+loads no model code; a bad folder is a :class:`~vprsearch.leaderboard.LeaderboardError`.
 """
 
 from __future__ import annotations
@@ -24,16 +30,25 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from .deploy.evaluation import evaluate_model as _evaluate, print_evaluation
-from .deploy.export import export_record, print_export
-from .deploy.model import DeployedModel, DeployError, check_device
+from .leaderboard_file import read_leaderboard
+from .leaderboard_values import LeaderboardError
+from .trials_table import columns, to_dataframe, trial_rows, write_trials
+
+if TYPE_CHECKING:
+    from .deploy.model import DeployedModel
+
+# The deploy code (torch, opencv) is imported by the functions that use it, so that
+# load_run reads a run's table without loading a model library.
 
 
 def _read_leaderboard(run_dir: Path) -> dict:
     """The leaderboard of ``run_dir``, checked as far as a trial record needs it."""
+    from .deploy.model import DeployError
+
     if not run_dir.is_dir():
         raise DeployError(f"run folder not found: {run_dir}")
     f = run_dir / "leaderboard.json"
@@ -60,6 +75,8 @@ def _read_leaderboard(run_dir: Path) -> dict:
 
 def _find_trial(lb: dict, trial: str | int, run_dir: Path) -> dict:
     """The leaderboard entry of ``trial`` ("best" or a trial number)."""
+    from .deploy.model import DeployError
+
     if trial is None or str(trial).strip().lower() == "best":
         best = lb.get("best")
         if not best:
@@ -82,6 +99,8 @@ def _find_trial(lb: dict, trial: str | int, run_dir: Path) -> dict:
 
 def resolve_trial_model(run_dir: str | os.PathLike, trial: str | int = "best") -> tuple[Path, dict, dict]:
     """(path of ``trials/<n>/model.vprs``, the trial's leaderboard entry, the leaderboard)."""
+    from .deploy.model import DeployError
+
     run_dir = Path(run_dir)
     lb = _read_leaderboard(run_dir)
     entry = _find_trial(lb, trial, run_dir)
@@ -117,6 +136,9 @@ def export_trial(
     device: str | None = None,
 ) -> dict:
     """:func:`~vprsearch.deploy.export_record` of ``trial`` of a run folder (same result)."""
+    from .deploy.export import export_record
+    from .deploy.model import check_device
+
     check_device(device)  # before the run folder is read: a bad --device is told first
     return export_record(read_trial_record(run_dir, trial), out, device=device)
 
@@ -124,6 +146,8 @@ def export_trial(
 def export_main(run_dir: str, trial: str, out: str, device: str | None = None) -> int:
     """``vprsearch export RUN_DIR [--trial best|N] --out FILE [--device D]``: print what was
     written, return 0."""
+    from .deploy.export import print_export
+
     print_export(export_trial(run_dir, trial, out, device=device))
     return 0
 
@@ -144,6 +168,9 @@ def evaluate_model(
 ) -> dict:
     """:func:`vprsearch.deploy.evaluation.evaluate_model`, where ``model_or_path`` may also
     be a run folder: its ``trial`` (default the best) is evaluated."""
+    from .deploy.evaluation import evaluate_model as _evaluate
+    from .deploy.model import DeployedModel, check_device
+
     check_device(device)  # before the run folder is read, as for export
     target: DeployedModel | str | os.PathLike | dict = model_or_path
     if not isinstance(model_or_path, DeployedModel) and Path(model_or_path).is_dir():
@@ -179,6 +206,60 @@ def evaluate_main(
     ``as_json`` without ``json_out``: print the JSON only; with ``json_out``: write it
     there and print the summary.
     """
+    from .deploy.evaluation import print_evaluation
+
     res = evaluate_model(target, data, data_format, queries, database, tolerance, trial=trial or "best", device=device)
     print_evaluation(res, as_json, json_out)
     return 0
+
+
+# ------------------------------------------------------------------ for analysis
+@dataclass
+class RunRecords:
+    """A run folder's trials as a table (see :func:`load_run`)."""
+
+    dir: Path
+    leaderboard: dict
+
+    @property
+    def run(self) -> dict:
+        """The leaderboard's ``run`` block: name, space, score, direction, optimizer, seed, ..."""
+        return self.leaderboard["run"]
+
+    @property
+    def best(self) -> dict | None:
+        """The best trial's leaderboard entry (None before any trial succeeded)."""
+        return self.leaderboard.get("best")
+
+    @property
+    def trials(self) -> list[dict]:
+        """The leaderboard's trial entries, in leaderboard order."""
+        return self.leaderboard["trials"]
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One flat row per trial, in trial-number order (:func:`vprsearch.trials_table.trial_rows`)."""
+        return trial_rows(self.leaderboard)
+
+    def columns(self) -> list[str]:
+        """The rows' columns: the trial's fields, ``params.<name>``, ``metrics.<name>``."""
+        return columns(self.rows())
+
+    def to_dataframe(self) -> Any:
+        """The rows as a ``pandas.DataFrame`` (pandas is imported here, and only here)."""
+        return to_dataframe(self.rows())
+
+    def write(self, fmt: str, out: str | os.PathLike | None = None) -> str | None:
+        """The rows as csv, json or parquet, to ``out`` or (csv, json) returned as text."""
+        return write_trials(self.rows(), fmt, out)
+
+
+def load_run(run_dir: str | os.PathLike) -> RunRecords:
+    """Read the run folder ``run_dir`` (its ``leaderboard.json``, shape-checked) for analysis."""
+    path = Path(run_dir)
+    if not path.is_dir():
+        raise LeaderboardError(f"run folder not found: {path}")
+    try:
+        lb = read_leaderboard(path / "leaderboard.json")
+    except FileNotFoundError:
+        raise LeaderboardError(f"{path} has no leaderboard.json (not a vprsearch run folder?)") from None
+    return RunRecords(path, lb)

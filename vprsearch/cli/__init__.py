@@ -32,8 +32,10 @@ from .commands import (
     _cmd_optimizers as _cmd_optimizers,
     _cmd_plot as _cmd_plot,
     _cmd_replay as _cmd_replay,
+    _cmd_report as _cmd_report,
     _cmd_spaces as _cmd_spaces,
     _cmd_table as _cmd_table,
+    _cmd_trials as _cmd_trials,
 )
 from .common import UsageError as UsageError, _one_line, parse_assignments as parse_assignments
 from .parser import EXECUTORS as EXECUTORS
@@ -114,6 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
         (_parser.add_table, _cmd_table),
         (_parser.add_export, _cmd_export),
         (_parser.add_evaluate, _cmd_evaluate),
+        (_parser.add_report, _cmd_report),
+        (_parser.add_trials, _cmd_trials),
     ):
         add(sub).set_defaults(func=func)
     return p

@@ -29,6 +29,25 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    """``vprsearch report RUN_DIR [--out FILE]``: write the page, print its path."""
+    from ..report import write_report
+
+    print(write_report(args.run_dir, _load_leaderboard(args.run_dir), args.out))
+    return 0
+
+
+def _cmd_trials(args: argparse.Namespace) -> int:
+    """``vprsearch trials RUN_DIR --format F [--out FILE]``: the table, printed or written."""
+    from ..run_records import load_run
+
+    def write() -> None:
+        text = load_run(args.run_dir).write(args.format, args.out)
+        print(args.out) if text is None else print(text, end="")
+
+    return _value_errors(write)
+
+
 def _cmd_optimizers(args: argparse.Namespace) -> int:
     from ..optimizers.listing import optimizer_lines
 

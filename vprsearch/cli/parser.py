@@ -113,6 +113,23 @@ def add_plot(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return pl
 
 
+def add_report(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """``vprsearch report RUN_DIR [--out FILE]``."""
+    rp = sub.add_parser("report", help="(re)write a run's self-contained HTML page, RUN_DIR/report.html")
+    rp.add_argument("run_dir")
+    rp.add_argument("--out", help="where to write the page (default RUN_DIR/report.html)")
+    return rp
+
+
+def add_trials(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """``vprsearch trials RUN_DIR --format csv|json|parquet [--out FILE]``."""
+    tr = sub.add_parser("trials", help="a run's trials as a table: one row per trial, params and metrics as columns")
+    tr.add_argument("run_dir")
+    tr.add_argument("--format", default="csv", choices=("csv", "json", "parquet"), help="default csv")
+    tr.add_argument("--out", help="file to write (default: print; parquet needs --out)")
+    return tr
+
+
 def add_optimizers(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """``vprsearch optimizers [-v]``."""
     o = sub.add_parser("optimizers", help="list installed optimizers")
