@@ -5,6 +5,9 @@ site_name: vprsearch
 site_description: Hyperparameter search for binary visual place recognition models, with an honest comparison of optimizers.
 docs_dir: docs
 strict: true
+exclude_docs: hooks/
+hooks:
+  - docs/hooks/rst_roles.py # the docstrings' :class:`X` roles shown as code
 
 theme:
   name: material
