@@ -21,7 +21,7 @@ def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def _run_search_flags(r: argparse.ArgumentParser) -> None:
     """The space, the optimizer and its options, the budget and the seed."""
-    r.add_argument("--space", help="search space YAML file")
+    r.add_argument("--space", help="search space YAML file, or a shipped space's name (see `vprsearch spaces`)")
     r.add_argument("--optimizer", help="optimizer name (see `vprsearch optimizers`; default roa)")
     r.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE", help="optimizer option, repeatable")
     r.add_argument("--budget", type=int, help="new evaluations (default 12 for model spaces, 200 for function spaces)")
@@ -158,7 +158,7 @@ def add_compare(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def add_replay(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """``vprsearch replay --table T ...`` (``--fidelity``: a scheduler against full fidelity)."""
     rp = sub.add_parser("replay", help="replay optimizers against a full-grid run used as a table")
-    rp.add_argument("--table", required=True, help="a full-grid run folder or a table JSON")
+    rp.add_argument("--table", required=True, help="a full-grid run folder, a table JSON or a shipped table's name")
     rp.add_argument(
         "--optimizers",
         help="comma-separated NAME[@key=value...], or all (default all; with --fidelity: roa,random,sobol)",
