@@ -325,7 +325,7 @@ def test_evaluate_main_json_strict(tmp_path: Path, capsys: pytest.CaptureFixture
     out = tmp_path / "r.json"
     assert evaluate_main(str(run), "3", str(root), "sequence", "winter", "summer", 0, True, str(out)) == 0
     text = capsys.readouterr().out
-    assert "R@1 100.0%" in text and f"wrote {out}" in text
+    assert "R@1 1.000" in text and f"wrote {out}" in text
     assert json.loads(out.read_text())["recall@1"] == 1.0
     with pytest.raises(DeployError, match="does not apply to the 'vprbench'"):
         evaluate_model(run, root, "vprbench", tolerance=3)

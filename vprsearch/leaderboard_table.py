@@ -10,6 +10,7 @@ averaged over seed repeats as ``mean ± SD (n=N)``, a saturated BCR marked ``*``
 from __future__ import annotations
 
 import math
+from decimal import ROUND_CEILING, ROUND_FLOOR, Decimal
 from typing import Any
 
 from .leaderboard_rank import repeat_spread
@@ -45,16 +46,41 @@ def _short(v: float, digits: int) -> str:
     return f"{v:.{decimals}f}"
 
 
+def _outward(v: float, digits: int, up: bool) -> str:
+    """``v`` to ``digits`` significant digits rounded away from the interval's inside:
+    a lower bound down (floor), an upper bound up (ceiling), in decimal arithmetic on
+    the shortest repr (so 0.43 stays 0.43, not 0.44 from 0.43000000000000005)."""
+    if v == 0 or not math.isfinite(v):
+        return f"{v:g}"
+    decimals = digits - 1 - math.floor(math.log10(abs(v)))
+    q = Decimal(repr(v)).quantize(Decimal(1).scaleb(-decimals), rounding=ROUND_CEILING if up else ROUND_FLOOR)
+    return f"{q:f}"
+
+
 def format_interval(value: Any, ci: Any = None) -> str:
     """``0.353 [0.28, 0.43]``: a value (3 significant digits) and its 95 % interval (2);
-    a value without an interval as before (6 significant digits), None as ``-``."""
+    a value without an interval as before (6 significant digits), None as ``-``.
+
+    A value inside its interval is printed inside it: a bound that rounding to the
+    nearest would put on the wrong side of the printed value is rounded outward instead
+    (``9.048 [8.21, 9.048]`` is ``9.05 [8.2, 9.1]``, not ``9.05 [8.2, 9.0]``). Why that
+    is enough: a bound has no more decimals than the value unless it is a decade smaller,
+    and a bound rounded outward lies on the value's grid, so rounding the value to its
+    nearest grid point cannot cross it. A value truly outside its interval (a percentile
+    bootstrap's can be) stays outside."""
     v = _finite(value)
     if v is None:
         return _fmt(value)
     iv = _interval({"x_ci": ci}, "x")
     if iv is None:
         return _fmt(value)
-    return f"{_short(v, 3)} [{_short(iv[0], 2)}, {_short(iv[1], 2)}]"
+    text, lo, hi = _short(v, 3), _short(iv[0], 2), _short(iv[1], 2)
+    shown = float(text)
+    if iv[0] <= v and float(lo) > shown:
+        lo = _outward(iv[0], 2, up=False)
+    if v <= iv[1] and float(hi) < shown:
+        hi = _outward(iv[1], 2, up=True)
+    return f"{text} [{lo}, {hi}]"
 
 
 def format_mean_sd(mean: float, sd: float, n: int, ci: Any = None) -> str:
@@ -144,7 +170,8 @@ def _run_lines(run: dict, counts: dict) -> list[str]:
     lines = [
         f"run {run['name']}  space {run['space']['name']}  optimizer {run['optimizer']['name']}"
         f"  seed {run['seed']}  budget {run['budget']}",
-        f"score {run['score']} ({run['direction']})  tiebreak {run.get('tiebreak') or '-'}",
+        f"score {run['score']} ({run['direction']})  tiebreak {run.get('tiebreak') or '-'}"
+        "  (recalls are fractions of queries, 0-1; [lo, hi]: 95 % intervals)",
         "trials {trials}: ok {ok}, failed {failed}, timeout {timeout}, pruned {pruned}, "
         "repeats {repeats}, retries {retries}, running {running}".format(**counts),
     ]

@@ -18,11 +18,15 @@ the ones the command uses.
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 import sys
+import warnings
 from collections.abc import Sequence
 
+from .._version import __version__
 from ..errors import VprsearchError
+from ..logs import LEVELS, console, run_log
 from . import parser as _parser
 from .commands import (
     _cmd_compare as _cmd_compare,
@@ -95,14 +99,51 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if device_flags:
         from_meta = bool(plan.meta.get("runtime")) and args.device is None and args.precision is None
         devices = _check_devices(device_flags, plan.space, executor, workers, args.scheduler, plan.run_dir, from_meta)
-    study = _open_study(args, plan, workers, executor, device_flags)
-    _announce(args, plan, study, f"{executor} x{workers}{_plan_text(devices)}")
-    return _run_study(study, plan.run_dir)
+    with warnings.catch_warnings(record=True) as early:  # before run.log can exist
+        study = _open_study(args, plan, workers, executor, device_flags)
+    with run_log(plan.run_dir):  # the start line, the warnings and the summary in run.log too
+        _announce(args, plan, study, f"{executor} x{workers}{_plan_text(devices)}")
+        for w in early:  # e.g. a grid larger than its budget, told when the optimizer was made
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        return _run_study(study, plan.run_dir)
+
+
+EXAMPLES = """examples:
+  vprsearch run --space functions/sphere --optimizer random --budget 50   # 10-d Sphere, seconds
+  vprsearch run --space search_spaces/forestsnet.yaml --budget 12 --workers 2
+  vprsearch run --resume runs/forestsnet-roa-s0-20261213-101500 --budget 24
+  vprsearch leaderboard runs/forestsnet-roa-s0-20261213-101500 --top 5
+  vprsearch compare runs/sphere-random-s0-20261213-101500 runs/sphere-roa-s0-20261213-101700
+  vprsearch optimizers -v
+
+every sub-command takes --quiet and --log-level; `vprsearch COMMAND --help` for its flags"""
+
+
+def _global_flags(p: argparse.ArgumentParser, top: bool) -> None:
+    """``--quiet`` and ``--log-level``, before or after the sub-command (a sub-command's
+    copy has no default, so it never undoes the one given before it)."""
+    kw = {} if top else {"default": argparse.SUPPRESS}
+    p.add_argument("--quiet", action="store_true", help="no progress (warnings, errors and the summary stay)", **kw)
+    p.add_argument(
+        "--log-level",
+        choices=tuple(LEVELS),
+        type=str.lower,
+        help="what stderr shows: debug, info (default: progress, start lines), warning or error; "
+        "a run's run.log is at info (debug with debug)",
+        **({"default": "info"} if top else kw),
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``vprsearch`` parser, each sub-command's handler bound as ``func``."""
-    p = argparse.ArgumentParser(prog="vprsearch", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="vprsearch",
+        description=__doc__.splitlines()[0],
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--version", action="version", version=f"vprsearch {__version__}")
+    _global_flags(p, top=True)
     sub = p.add_subparsers(dest="command", required=True)
     # the handlers are read from this module's namespace when the parser is built
     for add, func in (
@@ -119,19 +160,36 @@ def build_parser() -> argparse.ArgumentParser:
         (_parser.add_report, _cmd_report),
         (_parser.add_trials, _cmd_trials),
     ):
-        add(sub).set_defaults(func=func)
+        sp = add(sub)
+        _global_flags(sp, top=False)
+        sp.set_defaults(func=func)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The ``vprsearch`` command: the handler's exit code; 2 for any vprsearch error, 130
-    for Ctrl-C outside a run."""
-    args = build_parser().parse_args(argv)
+    for Ctrl-C outside a run, 141 (128 + SIGPIPE, as a shell tool killed by it) when
+    the reader of stdout went away (``vprsearch leaderboard RUN --json | head``)."""
     try:
-        return int(args.func(args) or 0)
+        args = build_parser().parse_args(argv)
+        with console(args.log_level, args.quiet):
+            return int(args.func(args) or 0)
     except VprsearchError as e:  # UsageError and every other vprsearch error: one line
         print(f"vprsearch: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vprsearch: interrupted; resume with --resume RUN_DIR", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        _stdout_to_devnull()
+        return 141
+
+
+def _stdout_to_devnull() -> None:
+    """After a broken pipe: stdout onto /dev/null, so that the interpreter's last flush of
+    what is still buffered does not end in a second traceback (Python's ``signal`` docs)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # no real file descriptor (a test's capture): nothing to flush
+        pass

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import signal
@@ -14,8 +15,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..logs import LOGGER, console_level
 from .common import UsageError, _os_message, _remove_if_empty
 from .plan import _RunPlan
+
+_log = logging.getLogger(f"{LOGGER}.cli")
 
 
 def _check_flags(args: argparse.Namespace) -> None:
@@ -127,7 +131,7 @@ def _open_study(
             run_dir=run_dir,
             resume=plan.resume,
             keep_models=args.keep_models,
-            progress=not args.quiet and sys.stderr.isatty(),
+            progress=_progress_mode(),
             **device_flags,
         )
     except (OptimizerError, ValueError, StudyError, OSError, sqlite3.Error) as e:
@@ -140,19 +144,29 @@ def _open_study(
         raise UsageError(str(e)) from None
 
 
+def _progress_mode() -> bool | str:
+    """What the study shows on stderr: the tqdm bar on a terminal, a line per trial in a
+    log (a file, a pipe, CI), nothing when the console is above INFO (``--quiet``)."""
+    if console_level() > logging.INFO:
+        return False
+    return "bar" if sys.stderr.isatty() else "lines"
+
+
 def _announce(args: argparse.Namespace, plan: _RunPlan, study: Any, where: str) -> None:
-    """The start line (unless ``--quiet``) and, on a resume that raised it, the new budget."""
-    if not args.quiet:
-        print(
-            f"vprsearch: {'resuming' if plan.resume else 'running'} {plan.space.name} with "
-            f"{plan.optimizer}, budget {plan.budget}, seed {plan.seed}, {where} -> {plan.run_dir}",
-            file=sys.stderr,
-        )
+    """The start line (INFO: not with ``--quiet``) and, on a resume that raised it, the
+    new budget (WARNING: shown with ``--quiet`` too); both in run.log."""
+    _log.info(
+        "%s %s with %s, budget %s, seed %s, %s -> %s",
+        "resuming" if plan.resume else "running",
+        plan.space.name,
+        plan.optimizer,
+        plan.budget,
+        plan.seed,
+        where,
+        plan.run_dir,
+    )
     if study.budget_extended_from is not None:
-        print(
-            f"vprsearch: budget raised from {study.budget_extended_from} to {plan.budget} new evaluations",
-            file=sys.stderr,
-        )
+        _log.warning("budget raised from %s to %s new evaluations", study.budget_extended_from, plan.budget)
 
 
 def _run_study(study: Any, run_dir: Path) -> int:
@@ -186,24 +200,41 @@ def _report_run(study: Any, best: Any, run_dir: Path) -> int:
     """The end of ``vprsearch run``: counts, the best trial, the first failure; the exit code."""
     lb = run_dir / "leaderboard.json"
     counts = json.loads(lb.read_text())["counts"]
-    print(
-        f"{study.n_evaluations} trials ({counts['ok']} ok, {counts['failed']} failed, "
-        f"{counts['timeout']} timed out, "
-        f"{str(counts['pruned']) + ' pruned, ' if counts['pruned'] else ''}"
-        f"{counts['repeats']} repeats) in {study.wall_seconds:.1f} s"
-    )
+    _say(_counts_line(counts, study.wall_seconds))
     if best is not None:
-        print(f"best {study.score_key} = {best.value:.6g} (trial {best.number}): {json.dumps(best.params)}")
-    print(f"leaderboard: {lb}")
+        _say(f"best {study.score_key} = {best.value:.6g} (trial {best.number}): {json.dumps(best.params)}")
+    _say(f"leaderboard: {lb}")
     failed = [t for t in study.history if t.status not in ("ok", "pruned") and t.repeat_of is None]
     if failed:
         first = failed[0]
         reason = ((first.reason or "").strip().splitlines() or ["no reason given"])[0]
-        print(f"first failure: trial {first.number} {first.status}: {reason[:300]}")
+        _say(f"first failure: trial {first.number} {first.status}: {reason[:300]}")
     if study.stop_reason:
         print(f"vprsearch: stopped: {study.stop_reason}", file=sys.stderr)
         return 1
     return 0 if best is not None else 1
+
+
+def _counts_line(counts: dict, seconds: float) -> str:
+    """``304 trials (296 ok, 4 failed, 0 timed out, 4 repeats; 300 evaluations) in 12.3 s``.
+
+    Trials are counted as the leaderboard and the plots count them: every trial number,
+    a repeat included (a configuration asked again, answered from the journal, costing
+    no evaluation); the evaluations are the trials less the repeats, what the budget counts.
+    """
+    pruned = f"{counts['pruned']} pruned, " if counts.get("pruned") else ""
+    running = f", {counts['running']} still running" if counts.get("running") else ""
+    return (
+        f"{counts['trials']} trials ({counts['ok']} ok, {counts['failed']} failed, {counts['timeout']} timed out, "
+        f"{pruned}{counts['repeats']} repeats; {counts['trials'] - counts['repeats']} evaluations{running}) "
+        f"in {seconds:.1f} s"
+    )
+
+
+def _say(line: str) -> None:
+    """A line of the summary: on stdout, and in run.log (not twice on the console)."""
+    print(line)
+    _log.info("%s", line, extra={"console": False})
 
 
 def _plan_text(plan: Any) -> str:

@@ -134,13 +134,14 @@ def format_summary(res: dict) -> str:
         f"data      {d.get('path') or d.get('source')} [{d.get('format')}, {d.get('split')}]: "
         f"{res['num_database']} database, {res['num_queries']} queries{dropped}",
     ]
-    lines.append("recall    " + "  ".join(f"R@{n} {100 * res[f'recall@{n}']:.1f}%" for n in RECALL_NS))
+    # recalls as fractions of queries (0-1), as the leaderboard and the JSON give them
+    lines.append("recall    " + "  ".join(f"R@{n} {res[f'recall@{n}']:.3f}" for n in RECALL_NS) + "  (fractions)")
     lines.append(f"AUC-PR    {res['auc_pr']:.4f}   extended precision {res['extended_precision']:.4f}")
-    lines.append("P@R       " + "  ".join(f"{k}%: {v:.3f}" for k, v in res["precision_at_recall"].items()))
+    lines.append(
+        "P@R       " + "  ".join(f"R={int(k) / 100:.1f}: {v:.3f}" for k, v in res["precision_at_recall"].items())
+    )
     if res.get("recall@1_by_condition"):
-        lines.append(
-            "R@1 by condition  " + "  ".join(f"{c} {100 * v:.1f}%" for c, v in res["recall@1_by_condition"].items())
-        )
+        lines.append("R@1 by condition  " + "  ".join(f"{c} {v:.3f}" for c, v in res["recall@1_by_condition"].items()))
     on = f" on {res['device']}" if res.get("device") else ""
     lines.append(
         f"timing    encoding {res['encoding_ms_per_image']:.3f} ms/image{on}, "

@@ -44,8 +44,14 @@ from .options import Check, Option, integer, one_of
 __all__ = ["OptunaSearch"]
 
 
-def _only_for(algorithm: str) -> Check:
-    """An option of one of the two samplers: null with the other."""
+# which sampler each sampler-specific option belongs to: the one table that the option
+# checks and the listing (``vprsearch optimizers -v``) both read
+_OPTION_SAMPLER = {"multivariate": "tpe", "constant_liar": "tpe", "sigma0": "cmaes", "popsize": "cmaes"}
+
+
+def _only_for(option: str) -> Check:
+    """An option of one of the two samplers (:data:`_OPTION_SAMPLER`): null with the other."""
+    algorithm = _OPTION_SAMPLER[option]
 
     def check(value: Any, opt: Any) -> str | None:
         if value is None or opt.options["algorithm"] == algorithm:
@@ -85,14 +91,19 @@ class OptunaSearch(Optimizer):
             "random trials before the model is used (None: Optuna's default, 10 for TPE, 1 for CMA-ES)",
             integer(0, none=True),
         ),
-        "multivariate": Option(None, "tpe only: multivariate TPE (None: Optuna's default)", _only_for("tpe")),
+        "multivariate": Option(None, "tpe only: multivariate TPE (None: Optuna's default)", _only_for("multivariate")),
         "constant_liar": Option(
             None,
             "tpe only: treat pending trials as bad to spread parallel asks (None: Optuna's default)",
-            _only_for("tpe"),
+            _only_for("constant_liar"),
         ),
-        "sigma0": Option(None, "cmaes only: initial step size on the unit cube (None: 1/6)", _only_for("cmaes")),
-        "popsize": Option(None, "cmaes only: population size (None: 4 + floor(3 ln d))", _only_for("cmaes")),
+        "sigma0": Option(None, "cmaes only: initial step size on the unit cube (None: 1/6)", _only_for("sigma0")),
+        "popsize": Option(None, "cmaes only: population size (None: 4 + floor(3 ln d))", _only_for("popsize")),
+    }
+    option_variants = _OPTION_SAMPLER  # the listing shows each under its sampler
+    variant_descriptions = {
+        "tpe": "Optuna's tree-structured Parzen estimator (TPE) on the unit cube (optional extra)",
+        "cmaes": "Optuna's CMA-ES sampler on the unit cube (optional extra)",
     }
     failure_policy = (
         "non-ok results are told to Optuna as failed trials (TrialState.FAIL), "

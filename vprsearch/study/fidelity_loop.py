@@ -170,7 +170,7 @@ class FidelityLoop(RunFolder):
             for out in ex.wait(timeout=0.5):
                 self._fid_collect(out, in_flight)
             if bar:
-                bar.refresh(len(in_flight))
+                bar.refresh(in_flight)
         sched.close()
         for d in sched.pop_decisions():
             self._fid_decide(d, final=True)
@@ -401,7 +401,7 @@ class FidelityLoop(RunFolder):
             self._fid_delete.append((self._checkpoint_dir(c.id), None))
         self._prune_models(trial)
         if self._fid_bar:
-            self._fid_bar.update(trial, len(self._fid_in_flight))
+            self._fid_bar.update(trial, self._fid_in_flight)
         for cb in self.callbacks:
             cb(trial)
         self._fid_board(trial)

@@ -52,6 +52,9 @@ class Study(FidelityLoop, RunFolder):
     Dask scheduler's workers keep their own. ``device``, ``precision``,
     ``deterministic`` and ``trials_per_gpu``: runtime settings, like the threads
     (see :mod:`vprsearch.study.devices`); checked here, before the run folder exists.
+    ``progress``: ``True`` / ``"bar"`` a tqdm bar on stderr, ``"lines"`` a line per
+    finished trial through the ``vprsearch.progress`` logger; with a ``run_dir`` those
+    lines go to its ``run.log`` whatever is shown (:mod:`vprsearch.study.progress`).
     ``plots``: draw the run's figures at its end (the ``"plot"`` finish hook);
     ``finish_hooks``: more hooks by the name they were registered under
     (:func:`~vprsearch.study.run_folder.register_finish_hook`), each called with the
@@ -76,7 +79,7 @@ class Study(FidelityLoop, RunFolder):
         run_dir: str | Path | None = None,
         resume: bool = False,
         keep_models: str | int = 5,
-        progress: bool = False,
+        progress: bool | str = False,
         plots: bool = True,
         test_best: bool = True,
         callbacks: list[Callable[[Trial], None]] | None = None,
@@ -242,7 +245,7 @@ class Study(FidelityLoop, RunFolder):
             worker_env=worker_env,
             gpu_resource=gpu_resource,
         )
-        bar = Progress(self) if self.progress else None
+        bar = Progress.for_study(self)  # the bar, the trial lines and run.log (study/progress.py)
         if self.journal is not None:
             self.journal.batch(True)  # the loop's writes go in one transaction per wait
         in_flight: dict[int, Candidate] = {}
@@ -267,7 +270,7 @@ class Study(FidelityLoop, RunFolder):
                 for out in ex.wait(timeout=0.5):
                     self._collect(out, in_flight, held, bar)
                 if bar:
-                    bar.refresh(len(in_flight))
+                    bar.refresh(in_flight)
         finally:
             self._end_run(ex, bar, in_flight, t_start)
         return self.best
@@ -342,7 +345,7 @@ class Study(FidelityLoop, RunFolder):
         for rep in held.pop(cand.id, []):
             self._finish_repeat(rep, trial)
         if bar:
-            bar.update(trial, len(in_flight))
+            bar.update(trial, in_flight)
         n = self._consecutive_failures
         if self.max_failures and n >= self.max_failures and self.stop_reason is None:
             self.stop_reason = (

@@ -1,43 +1,101 @@
-"""The live progress line of a study on a terminal (tqdm on stderr)."""
+"""What a study tells while it runs: a tqdm bar on a terminal, a line per finished trial in a log.
+
+:class:`Progress` is made by the loop when there is something to tell
+(:meth:`Progress.for_study`), fed every finished trial (:meth:`Progress.update`) and,
+between waits, the trials in flight (:meth:`Progress.refresh`). What it shows:
+
+- ``Study(progress=True)`` or ``"bar"``: the tqdm bar on stderr (done/budget, running,
+  failed, best and its trial, ETA), as before;
+- ``progress="lines"`` (what ``vprsearch run`` uses when stderr is not a terminal): a
+  line per finished trial through the ``vprsearch.progress`` logger, e.g.::
+
+      trial 12 ok  bcr 9.05 [8.2, 9.1]  31 s | 12/40 done, 2 running, 6 min 10 s, ETA 14 min 20 s | best 9.12 (#7)
+
+  and, when nothing has finished for :data:`HEARTBEAT_SECONDS` while trials run, a
+  heartbeat (``3 trials running, longest 4 min 05 s (trial 7)``);
+- with a run folder, the same lines (whatever the display) go to its ``run.log``
+  (:func:`vprsearch.logs.run_log`), marked to stay off the console where the bar shows
+  them or progress is off.
+
+Trials that finish faster than a person reads (benchmark functions, replays) are not
+given a line each: at most :data:`LINES_PER_SECOND` lines a second after a burst of
+:data:`LINE_BURST` (a token bucket), the trials in between folded into the next line
+(``trials 51-812: 762 finished (760 ok, 2 failed)``), so a run of 100 000 cheap trials
+writes a few hundred lines, not 100 000, and pays about a microsecond per folded trial.
+"""
 
 from __future__ import annotations
 
+import logging
+import math
 import sys
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Collection
+from typing import TYPE_CHECKING, Any
 
+from ..logs import PROGRESS_LOGGER, duration, heartbeat_text, run_log, set_bar_active
 from .trial import Trial
 
 if TYPE_CHECKING:
     from .loop import Study
 
-__all__ = ["Progress"]
+__all__ = ["HEARTBEAT_SECONDS", "LINES_PER_SECOND", "LINE_BURST", "Progress"]
+
+HEARTBEAT_SECONDS = 60.0  # nothing finished for this long while trials run: a heartbeat line
+LINES_PER_SECOND = 5.0  # the token bucket's rate ...
+LINE_BURST = 30  # ... and its size: the first 30 trials always get a line each
+
+_log = logging.getLogger(PROGRESS_LOGGER)
 
 
 class Progress:
-    """A live line on a terminal: done/budget, running, failed, best and its trial, ETA."""
+    """The bar and the lines of one :meth:`Study.run` (module doc); ``close`` ends the
+    bar, ``finish`` writes the study's last line and closes ``run.log``."""
 
-    def __init__(self, study: Study):
+    def __init__(self, study: Study, bar: bool, lines: bool, console: bool):
+        self.study = study
+        self.lines, self._console = lines, {"console": console}
+        self._run_log = run_log(study.run_dir)
+        self._run_log.__enter__()
+        # best and failed count kept up to date trial by trial (a recount per trial
+        # made the line O(trials) per trial); the trials of a resume are counted once
+        self.best = study.best
+        self.failed = sum(t.status != "ok" for t in study.trials.values())
+        self._t0 = self._last_line = self._drawn = time.monotonic()
+        self._p0 = self._fraction()
+        self._tokens = float(LINE_BURST)
+        self._folded: list[Trial] = []
+        self._since: dict[Any, float] = {}  # in-flight key -> when first seen
+        self._running = 0
+        self.bar = self._make_bar() if bar else None
+
+    @classmethod
+    def for_study(cls, study: Study) -> Progress | None:
+        """The study's progress, or None when nothing would see it (no display, no run
+        folder, and a logger that drops INFO), so a replay's many studies pay nothing."""
+        mode = study.progress
+        bar = mode is True or mode == "bar"
+        lines = study.run_dir is not None or mode == "lines"
+        if not (bar or lines or _log.isEnabledFor(logging.INFO)):  # INFO: the study's last line
+            return None
+        return cls(study, bar=bar, lines=lines, console=mode == "lines")
+
+    def _make_bar(self) -> Any:
         from tqdm import tqdm
 
-        self.study = study
-        self.bar = tqdm(
-            total=study.budget,
-            initial=study.n_evaluations,
+        set_bar_active(True)
+        return tqdm(
+            total=self.study.budget,
+            initial=self.study.n_evaluations,
             unit="trial",
             dynamic_ncols=True,
             file=sys.stderr,
             leave=True,
         )
-        # best and failed count kept up to date trial by trial (a recount per trial
-        # made the line O(trials) per trial); the trials of a resume are counted once
-        self.best = study.best
-        self.failed = sum(t.status != "ok" for t in study.trials.values())
-        self._drawn = 0.0
-        self._running = 0
 
-    def update(self, trial: Trial, running: int) -> None:
-        """Count a finished trial (a repeat adds nothing to done) and redraw."""
+    # ------------------------------------------------------------ per trial
+    def update(self, trial: Trial, running: int | Collection[Any]) -> None:
+        """Count a finished trial (a repeat adds nothing to done), redraw, write its line."""
         self.failed += trial.status != "ok"
         if (
             trial.status == "ok"
@@ -46,23 +104,159 @@ class Progress:
             and (self.best is None or self.study._rank_key(trial) < self.study._rank_key(self.best))
         ):
             self.best = trial  # the same trial as Study.best: the same key, a running min
-        self.bar.update(1 if trial.repeat_of is None else 0)
+        if not isinstance(running, int):
+            self._since.pop(trial.number, None)
+        if self.bar is not None:
+            self.bar.update(1 if trial.repeat_of is None else 0)
+        if self.lines:
+            self._trial_line(trial, running)
+            if _log.isEnabledFor(logging.DEBUG):  # --log-level debug: what the trial was
+                _log.debug(
+                    "trial %d: params %s, seed %d, worker %s",
+                    trial.number,
+                    trial.params,
+                    trial.seed,
+                    trial.worker,
+                    extra=self._console,
+                )
         self.refresh(running)
 
-    def refresh(self, running: int) -> None:
-        """Redraw with ``running`` trials in flight, at most 10 times a second."""
-        self._running = running
+    def _trial_line(self, trial: Trial, running: int | Collection[Any]) -> None:
+        """The trial's line, or the trial folded into the next line when lines come too fast."""
         now = time.monotonic()
-        if now - self._drawn < 0.1:  # a redraw costs more than a fast trial: 10 per second
+        self._tokens = min(float(LINE_BURST), self._tokens + (now - self._last_line) * LINES_PER_SECOND)
+        self._last_line = now
+        if self._tokens < 1.0:
+            self._folded.append(trial)
             return
-        self._drawn = now
-        post: dict[str, int | str] = {"running": running, "failed": self.failed}
-        if self.best is not None:
-            post["best"] = f"{self.best.value:.4g} (#{self.best.number})"
-        self.bar.set_postfix(post, refresh=True)
+        self._tokens -= 1.0
+        n_running = running if isinstance(running, int) else len(running)
+        if self._folded:  # the trials folded since the last line, this one with them
+            self._folded.append(trial)
+            head = self._fold_text()
+        else:
+            head = self.trial_text(trial)
+        _log.info("%s | %s", head, self._status_text(n_running), extra=self._console)
 
+    def trial_text(self, t: Trial) -> str:
+        """``trial 12 ok  bcr 0.353 [0.28, 0.43]  31 s``, ``trial 13 failed  2.0 s: why``,
+        ``trial 14 = repeat of #7 (no evaluation)``."""
+        if t.repeat_of is not None:
+            return f"trial {t.number} = repeat of #{t.repeat_of} ({t.status}, no evaluation)"
+        head = f"trial {t.number} {t.status}"
+        score = self._score_text(t)
+        if t.status == "ok" or (t.status == "pruned" and t.value is not None):
+            return f"{head}  {score}  {duration(t.seconds)}"
+        reason = ((t.reason or "").strip().splitlines() or ["no reason given"])[0][:160]
+        return f"{head}  {duration(t.seconds)}: {reason}"
+
+    def _score_text(self, t: Trial) -> str:
+        from ..leaderboard_table import format_interval
+
+        key = self.study.score_key
+        return f"{key} {format_interval(t.value, t.metrics.get(f'{key}_ci'))}"
+
+    def _fold_text(self) -> str:
+        """``trials 51-812: 762 finished (760 ok, 2 failed)``: the trials folded since the last line."""
+        folded, self._folded = self._folded, []
+        by: dict[str, int] = {}
+        for t in folded:
+            status = "repeats" if t.repeat_of is not None else t.status
+            by[status] = by.get(status, 0) + 1
+        counts = ", ".join(f"{n} {s}" for s, n in by.items())
+        lo, hi = min(t.number for t in folded), max(t.number for t in folded)
+        return f"trials {lo}-{hi}: {len(folded)} finished ({counts})"
+
+    def _status_text(self, n_running: int) -> str:
+        """``12/40 done, 2 running, 6 min 10 s, ETA 14 min 20 s | best 0.371 (#7)``."""
+        s = self.study
+        elapsed = time.monotonic() - self._t0
+        p = self._fraction()
+        eta = "ETA -"
+        if p > self._p0 and p < 1.0:
+            eta = f"ETA {duration(elapsed * (1.0 - p) / (p - self._p0))}"
+        elif p >= 1.0:
+            eta = "ETA 0 s"
+        text = f"{s.n_evaluations}/{s.budget} done, {n_running} running, {duration(elapsed)}, {eta}"
+        if self.best is not None and self.best.value is not None:
+            text += f" | best {self.best.value:.4g} (#{self.best.number})"
+        return text
+
+    def _fraction(self) -> float:
+        """How much of the budget is spent: evaluations, or epochs started on a multi-fidelity run."""
+        s: Any = self.study
+        if s.fidelity is not None and s._epoch_budget:
+            return min(1.0, s._epochs_started / s._epoch_budget)
+        return min(1.0, s.n_evaluations / s.budget) if s.budget else 1.0
+
+    # ------------------------------------------------------------ between waits
+    def refresh(self, running: int | Collection[Any]) -> None:
+        """Between waits: the bar redrawn (at most 10 times a second); with the trials in
+        flight, their start times noted and the heartbeat when nothing finished for a while."""
+        now = time.monotonic()
+        n = running if isinstance(running, int) else len(running)
+        self._running = n
+        if self.lines and not isinstance(running, int):
+            self._track(running, now)
+        if self.bar is not None and now - self._drawn >= 0.1:  # a redraw costs more than a fast trial
+            self._drawn = now
+            post: dict[str, int | str] = {"running": n, "failed": self.failed}
+            if self.best is not None:
+                post["best"] = f"{self.best.value:.4g} (#{self.best.number})"
+            self.bar.set_postfix(post, refresh=True)
+
+    def _track(self, running: Collection[Any], now: float) -> None:
+        """Note when each trial in flight was first seen (DEBUG: its start line); the heartbeat."""
+        if len(self._since) != len(running) or any(k not in self._since for k in running):
+            for k in running:
+                if k not in self._since:
+                    self._since[k] = now
+                    if _log.isEnabledFor(logging.DEBUG):
+                        params = getattr(running, "get", lambda _k: None)(k)
+                        _log.debug("trial %s started: %s", k, getattr(params, "params", params), extra=self._console)
+            for k in [k for k in self._since if k not in running]:
+                del self._since[k]
+        if self._folded and now - self._last_line >= 1.0:  # a burst of fast trials, then a wait
+            self._last_line = now
+            _log.info("%s | %s", self._fold_text(), self._status_text(len(running)), extra=self._console)
+        if self._since and now - self._last_line >= HEARTBEAT_SECONDS:
+            self._last_line = now
+            if self._folded:  # what finished since the last line first
+                _log.info("%s | %s", self._fold_text(), self._status_text(len(running)), extra=self._console)
+            ages = {k: now - t for k, t in self._since.items()}
+            _log.info("%s | %s", heartbeat_text(ages), self._status_text(len(running)), extra=self._console)
+
+    # ------------------------------------------------------------ the end
     def close(self) -> None:
-        """Draw the final figures and close the bar."""
-        self._drawn = 0.0
-        self.refresh(self._running)  # the final figures, whatever the redraw rate
-        self.bar.close()
+        """Draw the final figures and close the bar; the trials still folded get their line."""
+        if self.bar is not None:
+            self._drawn = -math.inf
+            self.refresh(self._running)  # the final figures, whatever the redraw rate
+            self.bar.close()
+            set_bar_active(False)
+            self.bar = None
+        if self.lines and self._folded:
+            _log.info("%s | %s", self._fold_text(), self._status_text(self._running), extra=self._console)
+
+    def finish(self) -> None:
+        """The study's last line (evaluations, best, time), then ``run.log`` closed."""
+        try:
+            s = self.study
+            best = "no trial ok"
+            if self.best is not None and self.best.value is not None:
+                best = f"best {s.score_key} {self.best.value:.6g} (trial {self.best.number})"
+            stop = f"; stopped: {s.stop_reason}" if s.stop_reason else ""
+            _log.info(
+                "study %s with %s, seed %s: %d evaluations, %d repeats, %s, %s%s",
+                s.space.name,
+                s.optimizer_name,
+                s.seed,
+                s.n_evaluations,
+                s.n_repeats,
+                best,
+                duration(time.monotonic() - self._t0),
+                stop,
+                extra={"console": s.progress is False},  # a replay's line; a run prints its summary
+            )
+        finally:
+            self._run_log.__exit__(None, None, None)
