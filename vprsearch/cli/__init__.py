@@ -38,6 +38,7 @@ from .commands import (
     _cmd_replay as _cmd_replay,
     _cmd_report as _cmd_report,
     _cmd_spaces as _cmd_spaces,
+    _cmd_surrogate as _cmd_surrogate,
     _cmd_table as _cmd_table,
     _cmd_trials as _cmd_trials,
 )
@@ -155,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
         (_parser.add_compare, _cmd_compare),
         (_parser.add_replay, _cmd_replay),
         (_parser.add_table, _cmd_table),
+        (_parser.add_surrogate, _cmd_surrogate),
         (_parser.add_export, _cmd_export),
         (_parser.add_evaluate, _cmd_evaluate),
         (_parser.add_report, _cmd_report),

@@ -88,6 +88,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from ..replay_cli import replay_main
 
     if args.fidelity is not None:
+        if args.surrogate is not None:
+            raise UsageError("--fidelity needs --table (a table of per-epoch curves), not --surrogate")
         return _replay_fidelity(args)
     for flag, v in (("--min-epochs", args.min_epochs), ("--max-epochs", args.max_epochs), ("--eta", args.eta)):
         if v is not None:
@@ -98,6 +100,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         raise UsageError("--seeds and --budget must be >= 1")
     names = [n.strip() for n in (args.optimizers or "all").split(",") if n.strip()]
     pairs = None if args.pairs is None else [p for p in args.pairs.split(",") if p.strip()]
+    if args.surrogate is not None:
+        return _replay_surrogate(args, names, pairs)
     return _value_errors(
         lambda: replay_main(
             args.table,
@@ -108,6 +112,27 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             rope=args.rope,
             pairs=pairs,
             runs=args.runs,
+            as_json=args.json,
+            steps=args.steps,
+        )
+    )
+
+
+def _replay_surrogate(args: argparse.Namespace, names: list[str], pairs: list[str] | None) -> int:
+    """``vprsearch replay --surrogate FILE``: optimizers on the surrogate's continuous space."""
+    from ..surrogate_cli import surrogate_replay_main
+
+    if args.runs:
+        raise UsageError("--runs is for replay --table")
+    return _value_errors(
+        lambda: surrogate_replay_main(
+            args.surrogate,
+            names,
+            args.seeds,
+            args.budget,
+            args.out,
+            rope=args.rope,
+            pairs=pairs,
             as_json=args.json,
             steps=args.steps,
         )
@@ -138,6 +163,18 @@ def _replay_fidelity(args: argparse.Namespace) -> int:
             workers=args.workers,
             as_json=args.json,
             steps=args.steps,
+        )
+    )
+
+
+def _cmd_surrogate(args: argparse.Namespace) -> int:
+    """``vprsearch surrogate RUN_DIR... --out FILE``: fit, validate and write a surrogate benchmark."""
+    from ..surrogate_cli import surrogate_main
+
+    command = "vprsearch " + shlex.join(sys.argv[1:])
+    return _value_errors(
+        lambda: surrogate_main(
+            args.run_dirs, args.out, holdout=args.holdout, seed=args.seed, score=args.score, command=command
         )
     )
 

@@ -158,7 +158,9 @@ def add_compare(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def add_replay(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """``vprsearch replay --table T ...`` (``--fidelity``: a scheduler against full fidelity)."""
     rp = sub.add_parser("replay", help="replay optimizers against a full-grid run used as a table")
-    rp.add_argument("--table", required=True, help="a full-grid run folder, a table JSON or a shipped table's name")
+    src = rp.add_mutually_exclusive_group(required=True)
+    src.add_argument("--table", help="a full-grid run folder, a table JSON or a shipped table's name")
+    src.add_argument("--surrogate", help="a surrogate file (vprsearch surrogate): optimizers on its continuous space")
     rp.add_argument(
         "--optimizers",
         help="comma-separated NAME[@key=value...], or all (default all; with --fidelity: roa,random,sobol)",
@@ -199,6 +201,17 @@ def add_table(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     t.add_argument("run_dirs", nargs="+")
     t.add_argument("--out", required=True, help="table JSON, e.g. search_spaces/tables/NAME.json")
     return t
+
+
+def add_surrogate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """``vprsearch surrogate RUN_DIR... --out FILE``."""
+    s = sub.add_parser("surrogate", help="fit a surrogate benchmark to finished runs of one space")
+    s.add_argument("run_dirs", nargs="+")
+    s.add_argument("--out", required=True, help="surrogate JSON, e.g. search_spaces/tables/NAME_surrogate.json")
+    s.add_argument("--holdout", type=float, default=0.25, help="fraction of configurations held out (default 0.25)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the hold-out draw and the models (default 0)")
+    s.add_argument("--score", help="what to model (default the runs' score): bcr, recall@1, ...")
+    return s
 
 
 def add_export(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:

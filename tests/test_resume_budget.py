@@ -1,0 +1,109 @@
+"""``--resume --budget 2N`` runs N more trials for random, grid, mcmc and nlopt, the same
+trials one uninterrupted run with budget 2N makes; what cannot extend is refused by name
+before anything is written."""
+
+from __future__ import annotations
+
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+from vprsearch.space import Space
+from vprsearch.study import Study, StudyError
+
+SPACE = Space.from_dict(
+    {
+        "name": "sph",
+        "objective": {"function": "sphere"},
+        # floats only: no two points decode alike, so no repeat changes what a budget counts
+        "params": {"x": {"type": "float", "low": -5, "high": 5, "size": 3}},
+        "grid": {"points": 8},
+    }
+)
+
+
+def rows(run: Path) -> list[tuple]:
+    con = sqlite3.connect(str(run / "journal.sqlite"))
+    try:
+        return con.execute("SELECT number, params, status, value FROM trials ORDER BY number").fetchall()
+    finally:
+        con.close()
+
+
+def study(run: Path, optimizer: str, budget: int, resume: bool = False, **options) -> Study:
+    return Study(
+        SPACE,
+        optimizer,
+        budget=budget,
+        seed=3,
+        run_dir=run,
+        resume=resume,
+        plots=False,
+        optimizer_options=options or None,
+        max_failures=None,
+    )
+
+
+@pytest.mark.filterwarnings("ignore:grid search on space")
+@pytest.mark.parametrize("optimizer", ["random", "sobol", "grid", "mcmc", "nlopt:direct", "nlopt:crs2_lm"])
+def test_resume_with_twice_the_budget_runs_the_uninterrupted_trials(tmp_path, optimizer):
+    n = 24
+    first = study(tmp_path / "a", optimizer, n)
+    first.run()
+    before = rows(tmp_path / "a")
+    assert first.n_evaluations == n
+    resumed = study(tmp_path / "a", optimizer, 2 * n, resume=True)
+    assert resumed.budget_extended_from == n
+    resumed.run()
+    assert resumed.n_evaluations == 2 * n  # N more evaluations, not 0
+    after = rows(tmp_path / "a")
+    assert after[: len(before)] == before  # every finished row kept
+    whole = study(tmp_path / "b", optimizer, 2 * n)
+    whole.run()
+    assert after == rows(tmp_path / "b")  # exactly the run that had the larger budget from the start
+
+
+def test_grid_with_every_point_asked_is_refused_by_name(tmp_path):
+    small = Space.from_dict(
+        {"name": "g", "objective": {"function": "sphere"}, "params": {"c": {"type": "categorical", "choices": [1, 2, 3]}}}
+    )
+    run = tmp_path / "g"
+    Study(small, "grid", budget=3, seed=0, run_dir=run, plots=False).run()
+    before = rows(run)
+    with pytest.raises(StudyError, match=r"optimizer 'grid' cannot use a budget above 3: every one of its 3 points"):
+        Study(small, "grid", budget=6, seed=0, run_dir=run, resume=True, plots=False)
+    assert rows(run) == before
+
+
+def test_nlopt_that_finished_on_its_own_is_refused_by_name(tmp_path):
+    run = tmp_path / "n"
+    first = study(run, "nlopt:neldermead", 200, xtol_rel=1e-2)
+    first.run()
+    assert first.optimizer.nlopt_result in (3, 4)  # ended on its own, before the budget
+    used = first.n_evaluations
+    assert used < 200
+    before = rows(run)
+    with pytest.raises(StudyError, match=r"optimizer 'nlopt' cannot use a budget above .*finished on its own"):
+        study(run, "nlopt:neldermead", 400, resume=True, xtol_rel=1e-2)
+    assert rows(run) == before
+
+
+@pytest.mark.parametrize("optimizer", ["mcmc", "nlopt:direct"])
+def test_a_run_interrupted_mid_way_and_resumed_with_more_budget_is_the_larger_run(tmp_path, optimizer):
+    """The state saved mid-run (library still running) is replayed under the raised budget."""
+
+    def stop_at_ten(trial) -> None:
+        if trial.number == 9:
+            raise KeyboardInterrupt
+
+    first = study(tmp_path / "a", optimizer, 24)
+    first.callbacks.append(stop_at_ten)
+    with pytest.raises(KeyboardInterrupt):
+        first.run()
+    resumed = study(tmp_path / "a", optimizer, 48, resume=True)
+    resumed.run()
+    assert resumed.n_evaluations == 48
+    whole = study(tmp_path / "b", optimizer, 48)
+    whole.run()
+    assert rows(tmp_path / "a") == rows(tmp_path / "b")
