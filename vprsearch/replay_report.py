@@ -259,6 +259,7 @@ def replay_report(
         "schema": "vprsearch-replay-report",
         "version": 1,
         "created": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "benchmark": {"kind": "table", "label": "benchmark: grid table (discrete)", "source": table.source},
         "table": _table_block(table),
         "target": {**tgt, "regret_range": worst},
         "budget": budget,
@@ -285,7 +286,7 @@ def to_markdown(rep: dict[str, Any]) -> str:
         f"{t['repeated_configs']} configs repeated, pooled seed SD {_f(t['pooled_sd'])}"
     )
     L = [
-        f"### Replay on `{t['space']}` ({t['source']}, table v{t['version']})",
+        f"### Replay on `{t['space']}` (benchmark: grid table (discrete): {t['source']}, table v{t['version']})",
         "",
         (
             f"{t['configs']} configurations ({seeds_txt}); score `{t['score']}` ({t['direction']}). "

@@ -1,0 +1,92 @@
+"""The surrogate's two CLI entries: ``vprsearch surrogate`` (fit and write a file) and
+``vprsearch replay --surrogate`` (optimizers on it)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+
+from .compare_report import _f
+
+__all__ = ["surrogate_main", "surrogate_replay_main"]
+
+
+def surrogate_main(
+    run_dirs: list[str], out: str, *, holdout: float = 0.25, seed: int = 0, score: str | None = None, command: str = ""
+) -> int:
+    """Fit a surrogate to ``run_dirs``, write ``out``, print what it is and how well it predicts."""
+    from .replay_cli import _git_commit
+    from .surrogate import build_surrogate, load_surrogate, save_surrogate
+
+    prov = {"command": command, "git_commit": _git_commit()}
+    doc = build_surrogate(run_dirs, holdout=holdout, seed=seed, score=score, provenance=prov)
+    path = save_surrogate(doc, out)
+    load_surrogate(path)  # the file as a reader sees it: the checksum holds
+    print("\n".join(summary_lines(doc)))
+    print(f"written to {path}")
+    return 0
+
+
+def summary_lines(doc: dict) -> list[str]:
+    """What a person reads after ``vprsearch surrogate``: data, model choice, noise, validation, best."""
+    d, cv, nz, v, bt = doc["data"], doc["cv"], doc["noise"], doc["validation"], doc["best_trial"]
+    L = [
+        f"surrogate of {doc['score']} ({doc['direction']}) on {d['trials']} trials of {d['configs']} configurations "
+        f"({d['fit_trials']} trials to fit)",
+        "cross-validation on the fit set (grouped by configuration):",
+    ]
+    L += [
+        f"  {k:6s} Spearman of means {_f(r['spearman'], 3)}, RMSE {_f(r['rmse'], 4)} ({r['folds']} folds)"
+        for k, r in cv.items()
+    ]
+    L.append(f"kept: {doc['kept']['kind']} ({doc['kept']['rule']})")
+    L.append(
+        f"noise: pooled seed SD {_f(nz['pooled_sd'], 4)} over {nz['configs']} configurations, {nz['seeds']} seeds"
+        if nz["pooled_sd"] is not None
+        else "noise: no configuration has 2+ seeds, so no noise model (the replay adds none)"
+    )
+    if v.get("configs"):
+        lo, hi = v["ci95"]
+        L.append(
+            f"held out: {v['configs']} configurations ({v['trials']} trials): Spearman {_f(v['spearman'], 3)} "
+            f"[{_f(lo, 3)}, {_f(hi, 3)}], RMSE {_f(v['rmse'], 4)} (of means {_f(v['rmse_means'], 4)})"
+        )
+    else:
+        L.append("held out: none (--holdout 0): no validation")
+    where = ", ".join(f"{n} {p['value']} ({p['position']})" for n, p in bt["parameters"].items())
+    L.append(f"best real configuration: mean {_f(bt['mean'], 4)} over {bt['seeds']} seed(s): {where}")
+    o = doc["optimum"]
+    L.append(f"surrogate optimum {o['params']}: {_f(o['value'], 4)} ({o['method']})")
+    return L
+
+
+def surrogate_replay_main(
+    surrogate: str,
+    optimizers: list[str],
+    seeds: int,
+    budget: int,
+    out: str | None,
+    *,
+    rope: float | None = None,
+    pairs: list[str] | None = None,
+    as_json: bool = False,
+    steps: int | None = None,
+) -> int:
+    """CLI entry of ``vprsearch replay --surrogate``: ``<out>/replay.json`` and ``replay.md``, printed."""
+    from .replay import _specs, parse_pair
+    from .replay_cli import _print_report, _write_report, sampler_settings
+    from .surrogate import load_surrogate
+    from .surrogate_replay import check_surrogate_specs, surrogate_report, to_markdown
+
+    sur = load_surrogate(surrogate)
+    specs = _specs(optimizers or ["all"])
+    check_surrogate_specs(sur, specs, budget)
+    sampler = sampler_settings(steps)
+    pair_list = None if pairs is None else [parse_pair(p) for p in pairs]
+    if out is None:
+        out = f"runs/replay-surrogate-{sur.space.name}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    rep = surrogate_report(sur, specs, seeds=seeds, budget=budget, rope=rope, pairs=pair_list, sampler=sampler)
+    outp = Path(out)
+    text, md = _write_report(outp, "replay", rep, to_markdown)
+    _print_report(text if as_json else md, rep["warnings"], outp)
+    return 0
