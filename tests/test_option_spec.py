@@ -38,7 +38,7 @@ def test_every_optimizer_derives_defaults_and_docs_from_its_spec():
 @pytest.mark.parametrize(
     ("name", "opts", "message"),
     [
-        ("roa", {"n_agents": 2}, "optimizer 'roa': option n_agents must be an integer >= 4 or null, got 2"),
+        ("roa", {"n_agents": 2}, "optimizer 'roa': option n_agents must be an integer in [4, 10000] or null, got 2"),
         ("roa", {"frame": "polar"}, "optimizer 'roa': option frame must be one of ['centered', 'unit'], got 'polar'"),
         ("grid", {"order_seed": -1}, "optimizer 'grid': option order_seed must be an integer >= 0 or null, got -1"),
         ("nlopt:bobyqa", {"population": 10}, "optimizer 'nlopt': option population applies to"),

@@ -276,7 +276,9 @@ def read_space_file(path: str | Path) -> tuple[Any, str]:
     except OSError as e:
         raise SpaceError(source, "", f"cannot read the file ({e.strerror or e})") from None
     if len(blob) > MAX_SPACE_FILE_BYTES:
-        raise SpaceError(source, "", f"larger than the {MAX_SPACE_FILE_BYTES // 1024} KiB limit of a space file (not parsed)")
+        raise SpaceError(
+            source, "", f"larger than the {MAX_SPACE_FILE_BYTES // 1024} KiB limit of a space file (not parsed)"
+        )
     try:
         text = blob.decode("utf-8")
     except UnicodeDecodeError as e:

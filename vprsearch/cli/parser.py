@@ -97,6 +97,19 @@ def _run_fidelity_flags(r: argparse.ArgumentParser) -> None:
     r.add_argument("--eta", type=int, help="with --fidelity: reduction factor (default 3)")
 
 
+def add_train(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """``vprsearch train --space FILE --set KEY=VALUE ...``: one configuration, one trial."""
+    t = sub.add_parser(
+        "train", help="train and evaluate one configuration (--set for every searched parameter) into a run folder"
+    )
+    t.add_argument("--space", help="search space YAML file (every parameter it searches pinned with --set)")
+    t.add_argument("--seed", type=int, help="run seed, an integer >= 0 (default 0)")
+    _run_execution_flags(t)
+    _run_data_flags(t)
+    t.add_argument("--keep-models", default="5", help="packed models to keep: best, all, none or a count (default 5)")
+    return t  # --quiet and --log-level: every sub-command's (cli/__init__.py, _global_flags)
+
+
 def add_leaderboard(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """``vprsearch leaderboard RUN_DIR``."""
     lb = sub.add_parser("leaderboard", help="show a run's leaderboard")

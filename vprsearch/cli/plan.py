@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..limits import path_problem
 from .common import UsageError, _read_meta, parse_assignments
 
 DEFAULT_BUDGET = {"model": 12, "function": 200}
@@ -28,14 +30,20 @@ def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: 
         check_settings(raw["objective"], sets, "--set")
     except (SpaceError, ConfigError) as e:
         raise UsageError(str(e)) from None
+    pinned = [key for key in sets if key in raw["params"]]
     for key, value in sets.items():  # --set pins a setting (a searched one too)
         raw["params"].pop(key, None)
         raw["fixed"][key] = value
     if not raw["params"]:
-        raise UsageError(f"--set pinned every parameter of {path}: nothing left to search")
+        _one_point(raw, pinned[-1], path)
     if data is not None or data_format is not None:
         if data is None or data_format is None:
             raise UsageError("--data and --data-format go together")
+        if "function" in raw["objective"]:
+            raise UsageError(
+                f"--data {data}: {path} is a benchmark-function space ({raw['objective']['function']}), "
+                f"which reads no data; --data is for model spaces"
+            )
         if data_format not in FORMATS:
             raise UsageError(f"--data-format {data_format!r}: allowed {list(FORMATS)}")
         if not Path(data).is_dir():
@@ -55,9 +63,27 @@ def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: 
     return space
 
 
+def _one_point(raw: dict, key: str, path: str) -> None:
+    """Every parameter pinned: the space of that one configuration, the last pinned key a
+    categorical with its one value (a space searches at least one parameter), so that the
+    run is one trial with the same settings as a trial of the full space."""
+    value = raw["fixed"].pop(key)
+    if isinstance(value, (list, dict)) or value is None:
+        raise UsageError(f"--set {key}={value}: a pinned parameter is a number, a string or true/false")
+    raw["params"][key] = {"type": "categorical", "choices": [value]}
+
+
+def one_configuration(space: Any) -> bool:
+    """Whether the space holds exactly one configuration (every parameter has one value)."""
+    return all(len(getattr(p, "choices", ())) == 1 for p in space.params)
+
+
 def _check_run_folder(run_dir: Path, resume: bool) -> None:
     """A run folder we can use: a folder (or nothing yet) that we may write into."""
     flag = "--resume" if resume else "--run-dir"
+    problem = path_problem(run_dir)
+    if problem:
+        raise UsageError(f"{flag} {str(run_dir)[:80]}...: {problem}; choose a shorter path")
     if run_dir.exists() and not run_dir.is_dir():
         raise UsageError(f"{flag} {run_dir}: is a file, not a folder; give a folder")
     if resume and not run_dir.is_dir():
@@ -124,6 +150,7 @@ def _resumed_run(args: argparse.Namespace) -> _RunPlan:
     run_dir = Path(args.resume)
     _check_run_folder(run_dir, resume=True)
     meta = _read_meta(run_dir)
+    _check_executor_workers(args, meta)
     try:
         saved = run_space(run_dir, meta)
     except StudyError as e:
@@ -174,6 +201,9 @@ def _new_run(args: argparse.Namespace) -> _RunPlan:
     seed = args.seed if args.seed is not None else 0
     options = parse_assignments(args.opt, "--opt")
     budget = args.budget or DEFAULT_BUDGET["function" if "function" in space.objective else "model"]
+    if one_configuration(space):
+        optimizer, budget = _one_trial(args, space)
+    _check_executor_workers(args, {})
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(space, optimizer, seed)
     _check_run_folder(run_dir, resume=False)
     meta: dict[str, Any] = {}
@@ -239,3 +269,44 @@ def _check_saved_space(space: Any) -> None:
         check_space(space)
     except ConfigError as e:
         raise UsageError(str(e)) from None
+
+
+def _one_trial(args: argparse.Namespace, space: Any) -> tuple[str, int]:
+    """A space of one configuration (every parameter pinned) runs as one trial of ``grid``;
+    another optimizer or a larger budget would only ask that configuration again."""
+    given = [
+        flag
+        for flag, on in (
+            (f"--optimizer {args.optimizer}", args.optimizer not in (None, "grid")),
+            (f"--budget {args.budget}", args.budget not in (None, 1)),
+            ("--opt", bool(args.opt)),
+        )
+        if on
+    ]
+    if given:
+        raise UsageError(
+            f"{space.source}: every parameter is pinned, so the run is one trial of that configuration; "
+            f"{', '.join(given)} cannot search it (drop {'them' if len(given) > 1 else 'it'}, or pin fewer parameters)"
+        )
+    if not getattr(args, "quiet", False):
+        print("vprsearch: every parameter is pinned: one trial (optimizer grid, budget 1)", file=sys.stderr)
+    return "grid", 1
+
+
+def _check_executor_workers(args: argparse.Namespace, meta: dict) -> None:
+    """``--executor serial`` runs one trial at a time: with ``--workers N > 1`` it is refused;
+    on a resume of a run with several workers it continues with one, and says so."""
+    if args.executor != "serial":
+        return
+    if args.workers is not None and args.workers > 1:
+        raise UsageError(
+            f"--executor serial runs one trial at a time; --workers {args.workers} needs --executor process or dask"
+        )
+    started = meta.get("workers", 1)
+    if args.workers is None and isinstance(started, int) and started > 1:
+        args.workers = 1
+        if not getattr(args, "quiet", False):
+            print(
+                f"vprsearch: --executor serial: the run continues with 1 worker (it was started with {started})",
+                file=sys.stderr,
+            )

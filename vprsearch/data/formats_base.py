@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from ..errors import VprsearchError
+from ..limits import gib, memory_limit
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
 DEFAULT_SPLIT = (0.6, 0.2, 0.2)
@@ -95,6 +96,12 @@ def read_images(paths: list[Path], size: tuple[int, int], workers: int = 4) -> n
     H, W = int(size[0]), int(size[1])
     if not paths:
         return np.zeros((0, H, W, 3), np.uint8)
+    need, limit = 2 * len(paths) * H * W * 3, memory_limit()  # the decoded list and its stack
+    if limit is not None and need > limit:
+        raise DataError(
+            f"{paths[0].parent}: {len(paths)} images at {H}x{W} need {gib(need)} to decode, above the "
+            f"limit of {gib(limit)} (half this machine's memory); use a smaller image size"
+        )
     with ThreadPoolExecutor(max_workers=workers) as pool:
         return np.stack(list(pool.map(lambda p: _read_one(p, (H, W)), paths)))
 

@@ -30,12 +30,27 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import VprsearchError
+from ..limits import MAX_MODEL_PARAMS, gib, memory_limit
 
 __all__ = ["ConfigError", "allowed_config_keys", "check_settings", "check_space", "check_data"]
 
 # split_config (objectives/vpr.py) keeps "threads" out of the model config: a
 # per-trial torch thread count, read by run_trial.
 _RUNTIME_KEYS = {"threads": None, "device": "auto", "precision": None, "deterministic": False}
+# searched settings taken at their largest for the size estimate (the others at their middle)
+_SIZE_KEYS = {
+    "width",
+    "depth",
+    "descriptor_dim",
+    "mixer_layers",
+    "out_rows",
+    "batch_size",
+    "capsule_dim",
+    "primary_dim",
+    "primary_types",
+    "primary_grid",
+    "routing_iters",
+}
 _DATA_SCAN_DEPTH = 3  # folder levels searched for images (layouts nest at most 2 deep)
 
 
@@ -104,6 +119,8 @@ def check_settings(objective: dict, settings: dict[str, Any], where: str) -> Non
                 f"({objective['function']}) takes no settings; search or drop it"
             )
         return
+    from .setting_rules import value_problem
+
     model = objective["model"]
     allowed = allowed_config_keys(model)
     for key, value in settings.items():
@@ -114,6 +131,9 @@ def check_settings(objective: dict, settings: dict[str, Any], where: str) -> Non
                 f"{name(key, value)}: must be {_kind(allowed[key])} (like its "
                 f"default {allowed[key]!r}), got {type(value).__name__} {value!r}"
             )
+        problem = value_problem(key, value)
+        if problem:
+            raise ConfigError(f"{name(key, value)}: {problem}, got {value!r}")
 
 
 def _require_kind(objective: dict, where: str) -> None:
@@ -142,38 +162,99 @@ def check_space(space: Any) -> None:
                 )
         check_settings(space.objective, space.fixed, f"{src}: fixed")
         return
+    from .setting_rules import value_problem
+    from .vpr import DATA_DEFAULTS
+
     check_settings(space.objective, space.fixed, f"{src}: fixed")
     model = space.objective["model"]
     allowed = allowed_config_keys(model)
     for p in space.params:
         if p.name not in allowed:
             raise ConfigError(f"{src}: params.{p.name}: unknown setting for model {model}; allowed: {sorted(allowed)}")
+        for v in _ends(p):  # every value a trial may get is checked where the range ends
+            problem = value_problem(p.name, v)
+            if problem:
+                raise ConfigError(f"{src}: params.{p.name}: {problem}, got {v!r} ({p.to_dict()})")
     _check_build(space)
+    _check_cache()
     if "path" in space.data:
-        check_data(space.data)
+        check_data(space.data, tuple(space.fixed.get("image_size", DATA_DEFAULTS["image_size"])))
+
+
+def _ends(p: Any) -> list[Any]:
+    """The values where a searched parameter's range ends: low and high, or every choice."""
+    choices = getattr(p, "choices", None)
+    return list(choices) if choices is not None else [p.low, p.high]
+
+
+def _largest(p: Any) -> Any:
+    """A searched parameter's largest value (numeric choices), for the size estimate."""
+    numbers = [v for v in _ends(p) if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    return max(numbers) if numbers else p.decode(0.5)
 
 
 def _check_build(space: Any) -> None:
-    """Build the model once from the fixed settings (model defaults for the searched ones)."""
-    from ..vpr.build import build_model, config_keys
+    """Build the model once on ``meta`` (no memory) from the fixed settings, each searched size
+    at its largest (others at the middle of their range), and hold its parameters and a
+    training step's memory to the limits (``model_estimate.py``)."""
     from .vpr import split_config
 
     model = space.objective["model"]
-    defaults = config_keys(model)
-    searched = {p.name: p.decode(0.5) for p in space.params if defaults.get(p.name, 0) is None}
-    _, _, _, model_cfg = split_config(model, {**space.fixed, **searched})
+    searched = {p.name: (_largest(p) if p.name in _SIZE_KEYS else p.decode(0.5)) for p in space.params}
+    train, _, data, model_cfg = split_config(model, {**space.fixed, **searched})
+    fixed = {k: v for k, v in space.fixed.items() if k in model_cfg}
     try:
-        build_model(model, model_cfg, num_places=4)
+        est = _estimate(model, model_cfg, tuple(data["image_size"]))
     except (ValueError, TypeError, KeyError) as e:
-        fixed = {k: v for k, v in space.fixed.items() if k in model_cfg}
         msg = " ".join(str(e).split())[:300]
         raise ConfigError(
             f"{space.source}: fixed settings {fixed} do not build a {model}: {type(e).__name__}: {msg}"
         ) from None
+    if est is None:
+        return
+    at = {k: v for k, v in {**fixed, **searched}.items() if k in _SIZE_KEYS and k in {**model_cfg, **train}}
+    if est.params > MAX_MODEL_PARAMS:
+        raise ConfigError(
+            f"{space.source}: settings {at} (searched ones at their largest) make a {model} of {est.params:,} parameters, "
+            f"above the limit of {MAX_MODEL_PARAMS:,}"
+        )
+    need, limit = est.train_bytes(train["batch_size"]), memory_limit()
+    if limit is not None and need > limit:
+        raise ConfigError(
+            f"{space.source}: settings {at} (searched ones at their largest) need about {gib(need)} to train "
+            f"a {model}, above the limit of {gib(limit)} (half this machine's memory)"
+        )
 
 
-def check_data(spec: dict) -> None:
-    """A ``data: {path, format}`` folder exists, is readable and has images (read once)."""
+def _estimate(model: str, model_cfg: dict, image_size: tuple) -> Any:
+    """The meta-device estimate; None when the model has an operation without a meta kernel
+    (then built for real, as before: the size bounds of ``setting_rules`` hold it small)."""
+    from ..vpr.build import build_model
+    from .model_estimate import estimate_model
+
+    try:
+        return estimate_model(model, model_cfg, image_size)
+    except (NotImplementedError, RuntimeError):
+        build_model(model, model_cfg, num_places=4)
+        return None
+
+
+def _check_cache() -> None:
+    """``$VPRSEARCH_CACHE`` (or ``~/.cache/vprsearch``) must be a folder, or creatable."""
+    from .vpr_config import cache_root
+
+    root = cache_root()
+    flag = "VPRSEARCH_CACHE" if os.environ.get("VPRSEARCH_CACHE") else "the cache folder"
+    if root.exists() and not root.is_dir():
+        raise ConfigError(f"{flag} {root}: is a file, not a folder; point VPRSEARCH_CACHE at a folder")
+    parent = next((p for p in [root, *root.parents] if p.exists()), None)
+    if parent is not None and not (parent.is_dir() and os.access(parent, os.W_OK | os.X_OK)):
+        raise ConfigError(f"{flag} {root}: cannot be created ({parent} is not a writable folder)")
+
+
+def check_data(spec: dict, image_size: tuple = (64, 64)) -> None:
+    """A ``data: {path, format}`` folder exists, is readable and has images, and its reader
+    accepts it at a decoded size within the memory limit (``data_checks.read_check``)."""
     from ..data.formats import IMAGE_EXTENSIONS, DataError
     from ..data.loader import _check_spec  # the loader's own check of the spec's keys
 
@@ -199,3 +280,8 @@ def check_data(spec: dict) -> None:
         )
     if errors:  # an unreadable sub-folder: its images would be missing from the data set
         raise ConfigError(f"{root}: part of the data folder cannot be read: {errors[0]}")
+    from .data_checks import read_check
+
+    problem = read_check(spec, image_size)
+    if problem:
+        raise ConfigError(problem)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Check", "Option", "integer", "is_integer", "number", "one_of", "option_error"]
+__all__ = ["Check", "Option", "integer", "is_integer", "number", "one_of", "option_error", "per_dimension"]
 
 Check = Callable[[Any, Any], "str | None"]
 
@@ -56,15 +56,33 @@ def is_integer(value: Any) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
-def integer(low: int, *, none: bool = False) -> Check:
-    """An integer >= ``low`` (``none``: or null)."""
+def integer(low: int, *, none: bool = False, high: int | None = None) -> Check:
+    """An integer >= ``low`` (``high``: and <= it; ``none``: or null)."""
 
     def check(value: Any, _opt: Any) -> str | None:
         if value is None and none:
             return None
-        if is_integer(value) and value >= low:
+        if is_integer(value) and value >= low and (high is None or value <= high):
             return None
-        return f"must be an integer >= {low}" + (" or null" if none else "")
+        what = f"an integer >= {low}" if high is None else f"an integer in [{low}, {high}]"
+        return f"must be {what}" + (" or null" if none else "")
+
+    return check
+
+
+def per_dimension(low: int, high: int, max_values: int, *, none: bool = False) -> Check:
+    """An integer in [``low``, ``high``] (``none``: or null) whose product with the space's
+    dimension stays within ``max_values``: the size of an array of one row per unit (a
+    population of agents, say) and one column per dimension, bounded before it is made."""
+    bounded = integer(low, none=none, high=high)
+
+    def check(value: Any, opt: Any) -> str | None:
+        problem = bounded(value, opt)
+        if problem or value is None:
+            return problem
+        if value * opt.dim > max_values:
+            return f"times the {opt.dim} dimensions must stay within {max_values:,} values"
+        return None
 
     return check
 

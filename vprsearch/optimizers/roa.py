@@ -14,9 +14,11 @@ from typing import Any
 
 import numpy as np
 
+from ..limits import MAX_AGENTS, MAX_BUDGET, MAX_POPULATION_VALUES
 from ..space import Space
 from .base import BatchedOptimizer, register_optimizer
-from .options import Option, integer, one_of
+from .options import Option, integer, one_of, per_dimension
+from .roa_adaptive import ABLATIONS, AdaptiveEngine
 from .roa_engine import BESTS, CLAMPS, FRAMES, UPDATES, ROAEngine, ROAResult, roa_minimize
 
 __all__ = [
@@ -30,7 +32,26 @@ __all__ = [
     "CLAMPS",
     "BESTS",
     "FRAMES",
+    "MODES",
 ]
+
+
+MODES = ("standard", "adaptive")
+_ITERATIONS = integer(1, none=True, high=MAX_BUDGET)
+
+
+def _ablations(value: Any, opt: Any) -> str | None:
+    if not isinstance(value, (list, tuple)) or any(v not in ABLATIONS for v in value):
+        return f"must be a list of {list(ABLATIONS)}"
+    if value and opt.options["mode"] != "adaptive":
+        return "applies to mode adaptive only"
+    return None
+
+
+def _iterations(value: Any, opt: Any) -> str | None:
+    if value is not None and opt.options["mode"] == "adaptive":
+        return "applies to mode standard only (adaptive plans its cycles from the budget)"
+    return _ITERATIONS(value, opt)
 
 
 # ------------------------------------------------------------ the optimizer
@@ -102,7 +123,19 @@ class ROA(BatchedOptimizer):
             "T, integer >= 1; default ceil(budget / (e N)), e = 3 in the "
             "original mode (clamp and best original) else 2.7; 500 without a "
             "budget",
-            integer(1, none=True, high=MAX_BUDGET),
+            _iterations,
+        ),
+        "mode": Option(
+            "standard",
+            "standard (the procedure above, with the options update/clamp/best/frame/iterations) | "
+            "adaptive (budget-aware, Latin hypercube start, translation-invariant moves, JADE/SaDE "
+            "adaptation, a quadratic trust region at the end, restarts: optimizers/roa_adaptive.py)",
+            one_of(MODES),
+        ),
+        "ablate": Option(
+            [],
+            f"mode adaptive only: components to switch off, for ablations, a list of {list(ABLATIONS)}",
+            _ablations,
         ),
         "frame": Option(
             "centered",
@@ -119,6 +152,15 @@ class ROA(BatchedOptimizer):
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
         super().__init__(space, seed=seed, budget=budget, **options)  # checks the options
         o = self.options
+        if o["mode"] == "adaptive":
+            self.frame = "unit"  # its moves are translation-invariant; it works on the unit cube
+            nominal = 100 * self.dim if self.budget is None else self.budget
+            n = None if o["n_agents"] is None else int(o["n_agents"])
+            self.engine: ROAEngine | AdaptiveEngine = AdaptiveEngine(
+                self.dim, nominal, self.rng, n, tuple(o["ablate"])
+            )
+            self._open_batch(self.engine.pending)
+            return
         update, clamp, best = o["update"], o["clamp"], o["best"]
         self.frame = o["frame"]
         n = default_n_agents(self.budget) if o["n_agents"] is None else int(o["n_agents"])
@@ -155,6 +197,8 @@ class ROA(BatchedOptimizer):
         return self.to_unit(points)  # [k, d], in one go
 
     def _batch_done(self, points: np.ndarray, answers: list) -> None:
+        if isinstance(self.engine, AdaptiveEngine) and self.budget is not None:
+            self.engine.budget = self.budget  # raised by repeats or a resume: the cycles plan on it
         self.engine.tell(np.array(answers, dtype=float))
         self._open_batch(self.engine.pending)
 
@@ -174,7 +218,7 @@ class ROA(BatchedOptimizer):
         of the last population, are exactly those of a run without the extension.
         """
         left = self._budget_left()
-        if self.engine.done and left > 0:
+        if isinstance(self.engine, ROAEngine) and self.engine.done and left > 0:
             self.engine.extend(default_iterations(left, self.engine.N, self.engine.reevaluate))
             self._open_batch(self.engine.pending)
         return self._batch_points is not None

@@ -90,6 +90,7 @@ class Study(FidelityLoop, RunFolder):
         trials_per_gpu: int = 1,
     ):
         _check_limits(budget, workers, trial_timeout)
+        _check_sizes(budget, workers, executor, scheduler, threads_per_worker)
         self.space, self.budget, self.seed = space, int(budget), int(seed)
         self.workers, self.executor_kind, self.scheduler = workers, executor, scheduler
         self.threads_per_worker = threads_per_worker
@@ -518,6 +519,20 @@ def _check_limits(budget: Any, workers: Any, trial_timeout: float | None) -> Non
             raise ValueError(problem)
     if trial_timeout is not None and trial_timeout <= 0:
         raise ValueError(f"trial_timeout must be > 0 seconds, got {trial_timeout!r}")
+
+
+def _check_sizes(budget: int, workers: int, executor: str, scheduler: str | None, threads: int | None) -> None:
+    """The upper bounds of :mod:`vprsearch.limits` on the counts, against this machine."""
+    from ..limits import budget_problem, threads_problem, workers_problem
+
+    problems = (
+        budget_problem(int(budget)),
+        workers_problem(workers, executor, scheduler),
+        None if threads is None else threads_problem(threads),
+    )
+    for problem in problems:
+        if problem:
+            raise ValueError(problem)
 
 
 class _Failed(VprsearchError):
