@@ -95,9 +95,18 @@ def _plot_run(board: dict, run_dir: Any) -> None:
         _report_run(board, run_dir)
 
 
+def _mlflow_run(board: dict, run_dir: Any) -> None:
+    """The ``"mlflow"`` finish hook (``--track mlflow``): the run, its trials and best model
+    in MLflow (``vprsearch.integrations.mlflow``; mlflow is imported only here)."""
+    from .integrations.mlflow import log_run
+
+    log_run(board, run_dir)
+
+
 # The study draws nothing itself: the analysis side's plots and page are attached here, on top.
 register_finish_hook("plot", _plot_run)
 register_finish_hook("report", _report_run)
+register_finish_hook("mlflow", _mlflow_run)
 
 
 def load_model(path: str) -> Any:

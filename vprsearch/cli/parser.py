@@ -16,7 +16,30 @@ def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     _run_data_flags(r)
     _run_fidelity_flags(r)
     r.add_argument("--keep-models", default="5", help="packed models to keep: best, all, none or a count (default 5)")
+    r.add_argument(
+        "--track",
+        action="append",
+        default=[],
+        type=_tracker,
+        metavar="TRACKER",
+        help="log the trials, metrics and best model to a tracker at the end: mlflow "
+        "(to MLFLOW_TRACKING_URI, else RUN_DIR/mlruns); repeatable",
+    )
     return r  # --quiet and --log-level: every sub-command's (cli/__init__.py, _global_flags)
+
+
+TRACKERS = ("mlflow",)  # each the name of a finish hook (vprsearch/__init__.py) and of its library
+
+
+def _tracker(name: str) -> str:
+    """``--track NAME``: a known tracker whose library is installed, checked before anything runs."""
+    import importlib.util
+
+    if name not in TRACKERS:
+        raise argparse.ArgumentTypeError(f"unknown tracker {name!r}; known: {', '.join(TRACKERS)}")
+    if importlib.util.find_spec(name) is None:
+        raise argparse.ArgumentTypeError(f"{name} is not installed: pip install vprsearch[{name}]")
+    return name
 
 
 def _run_search_flags(r: argparse.ArgumentParser) -> None:

@@ -132,6 +132,7 @@ def _open_study(
             resume=plan.resume,
             keep_models=args.keep_models,
             progress=_progress_mode(),
+            finish_hooks=list(getattr(args, "track", None) or []),  # --track mlflow: the "mlflow" hook
             **device_flags,
         )
     except (OptimizerError, ValueError, StudyError, OSError, sqlite3.Error) as e:
