@@ -60,6 +60,8 @@ class Progress:
         # best and failed count kept up to date trial by trial (a recount per trial
         # made the line O(trials) per trial); the trials of a resume are counted once
         self.best = study.best
+        self._best_key: tuple | None = None
+        self._plain = not (study.score_key == "bcr" and study.space.direction == "maximize")
         self.failed = sum(t.status != "ok" for t in study.trials.values())
         self._t0 = self._last_line = self._drawn = time.monotonic()
         self._p0 = self._fraction()
@@ -97,17 +99,13 @@ class Progress:
     def update(self, trial: Trial, running: int | Collection[Any]) -> None:
         """Count a finished trial (a repeat adds nothing to done), redraw, write its line."""
         self.failed += trial.status != "ok"
-        if (
-            trial.status == "ok"
-            and trial.repeat_of is None
-            and trial.value is not None
-            and (self.best is None or self.study._rank_key(trial) < self.study._rank_key(self.best))
-        ):
-            self.best = trial  # the same trial as Study.best: the same key, a running min
+        if trial.status == "ok" and trial.repeat_of is None and trial.value is not None:
+            self._new_best(trial)
         if not isinstance(running, int):
             self._since.pop(trial.number, None)
         if self.bar is not None:
             self.bar.update(1 if trial.repeat_of is None else 0)
+            self.refresh(running)
         if self.lines:
             self._trial_line(trial, running)
             if _log.isEnabledFor(logging.DEBUG):  # --log-level debug: what the trial was
@@ -119,7 +117,24 @@ class Progress:
                     trial.worker,
                     extra=self._console,
                 )
-        self.refresh(running)
+
+    def _new_best(self, t: Trial) -> None:
+        """``t`` as the best if it ranks first: the same key as Study.best, a running min.
+
+        The key costs microseconds, so the best's is kept and, where the order is the
+        plain one (every score but the noise-aware BCR), a trial whose loss is worse
+        than the best's is passed over without one: it cannot rank first."""
+        best = self.best
+        if best is None:
+            self.best, self._best_key = t, None
+            return
+        if self._plain and t.loss is not None and best.loss is not None and t.loss > best.loss:
+            return
+        if self._best_key is None:
+            self._best_key = self.study._rank_key(best)
+        key = self.study._rank_key(t)
+        if key < self._best_key:
+            self.best, self._best_key = t, key
 
     def _trial_line(self, trial: Trial, running: int | Collection[Any]) -> None:
         """The trial's line, or the trial folded into the next line when lines come too fast."""
