@@ -44,7 +44,7 @@ Predictor = Callable[[np.ndarray], np.ndarray]
 
 
 def fit_model(
-    kind: str, X: np.ndarray, y: np.ndarray, seed: int, *, trees: int = FOREST_TREES, restarts: int = GP_RESTARTS
+    kind: str, X: np.ndarray, y: np.ndarray, seed: int, *, trees: int | None = None, restarts: int | None = None
 ) -> Any:
     """A fitted scikit-learn regressor of ``kind`` (module doc), on one BLAS thread (the
     fits are small; on a shared machine threads only contend) and without scikit-learn's
@@ -56,7 +56,9 @@ def fit_model(
 
     with threadpool_limits(1), warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="The optimal value found for dimension")
-        return _fit(kind, X, y, seed, trees, restarts)
+        return _fit(
+            kind, X, y, seed, FOREST_TREES if trees is None else trees, GP_RESTARTS if restarts is None else restarts
+        )
 
 
 def _fit(kind: str, X: np.ndarray, y: np.ndarray, seed: int, trees: int, restarts: int) -> Any:

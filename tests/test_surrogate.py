@@ -1,0 +1,197 @@
+"""vprsearch surrogate and replay --surrogate: fitted to synthetic runs of a known function
+with seed noise (a Sobol' design, its first 12 points with two more seeds, as the Nordland
+design is built), held out, saved without pickle, loaded and checked, replayed."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import qmc
+from test_compare import _trial, write_leaderboard
+
+from vprsearch import surrogate_models
+from vprsearch.cli import main
+from vprsearch.replay import OptimizerSpec
+from vprsearch.space import Space
+from vprsearch.surrogate import build_surrogate, load_surrogate, save_surrogate
+from vprsearch.surrogate_data import SurrogateError, read_rows
+from vprsearch.surrogate_replay import simulate, surrogate_objective
+
+SD = 0.05  # the seed noise of the synthetic trials
+LIGHT = {"trees": 40, "restarts": 0}
+SPACE = {
+    "name": "synth",
+    "objective": {"function": "sphere"},  # any objective: only the space is read
+    "params": {
+        "lr": {"type": "float", "low": 1e-3, "high": 1e-1, "log": True},
+        "batch_size": {"type": "int", "low": 16, "high": 128, "log": True},
+        "depth": {"type": "categorical", "choices": [18, 34]},
+        "mixer_layers": {"type": "int", "low": 1, "high": 8},
+    },
+}
+
+
+def truth(p: dict) -> float:
+    """Best at lr = 1e-2 (interior), batch 32, depth 34, L 8; a range of about 2."""
+    lr, b = math.log10(p["lr"]), math.log2(p["batch_size"])
+    return -((lr + 2.0) ** 2) - 0.5 * ((b - 5) / 2) ** 2 + 0.3 * (p["depth"] == 34) + 0.05 * p["mixer_layers"]
+
+
+def _runs(tmp, space: Space, n: int = 32, repeats: int = 12) -> list[str]:
+    """design-s0 (n Sobol points) and s1, s2 (its first ``repeats`` points, other noise)."""
+    U = qmc.Sobol(space.dim, scramble=True, seed=0).random(n)
+    configs = [space.decode(u) for u in U]
+    dirs = []
+    for s, k in ((0, n), (1, repeats), (2, repeats)):
+        rng = np.random.default_rng(100 + s)
+        trials = []
+        for i, p in enumerate(configs[:k]):
+            t = _trial(i, truth(p) + SD * float(rng.standard_normal()), 2.0, params=p)
+            t["seed"] = 1000 * s + i
+            trials.append(t)
+        d = write_leaderboard(
+            tmp / f"design-s{s}", optimizer="sobol", seed=s, trials=trials, direction="maximize",
+            fingerprint=space.fingerprint(), space_name=space.name, space=space,
+        )  # fmt: skip
+        dirs.append(str(d))
+    return dirs
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("sur")
+    space = Space.from_dict(SPACE)
+    runs = _runs(tmp, space)
+    doc = build_surrogate(runs, holdout=0.25, seed=0, effort=LIGHT)
+    path = save_surrogate(doc, tmp / "synth_surrogate.json")
+    return tmp, runs, doc, path
+
+
+def test_held_out_configurations_are_predicted_and_the_noise_is_measured(fitted):
+    _, _, doc, _ = fitted
+    v = doc["validation"]
+    assert v["configs"] == 8 and v["spearman"] >= 0.8, v  # 8 of 32 configurations held out
+    assert v["ci95"][0] <= v["spearman"] <= v["ci95"][1]
+    assert v["rmse_means"] < 0.25  # range of the truth ~2
+    held = {json.dumps(c, sort_keys=True) for c in v["held_out"]}
+    fit_x = {tuple(x) for x in doc["checksum"]["X"]}
+    space = Space.from_dict(SPACE)
+    assert not any(tuple(space.encode(json.loads(h))) in fit_x for h in held)  # never used to fit
+    nz = doc["noise"]
+    assert nz["configs"] == 12 and nz["seeds"] == 36 and nz["dof"] == 24
+    assert 0.6 * SD < nz["pooled_sd"] < 1.5 * SD
+    assert set(doc["cv"]) == {"gp", "forest"} and doc["kept"]["kind"] in doc["cv"]
+    bt = doc["best_trial"]["parameters"]["lr"]
+    assert bt["position"] == "interior" and 3e-3 < bt["value"] < 3e-2
+    o = doc["optimum"]
+    assert abs(math.log10(o["params"]["lr"]) + 2) < 0.35 and o["params"]["depth"] == 34
+    assert o["range"]["min"] < o["value"] == o["range"]["max"] or o["value"] >= o["range"]["max"]
+
+
+def test_the_file_round_trips_without_pickle_to_its_checksum(fitted):
+    _, _, doc, path = fitted
+    raw = json.loads(path.read_text())
+    assert raw["format"] == "vprsearch-surrogate" and raw["version"] == 1
+    assert {"runs", "created", "versions", "holdout", "seed"} <= set(raw["provenance"])
+    sur = load_surrogate(path)
+    X = np.asarray(raw["checksum"]["X"])
+    got = np.array([sur.predict(sur.space.decode(x)) for x in X[:5]])
+    assert np.max(np.abs(got - np.asarray(raw["checksum"]["predictions"][:5]))) <= 1e-9
+    assert sur.noise_sd == pytest.approx(doc["noise"]["pooled_sd"])
+
+
+@pytest.mark.parametrize("kind", ["gp", "forest"])
+def test_each_kind_rebuilds_from_its_arrays_exactly(kind):
+    rng = np.random.default_rng(0)
+    X, y = rng.random((30, 3)), rng.random(30)
+    model = surrogate_models.fit_model(kind, X, y, 0, **LIGHT)
+    pred = surrogate_models.load_predictor(json.loads(json.dumps(surrogate_models.export_model(kind, model, y))))
+    Z = rng.random((50, 3))
+    assert np.max(np.abs(pred(Z) - model.predict(Z))) <= 1e-9
+
+
+def _damage(path, tmp, edit, name):
+    raw = json.loads(path.read_text())
+    edit(raw)
+    out = tmp / name
+    out.write_text(json.dumps(raw))
+    return out
+
+
+def test_damaged_files_are_one_line_errors_naming_the_file(fitted):
+    tmp, _, _, path = fitted
+    cut = tmp / "cut.json"
+    cut.write_text(path.read_text()[:500])
+    cases = {
+        cut: "not valid JSON",
+        _damage(path, tmp, lambda r: r.update(format="other"), "fmt.json"): "format must be",
+        _damage(path, tmp, lambda r: r.update(version=9), "ver.json"): "version 9",
+        _damage(path, tmp, lambda r: r["checksum"]["predictions"].__setitem__(0, 5.0), "sum.json"): "checksum",
+        _damage(path, tmp, lambda r: r["model"].update(kind="pickle"), "kind.json"): "model: damaged",
+        _damage(path, tmp, lambda r: r.pop("noise"), "noise.json"): "lacks ['noise']",
+    }
+    for f, what in cases.items():
+        with pytest.raises(SurrogateError) as e:
+            load_surrogate(f)
+        assert what in str(e.value) and str(f) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_forest_with_a_cyclic_node_is_refused():
+    rng = np.random.default_rng(0)
+    X, y = rng.random((20, 2)), rng.random(20)
+    m = surrogate_models.export_model("forest", surrogate_models.fit_model("forest", X, y, 0, trees=2), y)
+    m["trees"][0]["children_left"][0] = 0  # a node that is its own child would never end
+    with pytest.raises(ValueError, match="invalid node 0"):
+        surrogate_models.load_predictor(m)
+
+
+def test_runs_of_different_spaces_are_refused_naming_them(fitted, tmp_path):
+    _, runs, _, _ = fitted
+    other = Space.from_dict({**SPACE, "name": "other"})
+    d = _runs(tmp_path, other, n=8, repeats=1)[0]
+    with pytest.raises(SurrogateError, match="different spaces") as e:
+        read_rows([runs[0], d])
+    assert runs[0] in str(e.value) and d in str(e.value)
+
+
+def test_replay_spends_the_budget_and_repeats_itself_with_its_seed(fitted):
+    _, _, _, path = fitted
+    sur = load_surrogate(path)
+    for spec in (OptimizerSpec("random"), OptimizerSpec("grid", {"order": "shuffled"}), OptimizerSpec("roa")):
+        run = simulate(sur, spec, 0, 12)
+        assert run.evaluations == 12 and len(run.regret) == 12, (spec.label, run.evaluations)
+        assert run.final_regret == pytest.approx(sur.regret(run.final_params)) and run.final_regret > -1e-6
+    a, b, c = (simulate(sur, OptimizerSpec("random"), s, 8) for s in (3, 3, 4))
+    assert a.regret == b.regret and a.final_params == b.final_params and a.regret != c.regret
+    obj = surrogate_objective(sur)
+    p = sur.space.decode([0.5] * sur.space.dim)
+    draws = np.array([obj(p, seed=s)[sur.score] for s in range(400)])
+    assert obj(p, seed=7) == obj(p, seed=7) and obj(p, seed=7)["surrogate_mean"] == sur.predict(p)
+    assert abs(draws.mean() - sur.predict(p)) < 4 * sur.noise_sd / 20 and draws.std() == pytest.approx(
+        sur.noise_sd, rel=0.15
+    )
+
+
+def test_cli_builds_and_replays_on_the_surrogate(fitted, tmp_path, capsys, monkeypatch):
+    _, runs, _, _ = fitted
+    monkeypatch.setattr(surrogate_models, "FOREST_TREES", 40)
+    monkeypatch.setattr(surrogate_models, "GP_RESTARTS", 0)
+    f = tmp_path / "s.json"
+    assert main(["surrogate", *runs, "--out", str(f), "--holdout", "0.2"]) == 0
+    out = capsys.readouterr().out
+    assert "held out: 6 configurations" in out and "lr " in out and "(interior)" in out and f"written to {f}" in out
+    assert json.loads(f.read_text())["provenance"]["command"].startswith("vprsearch ")
+    rep_dir = tmp_path / "rep"
+    args = ["replay", "--surrogate", str(f), "--optimizers", "random,sobol", "--budget", "6", "--seeds", "3"]
+    assert main([*args, "--steps", "200", "--out", str(rep_dir)]) == 0
+    rep = json.loads((rep_dir / "replay.json").read_text())
+    assert rep["benchmark"]["label"] == "benchmark: surrogate (continuous)"
+    assert [o["evaluations"]["min"] for o in rep["optimizers"]] == [6, 6]
+    assert rep["rope"]["source"] == "seed noise (pooled SD)"
+    assert "benchmark: surrogate (continuous)" in (rep_dir / "replay.md").read_text()
+    with pytest.raises(SystemExit):  # one benchmark at a time: argparse refuses both
+        main(["replay", "--surrogate", str(f), "--table", "x", "--budget", "3"])
+    assert "not allowed with argument" in capsys.readouterr().err
