@@ -3,7 +3,10 @@
 * :func:`atomic_path` / :func:`atomic_write_text`: write beside the target, then
   ``os.replace``. A reader (or a driver killed half-way) sees the old file or the
   new one, never a part; the file gets the mode of any other file we create
-  (0666 less the umask) rather than ``mkstemp``'s 0600.
+  (0666 less the umask) rather than ``mkstemp``'s 0600. Only a regular file (or
+  nothing) is replaced: a device (``/dev/full``, which a rename as root would turn
+  into a regular file), a FIFO, a socket or a folder at the path is refused with
+  :class:`NotAFileError` before anything is written (:func:`check_regular_target`).
 * :func:`json_clean`: a strict-JSON copy of a value (NaN/inf -> None, numpy
   scalars and arrays -> Python, tuples -> lists, Path -> str); :func:`json_default`
   is the ``default=`` hook for ``json.dumps`` where no cleaning pass is wanted.
@@ -13,13 +16,45 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_path", "atomic_write_text", "json_clean", "json_default"]
+from .errors import VprsearchError
+
+__all__ = ["NotAFileError", "atomic_path", "atomic_write_text", "check_regular_target", "json_clean", "json_default"]
+
+_KINDS = (
+    (stat.S_ISDIR, "a folder"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+class NotAFileError(ValueError, VprsearchError):
+    """The path to write holds something other than a regular file (one-line message)."""
+
+
+def check_regular_target(path: str | Path) -> None:
+    """Raise :class:`NotAFileError` if ``path`` exists and is not a regular file.
+
+    A symbolic link is judged by what it points to (a dangling one is a new file).
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    except OSError:
+        return  # unreadable: the write itself gives the error
+    if stat.S_ISREG(mode):
+        return
+    kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+    raise NotAFileError(f"cannot write {path}: it is {kind}, not a regular file; give the path of a file to write")
 
 
 def _umask() -> int:
@@ -35,9 +70,11 @@ def atomic_path(path: str | Path, *, fsync: bool = True) -> Iterator[Path]:
 
     The folder is created if needed. ``fsync``: flush the new file to disk before
     the rename (so a crash cannot leave an empty file under the old name). On an
-    exception the temporary file is removed and ``path`` is left as it was.
+    exception the temporary file is removed and ``path`` is left as it was. A path
+    that holds anything but a regular file raises :class:`NotAFileError` first.
     """
     path = Path(path)
+    check_regular_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     tmp = Path(name)

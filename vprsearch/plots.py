@@ -32,6 +32,7 @@ Written to ``<run_dir>/plots/`` (or ``out_dir``):
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
+from .fileio import atomic_path
 from .leaderboard import _finite, _interval, _saturated
 
 __all__ = [
@@ -70,8 +72,16 @@ def _new_figure(w: float, h: float, ncols: int = 1) -> tuple[Figure, Any]:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, format="png")
-    fig.clear()  # release artists now; the figure is not in any registry
+    """Save ``fig`` as PNG at ``path`` atomically (never into a FIFO or device there);
+    a file object (the HTML report's buffer) is written directly."""
+    try:
+        if isinstance(path, (str, os.PathLike)):
+            with atomic_path(path, fsync=False) as tmp:
+                fig.savefig(tmp, format="png")
+        else:
+            fig.savefig(path, format="png")
+    finally:
+        fig.clear()  # release artists now; the figure is not in any registry
     return path
 
 
@@ -261,8 +271,11 @@ def plot_parallel(lb: dict, path: Path) -> Path | None:
     names = list(trials[0]["params"])
     if len(names) != d:  # x and params disagree: fall back to cube coordinates
         names = [f"x{j}" for j in range(d)]
-    good = [t for t in trials if t["status"] == "ok" and _finite(t["value"]) is not None]
-    bad = [t for t in trials if t not in good]
+    # one pass (a `not in good` test over a list made this quadratic: 193 s at 30 000 trials)
+    good: list[dict] = []
+    bad: list[dict] = []
+    for t in trials:
+        (good if t["status"] == "ok" and _finite(t["value"]) is not None else bad).append(t)
     fig, ax = _new_figure(max(6.0, 1.1 * d + 2), 4.5)
     axis_x = np.arange(d, dtype=float)
     if bad:

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from .._version import __version__
-from ..fileio import atomic_path
+from ..fileio import NotAFileError, atomic_path, check_regular_target
 from ..vpr.size import FORMAT_VERSION, PackedFileError, load_packed, read_packed_header, save_packed
 from .model import DeployError, _check_eval_metadata, check_device, load_model
 
@@ -84,18 +84,14 @@ def export_record(record: dict, out: str | os.PathLike = "model.vprs", device: s
     whatever the device)."""
     dev = check_device(device)  # checked before anything is written
     trial_file = Path(record["model_file"])
+    n = int(record["number"])
+    out = _output_path(Path(out), record, n, trial_file)  # checked before the model is read
     try:
         model, meta = load_packed(trial_file)
         src = read_packed_header(trial_file)
     except PackedFileError as e:
         raise DeployError(str(e)) from None
     _check_eval_metadata(meta, trial_file)  # never export a file load_model would refuse
-    n = int(record["number"])
-    out = Path(out)
-    if out.is_dir():
-        out = out / f"{_obj(record.get('run')).get('name') or Path(record['run_dir']).name}-trial{n}.vprs"
-    if out.resolve() == trial_file.resolve():
-        raise DeployError(f"output {out} is the trial's own model file; choose another path")
     out.parent.mkdir(parents=True, exist_ok=True)
     new_meta = deploy_metadata(meta, record)
     nbytes = _save_same_weights(model, out, new_meta, src, trial_file)
@@ -110,6 +106,20 @@ def export_record(record: dict, out: str | os.PathLike = "model.vprs", device: s
     if dev is not None:
         result["checked_on"] = _check_on_device(out, dev)
     return result
+
+
+def _output_path(out: Path, record: dict, n: int, trial_file: Path) -> Path:
+    """Where the export goes: ``out``, or ``<out>/<run>-trial<n>.vprs`` for a folder; never the
+    trial's own file, nor a device, FIFO or socket (a rename would replace it)."""
+    if out.is_dir():
+        out = out / f"{_obj(record.get('run')).get('name') or Path(record['run_dir']).name}-trial{n}.vprs"
+    if out.resolve() == trial_file.resolve():
+        raise DeployError(f"output {out} is the trial's own model file; choose another path")
+    try:
+        check_regular_target(out)
+    except NotAFileError as e:
+        raise DeployError(str(e)) from None
+    return out
 
 
 def _save_same_weights(model: torch.nn.Module, out: Path, meta: dict, src: dict, trial_file: Path) -> int:
