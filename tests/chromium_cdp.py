@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import json
 import os
+import select
 import shutil
 import subprocess
 import time
@@ -69,7 +70,8 @@ class Chromium:
     # ------------------------------------------------------------ protocol
     def _read_message(self, deadline: float) -> dict:
         while b"\0" not in self._buf:
-            if time.monotonic() > deadline:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([self._out_r], [], [], left)[0]:
                 raise TimeoutError("no answer from chromium")
             chunk = os.read(self._out_r, 1 << 16)
             if not chunk:
@@ -116,10 +118,12 @@ class Chromium:
 
     # ------------------------------------------------------------ for tests
     def open(self, url: str) -> None:
-        """Navigate to ``url`` and wait for its load event."""
-        self.events = [e for e in self.events if e.get("method") != "Page.loadEventFired"]
-        self.send("Page.navigate", {"url": url}, session=self.session)
-        self.wait_event("Page.loadEventFired")
+        """Load ``url`` afresh and wait for its load event (by way of ``about:blank``, so
+        that a URL differing only in its ``#fragment`` is a new load, not a scroll)."""
+        for target in ("about:blank", url):
+            self.events = [e for e in self.events if e.get("method") != "Page.loadEventFired"]
+            self.send("Page.navigate", {"url": target}, session=self.session)
+            self.wait_event("Page.loadEventFired")
 
     def evaluate(self, expression: str) -> Any:
         """The value of a JavaScript expression in the page (thrown errors raise here)."""
