@@ -61,7 +61,7 @@ from .run import (
     _run_study,
     _workers_and_executor,
 )
-from .train import _cmd_train
+from .train import train_args
 
 SCHEDULER_TIMEOUT = 10.0  # s for an address to answer as a Dask scheduler
 
@@ -150,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     # the handlers are read from this module's namespace when the parser is built
     for add, func in (
         (_parser.add_run, _cmd_run),
-        (_parser.add_train, _cmd_train),
+        (_parser.add_train, lambda args: _cmd_run(train_args(args))),  # one trial of run
         (_parser.add_leaderboard, _cmd_leaderboard),
         (_parser.add_plot, _cmd_plot),
         (_parser.add_optimizers, _cmd_optimizers),

@@ -10,7 +10,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from .common import UsageError, _load_leaderboard, _value_errors
+from .common import UsageError, _load_leaderboard, _os_message, _value_errors
 
 
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
@@ -24,7 +24,15 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
 def _cmd_plot(args: argparse.Namespace) -> int:
     from ..plots import plot_run
 
-    for p in plot_run(_load_leaderboard(args.run_dir), Path(args.run_dir)):
+    board = _load_leaderboard(args.run_dir)
+    try:
+        paths = list(plot_run(board, Path(args.run_dir)))
+    except OSError as e:  # a read-only run folder (EROFS, EACCES), a full disk
+        raise UsageError(
+            f"cannot write the plots of {args.run_dir}: {_os_message(e)}; make {Path(args.run_dir) / 'plots'} "
+            f"writable or copy the run folder elsewhere"
+        ) from None
+    for p in paths:
         print(p)
     return 0
 

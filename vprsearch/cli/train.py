@@ -15,7 +15,7 @@ import argparse
 
 from .common import UsageError, parse_assignments
 
-__all__ = ["_cmd_train"]
+__all__ = ["train_args"]
 
 
 def _unpinned(space_path: str, sets: dict) -> list[str]:
@@ -29,10 +29,9 @@ def _unpinned(space_path: str, sets: dict) -> list[str]:
     return [p.name for p in space.params if p.name not in sets]
 
 
-def _cmd_train(args: argparse.Namespace) -> int:
-    """``vprsearch train``: every parameter pinned, then the one-trial run of ``vprsearch run``."""
-    from . import _cmd_run
-
+def train_args(args: argparse.Namespace) -> argparse.Namespace:
+    """``vprsearch train``'s flags checked (every parameter pinned) and turned into those of the
+    one-trial ``vprsearch run`` (no optimizer, budget or fidelity flags: the run chooses them)."""
     if args.resume is None:
         if not args.space:
             raise UsageError("give --space FILE with --set for every parameter it searches (or --resume RUN_DIR)")
@@ -46,4 +45,4 @@ def _cmd_train(args: argparse.Namespace) -> int:
     for name in ("optimizer", "budget", "fidelity", "min_epochs", "max_epochs", "eta"):
         setattr(args, name, None)
     args.opt = []
-    return _cmd_run(args)
+    return args
