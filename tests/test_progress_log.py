@@ -130,3 +130,18 @@ def test_the_texts():
     assert [duration(s) for s in (0.04, 9.95, 42, 245, 7620)] == ["0.0 s", "9.9 s", "42 s", "4 min 05 s", "2 h 07 min"]
     assert heartbeat_text({7: 245.0, 2: 12.0}) == "2 trials running, longest 4 min 05 s (trial 7)"
     assert heartbeat_text({1: 3.0}) == "1 trial running, longest 3.0 s (trial 1)"
+
+
+def test_replay_tells_each_optimizer_and_seed_and_when_it_is_done(tmp_path, capsys):
+    table = Path(__file__).resolve().parents[1] / "search_spaces" / "tables" / "forestsnet_grid.json"
+    argv = ["replay", "--table", str(table), "--optimizers", "random", "--seeds", "2", "--budget", "5"]
+    assert main([*argv, "--out", str(tmp_path / "a")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].endswith(f"replay of random x 2 seeds on {table} ...")
+    assert [ln[9:].split(":")[0] for ln in err[1:3]] == [
+        "study forestsnet_grid with random, seed 0",
+        "study forestsnet_grid with random, seed 1",
+    ]
+    assert re.search(r"replay of random x 2 seeds on .*: done in \S+ s$", err[-1])
+    assert main([*argv, "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -36,6 +37,7 @@ __all__ = [
     "duration",
     "heartbeat_text",
     "run_log",
+    "stage",
 ]
 
 LOGGER = "vprsearch"
@@ -175,6 +177,17 @@ def run_log(run_dir: str | Path | None) -> Iterator[Path | None]:
             logger.removeHandler(entry[0])
             logging.getLogger("py.warnings").removeHandler(entry[0])
             entry[0].close()
+
+
+@contextmanager
+def stage(text: str) -> Iterator[None]:
+    """``text ...`` when a long step starts and ``text: done in 38 s`` when it ends (INFO,
+    ``vprsearch.progress``), so a log shows a command that is working, not hanging."""
+    log = logging.getLogger(PROGRESS_LOGGER)
+    log.info("%s ...", text)
+    t0 = time.monotonic()
+    yield
+    log.info("%s: done in %s", text, duration(time.monotonic() - t0))
 
 
 # ------------------------------------------------------------------ texts

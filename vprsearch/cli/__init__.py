@@ -26,7 +26,7 @@ from collections.abc import Sequence
 
 from .._version import __version__
 from ..errors import VprsearchError
-from ..logs import LEVELS, console, run_log
+from ..logs import LEVELS, console, run_log, stage
 from . import parser as _parser
 from .commands import (
     _cmd_compare as _cmd_compare,
@@ -177,7 +177,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         with console(args.log_level, args.quiet):
-            return int(args.func(args) or 0)
+            text = _stage_text(args)
+            if text is None:
+                return int(args.func(args) or 0)
+            with stage(text):  # a start and an end line around a long analysis
+                return int(args.func(args) or 0)
     except VprsearchError as e:  # UsageError and every other vprsearch error: one line
         print(f"vprsearch: error: {_one_line(e)}", file=sys.stderr)
         return 2
@@ -187,6 +191,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         _stdout_to_devnull()
         return 141
+
+
+def _stage_text(args: argparse.Namespace) -> str | None:
+    """What ``compare``, ``replay`` and ``table`` say when they start (None: another command).
+    A replay also logs a line per finished optimizer and seed (the study's last line)."""
+    if args.command == "compare":
+        return (
+            f"compare of {len(args.run_dirs)} runs: reading them, then the Bayesian models (emcee, {args.steps} steps)"
+        )
+    if args.command == "replay":
+        what = f"{args.fidelity} against full fidelity" if args.fidelity else args.optimizers or "all optimizers"
+        return f"replay of {what} x {args.seeds} seeds on {args.table}"
+    if args.command == "table":
+        return f"table of {len(args.run_dirs)} runs -> {args.out}"
+    return None
 
 
 def _stdout_to_devnull() -> None:
