@@ -40,7 +40,11 @@ each trial to an :class:`Executor` with :meth:`Executor.submit` and collects
     then waits (and fails with it if that worker dies). A Dask task's clock starts at
     submit (the driver cannot see when a worker picks it up). ``threads_per_worker``
     applies to the private cluster only. :func:`probe_scheduler` checks that an
-    address answers as a Dask scheduler within an overall time limit.
+    address answers as a Dask scheduler within an overall time limit. A scheduler
+    that goes away, or a cluster left without a live worker for
+    ``no_worker_timeout`` seconds, raises :class:`ExecutorLost` from ``submit`` or
+    ``wait`` (one line, with the tasks in flight, which get no outcome): the driver
+    stops, leaves them unfinished, and a resume runs them again.
 
 Capacity: every executor runs at most ``capacity`` (= ``workers``) tasks at once
 and *refuses* a submit beyond that (:class:`ExecutorFull`), instead of queueing
@@ -65,6 +69,7 @@ from .base import (
     Executor,
     ExecutorError,
     ExecutorFull,
+    ExecutorLost,
     TaskOutcome,
     format_exception,
 )
@@ -79,6 +84,7 @@ __all__ = [
     "Executor",
     "ExecutorError",
     "ExecutorFull",
+    "ExecutorLost",
     "ProcessExecutor",
     "SerialExecutor",
     "TaskOutcome",

@@ -20,6 +20,7 @@ __all__ = [
     "Executor",
     "ExecutorError",
     "ExecutorFull",
+    "ExecutorLost",
     "TaskOutcome",
     "check_wait_timeout",
     "format_exception",
@@ -36,6 +37,19 @@ _REASON_CHARS = 2000  # ... and at most this many characters in all
 
 class ExecutorError(RuntimeError, VprsearchError):
     """An executor cannot run tasks (e.g. unreachable Dask scheduler); one-line message."""
+
+
+class ExecutorLost(ExecutorError):
+    """The executor can run nothing more (its Dask scheduler is gone, or no worker is left).
+
+    ``keys``: the tasks that were in flight; none of them has an outcome (they were
+    never evaluated to the end), so the driver leaves them unfinished in its journal
+    and a resume runs them again.
+    """
+
+    def __init__(self, message: str, keys: list[int] | None = None) -> None:
+        super().__init__(message)
+        self.keys = list(keys or [])
 
 
 class ExecutorFull(ExecutorError):

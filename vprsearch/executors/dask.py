@@ -19,6 +19,7 @@ only when an executor is made or a scheduler probed.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import os
 import threading
@@ -32,6 +33,7 @@ from .base import (
     THREAD_ENV_VARS,
     Executor,
     ExecutorError,
+    ExecutorLost,
     TaskOutcome,
     check_wait_timeout,
     format_exception,
@@ -41,6 +43,8 @@ from .base import (
 __all__ = ["DaskExecutor", "probe_scheduler"]
 
 _DASK_CONNECT_TIMEOUT = 10.0
+NO_WORKER_TIMEOUT = 60.0  # s with tasks in flight and no live worker before the run is stopped
+_WORKER_POLL = 2.0  # s between two looks at the scheduler's worker list while waiting
 
 
 def _dask_task(fn: Callable, args: tuple, kwargs: dict) -> tuple:
@@ -93,9 +97,14 @@ class DaskExecutor(Executor):
         threads_per_worker: int | None = None,
         worker_env: Sequence[Mapping[str, str]] | None = None,
         gpu_resource: bool = False,
+        no_worker_timeout: float | None = None,
     ) -> None:
         _check_settings(workers, scheduler, worker_env, gpu_resource)
         self.workers = workers
+        # seconds with tasks in flight and no live worker before wait() gives up (ExecutorLost)
+        self.no_worker_timeout = NO_WORKER_TIMEOUT if no_worker_timeout is None else float(no_worker_timeout)
+        self._no_worker_since: float | None = None  # monotonic time the worker list went empty
+        self._polled = -float("inf")
         self.scheduler = scheduler
         # model trials on CUDA: each task takes one "GPU" resource of a worker
         self.gpu_resource = bool(gpu_resource)
@@ -186,16 +195,23 @@ class DaskExecutor(Executor):
 
     def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None, **kwargs: Any) -> None:
         limit = self._check_submit(key, self._futures, timeout)
-        fut = self._client.submit(
-            _dask_task,
-            fn,
-            args,
-            kwargs,
-            pure=False,
-            retries=0,
-            key=f"vprsearch-task-{key}-{uuid.uuid4().hex}",
-            resources={"GPU": 1} if self.gpu_resource else None,
-        )
+        self._raise_if_lost()
+        try:
+            fut = self._client.submit(
+                _dask_task,
+                fn,
+                args,
+                kwargs,
+                pure=False,
+                retries=0,
+                key=f"vprsearch-task-{key}-{uuid.uuid4().hex}",
+                resources={"GPU": 1} if self.gpu_resource else None,
+            )
+        except Exception as exc:  # noqa: BLE001 - ClosedClientError, CommClosedError, OSError, ...
+            if self._lost_reason() is None:
+                raise
+            self._raise_if_lost(extra=[key])
+            raise ExecutorLost(f"Dask scheduler at {self.address}: {type(exc).__name__}: {exc}", [key]) from None
         start = time.monotonic()
         self._futures[key] = (fut, start, None if limit is None else start + limit, limit)
 
@@ -251,13 +267,58 @@ class DaskExecutor(Executor):
                 pass
             except Exception:  # noqa: BLE001, S110 - FuturesCancelledError: handled per future below
                 pass
+            if any(f.status == "cancelled" for f in futs):
+                self._raise_if_lost()  # cancelled by a lost connection: no outcome for any of them
             for key, (fut, _s, _d, _l) in list(self._futures.items()):
                 if fut.done():
                     self._take(key)
+            if not self._ready:
+                self._check_workers()
             if end is not None and time.monotonic() >= end:
                 break
         ready, self._ready = self._ready, []
         return ready
+
+    # ------------------------------------------------------------- faults
+    def _lost_reason(self) -> str | None:
+        """Why the scheduler cannot be used any more (None while the client is connected)."""
+        status = getattr(self._client, "status", "running")
+        if status in ("running", "newly-created"):
+            return None
+        return f"lost the connection to the Dask scheduler at {self.address} (client {status})"
+
+    def _raise_if_lost(self, extra: list[int] | None = None) -> None:
+        """:class:`ExecutorLost` with every task in flight, if the scheduler is gone."""
+        reason = self._lost_reason()
+        if reason is not None:
+            self._fail_lost(reason, extra)
+
+    def _fail_lost(self, reason: str, extra: list[int] | None = None) -> None:
+        keys = sorted(self._futures) + list(extra or [])
+        self._futures.clear()  # their futures died with the connection (or wait on no worker)
+        raise ExecutorLost(reason, keys)
+
+    def _check_workers(self) -> None:
+        """Stop waiting on a cluster with no live worker for :attr:`no_worker_timeout` seconds."""
+        now = time.monotonic()
+        if not self._futures or now - self._polled < _WORKER_POLL:
+            return
+        self._polled = now
+        try:
+            n = len(self._client.scheduler_info(n_workers=-1).get("workers", {}))
+        except Exception:  # noqa: BLE001 - the scheduler itself is gone: said by _raise_if_lost
+            self._raise_if_lost()
+            return
+        if n:
+            self._no_worker_since = None
+            return
+        if self._no_worker_since is None:
+            self._no_worker_since = now
+        elif now - self._no_worker_since >= self.no_worker_timeout:
+            self._fail_lost(
+                f"the Dask scheduler at {self.address} has had no live worker for "
+                f"{now - self._no_worker_since:.0f} s (start workers with: dask worker {self.address})"
+            )
 
     @property
     def in_flight(self) -> int:
@@ -274,13 +335,29 @@ class DaskExecutor(Executor):
         futs = [f for (f, _s, _d, _l) in self._futures.values()]
         self._futures.clear()
         try:
-            if futs:
-                self._client.cancel(futs)
-            self._client.close()
+            if self._lost_reason() is None:
+                if futs:
+                    self._client.cancel(futs)
+                self._client.close()
+            else:  # a lost scheduler: close without a word (the run has said what happened)
+                logging.getLogger("distributed.client").addFilter(_quiet_reconnect)
+                self._client.close()
+        except Exception:  # noqa: BLE001, S110 - a client whose scheduler died may fail to close cleanly
+            pass
         finally:
             if self._cluster is not None:
                 self._cluster.close()
             self._closed = True
+
+
+def _quiet_reconnect(record: logging.LogRecord) -> bool:
+    """A log filter for ``distributed.client`` once a scheduler is lost: drop the client's
+    "Failed to reconnect" error and the ``CancelledError`` tracebacks of its reconnect loop
+    and our close racing each other (the study has told the loss in its own line)."""
+    if str(record.msg).startswith("Failed to reconnect to scheduler"):
+        return False
+    exc = record.exc_info[1] if record.exc_info else None
+    return not isinstance(exc, asyncio.CancelledError)
 
 
 def probe_scheduler(address: str, timeout: float = _DASK_CONNECT_TIMEOUT) -> None:

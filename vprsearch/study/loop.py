@@ -20,6 +20,7 @@ import numpy as np
 
 from ..counts import count_error
 from ..errors import VprsearchError
+from ..executors.base import ExecutorLost
 from ..optimizers.base import Candidate, Optimizer, Result, make_optimizer
 from ..space import Space
 from .devices import plan_study_devices, task_runtime
@@ -272,9 +273,20 @@ class Study(FidelityLoop, RunFolder):
                     self._collect(out, in_flight, held, bar)
                 if bar:
                     bar.refresh(in_flight)
+        except ExecutorLost as e:  # a Dask scheduler gone, no live worker: stop, resumable
+            self._executor_lost(e, in_flight)
         finally:
             self._end_run(ex, bar, in_flight, t_start)
         return self.best
+
+    def _executor_lost(self, e: ExecutorLost, in_flight: dict[int, Candidate]) -> None:
+        """The run stops with one line; the trials in flight got no outcome, so they stay
+        unfinished in the journal (``running``) and a resume runs them again, same seeds."""
+        n = len(set(e.keys) | set(in_flight))
+        again = f" and stay in the journal: resume with --resume {self.run_dir} to run them" if self.run_dir else ""
+        self.stop_reason = f"{e}; {n} trial(s) in flight were not finished{again}"
+        if self.journal is not None:
+            self.journal.log("executor_lost", {"error": str(e), "in_flight": sorted(set(e.keys) | set(in_flight))})
 
     def _commit_if_due(self) -> None:
         """Commit the journal's open batch before waiting, unless the trials are cheap.
@@ -321,11 +333,12 @@ class Study(FidelityLoop, RunFolder):
             cands = self.optimizer.ask(min(ex.capacity - ex.in_flight, self.budget - n_new))
             if not cands:
                 break
-            for c in cands:
-                key = dedup_key(c.params)
+            for c in cands:  # every ask journaled before any submit: a lost executor loses none
                 seed = self._seeds[c.id] = self.trial_seed(c.id)  # once per trial
                 if self.journal:
                     self.journal.record_ask(c.id, c.to_dict(), config_key(c.params), seed)
+            for c in cands:
+                key = dedup_key(c.params)
                 first = self._by_key.get(key)
                 if first is None:
                     self._by_key[key] = c.id
