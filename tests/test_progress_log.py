@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from vprsearch import Space, Study
+from vprsearch import Space, Study, logs
 from vprsearch.cli import main
 from vprsearch.logs import PROGRESS_LOGGER, duration, heartbeat_text
 from vprsearch.study import progress as progress_mod
@@ -132,12 +132,13 @@ def test_the_texts():
     assert heartbeat_text({1: 3.0}) == "1 trial running, longest 3.0 s (trial 1)"
 
 
-def test_replay_tells_each_optimizer_and_seed_and_when_it_is_done(tmp_path, capsys):
+def test_replay_tells_each_optimizer_and_seed_and_when_it_is_done(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(logs, "STAGE_DELAY", 0.0)  # the start line at once, not after 5 s
     table = Path(__file__).resolve().parents[1] / "search_spaces" / "tables" / "forestsnet_grid.json"
     argv = ["replay", "--table", str(table), "--optimizers", "random", "--seeds", "2", "--budget", "5"]
     assert main([*argv, "--out", str(tmp_path / "a")]) == 0
     err = capsys.readouterr().err.splitlines()
-    assert err[0].endswith(f"replay of random x 2 seeds on {table} ...")
+    assert re.search(rf"replay of random x 2 seeds on {re.escape(str(table))} \.\.\. \(\S+ s so far\)$", err[0])
     assert [ln[9:].split(":")[0] for ln in err[1:3]] == [
         "study forestsnet_grid with random, seed 0",
         "study forestsnet_grid with random, seed 1",
@@ -145,3 +146,7 @@ def test_replay_tells_each_optimizer_and_seed_and_when_it_is_done(tmp_path, caps
     assert re.search(r"replay of random x 2 seeds on .*: done in \S+ s$", err[-1])
     assert main([*argv, "--out", str(tmp_path / "b"), "--quiet"]) == 0
     assert capsys.readouterr().err == ""
+    monkeypatch.setattr(logs, "STAGE_DELAY", 60.0)  # a step shorter than the delay: no line of its own
+    assert main([*argv, "--out", str(tmp_path / "c"), "--seeds", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "seed 0: 5 evaluations" in err and "replay of" not in err

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -179,15 +180,33 @@ def run_log(run_dir: str | Path | None) -> Iterator[Path | None]:
             entry[0].close()
 
 
+STAGE_DELAY = 5.0  # s: a step shorter than this says nothing (a bad flag stays a one-line error)
+
+
 @contextmanager
 def stage(text: str) -> Iterator[None]:
-    """``text ...`` when a long step starts and ``text: done in 38 s`` when it ends (INFO,
-    ``vprsearch.progress``), so a log shows a command that is working, not hanging."""
+    """``text ...`` once a long step has run :data:`STAGE_DELAY` seconds, and then
+    ``text: done in 38 s`` when it ends (INFO, ``vprsearch.progress``), so that a log
+    shows a command that is working, not hanging; a short step, or one that fails
+    before the delay (a refused flag), prints nothing of its own."""
     log = logging.getLogger(PROGRESS_LOGGER)
-    log.info("%s ...", text)
     t0 = time.monotonic()
-    yield
-    log.info("%s: done in %s", text, duration(time.monotonic() - t0))
+    started = threading.Event()
+
+    def say() -> None:
+        started.set()
+        log.info("%s ... (%s so far)", text, duration(time.monotonic() - t0))
+
+    timer = threading.Timer(STAGE_DELAY, say)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+        timer.join()
+    if started.is_set():
+        log.info("%s: done in %s", text, duration(time.monotonic() - t0))
 
 
 # ------------------------------------------------------------------ texts
