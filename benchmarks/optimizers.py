@@ -7,6 +7,7 @@ Usage (from the repository root)::
         --functions sphere,rastrigin,ackley --optimizers random,roa,nlopt:bobyqa \\
         --variants origin,shifted,shifted_rotated,asymmetric --jobs 2
     python benchmarks/optimizers.py --driver-scaling     # Study overhead at 1e3..1e5 evals
+    python benchmarks/optimizers.py --suite --suite-seeds 10 --jobs 2   # fixed-budget score, d 5
 
 For each optimizer x function x variant x dim x budget x seed it runs an ask/tell
 loop (``--batch`` candidates per ask, each told at once) on the error ``f - f*`` of
@@ -478,7 +479,28 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="space file for --driver-scaling (its objective is replaced by a cheap sum of squares)",
     )
     p.add_argument("--driver-out", default="benchmarks/results/driver_scaling.json")
+    _suite_args(p)
     return p.parse_args(argv)
+
+
+def _suite_args(p: argparse.ArgumentParser) -> None:
+    """The flags of ``--suite`` (benchmarks/suite.py): a COCO-style fixed-budget score."""
+    from suite import SUITE_FUNCTIONS, SUITE_VARIANTS
+
+    g = p.add_argument_group("--suite: fixed-budget score (fraction of function x instance x target reached)")
+    g.add_argument("--suite", action="store_true", help="run the suite (benchmarks/suite.py) instead")
+    g.add_argument(
+        "--suite-optimizers",
+        default="random,roa,roa-original,roa-adaptive,optuna:tpe,optuna:cmaes,nevergrad:cma,nlopt:bobyqa",
+        help="comma list; NAME@key=value+key=value for options; nevergrad:cma needs nevergrad",
+    )
+    g.add_argument("--suite-functions", default=SUITE_FUNCTIONS)
+    g.add_argument("--suite-variants", default=SUITE_VARIANTS)
+    g.add_argument("--suite-dim", type=int, default=5)
+    g.add_argument("--suite-budgets", default="20d,100d", help="comma list; Nd = N x dim")
+    g.add_argument("--suite-seeds", type=int, default=30, help="instances 0..n-1 (each a problem and a seed)")
+    g.add_argument("--suite-out", default="benchmarks/results/suite.jsonl", help="JSON lines, appended; resumes")
+    g.add_argument("--suite-table", default="benchmarks/results/suite_scores.json", help="the scores (JSON)")
 
 
 def _config(a: argparse.Namespace) -> dict:
@@ -513,6 +535,10 @@ def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     if a.driver_scaling:
         return driver_scaling(a)
+    if a.suite:
+        from suite import run_suite
+
+        return run_suite(a)
     cfg = _config(a)
     jobs, skipped = [], []
     for opt in cfg["optimizers"]:

@@ -100,6 +100,39 @@ def test_roa_spends_exactly_its_budget_on_a_discrete_space(mode):
         assert study.optimizer.engine.t0 > 0  # ... and this one went on past T
 
 
+# ask/tell on a 4-d float space, budget 200 (every ask before T): SHA-256 of all 200 asks,
+# recorded from the code before the extension and before mode: adaptive
+DIRECT = {
+    "default": "886afea66c94a8c22b3f5ffabfbcc15df1f86d1b8ac1b9d1a884b83375627857",
+    "sequential": "b668a4940b02531ef7af43f60d311baa2011a0d23cdf648c3900c3c6021ef6a5",
+    "original": "3575454efbf97ac0cba95018a6ccf734493c799ec292bdf26dcc8756716edb5b",
+    "clamp_original": "52aaae2ab238c7cc54d5273a7af6045d09b9819d1c7129badb82daf02885685b",
+    "best_original": "bbbde2d4f7ab92ee96a2b5d9a948317fc7cf38e39fdfc65aaf51ebbfd98e18c2",
+    "unit": "5af54e7fc3d5b12057038179f60d2f5a080acb857650e931a65faac8604c0feb",
+}
+
+
+@pytest.mark.parametrize("mode", list(MODES))
+def test_every_standard_mode_asks_bit_for_bit_as_before(mode):
+    from vprsearch.optimizers import Result, make_optimizer
+
+    space = Space.from_dict(
+        {
+            "name": "t",
+            "objective": {"function": "sphere"},
+            "params": {"x": {"type": "float", "low": -5, "high": 5, "size": 4}},
+        }
+    )
+    opt = make_optimizer("roa", space, seed=4, budget=200, **MODES[mode])
+    xs = []
+    while not opt.finished:
+        cands = opt.ask(3)
+        xs += [c.x for c in cands]
+        opt.tell([Result(c, "ok", float(np.sum((c.x - 0.3) ** 2))) for c in cands])
+    assert len(xs) == 200
+    assert hashlib.sha256(np.array(xs).tobytes()).hexdigest() == DIRECT[mode]
+
+
 def test_roa_ends_when_the_space_has_no_new_point_left():
     space = Space.from_dict({**SPACE, "params": {"depth": SPACE["params"]["depth"]}})  # 3 configurations
     study = Study(space, "roa", budget=10, seed=0, objective=score, plots=False, test_best=False)
