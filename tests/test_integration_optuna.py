@@ -116,8 +116,13 @@ def test_a_conditional_space_falls_back_to_independent_sampling_with_a_warning()
 
     sampler = RemoraSampler(seed=0, budget=30)
     study = optuna.create_study(sampler=sampler)
-    with pytest.warns(UserWarning, match="outside RemoraSampler's relative search space"):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         study.optimize(objective, n_trials=30)
+    messages = {str(w.message) for w in caught}
+    # trial 0 gives {kind, depth} or {kind, alpha}; the first trial of the other branch shrinks it to {kind}
+    assert any("relative search space changed" in m for m in messages), messages
+    assert any("outside RemoraSampler's relative search space" in m for m in messages), messages
     assert sampler.infer_relative_search_space(study, study.trials[-1]) == {
         "kind": CategoricalDistribution(["linear", "tree"])
     }
@@ -189,7 +194,14 @@ def test_roa_improves_on_random_search_on_a_shifted_quadratic() -> None:
 
 
 def test_two_threads_share_generations_without_falling_back() -> None:
-    sampler = RemoraSampler(seed=0, budget=60)
+    independent: set[int] = set()
+
+    class Counting(optuna.samplers.RandomSampler):
+        def sample_independent(self, study: Any, trial: Any, name: str, dist: Any) -> Any:
+            independent.add(trial.number)
+            return super().sample_independent(study, trial, name, dist)
+
+    sampler = RemoraSampler(seed=0, budget=60, independent_sampler=Counting(seed=0))
     threads: set[int] = set()
 
     def objective(trial: Any) -> float:
@@ -202,7 +214,9 @@ def test_two_threads_share_generations_without_falling_back() -> None:
         warnings.simplefilter("error")  # no trial may fall back to independent sampling
         study.optimize(objective, n_trials=60, n_jobs=2)
     assert len(study.trials) == 60 and len(threads) == 2
-    assert sampler._driver.optimizer.n_told == 59 and not sampler._driver.waiting_on()
+    # the trials that start before any trial finished have no relative space: one or two
+    assert independent in ({0}, {0, 1}), independent
+    assert sampler._driver.optimizer.n_told == 60 - len(independent) and not sampler._driver.waiting_on()
 
 
 def test_ask_twice_without_tell_falls_back_instead_of_waiting_forever() -> None:
