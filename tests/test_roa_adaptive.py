@@ -127,6 +127,21 @@ def test_adaptive_spends_its_budget_in_a_study_and_checks_its_options():
     study = Study(sp, "roa", budget=60, seed=1, optimizer_options={"mode": "adaptive"}, plots=False, test_best=False)
     study.run()
     assert study.n_evaluations == 60
+    from test_roa_budget import SPACE, score  # the 48-point grid: steps below its resolution restart
+
+    for seed in range(3):
+        study = Study(
+            Space.from_dict(SPACE),
+            "roa",
+            budget=16,
+            seed=seed,
+            objective=score,
+            optimizer_options={"mode": "adaptive"},
+            plots=False,
+            test_best=False,
+        )
+        study.run()
+        assert study.n_evaluations == 16 and len(study.trials) < 40
     with pytest.raises(OptimizerError, match="applies to mode adaptive only"):
         make_optimizer("roa", space(2), seed=0, ablate=["lhs"])
     with pytest.raises(OptimizerError, match="must be a list of"):

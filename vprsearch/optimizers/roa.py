@@ -157,7 +157,7 @@ class ROA(BatchedOptimizer):
             nominal = 100 * self.dim if self.budget is None else self.budget
             n = None if o["n_agents"] is None else int(o["n_agents"])
             self.engine: ROAEngine | AdaptiveEngine = AdaptiveEngine(
-                self.dim, nominal, self.rng, n, tuple(o["ablate"])
+                self.dim, nominal, self.rng, n, tuple(o["ablate"]), same=self._same_config
             )
             self._open_batch(self.engine.pending)
             return
@@ -179,6 +179,10 @@ class ROA(BatchedOptimizer):
             final_eval=True,
         )
         self._open_batch(self.engine.pending)
+
+    def _same_config(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether two unit-cube points decode to the same configuration (clipped as asked)."""
+        return self.space.decode(np.clip(a, 0.0, 1.0)) == self.space.decode(np.clip(b, 0.0, 1.0))
 
     @property
     def n_agents(self) -> int:

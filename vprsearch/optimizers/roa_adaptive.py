@@ -33,7 +33,9 @@ share of what is left of the budget B:
    at the cycle's best, with the radius from the spread of the best agents, one point
    per step (two after a failed step: the step and a random point on the radius's
    sphere, which keeps the model's points spread, as BOBYQA's geometry steps do).
-5. **Restarts** — when the radius falls below 1e-9 (converged), a new cycle begins with
+5. **Restarts** — when the radius falls below 1e-9, or a step decodes to the centre's
+   configuration (``same``: a discrete space's resolution; the study would answer it as
+   a free repeat), the cycle has converged and a new cycle begins with
    what is left of the budget and a population twice as large (up to 4N; IPOP: Auger
    & Hansen 2005, IEEE CEC); the cycles' best is the run's best.
 
@@ -49,6 +51,7 @@ reach the objective.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -83,9 +86,15 @@ class AdaptiveEngine:
     """
 
     def __init__(
-        self, dim: int, budget: int, rng: np.random.Generator, n_agents: int | None = None, ablate: tuple[str, ...] = ()
+        self,
+        dim: int,
+        budget: int,
+        rng: np.random.Generator,
+        n_agents: int | None = None,
+        ablate: tuple[str, ...] = (),
+        same: Callable[[np.ndarray, np.ndarray], bool] | None = None,
     ):
-        self.dim, self.budget, self.rng = int(dim), int(budget), rng
+        self.dim, self.budget, self.rng, self.same = int(dim), int(budget), rng, same
         self.N0 = int(n_agents) if n_agents is not None else adaptive_n_agents(self.budget)
         self.ablate = tuple(ablate)
         self.n_evals, self.best_x, self.best_f = 0, None, math.inf
@@ -260,6 +269,12 @@ class AdaptiveEngine:
         m = min(len(self.archive_f), 2 * n_quadratic(d))
         near = np.argsort(np.linalg.norm(self.archive_x - c, axis=1), kind="stable")[:m]
         x, self.pred = trust_region_step(c, self.cyc_f, self.archive_x[near], self.archive_f[near], self.delta)
+        if self.same is not None and self.same(x, c) and "restart" not in self.ablate:
+            # the step decodes to the centre's configuration: the radius is below the
+            # space's resolution (an int, a categorical, 12 digits), so the cycle has
+            # converged; asking would only give the study a free repeat
+            self._new_cycle(min(2 * self.N, 4 * self.N0))
+            return
         pts = [x]
         if self.fails > 0:  # a geometry point after a failed step
             u = self.rng.standard_normal(d)
