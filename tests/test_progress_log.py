@@ -150,3 +150,19 @@ def test_replay_tells_each_optimizer_and_seed_and_when_it_is_done(tmp_path, caps
     assert main([*argv, "--out", str(tmp_path / "c"), "--seeds", "1"]) == 0
     err = capsys.readouterr().err
     assert "seed 0: 5 evaluations" in err and "replay of" not in err
+
+
+def test_a_multi_fidelity_run_counts_its_budget_in_epochs(tmp_path, caplog):
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from fidelity_objectives import curve
+    from test_fidelity_live import space
+
+    study = Study(space("asha"), "random", budget=6, objective=curve, run_dir=tmp_path / "f", plots=False)
+    with caplog.at_level(logging.INFO, logger=PROGRESS_LOGGER):
+        study.run()
+    lines = [r.getMessage() for r in caplog.records if r.name == PROGRESS_LOGGER and r.getMessage().startswith("trial")]
+    assert any(" pruned  value " in ln for ln in lines) and any(" ok  value " in ln for ln in lines)
+    last = re.search(r"\| (\d+) trials, (\d+)/(\d+) epochs, ", lines[-1])
+    assert last and int(last.group(1)) == study.n_evaluations and int(last.group(3)) == study._epoch_budget

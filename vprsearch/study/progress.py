@@ -184,7 +184,7 @@ class Progress:
 
     def _status_text(self, n_running: int) -> str:
         """``12/40 done, 2 running, 6 min 10 s, ETA 14 min 20 s | best 0.371 (#7)``."""
-        s = self.study
+        s: Any = self.study
         elapsed = time.monotonic() - self._t0
         p = self._fraction()
         eta = "ETA -"
@@ -192,7 +192,11 @@ class Progress:
             eta = f"ETA {duration(elapsed * (1.0 - p) / (p - self._p0))}"
         elif p >= 1.0:
             eta = "ETA 0 s"
-        text = f"{s.n_evaluations}/{s.budget} done, {n_running} running, {duration(elapsed)}, {eta}"
+        if s.fidelity is not None:  # the budget is in epochs: max-fidelity trials' worth
+            done = f"{s.n_evaluations} trials, {s._epochs_started}/{s._epoch_budget} epochs"
+        else:
+            done = f"{s.n_evaluations}/{s.budget} done"
+        text = f"{done}, {n_running} running, {duration(elapsed)}, {eta}"
         if self.best is not None and self.best.value is not None:
             text += f" | best {self.best.value:.4g} (#{self.best.number})"
         return text
