@@ -97,11 +97,32 @@ def test_every_own_page_is_in_the_nav() -> None:
     assert not missing, f"mkdocs.yml lists missing pages {missing}"
 
 
-def test_mkdocs_build_strict(tmp_path) -> None:
-    """The whole site, API pages included, builds with ``--strict`` (measured: about 6 s here)."""
+def _need_mkdocs() -> None:
     for module in ("mkdocs", "material", "mkdocstrings", "mkdocstrings_handlers"):
         if importlib.util.find_spec(module) is None:
             pytest.skip(f"{module} is not installed (pip install -e '.[docs]'; the test extra has it)")
+
+
+@pytest.mark.parametrize("link", ["missing.md", "other.md#no-such-heading"])
+def test_strict_build_refuses_a_broken_link(tmp_path, link) -> None:
+    """The site's own validation settings turn a dead link or anchor into a failed build."""
+    _need_mkdocs()
+    import yaml
+
+    validation = yaml.safe_load((ROOT / "mkdocs.yml").read_text())["validation"]
+    config = {"site_name": "t", "validation": validation, "nav": ["index.md", "other.md"]}
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "index.md").write_text(f"# Home\n\nSee [there]({link}).\n")
+    (tmp_path / "docs" / "other.md").write_text("# Other\n\n## A heading\n")
+    (tmp_path / "mkdocs.yml").write_text(yaml.safe_dump(config))
+    cmd = [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")]
+    res = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0 and link.split("#")[-1] in res.stderr  # the warning names the file or the anchor
+
+
+def test_mkdocs_build_strict(tmp_path) -> None:
+    """The whole site, API pages included, builds with ``--strict`` (measured: about 6 s here)."""
+    _need_mkdocs()
     start = time.perf_counter()
     cmd = [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=240)
