@@ -61,6 +61,8 @@ __all__ = [
 _DPI = 100
 _MAX_LABELLED_VALUES = 8  # an axis with at most this many distinct values gets them as labels
 _MAX_LABELLED_AXES = 16  # beyond this many parameters, only axis names are written
+_MAX_LINES = 3000  # parallel coordinates: trials drawn at most (see _drawn)
+_BEST_LEGEND_POINTS = 2000  # above this many points a legend goes in a fixed corner
 
 
 # ------------------------------------------------------------------ helpers
@@ -237,27 +239,42 @@ def plot_scores(lb: dict, path: Path) -> Path:
         (axes[1], series.seconds, "cumulative compute seconds"),
     ):
         _draw_score_panel(ax, xs, xlabel, series, run)
-    axes[0].legend(fontsize=8, loc="best")
+    # "best" tests the legend's box against every point: minutes at 10^5 trials
+    axes[0].legend(fontsize=8, loc="best" if len(lb["trials"]) <= _BEST_LEGEND_POINTS else "upper right")
     fig.suptitle(f"{run['name']}: {run['optimizer']['name']}")
     return _save(fig, path)
 
 
 # ------------------------------------------------------- (2) parallel coords
-def _axis_labels(trials: list[dict], j: int, name: str) -> list[tuple[float, str]]:
-    """(position, text) labels for axis ``j``: each value when few, else min and max."""
-    pairs = [(t["x"][j], t["params"].get(name)) for t in trials if name in t["params"]]
-    if not pairs:
-        return []
-    distinct: dict[str, list[float]] = {}
-    for xj, v in pairs:
-        distinct.setdefault(f"{v:.3g}" if isinstance(v, float) else str(v), []).append(xj)
-    numeric_float = all(isinstance(v, float) for _, v in pairs)
-    if not numeric_float and len(distinct) <= _MAX_LABELLED_VALUES:
-        return [(float(np.mean(xs)), k) for k, xs in distinct.items()]
-    lo = min(pairs, key=lambda p: p[0])
-    hi = max(pairs, key=lambda p: p[0])
+def _axis_labels(trials: list[dict], j: int, name: str, column: np.ndarray | None = None) -> list[tuple[float, str]]:
+    """(position, text) labels for axis ``j``: each value when few, else min and max.
+
+    ``column``: the trials' ``x[j]`` (read from them when not given). A float parameter (its values decode to floats in
+    every trial) gets its smallest and largest positions from the column alone, without
+    a pass over the trials in Python (10^5 trials, 10 axes: seconds).
+    """
     fmt = lambda v: f"{v:.3g}" if isinstance(v, float) else str(v)
-    return [(lo[0], fmt(lo[1])), (hi[0], fmt(hi[1]))]
+    if not trials or name not in trials[0]["params"]:
+        return []
+    if column is None:
+        column = np.array([t["x"][j] for t in trials], dtype=float)
+    if isinstance(trials[0]["params"][name], float):
+        lo, hi = int(np.argmin(column)), int(np.argmax(column))  # the first of ties
+        return [
+            (float(column[lo]), fmt(trials[lo]["params"].get(name))),
+            (float(column[hi]), fmt(trials[hi]["params"].get(name))),
+        ]
+    distinct: dict[str, list[float]] = {}
+    for xj, t in zip(column, trials):
+        if name in t["params"]:
+            distinct.setdefault(fmt(t["params"][name]), []).append(float(xj))
+    if len(distinct) <= _MAX_LABELLED_VALUES:
+        return [(float(np.mean(p)), k) for k, p in distinct.items()]
+    lo, hi = int(np.argmin(column)), int(np.argmax(column))
+    return [
+        (float(column[lo]), fmt(trials[lo]["params"].get(name))),
+        (float(column[hi]), fmt(trials[hi]["params"].get(name))),
+    ]
 
 
 def plot_parallel(lb: dict, path: Path) -> Path | None:
@@ -276,6 +293,8 @@ def plot_parallel(lb: dict, path: Path) -> Path | None:
     bad: list[dict] = []
     for t in trials:
         (good if t["status"] == "ok" and _finite(t["value"]) is not None else bad).append(t)
+    n_good, n_bad = len(good), len(bad)
+    good, bad = _drawn(good, run["direction"]), _drawn(bad, run["direction"])
     fig, ax = _new_figure(max(6.0, 1.1 * d + 2), 4.5)
     axis_x = np.arange(d, dtype=float)
     if bad:
@@ -289,17 +308,36 @@ def plot_parallel(lb: dict, path: Path) -> Path | None:
         lc = LineCollection(segs, array=vals[order], cmap=cmap, linewidths=1.2, alpha=0.85)
         ax.add_collection(lc)
         fig.colorbar(lc, ax=ax, label=f"{run['score']} ({run['direction']})")
+    X = np.array([t["x"] for t in trials], dtype=float)  # [n, d], once for every axis's labels
     for j in range(d):
         ax.axvline(j, color="k", linewidth=0.8)
         if d <= _MAX_LABELLED_AXES:
-            for pos, text in _axis_labels(trials, j, names[j]):
+            for pos, text in _axis_labels(trials, j, names[j], X[:, j]):
                 ax.text(j + 0.04, pos, text, fontsize=7, va="center", ha="left")
     ax.set_xlim(-0.2, d - 1 + 0.6 if d > 1 else 0.8)
     ax.set_ylim(-0.03, 1.03)
     ax.set_xticks(axis_x, names, rotation=30 if d > 6 else 0, fontsize=8)
     ax.set_ylabel("unit-cube coordinate")
-    ax.set_title(f"{run['name']}: parameters ({len(good)} ok, {len(bad)} failed)")
+    drawn = "" if (len(good), len(bad)) == (n_good, n_bad) else f"; {len(good) + len(bad)} drawn: the best and a sample"
+    ax.set_title(f"{run['name']}: parameters ({n_good} ok, {n_bad} failed{drawn})")
     return _save(fig, path)
+
+
+def _drawn(trials: list[dict], direction: str) -> list[dict]:
+    """At most :data:`_MAX_LINES` of ``trials`` (in number order): the best fifth of that by
+    value (ok trials), the rest a seeded uniform sample. Beyond a few thousand lines a
+    parallel-coordinates plot shows nothing more, and drawing 10^5 of them takes minutes."""
+    if len(trials) <= _MAX_LINES:
+        return trials
+    idx = np.arange(len(trials))
+    keep: np.ndarray = np.array([], dtype=int)
+    if all(t["status"] == "ok" for t in trials[:1]):
+        vals = np.array([float(t["value"]) for t in trials])
+        order = np.argsort(-vals if direction == "maximize" else vals, kind="stable")
+        keep = order[: _MAX_LINES // 5]
+    rest = np.setdiff1d(idx, keep)
+    sample = np.random.default_rng(0).choice(rest, _MAX_LINES - len(keep), replace=False)
+    return [trials[i] for i in np.sort(np.concatenate([keep, sample]))]
 
 
 # --------------------------------------------------------------- (3) Pareto
@@ -351,7 +389,7 @@ def plot_pareto(lb: dict, path: Path) -> Path | None:
     ax.set_xlabel("model size (MiB)")
     ax.set_ylabel("Recall@1")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(fontsize=8, loc="best" if len(pts) <= _BEST_LEGEND_POINTS else "upper right")
     ax.set_title(f"{lb['run']['name']}: Recall@1 vs size")
     return _save(fig, path)
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import logging
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -17,7 +18,9 @@ from .trial import Trial
 if TYPE_CHECKING:
     from ..journal import Journal
 
-__all__ = ["BOARD_FIXED_TRIALS", "BOARD_SHARE", "RunBoard", "leaderboard_row"]
+_log = logging.getLogger("vprsearch.study")
+
+__all__ = ["BOARD_FIXED_TRIALS", "BOARD_SHARE", "STOP_BOARD_SECONDS", "RunBoard", "leaderboard_row"]
 
 _ROW_FIELDS = (
     "number",
@@ -51,6 +54,10 @@ def leaderboard_row(r: dict[str, Any]) -> dict[str, Any]:
 # the most of a run's time its leaderboard rewrites may take (the final one aside)
 BOARD_SHARE = 0.1
 BOARD_FIXED_TRIALS = 1000
+# an interrupted run skips its final rewrite when that would take longer than this (it is
+# said in a line; the resume rewrites it): a SIGTERM must end the driver in seconds
+STOP_BOARD_SECONDS = 2.0
+_BOARD_SECONDS_PER_TRIAL = 1e-4  # a rewrite's cost per trial, measured (~80-110 us), before any rewrite
 
 
 class RunBoard:
@@ -161,6 +168,34 @@ class RunBoard:
         self._board_cost = self._board_last - now
         self._board_trials = len(self.trials)
         self._board_spent += self._board_cost
+
+    def _board_estimate(self) -> float:
+        """Seconds a rewrite of the leaderboard would take now: the last one's cost scaled
+        to today's trials (as :meth:`_rewrite_leaderboard_if_due` counts it), at least
+        the measured cost per trial."""
+        n = len(self.trials)
+        scaled = self._board_cost * (n + BOARD_FIXED_TRIALS) / (self._board_trials + BOARD_FIXED_TRIALS)
+        return max(scaled, _BOARD_SECONDS_PER_TRIAL * n)
+
+    def write_final_leaderboard(self, finished: bool, interrupted: bool) -> bool:
+        """The run's last leaderboard; an interrupted run skips it when it would take over
+        :data:`STOP_BOARD_SECONDS` (a line and a ``leaderboard_skipped`` event say so, and
+        which trial the file stops at). Returns whether it was written."""
+        estimate = self._board_estimate()
+        if not interrupted or estimate <= STOP_BOARD_SECONDS or self.run_dir is None or self.journal is None:
+            self.write_leaderboard(finished=finished)
+            return True
+        self.journal.log("leaderboard_skipped", {"trials": len(self.trials), "estimate_s": round(estimate, 1)})
+        listed = f"it lists {self._board_trials} trials" if self._board_trials else "it is the one from before"
+        _log.warning(
+            "leaderboard.json not rewritten (the run was interrupted; rewriting %d trials takes about %.0f s): "
+            "%s; resume with --resume %s to bring it up to date",
+            len(self.trials),
+            estimate,
+            listed,
+            self.run_dir,
+        )
+        return False
 
     def write_leaderboard(self, finished: bool = False) -> Path | None:
         """Rewrite ``leaderboard.json`` atomically (None without a run folder)."""

@@ -392,7 +392,7 @@ class Study(FidelityLoop, RunFolder):
                 done = self.stop_reason is None and not in_flight
                 if done and self.test_best:
                     self._evaluate_best_on_test()
-                self.write_leaderboard(finished=done)
+                self.write_final_leaderboard(done, interrupted)  # bounded when interrupted
                 self._run_finish_hooks(skip="the run was interrupted" if interrupted else None)
         finally:
             self.close()  # the run folder is free for the next driver
