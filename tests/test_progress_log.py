@@ -166,3 +166,30 @@ def test_a_multi_fidelity_run_counts_its_budget_in_epochs(tmp_path, caplog):
     assert any(" pruned  value " in ln for ln in lines) and any(" ok  value " in ln for ln in lines)
     last = re.search(r"\| (\d+) trials, (\d+)/(\d+) epochs, ", lines[-1])
     assert last and int(last.group(1)) == study.n_evaluations and int(last.group(3)) == study._epoch_budget
+
+
+def _slow(params, seed=0):
+    import time
+
+    time.sleep(0.005)  # so that the two studies below overlap
+    return float(params["x"])
+
+
+def test_two_studies_at_once_keep_to_their_own_run_log(tmp_path):
+    import threading
+
+    def space(name: str) -> Space:
+        return Space.from_dict({"name": name, "objective": {}, "params": {"x": {"type": "float", "low": 0, "high": 1}}})
+
+    def drive(name: str) -> None:  # a study is made and driven in its own thread (its journal is)
+        Study(space(name), "random", budget=20, objective=_slow, run_dir=tmp_path / name, plots=False).run()
+
+    threads = [threading.Thread(target=drive, args=(n,)) for n in ("a", "b")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for name, other in (("a", "b"), ("b", "a")):
+        log = (tmp_path / name / "run.log").read_text()
+        assert f"study {name} with random" in log and f"study {other} with" not in log
+        assert len(re.findall(r"INFO    trial \d+ ok", log)) == 20

@@ -38,6 +38,7 @@ __all__ = [
     "duration",
     "heartbeat_text",
     "run_log",
+    "run_log_key",
     "stage",
 ]
 
@@ -138,6 +139,25 @@ def console_level() -> int:
 
 # ------------------------------------------------------------------ run.log
 _open: dict[str, list[Any]] = {}  # resolved path -> [handler, openings]
+_saved_level: list[int] = []  # the logger's level before the first run.log was opened
+
+
+class _OwnLines(logging.Filter):
+    """A run.log's filter: a record that names a run.log (``extra={"run_log": key}``) goes
+    to that one only."""
+
+    def __init__(self, key: str):
+        super().__init__()
+        self.key = key
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return getattr(record, "run_log", self.key) == self.key
+
+
+def run_log_key(run_dir: str | Path) -> str:
+    """The key of a run folder's run.log: a record with ``extra={"run_log": key}`` goes to
+    that file only (records without one go to every run.log open)."""
+    return str((Path(run_dir) / RUN_LOG).resolve())
 
 
 @contextmanager
@@ -145,39 +165,45 @@ def run_log(run_dir: str | Path | None) -> Iterator[Path | None]:
     """``run_dir/run.log`` written through the ``vprsearch`` logger while the block runs.
 
     Appends (a resume continues the file); INFO, or DEBUG when the logger is at DEBUG.
-    While the block runs the logger passes INFO at least (it is put back after), so the
-    file gets its lines even where the console shows only warnings. ``None``: nothing.
+    While any run.log is open the logger passes INFO at least (put back when the last
+    closes), so the file gets its lines even where the console shows only warnings.
+    ``None``: nothing.
     """
     if run_dir is None:
         yield None
         return
     path = Path(run_dir) / RUN_LOG
-    key = str(path.resolve())
+    key = run_log_key(run_dir)
     logger = logging.getLogger(LOGGER)
     entry = _open.get(key)
-    old_level = logger.level
+    if not _open:  # the first run.log open: the logger to INFO at least, put back by the last
+        _saved_level[:] = [logger.level]
+        if logger.getEffectiveLevel() > logging.INFO:
+            logger.setLevel(logging.INFO)
     if entry is None:
         path.parent.mkdir(parents=True, exist_ok=True)
         handler = logging.FileHandler(path, mode="a", encoding="utf-8")
         handler.setLevel(logging.DEBUG if logger.getEffectiveLevel() <= logging.DEBUG else logging.INFO)
         handler.setFormatter(logging.Formatter(_FILE_FORMAT))
+        # a study's own lines carry the key of its run.log: two studies driven at once in
+        # one process (threads) do not write into each other's files
+        handler.addFilter(_OwnLines(key))
         entry = _open[key] = [handler, 0]
         logger.addHandler(handler)
         warnings_logger = logging.getLogger("py.warnings")
         warnings_logger.addHandler(handler)
     entry[1] += 1
-    if logger.getEffectiveLevel() > logging.INFO:
-        logger.setLevel(logging.INFO)
     try:
         yield path
     finally:
-        logger.setLevel(old_level)
         entry[1] -= 1
         if entry[1] == 0:
             del _open[key]
             logger.removeHandler(entry[0])
             logging.getLogger("py.warnings").removeHandler(entry[0])
             entry[0].close()
+            if not _open and _saved_level:
+                logger.setLevel(_saved_level.pop())
 
 
 STAGE_DELAY = 5.0  # s: a step shorter than this says nothing (a bad flag stays a one-line error)

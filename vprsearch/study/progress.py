@@ -33,7 +33,7 @@ import time
 from collections.abc import Collection
 from typing import TYPE_CHECKING, Any
 
-from ..logs import PROGRESS_LOGGER, duration, heartbeat_text, run_log, set_bar_active
+from ..logs import PROGRESS_LOGGER, duration, heartbeat_text, run_log, run_log_key, set_bar_active
 from .trial import Trial
 
 if TYPE_CHECKING:
@@ -54,7 +54,11 @@ class Progress:
 
     def __init__(self, study: Study, bar: bool, lines: bool, console: bool):
         self.study = study
-        self.lines, self._console = lines, {"console": console}
+        self.lines = lines
+        # what each line carries: shown on the console or not; the run.log it belongs to
+        self._console: dict[str, Any] = {"console": console}
+        if study.run_dir is not None:
+            self._console["run_log"] = run_log_key(study.run_dir)
         self._run_log = run_log(study.run_dir)
         self._run_log.__enter__()
         # best and failed count kept up to date trial by trial (a recount per trial
@@ -275,7 +279,7 @@ class Progress:
                 best,
                 duration(time.monotonic() - self._t0),
                 stop,
-                extra={"console": s.progress is False},  # a replay's line; a run prints its summary
+                extra={**self._console, "console": s.progress is False},  # a replay's line; a run prints its summary
             )
         finally:
             self._run_log.__exit__(None, None, None)
