@@ -68,16 +68,21 @@ nav:
       - Search spaces: guide/search-spaces.md
       - Optimizers: guide/optimizers.md
       - The run folder: guide/run-folder.md
+      - Watching a run: guide/watching.md
+      - Limits and checks: guide/limits.md
+      - The HTML report and trials table: guide/report.md
       - Parallel trials, clusters and GPUs: guide/parallel.md
       - Multi-fidelity: guide/fidelity.md
       - Compare and replay: guide/compare.md
       - Export and evaluate: guide/export.md
       - Models and metrics: guide/models.md
       - Data: guide/data.md
+      - Integrations (Optuna, Ray Tune, MLflow): guide/integrations.md
   - Benchmarks:
       - Overview: benchmarks/index.md
       - The main job: benchmarks/main-job.md
       - Which optimizer wins (replay tables): benchmarks/replay-tables.md
+      - Surrogate benchmark (continuous): benchmarks/surrogate.md
       - Optimizers on benchmark functions: benchmarks/functions.md
       - Models: benchmarks/models.md
       - Data: benchmarks/data.md
