@@ -51,7 +51,7 @@ def test_readme_is_short() -> None:
 def test_readme_keeps_the_ci_install_and_test_line() -> None:
     """``.ci/run`` runs the README's install and test command: both must say the same."""
     ci = (ROOT / ".ci" / "run").read_text()
-    line = next(ln for ln in ci.splitlines() if "pip install" in ln).strip()
+    line = next(ln for ln in ci.splitlines() if "pip install torch==" in ln).strip()
     assert line in README.read_text()
     assert 'pip install torch==2.13.0 -e ".[test]"' in line and "python -m pytest -q" in line
 
