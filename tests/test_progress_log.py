@@ -168,6 +168,18 @@ def test_a_multi_fidelity_run_counts_its_budget_in_epochs(tmp_path, caplog):
     assert last and int(last.group(1)) == study.n_evaluations and int(last.group(3)) == study._epoch_budget
 
 
+def test_the_bar_of_a_multi_fidelity_run_counts_epochs_and_no_pruned_trial_as_failed(capsys):
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from fidelity_objectives import curve
+    from test_fidelity_live import space
+
+    Study(space("asha"), "random", budget=6, objective=curve, plots=False, progress=True).run()
+    last = capsys.readouterr().err.replace("\r", "\n").strip().splitlines()[-1]
+    assert "54/54" in last and "epoch" in last and "failed=0" in last  # was 21/6 trials, failed=23
+
+
 def _slow(params, seed=0):
     import time
 

@@ -66,7 +66,7 @@ class Progress:
         self.best = study.best
         self._best_key: tuple | None = None
         self._plain = not (study.score_key == "bcr" and study.space.direction == "maximize")
-        self.failed = sum(t.status != "ok" for t in study.trials.values())
+        self.failed = sum(_failed(t) for t in study.trials.values())
         self._t0 = self._last_line = self._drawn = time.monotonic()
         self._p0 = self._fraction()
         self._tokens = float(LINE_BURST)
@@ -89,11 +89,13 @@ class Progress:
     def _make_bar(self) -> Any:
         from tqdm import tqdm
 
+        s: Any = self.study
         set_bar_active(True)
+        fidelity = s.fidelity is not None  # a multi-fidelity budget is in epochs
         return tqdm(
-            total=self.study.budget,
-            initial=self.study.n_evaluations,
-            unit="trial",
+            total=s._epoch_budget if fidelity else s.budget,
+            initial=min(s._epochs_started, s._epoch_budget) if fidelity else s.n_evaluations,
+            unit="epoch" if fidelity else "trial",
             dynamic_ncols=True,
             file=sys.stderr,
             leave=True,
@@ -102,13 +104,16 @@ class Progress:
     # ------------------------------------------------------------ per trial
     def update(self, trial: Trial, running: int | Collection[Any]) -> None:
         """Count a finished trial (a repeat adds nothing to done), redraw, write its line."""
-        self.failed += trial.status != "ok"
+        self.failed += _failed(trial)
         if trial.status == "ok" and trial.repeat_of is None and trial.value is not None:
             self._new_best(trial)
         if not isinstance(running, int):
             self._since.pop(trial.number, None)
         if self.bar is not None:
-            self.bar.update(1 if trial.repeat_of is None else 0)
+            if self.study.fidelity is not None:  # epochs started so far, as the lines count them
+                self.bar.update(max(0, min(self.study._epochs_started, self.bar.total) - self.bar.n))
+            else:
+                self.bar.update(1 if trial.repeat_of is None else 0)
             self.refresh(running)
         if self.lines:
             self._trial_line(trial, running)
@@ -283,3 +288,9 @@ class Progress:
             )
         finally:
             self._run_log.__exit__(None, None, None)
+
+
+def _failed(t: Trial) -> bool:
+    """A trial the bar counts as failed: failed or timed out (pruned is a scheduler's
+    decision, a repeat is its original's), as the summary counts them."""
+    return t.repeat_of is None and t.status not in ("ok", "pruned")
