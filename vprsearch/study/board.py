@@ -159,9 +159,10 @@ class RunBoard:
             if now - self._board_last < 1.0:
                 return
             # cost ~ fixed + per trial: scaled from the last one with the first
-            # BOARD_FIXED_TRIALS counted as fixed cost (a 1-trial rewrite is all fixed)
-            grow = (len(self.trials) + BOARD_FIXED_TRIALS) / (self._board_trials + BOARD_FIXED_TRIALS)
-            if self._board_spent + self._board_cost * grow > BOARD_SHARE * (now - self._board_since):
+            # BOARD_FIXED_TRIALS counted as fixed cost (a 1-trial rewrite is all fixed); at
+            # least the measured cost per trial, so a resumed large run does not begin with
+            # a rewrite of all its trials before it has run any time at all
+            if self._board_spent + self._board_estimate() > BOARD_SHARE * (now - self._board_since):
                 return
         self.write_leaderboard()
         self._board_last = time.monotonic()

@@ -30,6 +30,7 @@ from typing import Any
 
 from ..journal import JournalError
 from ..journal.files import sqlite_problem
+from ..params import FloatParam
 from ..space import Space
 from ..status import FINISHED, TrialStatus
 
@@ -37,6 +38,9 @@ __all__ = ["check_journal", "number_ranges"]
 
 _STATUSES = frozenset((*FINISHED, TrialStatus.RUNNING.value, TrialStatus.ASKED.value))
 _COLUMNS = "number, params, x, seed, status, value, loss, metrics, attempts, repeat_of"
+# params, x and metrics as one JSON array a row, built by SQLite: one json.loads per row
+# (as Journal.trials reads them); a row whose array does not parse is decoded field by field
+_BLOB = "'[' || params || ',' || x || ',' || COALESCE(NULLIF(metrics, ''), '{}') || ']'"
 
 
 def number_ranges(numbers: list[int]) -> str:
@@ -70,7 +74,7 @@ def check_journal(path: str | Path, space: Space) -> None:
             problems = [r[0] for r in db.execute("PRAGMA quick_check(5)")]
             if problems != ["ok"]:
                 raise JournalError(sqlite_problem(path, sqlite3.DatabaseError("malformed: " + "; ".join(problems))))
-            rows = db.execute(f"SELECT {_COLUMNS} FROM trials ORDER BY number").fetchall()
+            rows = db.execute(f"SELECT {_COLUMNS}, {_BLOB} FROM trials ORDER BY number").fetchall()
             state = db.execute("SELECT n_told, state FROM states ORDER BY n_told DESC LIMIT 1").fetchone()
         finally:
             db.close()
@@ -126,28 +130,49 @@ class _RowCheck:
         self.path, self.space = path, space
         self.names = space.names
         self.name_set = set(space.names)
-        self.params = [space[n] for n in space.names]
+        # each parameter's membership test; floats inlined (10^6 calls at 10^5 trials)
+        self.checks = [
+            (n, _float_check(space[n]) if isinstance(space[n], FloatParam) else space[n].contains) for n in space.names
+        ]
 
     def __call__(self, row: tuple) -> None:
-        number, params, x, seed, status, value, loss, metrics, attempts, repeat_of = row
-        problem = self._problem(number, params, x, seed, status, value, loss, metrics, attempts, repeat_of)
+        number, params, x, seed, status, value, loss, metrics, attempts, repeat_of, blob = row
+        decoded = _loads(blob)
+        if isinstance(decoded, list) and len(decoded) == 3:
+            p, u, m = decoded
+        else:  # one of the three is not JSON: find which
+            p, u, m = _loads(params), _loads(x), (_loads(metrics) if metrics not in (None, "") else {})
+        problem = self._problem(number, params, x, seed, status, value, loss, metrics, attempts, repeat_of, p, u, m)
         if problem:
             raise _damaged(self.path, f"trial {number}: {problem}")
 
-    def _problem(self, number, params, x, seed, status, value, loss, metrics, attempts, repeat_of) -> str | None:  # noqa: ANN001
+    def _problem(  # noqa: PLR0911 - one return per kind of damage
+        self,
+        number: int,
+        params: Any,
+        x: Any,
+        seed: Any,
+        status: Any,
+        value: Any,
+        loss: Any,
+        metrics: Any,
+        attempts: Any,
+        repeat_of: Any,
+        p: Any,
+        u: Any,
+        m: Any,
+    ) -> str | None:
         if status not in _STATUSES:
             return f"status {status!r} is not one of {sorted(_STATUSES)}"
-        p = _loads(params)
         if not isinstance(p, dict):
             return f"params {str(params)[:60]!r} is not a JSON object"
         if p.keys() != self.name_set:
             missing, unknown = sorted(self.name_set - p.keys()), sorted(p.keys() - self.name_set)
             return f"params {str(params)[:60]} do not match the run's space (missing {missing}, unknown {unknown})"
-        for prm in self.params:
-            if not prm.contains(p[prm.name]):
-                return f"params[{prm.name!r}] = {p[prm.name]!r:.40} is not a value the run's space allows"
-        u = _loads(x)
-        if not (isinstance(u, list) and len(u) == len(self.names) and all(_unit(v) for v in u)):
+        for name, contains in self.checks:
+            if not contains(p[name]):
+                return f"params[{name!r}] = {p[name]!r:.40} is not a value the run's space allows"
+        if not (isinstance(u, list) and len(u) == len(self.names) and _unit_point(u)):
             return f"x {str(x)[:60]} is not a point of [0, 1]^{len(self.names)}"
         for key, v in (("value", value), ("loss", loss)):
             if not _number(v):
@@ -156,7 +181,6 @@ class _RowCheck:
             return "status ok without a value"
         if type(seed) is not int or type(attempts) is not int or attempts < 0:
             return f"seed {seed!r:.30} and attempts {attempts!r:.30} must be integers"
-        m = _loads(metrics) if metrics not in (None, "") else {}
         if not isinstance(m, dict):
             return f"metrics {str(metrics)[:60]!r} is not a JSON object"
         if repeat_of is not None and not (type(repeat_of) is int and 0 <= repeat_of < number):
@@ -174,5 +198,14 @@ def _loads(text: Any) -> Any:
         return _BAD
 
 
-def _unit(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0
+def _unit_point(u: list) -> bool:
+    """Every coordinate a number in [0, 1] (type test, min and max at C speed)."""
+    return bool(u) and set(map(type, u)) <= _NUMBER_TYPES and min(u) >= 0.0 and max(u) <= 1.0
+
+
+_NUMBER_TYPES = {float, int}
+
+
+def _float_check(prm: FloatParam) -> Any:
+    lo, hi = prm.low, prm.high
+    return lambda v: (type(v) is float or type(v) is int) and lo <= v <= hi
