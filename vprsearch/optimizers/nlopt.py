@@ -207,7 +207,8 @@ class NloptOptimizer(BridgedOptimizer):
 
     def _finished_reason(self) -> str:
         code = self.nlopt_result
-        return f"finished on its own (nlopt result {_RESULTS.get(code, code)})"
+        name = "unknown" if code is None else _RESULTS.get(code, str(code))
+        return f"finished on its own (nlopt result {name})"
 
     @property
     def nlopt_result(self) -> int | None:

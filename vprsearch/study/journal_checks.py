@@ -44,16 +44,14 @@ _BLOB = "'[' || params || ',' || x || ',' || COALESCE(NULLIF(metrics, ''), '{}')
 
 
 def number_ranges(numbers: list[int]) -> str:
-    """``[3, 4, 5, 9]`` -> ``'3-5, 9'`` (at most 8 ranges, then a count)."""
-    out: list[str] = []
-    start = prev = None
-    for n in [*numbers, None]:
-        if start is not None and (n is None or n != prev + 1):
-            out.append(str(start) if start == prev else f"{start}-{prev}")
-            start = None
-        if n is not None and start is None:
-            start = n
-        prev = n
+    """``[3, 4, 5, 9]`` -> ``'3-5, 9'`` (sorted input; at most 8 ranges, then a count)."""
+    spans: list[list[int]] = []
+    for n in numbers:
+        if spans and n == spans[-1][1] + 1:
+            spans[-1][1] = n
+        else:
+            spans.append([n, n])
+    out = [str(a) if a == b else f"{a}-{b}" for a, b in spans]
     return ", ".join(out[:8]) + (f" and {len(out) - 8} more ranges" if len(out) > 8 else "")
 
 
@@ -131,9 +129,7 @@ class _RowCheck:
         self.names = space.names
         self.name_set = set(space.names)
         # each parameter's membership test; floats inlined (10^6 calls at 10^5 trials)
-        self.checks = [
-            (n, _float_check(space[n]) if isinstance(space[n], FloatParam) else space[n].contains) for n in space.names
-        ]
+        self.checks = [(n, _membership(space[n])) for n in space.names]
 
     def __call__(self, row: tuple) -> None:
         number, params, x, seed, status, value, loss, metrics, attempts, repeat_of, blob = row
@@ -206,6 +202,9 @@ def _unit_point(u: list) -> bool:
 _NUMBER_TYPES = {float, int}
 
 
-def _float_check(prm: FloatParam) -> Any:
+def _membership(prm: Any) -> Any:
+    """``prm.contains``, with a float parameter's test inlined (bool excluded, as there)."""
+    if not isinstance(prm, FloatParam):
+        return prm.contains
     lo, hi = prm.low, prm.high
     return lambda v: (type(v) is float or type(v) is int) and lo <= v <= hi
