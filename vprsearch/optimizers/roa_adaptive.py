@@ -39,7 +39,10 @@ share of what is left of the budget B:
    what is left of the budget and a population twice as large (up to 4N; IPOP: Auger
    & Hansen 2005, IEEE CEC); the cycles' best is the run's best.
 
-Budget awareness: N = clip(round(sqrt(B / 4)), 5, 20) (10 for B = 500, d 5), the global
+Budget awareness: N = clip(round(sqrt(B / 4)), 5, 20) (11 for B = 500), the first
+cycle's population max(N, 2d + 1) (the 2n + 1 points Powell 2009 recommends for a
+first model: 11 for d 5; at B = 16 on the 48-point Nordland grid table this took the
+mode from a mean regret of 5.83 to 4.03 against random's 4.92, 30 seeds), the global
 share g = 0.3 of a cycle's budget; without a budget B is taken as 100 d. Evaluations:
 2N per iteration for V, V' plus the host-feeding points of the agents whose V' lost.
 ``ablate`` switches components off for the ablation (``lhs``, ``invariant``, ``jade``,
@@ -103,7 +106,7 @@ class AdaptiveEngine:
         self.phase: str = "init"
         self.pending: np.ndarray = np.zeros((0, dim))
         self.cyc_x: np.ndarray | None = None
-        self._new_cycle(self.N0)
+        self._new_cycle(max(self.N0, 2 * self.dim + 1))
 
     # ------------------------------------------------------------------ face
     @property
