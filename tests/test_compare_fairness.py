@@ -48,6 +48,8 @@ def test_unequal_budgets_repeated_seeds_and_free_repeats_warn_on_stderr(tmp_path
     assert b["budget"] == 4 and b["evaluations"] == {"median": 3.5, "min": 3, "max": 4, "values": [3, 4]}
     md = (out / "comparison.md").read_text()
     assert "| B | 2 | 3.5 (3–4) / 4 |" in md
+    page = (out / "comparison.html").read_text()  # the warnings come first on the page too
+    assert page.index("unequal budgets") < page.index("<h2>Optimizers</h2>")
 
 
 def test_a_single_run_warns(tmp_path, capsys):

@@ -48,6 +48,8 @@ def test_steps_sets_the_sampler_and_bad_steps_are_one_line(tmp_path, capsys):
     for o in rep["optimizers"]:
         assert o["evaluations"]["min"] == o["evaluations"]["max"] == 5
     assert "5 (5–5) / 5" in (out / "replay.md").read_text()
+    page = (out / "replay.html").read_text()  # the HTML page beside the JSON, with the same figures
+    assert page.startswith("<!DOCTYPE html>") and "random" in page and "grid" in page
     capsys.readouterr()
     assert main([*base, "--out", str(tmp_path / "d"), "--steps", "5"]) == 2
     err = capsys.readouterr().err.strip()

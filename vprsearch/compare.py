@@ -48,6 +48,7 @@ import datetime as _dt
 import json
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from .bayes import SamplerSettings
@@ -168,16 +169,20 @@ def compare_main(
     steps: int = 3000,
     burn: int | None = None,
     walkers: int = 32,
+    page: Callable[[dict, Path], object] | None = None,
 ) -> int:
     """CLI entry: compare, write the report, print the tables (or the JSON) to stdout.
 
-    ``burn`` default: a third of ``steps`` (1000 of the default 3000)."""
+    ``burn`` default: a third of ``steps`` (1000 of the default 3000). ``page(cmp, path)``,
+    when given, writes the HTML page ``comparison.html`` too (the CLI passes the report's)."""
     sampler = SamplerSettings(walkers=walkers, steps=steps, burn=steps // 3 if burn is None else burn, seed=seed)
     cmp, _ = compare_runs(list(run_dirs), target=target, rope=rope, sampler=sampler)
     if out is None:
         out = str(default_out(run_dirs))
     try:
         path = write_report(cmp, out)
+        if page is not None:
+            page(cmp, Path(path) / "comparison.html")
     except OSError as e:
         raise ValueError(
             f"cannot write the comparison to {out}: {e.strerror or e}; choose a folder with --out"

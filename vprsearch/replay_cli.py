@@ -17,6 +17,7 @@ from .bayes import SamplerSettings
 from .replay import _specs, check_specs, parse_pair, run_replay
 from .replay_build import export_table, load_table
 from .replay_report import replay_report, to_markdown
+from .report import write_comparison_page
 
 __all__ = ["fidelity_replay_main", "load_curve_table", "replay_main", "table_main"]
 
@@ -192,13 +193,15 @@ def _epoch_bounds(epochs: int, min_epochs: int | None, max_epochs: int | None) -
 
 
 def _write_report(outp: Path, stem: str, rep: dict, markdown: Callable[[dict], str]) -> tuple[str, str]:
-    """Write ``<outp>/<stem>.json`` (strict JSON), then ``<stem>.md`` (``markdown(rep)``);
-    return both texts."""
+    """Write ``<outp>/<stem>.json`` (strict JSON), then ``<stem>.md`` (``markdown(rep)``) and
+    ``<stem>.html`` (the self-contained page of :func:`vprsearch.report.render_comparison`);
+    return the JSON and Markdown texts."""
     outp.mkdir(parents=True, exist_ok=True)
     text = json.dumps(rep, indent=1, allow_nan=False)
     (outp / f"{stem}.json").write_text(text + "\n")
     md = markdown(rep)
     (outp / f"{stem}.md").write_text(md)
+    write_comparison_page(rep, outp / f"{stem}.html")
     return text, md
 
 

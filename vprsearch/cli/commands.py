@@ -83,10 +83,18 @@ def _cmd_spaces(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from ..compare import compare_main
+    from ..report import write_comparison_page
 
     return _value_errors(
         lambda: compare_main(
-            args.run_dirs, args.out, args.target, args.rope, args.json, seed=args.seed, steps=args.steps
+            args.run_dirs,
+            args.out,
+            args.target,
+            args.rope,
+            args.json,
+            seed=args.seed,
+            steps=args.steps,
+            page=write_comparison_page,
         )
     )
 

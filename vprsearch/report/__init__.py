@@ -23,7 +23,15 @@ from .collect import RunPage, collect_run
 from .comparison import render_comparison
 from .run_page import render_run as _render_page
 
-__all__ = ["REPORT_FILE", "RunPage", "collect_run", "render_run", "render_comparison", "write_report"]
+__all__ = [
+    "REPORT_FILE",
+    "RunPage",
+    "collect_run",
+    "render_comparison",
+    "render_run",
+    "write_comparison_page",
+    "write_report",
+]
 
 REPORT_FILE = "report.html"
 
@@ -40,3 +48,8 @@ def write_report(run_dir: str | Path, board: dict | None = None, out: str | Path
     """Write the run's page to ``out`` (default ``<run_dir>/report.html``), atomically; return its path."""
     target = Path(out) if out is not None else Path(run_dir) / REPORT_FILE
     return atomic_write_text(target, render_run(run_dir, board))
+
+
+def write_comparison_page(report: dict, out: str | Path) -> Path:
+    """Write a comparison's or replay's report dict (the JSON its command writes) as one page, atomically."""
+    return atomic_write_text(Path(out), render_comparison(report))
