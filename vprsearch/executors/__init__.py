@@ -54,7 +54,8 @@ submitting. :meth:`Executor.wait` with nothing in flight returns ``[]`` at once.
 
 The package's modules: :mod:`~vprsearch.executors.base` (the interface, the
 outcome, the errors), :mod:`~vprsearch.executors.serial`,
-:mod:`~vprsearch.executors.process` and :mod:`~vprsearch.executors.dask`; and
+:mod:`~vprsearch.executors.process`, :mod:`~vprsearch.executors.dask` and
+:mod:`~vprsearch.executors.dask_probe` (the scheduler probe); and
 :func:`make_executor` here. Nothing here imports torch (the driver stays light);
 dask is imported only by the dask executor, when one is made.
 """
@@ -73,7 +74,8 @@ from .base import (
     TaskOutcome,
     format_exception,
 )
-from .dask import DaskExecutor, probe_scheduler
+from .dask import DaskExecutor
+from .dask_probe import probe_scheduler
 from .process import ProcessExecutor
 from .serial import SerialExecutor
 

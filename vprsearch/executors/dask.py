@@ -1,4 +1,4 @@
-"""The ``dask`` executor: tasks on a Dask cluster, and the scheduler probe.
+"""The ``dask`` executor: tasks on a Dask cluster (the scheduler probe: :mod:`.dask_probe`).
 
 An existing scheduler (``tcp://HOST:PORT``) or a private ``LocalCluster`` on
 127.0.0.1; see :mod:`vprsearch.executors` for what Dask can and cannot do about a
@@ -13,8 +13,8 @@ start one worker per GPU, each seeing only its GPU::
 
 (a scheduler none of whose workers has a GPU resource is refused, since the tasks
 would wait for ever). The private cluster of a CUDA run gets one worker per entry
-of ``worker_env`` (its ``CUDA_VISIBLE_DEVICES``), each with one GPU resource. ``dask`` and ``distributed`` are imported only here, and
-only when an executor is made or a scheduler probed.
+of ``worker_env`` (its ``CUDA_VISIBLE_DEVICES``), each with one GPU resource. ``dask`` and ``distributed`` are imported only here and in
+:mod:`.dask_probe`, and only when an executor is made or a scheduler probed.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
-import threading
 import time
 import uuid
 from collections.abc import Callable, Mapping, Sequence
@@ -40,7 +39,7 @@ from .base import (
     timeout_reason,
 )
 
-__all__ = ["DaskExecutor", "probe_scheduler"]
+__all__ = ["DaskExecutor"]
 
 _DASK_CONNECT_TIMEOUT = 10.0
 NO_WORKER_TIMEOUT = 60.0  # s with tasks in flight and no live worker before the run is stopped
@@ -358,44 +357,3 @@ def _quiet_reconnect(record: logging.LogRecord) -> bool:
         return False
     exc = record.exc_info[1] if record.exc_info else None
     return not isinstance(exc, asyncio.CancelledError)
-
-
-def probe_scheduler(address: str, timeout: float = _DASK_CONNECT_TIMEOUT) -> None:
-    """Check that ``address`` is a Dask scheduler that answers within ``timeout`` seconds.
-
-    Raises :class:`ExecutorError` (one line) otherwise. Something else listening
-    there (an HTTP server, say) may make a Dask client hang or misread a reply as
-    a huge message, so the attempt runs in a daemon thread and is abandoned at
-    the overall limit, whatever the client does.
-    """
-    if not isinstance(address, str) or "://" not in address:
-        raise ExecutorError(f"--scheduler {address!r}: expected an address like tcp://HOST:PORT")
-    outcome: list[BaseException | None] = []
-
-    def connect() -> None:
-        try:
-            from distributed import Client
-
-            client = Client(address, timeout=timeout, set_as_default=False)
-            try:
-                client.scheduler_info()  # a real answer from the scheduler itself
-            finally:
-                client.close()
-            outcome.append(None)
-        except BaseException as exc:  # noqa: BLE001 - MemoryError on a garbled reply too
-            outcome.append(exc)
-
-    thread = threading.Thread(target=connect, name="vprsearch-probe-scheduler", daemon=True)
-    thread.start()
-    thread.join(timeout + 2.0)
-    if not outcome:
-        raise ExecutorError(
-            f"cannot reach Dask scheduler at {address}: no Dask answer within "
-            f"{timeout:g} s (is it a Dask scheduler address?)"
-        )
-    if outcome[0] is not None:
-        exc = outcome[0]
-        msg = " ".join(str(exc).split())[:300] or type(exc).__name__
-        raise ExecutorError(
-            f"cannot reach Dask scheduler at {address}: {type(exc).__name__}: {msg} (is it a Dask scheduler address?)"
-        )
