@@ -164,3 +164,23 @@ def test_number_ranges():
     assert number_ranges([3, 4, 5, 9]) == "3-5, 9"
     assert number_ranges([1]) == "1"
     assert number_ranges(list(range(0, 40, 2))).endswith("and 12 more ranges")
+
+
+def test_a_journal_damaged_at_run_time_is_told_as_damage_not_a_full_disk(tmp_path, capsys, monkeypatch):
+    import vprsearch.journal as journal
+
+    real = journal.Journal.record_finish
+    calls = {"n": 0}
+
+    def record_finish(self, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise sqlite3.DatabaseError("database disk image is malformed")
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(journal.Journal, "record_finish", record_finish)
+    argv = ["run", "--space", bad.sphere(tmp_path), "--optimizer", "random", "--budget", "8"]
+    assert main([*argv, "--run-dir", str(tmp_path / "run"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Traceback" not in err
+    assert "the journal is damaged" in err and "free space" not in err and "(the run stopped)" in err

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..journal.files import is_damage, sqlite_problem
 from ..logs import LOGGER, console_level
 from .common import UsageError, _os_message, _remove_if_empty
 from .plan import _RunPlan
@@ -138,6 +139,8 @@ def _open_study(
     except (OptimizerError, ValueError, StudyError, OSError, sqlite3.Error) as e:
         if created:
             _remove_if_empty(run_dir)
+        if isinstance(e, sqlite3.Error) and is_damage(e):  # damage, never told as a full disk
+            raise UsageError(sqlite_problem(run_dir / "journal.sqlite", e)) from None
         if isinstance(e, (OSError, sqlite3.Error)):
             raise UsageError(
                 f"run folder {run_dir}: {_os_message(e)}; check that it is writable and has free space"
@@ -188,13 +191,22 @@ def _run_study(study: Any, run_dir: Path) -> int:
         return 143 if isinstance(e, _Terminated) else 130
     except StudyError as e:
         raise UsageError(str(e)) from None
-    except (OSError, sqlite3.Error) as e:
-        raise UsageError(
-            f"run folder {run_dir}: {_os_message(e)}; every finished trial is in "
-            f"the journal: free space (or fix permissions), then resume with "
-            f"--resume {run_dir}"
-        ) from None
+    except sqlite3.Error as e:
+        if not is_damage(e):
+            raise UsageError(_full_disk_line(e, run_dir)) from None
+        raise UsageError(f"{sqlite_problem(run_dir / 'journal.sqlite', e)} (the run stopped)") from None
+    except OSError as e:
+        raise UsageError(_full_disk_line(e, run_dir)) from None
     return _report_run(study, best, run_dir)
+
+
+def _full_disk_line(e: BaseException, run_dir: Path) -> str:
+    """A write that failed at run time (a full disk, a permission): what to do, and that nothing is lost."""
+    return (
+        f"run folder {run_dir}: {_os_message(e)}; every finished trial is in "
+        f"the journal: free space (or fix permissions), then resume with "
+        f"--resume {run_dir}"
+    )
 
 
 def _report_run(study: Any, best: Any, run_dir: Path) -> int:

@@ -26,6 +26,7 @@ __all__ = [
     "TRIAL_ROW_COLUMNS",
     "JournalError",
     "check_tables",
+    "is_damage",
     "read_meta",
     "sqlite_problem",
 ]
@@ -75,6 +76,13 @@ _NO_SPACE = {13: "SQLITE_FULL"}
 _IO = {10: "SQLITE_IOERR"}
 
 
+def is_damage(e: BaseException) -> bool:
+    """Whether an SQLite error says the file is damaged (not full, not unwritable)."""
+    code = getattr(e, "sqlite_errorcode", None)
+    text = str(e)
+    return (code is not None and code & 0xFF in _DAMAGED) or "malformed" in text or "not a database" in text
+
+
 def sqlite_problem(path: Path, e: BaseException) -> str:
     """One line for an SQLite error on the journal at ``path``, saying what the user can do.
 
@@ -84,7 +92,7 @@ def sqlite_problem(path: Path, e: BaseException) -> str:
     code = getattr(e, "sqlite_errorcode", None)
     primary = None if code is None else code & 0xFF
     text = " ".join(str(e).split()) or type(e).__name__
-    if primary in _DAMAGED or "malformed" in text or "not a database" in text:
+    if is_damage(e):
         return (
             f"{path}: the journal is damaged ({text}); it cannot be trusted: start a new run, or "
             f"recover its rows with `sqlite3 {path} .recover` into a copy"
