@@ -30,6 +30,11 @@ one transaction: a crash leaves the journal at a consistent point. In batch mode
 trials: a kill loses at most the records of that batch (never half a record), and
 the journal is still one the resume logic reads as before.
 
+The driver's lease (:mod:`.lease`, ``meta.driver``: pid, start time, token) is
+checked inside every commit; a journal deleted, replaced or taken over rolls the batch
+back and raises :class:`~.lease.LeaseLost`. SQLite errors become one line saying what
+they are (:func:`~.files.sqlite_problem`: damage, a full disk, an I/O error).
+
 Meta values keep their key order (no ``sort_keys``): the space's parameter order
 is what maps the optimizer's unit-cube dimensions to parameters. Opening an
 existing journal (or :func:`read_meta`) first checks that the file is a vprsearch

@@ -23,9 +23,13 @@ run on an executor (``serial``, ``process`` or ``dask``). The framework minimise
   journal keeps the space's parameter order and :func:`run_space` gives back exactly
   the space a run started with (the order maps cube dimensions to parameters). A
   resume may raise the budget (never lower it).
-* **One driver per run folder.** The driver holds an exclusive ``flock`` on
-  ``<run_dir>/driver.lock`` (which holds its pid) from the moment it opens the
-  folder until :meth:`Study.run` ends; a second driver is refused with that pid.
+* **One driver per run folder.** The driver holds an exclusive ``flock`` on the
+  run folder itself from the moment it opens it until :meth:`Study.run` ends, and a
+  lease in the journal that every commit checks (:mod:`~vprsearch.study.lock`); a
+  second driver is refused with the holder's pid, deleting ``driver.lock`` (the pid,
+  for people) changes nothing, and a driver whose journal is taken from under it
+  stops without writing more. A resume checks the journal before it trusts it
+  (:mod:`~vprsearch.study.journal_checks`).
 
 The package's modules, one job each:
 

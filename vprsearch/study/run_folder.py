@@ -2,9 +2,11 @@
 
 :class:`RunFolder` is the half of :class:`~vprsearch.study.Study` that owns
 ``run_dir`` (the loop, :mod:`vprsearch.study.loop`, is the other half): it opens
-the folder once, takes ``driver.lock``, creates or resumes the journal (the resume
-checks live here and only here: the space, optimizer and seed must match, the budget
-may only go up), keeps the packed models of the best ``keep_models`` trials and
+the folder once, takes its lock (:mod:`.lock`: a ``flock`` of the folder, a lease in
+the journal), creates or resumes the journal (the resume checks live here and only
+here: the space, optimizer and seed must match, the budget may only go up, the
+journal is checked by :mod:`.journal_checks` and the optimizer state loaded before
+anything is written), keeps the packed models of the best ``keep_models`` trials and
 writes ``leaderboard.json``, then runs the finish hooks (:mod:`.hooks`: the plots).
 The rules that hold before the folder is opened (the resume check, the run's space)
 are in :mod:`.resume`. The layout of a run folder is in docs/architecture.md, section 4.
