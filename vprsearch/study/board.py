@@ -159,16 +159,23 @@ class RunBoard:
             if now - self._board_last < 1.0:
                 return
             # cost ~ fixed + per trial: scaled from the last one with the first
-            # BOARD_FIXED_TRIALS counted as fixed cost (a 1-trial rewrite is all fixed); at
-            # least the measured cost per trial, so a resumed large run does not begin with
-            # a rewrite of all its trials before it has run any time at all
-            if self._board_spent + self._board_estimate() > BOARD_SHARE * (now - self._board_since):
+            # BOARD_FIXED_TRIALS counted as fixed cost (a 1-trial rewrite is all fixed)
+            grow = (len(self.trials) + BOARD_FIXED_TRIALS) / (self._board_trials + BOARD_FIXED_TRIALS)
+            if self._board_spent + self._board_cost * grow > BOARD_SHARE * (now - self._board_since):
                 return
         self.write_leaderboard()
         self._board_last = time.monotonic()
         self._board_cost = self._board_last - now
         self._board_trials = len(self.trials)
         self._board_spent += self._board_cost
+
+    def _board_resumed(self) -> None:
+        """After a resume: the leaderboard on disk counts as the last rewrite, at the
+        measured cost per trial, so a resumed large run does not begin with a rewrite of
+        all its trials (30 s at 10^5) before it has run for ten times that long."""
+        self._board_last = time.monotonic()
+        self._board_trials = len(self.trials)
+        self._board_cost = _BOARD_SECONDS_PER_TRIAL * len(self.trials)
 
     def _board_estimate(self) -> float:
         """Seconds a rewrite of the leaderboard would take now: the last one's cost scaled

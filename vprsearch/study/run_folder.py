@@ -149,6 +149,7 @@ class RunFolder(RunBoard):
         self._budget_from = meta["budget"] if self.budget > meta["budget"] else None
         self._budget_applied = False
         self._restore()  # refuses a state it cannot load before its first write
+        self._board_resumed()
         self.journal.claim(driver_identity())
         runtime = self._runtime_meta().get("runtime")
         if runtime != meta.get("runtime"):  # resumed elsewhere: the meta holds the latest
