@@ -59,7 +59,7 @@ def build(run: Path, trials: int) -> float:
 
 
 def load() -> str:
-    return "load %.1f" % os.getloadavg()[0]
+    return f"load {os.getloadavg()[0]:.1f}"
 
 
 def main() -> int:
