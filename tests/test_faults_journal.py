@@ -123,6 +123,7 @@ DAMAGE = {name[2:]: fn for name, fn in dict(globals()).items() if name.startswit
 def test_damaged_journal_is_refused_in_one_line_and_left_as_it_was(case, tmp_path, template, capsys):
     run = tmp_path / "run"
     shutil.copytree(template, run)
+    (run / "driver.lock").write_text("999999\n")  # another process's pid: a rewrite would show
     phrases = DAMAGE[case](run)
     before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file() and not p.name.endswith(("-shm", "-wal"))}
     code = main(["run", "--resume", str(run), "--budget", "60", "--quiet"])

@@ -77,7 +77,7 @@ class DriverLock:
         self._fd: int | None = None
 
     def acquire(self) -> DriverLock:
-        """Take the folder's lock (non-blocking) and write our pid into ``driver.lock``.
+        """Take the folder's lock (non-blocking); nothing is written (:meth:`record_pid` is).
 
         Raises :class:`StudyError` naming the holder's pid when another driver has it.
         """
@@ -92,6 +92,11 @@ class DriverLock:
                 f"--resume {self.run_dir}"
             ) from None
         self._fd = fd
+        return self
+
+    def record_pid(self) -> None:
+        """Write our pid into ``driver.lock``, once the run is ours to write (a refused
+        resume leaves the folder as it was)."""
         try:  # informational only (the lock is the folder's, the lease the journal's): never blocks
             flags = os.O_WRONLY | os.O_CREAT | os.O_NONBLOCK | os.O_NOFOLLOW
             pidfile = os.open(self.run_dir / LOCK_FILE, flags, 0o644)
@@ -103,7 +108,6 @@ class DriverLock:
                 os.close(pidfile)
         except OSError:
             pass
-        return self
 
     @property
     def held(self) -> bool:

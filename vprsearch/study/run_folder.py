@@ -136,12 +136,13 @@ class RunFolder(RunBoard):
             raise StudyError(f"{self.run_dir}: no journal.sqlite to resume")
         meta = self._read_meta(jpath) if resume else {}
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self._lock = DriverLock(self.run_dir).acquire()
+        self._lock = lock = DriverLock(self.run_dir).acquire()
         if resume:  # under the lock: no other driver changes the journal while it is read
             check_resume(self.run_dir, meta, self.space, self.optimizer_name, self.seed, self.budget)
             self._check_journal(jpath)
         self.journal = Journal(jpath, create=not resume)
         if not resume:
+            lock.record_pid()
             self.journal.claim(driver_identity())
             self.journal.set_meta(**self._meta())
             atomic_write_text(self.run_dir / "space.yaml", self.space.to_yaml(), fsync=False)
@@ -150,6 +151,7 @@ class RunFolder(RunBoard):
         self._budget_applied = False
         self._restore()  # refuses a state it cannot load before its first write
         self._board_resumed()
+        lock.record_pid()
         self.journal.claim(driver_identity())
         runtime = self._runtime_meta().get("runtime")
         if runtime != meta.get("runtime"):  # resumed elsewhere: the meta holds the latest
