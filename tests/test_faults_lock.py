@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import sqlite3
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -21,6 +23,7 @@ from vprsearch.study import LOCK_FILE
 from vprsearch.study.lock import DriverLock, lock_holder
 
 TESTS = Path(__file__).resolve().parent
+sys.path.insert(0, str(TESTS))
 
 # the CLI in a process of its own; the space's objective is the slow, cheap order_sensitive
 CLI = textwrap.dedent("""
@@ -85,10 +88,20 @@ def test_deleting_driver_lock_does_not_let_a_second_driver_in(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("attack", ["lease_taken", "journal_deleted", "journal_replaced"])
-def test_a_driver_whose_journal_is_taken_stops_cleanly(tmp_path, attack):
-    proc, run = start_driver(tmp_path, budget=400)
+def test_a_driver_whose_journal_is_taken_stops_cleanly(tmp_path, attack, capsys, monkeypatch):
+    """The driver (the CLI, in this process) is attacked from a thread mid-run."""
+    from resume_objectives import order_sensitive
+
+    import vprsearch.study as study
+
+    monkeypatch.setattr(study, "default_objective", lambda space, seed, run_dir=None: order_sensitive)
+    monkeypatch.setenv("VPRSEARCH_TEST_SLEEP", "0.02")
+    (tmp_path / "space.yaml").write_text(SPHERE)
+    run = tmp_path / "run"
     jpath = run / "journal.sqlite"
-    try:
+    kept: list = []
+
+    def attack_now() -> None:
         wait_for(lambda: len(ok_rows(run)) >= 5)
         if attack == "lease_taken":
             con = sqlite3.connect(str(jpath), timeout=10)
@@ -96,24 +109,23 @@ def test_a_driver_whose_journal_is_taken_stops_cleanly(tmp_path, attack):
             con.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('driver', ?)", (lease,))
             con.commit()
             con.close()
-            kept = ok_rows(run)
+            kept.extend(ok_rows(run))
         elif attack == "journal_deleted":
             jpath.unlink()
         else:
             moved = run / "journal-old.sqlite"
-            jpath.rename(moved)
-            for suffix in ("-wal", "-shm"):
-                if Path(f"{jpath}{suffix}").exists():
-                    Path(f"{jpath}{suffix}").rename(f"{moved}{suffix}")
-            jpath.write_bytes(moved.read_bytes())  # a copy in its place: another file
-        _, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-        proc.wait()
-    err = err.strip()
-    assert proc.returncode == 2, err
+            shutil.copyfile(jpath, moved)
+            os.replace(moved, jpath)  # a copy in its place: another file
+
+    attacker = threading.Thread(target=attack_now, daemon=True)
+    attacker.start()
+    argv = ["run", "--space", str(tmp_path / "space.yaml"), "--optimizer", "random", "--budget", "5000"]
+    code = main([*argv, "--run-dir", str(run), "--quiet"])
+    attacker.join(10)
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
     assert err.startswith("vprsearch: error: ") and "\n" not in err and "Traceback" not in err, err
-    assert f"pid {proc.pid}" in err and "stopped without writing more" in err
+    assert f"pid {os.getpid()}" in err and "stopped without writing more" in err
     expected = {
         "lease_taken": "was taken over by pid 4242",
         "journal_deleted": "was deleted or moved away",
@@ -122,7 +134,7 @@ def test_a_driver_whose_journal_is_taken_stops_cleanly(tmp_path, attack):
     assert expected in err, err
     if attack == "lease_taken":
         after = ok_rows(run)
-        assert after[: len(kept)] == kept and len(after) < 400  # its committed rows are all there
+        assert after[: len(kept)] == kept and len(after) < 5000  # its committed rows are all there
 
 
 def test_lease_check_rolls_back_the_batch(tmp_path):
