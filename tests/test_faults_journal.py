@@ -105,6 +105,12 @@ def d_repeat_of_later(run: Path) -> list[str]:
     return ["trial 1", "repeat_of 30 is not an earlier trial"]
 
 
+def d_unfinished_candidate(run: Path) -> list[str]:
+    # a trial left running (the resume submits its candidate again) whose candidate is damaged
+    _sql(run, "UPDATE trials SET status='running', candidate='{\"id\": 12}' WHERE number=12")
+    return ["trial 12: its candidate", "is not one of this run's"]
+
+
 def d_state_null(run: Path) -> list[str]:
     _sql(run, "UPDATE states SET state='null'")
     return ["optimizer state saved after", "None, not a vprsearch state"]

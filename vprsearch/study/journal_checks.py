@@ -73,6 +73,10 @@ def check_journal(path: str | Path, space: Space) -> None:
             if problems != ["ok"]:
                 raise JournalError(sqlite_problem(path, sqlite3.DatabaseError("malformed: " + "; ".join(problems))))
             rows = db.execute(f"SELECT {_COLUMNS}, {_BLOB} FROM trials ORDER BY number").fetchall()
+            # the candidates a resume submits again: those of the unfinished trials
+            unfinished = db.execute(
+                "SELECT number, candidate FROM trials WHERE status IN ('asked', 'running') ORDER BY number"
+            ).fetchall()
             state = db.execute("SELECT n_told, state FROM states ORDER BY n_told DESC LIMIT 1").fetchone()
         finally:
             db.close()
@@ -83,6 +87,8 @@ def check_journal(path: str | Path, space: Space) -> None:
     check = _RowCheck(path, space)
     for row in rows:
         check(row)
+    for number, candidate in unfinished:
+        check.candidate(number, candidate)
 
 
 def _check_numbering(path: Path, numbers: list[int], next_id: int) -> None:
@@ -141,6 +147,23 @@ class _RowCheck:
         problem = self._problem(number, params, x, seed, status, value, loss, metrics, attempts, repeat_of, p, u, m)
         if problem:
             raise _damaged(self.path, f"trial {number}: {problem}")
+
+    def candidate(self, number: int, text: Any) -> None:
+        """An unfinished trial's candidate (what the resume submits again): its own number,
+        a point of the cube and the parameters of the run's space."""
+        c = _loads(text)
+        ok = (
+            isinstance(c, dict)
+            and c.get("id") == number
+            and isinstance(c.get("x"), list)
+            and len(c["x"]) == len(self.names)
+            and _unit_point(c["x"])
+            and isinstance(c.get("params"), dict)
+            and c["params"].keys() == self.name_set
+            and isinstance(c.get("tag", {}), dict)
+        )
+        if not ok:
+            raise _damaged(self.path, f"trial {number}: its candidate {str(text)[:60]!r} is not one of this run's")
 
     def _problem(  # noqa: PLR0911 - one return per kind of damage
         self,
