@@ -66,7 +66,11 @@ def test_resume_with_twice_the_budget_runs_the_uninterrupted_trials(tmp_path, op
 
 def test_grid_with_every_point_asked_is_refused_by_name(tmp_path):
     small = Space.from_dict(
-        {"name": "g", "objective": {"function": "sphere"}, "params": {"c": {"type": "categorical", "choices": [1, 2, 3]}}}
+        {
+            "name": "g",
+            "objective": {"function": "sphere"},
+            "params": {"c": {"type": "categorical", "choices": [1, 2, 3]}},
+        }
     )
     run = tmp_path / "g"
     Study(small, "grid", budget=3, seed=0, run_dir=run, plots=False).run()
