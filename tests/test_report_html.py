@@ -115,3 +115,31 @@ def test_a_replay_report_gets_its_table():
     rep |= {"budget_notes": ["budget 10 is larger"], "optimizers": [opt], "bayes": {"pairwise": []}, "warnings": []}
     text = render_comparison(rep)
     assert "Replay on t" in text and "2/3" in text and "4 (3–5)" in text and "budget 10 is larger" in text
+
+
+def test_a_large_run_page_is_capped_and_says_so(tmp_path, monkeypatch):
+    # 10^5-trial runs: the table keeps the leaderboard's first rows, the parallel plot
+    # the best and a sample, each saying so; caps lowered here so the test stays small
+    from vprsearch.report import figures, run_page
+
+    monkeypatch.setattr(run_page, "MAX_TABLE_ROWS", 20)
+    monkeypatch.setattr(figures, "MAX_PARALLEL_LINES", 25)
+    run = vpr_run(tmp_path, n=60)
+    text = write_report(run).read_text()
+    assert "The first 20 of 60 trials in leaderboard order" in text
+    assert len(re.findall(r'<tr id="trial-\d+"', text)) == 20
+    board = json.loads((run / "leaderboard.json").read_text())
+    first = [t["number"] for t in board["trials"][:20]]
+    assert [int(n) for n in re.findall(r'<tr id="trial-(\d+)"', text)] == first
+
+
+def test_drawn_trials_keep_the_best_and_a_seeded_sample():
+    from vprsearch.report.figures import drawn_trials
+
+    trials = [{"number": i, "status": "ok", "value": float(i % 50)} for i in range(200)]
+    kept = drawn_trials(trials, 40, "maximize")
+    assert len(kept) == 40 and kept == sorted(kept, key=lambda t: t["number"])
+    best8 = sorted(trials, key=lambda t: -t["value"])[:8]  # the best fifth of the cap, always drawn
+    assert all(t in kept for t in best8)
+    assert kept == drawn_trials(trials, 40, "maximize")  # seeded: the same page twice
+    assert drawn_trials(trials[:30], 40, "maximize") == trials[:30]

@@ -84,15 +84,10 @@ def _report_run(board: dict, run_dir: Any) -> None:
 
 
 def _plot_run(board: dict, run_dir: Any) -> None:
-    """The ``"plot"`` finish hook: the run's figures (matplotlib is imported only here),
-    then its ``report.html`` (the ``"report"`` hook), so that every run that draws its
-    plots (``Study(plots=True)``, the default) leaves its page too."""
+    """The ``"plot"`` finish hook: the run's figures (matplotlib is imported only here)."""
     from .plots import plot_run
 
-    try:
-        plot_run(board, run_dir)
-    finally:  # the page does not need the PNG files: it draws its own copies
-        _report_run(board, run_dir)
+    plot_run(board, run_dir)
 
 
 def _mlflow_run(board: dict, run_dir: Any) -> None:

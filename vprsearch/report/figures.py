@@ -120,20 +120,43 @@ def _label(v: Any) -> str:
     return text if len(text) <= 14 else text[:13] + "…"
 
 
+MAX_PARALLEL_LINES = 1000  # an SVG line per trial: beyond this the picture shows nothing more, the file grows
+MAX_CURVES = 300
+
+
+def drawn_trials(trials: list[dict], cap: int, direction: str) -> list[dict]:
+    """At most ``cap`` of ``trials`` (kept in their order): the best fifth of ``cap`` by value
+    among the scored ok trials, the rest a uniform sample (seed 0, so a page is redrawn the
+    same). All of them when there are no more than ``cap``."""
+    if len(trials) <= cap:
+        return trials
+    scored = [i for i, t in enumerate(trials) if t["status"] == "ok" and _num(t["value"])]
+    vals = np.array([float(trials[i]["value"]) for i in scored])
+    order = np.argsort(-vals if direction == "maximize" else vals, kind="stable")
+    keep = np.array(scored, dtype=int)[order[: cap // 5]]
+    rest = np.setdiff1d(np.arange(len(trials)), keep)
+    sample = np.random.default_rng(0).choice(rest, cap - len(keep), replace=False)
+    return [trials[i] for i in np.sort(np.concatenate([keep, sample]))]
+
+
 def _draw_parallel(lb: dict, specs: dict[str, dict], buf: io.BytesIO) -> io.BytesIO | None:
     run = lb["run"]
-    trials = [t for t in sorted(lb["trials"], key=lambda t: t["number"]) if t["status"] != "running" and t["params"]]
-    names = [n for n in specs if any(n in t["params"] for t in trials)] or list(trials[0]["params"] if trials else [])
-    if not trials or not names:
+    every = [t for t in sorted(lb["trials"], key=lambda t: t["number"]) if t["status"] != "running" and t["params"]]
+    names = [n for n in specs if any(n in t["params"] for t in every[:1000])] or list(
+        every[0]["params"] if every else []
+    )
+    if not every or not names:
         return None
-    seen = {n: [t["params"][n] for t in trials if n in t["params"]] for n in names}
+    seen = {n: [t["params"][n] for t in every if n in t["params"]] for n in names}  # the axes span every trial
+    trials = drawn_trials(every, MAX_PARALLEL_LINES, run["direction"])
 
     def line(t: dict) -> np.ndarray:
         ys = [axis_position(specs.get(n), t["params"].get(n), seen[n]) for n in names]
         return np.column_stack([np.arange(len(names)), [np.nan if y is None else y for y in ys]])
 
-    good = [t for t in trials if t["status"] == "ok" and _num(t["value"])]
-    bad = [t for t in trials if t not in good]
+    is_good = [t["status"] == "ok" and _num(t["value"]) for t in trials]
+    good = [t for t, g in zip(trials, is_good) if g]
+    bad = [t for t, g in zip(trials, is_good) if not g]
     fig, ax = _new(max(6.0, 1.3 * len(names) + 2), 4.4)
     if bad:
         ax.add_collection(LineCollection([line(t) for t in bad], colors="0.6", linewidths=0.6, linestyles=":"))
@@ -154,7 +177,11 @@ def _draw_parallel(lb: dict, specs: dict[str, dict], buf: io.BytesIO) -> io.Byte
     ax.set_yticks([])
     labels = [n + (" (log)" if (specs.get(n) or {}).get("log") else "") for n in names]
     ax.set_xticks(range(len(names)), labels, rotation=30 if len(names) > 6 else 0, fontsize=8)
-    ax.set_title(f"parameters in their own units ({len(good)} scored, {len(bad)} failed or pruned)", fontsize=10)
+    n_good = sum(t["status"] == "ok" and _num(t["value"]) for t in every)
+    drawn = "" if len(trials) == len(every) else f"; {len(trials)} drawn: the best and a sample"
+    ax.set_title(
+        f"parameters in their own units ({n_good} scored, {len(every) - n_good} failed or pruned{drawn})", fontsize=10
+    )
     return _save(fig, buf)
 
 
@@ -175,9 +202,12 @@ def curve_of(t: dict) -> tuple[list[tuple[float, float]], str] | None:
 
 def _draw_curves(lb: dict, buf: io.BytesIO) -> io.BytesIO | None:
     best = (lb.get("best") or {}).get("number")
-    curves = [(t, c) for t in sorted(lb["trials"], key=lambda t: t["number"]) if (c := curve_of(t))]
-    if not curves:
+    every = [(t, c) for t in sorted(lb["trials"], key=lambda t: t["number"]) if (c := curve_of(t))]
+    if not every:
         return None
+    kept = {id(t) for t in drawn_trials([t for t, _ in every], MAX_CURVES, lb["run"]["direction"])}
+    kept.add(next((id(t) for t, _ in every if t["number"] == best), 0))  # the best's curve always
+    curves = [(t, c) for t, c in every if id(t) in kept]
     fig, ax = _new(7, 4.2)
     for t, (pts, _kind) in curves:
         e, v = zip(*pts)
@@ -192,7 +222,8 @@ def _draw_curves(lb: dict, buf: io.BytesIO) -> io.BytesIO | None:
     ax.set_xlabel("epochs")
     ax.set_ylabel("validation recall@1 per epoch" if kinds == {"val_curve"} else f"{lb['run']['score']} at each rung")
     ax.grid(alpha=0.3)
-    ax.set_title(f"learning curves of {len(curves)} trials (orange: best, blue: complete, grey: pruned)", fontsize=10)
+    shown = f"learning curves of {len(curves)} trials" + (f" (of {len(every)})" if len(curves) < len(every) else "")
+    ax.set_title(f"{shown} (orange: best, blue: complete, grey: pruned)", fontsize=10)
     return _save(fig, buf)
 
 

@@ -105,13 +105,17 @@ def _cells(t: dict, cols: list[tuple[str, str]], lb: dict, ranks: dict[int, int]
     return out
 
 
+MAX_TABLE_ROWS = 1000  # the page's table: the leaderboard's first rows (the full table: vprsearch trials)
+
+
 def _trial_table(lb: dict) -> tuple[str, list[dict[str, Any]]]:
-    """The sortable table (leaderboard order) and the rows the page's JSON holds."""
+    """The sortable table (leaderboard order, its first :data:`MAX_TABLE_ROWS` rows) and the
+    rows the page's JSON holds."""
     cols, ranks = table_columns(lb), trial_ranks(lb)
     best = (lb.get("best") or {}).get("number")
     same = set((lb.get("top_indistinguishable") or {}).get("trials") or [])
     rows, data = [], []
-    for t in lb["trials"]:
+    for t in lb["trials"][:MAX_TABLE_ROWS]:
         cls = "best" if t["number"] == best else "same" if t["number"] in same else ""
         if t.get("status") not in ("ok", "running"):
             cls = "bad"
@@ -119,6 +123,17 @@ def _trial_table(lb: dict) -> tuple[str, list[dict[str, Any]]]:
         rows.append((attrs, _cells(t, cols, lb, ranks)))
         data.append({k: _row_value(t, k, ranks) for k, _ in cols})
     return table(cols, rows, "trials"), data
+
+
+def _cut_note(lb: dict) -> str:
+    """A line saying the table holds only the leaderboard's first rows, when it does."""
+    n = len(lb["trials"])
+    if n <= MAX_TABLE_ROWS:
+        return ""
+    return (
+        f"<p class=meta id=table-cut>The first {MAX_TABLE_ROWS} of {n} trials in leaderboard order; every trial: "
+        "<code>vprsearch trials RUN --format csv</code>.</p>"
+    )
 
 
 def _best_block(lb: dict) -> str:
@@ -242,7 +257,7 @@ def render_run(p: RunPage, figures: list[PageFigure]) -> str:
         _baselines_block(lb),
         "<h2 id=trials-head>Trials</h2><p class=meta>Leaderboard order; click a column head to sort "
         "(or open the page with #sort=COLUMN, #sort=-COLUMN for descending). Highlighted: the best trial, "
-        "then the trials indistinguishable from it.</p>" + trials_html,
+        "then the trials indistinguishable from it.</p>" + _cut_note(lb) + trials_html,
         "<h2 id=plots>Plots</h2>" + _figures_block(figures),
         _pruned_block(lb),
         "<h2 id=space>Space</h2>"

@@ -56,7 +56,8 @@ class Study(FidelityLoop, RunFolder):
     ``progress``: ``True`` / ``"bar"`` a tqdm bar on stderr, ``"lines"`` a line per
     finished trial through the ``vprsearch.progress`` logger; with a ``run_dir`` those
     lines go to its ``run.log`` whatever is shown (:mod:`vprsearch.study.progress`).
-    ``plots``: draw the run's figures at its end (the ``"plot"`` finish hook);
+    ``plots``: draw the run's figures and write its ``report.html`` at its end (the
+    ``"plot"`` and ``"report"`` finish hooks);
     ``finish_hooks``: more hooks by the name they were registered under
     (:func:`~vprsearch.study.run_folder.register_finish_hook`), each called with the
     final leaderboard and the run folder.
@@ -110,7 +111,8 @@ class Study(FidelityLoop, RunFolder):
         self.plots = plots
         # end-of-run hooks by name (run_folder.FINISH_HOOKS): the plots are one, attached
         # by the top package, so that the study itself draws nothing
-        self.finish_hooks = (["plot"] if plots else []) + [h for h in finish_hooks or [] if not (plots and h == "plot")]
+        default_hooks = ["plot", "report"] if plots else []
+        self.finish_hooks = default_hooks + [h for h in finish_hooks or [] if h not in default_hooks]
         self.test_best = test_best
         self.callbacks = list(callbacks or [])
         self.objective = objective
@@ -383,6 +385,8 @@ class Study(FidelityLoop, RunFolder):
         except BaseException:
             self._shut_down(ex, bar, t_start)
             self.close()
+            if bar:
+                bar.finish()  # the study's last line, then run.log closed
             raise
         self._shut_down(ex, bar, t_start)
         try:
@@ -396,6 +400,8 @@ class Study(FidelityLoop, RunFolder):
                 self._run_finish_hooks(skip="the run was interrupted" if interrupted else None)
         finally:
             self.close()  # the run folder is free for the next driver
+            if bar:
+                bar.finish()  # the study's last line, then run.log closed: after the hooks' warnings
 
     def _shut_down(self, ex: Any, bar: Progress | None, t_start: float) -> None:
         """The executor and the optimizer's threads stopped, the wall time counted."""
@@ -406,8 +412,6 @@ class Study(FidelityLoop, RunFolder):
             self.wall_seconds += time.perf_counter() - t_start
             if bar:
                 bar.close()
-            if bar:
-                bar.finish()  # the study's last line, then run.log closed
 
     # --------------------------------------------------------------- a trial
     def _task(self, cand: Candidate) -> dict:
