@@ -68,6 +68,7 @@ nav:
       - Search spaces: guide/search-spaces.md
       - Optimizers: guide/optimizers.md
       - The run folder: guide/run-folder.md
+      - Resume, the lock and faults: guide/runs.md
       - Watching a run: guide/watching.md
       - Limits and checks: guide/limits.md
       - The HTML report and trials table: guide/report.md
