@@ -501,6 +501,8 @@ def _suite_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--suite-seeds", type=int, default=30, help="instances 0..n-1 (each a problem and a seed)")
     g.add_argument("--suite-out", default="benchmarks/results/suite.jsonl", help="JSON lines, appended; resumes")
     g.add_argument("--suite-table", default="benchmarks/results/suite_scores.json", help="the scores (JSON)")
+    g.add_argument("--suite-paired", default=None, help="also print every optimizer's paired difference to this one")
+    g.add_argument("--suite-report-only", action="store_true", help="score what --suite-out holds, run nothing")
 
 
 def _config(a: argparse.Namespace) -> dict:

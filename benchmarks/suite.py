@@ -183,6 +183,37 @@ def bootstrap(runs: list[dict], reps: int = 2000, seed: int = 0) -> tuple[float,
     return float(lo), float(hi)
 
 
+def unit_scores(runs: list[dict]) -> dict[tuple, float]:
+    """(function, variant, seed) -> the fraction of targets that run reached."""
+    return {
+        (r["function"], r["variant"], r["seed"]): sum(r.get("error", math.inf) <= t for t in TARGETS) / len(TARGETS)
+        for r in runs
+    }
+
+
+def paired(runs: list[dict], reference: str, optimizers: list[str], budgets: list[int], reps: int = 2000) -> None:
+    """Each optimizer minus ``reference`` on the same units: mean difference and a 95 % paired bootstrap."""
+    print(f"\nPaired differences against {reference} (same function, variant and seed; 95 % bootstrap):\n")
+    print("| optimizer | " + " | ".join(f"budget {b}" for b in budgets) + " |")
+    print("|---|" + "---|" * len(budgets))
+    for o in optimizers:
+        if o == reference:
+            continue
+        cells = []
+        for b in budgets:
+            ref = unit_scores([r for r in runs if r["optimizer"] == reference and r["budget"] == b])
+            mine = unit_scores([r for r in runs if r["optimizer"] == o and r["budget"] == b])
+            keys = sorted(set(ref) & set(mine))
+            if not keys:
+                cells.append("-")
+                continue
+            diff = np.array([mine[k] - ref[k] for k in keys])
+            means = diff[np.random.default_rng(0).integers(len(diff), size=(reps, len(diff)))].mean(axis=1)
+            lo, hi = np.percentile(means, [2.5, 97.5])
+            cells.append(f"{diff.mean():+.3f} [{lo:+.3f}, {hi:+.3f}]")
+        print(f"| {o} | " + " | ".join(cells) + " |")
+
+
 def report(runs: list[dict], optimizers: list[str], budgets: list[int]) -> list[dict]:
     """One row per optimizer and budget: score, interval, runs and seeds; printed as a table.
 
@@ -248,7 +279,7 @@ def run_suite(a: Any) -> int:
     ]
     print(f"{len(jobs)} runs to do, {len(done)} in {out}", file=sys.stderr)
     t0 = time.perf_counter()
-    if jobs:
+    if jobs and not a.suite_report_only:
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
         with ctx.Pool(max(1, a.jobs)) as pool, out.open("a") as fh:
             for i, r in enumerate(pool.imap_unordered(run_suite_job, jobs)):
@@ -272,6 +303,8 @@ def run_suite(a: Any) -> int:
             print(f"  failed: {job_key(r)}: {r['failed']}", file=sys.stderr)
     print(f"\n### Fixed-budget score, d {a.suite_dim}, targets 1e2..1e-8 (fraction reached, 95 % bootstrap)")
     rows = report(runs, optimizers, budgets)
+    if a.suite_paired:
+        paired(runs, a.suite_paired, optimizers, budgets)
     if a.suite_table:
         Path(a.suite_table).write_text(json.dumps({"argv": sys.argv[1:], "rows": rows}, indent=1))
     return 0

@@ -194,9 +194,9 @@ class ROAEngine:
         it proposes the same configurations again, which on a discrete space are free
         repeats that never spend the budget. Measured on a 48-point grid, budget 16,
         6 modes x 3 seeds: continuing with a stretched schedule (a1 = 2 - 2t/(T + k))
-        reached 9-14 distinct evaluations and stopped at the study's cap on repeats
-        (5x the budget in asks); continuing with the restarted decline above, 11-16;
-        a restart, 16 in every case. Restarting once converged while budget is left is
+        reached 9-16 distinct evaluations (16 in 2 of 18 runs), the others stopped by
+        the study's cap on repeats (5x the budget in asks); continuing with the
+        restarted decline above, 11-16 (16 in 10 of 18); a restart, 16 in all 18. Restarting once converged while budget is left is
         what restart strategies do (Auger & Hansen 2005, IEEE CEC, "A restart CMA
         evolution strategy with increasing population size"); the kept best steers
         the fresh population's WOA and SFO moves from the first iteration on.
