@@ -52,6 +52,18 @@ def test_fit_recovers_an_exact_quadratic_and_the_step_is_newtons():
     np.testing.assert_allclose(s, -np.linalg.solve(H, g), atol=1e-12)
 
 
+def test_above_20_dimensions_the_model_is_separable():
+    rng = np.random.default_rng(2)
+    d = 25
+    assert n_quadratic(d) == 51 and n_quadratic(20) == 231
+    h = rng.uniform(1, 3, d)
+    g = rng.uniform(-1, 1, d)
+    S = rng.uniform(-1, 1, (60, d))
+    g_fit, H_fit = fit_quadratic(S, 2.0 + S @ g + 0.5 * np.sum(h * S * S, axis=1))
+    np.testing.assert_allclose(g_fit, g, atol=1e-9)
+    np.testing.assert_allclose(H_fit, np.diag(h), atol=1e-9)
+
+
 def test_ball_step_on_the_boundary_and_with_negative_curvature():
     H = np.diag([1.0, 2.0])
     g = np.array([-4.0, 0.0])  # Newton step (4, 0) is outside: the step is (1, 0)

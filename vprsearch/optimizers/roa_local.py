@@ -28,15 +28,27 @@ import numpy as np
 __all__ = ["n_quadratic", "fit_quadratic", "trust_region_step", "update_radius"]
 
 
+FULL_MODEL_MAX_DIM = 20  # above, a separable model: the full one has (d + 1)(d + 2)/2 coefficients
+
+
 def n_quadratic(d: int) -> int:
-    """Coefficients of a full quadratic in d variables: (d + 1)(d + 2)/2."""
-    return (d + 1) * (d + 2) // 2
+    """Coefficients of the model: (d + 1)(d + 2)/2 for a full quadratic up to d = 20, else
+    2d + 1 (a separable quadratic: no cross terms), so that the points kept and the
+    least-squares fit stay small in high dimensions (d 1000: 2001, not 501 501)."""
+    return (d + 1) * (d + 2) // 2 if d <= FULL_MODEL_MAX_DIM else 2 * d + 1
+
+
+def _pairs(d: int) -> tuple[np.ndarray, np.ndarray]:
+    """The (i, j) of the model's second-order terms: i <= j, or only i = j above 20 dimensions."""
+    if d <= FULL_MODEL_MAX_DIM:
+        return np.triu_indices(d)
+    return np.arange(d), np.arange(d)
 
 
 def _features(S: np.ndarray) -> np.ndarray:
-    """[m, p]: 1, s_i, and s_i s_j for i <= j (squares halved, so H_ii is their coefficient)."""
+    """[m, p]: 1, s_i, and s_i s_j for the model's pairs (squares halved, so H_ii is their coefficient)."""
     m, d = S.shape
-    iu, ju = np.triu_indices(d)
+    iu, ju = _pairs(d)
     quad = S[:, iu] * S[:, ju]  # [m, d(d+1)/2]
     quad[:, iu == ju] *= 0.5
     return np.hstack([np.ones((m, 1)), S, quad])
@@ -54,7 +66,7 @@ def fit_quadratic(S: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     coef = np.linalg.lstsq(_features(S) * w[:, None], f * w, rcond=None)[0]
     g = coef[1 : d + 1]
     H = np.zeros((d, d))
-    iu, ju = np.triu_indices(d)
+    iu, ju = _pairs(d)
     H[iu, ju] = coef[d + 1 :]
     H = H + np.triu(H, 1).T  # symmetric: H_ij = H_ji = the s_i s_j coefficient
     return g, H
