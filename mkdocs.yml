@@ -67,6 +67,7 @@ nav:
       - Commands and run options: guide/cli.md
       - Search spaces: guide/search-spaces.md
       - Optimizers: guide/optimizers.md
+      - "ROA: budgets, resume and mode: adaptive": optimizers/roa.md
       - The run folder: guide/run-folder.md
       - Resume, the lock and faults: guide/runs.md
       - Watching a run: guide/watching.md
