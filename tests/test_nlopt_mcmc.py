@@ -9,7 +9,7 @@ import threading
 import numpy as np
 import pytest
 
-from vprsearch.optimizers.base import Candidate, OptimizerError, Result
+from vprsearch.optimizers.base import Candidate, OptimizerError, Result, seed_sequence
 from vprsearch.optimizers.bridge import BridgedOptimizer, BridgeError, ReplayError
 from vprsearch.optimizers.mcmc import McmcOptimizer
 from vprsearch.optimizers.nlopt import NloptOptimizer
@@ -151,12 +151,22 @@ def test_no_thread_after_budget_and_close(name):
 
 
 def test_library_finishing_on_its_own():
-    # bobyqa stops by itself (round-off) on a sphere long before 2000 evaluations
+    # without restarts bobyqa stops by itself (round-off) on a sphere long before 2000 evaluations
     f, base = shifted_sphere(2), threading.active_count()
-    opt = make("nlopt:bobyqa", d=2, budget=2000)
+    opt = make("nlopt:bobyqa", d=2, budget=2000, restarts=False)
     xs = drive(opt, f)
     assert opt.finished and opt._lib_done and len(xs) < 2000
     assert opt.nlopt_result is not None and threading.active_count() == base
+    # with restarts (the default) it starts again from seeded points until the budget is spent
+    again = make("nlopt:bobyqa", d=2, budget=2000)
+    ys = drive(again, f)
+    assert len(ys) == 2000 and again.finished and not again._lib_done and again.restarts >= 1
+    # the first run is the run without restarts until it stalls: bobyqa's last points decode
+    # (12 significant digits) to the optimum it asked already; restart 1 starts at its seeded x_1
+    k = next(i for i, (x, y) in enumerate(zip(xs, ys)) if not np.array_equal(x, y))
+    assert k > 30 and again._runs[0] == -5  # nlopt's FORCED_STOP: the stall
+    assert np.array_equal(ys[k], np.random.default_rng(seed_sequence(0, 3, 1)).random(2))
+    assert again.best_loss <= opt.best_loss and threading.active_count() == base
 
 
 class _Raising(BridgedOptimizer):

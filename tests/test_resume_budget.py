@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 from vprsearch.study import Study, StudyError
 
 SPACE = Space.from_dict(
@@ -82,15 +82,31 @@ def test_grid_with_every_point_asked_is_refused_by_name(tmp_path):
 
 def test_nlopt_that_finished_on_its_own_is_refused_by_name(tmp_path):
     run = tmp_path / "n"
-    first = study(run, "nlopt:neldermead", 200, xtol_rel=1e-2)
+    first = study(run, "nlopt:neldermead", 200, xtol_rel=1e-2, restarts=False)
     first.run()
     assert first.optimizer.nlopt_result in (3, 4)  # ended on its own, before the budget
     used = first.n_evaluations
     assert used < 200
     before = rows(run)
     with pytest.raises(StudyError, match=r"optimizer 'nlopt' cannot use a budget above .*finished on its own"):
-        study(run, "nlopt:neldermead", 400, resume=True, xtol_rel=1e-2)
+        study(run, "nlopt:neldermead", 400, resume=True, xtol_rel=1e-2, restarts=False)
     assert rows(run) == before
+
+
+def test_nlopt_that_converges_restarts_and_a_larger_budget_resumes_the_larger_run(tmp_path):
+    # with restarts (the default) neldermead converges (xtol) and starts again, so it spends
+    # its budget, and a resume with twice the budget is exactly the run that had it
+    first = study(tmp_path / "a", "nlopt:neldermead", 100, xtol_rel=1e-2)
+    first.run()
+    assert first.n_evaluations == 100 and first.optimizer.restarts >= 1
+    before = rows(tmp_path / "a")
+    resumed = study(tmp_path / "a", "nlopt:neldermead", 200, resume=True, xtol_rel=1e-2)
+    resumed.run()
+    after = rows(tmp_path / "a")
+    assert resumed.n_evaluations == 200 and after[:100] == before
+    whole = study(tmp_path / "b", "nlopt:neldermead", 200, xtol_rel=1e-2)
+    whole.run()
+    assert after == rows(tmp_path / "b") and whole.optimizer.restarts > first.optimizer.restarts
 
 
 @pytest.mark.parametrize("optimizer", ["mcmc", "nlopt:direct"])

@@ -20,8 +20,39 @@ where a centred test optimum would sit; ``center`` — ``0.5`` in every coordina
 or a list of d numbers in ``[0, 1]``. DIRECT ignores x0 (it starts at the centre).
 
 Tolerances ``ftol_rel`` / ``xtol_rel`` are off by default so the whole budget is
-used; a local method that converges anyway (or is stopped by round-off) ends the
-run early (``finished`` is True).
+used.
+
+Restarts (option ``restarts``, default true): the run spends its whole budget of
+distinct evaluations. A run of the algorithm ends *on its own* when it converges
+(xtol/ftol, round-off, nlopt's own stop) or when it *stalls*: ``stall`` consecutive
+asks (default 3) decoded to configurations it had asked before, which on a discrete
+(snapped) space is how a local search converges inside cells it has evaluated; the
+stalled point is not asked. (A repeat is free, but the study caps them at 5x the
+budget: on the 48-point Nordland grid at budget 16, ``stall`` 6 left praxis at the cap
+with 12-15 distinct evaluations, 3 spent all 16 in 46-62 asks.) Either way the algorithm is started
+again, as independent restarts of a local method are (the restart strategy of
+Auger & Hansen 2005, IPOP-CMA-ES, without the population growth), until the study's
+budget stops it; the best result over all runs is the study's best. Restart ``k``
+(1, 2, ...) draws its start point ``x_k`` and its nlopt seed from
+``seed_sequence(seed, 3, k)``, so a run is the same for a seed however it was
+resumed. What a restart is, per family:
+
+* local methods (bobyqa, neldermead, sbplx, cobyla, praxis): the same algorithm from
+  ``x_k``, uniform in the box — a local method's result depends on its start only;
+* DIRECT (direct, direct_l, direct_l_rand) and MLSL-LDS, whose first points are fixed
+  by the box (its centre and thirds; a low-discrepancy sequence), so a restart on the
+  same box would ask again exactly what the first run asked: the algorithm on the
+  sub-box of half the side placed around ``x_k`` (and kept inside [0, 1]^d), with a new
+  seed for the randomised tie-breaks of direct_l_rand;
+* population methods (crs2_lm, esch, isres): the full box with a new seed, which
+  draws a new random population.
+
+A restart that asks nothing new is counted; after 50 of those in a row (the space
+is all but exhausted) the run ends on its own. Without maxeval the requests do not
+depend on the budget, so a resume with a larger budget goes on exactly as one run
+with that budget. ``restarts: false`` is the single run of earlier versions:
+``maxeval = budget`` and no stall rule, and a local method that converges ends
+the run early (``finished`` is True).
 """
 
 from __future__ import annotations
@@ -32,8 +63,9 @@ import nlopt as _nlopt
 import numpy as np
 
 from .base import Result, register_optimizer, seed_sequence
-from .bridge import BridgedOptimizer, Evaluate
-from .options import Option, is_integer, number, one_of
+from .bridge import BridgedOptimizer, Evaluate, ReplayError
+from .options import Option, integer, is_integer, number, one_of
+from .repeats import RepeatWatch
 
 __all__ = ["NloptOptimizer", "ALGORITHMS"]
 
@@ -59,6 +91,8 @@ _POPULATION_BASED = [k for k, (_, pop) in ALGORITHMS.items() if pop]
 _MLSL_LOCAL = "LN_BOBYQA"
 _MLSL_LOCAL_XTOL = 1e-4  # MLSL's local searches need their own stop, else the first never ends
 _MAXEVAL_LIMIT = 2**31 - 1
+_SUBBOX = {"direct", "direct_l", "direct_l_rand", "mlsl_lds"}  # restarted on a sub-box around x_k
+_EMPTY_RESTARTS = 50  # restarts in a row that ask nothing new: the space is all but exhausted
 # nlopt's return codes (nlopt.h), for the line that says why a run ended on its own
 _RESULTS = {
     1: "SUCCESS",
@@ -97,6 +131,14 @@ def _check_population(pop: Any, options: dict[str, Any]) -> str | None:
     if not is_integer(pop) or pop < 2:
         return "must be an integer >= 2 or null"
     return None
+
+
+class _Stalled(Exception):
+    """Raised by the objective inside nlopt: the run only repeats itself; restart it."""
+
+
+def _boolean(value: Any, _opt: Any) -> str | None:
+    return None if isinstance(value, bool) else "must be true or false"
 
 
 @register_optimizer("nlopt", family=True)
@@ -138,6 +180,10 @@ class NloptOptimizer(BridgedOptimizer):
         "xtol_rel": Option(
             None, "relative x tolerance that stops the run (null: off, use the whole budget)", number(none=True)
         ),
+        "restarts": Option(
+            True, "restart the algorithm when it ends on its own or stalls, until the budget is spent", _boolean
+        ),
+        "stall": Option(3, "restarts: consecutive asks of configurations seen before that end a run", integer(1)),
     }
     failure_policy = (
         "nlopt gets the penalised loss of a failed/timed-out/pruned trial: the worst "
@@ -150,6 +196,10 @@ class NloptOptimizer(BridgedOptimizer):
         self._x0 = self._start_point(self.options["x0"])
         # nlopt.srand takes an unsigned integer; derive one from the run seed
         self._nlopt_seed = int(seed_sequence(self.seed, 2).generate_state(1)[0])
+        self._restarts = bool(self.options["restarts"])
+        self._stall = int(self.options["stall"])
+        self._watch = RepeatWatch(space)
+        self._runs: list[int] = []  # nlopt's result code of each finished run, in order
 
     def _start_point(self, x0: Any) -> np.ndarray:
         """The start point an (already checked) ``x0`` option stands for."""
@@ -159,13 +209,13 @@ class NloptOptimizer(BridgedOptimizer):
             return np.full(self.dim, 0.5)
         return np.asarray(x0, dtype=float)
 
-    def _make(self) -> Any:
+    def _make(self, lower: np.ndarray, upper: np.ndarray) -> Any:
         name, _ = ALGORITHMS[self.algorithm]
         d, o = self.dim, self.options
         opt = _nlopt.opt(getattr(_nlopt, name), d)
-        opt.set_lower_bounds(np.zeros(d))
-        opt.set_upper_bounds(np.ones(d))
-        if self.budget is not None:
+        opt.set_lower_bounds(lower)
+        opt.set_upper_bounds(upper)
+        if self.budget is not None and not self._restarts:
             # nlopt's maxeval is a C int; the framework's budget stops the run anyway
             opt.set_maxeval(min(self.budget, _MAXEVAL_LIMIT))
         if o["ftol_rel"] is not None:
@@ -183,8 +233,23 @@ class NloptOptimizer(BridgedOptimizer):
         return opt
 
     # ------------------------------------------------------ bridge hooks
-    def _run_library(self, evaluate: Evaluate) -> dict:
-        opt = self._make()
+    def _restart(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """Run ``k``'s start point, box and nlopt seed (run 0: the x0 option, the unit box)."""
+        zeros, ones = np.zeros(self.dim), np.ones(self.dim)
+        if k == 0:
+            return self._x0.copy(), zeros, ones, self._nlopt_seed
+        rng = np.random.default_rng(seed_sequence(self.seed, 3, k))
+        x0, nlopt_seed = rng.random(self.dim), int(rng.integers(2**32))
+        if self.algorithm not in _SUBBOX:
+            return x0, zeros, ones, nlopt_seed
+        lower = np.clip(x0 - 0.25, 0.0, 0.5)  # a box of side 0.5 around x0, inside [0, 1]^d
+        return x0, lower, lower + 0.5, nlopt_seed
+
+    def _run_once(self, evaluate: Evaluate, k: int) -> tuple[Any, int]:
+        """One nlopt run (restart ``k``); its x (None if none) and nlopt's result code."""
+        x0, lower, upper, nlopt_seed = self._restart(k)
+        opt = self._make(lower, upper)
+        watch = self._watch if self._restarts else None
 
         def objective(x: np.ndarray, grad: np.ndarray) -> float:  # grad unused (size 0)
             if not np.all(np.isfinite(x)):
@@ -192,15 +257,59 @@ class NloptOptimizer(BridgedOptimizer):
                 # is no configuration: answer it here as infeasible (HUGE_VAL, nlopt's
                 # convention) without spending an evaluation of the budget.
                 return float("inf")
+            if watch is not None and not watch.is_new(x) and watch.streak + 1 >= self._stall:
+                raise _Stalled()  # this repeat would complete the stall: not asked
+            if watch is not None:
+                watch.add(x)
             return float(evaluate([x])[0])
 
         opt.set_min_objective(objective)
-        _nlopt.srand(self._nlopt_seed)  # right before optimize, in this thread
+        _nlopt.srand(nlopt_seed)  # right before optimize, in this thread
         try:
-            x = opt.optimize(self._x0.copy())
-        except _nlopt.RoundoffLimited:  # a normal end of a local search, not an error
+            x = opt.optimize(x0)
+        except (_nlopt.RoundoffLimited, _Stalled):  # a normal end of a local search, not an error
             x = None
-        return {"x": None if x is None else [float(v) for v in x], "result": int(opt.last_optimize_result())}
+        code = int(opt.last_optimize_result())
+        return (None if x is None else [float(v) for v in x]), code
+
+    def _run_library(self, evaluate: Evaluate) -> dict:
+        k, empty = 0, 0
+        while True:
+            before = len(self._watch.seen)
+            x, code = self._run_once(evaluate, k)
+            self._runs.append(code)
+            if not self._restarts:
+                return {"x": x, "result": code}
+            self._watch.streak = 0  # a new run starts a new streak
+            empty = empty + 1 if len(self._watch.seen) == before else 0
+            if empty >= _EMPTY_RESTARTS:
+                return {"x": x, "result": code, "restarts": k}
+            k += 1
+
+    def _reset_library_state(self) -> None:
+        self._watch.reset()
+        self._runs = []
+
+    def _state(self) -> dict:
+        return {**super()._state(), "runs": list(self._runs)}
+
+    def _load_state(self, state: dict) -> None:
+        super()._load_state(state)
+        saved = [int(c) for c in state.get("runs", [])]
+        if self._bridge is None:  # not replayed (stopped, or never started): keep the record
+            self._runs = saved
+        elif self._runs != saved:
+            self._finish_thread()
+            raise ReplayError(
+                f"optimizer {self.name!r}: the replayed library restarted after runs {self._runs}, "
+                f"the saved run after {saved} (same seed and options?)"
+            )
+
+    @property
+    def restarts(self) -> int:
+        """How many times the algorithm has been started again so far."""
+        # every finished run was restarted, except the last one of a library that has ended
+        return max(0, len(self._runs) - (1 if self._lib_done else 0))
 
     def _answer(self, result: Result) -> float:
         return self.penalised_loss(result)

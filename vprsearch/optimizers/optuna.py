@@ -13,6 +13,18 @@ Non-ok results (failed, timeout, pruned) are told as failed trials
 (``TrialState.FAIL``); both samplers leave failed trials out of their models, so a
 failure neither attracts nor repels the search (the framework's penalty is unused).
 
+Repeats (option ``stall``, default 3): on a discrete (snapped) space TPE keeps
+proposing the configuration it believes best; each repeat is free but the study
+caps repeats at 5x the budget, so on the 48-point Nordland grid at budget 16 TPE
+ended at the cap with 13-15 distinct evaluations in 5 of 8 seeds (uncapped it needed
+286-5456 asks to reach 16). After ``stall`` consecutive asks that decoded to
+configurations asked before, the next ask is a uniform random configuration not
+asked yet (drawn from ``seed_sequence(seed, 3, trial number)``, rejection-sampled),
+enqueued into the Optuna study (``enqueue_trial``) so the sampler's model sees it
+like any trial: the random interleaving that SMAC uses against a model that only
+exploits (Hutter, Hoos & Leyton-Brown 2011). ``stall: null`` is the plain sampler.
+On a continuous space no ask repeats, and nothing changes.
+
 Resume (``state_dict``) is by replay: the state holds the ordered log of asks (with
 their x) and tells (status, loss). Loading re-creates the seeded study and repeats
 the same ask/tell sequence; with the same seed and history Optuna's samplers draw
@@ -40,6 +52,7 @@ from .base import (
     seed_sequence,
 )
 from .options import Check, Option, integer, one_of
+from .repeats import RepeatWatch, draw_unseen
 
 __all__ = ["OptunaSearch"]
 
@@ -99,6 +112,11 @@ class OptunaSearch(Optimizer):
         ),
         "sigma0": Option(None, "cmaes only: initial step size on the unit cube (None: 1/6)", _only_for("sigma0")),
         "popsize": Option(None, "cmaes only: population size (None: 4 + floor(3 ln d))", _only_for("popsize")),
+        "stall": Option(
+            3,
+            "after this many asks in a row of configurations seen before, ask a random unseen one (null: off)",
+            integer(1, none=True),
+        ),
     }
     option_variants = _OPTION_SAMPLER  # the listing shows each under its sampler
     variant_descriptions = {
@@ -123,7 +141,7 @@ class OptunaSearch(Optimizer):
     # ---------------------------------------------------------------- study
     def _make_sampler(self) -> Any:
         samplers = self._optuna.samplers
-        opts = {k: v for k, v in self.options.items() if k != "algorithm" and v is not None}
+        opts = {k: v for k, v in self.options.items() if k not in ("algorithm", "stall") and v is not None}
         if self.options["algorithm"] == "tpe":
             return samplers.TPESampler(seed=self._sampler_seed, **opts)
         # every dimension is a float in [0, 1]: nothing falls back to independent sampling
@@ -135,12 +153,20 @@ class OptunaSearch(Optimizer):
             warnings.simplefilter("ignore", self._optuna.exceptions.ExperimentalWarning)
             self._study = self._optuna.create_study(direction="minimize", sampler=self._make_sampler())
         self._pending: dict[int, Any] = {}  # trial number -> optuna Trial
+        self._watch = RepeatWatch(self.space)  # the configurations asked (rebuilt by a replay)
 
     def _ask_one(self) -> tuple[int, np.ndarray]:
+        stall = self.options["stall"]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", self._optuna.exceptions.ExperimentalWarning)
+            if stall is not None and self._watch.streak >= stall:
+                # the trial number the ask will get: every trial of this study is asked here
+                rng = np.random.default_rng(seed_sequence(self.seed, 3, len(self._study.trials)))
+                u = draw_unseen(self._watch, rng, self.dim)
+                self._study.enqueue_trial({f"u{i}": float(v) for i, v in enumerate(u)})
             trial = self._study.ask()
             x = np.array([trial.suggest_float(f"u{i}", 0.0, 1.0) for i in range(self.dim)])
+        self._watch.add(x)
         self._pending[trial.number] = trial
         return trial.number, x  # x: [d]
 
