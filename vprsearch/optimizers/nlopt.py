@@ -62,6 +62,7 @@ from typing import Any
 import nlopt as _nlopt
 import numpy as np
 
+from ..errors import VprsearchError
 from .base import Result, register_optimizer, seed_sequence
 from .bridge import BridgedOptimizer, Evaluate, ReplayError
 from .options import Option, integer, is_integer, number, one_of
@@ -133,7 +134,7 @@ def _check_population(pop: Any, options: dict[str, Any]) -> str | None:
     return None
 
 
-class _Stalled(Exception):
+class _Stalled(VprsearchError):
     """Raised by the objective inside nlopt: the run only repeats itself; restart it."""
 
 
