@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vprsearch.data import load_data
+from vprsearch.data.loader import load_data
 
 
 def raw_descriptors(images: np.ndarray) -> np.ndarray:

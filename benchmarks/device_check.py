@@ -25,8 +25,8 @@ import torch
 
 from vprsearch.data.loader import load_data
 from vprsearch.device import DeviceError, check_precision, device_name, resolve_device
-from vprsearch.train import train_model
 from vprsearch.vpr.build import build_model
+from vprsearch.vpr.train.loop import train_model
 
 MODEL = {
     "depth": 18,

@@ -43,14 +43,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vprsearch.baselines import LinearMapDescriptor, raw_pixel_descriptors
-from vprsearch.data.loader import VPR_AUGMENT, InputNorm, load_data
-from vprsearch.evaluate import encode_images, evaluate_retrieval
-from vprsearch.objectives.vpr import Fitted, fit, split_config
-from vprsearch.train import train_model
+from vprsearch.data.batches import VPR_AUGMENT
+from vprsearch.data.loader import load_data
+from vprsearch.data.norm import InputNorm
+from vprsearch.objectives.vpr.config import split_config
+from vprsearch.objectives.vpr.fit import Fitted, fit
+from vprsearch.vpr.baselines import LinearMapDescriptor, raw_pixel_descriptors
 from vprsearch.vpr.build import build_model, full_precision_twin_config
 from vprsearch.vpr.codes import calibrate
+from vprsearch.vpr.evaluate import encode_images, evaluate_retrieval
 from vprsearch.vpr.size import model_size
+from vprsearch.vpr.train.loop import train_model
 
 NS = (1, 5, 10)
 IMAGE_SIZE = [32, 64]

@@ -9,9 +9,9 @@ Usage (from the repository root)::
 
 It draws ``--configs`` configurations from the space with the project's own seeded
 ``sobol`` (default) or ``random`` optimizer (``--sampler``, ``--sample-seed``; the
-points are decoded by :meth:`vprsearch.space.Space.decode`), trains every configuration
+points are decoded by :meth:`vprsearch.space.core.Space.decode`), trains every configuration
 with every seed of ``--seeds`` through the real trial objective
-(:class:`vprsearch.objectives.vpr.vpr_objective`, the full-precision twin and its cache
+(:class:`vprsearch.objectives.vpr.trial.vpr_objective`, the full-precision twin and its cache
 included) in ``--workers`` spawned processes (``torch`` threads = cores / workers), and
 appends one JSON line per (config, seed) to ``--out`` as each one finishes. Lines
 already in ``--out`` are not trained again, so an interrupted run resumes where it
@@ -268,7 +268,7 @@ def _worker_init(threads: int) -> None:
 
 def run_one(space, params: dict, seed: int, run_dir: str | None) -> dict:
     """Train one (configuration, seed) with the real trial objective; the record's result part."""
-    from vprsearch.objectives.vpr import vpr_objective
+    from vprsearch.objectives.vpr.trial import vpr_objective
     from vprsearch.study import TrialFailed
 
     obj = vpr_objective(space, run_dir=run_dir)
@@ -494,7 +494,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> dict:
     """Run the benchmark from command-line arguments; prints the report, returns the run's result."""
     args = build_parser().parse_args(argv)
-    from vprsearch.cli import UsageError, _load_space, parse_assignments
+    from vprsearch.cli.common import UsageError, parse_assignments
+    from vprsearch.cli.plan import _load_space
 
     try:
         space = _load_space(args.space, parse_assignments(args.set, "--set"), args.data, args.data_format)

@@ -51,7 +51,7 @@ import numpy as np
 
 from vprsearch.objectives.functions import FUNCTIONS, VARIANTS, function_objective, make_function
 from vprsearch.optimizers import OptimizerError, Result, available_optimizers, make_optimizer
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 
 FLOOR = 1e-8
 BIAS_THRESHOLD = 10.0

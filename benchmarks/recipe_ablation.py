@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from vprsearch.objectives.vpr import vpr_objective
-from vprsearch.space import Space
+from vprsearch.objectives.vpr.trial import vpr_objective
+from vprsearch.space.core import Space
 
 VARIANTS = {
     "plain": {},

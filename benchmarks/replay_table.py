@@ -11,8 +11,8 @@ finished full-grid run folder. Every optimizer spec (default ``all``: ROA in bot
 frames, grid in both orders, random, sobol, the nlopt set, mcmc, optuna:tpe and
 optuna:cmaes when optuna is installed) is replayed for seeds ``0..S-1`` with
 ``--budget`` evaluations (default a third of the table), each trial drawing one of
-its config's stored seeds (:mod:`vprsearch.replay`). Printed: the markdown of
-:func:`vprsearch.replay_report.to_markdown` (trials to reach within noise of the
+its config's stored seeds (:mod:`vprsearch.replay.runner`). Printed: the markdown of
+:func:`vprsearch.replay.report.to_markdown` (trials to reach within noise of the
 table's best, final regret on config means, P(best) and pairwise probabilities);
 ``--out`` also gets ``replay.json`` and ``replay.md``. Not run by the tests.
 """
@@ -25,9 +25,10 @@ import sys
 import time
 from pathlib import Path
 
-from vprsearch.bayes import SamplerSettings
-from vprsearch.replay import _specs, load_table, parse_pair
-from vprsearch.replay_report import replay_report, to_markdown
+from vprsearch.compare.bayes import SamplerSettings
+from vprsearch.replay.build import load_table
+from vprsearch.replay.report import replay_report, to_markdown
+from vprsearch.replay.runner import _specs, parse_pair
 
 
 def main(argv: list[str] | None = None) -> int:

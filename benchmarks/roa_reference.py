@@ -30,7 +30,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy import stats
 
-from vprsearch.optimizers.roa import roa_minimize
+from vprsearch.optimizers.roa_engine import roa_minimize
 
 ORIGINAL = {"update": "sequential", "clamp": "original", "best": "original"}
 

@@ -46,7 +46,7 @@ def build(run: Path, trials: int) -> float:
         return 0.0
     import shutil
 
-    from vprsearch.space import Space
+    from vprsearch.space.core import Space
     from vprsearch.study import Study
 
     shutil.rmtree(run, ignore_errors=True)

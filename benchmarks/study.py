@@ -25,7 +25,8 @@ import argparse
 import json
 import time
 
-from vprsearch.executors import EXECUTOR_KINDS, make_executor
+from vprsearch.executors import make_executor
+from vprsearch.executors.base import EXECUTOR_KINDS
 
 
 def run_sleep_tasks(kind: str, workers: int, tasks: int, sleep: float) -> dict:
@@ -71,7 +72,7 @@ def driver_overhead(trials: int = 400) -> list[dict]:
     """Milliseconds of driver time per trial, serial executor, with and without a journal."""
     import tempfile
 
-    from vprsearch.space import Space
+    from vprsearch.space.core import Space
     from vprsearch.study import Study
 
     space = Space.from_dict(
@@ -109,7 +110,7 @@ def vpr_throughput(workers: list[int], trials: int = 8) -> list[dict]:
     import os
     import tempfile
 
-    from vprsearch.space import Space
+    from vprsearch.space.core import Space
     from vprsearch.study import Study
 
     rows = []

@@ -81,7 +81,7 @@ def _nevergrad_cma(problem: Any, seed: int, budget: int) -> tuple[float, int]:
 def _vprsearch(problem: Any, spec: str, seed: int, budget: int) -> tuple[float, int]:
     """A registered optimizer's ask/tell loop (one candidate per ask) on the problem."""
     from vprsearch.optimizers import Result, make_optimizer
-    from vprsearch.space import Space
+    from vprsearch.space.core import Space
 
     name, opts = parse_optimizer(spec)
     space = Space.from_dict(

@@ -38,13 +38,16 @@ import cv2
 import numpy as np
 import torch
 
-from vprsearch.data.loader import EvalSet, load_data, normalise
-from vprsearch.evaluate import encode_images, evaluate_retrieval
-from vprsearch.objectives import vpr as vpr_mod
-from vprsearch.objectives.vpr import run_trial, split_config
-from vprsearch.space import Space
-from vprsearch.train import train_model
+from vprsearch.data.loader import load_data
+from vprsearch.data.norm import normalize
+from vprsearch.data.sets import EvalSet
+from vprsearch.objectives.vpr import fit as vpr_fit
+from vprsearch.objectives.vpr.config import split_config
+from vprsearch.objectives.vpr.trial import run_trial
+from vprsearch.space.core import Space
 from vprsearch.vpr.build import build_model
+from vprsearch.vpr.evaluate import encode_images, evaluate_retrieval
+from vprsearch.vpr.train.loop import train_model
 
 REPO = Path(__file__).resolve().parents[1]
 NS = (1, 5, 10)
@@ -125,8 +128,8 @@ def train_and_test(model_name: str, fixed: dict, params: dict, data, seed: int, 
     }
     t0 = time.perf_counter()
     for name, split in (("test", data.test), ("val", data.val)):
-        db, _ = encode_images(model, split.database, int(ev["eval_batch_size"]), normalise)
-        q, _ = encode_images(model, split.queries, int(ev["eval_batch_size"]), normalise)
+        db, _ = encode_images(model, split.database, int(ev["eval_batch_size"]), normalize)
+        q, _ = encode_images(model, split.queries, int(ev["eval_batch_size"]), normalize)
         out[name] = recalls(db, q, split)
     out["eval_seconds"] = time.perf_counter() - t0
     return out
@@ -191,7 +194,7 @@ def trial_timing(epochs: int | None, seed: int) -> dict:
                 sp = Space.from_yaml(REPO / "search_spaces" / f"{m}.yaml")
                 params = sp.decode([0.5] * sp.dim)
                 fixed = dict(sp.fixed) if epochs is None else {**sp.fixed, "epochs": epochs}
-                vpr_mod._DATA_MEMO.clear()  # the first trial of each space loads the data
+                vpr_fit._DATA_MEMO.clear()  # the first trial of each space loads the data
                 rows = []
                 for label in ("first", "second"):
                     r = run_trial(

@@ -28,7 +28,7 @@ def curve(params: dict, epochs: int, seed: int = 0) -> dict:
 
 def checkpointed(params: dict, epochs: int, from_epoch: int, checkpoint_dir: str, seed: int = 0) -> dict:
     """Like :func:`curve`, resuming "training" from the checkpoint of from_epoch (which
-    must exist) and leaving one at ``epochs``, named as objectives/vpr.py names them."""
+    must exist) and leaving one at ``epochs``, named as objectives/vpr/trial.py names them."""
     time.sleep(float(os.environ.get("VPRSEARCH_TEST_SLEEP", "0")) * (epochs - from_epoch))
     d = Path(checkpoint_dir)
     if from_epoch > 0:

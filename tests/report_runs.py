@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from vprsearch.leaderboard import build_leaderboard
-from vprsearch.space import Space
+from vprsearch.leaderboard.build import build_leaderboard
+from vprsearch.space.core import Space
 from vprsearch.study import Study
 
 # each would change the page if it ran: the title, a new element, a global

@@ -7,6 +7,19 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+
+def function_kind_building(objective: Callable) -> tuple[dict, str, Any]:
+    """The objective registry's table, the key ``"function"`` and a function kind whose
+    trials call ``objective``: ``table[key] = kind`` (or ``monkeypatch.setitem``) makes every
+    function space, the CLI's included, run it (the serial executor builds it in this process)."""
+    from vprsearch.objectives import registry
+
+    kind = registry.objective_kinds()["function"]
+    return registry._KINDS, "function", replace(kind, build=lambda space, seed, run_dir=None: objective)
 
 
 def order_sensitive(params: dict, seed: int = 0) -> dict:

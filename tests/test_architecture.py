@@ -43,34 +43,37 @@ def _type_checking(test: ast.expr) -> bool:
     )
 
 
-def _imports(node: ast.AST):
-    """Every import statement under ``node`` (functions included), ``if TYPE_CHECKING:`` left out."""
+def _imports(node: ast.AST, type_checking: bool = False):
+    """Every import statement under ``node`` (functions included); ``if TYPE_CHECKING:``
+    blocks only with ``type_checking``."""
     for child in ast.iter_child_nodes(node):
-        if isinstance(child, ast.If) and _type_checking(child.test):
+        if not type_checking and isinstance(child, ast.If) and _type_checking(child.test):
             for c in child.orelse:
-                yield from _imports_in(c)
+                yield from _imports_in(c, type_checking)
             continue
-        yield from _imports_in(child)
+        yield from _imports_in(child, type_checking)
 
 
-def _imports_in(node: ast.AST):
+def _imports_in(node: ast.AST, type_checking: bool = False):
     if isinstance(node, (ast.Import, ast.ImportFrom)):
         yield node
-    yield from _imports(node)
+    yield from _imports(node, type_checking)
 
 
-def import_graph() -> dict[str, dict[str, int]]:
+def import_graph(type_checking: bool = True) -> dict[str, dict[str, int]]:
     """module -> {imported vprsearch module: line}, relative imports resolved.
 
     ``from X import name`` is an edge to ``X.name`` when that is a module, else to
     ``X``; parent packages a dotted import runs on the way are not edges of their own.
+    Imports under ``if TYPE_CHECKING:`` count unless ``type_checking`` is False: a cycle
+    hidden from the interpreter is still a cycle to a reader.
     """
     files = _module_files()
     graph: dict[str, dict[str, int]] = {}
     for mod, path in files.items():
         package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
         edges: dict[str, int] = {}
-        for node in _imports(ast.parse(path.read_text(), str(path))):
+        for node in _imports(ast.parse(path.read_text(), str(path)), type_checking):
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
             else:
@@ -113,9 +116,11 @@ def find_cycle(graph: dict[str, dict[str, int]]) -> list[str] | None:
 
 def test_the_graph_sees_relative_function_level_and_type_checking_imports() -> None:
     g = import_graph()
-    assert "vprsearch.space" in g["vprsearch.optimizers.base"]  # from ..space import
-    assert "vprsearch.objectives.vpr" in g["vprsearch.objectives.builtin"]  # inside a function
-    assert "vprsearch.errors" in g["vprsearch.objectives.vpr"]
+    assert "vprsearch.space.core" in g["vprsearch.optimizers.base"]  # from ..space.core import
+    src = "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from a import b\n"
+    assert len(list(_imports(ast.parse(src), True))) == 2 and len(list(_imports(ast.parse(src)))) == 1
+    assert "vprsearch.objectives.vpr.trial" in g["vprsearch.objectives.builtin"]  # inside a function
+    assert "vprsearch.errors" in g["vprsearch.objectives.vpr.trial"]
     assert find_cycle({"a": {"b": 1}, "b": {"c": 1}, "c": {"a": 1}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b": 1}, "b": {}}) is None
 
@@ -128,15 +133,140 @@ def test_no_import_cycles() -> None:
         pytest.fail("import cycle:\n  " + "\n  ".join(steps))
 
 
+# ------------------------------------------------------------ one home per name
+# the packages whose __init__ names public faces; every other module exports only what it defines
+FACES = {
+    "vprsearch",
+    "vprsearch.optimizers",
+    "vprsearch.study",
+    "vprsearch.journal",
+    "vprsearch.leaderboard",
+    "vprsearch.fidelity",
+    "vprsearch.replay",
+    "vprsearch.replay.surrogate",
+    "vprsearch.compare",
+    "vprsearch.space",
+    "vprsearch.data",
+    "vprsearch.data.formats",
+    "vprsearch.vpr.binarizers",
+    "vprsearch.vpr.train",
+    "vprsearch.executors",
+    "vprsearch.objectives",
+    "vprsearch.report",
+    "vprsearch.integrations",
+    "vprsearch.cli",
+}
+
+
+def _defined_and_all(tree: ast.Module) -> tuple[set[str], list[str]]:
+    """The names a module's own top level binds (def, class, assignment) and its ``__all__``."""
+    defined: set[str] = set()
+    listed: list[str] = []
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            defined.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            names = {n.id for t in targets for n in ast.walk(t) if isinstance(n, ast.Name)}
+            defined |= names
+            if "__all__" in names and node.value is not None:
+                listed = list(ast.literal_eval(node.value))
+    return defined, listed
+
+
+def test_no_module_re_exports_a_name() -> None:
+    """A name listed in ``__all__`` is defined there (package faces excepted), and no
+    module serves names through a module-level ``__getattr__``."""
+    strays, getattrs = [], []
+    for mod, path in _module_files().items():
+        tree = ast.parse(path.read_text())
+        if any(isinstance(n, ast.FunctionDef) and n.name == "__getattr__" for n in tree.body):
+            getattrs.append(mod)
+        if mod in FACES:
+            continue
+        defined, listed = _defined_and_all(tree)
+        strays += [f"{mod}.{n}" for n in listed if n not in defined]
+    assert not getattrs, f"module-level __getattr__ in {getattrs}"
+    assert not strays, f"re-exported (listed in __all__, defined elsewhere): {strays}"
+
+
+def test_the_re_export_check_by_hand() -> None:
+    defined, listed = _defined_and_all(ast.parse("from x import a\nb = 1\n__all__ = ['a', 'b']\n"))
+    assert sorted(set(listed) - defined) == ["a"]
+
+
+def test_at_most_twelve_modules_at_the_package_root() -> None:
+    root = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert len(root) <= 12, root
+
+
+# Top to bottom: an import may only point down this list (a package's modules may import
+# each other). DESIGN: cli -> {compare, replay, report} -> study -> {objectives, optimizers,
+# journal, executors} -> space -> errors; objectives.vpr -> {vpr, data}.
+LAYERS = [
+    "cli",
+    "",  # the top package: its public API and the finish hooks it attaches
+    "integrations",
+    "replay",
+    "report",
+    "compare",
+    "study",
+    "deploy",
+    "objectives",
+    "objectives.vpr",
+    "vpr",
+    "data",
+    "device",
+    "optimizers",
+    "journal",
+    "executors",
+    "leaderboard",
+    "space",
+    "fidelity",
+    "scores",
+    "intervals",
+    "logs",
+    "limits",
+    "counts",
+    "runtime",
+    "fileio",
+    "status",
+    "_version",
+    "errors",
+]
+# The one arrow still pointing up: the space checks its objective block in the (torch-free)
+# objective registry, which reads the model registry under vpr/.
+UP_ARROWS_LEFT = {("vprsearch.space.file", "vprsearch.objectives.registry")}
+
+
+def _layer(mod: str) -> str:
+    parts = mod.split(".")[1:]
+    if parts[:2] == ["objectives", "vpr"]:
+        return "objectives.vpr"
+    return parts[0] if parts else ""
+
+
+def test_imports_point_one_way() -> None:
+    rank = {name: i for i, name in enumerate(LAYERS)}
+    up = []
+    for a, edges in import_graph().items():
+        for b, line in edges.items():
+            la, lb = _layer(a), _layer(b)
+            if la != lb and rank[la] > rank[lb] and (a, b) not in UP_ARROWS_LEFT:
+                up.append(f"{a} (line {line}) -> {b}")
+    assert not up, "imports pointing up:\n  " + "\n  ".join(up)
+    assert {_layer(m) for m in _module_files()} <= set(rank), "a new package: place it in LAYERS"
+
+
 def test_errors_is_a_leaf() -> None:
     assert import_graph()["vprsearch.errors"] == {}
 
 
-@pytest.mark.parametrize("module", ["vprsearch.optimizers", "vprsearch.space", "vprsearch.objectives"])
+@pytest.mark.parametrize("module", ["vprsearch.optimizers", "vprsearch.space.core", "vprsearch.objectives"])
 def test_importing_the_search_foundation_does_not_import_torch(module: str) -> None:
     # the space is checked through the objective registry, which knows no model code
     code = (
-        f"import sys, {module}; from vprsearch.space import Space; "
+        f"import sys, {module}; from vprsearch.space.core import Space; "
         "Space.from_dict({'name': 'm', 'objective': {'model': 'forestsnet'}, "
         "'params': {'lr': {'type': 'float', 'low': 0.1, 'high': 1}}}); "
         "print('torch' in sys.modules)"
@@ -145,10 +275,24 @@ def test_importing_the_search_foundation_does_not_import_torch(module: str) -> N
     assert out.stdout.strip() == "False", out.stderr
 
 
+def test_one_model_registry_where_the_built_in_models_register_like_plugins() -> None:
+    from vprsearch.vpr import build, registry
+
+    assert registry.model_entry("forestsnet").builder == "vprsearch.vpr.forestsnet:build_forestsnet"
+    assert registry.model_entry("capsnet").builder == "vprsearch.vpr.capsnet:CapsNetDescriptor"
+    source = Path(build.__file__).read_text()
+    assert '== "forestsnet"' not in source and '== "capsnet"' not in source
+    graph = import_graph()
+    assert set(graph["vprsearch.vpr.registry"]) <= {"vprsearch.errors"}
+    assert not any(
+        b.startswith("vprsearch.objectives") for a in graph if a.startswith("vprsearch.vpr") for b in graph[a]
+    )
+
+
 def test_the_space_knows_objectives_only_through_their_registry() -> None:
-    # builtin_names: only for the deprecated aliases space.SCORES, ...
-    into_objectives = {m for m in import_graph()["vprsearch.space"] if ".objectives" in m}
-    assert into_objectives <= {"vprsearch.objectives.registry", "vprsearch.objectives.builtin_names"}
+    graph = import_graph()
+    into_objectives = {b for a in graph if a.startswith("vprsearch.space.") for b in graph[a] if ".objectives" in b}
+    assert into_objectives <= {"vprsearch.objectives.registry"}
 
 
 # ---------------------------------------------------------------- the error root
@@ -172,7 +316,7 @@ def test_every_exception_class_derives_from_the_root() -> None:
 def test_errors_keep_their_older_bases() -> None:
     from vprsearch.journal import JournalError
     from vprsearch.optimizers import OptimizerError
-    from vprsearch.space import SpaceError
+    from vprsearch.space.file import SpaceError
     from vprsearch.study import StudyError
 
     assert issubclass(SpaceError, ValueError) and issubclass(OptimizerError, ValueError)
@@ -226,8 +370,8 @@ def _tied_objective(score: str, tiebreak: str):
 
 @pytest.mark.parametrize(("score", "direction", "tiebreak"), _RANKINGS)
 def test_study_best_is_the_leaderboards_first_row(tmp_path: Path, score: str, direction: str, tiebreak: str) -> None:
-    from vprsearch.leaderboard import rank_key, sort_trials
-    from vprsearch.space import Space
+    from vprsearch.leaderboard.rank import rank_key, sort_trials
+    from vprsearch.space.core import Space
     from vprsearch.study import Study
 
     space = Space.from_dict(
@@ -260,7 +404,7 @@ def test_study_best_is_the_leaderboards_first_row(tmp_path: Path, score: str, di
 
 # ------------------------------------------------------------------ statuses
 def test_trial_statuses_are_defined_once_and_stay_plain_strings() -> None:
-    from vprsearch.leaderboard import STATUSES as LISTED
+    from vprsearch.leaderboard.values import STATUSES as LISTED
     from vprsearch.optimizers import STATUSES as TOLD
     from vprsearch.status import TrialStatus
 
@@ -302,7 +446,7 @@ def test_json_clean_makes_strict_json() -> None:
 
 
 def test_the_study_imports_no_plotting_and_draws_through_a_finish_hook(tmp_path):
-    from vprsearch.space import Space
+    from vprsearch.space.core import Space
     from vprsearch.study import FINISH_HOOKS, Study, register_finish_hook
 
     files = _module_files()

@@ -354,7 +354,7 @@ def test_full_disk_at_run_time_is_one_line_and_resumable(tmp_path, capsys, monke
     import importlib
 
     journal = importlib.import_module("vprsearch.journal")
-    leaderboard = importlib.import_module("vprsearch.leaderboard")  # not the package's function
+    leaderboard = importlib.import_module("vprsearch.leaderboard.file")  # the function the board calls
 
     run = tmp_path / "run"
     argv = new_run(tmp_path, "--optimizer", "random", "--budget", "12", "--quiet")
@@ -408,7 +408,9 @@ def _rows(run: Path) -> list:
 
 
 def test_the_first_failure_reason_is_printed(tmp_path, capsys, monkeypatch):
-    import vprsearch.study as study
+    from dataclasses import replace
+
+    from vprsearch.objectives import registry
 
     def failing(space, seed, run_dir=None):
         def objective(params):
@@ -416,7 +418,8 @@ def test_the_first_failure_reason_is_printed(tmp_path, capsys, monkeypatch):
 
         return objective
 
-    monkeypatch.setattr(study, "default_objective", failing)
+    kind = registry.objective_kinds()["function"]
+    monkeypatch.setitem(registry._KINDS, "function", replace(kind, build=failing))
     assert main(new_run(tmp_path, "--optimizer", "random", "--budget", "3", "--quiet")) == 1
     out = capsys.readouterr().out.strip().splitlines()
     assert out[0].startswith("3 trials (0 ok, 3 failed")

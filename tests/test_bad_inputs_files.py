@@ -26,9 +26,10 @@ import pytest
 import torch
 
 from vprsearch.cli import main
-from vprsearch.leaderboard import LeaderboardError, read_leaderboard
+from vprsearch.leaderboard.file import read_leaderboard
+from vprsearch.leaderboard.values import LeaderboardError
 from vprsearch.vpr.build import build_model
-from vprsearch.vpr.size import save_packed
+from vprsearch.vpr.packed import save_packed
 
 H = W = 16
 CONFIG = {"depth": 18, "width": 4, "stem": "small", "image_size": [H, W], "descriptor_dim": 32, "mixer_layers": 1}
@@ -298,7 +299,7 @@ LEADERBOARD_TEXT = {case: text for case, text, _ in LEADERBOARD_CASES}
 
 
 def test_good_leaderboard_reads_and_shows(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    from vprsearch.leaderboard import format_table
+    from vprsearch.leaderboard.table import format_table
 
     (tmp_path / "leaderboard.json").write_text(json.dumps(GOOD_LB))
     assert "best: trial 1" in format_table(read_leaderboard(tmp_path))  # a run folder or the file
@@ -385,7 +386,7 @@ SPACE_CASES: list[tuple[str, bytes, str]] = [
 
 
 def test_good_space_and_merge_keys_load(tmp_path: Path) -> None:
-    from vprsearch.space import Space
+    from vprsearch.space.core import Space
 
     f = tmp_path / "ok.yaml"
     f.write_text(GOOD_SPACE + "fixed:\n  base: &b {u: 1, v: 2}\n  ext: {<<: *b, v: 3}\n")

@@ -1,11 +1,11 @@
-"""vprsearch.bayes: BEST and Plackett-Luce on synthetic data with a known truth."""
+"""vprsearch.compare.bayes: BEST and Plackett-Luce on synthetic data with a known truth."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from vprsearch.bayes import SamplerSettings, _stages, best_pair, hdi, plackett_luce
+from vprsearch.compare.bayes import SamplerSettings, _stages, best_pair, hdi, plackett_luce
 
 FAST = SamplerSettings(walkers=32, steps=2000, burn=500, seed=0)
 

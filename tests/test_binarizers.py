@@ -9,12 +9,11 @@ import torch
 from vprsearch.vpr.binarizers import (
     ACTIVATION_BINARIZERS,
     WEIGHT_BINARIZERS,
-    PReluActivation,
-    RSign,
     get_activation_binarizer,
     get_weight_binarizer,
-    sign_pm1,
 )
+from vprsearch.vpr.binarizers.activation import PReluActivation, RSign
+from vprsearch.vpr.binarizers.ste import sign_pm1
 
 # points inside and outside every break (+-1, +-2), the breaks themselves, and 0
 X = np.array([-3.0, -2.5, -2.0, -1.5, -1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])

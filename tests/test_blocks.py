@@ -7,7 +7,8 @@ import torch
 import torch.nn.functional as F
 
 from vprsearch.vpr import build_model
-from vprsearch.vpr.binarizers import IdentityWeight, PReluActivation, ReluActivation, RSign
+from vprsearch.vpr.binarizers.activation import PReluActivation, ReluActivation, RSign
+from vprsearch.vpr.binarizers.weight import IdentityWeight
 from vprsearch.vpr.build import full_precision_twin_config
 from vprsearch.vpr.layers import BLOCKS, BinaryConv2d, BinaryResidualUnit, RPReLU, avgpool_downsample
 from vprsearch.vpr.resnet import BinaryResNet, BiRealBasicBlock

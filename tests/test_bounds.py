@@ -14,7 +14,8 @@ import pytest
 
 from vprsearch import limits
 from vprsearch.cli import main
-from vprsearch.space import Space, SpaceError
+from vprsearch.space.core import Space
+from vprsearch.space.file import SpaceError
 
 ROOT = Path(__file__).resolve().parents[1]
 FORESTSNET = str(ROOT / "search_spaces" / "forestsnet.yaml")
@@ -60,7 +61,10 @@ def _sequence(tmp: Path, frames: int = 30) -> Path:
             ["params", "1001 parameters", "limit of 1000"],
         ),
         ("  c: {type: categorical, choices: [" + ", ".join(map(str, range(1001))) + "]}\n", ["1001 choices"]),
-        ("  x: {type: float, low: -1.0e5, high: 1}\n", ["params.x.low", "YAML 1.1 reads -1.0e5 as a string", "-1.0e+05"]),
+        (
+            "  x: {type: float, low: -1.0e5, high: 1}\n",
+            ["params.x.low", "YAML 1.1 reads -1.0e5 as a string", "-1.0e+05"],
+        ),
     ],
 )
 def test_space_sizes_are_bounded(tmp_path: Path, params: str, phrases: list[str]) -> None:
@@ -107,8 +111,8 @@ def test_a_path_component_longer_than_the_file_system_allows(tmp_path: Path) -> 
 def test_decoding_more_than_the_memory_limit_is_refused_before_it_starts(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from vprsearch.data import formats_base
-    from vprsearch.data.formats import DataError, read_images
+    from vprsearch.data.formats import base as formats_base
+    from vprsearch.data.formats.base import DataError, read_images
 
     files = [tmp_path / f"{i}.png" for i in range(3)]
     for f in files:
@@ -269,7 +273,7 @@ def test_plot_on_a_read_only_run_is_one_line(
 ) -> None:
     import errno
 
-    import vprsearch.plots as plots
+    import vprsearch.report.plots as plots
 
     run = tmp_path / "run"
     assert main(["run", "--space", _file(tmp_path, SPHERE), "--run-dir", str(run), "--budget", "3", "--quiet"]) == 0

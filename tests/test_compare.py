@@ -1,4 +1,4 @@
-"""vprsearch.compare: summaries, target, ranks, anytime curves, report and schema."""
+"""vprsearch.compare.runner: summaries, target, ranks, anytime curves, report and schema."""
 
 from __future__ import annotations
 
@@ -11,9 +11,11 @@ import jsonschema
 import numpy as np
 import pytest
 
-from vprsearch.bayes import SamplerSettings
-from vprsearch.compare import SCHEMA_PATH, compare_main, compare_runs, load_run, write_report
-from vprsearch.space import Space
+from vprsearch.compare.bayes import SamplerSettings
+from vprsearch.compare.data import load_run_data
+from vprsearch.compare.report import write_report
+from vprsearch.compare.runner import SCHEMA_PATH, compare_main, compare_runs
+from vprsearch.space.core import Space
 from vprsearch.study import Study
 
 FAST = SamplerSettings(walkers=32, steps=1500, burn=500, seed=0)
@@ -275,12 +277,12 @@ def test_mismatched_fingerprints_is_a_clear_error(tmp_path):
 
 def test_missing_or_invalid_leaderboard_names_the_folder(tmp_path):
     with pytest.raises(ValueError, match="nowhere: no leaderboard.json"):
-        load_run(tmp_path / "nowhere")
+        load_run_data(tmp_path / "nowhere")
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "leaderboard.json").write_text('{"run": {}}')
     with pytest.raises(ValueError, match=r"bad: leaderboard.json is not a valid"):
-        load_run(bad)
+        load_run_data(bad)
     with pytest.raises(ValueError, match="--rope"):
         a = write_leaderboard(tmp_path / "a", optimizer="A", seed=0, trials=[_trial(0, 1, 1)])
         compare_runs([str(a)], rope=-1.0)

@@ -13,19 +13,13 @@ import pytest
 import torch
 
 from vprsearch import __version__
-from vprsearch.data.loader import normalise
-from vprsearch.deploy import (
-    DeployError,
-    evaluate_main,
-    evaluate_model,
-    export_main,
-    export_trial,
-    load_eval_set,
-    load_model,
-)
+from vprsearch.data.norm import normalize
+from vprsearch.deploy.eval_sets import load_eval_set
+from vprsearch.deploy.model import DeployError, load_model
+from vprsearch.deploy.records import evaluate_main, evaluate_run_or_model, export_main, export_trial
 from vprsearch.vpr.build import build_model
 from vprsearch.vpr.codes import encode as encode_codes
-from vprsearch.vpr.size import read_packed_header, save_packed
+from vprsearch.vpr.packed import read_packed_header, save_packed
 
 H = W = 32
 FORESTS = {"depth": 18, "width": 8, "stem": "small", "image_size": [H, W], "descriptor_dim": 64, "mixer_layers": 1}
@@ -47,7 +41,7 @@ def _model(name: str) -> torch.nn.Module:
     torch.manual_seed(0)
     m = build_model(name, MODELS[name], num_places=4)
     m.train()
-    m(normalise(torch.randint(0, 256, (8, 3, H, W), dtype=torch.uint8)))  # move BatchNorm stats off init
+    m(normalize(torch.randint(0, 256, (8, 3, H, W), dtype=torch.uint8)))  # move BatchNorm stats off init
     return m.eval()
 
 
@@ -100,7 +94,7 @@ def _fake_run(
 
 def _direct(m: torch.nn.Module, images: torch.Tensor) -> torch.Tensor:
     with torch.no_grad():
-        return m(normalise(images))  # [N, D]
+        return m(normalize(images))  # [N, D]
 
 
 # --------------------------------------------------------------------------- export / load
@@ -239,7 +233,7 @@ def _jitter_top1(monkeypatch: pytest.MonkeyPatch) -> list[np.ndarray]:
     the wrong matches of the permuted sequence sit lowest (the worst order rounding can
     give: an exact comparison then reports precision 1.0 at 100 % recall, not Recall@1).
     Returns the jittered top-1 columns."""
-    import vprsearch.evaluate as ev
+    import vprsearch.vpr.evaluate as ev
 
     real, seen = ev.search, []
 
@@ -271,7 +265,7 @@ def test_recall_by_hand_on_permuted_sequence(tmp_path: Path, monkeypatch: pytest
     perm = np.array([0, 1, 3, 2, 7, 5, 6, 4])
     root = _sequence(tmp_path / "seq", frames, frames[perm])
     for tol, r1 in ((0, 4 / 8), (1, 6 / 8), (3, 8 / 8)):
-        res = evaluate_model(run, root, "sequence", tolerance=tol)
+        res = evaluate_run_or_model(run, root, "sequence", tolerance=tol)
         assert res["recall@1"] == r1
         assert res["precision_at_recall"]["100"] == pytest.approx(r1)  # every query answered
         assert (res["num_database"], res["num_queries"], res["trial"]) == (8, 8, 3)
@@ -289,7 +283,7 @@ def test_evaluate_matches_numpy_by_hand(tmp_path: Path) -> None:
     noise = np.random.default_rng(2).normal(0, 40, summer.shape)
     winter = np.clip(summer.astype(float) * 0.7 + noise, 0, 255).astype(np.uint8)
     root = _sequence(tmp_path / "seq", summer, winter)
-    res = evaluate_model(
+    res = evaluate_run_or_model(
         run / "trials/3/model.vprs", root, "sequence", queries="winter", database="summer", tolerance=tol
     )
     to_t = lambda a: torch.from_numpy(a.transpose(0, 3, 1, 2).copy())  # noqa: E731
@@ -328,9 +322,9 @@ def test_evaluate_main_json_strict(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "R@1 1.000" in text and f"wrote {out}" in text
     assert json.loads(out.read_text())["recall@1"] == 1.0
     with pytest.raises(DeployError, match="does not apply to the 'vprbench'"):
-        evaluate_model(run, root, "vprbench", tolerance=3)
+        evaluate_run_or_model(run, root, "vprbench", tolerance=3)
     with pytest.raises(DeployError, match="not one of"):
-        evaluate_model(run, root, "kitti")
+        evaluate_run_or_model(run, root, "kitti")
 
 
 def test_whole_folder_other_layouts(tmp_path: Path) -> None:
@@ -379,7 +373,8 @@ def test_whole_folder_other_layouts(tmp_path: Path) -> None:
 def test_a_registered_format_needs_no_branch_in_evaluate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """docs/architecture.md 5.3's ``pairs`` reader, registered in data.formats only: evaluate
     maps --queries / --database to its queries_dir / database_dir and refuses --tolerance."""
-    from vprsearch.data import formats, loader
+    from vprsearch.data import loader
+    from vprsearch.data.formats import base as formats, qdb, readers
 
     def read_pairs(path, size, split=formats.DEFAULT_SPLIT, database_dir="database", queries_dir="queries"):
         root = Path(path)
@@ -387,7 +382,7 @@ def test_a_registered_format_needs_no_branch_in_evaluate(tmp_path: Path, monkeyp
         index = {p.stem: i for i, p in enumerate(dfiles)}
         positives = [np.array([index[p.stem]] if p.stem in index else [], np.int64) for p in qfiles]
         info = {"format": "pairs", "queries_total": len(qfiles), "database_total": len(dfiles)}
-        return formats._qdb_output(
+        return qdb._qdb_output(
             formats.read_images(qfiles, size),
             formats.read_images(dfiles, size),
             [f"{queries_dir}/{p.name}" for p in qfiles],
@@ -399,7 +394,7 @@ def test_a_registered_format_needs_no_branch_in_evaluate(tmp_path: Path, monkeyp
             [*qfiles, *dfiles],
         )
 
-    monkeypatch.setitem(formats.READERS, "pairs", read_pairs)
+    monkeypatch.setitem(readers.READERS, "pairs", read_pairs)
     monkeypatch.setitem(loader.FORMAT_OPTIONS, "pairs", {"split", "database_dir", "queries_dir"})
     f = _frames(3, seed=7)
     for i in range(3):
@@ -415,7 +410,7 @@ def test_a_registered_format_needs_no_branch_in_evaluate(tmp_path: Path, monkeyp
 def test_evaluate_synthetic_test_split(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("VPRSEARCH_CACHE", str(tmp_path / "cache"))
     run, _ = _fake_run(tmp_path)
-    res = evaluate_model(run, None, "synthetic", queries="winter", data_options={"places": 8})
+    res = evaluate_run_or_model(run, None, "synthetic", queries="winter", data_options={"places": 8})
     # places 8, the synthetic default split (0.2, 0.4, 0.4): test = 3 places; one query condition
     assert (res["num_database"], res["num_queries"]) == (3, 3)
     assert res["data"]["split"] == "test" and 0.0 <= res["recall@1"] <= 1.0
@@ -429,6 +424,6 @@ def test_whole_corridor_real_data(tmp_path: Path) -> None:
     if not (data / "corridor" / "ground_truth_new.npy").is_file():
         pytest.skip(f"corridor data not found under {data}")
     run, _ = _fake_run(tmp_path)
-    res = evaluate_model(run, data / "corridor", "vprbench")
+    res = evaluate_run_or_model(run, data / "corridor", "vprbench")
     assert (res["num_database"], res["num_queries"], res["dropped_queries"]) == (111, 111, 0)
     assert res["recall@1"] <= res["recall@5"] <= res["recall@10"] <= res["recall@20"]

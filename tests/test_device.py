@@ -6,7 +6,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from vprsearch.data.loader import TrainBatches, load_data
+from vprsearch.data.batches import TrainBatches
+from vprsearch.data.loader import load_data
 from vprsearch.device import (
     DeviceError,
     autocast,
@@ -14,11 +15,11 @@ from vprsearch.device import (
     grad_scaler,
     resolve_device,
 )
-from vprsearch.objectives import vpr
+from vprsearch.objectives.vpr import trial as vpr
 from vprsearch.study import TrialFailed
-from vprsearch.train import train_model
 from vprsearch.vpr.build import build_model
 from vprsearch.vpr.layers import BinaryConv2d
+from vprsearch.vpr.train.loop import train_model
 
 no_gpu = pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
 CPU = torch.device("cpu")

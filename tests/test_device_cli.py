@@ -18,18 +18,20 @@ import yaml
 
 from vprsearch.cli import main
 from vprsearch.device import DeviceError, plan_devices
-from vprsearch.executors import ExecutorError, ProcessExecutor, make_executor
+from vprsearch.executors import make_executor
+from vprsearch.executors.base import ExecutorError
 from vprsearch.executors.gpus import (
     GpuPlanError,
     gpu_for_worker,
     visible_gpu_ids,
     worker_gpus,
 )
+from vprsearch.executors.process import ProcessExecutor
 from vprsearch.journal import Journal
-from vprsearch.leaderboard import validate_leaderboard
-from vprsearch.objectives import vpr
+from vprsearch.leaderboard.checks import validate_leaderboard
+from vprsearch.objectives.vpr import fit as vpr_fit
 from vprsearch.runtime import applied, current
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 from vprsearch.study import Study, execute_trial
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -223,8 +225,8 @@ def test_the_task_carries_the_runtime_settings_and_leaves_none_behind() -> None:
 
 def test_runtime_settings_win_over_the_configuration() -> None:
     with applied({"device": "cpu", "precision": "bf16"}):
-        assert vpr._device_of({"device": "cuda:1", "precision": "32"}) == (torch.device("cpu"), "bf16")
-    assert vpr._device_of({"device": "cpu"}) == (torch.device("cpu"), "32")
+        assert vpr_fit._device_of({"device": "cuda:1", "precision": "32"}) == (torch.device("cpu"), "bf16")
+    assert vpr_fit._device_of({"device": "cpu"}) == (torch.device("cpu"), "32")
 
 
 def test_a_study_without_device_settings_is_as_before(tmp_path) -> None:
@@ -390,11 +392,11 @@ def test_cli_run_records_its_device_and_resumes_with_other_settings(tmp_path, ca
     out = tmp_path / "m.vprs"
     assert main(["export", str(run), "--out", str(out), "--device", "cpu"]) == 0
     assert "checked: the exported file encodes on cpu (32-D descriptors)" in capsys.readouterr().out
-    from vprsearch.deploy import evaluate_model
+    from vprsearch.deploy.records import evaluate_run_or_model
 
-    res = evaluate_model(out, None, "synthetic", data_options={"places": 12}, device="cpu")
+    res = evaluate_run_or_model(out, None, "synthetic", data_options={"places": 12}, device="cpu")
     assert res["device"] == "cpu" and 0.0 <= res["recall@1"] <= 1.0
-    assert "device" not in evaluate_model(out, None, "synthetic", data_options={"places": 12})
+    assert "device" not in evaluate_run_or_model(out, None, "synthetic", data_options={"places": 12})
 
 
 @pytest.mark.parametrize(("gpus", "workers", "expected"), [(2, 2, ["0", "1"]), (2, 3, ["0", "1", "0"]), (1, 2, None)])

@@ -17,7 +17,8 @@ import struct
 
 import numpy as np
 
-from vprsearch.space import Space, _round_sig, _round_sig_str
+from vprsearch.space.core import Space
+from vprsearch.space.params import _round_sig, _round_sig_str
 
 
 def _old_decode(space: Space, u) -> dict:
@@ -162,7 +163,8 @@ def test_trial_seed_equals_numpys_seed_sequence():
 def test_record_ask_writes_what_dumps_writes(tmp_path):
     import sqlite3
 
-    from vprsearch.journal import Journal, _dumps
+    from vprsearch.journal import Journal
+    from vprsearch.journal.codec import dumps as _dumps
     from vprsearch.optimizers.base import Candidate
 
     cands = [
@@ -412,7 +414,7 @@ def test_json_clean_fast_paths_give_the_general_paths_values_and_types():
 def test_the_leaderboard_text_parses_to_what_indented_json_gives(tmp_path):
     import json
 
-    from vprsearch.leaderboard import read_leaderboard
+    from vprsearch.leaderboard.file import read_leaderboard
     from vprsearch.study import Study
 
     space = Space.from_yaml("search_spaces/functions/rastrigin.yaml")
@@ -462,7 +464,7 @@ def test_leaderboard_rewrites_stay_within_their_share_of_a_run_and_follow_a_slow
 def test_a_rewrite_never_writes_a_nan_even_unchecked(tmp_path):
     import json
 
-    from vprsearch.leaderboard import write_leaderboard
+    from vprsearch.leaderboard.file import write_leaderboard
 
     path = write_leaderboard(
         {"trials": [{"value": float("nan"), "x": np.float32(0.5)}]}, tmp_path / "l.json", clean=False

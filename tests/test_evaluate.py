@@ -7,9 +7,9 @@ import pytest
 import torch
 from scipy.spatial.distance import cdist
 
-from vprsearch.evaluate import encode_images, evaluate_retrieval, pr_curve, pr_summary
 from vprsearch.intervals import wilson
 from vprsearch.vpr.codes import encode
+from vprsearch.vpr.evaluate import encode_images, evaluate_retrieval, pr_curve, pr_summary
 
 
 def _query_ranking(order: list[int], dim: int = 8) -> np.ndarray:

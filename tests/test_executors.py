@@ -13,15 +13,10 @@ import traceback
 import executor_tasks as T
 import pytest
 
-from vprsearch.executors import (
-    ExecutorError,
-    ExecutorFull,
-    ProcessExecutor,
-    SerialExecutor,
-    TaskOutcome,
-    format_exception,
-    make_executor,
-)
+from vprsearch.executors import make_executor
+from vprsearch.executors.base import ExecutorError, ExecutorFull, TaskOutcome, format_exception
+from vprsearch.executors.process import ProcessExecutor
+from vprsearch.executors.serial import SerialExecutor
 
 
 def drain(ex, limit: float = 30.0) -> dict[int, TaskOutcome]:

@@ -17,8 +17,9 @@ pytest.importorskip("distributed", reason="the dask extra is not installed")
 
 from distributed import LocalCluster  # noqa: E402
 
-from vprsearch.executors import DaskExecutor, ExecutorLost  # noqa: E402
-from vprsearch.space import Space  # noqa: E402
+from vprsearch.executors.base import ExecutorLost  # noqa: E402
+from vprsearch.executors.dask import DaskExecutor  # noqa: E402
+from vprsearch.space.core import Space  # noqa: E402
 from vprsearch.study import Study  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))

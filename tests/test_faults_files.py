@@ -84,7 +84,7 @@ def test_export_to_a_fifo_is_refused_before_the_model_is_read(tmp_path):
 
 
 def test_plots_are_saved_atomically_and_refuse_a_fifo(tmp_path):
-    from vprsearch.plots import plot_scores
+    from vprsearch.report.plots import plot_scores
 
     board = {
         "run": {"name": "r", "score": "value", "direction": "minimize", "optimizer": {"name": "random"}},

@@ -29,9 +29,9 @@ sys.path.insert(0, str(TESTS))
 CLI = textwrap.dedent("""
     import sys
     sys.path.insert(0, {tests!r})
-    import vprsearch.study as study
-    from resume_objectives import order_sensitive
-    study.default_objective = lambda space, seed, run_dir=None: order_sensitive
+    from resume_objectives import function_kind_building, order_sensitive
+    table, key, kind = function_kind_building(order_sensitive)
+    table[key] = kind
     from vprsearch.cli import main
     sys.exit(main({argv!r}))
 """)
@@ -90,11 +90,9 @@ def test_deleting_driver_lock_does_not_let_a_second_driver_in(tmp_path, capsys):
 @pytest.mark.parametrize("attack", ["lease_taken", "journal_deleted", "journal_replaced"])
 def test_a_driver_whose_journal_is_taken_stops_cleanly(tmp_path, attack, capsys, monkeypatch):
     """The driver (the CLI, in this process) is attacked from a thread mid-run."""
-    from resume_objectives import order_sensitive
+    from resume_objectives import function_kind_building, order_sensitive
 
-    import vprsearch.study as study
-
-    monkeypatch.setattr(study, "default_objective", lambda space, seed, run_dir=None: order_sensitive)
+    monkeypatch.setitem(*function_kind_building(order_sensitive))
     monkeypatch.setenv("VPRSEARCH_TEST_SLEEP", "0.02")
     (tmp_path / "space.yaml").write_text(SPHERE)
     run = tmp_path / "run"

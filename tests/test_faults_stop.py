@@ -12,7 +12,7 @@ import sqlite3
 import pytest
 
 import vprsearch.study.board as board
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 from vprsearch.study import Study, register_finish_hook
 
 SPACE = Space.from_dict(

@@ -1,5 +1,5 @@
 """Schedulers against hand-worked brackets (eta 3, budgets 1..27), bookkeeping, state
-round trips and bad input (vprsearch/fidelity.py)."""
+round trips and bad input (vprsearch/fidelity/schedulers.py)."""
 
 from __future__ import annotations
 
@@ -7,20 +7,11 @@ import json
 
 import pytest
 
-from vprsearch.fidelity import (
-    ASHA,
-    FidelityError,
-    FidelitySpec,
-    FullFidelity,
-    GenerationSHA,
-    Hyperband,
-    SuccessiveHalving,
-    check_fidelity,
-    hyperband_brackets,
-    make_rungs,
-    make_scheduler,
-    pruned_told_loss,
-)
+from vprsearch.fidelity.asha import ASHA
+from vprsearch.fidelity.base import FullFidelity, pruned_told_loss
+from vprsearch.fidelity.schedulers import make_scheduler
+from vprsearch.fidelity.spec import FidelityError, FidelitySpec, check_fidelity, hyperband_brackets, make_rungs
+from vprsearch.fidelity.sync import GenerationSHA, Hyperband, SuccessiveHalving
 
 
 def spec(sched: str, lo: int = 1, hi: int = 27, eta: int = 3, **kw) -> FidelitySpec:

@@ -22,11 +22,12 @@ from pathlib import Path
 import pytest
 
 from vprsearch.cli import main
-from vprsearch.fidelity import FidelityError, FidelitySpec
-from vprsearch.fidelity_replay import curve_table, simulate
+from vprsearch.fidelity.spec import FidelityError, FidelitySpec
 from vprsearch.journal import Journal
-from vprsearch.leaderboard import validate_leaderboard
-from vprsearch.space import Space, SpaceError
+from vprsearch.leaderboard.checks import validate_leaderboard
+from vprsearch.replay.fidelity import curve_table, simulate
+from vprsearch.space.core import Space
+from vprsearch.space.file import SpaceError
 from vprsearch.study import Study
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -317,7 +318,7 @@ def test_model_space_cli_rungs_resume_from_checkpoints(tmp_path, monkeypatch, ca
     fixed epochs 3, rungs 1 and 3): pruned and complete trials; the complete trial,
     trained 1 epoch then resumed from its checkpoint for 2, scores exactly what one
     uninterrupted 3-epoch run_trial scores; its checkpoints are gone at the end."""
-    from vprsearch.objectives import vpr
+    from vprsearch.objectives.vpr import trial as vpr
 
     monkeypatch.setenv("VPRSEARCH_CACHE", str(tmp_path / "cache"))
     f = tmp_path / "tiny.yaml"

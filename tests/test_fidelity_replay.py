@@ -1,4 +1,4 @@
-"""Replay of schedulers over per-epoch curve tables (vprsearch/fidelity_replay.py):
+"""Replay of schedulers over per-epoch curve tables (vprsearch/replay/fidelity.py):
 epoch accounting, table reading, determinism, and ASHA/Hyperband against full
 fidelity on a synthetic table with a known best."""
 
@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from vprsearch.fidelity import FidelitySpec
-from vprsearch.fidelity_replay import compare_fidelity, curve_table, simulate
+from vprsearch.fidelity.spec import FidelitySpec
+from vprsearch.replay.fidelity import compare_fidelity, curve_table, simulate
 
 E = 27
 SPEC = FidelitySpec.from_dict({"scheduler": "asha", "min_epochs": 1, "max_epochs": E, "eta": 3})
@@ -62,7 +62,7 @@ def test_table_reading_formats_and_truth(table):
 
 
 def test_a_replay_table_object_is_read(table):
-    from vprsearch.replay_table import ConfigEntry, SeedEntry, Table
+    from vprsearch.replay.table_model import ConfigEntry, SeedEntry, Table
 
     configs = {
         (i,): ConfigEntry({"k": k}, [SeedEntry(0, 1.0, 1.0, curve=[0.1, 0.2 + i])]) for i, k in enumerate([4, 8])

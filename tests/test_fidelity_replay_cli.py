@@ -1,5 +1,5 @@
 """``vprsearch replay --fidelity``: a scheduler against full fidelity on a tiny hand-built
-table of per-epoch curves (vprsearch/fidelity_report.py, replay_cli.fidelity_replay_main):
+table of per-epoch curves (vprsearch/replay/fidelity_report.py, replay_cli.fidelity_replay_main):
 the figures, the Bayesian comparison, the files, and the one-line errors."""
 
 from __future__ import annotations
@@ -10,12 +10,12 @@ import math
 import numpy as np
 import pytest
 
-from vprsearch.bayes import SamplerSettings
 from vprsearch.cli import main
-from vprsearch.fidelity import FidelitySpec
-from vprsearch.fidelity_replay import compare_fidelity, curve_table
-from vprsearch.fidelity_report import fidelity_report, to_markdown
-from vprsearch.space import Space
+from vprsearch.compare.bayes import SamplerSettings
+from vprsearch.fidelity.spec import FidelitySpec
+from vprsearch.replay.fidelity import compare_fidelity, curve_table
+from vprsearch.replay.fidelity_report import fidelity_report, to_markdown
+from vprsearch.space.core import Space
 
 E = 9
 FAST = SamplerSettings(walkers=32, steps=1200, burn=400, seed=0)

@@ -8,9 +8,10 @@ import pytest
 import torch
 
 from vprsearch.vpr import build_model
-from vprsearch.vpr.binarizers import IdentityWeight, ReluActivation
-from vprsearch.vpr.build import FORESTSNET_DEFAULTS, config_keys, full_precision_twin_config
-from vprsearch.vpr.forestsnet import ForestsNet
+from vprsearch.vpr.binarizers.activation import ReluActivation
+from vprsearch.vpr.binarizers.weight import IdentityWeight
+from vprsearch.vpr.build import config_keys, full_precision_twin_config
+from vprsearch.vpr.forestsnet import FORESTSNET_DEFAULTS, ForestsNet
 from vprsearch.vpr.layers import BinaryConv2d
 
 TINY = {"depth": 18, "width": 4, "stem": "small", "image_size": [16, 16], "descriptor_dim": 32, "mixer_layers": 1}

@@ -10,10 +10,13 @@ import cv2
 import numpy as np
 import pytest
 
-from vprsearch.baselines import raw_pixel_descriptors
-from vprsearch.data import DataError, load_data
-from vprsearch.data.formats import read_places, read_sequence, read_utm, read_vprbench
+from vprsearch.data.formats.base import DataError
+from vprsearch.data.formats.qdb import read_utm, read_vprbench
+from vprsearch.data.formats.readers import read_places
+from vprsearch.data.formats.sequence import read_sequence
+from vprsearch.data.loader import load_data
 from vprsearch.data.safe_pickle import UnsafePickleError, load_npy
+from vprsearch.vpr.baselines import raw_pixel_descriptors
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("VPRSEARCH_DATA", REPO.parent / "shared" / "datasets"))
@@ -40,7 +43,7 @@ def make_sequence(root: Path, n: int = 20, dark: dict | None = None) -> Path:
 
 
 def raw_pixel_recall1(database: np.ndarray, queries: np.ndarray, positives) -> float:
-    """Raw-pixel baseline (vprsearch.baselines): grey 32x16, z-normalised, cosine; Recall@1."""
+    """Raw-pixel baseline (vprsearch.vpr.baselines): grey 32x16, z-normalised, cosine; Recall@1."""
     top = np.argmax(raw_pixel_descriptors(queries) @ raw_pixel_descriptors(database).T, axis=1)
     return float(np.mean([t in p for t, p in zip(top, positives)]))
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from vprsearch.objectives.functions import FUNCTIONS, VARIANTS, function_objective, make_function
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 
 ROOT = Path(__file__).resolve().parents[1]
 SPACE_DIR = ROOT / "search_spaces" / "functions"

@@ -12,7 +12,7 @@ import pytest
 from vprsearch.optimizers import Optimizer, OptimizerError, Result, available_optimizers, make_optimizer
 from vprsearch.optimizers.base import seed_sequence
 from vprsearch.optimizers.grid import FeistelPermutation
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 
 OBJ = {"model": "forestsnet", "score": "recall@1"}  # validation only; tests compute losses
 

@@ -16,7 +16,7 @@ from ray import tune  # noqa: E402
 
 from vprsearch.integrations.common import IntegrationError  # noqa: E402
 from vprsearch.integrations.ray import RemoraSearch, outer_param  # noqa: E402
-from vprsearch.space import Space  # noqa: E402
+from vprsearch.space.core import Space  # noqa: E402
 
 PARAM_SPACE = {
     "lr": tune.loguniform(1e-4, 1e-1),

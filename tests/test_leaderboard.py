@@ -11,17 +11,13 @@ import sys
 import numpy as np
 import pytest
 
-from vprsearch import leaderboard as L
-from vprsearch.leaderboard import (
-    LeaderboardError,
-    build_leaderboard,
-    format_table,
-    git_commit,
-    load_schema,
-    runtime_versions,
-    validate_leaderboard,
-    write_leaderboard,
-)
+from vprsearch.leaderboard import build as L
+from vprsearch.leaderboard.build import build_leaderboard, git_commit, runtime_versions
+from vprsearch.leaderboard.checks import load_schema, validate_leaderboard
+from vprsearch.leaderboard.file import write_leaderboard
+from vprsearch.leaderboard.rank import rank_key, sort_trials, tiebreak_direction
+from vprsearch.leaderboard.table import format_interval, format_table
+from vprsearch.leaderboard.values import LeaderboardError
 
 VERSIONS = {k: "1.0" for k in ("vprsearch", "python", "numpy", "torch", "nlopt", "emcee", "faiss", "scipy")}
 
@@ -142,8 +138,8 @@ def test_minimize_with_size_tiebreak_smaller_first():
     lb = build_leaderboard(meta(score="eta_m", direction="minimize", tiebreak="size_mib"), trials, [])
     assert [t["number"] for t in lb["trials"]] == [2, 1, 0, 3]
     assert lb["best"]["number"] == 2
-    assert L.tiebreak_direction("size_mib") == "minimize"
-    assert L.tiebreak_direction("recall@1") == "maximize"
+    assert tiebreak_direction("size_mib") == "minimize"
+    assert tiebreak_direction("recall@1") == "maximize"
 
 
 def test_function_space_without_tiebreak():
@@ -294,7 +290,7 @@ def test_runtime_versions_without_importing_torch():
     assert v["python"] == platform.python_version()
     assert v["numpy"] == np.__version__
     code = (
-        "import sys; from vprsearch.leaderboard import runtime_versions; "
+        "import sys; from vprsearch.leaderboard.build import runtime_versions; "
         "v = runtime_versions(); assert 'torch' not in sys.modules, 'torch imported'; "
         "print(v['torch'])"
     )
@@ -376,7 +372,7 @@ def test_saturated_bcr_with_highest_value_is_not_first_when_its_tiebreak_is_lowe
 
 
 def test_rank_key_orders_saturated_by_tiebreak_and_respects_a_smaller_is_better_tiebreak():
-    key = lambda v, tb, n, sat, tiebreak="recall@1": L.rank_key(
+    key = lambda v, tb, n, sat, tiebreak="recall@1": rank_key(
         v, tb, n, {"bcr_saturated": sat}, score="bcr", direction="maximize", tiebreak=tiebreak
     )
     assert key(900.0, 0.3, 0, True) > key(10.0, 0.4, 1, True)  # saturated: recall decides
@@ -385,7 +381,7 @@ def test_rank_key_orders_saturated_by_tiebreak_and_respects_a_smaller_is_better_
     # size_mib as tiebreak: smaller first among saturated trials
     assert key(1.0, 0.5, 0, True, "size_mib") < key(900.0, 2.0, 1, True, "size_mib")
     # a score other than bcr ignores the flag
-    plain = lambda v, n, sat: L.rank_key(
+    plain = lambda v, n, sat: rank_key(
         v, 0.5, n, {"bcr_saturated": sat}, score="recall@1", direction="maximize", tiebreak="bcr"
     )
     assert plain(0.9, 0, False) < plain(0.5, 1, True)
@@ -400,9 +396,9 @@ def test_old_format_trials_sort_as_before():
     for t in ts:
         t["metrics"]["bcr_saturated"] = None
     assert [t["number"] for t in build_leaderboard(meta(), ts, [])["trials"]] == [5, 1, 4, 0, 9, 3, 2, 6, 8, 7]
-    assert L.sort_trials(
+    assert sort_trials(
         [L._normalise_trial(t, "recall@1", i) for i, t in enumerate(maximize_trials())], "maximize", "recall@1"
-    ) == L.sort_trials(
+    ) == sort_trials(
         [L._normalise_trial(t, "recall@1", i) for i, t in enumerate(maximize_trials())], "maximize", "recall@1", "bcr"
     )
     old = build_leaderboard(meta(), maximize_trials(), [])
@@ -522,15 +518,15 @@ def test_format_table_shows_intervals_saturation_splits_and_ties():
 
 
 def test_format_interval():
-    assert L.format_interval(0.353, [0.281, 0.432]) == "0.353 [0.28, 0.43]"
-    assert L.format_interval(919.87, [143.6, 960.0]) == "920 [144, 960]"
-    assert L.format_interval(0.3, None) == "0.3"  # no interval: as before
-    assert L.format_interval(None, [0, 1]) == "-"
-    assert L.format_interval(0.5, [0.6, 0.4]) == "0.5"  # a broken interval is not shown
+    assert format_interval(0.353, [0.281, 0.432]) == "0.353 [0.28, 0.43]"
+    assert format_interval(919.87, [143.6, 960.0]) == "920 [144, 960]"
+    assert format_interval(0.3, None) == "0.3"  # no interval: as before
+    assert format_interval(None, [0, 1]) == "-"
+    assert format_interval(0.5, [0.6, 0.4]) == "0.5"  # a broken interval is not shown
 
 
 def test_baseline_line_gives_the_median_trial_beside_raw_pixels():
-    from vprsearch.leaderboard import _baseline_line
+    from vprsearch.leaderboard.table import _baseline_line
 
     trials = [{"status": "ok", "metrics": {"recall@1": r, "raw_pixels_recall_at_1": 0.2}} for r in (0.1, 0.5, 0.3)]
     trials.append({"status": "failed", "metrics": {}})

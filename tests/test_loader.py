@@ -1,4 +1,4 @@
-"""load_data (spec checks, tensors, fingerprint), normalise and TrainBatches."""
+"""load_data (spec checks, tensors, fingerprint), normalize and TrainBatches."""
 
 from __future__ import annotations
 
@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 import torch
 
-from vprsearch.data import TrainBatches, TrainSet, load_data, normalise
-from vprsearch.data.loader import augment
+from vprsearch.data.batches import TrainBatches, augment
+from vprsearch.data.loader import load_data
+from vprsearch.data.norm import normalize
+from vprsearch.data.sets import TrainSet
 
 
 def _sequence(root: Path, n: int = 20) -> Path:
@@ -34,7 +36,7 @@ def _train_set(counts: list[int]) -> TrainSet:
 
 def test_normalise_formula():
     x = torch.tensor([0, 255, 128], dtype=torch.uint8).view(1, 3, 1, 1).expand(2, 3, 2, 2)
-    y = normalise(x)
+    y = normalize(x)
     mean, std = np.array([0.485, 0.456, 0.406]), np.array([0.229, 0.224, 0.225])
     want = (np.array([0, 1, 128 / 255]) - mean) / std
     assert y.dtype == torch.float32 and y.shape == (2, 3, 2, 2)
@@ -95,7 +97,7 @@ def test_train_batches_cover_each_image_once_in_p_by_k():
     for x, y in batches:
         assert x.dtype == torch.float32 and x.shape[1:] == (3, 8, 8) and len(x) <= 8
         assert len(set(y.tolist())) <= 2 and max(Counter(y.tolist()).values()) <= 4
-        ids = torch.round((x[:, 0, 0, 0] * 0.229 + 0.485) * 255).long()  # undo normalise on the id pixel
+        ids = torch.round((x[:, 0, 0, 0] * 0.229 + 0.485) * 255).long()  # undo normalize on the id pixel
         assert (train.labels[ids] == y).all()
         seen += ids.tolist()
     counts = Counter(seen)
@@ -119,7 +121,7 @@ def test_train_batches_without_augment_are_normalised_images():
     train = _train_set([2, 2, 2])
     for x, _ in TrainBatches(train, 6, images_per_place=2, augment=False):
         ids = torch.round((x[:, 0, 0, 0] * 0.229 + 0.485) * 255).long()
-        torch.testing.assert_close(x, normalise(train.images[ids]))
+        torch.testing.assert_close(x, normalize(train.images[ids]))
 
 
 def test_augment_shift_and_photometric():

@@ -16,7 +16,7 @@ import pytest
 
 from vprsearch.cli import main
 from vprsearch.journal import Journal, JournalError
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 from vprsearch.study import LOCK_FILE, Study
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,7 +27,7 @@ HOLDER = textwrap.dedent("""
     import sys
     sys.path.insert(0, {tests!r})
     from resume_objectives import {objective}
-    from vprsearch.space import Space
+    from vprsearch.space.core import Space
     from vprsearch.study import Study
     space = Space.from_dict({{"name": "sph", "objective": {{"function": "sphere"}},
         "params": {{"x": {{"type": "float", "low": -5, "high": 5, "size": 3}}}}}})
@@ -40,9 +40,9 @@ HOLDER = textwrap.dedent("""
 SLOW_CLI = textwrap.dedent("""
     import sys
     sys.path.insert(0, {tests!r})
-    import vprsearch.study as study
-    from resume_objectives import order_sensitive
-    study.default_objective = lambda space, seed, run_dir=None: order_sensitive
+    from resume_objectives import function_kind_building, order_sensitive
+    table, key, kind = function_kind_building(order_sensitive)
+    table[key] = kind
     from vprsearch.cli import main
     sys.exit(main({argv!r}))
 """)
@@ -163,7 +163,7 @@ def test_system_exit_in_a_serial_objective_is_a_failed_trial(tmp_path):
 
 
 def test_leaderboard_json_mode_follows_the_umask(tmp_path):
-    from vprsearch.leaderboard import write_leaderboard
+    from vprsearch.leaderboard.file import write_leaderboard
 
     old = os.umask(0o022)
     try:

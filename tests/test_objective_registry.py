@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import warnings
-
 import pytest
 
 from vprsearch.objectives import checks, default_objective, objective_kind, registry as R
-from vprsearch.space import Space, SpaceError
+from vprsearch.space.core import Space
+from vprsearch.space.file import SpaceError
 from vprsearch.study import Study
+from vprsearch.vpr import registry as M
 
 
 def custom_space(**objective):
@@ -55,7 +55,7 @@ def test_a_custom_objective_is_refused_where_no_callable_can_come():
 
 def test_builtin_kinds_keep_their_names_and_messages():
     assert list(R.objective_kinds()) == ["model", "function"]
-    assert R.model_names()[:2] == ("forestsnet", "capsnet")
+    assert M.model_names()[:2] == ("forestsnet", "capsnet")
     with pytest.raises(SpaceError, match=r"unknown model 'vit'; allowed: \['forestsnet', 'capsnet'"):
         custom_space(model="vit")
     with pytest.raises(SpaceError, match="objective.variant: only for function objectives"):
@@ -66,23 +66,19 @@ def test_builtin_kinds_keep_their_names_and_messages():
 
 def test_a_registered_model_is_a_name_a_space_may_give(monkeypatch):
     monkeypatch.setitem(
-        R._MODELS, "tinynet", R.ModelEntry("tinynet", "vprsearch.vpr.forestsnet:ForestsNet", config_keys={"depth": 18})
+        M._MODELS, "tinynet", M.ModelEntry("tinynet", "vprsearch.vpr.forestsnet:ForestsNet", config_keys={"depth": 18})
     )
     space = custom_space(model="tinynet", score="recall@1")
     assert space.objective["direction"] == "maximize" and objective_kind(space) == "model"
-    assert "tinynet" in R.model_names()
+    assert "tinynet" in M.model_names()
 
 
-def test_the_old_space_names_still_import_with_a_warning():
-    import vprsearch.space as S
+def test_the_old_space_names_are_gone():
+    # one home per name: the vocabulary lives in objectives.builtin_names, the models in vpr.registry
+    import vprsearch.space.core as S
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        assert S.MODELS[:2] == ("forestsnet", "capsnet")
-        assert "bcr" in S.SCORES
-    assert all(issubclass(w.category, DeprecationWarning) for w in caught) and len(caught) == 2
-    with pytest.raises(AttributeError):
-        S.NOT_A_NAME  # noqa: B018
+    for name in ("MODELS", "SCORES", "BCR_FLOORS", "FUNCTION_VARIANTS"):
+        assert not hasattr(S, name)
 
 
 def test_build_model_builds_a_registered_model(monkeypatch):
@@ -100,9 +96,9 @@ def test_build_model_builds_a_registered_model(monkeypatch):
             return torch.nn.functional.normalize(self.fc(x.mean(dim=(2, 3))), dim=1)
 
     monkeypatch.setitem(
-        R._MODELS,
+        M._MODELS,
         "linear",
-        R.ModelEntry("linear", Linear, config_keys=lambda: {"dim": 8, "weight_binarizer": "dorefa"}),
+        M.ModelEntry("linear", Linear, config_keys=lambda: {"dim": 8, "weight_binarizer": "dorefa"}),
     )
     assert config_keys("linear") == {"dim": 8, "weight_binarizer": "dorefa"}
     model = build_model("linear", {"dim": 4})

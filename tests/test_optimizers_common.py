@@ -23,7 +23,7 @@ import pytest
 
 from vprsearch.objectives.functions import function_objective
 from vprsearch.optimizers import OptimizerError, Result, available_optimizers, make_optimizer
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 
 NAMES = list(available_optimizers())
 ASK_SIZES = (1, 3, 2, 4)  # batch sizes, cycled

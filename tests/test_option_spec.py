@@ -15,7 +15,7 @@ from vprsearch.optimizers.base import (
     make_optimizer,
 )
 from vprsearch.optimizers.options import Option, integer
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 
 
 def space(d: int = 3) -> Space:

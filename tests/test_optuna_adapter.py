@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vprsearch.optimizers import Optimizer, OptimizerError, Result, make_optimizer
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 
 optuna = pytest.importorskip(
     "optuna", reason="optuna is not installed (pip install vprsearch[optuna]); adapter tests skipped"

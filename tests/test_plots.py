@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vprsearch.leaderboard import build_leaderboard
-from vprsearch.plots import _axis_labels, best_so_far, error_bars, pareto_front, plot_run, read_pr_curve
+from vprsearch.leaderboard.build import build_leaderboard
+from vprsearch.report.plots import _axis_labels, best_so_far, error_bars, pareto_front, plot_run, read_pr_curve
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -207,7 +207,7 @@ def _capture_errorbars(monkeypatch) -> dict:
     """Replace plots._save so that each figure's error-bar containers are recorded by file name."""
     from matplotlib.container import ErrorbarContainer
 
-    import vprsearch.plots as P
+    import vprsearch.report.plots as P
 
     seen: dict = {}
     real = P._save

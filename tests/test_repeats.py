@@ -12,8 +12,12 @@ import numpy as np
 import pytest
 
 from vprsearch.errors import TrialFailed
-from vprsearch.leaderboard import build_leaderboard, format_table, judged_interval, validate_leaderboard
-from vprsearch.space import Space, SpaceError
+from vprsearch.leaderboard.build import build_leaderboard
+from vprsearch.leaderboard.checks import validate_leaderboard
+from vprsearch.leaderboard.rank import judged_interval
+from vprsearch.leaderboard.table import format_table
+from vprsearch.space.core import Space
+from vprsearch.space.file import SpaceError
 from vprsearch.study import Study
 from vprsearch.study.repeats import aggregate, repeat_seed
 from vprsearch.study.worker import execute_rung

@@ -1,4 +1,4 @@
-"""vprsearch.replay / replay_table: seeded lookup tables, seeded draws, replay folders."""
+"""vprsearch.replay.runner / replay_table: seeded lookup tables, seeded draws, replay folders."""
 
 from __future__ import annotations
 
@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 from test_compare import _trial, write_leaderboard
 
-from vprsearch.replay import (
+from vprsearch.replay.build import build_table, export_table, load_table
+from vprsearch.replay.runner import (
     all_specs,
     draw_index,
-    export_table,
-    load_table,
     parse_spec,
     replay_objective,
     replay_space,
@@ -24,9 +23,8 @@ from vprsearch.replay import (
     run_replay,
     simulate,
 )
-from vprsearch.replay_build import build_table
-from vprsearch.replay_table import TABLE_DIR
-from vprsearch.space import Space
+from vprsearch.replay.table import TABLE_DIR
+from vprsearch.space.core import Space
 from vprsearch.study import Study
 
 HAS_RUN_DIR = "run_dir" in inspect.signature(Study.__init__).parameters
@@ -319,7 +317,7 @@ def test_regret_is_on_config_means_not_the_lucky_draw(tmp_path):
     f.write_text(json.dumps(raw))
     tab = load_table(f)
     assert tab.best_key() == tab.key({"c": "b"}) and tab.regret(tab.key({"c": "a"})) == 10.0
-    from vprsearch.replay import OptimizerSpec
+    from vprsearch.replay.runner import OptimizerSpec
 
     runs = [simulate(tab, OptimizerSpec("grid"), s, 2) for s in range(12)]
     lucky = [r for r in runs if r.final_params == {"c": "a"}]
@@ -373,8 +371,8 @@ def test_run_replay_arguments_are_checked(tmp_path):
 
 @pytest.mark.skipif(not HAS_RUN_DIR, reason="Study(run_dir=...) not available yet")
 def test_run_replay_folders_then_compare(tmp_path):
-    from vprsearch.bayes import SamplerSettings
-    from vprsearch.compare import compare_runs
+    from vprsearch.compare.bayes import SamplerSettings
+    from vprsearch.compare.runner import compare_runs
 
     tab = load_table(_table_run(tmp_path, _space(points=7)))  # 49 grid points
     dirs = run_replay(tab, ["grid", "random", "sobol"], 2, 10, tmp_path / "replays")
@@ -393,7 +391,7 @@ def test_run_replay_folders_then_compare(tmp_path):
 @pytest.mark.skipif(not HAS_RUN_DIR, reason="Study(run_dir=...) not available yet")
 def test_table_from_real_grid_runs_with_two_seeds(tmp_path):
     """`vprsearch table` on what `vprsearch run` writes: two grid runs, two seeds per config."""
-    from vprsearch.replay_cli import table_main
+    from vprsearch.cli.replay import table_main
 
     space = Space.from_dict(
         {  # 3 x 3 = 9 configs

@@ -8,7 +8,7 @@ import json
 from test_replay_report import _noisy, _space, _write
 
 from vprsearch.cli import main
-from vprsearch.replay_report import budget_warnings
+from vprsearch.replay.report import budget_warnings
 
 GRID = "search_spaces/tables/nordland_grid.json"
 

@@ -1,4 +1,4 @@
-"""vprsearch.replay_report: within-noise target, regret, probabilities, end to end."""
+"""vprsearch.replay.report: within-noise target, regret, probabilities, end to end."""
 
 from __future__ import annotations
 
@@ -9,11 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from vprsearch.bayes import SamplerSettings
-from vprsearch.replay import OptimizerSpec, load_table, parse_spec
-from vprsearch.replay_cli import replay_main
-from vprsearch.replay_report import replay_report, to_markdown
-from vprsearch.space import Space
+from vprsearch.cli.replay import replay_main
+from vprsearch.compare.bayes import SamplerSettings
+from vprsearch.replay.build import load_table
+from vprsearch.replay.report import replay_report, to_markdown
+from vprsearch.replay.runner import OptimizerSpec, parse_spec
+from vprsearch.space.core import Space
 
 FAST = SamplerSettings(walkers=32, steps=1200, burn=400, seed=0)
 
@@ -194,7 +195,7 @@ def test_budgets_over_the_table_and_bad_orders(tmp_path, capsys):
 
 
 def test_pairs_parse_with_colons_in_labels():
-    from vprsearch.replay import parse_pair
+    from vprsearch.replay.runner import parse_pair
 
     assert parse_pair("optuna:tpe/grid@order=shuffled") == ("optuna:tpe", "grid@order=shuffled")
     with pytest.raises(ValueError, match=r"pair 'roa:grid': expected A/B"):

@@ -9,9 +9,10 @@ import re
 from report_runs import PAYLOADS, hostile_run, vpr_run
 
 from vprsearch.cli import main
-from vprsearch.report import REPORT_FILE, render_comparison, write_report
+from vprsearch.report import REPORT_FILE, write_report
+from vprsearch.report.comparison import render_comparison
 from vprsearch.report.html import json_script
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 from vprsearch.study import Study
 
 

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from vprsearch.vpr import layers
-from vprsearch.vpr.binarizers import IdentityWeight, ReluActivation
+from vprsearch.vpr.binarizers.activation import ReluActivation
+from vprsearch.vpr.binarizers.weight import IdentityWeight
 from vprsearch.vpr.layers import BinaryConv2d
 from vprsearch.vpr.resnet import BinaryResNet
 

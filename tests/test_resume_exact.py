@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 from vprsearch.journal import read_meta
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 from vprsearch.study import Study, run_space
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,7 +35,7 @@ SCRIPT = textwrap.dedent("""
     sys.path.insert(0, {tests!r})
     from resume_objectives import order_sensitive
     from vprsearch.journal import read_meta
-    from vprsearch.space import Space
+    from vprsearch.space.core import Space
     from vprsearch.study import Study, run_space
     run = {run!r}
     if {resume}:   # what `vprsearch run --resume` does: the space from the journal

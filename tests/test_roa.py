@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from vprsearch.optimizers.base import OptimizerError, Result, make_optimizer, seed_sequence
-from vprsearch.optimizers.roa import ROA, ROAEngine, roa_minimize
-from vprsearch.space import Space
+from vprsearch.optimizers.roa import ROA
+from vprsearch.optimizers.roa_engine import ROAEngine, roa_minimize
+from vprsearch.space.core import Space
 
 _spec = importlib.util.spec_from_file_location(
     "roa_reference", Path(__file__).resolve().parents[1] / "benchmarks" / "roa_reference.py"

@@ -13,7 +13,7 @@ from vprsearch.objectives.functions import make_function
 from vprsearch.optimizers import OptimizerError, Result, make_optimizer
 from vprsearch.optimizers.roa_adaptive import AdaptiveEngine, _lehmer, adaptive_n_agents
 from vprsearch.optimizers.roa_local import _ball_step, fit_quadratic, n_quadratic, trust_region_step, update_radius
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 
 
 def space(d: int) -> Space:

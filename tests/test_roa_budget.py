@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 from vprsearch.study import Study
 
 # The replay-like space: 4 x 4 x 3 = 48 configurations, as the Nordland grid table.

@@ -10,7 +10,7 @@ import shutil
 
 import pytest
 
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 from vprsearch.study import Study
 
 SPACE = {

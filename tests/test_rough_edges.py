@@ -18,7 +18,7 @@ from vprsearch import Space, Study, __version__
 from vprsearch.cli import EXAMPLES, build_parser, main
 from vprsearch.cli.run import _report_run
 from vprsearch.deploy.evaluation import format_summary
-from vprsearch.leaderboard_table import format_interval
+from vprsearch.leaderboard.table import format_interval
 from vprsearch.optimizers import make_optimizer
 from vprsearch.optimizers.listing import optimizer_lines
 

@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 from vprsearch.cli import main
-from vprsearch.leaderboard import validate_leaderboard
-from vprsearch.space import Space
+from vprsearch.leaderboard.checks import validate_leaderboard
+from vprsearch.space.core import Space
 from vprsearch.study import Study, trial_seed
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -78,7 +78,8 @@ def test_cli_function_space_end_to_end(tmp_path, capsys):
             "cannot reach Dask scheduler at tcp://127.0.0.1:1",
         ),
         (
-            ["run", "--space", str(RASTRIGIN), "--data", "/no/such/folder", "--data-format", "sequence"],
+            ["run", "--space", str(ROOT / "search_spaces" / "forestsnet.yaml"), "--data", "/no/such/folder"]
+            + ["--data-format", "sequence"],
             "--data /no/such/folder: no such folder",
         ),
     ],
@@ -147,7 +148,7 @@ CRASH_SCRIPT = textwrap.dedent("""
     import sys
     sys.path.insert(0, {tests!r})
     from run_objectives import slow_sphere
-    from vprsearch.space import Space
+    from vprsearch.space.core import Space
     from vprsearch.study import Study
     space = Space.from_dict({{"name": "sph", "objective": {{"function": "sphere"}},
         "params": {{"x": {{"type": "float", "low": -5, "high": 5, "size": 3}}}}}})
@@ -308,7 +309,7 @@ def test_optimizers_command_lists_every_optimizer_with_its_line(capsys):
 
 def test_data_flag_keeps_the_space_reading_options_for_the_same_layout(tmp_path, monkeypatch):
     """--data replaces the folder; a space's split / tolerance stay when the layout is the same."""
-    from vprsearch.cli import _load_space
+    from vprsearch.cli.plan import _load_space
     from vprsearch.objectives import checks
 
     monkeypatch.setattr(checks, "check_space", lambda space: None)  # the folders hold no images

@@ -12,17 +12,14 @@ from __future__ import annotations
 import pytest
 import torch
 
-from vprsearch.data.loader import VPR_AUGMENT, InputNorm
+from vprsearch.data.batches import VPR_AUGMENT
+from vprsearch.data.norm import InputNorm
 from vprsearch.errors import TrialFailed
-from vprsearch.objectives import vpr
-from vprsearch.train import (
-    TrainCheckpoint,
-    load_checkpoint,
-    real_activations,
-    save_checkpoint,
-    train_model,
-)
+from vprsearch.objectives.vpr import fit as vpr_fit, trial as vpr
 from vprsearch.vpr.build import build_model
+from vprsearch.vpr.train.loop import train_model
+from vprsearch.vpr.train.recipe import real_activations
+from vprsearch.vpr.train.state import TrainCheckpoint, load_checkpoint, save_checkpoint
 
 DATA = {"dataset": "synthetic", "places": 24}
 MODEL = {"width": 8, "stem": "small", "depth": 18, "descriptor_dim": 64, "mixer_layers": 1, "image_size": [32, 32]}
@@ -184,7 +181,7 @@ def test_rungs_end_with_the_figures_of_one_trial(tmp_path):
     assert r1["checkpoint"] == str(vpr.rung_checkpoint_path(ck_dir, 1))
     assert len(r1["epoch_losses"]) == 1 and r1["epoch_losses"][0] == whole["epoch_losses"][0]
     assert r1["val_curve"] == whole["val_curve"][:1]
-    vpr._DATA_MEMO.clear()  # a later rung may run in another process
+    vpr_fit._DATA_MEMO.clear()  # a later rung may run in another process
     r2 = vpr.run_trial_rung(
         "forestsnet",
         params,

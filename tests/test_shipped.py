@@ -13,10 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from vprsearch import Space, shipped
+from vprsearch import Space
 from vprsearch.cli import main
-from vprsearch.replay_table import _resolve
-from vprsearch.space import SpaceError
+from vprsearch.replay.table import _resolve
+from vprsearch.space import shipped
+from vprsearch.space.file import SpaceError
 
 ROOT = Path(__file__).resolve().parents[1]
 REPO_SPACES = ROOT / "search_spaces"
@@ -105,7 +106,7 @@ def test_wheel_holds_spaces_and_tables(tmp_path) -> None:
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     probe = (
-        "import vprsearch, vprsearch.shipped as s; from vprsearch.replay_table import _resolve;"
+        "import vprsearch, vprsearch.space.shipped as s; from vprsearch.replay.table import _resolve;"
         "print(vprsearch.__file__); print(vprsearch.Space.from_yaml('forestsnet').name);"
         "print(_resolve('forestsnet_grid'))"
     )

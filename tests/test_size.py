@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from vprsearch.vpr import build_model, model_size
+from vprsearch.vpr.packed import PackedFileError, load_packed, read_packed_header, save_packed
 from vprsearch.vpr.resnet import BinaryResNet
-from vprsearch.vpr.size import PackedFileError, load_packed, read_packed_header, save_packed
 
 TINY = {"depth": 18, "width": 4, "stem": "small", "image_size": [16, 16], "descriptor_dim": 32, "mixer_layers": 1}
 
@@ -312,7 +312,7 @@ def _header(**over) -> dict:
     ],
 )
 def test_validate_header_schema(over: dict, message: str | None) -> None:
-    from vprsearch.vpr.size import validate_header
+    from vprsearch.vpr.packed import validate_header
 
     h = _header(**over)
     if message is None:
@@ -324,7 +324,7 @@ def test_validate_header_schema(over: dict, message: str | None) -> None:
 
 
 def test_validate_header_overlap_and_repeats() -> None:
-    from vprsearch.vpr.size import validate_header
+    from vprsearch.vpr.packed import validate_header
 
     h = _header(data_nbytes=48)
     h["tensors"].append({**h["tensors"][0], "name": "v", "offset": 16})

@@ -8,7 +8,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from vprsearch.space import CategoricalParam, FloatParam, IntParam, Space, SpaceError
+from vprsearch.space.core import Space
+from vprsearch.space.file import SpaceError
+from vprsearch.space.params import CategoricalParam, FloatParam, IntParam
 
 GOOD = """
 name: demo

@@ -19,7 +19,7 @@ from vprsearch.optimizers.base import (
     make_optimizer,
     register_optimizer,
 )
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 from vprsearch.study import Study, TrialFailed, trial_seed
 
 

@@ -12,13 +12,13 @@ import pytest
 from scipy.stats import qmc
 from test_compare import _trial, write_leaderboard
 
-from vprsearch import surrogate_models
 from vprsearch.cli import main
-from vprsearch.replay import OptimizerSpec
-from vprsearch.space import Space
-from vprsearch.surrogate import build_surrogate, load_surrogate, save_surrogate
-from vprsearch.surrogate_data import SurrogateError, read_rows
-from vprsearch.surrogate_replay import simulate, surrogate_objective
+from vprsearch.replay.runner import OptimizerSpec
+from vprsearch.replay.surrogate import models as surrogate_models
+from vprsearch.replay.surrogate.data import SurrogateError, read_rows
+from vprsearch.replay.surrogate.fit import build_surrogate, load_surrogate, save_surrogate
+from vprsearch.replay.surrogate.replay import simulate, surrogate_objective
+from vprsearch.space.core import Space
 
 SD = 0.05  # the seed noise of the synthetic trials
 LIGHT = {"trees": 40, "restarts": 0}

@@ -5,13 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vprsearch.baselines import raw_pixel_descriptors
-from vprsearch.data import load_data, synthetic
-from vprsearch.data.synthetic import render_bank, render_image
+from vprsearch.data import synthetic
+from vprsearch.data.loader import load_data
+from vprsearch.data.synthetic import render_bank
+from vprsearch.data.synthetic_scene import place_layout, render_image
+from vprsearch.vpr.baselines import raw_pixel_descriptors
 
 
 def raw_pixel_recall1(database: np.ndarray, queries: np.ndarray, positives) -> float:
-    """Raw-pixel baseline (vprsearch.baselines): grey 32x16, z-normalised, cosine; Recall@1."""
+    """Raw-pixel baseline (vprsearch.vpr.baselines): grey 32x16, z-normalised, cosine; Recall@1."""
     top = np.argmax(raw_pixel_descriptors(queries) @ raw_pixel_descriptors(database).T, axis=1)
     return float(np.mean([t in p for t, p in zip(top, positives)]))
 
@@ -32,9 +34,9 @@ def test_determinism_and_seed():
 
 
 def test_layout_depends_only_on_seed_and_place():
-    lay = synthetic.place_layout(3, 11)
-    assert [t["x"] for t in lay["trees"]] == [t["x"] for t in synthetic.place_layout(3, 11)["trees"]]
-    assert lay["horizon"] != synthetic.place_layout(3, 12)["horizon"]
+    lay = place_layout(3, 11)
+    assert [t["x"] for t in lay["trees"]] == [t["x"] for t in place_layout(3, 11)["trees"]]
+    assert lay["horizon"] != place_layout(3, 12)["horizon"]
 
 
 def test_conditions_of_one_place_differ():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from vprsearch.replay_build import _from_trial, score_curve
+from vprsearch.replay.build import _from_trial, score_curve
 
 
 def test_bcr_curve_ends_at_the_trials_bcr():

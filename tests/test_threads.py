@@ -7,7 +7,7 @@ import os
 import pytest
 import torch
 
-from vprsearch.space import Space
+from vprsearch.space.core import Space
 from vprsearch.study import Study, execute_trial
 
 SPACE = {"name": "t", "objective": {"function": "sphere"}, "params": {"x": {"type": "float", "low": -1.0, "high": 1.0}}}

@@ -11,11 +11,14 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from vprsearch.data.loader import InputNorm, TrainBatches, TrainSet, per_image_zscore
-from vprsearch.train import _Ema, _lr_factor, real_activations, train_model
+from vprsearch.data.batches import TrainBatches
+from vprsearch.data.norm import InputNorm, per_image_zscore
+from vprsearch.data.sets import TrainSet
 from vprsearch.vpr.binarizers import ActivationBinarizer
 from vprsearch.vpr.build import build_model
 from vprsearch.vpr.losses import multi_similarity_loss, pair_masks, similarity_distillation_loss
+from vprsearch.vpr.train.loop import train_model
+from vprsearch.vpr.train.recipe import Ema as _Ema, lr_factor as _lr_factor, real_activations
 
 
 def test_pair_masks_on_a_hand_built_sequence():
@@ -190,7 +193,7 @@ def test_bad_recipe_values_are_one_line_errors(kwargs, message):
 
 
 def test_trial_refuses_unknown_code_range_naming_the_key(tmp_path):
-    from vprsearch.objectives import vpr
+    from vprsearch.objectives.vpr import trial as vpr
     from vprsearch.study import TrialFailed
 
     with pytest.raises(TrialFailed, match="code_range: unknown value 'global'; allowed: calibrated, per_descriptor"):
@@ -261,8 +264,8 @@ def _shifted_places(gen: torch.Generator, places: int, views: int, size: int = 3
 def test_tiny_binary_forestsnet_learns_places_raw_pixels_miss():
     """Held-out places seen shifted by a few pixels: raw pixels fail, a binary net trained
     on other places with the recipe finds them (a test that it learns, not memorises)."""
-    from vprsearch.baselines import raw_pixel_descriptors
-    from vprsearch.evaluate import encode_images, evaluate_retrieval
+    from vprsearch.vpr.baselines import raw_pixel_descriptors
+    from vprsearch.vpr.evaluate import encode_images, evaluate_retrieval
 
     gen = torch.Generator().manual_seed(0)
     u8 = lambda x: (x * 255).round().to(torch.uint8).contiguous()  # noqa: E731

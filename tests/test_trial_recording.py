@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from vprsearch.evaluate import encode_images, evaluate_retrieval
-from vprsearch.objectives import vpr
+from vprsearch.data.norm import InputNorm
 from vprsearch.objectives.checks import allowed_config_keys
+from vprsearch.objectives.vpr import fit as vpr_fit, trial as vpr
+from vprsearch.vpr.evaluate import encode_images, evaluate_retrieval
 
 DATA = {"dataset": "synthetic", "places": 24}
 FIXED = {
@@ -30,7 +31,7 @@ REFERENCE = {"keys": ["depth"], "mode": "fixed", "lr": 1e-3, "batch_size": 16}
 @pytest.fixture(autouse=True)
 def own_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("VPRSEARCH_CACHE", str(tmp_path / "cache"))
-    vpr._DATA_MEMO.clear()
+    vpr_fit._DATA_MEMO.clear()
 
 
 def test_recording_keys_are_known_settings():
@@ -66,7 +67,7 @@ def test_reference_keeps_weights_that_reproduce_its_recall(tmp_path):
     rec["weights"] = str(tmp_path / "run" / "references" / f"{rec['key']}.pt")
     data = vpr.get_data(DATA, FIXED["image_size"])
     teacher = vpr.reference_teacher("forestsnet", rec, data)
-    norm = vpr.InputNorm.for_training("per_image", data.train)
+    norm = InputNorm.for_training("per_image", data.train)
     db, _ = encode_images(teacher, data.val.database, 64, norm)
     q, _ = encode_images(teacher, data.val.queries, 64, norm)
     r1 = evaluate_retrieval(db, q, data.val.positives, code="float", ns=(1,))["recall@1"]

@@ -1,4 +1,4 @@
-"""The trials table (vprsearch/trials_table.py, load_run): one row per trial whose values are
+"""The trials table (vprsearch/leaderboard/trials.py, load_run): one row per trial whose values are
 the leaderboard's, round-tripped through CSV, JSON, pandas and Parquet."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from report_runs import vpr_run
 
 import vprsearch
 from vprsearch.cli import main
-from vprsearch.leaderboard import LeaderboardError
-from vprsearch.trials_table import TrialsTableError, trial_row, write_trials
+from vprsearch.leaderboard.trials import TrialsTableError, trial_row, write_trials
+from vprsearch.leaderboard.values import LeaderboardError
 
 
 @pytest.fixture(scope="module")

@@ -8,12 +8,12 @@ import pytest
 import torch
 
 from vprsearch.cli import main
-from vprsearch.objectives import vpr
+from vprsearch.objectives.vpr import fit as vpr_fit, trial as vpr
 from vprsearch.scores import bcr, mae
 from vprsearch.study import TrialFailed
-from vprsearch.train import TrainingDiverged, train_model
 from vprsearch.vpr.build import build_model
 from vprsearch.vpr.size import model_size
+from vprsearch.vpr.train.loop import TrainingDiverged, train_model
 
 DATA = {"dataset": "synthetic", "places": 24}
 FIXED = {
@@ -44,7 +44,7 @@ params:
 
 @pytest.fixture(autouse=True)
 def fresh_memo():
-    vpr._DATA_MEMO.clear()
+    vpr_fit._DATA_MEMO.clear()
     yield
 
 
@@ -96,7 +96,7 @@ def test_trial_reports_every_figure_consistently(tmp_path):
     paper = bcr(out["S_F"], out["S_B"], out["R_F"], out["R_B"], eps=1e-3)
     assert paper.floor == 1e-3
     # the packed file matches the computed size within its header (+1 padding byte per tensor)
-    from vprsearch.vpr.size import read_packed_header
+    from vprsearch.vpr.packed import read_packed_header
 
     header = read_packed_header(tmp_path / "t0" / "model.vprs")
     payload = out["packed_file_bytes"] - header["header_nbytes"]
@@ -180,7 +180,7 @@ def test_diverging_training_fails_immediately():
     )
     with torch.no_grad():
         model.classifier.scale.fill_(float("nan"))
-    from vprsearch.data.loader import TrainSet
+    from vprsearch.data.sets import TrainSet
 
     images = torch.randint(0, 255, (16, 3, 32, 32), dtype=torch.uint8)
     train = TrainSet(images, torch.arange(16) % 4, 4)
@@ -194,7 +194,7 @@ def test_unknown_model_key_is_a_failed_trial(tmp_path):
 
 
 def test_training_lowers_the_loss_of_a_tiny_model():
-    from vprsearch.data.loader import TrainSet
+    from vprsearch.data.sets import TrainSet
 
     g = torch.Generator().manual_seed(0)
     images = torch.randint(0, 255, (32, 3, 32, 32), dtype=torch.uint8, generator=g)
@@ -233,7 +233,7 @@ def test_cli_tiny_vpr_space_export_and_evaluate(tmp_path, capsys):
         == 0
     )
     board = json.loads((run / "leaderboard.json").read_text())
-    from vprsearch.leaderboard import validate_leaderboard
+    from vprsearch.leaderboard.checks import validate_leaderboard
 
     validate_leaderboard(board)
     assert board["counts"]["ok"] == 3 and len(board["references"]) == 1
@@ -257,8 +257,8 @@ def test_calibrated_code_and_input_norm_travel_with_the_exported_model(tmp_path)
     import numpy as np
 
     from vprsearch import load_model
-    from vprsearch.evaluate import encode_images
     from vprsearch.vpr.codes import calibrate, encode
+    from vprsearch.vpr.evaluate import encode_images
 
     vpr.run_trial(
         "forestsnet",

@@ -30,8 +30,9 @@ from typing import Any
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from ._version import __version__
-from .errors import VprsearchError
-from .objectives.registry import register_model, register_objective_kind
+from .deploy.records import load_run
+from .errors import TrialFailed, VprsearchError
+from .objectives.registry import register_objective_kind
 from .optimizers.base import (
     BatchedOptimizer,
     Candidate,
@@ -44,10 +45,12 @@ from .optimizers.base import (
     register_optimizer,
 )
 from .optimizers.options import Option
-from .run_records import load_run
-from .space import Space, SpaceError
-from .study import Study, StudyError, Trial, TrialFailed
-from .study.run_folder import register_finish_hook
+from .space.core import Space
+from .space.file import SpaceError
+from .study.hooks import register_finish_hook
+from .study.loop import Study
+from .study.trial import StudyError, Trial
+from .vpr.registry import register_model
 
 __all__ = [
     "Space",
@@ -85,7 +88,7 @@ def _report_run(board: dict, run_dir: Any) -> None:
 
 def _plot_run(board: dict, run_dir: Any) -> None:
     """The ``"plot"`` finish hook: the run's figures (matplotlib is imported only here)."""
-    from .plots import plot_run
+    from .report.plots import plot_run
 
     plot_run(board, run_dir)
 
@@ -106,6 +109,6 @@ register_finish_hook("mlflow", _mlflow_run)
 
 def load_model(path: str) -> Any:
     """Load a deployed model file written by ``vprsearch export`` (see ``vprsearch.deploy``)."""
-    from .deploy import load_model as _load
+    from .deploy.model import load_model as _load
 
     return _load(path)

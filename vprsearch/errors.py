@@ -11,24 +11,24 @@ the code that raises them:
 ============================  ==============================  ====================
 class                         module                          other base
 ============================  ==============================  ====================
-``SpaceError``                ``vprsearch.space``             ``ValueError``
-``YAMLLoadError``             ``vprsearch.yaml_loader``       ``yaml.YAMLError``
+``SpaceError``                ``vprsearch.space.core``             ``ValueError``
+``YAMLLoadError``             ``vprsearch.space.yaml_loader``       ``yaml.YAMLError``
 ``OptimizerError``            ``vprsearch.optimizers.base``   ``ValueError``
 ``ReplayError``               ``vprsearch.optimizers.bridge`` ``OptimizerError``
 ``BridgeError``               ``vprsearch.optimizers.bridge`` ``RuntimeError``
 ``StopBridge`` (a signal)     ``vprsearch.optimizers.bridge`` --
 ``StudyError``                ``vprsearch.study.trial``       ``RuntimeError``
 ``JournalError``              ``vprsearch.journal``           ``RuntimeError``
-``LeaderboardError``          ``vprsearch.leaderboard``       ``ValueError``
+``LeaderboardError``          ``vprsearch.leaderboard.build``       ``ValueError``
 ``ExecutorError``             ``vprsearch.executors.base``    ``RuntimeError``
 ``ExecutorFull``              ``vprsearch.executors.base``    ``ExecutorError``
 ``ConfigError``               ``vprsearch.objectives.checks`` ``ValueError``
-``DataError``                 ``vprsearch.data.formats``      ``ValueError``
+``DataError``                 ``vprsearch.data.formats.readers``      ``ValueError``
 ``UnsafePickleError``         ``vprsearch.data.safe_pickle``  ``UnpicklingError``
-``TrainingDiverged``          ``vprsearch.train``             ``RuntimeError``
+``TrainingDiverged``          ``vprsearch.vpr.train.loop``             ``RuntimeError``
 ``PackedFileError``           ``vprsearch.vpr.size``          ``ValueError``
 ``DeployError``               ``vprsearch.deploy``            ``ValueError``
-``FidelityError``             ``vprsearch.fidelity``          ``ValueError``
+``FidelityError``             ``vprsearch.fidelity.schedulers``          ``ValueError``
 ``UsageError``                ``vprsearch.cli``               --
 ``DeviceError``               ``vprsearch.device``            ``ValueError``
 ============================  ==============================  ====================

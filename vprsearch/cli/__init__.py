@@ -68,7 +68,8 @@ SCHEDULER_TIMEOUT = 10.0  # s for an address to answer as a Dask scheduler
 
 def _check_scheduler(address: str) -> None:
     """Fail fast (and before writing anything) when ``address`` is not a live Dask scheduler."""
-    from ..executors import ExecutorError, probe_scheduler
+    from ..executors.base import ExecutorError
+    from ..executors.dask_probe import probe_scheduler
 
     hostport = address.split("://", 1)[-1]
     host, _, port = hostport.rpartition(":")

@@ -14,7 +14,7 @@ from .common import UsageError, _load_leaderboard, _os_message, _value_errors
 
 
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
-    from ..leaderboard import format_table
+    from ..leaderboard.table import format_table
 
     lb = _load_leaderboard(args.run_dir)
     print(json.dumps(lb, indent=1) if args.json else format_table(lb, top=args.top))
@@ -22,7 +22,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from ..plots import plot_run
+    from ..report.plots import plot_run
 
     board = _load_leaderboard(args.run_dir)
     try:
@@ -47,7 +47,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 def _cmd_trials(args: argparse.Namespace) -> int:
     """``vprsearch trials RUN_DIR --format F [--out FILE]``: the table, printed or written."""
-    from ..run_records import load_run
+    from ..deploy.records import load_run
 
     def write() -> None:
         text = load_run(args.run_dir).write(args.format, args.out)
@@ -64,9 +64,9 @@ def _cmd_optimizers(args: argparse.Namespace) -> int:
 
 
 def _cmd_spaces(args: argparse.Namespace) -> int:
-    """The shipped spaces with their descriptions, then the tables (``vprsearch.shipped``)."""
-    from ..shipped import SHIPPED_DIR, shipped_spaces, shipped_tables
-    from ..space_file import read_space_file
+    """The shipped spaces with their descriptions, then the tables (``vprsearch.space.shipped``)."""
+    from ..space.file import read_space_file
+    from ..space.shipped import SHIPPED_DIR, shipped_spaces, shipped_tables
 
     spaces, tables = shipped_spaces(), shipped_tables()
     width = max(map(len, [*spaces, *tables]), default=0)
@@ -82,7 +82,7 @@ def _cmd_spaces(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from ..compare import compare_main
+    from ..compare.runner import compare_main
     from ..report import write_comparison_page
 
     return _value_errors(
@@ -101,7 +101,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     """``vprsearch replay``: optimizers against a table (``--fidelity``: a scheduler against full fidelity)."""
-    from ..replay_cli import replay_main
+    from .replay import replay_main
 
     if args.fidelity is not None:
         if args.surrogate is not None:
@@ -136,7 +136,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 def _replay_surrogate(args: argparse.Namespace, names: list[str], pairs: list[str] | None) -> int:
     """``vprsearch replay --surrogate FILE``: optimizers on the surrogate's continuous space."""
-    from ..surrogate_cli import surrogate_replay_main
+    from .surrogate import surrogate_replay_main
 
     if args.runs:
         raise UsageError("--runs is for replay --table")
@@ -157,7 +157,7 @@ def _replay_surrogate(args: argparse.Namespace, names: list[str], pairs: list[st
 
 def _replay_fidelity(args: argparse.Namespace) -> int:
     """``vprsearch replay --fidelity sha|asha|hyperband``: the scheduler's replay, in epoch units."""
-    from ..replay_cli import fidelity_replay_main
+    from .replay import fidelity_replay_main
 
     if args.seeds < 1 or args.workers < 1 or (args.budget is not None and args.budget < 1):
         raise UsageError("--seeds, --workers and --budget must be >= 1")
@@ -185,7 +185,7 @@ def _replay_fidelity(args: argparse.Namespace) -> int:
 
 def _cmd_surrogate(args: argparse.Namespace) -> int:
     """``vprsearch surrogate RUN_DIR... --out FILE``: fit, validate and write a surrogate benchmark."""
-    from ..surrogate_cli import surrogate_main
+    from .surrogate import surrogate_main
 
     command = "vprsearch " + shlex.join(sys.argv[1:])
     return _value_errors(
@@ -196,20 +196,20 @@ def _cmd_surrogate(args: argparse.Namespace) -> int:
 
 
 def _cmd_table(args: argparse.Namespace) -> int:
-    from ..replay_cli import table_main
+    from .replay import table_main
 
     return _value_errors(table_main, args.run_dirs, args.out, "vprsearch " + shlex.join(sys.argv[1:]))
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
     # the run folder is read here (run_records), the deploy code gets the trial record
-    from ..run_records import export_main
+    from ..deploy.records import export_main
 
     return _value_errors(export_main, args.run_dir, args.trial, args.out, args.device)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from ..run_records import evaluate_main
+    from ..deploy.records import evaluate_main
 
     json_out = args.json if isinstance(args.json, str) else None
     return _value_errors(

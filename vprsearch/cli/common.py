@@ -48,7 +48,7 @@ def _os_message(e: BaseException) -> str:
 
 def _remove_if_empty(run_dir: Path) -> None:
     """Undo a run folder this command made, when nothing (but its lock) went into it."""
-    from ..study import LOCK_FILE
+    from ..study.resume import LOCK_FILE
 
     try:
         left = [p for p in run_dir.iterdir() if p.name != LOCK_FILE]
@@ -61,7 +61,7 @@ def _remove_if_empty(run_dir: Path) -> None:
 
 def _read_meta(run_dir: Path) -> dict:
     """The journal's meta, read-only and validated (nothing is written to a foreign file)."""
-    from ..journal import JournalError, read_meta
+    from ..journal.files import JournalError, read_meta
 
     try:
         return read_meta(run_dir / "journal.sqlite")
@@ -71,7 +71,7 @@ def _read_meta(run_dir: Path) -> dict:
 
 def _load_leaderboard(run_dir: str) -> dict:
     """A run's leaderboard, its shape checked by the leaderboard's own reader (one-line errors)."""
-    from ..leaderboard import read_leaderboard
+    from ..leaderboard.file import read_leaderboard
 
     path = Path(run_dir) / "leaderboard.json"
     if not path.is_file():

@@ -1,6 +1,6 @@
 """What ``vprsearch run`` starts or resumes: the space with the command line's ``--set``,
 ``--data`` and ``--fidelity`` applied, the run folder, and the checks of a resume against
-the run as it was started (:class:`_RunPlan`). Every refusal is a one-line
+the run as it was started (:class:`RunPlan`). Every refusal is a one-line
 :class:`UsageError`, raised before anything is written."""
 
 from __future__ import annotations
@@ -10,10 +10,13 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..limits import path_problem
 from .common import UsageError, _read_meta, parse_assignments
+
+if TYPE_CHECKING:
+    from ..space.core import Space
 
 DEFAULT_BUDGET = {"model": 12, "function": 200}
 DEFAULT_OPTIMIZER = "roa"
@@ -22,7 +25,8 @@ DEFAULT_OPTIMIZER = "roa"
 def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: str | None):
     """The space file with ``--set`` and ``--data`` applied, every setting checked."""
     from ..objectives.checks import ConfigError, check_settings, check_space
-    from ..space import FORMATS, Space, SpaceError
+    from ..space.core import Space
+    from ..space.file import FORMATS, SpaceError
 
     try:
         raw = Space.from_yaml(path).to_dict()  # validates the file itself first
@@ -126,10 +130,10 @@ def _refuse_with_resume(args: argparse.Namespace) -> None:
 
 
 @dataclass
-class _RunPlan:
+class RunPlan:
     """What ``vprsearch run`` starts or resumes, every setting checked."""
 
-    space: Any
+    space: Space
     run_dir: Path
     optimizer: str
     options: dict[str, Any]
@@ -139,12 +143,12 @@ class _RunPlan:
     meta: dict[str, Any]  # the journal's, {} for a new run
 
 
-def _resumed_run(args: argparse.Namespace) -> _RunPlan:
+def _resumed_run(args: argparse.Namespace) -> RunPlan:
     """``--resume RUN_DIR``: the run as it started (space, optimizer, seed), the budget
     raised by ``--budget``; a change is refused by the study's own check, worded here
     in terms of the flags."""
-    from ..study import StudyError, run_space
-    from ..study.run_folder import ResumeMismatch, check_resume
+    from ..study.resume import ResumeMismatch, check_resume, run_space
+    from ..study.trial import StudyError
 
     _refuse_with_resume(args)
     run_dir = Path(args.resume)
@@ -171,7 +175,7 @@ def _resumed_run(args: argparse.Namespace) -> _RunPlan:
             f"--fidelity cannot change it (start a new run for that)"
         )
     _check_saved_space(saved)
-    return _RunPlan(saved, run_dir, meta["optimizer"], meta["optimizer_options"], meta["seed"], budget, True, meta)
+    return RunPlan(saved, run_dir, meta["optimizer"], meta["optimizer_options"], meta["seed"], budget, True, meta)
 
 
 def _resume_refusal(e: Any, args: argparse.Namespace, run_dir: Path) -> str:
@@ -187,10 +191,9 @@ def _resume_refusal(e: Any, args: argparse.Namespace, run_dir: Path) -> str:
     return str(e)
 
 
-def _new_run(args: argparse.Namespace) -> _RunPlan:
+def _new_run(args: argparse.Namespace) -> RunPlan:
     """``--space FILE``: a new run, or the same command again over its run folder (carried on)."""
-    from ..study import default_run_dir
-    from ..study.run_folder import same_run
+    from ..study.resume import default_run_dir, same_run
 
     if not args.space:
         raise UsageError("give --space FILE (or --resume RUN_DIR)")
@@ -217,7 +220,7 @@ def _new_run(args: argparse.Namespace) -> _RunPlan:
     elif run_dir.exists() and any(run_dir.iterdir()):
         raise UsageError(f"run folder {run_dir} exists and is not a vprsearch run")
     # the same command again over its journal: carry on
-    return _RunPlan(space, run_dir, optimizer, options, seed, budget, bool(meta), meta)
+    return RunPlan(space, run_dir, optimizer, options, seed, budget, bool(meta), meta)
 
 
 def _apply_fidelity(space: Any, args: argparse.Namespace) -> Any:
@@ -225,7 +228,8 @@ def _apply_fidelity(space: Any, args: argparse.Namespace) -> Any:
     block: ``none`` drops the block (the plain loop); a scheduler keeps the block's other
     keys, and without a block ``min_epochs`` is 1 and ``max_epochs`` the space's fixed
     ``epochs``. Checked as a space file's block is (one line naming the key)."""
-    from ..space import Space, SpaceError
+    from ..space.core import Space
+    from ..space.file import SpaceError
 
     flags = {"min_epochs": args.min_epochs, "max_epochs": args.max_epochs, "eta": args.eta}
     given = [f"--{k.replace('_', '-')}" for k, v in flags.items() if v is not None]

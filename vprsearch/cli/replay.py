@@ -1,6 +1,6 @@
 """The replay side's two CLI entries: ``vprsearch replay`` and ``vprsearch table``.
 
-Apart from :mod:`vprsearch.replay` (the simulation) and :mod:`vprsearch.replay_report`
+Apart from :mod:`vprsearch.replay.runner` (the simulation) and :mod:`vprsearch.replay.report`
 (the report built on it), so that the report imports the simulation and nothing
 imports back.
 """
@@ -13,11 +13,11 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from .bayes import SamplerSettings
-from .replay import _specs, check_specs, parse_pair, run_replay
-from .replay_build import export_table, load_table
-from .replay_report import replay_report, to_markdown
-from .report import write_comparison_page
+from ..compare.bayes import SamplerSettings
+from ..replay.build import export_table, load_table
+from ..replay.report import replay_report, to_markdown
+from ..replay.runner import _specs, check_specs, parse_pair, run_replay
+from ..report import write_comparison_page
 
 __all__ = ["fidelity_replay_main", "load_curve_table", "replay_main", "table_main"]
 
@@ -38,7 +38,7 @@ def replay_main(
     """CLI entry: the replay report (``<out>/replay.json``, ``replay.md``), printed.
 
     ``optimizers``: specs or ``all``; ``pairs``: ``A/B`` label pairs for BEST (default
-    :data:`vprsearch.replay_report.HEADLINE`); ``runs``: also write run folders under
+    :data:`vprsearch.replay.report.HEADLINE`); ``runs``: also write run folders under
     ``<out>/runs`` for ``vprsearch compare``; ``steps``: emcee steps per chain (default
     3000; burn-in a third), what the "use more steps" warning asks for.
     """
@@ -79,8 +79,8 @@ def _print_report(text: str, warnings: list[str], outp: Path) -> None:
 def load_curve_table(table: str):
     """A table of per-epoch curves: any table source (:func:`load_table`) whose seeds
     carry ``curve``, or a JSON list of ``{"config", "curve" | "curves"}`` entries."""
-    from .fidelity_replay import curve_table
-    from .replay_table import _resolve
+    from ..replay.fidelity import curve_table
+    from ..replay.table import _resolve
 
     path = _resolve(table)
     source = None
@@ -123,8 +123,8 @@ def fidelity_replay_main(
     ``min_epochs`` default 1, ``max_epochs`` the table's curve length, ``eta`` 3;
     ``budget``: epochs per replay run (default: configurations x max_epochs).
     """
-    from .fidelity import FidelitySpec
-    from .fidelity_report import fidelity_report, to_markdown
+    from ..fidelity.spec import FidelitySpec
+    from ..replay.fidelity_report import fidelity_report, to_markdown
 
     _check_rung_flags(eta, min_epochs, max_epochs)
     names = _plain_optimizer_names(optimizers)
@@ -166,8 +166,8 @@ def _check_rung_flags(eta: int | None, min_epochs: int | None, max_epochs: int |
 
 def _plain_optimizer_names(optimizers: list[str] | None) -> list[str]:
     """The --optimizers of replay --fidelity (default: the report's), each a known plain name, none twice."""
-    from .fidelity_report import DEFAULT_OPTIMIZERS
-    from .optimizers.base import get_optimizer
+    from ..optimizers.base import get_optimizer
+    from ..replay.fidelity_report import DEFAULT_OPTIMIZERS
 
     names = list(optimizers or DEFAULT_OPTIMIZERS)
     for n in names:

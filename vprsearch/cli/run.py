@@ -13,12 +13,18 @@ import signal
 import sqlite3
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..journal.files import is_damage, sqlite_problem
 from ..logs import LOGGER, console_level
 from .common import UsageError, _os_message, _remove_if_empty
-from .plan import _RunPlan
+from .plan import RunPlan
+
+if TYPE_CHECKING:
+    from ..space.core import Space
+    from ..study.devices import DevicePlan
+    from ..study.loop import Study
+    from ..study.trial import Trial
 
 _log = logging.getLogger(f"{LOGGER}.cli")
 
@@ -44,7 +50,7 @@ def _check_flags(args: argparse.Namespace) -> None:
         raise UsageError(f"--trials-per-gpu must be >= 1, got {args.trials_per_gpu}")
 
 
-def _device_flags(args: argparse.Namespace, meta: dict, space: Any) -> dict[str, Any]:
+def _device_flags(args: argparse.Namespace, meta: dict, space: Space) -> dict[str, Any]:
     """``--device/--precision/--deterministic/--trials-per-gpu``; on a resume, what the run
     was started with where a flag is not given. Runtime settings: not part of the space."""
     given = {
@@ -68,13 +74,13 @@ def _device_flags(args: argparse.Namespace, meta: dict, space: Any) -> dict[str,
 
 def _check_devices(
     flags: dict[str, Any],
-    space: Any,
+    space: Space,
     executor: str,
     workers: int,
     scheduler: str | None,
     run_dir: Path,
     from_meta: bool,
-) -> Any:
+) -> DevicePlan | None:
     """The run's device plan, checked on this machine before anything is written."""
     from ..study.devices import plan_study_devices
 
@@ -92,7 +98,7 @@ def _check_devices(
         raise UsageError(f"{e}{hint}") from None
 
 
-def _workers_and_executor(args: argparse.Namespace, plan: _RunPlan, device_flags: dict[str, Any]) -> tuple[int, str]:
+def _workers_and_executor(args: argparse.Namespace, plan: RunPlan, device_flags: dict[str, Any]) -> tuple[int, str]:
     # model trials take tens of seconds: by default one worker process per core
     # (1 torch thread each); benchmark functions are faster in the driver itself
     default_workers = 1 if "function" in plan.space.objective else max(1, os.cpu_count() or 1)
@@ -108,11 +114,12 @@ def _workers_and_executor(args: argparse.Namespace, plan: _RunPlan, device_flags
 
 
 def _open_study(
-    args: argparse.Namespace, plan: _RunPlan, workers: int, executor: str, device_flags: dict[str, Any]
-) -> Any:
+    args: argparse.Namespace, plan: RunPlan, workers: int, executor: str, device_flags: dict[str, Any]
+) -> Study:
     """The :class:`Study` over the run folder (a folder made here is removed if it fails)."""
     from ..optimizers.base import OptimizerError
-    from ..study import Study, StudyError
+    from ..study.loop import Study
+    from ..study.trial import StudyError
 
     run_dir = plan.run_dir
     created = not run_dir.exists()
@@ -156,7 +163,7 @@ def _progress_mode() -> bool | str:
     return "bar" if sys.stderr.isatty() else "lines"
 
 
-def _announce(args: argparse.Namespace, plan: _RunPlan, study: Any, where: str) -> None:
+def _announce(args: argparse.Namespace, plan: RunPlan, study: Study, where: str) -> None:
     """The start line (INFO: not with ``--quiet``) and, on a resume that raised it, the
     new budget (WARNING: shown with ``--quiet`` too); both in run.log."""
     _log.info(
@@ -173,10 +180,10 @@ def _announce(args: argparse.Namespace, plan: _RunPlan, study: Any, where: str) 
         _log.warning("budget raised from %s to %s new evaluations", study.budget_extended_from, plan.budget)
 
 
-def _run_study(study: Any, run_dir: Path) -> int:
+def _run_study(study: Study, run_dir: Path) -> int:
     """Run the study to its end; a stop (Ctrl-C, SIGTERM, a full disk) is told with how to
     resume. The exit code: 130 / 143 for an interrupt / SIGTERM, else :func:`_report_run`'s."""
-    from ..study import StudyError
+    from ..study.trial import StudyError
 
     try:
         with _sigterm_as_interrupt():
@@ -209,7 +216,7 @@ def _full_disk_line(e: BaseException, run_dir: Path) -> str:
     )
 
 
-def _report_run(study: Any, best: Any, run_dir: Path) -> int:
+def _report_run(study: Study, best: Trial | None, run_dir: Path) -> int:
     """The end of ``vprsearch run``: counts, the best trial, the first failure; the exit code."""
     lb = run_dir / "leaderboard.json"
     counts = json.loads(lb.read_text())["counts"]
@@ -250,7 +257,7 @@ def _say(line: str) -> None:
     _log.info("%s", line, extra={"console": False})
 
 
-def _plan_text(plan: Any) -> str:
+def _plan_text(plan: DevicePlan | None) -> str:
     """``, device cuda (GPUs 0,1), precision bf16`` for the start line ('' without a plan)."""
     if plan is None:
         return ""

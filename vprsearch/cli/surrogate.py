@@ -6,7 +6,7 @@ from __future__ import annotations
 import datetime as _dt
 from pathlib import Path
 
-from .compare_report import _f
+from ..compare.report import _f
 
 __all__ = ["surrogate_main", "surrogate_replay_main"]
 
@@ -15,8 +15,8 @@ def surrogate_main(
     run_dirs: list[str], out: str, *, holdout: float = 0.25, seed: int = 0, score: str | None = None, command: str = ""
 ) -> int:
     """Fit a surrogate to ``run_dirs``, write ``out``, print what it is and how well it predicts."""
-    from .replay_cli import _git_commit
-    from .surrogate import build_surrogate, load_surrogate, save_surrogate
+    from ..replay.surrogate.fit import build_surrogate, load_surrogate, save_surrogate
+    from .replay import _git_commit
 
     prov = {"command": command, "git_commit": _git_commit()}
     doc = build_surrogate(run_dirs, holdout=holdout, seed=seed, score=score, provenance=prov)
@@ -73,10 +73,10 @@ def surrogate_replay_main(
     steps: int | None = None,
 ) -> int:
     """CLI entry of ``vprsearch replay --surrogate``: ``<out>/replay.json`` and ``replay.md``, printed."""
-    from .replay import _specs, parse_pair
-    from .replay_cli import _print_report, _write_report, sampler_settings
-    from .surrogate import load_surrogate
-    from .surrogate_replay import check_surrogate_specs, surrogate_report, to_markdown
+    from ..replay.runner import _specs, parse_pair
+    from ..replay.surrogate.fit import load_surrogate
+    from ..replay.surrogate.replay import check_surrogate_specs, surrogate_report, to_markdown
+    from .replay import _print_report, _write_report, sampler_settings
 
     sur = load_surrogate(surrogate)
     specs = _specs(optimizers or ["all"])

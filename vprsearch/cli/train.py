@@ -20,7 +20,8 @@ __all__ = ["train_args"]
 
 def _unpinned(space_path: str, sets: dict) -> list[str]:
     """The space's searched parameters that ``--set`` leaves open (the file checked first)."""
-    from ..space import Space, SpaceError
+    from ..space.core import Space
+    from ..space.file import SpaceError
 
     try:
         space = Space.from_yaml(space_path)

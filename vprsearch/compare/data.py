@@ -65,7 +65,7 @@ class RunData:
         return None if b.size == 0 or math.isnan(b[-1]) else float(self.sign * b[-1])
 
 
-def load_run(run_dir: str | Path) -> RunData:
+def load_run_data(run_dir: str | Path) -> RunData:
     """Read ``<run_dir>/leaderboard.json``; a missing or invalid one names the folder."""
     path = Path(run_dir) / "leaderboard.json"
     if not path.is_file():
@@ -125,7 +125,7 @@ def load_runs(run_dirs: list[str]) -> list[RunData]:
     dup = sorted({d for d in run_dirs if run_dirs.count(d) > 1})
     if dup:
         raise ValueError(f"run folder(s) given more than once: {dup}")
-    runs = [load_run(d) for d in run_dirs]
+    runs = [load_run_data(d) for d in run_dirs]
     fps = {r.fingerprint for r in runs}
     if len(fps) > 1:
         listing = ", ".join(f"{r.dir} -> {r.fingerprint}" for r in runs)

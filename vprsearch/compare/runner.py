@@ -22,23 +22,23 @@ found nothing more), on both the trial and the seconds axis.
   common grid of 101 compute-seconds points (step function, value at ``tau`` = best of
   trials with ``c_t <= tau``).
 * Bayesian: BEST per pair of optimizers and, for 3+ optimizers, Plackett-Luce on the
-  per-seed rankings (:mod:`vprsearch.bayes`). ROPE default: 0.5 % of the observed
+  per-seed rankings (:mod:`vprsearch.compare.bayes`). ROPE default: 0.5 % of the observed
   score range (max - min over every ok trial of every run).
 
 **Equal budgets.** The trial axis counts distinct evaluations (a free repeat is not an
-evaluation, :mod:`vprsearch.compare_data`); every optimizer row gives the distinct
+evaluation, :mod:`vprsearch.compare.data`); every optimizer row gives the distinct
 evaluations its runs spent (median, min, max) beside their budget, and the report warns
 (a ``warnings`` entry, and a line on stderr) about a single run, an optimizer with one
 run, runs that repeat a seed, unequal budgets, and runs whose distinct evaluations differ
-from their budget (:func:`vprsearch.compare_stats.fairness_warnings`).
+from their budget (:func:`vprsearch.compare.stats.fairness_warnings`).
 
 Output folder (default ``comparison-<YYYYmmdd-HHMMSS>/`` beside the runs, in the deepest
 folder that holds them all; ``--out`` to choose): ``comparison.json``
 (schema ``vprsearch/schemas/comparison.schema.json``), ``comparison.md``,
 ``anytime_trials.png``, ``anytime_seconds.png``, ``ranks.png``.
 
-The runs are read by :mod:`vprsearch.compare_data`, the figures computed by
-:mod:`vprsearch.compare_stats` and written by :mod:`vprsearch.compare_report`;
+The runs are read by :mod:`vprsearch.compare.data`, the figures computed by
+:mod:`vprsearch.compare.stats` and written by :mod:`vprsearch.compare.report`;
 every name is importable from here as before.
 """
 
@@ -52,11 +52,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .bayes import SamplerSettings
-from .compare_data import RunData, load_run, load_runs
-from .compare_report import FIGURES, _f as _f, to_markdown as to_markdown, write_figures as write_figures, write_report
-from .compare_stats import (
-    ROPE_FRACTION,
-    SECONDS_POINTS as SECONDS_POINTS,
+from .data import RunData, load_runs
+from .report import FIGURES, to_markdown, write_report
+from .stats import (
     TARGET_FRACTION,
     _anytime,
     _Frame,
@@ -71,19 +69,9 @@ from .compare_stats import (
     fairness_warnings,
 )
 
-__all__ = [
-    "RunData",
-    "load_run",
-    "load_runs",
-    "compare_runs",
-    "write_report",
-    "compare_main",
-    "SCHEMA_PATH",
-    "TARGET_FRACTION",
-    "ROPE_FRACTION",
-]
+__all__ = ["compare_runs", "compare_main", "SCHEMA_PATH"]
 
-SCHEMA_PATH = Path(__file__).with_name("schemas") / "comparison.schema.json"
+SCHEMA_PATH = Path(__file__).parent.parent / "schemas" / "comparison.schema.json"
 
 
 def compare_runs(

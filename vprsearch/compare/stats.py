@@ -1,7 +1,7 @@
 """The figures of a comparison: summaries, best-so-far curves, reaching the target, the Bayesian tests.
 
 Every function works on goodness ``g = s * value`` (larger is better, see
-:mod:`vprsearch.compare`) and gives back numbers in the score's own units.
+:mod:`vprsearch.compare.runner`) and gives back numbers in the score's own units.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 from scipy.stats import rankdata
 
 from .bayes import SamplerSettings, best_pair, plackett_luce
-from .compare_data import RunData
+from .data import RunData
 
 TARGET_FRACTION = 0.01  # default target: 1 % of the observed range below the best
 ROPE_FRACTION = 0.005  # default ROPE: 0.5 % of the observed range

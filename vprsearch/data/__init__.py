@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-from .formats import DataError
-from .loader import EvalSet, TrainBatches, TrainSet, VPRData, load_data, normalise, normalize
+from .batches import TrainBatches
+from .formats.base import DataError
+from .loader import load_data
+from .norm import normalize
 from .safe_pickle import UnsafePickleError, load_npy
+from .sets import EvalSet, TrainSet, VPRData
 
 __all__ = [
     "DataError",
@@ -16,5 +19,4 @@ __all__ = [
     "load_data",
     "load_npy",
     "normalize",
-    "normalise",
 ]

@@ -9,16 +9,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from .norm import InputNorm
-
-if TYPE_CHECKING:
-    from .loader import TrainSet
+from .sets import TrainSet
 
 __all__ = ["augment", "VPR_AUGMENT", "TrainBatches"]
 

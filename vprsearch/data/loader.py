@@ -5,9 +5,10 @@
 "utm" | "places", ...}``) into uint8 tensors [N, 3, H, W] held in memory. The three splits
 have disjoint places; the HPO objective uses ``val``, ``test`` is for the best
 configuration only. ``TrainBatches`` yields P places x K images per batch with light
-tensor augmentation (:mod:`vprsearch.data.batches`); ``normalise`` maps uint8 to the
+tensor augmentation (:mod:`vprsearch.data.batches`); ``normalize`` maps uint8 to the
 ImageNet statistics and ``InputNorm`` is a model's input normalisation
-(:mod:`vprsearch.data.norm`); both re-exported here.
+(:mod:`vprsearch.data.norm`). The splits' types live in :mod:`vprsearch.data.sets`, below
+the loader, the batches and the normalisation alike.
 """
 
 from __future__ import annotations
@@ -17,14 +18,13 @@ import inspect
 import json
 import math
 import os
-from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
-from .batches import VPR_AUGMENT, TrainBatches, augment  # noqa: F401 - re-exported, for callers
-from .formats import READERS, DataError, ReaderOutput
-from .norm import INPUT_NORMS, MEAN, STD, InputNorm, dataset_stats, normalise, normalize, per_image_zscore  # noqa: F401 - re-exported
+from .formats.base import DataError, ReaderOutput
+from .formats.readers import READERS
+from .sets import EvalSet, TrainSet, VPRData
 from .synthetic import SYNTHETIC_DEFAULTS, build_synthetic
 
 SPLIT_KEY = "split"
@@ -48,47 +48,6 @@ FORMAT_OPTIONS = {
 }
 
 
-@dataclass
-class EvalSet:
-    """One retrieval problem: database / query images uint8 [N, 3, H, W], positives per query.
-
-    ``query_conditions`` (extra, may be None) names each query's condition so recall can
-    be reported per condition.
-    """
-
-    database: torch.Tensor
-    queries: torch.Tensor
-    positives: list[np.ndarray]
-    database_names: list[str]
-    query_names: list[str]
-    query_conditions: list[str] | None = None
-
-
-@dataclass
-class TrainSet:
-    """Training images uint8 [N, 3, H, W] and place labels int64 [N] in 0..num_places-1.
-
-    ``positions`` (int64 [N] or None): route position of each image (sequence data), so
-    that metric-learning batches can take neighbouring frames as positives and never use
-    frames within ``tolerance`` of each other as negatives (``vpr.losses.pair_masks``).
-    """
-
-    images: torch.Tensor
-    labels: torch.Tensor
-    num_places: int
-    positions: torch.Tensor | None = None
-    tolerance: int = 0
-
-
-@dataclass
-class VPRData:
-    train: TrainSet
-    val: EvalSet
-    test: EvalSet
-    fingerprint: str
-    info: dict = field(default_factory=dict)
-
-
 def _to_tensor(images: np.ndarray) -> torch.Tensor:
     """uint8 [N, H, W, 3] numpy -> uint8 [N, 3, H, W] contiguous tensor."""
     return torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2)))
@@ -99,7 +58,7 @@ def _check_split(value, source: str) -> tuple[float, float, float] | str:
     as a list, tuple or ``{train, val, test}`` dict; for ``sequence`` data also a split mode
     name (``"contiguous"`` | ``"blocks"``, with the default fractions), returned as is."""
     if isinstance(value, str):
-        from .formats import SPLIT_MODES
+        from .formats.sequence import SPLIT_MODES
 
         if source != "sequence":
             raise ValueError(
@@ -127,7 +86,7 @@ def _check_split(value, source: str) -> tuple[float, float, float] | str:
 def _canonical_split(merged: dict) -> dict:
     """A resolved sequence spec with ``split: <mode>`` spelled as the default fractions plus
     ``split_mode``, and an absent mode as ``contiguous``, so that equal cuts share a fingerprint."""
-    from .formats import DEFAULT_SPLIT
+    from .formats.base import DEFAULT_SPLIT
 
     if "split_mode" not in merged and not isinstance(merged.get("split"), str):
         return merged  # not a sequence spec

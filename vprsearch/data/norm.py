@@ -7,14 +7,11 @@ statistics, or the ImageNet constants), applied the same way in training and eva
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
 
-if TYPE_CHECKING:
-    from .loader import TrainSet
+from .sets import TrainSet
 
-__all__ = ["MEAN", "STD", "INPUT_NORMS", "InputNorm", "normalize", "normalise", "per_image_zscore", "dataset_stats"]
+__all__ = ["MEAN", "STD", "INPUT_NORMS", "InputNorm", "normalize", "per_image_zscore", "dataset_stats"]
 
 # ImageNet channel statistics (RGB, images in [0, 1]): the usual choice for ResNets.
 MEAN = (0.485, 0.456, 0.406)
@@ -28,7 +25,6 @@ def normalize(images_uint8: torch.Tensor) -> torch.Tensor:
 
 
 # the public names spell -ize, as optimizer, binarizer and minimize do; the old spelling stays
-normalise = normalize
 
 
 def _standardize(x: torch.Tensor) -> torch.Tensor:

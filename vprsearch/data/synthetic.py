@@ -18,20 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from ..fileio import atomic_path
-from .synthetic_scene import GENERATOR_VERSION, KNOWN_CONDITIONS, SUPERSAMPLE, place_layout, render_image
+from .synthetic_scene import GENERATOR_VERSION, KNOWN_CONDITIONS, SUPERSAMPLE, render_image
 
-__all__ = [
-    "GENERATOR_VERSION",
-    "SUPERSAMPLE",
-    "KNOWN_CONDITIONS",
-    "SYNTHETIC_DEFAULTS",
-    "cache_root",
-    "place_layout",
-    "render_image",
-    "bank_key",
-    "render_bank",
-    "build_synthetic",
-]
+__all__ = ["SYNTHETIC_DEFAULTS", "cache_root", "bank_key", "render_bank", "build_synthetic"]
 
 
 def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
@@ -135,7 +124,7 @@ def build_synthetic(
     A database and a query image of one place still differ in viewpoint, because the view
     is drawn from (seed, place, condition, view).
     """
-    from .formats import ReaderOutput, TrainArrays
+    from .formats.base import ReaderOutput, TrainArrays
 
     queries = _check_conditions(conditions, database, queries)
     if int(places) < 3 or int(views) < 1:
@@ -184,7 +173,7 @@ def _check_conditions(conditions: list[str] | None, database: str, queries: list
 
 def _place_blocks(places: int, split) -> list[list[int]]:
     """The train / val / test place numbers: contiguous blocks of ``0 .. places-1`` cut by ``split``."""
-    from .formats import split_bounds
+    from .formats.base import split_bounds
 
     bounds = split_bounds(places, split)
     blocks = [list(range(bounds[s], bounds[s + 1])) for s in range(3)]
@@ -196,7 +185,7 @@ def _place_blocks(places: int, split) -> list[list[int]]:
 def _eval_arrays(images: np.ndarray, block: list[int], database: str, queries: list[str]):
     """One evaluation split from its rendered ``images``: the block's database images, then
     its queries condition by condition (``formats.EvalArrays``; place p's positive is p)."""
-    from .formats import EvalArrays
+    from .formats.base import EvalArrays
 
     n = len(block)
     name = lambda p, c: f"place{p:05d}/{c}"

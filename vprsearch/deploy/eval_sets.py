@@ -3,7 +3,7 @@
 ``load_eval_set`` reads every frame of a folder (split fractions (0, 0, 1), no gap) into
 database, queries and positives. The command line's ``--queries`` / ``--database`` /
 ``--tolerance`` mean different reader options in each format; ``EVAL_OPTIONS`` maps them,
-one small function per format. A format registered in ``vprsearch.data.formats`` without
+one small function per format. A format registered in ``vprsearch.data.formats.readers`` without
 an entry there gets the generic mapping (``_generic_options``: ``--queries`` and
 ``--database`` to the reader's ``queries_dir`` / ``database_dir`` options when it has
 them), so it needs no branch here.
@@ -21,8 +21,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..data.formats import READERS, DataError
-from ..data.loader import FORMAT_OPTIONS, EvalSet, load_data
+from ..data.formats.base import DataError
+from ..data.formats.readers import READERS
+from ..data.loader import FORMAT_OPTIONS, load_data
+from ..data.sets import EvalSet
 from .model import DeployError
 
 DATA_FORMATS = ("synthetic", *READERS)  # synthetic, sequence, vprbench, utm, places

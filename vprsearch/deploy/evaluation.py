@@ -3,7 +3,7 @@
 ``evaluate_model(model, data, format)`` encodes the database and the queries of a whole
 folder (every frame: split fractions (0, 0, 1), no gap; ``synthetic``: its test split)
 and reports Recall@1/5/10/20, AUC-PR, precision at recall 0..100 %, timings and storage
-(definitions in ``vprsearch.evaluate``).
+(definitions in ``vprsearch.vpr.evaluate``).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from ..evaluate import RECALL_LEVELS, evaluate_retrieval
 from ..fileio import json_clean
+from ..vpr.evaluate import RECALL_LEVELS, evaluate_retrieval
 from .eval_sets import load_eval_set
 from .model import DeployedModel, DeployError, _check_code, check_device, load_model
 
@@ -28,7 +28,7 @@ def _as_model(model: DeployedModel | dict | str | os.PathLike) -> tuple[Deployed
     """The model to evaluate and where it came from (recorded in the result)."""
     if isinstance(model, DeployedModel):
         return model, {"model": str(model.path) if model.path else None}
-    if isinstance(model, dict):  # a trial record (vprsearch.run_records)
+    if isinstance(model, dict):  # a trial record (vprsearch.deploy.records)
         return load_model(model["model_file"]), {
             "model": str(model["model_file"]),
             "run_dir": str(model["run_dir"]),
@@ -54,7 +54,7 @@ def evaluate_model(
     """Recall@1/5/10/20, AUC-PR, P@R, timings and counts of a model on a whole folder.
 
     ``model``: a :class:`DeployedModel`, a model file, or a trial record
-    (``vprsearch.run_records``; ``vprsearch.deploy.evaluate_model`` also takes a run
+    (``vprsearch.deploy.records``; ``vprsearch.deploy.evaluate_model`` also takes a run
     folder). ``code`` overrides the trial's descriptor code. ``device``
     (``auto``, ``cpu``, ``cuda``, ``cuda:N``, ``mps``): the images are encoded there,
     the search runs with faiss on the host; recorded as ``"device"``. Returns a

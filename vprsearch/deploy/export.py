@@ -1,6 +1,6 @@
 """Export a trial's model as a deployable file, from its trial record.
 
-``export_record(record, out)`` takes a trial record (``vprsearch.run_records``: the
+``export_record(record, out)`` takes a trial record (``vprsearch.deploy.records``: the
 trial's leaderboard entry with ``model_file``, ``run_dir``, ``run`` and ``is_best``; this
 package never reads a run folder) and writes a deployable file in the same
 pickle-free, bit-packed format (``vprsearch.vpr.size``, format version 2: binarized
@@ -24,7 +24,7 @@ import torch
 
 from .._version import __version__
 from ..fileio import NotAFileError, atomic_path, check_regular_target
-from ..vpr.size import FORMAT_VERSION, PackedFileError, load_packed, read_packed_header, save_packed
+from ..vpr.packed import FORMAT_VERSION, PackedFileError, load_packed, read_packed_header, save_packed
 from .model import DeployError, _check_eval_metadata, check_device, load_model
 
 

@@ -20,11 +20,11 @@ import cv2
 import numpy as np
 import torch
 
-from ..data.loader import INPUT_NORMS, InputNorm
+from ..data.norm import INPUT_NORMS, InputNorm
 from ..errors import VprsearchError
-from ..evaluate import encode_images
 from ..vpr.codes import CODES, Calibration, encode as encode_codes
-from ..vpr.size import PackedFileError, load_packed
+from ..vpr.evaluate import encode_images
+from ..vpr.packed import PackedFileError, load_packed
 
 
 class DeployError(ValueError, VprsearchError):
@@ -64,8 +64,6 @@ class DeployedModel:
     def normalization(self) -> str:
         """The input normalisation's name (the file's ``normalisation`` metadata key)."""
         return str(self.metadata.get("normalisation", "imagenet"))
-
-    normalisation = normalization  # the old spelling (public names spell -ize)
 
     @property
     def input_norm(self) -> InputNorm:

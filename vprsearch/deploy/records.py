@@ -13,16 +13,16 @@ trial's leaderboard entry (``number``, ``params``, ``seed``, ``value``,
 - ``is_best``: whether it is the leaderboard's best trial.
 
 The run-folder forms of the deploy functions (``export_trial(run_dir, ...)``,
-``evaluate_model(run_dir, ...)``, ``export_main``, ``evaluate_main``) live here too:
+``evaluate_run_or_model(run_dir, ...)``, ``export_main``, ``evaluate_main``) live here too:
 ``vprsearch export`` / ``vprsearch evaluate`` call them, and ``vprsearch.deploy``
 re-exports them so library code that passes a run folder works as it always has.
 Every bad run folder is a :class:`~vprsearch.deploy.DeployError` naming it.
 
 ``load_run(run_dir)`` reads a run folder for analysis: a :class:`RunRecords` with the
 leaderboard, its ``run`` block and best trial, ``rows()`` (one flat row per trial,
-params and metrics as columns, in the leaderboard's units: :mod:`vprsearch.trials_table`),
+params and metrics as columns, in the leaderboard's units: :mod:`vprsearch.leaderboard.trials`),
 ``to_dataframe()`` (pandas, optional) and ``write(fmt, out)`` (csv, json, parquet). It
-loads no model code; a bad folder is a :class:`~vprsearch.leaderboard.LeaderboardError`.
+loads no model code; a bad folder is a :class:`~vprsearch.leaderboard.build.LeaderboardError`.
 """
 
 from __future__ import annotations
@@ -34,12 +34,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .leaderboard_file import read_leaderboard
-from .leaderboard_values import LeaderboardError
-from .trials_table import columns, to_dataframe, trial_rows, write_trials
+from ..leaderboard.file import read_leaderboard
+from ..leaderboard.trials import columns, to_dataframe, trial_rows, write_trials
+from ..leaderboard.values import LeaderboardError
 
 if TYPE_CHECKING:
-    from .deploy.model import DeployedModel
+    from .model import DeployedModel
 
 # The deploy code (torch, opencv) is imported by the functions that use it, so that
 # load_run reads a run's table without loading a model library.
@@ -47,7 +47,7 @@ if TYPE_CHECKING:
 
 def _read_leaderboard(run_dir: Path) -> dict:
     """The leaderboard of ``run_dir``, checked as far as a trial record needs it."""
-    from .deploy.model import DeployError
+    from .model import DeployError
 
     if not run_dir.is_dir():
         raise DeployError(f"run folder not found: {run_dir}")
@@ -75,7 +75,7 @@ def _read_leaderboard(run_dir: Path) -> dict:
 
 def _find_trial(lb: dict, trial: str | int, run_dir: Path) -> dict:
     """The leaderboard entry of ``trial`` ("best" or a trial number)."""
-    from .deploy.model import DeployError
+    from .model import DeployError
 
     if trial is None or str(trial).strip().lower() == "best":
         best = lb.get("best")
@@ -99,7 +99,7 @@ def _find_trial(lb: dict, trial: str | int, run_dir: Path) -> dict:
 
 def resolve_trial_model(run_dir: str | os.PathLike, trial: str | int = "best") -> tuple[Path, dict, dict]:
     """(path of ``trials/<n>/model.vprs``, the trial's leaderboard entry, the leaderboard)."""
-    from .deploy.model import DeployError
+    from .model import DeployError
 
     run_dir = Path(run_dir)
     lb = _read_leaderboard(run_dir)
@@ -136,8 +136,8 @@ def export_trial(
     device: str | None = None,
 ) -> dict:
     """:func:`~vprsearch.deploy.export_record` of ``trial`` of a run folder (same result)."""
-    from .deploy.export import export_record
-    from .deploy.model import check_device
+    from .export import export_record
+    from .model import check_device
 
     check_device(device)  # before the run folder is read: a bad --device is told first
     return export_record(read_trial_record(run_dir, trial), out, device=device)
@@ -146,13 +146,13 @@ def export_trial(
 def export_main(run_dir: str, trial: str, out: str, device: str | None = None) -> int:
     """``vprsearch export RUN_DIR [--trial best|N] --out FILE [--device D]``: print what was
     written, return 0."""
-    from .deploy.export import print_export
+    from .export import print_export
 
     print_export(export_trial(run_dir, trial, out, device=device))
     return 0
 
 
-def evaluate_model(
+def evaluate_run_or_model(
     model_or_path: DeployedModel | str | os.PathLike,
     data_path: str | os.PathLike | None,
     data_format: str,
@@ -168,8 +168,8 @@ def evaluate_model(
 ) -> dict:
     """:func:`vprsearch.deploy.evaluation.evaluate_model`, where ``model_or_path`` may also
     be a run folder: its ``trial`` (default the best) is evaluated."""
-    from .deploy.evaluation import evaluate_model as _evaluate
-    from .deploy.model import DeployedModel, check_device
+    from .evaluation import evaluate_model as _evaluate
+    from .model import DeployedModel, check_device
 
     check_device(device)  # before the run folder is read, as for export
     target: DeployedModel | str | os.PathLike | dict = model_or_path
@@ -206,9 +206,11 @@ def evaluate_main(
     ``as_json`` without ``json_out``: print the JSON only; with ``json_out``: write it
     there and print the summary.
     """
-    from .deploy.evaluation import print_evaluation
+    from .evaluation import print_evaluation
 
-    res = evaluate_model(target, data, data_format, queries, database, tolerance, trial=trial or "best", device=device)
+    res = evaluate_run_or_model(
+        target, data, data_format, queries, database, tolerance, trial=trial or "best", device=device
+    )
     print_evaluation(res, as_json, json_out)
     return 0
 
@@ -237,7 +239,7 @@ class RunRecords:
         return self.leaderboard["trials"]
 
     def rows(self) -> list[dict[str, Any]]:
-        """One flat row per trial, in trial-number order (:func:`vprsearch.trials_table.trial_rows`)."""
+        """One flat row per trial, in trial-number order (:func:`vprsearch.leaderboard.trials.trial_rows`)."""
         return trial_rows(self.leaderboard)
 
     def columns(self) -> list[str]:

@@ -1,6 +1,6 @@
 """The asynchronous scheduler: ASHA, which never waits for a rung to fill.
 
-See :mod:`vprsearch.fidelity` for the algorithm, its reference and when it tells the
+See :mod:`vprsearch.fidelity.schedulers` for the algorithm, its reference and when it tells the
 optimizer about a trial.
 """
 
@@ -9,8 +9,8 @@ from __future__ import annotations
 import bisect
 import math
 
-from .fidelity_base import Job, Scheduler, _rank_key
-from .fidelity_spec import FidelitySpec
+from .base import Job, Scheduler, _rank_key
+from .spec import FidelitySpec
 
 
 class ASHA(Scheduler):

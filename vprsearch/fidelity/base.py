@@ -1,9 +1,9 @@
 """What every scheduler shares: its jobs and decisions, the trial book-keeping and its state.
 
 A :class:`Scheduler` subclass decides only which job comes next and what a report
-changes (:mod:`vprsearch.fidelity_sync`, :mod:`vprsearch.fidelity_asha`); the protocol
+changes (:mod:`vprsearch.fidelity.sync`, :mod:`vprsearch.fidelity.asha`); the protocol
 (attach, decline, report, decisions), the trial records and the JSON-able state are
-here. See :mod:`vprsearch.fidelity` for the protocol and what the optimizer is told.
+here. See :mod:`vprsearch.fidelity.schedulers` for the protocol and what the optimizer is told.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from .fidelity_spec import FidelitySpec
+from .spec import FidelitySpec
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,7 @@ class Job:
 class Decision:
     """A trial stopped: ``status`` complete | pruned | failed at rung index ``rung``
     (``epochs``) with ``loss`` there; ``tell``: tell the optimizer now (once per trial),
-    ``told_loss`` (None for failed; see :mod:`vprsearch.fidelity`)."""
+    ``told_loss`` (None for failed; see :mod:`vprsearch.fidelity.schedulers`)."""
 
     trial_id: int
     status: str
@@ -46,7 +46,7 @@ class Decision:
 
 def pruned_told_loss(loss: float, rung: int, top: int, lo: float, hi: float) -> float:
     """``hi + (top - rung) * W + (loss - lo)``, ``W = hi - lo`` (1 if 0): worse than every
-    loss in [lo, hi], higher rungs first, then by loss (see :mod:`vprsearch.fidelity`)."""
+    loss in [lo, hi], higher rungs first, then by loss (see :mod:`vprsearch.fidelity.schedulers`)."""
     w = hi - lo if hi > lo else 1.0
     return hi + (top - rung) * w + (loss - lo)
 

@@ -97,50 +97,24 @@ configurations) and no new configuration is asked again before the next report. 
 ids are the scheduler's own (0, 1, 2, ...; a declined id is not reused).
 ``state_dict()``/``load_state_dict()`` are JSON-able and restore identical behaviour.
 
-Modules: :mod:`vprsearch.fidelity_spec` (the ``fidelity:`` block and its rungs),
-:mod:`vprsearch.fidelity_base` (jobs, decisions and the scheduler base),
-:mod:`vprsearch.fidelity_sync` (SHA, Hyperband, generation mode) and
-:mod:`vprsearch.fidelity_asha` (ASHA); every name is importable from here as before.
+Modules: :mod:`vprsearch.fidelity.spec` (the ``fidelity:`` block and its rungs),
+:mod:`vprsearch.fidelity.base` (jobs, decisions and the scheduler base),
+:mod:`vprsearch.fidelity.sync` (SHA, Hyperband, generation mode) and
+:mod:`vprsearch.fidelity.asha` (ASHA); every name is importable from here as before.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from .fidelity_asha import ASHA
-from .fidelity_base import Decision, FullFidelity, Job, Scheduler, pruned_told_loss
-from .fidelity_spec import (
-    SCHEDULERS,
-    FidelityError,
+from .asha import ASHA
+from .base import FullFidelity, Scheduler
+from .spec import (
     FidelitySpec,
-    check_fidelity,
-    hyperband_brackets,
-    make_rungs,
-    parse_fidelity,
 )
-from .fidelity_sync import GenerationSHA, Hyperband, SuccessiveHalving
+from .sync import GenerationSHA, Hyperband, SuccessiveHalving
 
-__all__ = [
-    "ASHA",
-    "GENERATION_OPTIMIZERS",
-    "SCHEDULERS",
-    "Decision",
-    "FidelityError",
-    "FidelitySpec",
-    "FullFidelity",
-    "GenerationSHA",
-    "Hyperband",
-    "Job",
-    "Scheduler",
-    "SuccessiveHalving",
-    "check_fidelity",
-    "hyperband_brackets",
-    "make_rungs",
-    "make_scheduler",
-    "parse_fidelity",
-    "pruned_told_loss",
-    "uses_generations",
-]
+__all__ = ["GENERATION_OPTIMIZERS", "make_scheduler", "uses_generations"]
 
 GENERATION_OPTIMIZERS = ("roa",)  # population optimizers: run in generation mode
 

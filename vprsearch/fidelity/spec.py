@@ -1,6 +1,6 @@
 """The ``fidelity:`` block of a space file: its keys, their checks and the rungs they give.
 
-See :mod:`vprsearch.fidelity` for what each scheduler does with them. Every mistake is
+See :mod:`vprsearch.fidelity.schedulers` for what each scheduler does with them. Every mistake is
 a one-line :class:`FidelityError` naming the key (``fidelity.<key>``).
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from .errors import VprsearchError
+from ..errors import VprsearchError
 
 SCHEDULERS = ("sha", "asha", "hyperband", "none")
 _KEYS = ("scheduler", "min_epochs", "max_epochs", "eta", "brackets", "n_configs")

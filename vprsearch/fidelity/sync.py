@@ -2,15 +2,15 @@
 
 Each runs brackets of synchronous successive halving (a rung is decided when every
 member has reported); they differ only in the brackets they plan. See
-:mod:`vprsearch.fidelity` for the algorithms and their references.
+:mod:`vprsearch.fidelity.schedulers` for the algorithms and their references.
 """
 
 from __future__ import annotations
 
 from abc import abstractmethod
 
-from .fidelity_base import Job, Scheduler, _rank_key
-from .fidelity_spec import FidelitySpec, hyperband_brackets
+from .base import Job, Scheduler, _rank_key
+from .spec import FidelitySpec, hyperband_brackets
 
 
 class _SyncBrackets(Scheduler):
@@ -110,7 +110,7 @@ class _SyncBrackets(Scheduler):
 
 class SuccessiveHalving(_SyncBrackets):
     """``sha``: brackets of ``n_configs`` (default eta^K) configurations from the bottom
-    rung (Jamieson & Talwalkar 2016, Algorithm 1; see :mod:`vprsearch.fidelity`)."""
+    rung (Jamieson & Talwalkar 2016, Algorithm 1; see :mod:`vprsearch.fidelity.schedulers`)."""
 
     name = "sha"
 

@@ -2,7 +2,7 @@
 vprsearch's unit cube, and a thread-safe ask/tell driver around any vprsearch optimizer.
 
 Parameters (:class:`OuterParam`, a library's parameter in its own terms) map onto a
-:class:`~vprsearch.space.Space` whose parameters are named ``p0, p1, ...`` (a
+:class:`~vprsearch.space.core.Space` whose parameters are named ``p0, p1, ...`` (a
 library's names may hold any character; the space's are checked words):
 
 * float ``[low, high]`` (``log`` too): a vprsearch float, the value as decoded;
@@ -31,7 +31,7 @@ from typing import Any
 
 from ..errors import VprsearchError
 from ..optimizers.base import Candidate, Optimizer, Result, make_optimizer, seed_sequence
-from ..space import Space
+from ..space.core import Space
 
 __all__ = ["AskTellDriver", "CubeCodec", "IntegrationError", "OuterParam", "derived_seed"]
 

@@ -15,7 +15,7 @@
 
 The search space is a Ray Tune ``param_space`` (given to the ``Tuner``, which hands
 it over in ``set_search_properties``, or to ``RemoraSearch(space=...)``), a
-vprsearch :class:`~vprsearch.space.Space`, or the path of a space YAML file. Ray's
+vprsearch :class:`~vprsearch.space.core.Space`, or the path of a space YAML file. Ray's
 domains map as Ray's own Optuna searcher maps them: ``tune.uniform``,
 ``tune.loguniform``, ``tune.quniform`` (multiples of q), ``tune.randint`` and
 ``tune.lograndint`` (upper bound exclusive), ``tune.qrandint`` (multiples of q,
@@ -43,7 +43,7 @@ import pickle
 from pathlib import Path
 from typing import Any
 
-from ..space import Space
+from ..space.core import Space
 from .common import AskTellDriver, CubeCodec, IntegrationError, OuterParam
 
 try:

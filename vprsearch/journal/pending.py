@@ -23,7 +23,7 @@ from typing import Any
 from ..errors import VprsearchError
 from .files import TRIAL_COLUMNS
 
-__all__ = ["MissingRow", "PendingTrials", "TRIAL_COLUMNS"]
+__all__ = ["MissingRow", "PendingTrials"]
 
 _COL = {c: i for i, c in enumerate(TRIAL_COLUMNS)}
 _INSERT = f"INSERT INTO trials({', '.join(TRIAL_COLUMNS)}) VALUES ({','.join('?' * len(TRIAL_COLUMNS))})"

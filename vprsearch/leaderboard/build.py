@@ -4,12 +4,12 @@
 from the journal; the JSON Schema ships in ``vprsearch/schemas/leaderboard.schema.json``.
 The work is shared out, and every name is importable from here as before:
 
-- :mod:`vprsearch.leaderboard_rank`: the order of the trials (docs/architecture.md,
+- :mod:`vprsearch.leaderboard.rank`: the order of the trials (docs/architecture.md,
   "Ranking trials") and which of them the best cannot be told apart from;
-- :mod:`vprsearch.leaderboard_checks`: the shape check every reader runs and the
+- :mod:`vprsearch.leaderboard.checks`: the shape check every reader runs and the
   full schema check;
-- :mod:`vprsearch.leaderboard_table`: the terminal table;
-- :mod:`vprsearch.leaderboard_values`: the error, the constants and the tolerant
+- :mod:`vprsearch.leaderboard.table`: the terminal table;
+- :mod:`vprsearch.leaderboard.values`: the error, the constants and the tolerant
   readers of a trial's numbers that they share.
 
 Repeats (``repeat_of`` set) are listed in leaderboard order but never chosen as
@@ -44,22 +44,15 @@ from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
 
-from .fileio import json_clean
-from .leaderboard_checks import check_leaderboard, load_schema, validate_leaderboard
-from .leaderboard_file import leaderboard_text as leaderboard_text, read_leaderboard, write_leaderboard
-from .leaderboard_rank import (
+from ..fileio import json_clean
+from ..status import FINISHED
+from .rank import (
     _ranked,
     indistinguishable_from_best,
-    judged_interval,
-    rank_key,
     repeat_spread,
     sort_trials,
-    tiebreak_direction,
 )
-from .leaderboard_table import _baseline_line as _baseline_line, format_interval, format_mean_sd, format_table
-from .leaderboard_values import (
-    CONFIDENCE as CONFIDENCE,
-    COUNT_KEYS as COUNT_KEYS,
+from .values import (
     DIRECTIONS,
     EXECUTORS,
     SCHEMA_VERSION,
@@ -67,38 +60,17 @@ from .leaderboard_values import (
     LeaderboardError,
     _count,
     _finite,
-    _interval as _interval,
     _metrics,
-    _saturated as _saturated,
 )
-from .status import FINISHED
 
 __all__ = [
-    "SCHEMA_VERSION",
-    "STATUSES",
-    "EXECUTORS",
-    "LeaderboardError",
     "add_fidelity",
     "build_leaderboard",
-    "write_leaderboard",
-    "read_leaderboard",
-    "sort_trials",
-    "tiebreak_direction",
-    "rank_key",
-    "indistinguishable_from_best",
-    "judged_interval",
-    "repeat_spread",
     "split_sizes",
     "val_to_test_gap",
     "runtime_versions",
     "git_commit",
     "machine_info",
-    "load_schema",
-    "validate_leaderboard",
-    "check_leaderboard",
-    "format_table",
-    "format_interval",
-    "format_mean_sd",
 ]
 
 RUN_KEYS = (

@@ -13,7 +13,7 @@ import json
 from importlib import resources
 from typing import Any
 
-from .leaderboard_values import COUNT_KEYS, STATUSES, LeaderboardError
+from .values import COUNT_KEYS, STATUSES, LeaderboardError
 
 _EXPECTED = "a vprsearch leaderboard.json (an object with 'run', 'counts', 'best' and 'trials')"
 _NUMBER = (int, float)

@@ -10,9 +10,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .fileio import atomic_write_text, json_clean
-from .leaderboard_checks import check_leaderboard
-from .leaderboard_values import LeaderboardError
+from ..fileio import atomic_write_text, json_clean
+from .checks import check_leaderboard
+from .values import LeaderboardError
 
 
 def write_leaderboard(leaderboard: dict, path: str | Path, *, clean: bool = True) -> Path:

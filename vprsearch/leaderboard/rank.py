@@ -30,15 +30,7 @@ import math
 from functools import lru_cache
 from typing import Any
 
-from .leaderboard_values import (
-    CONFIDENCE,
-    DIRECTIONS,
-    LeaderboardError,
-    _count,
-    _finite,
-    _interval,
-    _saturated,
-)
+from .values import CONFIDENCE, DIRECTIONS, LeaderboardError, _count, _finite, _interval, _saturated
 
 # Tiebreak scores where smaller is better; every other tiebreak is maximised.
 _MINIMIZED_TIEBREAKS = ("size_mib", "eta_m")
@@ -88,7 +80,7 @@ def rank_key(
     ``Study.best`` should pick ``min(ok trials, key=rank_key(...))`` so that the run's
     best and the leaderboard's best are the same trial.
     """
-    from .scores import bcr_sort_key
+    from ..scores import bcr_sort_key
 
     if direction not in DIRECTIONS:
         raise LeaderboardError(f"direction must be one of {list(DIRECTIONS)}, got {direction!r}")

@@ -13,8 +13,8 @@ import math
 from decimal import ROUND_CEILING, ROUND_FLOOR, Decimal
 from typing import Any
 
-from .leaderboard_rank import repeat_spread
-from .leaderboard_values import _count, _finite, _interval, _metrics, _saturated
+from .rank import repeat_spread
+from .values import _count, _finite, _interval, _metrics, _saturated
 
 # shown beside the score and the tiebreak when the trials carry them
 _EXTRA_COLUMNS = ("bcr", "recall@1", "mae")

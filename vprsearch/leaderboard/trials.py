@@ -32,8 +32,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from .errors import VprsearchError
-from .fileio import atomic_path, atomic_write_text, json_clean
+from ..errors import VprsearchError
+from ..fileio import atomic_path, atomic_write_text, json_clean
 
 __all__ = ["TRIAL_FIELDS", "FORMATS", "TrialsTableError", "trial_ranks", "trial_rows", "columns", "write_trials"]
 

@@ -1,6 +1,6 @@
 """The leaderboard's vocabulary: its error, its constants and the tolerant readers of a trial's numbers.
 
-Every leaderboard module (:mod:`vprsearch.leaderboard` and the ranking, checks and
+Every leaderboard module (:mod:`vprsearch.leaderboard.build` and the ranking, checks and
 table beside it) reads values from trials that may come from a hand-edited or
 foreign file, so the readers here never raise: a value that is not what they expect
 is ``None`` (or ``{}``). They sit in a module of their own so that the others can
@@ -12,8 +12,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from .errors import VprsearchError
-from .status import LISTED
+from ..errors import VprsearchError
+from ..status import LISTED
 
 SCHEMA_VERSION = 1
 STATUSES = LISTED  # the finished statuses and running (vprsearch.status)

@@ -2,7 +2,7 @@
 
 A space's ``objective`` block names an *objective kind* by one of its keys:
 ``function`` (a benchmark function, :mod:`vprsearch.objectives.functions`), ``model``
-(the VPR trial, :mod:`vprsearch.objectives.vpr`), or any kind a package registers
+(the VPR trial, :mod:`vprsearch.objectives.vpr.trial`), or any kind a package registers
 (:mod:`vprsearch.objectives.registry`); a block naming none is a custom objective,
 run with the callable given to ``Study(space, objective=fn)``. The built-in kinds and
 models are registered on import (:mod:`vprsearch.objectives.builtin`), without torch.
@@ -25,14 +25,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from . import builtin as _builtin  # noqa: F401 - registers the built-in kinds and models
-from .registry import (
-    ObjectiveSpecError,
-    kind_of,
-    register_model,
-    register_objective_kind,
-    resolve,
-)
+from ..vpr.registry import register_model, resolve
+from . import builtin as _builtin  # noqa: F401 - registers the built-in kinds
+from .registry import ObjectiveSpecError, kind_of, register_objective_kind
 
 __all__ = [
     "BestTrialReport",

@@ -1,6 +1,6 @@
 """The built-in objective kinds and models, registered when vprsearch.objectives loads.
 
-Two kinds: ``model`` (the VPR trial, :mod:`vprsearch.objectives.vpr`, with the models
+Two kinds: ``model`` (the VPR trial, :mod:`vprsearch.objectives.vpr.trial`, with the models
 ``forestsnet`` and ``capsnet`` that ``vpr/build.py`` builds) and ``function`` (the
 benchmark functions of :mod:`vprsearch.objectives.functions`). Nothing here imports
 torch, numpy or scipy: the objectives, the function table and the test-split report
@@ -12,16 +12,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .builtin_names import BCR_FLOORS, BUILTIN_MODELS, FUNCTION_VARIANTS, SCORES
-from .registry import (
-    ObjectiveKind,
-    ObjectiveSpecError,
-    model_names,
-    register_model,
-    register_objective_kind,
-)
+from ..vpr.registry import model_names
+from .builtin_names import BCR_FLOORS, FUNCTION_VARIANTS, SCORES
+from .registry import ObjectiveKind, ObjectiveSpecError, register_objective_kind
 
-__all__ = ["BCR_FLOORS", "BUILTIN_MODELS", "FUNCTION_VARIANTS", "SCORES"]
+__all__ = []
 
 
 def _is_number(v: Any) -> bool:
@@ -51,7 +46,7 @@ def _check_model(obj: dict) -> None:
 
 
 def _model_objective(space: Any, seed: int, run_dir: str | Path | None = None) -> Any:
-    from .vpr import vpr_objective  # imports torch only for model spaces
+    from .vpr.trial import vpr_objective  # imports torch only for model spaces
 
     return vpr_objective(space, run_dir=run_dir)
 
@@ -60,7 +55,7 @@ def _vpr_test_report(space: Any, trial_dir: Path) -> dict | None:
     """A model trial's packed model on the TEST split, once (None without a packed model)."""
     if not (Path(trial_dir) / "model.vprs").is_file():
         return None
-    from .vpr import test_metrics
+    from .vpr.fit import test_metrics
 
     return {"test": test_metrics(space, trial_dir)}
 
@@ -90,9 +85,6 @@ def _function_objective(space: Any, seed: int, run_dir: str | Path | None = None
 
     return function_objective(space, seed)
 
-
-for _name in BUILTIN_MODELS:
-    register_model(_name)  # built by vprsearch.vpr.build itself
 
 register_objective_kind(
     ObjectiveKind(

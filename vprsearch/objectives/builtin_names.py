@@ -1,7 +1,7 @@
 """The vocabulary of the built-in objective kinds: model names, scores, floors, variants.
 
 A leaf (no imports), shared by :mod:`vprsearch.objectives.builtin`, which registers
-the kinds, and by the deprecated aliases ``vprsearch.space.SCORES`` and the like.
+the kinds, and by the deprecated aliases ``vprsearch.space.core.SCORES`` and the like.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ reason hidden in ``leaderboard.json``:
 
 * **config keys** (``fixed:``, ``--set``, searched parameter names) of a model
   space against the keys the VPR objective reads. The allowed keys are *derived*
-  from :mod:`vprsearch.objectives.vpr` (``TRAIN_DEFAULTS``, ``EVAL_DEFAULTS``,
+  from :mod:`vprsearch.objectives.vpr.trial` (``TRAIN_DEFAULTS``, ``EVAL_DEFAULTS``,
   ``DATA_DEFAULTS``) and :func:`vprsearch.vpr.build.config_keys`, never copied, so
   a key added there is allowed here at once;
 * **values** against the type of the key's default (an int key takes an int, a
@@ -18,7 +18,7 @@ reason hidden in ``leaderboard.json``:
   floats; a categorical or int parameter, or any setting, is refused);
 * **the data folder** of ``data: {path, format}``: it exists, is a readable
   folder, and holds images somewhere in its first levels (the readers' own
-  :class:`~vprsearch.data.formats.DataError` wording).
+  :class:`~vprsearch.data.formats.readers.DataError` wording).
 
 Model checks import torch (through the VPR objective); function checks do not.
 """
@@ -34,7 +34,7 @@ from ..limits import MAX_MODEL_PARAMS, gib, memory_limit
 
 __all__ = ["ConfigError", "allowed_config_keys", "check_settings", "check_space", "check_data"]
 
-# split_config (objectives/vpr.py) keeps "threads" out of the model config: a
+# split_config (objectives/vpr/trial.py) keeps "threads" out of the model config: a
 # per-trial torch thread count, read by run_trial.
 _RUNTIME_KEYS = {"threads": None, "device": "auto", "precision": None, "deterministic": False}
 # searched settings taken at their largest for the size estimate (the others at their middle)
@@ -61,7 +61,7 @@ class ConfigError(ValueError, VprsearchError):
 def allowed_config_keys(model: str) -> dict[str, Any]:
     """Every config key a ``model`` trial reads, with its default (None: no default)."""
     from ..vpr.build import config_keys
-    from .vpr import DATA_DEFAULTS, EVAL_DEFAULTS, RECORD_DEFAULTS, TRAIN_DEFAULTS
+    from .vpr.config import DATA_DEFAULTS, EVAL_DEFAULTS, RECORD_DEFAULTS, TRAIN_DEFAULTS
 
     return {
         **config_keys(model),
@@ -149,7 +149,7 @@ def _require_kind(objective: dict, where: str) -> None:
 
 
 def check_space(space: Any) -> None:
-    """Check a resolved :class:`~vprsearch.space.Space` against its objective (see module doc)."""
+    """Check a resolved :class:`~vprsearch.space.core.Space` against its objective (see module doc)."""
     src = space.source
     _require_kind(space.objective, src)
     if "function" in space.objective:
@@ -163,7 +163,7 @@ def check_space(space: Any) -> None:
         check_settings(space.objective, space.fixed, f"{src}: fixed")
         return
     from .setting_rules import value_problem
-    from .vpr import DATA_DEFAULTS
+    from .vpr.config import DATA_DEFAULTS
 
     check_settings(space.objective, space.fixed, f"{src}: fixed")
     model = space.objective["model"]
@@ -197,7 +197,7 @@ def _check_build(space: Any) -> None:
     """Build the model once on ``meta`` (no memory) from the fixed settings, each searched size
     at its largest (others at the middle of their range), and hold its parameters and a
     training step's memory to the limits (``model_estimate.py``)."""
-    from .vpr import split_config
+    from .vpr.config import split_config
 
     model = space.objective["model"]
     searched = {p.name: (_largest(p) if p.name in _SIZE_KEYS else p.decode(0.5)) for p in space.params}
@@ -241,7 +241,7 @@ def _estimate(model: str, model_cfg: dict, image_size: tuple) -> Any:
 
 def _check_cache() -> None:
     """``$VPRSEARCH_CACHE`` (or ``~/.cache/vprsearch``) must be a folder, or creatable."""
-    from .vpr_config import cache_root
+    from .vpr.config import cache_root
 
     root = cache_root()
     flag = "VPRSEARCH_CACHE" if os.environ.get("VPRSEARCH_CACHE") else "the cache folder"
@@ -255,7 +255,7 @@ def _check_cache() -> None:
 def check_data(spec: dict, image_size: tuple = (64, 64)) -> None:
     """A ``data: {path, format}`` folder exists, is readable and has images, and its reader
     accepts it at a decoded size within the memory limit (``data_checks.read_check``)."""
-    from ..data.formats import IMAGE_EXTENSIONS, DataError
+    from ..data.formats.base import IMAGE_EXTENSIONS, DataError
     from ..data.loader import _check_spec  # the loader's own check of the spec's keys
 
     try:

@@ -1,6 +1,6 @@
 """The registry of objective kinds and models: what a space's ``objective`` block may name.
 
-A leaf that imports nothing heavy (no torch, no numpy), so that :mod:`vprsearch.space`
+A leaf that imports nothing heavy (no torch, no numpy), so that :mod:`vprsearch.space.core`
 can validate an objective block through it without knowing any model or function
 itself (docs/architecture.md, "Extension points").
 
@@ -9,11 +9,9 @@ itself (docs/architecture.md, "Extension points").
   function). It says which names that key accepts, which other fields it reads and
   how to check them, how to build the trial callable, and its optional end-of-run
   report on the best trial. :func:`register_objective_kind` adds one.
-* A **model** is a name the ``model`` kind accepts. :func:`register_model` adds one,
-  with the builder and config keys that :func:`vprsearch.vpr.build.build_model`
-  uses for it; the two built-in models are built by ``vpr/build.py`` itself. A
-  package may also register models from an entry point in the group
-  ``vprsearch.models`` (loaded on the first unknown name).
+* A **model** is a name the ``model`` kind accepts: the model registry,
+  :mod:`vprsearch.vpr.registry` (torch-free), where ForestsNet, CapsNet and plugins
+  register alike; this module reads it.
 * A block that names **no kind** (only ``score``, ``direction`` and optionally
   ``tiebreak``) is a *custom* objective: the space runs with the callable handed to
   ``Study(space, objective=fn)``.
@@ -21,7 +19,7 @@ itself (docs/architecture.md, "Extension points").
   trial runs its objective N times with N seeds and scores the mean
   (:mod:`vprsearch.study.repeats`).
 
-The built-in kinds and models are registered by :mod:`vprsearch.objectives.builtin`,
+The built-in kinds are registered by :mod:`vprsearch.objectives.builtin`,
 which importing :mod:`vprsearch.objectives` (or this module) loads.
 """
 
@@ -33,32 +31,23 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import VprsearchError
+from ..vpr.registry import Loader, load_plugins
 
 __all__ = [
     "COMMON_FIELDS",
     "CUSTOM_FIELDS",
-    "ModelEntry",
     "ObjectiveKind",
     "ObjectiveSpecError",
     "check_objective",
     "kind_of",
-    "load_plugins",
-    "model_entry",
-    "model_names",
     "objective_keys",
     "objective_kinds",
-    "register_model",
     "register_objective_kind",
-    "resolve",
 ]
 
 COMMON_FIELDS = ("score", "direction", "repeats")  # every objective block may set these
 CUSTOM_FIELDS = ("tiebreak",)  # what a custom (callable) objective may add
-MODEL_ENTRY_POINTS = "vprsearch.models"
 _BUILTIN_MODULE = "vprsearch.objectives.builtin"
-
-#: a callable, or ``"package.module:attribute"`` imported at first use (keeps torch out)
-Loader = Callable[..., Any] | str
 
 
 class ObjectiveSpecError(ValueError, VprsearchError):
@@ -68,14 +57,6 @@ class ObjectiveSpecError(ValueError, VprsearchError):
         super().__init__(f"{key}: {message}")
         self.key = key
         self.message = message
-
-
-def resolve(loader: Loader) -> Callable[..., Any]:
-    """A :data:`Loader` as a callable (``"module:attribute"`` is imported now)."""
-    if callable(loader):
-        return loader
-    module, _, attr = loader.partition(":")
-    return getattr(importlib.import_module(module), attr)
 
 
 @dataclass(frozen=True)
@@ -107,24 +88,7 @@ class ObjectiveKind:
         return self.example.replace("<names>", "|".join(self.names()))
 
 
-@dataclass(frozen=True)
-class ModelEntry:
-    """A model name the ``model`` kind accepts.
-
-    ``builder(num_places=..., **config) -> torch.nn.Module`` and ``config_keys()``
-    (config key -> default, None for a required key) are for models that are not
-    built into ``vpr/build.py``; both may be ``"module:attribute"`` strings.
-    """
-
-    name: str
-    builder: Loader | None = None
-    config_keys: Loader | Mapping[str, Any] | None = None
-    description: str = ""
-
-
 _KINDS: dict[str, ObjectiveKind] = {}
-_MODELS: dict[str, ModelEntry] = {}
-_entry_points_loaded = False
 
 
 def register_objective_kind(kind: ObjectiveKind) -> ObjectiveKind:
@@ -138,73 +102,15 @@ def register_objective_kind(kind: ObjectiveKind) -> ObjectiveKind:
     return kind
 
 
-def register_model(
-    name: str,
-    builder: Loader | None = None,
-    *,
-    config_keys: Loader | Mapping[str, Any] | None = None,
-    description: str = "",
-) -> ModelEntry:
-    """Let spaces name ``model: <name>``; see :class:`ModelEntry` for the arguments."""
-    if not isinstance(name, str) or not name or ":" in name:
-        raise ValueError(f"model name must be a non-empty string without ':', got {name!r}")
-    entry = ModelEntry(name, builder, config_keys, description)
-    old = _MODELS.get(name)
-    if old is not None and old != entry:
-        raise ValueError(f"model {name!r} is already registered")
-    _MODELS[name] = entry
-    return entry
-
-
 def _load_builtins() -> None:
     if not _KINDS:
         importlib.import_module(_BUILTIN_MODULE)
-
-
-def load_plugins() -> None:
-    """Import the ``vprsearch.models`` plugins once; each registers its models.
-
-    Called only when a name is not registered yet, so a space of the built-in models
-    imports no plugin (and no torch a plugin may import).
-    """
-    global _entry_points_loaded
-    if _entry_points_loaded:
-        return
-    _entry_points_loaded = True
-    from importlib.metadata import entry_points
-
-    for ep in entry_points(group=MODEL_ENTRY_POINTS):
-        try:
-            obj = ep.load()
-        except Exception as e:  # noqa: BLE001 - a broken plugin must not break the others
-            import warnings
-
-            warnings.warn(f"model plugin {ep.name!r} ({ep.value}) failed to load: {e}", stacklevel=2)
-            continue
-        if isinstance(obj, ModelEntry) and obj.name not in _MODELS:
-            _MODELS[obj.name] = obj
 
 
 def objective_kinds() -> dict[str, ObjectiveKind]:
     """Every registered kind by its key, in registration order (built-ins first)."""
     _load_builtins()
     return dict(_KINDS)
-
-
-def model_names() -> tuple[str, ...]:
-    """Every model name registered so far, in registration order (built-ins first)."""
-    _load_builtins()
-    return tuple(_MODELS)
-
-
-def model_entry(name: str) -> ModelEntry:
-    """The registered model ``name`` (ValueError listing the known ones otherwise)."""
-    _load_builtins()
-    if name not in _MODELS:
-        load_plugins()
-    if name not in _MODELS:
-        raise ValueError(f"unknown model {name!r}; allowed: {list(_MODELS)}")
-    return _MODELS[name]
 
 
 def kind_of(objective: Mapping[str, Any]) -> ObjectiveKind | None:

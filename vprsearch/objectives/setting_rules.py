@@ -24,12 +24,12 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from ..data.loader import INPUT_NORMS
+from ..data.norm import INPUT_NORMS
 from ..limits import MAX_EPOCHS, cores
-from ..train import OPTIMIZERS, SCHEDULES
 from ..vpr.codes import CODE_RANGES, CODES
 from ..vpr.losses import LOSSES
 from ..vpr.packed import CONFIG_BOUNDS, MAX_IMAGE_SIDE
+from ..vpr.train.recipe import OPTIMIZERS, SCHEDULES
 
 __all__ = ["MIN_IMAGE_SIDE", "RULES", "value_problem"]
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..counts import count_error
 from ..errors import VprsearchError
-from ..space import Space
+from ..space.core import Space
 from ..status import FINISHED
 from .options import Option, option_error
 

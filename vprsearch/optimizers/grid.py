@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ..space import Space
+from ..space.core import Space
 from .base import (
     Candidate,
     Optimizer,

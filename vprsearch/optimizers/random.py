@@ -20,7 +20,7 @@ from typing import Any, ClassVar
 import numpy as np
 from scipy.stats import qmc
 
-from ..space import Space
+from ..space.core import Space
 from .base import (
     Candidate,
     Optimizer,

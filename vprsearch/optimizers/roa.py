@@ -15,25 +15,13 @@ from typing import Any
 import numpy as np
 
 from ..limits import MAX_AGENTS, MAX_BUDGET, MAX_POPULATION_VALUES
-from ..space import Space
+from ..space.core import Space
 from .base import BatchedOptimizer, register_optimizer
 from .options import Option, integer, one_of, per_dimension
 from .roa_adaptive import ABLATIONS, AdaptiveEngine
-from .roa_engine import BESTS, CLAMPS, FRAMES, UPDATES, ROAEngine, ROAResult, roa_minimize
+from .roa_engine import BESTS, CLAMPS, FRAMES, UPDATES, ROAEngine
 
-__all__ = [
-    "ROAEngine",
-    "ROAResult",
-    "roa_minimize",
-    "ROA",
-    "default_n_agents",
-    "default_iterations",
-    "UPDATES",
-    "CLAMPS",
-    "BESTS",
-    "FRAMES",
-    "MODES",
-]
+__all__ = ["ROA", "default_n_agents", "default_iterations", "MODES"]
 
 
 MODES = ("standard", "adaptive")

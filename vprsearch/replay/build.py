@@ -8,7 +8,7 @@ repeats do not); a (config, seed) seen twice is kept once. From a trial's metric
 ``test`` goes to the entry's ``test``, the first of :data:`CURVE_KEYS` that holds a
 list to ``curve``, ``<score>_ci`` / ``<score>_interval`` / ``intervals[<score>]`` to
 ``interval``, ``size_mib`` to ``size_mib``; the rest stays in ``metrics``.
-:func:`export_table` writes the version-2 file (:mod:`vprsearch.replay_table`);
+:func:`export_table` writes the version-2 file (:mod:`vprsearch.replay.table`);
 :func:`load_table` reads any table source: a file, a shipped table's name or a run folder.
 """
 
@@ -17,8 +17,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .replay_table import SeedEntry, Table, _assemble, _parse_file, _resolve
-from .space import Space, SpaceError
+from ..space.core import Space
+from ..space.file import SpaceError
+from .table import _assemble, _parse_file, _resolve
+from .table_model import SeedEntry, Table
 
 __all__ = ["CURVE_KEYS", "build_table", "export_table", "load_table", "score_curve"]
 

@@ -4,7 +4,7 @@ of per-epoch validation curves, in epoch units (torch-free).
 **Table** (:func:`curve_table`): a list of dicts ``{"config" | "params": {...},
 "curve": [score at epoch 1, 2, ...]}`` -- or ``"curves": [[...], ...]`` or ``"seeds":
 [{"curve": [...]}, ...]`` for several seeds -- or a version-2 table (a dict with
-``"configs"``, or a :class:`vprsearch.replay_table.Table`, whose seeds carry
+``"configs"``, or a :class:`vprsearch.replay.table.Table`, whose seeds carry
 ``curve``). The configurations must form a full grid; the replay space has each
 parameter as a categorical of its levels (``grid.points`` = the largest level count),
 so ``space.decode`` always lands on a table configuration.
@@ -22,11 +22,11 @@ loss, as the leaderboard ranks them. Its *regret* is on config means at max_epoc
 ``s (mean_best - mean_c) >= 0`` (``s = +1`` for maximize). *Epochs to target* = the
 epochs consumed when the incumbent's regret first is ``<= target`` (default: the best
 config's standard error with 2+ seeds, else the pooled seed SD, else 0, as
-:meth:`vprsearch.replay_table.Table.target`); consumed = finished jobs' epochs plus the
+:meth:`vprsearch.replay.table.Table.target`); consumed = finished jobs' epochs plus the
 elapsed part of running ones. The baseline is the same optimizer at full fidelity
 (scheduler ``none``: every trial trains max_epochs in one job).
 
-**The optimizer** is told as the study does (:mod:`vprsearch.fidelity`): complete trials
+**The optimizer** is told as the study does (:mod:`vprsearch.fidelity.schedulers`): complete trials
 their max-fidelity loss, pruned trials the lexicographic surrogate ``told_loss`` as an
 ``ok`` result, failed ones ``failed``; population optimizers (``roa``) run in generation
 mode. Its budget (configurations it may propose) defaults to ``epoch_budget //
@@ -43,25 +43,12 @@ from typing import Any
 
 import numpy as np
 
-from .fidelity import (
-    GENERATION_OPTIMIZERS,
-    FidelitySpec,
-    Scheduler,
-    make_scheduler,
-    uses_generations,
-)
-from .space import Space
+from ..fidelity.base import Scheduler
+from ..fidelity.schedulers import make_scheduler, uses_generations
+from ..fidelity.spec import FidelitySpec
+from ..space.core import Space
 
-__all__ = [
-    "GENERATION_OPTIMIZERS",
-    "CurveTable",
-    "FidelityRun",
-    "compare_fidelity",
-    "curve_table",
-    "simulate",
-    "summarize",
-    "uses_generations",
-]
+__all__ = ["CurveTable", "FidelityRun", "compare_fidelity", "curve_table", "simulate", "summarize"]
 
 DRAW_KEY = 11
 
@@ -215,7 +202,7 @@ class FidelityRun:
 
 
 def _told(opt: Any, cand: Any, d: Any) -> None:
-    from .optimizers.base import Result
+    from ..optimizers.base import Result
 
     if d.status == "failed":
         opt.tell([Result(cand, "failed")])
@@ -237,7 +224,7 @@ def simulate(
     generation: bool | None = None,
 ) -> FidelityRun:
     """Run ``optimizer`` under ``spec``'s scheduler for ``epoch_budget`` epochs."""
-    from .optimizers.base import make_optimizer
+    from ..optimizers.base import make_optimizer
 
     E = spec.max_epochs
     if E > table.epochs:

@@ -1,20 +1,20 @@
 """The report of ``vprsearch replay --fidelity``: a scheduler against full fidelity.
 
-For every optimizer and replay seed ``0..S-1``, :func:`vprsearch.fidelity_replay.compare_fidelity`
+For every optimizer and replay seed ``0..S-1``, :func:`vprsearch.replay.fidelity.compare_fidelity`
 simulates the optimizer twice over a table of per-epoch validation curves (in epoch
-units, :mod:`vprsearch.fidelity_replay`): under the chosen scheduler (``sha``, ``asha``
+units, :mod:`vprsearch.replay.fidelity`): under the chosen scheduler (``sha``, ``asha``
 or ``hyperband``) and at full fidelity (``none``: every trial trains ``max_epochs``).
 Per optimizer and scheduler the report gives
 
 * **epochs to target**: the epochs consumed until the incumbent (best complete trial)
   is within noise of the table's best (regret ``<= tol``; ``tol`` the best config's
   standard error at max_epochs, else the pooled seed SD, else 0:
-  :meth:`vprsearch.fidelity_replay.CurveTable.target`); median and IQR over seeds, a
+  :meth:`vprsearch.replay.fidelity.CurveTable.target`); median and IQR over seeds, a
   seed that never gets there counting as infinite; **reached**: how many seeds get there;
 * **ratio**: the scheduler's median epochs to target over full fidelity's
   (``epochs_ratio``; ``speedup`` is its inverse);
 * **final regret** after the whole epoch budget: median and IQR;
-* **Bayesian** (:func:`vprsearch.bayes.best_pair`, BEST, Kruschke 2013) on
+* **Bayesian** (:func:`vprsearch.compare.bayes.best_pair`, BEST, Kruschke 2013) on
   ``log(epochs to target)`` of the scheduler (A) against full fidelity (B), lower is
   better, a seed that never reaches censored at the epoch budget (a lower bound, which
   favours the side that did not reach): ``p_fewer`` = P(the scheduler needs fewer epochs
@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from .bayes import SamplerSettings, best_pair, guarded
-from .compare_report import _f  # one number formatter for every report
-from .counts import count_error
-from .fidelity import FidelitySpec
-from .fidelity_replay import CurveTable, compare_fidelity
+from ..compare.bayes import SamplerSettings, best_pair, guarded
+from ..compare.report import _f  # one number formatter for every report
+from ..counts import count_error
+from ..fidelity.spec import FidelitySpec
+from .fidelity import CurveTable, compare_fidelity
 
 __all__ = ["DEFAULT_GOAL", "DEFAULT_OPTIMIZERS", "DEFAULT_ROPE", "fidelity_report", "to_markdown"]
 

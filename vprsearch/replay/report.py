@@ -1,6 +1,6 @@
 """The replay report: which optimizer finds a config within noise of the table's best.
 
-For every optimizer spec and replay seed ``0..S-1`` (:func:`vprsearch.replay.simulate`)
+For every optimizer spec and replay seed ``0..S-1`` (:func:`vprsearch.replay.runner.simulate`)
 the report follows the config the study *reports* best (the best observed draw, the
 study's own rule) and scores it by the table's config **means**, not by the draw:
 
@@ -12,7 +12,7 @@ study's own rule) and scores it by the table's config **means**, not by the draw
   count) after which the reported config is within noise, with its compute seconds
   (the table's); **reached**: the fraction of seeds that ever get there; **final
   within noise**: the fraction whose final config is;
-* **Bayesian** (:mod:`vprsearch.bayes`): Plackett-Luce on the per-seed final regrets
+* **Bayesian** (:mod:`vprsearch.compare.bayes`): Plackett-Luce on the per-seed final regrets
   (one block per replay seed, lower is better) gives P(best) and, for every pair,
   P(A ranks above B) = P(worth_A > worth_B); BEST on final regret gives P(A better),
   P(practically equal) and P(B better) for the ``pairs`` (default: every pair of the
@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from .bayes import SamplerSettings, best_pair, guarded, plackett_luce
-from .compare import _f  # one number formatter for both reports
-from .counts import count_error
-from .replay import OptimizerSpec, ReplayRun, simulate
-from .replay_table import Table
+from ..compare.bayes import SamplerSettings, best_pair, guarded, plackett_luce
+from ..compare.report import _f  # one number formatter for both reports
+from ..counts import count_error
+from .runner import OptimizerSpec, ReplayRun, simulate
+from .table_model import Table
 
 __all__ = ["HEADLINE", "ROPE_FRACTION", "replay_report", "to_markdown"]
 
@@ -230,7 +230,7 @@ def replay_report(
     progress: bool = False,
 ) -> dict[str, Any]:
     """Replay every spec for seeds ``0..seeds-1``; every figure of the report (module doc)."""
-    from .replay import check_specs
+    from .runner import check_specs
 
     sampler = sampler or SamplerSettings()
     if problem := count_error("--seeds", seeds):

@@ -1,8 +1,8 @@
 """``vprsearch replay``: optimizers run against a lookup table instead of training (as
 NAS-Bench and HPOBench do), so they can be compared over many seeds in seconds.
 
-Tables (format, noise estimate, "within noise of the best"): :mod:`vprsearch.replay_table`;
-built from run folders by :mod:`vprsearch.replay_build`.
+Tables (format, noise estimate, "within noise of the best"): :mod:`vprsearch.replay.table`;
+built from run folders by :mod:`vprsearch.replay.build`.
 
 **Replay space.** The table's space with every parameter turned into a categorical of
 its grid levels (``grid.points`` = the largest level count, so the grid optimizer
@@ -27,7 +27,7 @@ nlopt algorithm, mcmc, and optuna:tpe / optuna:cmaes when optuna is importable.
 is refused for grid (it asks each config once); the other optimizers ask with
 replacement and are allowed, but a run evaluates at most every config once (the
 report says so). The report (trials to reach within noise, regret on config means,
-Bayesian probabilities) is :mod:`vprsearch.replay_report`.
+Bayesian probabilities) is :mod:`vprsearch.replay.report`.
 """
 
 from __future__ import annotations
@@ -42,24 +42,17 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .counts import count_error
-from .replay_build import build_table, export_table, load_table
-from .replay_table import TABLE_DIR, ConfigEntry, SeedEntry, Table
-from .space import Space
+from ..counts import count_error
+from ..space.core import Space
+from .build import load_table
+from .table_model import Table
 
 __all__ = [
-    "TABLE_DIR",
-    "ConfigEntry",
     "OptimizerSpec",
     "ReplayRun",
-    "SeedEntry",
-    "Table",
     "all_specs",
-    "build_table",
     "check_specs",
     "draw_index",
-    "export_table",
-    "load_table",
     "parse_pair",
     "parse_spec",
     "replay_objective",
@@ -118,7 +111,7 @@ def parse_pair(text: str) -> tuple[str, str]:
 
 def all_specs() -> list[OptimizerSpec]:
     """Every installed optimizer, ROA in both frames and grid in both orders."""
-    from .optimizers.base import available_optimizers
+    from ..optimizers.base import available_optimizers
 
     out = []
     for name in available_optimizers():
@@ -151,7 +144,7 @@ def _specs(optimizers: list[str | OptimizerSpec]) -> list[OptimizerSpec]:
 
 def check_specs(table: Table, specs: list[OptimizerSpec], budget: int) -> None:
     """Refuse, before anything runs: bad names or options, a grid budget over the table."""
-    from .optimizers.base import make_optimizer
+    from ..optimizers.base import make_optimizer
 
     if not specs:
         raise ValueError("replay needs at least one optimizer")
@@ -199,7 +192,7 @@ def replay_objective(table: Table):
     (impossible on the replay space) are collected in ``objective.misses`` and fail
     the trial; :func:`replay_study` turns them into an error after the run.
     """
-    from .study import TrialFailed
+    from ..errors import TrialFailed
 
     def objective(params: dict[str, Any], seed: int = 0) -> dict:
         try:
@@ -225,7 +218,7 @@ def _make_study(
     callbacks: list | None = None,
 ):
     """A replay Study (not run yet) and its objective."""
-    from .study import Study
+    from ..study.loop import Study
 
     accepted = inspect.signature(Study.__init__).parameters
     kwargs: dict[str, Any] = {k: v for k, v in (("plots", False), ("test_best", False)) if k in accepted}

@@ -30,10 +30,10 @@ config; their fingerprint may be the one computed before the fingerprint covered
 parameter order (the stored space's key order is the order).
 
 The table in memory (:class:`Table`, its noise and "within noise of the best"):
-:mod:`vprsearch.replay_table_model`, re-exported here.
+:mod:`vprsearch.replay.table_model`, re-exported here.
 
 Sources of a table: a file as above (a bare ``NAME`` is ``search_spaces/tables/NAME.json``)
-or finished run folders (:mod:`vprsearch.replay_build`, which writes version-2 files).
+or finished run folders (:mod:`vprsearch.replay.build`, which writes version-2 files).
 """
 
 from __future__ import annotations
@@ -45,11 +45,12 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .replay_table_model import TABLE_FORMAT, TABLE_VERSION, ConfigEntry, SeedEntry, Table
-from .shipped import table_path
-from .space import Space, SpaceError
+from ..space.core import Space
+from ..space.file import SpaceError
+from ..space.shipped import table_path
+from .table_model import TABLE_FORMAT, TABLE_VERSION, ConfigEntry, SeedEntry, Table
 
-__all__ = ["TABLE_DIR", "TABLE_FORMAT", "TABLE_VERSION", "ConfigEntry", "SeedEntry", "Table"]
+__all__ = ["TABLE_DIR"]
 
 TABLE_DIR = Path("search_spaces") / "tables"
 _SHOW_MISSING = 5
@@ -167,7 +168,7 @@ def _resolve(table: str | Path) -> Path:
     cand = Path.cwd() / TABLE_DIR / f"{table}.json"
     if cand.is_file():
         return cand
-    shipped = table_path(table)  # the tables installed with the package (vprsearch.shipped)
+    shipped = table_path(table)  # the tables installed with the package (vprsearch.space.shipped)
     if shipped is not None:
         return shipped
     raise ValueError(f"table {str(table)!r}: no such run folder or table file (nor {TABLE_DIR}/{table}.json)")

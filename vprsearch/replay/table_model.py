@@ -3,7 +3,7 @@
 :class:`Table` maps every grid point of a space (``Space.grid_levels()``, full factorial)
 to a :class:`ConfigEntry`: the configuration and its seeded results (:class:`SeedEntry`),
 so the table carries its own noise estimate (as NAS-Bench-201 and HPOBench tables do).
-The file format and its reader: :mod:`vprsearch.replay_table` (which re-exports these).
+The file format and its reader: :mod:`vprsearch.replay.table` (which re-exports these).
 
 **Noise** (:meth:`Table.noise`): per config the mean, the seed SD (``ddof=1``) and the
 standard error ``SD / sqrt(n)``; the *pooled seed SD* ``sqrt(sum (n_c - 1) s_c^2 /
@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .space import Space
+from ..space.core import Space
 
 __all__ = ["TABLE_FORMAT", "TABLE_VERSION", "ConfigEntry", "SeedEntry", "Table"]
 

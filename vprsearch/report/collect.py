@@ -17,7 +17,7 @@ from typing import Any
 
 import yaml
 
-from ..leaderboard_file import read_leaderboard
+from ..leaderboard.file import read_leaderboard
 from .figures import axis_position
 
 __all__ = ["RunPage", "collect_run", "reproduce_command", "baselines", "bound_warnings"]
@@ -45,7 +45,7 @@ def _space(run_dir: Path) -> tuple[str | None, dict[str, dict], str | None, list
         return None, {}, None, [f"{f} is missing: the parameters are shown between the values the trials took"]
     text = f.read_text(encoding="utf-8", errors="replace")
     try:
-        from ..space import Space
+        from ..space.core import Space
 
         space = Space.from_yaml(f)
         return text, {p.name: p.to_dict() for p in space.params}, getattr(space, "description", None), []

@@ -1,6 +1,6 @@
 """The page of a comparison or a replay: :func:`render_comparison` of the JSON that
-``vprsearch compare`` (``comparison.json``, :mod:`vprsearch.compare`) or ``vprsearch
-replay`` (:mod:`vprsearch.replay_report`, :mod:`vprsearch.fidelity_report`) writes.
+``vprsearch compare`` (``comparison.json``, :mod:`vprsearch.compare.runner`) or ``vprsearch
+replay`` (:mod:`vprsearch.replay.report`, :mod:`vprsearch.replay.fidelity_report`) writes.
 
 Warnings come first (a comparison's ``warnings``, a replay's ``budget_notes`` and
 ``warnings``), then one row per optimizer with its figures, the pairwise BEST

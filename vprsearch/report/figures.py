@@ -1,6 +1,6 @@
 """The report's figures, each a PNG as a ``data:`` URI (matplotlib's Agg canvas, no pyplot).
 
-Reused from :mod:`vprsearch.plots` (drawn into memory instead of a file): the score
+Reused from :mod:`vprsearch.report.plots` (drawn into memory instead of a file): the score
 against trials and against compute seconds, Recall@1 against model size with the
 Pareto front, and the best trial's precision-recall curve. Drawn here:
 
@@ -28,7 +28,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from .. import plots
+from . import plots
 
 __all__ = ["PageFigure", "run_figures", "axis_position", "curve_of"]
 
@@ -229,7 +229,7 @@ def _draw_curves(lb: dict, buf: io.BytesIO) -> io.BytesIO | None:
 
 # ------------------------------------------------------------------- all
 def _as_path(buf: io.BytesIO) -> Any:
-    """A buffer where :mod:`vprsearch.plots` takes a path: it only hands it to ``savefig``."""
+    """A buffer where :mod:`vprsearch.report.plots` takes a path: it only hands it to ``savefig``."""
     return buf
 
 

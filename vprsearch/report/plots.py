@@ -42,8 +42,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from .fileio import atomic_path
-from .leaderboard import _finite, _interval, _saturated
+from ..fileio import atomic_path
+from ..leaderboard.values import _finite, _interval, _saturated
 
 __all__ = [
     "plot_run",

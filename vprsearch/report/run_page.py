@@ -6,7 +6,7 @@ warnings; the best trial with its 95 % interval(s), how many trials cannot be to
 apart from it (``top_indistinguishable``) and the baselines beside it; every trial;
 the figures; a multi-fidelity run's pruned trials; the space file; the command and
 the versions that reproduce it. The table and the page's JSON hold the leaderboard's
-own values (:mod:`vprsearch.trials_table`'s columns).
+own values (:mod:`vprsearch.leaderboard.trials`'s columns).
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ from __future__ import annotations
 import datetime as _dt
 from typing import Any
 
-from ..leaderboard_rank import repeat_spread
-from ..leaderboard_table import format_interval
-from ..trials_table import trial_ranks
+from ..leaderboard.rank import repeat_spread
+from ..leaderboard.table import format_interval
+from ..leaderboard.trials import trial_ranks
 from .collect import RunPage, baselines
 from .figures import PageFigure
 from .html import Row, cell, esc, fmt_num, json_script, page, table

@@ -1,6 +1,6 @@
 """Search spaces: parameter types, YAML loading with clear errors, the unit cube.
 
-A space file (UTF-8 YAML, read with the strict safe loader of ``vprsearch.yaml_loader``:
+A space file (UTF-8 YAML, read with the strict safe loader of ``vprsearch.space.yaml_loader``:
 no tags beyond safe_load's, no duplicate keys, aliases capped) looks like::
 
     name: forestsnet
@@ -35,7 +35,7 @@ A float parameter may carry ``size: n`` to stand for ``n`` parameters named
 ``x0 .. x{n-1}`` (benchmark functions in many dimensions).
 
 ``fidelity: {scheduler: sha | asha | hyperband | none, min_epochs, max_epochs, eta, ...}``
-makes the study multi-fidelity with epochs as the fidelity (:mod:`vprsearch.fidelity`
+makes the study multi-fidelity with epochs as the fidelity (:mod:`vprsearch.fidelity.schedulers`
 has the keys and their checks; :mod:`vprsearch.study.fidelity_loop` the loop); absent, a
 run is what it always was.
 """
@@ -51,19 +51,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .params import _SIG_DIGITS, CategoricalParam, FloatParam, IntParam, Param, _round_sig, _round_sig_str
-from .space_file import DIRECTIONS, FORMATS, REFERENCE_MODES, SpaceError, parse_space, read_space_file
+from .file import DIRECTIONS, REFERENCE_MODES, parse_space, read_space_file
+from .params import _SIG_DIGITS, Param, _round_sig, _round_sig_str
 
-__all__ = [
-    "SpaceError",
-    "FloatParam",
-    "IntParam",
-    "CategoricalParam",
-    "Param",
-    "Space",
-    "FORMATS",
-]
-# re-exported: the parameter types live in params.py, the file's schema in space_file.py
+__all__ = ["Space"]
+# re-exported: the parameter types live in params.py, the file's schema in space/file.py
 _REEXPORTED = (_SIG_DIGITS, _round_sig, _round_sig_str, DIRECTIONS, REFERENCE_MODES)
 
 
@@ -93,13 +85,13 @@ class Space:
         self.grid_points = grid_points
         self.description = description
         self.source = source
-        self.fidelity = fidelity  # a vprsearch.fidelity.FidelitySpec, or None
+        self.fidelity = fidelity  # a vprsearch.fidelity.schedulers.FidelitySpec, or None
         self._by_name = {p.name: p for p in params}
 
     # ---------------------------------------------------------------- loading
     @classmethod
     def from_yaml(cls, path: str | Path) -> Space:
-        """Load a space file: UTF-8 YAML read with ``vprsearch.yaml_loader`` (safe tags only,
+        """Load a space file: UTF-8 YAML read with ``vprsearch.space.yaml_loader`` (safe tags only,
         duplicate keys refused, aliases capped), then validated by :meth:`from_dict`.
         Every problem is one :class:`SpaceError` line naming the file (and the line)."""
         raw, source = read_space_file(path)
@@ -107,7 +99,7 @@ class Space:
 
     @classmethod
     def from_dict(cls, raw: Any, source: str = "<dict>") -> Space:
-        """A space from its mapping, checked by :func:`vprsearch.space_file.parse_space`."""
+        """A space from its mapping, checked by :func:`vprsearch.space.file.parse_space`."""
         return cls(**parse_space(raw, source))
 
     # ------------------------------------------------------------ properties
@@ -246,22 +238,3 @@ def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
 
 
 # Names that lived here before the objective registry, kept for old imports.
-_DEPRECATED = {
-    "MODELS": "vprsearch.objectives.registry.model_names()",
-    "SCORES": "vprsearch.objectives.builtin_names.SCORES",
-    "BCR_FLOORS": "vprsearch.objectives.builtin_names.BCR_FLOORS",
-    "FUNCTION_VARIANTS": "vprsearch.objectives.builtin_names.FUNCTION_VARIANTS",
-}
-
-
-def __getattr__(name: str) -> Any:
-    """``MODELS``, ``SCORES``, ... (deprecated): the objective registry's, with a warning."""
-    if name not in _DEPRECATED:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    import warnings
-
-    warnings.warn(f"vprsearch.space.{name} is deprecated; use {_DEPRECATED[name]}", DeprecationWarning, stacklevel=2)
-    from .objectives import builtin_names
-    from .objectives.registry import model_names
-
-    return model_names() if name == "MODELS" else getattr(builtin_names, name)

@@ -1,8 +1,8 @@
 """The space file's schema: its keys, the checks of each block, and :class:`SpaceError`.
 
-:func:`read_space_file` reads a file's text as strict YAML (:mod:`vprsearch.yaml_loader`);
+:func:`read_space_file` reads a file's text as strict YAML (:mod:`vprsearch.space.yaml_loader`);
 :func:`parse_space` checks a space mapping block by block and returns the fields of a
-:class:`~vprsearch.space.Space`. Every problem is one :class:`SpaceError` line that
+:class:`~vprsearch.space.core.Space`. Every problem is one :class:`SpaceError` line that
 names the file, the key path and what is allowed.
 """
 
@@ -15,8 +15,8 @@ from typing import Any
 
 import yaml
 
-from .errors import VprsearchError
-from .limits import MAX_CHOICES, MAX_PARAMS, MAX_SPACE_FILE_BYTES, MAX_SPACE_NAME_CHARS
+from ..errors import VprsearchError
+from ..limits import MAX_CHOICES, MAX_PARAMS, MAX_SPACE_FILE_BYTES, MAX_SPACE_NAME_CHARS
 from .params import CategoricalParam, FloatParam, IntParam, Param, _is_number
 from .shipped import space_path
 from .yaml_loader import load_yaml
@@ -177,12 +177,7 @@ def _parse_objective(source: str, raw: Any, dim: int) -> dict:
     registry's (:mod:`vprsearch.objectives.registry`); a block naming none is a custom
     objective for ``Study(space, objective=callable)``. The direction is checked here.
     """
-    from .objectives.registry import (
-        ObjectiveSpecError,
-        check_objective,
-        objective_keys,
-        objective_kinds,
-    )
+    from ..objectives.registry import ObjectiveSpecError, check_objective, objective_keys, objective_kinds
 
     if raw is None:
         examples = " or ".join(k.describe() for k in objective_kinds().values())
@@ -224,8 +219,8 @@ def _check_reference_mode(source: str, reference: dict) -> None:
 
 def _parse_fidelity(source: str, raw: Any, params: list) -> Any:
     """The ``fidelity:`` block (multi-fidelity scheduling with epochs as the fidelity,
-    :mod:`vprsearch.fidelity`), or None; ``epochs`` cannot be searched alongside it."""
-    from .fidelity import FidelityError, parse_fidelity
+    :mod:`vprsearch.fidelity.schedulers`), or None; ``epochs`` cannot be searched alongside it."""
+    from ..fidelity.spec import FidelityError, parse_fidelity
 
     try:
         spec = parse_fidelity(raw)
@@ -264,7 +259,7 @@ def _check_data(source: str, data: dict) -> None:
 
 def read_space_file(path: str | Path) -> tuple[Any, str]:
     """A space file's mapping and its source name: UTF-8 YAML read with
-    ``vprsearch.yaml_loader`` (safe tags only, duplicate keys refused, aliases capped).
+    ``vprsearch.space.yaml_loader`` (safe tags only, duplicate keys refused, aliases capped).
     Every problem is one :class:`SpaceError` line naming the file (and the line)."""
     path = space_path(path)  # a file, else a shipped space's name (forestsnet, functions/sphere)
     source = str(path)

@@ -11,7 +11,7 @@ files.
 
 A *shipped name* is a file's path below that folder without its suffix:
 ``forestsnet``, ``functions/sphere``, ``nordland_grid`` (a table). Resolution, used by
-:func:`vprsearch.space_file.read_space_file` (so by ``Space.from_yaml`` and
+:func:`vprsearch.space.file.read_space_file` (so by ``Space.from_yaml`` and
 ``vprsearch run --space``): an existing file always wins; otherwise the name, with or
 without ``.yaml`` and with or without a leading ``search_spaces/``, is looked up among
 the shipped spaces. A leaf module: it imports nothing from vprsearch.
@@ -24,7 +24,7 @@ from pathlib import Path
 __all__ = ["SHIPPED_DIR", "shipped_spaces", "shipped_tables", "space_path", "table_path"]
 
 #: The folder of the shipped files, inside the package.
-SHIPPED_DIR = Path(__file__).resolve().parent / "search_spaces"
+SHIPPED_DIR = Path(__file__).resolve().parent.parent / "search_spaces"
 _PREFIX = "search_spaces/"
 
 

@@ -29,7 +29,7 @@ from typing import Any
 import yaml
 from yaml.nodes import MappingNode, Node, SequenceNode
 
-from .errors import VprsearchError
+from ..errors import VprsearchError
 
 __all__ = ["StrictSafeLoader", "YAMLLoadError", "load_yaml", "MAX_ALIASES", "MAX_EXPANDED_NODES", "MAX_DEPTH"]
 

@@ -41,16 +41,17 @@ The package's modules, one job each:
 * :mod:`~vprsearch.study.trial`: :class:`Trial` and :class:`StudyError`;
 * :mod:`~vprsearch.study.progress`: the terminal's progress line.
 
-``default_objective`` and ``best_trial_hook`` are looked up in this namespace when
-a trial or a run's end needs them, so a test (or a user) may replace them here.
+A space's own objective and its end-of-run report come from its objective kind
+(:mod:`vprsearch.objectives.registry`); the worker and the run folder import them from
+:mod:`vprsearch.objectives` directly.
 """
 
 from __future__ import annotations
 
 from ..errors import TrialFailed
-from ..objectives import best_trial_hook, default_objective
+from .hooks import FINISH_HOOKS, register_finish_hook
 from .loop import Study
-from .run_folder import FINISH_HOOKS, LOCK_FILE, default_run_dir, register_finish_hook, run_space
+from .resume import LOCK_FILE, default_run_dir, run_space
 from .seeds import config_key, trial_seed
 from .trial import StudyError, Trial
 from .worker import execute_trial
@@ -62,9 +63,7 @@ __all__ = [
     "StudyError",
     "Trial",
     "TrialFailed",
-    "best_trial_hook",
     "config_key",
-    "default_objective",
     "default_run_dir",
     "execute_trial",
     "register_finish_hook",

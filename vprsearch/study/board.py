@@ -12,11 +12,11 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..space import Space
+from ..space.core import Space
 from .trial import Trial
 
 if TYPE_CHECKING:
-    from ..journal import Journal
+    from ..journal.core import Journal
 
 _log = logging.getLogger("vprsearch.study")
 
@@ -93,7 +93,7 @@ class RunBoard:
 
     def leaderboard(self, finished: bool = False) -> dict:
         """The leaderboard dict, derived from the journal (or memory without a run dir)."""
-        from ..leaderboard import build_leaderboard
+        from ..leaderboard.build import build_leaderboard
 
         if self.journal is not None:
             rows = self.journal.trials(candidates=False)
@@ -133,7 +133,7 @@ class RunBoard:
     def _environment(self) -> dict:
         """Versions, git commit and machine: looked up once per study (a git call is slow)."""
         if not hasattr(self, "_env_cache"):
-            from ..leaderboard import git_commit, machine_info, runtime_versions
+            from ..leaderboard.build import git_commit, machine_info, runtime_versions
 
             package_dir = Path(__file__).parent.parent  # vprsearch/
             self._env_cache = {
@@ -207,7 +207,7 @@ class RunBoard:
 
     def write_leaderboard(self, finished: bool = False) -> Path | None:
         """Rewrite ``leaderboard.json`` atomically (None without a run folder)."""
-        from ..leaderboard import write_leaderboard
+        from ..leaderboard.file import write_leaderboard
 
         if self.run_dir is None:
             return None

@@ -25,7 +25,7 @@ from ..runtime import RUNTIME_KEYS
 
 if TYPE_CHECKING:
     from ..device import DevicePlan
-    from ..space import Space
+    from ..space.core import Space
 
 __all__ = ["default_gpu_workers", "plan_study_devices", "task_runtime"]
 

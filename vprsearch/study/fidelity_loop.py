@@ -3,9 +3,9 @@
 A space with a ``fidelity:`` block (or ``vprsearch run --fidelity sha|asha|hyperband``)
 runs this loop instead of the one-job-per-trial loop of :mod:`vprsearch.study.loop`;
 ``scheduler: none`` (or no block) is the plain loop, untouched. The schedulers, their
-promotion rules and what the optimizer is told are :mod:`vprsearch.fidelity`'s; this
+promotion rules and what the optimizer is told are :mod:`vprsearch.fidelity.schedulers`'s; this
 module drives them against a real executor, exactly as
-:func:`vprsearch.fidelity_replay.simulate` drives them against a table (with one
+:func:`vprsearch.replay.fidelity.simulate` drives them against a table (with one
 worker the two make the same calls in the same order, so a serial run and its replay
 agree trial for trial).
 
@@ -29,9 +29,9 @@ agree trial for trial).
   metrics are the last rung's, with ``fidelity: {rung, epochs, curve: [[epochs, score],
   ...], told_loss}``. ASHA's pruned trials are paused and may be promoted later (their
   row is ``running`` again meanwhile).
-* **Tells** as :mod:`vprsearch.fidelity` documents: once per trial, a complete trial
+* **Tells** as :mod:`vprsearch.fidelity.schedulers` documents: once per trial, a complete trial
   its max-fidelity loss, a pruned one ``told_loss`` as an ``ok`` result
-  (:func:`~vprsearch.fidelity.pruned_told_loss`), a failed one its status.
+  (:func:`~vprsearch.fidelity.schedulers.pruned_told_loss`), a failed one its status.
 * **Repeats** are trained again (as the replay does): a scheduler needs every rung of
   every trial, so the plain loop's free repeats do not apply.
 * **Checkpoints.** Once a rung is recorded (committed), the trial's older checkpoints
@@ -60,16 +60,10 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import VprsearchError
-from ..fidelity import (
-    ASHA,
-    Decision,
-    FidelitySpec,
-    Job,
-    Scheduler,
-    check_fidelity,
-    make_scheduler,
-    uses_generations,
-)
+from ..fidelity.asha import ASHA
+from ..fidelity.base import Decision, Job, Scheduler
+from ..fidelity.schedulers import make_scheduler, uses_generations
+from ..fidelity.spec import FidelitySpec, check_fidelity
 from ..optimizers.base import Candidate, Result
 from .run_folder import RunFolder
 from .seeds import config_key
@@ -78,7 +72,7 @@ from .worker import accepts, execute_rung
 
 __all__ = ["FidelityLoop", "objective_has_epochs"]
 
-_CKPT = re.compile(r"^epoch_(\d+)\.pt$")  # objectives/vpr.py's rung_checkpoint_path names
+_CKPT = re.compile(r"^epoch_(\d+)\.pt$")  # objectives/vpr/trial.py's rung_checkpoint_path names
 _EVENTS = {"ok": "complete", "pruned": "prune", "failed": "failure", "timeout": "failure"}
 
 
@@ -93,7 +87,7 @@ def objective_has_epochs(space: Any, objective: Any) -> bool:
 class FidelityLoop(RunFolder):
     """The multi-fidelity loop, a half of :class:`~vprsearch.study.Study` (module doc).
 
-    ``self.fidelity`` is the space's :class:`~vprsearch.fidelity.FidelitySpec` when its
+    ``self.fidelity`` is the space's :class:`~vprsearch.fidelity.schedulers.FidelitySpec` when its
     scheduler is not ``none``, else None (and nothing here runs).
     """
 
@@ -542,7 +536,7 @@ class FidelityLoop(RunFolder):
         lb = super().leaderboard(finished=finished)
         if self.fidelity is None:
             return lb
-        from ..leaderboard import add_fidelity
+        from ..leaderboard.build import add_fidelity
 
         return add_fidelity(
             lb,

@@ -28,10 +28,9 @@ import sqlite3
 from pathlib import Path
 from typing import Any
 
-from ..journal import JournalError
-from ..journal.files import sqlite_problem
-from ..params import FloatParam
-from ..space import Space
+from ..journal.files import JournalError, sqlite_problem
+from ..space.core import Space
+from ..space.params import FloatParam
 from ..status import FINISHED, TrialStatus
 
 __all__ = ["check_journal", "number_ranges"]

@@ -22,13 +22,14 @@ from ..counts import count_error
 from ..errors import VprsearchError
 from ..executors.base import ExecutorLost
 from ..optimizers.base import Candidate, Optimizer, Result, make_optimizer
-from ..space import Space
+from ..space.core import Space
 from .devices import plan_study_devices, task_runtime
 from .fidelity_loop import FidelityLoop
 from .progress import Progress
-from .run_folder import RunFolder, parse_keep
+from .resume import parse_keep
+from .run_folder import RunFolder
 from .seeds import TrialSeeds, config_key, dedup_key
-from .trial import StudyError, Trial
+from .trial import StudyError, Trial, trial_rank_key
 from .worker import accepts, execute_trial
 
 __all__ = ["COMMIT_CHEAP_SECONDS", "COMMIT_INTERVAL_SECONDS", "Study"]
@@ -213,19 +214,7 @@ class Study(FidelityLoop, RunFolder):
 
     def _rank_key(self, t: Trial) -> tuple:
         """The leaderboard's one sort (noise-aware BCR included), so best = its first row."""
-        from ..leaderboard import rank_key
-
-        assert t.value is not None, "only ok trials with a value are ranked"
-        tb = self.space.objective.get("tiebreak")
-        return rank_key(
-            t.value,
-            None if tb is None else t.metrics.get(tb),
-            t.number,
-            t.metrics,
-            score=self.score_key,
-            direction=self.space.direction,
-            tiebreak=tb,
-        )
+        return trial_rank_key(t, self.space.objective, self.space.direction, self.score_key)
 
     @property
     def overhead_seconds(self) -> float:

@@ -31,13 +31,40 @@ import math
 import sys
 import time
 from collections.abc import Collection
-from typing import TYPE_CHECKING, Any
+from pathlib import Path
+from typing import Any, Protocol
 
 from ..logs import PROGRESS_LOGGER, duration, heartbeat_text, run_log, run_log_key, set_bar_active
-from .trial import Trial
+from ..space.core import Space
+from .trial import Trial, trial_rank_key
 
-if TYPE_CHECKING:
-    from .loop import Study
+
+class StudyState(Protocol):
+    """What the progress reads of a running study (:class:`vprsearch.study.Study` is one);
+    a protocol, so that this module sits below the loop that drives it."""
+
+    run_dir: Path | None
+    space: Space
+    budget: int
+    seed: int
+    progress: bool | str
+    fidelity: Any
+    optimizer_name: str
+    score_key: str
+    stop_reason: str | None
+    trials: dict[int, Trial]
+    _epochs_started: int
+    _epoch_budget: int
+
+    @property
+    def best(self) -> Trial | None: ...
+
+    @property
+    def n_evaluations(self) -> int: ...
+
+    @property
+    def n_repeats(self) -> int: ...
+
 
 __all__ = ["HEARTBEAT_SECONDS", "LINES_PER_SECOND", "LINE_BURST", "Progress"]
 
@@ -52,7 +79,7 @@ class Progress:
     """The bar and the lines of one :meth:`Study.run` (module doc); ``close`` ends the
     bar, ``finish`` writes the study's last line and closes ``run.log``."""
 
-    def __init__(self, study: Study, bar: bool, lines: bool, console: bool):
+    def __init__(self, study: StudyState, bar: bool, lines: bool, console: bool):
         self.study = study
         self.lines = lines
         # what each line carries: shown on the console or not; the run.log it belongs to
@@ -76,7 +103,7 @@ class Progress:
         self.bar = self._make_bar() if bar else None
 
     @classmethod
-    def for_study(cls, study: Study) -> Progress | None:
+    def for_study(cls, study: StudyState) -> Progress | None:
         """The study's progress, or None when nothing would see it (no display, no run
         folder, and a logger that drops INFO), so a replay's many studies pay nothing."""
         mode = study.progress
@@ -127,6 +154,10 @@ class Progress:
                     extra=self._console,
                 )
 
+    def _rank(self, t: Trial) -> tuple:
+        s = self.study
+        return trial_rank_key(t, s.space.objective, s.space.direction, s.score_key)
+
     def _new_best(self, t: Trial) -> None:
         """``t`` as the best if it ranks first: the same key as Study.best, a running min.
 
@@ -140,8 +171,8 @@ class Progress:
         if self._plain and t.loss is not None and best.loss is not None and t.loss > best.loss:
             return
         if self._best_key is None:
-            self._best_key = self.study._rank_key(best)
-        key = self.study._rank_key(t)
+            self._best_key = self._rank(best)
+        key = self._rank(t)
         if key < self._best_key:
             self.best, self._best_key = t, key
 
@@ -175,7 +206,7 @@ class Progress:
         return f"{head}  {duration(t.seconds)}: {reason}"
 
     def _score_text(self, t: Trial) -> str:
-        from ..leaderboard_table import format_interval
+        from ..leaderboard.table import format_interval
 
         key = self.study.score_key
         return f"{key} {format_interval(t.value, t.metrics.get(f'{key}_ci'))}"

@@ -14,7 +14,7 @@ import datetime as _dt
 from pathlib import Path
 from typing import Any
 
-from ..space import Space
+from ..space.core import Space
 from .trial import StudyError
 
 __all__ = ["LOCK_FILE", "ResumeMismatch", "check_resume", "default_run_dir", "parse_keep", "run_space", "same_run"]

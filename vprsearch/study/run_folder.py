@@ -15,7 +15,6 @@ are in :mod:`.resume`. The layout of a run folder is in docs/architecture.md, se
 from __future__ import annotations
 
 import datetime as _dt
-import importlib
 import json
 import logging
 import os
@@ -24,34 +23,23 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..fileio import atomic_write_text
-from ..space import Space
-from .board import RunBoard, leaderboard_row
-from .hooks import FINISH_HOOKS, register_finish_hook
+from ..objectives import best_trial_hook
+from ..space.core import Space
+from .board import RunBoard
+from .hooks import FINISH_HOOKS
 from .journal_checks import check_journal
 from .lock import DriverLock, driver_identity
-from .resume import LOCK_FILE, ResumeMismatch, check_resume, default_run_dir, parse_keep, run_space, same_run
+from .resume import check_resume
 from .seeds import dedup_key
 from .trial import StudyError, Trial
 
 if TYPE_CHECKING:
-    from ..journal import Journal
+    from ..journal.core import Journal
     from ..optimizers.base import Optimizer
 
 _log = logging.getLogger("vprsearch.study")
 
-__all__ = [
-    "FINISH_HOOKS",
-    "LOCK_FILE",
-    "ResumeMismatch",
-    "RunFolder",
-    "check_resume",
-    "default_run_dir",
-    "leaderboard_row",
-    "parse_keep",
-    "register_finish_hook",
-    "run_space",
-    "same_run",
-]
+__all__ = ["RunFolder"]
 
 
 class RunFolder(RunBoard):
@@ -123,7 +111,7 @@ class RunFolder(RunBoard):
     def _open_run_dir(self, resume: bool) -> None:
         """Create the run folder, or resume it: the meta, the lock, then the journal checked
         read-only (:mod:`.journal_checks`) and the optimizer loaded, before anything is written."""
-        from ..journal import Journal
+        from ..journal.core import Journal
 
         assert self.run_dir is not None  # the study calls this only with a run folder
         jpath = self.run_dir / "journal.sqlite"
@@ -168,7 +156,7 @@ class RunFolder(RunBoard):
 
     @staticmethod
     def _read_meta(jpath: Path) -> dict:
-        from ..journal import JournalError, read_meta
+        from ..journal.files import JournalError, read_meta
 
         try:
             return read_meta(jpath)
@@ -176,7 +164,7 @@ class RunFolder(RunBoard):
             raise StudyError(str(e)) from None
 
     def _check_journal(self, jpath: Path) -> None:
-        from ..journal import JournalError
+        from ..journal.files import JournalError
 
         try:
             check_journal(jpath, self.space)
@@ -256,8 +244,7 @@ class RunFolder(RunBoard):
         """
         assert self.run_dir is not None and self.journal is not None  # the study calls this only with a run folder
         best = self.best
-        # vprsearch.study's name, looked up at call time (patchable there)
-        report = importlib.import_module(__package__).best_trial_hook(self.space, self.objective)
+        report = best_trial_hook(self.space, self.objective)
         if best is None or report is None or "test" in best.metrics:
             return
         try:

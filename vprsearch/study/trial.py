@@ -8,7 +8,7 @@ from typing import Any
 from ..errors import VprsearchError
 from ..status import TrialStatus
 
-__all__ = ["StudyError", "Trial"]
+__all__ = ["StudyError", "Trial", "trial_rank_key"]
 
 
 class StudyError(RuntimeError, VprsearchError):
@@ -36,3 +36,22 @@ class Trial:
     def to_dict(self) -> dict:
         """The trial as a plain dict (a deep copy of its fields)."""
         return asdict(self)
+
+
+def trial_rank_key(t: Trial, objective: dict[str, Any], direction: str, score: str) -> tuple:
+    """The leaderboard's one sort key for an ok trial (noise-aware BCR included), so the best
+    trial of a study is its leaderboard's first row; ``objective`` is the space's block (its
+    ``tiebreak``), ``score`` the ranked metric."""
+    from ..leaderboard.rank import rank_key
+
+    assert t.value is not None, "only ok trials with a value are ranked"
+    tb = objective.get("tiebreak")
+    return rank_key(
+        t.value,
+        None if tb is None else t.metrics.get(tb),
+        t.number,
+        t.metrics,
+        score=score,
+        direction=direction,
+        tiebreak=tb,
+    )

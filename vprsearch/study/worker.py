@@ -6,7 +6,6 @@ worker or the driver itself. It is the only part of the study a worker imports.
 
 from __future__ import annotations
 
-import importlib
 import inspect
 import os
 import sys
@@ -14,8 +13,9 @@ from collections.abc import Callable
 from typing import Any
 
 from ..errors import TrialFailed
+from ..objectives import default_objective
 from ..runtime import applied
-from ..space import Space
+from ..space.core import Space
 from .repeats import FAILED, repeat_count, run_repeats
 
 __all__ = ["accepts", "execute_rung", "execute_trial"]
@@ -45,10 +45,8 @@ def _space_objective(task: dict) -> tuple[Callable, bool, bool]:
     if key not in _WORKER_OBJECTIVES:
         if space is None:
             space = Space.from_dict(task["space"], source="<run space>")
-        # looked up in the vprsearch.study namespace at call time, so that a
-        # patched ``vprsearch.study.default_objective`` is the one a worker uses
-        package = importlib.import_module(__package__)
-        obj = package.default_objective(space, task["run_seed"], task.get("run_dir"))
+        # the space's objective kind builds it (vprsearch.objectives.registry)
+        obj = default_objective(space, task["run_seed"], task.get("run_dir"))
         _WORKER_OBJECTIVES[key] = (obj, accepts(obj, "seed"), accepts(obj, "trial_dir"))
     return _WORKER_OBJECTIVES[key]
 

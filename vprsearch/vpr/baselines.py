@@ -1,6 +1,6 @@
 """The raw-pixel baseline of the VPR field (e.g. VPR-Bench, SeqSLAM's pre-processing).
 
-descriptor = z-normalise(grey(resize(image, 32x16))), compared by cosine: each image
+descriptor = z-normalize(grey(resize(image, 32x16))), compared by cosine: each image
 becomes 512 numbers, resized with INTER_AREA, standardised per image and
 L2-normalised so that the inner product is the cosine similarity.
 """

@@ -1,7 +1,7 @@
 """Build a descriptor model by name from a config dict.
 
 ``build_model("forestsnet", config, num_places)`` — config keys and defaults
-(``FORESTSNET_DEFAULTS``):
+(``vprsearch.vpr.forestsnet.FORESTSNET_DEFAULTS``):
 
     depth 18 | 34 | 50            width 64 (first-stage channels)
     stem "imagenet" | "small"     out_stage 4 (3 or 4)
@@ -32,64 +32,27 @@ ForestsNet also has the attribute ``aggregated_shape`` at its ``image_size``.
 
 Unknown keys raise ValueError listing the allowed ones (``config_keys(name)``).
 
-Other models come from the objective registry (``register_model(name, builder,
-config_keys=...)``, :mod:`vprsearch.objectives.registry`): ``builder(num_places=...,
-**config)`` returns the module, with the same ``forward`` and ``aggregated_shape_at``.
+Every model, the two built-in ones included, is built through the model registry
+(``register_model(name, builder, config_keys=...)``, :mod:`vprsearch.vpr.registry`):
+``builder(num_places=..., **config)`` returns the module, with the same ``forward`` and
+``aggregated_shape_at``.
 """
 
 from __future__ import annotations
 
-import inspect
 from typing import Any
 
 import numpy as np
 from torch import nn
 
-from ..objectives.registry import model_entry, resolve
+from .registry import model_entry, resolve
 
-__all__ = ["MODELS", "FORESTSNET_DEFAULTS", "build_model", "config_keys", "full_precision_twin_config"]
-
-MODELS = ("forestsnet", "capsnet")  # the models built here; others are registered
-
-FORESTSNET_DEFAULTS: dict[str, Any] = {
-    "depth": 18,
-    "width": 64,
-    "stem": "imagenet",
-    "out_stage": 4,
-    "block": "bireal",  # trains best on Nordland and the synthetic places (README, benchmarks)
-    "stage1_stride": 1,
-    "branch_gamma": 0.1,
-    "activation_binarizer": "leaky_sign",
-    "weight_binarizer": "dorefa",
-    "weight_bits": 1,
-    "activation_bits": 1,
-    "aggregator": "mixer_forests",
-    "mixer_layers": 4,
-    "descriptor_dim": 1024,
-    "out_rows": 4,
-    "mixer_layernorm": True,
-    "image_size": [224, 224],
-}
-
-
-def _capsnet_cls() -> type[nn.Module]:
-    from .capsnet import CapsNetDescriptor  # lazy: capsnet is optional for forestsnet users
-
-    return CapsNetDescriptor
+__all__ = ["build_model", "config_keys", "full_precision_twin_config"]
 
 
 def config_keys(name: str) -> dict[str, Any]:
     """Allowed config keys of model ``name`` with their defaults (None: required)."""
-    if name == "forestsnet":
-        return dict(FORESTSNET_DEFAULTS)
-    if name == "capsnet":
-        sig = inspect.signature(_capsnet_cls().__init__)
-        return {
-            k: (None if p.default is inspect.Parameter.empty else p.default)
-            for k, p in sig.parameters.items()
-            if k not in ("self", "num_places") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
-        }
-    keys = model_entry(name).config_keys  # a registered model (ValueError if unknown)
+    keys = model_entry(name).config_keys  # ValueError listing the known models if unknown
     if isinstance(keys, str):
         keys = resolve(keys)
     if callable(keys):
@@ -118,19 +81,12 @@ def _check_keys(name: str, config: dict[str, Any]) -> dict[str, Any]:
 
 def build_model(name: str, config: dict[str, Any], num_places: int | None = None) -> nn.Module:
     """A descriptor model: ``forward(x [B,3,H,W] float) -> [B, D]`` (L2), ``.classifier``."""
-    allowed = _check_keys(name, config)
+    _check_keys(name, config)
     config = {k: _plain(v) for k, v in config.items()}
-    if name == "forestsnet":
-        from .forestsnet import ForestsNet
-
-        model: nn.Module = ForestsNet(num_places=num_places, **{**allowed, **config})
-    elif name == "capsnet":
-        model = _capsnet_cls()(num_places=num_places, **config)
-    else:  # a model registered with vprsearch.objectives.register_model
-        builder = model_entry(name).builder
-        if builder is None:
-            raise ValueError(f"model {name!r} is registered without a builder")
-        model = resolve(builder)(num_places=num_places, **config)
+    builder = model_entry(name).builder
+    if builder is None:
+        raise ValueError(f"model {name!r} is registered without a builder")
+    model: nn.Module = resolve(builder)(num_places=num_places, **config)
     # what ``size.save_packed`` records so ``load_packed`` can rebuild the model
     model.vprsearch_spec = {"model": name, "config": dict(config)}
     return model

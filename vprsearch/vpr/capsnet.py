@@ -36,7 +36,9 @@ with cross-entropy on the training places; training only (None when
 
 from __future__ import annotations
 
+import inspect
 import math
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -45,7 +47,7 @@ from torch import Tensor, nn
 from .heads import CosineClassifier
 from .layers import BinaryConv2d, BinaryResidualUnit, check_block
 
-__all__ = ["squash", "dynamic_routing", "CapsNetDescriptor"]
+__all__ = ["squash", "dynamic_routing", "CapsNetDescriptor", "capsnet_config_keys"]
 
 
 def squash(s: Tensor, dim: int = -1, eps: float = 1e-8) -> Tensor:
@@ -227,3 +229,14 @@ class CapsNetDescriptor(nn.Module):
             f"primary={self.num_primary}x{self.primary_dim}, routing_iters={self.routing_iters}, "
             f"binary={self.binary}, block={self.block}"
         )
+
+
+def capsnet_config_keys() -> dict[str, Any]:
+    """The config keys of ``build_model("capsnet", config)``: the parameters of
+    :class:`CapsNetDescriptor` other than ``num_places``, with their defaults (None: required)."""
+    sig = inspect.signature(CapsNetDescriptor.__init__)
+    return {
+        k: (None if p.default is inspect.Parameter.empty else p.default)
+        for k, p in sig.parameters.items()
+        if k not in ("self", "num_places") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+    }

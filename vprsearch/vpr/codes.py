@@ -101,9 +101,6 @@ def l2_normalize(desc: np.ndarray) -> np.ndarray:
     return (desc / np.maximum(norms, 1e-12)).astype(np.float32)
 
 
-l2_normalise = l2_normalize  # the old spelling (public names spell -ize)
-
-
 def unit_range(desc: np.ndarray, calibration: Calibration | None = None) -> np.ndarray:
     """Eq. 6's (F - min) / (max - min) in [0, 1], float64 [N, D].
 

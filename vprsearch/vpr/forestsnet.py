@@ -7,13 +7,36 @@ and is not part of the deployed model (not counted in its size).
 
 from __future__ import annotations
 
+from typing import Any
+
 from torch import Tensor, nn
 
 from .aggregators import build_aggregator
 from .heads import CosineClassifier
 from .resnet import BinaryResNet
 
-__all__ = ["ForestsNet"]
+__all__ = ["FORESTSNET_DEFAULTS", "ForestsNet", "build_forestsnet"]
+
+# the config keys ``build_model("forestsnet", config)`` takes, with their defaults
+FORESTSNET_DEFAULTS: dict[str, Any] = {
+    "depth": 18,
+    "width": 64,
+    "stem": "imagenet",
+    "out_stage": 4,
+    "block": "bireal",  # trains best on Nordland and the synthetic places (README, benchmarks)
+    "stage1_stride": 1,
+    "branch_gamma": 0.1,
+    "activation_binarizer": "leaky_sign",
+    "weight_binarizer": "dorefa",
+    "weight_bits": 1,
+    "activation_bits": 1,
+    "aggregator": "mixer_forests",
+    "mixer_layers": 4,
+    "descriptor_dim": 1024,
+    "out_rows": 4,
+    "mixer_layernorm": True,
+    "image_size": [224, 224],
+}
 
 
 class ForestsNet(nn.Module):
@@ -102,3 +125,9 @@ def _check_image_size(image_size: tuple[int, int] | list[int]) -> tuple[int, int
     if h < 1 or w < 1:
         raise ValueError(f"image_size must be positive, got {image_size!r}")
     return h, w
+
+
+def build_forestsnet(num_places: int | None = None, **config: Any) -> ForestsNet:
+    """ForestsNet from a config of :data:`FORESTSNET_DEFAULTS` keys, the defaults filled in
+    (the model registry's builder, :mod:`vprsearch.vpr.registry`)."""
+    return ForestsNet(num_places=num_places, **{**FORESTSNET_DEFAULTS, **config})

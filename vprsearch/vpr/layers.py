@@ -32,14 +32,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from .binarizers import (
-    ActivationBinarizer,
-    PReluActivation,
-    RSign,
-    WeightBinarizer,
-    get_activation_binarizer,
-    get_weight_binarizer,
-)
+from .binarizers.activation import ActivationBinarizer, PReluActivation, RSign, get_activation_binarizer
+from .binarizers.weight import WeightBinarizer, get_weight_binarizer
 
 __all__ = [
     "BLOCKS",

@@ -16,36 +16,9 @@ from dataclasses import dataclass, field
 
 from torch import nn
 
-from .packed import (
-    CONFIG_BOUNDS,
-    FORMAT_VERSION,
-    MAGIC,
-    MAX_HEADER_BYTES,
-    MAX_IMAGE_SIDE,
-    PackedFileError,
-    load_packed,
-    read_packed_header,
-    save_packed,
-    validate_header,
-)
 from .stored import GROUPS, _entries, _is_classifier
 
-__all__ = [
-    "SizeRow",
-    "SizeReport",
-    "model_size",
-    "save_packed",
-    "load_packed",
-    "read_packed_header",
-    "PackedFileError",
-    "MAGIC",
-    "FORMAT_VERSION",
-    "GROUPS",
-    "validate_header",
-    "CONFIG_BOUNDS",
-    "MAX_IMAGE_SIDE",
-    "MAX_HEADER_BYTES",
-]
+__all__ = ["SizeRow", "SizeReport", "model_size"]
 
 
 @dataclass

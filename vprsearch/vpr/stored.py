@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from .binarizers import ActivationBinarizer
+from .binarizers.activation import ActivationBinarizer
 from .layers import BinaryConv2d, FoldedBatchNorm2d
 
 __all__ = ["GROUPS"]

@@ -1,4 +1,4 @@
-"""What every reader of :mod:`vprsearch.data.formats` shares: its error, its arrays, image files and split bounds."""
+"""What every reader of :mod:`vprsearch.data.formats.readers` shares: its error, its arrays, image files and split bounds."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import VprsearchError
-from ..limits import gib, memory_limit
+from ...errors import VprsearchError
+from ...limits import gib, memory_limit
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
 DEFAULT_SPLIT = (0.6, 0.2, 0.2)

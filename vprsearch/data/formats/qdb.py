@@ -1,7 +1,7 @@
 """Readers of query/database sets without training places: ``vprbench`` and ``utm``.
 
 Both cut their queries into sections and derive training places from query-database
-links by one rule (:mod:`vprsearch.data.formats`, "Split rule for query/database
+links by one rule (:mod:`vprsearch.data.formats.readers`, "Split rule for query/database
 sets"); they differ in where the positives come from: a ground-truth file, or UTM
 coordinates in the file names.
 """
@@ -16,7 +16,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from .formats_base import (
+from ..safe_pickle import UnsafePickleError, load_npy
+from .base import (
     DEFAULT_SPLIT,
     DataError,
     EvalArrays,
@@ -27,7 +28,6 @@ from .formats_base import (
     read_images,
     split_bounds,
 )
-from .safe_pickle import UnsafePickleError, load_npy
 
 
 def _labels_from_links(n_query: int, links: dict[int, int]) -> tuple[list[int], list[int], np.ndarray]:
@@ -130,7 +130,7 @@ def read_vprbench(
     ref_dir: str = "ref",
     ground_truth: str = "ground_truth_new.npy",
 ) -> ReaderOutput:
-    """Read a ``vprbench`` folder (:mod:`vprsearch.data.formats`): queries, references and the
+    """Read a ``vprbench`` folder (:mod:`vprsearch.data.formats.readers`): queries, references and the
     ground truth's positives; a train query is linked to the middle of its sorted positives."""
     root = Path(path)
     qdir, ddir, gt_path = root / query_dir, root / ref_dir, root / ground_truth
@@ -183,7 +183,7 @@ def read_utm(
     database_dir: str = "database",
     queries_dir: str = "queries",
 ) -> ReaderOutput:
-    """Read a ``utm`` folder (:mod:`vprsearch.data.formats`): positives are the database images
+    """Read a ``utm`` folder (:mod:`vprsearch.data.formats.readers`): positives are the database images
     within ``radius`` metres; a train query is linked to the nearest one."""
     root = Path(path)
     dfiles, qfiles = list_images(root / database_dir), list_images(root / queries_dir)

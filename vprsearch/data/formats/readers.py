@@ -46,9 +46,9 @@ train images are those queries and their linked database images.
 Images are read once with opencv (BGR -> RGB) and resized to ``(H, W)`` with
 ``cv2.INTER_AREA``. Every problem with the files is a ``DataError`` naming the path.
 
-The readers live beside this module: :mod:`vprsearch.data.formats_sequence`
-(``sequence``), :mod:`vprsearch.data.formats_qdb` (``vprbench``, ``utm``) and
-:mod:`vprsearch.data.formats_base` (the arrays, image files and split bounds they
+The readers live beside this module: :mod:`vprsearch.data.formats.sequence`
+(``sequence``), :mod:`vprsearch.data.formats.qdb` (``vprbench``, ``utm``) and
+:mod:`vprsearch.data.formats.base` (the arrays, image files and split bounds they
 share); ``places`` is read here, and every name is importable from here as before.
 """
 
@@ -59,9 +59,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .formats_base import (
+from .base import (
     DEFAULT_SPLIT,
-    IMAGE_EXTENSIONS,
     DataError,
     EvalArrays,
     ReaderOutput,
@@ -71,36 +70,10 @@ from .formats_base import (
     read_images,
     split_bounds,
 )
-from .formats_qdb import _qdb_output as _qdb_output, parse_utm, read_utm, read_vprbench
-from .formats_sequence import (
-    BLOCKS_PER_SECTION,
-    DARK_THRESHOLD,
-    SPLIT_MODES,
-    read_sequence,
-    sequence_sections,
-)
+from .qdb import read_utm, read_vprbench
+from .sequence import read_sequence
 
-__all__ = [
-    "BLOCKS_PER_SECTION",
-    "DARK_THRESHOLD",
-    "DEFAULT_SPLIT",
-    "IMAGE_EXTENSIONS",
-    "READERS",
-    "SPLIT_MODES",
-    "DataError",
-    "EvalArrays",
-    "ReaderOutput",
-    "TrainArrays",
-    "list_images",
-    "parse_utm",
-    "read_images",
-    "read_places",
-    "read_sequence",
-    "read_utm",
-    "read_vprbench",
-    "sequence_sections",
-    "split_bounds",
-]
+__all__ = ["READERS", "read_places"]
 
 
 # --------------------------------------------------------------------------- places

@@ -3,7 +3,7 @@
 The route is cut into train / val / test blocks (:func:`sequence_sections`, split
 modes ``contiguous`` and ``blocks``), with a gap between blocks of different sections
 so that no evaluated frame is within tolerance of another section's; see
-:mod:`vprsearch.data.formats` for the layout and every option.
+:mod:`vprsearch.data.formats.readers` for the layout and every option.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .formats_base import (
+from .base import (
     DEFAULT_SPLIT,
     DataError,
     EvalArrays,

@@ -1,7 +1,7 @@
 """A VPR trial's settings: the defaults of each group and the split of a configuration.
 
 A trial's configuration (the space's ``fixed`` settings overlaid with the searched
-``params``, documented in :mod:`vprsearch.objectives.vpr`) falls into training, evaluation,
+``params``, documented in :mod:`vprsearch.objectives.vpr.trial`) falls into training, evaluation,
 data, device and recording settings, and model settings (everything else).
 :func:`split_config` fills the defaults and separates them; every module of the trial
 reads its settings through it.
@@ -16,13 +16,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..data.loader import INPUT_NORMS
-from ..errors import TrialFailed
-from ..fileio import json_clean
-from ..train import OPTIMIZERS, SCHEDULES
-from ..vpr.build import config_keys
-from ..vpr.codes import CODE_RANGES, CODES
-from ..vpr.losses import LOSSES
+from ...data.norm import INPUT_NORMS
+from ...errors import TrialFailed
+from ...fileio import json_clean
+from ...vpr.build import config_keys
+from ...vpr.codes import CODE_RANGES, CODES
+from ...vpr.losses import LOSSES
+from ...vpr.train.recipe import OPTIMIZERS, SCHEDULES
 
 TRAIN_DEFAULTS: dict[str, Any] = {
     "loss": "multi_similarity",

@@ -1,7 +1,7 @@
 """Build, train and evaluate one VPR configuration: the data, the device, :func:`fit`.
 
 :func:`get_data` loads a data set once per process; :func:`fit` builds the model, trains
-it with the trial's recipe (:func:`vprsearch.train.train_model`) on the trial's device
+it with the trial's recipe (:func:`vprsearch.vpr.train.loop.train_model`) on the trial's device
 and returns a :class:`Fitted` (the model with the input norm and calibration that
 evaluation must encode with); :func:`_evaluate` measures it on a split.
 :func:`test_metrics` evaluates a trial's packed model on the test split.
@@ -16,16 +16,20 @@ from pathlib import Path
 
 import torch
 
-from ..data.loader import VPR_AUGMENT, EvalSet, InputNorm, VPRData, load_data
-from ..device import DETERMINISTIC_CUBLAS, DeviceError, check_precision, resolve_device
-from ..errors import TrialFailed
-from ..evaluate import encode_images, evaluate_retrieval
-from ..runtime import current as runtime_settings
-from ..space import Space
-from ..train import TrainCheckpoint, TrainingDiverged, TrainStats, train_model
-from ..vpr.build import build_model
-from ..vpr.codes import Calibration, calibrate
-from .vpr_config import (
+from ...data.batches import VPR_AUGMENT
+from ...data.loader import load_data
+from ...data.norm import InputNorm
+from ...data.sets import EvalSet, VPRData
+from ...device import DETERMINISTIC_CUBLAS, DeviceError, check_precision, resolve_device
+from ...errors import TrialFailed
+from ...runtime import current as runtime_settings
+from ...space.core import Space
+from ...vpr.build import build_model
+from ...vpr.codes import Calibration, calibrate
+from ...vpr.evaluate import encode_images, evaluate_retrieval
+from ...vpr.train.loop import TrainingDiverged, train_model
+from ...vpr.train.state import TrainCheckpoint, TrainStats
+from .config import (
     DATA_DEFAULTS,
     DEVICE_DEFAULTS,
     EVAL_DEFAULTS,
@@ -122,7 +126,7 @@ def fit(
 ) -> Fitted:
     """Build and train one configuration (no evaluation); TrialFailed if it cannot.
 
-    ``stop_epoch`` / ``resume``: train one rung only (:func:`vprsearch.train.train_model`);
+    ``stop_epoch`` / ``resume``: train one rung only (:func:`vprsearch.vpr.train.loop.train_model`);
     ``Fitted.stats.checkpoint`` is then the state to continue from.
     """
     train_cfg, ev, _, model_cfg = split_config(model_name, config)
@@ -195,7 +199,7 @@ def test_metrics(space: Space, trial_dir: str | Path) -> dict:
     The search only ever sees the validation split; this is run once, for the best
     configuration, at the end of a run.
     """
-    from ..vpr.size import load_packed
+    from ...vpr.packed import load_packed
 
     model, meta = load_packed(Path(trial_dir) / "model.vprs")
     data = get_data(dict(space.data), meta.get("image_size", DATA_DEFAULTS["image_size"]), 0)

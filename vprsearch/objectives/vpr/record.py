@@ -13,12 +13,13 @@ from pathlib import Path
 
 import torch
 
-from ..data.loader import VPRData
-from ..device import device_name
-from ..runtime import current as runtime_settings
-from ..vpr.size import model_size, save_packed
-from .vpr_config import DATA_DEFAULTS, _jsonable, retrieval_figures
-from .vpr_fit import Fitted, _device_of
+from ...data.sets import VPRData
+from ...device import device_name
+from ...runtime import current as runtime_settings
+from ...vpr.packed import save_packed
+from ...vpr.size import model_size
+from .config import DATA_DEFAULTS, _jsonable, retrieval_figures
+from .fit import Fitted, _device_of
 
 
 def _figures(fitted: Fitted, res: dict, data: VPRData, config: dict, eval_seconds: float) -> dict:

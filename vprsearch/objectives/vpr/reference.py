@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..data.loader import VPRData
-from ..errors import TrialFailed
-from ..fileio import atomic_path, atomic_write_text
-from ..vpr.build import build_model, full_precision_twin_config
-from .vpr_config import RECORD_DEFAULTS, TRAIN_DEFAULTS, _jsonable, cache_root, split_config
+from ...data.sets import VPRData
+from ...errors import TrialFailed
+from ...fileio import atomic_path, atomic_write_text
+from ...vpr.build import build_model, full_precision_twin_config
+from .config import RECORD_DEFAULTS, TRAIN_DEFAULTS, _jsonable, cache_root, split_config
 
 REFERENCE_VERSION = 2  # 2: the metric-learning recipe
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..data.loader import VPRData
-from ..evaluate import evaluate_retrieval
-from ..intervals import mae_interval
-from ..scores import bcr, eta_m, mae, mae_resolution
+from ...data.sets import VPRData
+from ...intervals import mae_interval
+from ...scores import bcr, eta_m, mae, mae_resolution
+from ...vpr.evaluate import evaluate_retrieval
 
 _BASELINE_MEMO: dict[str, float] = {}
 
@@ -25,7 +25,7 @@ def raw_pixel_recall(data: VPRData) -> float:
     every trial is recorded beside, on the same split.
     """
     if data.fingerprint not in _BASELINE_MEMO:
-        from ..baselines import raw_pixel_descriptors
+        from ...vpr.baselines import raw_pixel_descriptors
 
         db = raw_pixel_descriptors(data.val.database.numpy())
         q = raw_pixel_descriptors(data.val.queries.numpy())

@@ -3,7 +3,7 @@
 A trial's configuration is the space's ``fixed`` settings overlaid with the
 searched ``params``. Its keys fall into four groups:
 
-* training (``vprsearch.train``; VPR's metric-learning recipe by default):
+* training (``vprsearch.vpr.train.loop``; VPR's metric-learning recipe by default):
   ``loss`` (multi_similarity | cross_entropy), ``lr`` (1e-3), ``batch_size`` (64, P x K
   with K = ``images_per_place`` 4), ``epochs`` (3), ``optimizer`` (adamw | adam),
   ``schedule`` (cosine | constant), ``warmup_epochs`` (1), ``weight_decay`` (1e-4),
@@ -62,54 +62,30 @@ from pathlib import Path
 
 import torch
 
-from ..data.loader import InputNorm as InputNorm, VPRData
-from ..errors import TrialFailed
-from ..space import Space
-from ..train import TrainCheckpoint, load_checkpoint, save_checkpoint
+from ...data.sets import VPRData
+from ...errors import TrialFailed
+from ...space.core import Space
+from ...vpr.train.state import TrainCheckpoint, load_checkpoint, save_checkpoint
 from . import reference as _reference
-from .reference import (
-    DEFAULT_SWEEP_LRS as DEFAULT_SWEEP_LRS,
-    REFERENCE_MODES as REFERENCE_MODES,
-    REFERENCE_VERSION as REFERENCE_VERSION,
-    reference_teacher as reference_teacher,
-)
-from .vpr_config import (
-    DATA_DEFAULTS as DATA_DEFAULTS,
-    DEVICE_DEFAULTS as DEVICE_DEFAULTS,
-    EVAL_DEFAULTS as EVAL_DEFAULTS,
-    RECALL_NS as RECALL_NS,
-    RECORD_DEFAULTS as RECORD_DEFAULTS,
-    TRAIN_DEFAULTS as TRAIN_DEFAULTS,
-    cache_root as cache_root,
-    check_choices as check_choices,
+from .config import (
+    RECORD_DEFAULTS,
+    TRAIN_DEFAULTS,
     retrieval_figures,
-    split_config as split_config,
+    split_config,
 )
-from .vpr_fit import (
-    _DATA_MEMO as _DATA_MEMO,
-    Fitted as Fitted,
-    _device_of as _device_of,
+from .fit import (
     _evaluate,
     _val_recall_hook,
-    fit as fit,
-    get_data as get_data,
-    test_metrics as test_metrics,
+    fit,
+    get_data,
 )
-from .vpr_record import _figures, _packed_metadata, _write_trial_files
-from .vpr_scoring import raw_pixel_recall, score_trial
+from .record import _figures, _packed_metadata, _write_trial_files
+from .reference import (
+    reference_teacher,
+)
+from .scoring import raw_pixel_recall, score_trial
 
-__all__ = [
-    "TRAIN_DEFAULTS",
-    "EVAL_DEFAULTS",
-    "split_config",
-    "run_trial",
-    "run_trial_rung",
-    "rung_checkpoint_path",
-    "vpr_objective",
-    "reference_result",
-    "cache_root",
-    "get_data",
-]
+__all__ = ["run_trial", "run_trial_rung", "rung_checkpoint_path", "vpr_objective", "reference_result"]
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ set, is the same measurement again and is left out). Runs on different spaces ar
 refused, naming them: one surrogate, one space.
 
 **Encoding.** A trial's parameters are placed on the space's own unit cube
-(:meth:`vprsearch.space.Space.encode`): a float at its position in ``[low, high]``,
+(:meth:`vprsearch.space.core.Space.encode`): a float at its position in ``[low, high]``,
 on the log scale where ``log: true``; an int at the centre of the cube interval that
 decodes to it (log scale too); a categorical at the centre of its equal bin, in the
 order the space lists its choices. This is the cube every optimizer searches, so the
@@ -32,8 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import VprsearchError
-from .space import Space, SpaceError
+from ...errors import VprsearchError
+from ...space.core import Space
+from ...space.file import SpaceError
 
 __all__ = ["Rows", "SurrogateError", "config_key", "noise_model", "read_rows"]
 

@@ -5,8 +5,8 @@ Format ``vprsearch-surrogate`` version 1, one JSON object:
 * ``space`` (the space's YAML text), ``fingerprint``, ``score``, ``direction``;
 * ``provenance``: ``runs``, ``git_commit``, ``command``, ``created``, ``versions``
   (scikit-learn, numpy, scipy);
-* ``encoding``: how parameters map to the model's inputs (:mod:`vprsearch.surrogate_data`);
-* ``model``: the kept model's arrays (:func:`vprsearch.surrogate_models.export_model`),
+* ``encoding``: how parameters map to the model's inputs (:mod:`vprsearch.replay.surrogate.data`);
+* ``model``: the kept model's arrays (:func:`vprsearch.replay.surrogate.models.export_model`),
   ``cv`` the cross-validation of both kinds, ``kept`` and why;
 * ``noise``: the pooled seed SD, the configurations and seeds behind it, per configuration;
 * ``validation``: the held-out configurations and how well they were predicted;
@@ -16,7 +16,7 @@ Format ``vprsearch-surrogate`` version 1, one JSON object:
 :func:`load_file` rebuilds the predictor and refuses a file whose predictions at the
 checksum points differ from the saved ones by more than :data:`CHECKSUM_TOL` (a damaged
 or edited file, or a scikit-learn that computes otherwise). Every problem is one
-:class:`~vprsearch.surrogate_data.SurrogateError` naming the file and the key.
+:class:`~vprsearch.replay.surrogate.data.SurrogateError` naming the file and the key.
 """
 
 from __future__ import annotations
@@ -28,9 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from .space import Space, SpaceError
-from .surrogate_data import SurrogateError
-from .surrogate_models import Predictor, load_predictor
+from ...space.core import Space
+from ...space.file import SpaceError
+from .data import SurrogateError
+from .models import Predictor, load_predictor
 
 __all__ = ["CHECKSUM_TOL", "FORMAT", "VERSION", "load_file", "write_file"]
 

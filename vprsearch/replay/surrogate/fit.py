@@ -3,12 +3,12 @@ al. 2015, "Efficient benchmarking of hyperparameter optimizers via surrogates"; 
 and YAHPO Gym do the same), so optimizers can be compared over many seeds on the real
 continuous space without training.
 
-:func:`build_surrogate`, from run folders on one space (:mod:`vprsearch.surrogate_data`):
+:func:`build_surrogate`, from run folders on one space (:mod:`vprsearch.replay.surrogate.data`):
 
 1. **Hold out** a seeded fraction of the configurations (``holdout``, default 0.25;
    every seed of a held-out configuration together), never used to fit anything.
 2. **Choose the model** on the rest: a GP with ARD Matern-5/2 + WhiteKernel and a random
-   forest, by grouped cross-validation (:mod:`vprsearch.surrogate_models`); the better
+   forest, by grouped cross-validation (:mod:`vprsearch.replay.surrogate.models`); the better
    one is refitted on the whole fit set and kept.
 3. **Noise model**: the pooled seed SD over the repeated configurations (all of them:
    the noise is a property of the training, not of the model), with the per-configuration
@@ -25,7 +25,7 @@ continuous space without training.
    in the file with the range of the sweep, which the replay's regret is measured from.
 
 :class:`Surrogate` is a loaded file: ``predict(params)`` (noiseless) and its noise.
-The file format: :mod:`vprsearch.surrogate_file`.
+The file format: :mod:`vprsearch.replay.surrogate.file`.
 """
 
 from __future__ import annotations
@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 
-from .space import Space
-from .surrogate_data import Rows, SurrogateError, noise_model, read_rows
-from .surrogate_file import load_file, write_file
-from .surrogate_models import Predictor, choose, cross_validate, export_model, fit_model, load_predictor
+from ...space.core import Space
+from .data import Rows, SurrogateError, noise_model, read_rows
+from .file import load_file, write_file
+from .models import Predictor, choose, cross_validate, export_model, fit_model, load_predictor
 
 __all__ = ["BOUND_MARGIN", "Surrogate", "build_surrogate", "load_surrogate", "optimum", "split_holdout"]
 
@@ -255,11 +255,11 @@ class Surrogate:
 
 
 def load_surrogate(path: str | Path) -> Surrogate:
-    """Read and check a surrogate file (:func:`vprsearch.surrogate_file.load_file`)."""
+    """Read and check a surrogate file (:func:`vprsearch.replay.surrogate.file.load_file`)."""
     doc, space, predict = load_file(path)
     return Surrogate(str(path), doc, space, predict)
 
 
 def save_surrogate(doc: dict[str, Any], path: str | Path) -> Path:
-    """Write :func:`build_surrogate`'s document (:func:`vprsearch.surrogate_file.write_file`)."""
+    """Write :func:`build_surrogate`'s document (:func:`vprsearch.replay.surrogate.file.write_file`)."""
     return write_file(doc, path)

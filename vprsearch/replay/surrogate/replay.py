@@ -10,10 +10,10 @@ on (trial seed, :data:`DRAW_KEY`), the trial seed being the study's, derived fro
 **Outcome of a run**: the optimizer's incumbent, the trial it would report (its best
 *observed*, noisy trial: the study's own rule), scored by its *noiseless* prediction:
 ``regret = s (optimum - prediction(incumbent))``, the optimum the file's (a dense Sobol'
-sweep plus local refinement, :func:`vprsearch.surrogate.optimum`). "Within noise" is a
+sweep plus local refinement, :func:`vprsearch.replay.surrogate.fit.optimum`). "Within noise" is a
 regret of at most the pooled seed SD; the ROPE of the Bayesian figures is the seed noise
 too (else 0.5 % of the surrogate's range). The report has the table replay's format
-(:mod:`vprsearch.replay_report`), labelled "benchmark: surrogate (continuous)".
+(:mod:`vprsearch.replay.report`), labelled "benchmark: surrogate (continuous)".
 """
 
 from __future__ import annotations
@@ -25,19 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from .bayes import SamplerSettings
-from .counts import count_error
-from .replay import OptimizerSpec, ReplayRun
-from .replay_report import (
-    ROPE_FRACTION,
-    _optimizer_table,
-    _pairwise_table,
-    _summary,
-    bayes_figures,
-    budget_warnings,
-)
-from .space import Space
-from .surrogate import Surrogate
+from ...compare.bayes import SamplerSettings
+from ...counts import count_error
+from ...space.core import Space
+from ..report import ROPE_FRACTION, _optimizer_table, _pairwise_table, _summary, bayes_figures, budget_warnings
+from ..runner import OptimizerSpec, ReplayRun
+from .fit import Surrogate
 
 __all__ = ["DRAW_KEY", "check_surrogate_specs", "replay_space", "simulate", "surrogate_report", "to_markdown"]
 
@@ -70,7 +63,7 @@ def surrogate_objective(sur: Surrogate):
 
 
 def _study(sur: Surrogate, space: Space, spec: OptimizerSpec, seed: int, budget: int, callbacks: list):
-    from .study import Study
+    from ...study.loop import Study
 
     return Study(
         space,
@@ -87,7 +80,7 @@ def _study(sur: Surrogate, space: Space, spec: OptimizerSpec, seed: int, budget:
 
 def check_surrogate_specs(sur: Surrogate, specs: list[OptimizerSpec], budget: int) -> None:
     """Refuse bad names, options or budgets before anything runs (one line, naming the spec)."""
-    from .optimizers.base import make_optimizer
+    from ...optimizers.base import make_optimizer
 
     if not specs:
         raise ValueError("replay needs at least one optimizer")
@@ -215,7 +208,7 @@ def surrogate_report(
 
 def to_markdown(rep: dict[str, Any]) -> str:
     """The surrogate replay as markdown, in the table replay's layout."""
-    from .compare_report import _f
+    from ...compare.report import _f
 
     b, o = rep["benchmark"], rep["benchmark"]["optimum"]
     L = [

@@ -20,53 +20,20 @@ pass computes it with the same float32 operations).
 Lookup by name: ``get_activation_binarizer(name, bits=1)``,
 ``get_weight_binarizer(name, bits=1)``.
 
-The activation binarizers live in :mod:`vprsearch.vpr.activation_binarizers`, the weight
-binarizers in :mod:`vprsearch.vpr.weight_binarizers`, their shared straight-through
-pieces in :mod:`vprsearch.vpr.ste`; every name is re-exported here.
+The activation binarizers live in ``activation``, the weight binarizers in ``weight``,
+their shared straight-through pieces in ``ste``; the lookups and base classes are named here.
 """
 
 from __future__ import annotations
 
-from .activation_binarizers import (  # noqa: F401 - every class re-exported, for older callers
-    ACTIVATION_BINARIZERS,
-    ActivationBinarizer,
-    ApproxSign,
-    ApproxSignFn,
-    DorefaActFn,
-    DorefaActivation,
-    LeakySign,
-    LeakySignEq3,
-    LeakySignEq3Fn,
-    LeakySignFn,
-    LeakyTanh,
-    LeakyTanhFn,
-    PReluActivation,
-    ReluActivation,
-    RSign,
-    SteSign,
-    get_activation_binarizer,
-)
-from .ste import SteSignFn, sign_pm1  # noqa: F401 - SteSignFn re-exported, for older callers
-from .weight_binarizers import (  # noqa: F401 - every class re-exported, for older callers
-    WEIGHT_BINARIZERS,
-    DorefaWeight,
-    IdentityWeight,
-    MagnitudeAwareSign,
-    RoundSteFn,
-    ScaledSignFn,
-    SteSignWeight,
-    WeightBinarizer,
-    get_weight_binarizer,
-)
+from .activation import ACTIVATION_BINARIZERS, ActivationBinarizer, get_activation_binarizer
+from .weight import WEIGHT_BINARIZERS, WeightBinarizer, get_weight_binarizer
 
 __all__ = [
-    "sign_pm1",
-    "ActivationBinarizer",
-    "PReluActivation",
-    "RSign",
-    "WeightBinarizer",
     "ACTIVATION_BINARIZERS",
-    "WEIGHT_BINARIZERS",
+    "ActivationBinarizer",
     "get_activation_binarizer",
+    "WEIGHT_BINARIZERS",
+    "WeightBinarizer",
     "get_weight_binarizer",
 ]

@@ -5,7 +5,7 @@ docstring gives the forward and the backward formula and the source. Each module
 ``precision`` attribute (bits per value at deployment), a ``name`` and ``pad_value``:
 the value a binary conv pads its binarized input with (+1, a legal level of every
 binarizer here, so the conv stays XNOR/popcount-deployable; 0 for the full-precision
-``none``). Sign maps 0 to +1 (:func:`vprsearch.vpr.ste.sign_pm1`).
+``none``). Sign maps 0 to +1 (:func:`vprsearch.vpr.binarizers.ste.sign_pm1`).
 
 Lookup by name: ``get_activation_binarizer(name, bits=1)``.
 """

@@ -2,8 +2,8 @@
 
 ``sign_pm1`` (sign with sign(0) = +1), the clipped gradient band 1[|x| <= t] and the STE
 sign itself (:class:`SteSignFn`, used for activations and weights alike), and the check
-of a k-bit setting. The binarizers: :mod:`vprsearch.vpr.activation_binarizers`,
-:mod:`vprsearch.vpr.weight_binarizers` (both re-exported by :mod:`vprsearch.vpr.binarizers`).
+of a k-bit setting. The binarizers: :mod:`vprsearch.vpr.binarizers.activation`,
+:mod:`vprsearch.vpr.binarizers.weight` (both re-exported by :mod:`vprsearch.vpr.binarizers`).
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ gives the forward and the backward formula and the source. Each carries ``precis
 ``encode(w)`` gives the integer codes and 32-bit scales written to a packed file, and
 ``decode(codes, scales)`` rebuilds the binarized weight bit for bit (the forward pass
 computes it with the same float32 operations). Sign maps 0 to +1
-(:func:`vprsearch.vpr.ste.sign_pm1`).
+(:func:`vprsearch.vpr.binarizers.ste.sign_pm1`).
 
 Lookup by name: ``get_weight_binarizer(name, bits=1)``.
 """

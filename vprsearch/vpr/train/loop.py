@@ -27,8 +27,8 @@ for a given seed on CPU. A loss that goes NaN or infinite ends training at once 
 
 Stopping and resuming (multi-fidelity rungs: ``stop_epoch``, ``resume``), the
 :class:`TrainStats` a call returns and the :class:`TrainCheckpoint` it can leave:
-:mod:`vprsearch.train_state` (re-exported here). The settings, their checks, the LR
-schedule, the two-stage swap and the weight average: :mod:`vprsearch.train_recipe`.
+:mod:`vprsearch.vpr.train.state` (re-exported here). The settings, their checks, the LR
+schedule, the two-stage swap and the weight average: :mod:`vprsearch.vpr.train.recipe`.
 
 ``device`` and ``precision`` (:mod:`vprsearch.device`): the model, the training images
 (moved once per call, not per batch) and augmentation live on the device; forward
@@ -47,34 +47,18 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .data.loader import InputNorm, TrainBatches, TrainSet
-from .device import autocast, check_precision, grad_scaler, resolve_device
-from .errors import VprsearchError
-from .train_recipe import OPTIMIZERS, SCHEDULES, Ema, Settings, lr_factor, real_activations
-from .train_state import (
-    TrainCheckpoint,
-    TrainStats,
-    check_recipe,
-    epoch_range,
-    load_checkpoint,
-    save_checkpoint,
-    to_cpu,
-)
-from .vpr.losses import multi_similarity_loss, pair_masks, similarity_distillation_loss
+from ...data.batches import TrainBatches
+from ...data.norm import InputNorm
+from ...data.sets import TrainSet
+from ...device import autocast, check_precision, grad_scaler, resolve_device
+from ...errors import VprsearchError
+from ..losses import multi_similarity_loss, pair_masks, similarity_distillation_loss
+from .recipe import Ema, Settings, lr_factor, real_activations
+from .state import TrainCheckpoint, TrainStats, check_recipe, epoch_range, to_cpu
 
-__all__ = [
-    "TrainingDiverged",
-    "TrainStats",
-    "TrainCheckpoint",
-    "train_model",
-    "save_checkpoint",
-    "load_checkpoint",
-    "OPTIMIZERS",
-    "SCHEDULES",
-]
+__all__ = ["TrainingDiverged", "train_model"]
 
 # the older private names, which tests import
-_Ema, _lr_factor = Ema, lr_factor
 
 
 class TrainingDiverged(RuntimeError, VprsearchError):
@@ -129,7 +113,7 @@ class _Loop:
         return cls(params, lr=s.lr, betas=(0.9, 0.999), weight_decay=s.weight_decay)
 
     def _scheduler(self) -> torch.optim.lr_scheduler.LambdaLR:
-        """The per-step LR factor of :func:`~vprsearch.train_recipe.lr_factor` over the whole ``epochs`` schedule."""
+        """The per-step LR factor of :func:`~vprsearch.vpr.train.recipe.lr_factor` over the whole ``epochs`` schedule."""
         total_steps = int(self.s.epochs) * len(self.batches)
         warmup = int(round(float(self.s.warmup_epochs) * len(self.batches)))
         schedule = self.s.schedule

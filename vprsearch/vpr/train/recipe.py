@@ -1,6 +1,6 @@
-"""The recipe of a training call, apart from its loop (:mod:`vprsearch.train`).
+"""The recipe of a training call, apart from its loop (:mod:`vprsearch.vpr.train.loop`).
 
-:class:`Settings` holds :func:`~vprsearch.train.train_model`'s training arguments, checks
+:class:`Settings` holds :func:`~vprsearch.vpr.train.loop.train_model`'s training arguments, checks
 them and gives the plain ``recipe`` a checkpoint records; :func:`lr_factor` is the LR
 schedule (linear warm-up, then cosine to 0); :func:`real_activations` is the first stage
 of ``two_stage`` (Martinez et al. 2020: binary weights, real activations); :class:`Ema`
@@ -18,9 +18,9 @@ from typing import Any
 import torch
 from torch import nn
 
-from .data.loader import InputNorm
-from .vpr.binarizers import ActivationBinarizer
-from .vpr.losses import LOSSES
+from ...data.norm import InputNorm
+from ..binarizers.activation import ActivationBinarizer
+from ..losses import LOSSES
 
 __all__ = ["OPTIMIZERS", "SCHEDULES", "Settings", "lr_factor", "real_activations", "Ema"]
 

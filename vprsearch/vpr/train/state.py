@@ -11,7 +11,7 @@ augmentation generator's state, the global torch RNG state, the EMA average and 
 TrainStats so far; :func:`save_checkpoint` / :func:`load_checkpoint` write and read it
 (``torch.save``, read back with ``weights_only=True``, written atomically).
 
-The training loop itself is :func:`vprsearch.train.train_model`; this module knows only
+The training loop itself is :func:`vprsearch.vpr.train.loop.train_model`; this module knows only
 the records and the checks of a resumed call's range and settings.
 """
 
@@ -23,7 +23,7 @@ from typing import Any
 
 import torch
 
-from .fileio import atomic_path
+from ...fileio import atomic_path
 
 __all__ = [
     "TrainStats",
@@ -38,7 +38,7 @@ __all__ = [
 
 @dataclass
 class TrainStats:
-    """The figures of one :func:`~vprsearch.train.train_model` call (cumulative over a resumed schedule)."""
+    """The figures of one :func:`~vprsearch.vpr.train.loop.train_model` call (cumulative over a resumed schedule)."""
 
     epochs: int
     steps: int
