@@ -12,7 +12,7 @@ frames, grid in both orders, random, sobol, the nlopt set, mcmc, optuna:tpe and
 optuna:cmaes when optuna is installed) is replayed for seeds ``0..S-1`` with
 ``--budget`` evaluations (default a third of the table), each trial drawing one of
 its config's stored seeds (:mod:`vprsearch.replay.runner`). Printed: the markdown of
-:func:`vprsearch.replay.report.to_markdown` (trials to reach within noise of the
+:func:`vprsearch.replay.report.replay_markdown` (trials to reach within noise of the
 table's best, final regret on config means, P(best) and pairwise probabilities);
 ``--out`` also gets ``replay.json`` and ``replay.md``. Not run by the tests.
 """
@@ -27,7 +27,7 @@ from pathlib import Path
 
 from vprsearch.compare.bayes import SamplerSettings
 from vprsearch.replay.build import load_table
-from vprsearch.replay.report import replay_report, to_markdown
+from vprsearch.replay.report import replay_markdown, replay_report
 from vprsearch.replay.runner import _specs, parse_pair
 
 
@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     rep["wall_seconds"] = time.perf_counter() - t0
-    md = to_markdown(rep)
+    md = replay_markdown(rep)
     print(md)
     print(f"{len(specs)} optimizers x {a.seeds} seeds, budget {budget}: {rep['wall_seconds']:.0f} s")
     if a.out:

@@ -1,7 +1,7 @@
 """The live multi-fidelity study (vprsearch/study/fidelity_loop.py): a tiny function space
 with an epochs fidelity (a cheap synthetic learning curve per configuration). SHA, ASHA,
 Hyperband and ROA's generations end with pruned and complete trials and the same best
-trial as a replay of the same run (fidelity_replay.simulate over the objective's own
+trial as a replay of the same run (fidelity_replay.simulate_fidelity over the objective's own
 curves); the journal's rung rows are the trial's intermediate values; checkpoints are
 resumed from and tidied; process workers; a SIGKILL between rungs then --resume equals
 the uninterrupted run; bad input is one line naming the key; --fidelity none is the
@@ -25,7 +25,7 @@ from vprsearch.cli import main
 from vprsearch.fidelity.spec import FidelityError, FidelitySpec
 from vprsearch.journal import Journal
 from vprsearch.leaderboard.checks import validate_leaderboard
-from vprsearch.replay.fidelity import curve_table, simulate
+from vprsearch.replay.fidelity import curve_table, simulate_fidelity
 from vprsearch.space.core import Space
 from vprsearch.space.file import SpaceError
 from vprsearch.study import Study
@@ -89,7 +89,7 @@ def test_serial_run_ends_pruned_and_complete_and_matches_its_replay(tmp_path, sc
     assert best.metrics["fidelity"]["epochs"] == E
     # the replay of the same run: same scheduler, optimizer, seed and epoch budget
     spec = FidelitySpec.from_dict({"scheduler": scheduler, "min_epochs": 1, "max_epochs": E})
-    sim = simulate(table(), spec, optimizer, 3, budget * E)
+    sim = simulate_fidelity(table(), spec, optimizer, 3, budget * E)
     assert sim.incumbent == best.params
     assert (sim.trials, sim.complete, sim.pruned) == (c["trials"], c["ok"], c["pruned"])
     fid = lb["fidelity"]

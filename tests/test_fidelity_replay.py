@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vprsearch.fidelity.spec import FidelitySpec
-from vprsearch.replay.fidelity import compare_fidelity, curve_table, simulate
+from vprsearch.replay.fidelity import compare_fidelity, curve_table, simulate_fidelity
 
 E = 27
 SPEC = FidelitySpec.from_dict({"scheduler": "asha", "min_epochs": 1, "max_epochs": E, "eta": 3})
@@ -99,7 +99,7 @@ def test_bad_tables(entries, match):
 def test_curves_shorter_than_max_epochs_are_refused(table):
     s = FidelitySpec.from_dict({"scheduler": "sha", "min_epochs": 1, "max_epochs": 81})
     with pytest.raises(ValueError, match="fidelity.max_epochs 81 exceeds"):
-        simulate(table, s, "random", 0, 100)
+        simulate_fidelity(table, s, "random", 0, 100)
 
 
 def test_epoch_accounting_of_one_sha_bracket():
@@ -107,23 +107,23 @@ def test_epoch_accounting_of_one_sha_bracket():
     (a promoted trial resumes from its checkpoint); full fidelity 9 per trial."""
     t = curve_table([{"config": {"c": c}, "curve": [c / 10.0] * 9} for c in range(9)])
     s = FidelitySpec.from_dict({"scheduler": "sha", "min_epochs": 1, "max_epochs": 9})
-    run = simulate(t, s, "grid", 0, 21)
+    run = simulate_fidelity(t, s, "grid", 0, 21)
     assert run.epochs_total == 21 and run.trials == 9 and run.complete == 1
     assert run.pruned == 8 and run.final_regret == 0.0 and run.epochs_to_target == 21
-    full = simulate(t, FidelitySpec("none", 1, 9, 3), "grid", 0, 81)
+    full = simulate_fidelity(t, FidelitySpec("none", 1, 9, 3), "grid", 0, 81)
     assert full.epochs_total == 81 and full.trials == 9 and full.complete == 9
     assert full.epochs_to_target is not None and full.epochs_to_target % 9 == 0
 
 
 def test_simulation_is_deterministic_and_seeds_differ(table):
-    a = simulate(table, SPEC, "random", 3, 800)
-    b = simulate(table, SPEC, "random", 3, 800)
-    c = simulate(table, SPEC, "random", 4, 800)
+    a = simulate_fidelity(table, SPEC, "random", 3, 800)
+    b = simulate_fidelity(table, SPEC, "random", 3, 800)
+    c = simulate_fidelity(table, SPEC, "random", 4, 800)
     assert a == b and a.regret != c.regret
 
 
 def test_parallel_workers_consume_the_budget(table):
-    run = simulate(table, SPEC, "random", 0, 600, workers=4)
+    run = simulate_fidelity(table, SPEC, "random", 0, 600, workers=4)
     assert 600 <= run.epochs_total < 600 + 4 * E and run.complete >= 1
     assert all(x <= y for x, y in zip(run.epochs, run.epochs[1:]))
 
@@ -146,8 +146,8 @@ def test_roa_in_generation_mode(table):
     """ROA (a population optimizer) runs in generation mode: every member of a
     generation is told once (ROA refuses a second tell); it reaches the best with
     fewer epochs than ROA at full fidelity."""
-    asha = [simulate(table, SPEC, "roa", s, 2000, target=0.01) for s in range(4)]
-    full = [simulate(table, FidelitySpec("none", 1, E, 3), "roa", s, 2000, target=0.01) for s in range(4)]
+    asha = [simulate_fidelity(table, SPEC, "roa", s, 2000, target=0.01) for s in range(4)]
+    full = [simulate_fidelity(table, FidelitySpec("none", 1, E, 3), "roa", s, 2000, target=0.01) for s in range(4)]
     e_asha = np.median([math.inf if r.epochs_to_target is None else r.epochs_to_target for r in asha])
     e_full = np.median([math.inf if r.epochs_to_target is None else r.epochs_to_target for r in full])
     assert all(r.epochs_to_target is not None for r in asha)

@@ -14,7 +14,7 @@ from vprsearch.cli import main
 from vprsearch.compare.bayes import SamplerSettings
 from vprsearch.fidelity.spec import FidelitySpec
 from vprsearch.replay.fidelity import compare_fidelity, curve_table
-from vprsearch.replay.fidelity_report import fidelity_report, to_markdown
+from vprsearch.replay.fidelity_report import fidelity_markdown, fidelity_report
 from vprsearch.space.core import Space
 
 E = 9
@@ -101,7 +101,7 @@ def test_report_figures_match_the_simulation_and_the_scheduler_wins():
     assert b["p_fewer"] > 0.6 and 0.0 <= b["p_speedup_at_least"] <= b["p_fewer"]
     assert o["asha"]["final_regret"]["median"] == 0.0
     assert o["asha"]["trials_mean"] > o["none"]["trials_mean"]
-    md = to_markdown(rep)
+    md = fidelity_markdown(rep)
     assert "| random | asha | 8/8 |" in md and "| random | full | 8/8 |" in md
 
 

@@ -21,7 +21,7 @@ from vprsearch.replay.runner import (
     replay_space,
     replay_study,
     run_replay,
-    simulate,
+    simulate_table,
 )
 from vprsearch.replay.table import TABLE_DIR
 from vprsearch.space.core import Space
@@ -319,7 +319,7 @@ def test_regret_is_on_config_means_not_the_lucky_draw(tmp_path):
     assert tab.best_key() == tab.key({"c": "b"}) and tab.regret(tab.key({"c": "a"})) == 10.0
     from vprsearch.replay.runner import OptimizerSpec
 
-    runs = [simulate(tab, OptimizerSpec("grid"), s, 2) for s in range(12)]
+    runs = [simulate_table(tab, OptimizerSpec("grid"), s, 2) for s in range(12)]
     lucky = [r for r in runs if r.final_params == {"c": "a"}]
     fair = [r for r in runs if r.final_params == {"c": "b"}]
     assert lucky and fair

@@ -12,7 +12,7 @@ import pytest
 from vprsearch.cli.replay import replay_main
 from vprsearch.compare.bayes import SamplerSettings
 from vprsearch.replay.build import load_table
-from vprsearch.replay.report import replay_report, to_markdown
+from vprsearch.replay.report import replay_markdown, replay_report
 from vprsearch.replay.runner import OptimizerSpec, parse_spec
 from vprsearch.space.core import Space
 
@@ -156,7 +156,7 @@ def test_tiny_noisy_table_runs_end_to_end_through_the_report(tmp_path):
     for p in pw:
         assert p["p_a_better"] + p["p_equal"] + p["p_b_better"] == pytest.approx(1.0)
         assert 0 <= p["pl_p_a_above"] <= 1
-    md = to_markdown(rep)
+    md = replay_markdown(rep)
     assert "| optimizer | reached | trials to reach" in md and "P(best)" in md
     assert "grid@order=shuffled" in md and "Pairwise on final regret" in md
     # the same replay seeds give the same report figures
@@ -186,7 +186,7 @@ def test_budgets_over_the_table_and_bad_orders(tmp_path, capsys):
     )
     assert rep["budget_notes"] and "with replacement" in rep["budget_notes"][0]
     assert all(o["evaluations"]["median"] <= 12 for o in rep["optimizers"])
-    assert "Note: budget 30 is larger than the table's 12" in to_markdown(rep)
+    assert "Note: budget 30 is larger than the table's 12" in replay_markdown(rep)
     # the CLI entry writes replay.json and replay.md and prints the markdown
     out = tmp_path / "rep"
     assert replay_main(str(tmp_path / "t.json"), ["random", "grid@order=shuffled"], 2, 6, str(out), pairs=[]) == 0

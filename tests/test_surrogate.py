@@ -17,7 +17,7 @@ from vprsearch.replay.runner import OptimizerSpec
 from vprsearch.replay.surrogate import models as surrogate_models
 from vprsearch.replay.surrogate.data import SurrogateError, read_rows
 from vprsearch.replay.surrogate.fit import build_surrogate, load_surrogate, save_surrogate
-from vprsearch.replay.surrogate.replay import simulate, surrogate_objective
+from vprsearch.replay.surrogate.replay import simulate_surrogate, surrogate_objective
 from vprsearch.space.core import Space
 
 SD = 0.05  # the seed noise of the synthetic trials
@@ -161,10 +161,10 @@ def test_replay_spends_the_budget_and_repeats_itself_with_its_seed(fitted):
     _, _, _, path = fitted
     sur = load_surrogate(path)
     for spec in (OptimizerSpec("random"), OptimizerSpec("grid", {"order": "shuffled"}), OptimizerSpec("roa")):
-        run = simulate(sur, spec, 0, 12)
+        run = simulate_surrogate(sur, spec, 0, 12)
         assert run.evaluations == 12 and len(run.regret) == 12, (spec.label, run.evaluations)
         assert run.final_regret == pytest.approx(sur.regret(run.final_params)) and run.final_regret > -1e-6
-    a, b, c = (simulate(sur, OptimizerSpec("random"), s, 8) for s in (3, 3, 4))
+    a, b, c = (simulate_surrogate(sur, OptimizerSpec("random"), s, 8) for s in (3, 3, 4))
     assert a.regret == b.regret and a.final_params == b.final_params and a.regret != c.regret
     obj = surrogate_objective(sur)
     p = sur.space.decode([0.5] * sur.space.dim)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ..compare.bayes import SamplerSettings
 from ..replay.build import export_table, load_table
-from ..replay.report import replay_report, to_markdown
+from ..replay.report import replay_markdown, replay_report
 from ..replay.runner import _specs, check_specs, parse_pair, run_replay
 from ..report import write_comparison_page
 
@@ -52,7 +52,7 @@ def replay_main(
         tab, specs, seeds=seeds, budget=budget, rope=rope, pairs=pair_list, sampler=sampler_settings(steps)
     )
     outp = Path(out)
-    text, md = _write_report(outp, "replay", rep, to_markdown)
+    text, md = _write_report(outp, "replay", rep, replay_markdown)
     if runs:
         run_replay(tab, specs, seeds, budget, outp / "runs")
     _print_report(text if as_json else md, rep["warnings"], outp)
@@ -124,7 +124,7 @@ def fidelity_replay_main(
     ``budget``: epochs per replay run (default: configurations x max_epochs).
     """
     from ..fidelity.spec import FidelitySpec
-    from ..replay.fidelity_report import fidelity_report, to_markdown
+    from ..replay.fidelity_report import fidelity_markdown, fidelity_report
 
     _check_rung_flags(eta, min_epochs, max_epochs)
     names = _plain_optimizer_names(optimizers)
@@ -149,7 +149,7 @@ def fidelity_replay_main(
     if out is None:
         out = f"runs/replay-fidelity-{tab.space.name}-{fidelity}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
     outp = Path(out)
-    text, md = _write_report(outp, "fidelity_replay", rep, to_markdown)
+    text, md = _write_report(outp, "fidelity_replay", rep, fidelity_markdown)
     _print_report(text if as_json else md, rep["warnings"], outp)
     return 0
 

@@ -75,7 +75,7 @@ def surrogate_replay_main(
     """CLI entry of ``vprsearch replay --surrogate``: ``<out>/replay.json`` and ``replay.md``, printed."""
     from ..replay.runner import _specs, parse_pair
     from ..replay.surrogate.fit import load_surrogate
-    from ..replay.surrogate.replay import check_surrogate_specs, surrogate_report, to_markdown
+    from ..replay.surrogate.replay import check_surrogate_specs, surrogate_markdown, surrogate_report
     from .replay import _print_report, _write_report, sampler_settings
 
     sur = load_surrogate(surrogate)
@@ -87,6 +87,6 @@ def surrogate_replay_main(
         out = f"runs/replay-surrogate-{sur.space.name}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
     rep = surrogate_report(sur, specs, seeds=seeds, budget=budget, rope=rope, pairs=pair_list, sampler=sampler)
     outp = Path(out)
-    text, md = _write_report(outp, "replay", rep, to_markdown)
+    text, md = _write_report(outp, "replay", rep, surrogate_markdown)
     _print_report(text if as_json else md, rep["warnings"], outp)
     return 0

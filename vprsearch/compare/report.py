@@ -70,7 +70,7 @@ def _f(v: Any, digits: int = 4) -> str:
     return str(v)
 
 
-def to_markdown(cmp: dict) -> str:
+def comparison_markdown(cmp: dict) -> str:
     """The tables a person reads: summary, pairwise probabilities, P(best)."""
     L = _summary_table(cmp) + _pairwise_table(cmp["bayes"]["pairwise"]) + _p_best_table(cmp["bayes"]["plackett_luce"])
     if cmp["warnings"]:
@@ -158,6 +158,6 @@ def write_report(cmp: dict, out_dir: str | Path) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "comparison.json").write_text(json.dumps(cmp, indent=1, allow_nan=False) + "\n")
-    (out / "comparison.md").write_text(to_markdown(cmp))
+    (out / "comparison.md").write_text(comparison_markdown(cmp))
     write_figures(cmp, out)
     return out

@@ -53,7 +53,7 @@ from pathlib import Path
 
 from .bayes import SamplerSettings
 from .data import RunData, load_runs
-from .report import FIGURES, to_markdown, write_report
+from .report import FIGURES, comparison_markdown, write_report
 from .stats import (
     TARGET_FRACTION,
     _anytime,
@@ -175,7 +175,7 @@ def compare_main(
         raise ValueError(
             f"cannot write the comparison to {out}: {e.strerror or e}; choose a folder with --out"
         ) from None
-    print(json.dumps(cmp, indent=1, allow_nan=False) if as_json else to_markdown(cmp))
+    print(json.dumps(cmp, indent=1, allow_nan=False) if as_json else comparison_markdown(cmp))
     for w in cmp["warnings"]:
         print(f"WARNING: {w}", file=sys.stderr)
     print(f"written to {path}/", file=sys.stderr if as_json else sys.stdout)

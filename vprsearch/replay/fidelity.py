@@ -48,7 +48,7 @@ from ..fidelity.schedulers import make_scheduler, uses_generations
 from ..fidelity.spec import FidelitySpec
 from ..space.core import Space
 
-__all__ = ["CurveTable", "FidelityRun", "compare_fidelity", "curve_table", "simulate", "summarize"]
+__all__ = ["CurveTable", "FidelityRun", "compare_fidelity", "curve_table", "simulate_fidelity", "summarize"]
 
 DRAW_KEY = 11
 
@@ -210,7 +210,7 @@ def _told(opt: Any, cand: Any, d: Any) -> None:
         opt.tell([Result(cand, "ok", d.told_loss)])
 
 
-def simulate(
+def simulate_fidelity(
     table: CurveTable,
     spec: FidelitySpec,
     optimizer: str,
@@ -364,7 +364,10 @@ def compare_fidelity(
                 spec.n_configs if sch == "sha" else None,
             )
             rows[sch] = summarize(
-                [simulate(table, s, name, k, epoch_budget, workers=workers, target=target) for k in range(seeds)]
+                [
+                    simulate_fidelity(table, s, name, k, epoch_budget, workers=workers, target=target)
+                    for k in range(seeds)
+                ]
             )
         if "none" in rows:
             base = rows["none"]["median_epochs_to_target"]

@@ -23,7 +23,7 @@ Per optimizer and scheduler the report gives
   P(d > log goal), d the posterior difference of the two locations on the log scale.
   ROPE: a factor ``1 + rope`` (default 0.1: within 10 % is practically equal).
 
-:func:`fidelity_report` returns the JSON-ready dict, :func:`to_markdown` its tables.
+:func:`fidelity_report` returns the JSON-ready dict, :func:`fidelity_markdown` its tables.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from ..counts import count_error
 from ..fidelity.spec import FidelitySpec
 from .fidelity import CurveTable, compare_fidelity
 
-__all__ = ["DEFAULT_GOAL", "DEFAULT_OPTIMIZERS", "DEFAULT_ROPE", "fidelity_report", "to_markdown"]
+__all__ = ["DEFAULT_GOAL", "DEFAULT_OPTIMIZERS", "DEFAULT_ROPE", "fidelity_report", "fidelity_markdown"]
 
 DEFAULT_OPTIMIZERS = ("roa", "random", "sobol")
 DEFAULT_ROPE = 0.1  # practically equal: epochs within a factor 1.1
@@ -251,7 +251,7 @@ def _mode_row(o: dict[str, Any], mode: str, sch: str) -> str:
     )
 
 
-def to_markdown(rep: dict[str, Any]) -> str:
+def fidelity_markdown(rep: dict[str, Any]) -> str:
     """The report as markdown: a summary paragraph and one table row per optimizer and mode."""
     t, fd, tg = rep["table"], rep["fidelity"], rep["target"]
     sch = fd["scheduler"]

@@ -1,6 +1,6 @@
 """The replay report: which optimizer finds a config within noise of the table's best.
 
-For every optimizer spec and replay seed ``0..S-1`` (:func:`vprsearch.replay.runner.simulate`)
+For every optimizer spec and replay seed ``0..S-1`` (:func:`vprsearch.replay.runner.simulate_table`)
 the report follows the config the study *reports* best (the best observed draw, the
 study's own rule) and scores it by the table's config **means**, not by the draw:
 
@@ -19,7 +19,7 @@ study's own rule) and scores it by the table's config **means**, not by the draw
   replayed specs of the :data:`HEADLINE` optimizers, ROA and grid in every mode given).
   ROPE: ``tol``, or 0.5 % of the range of the config means when ``tol`` is 0.
 
-:func:`replay_report` returns the JSON-ready dict, :func:`to_markdown` its tables.
+:func:`replay_report` returns the JSON-ready dict, :func:`replay_markdown` its tables.
 """
 
 from __future__ import annotations
@@ -34,10 +34,10 @@ import numpy as np
 from ..compare.bayes import SamplerSettings, best_pair, guarded, plackett_luce
 from ..compare.report import _f  # one number formatter for both reports
 from ..counts import count_error
-from .runner import OptimizerSpec, ReplayRun, simulate
+from .runner import OptimizerSpec, ReplayRun, simulate_table
 from .table_model import Table
 
-__all__ = ["HEADLINE", "ROPE_FRACTION", "replay_report", "to_markdown"]
+__all__ = ["HEADLINE", "ROPE_FRACTION", "replay_report", "replay_markdown"]
 
 HEADLINE = ("roa", "grid", "random")  # default BEST pairs: every pair of these optimizers
 ROPE_FRACTION = 0.005
@@ -248,7 +248,7 @@ def replay_report(
     notes = _budget_notes(budget, len(table.configs))
     all_runs: dict[str, list[ReplayRun]] = {}
     for spec in specs:
-        all_runs[spec.label] = [simulate(table, spec, s, budget) for s in range(seeds)]
+        all_runs[spec.label] = [simulate_table(table, spec, s, budget) for s in range(seeds)]
         if progress:
             print(f"  replayed {spec.label} x {seeds}", flush=True)
     opts = [_summary(lb, all_runs[lb], tol, worst) for lb in labels]
@@ -276,7 +276,7 @@ def replay_report(
     }
 
 
-def to_markdown(rep: dict[str, Any]) -> str:
+def replay_markdown(rep: dict[str, Any]) -> str:
     """The report as markdown: a summary line, the optimizer table, the pairwise table."""
     t, tg = rep["table"], rep["target"]
     seeds_txt = (

@@ -59,7 +59,7 @@ __all__ = [
     "replay_space",
     "replay_study",
     "run_replay",
-    "simulate",
+    "simulate_table",
 ]
 
 DRAW_KEY = 7  # the draw's stream: SeedSequence([trial seed, DRAW_KEY])
@@ -294,7 +294,7 @@ class ReplayRun:
         return None, None
 
 
-def simulate(table: Table, spec: OptimizerSpec, seed: int, budget: int) -> ReplayRun:
+def simulate_table(table: Table, spec: OptimizerSpec, seed: int, budget: int) -> ReplayRun:
     """Replay ``spec`` with ``seed`` in memory and track the reported config's regret."""
     regret: list[float] = []
     seconds: list[float] = []

@@ -5,7 +5,7 @@ runs this loop instead of the one-job-per-trial loop of :mod:`vprsearch.study.lo
 ``scheduler: none`` (or no block) is the plain loop, untouched. The schedulers, their
 promotion rules and what the optimizer is told are :mod:`vprsearch.fidelity.schedulers`'s; this
 module drives them against a real executor, exactly as
-:func:`vprsearch.replay.fidelity.simulate` drives them against a table (with one
+:func:`vprsearch.replay.fidelity.simulate_fidelity` drives them against a table (with one
 worker the two make the same calls in the same order, so a serial run and its replay
 agree trial for trial).
 

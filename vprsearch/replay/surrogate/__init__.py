@@ -4,6 +4,6 @@
 from __future__ import annotations
 
 from .fit import Surrogate, build_surrogate, load_surrogate
-from .replay import simulate, surrogate_objective
+from .replay import simulate_surrogate, surrogate_objective
 
-__all__ = ["Surrogate", "build_surrogate", "load_surrogate", "simulate", "surrogate_objective"]
+__all__ = ["Surrogate", "build_surrogate", "load_surrogate", "simulate_surrogate", "surrogate_objective"]

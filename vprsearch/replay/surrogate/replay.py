@@ -32,13 +32,20 @@ from ..report import ROPE_FRACTION, _optimizer_table, _pairwise_table, _summary,
 from ..runner import OptimizerSpec, ReplayRun
 from .fit import Surrogate
 
-__all__ = ["DRAW_KEY", "check_surrogate_specs", "replay_space", "simulate", "surrogate_report", "to_markdown"]
+__all__ = [
+    "DRAW_KEY",
+    "check_surrogate_specs",
+    "surrogate_space",
+    "simulate_surrogate",
+    "surrogate_report",
+    "surrogate_markdown",
+]
 
 DRAW_KEY = 11  # the noise's stream: SeedSequence([trial seed, DRAW_KEY])
 BENCHMARK = "surrogate (continuous)"
 
 
-def replay_space(sur: Surrogate) -> Space:
+def surrogate_space(sur: Surrogate) -> Space:
     """The file's space, scored by the surrogate's score and direction (no tiebreak: the
     surrogate predicts one number)."""
     d = sur.space.to_dict()
@@ -86,7 +93,7 @@ def check_surrogate_specs(sur: Surrogate, specs: list[OptimizerSpec], budget: in
         raise ValueError("replay needs at least one optimizer")
     if problem := count_error("--budget", budget):
         raise ValueError(problem)
-    space = replay_space(sur)
+    space = surrogate_space(sur)
     for s in specs:
         try:
             with warnings.catch_warnings():
@@ -96,9 +103,11 @@ def check_surrogate_specs(sur: Surrogate, specs: list[OptimizerSpec], budget: in
             raise ValueError(f"{s.label}: {e}") from None
 
 
-def simulate(sur: Surrogate, spec: OptimizerSpec, seed: int, budget: int, space: Space | None = None) -> ReplayRun:
+def simulate_surrogate(
+    sur: Surrogate, spec: OptimizerSpec, seed: int, budget: int, space: Space | None = None
+) -> ReplayRun:
     """One (optimizer, seed) run, with the incumbent's noiseless regret after every distinct evaluation."""
-    space = space or replay_space(sur)
+    space = space or surrogate_space(sur)
     regret: list[float] = []
     seconds: list[float] = []
     holder: dict[str, Any] = {}
@@ -181,8 +190,8 @@ def surrogate_report(
         if tol > 0
         else (ROPE_FRACTION * worst, "0.5 % of the surrogate's range")
     )
-    space = replay_space(sur)
-    runs = {s.label: [simulate(sur, s, k, budget, space) for k in range(seeds)] for s in specs}
+    space = surrogate_space(sur)
+    runs = {s.label: [simulate_surrogate(sur, s, k, budget, space) for k in range(seeds)] for s in specs}
     opts = [_summary(lb, runs[lb], tol, worst) for lb in labels]
     warn = budget_warnings(opts, budget, seeds)
     pl, pairwise = bayes_figures(specs, opts, seeds, rope_v, sampler, pairs, warn)
@@ -206,7 +215,7 @@ def surrogate_report(
     }
 
 
-def to_markdown(rep: dict[str, Any]) -> str:
+def surrogate_markdown(rep: dict[str, Any]) -> str:
     """The surrogate replay as markdown, in the table replay's layout."""
     from ...compare.report import _f
 
