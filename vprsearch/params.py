@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CategoricalParam", "FloatParam", "IntParam", "Param"]
+__all__ = ["CategoricalParam", "FloatParam", "IntParam", "Param", "decode_floats"]
 
 _SIG_DIGITS = 12
 
@@ -70,6 +70,62 @@ def _round_sig(v: float) -> float:
         n += 1
     r = n / _POW10[k] if k >= 0 else n * _POW10[-k]
     return r if v > 0 else -r
+
+
+_POW10_ARRAY = np.array(_POW10)
+
+
+def _round_sig_array(v: np.ndarray) -> np.ndarray:
+    """:func:`_round_sig` of every entry of a float array, bit for bit, in numpy blocks.
+
+    The same scaled-integer rounding, entry-wise: the entries whose fast path is in
+    doubt (near a tie or a power of ten, |k| > 22, zero, non-finite) are sent through
+    the scalar :func:`_round_sig`, so each result is the one the scalar gives. Should
+    ``np.log10`` be off by one digit where ``math.log10`` is not, the scaled value
+    falls outside [10^11, 10^12) and that entry takes the scalar path too. Pays from
+    a dozen points on (numpy's per-call cost); decode of one point stays scalar.
+    """
+    v = np.asarray(v, dtype=float)
+    a = np.abs(v)
+    with np.errstate(all="ignore"):
+        k = (_SIG_DIGITS - 1) - np.floor(np.log10(a))
+        ok = np.abs(k) <= 22  # False for 0 (k = inf) and for NaN / inf
+        ki = np.where(ok, k, 0.0).astype(np.intp)
+        pos = ki >= 0
+        scale = _POW10_ARRAY[np.abs(ki)]
+        p = np.where(pos, a * scale, a / scale)
+        ok &= (p >= _LOW + 1.0) & (p < _HIGH - 1.0)
+        n = np.floor(p)
+        frac = p - n
+        ok &= np.abs(frac - 0.5) >= 1e-3
+        n += frac > 0.5
+        r = np.where(pos, n / scale, n * scale)
+        r = np.where(v > 0, r, -r)
+    if not ok.all():
+        bad = np.nonzero(~ok)  # indices, whatever the memory order (a reshape may copy)
+        r[bad] = [_round_sig(x) for x in v[bad].tolist()]
+    return r
+
+
+def decode_floats(u: np.ndarray, params: list[FloatParam]) -> np.ndarray:
+    """:meth:`FloatParam.decode` of column ``j`` of ``u`` [m, k] by ``params[j]``, bit for bit.
+
+    The clip of u, the affine map and the clip into [low, high] are the scalar's own
+    float operations on arrays (NaN kept, -0.0 kept); ``exp`` of the log columns is
+    ``math.exp`` entry by entry, as numpy's may differ from it in the last bit.
+    """
+    a = np.array([p._a for p in params])
+    b = np.array([p._b for p in params])
+    low = np.array([p.low for p in params])
+    high = np.array([p.high for p in params])
+    u = np.where(u < 0.0, 0.0, np.where(u > 1.0, 1.0, u))
+    v = a + u * b
+    logs = [j for j, p in enumerate(params) if p.log]
+    if logs:
+        v[:, logs] = np.array([[math.exp(x) for x in row] for row in v[:, logs].tolist()]).reshape(v.shape[0], -1)
+    v = _round_sig_array(v)
+    v = np.where(v < low, low, v)
+    return np.where(v > high, high, v)
 
 
 def _is_number(v: Any) -> bool:

@@ -51,7 +51,16 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .params import _SIG_DIGITS, CategoricalParam, FloatParam, IntParam, Param, _round_sig, _round_sig_str
+from .params import (
+    _SIG_DIGITS,
+    CategoricalParam,
+    FloatParam,
+    IntParam,
+    Param,
+    _round_sig,
+    _round_sig_str,
+    decode_floats,
+)
 from .space_file import DIRECTIONS, FORMATS, REFERENCE_MODES, SpaceError, parse_space, read_space_file
 
 __all__ = [
@@ -134,6 +143,41 @@ class Space:
             raise ValueError(f"space {self.name!r} has {self.dim} dimensions, got a point with {u.shape[0]}")
         # tolist(): Python floats, several times cheaper to work on than numpy scalars
         return {p.name: p.decode(ui) for p, ui in zip(self.params, u.tolist())}
+
+    def decode_block(self, u: np.ndarray) -> list[dict[str, Any]]:
+        """Unit-cube points ``u`` [m, d] -> their parameter dicts: ``[decode(r) for r in u]``,
+        bit for bit, with the float parameters decoded in numpy blocks
+        (:func:`~vprsearch.params.decode_floats`); int and categorical ones as in decode."""
+        u = np.asarray(u, dtype=float)
+        if u.ndim != 2 or u.shape[1] != self.dim:
+            raise ValueError(f"space {self.name!r} has {self.dim} dimensions, got points of shape {u.shape}")
+        floats, others = self._block_plan()
+        cols: list[list[Any]] = [[]] * self.dim
+        if floats:
+            idx = [j for j, _ in floats]
+            block = decode_floats(u[:, idx], [p for _, p in floats]).T.tolist()
+            for j, col in zip(idx, block):
+                cols[j] = col
+        for j, p in others:
+            cols[j] = [p.decode(v) for v in u[:, j].tolist()]
+        names = self.names
+        return [dict(zip(names, vals)) for vals in zip(*cols)]
+
+    def _block_plan(self) -> tuple[list[tuple[int, FloatParam]], list[tuple[int, Param]]]:
+        """Which columns decode_block does in blocks (floats with float bounds) and which
+        one by one; worked out once per space (a FloatParam built with int bounds clips
+        to those ints, so it keeps the scalar path)."""
+        plan = self.__dict__.get("_decode_plan")
+        if plan is None or plan[0] is not self.params or len(plan[1]) + len(plan[2]) != len(self.params):
+            floats: list[tuple[int, FloatParam]] = []
+            others: list[tuple[int, Param]] = []
+            for j, p in enumerate(self.params):
+                if isinstance(p, FloatParam) and type(p.low) is float and type(p.high) is float:
+                    floats.append((j, p))
+                else:
+                    others.append((j, p))
+            plan = self._decode_plan = (self.params, floats, others)
+        return plan[1], plan[2]
 
     def encode(self, values: dict[str, Any]) -> np.ndarray:
         """Parameter dict -> unit-cube point [d]; unknown or missing names are errors."""

@@ -315,6 +315,7 @@ class BatchedOptimizer(Optimizer):
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
         super().__init__(space, seed=seed, budget=budget, **options)
         self._batch_points: Any = None  # the open batch's points [m] of [d]; None: none open
+        self._decode_cache: tuple | None = None  # (points, clipped [m, d], decoded dicts) of the open batch
         self._batches_done = 0  # batches told in full (the open one's number)
         self._issued = 0  # slots of the open batch handed out so far
         self._answers: list[Any] = []  # per slot, what _answer gave (None until told)
@@ -324,6 +325,7 @@ class BatchedOptimizer(Optimizer):
     def _open_batch(self, points: Any) -> None:
         """Make ``points`` (a sequence of [d] points, possibly empty) the open batch."""
         self._batch_points = points
+        self._decode_cache = None  # decoded at its first ask (_decoded_batch)
         self._issued = 0
         self._answers = [None] * len(points)
         self._told = [False] * len(points)
@@ -331,6 +333,7 @@ class BatchedOptimizer(Optimizer):
     def _restore_batch(self, points: Any, issued: int, told: list[bool], answers: list[Any]) -> None:
         """Put back an open batch saved mid-way (its slots asked, told and answered)."""
         self._batch_points = points
+        self._decode_cache = None
         self._issued = int(issued)
         self._told = [bool(t) for t in told]
         self._answers = list(answers)
@@ -358,12 +361,42 @@ class BatchedOptimizer(Optimizer):
         stop = min(len(self._batch_points), self._issued + n)
         if stop <= self._issued:
             return []
-        units = self._batch_units(self._batch_points[self._issued : stop])
+        xs, decoded = self._decoded_batch()
         kb, ks = self.batch_tag
         b = self._batches_done
-        cands = [self._candidate(u, {kb: b, ks: j}) for j, u in zip(range(self._issued, stop), units)]
+        cands = []
+        for j in range(self._issued, stop):
+            params = decoded[j]
+            if params is None:  # a non-finite point: the one-point path raises its error
+                cands.append(self._candidate(self._batch_units(self._batch_points[j : j + 1])[0], {kb: b, ks: j}))
+                continue
+            # what _candidate gives for this point (clipped, decoded, numbered), decoded with its batch
+            cands.append(Candidate(xs[j].copy(), params, self._next_id, {kb: b, ks: j}))
+            self._next_id += 1
         self._issued = stop
         return cands
+
+    def _decoded_batch(self) -> tuple[np.ndarray, list[dict[str, Any] | None]]:
+        """The open batch's points clipped into the cube and decoded, all at once, at its first ask.
+
+        Decoding the batch in numpy blocks (:meth:`Space.decode_block`, bit for bit
+        :meth:`Space.decode`) costs a fraction of decoding its points one by one. Kept
+        until another batch is opened or restored; a non-finite point decodes to None.
+        """
+        points = self._batch_points
+        cache = self.__dict__.get("_decode_cache")
+        if cache is not None and cache[0] is points:
+            return cache[1], cache[2]
+        m = len(points)
+        xs = np.asarray(self._batch_units(points), dtype=float).reshape(m, self.dim)
+        finite = np.isfinite(xs).all(axis=1)
+        xs = np.where(finite[:, None], xs, 0.0).clip(0.0, 1.0)
+        decoded: list[dict[str, Any] | None] = list(self.space.decode_block(xs)) if m else []
+        if not finite.all():
+            for j in np.flatnonzero(~finite).tolist():
+                decoded[j] = None
+        self._decode_cache = (points, xs, decoded)
+        return xs, decoded
 
     def _tell(self, results: list[Result]) -> None:
         kb, ks = self.batch_tag
