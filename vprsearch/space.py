@@ -45,6 +45,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -142,7 +143,38 @@ class Space:
         if u.shape[0] != self.dim:
             raise ValueError(f"space {self.name!r} has {self.dim} dimensions, got a point with {u.shape[0]}")
         # tolist(): Python floats, several times cheaper to work on than numpy scalars
-        return {p.name: p.decode(ui) for p, ui in zip(self.params, u.tolist())}
+        out: dict[str, Any] = {}
+        for (p, f), ui in zip(self._point_plan(), u.tolist()):
+            if f is None:
+                out[p.name] = p.decode(ui)
+                continue
+            # FloatParam.decode inlined (its float operations, in its order): d times per trial
+            a, b, lo, hi, log = f
+            if ui < 0.0:
+                ui = 0.0
+            elif ui > 1.0:
+                ui = 1.0
+            v = a + ui * b
+            if log:
+                v = math.exp(v)
+            v = _round_sig(v)
+            if v < lo:
+                v = lo
+            if v > hi:
+                v = hi
+            out[p.name] = v
+        return out
+
+    def _point_plan(self) -> list[tuple[Param, tuple | None]]:
+        """Per parameter, the (a, b, low, high, log) of a float one for decode's inlined
+        map (None: its own decode), worked out once per parameter list."""
+        plan = self.__dict__.get("_decode_point_plan")
+        if plan is None or plan[0] is not self.params or len(plan[1]) != len(self.params):
+            rows: list[tuple[Param, tuple | None]] = [
+                (p, (p._a, p._b, p.low, p.high, p.log) if isinstance(p, FloatParam) else None) for p in self.params
+            ]
+            plan = self._decode_point_plan = (self.params, rows)
+        return plan[1]
 
     def decode_block(self, u: np.ndarray) -> list[dict[str, Any]]:
         """Unit-cube points ``u`` [m, d] -> their parameter dicts: ``[decode(r) for r in u]``,

@@ -12,14 +12,21 @@ from ..fileio import json_clean, json_default
 __all__ = ["clean", "dumps", "dumps_ordered", "scalar"]
 
 
+# json.dumps with any keyword builds a JSONEncoder per call; these are built once
+# (an encoder keeps no state between encode calls), the output is the same
+_SORTED = json.JSONEncoder(sort_keys=True, default=json_default, allow_nan=False)
+_ORDERED = json.JSONEncoder(default=json_default, allow_nan=False)
+
+
 def dumps(v: Any) -> str:
-    """JSON with sorted keys (the records: canonical, comparable byte for byte)."""
-    return json.dumps(v, sort_keys=True, default=json_default, allow_nan=False)
+    """JSON with sorted keys (the records: canonical, comparable byte for byte):
+    ``json.dumps(v, sort_keys=True, default=json_default, allow_nan=False)``."""
+    return _SORTED.encode(v)
 
 
 def dumps_ordered(v: Any) -> str:
     """JSON keeping dict order: the space's parameter order must survive a resume."""
-    return json.dumps(v, default=json_default, allow_nan=False)
+    return _ORDERED.encode(v)
 
 
 def scalar(v: Any) -> str:

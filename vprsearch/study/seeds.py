@@ -142,5 +142,10 @@ _PLAIN = (int, str, bool, type(None))
 
 
 def config_key(params: dict[str, Any]) -> str:
-    """Canonical JSON of a decoded configuration (the de-duplication key)."""
-    return json.dumps(params, sort_keys=True, separators=(",", ":"), default=str)
+    """Canonical JSON of a decoded configuration (the de-duplication key):
+    ``json.dumps(params, sort_keys=True, separators=(",", ":"), default=str)``."""
+    return _KEY_ENCODER.encode(params)
+
+
+# built once: json.dumps with keywords would build this encoder on every call
+_KEY_ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"), default=str)
