@@ -210,12 +210,16 @@ def test_two_threads_share_generations_without_falling_back() -> None:
         return _shifted_quadratic(trial)
 
     study = optuna.create_study(sampler=sampler)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # no trial may fall back to independent sampling
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         study.optimize(objective, n_trials=60, n_jobs=2)
     assert len(study.trials) == 60 and len(threads) == 2
     # the trials that start before any trial finished have no relative space: one or two
+    # (on a loaded machine trial 1 may start before trial 0 ends, and falls back with a
+    # warning); no later trial may fall back
     assert independent in ({0}, {0, 1}), independent
+    late = [str(w.message) for w in caught if "(trial " in str(w.message) and "(trial 0)" not in str(w.message)]
+    assert all("(trial 1)" in m for m in late), late
     assert sampler._driver.optimizer.n_told == 60 - len(independent) and not sampler._driver.waiting_on()
 
 
