@@ -99,3 +99,17 @@ def test_plots_are_saved_atomically_and_refuse_a_fifo(tmp_path):
     pipe = _fifo(tmp_path / "p")
     with pytest.raises(NotAFileError):
         plot_scores(board, pipe)
+
+
+def test_replay_and_table_reports_refuse_a_fifo_in_one_line(tmp_path, capsys):
+    # the replay's JSON/Markdown and a table export go through atomic_write_text too
+    from vprsearch.cli import main
+
+    out = tmp_path / "rep"
+    out.mkdir()
+    os.mkfifo(out / "replay.json")
+    argv = ["replay", "--table", "nordland_grid", "--optimizers", "random", "--budget", "4", "--seeds", "2"]
+    assert main([*argv, "--out", str(out), "--steps", "200", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "replay.json" in err[0] and "Traceback" not in err[0], err
+    assert stat.S_ISFIFO(os.stat(out / "replay.json").st_mode)  # left as it was

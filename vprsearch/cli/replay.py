@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ..compare.bayes import SamplerSettings
+from ..fileio import atomic_write_text
 from ..replay.build import export_table, load_table
 from ..replay.report import replay_markdown, replay_report
 from ..replay.runner import _specs, check_specs, parse_pair, run_replay
@@ -198,9 +199,9 @@ def _write_report(outp: Path, stem: str, rep: dict, markdown: Callable[[dict], s
     return the JSON and Markdown texts."""
     outp.mkdir(parents=True, exist_ok=True)
     text = json.dumps(rep, indent=1, allow_nan=False)
-    (outp / f"{stem}.json").write_text(text + "\n")
+    atomic_write_text(outp / f"{stem}.json", text + "\n", fsync=False)
     md = markdown(rep)
-    (outp / f"{stem}.md").write_text(md)
+    atomic_write_text(outp / f"{stem}.md", md, fsync=False)
     write_comparison_page(rep, outp / f"{stem}.html")
     return text, md
 

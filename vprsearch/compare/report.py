@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from ..fileio import atomic_write_text
+
 FIGURES = {"anytime_trials": "anytime_trials.png", "anytime_seconds": "anytime_seconds.png", "ranks": "ranks.png"}
 
 
@@ -157,7 +159,7 @@ def write_report(cmp: dict, out_dir: str | Path) -> Path:
     """Write comparison.json, comparison.md and the PNGs into ``out_dir`` (created)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "comparison.json").write_text(json.dumps(cmp, indent=1, allow_nan=False) + "\n")
-    (out / "comparison.md").write_text(comparison_markdown(cmp))
+    atomic_write_text(out / "comparison.json", json.dumps(cmp, indent=1, allow_nan=False) + "\n", fsync=False)
+    atomic_write_text(out / "comparison.md", comparison_markdown(cmp), fsync=False)
     write_figures(cmp, out)
     return out

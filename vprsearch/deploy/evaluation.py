@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..fileio import json_clean
+from ..fileio import atomic_write_text, json_clean
 from ..vpr.evaluate import RECALL_LEVELS, evaluate_retrieval
 from .eval_sets import load_eval_set
 from .model import DeployedModel, DeployError, _check_code, check_device, load_model
@@ -160,7 +160,7 @@ def print_evaluation(res: dict, as_json: bool, json_out: str | None) -> None:
     text = json.dumps(res, indent=2, allow_nan=False)
     if json_out:
         try:
-            Path(json_out).write_text(text + "\n")
+            atomic_write_text(json_out, text + "\n", fsync=False)
         except OSError as e:
             raise DeployError(f"cannot write {json_out}: {e.strerror}") from None
     if as_json and not json_out:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..fileio import atomic_write_text
 from ..space.core import Space
 from ..space.file import SpaceError
 from .table import _assemble, _parse_file, _resolve
@@ -137,7 +138,7 @@ def export_table(run_dirs: str | Path | list[str | Path], out_file: str | Path, 
     table = build_table(dirs, provenance)
     out = Path(out_file)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(table.to_dict(), indent=1, allow_nan=False) + "\n")
+    atomic_write_text(out, json.dumps(table.to_dict(), indent=1, allow_nan=False) + "\n")
     return out
 
 

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from ...fileio import atomic_write_text
 from ...space.core import Space
 from ...space.file import SpaceError
 from .data import SurrogateError
@@ -46,10 +47,7 @@ def write_file(doc: dict[str, Any], path: str | Path) -> Path:
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps({"format": FORMAT, "version": VERSION, **doc}, indent=1, allow_nan=False)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(text + "\n")
-    tmp.replace(out)  # atomic: a reader never sees half a file
-    return out
+    return atomic_write_text(out, text + "\n")  # atomic, and only ever to a regular file
 
 
 def _read(path: Path) -> dict[str, Any]:
