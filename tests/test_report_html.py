@@ -144,3 +144,13 @@ def test_drawn_trials_keep_the_best_and_a_seeded_sample():
     assert all(t in kept for t in best8)
     assert kept == drawn_trials(trials, 40, "maximize")  # seeded: the same page twice
     assert drawn_trials(trials[:30], 40, "maximize") == trials[:30]
+
+
+def test_a_swept_twin_shows_the_lr_its_sweep_chose():
+    # mode: sweep keeps the lrs tried with their recall; the page names the one kept
+    from vprsearch.report.collect import _twin_lr
+
+    sweep = {"sweep": [{"lr": 0.003, "recall@1": 0.33}, {"lr": 0.01, "recall@1": 0.38}, {"lr": 0.03, "recall@1": 0.2}]}
+    assert _twin_lr(sweep) == "lr 0.01 (best of the sweep 0.003, 0.01, 0.03)"
+    assert _twin_lr({"config": {"lr": 0.001}, **sweep}) == "lr 0.001"  # a fixed lr is the lr
+    assert _twin_lr({}) == "lr ?"

@@ -115,10 +115,23 @@ def baselines(lb: dict) -> list[dict[str, Any]]:
                 "name": f"full-precision twin ({keys})" if keys else "full-precision twin",
                 "recall@1": m["recall@1"],
                 "ci": m.get("recall@1_ci"),
-                "note": f"lr {ref.get('config', {}).get('lr', '?')}, model {ref.get('model', '?')}",
+                "note": f"{_twin_lr(ref)}, model {ref.get('model', '?')}",
             }
         )
     return out
+
+
+def _twin_lr(ref: dict) -> str:
+    """The twin's learning rate: its config's, else the best of its lr sweep (``mode: sweep``)."""
+    lr = (ref.get("config") or {}).get("lr")
+    if _num(lr):
+        return f"lr {lr:g}"
+    sweep = [p for p in ref.get("sweep") or [] if isinstance(p, dict) and _num(p.get("lr")) and _num(p.get("recall@1"))]
+    if not sweep:
+        return "lr ?"
+    best = max(sweep, key=lambda p: p["recall@1"])
+    tried = ", ".join(f"{p['lr']:g}" for p in sweep)
+    return f"lr {best['lr']:g} (best of the sweep {tried})"
 
 
 def _num(v: Any) -> bool:
