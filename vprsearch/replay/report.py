@@ -218,6 +218,16 @@ def _table_block(table: Table) -> dict[str, Any]:
     }
 
 
+def check_seeds_and_pairs(seeds: int, specs: list[OptimizerSpec], pairs: list[tuple[str, str]] | None) -> None:
+    """Refuse a bad ``--seeds`` or a BEST pair naming an optimizer that is not replayed."""
+    if problem := count_error("--seeds", seeds):
+        raise ValueError(problem)
+    labels = [s.label for s in specs]
+    for a, b in pairs or ():
+        if a not in labels or b not in labels:
+            raise ValueError(f"pair {a}/{b}: both must be replayed optimizers {labels}")
+
+
 def replay_report(
     table: Table,
     specs: list[OptimizerSpec],
@@ -233,13 +243,9 @@ def replay_report(
     from .runner import check_specs
 
     sampler = sampler or SamplerSettings()
-    if problem := count_error("--seeds", seeds):
-        raise ValueError(problem)
+    check_seeds_and_pairs(seeds, specs, pairs)
     check_specs(table, specs, budget)
     labels = [s.label for s in specs]
-    for a, b in pairs or ():
-        if a not in labels or b not in labels:
-            raise ValueError(f"pair {a}/{b}: both must be replayed optimizers {labels}")
     tgt = table.target()
     tol = float(tgt["tolerance"])
     means = np.array([c.mean for c in table.configs.values()])

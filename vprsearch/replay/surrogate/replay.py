@@ -28,7 +28,15 @@ import numpy as np
 from ...compare.bayes import SamplerSettings
 from ...counts import count_error
 from ...space.core import Space
-from ..report import ROPE_FRACTION, _optimizer_table, _pairwise_table, _summary, bayes_figures, budget_warnings
+from ..report import (
+    ROPE_FRACTION,
+    _optimizer_table,
+    _pairwise_table,
+    _summary,
+    bayes_figures,
+    budget_warnings,
+    check_seeds_and_pairs,
+)
 from ..runner import OptimizerSpec, ReplayRun
 from .fit import Surrogate
 
@@ -171,13 +179,9 @@ def surrogate_report(
 ) -> dict[str, Any]:
     """Replay every spec for seeds ``0..seeds-1`` on the surrogate; the report (module doc)."""
     sampler = sampler or SamplerSettings()
-    if problem := count_error("--seeds", seeds):
-        raise ValueError(problem)
+    check_seeds_and_pairs(seeds, specs, pairs)
     check_surrogate_specs(sur, specs, budget)
     labels = [s.label for s in specs]
-    for a, b in pairs or ():
-        if a not in labels or b not in labels:
-            raise ValueError(f"pair {a}/{b}: both must be replayed optimizers {labels}")
     rng_ = sur.doc["optimum"]["range"]
     worst = float(rng_["max"] - rng_["min"])
     tol = sur.noise_sd
