@@ -195,6 +195,56 @@ def test_the_re_export_check_by_hand() -> None:
     assert sorted(set(listed) - defined) == ["a"]
 
 
+# Public names that two modules may both define, each with its reason. Nothing else: a
+# second definition is either the same thing (import it from its one home) or another
+# thing (give it a name that says which).
+TWO_HOMES_ALLOWED = {
+    # the torch-free package faces: a wrapper that imports the module it names on first
+    # call, so that `import vprsearch` / `import vprsearch.vpr` loads no torch
+    ("load_model", "vprsearch"): "vprsearch.deploy.model",
+    ("build_model", "vprsearch.vpr"): "vprsearch.vpr.build",
+    ("model_size", "vprsearch.vpr"): "vprsearch.vpr.size",
+}
+
+
+def _public_definitions(tree: ast.Module) -> set[str]:
+    """The public names (no leading underscore) a module's own top level defines."""
+    return {n for n in _defined_and_all(tree)[0] if not n.startswith("_")}
+
+
+def _two_homes(sources: dict[str, str]) -> dict[str, list[str]]:
+    """name -> the modules defining it at top level, for names defined in more than one."""
+    homes: dict[str, list[str]] = {}
+    for mod, text in sorted(sources.items()):
+        for name in _public_definitions(ast.parse(text)):
+            homes.setdefault(name, []).append(mod)
+    return {n: mods for n, mods in homes.items() if len(mods) > 1}
+
+
+def test_no_public_name_is_defined_in_two_modules() -> None:
+    """One home per name: a public constant, function or class is defined at the top level
+    of one module of the package (the allowed face wrappers aside), so that
+    ``from vprsearch.x import NAME`` has one answer; others import it from there."""
+    found = _two_homes({mod: path.read_text() for mod, path in _module_files().items()})
+    allowed: dict[str, set[str]] = {}
+    for (name, face), home in TWO_HOMES_ALLOWED.items():
+        allowed.setdefault(name, set()).update({face, home})
+    strays = {n: mods for n, mods in found.items() if set(mods) != allowed.get(n)}
+    assert not strays, "defined in two modules (one home, or a name that says which):\n  " + "\n  ".join(
+        f"{n}: {', '.join(mods)}" for n, mods in sorted(strays.items())
+    )
+    assert {n for n, _ in TWO_HOMES_ALLOWED} <= set(found), "an allowed pair is gone: drop it from TWO_HOMES_ALLOWED"
+
+
+def test_the_two_homes_check_by_hand() -> None:
+    sources = {
+        "a": "X = 1\n_p = 1\ndef f(): pass\nclass C: pass\n",
+        "b": "from a import X\nX2 = 2\n_p = 2\ndef f(): pass\n",
+        "c": "C: int = 3\nif True:\n    X = 4\n",
+    }
+    assert _two_homes(sources) == {"C": ["a", "c"], "f": ["a", "b"]}
+
+
 def test_at_most_twelve_modules_at_the_package_root() -> None:
     root = sorted(p.name for p in PACKAGE.glob("*.py"))
     assert len(root) <= 12, root
@@ -404,10 +454,11 @@ def test_study_best_is_the_leaderboards_first_row(tmp_path: Path, score: str, di
 
 # ------------------------------------------------------------------ statuses
 def test_trial_statuses_are_defined_once_and_stay_plain_strings() -> None:
-    from vprsearch.leaderboard.values import STATUSES as LISTED
-    from vprsearch.optimizers import STATUSES as TOLD
-    from vprsearch.status import TrialStatus
+    from vprsearch import leaderboard, optimizers
+    from vprsearch.status import FINISHED as TOLD, LISTED, TrialStatus
 
+    # one home: the optimizers and the leaderboard read vprsearch.status, no alias of their own
+    assert not hasattr(optimizers, "STATUSES") and not hasattr(leaderboard, "STATUSES")
     assert TOLD == ("ok", "failed", "timeout", "pruned")  # pruned kept for issue 15
     assert LISTED == (*TOLD, "running")
     assert {s.value for s in TrialStatus} >= set(LISTED)

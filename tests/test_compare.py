@@ -13,7 +13,7 @@ import pytest
 
 from vprsearch.compare.bayes import SamplerSettings
 from vprsearch.compare.data import load_run_data
-from vprsearch.compare.report import write_report
+from vprsearch.compare.report import write_comparison_files
 from vprsearch.compare.runner import SCHEMA_PATH, compare_main, compare_runs
 from vprsearch.space.core import Space
 from vprsearch.study import Study
@@ -251,7 +251,7 @@ def test_compare_on_study_runs_report_and_schema(tmp_path):
         d = p["diagnostics"]
         if d is not None:
             assert 0.05 < d["acceptance"] < 0.95
-    out = write_report(cmp, tmp_path / "report")
+    out = write_comparison_files(cmp, tmp_path / "report")
     for name in ("comparison.json", "comparison.md", "anytime_trials.png", "anytime_seconds.png", "ranks.png"):
         f = out / name
         assert f.is_file() and f.stat().st_size > 0, name

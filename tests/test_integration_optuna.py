@@ -17,7 +17,7 @@ optuna = pytest.importorskip("optuna", reason="the Optuna integration needs optu
 from optuna.distributions import CategoricalDistribution, FloatDistribution, IntDistribution  # noqa: E402
 
 from vprsearch.integrations.common import CubeCodec, IntegrationError, OuterParam  # noqa: E402
-from vprsearch.integrations.optuna import RemoraSampler, VprsearchSampler, outer_param  # noqa: E402
+from vprsearch.integrations.optuna import RemoraSampler, VprsearchSampler, optuna_outer_param  # noqa: E402
 from vprsearch.optimizers.base import Optimizer, register_optimizer  # noqa: E402
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -70,7 +70,7 @@ def test_every_distribution_is_mapped_and_sampled_within_its_bounds() -> None:
 
 
 def test_the_codec_maps_the_cube_ends_to_the_bounds() -> None:
-    codec = CubeCodec([outer_param(n, d) for n, d in DISTRIBUTIONS.items()])
+    codec = CubeCodec([optuna_outer_param(n, d) for n, d in DISTRIBUTIONS.items()])
     lo, hi = codec.outer(codec.space.decode(np.zeros(7))), codec.outer(codec.space.decode(np.ones(7)))
     assert lo == {"f": -3.0, "flog": 1e-5, "fstep": 0.0, "i": -4, "ilog": 1, "istep": 2, "c": None}
     assert hi == {"f": 2.0, "flog": 0.1, "fstep": 1.0, "i": 9, "ilog": 512, "istep": 20, "c": True}

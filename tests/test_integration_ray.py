@@ -15,7 +15,7 @@ pytest.importorskip("ray.tune", reason="the Ray integration needs ray[tune] (pip
 from ray import tune  # noqa: E402
 
 from vprsearch.integrations.common import IntegrationError  # noqa: E402
-from vprsearch.integrations.ray import RemoraSearch, outer_param  # noqa: E402
+from vprsearch.integrations.ray import RemoraSearch, ray_outer_param  # noqa: E402
 from vprsearch.space.core import Space  # noqa: E402
 
 PARAM_SPACE = {
@@ -43,19 +43,22 @@ def _drive(search: RemoraSearch, n: int, start: int = 0, fail: set[int] = frozen
 
 
 def test_ray_domains_map_with_their_own_bounds() -> None:
-    assert outer_param("a", tune.randint(1, 5)).high == 4  # upper bound exclusive
-    assert (outer_param("b", tune.qrandint(16, 64, 16)).low, outer_param("b", tune.qrandint(16, 64, 16)).high) == (
+    assert ray_outer_param("a", tune.randint(1, 5)).high == 4  # upper bound exclusive
+    assert (
+        ray_outer_param("b", tune.qrandint(16, 64, 16)).low,
+        ray_outer_param("b", tune.qrandint(16, 64, 16)).high,
+    ) == (
         16,
         64,
     )
-    q = outer_param("c", tune.quniform(0.3, 0.7, 0.1))  # 0.7 / 0.1 = 6.999...: still on the grid
+    q = ray_outer_param("c", tune.quniform(0.3, 0.7, 0.1))  # 0.7 / 0.1 = 6.999...: still on the grid
     assert (q.low, q.high, q.step, q.n_steps()) == (pytest.approx(0.3), pytest.approx(0.7), 0.1, 5)
-    assert outer_param("q", tune.qrandint(10, 64, 16)).low == 16
-    assert outer_param("d", tune.loguniform(1e-4, 1e-1)).log
+    assert ray_outer_param("q", tune.qrandint(10, 64, 16)).low == 16
+    assert ray_outer_param("d", tune.loguniform(1e-4, 1e-1)).log
     with pytest.raises(IntegrationError, match="'e'.*quantized log"):
-        outer_param("e", tune.qloguniform(1e-4, 1e-1, 1e-5))
+        ray_outer_param("e", tune.qloguniform(1e-4, 1e-1, 1e-5))
     with pytest.raises(IntegrationError, match="'f'.*Float with Normal"):
-        outer_param("f", tune.randn(0, 1))
+        ray_outer_param("f", tune.randn(0, 1))
     with pytest.raises(IntegrationError, match="grid_search"):
         RemoraSearch({"g": tune.grid_search([1, 2])}, metric="loss", mode="min")
 

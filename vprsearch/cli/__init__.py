@@ -43,7 +43,6 @@ from .commands import (
     _cmd_trials as _cmd_trials,
 )
 from .common import UsageError as UsageError, _one_line, parse_assignments as parse_assignments
-from .parser import EXECUTORS as EXECUTORS
 from .plan import (
     DEFAULT_BUDGET as DEFAULT_BUDGET,
     DEFAULT_OPTIMIZER as DEFAULT_OPTIMIZER,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-EXECUTORS = ("serial", "process", "dask")
+from ..leaderboard.values import EXECUTORS
 
 
 def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:

@@ -26,7 +26,7 @@ def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: 
     """The space file with ``--set`` and ``--data`` applied, every setting checked."""
     from ..objectives.checks import ConfigError, check_settings, check_space
     from ..space.core import Space
-    from ..space.file import FORMATS, SpaceError
+    from ..space.file import FOLDER_FORMATS, SpaceError
 
     try:
         raw = Space.from_yaml(path).to_dict()  # validates the file itself first
@@ -48,8 +48,8 @@ def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: 
                 f"--data {data}: {path} is a benchmark-function space ({raw['objective']['function']}), "
                 f"which reads no data; --data is for model spaces"
             )
-        if data_format not in FORMATS:
-            raise UsageError(f"--data-format {data_format!r}: allowed {list(FORMATS)}")
+        if data_format not in FOLDER_FORMATS:
+            raise UsageError(f"--data-format {data_format!r}: allowed {list(FOLDER_FORMATS)}")
         if not Path(data).is_dir():
             raise UsageError(f"--data {data}: no such folder")
         # the space's own reading options (split, tolerance, ...) stay when the layout is the same

@@ -155,7 +155,7 @@ def _p_best_table(pl: dict | None) -> list[str]:
     return L
 
 
-def write_report(cmp: dict, out_dir: str | Path) -> Path:
+def write_comparison_files(cmp: dict, out_dir: str | Path) -> Path:
     """Write comparison.json, comparison.md and the PNGs into ``out_dir`` (created)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -53,7 +53,7 @@ from pathlib import Path
 
 from .bayes import SamplerSettings
 from .data import RunData, load_runs
-from .report import FIGURES, comparison_markdown, write_report
+from .report import FIGURES, comparison_markdown, write_comparison_files
 from .stats import (
     TARGET_FRACTION,
     _anytime,
@@ -168,7 +168,7 @@ def compare_main(
     if out is None:
         out = str(default_out(run_dirs))
     try:
-        path = write_report(cmp, out)
+        path = write_comparison_files(cmp, out)
         if page is not None:
             page(cmp, Path(path) / "comparison.html")
     except OSError as e:

@@ -17,11 +17,9 @@ from typing import Any
 import numpy as np
 
 from ..fileio import atomic_write_text, json_clean
-from ..vpr.evaluate import RECALL_LEVELS, evaluate_retrieval
+from ..vpr.evaluate import RECALL_LEVELS, RECALL_NS, evaluate_retrieval
 from .eval_sets import load_eval_set
 from .model import DeployedModel, DeployError, _check_code, check_device, load_model
-
-RECALL_NS = (1, 5, 10, 20)
 
 
 def _as_model(model: DeployedModel | dict | str | os.PathLike) -> tuple[DeployedModel, dict]:

@@ -35,7 +35,7 @@ from ..space.core import Space
 
 __all__ = ["AskTellDriver", "CubeCodec", "IntegrationError", "OuterParam", "derived_seed"]
 
-KINDS = ("float", "int", "categorical")
+PARAM_KINDS = ("float", "int", "categorical")  # an OuterParam's kind
 
 
 class IntegrationError(ValueError, VprsearchError):
@@ -67,8 +67,8 @@ class OuterParam:
             raise IntegrationError(f"parameter {self.name!r}: {problem}")
 
     def _problem(self) -> str | None:
-        if self.kind not in KINDS:
-            return f"kind {self.kind!r} is not one of {list(KINDS)}"
+        if self.kind not in PARAM_KINDS:
+            return f"kind {self.kind!r} is not one of {list(PARAM_KINDS)}"
         if self.kind == "categorical":
             return None if self.choices else "a categorical needs at least one choice"
         if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in (self.low, self.high)):
@@ -146,7 +146,7 @@ class AskTellDriver:
     of candidates it handed out (the rest of a generation). A finished optimizer is
     made again with seed :func:`derived_seed` (seed, 1, restart); results that come
     back for an earlier restart's candidates are dropped. A result is told with the
-    statuses of :data:`vprsearch.optimizers.STATUSES`; a non-finite loss becomes
+    statuses of :data:`vprsearch.status.FINISHED`; a non-finite loss becomes
     ``failed``, and the optimizer's own failure penalty applies to every non-ok result.
     """
 

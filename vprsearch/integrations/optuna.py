@@ -62,10 +62,10 @@ except ImportError as e:  # the module imports without Optuna; the samplers say 
     BaseSampler = object  # type: ignore[assignment,misc]
     _OPTUNA_ERROR = e
 
-__all__ = ["RemoraSampler", "VprsearchSampler", "outer_param"]
+__all__ = ["RemoraSampler", "VprsearchSampler", "optuna_outer_param"]
 
 
-def outer_param(name: str, dist: Any) -> OuterParam:
+def optuna_outer_param(name: str, dist: Any) -> OuterParam:
     """An Optuna distribution as an :class:`OuterParam` (float, int or categorical)."""
     if isinstance(dist, FloatDistribution):
         return OuterParam(name, "float", dist.low, dist.high, dist.log, dist.step)
@@ -204,7 +204,7 @@ class VprsearchSampler(BaseSampler):
             )
             self._driver.close()
             self._rebuilds += 1
-        codec = CubeCodec([outer_param(n, d) for n, d in search_space.items()], name="optuna")
+        codec = CubeCodec([optuna_outer_param(n, d) for n, d in search_space.items()], name="optuna")
         seed = self.seed if self._rebuilds == 0 else derived_seed(self.seed, 2, self._rebuilds)
         driver = AskTellDriver(self.optimizer_name, codec.space, seed=seed, budget=self.budget, options=self.options)
         self._space, self._codec, self._driver, self._owners = dict(search_space), codec, driver, {}

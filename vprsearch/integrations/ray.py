@@ -57,7 +57,7 @@ except ImportError as e:  # the module imports without Ray; the searcher says wh
     Searcher = object  # type: ignore[assignment,misc]
     _RAY_ERROR = e
 
-__all__ = ["RemoraSearch", "outer_param"]
+__all__ = ["RemoraSearch", "ray_outer_param"]
 
 STATE_VERSION = 1
 
@@ -69,7 +69,7 @@ def _on_grid(bound: float, q: float, inwards: Any) -> float:
     return (round(k) if math.isclose(k, round(k)) else inwards(k)) * q
 
 
-def outer_param(name: str, domain: Any) -> OuterParam:
+def ray_outer_param(name: str, domain: Any) -> OuterParam:
     """A Ray Tune domain as an :class:`OuterParam` (the conventions of the module docstring)."""
     sampler, q = domain.get_sampler(), None
     if isinstance(sampler, Quantized):
@@ -110,7 +110,7 @@ class _ParamSpaceCodec:
         if not domains:
             raise IntegrationError("the param_space has no tune domain to search (tune.uniform, tune.choice, ...)")
         self.constants = {"/".join(map(str, path)): v for path, v in resolved}
-        self.cube = CubeCodec([outer_param("/".join(map(str, path)), d) for path, d in domains], name="ray")
+        self.cube = CubeCodec([ray_outer_param("/".join(map(str, path)), d) for path, d in domains], name="ray")
         self.space = self.cube.space
 
     def config(self, inner: dict[str, Any]) -> dict:

@@ -9,7 +9,7 @@ from .checks import check_leaderboard, validate_leaderboard
 from .file import read_leaderboard, write_leaderboard
 from .rank import rank_key, sort_trials
 from .table import format_table
-from .values import STATUSES, LeaderboardError
+from .values import LeaderboardError
 
 __all__ = [
     "build_leaderboard",
@@ -20,6 +20,5 @@ __all__ = [
     "rank_key",
     "sort_trials",
     "format_table",
-    "STATUSES",
     "LeaderboardError",
 ]

@@ -45,7 +45,8 @@ from importlib import metadata
 from pathlib import Path
 
 from ..fileio import json_clean
-from ..status import FINISHED
+from ..space.file import DIRECTIONS
+from ..status import FINISHED, LISTED
 from .rank import (
     _ranked,
     indistinguishable_from_best,
@@ -53,10 +54,8 @@ from .rank import (
     sort_trials,
 )
 from .values import (
-    DIRECTIONS,
     EXECUTORS,
     SCHEMA_VERSION,
-    STATUSES,
     LeaderboardError,
     _count,
     _finite,
@@ -148,8 +147,8 @@ def _normalise_trial(t: dict, tiebreak: str | None, i: int) -> dict:
     if isinstance(number, bool) or not isinstance(number, int) or number < 0:
         raise LeaderboardError(f"trials[{i}].number must be an integer >= 0, got {number!r}")
     status = t["status"]
-    if status not in STATUSES:
-        raise LeaderboardError(f"trial {number}: status {status!r} is not one of {list(STATUSES)}")
+    if status not in LISTED:
+        raise LeaderboardError(f"trial {number}: status {status!r} is not one of {list(LISTED)}")
     out = dict(t)
     metrics = dict(t.get("metrics") or {})
     tb = t.get("tiebreak_value")

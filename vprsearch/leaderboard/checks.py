@@ -13,7 +13,8 @@ import json
 from importlib import resources
 from typing import Any
 
-from .values import COUNT_KEYS, STATUSES, LeaderboardError
+from ..status import LISTED
+from .values import COUNT_KEYS, LeaderboardError
 
 _EXPECTED = "a vprsearch leaderboard.json (an object with 'run', 'counts', 'best' and 'trials')"
 _NUMBER = (int, float)
@@ -45,9 +46,9 @@ def _check_trial(source: Any, where: str, t: Any) -> None:
         if key not in t:
             raise LeaderboardError(f"{source}: {where} has no {key!r} key; expected a trial in {_EXPECTED}")
     _need(source, f"{where}.number", t["number"], (int,), "an integer")
-    if t["status"] not in STATUSES:
+    if t["status"] not in LISTED:
         raise LeaderboardError(
-            f"{source}: {where}.status is {t['status']!r}, expected one of {list(STATUSES)} in {_EXPECTED}"
+            f"{source}: {where}.status is {t['status']!r}, expected one of {list(LISTED)} in {_EXPECTED}"
         )
     for key in ("value", "tiebreak_value"):
         if t[key] is not None:

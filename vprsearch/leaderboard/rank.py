@@ -30,7 +30,8 @@ import math
 from functools import lru_cache
 from typing import Any
 
-from .values import CONFIDENCE, DIRECTIONS, LeaderboardError, _count, _finite, _interval, _saturated
+from ..space.file import DIRECTIONS
+from .values import CONFIDENCE, LeaderboardError, _count, _finite, _interval, _saturated
 
 # Tiebreak scores where smaller is better; every other tiebreak is maximised.
 _MINIMIZED_TIEBREAKS = ("size_mib", "eta_m")

@@ -35,7 +35,7 @@ from typing import Any
 from ..errors import VprsearchError
 from ..fileio import atomic_path, atomic_write_text, json_clean
 
-__all__ = ["TRIAL_FIELDS", "FORMATS", "TrialsTableError", "trial_ranks", "trial_rows", "columns", "write_trials"]
+__all__ = ["TRIAL_FIELDS", "TABLE_FORMATS", "TrialsTableError", "trial_ranks", "trial_rows", "columns", "write_trials"]
 
 # the leaderboard trial's own keys, in the order the table shows them ("rank" is derived)
 TRIAL_FIELDS = (
@@ -55,7 +55,7 @@ TRIAL_FIELDS = (
     "reason",
     "worker",
 )
-FORMATS = ("csv", "json", "parquet")
+TABLE_FORMATS = ("csv", "json", "parquet")  # what ``vprsearch trials --format`` writes
 
 
 class TrialsTableError(ValueError, VprsearchError):
@@ -172,8 +172,8 @@ def to_dataframe(rows: list[dict[str, Any]], text_lists: bool = False) -> Any:
 def write_trials(rows: list[dict[str, Any]], fmt: str, out: str | os.PathLike | None = None) -> str | None:
     """Write ``rows`` as ``fmt`` (csv, json or parquet) to ``out`` (atomically), or return
     the text when ``out`` is None (csv and json only: Parquet is binary)."""
-    if fmt not in FORMATS:
-        raise TrialsTableError(f"--format {fmt!r}: expected one of {', '.join(FORMATS)}")
+    if fmt not in TABLE_FORMATS:
+        raise TrialsTableError(f"--format {fmt!r}: expected one of {', '.join(TABLE_FORMATS)}")
     if fmt == "parquet":
         if out is None:
             raise TrialsTableError("--format parquet writes a binary file: give --out FILE")

@@ -13,11 +13,8 @@ import math
 from typing import Any
 
 from ..errors import VprsearchError
-from ..status import LISTED
 
 SCHEMA_VERSION = 1
-STATUSES = LISTED  # the finished statuses and running (vprsearch.status)
-DIRECTIONS = ("minimize", "maximize")
 EXECUTORS = ("serial", "process", "dask")
 CONFIDENCE = 0.95  # of every ``*_ci`` interval
 COUNT_KEYS = ("trials", "ok", "failed", "timeout", "pruned", "repeats", "retries", "running")

@@ -241,7 +241,7 @@ def _estimate(model: str, model_cfg: dict, image_size: tuple) -> Any:
 
 def _check_cache() -> None:
     """``$VPRSEARCH_CACHE`` (or ``~/.cache/vprsearch``) must be a folder, or creatable."""
-    from .vpr.config import cache_root
+    from ..data.synthetic import cache_root
 
     root = cache_root()
     flag = "VPRSEARCH_CACHE" if os.environ.get("VPRSEARCH_CACHE") else "the cache folder"

@@ -1,7 +1,6 @@
 """Optimizers on the unit cube, and the registry that names them."""
 
 from .base import (
-    STATUSES,
     Candidate,
     Optimizer,
     OptimizerError,
@@ -14,7 +13,6 @@ from .base import (
 )
 
 __all__ = [
-    "STATUSES",
     "Candidate",
     "Optimizer",
     "OptimizerError",

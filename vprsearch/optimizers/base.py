@@ -32,7 +32,6 @@ __all__ = [
     "Optimizer",
     "BatchedOptimizer",
     "OptimizerError",
-    "STATUSES",
     "register_optimizer",
     "get_optimizer",
     "make_optimizer",
@@ -40,7 +39,6 @@ __all__ = [
     "seed_sequence",
 ]
 
-STATUSES = FINISHED  # what an optimizer is told: ok | failed | timeout | pruned
 ENTRY_POINT_GROUP = "vprsearch.optimizers"
 
 
@@ -72,15 +70,15 @@ class Candidate:
 
 @dataclass
 class Result:
-    """The outcome of one candidate: status in :data:`STATUSES` and the loss (ok only)."""
+    """The outcome of one candidate: status in :data:`vprsearch.status.FINISHED` and the loss (ok only)."""
 
     candidate: Candidate
     status: str
     loss: float | None = None
 
     def __post_init__(self) -> None:
-        if self.status not in STATUSES:
-            raise ValueError(f"result status must be one of {STATUSES}, got {self.status!r}")
+        if self.status not in FINISHED:
+            raise ValueError(f"result status must be one of {FINISHED}, got {self.status!r}")
         if self.status == "ok":
             if self.loss is None or not math.isfinite(float(self.loss)):
                 raise ValueError(

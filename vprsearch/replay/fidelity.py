@@ -50,7 +50,9 @@ from ..space.core import Space
 
 __all__ = ["CurveTable", "FidelityRun", "compare_fidelity", "curve_table", "simulate_fidelity", "summarize"]
 
-DRAW_KEY = 11
+# the stream that picks the stored seed whose learning curve a trial sees:
+# SeedSequence([replay seed, trial id, CURVE_DRAW_KEY])
+CURVE_DRAW_KEY = 11
 
 
 def _key(values: list) -> str:
@@ -312,7 +314,7 @@ class _Simulation:
         self.cands[job.trial_id] = c
         self.sched.attach(job.trial_id, c.to_dict())
         i = self.table.lookup(c.params)
-        rng = np.random.default_rng(np.random.SeedSequence([self.seed, job.trial_id, DRAW_KEY]))
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, job.trial_id, CURVE_DRAW_KEY]))
         self.draws[job.trial_id] = (i, self.table.curves[i][rng.integers(len(self.table.curves[i]))])
         return True
 

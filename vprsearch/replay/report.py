@@ -33,14 +33,14 @@ import numpy as np
 
 from ..compare.bayes import SamplerSettings, best_pair, guarded, plackett_luce
 from ..compare.report import _f  # one number formatter for both reports
+from ..compare.stats import ROPE_FRACTION
 from ..counts import count_error
 from .runner import OptimizerSpec, ReplayRun, simulate_table
 from .table_model import Table
 
-__all__ = ["HEADLINE", "ROPE_FRACTION", "replay_report", "replay_markdown"]
+__all__ = ["HEADLINE", "replay_report", "replay_markdown"]
 
 HEADLINE = ("roa", "grid", "random")  # default BEST pairs: every pair of these optimizers
-ROPE_FRACTION = 0.005
 
 
 def _num(v: float | None) -> float | None:

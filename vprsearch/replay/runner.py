@@ -62,7 +62,7 @@ __all__ = [
     "simulate_table",
 ]
 
-DRAW_KEY = 7  # the draw's stream: SeedSequence([trial seed, DRAW_KEY])
+SEED_DRAW_KEY = 7  # the stream that picks a trial's stored seed: SeedSequence([trial seed, SEED_DRAW_KEY])
 
 
 # ------------------------------------------------------------------ specs
@@ -168,10 +168,10 @@ def check_specs(table: Table, specs: list[OptimizerSpec], budget: int) -> None:
 
 # ------------------------------------------------------------- simulation
 def draw_index(trial_seed: int, n: int) -> int:
-    """Which of ``n`` stored seeds a trial draws: a Generator on (trial seed, DRAW_KEY)."""
+    """Which of ``n`` stored seeds a trial draws: a Generator on (trial seed, SEED_DRAW_KEY)."""
     if n == 1:
         return 0
-    rng = np.random.default_rng(np.random.SeedSequence([int(trial_seed), DRAW_KEY]))
+    rng = np.random.default_rng(np.random.SeedSequence([int(trial_seed), SEED_DRAW_KEY]))
     return int(rng.integers(n))
 
 

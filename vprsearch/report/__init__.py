@@ -21,7 +21,7 @@ from pathlib import Path
 from ..fileio import atomic_write_text
 from .collect import RunPage, collect_run
 from .comparison import render_comparison
-from .run_page import render_run as _render_page
+from .run_page import render_run_page
 
 __all__ = [
     "REPORT_FILE",
@@ -41,7 +41,7 @@ def render_run(run_dir: str | Path, board: dict | None = None) -> str:
     from .figures import run_figures
 
     page = collect_run(run_dir, board)
-    return _render_page(page, run_figures(page.lb, page.dir, page.specs))
+    return render_run_page(page, run_figures(page.lb, page.dir, page.specs))
 
 
 def write_report(run_dir: str | Path, board: dict | None = None, out: str | Path | None = None) -> Path:

@@ -1,5 +1,5 @@
 """A run's page: the answer first, then the sortable trial table, the plots, the space
-and the command that reproduces the run (:func:`render_run`).
+and the command that reproduces the run (:func:`render_run_page`).
 
 Order of the page, as a reader needs it: what was searched and how far it got; the
 warnings; the best trial with its 95 % interval(s), how many trials cannot be told
@@ -21,7 +21,7 @@ from .collect import RunPage, baselines
 from .figures import PageFigure
 from .html import Row, cell, esc, fmt_num, json_script, page, table
 
-__all__ = ["render_run", "table_columns"]
+__all__ = ["render_run_page", "table_columns"]
 
 _EXTRA = ("bcr", "recall@1", "mae", "size_mib", "test.recall@1")  # shown when trials carry them
 
@@ -246,7 +246,7 @@ def _header(p: RunPage) -> str:
     return out
 
 
-def render_run(p: RunPage, figures: list[PageFigure]) -> str:
+def render_run_page(p: RunPage, figures: list[PageFigure]) -> str:
     """The run's page as one self-contained HTML document (see the module doc)."""
     lb = p.lb
     trials_html, data = _trial_table(lb)

@@ -52,19 +52,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .file import DIRECTIONS, REFERENCE_MODES, parse_space, read_space_file
-from .params import (
-    _SIG_DIGITS,
-    FloatParam,
-    Param,
-    _round_sig,
-    _round_sig_str,
-    decode_floats,
-)
+from .file import parse_space, read_space_file
+from .params import FloatParam, Param, _round_sig, decode_floats
 
 __all__ = ["Space"]
-# re-exported: the parameter types live in params.py, the file's schema in space/file.py
-_REEXPORTED = (_SIG_DIGITS, _round_sig, _round_sig_str, DIRECTIONS, REFERENCE_MODES)
 
 
 class Space:

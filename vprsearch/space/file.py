@@ -21,9 +21,10 @@ from .params import CategoricalParam, FloatParam, IntParam, Param, _is_number
 from .shipped import space_path
 from .yaml_loader import load_yaml
 
-__all__ = ["DIRECTIONS", "FORMATS", "REFERENCE_MODES", "SpaceError", "parse_space", "read_space_file"]
+__all__ = ["FOLDER_FORMATS", "DIRECTIONS", "REFERENCE_MODES", "SpaceError", "parse_space", "read_space_file"]
 
-FORMATS = ("sequence", "vprbench", "utm", "places")
+# data.format (and --data-format): the folder layouts data/formats reads
+FOLDER_FORMATS = ("sequence", "vprbench", "utm", "places")
 DIRECTIONS = ("minimize", "maximize")
 
 _TOP_KEYS = ("name", "description", "objective", "data", "fixed", "reference", "params", "grid", "fidelity")
@@ -240,9 +241,9 @@ def _parse_fidelity(source: str, raw: Any, params: list) -> Any:
 def _check_data(source: str, data: dict) -> None:
     if "path" in data:
         fmt = data.get("format")
-        if fmt not in FORMATS:
+        if fmt not in FOLDER_FORMATS:
             raise SpaceError(
-                source, "data.format", f"must be one of {list(FORMATS)} when data.path is given, got {fmt!r}"
+                source, "data.format", f"must be one of {list(FOLDER_FORMATS)} when data.path is given, got {fmt!r}"
             )
         if "dataset" in data:
             raise SpaceError(source, "data", "give either 'dataset: synthetic' or 'path' + 'format', not both")

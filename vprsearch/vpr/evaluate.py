@@ -66,6 +66,8 @@ from vprsearch.intervals import wilson
 from vprsearch.vpr.codes import BINARY_CODES, Calibration, bytes_per_descriptor, check_code, encode
 
 RECALL_LEVELS: tuple[int, ...] = (0, 20, 40, 60, 80, 100)  # percent, ROADL's tables
+# the N of every Recall@N a trial and ``vprsearch evaluate`` report
+RECALL_NS: tuple[int, ...] = (1, 5, 10, 20)
 # Relative tolerance under which two top-1 confidences are a tie (module docstring, "Ties").
 TIE_RTOL = 1e-6
 
@@ -208,7 +210,7 @@ def evaluate_retrieval(
     positives: list[np.ndarray],
     code: str = "float",
     minkowski_p: float = 2.0,
-    ns: Sequence[int] = (1, 5, 10, 20),
+    ns: Sequence[int] = RECALL_NS,
     calibration: Calibration | None = None,
 ) -> dict:
     """Evaluate retrieval of ``queries`` [Nq, D] against ``db`` [Nd, D] (float32).

@@ -9,8 +9,6 @@ reads its settings through it.
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,6 +19,7 @@ from ...errors import TrialFailed
 from ...fileio import json_clean
 from ...vpr.build import config_keys
 from ...vpr.codes import CODE_RANGES, CODES
+from ...vpr.evaluate import RECALL_NS
 from ...vpr.losses import LOSSES
 from ...vpr.train.recipe import OPTIMIZERS, SCHEDULES
 
@@ -50,12 +49,6 @@ RECORD_DEFAULTS: dict[str, Any] = {"val_curve": False, "test_split": False}
 DEVICE_DEFAULTS: dict[str, Any] = {"device": "auto", "precision": "32", "deterministic": False}
 EVAL_DEFAULTS: dict[str, Any] = {"code": "float", "code_range": "calibrated", "minkowski_p": 2.0, "eval_batch_size": 64}
 DATA_DEFAULTS: dict[str, Any] = {"image_size": [64, 64]}
-RECALL_NS = (1, 5, 10, 20)
-
-
-def cache_root() -> Path:
-    """The user cache folder: ``$VPRSEARCH_CACHE`` or ``~/.cache/vprsearch``."""
-    return Path(os.environ.get("VPRSEARCH_CACHE", Path.home() / ".cache" / "vprsearch"))
 
 
 def split_config(model: str, config: dict[str, Any]) -> tuple[dict, dict, dict, dict]:

@@ -26,14 +26,13 @@ from ...runtime import current as runtime_settings
 from ...space.core import Space
 from ...vpr.build import build_model
 from ...vpr.codes import Calibration, calibrate
-from ...vpr.evaluate import encode_images, evaluate_retrieval
+from ...vpr.evaluate import RECALL_NS, encode_images, evaluate_retrieval
 from ...vpr.train.loop import TrainingDiverged, train_model
 from ...vpr.train.state import TrainCheckpoint, TrainStats
 from .config import (
     DATA_DEFAULTS,
     DEVICE_DEFAULTS,
     EVAL_DEFAULTS,
-    RECALL_NS,
     check_choices,
     retrieval_figures,
     split_config,

@@ -22,14 +22,15 @@ import numpy as np
 import torch
 
 from ...data.sets import VPRData
+from ...data.synthetic import cache_root
 from ...errors import TrialFailed
 from ...fileio import atomic_path, atomic_write_text
+from ...space.file import REFERENCE_MODES
 from ...vpr.build import build_model, full_precision_twin_config
-from .config import RECORD_DEFAULTS, TRAIN_DEFAULTS, _jsonable, cache_root, split_config
+from .config import RECORD_DEFAULTS, TRAIN_DEFAULTS, _jsonable, split_config
 
 REFERENCE_VERSION = 2  # 2: the metric-learning recipe
 
-REFERENCE_MODES = ("sweep", "same_as_trial", "fixed")
 DEFAULT_SWEEP_LRS = (1e-3, 3e-3)
 _REFERENCE_META = ("keys", "seed", "mode", "lrs")  # reference: keys that are not trial settings
 

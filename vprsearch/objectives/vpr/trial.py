@@ -85,7 +85,7 @@ from .reference import (
 )
 from .scoring import raw_pixel_recall, score_trial
 
-__all__ = ["run_trial", "run_trial_rung", "rung_checkpoint_path", "vpr_objective", "reference_result"]
+__all__ = ["run_trial", "run_trial_rung", "rung_checkpoint_path", "vpr_objective", "twin_result"]
 
 
 @dataclass(frozen=True)
@@ -154,7 +154,7 @@ def _train_and_measure(
     return out
 
 
-def reference_result(
+def twin_result(
     model_name: str,
     fixed: dict,
     reference: dict,
@@ -339,7 +339,7 @@ def _scored_trial(
     data = get_data(data_spec, data_cfg["image_size"], data_seed)
     data_seconds = time.perf_counter() - t0
     distil = float(config.get("distill_weight", TRAIN_DEFAULTS["distill_weight"])) > 0
-    ref = reference_result(
+    ref = twin_result(
         model_name,
         fixed,
         reference or {},

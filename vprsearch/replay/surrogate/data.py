@@ -35,17 +35,13 @@ import numpy as np
 from ...errors import VprsearchError
 from ...space.core import Space
 from ...space.file import SpaceError
+from ...study.seeds import config_key
 
-__all__ = ["Rows", "SurrogateError", "config_key", "noise_model", "read_rows"]
+__all__ = ["Rows", "SurrogateError", "noise_model", "read_rows"]
 
 
 class SurrogateError(VprsearchError, ValueError):
     """A surrogate cannot be built, saved or loaded (the message names the file or run)."""
-
-
-def config_key(params: dict[str, Any]) -> str:
-    """One string per configuration: its parameters as canonical JSON."""
-    return json.dumps(params, sort_keys=True, default=str)
 
 
 @dataclass

@@ -33,9 +33,9 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
-__all__ = ["KINDS", "choose", "cross_validate", "export_model", "fit_model", "load_predictor"]
+__all__ = ["SURROGATE_KINDS", "choose", "cross_validate", "export_model", "fit_model", "load_predictor"]
 
-KINDS = ("gp", "forest")
+SURROGATE_KINDS = ("gp", "forest")
 GP_RESTARTS = 4
 FOREST_TREES = 300
 CV_FOLDS = 5
@@ -77,7 +77,7 @@ def _fit(kind: str, X: np.ndarray, y: np.ndarray, seed: int, trees: int, restart
 
         rf = RandomForestRegressor(n_estimators=trees, min_samples_leaf=2, random_state=seed, n_jobs=1)
         return rf.fit(X, y)
-    raise ValueError(f"surrogate model {kind!r}: expected one of {KINDS}")
+    raise ValueError(f"surrogate model {kind!r}: expected one of {SURROGATE_KINDS}")
 
 
 def _spearman(a: np.ndarray, b: np.ndarray) -> float | None:
@@ -96,7 +96,7 @@ def cross_validate(
     uniq = np.unique(groups)
     folds = min(CV_FOLDS, uniq.size)
     out: dict[str, dict[str, Any]] = {}
-    for kind in KINDS:
+    for kind in SURROGATE_KINDS:
         pred = np.empty_like(y)
         for train, test in GroupKFold(n_splits=folds).split(X, y, groups):
             pred[test] = fit_model(kind, X[train], y[train], seed, **effort).predict(X[test])
@@ -112,7 +112,9 @@ def cross_validate(
 
 def choose(cv: dict[str, dict[str, Any]]) -> str:
     """The kind with the higher CV Spearman (a missing one counts as -1), then the lower RMSE."""
-    return max(KINDS, key=lambda k: (cv[k]["spearman"] if cv[k]["spearman"] is not None else -1.0, -cv[k]["rmse"]))
+    return max(
+        SURROGATE_KINDS, key=lambda k: (cv[k]["spearman"] if cv[k]["spearman"] is not None else -1.0, -cv[k]["rmse"])
+    )
 
 
 def export_model(kind: str, model: Any, y: np.ndarray) -> dict[str, Any]:
@@ -153,7 +155,7 @@ def load_predictor(m: dict[str, Any]) -> Predictor:
         return _gp_predictor(m)
     if m["kind"] == "forest":
         return _forest_predictor(m)
-    raise ValueError(f"model kind {m['kind']!r}: expected one of {KINDS}")
+    raise ValueError(f"model kind {m['kind']!r}: expected one of {SURROGATE_KINDS}")
 
 
 def _gp_predictor(m: dict[str, Any]) -> Predictor:

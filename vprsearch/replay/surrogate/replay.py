@@ -4,7 +4,7 @@ Every optimizer runs in a normal :class:`vprsearch.study.Study` (same budget, re
 failure rules as a real run) on the file's own space, unchanged: floats stay continuous,
 ints and categoricals decode as in a real run; nothing is snapped to a grid. A trial
 answers ``prediction(params) + N(0, pooled SD^2)``, the noise drawn by a numpy Generator
-on (trial seed, :data:`DRAW_KEY`), the trial seed being the study's, derived from
+on (trial seed, :data:`NOISE_DRAW_KEY`), the trial seed being the study's, derived from
 (replay seed, trial number): the same replay seed gives the same run.
 
 **Outcome of a run**: the optimizer's incumbent, the trial it would report (its best
@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 
 from ...compare.bayes import SamplerSettings
+from ...compare.stats import ROPE_FRACTION
 from ...counts import count_error
 from ...space.core import Space
 from ..report import (
-    ROPE_FRACTION,
     _optimizer_table,
     _pairwise_table,
     _summary,
@@ -41,7 +41,7 @@ from ..runner import OptimizerSpec, ReplayRun
 from .fit import Surrogate
 
 __all__ = [
-    "DRAW_KEY",
+    "NOISE_DRAW_KEY",
     "check_surrogate_specs",
     "surrogate_space",
     "simulate_surrogate",
@@ -49,7 +49,7 @@ __all__ = [
     "surrogate_markdown",
 ]
 
-DRAW_KEY = 11  # the noise's stream: SeedSequence([trial seed, DRAW_KEY])
+NOISE_DRAW_KEY = 11  # the trial noise's stream: SeedSequence([trial seed, NOISE_DRAW_KEY])
 BENCHMARK = "surrogate (continuous)"
 
 
@@ -71,7 +71,7 @@ def surrogate_objective(sur: Surrogate):
 
     def objective(params: dict[str, Any], seed: int = 0) -> dict[str, float]:
         mean = sur.predict(params)
-        rng = np.random.default_rng(np.random.SeedSequence([int(seed), DRAW_KEY]))
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), NOISE_DRAW_KEY]))
         return {sur.score: mean + sd * float(rng.standard_normal()), "surrogate_mean": mean, "seconds": secs}
 
     return objective
