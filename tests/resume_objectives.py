@@ -16,7 +16,7 @@ def function_kind_building(objective: Callable) -> tuple[dict, str, Any]:
     """The objective registry's table, the key ``"function"`` and a function kind whose
     trials call ``objective``: ``table[key] = kind`` (or ``monkeypatch.setitem``) makes every
     function space, the CLI's included, run it (the serial executor builds it in this process)."""
-    from vprsearch.objectives import registry
+    from vprsearch.registry import objectives as registry
 
     kind = registry.objective_kinds()["function"]
     return registry._KINDS, "function", replace(kind, build=lambda space, seed, run_dir=None: objective)

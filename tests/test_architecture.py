@@ -252,7 +252,8 @@ def test_at_most_twelve_modules_at_the_package_root() -> None:
 
 # Top to bottom: an import may only point down this list (a package's modules may import
 # each other). DESIGN: cli -> {compare, replay, report} -> study -> {objectives, optimizers,
-# journal, executors} -> space -> errors; objectives.vpr -> {vpr, data}.
+# journal, executors} -> space -> errors; objectives.vpr -> {vpr, data}. The registries a
+# space is checked against (objective kinds, models) sit below the space.
 LAYERS = [
     "cli",
     "",  # the top package: its public API and the finish hooks it attaches
@@ -272,6 +273,7 @@ LAYERS = [
     "executors",
     "leaderboard",
     "space",
+    "registry",
     "fidelity",
     "scores",
     "intervals",
@@ -284,9 +286,6 @@ LAYERS = [
     "_version",
     "errors",
 ]
-# The one arrow still pointing up: the space checks its objective block in the (torch-free)
-# objective registry, which reads the model registry under vpr/.
-UP_ARROWS_LEFT = {("vprsearch.space.file", "vprsearch.objectives.registry")}
 
 
 def _layer(mod: str) -> str:
@@ -302,7 +301,7 @@ def test_imports_point_one_way() -> None:
     for a, edges in import_graph().items():
         for b, line in edges.items():
             la, lb = _layer(a), _layer(b)
-            if la != lb and rank[la] > rank[lb] and (a, b) not in UP_ARROWS_LEFT:
+            if la != lb and rank[la] > rank[lb]:
                 up.append(f"{a} (line {line}) -> {b}")
     assert not up, "imports pointing up:\n  " + "\n  ".join(up)
     assert {_layer(m) for m in _module_files()} <= set(rank), "a new package: place it in LAYERS"
@@ -326,23 +325,28 @@ def test_importing_the_search_foundation_does_not_import_torch(module: str) -> N
 
 
 def test_one_model_registry_where_the_built_in_models_register_like_plugins() -> None:
-    from vprsearch.vpr import build, registry
+    from vprsearch.registry import models as registry
+    from vprsearch.vpr import build
 
     assert registry.model_entry("forestsnet").builder == "vprsearch.vpr.forestsnet:build_forestsnet"
     assert registry.model_entry("capsnet").builder == "vprsearch.vpr.capsnet:CapsNetDescriptor"
     source = Path(build.__file__).read_text()
     assert '== "forestsnet"' not in source and '== "capsnet"' not in source
     graph = import_graph()
-    assert set(graph["vprsearch.vpr.registry"]) <= {"vprsearch.errors"}
+    assert set(graph["vprsearch.registry.models"]) <= {"vprsearch.errors"}
     assert not any(
         b.startswith("vprsearch.objectives") for a in graph if a.startswith("vprsearch.vpr") for b in graph[a]
     )
 
 
-def test_the_space_knows_objectives_only_through_their_registry() -> None:
+def test_the_space_knows_objectives_only_through_the_registries_below_it() -> None:
+    # the space imports nothing above it; the registries import only each other and errors
     graph = import_graph()
-    into_objectives = {b for a in graph if a.startswith("vprsearch.space.") for b in graph[a] if ".objectives" in b}
-    assert into_objectives <= {"vprsearch.objectives.registry"}
+    above = ("vprsearch.objectives", "vprsearch.vpr")
+    up = {b for a in graph if a.startswith("vprsearch.space") for b in graph[a] if b.startswith(above)}
+    assert not up, up
+    below = {b for a in graph if a.startswith("vprsearch.registry") for b in graph[a]}
+    assert below <= {"vprsearch.errors", "vprsearch.registry.models", "vprsearch.registry.objectives"}, below
 
 
 # ---------------------------------------------------------------- the error root

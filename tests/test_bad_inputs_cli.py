@@ -410,7 +410,7 @@ def _rows(run: Path) -> list:
 def test_the_first_failure_reason_is_printed(tmp_path, capsys, monkeypatch):
     from dataclasses import replace
 
-    from vprsearch.objectives import registry
+    from vprsearch.registry import objectives as registry
 
     def failing(space, seed, run_dir=None):
         def objective(params):

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import pytest
 
-from vprsearch.objectives import checks, default_objective, objective_kind, registry as R
+from vprsearch.objectives import checks, default_objective, objective_kind
+from vprsearch.registry import models as M, objectives as R
 from vprsearch.space.core import Space
 from vprsearch.space.file import SpaceError
 from vprsearch.study import Study
-from vprsearch.vpr import registry as M
 
 
 def custom_space(**objective):
@@ -74,7 +74,7 @@ def test_a_registered_model_is_a_name_a_space_may_give(monkeypatch):
 
 
 def test_the_old_space_names_are_gone():
-    # one home per name: the vocabulary lives in objectives.builtin_names, the models in vpr.registry
+    # one home per name: the vocabulary lives in registry.builtin, the models in registry.models
     import vprsearch.space.core as S
 
     for name in ("MODELS", "SCORES", "BCR_FLOORS", "FUNCTION_VARIANTS"):

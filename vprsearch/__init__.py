@@ -32,7 +32,6 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from ._version import __version__
 from .deploy.records import load_run
 from .errors import TrialFailed, VprsearchError
-from .objectives.registry import register_objective_kind
 from .optimizers.base import (
     BatchedOptimizer,
     Candidate,
@@ -45,12 +44,13 @@ from .optimizers.base import (
     register_optimizer,
 )
 from .optimizers.options import Option
+from .registry.models import register_model
+from .registry.objectives import register_objective_kind
 from .space.core import Space
 from .space.file import SpaceError
 from .study.hooks import register_finish_hook
 from .study.loop import Study
 from .study.trial import StudyError, Trial
-from .vpr.registry import register_model
 
 __all__ = [
     "Space",

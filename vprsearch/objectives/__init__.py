@@ -3,9 +3,10 @@
 A space's ``objective`` block names an *objective kind* by one of its keys:
 ``function`` (a benchmark function, :mod:`vprsearch.objectives.functions`), ``model``
 (the VPR trial, :mod:`vprsearch.objectives.vpr.trial`), or any kind a package registers
-(:mod:`vprsearch.objectives.registry`); a block naming none is a custom objective,
+(:mod:`vprsearch.registry.objectives`); a block naming none is a custom objective,
 run with the callable given to ``Study(space, objective=fn)``. The built-in kinds and
-models are registered on import (:mod:`vprsearch.objectives.builtin`), without torch.
+models are registered below the space (:mod:`vprsearch.registry.builtin`), without torch;
+what they run is :mod:`vprsearch.objectives.builtin`'s.
 The study imports this module only, never the objectives themselves, so the
 dependencies point one way (study -> objectives) and the heavy parts (torch) load
 only for the kind a run uses.
@@ -25,9 +26,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..vpr.registry import register_model, resolve
-from . import builtin as _builtin  # noqa: F401 - registers the built-in kinds
-from .registry import ObjectiveSpecError, kind_of, register_objective_kind
+from ..registry.models import register_model, resolve
+from ..registry.objectives import ObjectiveSpecError, kind_of, register_objective_kind
 
 __all__ = [
     "BestTrialReport",

@@ -138,7 +138,7 @@ def check_settings(objective: dict, settings: dict[str, Any], where: str) -> Non
 
 def _require_kind(objective: dict, where: str) -> None:
     """Refuse a custom objective (one naming no kind): only Python can hand over its callable."""
-    from .registry import kind_of
+    from ..registry.objectives import kind_of
 
     if kind_of(objective) is None:
         raise ConfigError(

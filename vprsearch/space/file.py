@@ -17,6 +17,7 @@ import yaml
 
 from ..errors import VprsearchError
 from ..limits import MAX_CHOICES, MAX_PARAMS, MAX_SPACE_FILE_BYTES, MAX_SPACE_NAME_CHARS
+from ..registry.objectives import ObjectiveSpecError, check_objective, objective_keys, objective_kinds
 from .params import CategoricalParam, FloatParam, IntParam, Param, _is_number
 from .shipped import space_path
 from .yaml_loader import load_yaml
@@ -175,11 +176,9 @@ def _parse_objective(source: str, raw: Any, dim: int) -> dict:
     """The objective block, checked through the objective registry (defaults filled in).
 
     The kinds (``model``, ``function``, ...) and their names and fields are the
-    registry's (:mod:`vprsearch.objectives.registry`); a block naming none is a custom
+    registry's (:mod:`vprsearch.registry.objectives`, below the space); a block naming none is a custom
     objective for ``Study(space, objective=callable)``. The direction is checked here.
     """
-    from ..objectives.registry import ObjectiveSpecError, check_objective, objective_keys, objective_kinds
-
     if raw is None:
         examples = " or ".join(k.describe() for k in objective_kinds().values())
         raise SpaceError(source, "objective", f"missing: give {examples}")

@@ -33,7 +33,7 @@ ForestsNet also has the attribute ``aggregated_shape`` at its ``image_size``.
 Unknown keys raise ValueError listing the allowed ones (``config_keys(name)``).
 
 Every model, the two built-in ones included, is built through the model registry
-(``register_model(name, builder, config_keys=...)``, :mod:`vprsearch.vpr.registry`):
+(``register_model(name, builder, config_keys=...)``, :mod:`vprsearch.registry.models`):
 ``builder(num_places=..., **config)`` returns the module, with the same ``forward`` and
 ``aggregated_shape_at``.
 """
@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 from torch import nn
 
-from .registry import model_entry, resolve
+from ..registry.models import model_entry, resolve
 
 __all__ = ["build_model", "config_keys", "full_precision_twin_config"]
 

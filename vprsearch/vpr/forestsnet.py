@@ -129,5 +129,5 @@ def _check_image_size(image_size: tuple[int, int] | list[int]) -> tuple[int, int
 
 def build_forestsnet(num_places: int | None = None, **config: Any) -> ForestsNet:
     """ForestsNet from a config of :data:`FORESTSNET_DEFAULTS` keys, the defaults filled in
-    (the model registry's builder, :mod:`vprsearch.vpr.registry`)."""
+    (the model registry's builder, :mod:`vprsearch.registry.models`)."""
     return ForestsNet(num_places=num_places, **{**FORESTSNET_DEFAULTS, **config})

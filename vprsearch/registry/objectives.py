@@ -1,8 +1,8 @@
 """The registry of objective kinds and models: what a space's ``objective`` block may name.
 
-A leaf that imports nothing heavy (no torch, no numpy), so that :mod:`vprsearch.space.core`
-can validate an objective block through it without knowing any model or function
-itself (docs/architecture.md, "Extension points").
+Below the space and torch-free (no numpy either), so that :mod:`vprsearch.space.file`
+checks an objective block through it without knowing any model or function itself,
+and without importing anything above it (docs/architecture.md, "Extension points").
 
 * An **objective kind** is named by one key of the objective block, e.g.
   ``model: forestsnet`` (the VPR trial) or ``function: sphere`` (a benchmark
@@ -10,7 +10,7 @@ itself (docs/architecture.md, "Extension points").
   how to check them, how to build the trial callable, and its optional end-of-run
   report on the best trial. :func:`register_objective_kind` adds one.
 * A **model** is a name the ``model`` kind accepts: the model registry,
-  :mod:`vprsearch.vpr.registry` (torch-free), where ForestsNet, CapsNet and plugins
+  :mod:`vprsearch.registry.models` (torch-free), where ForestsNet, CapsNet and plugins
   register alike; this module reads it.
 * A block that names **no kind** (only ``score``, ``direction`` and optionally
   ``tiebreak``) is a *custom* objective: the space runs with the callable handed to
@@ -19,8 +19,9 @@ itself (docs/architecture.md, "Extension points").
   trial runs its objective N times with N seeds and scores the mean
   (:mod:`vprsearch.study.repeats`).
 
-The built-in kinds are registered by :mod:`vprsearch.objectives.builtin`,
-which importing :mod:`vprsearch.objectives` (or this module) loads.
+The built-in kinds are registered by :mod:`vprsearch.registry.builtin`, which
+the first read of this registry loads; what they run is named by loader strings
+(:mod:`vprsearch.objectives.builtin`), imported when a trial is built.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import VprsearchError
-from ..vpr.registry import Loader, load_plugins
+from .models import Loader, load_plugins, resolve
 
 __all__ = [
     "COMMON_FIELDS",
@@ -47,7 +48,7 @@ __all__ = [
 
 COMMON_FIELDS = ("score", "direction", "repeats")  # every objective block may set these
 CUSTOM_FIELDS = ("tiebreak",)  # what a custom (callable) objective may add
-_BUILTIN_MODULE = "vprsearch.objectives.builtin"
+_BUILTIN_MODULE = "vprsearch.registry.builtin"
 
 
 class ObjectiveSpecError(ValueError, VprsearchError):
@@ -63,7 +64,8 @@ class ObjectiveSpecError(ValueError, VprsearchError):
 class ObjectiveKind:
     """One kind of objective, named in a space by ``objective.<key>: NAME``.
 
-    ``names()``: the accepted names, in the order errors list them. ``fields``: the
+    ``names``: a :data:`Loader` of a function returning the accepted names, in the
+    order errors list them (:meth:`accepted` calls it). ``fields``: the
     other objective fields this kind reads (beside :data:`COMMON_FIELDS`); a field of
     another kind is refused as "only for <that kind> objectives". ``check(obj)``:
     fills in defaults and checks the fields, raising :class:`ObjectiveSpecError`.
@@ -74,18 +76,23 @@ class ObjectiveKind:
     """
 
     key: str
-    names: Callable[[], Sequence[str]]
+    names: Loader
     build: Loader
     fields: tuple[str, ...] = ()
     check: Callable[[dict], None] | None = None
     best_trial_report: Loader | None = None
     example: str = ""
 
+    def accepted(self) -> list[str]:
+        """The names this kind accepts now (``names`` resolved and called)."""
+        names: Callable[[], Sequence[str]] = resolve(self.names)
+        return list(names())
+
     def describe(self) -> str:
         """The ``example``, with ``<names>`` filled in."""
         if "<names>" not in self.example:
             return self.example
-        return self.example.replace("<names>", "|".join(self.names()))
+        return self.example.replace("<names>", "|".join(self.accepted()))
 
 
 _KINDS: dict[str, ObjectiveKind] = {}
@@ -146,10 +153,10 @@ def check_objective(obj: dict) -> ObjectiveKind | None:
         )
     kind = named[0] if named else None
     if kind is not None:
-        allowed = list(kind.names())
+        allowed = kind.accepted()
         if obj[kind.key] not in allowed:
             load_plugins()  # a name an installed package registers
-            allowed = list(kind.names())
+            allowed = kind.accepted()
         if obj[kind.key] not in allowed:
             raise ObjectiveSpecError(
                 f"objective.{kind.key}", f"unknown {kind.key} {obj[kind.key]!r}; allowed: {allowed}"
