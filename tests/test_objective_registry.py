@@ -110,3 +110,20 @@ def test_build_model_builds_a_registered_model(monkeypatch):
         build_model("linear", {"depth": 18})
     with pytest.raises(ValueError, match="unknown model 'nonet'"):
         config_keys("nonet")
+
+
+def test_a_kind_registered_first_still_finds_the_built_in_kinds_before_it():
+    # the built-in kinds are registered on the registry's first use, whatever that use is
+    import subprocess
+    import sys
+
+    code = (
+        "import vprsearch\n"
+        "from vprsearch.registry.objectives import ObjectiveKind, objective_kinds\n"
+        "vprsearch.register_objective_kind(ObjectiveKind(key='toy', names=lambda: ['a'], build=print))\n"
+        "s = vprsearch.Space.from_dict({'name': 'm', 'objective': {'model': 'forestsnet'},"
+        " 'params': {'lr': {'type': 'float', 'low': 0.1, 'high': 1}}})\n"
+        "print(list(objective_kinds()), s.objective['score'])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "['model', 'function', 'toy'] bcr", out.stderr

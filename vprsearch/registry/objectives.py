@@ -96,12 +96,14 @@ class ObjectiveKind:
 
 
 _KINDS: dict[str, ObjectiveKind] = {}
+_builtins_loaded = False
 
 
 def register_objective_kind(kind: ObjectiveKind) -> ObjectiveKind:
     """Add an objective kind under ``kind.key`` (a key may be registered once)."""
     if not kind.key or kind.key in COMMON_FIELDS + CUSTOM_FIELDS:
         raise ValueError(f"objective kind key must be a new field name, got {kind.key!r}")
+    _load_builtins()  # the built-ins first, whoever registers first
     old = _KINDS.get(kind.key)
     if old is not None and old != kind:
         raise ValueError(f"objective kind {kind.key!r} is already registered")
@@ -110,7 +112,11 @@ def register_objective_kind(kind: ObjectiveKind) -> ObjectiveKind:
 
 
 def _load_builtins() -> None:
-    if not _KINDS:
+    """Register the built-in kinds once, before any other (a flag, not an empty table:
+    a package may register its kind before anything reads the table)."""
+    global _builtins_loaded
+    if not _builtins_loaded:
+        _builtins_loaded = True  # first: the built-in module's own registrations come back here
         importlib.import_module(_BUILTIN_MODULE)
 
 
