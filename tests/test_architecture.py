@@ -195,6 +195,56 @@ def test_the_re_export_check_by_hand() -> None:
     assert sorted(set(listed) - defined) == ["a"]
 
 
+# Public names that two modules may both define, each with its reason. Nothing else: a
+# second definition is either the same thing (import it from its one home) or another
+# thing (give it a name that says which).
+TWO_HOMES_ALLOWED = {
+    # the torch-free package faces: a wrapper that imports the module it names on first
+    # call, so that `import vprsearch` / `import vprsearch.vpr` loads no torch
+    ("load_model", "vprsearch"): "vprsearch.deploy.model",
+    ("build_model", "vprsearch.vpr"): "vprsearch.vpr.build",
+    ("model_size", "vprsearch.vpr"): "vprsearch.vpr.size",
+}
+
+
+def _public_definitions(tree: ast.Module) -> set[str]:
+    """The public names (no leading underscore) a module's own top level defines."""
+    return {n for n in _defined_and_all(tree)[0] if not n.startswith("_")}
+
+
+def _two_homes(sources: dict[str, str]) -> dict[str, list[str]]:
+    """name -> the modules defining it at top level, for names defined in more than one."""
+    homes: dict[str, list[str]] = {}
+    for mod, text in sorted(sources.items()):
+        for name in _public_definitions(ast.parse(text)):
+            homes.setdefault(name, []).append(mod)
+    return {n: mods for n, mods in homes.items() if len(mods) > 1}
+
+
+def test_no_public_name_is_defined_in_two_modules() -> None:
+    """One home per name: a public constant, function or class is defined at the top level
+    of one module of the package (the allowed face wrappers aside), so that
+    ``from vprsearch.x import NAME`` has one answer; others import it from there."""
+    found = _two_homes({mod: path.read_text() for mod, path in _module_files().items()})
+    allowed: dict[str, set[str]] = {}
+    for (name, face), home in TWO_HOMES_ALLOWED.items():
+        allowed.setdefault(name, set()).update({face, home})
+    strays = {n: mods for n, mods in found.items() if set(mods) != allowed.get(n)}
+    assert not strays, "defined in two modules (one home, or a name that says which):\n  " + "\n  ".join(
+        f"{n}: {', '.join(mods)}" for n, mods in sorted(strays.items())
+    )
+    assert {n for n, _ in TWO_HOMES_ALLOWED} <= set(found), "an allowed pair is gone: drop it from TWO_HOMES_ALLOWED"
+
+
+def test_the_two_homes_check_by_hand() -> None:
+    sources = {
+        "a": "X = 1\n_p = 1\ndef f(): pass\nclass C: pass\n",
+        "b": "from a import X\nX2 = 2\n_p = 2\ndef f(): pass\n",
+        "c": "C: int = 3\nif True:\n    X = 4\n",
+    }
+    assert _two_homes(sources) == {"C": ["a", "c"], "f": ["a", "b"]}
+
+
 def test_at_most_twelve_modules_at_the_package_root() -> None:
     root = sorted(p.name for p in PACKAGE.glob("*.py"))
     assert len(root) <= 12, root
@@ -202,7 +252,8 @@ def test_at_most_twelve_modules_at_the_package_root() -> None:
 
 # Top to bottom: an import may only point down this list (a package's modules may import
 # each other). DESIGN: cli -> {compare, replay, report} -> study -> {objectives, optimizers,
-# journal, executors} -> space -> errors; objectives.vpr -> {vpr, data}.
+# journal, executors} -> space -> errors; objectives.vpr -> {vpr, data}. The registries a
+# space is checked against (objective kinds, models) sit below the space.
 LAYERS = [
     "cli",
     "",  # the top package: its public API and the finish hooks it attaches
@@ -222,6 +273,7 @@ LAYERS = [
     "executors",
     "leaderboard",
     "space",
+    "registry",
     "fidelity",
     "scores",
     "intervals",
@@ -234,9 +286,6 @@ LAYERS = [
     "_version",
     "errors",
 ]
-# The one arrow still pointing up: the space checks its objective block in the (torch-free)
-# objective registry, which reads the model registry under vpr/.
-UP_ARROWS_LEFT = {("vprsearch.space.file", "vprsearch.objectives.registry")}
 
 
 def _layer(mod: str) -> str:
@@ -252,7 +301,7 @@ def test_imports_point_one_way() -> None:
     for a, edges in import_graph().items():
         for b, line in edges.items():
             la, lb = _layer(a), _layer(b)
-            if la != lb and rank[la] > rank[lb] and (a, b) not in UP_ARROWS_LEFT:
+            if la != lb and rank[la] > rank[lb]:
                 up.append(f"{a} (line {line}) -> {b}")
     assert not up, "imports pointing up:\n  " + "\n  ".join(up)
     assert {_layer(m) for m in _module_files()} <= set(rank), "a new package: place it in LAYERS"
@@ -276,23 +325,28 @@ def test_importing_the_search_foundation_does_not_import_torch(module: str) -> N
 
 
 def test_one_model_registry_where_the_built_in_models_register_like_plugins() -> None:
-    from vprsearch.vpr import build, registry
+    from vprsearch.registry import models as registry
+    from vprsearch.vpr import build
 
     assert registry.model_entry("forestsnet").builder == "vprsearch.vpr.forestsnet:build_forestsnet"
     assert registry.model_entry("capsnet").builder == "vprsearch.vpr.capsnet:CapsNetDescriptor"
     source = Path(build.__file__).read_text()
     assert '== "forestsnet"' not in source and '== "capsnet"' not in source
     graph = import_graph()
-    assert set(graph["vprsearch.vpr.registry"]) <= {"vprsearch.errors"}
+    assert set(graph["vprsearch.registry.models"]) <= {"vprsearch.errors"}
     assert not any(
         b.startswith("vprsearch.objectives") for a in graph if a.startswith("vprsearch.vpr") for b in graph[a]
     )
 
 
-def test_the_space_knows_objectives_only_through_their_registry() -> None:
+def test_the_space_knows_objectives_only_through_the_registries_below_it() -> None:
+    # the space imports nothing above it; the registries import only each other and errors
     graph = import_graph()
-    into_objectives = {b for a in graph if a.startswith("vprsearch.space.") for b in graph[a] if ".objectives" in b}
-    assert into_objectives <= {"vprsearch.objectives.registry"}
+    above = ("vprsearch.objectives", "vprsearch.vpr")
+    up = {b for a in graph if a.startswith("vprsearch.space") for b in graph[a] if b.startswith(above)}
+    assert not up, up
+    below = {b for a in graph if a.startswith("vprsearch.registry") for b in graph[a]}
+    assert below <= {"vprsearch.errors", "vprsearch.registry.models", "vprsearch.registry.objectives"}, below
 
 
 # ---------------------------------------------------------------- the error root
@@ -404,10 +458,11 @@ def test_study_best_is_the_leaderboards_first_row(tmp_path: Path, score: str, di
 
 # ------------------------------------------------------------------ statuses
 def test_trial_statuses_are_defined_once_and_stay_plain_strings() -> None:
-    from vprsearch.leaderboard.values import STATUSES as LISTED
-    from vprsearch.optimizers import STATUSES as TOLD
-    from vprsearch.status import TrialStatus
+    from vprsearch import leaderboard, optimizers
+    from vprsearch.status import FINISHED as TOLD, LISTED, TrialStatus
 
+    # one home: the optimizers and the leaderboard read vprsearch.status, no alias of their own
+    assert not hasattr(optimizers, "STATUSES") and not hasattr(leaderboard, "STATUSES")
     assert TOLD == ("ok", "failed", "timeout", "pruned")  # pruned kept for issue 15
     assert LISTED == (*TOLD, "running")
     assert {s.value for s in TrialStatus} >= set(LISTED)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import pytest
 
-from vprsearch.objectives import checks, default_objective, objective_kind, registry as R
+from vprsearch.objectives import checks, default_objective, objective_kind
+from vprsearch.registry import models as M, objectives as R
 from vprsearch.space.core import Space
 from vprsearch.space.file import SpaceError
 from vprsearch.study import Study
-from vprsearch.vpr import registry as M
 
 
 def custom_space(**objective):
@@ -74,7 +74,7 @@ def test_a_registered_model_is_a_name_a_space_may_give(monkeypatch):
 
 
 def test_the_old_space_names_are_gone():
-    # one home per name: the vocabulary lives in objectives.builtin_names, the models in vpr.registry
+    # one home per name: the vocabulary lives in registry.builtin, the models in registry.models
     import vprsearch.space.core as S
 
     for name in ("MODELS", "SCORES", "BCR_FLOORS", "FUNCTION_VARIANTS"):
@@ -110,3 +110,20 @@ def test_build_model_builds_a_registered_model(monkeypatch):
         build_model("linear", {"depth": 18})
     with pytest.raises(ValueError, match="unknown model 'nonet'"):
         config_keys("nonet")
+
+
+def test_a_kind_registered_first_still_finds_the_built_in_kinds_before_it():
+    # the built-in kinds are registered on the registry's first use, whatever that use is
+    import subprocess
+    import sys
+
+    code = (
+        "import vprsearch\n"
+        "from vprsearch.registry.objectives import ObjectiveKind, objective_kinds\n"
+        "vprsearch.register_objective_kind(ObjectiveKind(key='toy', names=lambda: ['a'], build=print))\n"
+        "s = vprsearch.Space.from_dict({'name': 'm', 'objective': {'model': 'forestsnet'},"
+        " 'params': {'lr': {'type': 'float', 'low': 0.1, 'high': 1}}})\n"
+        "print(list(objective_kinds()), s.objective['score'])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "['model', 'function', 'toy'] bcr", out.stderr

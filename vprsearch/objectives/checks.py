@@ -138,7 +138,7 @@ def check_settings(objective: dict, settings: dict[str, Any], where: str) -> Non
 
 def _require_kind(objective: dict, where: str) -> None:
     """Refuse a custom objective (one naming no kind): only Python can hand over its callable."""
-    from .registry import kind_of
+    from ..registry.objectives import kind_of
 
     if kind_of(objective) is None:
         raise ConfigError(
@@ -241,7 +241,7 @@ def _estimate(model: str, model_cfg: dict, image_size: tuple) -> Any:
 
 def _check_cache() -> None:
     """``$VPRSEARCH_CACHE`` (or ``~/.cache/vprsearch``) must be a folder, or creatable."""
-    from .vpr.config import cache_root
+    from ..data.synthetic import cache_root
 
     root = cache_root()
     flag = "VPRSEARCH_CACHE" if os.environ.get("VPRSEARCH_CACHE") else "the cache folder"

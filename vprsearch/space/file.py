@@ -17,13 +17,15 @@ import yaml
 
 from ..errors import VprsearchError
 from ..limits import MAX_CHOICES, MAX_PARAMS, MAX_SPACE_FILE_BYTES, MAX_SPACE_NAME_CHARS
+from ..registry.objectives import ObjectiveSpecError, check_objective, objective_keys, objective_kinds
 from .params import CategoricalParam, FloatParam, IntParam, Param, _is_number
 from .shipped import space_path
 from .yaml_loader import load_yaml
 
-__all__ = ["DIRECTIONS", "FORMATS", "REFERENCE_MODES", "SpaceError", "parse_space", "read_space_file"]
+__all__ = ["FOLDER_FORMATS", "DIRECTIONS", "REFERENCE_MODES", "SpaceError", "parse_space", "read_space_file"]
 
-FORMATS = ("sequence", "vprbench", "utm", "places")
+# data.format (and --data-format): the folder layouts data/formats reads
+FOLDER_FORMATS = ("sequence", "vprbench", "utm", "places")
 DIRECTIONS = ("minimize", "maximize")
 
 _TOP_KEYS = ("name", "description", "objective", "data", "fixed", "reference", "params", "grid", "fidelity")
@@ -174,11 +176,9 @@ def _parse_objective(source: str, raw: Any, dim: int) -> dict:
     """The objective block, checked through the objective registry (defaults filled in).
 
     The kinds (``model``, ``function``, ...) and their names and fields are the
-    registry's (:mod:`vprsearch.objectives.registry`); a block naming none is a custom
+    registry's (:mod:`vprsearch.registry.objectives`, below the space); a block naming none is a custom
     objective for ``Study(space, objective=callable)``. The direction is checked here.
     """
-    from ..objectives.registry import ObjectiveSpecError, check_objective, objective_keys, objective_kinds
-
     if raw is None:
         examples = " or ".join(k.describe() for k in objective_kinds().values())
         raise SpaceError(source, "objective", f"missing: give {examples}")
@@ -240,9 +240,9 @@ def _parse_fidelity(source: str, raw: Any, params: list) -> Any:
 def _check_data(source: str, data: dict) -> None:
     if "path" in data:
         fmt = data.get("format")
-        if fmt not in FORMATS:
+        if fmt not in FOLDER_FORMATS:
             raise SpaceError(
-                source, "data.format", f"must be one of {list(FORMATS)} when data.path is given, got {fmt!r}"
+                source, "data.format", f"must be one of {list(FOLDER_FORMATS)} when data.path is given, got {fmt!r}"
             )
         if "dataset" in data:
             raise SpaceError(source, "data", "give either 'dataset: synthetic' or 'path' + 'format', not both")
