@@ -234,7 +234,7 @@ def test_a_study_without_device_settings_is_as_before(tmp_path) -> None:
         Space.from_dict(SPACE), "random", budget=2, objective=D.where_am_i, run_dir=tmp_path / "run", plots=False
     )
     study.run()
-    assert study.devices is None and study._task_runtime is None
+    assert study.devices is None and study.tasks.runtime is None
     assert "runtime" not in json.loads((tmp_path / "run" / "leaderboard.json").read_text())["run"]
     assert "runtime" not in Journal(tmp_path / "run" / "journal.sqlite").meta()
 
@@ -412,7 +412,7 @@ def test_a_parallel_model_run_without_device_flags_spreads_over_the_gpus(monkeyp
     if expected is None:
         assert study.devices is None
     else:
-        assert study.devices is not None and study._task_runtime is None
+        assert study.devices is not None and study.tasks.runtime is None
         assert list(study.devices.worker_gpus or ()) == expected
         assert study.devices.to_dict()["trials_per_gpu"] == -(-workers // gpus)
     assert Study(model, "random", budget=2, objective=D.where_am_i, workers=1).devices is None  # in the driver

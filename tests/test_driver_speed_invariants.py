@@ -438,25 +438,25 @@ def test_leaderboard_rewrites_stay_within_their_share_of_a_run_and_follow_a_slow
         {"name": "s", "objective": {"function": "sphere"}, "params": {"x": {"type": "float", "low": 0, "high": 1}}}
     )
     study = Study(space, optimizer="random", budget=1, objective=lambda p: p["x"], run_dir=tmp_path / "run")
-    study._board_since = clock[0]
+    study.board._since = clock[0]
     writes: list[int] = []
 
     def fake_write(finished: bool = False) -> None:
         writes.append(len(study.trials))
         clock[0] += 2e-6 * len(study.trials)
 
-    monkeypatch.setattr(study, "write_leaderboard", fake_write)
+    monkeypatch.setattr(study.board, "write", fake_write)
     spent = 0.0
     for n in range(1, 200_001):
         study.trials[n] = None  # only their number counts here
         clock[0] += 100e-6
         before = clock[0]
-        study._rewrite_leaderboard_if_due(100e-6)
+        study.board.rewrite_if_due(100e-6)
         spent += clock[0] - before
     elapsed = clock[0] - 1000.0
     assert len(writes) >= 3 and spent <= RF.BOARD_SHARE * elapsed * 1.05, (writes, spent, elapsed)
     count = len(writes)
-    study._rewrite_leaderboard_if_due(5.0)  # slower than 10x a rewrite (0.4 s): shows at once
+    study.board.rewrite_if_due(5.0)  # slower than 10x a rewrite (0.4 s): shows at once
     assert len(writes) == count + 1
     study.close()
 

@@ -80,7 +80,7 @@ def test_an_interrupted_run_whose_leaderboard_would_take_too_long_leaves_it_with
     assert f"--resume {tmp_path / 'r'}" in caplog.text
     assert "leaderboard_skipped" in events(tmp_path / "r")
     listed = json.loads((tmp_path / "r" / "leaderboard.json").read_text())["counts"]["ok"]
-    assert listed == st._board_trials < 40  # the last periodic rewrite, as the line says
+    assert listed == st.board._listed < 40  # the last periodic rewrite, as the line says
     monkeypatch.undo()
     resumed = Study(
         SPACE, "random", budget=200, seed=0, objective=square, run_dir=tmp_path / "r", resume=True, plots=False

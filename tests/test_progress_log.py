@@ -14,7 +14,7 @@ from vprsearch import Space, Study, logs
 from vprsearch.cli import main
 from vprsearch.logs import PROGRESS_LOGGER, duration, heartbeat_text
 from vprsearch.study import progress as progress_mod
-from vprsearch.study.progress import LINE_BURST, Progress
+from vprsearch.study.progress import LINE_BURST
 
 SPHERE = Path(__file__).resolve().parents[1] / "search_spaces" / "functions" / "sphere.yaml"
 TRIAL_LINE = re.compile(
@@ -109,7 +109,7 @@ def test_the_heartbeat_names_the_running_trials_and_the_longest(monkeypatch, cap
     clock = [1000.0]
     monkeypatch.setattr(progress_mod.time, "monotonic", lambda: clock[0])
     study = Study(_space(), "random", budget=10, objective=_scored, progress="lines")
-    bar = Progress.for_study(study)
+    bar = study._make_progress()
     assert bar is not None and bar.bar is None  # lines, no tqdm bar
     with caplog.at_level(logging.INFO, logger=PROGRESS_LOGGER):
         bar.refresh({3: None, 4: None})  # two trials start at t = 1000
@@ -165,7 +165,7 @@ def test_a_multi_fidelity_run_counts_its_budget_in_epochs(tmp_path, caplog):
     lines = [r.getMessage() for r in caplog.records if r.name == PROGRESS_LOGGER and r.getMessage().startswith("trial")]
     assert any(" pruned  value " in ln for ln in lines) and any(" ok  value " in ln for ln in lines)
     last = re.search(r"\| (\d+) trials, (\d+)/(\d+) epochs, ", lines[-1])
-    assert last and int(last.group(1)) == study.n_evaluations and int(last.group(3)) == study._epoch_budget
+    assert last and int(last.group(1)) == study.n_evaluations and int(last.group(3)) == study.epochs.total
 
 
 def test_the_bar_of_a_multi_fidelity_run_counts_epochs_and_no_pruned_trial_as_failed(capsys):

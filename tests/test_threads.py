@@ -46,7 +46,7 @@ def test_the_task_carries_the_threads_and_an_explicit_value_beats_the_environmen
 def test_an_existing_dask_scheduler_keeps_its_workers_threads() -> None:
     space = Space.from_dict(SPACE)
     serial = Study(space, "random", budget=1, objective=_threads_seen, threads_per_worker=2)
-    assert serial._task_threads == 2
+    assert serial.tasks.threads == 2
     remote = Study(
         space,
         "random",
@@ -56,4 +56,4 @@ def test_an_existing_dask_scheduler_keeps_its_workers_threads() -> None:
         executor="dask",
         scheduler="tcp://127.0.0.1:1",
     )
-    assert remote._task_threads is None
+    assert remote.tasks.threads is None

@@ -47,8 +47,8 @@ from .optimizers.base import (
 from .optimizers.options import Option
 from .space.core import Space
 from .space.file import SpaceError
+from .study.core import Study
 from .study.hooks import register_finish_hook
-from .study.loop import Study
 from .study.trial import StudyError, Trial
 from .vpr.registry import register_model
 

@@ -22,8 +22,8 @@ from .plan import RunPlan
 
 if TYPE_CHECKING:
     from ..space.core import Space
+    from ..study.core import Study
     from ..study.devices import DevicePlan
-    from ..study.loop import Study
     from ..study.trial import Trial
 
 _log = logging.getLogger(f"{LOGGER}.cli")
@@ -118,7 +118,7 @@ def _open_study(
 ) -> Study:
     """The :class:`Study` over the run folder (a folder made here is removed if it fails)."""
     from ..optimizers.base import OptimizerError
-    from ..study.loop import Study
+    from ..study.core import Study
     from ..study.trial import StudyError
 
     run_dir = plan.run_dir

@@ -2,7 +2,7 @@
 
 On a discrete (snapped) space many unit-cube points decode to one configuration;
 the study answers a repeat from its first trial without an evaluation and hands
-the ask back (:meth:`vprsearch.study.loop.Study._finish_repeat`). An optimizer
+the ask back (:meth:`vprsearch.study.loop.PlainLoop._finish_repeat`). An optimizer
 that keeps proposing configurations it has seen would spend asks without
 evaluations until the study's cap ends it; :class:`RepeatWatch` lets an
 optimizer notice that on its own — ``streak`` consecutive asks that were all

@@ -218,7 +218,7 @@ def _make_study(
     callbacks: list | None = None,
 ):
     """A replay Study (not run yet) and its objective."""
-    from ..study.loop import Study
+    from ..study.core import Study
 
     accepted = inspect.signature(Study.__init__).parameters
     kwargs: dict[str, Any] = {k: v for k, v in (("plots", False), ("test_best", False)) if k in accepted}

@@ -33,9 +33,14 @@ run on an executor (``serial``, ``process`` or ``dask``). The framework minimise
 
 The package's modules, one job each:
 
-* :mod:`~vprsearch.study.loop`: :class:`Study`, the loop (ask, tell, budget, failure policy);
+* :mod:`~vprsearch.study.core`: :class:`Study`, which composes the parts below and runs them;
+* :mod:`~vprsearch.study.loop`: :class:`~vprsearch.study.loop.PlainLoop`, the loop (ask,
+  de-duplicate, tell, budget, failure policy); :mod:`~vprsearch.study.fidelity_loop`:
+  :class:`~vprsearch.study.fidelity_loop.FidelityLoop`, the multi-fidelity one;
 * :mod:`~vprsearch.study.run_folder`: the run folder (lock, journal, resume checks,
-  kept models, leaderboard and plots), the other half of :class:`Study`;
+  kept models, finish hooks); :mod:`~vprsearch.study.board`: ``leaderboard.json``;
+* :mod:`~vprsearch.study.records`: what the parts share (settings, trials, clock, epochs);
+  :mod:`~vprsearch.study.tasks`: a trial's task, its seed and its score;
 * :mod:`~vprsearch.study.worker`: :func:`execute_trial`, what a worker runs;
 * :mod:`~vprsearch.study.seeds`: :func:`trial_seed` and :func:`config_key`;
 * :mod:`~vprsearch.study.trial`: :class:`Trial` and :class:`StudyError`;
@@ -49,8 +54,8 @@ A space's own objective and its end-of-run report come from its objective kind
 from __future__ import annotations
 
 from ..errors import TrialFailed
+from .core import Study
 from .hooks import FINISH_HOOKS, register_finish_hook
-from .loop import Study
 from .resume import LOCK_FILE, default_run_dir, run_space
 from .seeds import config_key, trial_seed
 from .trial import StudyError, Trial

@@ -1,6 +1,9 @@
 """A run's leaderboard while it runs: its rows from the journal, the rebuild, and when
-to rewrite it (at most :data:`BOARD_SHARE` of the run's time), for
-:class:`~vprsearch.study.run_folder.RunFolder`.
+to rewrite it (at most :data:`BOARD_SHARE` of the run's time).
+
+:class:`RunBoard` is the part of a :class:`~vprsearch.study.Study` that builds and writes
+``leaderboard.json``; the study makes it once its run folder is open and the loop asks it
+to rewrite the file after each finished trial (:meth:`RunBoard.rewrite_if_due`).
 """
 
 from __future__ import annotations
@@ -8,14 +11,15 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import logging
+import math
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..space.core import Space
-from .trial import Trial
+from .records import EpochBudget, RunClock, RunSettings, TrialBook
 
 if TYPE_CHECKING:
+    from ..fidelity.spec import FidelitySpec
     from ..journal.core import Journal
 
 _log = logging.getLogger("vprsearch.study")
@@ -61,78 +65,91 @@ _BOARD_SECONDS_PER_TRIAL = 1e-4  # a rewrite's cost per trial, measured (~80-110
 
 
 class RunBoard:
-    """The leaderboard part of the run folder (a mixin of RunFolder, so of Study)."""
+    """The leaderboard of one run: built from the journal (from ``book`` without a run
+    folder), rewritten while the run goes on at a bounded share of its time, and once
+    more at its end.
 
-    space: Space
-    optimizer_name: str
-    optimizer_options: dict[str, Any]
-    seed: int
-    budget: int
-    executor_kind: str
-    workers: int
-    score_key: str
-    wall_seconds: float
-    trials: dict[int, Trial]
-    run_dir: Path | None
-    journal: Journal | None
-    _started: float
-    _board_last: float
-    _board_cost: float
-    _board_trials: int
-    _board_spent: float
-    _board_since: float
+    ``fidelity`` and ``epochs``: a multi-fidelity run's spec and epoch count, for the
+    leaderboard's ``fidelity`` block (None: a plain run).
+    """
 
-    @property
-    def history(self) -> list[Trial]:
-        raise NotImplementedError
-
-    def _runtime_meta(self) -> dict:
-        """``{"runtime": ...}``, the run's device settings (study/devices.py), or {} when unset."""
-        devices = getattr(self, "devices", None)
-        return {} if devices is None else {"runtime": devices.to_dict()}
+    def __init__(
+        self,
+        settings: RunSettings,
+        book: TrialBook,
+        clock: RunClock,
+        *,
+        run_dir: Path | None,
+        journal: Journal | None,
+        fidelity: FidelitySpec | None = None,
+        epochs: EpochBudget | None = None,
+    ):
+        self.settings, self.book, self.clock = settings, book, clock
+        self.run_dir, self.journal = run_dir, journal
+        self.fidelity, self.epochs = fidelity, epochs
+        self._score_key = settings.space.objective.get("score", "value")
+        self._env_cache: dict | None = None
+        # the rewrites while the run goes on (rewrite_if_due)
+        self._last = -math.inf  # time.monotonic() of the last rewrite
+        self._cost = 0.0  # seconds the last rewrite took
+        self._listed = 0  # trials it listed
+        self._spent = 0.0  # seconds all rewrites took
+        self._since = time.monotonic()  # when the study began
 
     def leaderboard(self, finished: bool = False) -> dict:
         """The leaderboard dict, derived from the journal (or memory without a run dir)."""
-        from ..leaderboard.build import build_leaderboard
+        from ..leaderboard.build import add_fidelity, build_leaderboard
 
         if self.journal is not None:
             rows = self.journal.trials(candidates=False)
             meta = self.journal.meta()
             started = meta.get("started")
         else:
-            rows = [dict(t.to_dict(), retry_of=None, started=None, finished=None) for t in self.history]
-            started = _dt.datetime.fromtimestamp(self._started).astimezone().isoformat(timespec="seconds")
+            rows = [dict(t.to_dict(), retry_of=None, started=None, finished=None) for t in self.book.history]
+            started = _dt.datetime.fromtimestamp(self.clock.started).astimezone().isoformat(timespec="seconds")
         trials = [leaderboard_row(r) for r in rows]
         refs = []
         if self.run_dir is not None and (self.run_dir / "references").is_dir():
             for f in sorted((self.run_dir / "references").glob("*.json")):
                 refs.append(json.loads(f.read_text()))
-        obj = self.space.objective
+        s = self.settings
+        obj = s.space.objective
         meta_block = {
-            "name": self.run_dir.name if self.run_dir else self.space.name,
+            "name": self.run_dir.name if self.run_dir else s.space.name,
             "dir": str(self.run_dir) if self.run_dir else None,
-            "space": {"name": self.space.name, "fingerprint": self.space.fingerprint(), "file": self.space.source},
+            "space": {"name": s.space.name, "fingerprint": s.space.fingerprint(), "file": s.space.source},
             "objective": obj,
-            "score": self.score_key,
-            "direction": self.space.direction,
+            "score": self._score_key,
+            "direction": s.space.direction,
             "tiebreak": obj.get("tiebreak"),
-            "optimizer": {"name": self.optimizer_name, "options": self.optimizer_options},
-            "seed": self.seed,
-            "budget": self.budget,
-            "executor": self.executor_kind,
-            "workers": self.workers,
+            "optimizer": {"name": s.optimizer_name, "options": s.optimizer_options},
+            "seed": s.seed,
+            "budget": s.budget,
+            "executor": s.executor,
+            "workers": s.workers,
             **self._environment(),
-            **self._runtime_meta(),
+            **s.runtime_meta(),
             "started": started,
             "finished": finished,
-            "wall_seconds": self.wall_seconds,
+            "wall_seconds": self.clock.wall_seconds,
         }
         # rows read back from the journal are strict JSON already (the writer checks)
-        return build_leaderboard(meta_block, trials, refs, clean=self.journal is None)
+        lb = build_leaderboard(meta_block, trials, refs, clean=self.journal is None)
+        if self.fidelity is None or self.epochs is None:
+            return lb
+        return add_fidelity(
+            lb,
+            {
+                **self.fidelity.to_dict(),
+                "rungs": self.fidelity.rungs,
+                "epoch_budget": self.epochs.total,
+                "epochs_started": self.epochs.started,
+            },
+        )
 
     def _environment(self) -> dict:
         """Versions, git commit and machine: looked up once per study (a git call is slow)."""
-        if not hasattr(self, "_env_cache"):
+        if self._env_cache is None:
             from ..leaderboard.build import git_commit, machine_info, runtime_versions
 
             package_dir = Path(__file__).parent.parent  # vprsearch/
@@ -143,7 +160,7 @@ class RunBoard:
             }
         return self._env_cache
 
-    def _rewrite_leaderboard_if_due(self, trial_seconds: float) -> None:
+    def rewrite_if_due(self, trial_seconds: float) -> None:
         """Rewrite ``leaderboard.json`` during a run, at a bounded share of its time.
 
         A rewrite reads every trial, so its cost grows with the run. It is made right
@@ -155,57 +172,59 @@ class RunBoard:
         fast objective, since the next rewrite lists several times as many trials.
         """
         now = time.monotonic()
-        if trial_seconds < max(1.0, 10 * self._board_cost):
-            if now - self._board_last < 1.0:
+        n = len(self.book.trials)
+        if trial_seconds < max(1.0, 10 * self._cost):
+            if now - self._last < 1.0:
                 return
             # cost ~ fixed + per trial: scaled from the last one with the first
             # BOARD_FIXED_TRIALS counted as fixed cost (a 1-trial rewrite is all fixed)
-            grow = (len(self.trials) + BOARD_FIXED_TRIALS) / (self._board_trials + BOARD_FIXED_TRIALS)
-            if self._board_spent + self._board_cost * grow > BOARD_SHARE * (now - self._board_since):
+            grow = (n + BOARD_FIXED_TRIALS) / (self._listed + BOARD_FIXED_TRIALS)
+            if self._spent + self._cost * grow > BOARD_SHARE * (now - self._since):
                 return
-        self.write_leaderboard()
-        self._board_last = time.monotonic()
-        self._board_cost = self._board_last - now
-        self._board_trials = len(self.trials)
-        self._board_spent += self._board_cost
+        self.write()
+        self._last = time.monotonic()
+        self._cost = self._last - now
+        self._listed = n
+        self._spent += self._cost
 
-    def _board_resumed(self) -> None:
+    def resumed(self) -> None:
         """After a resume: the leaderboard on disk counts as the last rewrite, at the
         measured cost per trial, so a resumed large run does not begin with a rewrite of
         all its trials (30 s at 10^5) before it has run for ten times that long."""
-        self._board_last = time.monotonic()
-        self._board_trials = len(self.trials)
-        self._board_cost = _BOARD_SECONDS_PER_TRIAL * len(self.trials)
+        self._last = time.monotonic()
+        self._listed = len(self.book.trials)
+        self._cost = _BOARD_SECONDS_PER_TRIAL * len(self.book.trials)
 
-    def _board_estimate(self) -> float:
+    def _estimate(self) -> float:
         """Seconds a rewrite of the leaderboard would take now: the last one's cost scaled
-        to today's trials (as :meth:`_rewrite_leaderboard_if_due` counts it), at least
-        the measured cost per trial."""
-        n = len(self.trials)
-        scaled = self._board_cost * (n + BOARD_FIXED_TRIALS) / (self._board_trials + BOARD_FIXED_TRIALS)
+        to today's trials (as :meth:`rewrite_if_due` counts it), at least the measured
+        cost per trial."""
+        n = len(self.book.trials)
+        scaled = self._cost * (n + BOARD_FIXED_TRIALS) / (self._listed + BOARD_FIXED_TRIALS)
         return max(scaled, _BOARD_SECONDS_PER_TRIAL * n)
 
-    def write_final_leaderboard(self, finished: bool, interrupted: bool) -> bool:
+    def write_final(self, finished: bool, interrupted: bool) -> bool:
         """The run's last leaderboard; an interrupted run skips it when it would take over
         :data:`STOP_BOARD_SECONDS` (a line and a ``leaderboard_skipped`` event say so, and
         which trial the file stops at). Returns whether it was written."""
-        estimate = self._board_estimate()
+        estimate = self._estimate()
         if not interrupted or estimate <= STOP_BOARD_SECONDS or self.run_dir is None or self.journal is None:
-            self.write_leaderboard(finished=finished)
+            self.write(finished=finished)
             return True
-        self.journal.log("leaderboard_skipped", {"trials": len(self.trials), "estimate_s": round(estimate, 1)})
-        listed = f"it lists {self._board_trials} trials" if self._board_trials else "it is the one from before"
+        n = len(self.book.trials)
+        self.journal.log("leaderboard_skipped", {"trials": n, "estimate_s": round(estimate, 1)})
+        listed = f"it lists {self._listed} trials" if self._listed else "it is the one from before"
         _log.warning(
             "leaderboard.json not rewritten (the run was interrupted; rewriting %d trials takes about %.0f s): "
             "%s; resume with --resume %s to bring it up to date",
-            len(self.trials),
+            n,
             estimate,
             listed,
             self.run_dir,
         )
         return False
 
-    def write_leaderboard(self, finished: bool = False) -> Path | None:
+    def write(self, finished: bool = False) -> Path | None:
         """Rewrite ``leaderboard.json`` atomically (None without a run folder)."""
         from ..leaderboard.file import write_leaderboard
 

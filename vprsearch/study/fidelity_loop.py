@@ -1,7 +1,8 @@
-"""The multi-fidelity half of a study: a scheduler decides rungs, the optimizer configurations.
+"""The multi-fidelity loop of a study: a scheduler decides rungs, the optimizer configurations.
 
 A space with a ``fidelity:`` block (or ``vprsearch run --fidelity sha|asha|hyperband``)
-runs this loop instead of the one-job-per-trial loop of :mod:`vprsearch.study.loop`;
+runs :class:`FidelityLoop` instead of the one-job-per-trial
+:class:`~vprsearch.study.loop.PlainLoop` (the study picks it, :func:`fidelity_spec`);
 ``scheduler: none`` (or no block) is the plain loop, untouched. The schedulers, their
 promotion rules and what the optimizer is told are :mod:`vprsearch.fidelity.schedulers`'s; this
 module drives them against a real executor, exactly as
@@ -57,20 +58,25 @@ import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ..errors import VprsearchError
 from ..fidelity.asha import ASHA
-from ..fidelity.base import Decision, Job, Scheduler
+from ..fidelity.base import Decision, Job
 from ..fidelity.schedulers import make_scheduler, uses_generations
 from ..fidelity.spec import FidelitySpec, check_fidelity
-from ..optimizers.base import Candidate, Result
+from ..optimizers.base import Candidate, Optimizer, Result
+from .board import RunBoard
+from .records import EpochBudget, TrialBook
 from .run_folder import RunFolder
 from .seeds import config_key
+from .tasks import BadOutput, TrialTasks
 from .trial import Trial
 from .worker import accepts, execute_rung
 
-__all__ = ["FidelityLoop", "objective_has_epochs"]
+if TYPE_CHECKING:
+    from ..journal.core import Journal
+
+__all__ = ["FidelityLoop", "fidelity_spec", "objective_has_epochs", "optimizer_budget"]
 
 _CKPT = re.compile(r"^epoch_(\d+)\.pt$")  # objectives/vpr/trial.py's rung_checkpoint_path names
 _EVENTS = {"ok": "complete", "pruned": "prune", "failed": "failure", "timeout": "failure"}
@@ -84,45 +90,59 @@ def objective_has_epochs(space: Any, objective: Any) -> bool:
     return "model" in space.objective
 
 
-class FidelityLoop(RunFolder):
-    """The multi-fidelity loop, a half of :class:`~vprsearch.study.Study` (module doc).
+def fidelity_spec(space: Any, objective: Any) -> FidelitySpec | None:
+    """The space's fidelity when its scheduler is not ``none`` (a multi-fidelity run), else
+    None; checked first (a benchmark function has no epochs), before the optimizer is made."""
+    spec = getattr(space, "fidelity", None)
+    if spec is None or spec.scheduler == "none":
+        return None
+    check_fidelity(spec, objective_has_epochs(space, objective), source=space.source)
+    return spec
 
-    ``self.fidelity`` is the space's :class:`~vprsearch.fidelity.schedulers.FidelitySpec` when its
-    scheduler is not ``none``, else None (and nothing here runs).
+
+def optimizer_budget(budget: int, spec: FidelitySpec | None) -> int:
+    """Configurations the optimizer may propose: the run's budget without a fidelity, else
+    as many as the epoch budget (``budget x max_epochs``) pays for at the lowest rung."""
+    if spec is None:
+        return budget
+    return max(1, budget * spec.max_epochs // spec.min_epochs)
+
+
+class FidelityLoop:
+    """The multi-fidelity loop of a :class:`~vprsearch.study.Study` whose space has a
+    fidelity (module doc): ``spec`` the space's :class:`~vprsearch.fidelity.spec.FidelitySpec`,
+    ``epochs`` the run's epoch budget and count; the other parts as
+    :class:`~vprsearch.study.loop.PlainLoop` takes them, and ``keep_models`` (None: keep
+    every checkpoint) for the checkpoints.
     """
 
-    # the loop's (vprsearch.study.loop.Study), used here
-    trial_timeout: float | None
-    max_failures: int | None
-    stop_reason: str | None
-    sign: float
-    callbacks: list[Callable[[Trial], None]]
-    _seeds: dict[int, int]
-    _consecutive_failures: int
-
-    def _read(self, out: Any) -> tuple[float | None, dict]:
-        raise NotImplementedError
-
-    def _task(self, cand: Candidate) -> dict:
-        raise NotImplementedError
-
-    def _seed(self, number: int, done: bool = False) -> int:
-        raise NotImplementedError
-
-    def trial_seed(self, number: int) -> int:
-        raise NotImplementedError
-
-    # --------------------------------------------------------------- set-up
-    def _fidelity_init(self) -> None:
-        """Before the optimizer is made: the spec, its check, the epoch budget."""
-        spec = getattr(self.space, "fidelity", None)
-        self.fidelity: FidelitySpec | None = spec if spec is not None and spec.scheduler != "none" else None
-        self._sched: Scheduler | None = None
-        if spec is None or self.fidelity is None:
-            return
-        check_fidelity(spec, objective_has_epochs(self.space, self.objective), source=self.space.source)
-        self._epoch_budget = self.budget * spec.max_epochs
-        self._epochs_started = 0
+    def __init__(
+        self,
+        spec: FidelitySpec,
+        epochs: EpochBudget,
+        optimizer: Optimizer,
+        *,
+        budget: int,
+        book: TrialBook,
+        tasks: TrialTasks,
+        board: RunBoard,
+        folder: RunFolder | None,
+        journal: Journal | None,
+        callbacks: list[Callable[[Trial], None]],
+        sign: float,
+        max_failures: int | None,
+        trial_timeout: float | None,
+        keep_models: int | None,
+    ):
+        self.spec, self.epochs, self.optimizer, self.budget = spec, epochs, optimizer, budget
+        self.book, self.tasks, self.board, self.folder, self.journal = book, tasks, board, folder, journal
+        self.callbacks = callbacks  # the study's list: one appended later is called too
+        self.sign = sign
+        self.max_failures, self.trial_timeout, self.keep_models = max_failures, trial_timeout, keep_models
+        self.run_dir = None if folder is None else folder.run_dir
+        self.stop_reason: str | None = None
+        self.consecutive_failures = 0
+        self._sched = make_scheduler(spec, generation=uses_generations(optimizer))
         self._fid_reports = 0
         self._fid_told: dict[int, float] = {}  # trial number -> told loss (pruned)
         self._fid_cands: dict[int, Candidate] = {}  # scheduler id -> candidate
@@ -134,23 +154,12 @@ class FidelityLoop(RunFolder):
         self._fid_in_flight: dict[int, Job] = {}
         self._fid_failures = 0  # consecutive non-ok rungs, restored
 
-    def _optimizer_budget(self) -> int:
-        """Configurations the optimizer may propose (the run's budget without a fidelity)."""
-        if self.fidelity is None:
-            return self.budget
-        return max(1, self._epoch_budget // self.fidelity.min_epochs)
-
-    def _scheduler(self) -> Scheduler:
-        if self._sched is None:
-            self._sched = make_scheduler(self.fidelity, generation=uses_generations(self.optimizer))
-        return self._sched
-
     # ----------------------------------------------------------------- the loop
-    def _fidelity_loop(self, ex: Any, bar: Any, in_flight: dict) -> None:
+    def run(self, ex: Any, bar: Any, in_flight: dict) -> None:
         """Run jobs until the epochs are spent or no job comes; then prune what waits."""
-        sched = self._scheduler()
+        sched = self._sched
         self._fid_bar, self._fid_in_flight = bar, in_flight
-        self._consecutive_failures = self._fid_failures  # run() set it to 0
+        self.consecutive_failures = self._fid_failures  # as the run left it (a resume: restored)
         if self.journal is not None:
             self.journal.ensure_fidelity_tables()
         for job in self._fid_retry:
@@ -190,8 +199,8 @@ class FidelityLoop(RunFolder):
         self._fid_delete = []
 
     def _fid_fill(self, ex: Any, in_flight: dict) -> None:
-        sched = self._scheduler()
-        while ex.in_flight < ex.capacity and self.stop_reason is None and self._epochs_started < self._epoch_budget:
+        sched = self._sched
+        while ex.in_flight < ex.capacity and self.stop_reason is None and self.epochs.started < self.epochs.total:
             job = sched.next_job()
             if job is None:
                 break
@@ -203,11 +212,11 @@ class FidelityLoop(RunFolder):
                 c = got[0]
                 sched.attach(job.trial_id, c.to_dict())
                 self._fid_cands[job.trial_id] = c
-                seed = self._seeds[c.id] = self.trial_seed(c.id)
+                seed = self.tasks.assign_seed(c.id)
                 if self.journal is not None:
                     self.journal.record_ask(c.id, c.to_dict(), config_key(c.params), seed)
                 job = dataclasses.replace(job, config=c.to_dict())
-            self._epochs_started += job.epochs_to - job.epochs_from
+            self.epochs.started += job.epochs_to - job.epochs_from
             self._fid_submit(ex, job, in_flight)
 
     def _checkpoint_dir(self, number: int) -> Path:
@@ -233,12 +242,11 @@ class FidelityLoop(RunFolder):
             j.record_trial_state(
                 self._fid_row(n, "running"), "promote", {"rung": job.rung, "from": job.epochs_from, "to": job.epochs_to}
             )
-        task = self._task(c)
-        assert self.fidelity is not None
+        task = self.tasks.task(c)
         task["rung"] = {
             "from_epoch": job.epochs_from,
             "to_epoch": job.epochs_to,
-            "max_epochs": self.fidelity.max_epochs,
+            "max_epochs": self.spec.max_epochs,
             "checkpoint_dir": str(self._checkpoint_dir(n)),
         }
         ex.submit(n, execute_rung, task, timeout=self.trial_timeout)
@@ -263,7 +271,7 @@ class FidelityLoop(RunFolder):
         info = self._fid_info[n]
         curve = info["curve"]
         fid = {
-            "scheduler": self._scheduler().name,
+            "scheduler": self._sched.name,
             "curve": [list(p) for p in curve],
             "rung": rung,
             "epochs": epochs if epochs is not None else (curve[-1][0] if curve else None),
@@ -285,13 +293,13 @@ class FidelityLoop(RunFolder):
             status, reason = out.status, out.reason
         else:
             try:
-                value, metrics = self._read(out.value)
+                value, metrics = self.tasks.read(out.value)
                 reported = metrics.get("seconds")
                 if isinstance(reported, (int, float)) and math.isfinite(reported):
                     seconds = float(reported)
                 if value is None or not math.isfinite(value):
-                    status, reason = "failed", f"score {self.score_key} is {value!r}"
-            except VprsearchError as e:  # the study's _Failed: no score in what came back
+                    status, reason = "failed", f"score {self.tasks.score_key} is {value!r}"
+            except BadOutput as e:  # no score in what came back
                 status, reason = "failed", str(e)
         loss = self.sign * value if status == "ok" and value is not None else None
         info["seconds"] += seconds
@@ -300,7 +308,7 @@ class FidelityLoop(RunFolder):
         if status == "ok":
             info["curve"].append([job.epochs_to, value])
             info["metrics"] = metrics
-        sched = self._scheduler()
+        sched = self._sched
         sched.report(job.trial_id, job.rung, loss)
         self._fid_reports += 1
         if self.journal is not None:
@@ -317,7 +325,7 @@ class FidelityLoop(RunFolder):
                 reason,
                 out.worker,
             )
-        self._consecutive_failures = 0 if status == "ok" else self._consecutive_failures + 1
+        self.consecutive_failures = 0 if status == "ok" else self.consecutive_failures + 1
         decisions = sched.pop_decisions()
         if status == "ok":
             # once this rung is committed, the checkpoints before it are of no use
@@ -328,7 +336,7 @@ class FidelityLoop(RunFolder):
         for d in decisions:
             self._fid_decide(d)
         self._fid_snapshot()
-        k = self._consecutive_failures
+        k = self.consecutive_failures
         if self.max_failures and k >= self.max_failures and self.stop_reason is None:
             self.stop_reason = (
                 f"{k} rungs in a row did not finish ok (last: {status}: "
@@ -343,7 +351,7 @@ class FidelityLoop(RunFolder):
             n,
             {"curve": [], "seconds": 0.0, "metrics": {}, "worker": None, "attempts": 1, "status": None, "reason": None},
         )
-        epochs = None if rung is None else self._scheduler().rungs[rung]
+        epochs = None if rung is None else self._sched.rungs[rung]
         value = None if loss is None else self.sign * loss
         tl: float | None
         if status == "complete":
@@ -358,7 +366,7 @@ class FidelityLoop(RunFolder):
             number=n,
             params=c.params,
             x=[float(v) for v in c.x],
-            seed=self._seed(n),
+            seed=self.tasks.seed(n),
             status=st,
             value=value,
             loss=tl,
@@ -375,7 +383,7 @@ class FidelityLoop(RunFolder):
         if d.status == "pruned" and d.told_loss is not None:
             self._fid_told[c.id] = d.told_loss
         trial = self._fid_trial(d.trial_id, d.status, d.rung, d.loss, d.told_loss)
-        self._add_trial(trial)
+        self.book.add(trial)
         if d.tell:
             if d.status == "failed":
                 self.optimizer.tell([Result(c, trial.status)])
@@ -390,10 +398,11 @@ class FidelityLoop(RunFolder):
                 _EVENTS[trial.status],
                 {"rung": d.rung, "epochs": d.epochs, "value": trial.value, "told_loss": d.told_loss, "tell": d.tell},
             )
-        paused = d.status == "pruned" and isinstance(self._scheduler(), ASHA) and not final
+        paused = d.status == "pruned" and isinstance(self._sched, ASHA) and not final
         if not paused and self.keep_models is not None:
             self._fid_delete.append((self._checkpoint_dir(c.id), None))
-        self._prune_models(trial)
+        if self.folder is not None:
+            self.folder.prune_models(trial)
         if self._fid_bar:
             self._fid_bar.update(trial, self._fid_in_flight)
         for cb in self.callbacks:
@@ -404,7 +413,7 @@ class FidelityLoop(RunFolder):
         """Rewrite the leaderboard as the plain loop does: rarely enough to cost little."""
         if self.journal is None:
             return
-        self._rewrite_leaderboard_if_due(trial.seconds)
+        self.board.rewrite_if_due(trial.seconds)
 
     def _fid_snapshot(self) -> None:
         if self.journal is None:
@@ -413,25 +422,24 @@ class FidelityLoop(RunFolder):
             self._fid_reports,
             {
                 "version": 1,
-                "scheduler": self._scheduler().state_dict(),
+                "scheduler": self._sched.state_dict(),
                 "optimizer": self.optimizer.state_dict(),
-                "epochs_started": self._epochs_started,
+                "epochs_started": self.epochs.started,
                 "reports": self._fid_reports,
                 "told": {str(k): v for k, v in self._fid_told.items()},
-                "consecutive_failures": getattr(self, "_consecutive_failures", 0),
+                "consecutive_failures": self.consecutive_failures,
             },
         )
 
     # --------------------------------------------------------------- resume
-    def _restore(self) -> None:
-        """A multi-fidelity resume (module doc); the plain one without a fidelity."""
-        if self.fidelity is None:
-            return super()._restore()
+    def restore(self, budget_from: int | None) -> None:
+        """A multi-fidelity resume (module doc); ``budget_from``: the run's old budget when
+        the resume raises it (the optimizer's rises by the rise in configurations)."""
         j = self.journal
-        assert j is not None and self.run_dir is not None  # a resume has both
+        assert j is not None and self.folder is not None  # a resume has a run folder
         j.ensure_fidelity_tables()
-        sched = self._scheduler()
-        next_id = self._load_fidelity_state(sched)
+        sched = self._sched
+        next_id = self._load_fidelity_state(sched, budget_from)
         j.forget_unfinished_after(next_id)
         dropped = j.drop_rungs_after(self._fid_reports)
         for tid, t in sched.trials.items():
@@ -454,12 +462,11 @@ class FidelityLoop(RunFolder):
                 "dropped_rungs": dropped,
             },
         )
-        return None
 
-    def _load_fidelity_state(self, sched: Any) -> int:
+    def _load_fidelity_state(self, sched: Any, budget_from: int | None) -> int:
         """The newest saved loop state into the optimizer, the scheduler and the counters;
         the optimizer's next trial number (0 without a state)."""
-        assert self.journal is not None and self.fidelity is not None
+        assert self.journal is not None
         snap = self.journal.latest_fidelity_state()
         next_id = 0
         if snap is not None:
@@ -467,16 +474,15 @@ class FidelityLoop(RunFolder):
             self.optimizer.load_state_dict(st["optimizer"])
             next_id = st["optimizer"]["next_id"]
             sched.load_state_dict(st["scheduler"])
-            self._epochs_started = st["epochs_started"]
+            self.epochs.started = st["epochs_started"]
             self._fid_reports = st["reports"]
             self._fid_told = {int(k): v for k, v in st["told"].items()}
             self._fid_failures = st.get("consecutive_failures", 0)
-        meta_budget = self.journal.meta().get("budget", self.budget)
-        if self.budget > meta_budget and self.optimizer.budget is not None:
-            # the study raises the optimizer's budget by the budget's rise after this;
-            # here the rest of it, so that it rises by the rise in configurations
-            rise = self.budget - meta_budget
-            self.optimizer.budget += rise * self.fidelity.max_epochs // self.fidelity.min_epochs - rise
+        if budget_from is not None and self.optimizer.budget is not None:
+            # the restored optimizer carries the old budget (plus asks given back): it
+            # rises by the rise in configurations, budget x max_epochs // min_epochs
+            rise = self.budget - budget_from
+            self.optimizer.budget += rise * self.spec.max_epochs // self.spec.min_epochs
         return next_id
 
     def _restore_rung_info(self, rows: dict[int, dict]) -> None:
@@ -503,8 +509,8 @@ class FidelityLoop(RunFolder):
 
     def _restore_trials(self, sched: Any, rows: dict[int, dict]) -> None:
         """The scheduler's ended trials into the study; journal rows set to what it says."""
-        j = self.journal
-        assert j is not None and self.run_dir is not None
+        j, folder = self.journal, self.folder
+        assert j is not None and folder is not None
         for tid, t in sorted(sched.trials.items()):
             c = self._fid_cands.get(tid)
             if c is None:
@@ -515,7 +521,7 @@ class FidelityLoop(RunFolder):
                 r = t["rung"]
                 loss = t["losses"].get(str(r)) if r >= 0 else None
                 trial = self._fid_trial(tid, t["status"], r if r >= 0 else None, loss, self._fid_told.get(n))
-                self._add_trial(trial)
+                self.book.add(trial)
                 if row is not None and row["status"] != trial.status:
                     j.record_trial_state(
                         {
@@ -525,25 +531,12 @@ class FidelityLoop(RunFolder):
                         "restore",
                         {"status": trial.status},
                     )
-                if (self.run_dir / "trials" / str(n) / "model.vprs").exists():
-                    self._with_model.add(n)
+                folder.note_model(n)
             elif row is not None and row["status"] not in ("asked", "running"):
                 j.record_trial_state(self._fid_row(n, "running"), "restore", {"status": "running"})
 
-    # ----------------------------------------------------------- leaderboard
-    def leaderboard(self, finished: bool = False) -> dict:
-        """The plain leaderboard, with the ``fidelity`` block of a multi-fidelity run."""
-        lb = super().leaderboard(finished=finished)
-        if self.fidelity is None:
-            return lb
-        from ..leaderboard.build import add_fidelity
-
-        return add_fidelity(
-            lb,
-            {
-                **self.fidelity.to_dict(),
-                "rungs": self.fidelity.rungs,
-                "epoch_budget": self._epoch_budget,
-                "epochs_started": self._epochs_started,
-            },
-        )
+    def finish_journal(self) -> None:
+        """The run's last commit (batch mode off): every rung's snapshot went into the
+        batch with its rung, so there is nothing to add before it."""
+        if self.journal is not None:
+            self.journal.batch(False)

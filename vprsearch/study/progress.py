@@ -1,7 +1,8 @@
 """What a study tells while it runs: a tqdm bar on a terminal, a line per finished trial in a log.
 
 :class:`Progress` is made by the loop when there is something to tell
-(:meth:`Progress.for_study`), fed every finished trial (:meth:`Progress.update`) and,
+(:meth:`Progress.for_run`, from the run's :class:`ProgressLabel`, its trial book and a
+multi-fidelity run's epochs), fed every finished trial (:meth:`Progress.update`) and,
 between waits, the trials in flight (:meth:`Progress.refresh`). What it shows:
 
 - ``Study(progress=True)`` or ``"bar"``: the tqdm bar on stderr (done/budget, running,
@@ -31,42 +32,16 @@ import math
 import sys
 import time
 from collections.abc import Collection
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 from ..logs import PROGRESS_LOGGER, duration, heartbeat_text, run_log, run_log_key, set_bar_active
 from ..space.core import Space
-from .trial import Trial, trial_rank_key
+from .records import EpochBudget, TrialBook
+from .trial import Trial
 
-
-class StudyState(Protocol):
-    """What the progress reads of a running study (:class:`vprsearch.study.Study` is one);
-    a protocol, so that this module sits below the loop that drives it."""
-
-    run_dir: Path | None
-    space: Space
-    budget: int
-    seed: int
-    progress: bool | str
-    fidelity: Any
-    optimizer_name: str
-    score_key: str
-    stop_reason: str | None
-    trials: dict[int, Trial]
-    _epochs_started: int
-    _epoch_budget: int
-
-    @property
-    def best(self) -> Trial | None: ...
-
-    @property
-    def n_evaluations(self) -> int: ...
-
-    @property
-    def n_repeats(self) -> int: ...
-
-
-__all__ = ["HEARTBEAT_SECONDS", "LINES_PER_SECOND", "LINE_BURST", "Progress"]
+__all__ = ["HEARTBEAT_SECONDS", "LINES_PER_SECOND", "LINE_BURST", "Progress", "ProgressLabel"]
 
 HEARTBEAT_SECONDS = 60.0  # nothing finished for this long while trials run: a heartbeat line
 LINES_PER_SECOND = 5.0  # the token bucket's rate ...
@@ -75,25 +50,41 @@ LINE_BURST = 30  # ... and its size: the first 30 trials always get a line each
 _log = logging.getLogger(PROGRESS_LOGGER)
 
 
+@dataclass(frozen=True)
+class ProgressLabel:
+    """What the lines name and count against: the run's space, optimizer, seed and budget,
+    its score, its folder (``run.log``) and the display asked for (``Study(progress=)``)."""
+
+    space: Space
+    optimizer_name: str
+    seed: int
+    budget: int
+    score_key: str
+    run_dir: Path | None
+    mode: bool | str
+
+
 class Progress:
     """The bar and the lines of one :meth:`Study.run` (module doc); ``close`` ends the
     bar, ``finish`` writes the study's last line and closes ``run.log``."""
 
-    def __init__(self, study: StudyState, bar: bool, lines: bool, console: bool):
-        self.study = study
+    def __init__(
+        self, label: ProgressLabel, book: TrialBook, epochs: EpochBudget | None, bar: bool, lines: bool, console: bool
+    ):
+        self.label, self.book, self.epochs = label, book, epochs
         self.lines = lines
         # what each line carries: shown on the console or not; the run.log it belongs to
         self._console: dict[str, Any] = {"console": console}
-        if study.run_dir is not None:
-            self._console["run_log"] = run_log_key(study.run_dir)
-        self._run_log = run_log(study.run_dir)
+        if label.run_dir is not None:
+            self._console["run_log"] = run_log_key(label.run_dir)
+        self._run_log = run_log(label.run_dir)
         self._run_log.__enter__()
         # best and failed count kept up to date trial by trial (a recount per trial
         # made the line O(trials) per trial); the trials of a resume are counted once
-        self.best = study.best
+        self.best = book.best
         self._best_key: tuple | None = None
-        self._plain = not (study.score_key == "bcr" and study.space.direction == "maximize")
-        self.failed = sum(_failed(t) for t in study.trials.values())
+        self._plain = not (label.score_key == "bcr" and label.space.direction == "maximize")
+        self.failed = sum(_failed(t) for t in book.trials.values())
         self._t0 = self._last_line = self._drawn = time.monotonic()
         self._p0 = self._fraction()
         self._tokens = float(LINE_BURST)
@@ -103,26 +94,26 @@ class Progress:
         self.bar = self._make_bar() if bar else None
 
     @classmethod
-    def for_study(cls, study: StudyState) -> Progress | None:
-        """The study's progress, or None when nothing would see it (no display, no run
-        folder, and a logger that drops INFO), so a replay's many studies pay nothing."""
-        mode = study.progress
+    def for_run(cls, label: ProgressLabel, book: TrialBook, epochs: EpochBudget | None = None) -> Progress | None:
+        """The run's progress, or None when nothing would see it (no display, no run
+        folder, and a logger that drops INFO), so a replay's many studies pay nothing.
+        ``epochs``: a multi-fidelity run's, whose budget is counted in epochs."""
+        mode = label.mode
         bar = mode is True or mode == "bar"
-        lines = study.run_dir is not None or mode == "lines"
+        lines = label.run_dir is not None or mode == "lines"
         if not (bar or lines or _log.isEnabledFor(logging.INFO)):  # INFO: the study's last line
             return None
-        return cls(study, bar=bar, lines=lines, console=mode == "lines")
+        return cls(label, book, epochs, bar=bar, lines=lines, console=mode == "lines")
 
     def _make_bar(self) -> Any:
         from tqdm import tqdm
 
-        s: Any = self.study
         set_bar_active(True)
-        fidelity = s.fidelity is not None  # a multi-fidelity budget is in epochs
+        e = self.epochs  # a multi-fidelity budget is in epochs
         return tqdm(
-            total=s._epoch_budget if fidelity else s.budget,
-            initial=min(s._epochs_started, s._epoch_budget) if fidelity else s.n_evaluations,
-            unit="epoch" if fidelity else "trial",
+            total=e.total if e is not None else self.label.budget,
+            initial=min(e.started, e.total) if e is not None else self.book.n_evaluations,
+            unit="epoch" if e is not None else "trial",
             dynamic_ncols=True,
             file=sys.stderr,
             leave=True,
@@ -137,8 +128,8 @@ class Progress:
         if not isinstance(running, int):
             self._since.pop(trial.number, None)
         if self.bar is not None:
-            if self.study.fidelity is not None:  # epochs started so far, as the lines count them
-                self.bar.update(max(0, min(self.study._epochs_started, self.bar.total) - self.bar.n))
+            if self.epochs is not None:  # epochs started so far, as the lines count them
+                self.bar.update(max(0, min(self.epochs.started, self.bar.total) - self.bar.n))
             else:
                 self.bar.update(1 if trial.repeat_of is None else 0)
             self.refresh(running)
@@ -154,10 +145,6 @@ class Progress:
                     extra=self._console,
                 )
 
-    def _rank(self, t: Trial) -> tuple:
-        s = self.study
-        return trial_rank_key(t, s.space.objective, s.space.direction, s.score_key)
-
     def _new_best(self, t: Trial) -> None:
         """``t`` as the best if it ranks first: the same key as Study.best, a running min.
 
@@ -171,8 +158,8 @@ class Progress:
         if self._plain and t.loss is not None and best.loss is not None and t.loss > best.loss:
             return
         if self._best_key is None:
-            self._best_key = self._rank(best)
-        key = self._rank(t)
+            self._best_key = self.book.rank_key(best)
+        key = self.book.rank_key(t)
         if key < self._best_key:
             self.best, self._best_key = t, key
 
@@ -208,7 +195,7 @@ class Progress:
     def _score_text(self, t: Trial) -> str:
         from ..leaderboard.table import format_interval
 
-        key = self.study.score_key
+        key = self.label.score_key
         return f"{key} {format_interval(t.value, t.metrics.get(f'{key}_ci'))}"
 
     def _fold_text(self) -> str:
@@ -224,7 +211,6 @@ class Progress:
 
     def _status_text(self, n_running: int) -> str:
         """``12/40 done, 2 running, 6 min 10 s, ETA 14 min 20 s | best 0.371 (#7)``."""
-        s: Any = self.study
         elapsed = time.monotonic() - self._t0
         p = self._fraction()
         eta = "ETA -"
@@ -232,10 +218,11 @@ class Progress:
             eta = f"ETA {duration(elapsed * (1.0 - p) / (p - self._p0))}"
         elif p >= 1.0:
             eta = "ETA 0 s"
-        if s.fidelity is not None:  # the budget is in epochs: max-fidelity trials' worth
-            done = f"{s.n_evaluations} trials, {s._epochs_started}/{s._epoch_budget} epochs"
+        n, e = self.book.n_evaluations, self.epochs
+        if e is not None:  # the budget is in epochs: max-fidelity trials' worth
+            done = f"{n} trials, {e.started}/{e.total} epochs"
         else:
-            done = f"{s.n_evaluations}/{s.budget} done"
+            done = f"{n}/{self.label.budget} done"
         text = f"{done}, {n_running} running, {duration(elapsed)}, {eta}"
         if self.best is not None and self.best.value is not None:
             text += f" | best {self.best.value:.4g} (#{self.best.number})"
@@ -243,10 +230,10 @@ class Progress:
 
     def _fraction(self) -> float:
         """How much of the budget is spent: evaluations, or epochs started on a multi-fidelity run."""
-        s: Any = self.study
-        if s.fidelity is not None and s._epoch_budget:
-            return min(1.0, s._epochs_started / s._epoch_budget)
-        return min(1.0, s.n_evaluations / s.budget) if s.budget else 1.0
+        e, budget = self.epochs, self.label.budget
+        if e is not None and e.total:
+            return min(1.0, e.started / e.total)
+        return min(1.0, self.book.n_evaluations / budget) if budget else 1.0
 
     # ------------------------------------------------------------ between waits
     def refresh(self, running: int | Collection[Any]) -> None:
@@ -297,25 +284,26 @@ class Progress:
         if self.lines and self._folded:
             _log.info("%s | %s", self._fold_text(), self._status_text(self._running), extra=self._console)
 
-    def finish(self) -> None:
-        """The study's last line (evaluations, best, time), then ``run.log`` closed."""
+    def finish(self, stop_reason: str | None = None) -> None:
+        """The study's last line (evaluations, best, time, why it stopped early), then
+        ``run.log`` closed."""
         try:
-            s = self.study
+            s = self.label
             best = "no trial ok"
             if self.best is not None and self.best.value is not None:
                 best = f"best {s.score_key} {self.best.value:.6g} (trial {self.best.number})"
-            stop = f"; stopped: {s.stop_reason}" if s.stop_reason else ""
+            stop = f"; stopped: {stop_reason}" if stop_reason else ""
             _log.info(
                 "study %s with %s, seed %s: %d evaluations, %d repeats, %s, %s%s",
                 s.space.name,
                 s.optimizer_name,
                 s.seed,
-                s.n_evaluations,
-                s.n_repeats,
+                self.book.n_evaluations,
+                self.book.n_repeats,
                 best,
                 duration(time.monotonic() - self._t0),
                 stop,
-                extra={**self._console, "console": s.progress is False},  # a replay's line; a run prints its summary
+                extra={**self._console, "console": s.mode is False},  # a replay's line; a run prints its summary
             )
         finally:
             self._run_log.__exit__(None, None, None)

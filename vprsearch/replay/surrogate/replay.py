@@ -78,7 +78,7 @@ def surrogate_objective(sur: Surrogate):
 
 
 def _study(sur: Surrogate, space: Space, spec: OptimizerSpec, seed: int, budget: int, callbacks: list):
-    from ...study.loop import Study
+    from ...study.core import Study
 
     return Study(
         space,
