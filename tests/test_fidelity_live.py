@@ -109,7 +109,7 @@ def test_serial_run_ends_pruned_and_complete_and_matches_its_replay(tmp_path, sc
         assert t["loss"] > -best.value  # told worse than every complete trial
     # the journal's rung rows are each trial's intermediate values, in order
     with Journal(run / "journal.sqlite") as j:
-        rungs = j.rungs()
+        rungs = j.fidelity.rungs()
         params = {r["number"]: r["params"] for r in j.trials()}
     assert len(rungs) >= c["trials"]
     for r in rungs:
@@ -166,7 +166,7 @@ def test_two_workers_process_and_dask(tmp_path, executor):
     assert all(w and "serial" not in w for w in workers)
     with Journal(run / "journal.sqlite") as j:
         params = {r["number"]: r["params"] for r in j.trials()}
-        assert all(r["value"] == curve_value(params[r["number"]], r["epochs"]) for r in j.rungs())
+        assert all(r["value"] == curve_value(params[r["number"]], r["epochs"]) for r in j.fidelity.rungs())
 
 
 SCRIPT = textwrap.dedent("""
@@ -216,8 +216,8 @@ def test_sigkill_between_rungs_then_resume_equals_uninterrupted(tmp_path, sched)
     assert rows(run) == rows(ref)
     assert board(run)["fidelity"]["pruned"] == board(ref)["fidelity"]["pruned"]
     with Journal(run / "journal.sqlite") as a, Journal(ref / "journal.sqlite") as b:
-        key = [(r["number"], r["rung"], r["epochs"], r["value"]) for r in a.rungs()]
-        assert key == [(r["number"], r["rung"], r["epochs"], r["value"]) for r in b.rungs()]
+        key = [(r["number"], r["rung"], r["epochs"], r["value"]) for r in a.fidelity.rungs()]
+        assert key == [(r["number"], r["rung"], r["epochs"], r["value"]) for r in b.fidelity.rungs()]
 
 
 # ------------------------------------------------------------------ bad input
@@ -298,7 +298,7 @@ def test_fidelity_none_is_the_plain_loop(tmp_path):
     assert rows(a) == rows(b) and "fidelity" not in board(a)
     assert Space.from_yaml(a / "space.yaml").fidelity is None
     with Journal(a / "journal.sqlite") as j:
-        assert j.rungs() == [] and j.latest_fidelity_state() is None
+        assert j.fidelity.rungs() == [] and j.fidelity.latest_state() is None
 
 
 TINY_MODEL = """\

@@ -1,4 +1,5 @@
-"""The :class:`Journal`: one open journal file, its batch, and the trial records."""
+"""The :class:`Journal`: one open journal file, its batch, and the trial records (a
+multi-fidelity run's rungs are its :class:`~.fidelity.FidelityRecords`, ``journal.fidelity``)."""
 
 from __future__ import annotations
 
@@ -27,8 +28,12 @@ from .transactions import BatchTx, Tx
 __all__ = ["Journal"]
 
 
-class Journal(FidelityRecords):
-    """An open journal. ``create=True`` makes a new file; else it must exist."""
+class Journal:
+    """An open journal. ``create=True`` makes a new file; else it must exist.
+
+    :attr:`fidelity`: its multi-fidelity records (rungs and the loop's states,
+    :class:`~.fidelity.FidelityRecords`), written through this journal's transactions.
+    """
 
     def __init__(self, path: str | Path, *, create: bool = False):
         self.path = Path(path)
@@ -46,6 +51,14 @@ class Journal(FidelityRecords):
         self._batching = False
         self._lease: Lease | None = None  # set by claim(): every commit checks it
         self._pending = PendingTrials()  # batch mode's trial records, written at the commit
+
+    @property
+    def fidelity(self) -> FidelityRecords:
+        """The multi-fidelity records (rungs, the loop's states) over this journal's
+        connection and transactions. Made on each use rather than kept: a kept one would
+        hold the journal's bound methods, a reference cycle that leaves the connection
+        open until the garbage collector runs instead of when the journal is dropped."""
+        return FidelityRecords(self.db, self.path, tx=self._tx, read=self._read, event=self._event, flush=self.flush)
 
     # ----------------------------------------------------------- plumbing
     def _tx(self) -> Tx | BatchTx:

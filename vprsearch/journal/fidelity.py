@@ -1,8 +1,10 @@
 """The multi-fidelity records of a journal: rungs and the loop's states.
 
 A multi-fidelity run (:mod:`vprsearch.study.fidelity_loop`) adds the ``rungs`` and
-``fidelity_states`` tables on first use; :class:`FidelityRecords` is the part of
-:class:`~vprsearch.journal.Journal` that writes and reads them.
+``fidelity_states`` tables on first use; :class:`FidelityRecords` writes and reads them.
+Every :class:`~vprsearch.journal.Journal` holds one, ``journal.fidelity``, made with the
+journal's connection and the journal's own transaction, read and event functions, so a
+rung joins the journal's open batch like any other record.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import json
 import sqlite3
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -21,23 +24,26 @@ __all__ = ["FidelityRecords"]
 
 
 class FidelityRecords:
-    """Rungs, the loop's states, and a trial's outcome without a tell (a mixin of Journal)."""
+    """Rungs, the loop's states, and a trial's outcome without a tell, in one open journal.
 
-    # the journal's, used here
-    db: sqlite3.Connection
-    path: Path
+    ``db`` and ``path``: the journal's connection and file; ``tx``: a transaction for one
+    record (in batch mode the journal's open batch); ``read``: a query that sees the
+    batch's pending records; ``event``: an event row written inside a transaction;
+    ``flush``: commit the open batch (before a schema change).
+    """
 
-    def _tx(self) -> Tx | BatchTx:
-        raise NotImplementedError
-
-    def _read(self, sql: str, args: tuple = ()) -> sqlite3.Cursor:
-        raise NotImplementedError
-
-    def _event(self, kind: str, trial: int | None, payload: Any = None) -> None:
-        raise NotImplementedError
-
-    def flush(self) -> None:
-        raise NotImplementedError
+    def __init__(
+        self,
+        db: sqlite3.Connection,
+        path: Path,
+        *,
+        tx: Callable[[], Tx | BatchTx],
+        read: Callable[[str, tuple], sqlite3.Cursor],
+        event: Callable[[str, int | None, Any], None],
+        flush: Callable[[], None],
+    ):
+        self.db, self.path = db, path
+        self._tx, self._read, self._event, self._flush = tx, read, event, flush
 
     def _has_fidelity_tables(self) -> bool:
         return (
@@ -45,10 +51,10 @@ class FidelityRecords:
             is not None
         )
 
-    def ensure_fidelity_tables(self) -> None:
+    def ensure_tables(self) -> None:
         """Make the ``rungs`` and ``fidelity_states`` tables if the journal has none."""
         if not self._has_fidelity_tables():
-            self.flush()
+            self._flush()
             self.db.executescript(FIDELITY_SCHEMA)
 
     def record_rung(
@@ -109,13 +115,13 @@ class FidelityRecords:
             "time",
         )
         out = []
-        for row in self._read(f"SELECT {', '.join(cols)} FROM rungs ORDER BY id"):
+        for row in self._read(f"SELECT {', '.join(cols)} FROM rungs ORDER BY id", ()):
             d = dict(zip(cols, row))
             d["metrics"] = json.loads(d["metrics"]) if d["metrics"] else {}
             out.append(d)
         return out
 
-    def record_fidelity_state(self, n: int, state: dict) -> None:
+    def record_state(self, n: int, state: dict) -> None:
         """The loop's state after its ``n``-th rung result (the newest two are kept)."""
         blob = dumps(state)
         with self._tx():
@@ -127,10 +133,10 @@ class FidelityRecords:
                 (KEEP_STATES,),
             )
 
-    def latest_fidelity_state(self) -> tuple[int, dict] | None:
+    def latest_state(self) -> tuple[int, dict] | None:
         if not self._has_fidelity_tables():
             return None
-        row = self._read("SELECT n, state FROM fidelity_states ORDER BY n DESC LIMIT 1").fetchone()
+        row = self._read("SELECT n, state FROM fidelity_states ORDER BY n DESC LIMIT 1", ()).fetchone()
         return None if row is None else (row[0], json.loads(row[1]))
 
     def drop_rungs_after(self, n: int) -> int:

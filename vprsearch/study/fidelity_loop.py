@@ -161,7 +161,7 @@ class FidelityLoop:
         self._fid_bar, self._fid_in_flight = bar, in_flight
         self.consecutive_failures = self._fid_failures  # as the run left it (a resume: restored)
         if self.journal is not None:
-            self.journal.ensure_fidelity_tables()
+            self.journal.fidelity.ensure_tables()
         for job in self._fid_retry:
             self._fid_submit(ex, job, in_flight, retry=True)
         self._fid_retry = []
@@ -239,7 +239,7 @@ class FidelityLoop:
             if j is not None:
                 j.record_start(n, retry=retry)
         elif j is not None:  # a promotion: the row is running again (ASHA: from pruned)
-            j.record_trial_state(
+            j.fidelity.record_trial_state(
                 self._fid_row(n, "running"), "promote", {"rung": job.rung, "from": job.epochs_from, "to": job.epochs_to}
             )
         task = self.tasks.task(c)
@@ -312,7 +312,7 @@ class FidelityLoop:
         sched.report(job.trial_id, job.rung, loss)
         self._fid_reports += 1
         if self.journal is not None:
-            self.journal.record_rung(
+            self.journal.fidelity.record_rung(
                 n,
                 job.rung,
                 job.epochs_to,
@@ -332,7 +332,7 @@ class FidelityLoop:
             self._fid_delete.append((self._checkpoint_dir(n), job.epochs_to))
             if self.journal is not None and job.trial_id not in {d.trial_id for d in decisions}:
                 # it goes on: the row shows the curve so far
-                self.journal.record_trial_state(self._fid_row(n, "running"), None)
+                self.journal.fidelity.record_trial_state(self._fid_row(n, "running"), None)
         for d in decisions:
             self._fid_decide(d)
         self._fid_snapshot()
@@ -390,7 +390,7 @@ class FidelityLoop:
             else:
                 self.optimizer.tell([Result(c, "ok", d.told_loss)])
         if self.journal is not None:
-            self.journal.record_trial_state(
+            self.journal.fidelity.record_trial_state(
                 {
                     k: getattr(trial, k)
                     for k in ("number", "status", "value", "loss", "metrics", "seconds", "reason", "worker")
@@ -418,7 +418,7 @@ class FidelityLoop:
     def _fid_snapshot(self) -> None:
         if self.journal is None:
             return
-        self.journal.record_fidelity_state(
+        self.journal.fidelity.record_state(
             self._fid_reports,
             {
                 "version": 1,
@@ -437,11 +437,11 @@ class FidelityLoop:
         the resume raises it (the optimizer's rises by the rise in configurations)."""
         j = self.journal
         assert j is not None and self.folder is not None  # a resume has a run folder
-        j.ensure_fidelity_tables()
+        j.fidelity.ensure_tables()
         sched = self._sched
         next_id = self._load_fidelity_state(sched, budget_from)
         j.forget_unfinished_after(next_id)
-        dropped = j.drop_rungs_after(self._fid_reports)
+        dropped = j.fidelity.drop_rungs_after(self._fid_reports)
         for tid, t in sched.trials.items():
             if t["config"] is not None:
                 self._fid_cands[tid] = Candidate.from_dict(t["config"])
@@ -467,7 +467,7 @@ class FidelityLoop:
         """The newest saved loop state into the optimizer, the scheduler and the counters;
         the optimizer's next trial number (0 without a state)."""
         assert self.journal is not None
-        snap = self.journal.latest_fidelity_state()
+        snap = self.journal.fidelity.latest_state()
         next_id = 0
         if snap is not None:
             st = snap[1]
@@ -488,7 +488,7 @@ class FidelityLoop:
     def _restore_rung_info(self, rows: dict[int, dict]) -> None:
         """Each trial's curve, seconds and last rung outcome, from the journal's rungs."""
         assert self.journal is not None
-        for r in self.journal.rungs():
+        for r in self.journal.fidelity.rungs():
             info = self._fid_info.setdefault(
                 r["number"],
                 {
@@ -523,7 +523,7 @@ class FidelityLoop:
                 trial = self._fid_trial(tid, t["status"], r if r >= 0 else None, loss, self._fid_told.get(n))
                 self.book.add(trial)
                 if row is not None and row["status"] != trial.status:
-                    j.record_trial_state(
+                    j.fidelity.record_trial_state(
                         {
                             k: getattr(trial, k)
                             for k in ("number", "status", "value", "loss", "metrics", "seconds", "reason", "worker")
@@ -533,7 +533,7 @@ class FidelityLoop:
                     )
                 folder.note_model(n)
             elif row is not None and row["status"] not in ("asked", "running"):
-                j.record_trial_state(self._fid_row(n, "running"), "restore", {"status": "running"})
+                j.fidelity.record_trial_state(self._fid_row(n, "running"), "restore", {"status": "running"})
 
     def finish_journal(self) -> None:
         """The run's last commit (batch mode off): every rung's snapshot went into the
