@@ -486,3 +486,88 @@ def test_the_study_imports_no_plotting_and_draws_through_a_finish_hook(tmp_path)
     finally:
         FINISH_HOOKS.pop("test_seen", None)
         FINISH_HOOKS.pop("test_fails", None)
+
+
+# ------------------------------------------------- Study and Journal by composition
+def _classes_under(package: str) -> list[tuple[str, ast.ClassDef]]:
+    """Every class statement (nested ones too) in the modules of ``package``."""
+    out = []
+    for mod, path in sorted(_module_files().items()):
+        if mod == package or mod.startswith(package + "."):
+            tree = ast.parse(path.read_text(), str(path))
+            out += [(mod, node) for node in ast.walk(tree) if isinstance(node, ast.ClassDef)]
+    return out
+
+
+def _raises_not_implemented(cls: ast.ClassDef) -> list[int]:
+    """The lines where ``cls`` raises NotImplementedError (the class or an instance of it)."""
+    lines = []
+    for node in ast.walk(cls):
+        if isinstance(node, ast.Raise) and node.exc is not None:
+            exc = node.exc.func if isinstance(node.exc, ast.Call) else node.exc
+            if isinstance(exc, ast.Name) and exc.id == "NotImplementedError":
+                lines.append(node.lineno)
+    return lines
+
+
+def _stub_annotations(cls: ast.ClassDef) -> list[str]:
+    """Attributes a plain class only declares at class level (``x: int``, no value): a
+    mixin's promise that another class of the stack sets them. Dataclasses, protocols
+    and named tuples declare their fields that way on purpose, so they are left out."""
+    decorators = {getattr(d, "id", getattr(d, "attr", None)) for d in cls.decorator_list}
+    decorators |= {
+        getattr(d.func, "id", getattr(d.func, "attr", None)) for d in cls.decorator_list if isinstance(d, ast.Call)
+    }
+    bases = {getattr(b, "id", getattr(b, "attr", None)) for b in cls.bases}
+    if "dataclass" in decorators or bases & {"Protocol", "NamedTuple", "TypedDict"}:
+        return []
+    return [
+        n.target.id
+        for n in cls.body
+        if isinstance(n, ast.AnnAssign) and n.value is None and isinstance(n.target, ast.Name)
+    ]
+
+
+def test_no_class_of_the_study_or_the_journal_is_a_stub_waiting_for_a_mixin() -> None:
+    """Issue 23: the study and the journal are composed of parts, each made with what it
+    needs, so no class raises NotImplementedError for another class of a stack to fill
+    in, nor declares attributes it never sets (there is no plugin base class here)."""
+    stubs, declared = [], []
+    for package in ("vprsearch.study", "vprsearch.journal"):
+        for mod, cls in _classes_under(package):
+            stubs += [f"{mod}.{cls.name} (line {n})" for n in _raises_not_implemented(cls)]
+            declared += [f"{mod}.{cls.name}.{a}" for a in _stub_annotations(cls)]
+    assert not stubs, f"NotImplementedError placeholders: {stubs}"
+    assert not declared, f"class-level attribute stubs: {declared}"
+    # the checks see what they look for
+    mixin = ast.parse("class M:\n    db: int\n    def f(self):\n        raise NotImplementedError\n").body[0]
+    assert isinstance(mixin, ast.ClassDef)
+    assert _raises_not_implemented(mixin) == [4] and _stub_annotations(mixin) == ["db"]
+
+
+def test_study_and_journal_derive_from_object_alone_and_hold_their_parts() -> None:
+    from vprsearch.journal import Journal
+    from vprsearch.journal.fidelity import FidelityRecords
+    from vprsearch.space.core import Space
+    from vprsearch.study import Study
+    from vprsearch.study.board import RunBoard
+    from vprsearch.study.fidelity_loop import FidelityLoop
+    from vprsearch.study.loop import PlainLoop
+
+    assert Study.__bases__ == (object,) and Journal.__bases__ == (object,)
+    assert RunBoard.__bases__ == (object,) and FidelityRecords.__bases__ == (object,)
+    space = Space.from_dict(
+        {"name": "s", "objective": {"function": "sphere"}, "params": {"x": {"type": "float", "low": 0, "high": 1}}}
+    )
+    study = Study(space, "random", budget=2, objective=lambda p: p["x"], plots=False)
+    assert isinstance(study.loop, PlainLoop) and isinstance(study.board, RunBoard) and study.folder is None
+    fid = Space.from_dict(
+        {
+            "name": "f",
+            "objective": {"function": "sphere"},
+            "params": {"x": {"type": "float", "low": 0, "high": 1}},
+            "fidelity": {"scheduler": "asha", "min_epochs": 1, "max_epochs": 3},
+        }
+    )
+    study = Study(fid, "random", budget=2, objective=lambda p, epochs: p["x"] * epochs, plots=False)
+    assert isinstance(study.loop, FidelityLoop)
