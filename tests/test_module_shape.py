@@ -16,8 +16,7 @@ PACKAGE = Path(vprsearch.__file__).parent
 # about 400 lines, and say which (issue 13: "no module over about 400 lines unless one
 # job needs it").
 ONE_JOB_OVER_400 = {
-    "study/fidelity_loop.py": "the multi-fidelity half of Study: jobs, rungs, decisions, snapshots and their resume",
-    "study/loop.py": "the study loop: ask, de-duplicate, submit, wait, tell, the budget, failures, the commit rule",
+    "study/fidelity_loop.py": "the multi-fidelity loop of a Study: jobs, rungs, decisions, snapshots and their resume",
     "optimizers/base.py": "the optimizer contract: Candidate, Result, Optimizer, BatchedOptimizer and the registry",
     "objectives/vpr/trial.py": "the VPR trial (one call, its rungs, the twin) over its sibling modules",
     "optimizers/roa_engine.py": "the ROA procedure as the authors' MATLAB runs it, most lines its write-up",

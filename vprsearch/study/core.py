@@ -128,6 +128,19 @@ class Study:
         # the space's fidelity: a multi-fidelity run (fidelity_loop.py), checked before the optimizer
         self.fidelity = fidelity_spec(space, objective)
         self._set_optimizer(optimizer, optimizer_options)
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        self._shared_parts(task_runtime(self.devices, **runtime))
+        self.budget_extended_from: int | None = None  # a resume that raised the budget
+        self.folder: RunFolder | None = None
+        if self.run_dir is None:
+            self._compose(None)
+        else:
+            self._open(self.run_dir, resume)
+
+    def _shared_parts(self, runtime: dict[str, Any] | None) -> None:
+        """The settings, the trial book, the clock, the epochs and the tasks: what the
+        parts share, made once the optimizer is (``runtime``: what each task carries)."""
+        space = self.space
         self.score_key = space.objective.get("score", "value")
         self.sign = -1.0 if space.direction == "maximize" else 1.0
         self.settings = RunSettings(
@@ -136,40 +149,38 @@ class Study:
             self.optimizer_options,
             self.seed,
             self.budget,
-            executor,
-            workers,
+            self.executor_kind,
+            self.workers,
             self.devices,
         )
         self.book = TrialBook(space, self.score_key)
         self.clock = RunClock()
         self.epochs = None if self.fidelity is None else EpochBudget(self.budget * self.fidelity.max_epochs)
-        self.run_dir = Path(run_dir) if run_dir is not None else None
         self.tasks = TrialTasks(
             space,
             run_seed=self.seed,
             run_dir=self.run_dir,
-            objective=objective,
+            objective=self.objective,
             # torch threads per task; an existing Dask scheduler's workers keep their own
-            threads=None if executor == "dask" and scheduler else threads_per_worker,
-            runtime=task_runtime(self.devices, **runtime),
+            threads=None if self.executor_kind == "dask" and self.scheduler else self.threads_per_worker,
+            runtime=runtime,
         )
-        self.budget_extended_from: int | None = None  # a resume that raised the budget
-        self.folder: RunFolder | None = None
-        if self.run_dir is None:
-            self._compose(None)
-            return
+
+    def _open(self, run_dir: Path, resume: bool) -> None:
+        """The run folder opened (or resumed: the loop restores its state from the journal,
+        refusing one it cannot load, before anything is written), then the parts over it;
+        on any failure the folder is released again."""
         self.folder = RunFolder(
-            self.run_dir,
+            run_dir,
             self.settings,
             self.book,
             keep_models=self.keep_models,
             finish_hooks=self.finish_hooks,
-            objective=objective,
+            objective=self.objective,
         )
         try:
             self._compose(self.folder.open(resume))
             if resume:
-                # the loop restores its state (refusing one it cannot load) before anything is written
                 self.loop.restore(self.folder.budget_from)
                 self.board.resumed()
                 self.folder.resumed()
