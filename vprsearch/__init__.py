@@ -48,8 +48,8 @@ from .registry.models import register_model
 from .registry.objectives import register_objective_kind
 from .space.core import Space
 from .space.file import SpaceError
+from .study.core import Study
 from .study.hooks import register_finish_hook
-from .study.loop import Study
 from .study.trial import StudyError, Trial
 
 __all__ = [
