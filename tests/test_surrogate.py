@@ -16,7 +16,7 @@ from vprsearch.cli import main
 from vprsearch.replay.runner import OptimizerSpec
 from vprsearch.replay.surrogate import models as surrogate_models
 from vprsearch.replay.surrogate.data import SurrogateError, read_rows
-from vprsearch.replay.surrogate.fit import build_surrogate, load_surrogate, save_surrogate
+from vprsearch.replay.surrogate.fit import build_surrogate, load_surrogate, noise_ceiling, save_surrogate
 from vprsearch.replay.surrogate.replay import simulate_surrogate, surrogate_objective
 from vprsearch.space.core import Space
 
@@ -75,6 +75,7 @@ def test_held_out_configurations_are_predicted_and_the_noise_is_measured(fitted)
     v = doc["validation"]
     assert v["configs"] == 8 and v["spearman"] >= 0.8, v  # 8 of 32 configurations held out
     assert v["ci95"][0] <= v["spearman"] <= v["ci95"][1]
+    assert v["spearman"] <= v["noise_ceiling"]["range95"][1]  # no model beats the truth by much
     assert v["rmse_means"] < 0.25  # range of the truth ~2
     held = {json.dumps(c, sort_keys=True) for c in v["held_out"]}
     fit_x = {tuple(x) for x in doc["checksum"]["X"]}
@@ -89,6 +90,21 @@ def test_held_out_configurations_are_predicted_and_the_noise_is_measured(fitted)
     o = doc["optimum"]
     assert abs(math.log10(o["params"]["lr"]) + 2) < 0.35 and o["params"]["depth"] == 34
     assert o["range"]["min"] < o["value"] == o["range"]["max"] or o["value"] >= o["range"]["max"]
+
+
+def test_the_noise_ceiling_is_what_a_perfect_surrogate_could_score():
+    means = np.linspace(0.0, 1.0, 16)  # spread SD 0.31
+    ones = np.ones(16)
+    quiet = noise_ceiling(means, ones, 0.01, seed=0)
+    assert quiet is not None and quiet["median"] > 0.99  # noise 3 % of the spread: the order shows
+    loud = noise_ceiling(means, ones, 0.3, seed=0)
+    assert loud is not None and 0.2 < loud["median"] < 0.85 and loud["range95"][0] < loud["median"]
+    assert loud["noise_share"] == pytest.approx(0.09 / np.var(means, ddof=1))
+    three = noise_ceiling(means, 3 * ones, 0.3, seed=0)  # three seeds a mean: a third of the variance
+    assert three is not None and three["median"] > loud["median"]
+    assert noise_ceiling(means, ones, 0.3, seed=0) == loud  # seeded
+    assert noise_ceiling(means, ones, 5.0, seed=0)["median"] == 0.0  # all noise: nothing to rank
+    assert noise_ceiling(means, ones, None, seed=0) is None and noise_ceiling(means[:2], ones[:2], 0.1, 0) is None
 
 
 def test_the_file_round_trips_without_pickle_to_its_checksum(fitted):

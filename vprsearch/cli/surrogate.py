@@ -51,6 +51,12 @@ def summary_lines(doc: dict) -> list[str]:
             f"held out: {v['configs']} configurations ({v['trials']} trials): Spearman {_f(v['spearman'], 3)} "
             f"[{_f(lo, 3)}, {_f(hi, 3)}], RMSE {_f(v['rmse'], 4)} (of means {_f(v['rmse_means'], 4)})"
         )
+        ceil = v.get("noise_ceiling")
+        if ceil:
+            L.append(
+                f"  noise ceiling (a perfect surrogate against these noisy means): Spearman {_f(ceil['median'], 3)} "
+                f"[{_f(ceil['range95'][0], 3)}, {_f(ceil['range95'][1], 3)}]"
+            )
     else:
         L.append("held out: none (--holdout 0): no validation")
     where = ", ".join(f"{n} {p['value']} ({p['position']})" for n, p in bt["parameters"].items())

@@ -15,7 +15,9 @@ continuous space without training.
    SDs kept. The replay adds ``N(0, pooled SD^2)`` to every prediction.
 4. **Validate** on the held-out configurations: Spearman of the predicted against the
    observed configuration means, with a 95 % bootstrap interval (configurations
-   resampled, 2000 times, seeded), RMSE over their trials and over their means.
+   resampled, 2000 times, seeded), RMSE over their trials and over their means, and
+   the noise ceiling (:func:`noise_ceiling`): what a perfect surrogate would score
+   against the same noisy held-out means.
 5. **Where the real best is**: the best real configuration (by mean over its seeds) and,
    for every float and int parameter, its position on the cube and whether it is
    interior or on a bound (within :data:`BOUND_MARGIN` of 0 or 1).
@@ -43,12 +45,21 @@ from .data import Rows, SurrogateError, noise_model, read_rows
 from .file import load_file, write_file
 from .models import Predictor, choose, cross_validate, export_model, fit_model, load_predictor
 
-__all__ = ["BOUND_MARGIN", "Surrogate", "build_surrogate", "load_surrogate", "optimum", "split_holdout"]
+__all__ = [
+    "BOUND_MARGIN",
+    "Surrogate",
+    "build_surrogate",
+    "load_surrogate",
+    "noise_ceiling",
+    "optimum",
+    "split_holdout",
+]
 
 BOUND_MARGIN = 0.05  # a best trial within 5 % of the cube's edge is "on a bound"
 SWEEP_POINTS = 2**13
 REFINE_STARTS = 4
 BOOTSTRAP = 2000
+SIMULATIONS = 2000  # draws of the noise ceiling
 ENCODING = (
     "the space's unit cube (Space.encode): floats by position in [low, high] (log scale where log), ints "
     "at the centre of the interval that decodes to them, categoricals at the centre of their bin, in "
@@ -96,7 +107,41 @@ def _spearman_ci(pred: np.ndarray, obs: np.ndarray, seed: int) -> dict[str, Any]
     return {"spearman": r if math.isfinite(r) else None, "ci95": ci, "n": int(pred.size), "bootstrap": BOOTSTRAP}
 
 
-def _validation(rows: Rows, held: np.ndarray, predict: Predictor, seed: int) -> dict[str, Any]:
+def noise_ceiling(obs_means: np.ndarray, seeds: np.ndarray, sd: float | None, seed: int) -> dict[str, Any] | None:
+    """The held-out Spearman a *perfect* surrogate would be expected to reach: the true
+    configuration means can only be compared with observed means that carry seed noise.
+
+    Truth is taken as the observed means shrunk towards their mean by the method of
+    moments, ``m + (o - m) * sqrt(max(var(o) - s2, 0) / var(o))`` with
+    ``s2 = mean(sd^2 / n_c)`` (the noise's share of the observed spread, ``n_c`` the
+    configuration's seeds); ``SIMULATIONS`` seeded draws of ``truth + N(0, sd^2 / n_c)``
+    give the median and 95 % range of Spearman(truth, draw). A held-out Spearman near the
+    ceiling is as good as these held-out trials can show; the gap below it is the model's.
+    None without a noise model or with fewer than 3 configurations.
+    """
+    if sd is None or obs_means.size < 3:
+        return None
+    var = float(np.var(obs_means, ddof=1))
+    s2 = float(np.mean(sd**2 / seeds))
+    shrink = math.sqrt(max(var - s2, 0.0) / var) if var > 0 else 0.0
+    if shrink == 0.0:  # the spread is all noise: no order for any surrogate to get right
+        return {"median": 0.0, "range95": [0.0, 0.0], "noise_share": 1.0, "simulations": 0}
+    truth = obs_means.mean() + (obs_means - obs_means.mean()) * shrink
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 22]))
+    draws = truth + rng.standard_normal((SIMULATIONS, truth.size)) * (sd / np.sqrt(seeds))
+    rho = _spearman_rows(np.broadcast_to(truth, draws.shape), draws)
+    rho = rho[np.isfinite(rho)]
+    if rho.size == 0:
+        return None
+    return {
+        "median": float(np.median(rho)),
+        "range95": [float(np.percentile(rho, 2.5)), float(np.percentile(rho, 97.5))],
+        "noise_share": s2 / var,
+        "simulations": SIMULATIONS,
+    }
+
+
+def _validation(rows: Rows, held: np.ndarray, predict: Predictor, seed: int, sd: float | None) -> dict[str, Any]:
     """How the kept model predicts the held-out configurations (module doc, step 4)."""
     if held.size == 0:
         return {"configs": 0, "trials": 0, "note": "nothing held out (--holdout 0)"}
@@ -104,11 +149,13 @@ def _validation(rows: Rows, held: np.ndarray, predict: Predictor, seed: int) -> 
     pred = predict(rows.X[mask])
     obs_m = np.array([rows.y[rows.groups == c].mean() for c in held])
     pred_m = np.array([pred[rows.groups[mask] == c].mean() for c in held])
+    seeds = np.array([np.sum(rows.groups == c) for c in held], dtype=float)
     return {
         "configs": int(held.size),
         "trials": int(mask.sum()),
         "held_out": [rows.configs[c] for c in held],
         **_spearman_ci(pred_m, obs_m, seed),
+        "noise_ceiling": noise_ceiling(obs_m, seeds, sd, seed),
         "rmse": float(math.sqrt(np.mean((pred - rows.y[mask]) ** 2))),
         "rmse_means": float(math.sqrt(np.mean((pred_m - obs_m) ** 2))),
         "observed_means": obs_m.tolist(),
@@ -191,6 +238,7 @@ def build_surrogate(
     model = export_model(kept, fit_model(kept, X, y, seed, **(effort or {})), y)
     predict = load_predictor(model)  # what a loaded file will use, so the checksum is exact
     opt = optimum(rows.space, predict, rows.sign, seed, refine=kept == "gp")
+    noise = noise_model(rows)
     sec = [s for s in rows.seconds if s > 0]
     return {
         "space": rows.space.to_yaml(),
@@ -210,8 +258,8 @@ def build_surrogate(
         "cv": cv,
         "kept": {"kind": kept, "rule": "higher CV Spearman of configuration means, then lower RMSE"},
         "model": model,
-        "noise": noise_model(rows),
-        "validation": _validation(rows, held, predict, seed),
+        "noise": noise,
+        "validation": _validation(rows, held, predict, seed, noise["pooled_sd"]),
         "best_trial": best_position(rows),
         "optimum": opt,
         "seconds_per_trial": float(np.median(sec)) if sec else 0.0,

@@ -162,6 +162,7 @@ def _benchmark_block(sur: Surrogate) -> dict[str, Any]:
         "noise_configs": d["noise"].get("configs"),
         "validation_spearman": val.get("spearman"),
         "validation_ci95": val.get("ci95"),
+        "validation_noise_ceiling": (val.get("noise_ceiling") or {}).get("median"),
         "optimum": d["optimum"],
         "runs": d["provenance"].get("runs"),
     }
