@@ -25,13 +25,15 @@ REPO_SPACES = ROOT / "search_spaces"
 
 def _repo_files() -> set[str]:
     """The data files of the repository's search_spaces/, relative to it."""
-    patterns = ("*.yaml", "functions/*.yaml", "tables/*.json")
+    patterns = ("*.yaml", "functions/*.yaml", "tables/*.json", "surrogates/*.json")
     return {p.relative_to(REPO_SPACES).as_posix() for pat in patterns for p in REPO_SPACES.glob(pat)}
 
 
 def test_names_cover_every_repo_file() -> None:
     names = {f"{n}.yaml" for n in shipped.shipped_spaces()} | {f"tables/{n}.json" for n in shipped.shipped_tables()}
+    names |= {f"surrogates/{n}.json" for n in shipped.shipped_surrogates()}
     assert names == _repo_files()
+    assert "nordland_surrogate" in shipped.shipped_surrogates()
     assert "forestsnet" in shipped.shipped_spaces() and "functions/sphere" in shipped.shipped_spaces()
 
 
@@ -44,6 +46,9 @@ def test_bare_name_from_another_folder(tmp_path, monkeypatch) -> None:
         assert shipped.space_path(name).samefile(REPO_SPACES / "functions" / "sphere.yaml")
     assert _resolve("nordland_grid").samefile(REPO_SPACES / "tables" / "nordland_grid.json")
     assert _resolve("search_spaces/tables/forestsnet_grid.json").name == "forestsnet_grid.json"
+    for name in ("nordland_surrogate", "nordland_surrogate.json", "search_spaces/surrogates/nordland_surrogate.json"):
+        assert shipped.surrogate_path(name).samefile(REPO_SPACES / "surrogates" / "nordland_surrogate.json")
+    assert shipped.surrogate_path("nope.json") == Path("nope.json")  # left for the reader to report
 
 
 def test_a_local_file_wins_over_a_shipped_name(tmp_path, monkeypatch) -> None:
@@ -65,9 +70,10 @@ def test_unknown_name_is_one_line(tmp_path, monkeypatch, capsys) -> None:
 def test_spaces_command_lists_every_name(capsys) -> None:
     assert main(["spaces"]) == 0
     out = capsys.readouterr().out
-    for name in [*shipped.shipped_spaces(), *shipped.shipped_tables()]:
+    for name in [*shipped.shipped_spaces(), *shipped.shipped_tables(), *shipped.shipped_surrogates()]:
         assert f"  {name} " in out
     assert "54 configurations of the space 'forestsnet_grid'" in out
+    assert "forest surrogate of 'recall@1' on the space 'nordland_surrogate', 96 real trials" in out
 
 
 def test_run_by_bare_name_from_another_folder(tmp_path, monkeypatch) -> None:

@@ -66,10 +66,12 @@ def _cmd_optimizers(args: argparse.Namespace) -> int:
 def _cmd_spaces(args: argparse.Namespace) -> int:
     """The shipped spaces with their descriptions, then the tables (``vprsearch.space.shipped``)."""
     from ..space.file import read_space_file
-    from ..space.shipped import SHIPPED_DIR, shipped_spaces, shipped_tables
+    import yaml
 
-    spaces, tables = shipped_spaces(), shipped_tables()
-    width = max(map(len, [*spaces, *tables]), default=0)
+    from ..space.shipped import SHIPPED_DIR, shipped_spaces, shipped_surrogates, shipped_tables
+
+    spaces, tables, surrogates = shipped_spaces(), shipped_tables(), shipped_surrogates()
+    width = max(map(len, [*spaces, *tables, *surrogates]), default=0)
     print(f"shipped search spaces (vprsearch run --space NAME), in {SHIPPED_DIR}:")
     for name, path in spaces.items():
         print(f"  {name:{width}s}  {read_space_file(path)[0].get('description', '')}")
@@ -78,6 +80,18 @@ def _cmd_spaces(args: argparse.Namespace) -> int:
         table = json.loads(path.read_text())
         n = len(table.get("configs", table.get("entries", [])))
         print(f"  {name:{width}s}  {n} configurations of the space {table['space'].get('name', '?')!r}")
+    if surrogates:
+        print("shipped surrogate benchmarks (vprsearch replay --surrogate NAME):")
+    for name, path in surrogates.items():
+        doc = json.loads(path.read_text())
+        val, data = doc.get("validation") or {}, doc.get("data") or {}
+        space = yaml.safe_load(doc.get("space") or "") or {}
+        rho = val.get("spearman")
+        print(
+            f"  {name:{width}s}  {doc.get('model', {}).get('kind', '?')} surrogate of {doc.get('score')!r} on the "
+            f"space {space.get('name', '?')!r}, {data.get('trials', '?')} real trials, held-out Spearman "
+            + ("?" if rho is None else f"{rho:.2f}")
+        )
     return 0
 
 

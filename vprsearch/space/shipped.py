@@ -1,7 +1,8 @@
-"""The search spaces and replay tables that ship with vprsearch, found by name.
+"""The search spaces, replay tables and surrogates that ship with vprsearch, found by name.
 
 The files live in the repository's ``search_spaces/`` folder (``forestsnet.yaml``,
-``capsnet.yaml``, the ablation grids, ``functions/*.yaml``, ``tables/*.json``). The
+``capsnet.yaml``, the ablation grids, ``functions/*.yaml``, ``tables/*.json``,
+``surrogates/*.json``). The
 package reaches them as ``vprsearch/search_spaces``: in a source checkout (and an
 editable install) that is a symbolic link to ``../search_spaces``; in a wheel it is a
 folder of real files, since setuptools copies what the link points at
@@ -10,7 +11,8 @@ folder of real files, since setuptools copies what the link points at
 files.
 
 A *shipped name* is a file's path below that folder without its suffix:
-``forestsnet``, ``functions/sphere``, ``nordland_grid`` (a table). Resolution, used by
+``forestsnet``, ``functions/sphere``, ``nordland_grid`` (a table), ``nordland_surrogate``
+(a surrogate benchmark, ``vprsearch replay --surrogate NAME``). Resolution, used by
 :func:`vprsearch.space.file.read_space_file` (so by ``Space.from_yaml`` and
 ``vprsearch run --space``): an existing file always wins; otherwise the name, with or
 without ``.yaml`` and with or without a leading ``search_spaces/``, is looked up among
@@ -21,7 +23,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["SHIPPED_DIR", "shipped_spaces", "shipped_tables", "space_path", "table_path"]
+__all__ = [
+    "SHIPPED_DIR",
+    "shipped_spaces",
+    "shipped_surrogates",
+    "shipped_tables",
+    "space_path",
+    "surrogate_path",
+    "table_path",
+]
 
 #: The folder of the shipped files, inside the package.
 SHIPPED_DIR = Path(__file__).resolve().parent.parent / "search_spaces"
@@ -47,6 +57,11 @@ def shipped_tables() -> dict[str, Path]:
     return _files("*.json", SHIPPED_DIR / "tables")
 
 
+def shipped_surrogates() -> dict[str, Path]:
+    """Every shipped surrogate benchmark (``surrogates/*.json``) by its bare name."""
+    return _files("*.json", SHIPPED_DIR / "surrogates")
+
+
 def _bare(name: str, suffix: str) -> str:
     """``search_spaces/forestsnet.yaml`` -> ``forestsnet`` (the prefix and the suffix off)."""
     name = name.replace("\\", "/")
@@ -66,10 +81,24 @@ def space_path(name: str | Path) -> Path:
     return shipped_spaces().get(_bare(str(name), ".yaml"), path)
 
 
+def _shipped_json(name: str | Path, folder: str, found: dict[str, Path]) -> Path | None:
+    bare = _bare(str(name), ".json")
+    if bare.startswith(folder + "/"):
+        bare = bare[len(folder) + 1 :]
+    return found.get(bare)
+
+
 def table_path(name: str | Path) -> Path | None:
     """The shipped table that ``name`` means (``nordland_grid``, ``nordland_grid.json``,
     ``search_spaces/tables/nordland_grid.json``), or None when there is none."""
-    bare = _bare(str(name), ".json")
-    if bare.startswith("tables/"):
-        bare = bare[len("tables/") :]
-    return shipped_tables().get(bare)
+    return _shipped_json(name, "tables", shipped_tables())
+
+
+def surrogate_path(name: str | Path) -> Path:
+    """The surrogate file that ``name`` means: ``name`` itself when it is a file, else the
+    shipped surrogate of that name (``nordland_surrogate``, with or without ``.json`` or
+    ``search_spaces/surrogates/``), else ``Path(name)`` unchanged (the reader reports it)."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    return _shipped_json(name, "surrogates", shipped_surrogates()) or path

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from ...space.core import Space
+from ...space.shipped import surrogate_path
 from .data import Rows, SurrogateError, noise_model, read_rows
 from .file import load_file, write_file
 from .models import Predictor, choose, cross_validate, export_model, fit_model, load_predictor
@@ -303,7 +304,9 @@ class Surrogate:
 
 
 def load_surrogate(path: str | Path) -> Surrogate:
-    """Read and check a surrogate file (:func:`vprsearch.replay.surrogate.file.load_file`)."""
+    """Read and check a surrogate file (:func:`vprsearch.replay.surrogate.file.load_file`);
+    ``path`` may be a shipped surrogate's name (``nordland_surrogate``: ``vprsearch spaces``)."""
+    path = surrogate_path(path)
     doc, space, predict = load_file(path)
     return Surrogate(str(path), doc, space, predict)
 
