@@ -65,9 +65,9 @@ def _cmd_optimizers(args: argparse.Namespace) -> int:
 
 def _cmd_spaces(args: argparse.Namespace) -> int:
     """The shipped spaces with their descriptions, then the tables (``vprsearch.space.shipped``)."""
-    from ..space.file import read_space_file
     import yaml
 
+    from ..space.file import read_space_file
     from ..space.shipped import SHIPPED_DIR, shipped_spaces, shipped_surrogates, shipped_tables
 
     spaces, tables, surrogates = shipped_spaces(), shipped_tables(), shipped_surrogates()
