@@ -17,6 +17,7 @@ from .files import (
     KEEP_STATES,
     SCHEMA,
     TRIAL_ROW_COLUMNS,
+    TRIAL_TEXT_COLUMNS,
     JournalError,
     check_tables,
     sqlite_problem,
@@ -51,6 +52,7 @@ class Journal:
         self._batching = False
         self._lease: Lease | None = None  # set by claim(): every commit checks it
         self._pending = PendingTrials()  # batch mode's trial records, written at the commit
+        self._revised: set[int] = set()  # finished rows changed since take_revised()
 
     @property
     def fidelity(self) -> FidelityRecords:
@@ -268,6 +270,7 @@ class Journal:
             metrics.update(clean(extra))
             self.db.execute("UPDATE trials SET metrics=? WHERE number=?", (dumps(metrics), number))
             self._event("metrics", number, {"keys": sorted(extra)})
+        self._revised.add(number)
 
     def forget_unfinished_after(self, next_id: int) -> list[int]:
         """Drop asked/running trials the restored optimizer will ask again (number >= next_id)."""
@@ -286,6 +289,27 @@ class Journal:
                     {"reason": "asked after the last saved optimizer state; the resumed optimizer asks it again"},
                 )
         return rows
+
+    def trial_texts(self, since: int = 0) -> list[tuple]:
+        """The trials numbered ``since`` and up, in number order, as tuples of
+        :data:`~.files.TRIAL_TEXT_COLUMNS`: params, x and metrics as the JSON texts
+        stored (metrics ``'{}'`` when empty), not decoded.
+
+        For a reader that keeps what it made of each row (the run's leaderboard, which
+        splices these texts into its lines): it reads only the rows it has not kept.
+        """
+        cols = ", ".join(TRIAL_TEXT_COLUMNS[:-1])
+        return self._read(
+            f"SELECT {cols}, COALESCE(NULLIF(metrics, ''), '{{}}') FROM trials WHERE number >= ? ORDER BY number",
+            (since,),
+        ).fetchall()
+
+    def take_revised(self) -> set[int]:
+        """The numbers of the trials whose rows this journal changed after their finish
+        (:meth:`update_metrics`) since the last call, and forget them: a reader that
+        keeps finished rows (:meth:`trial_texts`) reads these again."""
+        revised, self._revised = self._revised, set()
+        return revised
 
     def trials(self, candidates: bool = True) -> list[dict[str, Any]]:
         """Every trial, in number order, as <trial> dicts (status 'asked' shown as 'running').

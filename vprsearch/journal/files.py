@@ -24,6 +24,7 @@ __all__ = [
     "TABLES",
     "TRIAL_COLUMNS",
     "TRIAL_ROW_COLUMNS",
+    "TRIAL_TEXT_COLUMNS",
     "JournalError",
     "check_tables",
     "is_damage",
@@ -191,5 +192,24 @@ TRIAL_COLUMNS = (
 )
 # Journal.trials' plain columns (params, x and metrics are decoded from one array)
 TRIAL_ROW_COLUMNS = tuple(c for c in TRIAL_COLUMNS if c not in ("params", "x", "candidate", "metrics", "asked"))
+# Journal.trial_texts' columns: the leaderboard's plain fields, then params, x and metrics as JSON text
+TRIAL_TEXT_COLUMNS = (
+    "number",
+    "seed",
+    "status",
+    "value",
+    "loss",
+    "seconds",
+    "started",
+    "finished",
+    "repeat_of",
+    "retry_of",
+    "attempts",
+    "reason",
+    "worker",
+    "params",
+    "x",
+    "metrics",
+)
 CANDIDATE_KEYS = frozenset(("x", "params", "id", "tag"))  # Candidate.to_dict()
 FINISH_KEYS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of", "retry_of", "reason", "worker")

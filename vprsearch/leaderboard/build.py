@@ -268,7 +268,9 @@ def _run_block(meta: dict) -> dict:
     return {k: run[k] for k in RUN_KEYS if k in run or k not in _RUN_OPTIONAL}
 
 
-def build_leaderboard(meta: dict, trials: list[dict], references: list[dict], *, clean: bool = True) -> dict:
+def build_leaderboard(
+    meta: dict, trials: list[dict], references: list[dict], *, clean: bool = True, normalised: bool = False
+) -> dict:
     """The schema-1 leaderboard of a run.
 
     ``meta``: the "run" block fields; ``updated`` (default: now, UTC ISO-8601),
@@ -281,9 +283,15 @@ def build_leaderboard(meta: dict, trials: list[dict], references: list[dict], *,
     the trials' metrics (:func:`split_sizes`). Adds ``top_indistinguishable`` and
     ``best.val_to_test_gap`` (module docstring).
     ``clean=False`` skips the final strict-JSON copy (trials read back from the journal).
+    ``normalised=True``: the trials are normalised already (every contract key, the
+    tiebreak value filled in, as :func:`_normalise_trial` makes them: the run's board
+    keeps them so between rewrites) and are listed as they are, not copied.
     """
     run = _run_block(meta)
-    norm = [_normalise_trial(t, run["tiebreak"], i) for i, t in enumerate(trials)]
+    if normalised:
+        norm = trials
+    else:
+        norm = [_normalise_trial(t, run["tiebreak"], i) for i, t in enumerate(trials)]
     numbers = [t["number"] for t in norm]
     if len(set(numbers)) != len(numbers):
         dup = sorted({n for n in numbers if numbers.count(n) > 1})

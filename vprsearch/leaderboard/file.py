@@ -8,6 +8,7 @@ half-way through a table.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 
 from ..fileio import atomic_write_text, json_clean
@@ -15,7 +16,9 @@ from .checks import check_leaderboard
 from .values import LeaderboardError
 
 
-def write_leaderboard(leaderboard: dict, path: str | Path, *, clean: bool = True) -> Path:
+def write_leaderboard(
+    leaderboard: dict, path: str | Path, *, clean: bool = True, lines: Mapping[int, str] | None = None
+) -> Path:
     """Write strict JSON (indent 1, NaN/inf -> null) atomically (:mod:`vprsearch.fileio`).
 
     Readers never see a half-written file: they get the old one or the new one. The
@@ -23,33 +26,50 @@ def write_leaderboard(leaderboard: dict, path: str | Path, *, clean: bool = True
     usually). ``clean=False`` skips the strict-JSON copy for a dict that should be one
     already (the study's rewrites of what it read from its journal); should a NaN or
     a numpy value be left in it after all, the copy is made then, so a rewrite never
-    fails and never writes a NaN.
+    fails and never writes a NaN. ``lines``: trial lines made already (:func:`leaderboard_text`).
     """
     path = Path(path)
     if clean:
-        text = leaderboard_text(json_clean(leaderboard))
+        text = leaderboard_text(json_clean(leaderboard), lines)
     else:
         try:
-            text = leaderboard_text(leaderboard)
+            text = leaderboard_text(leaderboard, lines)
         except (TypeError, ValueError):  # a NaN or a numpy value after all: clean it, never fail
             text = leaderboard_text(json_clean(leaderboard))
     atomic_write_text(path, text)
     return path
 
 
-def leaderboard_text(lb: dict) -> str:
+def trial_line(trial: dict) -> str:
+    """One trial's line in the file: strict JSON with json's default separators."""
+    return _LINE.encode(trial)
+
+
+# built once: json.dumps with a keyword builds an encoder per call, and there is a call a trial
+_LINE = json.JSONEncoder(allow_nan=False)
+
+
+def leaderboard_text(lb: dict, lines: Mapping[int, str] | None = None) -> str:
     """The file's text: the blocks indented by 1 as before, each trial on one line.
 
     ``json.dumps(indent=...)`` takes json's pure-Python encoder, ~10x slower than
     its C one; a trial on a line of its own is the C encoder's work and still reads
     (and greps) one trial at a time, so a 100 000-trial leaderboard is written in
     seconds. The text parses to the same object as ``json.dumps(lb, indent=1)``.
+
+    ``lines``: trial number -> that trial's :func:`trial_line`, made already (the run's
+    board keeps the lines of finished trials between rewrites, so a rewrite joins
+    them instead of encoding every trial again); a trial not in it is encoded here.
     """
     parts = []
+    have = lines or {}
     for key, value in lb.items():
         name = json.dumps(key)
         if key == "trials" and isinstance(value, list) and value:
-            rows = ",\n".join("  " + json.dumps(t, allow_nan=False) for t in value)
+            if have:
+                rows = ",\n".join("  " + (have.get(t["number"]) or trial_line(t)) for t in value)
+            else:  # any list: a hand-made leaderboard's trials may lack a number
+                rows = ",\n".join("  " + trial_line(t) for t in value)
             parts.append(f" {name}: [\n{rows}\n ]")
         else:
             block = json.dumps(value, indent=1, allow_nan=False).replace("\n", "\n ")

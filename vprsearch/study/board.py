@@ -13,9 +13,16 @@ import json
 import logging
 import math
 import time
+from collections.abc import Mapping
+from json.encoder import encode_basestring_ascii
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ..journal.files import TRIAL_TEXT_COLUMNS
+from ..leaderboard.file import trial_line
+from ..leaderboard.rank import repeat_spread
+from ..leaderboard.values import _finite
+from ..status import LISTED
 from .records import EpochBudget, RunClock, RunSettings, TrialBook
 
 if TYPE_CHECKING:
@@ -42,6 +49,9 @@ _ROW_FIELDS = (
     "reason",
     "worker",
 )
+
+
+_loads = json.loads
 
 
 def leaderboard_row(r: dict[str, Any]) -> dict[str, Any]:
@@ -95,19 +105,32 @@ class RunBoard:
         self._listed = 0  # trials it listed
         self._spent = 0.0  # seconds all rewrites took
         self._since = time.monotonic()  # when the study began
+        # the finished trials made once (_kept_trials): normalised, and their lines
+        self._kept: dict[int, dict] = {}
+        self._lines: dict[int, str] = {}
+        self._below = 0  # every row numbered below this is finished and kept
 
     def leaderboard(self, finished: bool = False) -> dict:
-        """The leaderboard dict, derived from the journal (or memory without a run dir)."""
+        """The leaderboard dict, derived from the journal (or memory without a run dir):
+        every trial read and made afresh (the caller may change what it gets)."""
+        return self._build(finished, kept=False)[0]
+
+    def _build(self, finished: bool, kept: bool) -> tuple[dict, Mapping[int, str] | None]:
+        """The leaderboard dict and, with ``kept`` and a journal, the lines of its
+        finished trials (:meth:`_kept_trials`: made once, shared between rewrites)."""
         from ..leaderboard.build import add_fidelity, build_leaderboard
 
+        lines: Mapping[int, str] | None = None
         if self.journal is not None:
-            rows = self.journal.trials(candidates=False)
-            meta = self.journal.meta()
-            started = meta.get("started")
+            if kept:
+                trials, lines = self._kept_trials(self.journal)
+            else:
+                trials = [leaderboard_row(r) for r in self.journal.trials(candidates=False)]
+            started = self.journal.meta().get("started")
         else:
             rows = [dict(t.to_dict(), retry_of=None, started=None, finished=None) for t in self.book.history]
+            trials = [leaderboard_row(r) for r in rows]
             started = _dt.datetime.fromtimestamp(self.clock.started).astimezone().isoformat(timespec="seconds")
-        trials = [leaderboard_row(r) for r in rows]
         refs = []
         if self.run_dir is not None and (self.run_dir / "references").is_dir():
             for f in sorted((self.run_dir / "references").glob("*.json")):
@@ -134,18 +157,53 @@ class RunBoard:
             "wall_seconds": self.clock.wall_seconds,
         }
         # rows read back from the journal are strict JSON already (the writer checks)
-        lb = build_leaderboard(meta_block, trials, refs, clean=self.journal is None)
+        lb = build_leaderboard(meta_block, trials, refs, clean=self.journal is None, normalised=lines is not None)
         if self.fidelity is None or self.epochs is None:
-            return lb
-        return add_fidelity(
-            lb,
-            {
-                **self.fidelity.to_dict(),
-                "rungs": self.fidelity.rungs,
-                "epoch_budget": self.epochs.total,
-                "epochs_started": self.epochs.started,
-            },
-        )
+            return lb, lines
+        spec = {
+            **self.fidelity.to_dict(),
+            "rungs": self.fidelity.rungs,
+            "epoch_budget": self.epochs.total,
+            "epochs_started": self.epochs.started,
+        }
+        return add_fidelity(lb, spec), lines
+
+    def _kept_trials(self, journal: Journal) -> tuple[list[dict], Mapping[int, str]]:
+        """The journal's trials, normalised, and the file lines of the finished ones.
+
+        A finished trial's row does not change (:meth:`Journal.take_revised` names the
+        ones that did, which are made again), so each is read, normalised and encoded
+        once and kept: a rewrite reads only the rows from the first unfinished one on
+        and joins the kept lines, instead of decoding and encoding every trial again
+        (at 10^4 trials that was most of the journal's cost per evaluation). A
+        multi-fidelity run's rows change as their rungs go on: it keeps nothing.
+        """
+        kept, lines = self._kept, self._lines
+        if self.fidelity is not None:
+            kept.clear()
+            lines.clear()
+            self._below = 0
+        for n in journal.take_revised():
+            kept.pop(n, None)
+            lines.pop(n, None)
+            self._below = min(self._below, n)
+        tiebreak = self.settings.space.objective.get("tiebreak")
+        unfinished: list[dict] = []
+        below = None
+        rows = journal.trial_texts(self._below)
+        for row in rows:
+            n = row[0]
+            if n in kept:
+                continue
+            trial, line = _kept_entry(row, tiebreak)
+            if trial["status"] == "running":  # asked or running: it changes, so not kept
+                unfinished.append(trial)
+                below = n if below is None else below
+            else:
+                kept[n], lines[n] = trial, line
+        if rows:
+            self._below = rows[-1][0] + 1 if below is None else below
+        return [*kept.values(), *unfinished], lines
 
     def _environment(self) -> dict:
         """Versions, git commit and machine: looked up once per study (a git call is slow)."""
@@ -232,5 +290,97 @@ class RunBoard:
             return None
         path = self.run_dir / "leaderboard.json"
         # strict JSON already (read from the journal, or cleaned by build_leaderboard)
-        write_leaderboard(self.leaderboard(finished=finished), path, clean=False)
+        lb, lines = self._build(finished, kept=True)
+        write_leaderboard(lb, path, clean=False, lines=lines)
         return path
+
+
+def _kept_entry(row: tuple, tiebreak: str | None) -> tuple[dict, str]:
+    """A :meth:`Journal.trial_texts` row as the leaderboard lists it, and its line in the file.
+
+    The trial is what the build's normalisation makes of :func:`leaderboard_row` of the
+    decoded row, spelled out for the types the journal's columns hold (``tests/
+    test_board_kept.py`` checks both ways agree); a row with anything else takes the
+    general way. The line splices in the row's params, x and metrics texts as the
+    journal stored them: the journal writes them as ``dumps`` does (sorted keys, json's
+    separators), which is what encoding the decoded values gives again, so the line is
+    :func:`~vprsearch.leaderboard.file.trial_line` of the trial without encoding its
+    floats a second time (they are most of a line).
+    """
+    (number, seed, status, value, loss, seconds, started, finished, repeat_of, retry_of, attempts, reason, worker,
+     params_text, x_text, metrics_text) = row  # fmt: skip
+    params, x, metrics = _loads(f"[{params_text},{x_text},{metrics_text}]")
+    if status in ("asked", "running"):
+        status = "running"
+    if not (
+        type(number) is int
+        and type(seed) is int
+        and status in LISTED
+        and type(params) is dict
+        and type(metrics) is dict
+        and type(x) is list
+        and all(type(v) is float for v in x)
+        and (attempts is None or type(attempts) is int)
+        and (repeat_of is None or type(repeat_of) is int)
+        and (retry_of is None or type(retry_of) is int)
+        and (reason is None or type(reason) is str)
+        and (worker is None or type(worker) is str)
+        and number >= 0
+    ):
+        return _general_entry(row, params, x, metrics, tiebreak)
+    value, loss, started, finished = _finite(value), _finite(loss), _finite(started), _finite(finished)
+    seconds = _finite(seconds) or 0.0
+    tb = None if tiebreak is None else _finite(metrics.get(tiebreak))
+    attempts = attempts or 0
+    trial = {
+        "number": number,
+        "params": params,
+        "x": x,
+        "seed": seed,
+        "value": value,
+        "loss": loss,
+        "metrics": metrics,
+        "seconds": seconds,
+        "started": started,
+        "finished": finished,
+        "repeat_of": repeat_of,
+        "retry_of": retry_of,
+        "reason": reason,
+        "worker": worker,
+        "status": status,
+        "attempts": attempts,
+        "tiebreak_value": tb,
+    }
+    spread = repeat_spread(metrics) if "repeats" in metrics else None
+    line = (
+        f'{{"number": {number}, "params": {params_text}, "x": {x_text}, "seed": {seed}, '
+        f'"value": {_float(value)}, "loss": {_float(loss)}, "metrics": {metrics_text}, '
+        f'"seconds": {float.__repr__(seconds)}, "started": {_float(started)}, "finished": {_float(finished)}, '
+        f'"repeat_of": {_int(repeat_of)}, "retry_of": {_int(retry_of)}, "reason": {_str(reason)}, '
+        f'"worker": {_str(worker)}, "status": "{status}", "attempts": {attempts}, "tiebreak_value": {_float(tb)}'
+    )
+    if spread is not None:
+        trial["repeats"] = spread
+        line += f', "repeats": {trial_line(spread)}'
+    return trial, line + "}"
+
+
+def _general_entry(row: tuple, params: Any, x: Any, metrics: Any, tiebreak: str | None) -> tuple[dict, str]:
+    """:func:`_kept_entry` of a row with values of other types: normalised and encoded in full."""
+    from ..leaderboard.build import _normalise_trial
+
+    r = dict(zip(TRIAL_TEXT_COLUMNS, row[:-3]), params=params, x=x, metrics=metrics)
+    trial = _normalise_trial(leaderboard_row(r), tiebreak, 0)
+    return trial, trial_line(trial)
+
+
+def _float(v: float | None) -> str:
+    return "null" if v is None else float.__repr__(v)
+
+
+def _int(v: int | None) -> str:
+    return "null" if v is None else int.__repr__(v)
+
+
+def _str(v: str | None) -> str:
+    return "null" if v is None else encode_basestring_ascii(v)
