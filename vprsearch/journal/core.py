@@ -156,13 +156,21 @@ class Journal:
         return {k: json.loads(v) for k, v in self.db.execute("SELECT key, value FROM meta")}
 
     # ------------------------------------------------------------- trials
-    def record_ask(self, number: int, candidate: dict, config_key: str, seed: int) -> None:
-        """A new trial number: the optimizer asked this candidate."""
+    def record_ask(
+        self, number: int, candidate: dict, config_key: str, seed: int, *, params_json: str | None = None
+    ) -> None:
+        """A new trial number: the optimizer asked this candidate.
+
+        ``params_json``: ``dumps(candidate["params"])``, when the caller has made it
+        already (the driver makes the config key from the same text,
+        :func:`vprsearch.study.seeds.ask_texts`).
+        """
         # Float reprs dominate this record: params and x are encoded once and the
         # candidate and the event payload are spelled around them, byte for byte what
         # _dumps gives (sorted keys, json's default separators; the event's _clean is
         # a no-op, since dumps(params) has already refused any non-finite value).
-        params, x = dumps(candidate["params"]), dumps(candidate["x"])
+        params = dumps(candidate["params"]) if params_json is None else params_json
+        x = dumps(candidate["x"])
         if candidate.keys() == CANDIDATE_KEYS:
             tag = dumps(candidate["tag"]) if candidate["tag"] else "{}"
             cand = f'{{"id": {scalar(candidate["id"])}, "params": {params}, "tag": {tag}, "x": {x}}}'

@@ -68,7 +68,7 @@ from ..optimizers.base import Candidate, Optimizer, Result
 from .board import RunBoard
 from .records import EpochBudget, TrialBook
 from .run_folder import RunFolder
-from .seeds import config_key
+from .seeds import ask_texts
 from .tasks import BadOutput, TrialTasks
 from .trial import Trial
 from .worker import accepts, execute_rung
@@ -214,7 +214,8 @@ class FidelityLoop:
                 self._fid_cands[job.trial_id] = c
                 seed = self.tasks.assign_seed(c.id)
                 if self.journal is not None:
-                    self.journal.record_ask(c.id, c.to_dict(), config_key(c.params), seed)
+                    params_json, ckey = ask_texts(c.params)
+                    self.journal.record_ask(c.id, c.to_dict(), ckey, seed, params_json=params_json)
                 job = dataclasses.replace(job, config=c.to_dict())
             self.epochs.started += job.epochs_to - job.epochs_from
             self._fid_submit(ex, job, in_flight)

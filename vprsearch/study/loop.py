@@ -23,7 +23,7 @@ from .board import RunBoard
 from .progress import Progress
 from .records import TrialBook
 from .run_folder import RunFolder
-from .seeds import config_key, dedup_key
+from .seeds import ask_texts, dedup_key
 from .tasks import BadOutput, TrialTasks
 from .trial import StudyError, Trial
 from .worker import execute_trial
@@ -216,7 +216,8 @@ class PlainLoop:
             for c in cands:  # every ask journaled before any submit: a lost executor loses none
                 seed = self.tasks.assign_seed(c.id)  # once per trial
                 if self.journal:
-                    self.journal.record_ask(c.id, c.to_dict(), config_key(c.params), seed)
+                    params_json, ckey = ask_texts(c.params)
+                    self.journal.record_ask(c.id, c.to_dict(), ckey, seed, params_json=params_json)
             for c in cands:
                 key = dedup_key(c.params)
                 first = by_key.get(key)

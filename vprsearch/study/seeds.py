@@ -13,9 +13,10 @@ from typing import Any
 
 import numpy as np
 
+from ..journal.codec import dumps
 from ..optimizers.base import seed_sequence
 
-__all__ = ["TrialSeeds", "config_key", "dedup_key", "trial_seed"]
+__all__ = ["TrialSeeds", "ask_texts", "config_key", "dedup_key", "trial_seed"]
 
 _M32 = 0xFFFFFFFF
 # numpy's SeedSequence (numpy/random/bit_generator.pyx): hashmix(value) xors value
@@ -139,6 +140,26 @@ def dedup_key(params: dict[str, Any]) -> tuple | str:
 
 
 _PLAIN = (int, str, bool, type(None))
+
+
+def ask_texts(params: dict[str, Any]) -> tuple[str, str]:
+    """A decoded configuration's JSON as the journal stores it (sorted keys, json's
+    separators: :func:`vprsearch.journal.codec.dumps`) and its :func:`config_key`,
+    from one encoding when that can be: the driver journals both for every ask, and
+    their floats are most of the cost.
+
+    With identifier names and plain-number values (int, float, bool, None: a decoded
+    point of a space without categorical strings) there is no string in the text but
+    the names, so the key is the text without the space after each ``,`` and ``:``.
+    Any other configuration is encoded twice, as before.
+    """
+    text = dumps(params)
+    if all(type(v) in _NUMBERS for v in params.values()) and all(type(k) is str and k.isidentifier() for k in params):
+        return text, text.replace(", ", ",").replace(": ", ":")
+    return text, config_key(params)
+
+
+_NUMBERS = (float, int, bool, type(None))
 
 
 def config_key(params: dict[str, Any]) -> str:
