@@ -249,17 +249,21 @@ class Journal:
         for kind, number, payload in _finish_events(t, n_told):
             self._pending.event(kind, number, payload)
 
-    def record_state(self, n_told: int, optimizer_state: dict) -> None:
-        """The optimizer's state after ``n_told`` tells, on its own.
+    def record_state(self, n_told: int, optimizer_state: dict | None = None, *, state_json: str | None = None) -> None:
+        """The optimizer's state after ``n_told`` tells, on its own (``state_json``: its
+        ``dumps``, when the caller has made it already: the driver times it).
 
         The driver's loop in batch mode finishes trials without a state and saves
         the state once, just before the batch is committed: serialising it per trial
         would cost more than a cheap trial (an ROA population, a bridged optimizer's
         answer log), and only a committed state can ever be read back.
         """
-        state = dumps(optimizer_state)
+        if state_json is None:
+            if optimizer_state is None:
+                raise TypeError("record_state needs the optimizer's state or its JSON")
+            state_json = dumps(optimizer_state)
         with self._tx():
-            self._write_state(n_told, state)
+            self._write_state(n_told, state_json)
 
     def _write_state(self, n_told: int, state: str) -> None:
         self.db.execute(

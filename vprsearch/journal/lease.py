@@ -11,7 +11,8 @@ row between the check and the commit); on a failure the batch is rolled back and
 what it committed before stays in the journal.
 
 Cost: one ``stat`` and one primary-key read of ``meta`` per commit (a few µs; the
-driver commits at most every 50 ms while trials are cheap).
+driver commits at most every 50 ms while trials are cheap, less often when its
+optimizer's state is slow to encode).
 """
 
 from __future__ import annotations

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..journal.codec import dumps
 from ..optimizers.base import Candidate, Optimizer, OptimizerError, Result
 from .board import RunBoard
 from .progress import Progress
@@ -31,13 +32,24 @@ from .worker import execute_trial
 if TYPE_CHECKING:
     from ..journal.core import Journal
 
-__all__ = ["COMMIT_CHEAP_SECONDS", "COMMIT_INTERVAL_SECONDS", "PlainLoop", "floats"]
+__all__ = [
+    "COMMIT_CHEAP_SECONDS",
+    "COMMIT_INTERVAL_SECONDS",
+    "COMMIT_MAX_SECONDS",
+    "COMMIT_SHARE",
+    "PlainLoop",
+    "floats",
+]
 
 # A trial under COMMIT_CHEAP_SECONDS does not make the driver commit the journal
-# before its next wait while the open batch is younger than COMMIT_INTERVAL_SECONDS
-# (PlainLoop._commit_if_due): the most a kill can lose is that interval of cheap trials.
+# before its next wait while the open batch is younger than COMMIT_INTERVAL_SECONDS,
+# or than the last commit's time over COMMIT_SHARE when that is longer, never longer
+# than COMMIT_MAX_SECONDS (PlainLoop._commit_if_due): the most a kill can lose is that
+# interval of cheap trials.
 COMMIT_CHEAP_SECONDS = 0.01
 COMMIT_INTERVAL_SECONDS = 0.05
+COMMIT_SHARE = 0.1
+COMMIT_MAX_SECONDS = 0.5
 
 # the Trial fields Journal.record_finish stores
 _FINISH_FIELDS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of", "reason", "worker")
@@ -76,7 +88,8 @@ class PlainLoop:
         self._retries: list[dict] = []  # a resume's asked or running trials, to run again
         self._attempts: dict[int, int] = {}  # trial number -> attempt in flight
         self._state_pending = False  # a tell since the optimizer state was last journaled
-        self._committed_at = -math.inf  # time.monotonic() of the journal's last commit
+        self._committed_at = -math.inf  # time.monotonic() of the end of the journal's last commit
+        self._commit_interval = COMMIT_INTERVAL_SECONDS  # how long cheap trials may wait for one
         self._last_trial_seconds = math.inf  # the last finished trial's seconds (inf: none yet)
 
     # ------------------------------------------------------------- resume
@@ -172,20 +185,34 @@ class PlainLoop:
         lose then is at most that interval's worth of such trials, which a resume
         runs again with the same seeds. A trial that costs more is committed before
         the next wait, so it is never lost.
+
+        The interval grows to the last state's encoding time over :data:`COMMIT_SHARE`
+        when that is longer (at most :data:`COMMIT_MAX_SECONDS`), so the states take at
+        most about that share of a cheap run: an ROA state is ~40 KB of JSON, ~5-8 ms
+        to make on a loaded machine, which at a fixed 50 ms took a tenth of the run or
+        more. (The state's time, not the commit's: the commit also writes the batch's
+        rows, whose time grows with the interval.)
         """
         assert self.journal is not None
         now = time.monotonic()
-        if self._last_trial_seconds < COMMIT_CHEAP_SECONDS and now - self._committed_at < COMMIT_INTERVAL_SECONDS:
+        if self._last_trial_seconds < COMMIT_CHEAP_SECONDS and now - self._committed_at < self._commit_interval:
             return
-        self._save_state()
+        cost = self._save_state()
         self.journal.flush()
-        self._committed_at = now
+        self._committed_at = time.monotonic()
+        self._commit_interval = min(COMMIT_MAX_SECONDS, max(COMMIT_INTERVAL_SECONDS, cost / COMMIT_SHARE))
 
-    def _save_state(self) -> None:
-        """The optimizer's state into the open batch, once per commit (not per tell)."""
-        if self._state_pending and self.journal is not None:
-            self.journal.record_state(self.optimizer.n_told, self.optimizer.state_dict())
-            self._state_pending = False
+    def _save_state(self) -> float:
+        """The optimizer's state into the open batch, once per commit (not per tell);
+        the seconds its state took to make and encode (0 when none was due)."""
+        if not (self._state_pending and self.journal is not None):
+            return 0.0
+        t0 = time.monotonic()
+        state = dumps(self.optimizer.state_dict())
+        cost = time.monotonic() - t0
+        self.journal.record_state(self.optimizer.n_told, state_json=state)
+        self._state_pending = False
+        return cost
 
     def finish_journal(self) -> None:
         """The run's last commit (batch mode off), with the optimizer's state after the
