@@ -17,6 +17,7 @@ from .files import (
     KEEP_STATES,
     SCHEMA,
     TRIAL_ROW_COLUMNS,
+    TRIAL_TEXT_COLUMNS,
     JournalError,
     check_tables,
     sqlite_problem,
@@ -51,6 +52,7 @@ class Journal:
         self._batching = False
         self._lease: Lease | None = None  # set by claim(): every commit checks it
         self._pending = PendingTrials()  # batch mode's trial records, written at the commit
+        self._revised: set[int] = set()  # finished rows changed since take_revised()
 
     @property
     def fidelity(self) -> FidelityRecords:
@@ -154,13 +156,21 @@ class Journal:
         return {k: json.loads(v) for k, v in self.db.execute("SELECT key, value FROM meta")}
 
     # ------------------------------------------------------------- trials
-    def record_ask(self, number: int, candidate: dict, config_key: str, seed: int) -> None:
-        """A new trial number: the optimizer asked this candidate."""
+    def record_ask(
+        self, number: int, candidate: dict, config_key: str, seed: int, *, params_json: str | None = None
+    ) -> None:
+        """A new trial number: the optimizer asked this candidate.
+
+        ``params_json``: ``dumps(candidate["params"])``, when the caller has made it
+        already (the driver makes the config key from the same text,
+        :func:`vprsearch.study.seeds.ask_texts`).
+        """
         # Float reprs dominate this record: params and x are encoded once and the
         # candidate and the event payload are spelled around them, byte for byte what
         # _dumps gives (sorted keys, json's default separators; the event's _clean is
         # a no-op, since dumps(params) has already refused any non-finite value).
-        params, x = dumps(candidate["params"]), dumps(candidate["x"])
+        params = dumps(candidate["params"]) if params_json is None else params_json
+        x = dumps(candidate["x"])
         if candidate.keys() == CANDIDATE_KEYS:
             tag = dumps(candidate["tag"]) if candidate["tag"] else "{}"
             cand = f'{{"id": {scalar(candidate["id"])}, "params": {params}, "tag": {tag}, "x": {x}}}'
@@ -239,17 +249,21 @@ class Journal:
         for kind, number, payload in _finish_events(t, n_told):
             self._pending.event(kind, number, payload)
 
-    def record_state(self, n_told: int, optimizer_state: dict) -> None:
-        """The optimizer's state after ``n_told`` tells, on its own.
+    def record_state(self, n_told: int, optimizer_state: dict | None = None, *, state_json: str | None = None) -> None:
+        """The optimizer's state after ``n_told`` tells, on its own (``state_json``: its
+        ``dumps``, when the caller has made it already: the driver times it).
 
         The driver's loop in batch mode finishes trials without a state and saves
         the state once, just before the batch is committed: serialising it per trial
         would cost more than a cheap trial (an ROA population, a bridged optimizer's
         answer log), and only a committed state can ever be read back.
         """
-        state = dumps(optimizer_state)
+        if state_json is None:
+            if optimizer_state is None:
+                raise TypeError("record_state needs the optimizer's state or its JSON")
+            state_json = dumps(optimizer_state)
         with self._tx():
-            self._write_state(n_told, state)
+            self._write_state(n_told, state_json)
 
     def _write_state(self, n_told: int, state: str) -> None:
         self.db.execute(
@@ -268,6 +282,7 @@ class Journal:
             metrics.update(clean(extra))
             self.db.execute("UPDATE trials SET metrics=? WHERE number=?", (dumps(metrics), number))
             self._event("metrics", number, {"keys": sorted(extra)})
+        self._revised.add(number)
 
     def forget_unfinished_after(self, next_id: int) -> list[int]:
         """Drop asked/running trials the restored optimizer will ask again (number >= next_id)."""
@@ -286,6 +301,27 @@ class Journal:
                     {"reason": "asked after the last saved optimizer state; the resumed optimizer asks it again"},
                 )
         return rows
+
+    def trial_texts(self, since: int = 0) -> list[tuple]:
+        """The trials numbered ``since`` and up, in number order, as tuples of
+        :data:`~.files.TRIAL_TEXT_COLUMNS`: params, x and metrics as the JSON texts
+        stored (metrics ``'{}'`` when empty), not decoded.
+
+        For a reader that keeps what it made of each row (the run's leaderboard, which
+        splices these texts into its lines): it reads only the rows it has not kept.
+        """
+        cols = ", ".join(TRIAL_TEXT_COLUMNS[:-1])
+        return self._read(
+            f"SELECT {cols}, COALESCE(NULLIF(metrics, ''), '{{}}') FROM trials WHERE number >= ? ORDER BY number",
+            (since,),
+        ).fetchall()
+
+    def take_revised(self) -> set[int]:
+        """The numbers of the trials whose rows this journal changed after their finish
+        (:meth:`update_metrics`) since the last call, and forget them: a reader that
+        keeps finished rows (:meth:`trial_texts`) reads these again."""
+        revised, self._revised = self._revised, set()
+        return revised
 
     def trials(self, candidates: bool = True) -> list[dict[str, Any]]:
         """Every trial, in number order, as <trial> dicts (status 'asked' shown as 'running').
