@@ -250,6 +250,37 @@ def test_at_most_twelve_modules_at_the_package_root() -> None:
     assert len(root) <= 12, root
 
 
+def _room(module: str) -> str:
+    """A module's room: its subpackage, or itself at the package root (the top package is "")."""
+    parts = module.split(".")[1:]
+    return parts[0] if parts else ""
+
+
+def _floors(edges: dict[str, set[str]]) -> list[str]:
+    """The longest chain of rooms along the imports (an acyclic graph), top first."""
+    memo: dict[str, list[str]] = {}
+
+    def chain(room: str) -> list[str]:
+        if room not in memo:
+            below = [chain(r) for r in sorted(edges.get(room, ()))]
+            memo[room] = [room, *max(below, key=len, default=[])]
+        return memo[room]
+
+    return max((chain(r) for r in sorted(edges)), key=len, default=[])
+
+
+def test_the_house_has_at_most_eleven_floors() -> None:
+    """Issue 23's measure: rooms (subpackages and root modules), floors (the longest chain of
+    rooms an import path walks down). Was 55 rooms on 15 floors."""
+    edges: dict[str, set[str]] = {}
+    for a, targets in import_graph().items():
+        edges.setdefault(_room(a), set())
+        edges[_room(a)] |= {_room(b) for b in targets if _room(b) != _room(a)}
+    longest = _floors(edges)
+    assert len(longest) <= 11, " -> ".join(r or "<top>" for r in longest)
+    assert _floors({"a": {"b", "c"}, "b": {"c"}, "c": set()}) == ["a", "b", "c"]  # the measure by hand
+
+
 # Top to bottom: an import may only point down this list (a package's modules may import
 # each other). DESIGN: cli -> {compare, replay, report} -> study -> {objectives, optimizers,
 # journal, executors} -> space -> errors; objectives.vpr -> {vpr, data}. The registries a
