@@ -51,6 +51,14 @@ def test_bare_name_from_another_folder(tmp_path, monkeypatch) -> None:
     assert shipped.surrogate_path("nope.json") == Path("nope.json")  # left for the reader to report
 
 
+def test_reports_name_a_shipped_file_by_its_name(tmp_path) -> None:
+    # the same label from any install or checkout, so two machines' replay reports compare
+    assert shipped.shipped_label(shipped.surrogate_path("nordland_surrogate")) == "shipped:surrogates/nordland_surrogate"
+    assert shipped.shipped_label(REPO_SPACES / "tables" / "nordland_grid.json") == "shipped:tables/nordland_grid"
+    mine = tmp_path / "my.json"
+    assert shipped.shipped_label(mine) == str(mine)
+
+
 def test_a_local_file_wins_over_a_shipped_name(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     text = (REPO_SPACES / "functions" / "sphere.yaml").read_text().replace("name: sphere", "name: my_sphere")

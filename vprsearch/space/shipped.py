@@ -25,6 +25,7 @@ from pathlib import Path
 
 __all__ = [
     "SHIPPED_DIR",
+    "shipped_label",
     "shipped_spaces",
     "shipped_surrogates",
     "shipped_tables",
@@ -102,3 +103,14 @@ def surrogate_path(name: str | Path) -> Path:
     if path.is_file():
         return path
     return _shipped_json(name, "surrogates", shipped_surrogates()) or path
+
+
+def shipped_label(path: str | Path) -> str:
+    """How a report names a file: ``shipped:NAME`` for a shipped file (``NAME`` its path
+    below the shipped folder without suffix, e.g. ``shipped:surrogates/nordland_surrogate``),
+    the same on every machine and install; any other path as given."""
+    try:
+        rel = Path(path).resolve().relative_to(SHIPPED_DIR.resolve())
+    except ValueError:
+        return str(path)
+    return "shipped:" + rel.with_suffix("").as_posix()

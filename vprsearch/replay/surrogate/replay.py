@@ -29,6 +29,7 @@ from ...compare.bayes import SamplerSettings
 from ...compare.stats import ROPE_FRACTION
 from ...counts import count_error
 from ...space.core import Space
+from ...space.shipped import shipped_label
 from ..report import (
     _optimizer_table,
     _pairwise_table,
@@ -62,7 +63,7 @@ def surrogate_space(sur: Surrogate) -> Space:
         "score": sur.score,
         "direction": sur.direction,
     }
-    return Space.from_dict(d, source=f"surrogate:{sur.path}")
+    return Space.from_dict(d, source=f"surrogate:{shipped_label(sur.path)}")
 
 
 def surrogate_objective(sur: Surrogate):
@@ -152,7 +153,7 @@ def _benchmark_block(sur: Surrogate) -> dict[str, Any]:
     return {
         "kind": "surrogate",
         "label": f"benchmark: {BENCHMARK}",
-        "source": sur.path,
+        "source": shipped_label(sur.path),
         "space": sur.space.name,
         "fingerprint": d.get("fingerprint"),
         "score": sur.score,
