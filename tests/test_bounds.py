@@ -256,7 +256,8 @@ def test_every_parameter_pinned_trains_one_trial(
     board = json.loads((run / "leaderboard.json").read_text())
     assert board["counts"]["ok"] == 1 and len(board["trials"]) == 1
     trial = board["trials"][0]
-    assert trial["params"] == {"code": "bits"} and trial["status"] == "ok"
+    # the whole configuration in the row (each pinned parameter a one-value choice)
+    assert trial["params"] == {"lr": 0.003, "code": "bits"} and trial["status"] == "ok"
     assert (run / "trials" / "0" / "model.vprs").is_file()
 
 

@@ -39,7 +39,7 @@ def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: 
         raw["params"].pop(key, None)
         raw["fixed"][key] = value
     if not raw["params"]:
-        _one_point(raw, pinned[-1], path)
+        _one_point(raw, pinned, path)
     if data is not None or data_format is not None:
         if data is None or data_format is None:
             raise UsageError("--data and --data-format go together")
@@ -67,14 +67,17 @@ def _load_space(path: str, sets: dict[str, Any], data: str | None, data_format: 
     return space
 
 
-def _one_point(raw: dict, key: str, path: str) -> None:
-    """Every parameter pinned: the space of that one configuration, the last pinned key a
+def _one_point(raw: dict, keys: list[str], path: str) -> None:
+    """Every parameter pinned: the space of that one configuration, each pinned parameter a
     categorical with its one value (a space searches at least one parameter), so that the
-    run is one trial with the same settings as a trial of the full space."""
-    value = raw["fixed"].pop(key)
-    if isinstance(value, (list, dict)) or value is None:
-        raise UsageError(f"--set {key}={value}: a pinned parameter is a number, a string or true/false")
-    raw["params"][key] = {"type": "categorical", "choices": [value]}
+    run is one trial with the same settings as a trial of the full space, and its
+    leaderboard row and last line name the whole configuration."""
+    for key in keys:
+        value = raw["fixed"][key]
+        if isinstance(value, (list, dict)) or value is None:
+            raise UsageError(f"--set {key}={value}: a pinned parameter is a number, a string or true/false")
+    for key in keys:
+        raw["params"][key] = {"type": "categorical", "choices": [raw["fixed"].pop(key)]}
 
 
 def one_configuration(space: Any) -> bool:
