@@ -53,7 +53,9 @@ def test_bare_name_from_another_folder(tmp_path, monkeypatch) -> None:
 
 def test_reports_name_a_shipped_file_by_its_name(tmp_path) -> None:
     # the same label from any install or checkout, so two machines' replay reports compare
-    assert shipped.shipped_label(shipped.surrogate_path("nordland_surrogate")) == "shipped:surrogates/nordland_surrogate"
+    assert (
+        shipped.shipped_label(shipped.surrogate_path("nordland_surrogate")) == "shipped:surrogates/nordland_surrogate"
+    )
     assert shipped.shipped_label(REPO_SPACES / "tables" / "nordland_grid.json") == "shipped:tables/nordland_grid"
     mine = tmp_path / "my.json"
     assert shipped.shipped_label(mine) == str(mine)
