@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .codec import clean, dumps, dumps_ordered, scalar
+from .codec import clean, dumps, dumps_ordered, number_list_text, scalar
 from .fidelity import FidelityRecords
 from .files import (
     CANDIDATE_KEYS,
@@ -170,7 +170,7 @@ class Journal:
         # _dumps gives (sorted keys, json's default separators; the event's _clean is
         # a no-op, since dumps(params) has already refused any non-finite value).
         params = dumps(candidate["params"]) if params_json is None else params_json
-        x = dumps(candidate["x"])
+        x = number_list_text(candidate["x"]) if type(candidate["x"]) is list else dumps(candidate["x"])
         if candidate.keys() == CANDIDATE_KEYS:
             tag = dumps(candidate["tag"]) if candidate["tag"] else "{}"
             cand = f'{{"id": {scalar(candidate["id"])}, "params": {params}, "tag": {tag}, "x": {x}}}'

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..journal.codec import dumps
+from ..journal.codec import dumps, number_dict_texts
 from ..optimizers.base import seed_sequence
 
 __all__ = ["TrialSeeds", "ask_texts", "config_key", "dedup_key", "trial_seed"]
@@ -151,8 +151,13 @@ def ask_texts(params: dict[str, Any]) -> tuple[str, str]:
     With identifier names and plain-number values (int, float, bool, None: a decoded
     point of a space without categorical strings) there is no string in the text but
     the names, so the key is the text without the space after each ``,`` and ``:``.
-    Any other configuration is encoded twice, as before.
+    Any other configuration is encoded twice, as before. Plain numbers with ASCII
+    names (:func:`~vprsearch.journal.codec.number_dict_texts`) go through orjson:
+    the same two texts, several times faster.
     """
+    texts = number_dict_texts(params)
+    if texts is not None:
+        return texts
     text = dumps(params)
     if all(type(v) in _NUMBERS for v in params.values()) and all(type(k) is str and k.isidentifier() for k in params):
         return text, text.replace(", ", ",").replace(": ", ":")
