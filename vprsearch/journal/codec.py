@@ -15,7 +15,7 @@ try:
 except ImportError:  # pragma: no cover - a declared dependency; without it json writes the same texts
     _orjson = None  # type: ignore[assignment]
 
-__all__ = ["clean", "dumps", "dumps_ordered", "number_dict_texts", "number_list_text", "scalar"]
+__all__ = ["clean", "dumps", "dumps_ordered", "loads", "number_dict_texts", "number_list_text", "scalar"]
 
 
 # json.dumps with any keyword builds a JSONEncoder per call; these are built once
@@ -98,3 +98,23 @@ def number_dict_texts(d: dict[str, Any]) -> tuple[str, str] | None:
             return None
     compact = _orjson.dumps(d, option=_orjson.OPT_SORT_KEYS).decode()
     return compact.replace(",", ", ").replace(":", ": "), compact
+
+
+# orjson reads an integer beyond 64 bits as a float (json: an int); such an integer has
+# 19 digits or more in a row, and so may a float's text: either way json reads that
+# text. (Digits mapped to "0" and a str search: several times faster than a regex.)
+_DIGITS_AS_ZERO = str.maketrans("123456789", "000000000")
+_LONG_RUN = "0" * 19
+
+
+def loads(text: str) -> Any:
+    """``json.loads(text)``, through orjson when it gives the same values: both read
+    floats correctly rounded and keep a dict's order; a text with a run of 19 digits
+    (an integer beyond 64 bits) or one orjson refuses (NaN, a lone surrogate) is read
+    by json, whose reading is the definition."""
+    if _orjson is not None and _LONG_RUN not in text.translate(_DIGITS_AS_ZERO):
+        try:
+            return _orjson.loads(text)
+        except ValueError:
+            pass
+    return json.loads(text)

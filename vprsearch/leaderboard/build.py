@@ -192,6 +192,8 @@ def split_sizes(trials: list[dict]) -> dict | None:
     out: dict[str, int] = {}
     for t in sorted(trials, key=lambda t: t["number"]):
         m = _metrics(t)
+        if not m:  # nothing to find (a cheap objective's trials): skipped, not searched
+            continue
         test: dict = m["test"] if isinstance(m.get("test"), dict) else {}
         for k in SPLIT_KEYS:
             v = _count(m.get(k))
@@ -200,6 +202,8 @@ def split_sizes(trials: list[dict]) -> dict | None:
                 v = _count(test.get(k[len("test_") :])) if v is None else v
             if v is not None:
                 out.setdefault(k, v)
+        if len(out) == len(SPLIT_KEYS):  # every size found: later trials change nothing
+            break
     return {k: out[k] for k in SPLIT_KEYS if k in out} or None
 
 

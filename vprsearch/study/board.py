@@ -18,6 +18,7 @@ from json.encoder import encode_basestring_ascii
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ..journal.codec import loads as _loads
 from ..journal.files import TRIAL_TEXT_COLUMNS
 from ..leaderboard.file import trial_line
 from ..leaderboard.rank import repeat_spread
@@ -49,9 +50,6 @@ _ROW_FIELDS = (
     "reason",
     "worker",
 )
-
-
-_loads = json.loads
 
 
 def leaderboard_row(r: dict[str, Any]) -> dict[str, Any]:
