@@ -327,3 +327,28 @@ def test_data_flag_keeps_the_space_reading_options_for_the_same_layout(tmp_path,
     assert same == {"path": str(other.resolve()), "format": "sequence", "split": "blocks", "tolerance": 1}
     changed = _load_space(str(spec), {}, str(other), "places").data
     assert changed == {"path": str(other.resolve()), "format": "places"}
+
+
+def test_models_are_looked_for_only_when_the_objective_gets_its_trial_folder(tmp_path, monkeypatch):
+    """A custom objective without ``trial_dir`` has no folder to write a model into: the
+    driver makes no file check per trial; one with it (or the space's own) is checked."""
+    import os
+
+    from vprsearch.study import run_folder
+
+    checked: list[str] = []
+    real = os.path.exists
+    monkeypatch.setattr(run_folder.os.path, "exists", lambda p: checked.append(str(p)) or real(p))
+    space = Space.from_dict({"name": "m", "objective": {"function": "sphere"},
+                             "params": {"x": {"type": "float", "low": -1, "high": 1}}})  # fmt: skip
+
+    def no_dir(params):
+        return params["x"] ** 2
+
+    def with_dir(params, trial_dir=None):
+        return params["x"] ** 2
+
+    Study(space, "random", budget=5, objective=no_dir, run_dir=tmp_path / "a", plots=False, test_best=False).run()
+    assert not [p for p in checked if p.endswith("model.vprs")]
+    Study(space, "random", budget=5, objective=with_dir, run_dir=tmp_path / "b", plots=False, test_best=False).run()
+    assert len([p for p in checked if p.endswith("model.vprs")]) == 5

@@ -310,7 +310,7 @@ class PlainLoop:
             except BadOutput as e:
                 trial.status, trial.reason = "failed", str(e)
         self._record(cand, trial)
-        if self.folder is not None:
+        if self.folder is not None and self.tasks.gives_trial_dir:
             self.folder.prune_models(trial)
         return trial
 

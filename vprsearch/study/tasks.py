@@ -80,6 +80,14 @@ class TrialTasks:
             "runtime": self.runtime,
         }
 
+    @property
+    def gives_trial_dir(self) -> bool:
+        """Whether an objective call gets its trial's folder: there is a run folder, and
+        the objective is the space's own or a custom one that takes ``trial_dir``. When
+        it does not, no trial has a folder to write a packed model into, and the driver
+        looks for none (a file check per trial costs more than a cheap trial)."""
+        return self.run_dir is not None and (self._accepts is None or self._accepts[1])
+
     def trial_seed(self, number: int) -> int:
         """:func:`~vprsearch.study.seeds.trial_seed` of this run's seed, from a block table."""
         return self._seed_table(number)
