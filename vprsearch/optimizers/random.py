@@ -42,9 +42,54 @@ class RandomSearch(Optimizer):
     option_spec: ClassVar[dict[str, Option]] = {}
     failure_policy = "results are ignored (non-ok included): random search does not adapt"
 
+    # Points are drawn and decoded BLOCK at a time (Space.decode_block, bit for bit
+    # Space.decode) and handed out in order: the same points as drawing each ask's
+    # rng.random((n, d)), since the generator's doubles come in the same order either
+    # way; the state saved is the generator's as of the points handed out (the block's
+    # start advanced by their draws), so a resume goes on exactly as before.
+    BLOCK = 64
+
+    def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
+        super().__init__(space, seed=seed, budget=budget, **options)
+        self._rows: list[tuple[np.ndarray, dict[str, Any]]] = []  # the block's points and decoded params
+        self._served = 0  # of them handed out
+        self._block_state: dict | None = None  # the generator's state before the block was drawn
+
     def _ask(self, n: int) -> list[Candidate]:
-        xs = self.rng.random((n, self.dim))  # [n, d]; the rng state is in the base state
-        return [self._candidate(x) for x in xs]
+        if not hasattr(self.rng.bit_generator, "advance"):  # a generator that cannot be wound on
+            xs = self.rng.random((n, self.dim))  # [n, d]; the rng state is in the base state
+            return [self._candidate(x) for x in xs]
+        out = []
+        for i in range(n):
+            if self._served == len(self._rows):
+                left = n - i if self.budget is None else self.budget - self.n_asked - i
+                self._draw(max(n - i, min(self.BLOCK, left)))
+            x, params = self._rows[self._served]
+            self._served += 1
+            out.append(Candidate(x, params, self._next_id, {}))
+            self._next_id += 1
+        return out
+
+    def _draw(self, m: int) -> None:
+        """The next ``m`` points, drawn in one go and decoded as a block (all in [0, 1): finite, unclipped)."""
+        self._block_state = self.rng.bit_generator.state
+        xs = self.rng.random((m, self.dim))
+        self._rows = [(x.copy(), params) for x, params in zip(xs, self.space.decode_block(xs))]
+        self._served = 0
+
+    def state_dict(self) -> dict:
+        """The base state with the generator's as of the points handed out (:attr:`BLOCK`)."""
+        state = super().state_dict()
+        if self._served < len(self._rows):
+            assert self._block_state is not None
+            bg = type(self.rng.bit_generator)()
+            bg.state = self._block_state
+            bg.advance(self._served * self.dim)  # one 64-bit draw per double
+            state["rng"] = bg.state
+        return state
+
+    def _load_state(self, state: dict) -> None:
+        self._rows, self._served, self._block_state = [], 0, None  # the loaded generator draws the next ones
 
     def _tell(self, results: list[Result]) -> None:
         pass
