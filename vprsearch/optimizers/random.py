@@ -53,7 +53,7 @@ class RandomSearch(Optimizer):
         super().__init__(space, seed=seed, budget=budget, **options)
         self._rows: list[tuple[np.ndarray, dict[str, Any]]] = []  # the block's points and decoded params
         self._served = 0  # of them handed out
-        self._block_state: dict | None = None  # the generator's state before the block was drawn
+        self._block_state: Any = None  # the generator's state before the block was drawn
 
     def _ask(self, n: int) -> list[Candidate]:
         if not hasattr(self.rng.bit_generator, "advance"):  # a generator that cannot be wound on
@@ -82,7 +82,7 @@ class RandomSearch(Optimizer):
         state = super().state_dict()
         if self._served < len(self._rows):
             assert self._block_state is not None
-            bg = type(self.rng.bit_generator)()
+            bg: Any = type(self.rng.bit_generator)()
             bg.state = self._block_state
             bg.advance(self._served * self.dim)  # one 64-bit draw per double
             state["rng"] = bg.state
