@@ -498,7 +498,13 @@ def _suite_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--suite-variants", default=SUITE_VARIANTS)
     g.add_argument("--suite-dim", type=int, default=5)
     g.add_argument("--suite-budgets", default="20d,100d", help="comma list; Nd = N x dim")
-    g.add_argument("--suite-seeds", type=int, default=30, help="instances 0..n-1 (each a problem and a seed)")
+    g.add_argument("--suite-seeds", type=int, default=30, help="instances S..S+n-1 (each a problem and a seed)")
+    g.add_argument(
+        "--suite-seed-start",
+        type=int,
+        default=0,
+        help="S, the first instance: 0 for the evaluation instances, e.g. 100 for development ones",
+    )
     g.add_argument("--suite-out", default="benchmarks/results/suite.jsonl", help="JSON lines, appended; resumes")
     g.add_argument("--suite-table", default="benchmarks/results/suite_scores.json", help="the scores (JSON)")
     g.add_argument("--suite-paired", default=None, help="also print every optimizer's paired difference to this one")

@@ -272,10 +272,12 @@ def run_suite(a: Any) -> int:
     out = Path(a.suite_out)
     out.parent.mkdir(parents=True, exist_ok=True)
     done = read_done(out)
+    first = int(getattr(a, "suite_seed_start", 0))
+    if first < 0:
+        sys.exit(f"--suite-seed-start: must be >= 0, got {first}")
+    seeds = range(first, first + a.suite_seeds)
     jobs = [
-        j
-        for j in suite_jobs(optimizers, functions, variants, a.suite_dim, budgets, range(a.suite_seeds))
-        if job_key(j) not in done
+        j for j in suite_jobs(optimizers, functions, variants, a.suite_dim, budgets, seeds) if job_key(j) not in done
     ]
     print(f"{len(jobs)} runs to do, {len(done)} in {out}", file=sys.stderr)
     t0 = time.perf_counter()
@@ -296,7 +298,7 @@ def run_suite(a: Any) -> int:
         and r["function"] in functions
         and r["variant"] in variants
         and r["dim"] == a.suite_dim
-        and r["seed"] < a.suite_seeds
+        and r["seed"] in seeds
     ]
     for r in runs:
         if "failed" in r:
