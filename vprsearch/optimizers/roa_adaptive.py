@@ -64,15 +64,21 @@ from .roa_local import n_quadratic, trust_region_step, update_radius
 
 __all__ = ["ABLATIONS", "AdaptiveEngine", "adaptive_n_agents"]
 
-ABLATIONS = ("lhs", "invariant", "jade", "greedy", "local", "restart")
+ABLATIONS = ("lhs", "invariant", "jade", "greedy", "local", "restart", "flat", "stall")
 GLOBAL_SHARE = 0.3  # of a cycle's budget, before the local phase
 LEARNING_RATE = 0.1  # c of JADE's mu_F and of the host probability
 MIN_RADIUS = 1e-9  # unit-cube radius at which the local phase counts as converged
+MAX_RADIUS = 0.5  # update_radius's cap, also the flat rule's
 
 
 def adaptive_n_agents(budget: int) -> int:
     """N = clip(round(sqrt(budget / 4)), 5, 20)."""
     return int(np.clip(round(math.sqrt(budget / 4.0)), 5, 20))
+
+
+def stall_steps(dim: int) -> int:
+    """Local steps without a better cycle best after which the cycle restarts: 10 + 2 d."""
+    return 10 + 2 * dim
 
 
 def _lehmer(v: list[float]) -> float:
@@ -155,6 +161,7 @@ class AdaptiveEngine:
         self.V, self.Vp, self.F, self.sfo = P, P, np.ones(n), np.zeros(n, bool)
         self.feed, self.accept, self.fV, self.fVp = P, np.zeros(n, bool), np.full(n, np.nan), np.full(n, np.nan)
         self.frac, self.delta, self.fails, self.pred, self.step_norm, self.fc_before = 0.0, 0.0, 0, 0.0, 0.0, math.inf
+        self.floor, self.stall = 0.0, 0
         self.phase, self.pending = "init", P.copy()
 
     def _remember(self, P: np.ndarray, f: np.ndarray) -> None:
@@ -287,11 +294,20 @@ class AdaptiveEngine:
         self.phase, self.pending = "local", np.array(pts)
 
     def _after_local(self, f: np.ndarray) -> None:
-        """Radius from rho = actual / predicted decrease; a converged cycle restarts."""
+        """Radius from rho = actual / predicted decrease, kept at or above the plateau
+        floor; a converged or stalled cycle restarts."""
         actual = self.fc_before - float(f[0])
         rho = actual / self.pred if self.pred > 0 else -math.inf
         self.fails = 0 if actual > 0 else self.fails + 1
-        self.delta = update_radius(self.delta, rho, self.step_norm)
+        self.stall = 0 if self.cyc_f < self.fc_before else self.stall + 1
+        if "flat" not in self.ablate and bool(np.all(f == self.fc_before)):
+            # every point of the step on the centre's level: a plateau wider than the
+            # radius, which no smaller radius can leave (flat fitness: grow, never shrink)
+            self.floor = min(2.0 * self.delta, MAX_RADIUS)
+        self.delta = max(update_radius(self.delta, rho, self.step_norm), self.floor)
+        if "stall" not in self.ablate and "restart" not in self.ablate and self.stall >= stall_steps(self.dim):
+            self._new_cycle(min(2 * self.N, 4 * self.N0))
+            return
         if self.delta < MIN_RADIUS:
             if "restart" not in self.ablate:
                 self._new_cycle(min(2 * self.N, 4 * self.N0))
@@ -314,7 +330,7 @@ class AdaptiveEngine:
 
 _STATE = (
     "dim budget N0 ablate n_evals best_x best_f mu_f p_sfo cycle archive_x archive_f cycle_start cycle_budget "
-    "cyc_x cyc_f t X fX X_prev V Vp F sfo feed accept fV fVp frac delta fails pred step_norm fc_before "
+    "cyc_x cyc_f t X fX X_prev V Vp F sfo feed accept fV fVp frac delta fails pred step_norm fc_before floor stall "
     "phase pending"
 ).split()
 
