@@ -41,8 +41,9 @@ ALIASES: dict[str, tuple[str, dict]] = {
     "roa-adaptive": ("roa", {"mode": "adaptive"}),
     **{
         f"roa-adaptive-no-{a}": ("roa", {"mode": "adaptive", "ablate": [a]})
-        for a in ("lhs", "invariant", "jade", "greedy", "local", "restart")
+        for a in ("lhs", "invariant", "jade", "greedy", "local", "restart", "flat", "stall")
     },
+    "roa-adaptive-no-flat-stall": ("roa", {"mode": "adaptive", "ablate": ["flat", "stall"]}),  # the mode before them
 }
 
 

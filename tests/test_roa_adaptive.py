@@ -11,7 +11,7 @@ import pytest
 
 from vprsearch.objectives.functions import make_function
 from vprsearch.optimizers import OptimizerError, Result, make_optimizer
-from vprsearch.optimizers.roa_adaptive import AdaptiveEngine, _lehmer, adaptive_n_agents
+from vprsearch.optimizers.roa_adaptive import AdaptiveEngine, _lehmer, adaptive_n_agents, stall_steps
 from vprsearch.optimizers.roa_local import _ball_step, fit_quadratic, n_quadratic, trust_region_step, update_radius
 from vprsearch.space.core import Space
 
@@ -162,3 +162,69 @@ def test_adaptive_spends_its_budget_in_a_study_and_checks_its_options():
         make_optimizer("roa", space(2), seed=0, mode="adaptive", iterations=5)
     with pytest.raises(OptimizerError, match="mode"):
         make_optimizer("roa", space(2), seed=0, mode="fast")
+
+
+# ------------------------------------------------- plateaus and stalled cycles
+def _local(dim: int, seed: int, ablate: tuple[str, ...] = ()) -> AdaptiveEngine:
+    """An engine driven on a constant loss to its first local step."""
+    eng = AdaptiveEngine(dim, 200, np.random.default_rng(seed), ablate=ablate)
+    while eng.phase != "local":
+        eng.tell(np.full(eng.pending.shape[0], 3.0))
+    return eng
+
+
+def test_a_flat_local_step_sets_a_radius_floor_of_twice_the_radius():
+    eng = _local(3, 0)
+    d0 = eng.delta
+    eng.tell(np.full(eng.pending.shape[0], 3.0))  # every point of the step on the centre's level
+    assert eng.floor == pytest.approx(min(2 * d0, 0.5)) and eng.delta == eng.floor
+    eng.tell(np.full(eng.pending.shape[0], 5.0))  # a worse step: the radius would halve, the floor holds it
+    assert eng.delta == pytest.approx(min(2 * d0, 0.5))
+    old = _local(3, 0, ablate=("flat",))  # without the rule a flat step shrinks the radius
+    old.tell(np.full(old.pending.shape[0], 3.0))
+    assert old.floor == 0.0 and old.delta == pytest.approx(0.5 * d0)
+
+
+def test_a_stalled_local_phase_restarts_after_10_plus_2d_steps():
+    d = 3
+    eng = _local(d, 1)
+    cycle = eng.cycle
+    for _ in range(stall_steps(d) - 1):
+        eng.tell(np.full(eng.pending.shape[0], 3.0))
+    assert eng.cycle == cycle and eng.phase == "local" and eng.stall == stall_steps(d) - 1
+    eng.tell(np.full(eng.pending.shape[0], 3.0))
+    assert eng.cycle == cycle + 1 and eng.phase == "init"  # IPOP: a new, larger population
+    assert eng.N == min(2 * (2 * d + 1), 4 * eng.N0)
+
+
+def _step(seed: int):
+    """The 5-d shifted, rotated step function on [-100, 100]^5 as a loss on the unit cube (f* = 0)."""
+    p = make_function("step", 5, "shifted_rotated", seed=seed)
+    return lambda x: float(p(p.lb + x * (p.ub - p.lb)))
+
+
+def test_on_the_step_function_the_plateau_floor_reaches_the_optimum_the_old_rule_did_not():
+    # development instances: with the floor these runs end in the optimum's cell (loss 0);
+    # without it the radius shrinks inside a plateau, the cycle restarts, and none does
+    for seed in (100, 102, 103):
+        f = _step(seed)
+        best = {}
+        for ablate in ([], ["flat"]):
+            opt = make_optimizer("roa", space(5), seed=seed, budget=500, mode="adaptive", ablate=ablate)
+            drive(opt, f, n=1)
+            best[bool(ablate)] = opt.best_loss
+        assert best[False] == 0.0 and best[True] >= 1.0, (seed, best)
+
+
+def test_exact_state_round_trip_with_a_plateau_floor_set():
+    f = _step(100)
+    kw = dict(seed=100, budget=300, mode="adaptive")
+    full, _ = drive(make_optimizer("roa", space(5), **kw), f, n=1)
+    opt = make_optimizer("roa", space(5), **kw)
+    part, untold = drive(opt, f, n=1, stop_after=200)
+    assert opt.engine.floor > 0  # the cut falls after a flat step
+    fresh = make_optimizer("roa", space(5), **dict(kw, seed=7))
+    fresh.load_state_dict(json.loads(json.dumps(opt.state_dict(), allow_nan=False)))
+    fresh.tell([Result(c, "ok", f(c.x)) for c in untold])
+    rest, _ = drive(fresh, f, n=1)
+    np.testing.assert_array_equal([c.x for c in part + rest], [c.x for c in full])

@@ -300,9 +300,10 @@ class AdaptiveEngine:
         rho = actual / self.pred if self.pred > 0 else -math.inf
         self.fails = 0 if actual > 0 else self.fails + 1
         self.stall = 0 if self.cyc_f < self.fc_before else self.stall + 1
-        if "flat" not in self.ablate and bool(np.all(f == self.fc_before)):
-            # every point of the step on the centre's level: a plateau wider than the
-            # radius, which no smaller radius can leave (flat fitness: grow, never shrink)
+        if "flat" not in self.ablate and self._flat(f):
+            # every point of the step on the centre's level, at least half a radius away:
+            # a plateau wider than the radius, which no smaller radius can leave (flat
+            # fitness: grow, never shrink)
             self.floor = min(2.0 * self.delta, MAX_RADIUS)
         self.delta = max(update_radius(self.delta, rho, self.step_norm), self.floor)
         if "stall" not in self.ablate and "restart" not in self.ablate and self.stall >= stall_steps(self.dim):
@@ -314,6 +315,14 @@ class AdaptiveEngine:
                 return
             self.delta = MIN_RADIUS
         self._propose_local()
+
+    def _flat(self, f: np.ndarray) -> bool:
+        """Every point of the step has the centre's loss and lies >= delta / 2 from it (a
+        step the box clipped back to the centre is no evidence of a plateau)."""
+        c = self.cyc_x
+        assert c is not None  # the global phase ran first
+        far = np.linalg.norm(self.pending - c, axis=1) >= 0.5 * self.delta
+        return bool(np.all(f == self.fc_before) and np.all(far))
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
