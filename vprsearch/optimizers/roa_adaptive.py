@@ -33,11 +33,26 @@ share of what is left of the budget B:
    at the cycle's best, with the radius from the spread of the best agents, one point
    per step (two after a failed step: the step and a random point on the radius's
    sphere, which keeps the model's points spread, as BOBYQA's geometry steps do).
+   **Plateaus** (``flat``): a step whose every point has exactly the centre's loss and
+   lies at least half a radius from it shows a plateau wider than the radius; shrinking
+   (what rho <= 0 asks) could never leave it, and on a piecewise-constant function (the
+   step function) the radius went on halving to 1e-9 inside one plateau. Such a step
+   sets a floor of twice the radius (at most 0.5) that the radius does not fall below
+   for the rest of the cycle: the resolution of the function, as ``same`` is the
+   resolution of a discrete space. This is CMA-ES's flat-fitness rule, "if the fitness
+   of the best and the ceil(0.7 lambda)-th point are equal, increase sigma" (Hansen
+   2016, "The CMA Evolution Strategy: A Tutorial", arXiv:1604.00772, and Hansen's
+   reference code), in a trust region's terms; BOBYQA likewise does not reduce its
+   lower radius bound rho on a step that only failed for want of geometry (Powell 2009,
+   the "alternative" and safety steps).
 5. **Restarts** — when the radius falls below 1e-9, or a step decodes to the centre's
    configuration (``same``: a discrete space's resolution; the study would answer it as
-   a free repeat), the cycle has converged and a new cycle begins with
-   what is left of the budget and a population twice as large (up to 4N; IPOP: Auger
-   & Hansen 2005, IEEE CEC); the cycles' best is the run's best.
+   a free repeat), or (``stall``) 10 + 2d local steps in a row bring no better cycle best
+   (IPOP-CMA-ES's stagnation criteria, "no improvement in the last 10 + 30 n / lambda
+   iterations": Auger & Hansen 2005; here a step is one or two evaluations), the cycle
+   has converged and a new cycle begins with what is left of the budget and a
+   population twice as large (up to 4N; IPOP: Auger & Hansen 2005, IEEE CEC); the
+   cycles' best is the run's best.
 
 Budget awareness: N = clip(round(sqrt(B / 4)), 5, 20) (11 for B = 500), the first
 cycle's population max(N, 2d + 1) (the 2n + 1 points Powell 2009 recommends for a
@@ -46,7 +61,8 @@ mode from a mean regret of 5.83 to 4.03 against random's 4.92, 30 seeds), the gl
 share g = 0.3 of a cycle's budget; without a budget B is taken as 100 d. Evaluations:
 2N per iteration for V, V' plus the host-feeding points of the agents whose V' lost.
 ``ablate`` switches components off for the ablation (``lhs``, ``invariant``, ``jade``,
-``greedy``, ``local``, ``restart``); noise-driven elite re-evaluation is not done: the
+``greedy``, ``local``, ``restart``, ``flat``, ``stall``; with ``flat`` and ``stall`` both
+off the engine asks exactly what it asked before they were added); noise-driven elite re-evaluation is not done: the
 study answers a repeated configuration from its journal, so a re-evaluation could not
 reach the objective.
 """
