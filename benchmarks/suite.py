@@ -41,8 +41,9 @@ ALIASES: dict[str, tuple[str, dict]] = {
     "roa-adaptive": ("roa", {"mode": "adaptive"}),
     **{
         f"roa-adaptive-no-{a}": ("roa", {"mode": "adaptive", "ablate": [a]})
-        for a in ("lhs", "invariant", "jade", "greedy", "local", "restart")
+        for a in ("lhs", "invariant", "jade", "greedy", "local", "restart", "flat", "stall")
     },
+    "roa-adaptive-no-flat-stall": ("roa", {"mode": "adaptive", "ablate": ["flat", "stall"]}),  # the mode before them
 }
 
 
@@ -272,10 +273,12 @@ def run_suite(a: Any) -> int:
     out = Path(a.suite_out)
     out.parent.mkdir(parents=True, exist_ok=True)
     done = read_done(out)
+    first = int(getattr(a, "suite_seed_start", 0))
+    if first < 0:
+        sys.exit(f"--suite-seed-start: must be >= 0, got {first}")
+    seeds = range(first, first + a.suite_seeds)
     jobs = [
-        j
-        for j in suite_jobs(optimizers, functions, variants, a.suite_dim, budgets, range(a.suite_seeds))
-        if job_key(j) not in done
+        j for j in suite_jobs(optimizers, functions, variants, a.suite_dim, budgets, seeds) if job_key(j) not in done
     ]
     print(f"{len(jobs)} runs to do, {len(done)} in {out}", file=sys.stderr)
     t0 = time.perf_counter()
@@ -296,7 +299,7 @@ def run_suite(a: Any) -> int:
         and r["function"] in functions
         and r["variant"] in variants
         and r["dim"] == a.suite_dim
-        and r["seed"] < a.suite_seeds
+        and r["seed"] in seeds
     ]
     for r in runs:
         if "failed" in r:

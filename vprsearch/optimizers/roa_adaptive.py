@@ -33,11 +33,26 @@ share of what is left of the budget B:
    at the cycle's best, with the radius from the spread of the best agents, one point
    per step (two after a failed step: the step and a random point on the radius's
    sphere, which keeps the model's points spread, as BOBYQA's geometry steps do).
+   **Plateaus** (``flat``): a step whose every point has exactly the centre's loss and
+   lies at least half a radius from it shows a plateau wider than the radius; shrinking
+   (what rho <= 0 asks) could never leave it, and on a piecewise-constant function (the
+   step function) the radius went on halving to 1e-9 inside one plateau. Such a step
+   sets a floor of twice the radius (at most 0.5) that the radius does not fall below
+   for the rest of the cycle: the resolution of the function, as ``same`` is the
+   resolution of a discrete space. This is CMA-ES's flat-fitness rule, "if the fitness
+   of the best and the ceil(0.7 lambda)-th point are equal, increase sigma" (Hansen
+   2016, "The CMA Evolution Strategy: A Tutorial", arXiv:1604.00772, and Hansen's
+   reference code), in a trust region's terms; BOBYQA likewise does not reduce its
+   lower radius bound rho on a step that only failed for want of geometry (Powell 2009,
+   the "alternative" and safety steps).
 5. **Restarts** — when the radius falls below 1e-9, or a step decodes to the centre's
    configuration (``same``: a discrete space's resolution; the study would answer it as
-   a free repeat), the cycle has converged and a new cycle begins with
-   what is left of the budget and a population twice as large (up to 4N; IPOP: Auger
-   & Hansen 2005, IEEE CEC); the cycles' best is the run's best.
+   a free repeat), or (``stall``) 10 + 2d local steps in a row bring no better cycle best
+   (IPOP-CMA-ES's stagnation criteria, "no improvement in the last 10 + 30 n / lambda
+   iterations": Auger & Hansen 2005; here a step is one or two evaluations), the cycle
+   has converged and a new cycle begins with what is left of the budget and a
+   population twice as large (up to 4N; IPOP: Auger & Hansen 2005, IEEE CEC); the
+   cycles' best is the run's best.
 
 Budget awareness: N = clip(round(sqrt(B / 4)), 5, 20) (11 for B = 500), the first
 cycle's population max(N, 2d + 1) (the 2n + 1 points Powell 2009 recommends for a
@@ -46,7 +61,8 @@ mode from a mean regret of 5.83 to 4.03 against random's 4.92, 30 seeds), the gl
 share g = 0.3 of a cycle's budget; without a budget B is taken as 100 d. Evaluations:
 2N per iteration for V, V' plus the host-feeding points of the agents whose V' lost.
 ``ablate`` switches components off for the ablation (``lhs``, ``invariant``, ``jade``,
-``greedy``, ``local``, ``restart``); noise-driven elite re-evaluation is not done: the
+``greedy``, ``local``, ``restart``, ``flat``, ``stall``; with ``flat`` and ``stall`` both
+off the engine asks exactly what it asked before they were added); noise-driven elite re-evaluation is not done: the
 study answers a repeated configuration from its journal, so a re-evaluation could not
 reach the objective.
 """
@@ -64,15 +80,21 @@ from .roa_local import n_quadratic, trust_region_step, update_radius
 
 __all__ = ["ABLATIONS", "AdaptiveEngine", "adaptive_n_agents"]
 
-ABLATIONS = ("lhs", "invariant", "jade", "greedy", "local", "restart")
+ABLATIONS = ("lhs", "invariant", "jade", "greedy", "local", "restart", "flat", "stall")
 GLOBAL_SHARE = 0.3  # of a cycle's budget, before the local phase
 LEARNING_RATE = 0.1  # c of JADE's mu_F and of the host probability
 MIN_RADIUS = 1e-9  # unit-cube radius at which the local phase counts as converged
+MAX_RADIUS = 0.5  # update_radius's cap, also the flat rule's
 
 
 def adaptive_n_agents(budget: int) -> int:
     """N = clip(round(sqrt(budget / 4)), 5, 20)."""
     return int(np.clip(round(math.sqrt(budget / 4.0)), 5, 20))
+
+
+def stall_steps(dim: int) -> int:
+    """Local steps without a better cycle best after which the cycle restarts: 10 + 2 d."""
+    return 10 + 2 * dim
 
 
 def _lehmer(v: list[float]) -> float:
@@ -155,6 +177,7 @@ class AdaptiveEngine:
         self.V, self.Vp, self.F, self.sfo = P, P, np.ones(n), np.zeros(n, bool)
         self.feed, self.accept, self.fV, self.fVp = P, np.zeros(n, bool), np.full(n, np.nan), np.full(n, np.nan)
         self.frac, self.delta, self.fails, self.pred, self.step_norm, self.fc_before = 0.0, 0.0, 0, 0.0, 0.0, math.inf
+        self.floor, self.stall = 0.0, 0
         self.phase, self.pending = "init", P.copy()
 
     def _remember(self, P: np.ndarray, f: np.ndarray) -> None:
@@ -287,17 +310,35 @@ class AdaptiveEngine:
         self.phase, self.pending = "local", np.array(pts)
 
     def _after_local(self, f: np.ndarray) -> None:
-        """Radius from rho = actual / predicted decrease; a converged cycle restarts."""
+        """Radius from rho = actual / predicted decrease, kept at or above the plateau
+        floor; a converged or stalled cycle restarts."""
         actual = self.fc_before - float(f[0])
         rho = actual / self.pred if self.pred > 0 else -math.inf
         self.fails = 0 if actual > 0 else self.fails + 1
-        self.delta = update_radius(self.delta, rho, self.step_norm)
+        self.stall = 0 if self.cyc_f < self.fc_before else self.stall + 1
+        if "flat" not in self.ablate and self._flat(f):
+            # every point of the step on the centre's level, at least half a radius away:
+            # a plateau wider than the radius, which no smaller radius can leave (flat
+            # fitness: grow, never shrink)
+            self.floor = min(2.0 * self.delta, MAX_RADIUS)
+        self.delta = max(update_radius(self.delta, rho, self.step_norm), self.floor)
+        if "stall" not in self.ablate and "restart" not in self.ablate and self.stall >= stall_steps(self.dim):
+            self._new_cycle(min(2 * self.N, 4 * self.N0))
+            return
         if self.delta < MIN_RADIUS:
             if "restart" not in self.ablate:
                 self._new_cycle(min(2 * self.N, 4 * self.N0))
                 return
             self.delta = MIN_RADIUS
         self._propose_local()
+
+    def _flat(self, f: np.ndarray) -> bool:
+        """Every point of the step has the centre's loss and lies >= delta / 2 from it (a
+        step the box clipped back to the centre is no evidence of a plateau)."""
+        c = self.cyc_x
+        assert c is not None  # the global phase ran first
+        far = np.linalg.norm(self.pending - c, axis=1) >= 0.5 * self.delta
+        return bool(np.all(f == self.fc_before) and np.all(far))
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
@@ -314,7 +355,7 @@ class AdaptiveEngine:
 
 _STATE = (
     "dim budget N0 ablate n_evals best_x best_f mu_f p_sfo cycle archive_x archive_f cycle_start cycle_budget "
-    "cyc_x cyc_f t X fX X_prev V Vp F sfo feed accept fV fVp frac delta fails pred step_norm fc_before "
+    "cyc_x cyc_f t X fX X_prev V Vp F sfo feed accept fV fVp frac delta fails pred step_norm fc_before floor stall "
     "phase pending"
 ).split()
 
