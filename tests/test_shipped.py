@@ -83,7 +83,10 @@ def test_spaces_command_lists_every_name(capsys) -> None:
     for name in [*shipped.shipped_spaces(), *shipped.shipped_tables(), *shipped.shipped_surrogates()]:
         assert f"  {name} " in out
     assert "54 configurations of the space 'forestsnet_grid'" in out
-    assert "forest surrogate of 'recall@1' on the space 'nordland_surrogate', 96 real trials" in out
+    # the listing describes the shipped file as it is: its model, score, space and trials
+    doc = json.loads(shipped.surrogate_path("nordland_surrogate").read_text())
+    kind, trials = doc["kept"]["kind"], doc["data"]["trials"]
+    assert f"{kind} surrogate of 'recall@1' on the space 'nordland_surrogate', {trials} real trials" in out
 
 
 def test_run_by_bare_name_from_another_folder(tmp_path, monkeypatch) -> None:
