@@ -56,9 +56,7 @@ class RandomSearch(Optimizer):
         self._block_state: Any = None  # the generator's state before the block was drawn
 
     def _ask(self, n: int) -> list[Candidate]:
-        if not hasattr(self.rng.bit_generator, "advance"):  # a generator that cannot be wound on
-            xs = self.rng.random((n, self.dim))  # [n, d]; the rng state is in the base state
-            return [self._candidate(x) for x in xs]
+        # the base's generator is always a PCG64 (default_rng), which can be wound on (advance)
         out = []
         for i in range(n):
             if self._served == len(self._rows):
