@@ -127,3 +127,31 @@ def test_a_run_interrupted_mid_way_and_resumed_with_more_budget_is_the_larger_ru
     whole = study(tmp_path / "b", optimizer, 48)
     whole.run()
     assert rows(tmp_path / "a") == rows(tmp_path / "b")
+
+
+def test_a_run_resumed_with_fewer_workers_than_it_had_in_flight_runs_them_as_slots_free(tmp_path):
+    """Three trials in flight at the interrupt, one worker on resume: the three are run
+    again one by one (the executor was once overfilled and the resume refused), and the
+    run ends as the uninterrupted one."""
+
+    def stop_at_first(trial) -> None:
+        raise KeyboardInterrupt
+
+    first = Study(
+        SPACE, "random", budget=12, seed=3, run_dir=tmp_path / "a", plots=False, workers=3, executor="process"
+    )
+    first.callbacks.append(stop_at_first)
+    with pytest.raises(KeyboardInterrupt):
+        first.run()
+    con = sqlite3.connect(str(tmp_path / "a" / "journal.sqlite"))
+    try:
+        pending = con.execute("SELECT COUNT(*) FROM trials WHERE status != 'ok'").fetchone()[0]
+    finally:
+        con.close()
+    assert pending >= 2  # more left to run again than the resumed run has workers
+    resumed = study(tmp_path / "a", "random", 12, resume=True)  # serial: one worker
+    resumed.run()
+    assert resumed.n_evaluations == 12
+    whole = study(tmp_path / "b", "random", 12)
+    whole.run()
+    assert rows(tmp_path / "a") == rows(tmp_path / "b")

@@ -162,11 +162,12 @@ class FidelityLoop:
         self.consecutive_failures = self._fid_failures  # as the run left it (a resume: restored)
         if self.journal is not None:
             self.journal.fidelity.ensure_tables()
-        for job in self._fid_retry:
-            self._fid_submit(ex, job, in_flight, retry=True)
-        self._fid_retry = []
         while True:
-            self._fid_fill(ex, in_flight)
+            # the resumed rungs first, as slots free (a resume may have fewer workers)
+            while self._fid_retry and ex.in_flight < ex.capacity and self.stop_reason is None:
+                self._fid_submit(ex, self._fid_retry.pop(0), in_flight, retry=True)
+            if not self._fid_retry:
+                self._fid_fill(ex, in_flight)
             if ex.in_flight == 0:
                 break
             self._fid_commit()

@@ -156,9 +156,10 @@ class PlainLoop:
         """Keep ``ex`` full until the optimizer is finished, the budget spent or the loop stopped."""
         held: dict[int, list[Candidate]] = {}  # original number -> repeats waiting for it
         self.consecutive_failures = 0
-        self._submit_retries(ex, in_flight)
         while True:
-            self._fill(ex, in_flight, held)
+            self._submit_retries(ex, in_flight)
+            if not self._retries:  # the resumed trials first, then new asks
+                self._fill(ex, in_flight, held)
             if ex.in_flight == 0:
                 if self.optimizer.finished or self.stop_reason or self.book.n_evaluations >= self.budget:
                     break
@@ -222,13 +223,14 @@ class PlainLoop:
             self.journal.batch(False)
 
     def _submit_retries(self, ex: Any, in_flight: dict[int, Candidate]) -> None:
-        """Submit again the trials a resume found asked or running, with their own seeds."""
-        for row in self._retries:
+        """Submit again the trials a resume found asked or running, with their own seeds, as
+        slots free (a run resumed with fewer workers than it had holds more than fit at once)."""
+        while self._retries and ex.in_flight < ex.capacity and self.stop_reason is None:
+            row = self._retries.pop(0)
             cand = Candidate.from_dict(row["candidate"])
             self.tasks.keep_seed(cand.id, row["seed"])
             self._submit(ex, cand, retry=row["attempts"] > 0, attempts=row["attempts"])
             in_flight[cand.id] = cand
-        self._retries = []
 
     def _fill(self, ex: Any, in_flight: dict[int, Candidate], held: dict[int, list[Candidate]]) -> None:
         """Keep the workers busy, never over-asking; answer repeats from their first trial."""
