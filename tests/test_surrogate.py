@@ -21,7 +21,8 @@ from vprsearch.replay.surrogate.replay import simulate_surrogate, surrogate_obje
 from vprsearch.space.core import Space
 
 SD = 0.05  # the seed noise of the synthetic trials
-LIGHT = {"trees": 40, "restarts": 0}
+FIT = {"trees": 40, "restarts": 0}
+LIGHT = {**FIT, "repeats": 2}
 SPACE = {
     "name": "synth",
     "objective": {"function": "sphere"},  # any objective: only the space is read
@@ -84,7 +85,8 @@ def test_held_out_configurations_are_predicted_and_the_noise_is_measured(fitted)
     nz = doc["noise"]
     assert nz["configs"] == 12 and nz["seeds"] == 36 and nz["dof"] == 24
     assert 0.6 * SD < nz["pooled_sd"] < 1.5 * SD
-    assert set(doc["cv"]) == {"gp", "forest"} and doc["kept"]["kind"] in doc["cv"]
+    assert set(doc["cv"]) == {"gp", "warped_gp", "forest", "ensemble"} and doc["kept"]["kind"] in doc["cv"]
+    assert all(len(c["spearman_repeats"]) == 2 for c in doc["cv"].values())
     bt = doc["best_trial"]["parameters"]["lr"]
     assert bt["position"] == "interior" and 3e-3 < bt["value"] < 3e-2
     o = doc["optimum"]
@@ -119,11 +121,11 @@ def test_the_file_round_trips_without_pickle_to_its_checksum(fitted):
     assert sur.noise_sd == pytest.approx(doc["noise"]["pooled_sd"])
 
 
-@pytest.mark.parametrize("kind", ["gp", "forest"])
+@pytest.mark.parametrize("kind", surrogate_models.SURROGATE_KINDS)
 def test_each_kind_rebuilds_from_its_arrays_exactly(kind):
     rng = np.random.default_rng(0)
     X, y = rng.random((30, 3)), rng.random(30)
-    model = surrogate_models.fit_model(kind, X, y, 0, **LIGHT)
+    model = surrogate_models.fit_model(kind, X, y, 0, **FIT)
     pred = surrogate_models.load_predictor(json.loads(json.dumps(surrogate_models.export_model(kind, model, y))))
     Z = rng.random((50, 3))
     assert np.max(np.abs(pred(Z) - model.predict(Z))) <= 1e-9
@@ -211,3 +213,40 @@ def test_cli_builds_and_replays_on_the_surrogate(fitted, tmp_path, capsys, monke
     with pytest.raises(SystemExit):  # one benchmark at a time: argparse refuses both
         main(["replay", "--surrogate", str(f), "--table", "x", "--budget", "3"])
     assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_normal_scores_are_the_ranks_inverse_normal_and_the_warp_returns_the_scores():
+    z = surrogate_models.normal_scores(np.array([3.0, 1.0, 2.0, 2.0]))
+    # ranks 4, 1, 2.5, 2.5 of n = 4: Phi^-1(4/5), Phi^-1(1/5), Phi^-1(2.5/5) = 0
+    assert z == pytest.approx([0.8416212, -0.8416212, 0.0, 0.0], abs=1e-6)
+    y = np.array([0.1, 0.5, 0.3, 0.3, 0.45])
+    zs = surrogate_models.normal_scores(y)
+    order = np.argsort(zs)
+    back = surrogate_models.unwarp(zs, zs[order], y[order])
+    assert back == pytest.approx(y)  # every training score comes back exactly
+    assert surrogate_models.unwarp(np.array([-9.0, 9.0]), zs[order], y[order]) == pytest.approx([0.1, 0.5])
+
+
+def test_the_warped_gp_is_not_pulled_by_collapses_a_plain_gp_follows():
+    """A smooth peak with three collapsed trials (the training failures of a real design):
+    the warped GP ranks clean test points closer to the truth than the plain GP."""
+    rng = np.random.default_rng(4)
+    truth = lambda X: 0.5 - 0.3 * ((X[:, 0] - 0.45) ** 2 + (X[:, 1] - 0.55) ** 2)  # noqa: E731
+    X = rng.random((60, 2))
+    y = truth(X) + 0.01 * rng.standard_normal(60)
+    y[np.argsort(-X[:, 0])[:3]] = 0.05  # three collapses at the high edge, among good neighbours
+    Z = rng.random((200, 2))
+    plain = surrogate_models.fit_model("gp", X, y, 0, **FIT).predict(Z)
+    warped = surrogate_models.fit_model("warped_gp", X, y, 0, **FIT).predict(Z)
+    rho = lambda p: surrogate_models._spearman(p, truth(Z))  # noqa: E731
+    assert rho(warped) > rho(plain) + 0.02, (rho(warped), rho(plain))
+    assert y.min() <= warped.min() and warped.max() <= y.max()  # never outside what was observed
+
+
+def test_the_ensemble_is_the_mean_of_its_members():
+    rng = np.random.default_rng(1)
+    X, y = rng.random((30, 3)), rng.random(30)
+    Z = rng.random((10, 3))
+    ens = surrogate_models.fit_model("ensemble", X, y, 0, **FIT).predict(Z)
+    parts = [surrogate_models.fit_model(k, X, y, 0, **FIT).predict(Z) for k in ("warped_gp", "forest")]
+    assert ens == pytest.approx((parts[0] + parts[1]) / 2, abs=1e-12)

@@ -27,6 +27,12 @@ def surrogate_main(
     return 0
 
 
+def _spread(r: dict) -> str:
+    """`` (0.63-0.71 over 10 splits)``: how much the CV score moves with the split."""
+    rhos = [x for x in r.get("spearman_repeats") or [] if x is not None]
+    return f" ({min(rhos):.2f}-{max(rhos):.2f} over the splits)" if len(rhos) > 1 else ""
+
+
 def summary_lines(doc: dict) -> list[str]:
     """What a person reads after ``vprsearch surrogate``: data, model choice, noise, validation, best."""
     d, cv, nz, v, bt = doc["data"], doc["cv"], doc["noise"], doc["validation"], doc["best_trial"]
@@ -36,7 +42,8 @@ def summary_lines(doc: dict) -> list[str]:
         "cross-validation on the fit set (grouped by configuration):",
     ]
     L += [
-        f"  {k:6s} Spearman of means {_f(r['spearman'], 3)}, RMSE {_f(r['rmse'], 4)} ({r['folds']} folds)"
+        f"  {k:9s} Spearman of means {_f(r['spearman'], 3)}{_spread(r)}, RMSE {_f(r['rmse'], 4)} "
+        f"({r['folds']} folds x {r.get('repeats', 1)})"
         for k, r in cv.items()
     ]
     L.append(f"kept: {doc['kept']['kind']} ({doc['kept']['rule']})")

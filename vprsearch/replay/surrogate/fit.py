@@ -7,8 +7,9 @@ continuous space without training.
 
 1. **Hold out** a seeded fraction of the configurations (``holdout``, default 0.25;
    every seed of a held-out configuration together), never used to fit anything.
-2. **Choose the model** on the rest: a GP with ARD Matern-5/2 + WhiteKernel and a random
-   forest, by grouped cross-validation (:mod:`vprsearch.replay.surrogate.models`); the better
+2. **Choose the model** on the rest: a GP with ARD Matern-5/2 + WhiteKernel, the same GP
+   on the targets' normal scores (a warped GP) and a random forest, by repeated grouped
+   cross-validation (:mod:`vprsearch.replay.surrogate.models`); the better
    one is refitted on the whole fit set and kept.
 3. **Noise model**: the pooled seed SD over the repeated configurations (all of them:
    the noise is a property of the training, not of the model), with the per-configuration
@@ -227,18 +228,21 @@ def build_surrogate(
     provenance: dict[str, Any] | None = None,
     effort: dict[str, int] | None = None,
 ) -> dict[str, Any]:
-    """The surrogate file's document (module doc); ``effort``: ``trees`` / ``restarts`` of the models."""
+    """The surrogate file's document (module doc); ``effort``: ``trees`` / ``restarts`` of the
+    models and ``repeats`` of the cross-validation."""
     import sklearn
 
     rows = read_rows(run_dirs, score)
     held = split_holdout(len(rows.configs), holdout, seed)
     fit = ~np.isin(rows.groups, held)
     X, y, groups = rows.X[fit], rows.y[fit], rows.groups[fit]
-    cv = cross_validate(X, y, groups, seed, **(effort or {}))
+    effort = dict(effort or {})
+    cv = cross_validate(X, y, groups, seed, **effort)
+    effort.pop("repeats", None)
     kept = choose(cv)
-    model = export_model(kept, fit_model(kept, X, y, seed, **(effort or {})), y)
+    model = export_model(kept, fit_model(kept, X, y, seed, **effort), y)
     predict = load_predictor(model)  # what a loaded file will use, so the checksum is exact
-    opt = optimum(rows.space, predict, rows.sign, seed, refine=kept == "gp")
+    opt = optimum(rows.space, predict, rows.sign, seed, refine=kept != "forest")
     noise = noise_model(rows)
     sec = [s for s in rows.seconds if s > 0]
     return {

@@ -1,17 +1,32 @@
-"""The surrogate's two candidate models, fitted with scikit-learn, stored as plain arrays.
+"""The surrogate's candidate models, fitted with scikit-learn, stored as plain arrays.
 
 * ``gp``: a Gaussian process, ``k(x, x') = c * Matern_5/2(x, x'; l_1..l_d) + w`` (one
   length scale per dimension: ARD, so a parameter that does not matter gets a long
   scale; ``WhiteKernel`` ``w`` absorbs the seed noise), targets normalised
   (``normalize_y``), hyperparameters by maximum marginal likelihood with seeded restarts.
   Smooth, and honest about few points (~50-100 trials of a design).
+* ``warped_gp``: the same GP fitted to the targets' normal scores,
+  ``z_i = Phi^-1(rank(y_i) / (n + 1))`` (average ranks for ties), and mapped back by the
+  inverse of that warp, the piecewise-linear interpolation through the sorted pairs
+  ``(z_(i), y_(i))`` (flat beyond the ends: no prediction leaves the observed range). A
+  fixed, monotone output warping in the sense of Snelson, Rasmussen & Ghahramani (2004),
+  "Warped Gaussian processes": a GP assumes Gaussian targets, and a training collapse
+  (Recall@1 0.08 among neighbours at 0.48) is a heavy tail that pulls a plain GP's
+  length scales and noise towards it; in ranks it is only the lowest. The order of the
+  predictions is the GP's, which is what a benchmark of optimizers ranks by.
 * ``forest``: a random forest (Breiman 2001) of 300 trees, leaves of at least 2 trials;
   the surrogate of Eggensperger et al. (2015) and HPOBench; piecewise constant, robust
   to the unscaled ints and categoricals.
+* ``ensemble``: the mean of the ``warped_gp``'s and the ``forest``'s predictions (an
+  ensemble of surrogates, Goel et al. 2007, "Ensemble of surrogates", Struct. Multidisc.
+  Optim. 33): the two err in different places (the GP smooths across a collapse, the
+  forest cuts the space into boxes), and their mean is smoother than the forest and
+  less fooled by one trial than the GP.
 
-:func:`cross_validate` compares them by grouped K-fold cross-validation on the fit set
-(all seeds of a configuration in one fold, so a model is never scored on a seed of a
-configuration it saw) and :func:`choose` keeps the one with the higher Spearman of the
+:func:`cross_validate` compares them by repeated grouped K-fold cross-validation on the
+fit set (all seeds of a configuration in one fold, so a model is never scored on a seed
+of a configuration it saw; :data:`CV_REPEATS` seeded splits, because one split of ~100
+configurations moves the score as much as the kinds differ) and :func:`choose` keeps the one with the higher Spearman of the
 out-of-fold configuration means (what a benchmark of optimizers needs: the order of
 configurations), RMSE breaking a tie.
 
@@ -35,10 +50,12 @@ from scipy.stats import spearmanr
 
 __all__ = ["SURROGATE_KINDS", "choose", "cross_validate", "export_model", "fit_model", "load_predictor"]
 
-SURROGATE_KINDS = ("gp", "forest")
+SURROGATE_KINDS = ("gp", "warped_gp", "forest", "ensemble")
+ENSEMBLE_MEMBERS = ("warped_gp", "forest")
 GP_RESTARTS = 4
 FOREST_TREES = 300
 CV_FOLDS = 5
+CV_REPEATS = 10  # one K-fold split of ~100 configurations moves the CV Spearman by +-0.03-0.07
 
 Predictor = Callable[[np.ndarray], np.ndarray]
 
@@ -61,7 +78,48 @@ def fit_model(
         )
 
 
+def normal_scores(y: np.ndarray) -> np.ndarray:
+    """``Phi^-1(rank(y) / (n + 1))``, average ranks for ties (the rank-based inverse normal
+    transform; Blom-type offsets change nothing the GP sees but a scale)."""
+    from scipy.stats import norm, rankdata
+
+    y = np.asarray(y, dtype=float)
+    return np.asarray(norm.ppf(rankdata(y) / (y.size + 1)), dtype=float)
+
+
+class WarpedGP:
+    """A GP on ``normal_scores(y)`` whose predictions are mapped back to the score's scale
+    (module doc): ``predict(Z) = interp(gp(Z), z_sorted, y_sorted)``."""
+
+    def __init__(self, gp: Any, z: np.ndarray, y: np.ndarray) -> None:
+        order = np.argsort(z, kind="stable")
+        self.gp, self.z_sorted, self.y_sorted = gp, np.asarray(z)[order], np.asarray(y, dtype=float)[order]
+
+    def predict(self, Z: np.ndarray) -> np.ndarray:
+        return unwarp(self.gp.predict(Z), self.z_sorted, self.y_sorted)
+
+
+class Ensemble:
+    """The mean of its members' predictions."""
+
+    def __init__(self, members: list[Any]) -> None:
+        self.members = members
+
+    def predict(self, Z: np.ndarray) -> np.ndarray:
+        return np.mean([m.predict(Z) for m in self.members], axis=0)
+
+
+def unwarp(z: np.ndarray, z_sorted: np.ndarray, y_sorted: np.ndarray) -> np.ndarray:
+    """The inverse warp: piecewise linear through ``(z_sorted, y_sorted)``, flat beyond."""
+    return np.interp(z, z_sorted, y_sorted)
+
+
 def _fit(kind: str, X: np.ndarray, y: np.ndarray, seed: int, trees: int, restarts: int) -> Any:
+    if kind == "ensemble":
+        return Ensemble([_fit(k, X, y, seed, trees, restarts) for k in ENSEMBLE_MEMBERS])
+    if kind == "warped_gp":
+        z = normal_scores(y)
+        return WarpedGP(_fit("gp", X, z, seed, trees, restarts), z, y)
     if kind == "gp":
         from sklearn.gaussian_process import GaussianProcessRegressor
         from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
@@ -87,25 +145,41 @@ def _spearman(a: np.ndarray, b: np.ndarray) -> float | None:
 
 
 def cross_validate(
-    X: np.ndarray, y: np.ndarray, groups: np.ndarray, seed: int, **effort: int
+    X: np.ndarray, y: np.ndarray, groups: np.ndarray, seed: int, repeats: int = CV_REPEATS, **effort: int
 ) -> dict[str, dict[str, Any]]:
-    """Grouped K-fold (K = min(5, configurations)) of every kind: RMSE over trials and the
-    Spearman of out-of-fold configuration means against the observed means."""
-    from sklearn.model_selection import GroupKFold
-
+    """Repeated grouped K-fold (``repeats`` seeded splits of the configurations into
+    K = min(5, configurations) folds, every seed of a configuration in one fold; the same
+    splits for every kind, so the comparison is paired) of every kind: the mean over the
+    repeats of the Spearman of out-of-fold configuration means against the observed means
+    (each repeat's kept), and the RMSE over trials. The ensemble's out-of-fold prediction
+    is its members' mean (what fitting it in the fold gives: the members are seeded)."""
     uniq = np.unique(groups)
     folds = min(CV_FOLDS, uniq.size)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 23]))
+    obs_m = np.array([y[groups == g].mean() for g in uniq])
+    rhos: dict[str, list[float | None]] = {k: [] for k in SURROGATE_KINDS}
+    sq: dict[str, list[float]] = {k: [] for k in SURROGATE_KINDS}
+    for _ in range(repeats):
+        fold_of = dict(zip(rng.permutation(uniq).tolist(), np.arange(uniq.size) % folds))
+        fold = np.array([fold_of[g] for g in groups.tolist()])
+        pred = {k: np.empty_like(y) for k in SURROGATE_KINDS if k != "ensemble"}
+        for f in range(folds):
+            test = fold == f
+            for k in pred:
+                pred[k][test] = fit_model(k, X[~test], y[~test], seed, **effort).predict(X[test])
+        pred["ensemble"] = np.mean([pred[k] for k in ENSEMBLE_MEMBERS], axis=0)
+        for k in SURROGATE_KINDS:
+            rhos[k].append(_spearman(np.array([pred[k][groups == g].mean() for g in uniq]), obs_m))
+            sq[k].append(float(np.mean((pred[k] - y) ** 2)))
     out: dict[str, dict[str, Any]] = {}
-    for kind in SURROGATE_KINDS:
-        pred = np.empty_like(y)
-        for train, test in GroupKFold(n_splits=folds).split(X, y, groups):
-            pred[test] = fit_model(kind, X[train], y[train], seed, **effort).predict(X[test])
-        obs_m = np.array([y[groups == g].mean() for g in uniq])
-        pred_m = np.array([pred[groups == g].mean() for g in uniq])
-        out[kind] = {
+    for k in SURROGATE_KINDS:
+        ok = [r for r in rhos[k] if r is not None]
+        out[k] = {
             "folds": folds,
-            "rmse": float(math.sqrt(np.mean((pred - y) ** 2))),
-            "spearman": _spearman(pred_m, obs_m),
+            "repeats": repeats,
+            "rmse": float(math.sqrt(np.mean(sq[k]))),
+            "spearman": float(np.mean(ok)) if ok else None,
+            "spearman_repeats": rhos[k],
         }
     return out
 
@@ -119,6 +193,18 @@ def choose(cv: dict[str, dict[str, Any]]) -> str:
 
 def export_model(kind: str, model: Any, y: np.ndarray) -> dict[str, Any]:
     """The arrays that rebuild ``model`` (module doc), JSON-ready; ``y`` the targets it was fitted to."""
+    if kind == "ensemble":
+        return {
+            "kind": "ensemble",
+            "members": [export_model(k, m, y) for k, m in zip(ENSEMBLE_MEMBERS, model.members)],
+            "rule": "mean of the members' predictions",
+        }
+    if kind == "warped_gp":
+        return {
+            **export_model("gp", model.gp, normal_scores(y)),
+            "kind": "warped_gp",
+            "warp": {"z": model.z_sorted.tolist(), "y": model.y_sorted.tolist(), "rule": "normal scores of ranks"},
+        }
     if kind == "gp":
         k = model.kernel_
         return {
@@ -153,6 +239,18 @@ def load_predictor(m: dict[str, Any]) -> Predictor:
     TypeError or ValueError when they are malformed)."""
     if m["kind"] == "gp":
         return _gp_predictor(m)
+    if m["kind"] == "ensemble":
+        members = m["members"]
+        if not isinstance(members, list) or [x.get("kind") for x in members] != list(ENSEMBLE_MEMBERS):
+            raise ValueError(f"an ensemble's members must be {list(ENSEMBLE_MEMBERS)}")
+        preds = [load_predictor(x) for x in members]
+        return lambda Z: np.mean([p(Z) for p in preds], axis=0)
+    if m["kind"] == "warped_gp":
+        gp = _gp_predictor(m)
+        z, y = np.asarray(m["warp"]["z"], dtype=float), np.asarray(m["warp"]["y"], dtype=float)
+        if z.shape != y.shape or z.ndim != 1 or z.size < 2 or np.any(np.diff(z) < 0) or np.any(np.diff(y) < 0):
+            raise ValueError(f"warp arrays z {z.shape} and y {y.shape} must be equally long and non-decreasing")
+        return lambda Z: unwarp(gp(Z), z, y)
     if m["kind"] == "forest":
         return _forest_predictor(m)
     raise ValueError(f"model kind {m['kind']!r}: expected one of {SURROGATE_KINDS}")
