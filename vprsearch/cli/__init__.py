@@ -202,7 +202,8 @@ def _stage_text(args: argparse.Namespace) -> str | None:
         )
     if args.command == "replay":
         what = f"{args.fidelity} against full fidelity" if args.fidelity else args.optimizers or "all optimizers"
-        return f"replay of {what} x {args.seeds} seeds on {args.table}"
+        on = f"the surrogate {args.surrogate}" if getattr(args, "surrogate", None) else args.table
+        return f"replay of {what} x {args.seeds} seeds on {on}"
     if args.command == "table":
         return f"table of {len(args.run_dirs)} runs -> {args.out}"
     return None

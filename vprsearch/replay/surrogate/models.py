@@ -274,7 +274,8 @@ def _gp_predictor(m: dict[str, Any]) -> Predictor:
 
 def _forest_predictor(m: dict[str, Any]) -> Predictor:
     d = int(m["n_features"])
-    trees = []
+    lefts, rights, feats, thrs, vals, roots = [], [], [], [], [], []
+    offset = 0
     for t in m["trees"]:
         arr = tuple(np.asarray(t[k]) for k in ("children_left", "children_right", "feature", "threshold", "value"))
         left, right, feat, thr, val = arr
@@ -286,22 +287,27 @@ def _forest_predictor(m: dict[str, Any]) -> Predictor:
         bad = inner & ((left <= idx) | (right <= idx) | (left >= n) | (right >= n) | (feat < 0) | (feat >= d))
         if bad.any():
             raise ValueError(f"a tree has an invalid node {int(np.argmax(bad))}")
-        trees.append((left.astype(np.int64), right.astype(np.int64), feat.astype(np.int64), thr.astype(float), val))
+        # every tree's nodes in one array: a leaf points at itself, so a walk can stop anywhere
+        lefts.append(np.where(inner, left + offset, idx + offset))
+        rights.append(np.where(inner, right + offset, idx + offset))
+        feats.append(np.where(inner, feat, 0))
+        thrs.append(thr.astype(float))
+        vals.append(val.astype(float))
+        roots.append(offset)
+        offset += n
+    if not roots:
+        raise ValueError("a forest without trees")
+    L, R, F, T, V = (np.concatenate(a) for a in (lefts, rights, feats, thrs, vals))
+    L, R, F = L.astype(np.int64), R.astype(np.int64), F.astype(np.int64)
+    leaf = L == np.arange(L.size)
+    root = np.asarray(roots, dtype=np.int64)
 
     def predict(Z: np.ndarray) -> np.ndarray:
         Z = np.atleast_2d(np.asarray(Z, dtype=float)).astype(np.float32).astype(float)  # sklearn's float32 inputs
-        rows = np.arange(Z.shape[0])
-        total = np.zeros(Z.shape[0])
-        for left, right, feat, thr, val in trees:
-            node = np.zeros(Z.shape[0], dtype=np.int64)
-            while True:
-                inner = left[node] >= 0
-                if not inner.any():
-                    break
-                f = np.where(inner, feat[node], 0)
-                go_left = Z[rows, f] <= thr[node]
-                node = np.where(inner, np.where(go_left, left[node], right[node]), node)
-            total += val[node]
-        return total / len(trees)
+        node = np.broadcast_to(root, (Z.shape[0], root.size)).copy()  # [n, trees]
+        rows = np.arange(Z.shape[0])[:, None]
+        while not leaf[node].all():  # all trees at once, one level a step
+            node = np.where(Z[rows, F[node]] <= T[node], L[node], R[node])
+        return V[node].mean(axis=1)  # [n]
 
     return predict
