@@ -179,7 +179,7 @@ SCRIPT = textwrap.dedent("""
     run = {run!r}
     sp = run_space(run, read_meta(run + "/journal.sqlite")) if {resume} else space({sched!r})
     Study(sp, "random", budget=6, seed=2, objective=curve, run_dir=run, resume={resume},
-          plots=False).run()
+          plots=False, workers={workers}, executor={executor!r}).run()
 """)
 
 
@@ -199,7 +199,8 @@ def test_sigkill_between_rungs_then_resume_equals_uninterrupted(tmp_path, sched)
     env = dict(os.environ, VPRSEARCH_TEST_SLEEP="0.02")
 
     def script(run: Path, resume: bool) -> list[str]:
-        return [sys.executable, "-c", SCRIPT.format(tests=str(TESTS), run=str(run), resume=resume, sched=sched)]
+        code = SCRIPT.format(tests=str(TESTS), run=str(run), resume=resume, sched=sched, workers=1, executor="serial")
+        return [sys.executable, "-c", code]
 
     ref, run = tmp_path / "ref", tmp_path / "crash"
     subprocess.run(script(ref, False), env=env, check=True, timeout=300)
@@ -218,6 +219,37 @@ def test_sigkill_between_rungs_then_resume_equals_uninterrupted(tmp_path, sched)
     with Journal(run / "journal.sqlite") as a, Journal(ref / "journal.sqlite") as b:
         key = [(r["number"], r["rung"], r["epochs"], r["value"]) for r in a.fidelity.rungs()]
         assert key == [(r["number"], r["rung"], r["epochs"], r["value"]) for r in b.fidelity.rungs()]
+
+
+def test_rungs_in_flight_on_three_workers_resume_on_one(tmp_path):
+    """SIGKILL with rungs running on three process workers, resume on one: the rungs to run
+    again go out as the one slot frees (they were once all submitted at once, and the
+    executor refused the resume), and the run ends complete."""
+    env = dict(os.environ, VPRSEARCH_TEST_SLEEP="0.2")
+    run = tmp_path / "crash"
+
+    def script(resume: bool, workers: int, executor: str) -> list[str]:
+        code = SCRIPT.format(
+            tests=str(TESTS), run=str(run), resume=resume, sched="asha", workers=workers, executor=executor
+        )
+        return [sys.executable, "-c", code]
+
+    proc = subprocess.Popen(script(False, 3, "process"), env=env, start_new_session=True)
+    deadline = time.time() + 120
+    while n_rungs(run) < 2 and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = subprocess.run(script(True, 1, "serial"), env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    con = sqlite3.connect(str(run / "journal.sqlite"))
+    try:
+        (resumed,) = con.execute("SELECT payload FROM events WHERE kind = 'resume'").fetchone()
+    finally:
+        con.close()
+    assert len(json.loads(resumed)["retries"]) >= 2  # more rungs to run again than workers
+    counts = board(run)["counts"]
+    assert counts["running"] == 0 and counts["failed"] == 0 and counts["ok"] >= 1
 
 
 # ------------------------------------------------------------------ bad input
