@@ -225,7 +225,7 @@ def test_rungs_in_flight_on_three_workers_resume_on_one(tmp_path):
     """SIGKILL with rungs running on three process workers, resume on one: the rungs to run
     again go out as the one slot frees (they were once all submitted at once, and the
     executor refused the resume), and the run ends complete."""
-    env = dict(os.environ, VPRSEARCH_TEST_SLEEP="0.2")
+    env = dict(os.environ, VPRSEARCH_TEST_SLEEP="0.1")
     run = tmp_path / "crash"
 
     def script(resume: bool, workers: int, executor: str) -> list[str]:
