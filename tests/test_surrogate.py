@@ -250,3 +250,24 @@ def test_the_ensemble_is_the_mean_of_its_members():
     ens = surrogate_models.fit_model("ensemble", X, y, 0, **FIT).predict(Z)
     parts = [surrogate_models.fit_model(k, X, y, 0, **FIT).predict(Z) for k in ("warped_gp", "forest")]
     assert ens == pytest.approx((parts[0] + parts[1]) / 2, abs=1e-12)
+
+
+def test_the_validation_repeated_over_hold_out_splits_starts_with_the_files_own(fitted):
+    """Split 0 of the nested repetition is the file's own hold-out draw, chosen and fitted
+    the same way, so its held-out Spearman is the file's; every split names its choice."""
+    _, runs, doc, _ = fitted
+    rep = build_surrogate(runs, holdout=0.25, seed=0, effort=LIGHT, splits=2)["validation"]["repeated"]
+    assert rep["splits"] == 2 and [x["split"] for x in rep["lines"]] == [0, 1]
+    first = rep["lines"][0]
+    assert first["kept"] == doc["kept"]["kind"]
+    assert first["chosen"] == pytest.approx(doc["validation"]["spearman"], abs=1e-9)
+    assert sum(rep["kept"].values()) == 2 and set(rep["per_kind"]) == set(doc["cv"])
+    c = rep["chosen"]
+    assert c["min"] <= c["q1"] <= c["median"] <= c["q3"] <= c["max"]
+    assert c["median"] == pytest.approx(np.median([x["chosen"] for x in rep["lines"]]))
+
+
+def test_bad_splits_is_one_line_naming_the_flag(tmp_path, capsys):
+    assert main(["surrogate", str(tmp_path), "--out", str(tmp_path / "s.json"), "--splits", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert "--splits -1: must be an integer >= 0" in err and "Traceback" not in err

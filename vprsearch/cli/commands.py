@@ -91,8 +91,16 @@ def _cmd_spaces(args: argparse.Namespace) -> int:
             f"  {name:{width}s}  {doc.get('model', {}).get('kind', '?')} surrogate of {doc.get('score')!r} on the "
             f"space {space.get('name', '?')!r}, {data.get('trials', '?')} real trials, held-out Spearman "
             + ("?" if rho is None else f"{rho:.2f}")
+            + _repeated_text(val)
         )
     return 0
+
+
+def _repeated_text(val: dict) -> str:
+    """`` (median 0.75 over 20 hold-out splits)`` where the file has the repeated validation."""
+    rep = val.get("repeated") if isinstance(val, dict) else None
+    med = ((rep or {}).get("chosen") or {}).get("median")
+    return f" (median {med:.2f} over {rep['splits']} hold-out splits)" if isinstance(med, (int, float)) else ""
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -204,7 +212,13 @@ def _cmd_surrogate(args: argparse.Namespace) -> int:
     command = "vprsearch " + shlex.join(sys.argv[1:])
     return _value_errors(
         lambda: surrogate_main(
-            args.run_dirs, args.out, holdout=args.holdout, seed=args.seed, score=args.score, command=command
+            args.run_dirs,
+            args.out,
+            holdout=args.holdout,
+            seed=args.seed,
+            score=args.score,
+            command=command,
+            splits=args.splits,
         )
     )
 

@@ -247,6 +247,13 @@ def add_surrogate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     s.add_argument("--holdout", type=float, default=0.25, help="fraction of configurations held out (default 0.25)")
     s.add_argument("--seed", type=int, default=0, help="seed of the hold-out draw and the models (default 0)")
     s.add_argument("--score", help="what to model (default the runs' score): bcr, recall@1, ...")
+    s.add_argument(
+        "--splits",
+        type=int,
+        default=0,
+        help="also repeat the validation over this many hold-out splits, the model chosen inside each "
+        "(nested; about 50 s a split on ~120 configurations); default 0",
+    )
     return s
 
 

@@ -12,14 +12,23 @@ __all__ = ["surrogate_main", "surrogate_replay_main"]
 
 
 def surrogate_main(
-    run_dirs: list[str], out: str, *, holdout: float = 0.25, seed: int = 0, score: str | None = None, command: str = ""
+    run_dirs: list[str],
+    out: str,
+    *,
+    holdout: float = 0.25,
+    seed: int = 0,
+    score: str | None = None,
+    command: str = "",
+    splits: int = 0,
 ) -> int:
     """Fit a surrogate to ``run_dirs``, write ``out``, print what it is and how well it predicts."""
     from ..replay.surrogate.fit import build_surrogate, load_surrogate, save_surrogate
     from .replay import _git_commit
 
     prov = {"command": command, "git_commit": _git_commit()}
-    doc = build_surrogate(run_dirs, holdout=holdout, seed=seed, score=score, provenance=prov)
+    if isinstance(splits, bool) or not isinstance(splits, int) or splits < 0:
+        raise ValueError(f"--splits {splits!r}: must be an integer >= 0")
+    doc = build_surrogate(run_dirs, holdout=holdout, seed=seed, score=score, provenance=prov, splits=splits)
     path = save_surrogate(doc, out)
     load_surrogate(path)  # the file as a reader sees it: the checksum holds
     print("\n".join(summary_lines(doc)))
@@ -63,6 +72,13 @@ def summary_lines(doc: dict) -> list[str]:
             L.append(
                 f"  noise ceiling (a perfect surrogate against these noisy means): Spearman {_f(ceil['median'], 3)} "
                 f"[{_f(ceil['range95'][0], 3)}, {_f(ceil['range95'][1], 3)}]"
+            )
+        rep = v.get("repeated")
+        if rep and rep.get("chosen"):
+            c = rep["chosen"]
+            L.append(
+                f"  over {rep['splits']} hold-out splits (the model chosen inside each): Spearman median "
+                f"{_f(c['median'], 3)} (IQR {_f(c['q1'], 3)}-{_f(c['q3'], 3)}, range {_f(c['min'], 3)}-{_f(c['max'], 3)})"
             )
     else:
         L.append("held out: none (--holdout 0): no validation")

@@ -18,7 +18,9 @@ continuous space without training.
    observed configuration means, with a 95 % bootstrap interval (configurations
    resampled, 2000 times, seeded), RMSE over their trials and over their means, and
    the noise ceiling (:func:`noise_ceiling`): what a perfect surrogate would score
-   against the same noisy held-out means.
+   against the same noisy held-out means. With ``splits`` the whole procedure is
+   repeated over that many hold-out draws (:mod:`vprsearch.replay.surrogate.holdout`):
+   one quarter's Spearman moves a lot with which quarter it is.
 5. **Where the real best is**: the best real configuration (by mean over its seeds) and,
    for every float and int parameter, its position on the cube and whether it is
    interior or on a bound (within :data:`BOUND_MARGIN` of 0 or 1).
@@ -45,6 +47,7 @@ from ...space.core import Space
 from ...space.shipped import surrogate_path
 from .data import Rows, SurrogateError, noise_model, read_rows
 from .file import load_file, write_file
+from .holdout import repeated_holdout
 from .models import Predictor, choose, cross_validate, export_model, fit_model, load_predictor
 
 __all__ = [
@@ -227,9 +230,12 @@ def build_surrogate(
     score: str | None = None,
     provenance: dict[str, Any] | None = None,
     effort: dict[str, int] | None = None,
+    splits: int = 0,
 ) -> dict[str, Any]:
     """The surrogate file's document (module doc); ``effort``: ``trees`` / ``restarts`` of the
-    models and ``repeats`` of the cross-validation."""
+    models and ``repeats`` of the cross-validation; ``splits`` > 0 adds the validation
+    repeated over that many hold-out splits (:mod:`vprsearch.replay.surrogate.holdout`,
+    3 CV splits inside each unless ``effort`` says ``repeats``)."""
     import sklearn
 
     rows = read_rows(run_dirs, score)
@@ -238,13 +244,18 @@ def build_surrogate(
     X, y, groups = rows.X[fit], rows.y[fit], rows.groups[fit]
     effort = dict(effort or {})
     cv = cross_validate(X, y, groups, seed, **effort)
-    effort.pop("repeats", None)
+    inner = effort.pop("repeats", 3)
     kept = choose(cv)
     model = export_model(kept, fit_model(kept, X, y, seed, **effort), y)
     predict = load_predictor(model)  # what a loaded file will use, so the checksum is exact
     opt = optimum(rows.space, predict, rows.sign, seed, refine=kept != "forest")
     noise = noise_model(rows)
     sec = [s for s in rows.seconds if s > 0]
+    validation = _validation(rows, held, predict, seed, noise["pooled_sd"])
+    if splits:
+        if holdout <= 0:
+            raise SurrogateError(f"--splits {splits}: needs a hold-out fraction above 0 (got --holdout {holdout})")
+        validation["repeated"] = repeated_holdout(rows, splits, holdout, inner, **effort)
     return {
         "space": rows.space.to_yaml(),
         "fingerprint": rows.space.fingerprint(),
@@ -264,7 +275,7 @@ def build_surrogate(
         "kept": {"kind": kept, "rule": "higher CV Spearman of configuration means, then lower RMSE"},
         "model": model,
         "noise": noise,
-        "validation": _validation(rows, held, predict, seed, noise["pooled_sd"]),
+        "validation": validation,
         "best_trial": best_position(rows),
         "optimum": opt,
         "seconds_per_trial": float(np.median(sec)) if sec else 0.0,
