@@ -229,6 +229,10 @@ def test_dedup_key_is_equal_exactly_when_config_key_is():
     for d, e in zip(dicts, dicts[1:] + dicts[:1]):
         assert (dedup_key(d) == dedup_key(e)) == (config_key(d) == config_key(e)), (d, e)
         hash(dedup_key(d))  # a dict key, whatever the values
+    pairs = [{"a": u, "b": v} for u in values for v in values]  # every pair of every pair
+    for d in pairs:
+        for e in pairs:
+            assert (dedup_key(d) == dedup_key(e)) == (config_key(d) == config_key(e)), (d, e)
 
 
 def _journal_dump(path) -> tuple[list, list]:

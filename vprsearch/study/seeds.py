@@ -116,30 +116,31 @@ def _seed_block(run_seed: int, start: int, count: int) -> list[int]:
 
 
 def dedup_key(params: dict[str, Any]) -> tuple | str:
-    """The in-memory de-duplication key: the values with their types, in the dict's order.
+    """The in-memory de-duplication key: the values' types and the values, in the dict's order.
 
     Equal exactly when :func:`config_key` is equal for dicts with the same keys in
-    the same order (one space's decoded points): the type is part of it, as JSON
-    tells 1, 1.0 and true apart, and -0.0 is told from 0.0 by its sign; numpy
-    scalars count as the Python values JSON writes for them. About 2 us against 8
-    for the JSON, which stays what the journal stores. A value of any other type (a
-    list) makes the key :func:`config_key` itself.
+    the same order (one space's decoded points): the types are part of it, as JSON
+    tells 1, 1.0 and true apart, and -0.0 is told from 0.0 by the positions of the
+    negative zeros (the only floats that compare equal with different JSON); numpy
+    scalars count as the Python values JSON writes for them. About 1.5 us for ten
+    floats, against 8 for a per-value key and more for the JSON, which stays what the
+    journal stores. A value of any other type (a list) makes the key
+    :func:`config_key` itself.
     """
-    key: list[tuple] = []
-    for v in params.values():
-        if isinstance(v, np.generic):
-            v = v.item()  # what json writes for it (json_default: tolist)
-        t = type(v)
-        if t is float:
-            key.append((t, v, math.copysign(1.0, v)))
-        elif t in _PLAIN:
-            key.append((t, v))
-        else:
+    vals = tuple(params.values())
+    types = tuple(map(type, vals))
+    if not _PLAIN.issuperset(types):
+        vals = tuple(v.item() if isinstance(v, np.generic) else v for v in vals)  # what json writes for it
+        types = tuple(map(type, vals))
+        if not _PLAIN.issuperset(types):
             return config_key(params)
-    return tuple(key)
+    if 0.0 in vals:  # a zero (or False) among them: say where the negative zeros are
+        neg = tuple(i for i, v in enumerate(vals) if type(v) is float and v == 0.0 and math.copysign(1.0, v) < 0)
+        return types, vals, neg
+    return types, vals
 
 
-_PLAIN = (int, str, bool, type(None))
+_PLAIN = frozenset((float, int, str, bool, type(None)))
 
 
 def ask_texts(params: dict[str, Any]) -> tuple[str, str]:
