@@ -47,7 +47,7 @@ from ...space.core import Space
 from ...space.shipped import surrogate_path
 from .data import Rows, SurrogateError, noise_model, read_rows
 from .file import load_file, write_file
-from .holdout import repeated_holdout
+from .holdout import repeated_holdout, split_holdout
 from .models import Predictor, choose, cross_validate, export_model, fit_model, load_predictor
 
 __all__ = [
@@ -57,7 +57,6 @@ __all__ = [
     "load_surrogate",
     "noise_ceiling",
     "optimum",
-    "split_holdout",
 ]
 
 BOUND_MARGIN = 0.05  # a best trial within 5 % of the cube's edge is "on a bound"
@@ -70,21 +69,6 @@ ENCODING = (
     "at the centre of the interval that decodes to them, categoricals at the centre of their bin, in "
     "their listed order (ordinal: the categoricals searched are ordered numbers)"
 )
-
-
-def split_holdout(n_configs: int, fraction: float, seed: int) -> np.ndarray:
-    """Indices of the held-out configurations: ``round(fraction * n)`` of them drawn by a
-    numpy Generator on ``seed`` (at least 1 when fraction > 0; at least 4 left to fit)."""
-    if not (isinstance(fraction, (int, float)) and 0 <= fraction < 1):
-        raise SurrogateError(f"--holdout {fraction!r}: must be a fraction in [0, 1)")
-    k = int(round(fraction * n_configs))
-    k = max(k, 1) if fraction > 0 else 0
-    if n_configs - k < 4:
-        raise SurrogateError(
-            f"--holdout {fraction}: holding out {k} of {n_configs} configurations leaves fewer than 4 to fit"
-        )
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 20]))
-    return np.sort(rng.permutation(n_configs)[:k])
 
 
 def _spearman_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -21,18 +21,31 @@ from typing import Any
 
 import numpy as np
 
-from .data import Rows
+from .data import Rows, SurrogateError
 from .models import SURROGATE_KINDS, _spearman, choose, cross_validate, fit_model
 
-__all__ = ["COLLAPSE_BELOW", "one_split", "repeated_holdout", "summarize_splits"]
+__all__ = ["COLLAPSE_BELOW", "one_split", "repeated_holdout", "split_holdout", "summarize_splits"]
 
 COLLAPSE_BELOW = 0.2  # a held-out mean under this (Recall@1: raw pixels' level) counts as a collapse
 
 
+def split_holdout(n_configs: int, fraction: float, seed: int) -> np.ndarray:
+    """Indices of the held-out configurations: ``round(fraction * n)`` of them drawn by a
+    numpy Generator on ``seed`` (at least 1 when fraction > 0; at least 4 left to fit)."""
+    if not (isinstance(fraction, (int, float)) and 0 <= fraction < 1):
+        raise SurrogateError(f"--holdout {fraction!r}: must be a fraction in [0, 1)")
+    k = int(round(fraction * n_configs))
+    k = max(k, 1) if fraction > 0 else 0
+    if n_configs - k < 4:
+        raise SurrogateError(
+            f"--holdout {fraction}: holding out {k} of {n_configs} configurations leaves fewer than 4 to fit"
+        )
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 20]))
+    return np.sort(rng.permutation(n_configs)[:k])
+
+
 def one_split(rows: Rows, split: int, holdout: float, repeats: int, **effort: int) -> dict[str, Any]:
     """The kind chosen on hold-out split ``split`` and every kind's held-out Spearman."""
-    from .fit import split_holdout
-
     held = split_holdout(len(rows.configs), holdout, split)
     fit = ~np.isin(rows.groups, held)
     X, y, g = rows.X[fit], rows.y[fit], rows.groups[fit]
