@@ -271,3 +271,33 @@ def test_bad_splits_is_one_line_naming_the_flag(tmp_path, capsys):
     assert main(["surrogate", str(tmp_path), "--out", str(tmp_path / "s.json"), "--splits", "-1"]) == 2
     err = capsys.readouterr().err
     assert "--splits -1: must be an integer >= 0" in err and "Traceback" not in err
+
+
+def test_a_run_on_a_narrower_copy_of_the_space_adds_design_points(fitted, tmp_path):
+    """Design points added where they are needed (lr 0.03..0.1, L 5..8): their trials are
+    read on the first run's space; a wider range, another type or another setting is refused."""
+    _, runs, _, _ = fitted
+    narrow = {**SPACE, "params": {**SPACE["params"], "lr": {"type": "float", "low": 3e-2, "high": 1e-1, "log": True},
+                                  "mixer_layers": {"type": "int", "low": 5, "high": 8}}}  # fmt: skip
+    d = _runs(tmp_path / "narrow", Space.from_dict(narrow), n=8, repeats=1)[0]
+    base, both = read_rows(runs[:1]), read_rows([runs[0], d])
+    assert both.y.size == base.y.size + 8 and both.space.fingerprint() == base.space.fingerprint()
+    added = both.X[base.y.size :]
+    space = Space.from_dict(SPACE)
+    assert np.all(
+        added[:, 0] >= space.encode({"lr": 3e-2, "batch_size": 16, "depth": 18, "mixer_layers": 5})[0] - 1e-12
+    )
+    for params, x in zip(both.configs[len(base.configs) :], added):
+        assert x == pytest.approx(space.encode(params))  # on the first run's cube, not the narrow one's
+    with pytest.raises(SurrogateError, match=r"lr range \[0.001, 0.1\] is not inside \[0.03, 0.1\]"):
+        read_rows([d, runs[0]])  # the wider run second: not a narrower copy of the first
+    for change, what in (
+        ({"mixer_layers": {"type": "float", "low": 5, "high": 8}}, "mixer_layers is float"),
+        ({"depth": {"type": "categorical", "choices": [18, 50]}}, r"depth has choices \[50\]"),
+    ):
+        other = _runs(tmp_path / what[:5], Space.from_dict({**SPACE, "params": {**SPACE["params"], **change}}), 8, 1)
+        with pytest.raises(SurrogateError, match=what):
+            read_rows([runs[0], other[0]])
+    fixed = _runs(tmp_path / "obj", Space.from_dict({**SPACE, "objective": {"function": "rastrigin"}}), 8, 1)
+    with pytest.raises(SurrogateError, match="they differ in objective"):
+        read_rows([runs[0], fixed[0]])

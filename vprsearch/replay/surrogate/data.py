@@ -3,7 +3,10 @@
 :func:`read_rows` reads each run folder's ``space.yaml`` and ``leaderboard.json`` and
 keeps every ``ok`` trial that is an evaluation of its own (a free repeat, ``repeat_of``
 set, is the same measurement again and is left out). Runs on different spaces are
-refused, naming them: one surrogate, one space.
+refused, naming them and the difference: one surrogate, one space, the first run's. A
+later run may search a narrower copy of it (:func:`outside`: the same space with ranges
+inside its ranges), to add design points where the first design is too coarse; its
+trials are encoded on the first run's space.
 
 **Encoding.** A trial's parameters are placed on the space's own unit cube
 (:meth:`vprsearch.space.core.Space.encode`): a float at its position in ``[low, high]``,
@@ -37,7 +40,7 @@ from ...space.core import Space
 from ...space.file import SpaceError
 from ...study.seeds import config_key
 
-__all__ = ["Rows", "SurrogateError", "noise_model", "read_rows"]
+__all__ = ["Rows", "SurrogateError", "noise_model", "outside", "read_rows"]
 
 
 class SurrogateError(VprsearchError, ValueError):
@@ -86,6 +89,31 @@ def _read_run(d: Path) -> tuple[Space, dict, list[dict]]:
     return space, run, trials
 
 
+def outside(base: Space, other: Space) -> str | None:
+    """Why ``other`` is not ``base`` narrowed (None when it is): everything but the searched
+    ranges equal, the same parameters in the same order and types, every float and int
+    range inside base's on the same scale, every categorical's choices among base's.
+    Such a run's trials are points of ``base`` (design points added where they are needed)."""
+    a, b = base.to_dict(), other.to_dict()
+    rest = [k for k in sorted(set(a) | set(b)) if k != "params" and a.get(k) != b.get(k)]
+    if rest:
+        return f"they differ in {', '.join(rest)}"
+    pa, pb = a["params"], b["params"]
+    if list(pa) != list(pb):
+        return f"parameters {list(pb)} are not {list(pa)}"
+    for name, qa in pa.items():
+        qb = pb[name]
+        if qa["type"] != qb["type"] or qa.get("log") != qb.get("log"):
+            return f"{name} is {qb['type']}{' (log)' if qb.get('log') else ''}, not as in the first run"
+        if qa["type"] == "categorical":
+            extra = [c for c in qb["choices"] if c not in qa["choices"]]
+            if extra:
+                return f"{name} has choices {extra} the first run's space lacks"
+        elif qb["low"] < qa["low"] or qb["high"] > qa["high"]:
+            return f"{name} range [{qb['low']}, {qb['high']}] is not inside [{qa['low']}, {qa['high']}]"
+    return None
+
+
 def _value(t: dict, score: str, run_score: str) -> float | None:
     """The trial's ``score``: its value for the run's own score, else its metric of that name."""
     v = t.get("value") if score == run_score else (t.get("metrics") or {}).get(score)
@@ -107,10 +135,13 @@ def read_rows(run_dirs: list[str | Path], score: str | None = None) -> Rows:
         if first is None:
             first = (d, space, run)
         elif space.fingerprint() != first[1].fingerprint():
-            raise SurrogateError(
-                f"runs are on different spaces: {first[0]} is {first[1].name!r} ({first[1].fingerprint()}), "
-                f"{d} is {space.name!r} ({space.fingerprint()}); one surrogate, one space"
-            )
+            why = outside(first[1], space)
+            if why is not None:
+                raise SurrogateError(
+                    f"runs are on different spaces: {first[0]} is {first[1].name!r} ({first[1].fingerprint()}), "
+                    f"{d} is {space.name!r} ({space.fingerprint()}): {why}; one surrogate, one space (a later "
+                    f"run may search a narrower copy of the first run's)"
+                )
         want = score or run.get("score", "value")
         for t in sorted(trials, key=lambda t: int(t.get("number", 0))):
             if t.get("status") != "ok" or t.get("repeat_of") is not None:
