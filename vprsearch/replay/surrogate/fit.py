@@ -8,8 +8,8 @@ continuous space without training.
 1. **Hold out** a seeded fraction of the configurations (``holdout``, default 0.25;
    every seed of a held-out configuration together), never used to fit anything.
 2. **Choose the model** on the rest: a GP with ARD Matern-5/2 + WhiteKernel, the same GP
-   on the targets' normal scores (a warped GP) and a random forest, by repeated grouped
-   cross-validation (:mod:`vprsearch.replay.surrogate.models`); the better
+   on the targets' normal scores (a warped GP), a random forest and the mean of the last
+   two (an ensemble), by repeated grouped cross-validation (:mod:`vprsearch.replay.surrogate.models`); the better
    one is refitted on the whole fit set and kept.
 3. **Noise model**: the pooled seed SD over the repeated configurations (all of them:
    the noise is a property of the training, not of the model), with the per-configuration
@@ -222,6 +222,8 @@ def build_surrogate(
     3 CV splits inside each unless ``effort`` says ``repeats``)."""
     import sklearn
 
+    if splits and holdout <= 0:
+        raise SurrogateError(f"--splits {splits}: needs a hold-out fraction above 0 (got --holdout {holdout})")
     rows = read_rows(run_dirs, score)
     held = split_holdout(len(rows.configs), holdout, seed)
     fit = ~np.isin(rows.groups, held)
@@ -237,8 +239,6 @@ def build_surrogate(
     sec = [s for s in rows.seconds if s > 0]
     validation = _validation(rows, held, predict, seed, noise["pooled_sd"])
     if splits:
-        if holdout <= 0:
-            raise SurrogateError(f"--splits {splits}: needs a hold-out fraction above 0 (got --holdout {holdout})")
         validation["repeated"] = repeated_holdout(rows, splits, holdout, inner, **effort)
     return {
         "space": rows.space.to_yaml(),

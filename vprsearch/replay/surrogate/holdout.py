@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from .data import Rows, SurrogateError
-from .models import SURROGATE_KINDS, _spearman, choose, cross_validate, fit_model
+from .models import SURROGATE_KINDS, _spearman, choose, cross_validate, predict_every_kind
 
 __all__ = ["COLLAPSE_BELOW", "one_split", "repeated_holdout", "split_holdout", "summarize_splits"]
 
@@ -54,11 +54,8 @@ def one_split(rows: Rows, split: int, holdout: float, repeats: int, **effort: in
     obs = np.array([rows.y[rows.groups == c].mean() for c in held])
     held_groups = rows.groups[~fit]
     scores: dict[str, float | None] = {}
-    preds = {k: fit_model(k, X, y, split, **effort).predict(rows.X[~fit]) for k in SURROGATE_KINDS if k != "ensemble"}
-    preds["ensemble"] = np.mean([preds["warped_gp"], preds["forest"]], axis=0)  # its members' mean, as fitted
-    for kind in SURROGATE_KINDS:
-        means = np.array([preds[kind][held_groups == c].mean() for c in held])
-        scores[kind] = _spearman(means, obs)
+    for kind, pred in predict_every_kind(X, y, rows.X[~fit], split, **effort).items():
+        scores[kind] = _spearman(np.array([pred[held_groups == c].mean() for c in held]), obs)
     return {
         "split": split,
         "held_out": int(held.size),

@@ -48,7 +48,15 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
-__all__ = ["SURROGATE_KINDS", "choose", "cross_validate", "export_model", "fit_model", "load_predictor"]
+__all__ = [
+    "SURROGATE_KINDS",
+    "choose",
+    "cross_validate",
+    "export_model",
+    "fit_model",
+    "load_predictor",
+    "predict_every_kind",
+]
 
 SURROGATE_KINDS = ("gp", "warped_gp", "forest", "ensemble")
 ENSEMBLE_MEMBERS = ("warped_gp", "forest")
@@ -93,7 +101,8 @@ class WarpedGP:
 
     def __init__(self, gp: Any, z: np.ndarray, y: np.ndarray) -> None:
         order = np.argsort(z, kind="stable")
-        self.gp, self.z_sorted, self.y_sorted = gp, np.asarray(z)[order], np.asarray(y, dtype=float)[order]
+        self.gp, self.z = gp, np.asarray(z)  # z: the GP's targets, in the training order
+        self.z_sorted, self.y_sorted = self.z[order], np.asarray(y, dtype=float)[order]
 
     def predict(self, Z: np.ndarray) -> np.ndarray:
         return unwarp(self.gp.predict(Z), self.z_sorted, self.y_sorted)
@@ -144,6 +153,14 @@ def _spearman(a: np.ndarray, b: np.ndarray) -> float | None:
     return float(spearmanr(a, b).statistic)
 
 
+def predict_every_kind(X: np.ndarray, y: np.ndarray, Z: np.ndarray, seed: int, **effort: int) -> dict[str, np.ndarray]:
+    """Every kind fitted to ``X, y`` and predicting ``Z``; the ensemble as its members' mean
+    (what fitting it gives: the members are seeded), so no member is fitted twice."""
+    pred = {k: fit_model(k, X, y, seed, **effort).predict(Z) for k in SURROGATE_KINDS if k != "ensemble"}
+    pred["ensemble"] = np.mean([pred[k] for k in ENSEMBLE_MEMBERS], axis=0)
+    return pred
+
+
 def cross_validate(
     X: np.ndarray, y: np.ndarray, groups: np.ndarray, seed: int, repeats: int = CV_REPEATS, **effort: int
 ) -> dict[str, dict[str, Any]]:
@@ -151,8 +168,7 @@ def cross_validate(
     K = min(5, configurations) folds, every seed of a configuration in one fold; the same
     splits for every kind, so the comparison is paired) of every kind: the mean over the
     repeats of the Spearman of out-of-fold configuration means against the observed means
-    (each repeat's kept), and the RMSE over trials. The ensemble's out-of-fold prediction
-    is its members' mean (what fitting it in the fold gives: the members are seeded)."""
+    (each repeat's kept), and the RMSE over trials (:func:`predict_every_kind` in each fold)."""
     uniq = np.unique(groups)
     folds = min(CV_FOLDS, uniq.size)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 23]))
@@ -162,12 +178,11 @@ def cross_validate(
     for _ in range(repeats):
         fold_of = dict(zip(rng.permutation(uniq).tolist(), np.arange(uniq.size) % folds))
         fold = np.array([fold_of[g] for g in groups.tolist()])
-        pred = {k: np.empty_like(y) for k in SURROGATE_KINDS if k != "ensemble"}
+        pred = {k: np.empty_like(y) for k in SURROGATE_KINDS}
         for f in range(folds):
             test = fold == f
-            for k in pred:
-                pred[k][test] = fit_model(k, X[~test], y[~test], seed, **effort).predict(X[test])
-        pred["ensemble"] = np.mean([pred[k] for k in ENSEMBLE_MEMBERS], axis=0)
+            for k, p in predict_every_kind(X[~test], y[~test], X[test], seed, **effort).items():
+                pred[k][test] = p
         for k in SURROGATE_KINDS:
             rhos[k].append(_spearman(np.array([pred[k][groups == g].mean() for g in uniq]), obs_m))
             sq[k].append(float(np.mean((pred[k] - y) ** 2)))
@@ -201,7 +216,7 @@ def export_model(kind: str, model: Any, y: np.ndarray) -> dict[str, Any]:
         }
     if kind == "warped_gp":
         return {
-            **export_model("gp", model.gp, normal_scores(y)),
+            **export_model("gp", model.gp, model.z),
             "kind": "warped_gp",
             "warp": {"z": model.z_sorted.tolist(), "y": model.y_sorted.tolist(), "rule": "normal scores of ranks"},
         }
