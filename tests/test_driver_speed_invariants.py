@@ -17,6 +17,7 @@ import struct
 
 import numpy as np
 
+from vprsearch.journal.files import FINISH_KEYS
 from vprsearch.space.core import Space
 from vprsearch.space.params import _round_sig, _round_sig_str
 
@@ -474,3 +475,22 @@ def test_a_rewrite_never_writes_a_nan_even_unchecked(tmp_path):
         {"trials": [{"value": float("nan"), "x": np.float32(0.5)}]}, tmp_path / "l.json", clean=False
     )
     assert json.loads(path.read_text()) == {"trials": [{"value": None, "x": 0.5}]}
+
+
+def test_a_finish_of_plain_fields_is_copied_as_clean_would_make_it():
+    """record_finish's fast path (plain scalars, empty metrics) gives clean's dict, and
+    anything else (NaN, inf, numpy values, metrics) still goes through clean."""
+    from vprsearch.journal.codec import clean
+    from vprsearch.journal.core import _clean_finish
+
+    base = {"number": 3, "status": "ok", "value": -0.0, "loss": 0.0, "metrics": {}, "seconds": 1e-5,
+            "repeat_of": None, "retry_of": 2, "reason": "é", "worker": "serial", "extra": object()}  # fmt: skip
+    cases = [base, base | {"value": float("nan")}, base | {"loss": -math.inf}, base | {"value": np.float32(0.5)},
+             base | {"metrics": {"a": float("nan"), "b": np.int64(2)}}, base | {"number": np.int64(3)},
+             base | {"reason": True}]  # fmt: skip
+    for trial in cases:
+        want = clean({k: trial.get(k) for k in FINISH_KEYS if k in trial})
+        got = _clean_finish(trial)
+        assert got == want and list(got) == list(want)
+        assert [type(v) for v in got.values()] == [type(v) for v in want.values()]
+    assert math.copysign(1.0, _clean_finish(base)["value"]) == -1.0  # -0.0 kept, as clean keeps it

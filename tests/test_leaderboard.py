@@ -534,3 +534,30 @@ def test_baseline_line_gives_the_median_trial_beside_raw_pixels():
         "raw-pixel baseline recall@1 0.200 on the same validation split; median trial 0.300, 2 of 3 trials above it"
     )
     assert _baseline_line([{"status": "ok", "metrics": {"recall@1": 0.4}}]) is None
+
+
+@pytest.mark.parametrize("direction", ["maximize", "minimize"])
+@pytest.mark.parametrize("tiebreak", [None, "size_mib", "recall@5"])
+def test_sort_trials_plain_key_is_rank_keys_order(direction: str, tiebreak: str | None) -> None:
+    """The plain order's inlined key sorts exactly as rank_key does: ties in value,
+    missing and non-finite tiebreaks, and numbers out of order included."""
+    rng = np.random.default_rng(7)
+    trials = []
+    for n in rng.permutation(200).tolist():
+        tb = [None, float("nan"), float(rng.integers(3)), float(rng.normal())][int(rng.integers(4))]
+        trials.append({"number": n, "status": "ok", "value": float(rng.integers(5)), "tiebreak_value": tb,
+                       "metrics": {}, "repeat_of": None})  # fmt: skip
+    want = sorted(
+        trials,
+        key=lambda t: rank_key(
+            t["value"],
+            t["tiebreak_value"],
+            t["number"],
+            t["metrics"],
+            score="value",
+            direction=direction,
+            tiebreak=tiebreak,
+        ),  # fmt: skip
+    )
+    got = sort_trials(trials, direction, tiebreak, "value")
+    assert [t["number"] for t in got] == [t["number"] for t in want]

@@ -4,6 +4,7 @@ multi-fidelity run's rungs are its :class:`~.fidelity.FidelityRecords`, ``journa
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 import time
 from pathlib import Path
@@ -206,7 +207,7 @@ class Journal:
         ``trial``: the fields of a <trial> dict it stores (number, status, value, loss,
         metrics, seconds, repeat_of, retry_of, reason, worker); others are ignored.
         """
-        t = clean({k: trial.get(k) for k in FINISH_KEYS if k in trial})
+        t = _clean_finish(trial)
         # everything encoded before the first write, so an encoding error writes nothing
         metrics = dumps(t["metrics"]) if t.get("metrics") else "{}"
         state = None if optimizer_state is None else dumps(optimizer_state)
@@ -349,6 +350,24 @@ class Journal:
     def log(self, kind: str, payload: Any = None) -> None:
         with self._tx():
             self._event(kind, None, payload)
+
+
+_PLAIN_SCALARS = (str, int, bool, type(None))
+
+
+def _clean_finish(trial: dict) -> dict[str, Any]:
+    """``clean`` of the finish fields of ``trial``; a trial of plain scalars and empty
+    metrics (a cheap objective's, the common case at many trials a second) is copied
+    as it is, which is what clean gives for it (finite floats, str, int, bool, None)."""
+    t = {k: trial[k] for k in FINISH_KEYS if k in trial}
+    for k, v in t.items():
+        tv = type(v)
+        if tv is float:
+            if not math.isfinite(v):
+                return clean(t)
+        elif tv not in _PLAIN_SCALARS and not (k == "metrics" and tv is dict and not v):
+            return clean(t)
+    return t
 
 
 def _finish_events(t: dict[str, Any], n_told: int) -> list[tuple[str, int, str]]:

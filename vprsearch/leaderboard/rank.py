@@ -30,6 +30,7 @@ import math
 from functools import lru_cache
 from typing import Any
 
+from ..scores import bcr_sort_key
 from ..space.file import DIRECTIONS
 from .values import CONFIDENCE, LeaderboardError, _count, _finite, _interval, _saturated
 
@@ -81,8 +82,6 @@ def rank_key(
     ``Study.best`` should pick ``min(ok trials, key=rank_key(...))`` so that the run's
     best and the leaderboard's best are the same trial.
     """
-    from ..scores import bcr_sort_key
-
     if direction not in DIRECTIONS:
         raise LeaderboardError(f"direction must be one of {list(DIRECTIONS)}, got {direction!r}")
     st = -1.0 if tiebreak_direction(tiebreak) == "maximize" else 1.0  # ascending on st * tb
@@ -106,16 +105,26 @@ def sort_trials(trials: list[dict], direction: str, tiebreak: str | None, score:
     if direction not in DIRECTIONS:
         raise LeaderboardError(f"direction must be one of {list(DIRECTIONS)}, got {direction!r}")
 
-    def key(t: dict) -> tuple:
-        return rank_key(
-            t["value"],
-            t["tiebreak_value"],
-            t["number"],
-            t.get("metrics"),
-            score=score,
-            direction=direction,
-            tiebreak=tiebreak,
-        )
+    if score == "bcr" and direction == "maximize":
+
+        def key(t: dict) -> tuple:
+            return rank_key(
+                t["value"],
+                t["tiebreak_value"],
+                t["number"],
+                t.get("metrics"),
+                score=score,
+                direction=direction,
+                tiebreak=tiebreak,
+            )
+
+    else:  # rank_key's plain order, its constants worked out once per sort (a key a trial)
+        sign = -1.0 if direction == "maximize" else 1.0
+        st = -1.0 if tiebreak_direction(tiebreak) == "maximize" else 1.0
+
+        def key(t: dict) -> tuple:
+            tb = _finite(t["tiebreak_value"])
+            return (sign * t["value"], tb is None, st * tb if tb is not None else 0.0, t["number"])
 
     ranked = sorted((t for t in trials if _ranked(t)), key=key)
     done = sorted((t for t in trials if not _ranked(t) and t["status"] != "running"), key=lambda t: t["number"])

@@ -61,7 +61,9 @@ class Candidate:
     tag: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return {"x": [float(v) for v in self.x], "params": self.params, "id": self.id, "tag": self.tag}
+        x = self.x
+        xs = x.tolist() if type(x) is np.ndarray and x.dtype == np.float64 else [float(v) for v in x]
+        return {"x": xs, "params": self.params, "id": self.id, "tag": self.tag}
 
     @classmethod
     def from_dict(cls, d: dict) -> Candidate:

@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from ..errors import VprsearchError
+from ..leaderboard.rank import rank_key
 from ..status import TrialStatus
 
 __all__ = ["StudyError", "Trial", "trial_rank_key"]
@@ -42,8 +43,6 @@ def trial_rank_key(t: Trial, objective: dict[str, Any], direction: str, score: s
     """The leaderboard's one sort key for an ok trial (noise-aware BCR included), so the best
     trial of a study is its leaderboard's first row; ``objective`` is the space's block (its
     ``tiebreak``), ``score`` the ranked metric."""
-    from ..leaderboard.rank import rank_key
-
     assert t.value is not None, "only ok trials with a value are ranked"
     tb = objective.get("tiebreak")
     return rank_key(
