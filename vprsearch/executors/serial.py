@@ -25,7 +25,10 @@ class SerialExecutor(Executor):
         self._worker = f"serial (pid {os.getpid()})"
 
     def submit(self, key: int, fn: Callable, *args: Any, timeout: float | None = None, **kwargs: Any) -> None:
-        limit = self._check_submit(key, (self._queued[0],) if self._queued else (), timeout)
+        if self._queued is None and timeout is None and not self._closed:  # the driver's usual call:
+            limit = None  # nothing _check_submit would refuse (a free slot, no time limit)
+        else:
+            limit = self._check_submit(key, (self._queued[0],) if self._queued else (), timeout)
         if not callable(fn):
             raise TypeError(f"fn must be callable, got {fn!r}")
         self._queued = (key, fn, args, kwargs, limit)

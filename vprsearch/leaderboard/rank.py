@@ -27,6 +27,7 @@ trial averaged over seed repeats has its interval widened by their spread
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from functools import lru_cache
 from typing import Any
 
@@ -96,6 +97,20 @@ def rank_key(
     return (*head, tb is None, st * tb if tb is not None else 0.0, number)
 
 
+def plain_rank_key(direction: str, tiebreak: str | None) -> Callable[[float, Any, int], tuple]:
+    """:func:`rank_key` of the plain order (every score but the noise-aware BCR
+    maximized), as ``key(value, tiebreak_value, number)`` with its constants worked out
+    once: the leaderboard's sort and the study's best take a key per trial."""
+    sign = -1.0 if direction == "maximize" else 1.0
+    st = -1.0 if tiebreak_direction(tiebreak) == "maximize" else 1.0
+
+    def key(value: float, tiebreak_value: Any, number: int) -> tuple:
+        tb = _finite(tiebreak_value)
+        return (sign * value, tb is None, st * tb if tb is not None else 0.0, number)
+
+    return key
+
+
 def sort_trials(trials: list[dict], direction: str, tiebreak: str | None, score: str | None = None) -> list[dict]:
     """Leaderboard order (see the module docstring); ``trials`` must be normalised.
 
@@ -118,13 +133,11 @@ def sort_trials(trials: list[dict], direction: str, tiebreak: str | None, score:
                 tiebreak=tiebreak,
             )
 
-    else:  # rank_key's plain order, its constants worked out once per sort (a key a trial)
-        sign = -1.0 if direction == "maximize" else 1.0
-        st = -1.0 if tiebreak_direction(tiebreak) == "maximize" else 1.0
+    else:
+        plain = plain_rank_key(direction, tiebreak)
 
         def key(t: dict) -> tuple:
-            tb = _finite(t["tiebreak_value"])
-            return (sign * t["value"], tb is None, st * tb if tb is not None else 0.0, t["number"])
+            return plain(t["value"], t["tiebreak_value"], t["number"])
 
     ranked = sorted((t for t in trials if _ranked(t)), key=key)
     done = sorted((t for t in trials if not _ranked(t) and t["status"] != "running"), key=lambda t: t["number"])

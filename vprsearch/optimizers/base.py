@@ -62,12 +62,15 @@ class Candidate:
 
     def to_dict(self) -> dict:
         x = self.x
-        xs = x.tolist() if type(x) is np.ndarray and x.dtype == np.float64 else [float(v) for v in x]
+        xs = x.tolist() if type(x) is np.ndarray and x.dtype is _F64 else [float(v) for v in x]
         return {"x": xs, "params": self.params, "id": self.id, "tag": self.tag}
 
     @classmethod
     def from_dict(cls, d: dict) -> Candidate:
         return cls(np.asarray(d["x"], dtype=float), dict(d["params"]), int(d["id"]), dict(d.get("tag", {})))
+
+
+_F64 = np.dtype(np.float64)  # numpy's one float64 dtype: an `is` test, not dtype.__eq__
 
 
 @dataclass
@@ -175,7 +178,8 @@ class Optimizer(ABC):
             if r.status == "ok":
                 loss = r.loss
                 assert loss is not None  # an ok Result always has a finite loss (__post_init__)
-                self.worst_ok = loss if self.worst_ok is None else max(self.worst_ok, loss)
+                if self.worst_ok is None or loss > self.worst_ok:  # max(), without its call
+                    self.worst_ok = loss
                 if self.best_loss is None or loss < self.best_loss:
                     self.best_loss, self.best_x = loss, np.array(r.candidate.x, dtype=float)
         self.n_told += len(results)

@@ -47,7 +47,7 @@ class RandomSearch(Optimizer):
     # rng.random((n, d)), since the generator's doubles come in the same order either
     # way; the state saved is the generator's as of the points handed out (the block's
     # start advanced by their draws), so a resume goes on exactly as before.
-    BLOCK = 64
+    BLOCK = 256
 
     def __init__(self, space: Space, *, seed: int, budget: int | None = None, **options: Any):
         super().__init__(space, seed=seed, budget=budget, **options)

@@ -53,6 +53,7 @@ COMMIT_MAX_SECONDS = 0.5
 
 # the Trial fields Journal.record_finish stores
 _FINISH_FIELDS = ("number", "status", "value", "loss", "metrics", "seconds", "repeat_of", "reason", "worker")
+_F64 = np.dtype(np.float64)  # numpy's one float64 dtype: an `is` test, not dtype.__eq__
 
 
 class PlainLoop:
@@ -354,4 +355,4 @@ class PlainLoop:
 
 def floats(x: Any) -> list[float]:
     """A candidate's point as a list of Python floats (tolist: no per-item float())."""
-    return x.tolist() if isinstance(x, np.ndarray) and x.dtype == np.float64 else [float(v) for v in x]
+    return x.tolist() if type(x) is np.ndarray and x.dtype is _F64 else [float(v) for v in x]

@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from ..leaderboard.rank import plain_rank_key
 from ..space.core import Space
 from .trial import Trial, trial_rank_key
 
@@ -90,7 +91,11 @@ class TrialBook:
         ok = [t for t in self.trials.values() if t.status == "ok" and t.repeat_of is None and t.value is not None]
         if not ok:
             return None
-        return min(ok, key=self.rank_key)
+        if self._score_key == "bcr" and self._direction == "maximize":
+            return min(ok, key=self.rank_key)
+        tb = self._objective.get("tiebreak")  # the plain order: rank_key's, its constants once
+        plain = plain_rank_key(self._direction, tb)
+        return min(ok, key=lambda t: plain(t.value, None if tb is None else t.metrics.get(tb), t.number))
 
     def rank_key(self, t: Trial) -> tuple:
         """The leaderboard's one sort (noise-aware BCR included), so best = its first row."""

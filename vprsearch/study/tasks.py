@@ -18,6 +18,7 @@ from typing import Any
 from ..errors import VprsearchError
 from ..optimizers.base import Candidate
 from ..space.core import Space
+from .repeats import repeat_count
 from .seeds import TrialSeeds
 from .worker import accepts
 
@@ -57,6 +58,7 @@ class TrialTasks:
         # takes: worked out once, carried by every task
         self._space_dict = space.to_dict()
         self._fingerprint = space.fingerprint()
+        self._repeats = repeat_count(self._space_dict)
         self._accepts = None if objective is None else (accepts(objective, "seed"), accepts(objective, "trial_dir"))
         self._seeds: dict[int, int] = {}  # trial number -> seed, from ask to finish
         self._seed_table = TrialSeeds(run_seed)
@@ -69,6 +71,7 @@ class TrialTasks:
         return {
             "space": self._space_dict,
             "fingerprint": self._fingerprint,
+            "repeats": self._repeats,
             "run_seed": self.run_seed,
             "params": cand.params,
             "seed": self.seed(cand.id),

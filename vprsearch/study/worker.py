@@ -57,8 +57,9 @@ def execute_trial(task: dict) -> Any:
     ``task``: ``space`` (resolved dict), ``run_seed``, ``params``, ``seed``,
     ``trial_dir``, ``run_dir`` and ``objective`` (a picklable callable, or None for
     the space's own objective, built once per process). Optional, from the driver,
-    so that nothing is re-parsed per trial: ``fingerprint`` (of ``space``) and
-    ``accepts`` (whether ``objective`` takes ``seed`` and ``trial_dir``); ``threads``,
+    so that nothing is re-parsed per trial: ``fingerprint`` (of ``space``),
+    ``repeats`` (its ``objective.repeats``) and ``accepts`` (whether ``objective``
+    takes ``seed`` and ``trial_dir``); ``threads``,
     the torch threads of this trial (the study's ``threads_per_worker``; None: the
     worker's ``VPRSEARCH_THREADS``, which the process and Dask executors set when
     they start a worker, or the user's own), applied once the objective is built;
@@ -70,7 +71,7 @@ def execute_trial(task: dict) -> Any:
     ``<trial_dir>/repeats/<r>`` (repeat 0: the trial's own seed and folder), and the
     trial's result is their mean with the spread (:mod:`vprsearch.study.repeats`).
     """
-    n = repeat_count(task.get("space"))
+    n = task["repeats"] if "repeats" in task else repeat_count(task.get("space"))  # the driver's tasks carry it
     if n == 1:
         return _run_once(task)
     score = task["space"]["objective"].get("score", "value")
@@ -99,8 +100,11 @@ def _run_once(task: dict) -> Any:
         kwargs["seed"] = task["seed"]
     if task.get("trial_dir") and takes_dir:
         kwargs["trial_dir"] = task["trial_dir"]
+    runtime = task.get("runtime")
     try:
-        with applied(task.get("runtime")):
+        if not runtime:  # the CPU default: nothing to make current
+            return fn(task["params"], **kwargs)
+        with applied(runtime):
             return fn(task["params"], **kwargs)
     except TrialFailed as e:
         return {FAILED: str(e)}
