@@ -95,7 +95,8 @@ class TrialBook:
             return min(ok, key=self.rank_key)
         tb = self._objective.get("tiebreak")  # the plain order: rank_key's, its constants once
         plain = plain_rank_key(self._direction, tb)
-        return min(ok, key=lambda t: plain(t.value, None if tb is None else t.metrics.get(tb), t.number))
+        # t.value is not None: ok holds only trials with a value
+        return min(ok, key=lambda t: plain(t.value, None if tb is None else t.metrics.get(tb), t.number))  # type: ignore[arg-type]
 
     def rank_key(self, t: Trial) -> tuple:
         """The leaderboard's one sort (noise-aware BCR included), so best = its first row."""
