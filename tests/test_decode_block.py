@@ -39,14 +39,17 @@ def test_round_sig_array_is_the_scalar_bit_for_bit():
     parts = [(rng.random(4000) * 2 - 1) * s for s in (1e-30, 1e-7, 1.0, 100.0, 1e9, 1e25)]
     ties = np.round((rng.random(4000) * 2 - 1) * 100, 6) + 5e-7  # last kept digit a 5: near a tie
     powers = 10.0 ** np.arange(-25, 26)
-    specials = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, 1.7e308])
-    v = np.concatenate([*parts, ties, powers, -powers, np.nextafter(powers, 0), specials])
+    specials = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, 1.7e308, 1e12 - 1, 1e12, 1e12 + 1, -100.0])
+    whole = np.round((rng.random(4000) * 2 - 1) * 10.0 ** rng.integers(0, 16, 4000))  # integers, 1 to 16 digits
+    v = np.concatenate([*parts, ties, powers, -powers, np.nextafter(powers, 0), specials, whole])
     want = np.array([_round_sig(float(x)) for x in v])
     assert (_bits(_round_sig_array(v)) == _bits(want)).all()
     # any memory order: a Fortran-ordered or strided block (a column pick) keeps every entry
     block = v[: 7 * (len(v) // 7)].reshape(-1, 7)
     for arr in (block, np.asfortranarray(block), block[:, ::2], block.T):
-        assert (_bits(_round_sig_array(arr)) == _bits(np.vectorize(_round_sig)(arr))).all()
+        with np.errstate(invalid="ignore"):  # np.vectorize flags the NaN it passes through
+            want_block = np.vectorize(_round_sig)(arr)
+        assert (_bits(_round_sig_array(arr)) == _bits(want_block)).all()
     # a hand-worked tie: -100 + 0.30866632990625 * 200 = -38.26673401875 rounds to ...188
     assert _round_sig_array(np.array([-38.26673401875]))[0] == -38.2667340188
 

@@ -87,6 +87,8 @@ def test_round_sig_is_bit_identical_to_the_string_rounding():
         values.append(float(f"{n // 10}5e{e}"))
         values.append(math.nextafter(float(f"{n // 10}5e{e}"), math.inf))
         values.append(math.nextafter(float(f"{n // 10}5e{e}"), -math.inf))
+    for _ in range(20_000):  # whole numbers of 1 to 16 digits (12 and fewer are exact already)
+        values.append(float(rng.randrange(-(10 ** rng.randint(1, 16)), 10 ** rng.randint(1, 16))))
     for _ in range(20_000):  # random bit patterns (finite)
         v = struct.unpack("<d", struct.pack("<Q", rng.getrandbits(64)))[0]
         if math.isfinite(v):

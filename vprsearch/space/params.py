@@ -51,6 +51,8 @@ def _round_sig(v: float) -> float:
     if v == 0.0 or not math.isfinite(v):
         return float(v)
     a = abs(v)
+    if a < _HIGH and a.is_integer():  # at most 12 digits, all before the point: exact already
+        return float(v)  # (a box's bounds and the points clipped onto them are often such)
     k = _SIG_DIGITS - 1 - math.floor(math.log10(a))
     if 0 <= k <= 22:
         p = a * _POW10[k]
@@ -101,6 +103,9 @@ def _round_sig_array(v: np.ndarray) -> np.ndarray:
         n += frac > 0.5
         r = np.where(pos, n / scale, n * scale)
         r = np.where(v > 0, r, -r)
+        whole = (a < _HIGH) & (np.floor(a) == a)  # zeros too: at most 12 digits, exact already
+        r = np.where(whole, v, r)
+        ok |= whole
     if not ok.all():
         bad = np.nonzero(~ok)  # indices, whatever the memory order (a reshape may copy)
         r[bad] = [_round_sig(x) for x in v[bad].tolist()]
