@@ -324,6 +324,7 @@ class BatchedOptimizer(Optimizer):
         self._issued = 0  # slots of the open batch handed out so far
         self._answers: list[Any] = []  # per slot, what _answer gave (None until told)
         self._told: list[bool] = []
+        self._n_told_open = 0  # True entries of _told: all(_told) per tell made a batch O(m^2)
 
     # ---------------------------------------------------------- subclass API
     def _open_batch(self, points: Any) -> None:
@@ -333,6 +334,7 @@ class BatchedOptimizer(Optimizer):
         self._issued = 0
         self._answers = [None] * len(points)
         self._told = [False] * len(points)
+        self._n_told_open = 0
 
     def _restore_batch(self, points: Any, issued: int, told: list[bool], answers: list[Any]) -> None:
         """Put back an open batch saved mid-way (its slots asked, told and answered)."""
@@ -340,6 +342,7 @@ class BatchedOptimizer(Optimizer):
         self._decode_cache = None
         self._issued = int(issued)
         self._told = [bool(t) for t in told]
+        self._n_told_open = sum(self._told)
         self._answers = list(answers)
 
     @abstractmethod
@@ -417,8 +420,9 @@ class BatchedOptimizer(Optimizer):
             if self._told[j]:
                 raise OptimizerError(f"optimizer {self.name!r}: candidate {r.candidate.id} (tag {tag}) was told twice")
             self._told[j] = True
+            self._n_told_open += 1
             self._answers[j] = self._answer(r)
-        if results and self._batch_points is not None and all(self._told):
+        if results and self._batch_points is not None and self._n_told_open == len(self._told):
             points, answers = self._batch_points, self._answers
             self._batch_points = None
             self._batches_done += 1
