@@ -53,7 +53,7 @@ import numpy as np
 import yaml
 
 from .file import parse_space, read_space_file
-from .params import FloatParam, Param, _round_sig, decode_floats
+from .params import FloatParam, Param, _round_sig, decode_floats, float_block_constants
 
 __all__ = ["Space"]
 
@@ -167,14 +167,25 @@ class Space:
         floats, others = self._block_plan()
         cols: list[list[Any]] = [[]] * self.dim
         if floats:
-            idx = [j for j, _ in floats]
-            block = decode_floats(u[:, idx], [p for _, p in floats]).T.tolist()
+            idx, params, consts = self._float_block()
+            block = decode_floats(u if len(idx) == self.dim else u[:, idx], params, consts).T.tolist()
             for j, col in zip(idx, block):
                 cols[j] = col
         for j, p in others:
             cols[j] = [p.decode(v) for v in u[:, j].tolist()]
         names = self.names
         return [dict(zip(names, vals)) for vals in zip(*cols)]
+
+    def _float_block(self) -> tuple[list[int], list[FloatParam], tuple]:
+        """decode_block's float columns, their params and :func:`float_block_constants`,
+        worked out once per parameter list (numpy arrays of the bounds and maps: making
+        them per block cost more than decoding a small block)."""
+        floats = self._block_plan()[0]
+        cached = self.__dict__.get("_float_block_cache")
+        if cached is None or cached[0] is not floats:
+            params = [p for _, p in floats]
+            cached = self._float_block_cache = (floats, [j for j, _ in floats], params, float_block_constants(params))
+        return cached[1], cached[2], cached[3]
 
     def _block_plan(self) -> tuple[list[tuple[int, FloatParam]], list[tuple[int, Param]]]:
         """Which columns decode_block does in blocks (floats with float bounds) and which

@@ -112,20 +112,28 @@ def _round_sig_array(v: np.ndarray) -> np.ndarray:
     return r
 
 
-def decode_floats(u: np.ndarray, params: list[FloatParam]) -> np.ndarray:
+def float_block_constants(params: list[FloatParam]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[int]]:
+    """What :func:`decode_floats` needs of ``params``: the maps' ``a`` and ``b``, the
+    bounds [k] each, and which columns are log ones (a space works them out once)."""
+    a = np.array([p._a for p in params])
+    b = np.array([p._b for p in params])
+    low = np.array([p.low for p in params])
+    high = np.array([p.high for p in params])
+    return a, b, low, high, [j for j, p in enumerate(params) if p.log]
+
+
+def decode_floats(u: np.ndarray, params: list[FloatParam], consts: tuple | None = None) -> np.ndarray:
     """:meth:`FloatParam.decode` of column ``j`` of ``u`` [m, k] by ``params[j]``, bit for bit.
+
+    ``consts``: :func:`float_block_constants` of ``params``, when the caller keeps them.
 
     The clip of u, the affine map and the clip into [low, high] are the scalar's own
     float operations on arrays (NaN kept, -0.0 kept); ``exp`` of the log columns is
     ``math.exp`` entry by entry, as numpy's may differ from it in the last bit.
     """
-    a = np.array([p._a for p in params])
-    b = np.array([p._b for p in params])
-    low = np.array([p.low for p in params])
-    high = np.array([p.high for p in params])
+    a, b, low, high, logs = float_block_constants(params) if consts is None else consts
     u = np.where(u < 0.0, 0.0, np.where(u > 1.0, 1.0, u))
     v = a + u * b
-    logs = [j for j, p in enumerate(params) if p.log]
     if logs:
         v[:, logs] = np.array([[math.exp(x) for x in row] for row in v[:, logs].tolist()]).reshape(v.shape[0], -1)
     v = _round_sig_array(v)
