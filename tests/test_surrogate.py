@@ -85,7 +85,7 @@ def test_held_out_configurations_are_predicted_and_the_noise_is_measured(fitted)
     nz = doc["noise"]
     assert nz["configs"] == 12 and nz["seeds"] == 36 and nz["dof"] == 24
     assert 0.6 * SD < nz["pooled_sd"] < 1.5 * SD
-    assert set(doc["cv"]) == {"gp", "warped_gp", "forest", "ensemble"} and doc["kept"]["kind"] in doc["cv"]
+    assert set(doc["cv"]) == {"gp", "warped_gp", "forest", "ensemble", "hurdle"} and doc["kept"]["kind"] in doc["cv"]
     assert all(len(c["spearman_repeats"]) == 2 for c in doc["cv"].values())
     bt = doc["best_trial"]["parameters"]["lr"]
     assert bt["position"] == "interior" and 3e-3 < bt["value"] < 3e-2

@@ -83,7 +83,7 @@ def summarize_splits(lines: list[dict[str, Any]]) -> dict[str, Any]:
         "splits": len(lines),
         "held_out": lines[0]["held_out"] if lines else 0,
         "chosen": stats([x["chosen"] for x in lines]),
-        "per_kind": {k: stats([x["held_out_spearman"][k] for x in lines]) for k in SURROGATE_KINDS},
+        "per_kind": {k: stats([x["held_out_spearman"].get(k) for x in lines]) for k in SURROGATE_KINDS},
         "kept": {k: sum(x["kept"] == k for x in lines) for k in SURROGATE_KINDS},
         "rule": "nested: the kind chosen by grouped CV on each split's fit part (Varma & Simon 2006)",
     }

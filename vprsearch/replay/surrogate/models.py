@@ -22,6 +22,12 @@
   Optim. 33): the two err in different places (the GP smooths across a collapse, the
   forest cuts the space into boxes), and their mean is smoother than the forest and
   less fooled by one trial than the GP.
+* ``hurdle``: a two-part model of the training cliff (Cragg 1971; Mullahy 1986): a GP
+  classifier of ``p(x) = P(collapse | x)`` on every trial, collapse = a score below the
+  midpoint of the largest gap in the lower half of the sorted scores, and the
+  ``warped_gp`` fitted on the trials that trained; it predicts the expected score
+  ``p(x) * m_c + (1 - p(x)) * r(x)``, ``m_c`` the collapsed trials' mean
+  (:mod:`vprsearch.replay.surrogate.hurdle`).
 
 :func:`cross_validate` compares them by repeated grouped K-fold cross-validation on the
 fit set (all seeds of a configuration in one fold, so a model is never scored on a seed
@@ -33,7 +39,8 @@ configurations), RMSE breaking a tie.
 **No pickle.** A fitted model is written as arrays (:func:`export_model`) and rebuilt
 from them (:func:`load_predictor`): for the GP its training inputs, targets and fitted
 kernel hyperparameters, refitted with ``optimizer=None`` (the same Cholesky solve, no
-search); for the forest every tree's ``children_left``, ``children_right``,
+search); for the hurdle its classifier's inputs, labels and kernel hyperparameters (refitted the
+same way) beside its regressor's arrays; for the forest every tree's ``children_left``, ``children_right``,
 ``feature``, ``threshold`` and leaf ``value``, walked in numpy as scikit-learn walks
 them (inputs compared as float32, as its trees do). An untrusted file can hold only
 numbers, never code.
@@ -48,6 +55,8 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
+from .hurdle import Hurdle, collapse_threshold, expected_score, export_classifier, fit_classifier, load_classifier
+
 __all__ = [
     "SURROGATE_KINDS",
     "choose",
@@ -58,8 +67,9 @@ __all__ = [
     "predict_every_kind",
 ]
 
-SURROGATE_KINDS = ("gp", "warped_gp", "forest", "ensemble")
+SURROGATE_KINDS = ("gp", "warped_gp", "forest", "ensemble", "hurdle")
 ENSEMBLE_MEMBERS = ("warped_gp", "forest")
+HURDLE_REGRESSOR = "warped_gp"
 GP_RESTARTS = 4
 FOREST_TREES = 300
 CV_FOLDS = 5
@@ -123,7 +133,19 @@ def unwarp(z: np.ndarray, z_sorted: np.ndarray, y_sorted: np.ndarray) -> np.ndar
     return np.interp(z, z_sorted, y_sorted)
 
 
+def _fit_hurdle(X: np.ndarray, y: np.ndarray, seed: int, trees: int, restarts: int) -> Hurdle:
+    """The hurdle (module doc): the classifier on every trial, the regressor on the trained ones."""
+    t = collapse_threshold(y)
+    collapsed = y < t
+    m_c = float(y[collapsed].mean()) if collapsed.any() else float(y.min())  # unused when nothing collapsed
+    gpc = fit_classifier(X, collapsed, seed, restarts)
+    reg = _fit(HURDLE_REGRESSOR, X[~collapsed], y[~collapsed], seed, trees, restarts)
+    return Hurdle(gpc, reg, t, m_c)
+
+
 def _fit(kind: str, X: np.ndarray, y: np.ndarray, seed: int, trees: int, restarts: int) -> Any:
+    if kind == "hurdle":
+        return _fit_hurdle(X, y, seed, trees, restarts)
     if kind == "ensemble":
         return Ensemble([_fit(k, X, y, seed, trees, restarts) for k in ENSEMBLE_MEMBERS])
     if kind == "warped_gp":
@@ -208,6 +230,17 @@ def choose(cv: dict[str, dict[str, Any]]) -> str:
 
 def export_model(kind: str, model: Any, y: np.ndarray) -> dict[str, Any]:
     """The arrays that rebuild ``model`` (module doc), JSON-ready; ``y`` the targets it was fitted to."""
+    if kind == "hurdle":
+        trained = np.asarray(y, dtype=float) >= model.threshold
+        return {
+            "kind": "hurdle",
+            "threshold": model.threshold,
+            "collapsed_mean": model.collapsed_mean,
+            "classifier": export_classifier(model.classifier),
+            "regressor": export_model(HURDLE_REGRESSOR, model.regressor, np.asarray(y, dtype=float)[trained]),
+            "rule": "p * collapsed_mean + (1 - p) * regressor; collapse: score below threshold, the midpoint of "
+            "the largest gap between sorted scores at or below the median",
+        }
     if kind == "ensemble":
         return {
             "kind": "ensemble",
@@ -268,7 +301,16 @@ def load_predictor(m: dict[str, Any]) -> Predictor:
         return lambda Z: unwarp(gp(Z), z, y)
     if m["kind"] == "forest":
         return _forest_predictor(m)
+    if m["kind"] == "hurdle":
+        return _hurdle_predictor(m)
     raise ValueError(f"model kind {m['kind']!r}: expected one of {SURROGATE_KINDS}")
+
+
+def _hurdle_predictor(m: dict[str, Any]) -> Predictor:
+    if m["regressor"].get("kind") != HURDLE_REGRESSOR:
+        raise ValueError(f"a hurdle's regressor must be a {HURDLE_REGRESSOR}")
+    p, reg, m_c = load_classifier(m["classifier"]), load_predictor(m["regressor"]), float(m["collapsed_mean"])
+    return lambda Z: expected_score(p(Z), m_c, reg(Z))
 
 
 def _gp_predictor(m: dict[str, Any]) -> Predictor:
