@@ -301,3 +301,20 @@ def test_a_run_on_a_narrower_copy_of_the_space_adds_design_points(fitted, tmp_pa
     fixed = _runs(tmp_path / "obj", Space.from_dict({**SPACE, "objective": {"function": "rastrigin"}}), 8, 1)
     with pytest.raises(SurrogateError, match="they differ in objective"):
         read_rows([runs[0], fixed[0]])
+
+
+def test_a_run_that_trains_design_points_again_is_read_as_more_seeds(fitted, tmp_path):
+    """A run of one-choice categoricals at a design point's values (other seeds of it, as
+    ``collapse*-s1``) is that configuration's seeds; a choice outside the range is refused."""
+    _, runs, _, _ = fitted
+    base = read_rows(runs[:1])
+    p = base.configs[20]
+    point = {n: {"type": "categorical", "choices": [v]} for n, v in p.items()}
+    d = _runs(tmp_path / "again", Space.from_dict({**SPACE, "params": point}), n=1, repeats=1)[0]
+    both = read_rows([runs[0], d])
+    assert len(both.configs) == len(base.configs) and both.y.size == base.y.size + 1
+    assert int(np.sum(both.groups == 20)) == 2 and both.X[-1] == pytest.approx(both.X[both.groups == 20][0])
+    off = {**point, "mixer_layers": {"type": "categorical", "choices": [9]}}
+    far = _runs(tmp_path / "far", Space.from_dict({**SPACE, "params": off}), n=1, repeats=1)[0]
+    with pytest.raises(SurrogateError, match=r"mixer_layers has choices \[9\] outside the first run's int \[1, 8\]"):
+        read_rows([runs[0], far])

@@ -92,7 +92,9 @@ def _read_run(d: Path) -> tuple[Space, dict, list[dict]]:
 def outside(base: Space, other: Space) -> str | None:
     """Why ``other`` is not ``base`` narrowed (None when it is): everything but the searched
     ranges equal, the same parameters in the same order and types, every float and int
-    range inside base's on the same scale, every categorical's choices among base's.
+    range inside base's on the same scale, every categorical's choices among base's; a
+    float or int of base may be a categorical of values in its range in ``other`` (a run
+    that trains chosen points again, e.g. other seeds of a design point).
     Such a run's trials are points of ``base`` (design points added where they are needed)."""
     a, b = base.to_dict(), other.to_dict()
     rest = [k for k in sorted(set(a) | set(b)) if k != "params" and a.get(k) != b.get(k)]
@@ -103,6 +105,11 @@ def outside(base: Space, other: Space) -> str | None:
         return f"parameters {list(pb)} are not {list(pa)}"
     for name, qa in pa.items():
         qb = pb[name]
+        if qa["type"] != "categorical" and qb["type"] == "categorical":
+            off = [c for c in qb["choices"] if not _inside(qa, c)]
+            if off:
+                return f"{name} has choices {off} outside the first run's {qa['type']} [{qa['low']}, {qa['high']}]"
+            continue
         if qa["type"] != qb["type"] or qa.get("log") != qb.get("log"):
             return f"{name} is {qb['type']}{' (log)' if qb.get('log') else ''}, not as in the first run"
         if qa["type"] == "categorical":
@@ -112,6 +119,13 @@ def outside(base: Space, other: Space) -> str | None:
         elif qb["low"] < qa["low"] or qb["high"] > qa["high"]:
             return f"{name} range [{qb['low']}, {qb['high']}] is not inside [{qa['low']}, {qa['high']}]"
     return None
+
+
+def _inside(q: dict, v: Any) -> bool:
+    """Whether ``v`` is a value of the float or int parameter ``q`` (an int's must be whole)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not q["low"] <= v <= q["high"]:
+        return False
+    return q["type"] == "float" or float(v).is_integer()
 
 
 def _value(t: dict, score: str, run_score: str) -> float | None:
