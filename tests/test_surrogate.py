@@ -85,7 +85,7 @@ def test_held_out_configurations_are_predicted_and_the_noise_is_measured(fitted)
     nz = doc["noise"]
     assert nz["configs"] == 12 and nz["seeds"] == 36 and nz["dof"] == 24
     assert 0.6 * SD < nz["pooled_sd"] < 1.5 * SD
-    assert set(doc["cv"]) == {"gp", "warped_gp", "forest", "ensemble", "hurdle"} and doc["kept"]["kind"] in doc["cv"]
+    assert set(doc["cv"]) == {"gp", "warped_gp", "forest", "ensemble"} and doc["kept"]["kind"] in doc["cv"]
     assert all(len(c["spearman_repeats"]) == 2 for c in doc["cv"].values())
     bt = doc["best_trial"]["parameters"]["lr"]
     assert bt["position"] == "interior" and 3e-3 < bt["value"] < 3e-2
@@ -318,3 +318,32 @@ def test_a_run_that_trains_design_points_again_is_read_as_more_seeds(fitted, tmp
     far = _runs(tmp_path / "far", Space.from_dict({**SPACE, "params": off}), n=1, repeats=1)[0]
     with pytest.raises(SurrogateError, match=r"mixer_layers has choices \[9\] outside the first run's int \[1, 8\]"):
         read_rows([runs[0], far])
+
+
+def test_a_hurdle_file_loads_and_replays(fitted, tmp_path):
+    """The hurdle is an available kind: a file holding one loads to its checksum and replays."""
+    _, runs, doc, _ = fitted
+    rows = read_rows(runs)
+    model = surrogate_models.fit_model("hurdle", rows.X, rows.y, 0, **FIT)
+    X = np.asarray(doc["checksum"]["X"])
+    hurdle = {
+        **doc,
+        "model": surrogate_models.export_model("hurdle", model, rows.y),
+        "checksum": {"X": X.tolist(), "predictions": model.predict(X).tolist()},
+    }
+    sur = load_surrogate(save_surrogate(hurdle, tmp_path / "hurdle.json"))
+    p = sur.space.decode([0.3] * sur.space.dim)
+    assert sur.predict(p) == pytest.approx(float(model.predict(sur.space.encode(p)[None, :])[0]), abs=1e-9)
+    run = simulate_surrogate(sur, OptimizerSpec("random"), 0, 8)
+    assert run.evaluations == 8 and len(run.regret) == 8
+
+
+def test_the_cv_chooses_among_the_kinds_it_is_given(tmp_path, capsys):
+    rng = np.random.default_rng(6)
+    X, y, groups = rng.random((20, 2)), rng.random(20), np.arange(20)
+    assert surrogate_models.CANDIDATES == ("gp", "warped_gp", "forest", "ensemble")  # hurdle: not by default
+    cv = surrogate_models.cross_validate(X, y, groups, 0, repeats=1, kinds=("hurdle", "warped_gp"), **FIT)
+    assert list(cv) == ["warped_gp", "hurdle"] and surrogate_models.choose(cv) in cv
+    assert main(["surrogate", str(tmp_path), "--out", str(tmp_path / "s.json"), "--kinds", "gp,bogus"]) == 2
+    err = capsys.readouterr().err
+    assert "--kinds: surrogate kinds ['gp', 'bogus']" in err and "Traceback" not in err

@@ -219,6 +219,7 @@ def _cmd_surrogate(args: argparse.Namespace) -> int:
             score=args.score,
             command=command,
             splits=args.splits,
+            kinds=tuple(k.strip() for k in args.kinds.split(",") if k.strip()),
         )
     )
 

@@ -254,6 +254,12 @@ def add_surrogate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="also repeat the validation over this many hold-out splits, the model chosen inside each "
         "(nested; about 50 s a split on ~120 configurations); default 0",
     )
+    s.add_argument(
+        "--kinds",
+        default="gp,warped_gp,forest,ensemble",
+        help="the candidate models, comma-separated, among gp, warped_gp, forest, ensemble, hurdle "
+        "(default gp,warped_gp,forest,ensemble: the hurdle is available, not a default candidate)",
+    )
     return s
 
 

@@ -20,6 +20,7 @@ def surrogate_main(
     score: str | None = None,
     command: str = "",
     splits: int = 0,
+    kinds: tuple[str, ...] | None = None,
 ) -> int:
     """Fit a surrogate to ``run_dirs``, write ``out``, print what it is and how well it predicts."""
     from ..replay.surrogate.fit import build_surrogate, load_surrogate, save_surrogate
@@ -28,7 +29,8 @@ def surrogate_main(
     prov = {"command": command, "git_commit": _git_commit()}
     if isinstance(splits, bool) or not isinstance(splits, int) or splits < 0:
         raise ValueError(f"--splits {splits!r}: must be an integer >= 0")
-    doc = build_surrogate(run_dirs, holdout=holdout, seed=seed, score=score, provenance=prov, splits=splits)
+    more = {} if kinds is None else {"kinds": kinds}
+    doc = build_surrogate(run_dirs, holdout=holdout, seed=seed, score=score, provenance=prov, splits=splits, **more)
     path = save_surrogate(doc, out)
     load_surrogate(path)  # the file as a reader sees it: the checksum holds
     print("\n".join(summary_lines(doc)))

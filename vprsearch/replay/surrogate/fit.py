@@ -48,7 +48,7 @@ from ...space.shipped import surrogate_path
 from .data import Rows, SurrogateError, noise_model, read_rows
 from .file import load_file, write_file
 from .holdout import repeated_holdout, split_holdout
-from .models import Predictor, choose, cross_validate, export_model, fit_model, load_predictor
+from .models import CANDIDATES, Predictor, check_kinds, choose, cross_validate, export_model, fit_model, load_predictor
 
 __all__ = [
     "BOUND_MARGIN",
@@ -206,6 +206,13 @@ def optimum(space: Space, predict: Predictor, sign: float, seed: int, refine: bo
     }
 
 
+def _candidates(kinds: tuple[str, ...]) -> tuple[str, ...]:
+    try:
+        return check_kinds(tuple(kinds))
+    except ValueError as e:
+        raise SurrogateError(f"--kinds: {e}") from None
+
+
 def build_surrogate(
     run_dirs: list[str | Path],
     *,
@@ -215,21 +222,24 @@ def build_surrogate(
     provenance: dict[str, Any] | None = None,
     effort: dict[str, int] | None = None,
     splits: int = 0,
+    kinds: tuple[str, ...] = CANDIDATES,
 ) -> dict[str, Any]:
     """The surrogate file's document (module doc); ``effort``: ``trees`` / ``restarts`` of the
     models and ``repeats`` of the cross-validation; ``splits`` > 0 adds the validation
     repeated over that many hold-out splits (:mod:`vprsearch.replay.surrogate.holdout`,
-    3 CV splits inside each unless ``effort`` says ``repeats``)."""
+    3 CV splits inside each unless ``effort`` says ``repeats``); ``kinds``: the candidate
+    models (:data:`~vprsearch.replay.surrogate.models.CANDIDATES` by default)."""
     import sklearn
 
     if splits and holdout <= 0:
         raise SurrogateError(f"--splits {splits}: needs a hold-out fraction above 0 (got --holdout {holdout})")
+    kinds = _candidates(kinds)
     rows = read_rows(run_dirs, score)
     held = split_holdout(len(rows.configs), holdout, seed)
     fit = ~np.isin(rows.groups, held)
     X, y, groups = rows.X[fit], rows.y[fit], rows.groups[fit]
     effort = dict(effort or {})
-    cv = cross_validate(X, y, groups, seed, **effort)
+    cv = cross_validate(X, y, groups, seed, kinds=kinds, **effort)
     inner = effort.pop("repeats", 3)
     kept = choose(cv)
     model = export_model(kept, fit_model(kept, X, y, seed, **effort), y)
@@ -239,7 +249,7 @@ def build_surrogate(
     sec = [s for s in rows.seconds if s > 0]
     validation = _validation(rows, held, predict, seed, noise["pooled_sd"])
     if splits:
-        validation["repeated"] = repeated_holdout(rows, splits, holdout, inner, **effort)
+        validation["repeated"] = repeated_holdout(rows, splits, holdout, inner, kinds=kinds, **effort)
     return {
         "space": rows.space.to_yaml(),
         "fingerprint": rows.space.fingerprint(),
@@ -256,7 +266,11 @@ def build_surrogate(
         "data": {"trials": int(rows.y.size), "configs": len(rows.configs), "fit_trials": int(fit.sum())},
         "encoding": ENCODING,
         "cv": cv,
-        "kept": {"kind": kept, "rule": "higher CV Spearman of configuration means, then lower RMSE"},
+        "kept": {
+            "kind": kept,
+            "rule": "higher CV Spearman of configuration means, then lower RMSE",
+            "candidates": list(kinds),
+        },
         "model": model,
         "noise": noise,
         "validation": validation,

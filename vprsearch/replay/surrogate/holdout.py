@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from .data import Rows, SurrogateError
-from .models import SURROGATE_KINDS, _spearman, choose, cross_validate, predict_every_kind
+from .models import CANDIDATES, SURROGATE_KINDS, _spearman, choose, cross_validate, predict_every_kind
 
 __all__ = ["COLLAPSE_BELOW", "one_split", "repeated_holdout", "split_holdout", "summarize_splits"]
 
@@ -44,23 +44,25 @@ def split_holdout(n_configs: int, fraction: float, seed: int) -> np.ndarray:
     return np.sort(rng.permutation(n_configs)[:k])
 
 
-def one_split(rows: Rows, split: int, holdout: float, repeats: int, **effort: int) -> dict[str, Any]:
-    """The kind chosen on hold-out split ``split`` and every kind's held-out Spearman."""
+def one_split(
+    rows: Rows, split: int, holdout: float, repeats: int, kinds: tuple[str, ...] = CANDIDATES, **effort: int
+) -> dict[str, Any]:
+    """The kind of ``kinds`` chosen on hold-out split ``split`` and every kind's held-out Spearman."""
     held = split_holdout(len(rows.configs), holdout, split)
     fit = ~np.isin(rows.groups, held)
     X, y, g = rows.X[fit], rows.y[fit], rows.groups[fit]
-    cv = cross_validate(X, y, g, split, repeats=repeats, **effort)
+    cv = cross_validate(X, y, g, split, repeats=repeats, kinds=kinds, **effort)
     kept = choose(cv)
     obs = np.array([rows.y[rows.groups == c].mean() for c in held])
     held_groups = rows.groups[~fit]
     scores: dict[str, float | None] = {}
-    for kind, pred in predict_every_kind(X, y, rows.X[~fit], split, **effort).items():
+    for kind, pred in predict_every_kind(X, y, rows.X[~fit], split, kinds, **effort).items():
         scores[kind] = _spearman(np.array([pred[held_groups == c].mean() for c in held]), obs)
     return {
         "split": split,
         "held_out": int(held.size),
         "kept": kept,
-        "cv": {k: cv[k]["spearman"] for k in SURROGATE_KINDS},
+        "cv": {k: cv[k]["spearman"] for k in cv},
         "held_out_spearman": scores,
         "chosen": scores[kept],
         "collapses_held_out": int(np.sum(rows.sign * obs < rows.sign * COLLAPSE_BELOW)),
@@ -69,7 +71,7 @@ def one_split(rows: Rows, split: int, holdout: float, repeats: int, **effort: in
 
 def summarize_splits(lines: list[dict[str, Any]]) -> dict[str, Any]:
     """Median, quartiles, mean and range of the held-out Spearman over the splits, per kind
-    and for the chosen model; how often each kind was chosen."""
+    and for the chosen model; how often each kind was chosen (the kinds the lines hold)."""
 
     def stats(v: list[float | None]) -> dict[str, float] | None:
         a = np.array([x for x in v if x is not None], dtype=float)
@@ -79,12 +81,13 @@ def summarize_splits(lines: list[dict[str, Any]]) -> dict[str, Any]:
         return {"median": float(med), "q1": float(q1), "q3": float(q3), "mean": float(a.mean()),
                 "min": float(a.min()), "max": float(a.max())}  # fmt: skip
 
+    kinds = [k for k in SURROGATE_KINDS if any(k in x["cv"] for x in lines)]
     return {
         "splits": len(lines),
         "held_out": lines[0]["held_out"] if lines else 0,
         "chosen": stats([x["chosen"] for x in lines]),
-        "per_kind": {k: stats([x["held_out_spearman"].get(k) for x in lines]) for k in SURROGATE_KINDS},
-        "kept": {k: sum(x["kept"] == k for x in lines) for k in SURROGATE_KINDS},
+        "per_kind": {k: stats([x["held_out_spearman"].get(k) for x in lines]) for k in kinds},
+        "kept": {k: sum(x["kept"] == k for x in lines) for k in kinds},
         "rule": "nested: the kind chosen by grouped CV on each split's fit part (Varma & Simon 2006)",
     }
 
@@ -97,15 +100,20 @@ def repeated_holdout(
     *,
     done: list[dict[str, Any]] | None = None,
     each: Callable[[dict[str, Any]], None] | None = None,
+    kinds: tuple[str, ...] = CANDIDATES,
     **effort: int,
 ) -> dict[str, Any]:
-    """:func:`summarize_splits` of splits ``0..splits-1`` (module doc); ``done``: splits already
-    scored (not run again), ``each``: called with every new split's line as it finishes."""
+    """:func:`summarize_splits` of splits ``0..splits-1`` (module doc), the model chosen among
+    ``kinds``; ``done``: splits already scored (not run again; a line must hold the same kinds),
+    ``each``: called with every new split's line as it finishes."""
     lines = list(done or [])
+    for x in lines:
+        if set(x["cv"]) != set(kinds):
+            raise SurrogateError(f"split {x['split']} was scored on kinds {sorted(x['cv'])}, not {sorted(kinds)}")
     have = {x["split"] for x in lines}
     for s in range(splits):
         if s not in have:
-            line = one_split(rows, s, holdout, repeats, **effort)
+            line = one_split(rows, s, holdout, repeats, kinds, **effort)
             lines.append(line)
             if each is not None:
                 each(line)

@@ -29,7 +29,8 @@
   ``p(x) * m_c + (1 - p(x)) * r(x)``, ``m_c`` the collapsed trials' mean
   (:mod:`vprsearch.replay.surrogate.hurdle`).
 
-:func:`cross_validate` compares them by repeated grouped K-fold cross-validation on the
+:func:`cross_validate` compares the candidates (:data:`CANDIDATES` unless told otherwise: the
+hurdle is an available kind, not a default one) by repeated grouped K-fold cross-validation on the
 fit set (all seeds of a configuration in one fold, so a model is never scored on a seed
 of a configuration it saw; :data:`CV_REPEATS` seeded splits, because one split of ~100
 configurations moves the score as much as the kinds differ) and :func:`choose` keeps the one with the higher Spearman of the
@@ -58,6 +59,7 @@ from scipy.stats import spearmanr
 from .hurdle import Hurdle, collapse_threshold, expected_score, export_classifier, fit_classifier, load_classifier
 
 __all__ = [
+    "CANDIDATES",
     "SURROGATE_KINDS",
     "choose",
     "cross_validate",
@@ -67,7 +69,10 @@ __all__ = [
     "predict_every_kind",
 ]
 
-SURROGATE_KINDS = ("gp", "warped_gp", "forest", "ensemble", "hurdle")
+SURROGATE_KINDS = ("gp", "warped_gp", "forest", "ensemble", "hurdle")  # every kind a file may hold
+# the kinds the CV chooses among unless told otherwise: the hurdle is left out, because in the
+# nested 20-split evaluation adding it lowered the chosen model's median (docs/benchmarks/surrogate.md)
+CANDIDATES = ("gp", "warped_gp", "forest", "ensemble")
 ENSEMBLE_MEMBERS = ("warped_gp", "forest")
 HURDLE_REGRESSOR = "warped_gp"
 GP_RESTARTS = 4
@@ -175,41 +180,63 @@ def _spearman(a: np.ndarray, b: np.ndarray) -> float | None:
     return float(spearmanr(a, b).statistic)
 
 
-def predict_every_kind(X: np.ndarray, y: np.ndarray, Z: np.ndarray, seed: int, **effort: int) -> dict[str, np.ndarray]:
-    """Every kind fitted to ``X, y`` and predicting ``Z``; the ensemble as its members' mean
-    (what fitting it gives: the members are seeded), so no member is fitted twice."""
-    pred = {k: fit_model(k, X, y, seed, **effort).predict(Z) for k in SURROGATE_KINDS if k != "ensemble"}
-    pred["ensemble"] = np.mean([pred[k] for k in ENSEMBLE_MEMBERS], axis=0)
-    return pred
+def check_kinds(kinds: tuple[str, ...]) -> tuple[str, ...]:
+    """``kinds`` in :data:`SURROGATE_KINDS`'s order (ValueError naming an unknown or a missing one)."""
+    bad = [k for k in kinds if k not in SURROGATE_KINDS]
+    if bad or not kinds:
+        raise ValueError(f"surrogate kinds {list(kinds)}: expected some of {list(SURROGATE_KINDS)}")
+    return tuple(k for k in SURROGATE_KINDS if k in kinds)
+
+
+def predict_every_kind(
+    X: np.ndarray, y: np.ndarray, Z: np.ndarray, seed: int, kinds: tuple[str, ...] = CANDIDATES, **effort: int
+) -> dict[str, np.ndarray]:
+    """Every kind of ``kinds`` fitted to ``X, y`` and predicting ``Z``; the ensemble as its
+    members' mean (what fitting it gives: the members are seeded), so no member is fitted twice."""
+    kinds = check_kinds(kinds)
+    need = [k for k in kinds if k != "ensemble"]
+    if "ensemble" in kinds:
+        need += [k for k in ENSEMBLE_MEMBERS if k not in need]
+    pred = {k: fit_model(k, X, y, seed, **effort).predict(Z) for k in SURROGATE_KINDS if k in need}
+    if "ensemble" in kinds:
+        pred["ensemble"] = np.mean([pred[k] for k in ENSEMBLE_MEMBERS], axis=0)
+    return {k: pred[k] for k in kinds}
 
 
 def cross_validate(
-    X: np.ndarray, y: np.ndarray, groups: np.ndarray, seed: int, repeats: int = CV_REPEATS, **effort: int
+    X: np.ndarray,
+    y: np.ndarray,
+    groups: np.ndarray,
+    seed: int,
+    repeats: int = CV_REPEATS,
+    kinds: tuple[str, ...] = CANDIDATES,
+    **effort: int,
 ) -> dict[str, dict[str, Any]]:
     """Repeated grouped K-fold (``repeats`` seeded splits of the configurations into
     K = min(5, configurations) folds, every seed of a configuration in one fold; the same
-    splits for every kind, so the comparison is paired) of every kind: the mean over the
+    splits for every kind, so the comparison is paired) of every kind of ``kinds``: the mean over the
     repeats of the Spearman of out-of-fold configuration means against the observed means
     (each repeat's kept), and the RMSE over trials (:func:`predict_every_kind` in each fold)."""
     uniq = np.unique(groups)
     folds = min(CV_FOLDS, uniq.size)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 23]))
     obs_m = np.array([y[groups == g].mean() for g in uniq])
-    rhos: dict[str, list[float | None]] = {k: [] for k in SURROGATE_KINDS}
-    sq: dict[str, list[float]] = {k: [] for k in SURROGATE_KINDS}
+    kinds = check_kinds(kinds)
+    rhos: dict[str, list[float | None]] = {k: [] for k in kinds}
+    sq: dict[str, list[float]] = {k: [] for k in kinds}
     for _ in range(repeats):
         fold_of = dict(zip(rng.permutation(uniq).tolist(), np.arange(uniq.size) % folds))
         fold = np.array([fold_of[g] for g in groups.tolist()])
-        pred = {k: np.empty_like(y) for k in SURROGATE_KINDS}
+        pred = {k: np.empty_like(y) for k in kinds}
         for f in range(folds):
             test = fold == f
-            for k, p in predict_every_kind(X[~test], y[~test], X[test], seed, **effort).items():
+            for k, p in predict_every_kind(X[~test], y[~test], X[test], seed, kinds, **effort).items():
                 pred[k][test] = p
-        for k in SURROGATE_KINDS:
+        for k in kinds:
             rhos[k].append(_spearman(np.array([pred[k][groups == g].mean() for g in uniq]), obs_m))
             sq[k].append(float(np.mean((pred[k] - y) ** 2)))
     out: dict[str, dict[str, Any]] = {}
-    for k in SURROGATE_KINDS:
+    for k in kinds:
         ok = [r for r in rhos[k] if r is not None]
         out[k] = {
             "folds": folds,
@@ -222,9 +249,11 @@ def cross_validate(
 
 
 def choose(cv: dict[str, dict[str, Any]]) -> str:
-    """The kind with the higher CV Spearman (a missing one counts as -1), then the lower RMSE."""
+    """The kind of ``cv`` with the higher CV Spearman (a missing one counts as -1), then the
+    lower RMSE, then the first in :data:`SURROGATE_KINDS`."""
     return max(
-        SURROGATE_KINDS, key=lambda k: (cv[k]["spearman"] if cv[k]["spearman"] is not None else -1.0, -cv[k]["rmse"])
+        [k for k in SURROGATE_KINDS if k in cv],
+        key=lambda k: (cv[k]["spearman"] if cv[k]["spearman"] is not None else -1.0, -cv[k]["rmse"]),
     )
 
 
