@@ -301,3 +301,49 @@ def test_a_run_on_a_narrower_copy_of_the_space_adds_design_points(fitted, tmp_pa
     fixed = _runs(tmp_path / "obj", Space.from_dict({**SPACE, "objective": {"function": "rastrigin"}}), 8, 1)
     with pytest.raises(SurrogateError, match="they differ in objective"):
         read_rows([runs[0], fixed[0]])
+
+
+def test_a_run_that_trains_design_points_again_is_read_as_more_seeds(fitted, tmp_path):
+    """A run of one-choice categoricals at a design point's values (other seeds of it, as
+    ``collapse*-s1``) is that configuration's seeds; a choice outside the range is refused."""
+    _, runs, _, _ = fitted
+    base = read_rows(runs[:1])
+    p = base.configs[20]
+    point = {n: {"type": "categorical", "choices": [v]} for n, v in p.items()}
+    d = _runs(tmp_path / "again", Space.from_dict({**SPACE, "params": point}), n=1, repeats=1)[0]
+    both = read_rows([runs[0], d])
+    assert len(both.configs) == len(base.configs) and both.y.size == base.y.size + 1
+    assert int(np.sum(both.groups == 20)) == 2 and both.X[-1] == pytest.approx(both.X[both.groups == 20][0])
+    off = {**point, "mixer_layers": {"type": "categorical", "choices": [9]}}
+    far = _runs(tmp_path / "far", Space.from_dict({**SPACE, "params": off}), n=1, repeats=1)[0]
+    with pytest.raises(SurrogateError, match=r"mixer_layers has choices \[9\] outside the first run's int \[1, 8\]"):
+        read_rows([runs[0], far])
+
+
+def test_a_hurdle_file_loads_and_replays(fitted, tmp_path):
+    """The hurdle is an available kind: a file holding one loads to its checksum and replays."""
+    _, runs, doc, _ = fitted
+    rows = read_rows(runs)
+    model = surrogate_models.fit_model("hurdle", rows.X, rows.y, 0, **FIT)
+    X = np.asarray(doc["checksum"]["X"])
+    hurdle = {
+        **doc,
+        "model": surrogate_models.export_model("hurdle", model, rows.y),
+        "checksum": {"X": X.tolist(), "predictions": model.predict(X).tolist()},
+    }
+    sur = load_surrogate(save_surrogate(hurdle, tmp_path / "hurdle.json"))
+    p = sur.space.decode([0.3] * sur.space.dim)
+    assert sur.predict(p) == pytest.approx(float(model.predict(sur.space.encode(p)[None, :])[0]), abs=1e-9)
+    run = simulate_surrogate(sur, OptimizerSpec("random"), 0, 8)
+    assert run.evaluations == 8 and len(run.regret) == 8
+
+
+def test_the_cv_chooses_among_the_kinds_it_is_given(tmp_path, capsys):
+    rng = np.random.default_rng(6)
+    X, y, groups = rng.random((20, 2)), rng.random(20), np.arange(20)
+    assert surrogate_models.CANDIDATES == ("gp", "warped_gp", "forest", "ensemble")  # hurdle: not by default
+    cv = surrogate_models.cross_validate(X, y, groups, 0, repeats=1, kinds=("hurdle", "warped_gp"), **FIT)
+    assert list(cv) == ["warped_gp", "hurdle"] and surrogate_models.choose(cv) in cv
+    assert main(["surrogate", str(tmp_path), "--out", str(tmp_path / "s.json"), "--kinds", "gp,bogus"]) == 2
+    err = capsys.readouterr().err
+    assert "--kinds: surrogate kinds ['gp', 'bogus']" in err and "Traceback" not in err

@@ -22,8 +22,15 @@
   Optim. 33): the two err in different places (the GP smooths across a collapse, the
   forest cuts the space into boxes), and their mean is smoother than the forest and
   less fooled by one trial than the GP.
+* ``hurdle``: a two-part model of the training cliff (Cragg 1971; Mullahy 1986): a GP
+  classifier of ``p(x) = P(collapse | x)`` on every trial, collapse = a score below the
+  midpoint of the largest gap in the lower half of the sorted scores, and the
+  ``warped_gp`` fitted on the trials that trained; it predicts the expected score
+  ``p(x) * m_c + (1 - p(x)) * r(x)``, ``m_c`` the collapsed trials' mean
+  (:mod:`vprsearch.replay.surrogate.hurdle`).
 
-:func:`cross_validate` compares them by repeated grouped K-fold cross-validation on the
+:func:`cross_validate` compares the candidates (:data:`CANDIDATES` unless told otherwise: the
+hurdle is an available kind, not a default one) by repeated grouped K-fold cross-validation on the
 fit set (all seeds of a configuration in one fold, so a model is never scored on a seed
 of a configuration it saw; :data:`CV_REPEATS` seeded splits, because one split of ~100
 configurations moves the score as much as the kinds differ) and :func:`choose` keeps the one with the higher Spearman of the
@@ -33,7 +40,8 @@ configurations), RMSE breaking a tie.
 **No pickle.** A fitted model is written as arrays (:func:`export_model`) and rebuilt
 from them (:func:`load_predictor`): for the GP its training inputs, targets and fitted
 kernel hyperparameters, refitted with ``optimizer=None`` (the same Cholesky solve, no
-search); for the forest every tree's ``children_left``, ``children_right``,
+search); for the hurdle its classifier's inputs, labels and kernel hyperparameters (refitted the
+same way) beside its regressor's arrays; for the forest every tree's ``children_left``, ``children_right``,
 ``feature``, ``threshold`` and leaf ``value``, walked in numpy as scikit-learn walks
 them (inputs compared as float32, as its trees do). An untrusted file can hold only
 numbers, never code.
@@ -48,7 +56,10 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
+from .hurdle import Hurdle, collapse_threshold, expected_score, export_classifier, fit_classifier, load_classifier
+
 __all__ = [
+    "CANDIDATES",
     "SURROGATE_KINDS",
     "choose",
     "cross_validate",
@@ -58,8 +69,12 @@ __all__ = [
     "predict_every_kind",
 ]
 
-SURROGATE_KINDS = ("gp", "warped_gp", "forest", "ensemble")
+SURROGATE_KINDS = ("gp", "warped_gp", "forest", "ensemble", "hurdle")  # every kind a file may hold
+# the kinds the CV chooses among unless told otherwise: the hurdle is left out, because in the
+# nested 20-split evaluation adding it lowered the chosen model's median (docs/benchmarks/surrogate.md)
+CANDIDATES = ("gp", "warped_gp", "forest", "ensemble")
 ENSEMBLE_MEMBERS = ("warped_gp", "forest")
+HURDLE_REGRESSOR = "warped_gp"
 GP_RESTARTS = 4
 FOREST_TREES = 300
 CV_FOLDS = 5
@@ -123,7 +138,19 @@ def unwarp(z: np.ndarray, z_sorted: np.ndarray, y_sorted: np.ndarray) -> np.ndar
     return np.interp(z, z_sorted, y_sorted)
 
 
+def _fit_hurdle(X: np.ndarray, y: np.ndarray, seed: int, trees: int, restarts: int) -> Hurdle:
+    """The hurdle (module doc): the classifier on every trial, the regressor on the trained ones."""
+    t = collapse_threshold(y)
+    collapsed = y < t
+    m_c = float(y[collapsed].mean()) if collapsed.any() else float(y.min())  # unused when nothing collapsed
+    gpc = fit_classifier(X, collapsed, seed, restarts)
+    reg = _fit(HURDLE_REGRESSOR, X[~collapsed], y[~collapsed], seed, trees, restarts)
+    return Hurdle(gpc, reg, t, m_c)
+
+
 def _fit(kind: str, X: np.ndarray, y: np.ndarray, seed: int, trees: int, restarts: int) -> Any:
+    if kind == "hurdle":
+        return _fit_hurdle(X, y, seed, trees, restarts)
     if kind == "ensemble":
         return Ensemble([_fit(k, X, y, seed, trees, restarts) for k in ENSEMBLE_MEMBERS])
     if kind == "warped_gp":
@@ -153,41 +180,63 @@ def _spearman(a: np.ndarray, b: np.ndarray) -> float | None:
     return float(spearmanr(a, b).statistic)
 
 
-def predict_every_kind(X: np.ndarray, y: np.ndarray, Z: np.ndarray, seed: int, **effort: int) -> dict[str, np.ndarray]:
-    """Every kind fitted to ``X, y`` and predicting ``Z``; the ensemble as its members' mean
-    (what fitting it gives: the members are seeded), so no member is fitted twice."""
-    pred = {k: fit_model(k, X, y, seed, **effort).predict(Z) for k in SURROGATE_KINDS if k != "ensemble"}
-    pred["ensemble"] = np.mean([pred[k] for k in ENSEMBLE_MEMBERS], axis=0)
-    return pred
+def check_kinds(kinds: tuple[str, ...]) -> tuple[str, ...]:
+    """``kinds`` in :data:`SURROGATE_KINDS`'s order (ValueError naming an unknown or a missing one)."""
+    bad = [k for k in kinds if k not in SURROGATE_KINDS]
+    if bad or not kinds:
+        raise ValueError(f"surrogate kinds {list(kinds)}: expected some of {list(SURROGATE_KINDS)}")
+    return tuple(k for k in SURROGATE_KINDS if k in kinds)
+
+
+def predict_every_kind(
+    X: np.ndarray, y: np.ndarray, Z: np.ndarray, seed: int, kinds: tuple[str, ...] = CANDIDATES, **effort: int
+) -> dict[str, np.ndarray]:
+    """Every kind of ``kinds`` fitted to ``X, y`` and predicting ``Z``; the ensemble as its
+    members' mean (what fitting it gives: the members are seeded), so no member is fitted twice."""
+    kinds = check_kinds(kinds)
+    need = [k for k in kinds if k != "ensemble"]
+    if "ensemble" in kinds:
+        need += [k for k in ENSEMBLE_MEMBERS if k not in need]
+    pred = {k: fit_model(k, X, y, seed, **effort).predict(Z) for k in SURROGATE_KINDS if k in need}
+    if "ensemble" in kinds:
+        pred["ensemble"] = np.mean([pred[k] for k in ENSEMBLE_MEMBERS], axis=0)
+    return {k: pred[k] for k in kinds}
 
 
 def cross_validate(
-    X: np.ndarray, y: np.ndarray, groups: np.ndarray, seed: int, repeats: int = CV_REPEATS, **effort: int
+    X: np.ndarray,
+    y: np.ndarray,
+    groups: np.ndarray,
+    seed: int,
+    repeats: int = CV_REPEATS,
+    kinds: tuple[str, ...] = CANDIDATES,
+    **effort: int,
 ) -> dict[str, dict[str, Any]]:
     """Repeated grouped K-fold (``repeats`` seeded splits of the configurations into
     K = min(5, configurations) folds, every seed of a configuration in one fold; the same
-    splits for every kind, so the comparison is paired) of every kind: the mean over the
+    splits for every kind, so the comparison is paired) of every kind of ``kinds``: the mean over the
     repeats of the Spearman of out-of-fold configuration means against the observed means
     (each repeat's kept), and the RMSE over trials (:func:`predict_every_kind` in each fold)."""
     uniq = np.unique(groups)
     folds = min(CV_FOLDS, uniq.size)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 23]))
     obs_m = np.array([y[groups == g].mean() for g in uniq])
-    rhos: dict[str, list[float | None]] = {k: [] for k in SURROGATE_KINDS}
-    sq: dict[str, list[float]] = {k: [] for k in SURROGATE_KINDS}
+    kinds = check_kinds(kinds)
+    rhos: dict[str, list[float | None]] = {k: [] for k in kinds}
+    sq: dict[str, list[float]] = {k: [] for k in kinds}
     for _ in range(repeats):
         fold_of = dict(zip(rng.permutation(uniq).tolist(), np.arange(uniq.size) % folds))
         fold = np.array([fold_of[g] for g in groups.tolist()])
-        pred = {k: np.empty_like(y) for k in SURROGATE_KINDS}
+        pred = {k: np.empty_like(y) for k in kinds}
         for f in range(folds):
             test = fold == f
-            for k, p in predict_every_kind(X[~test], y[~test], X[test], seed, **effort).items():
+            for k, p in predict_every_kind(X[~test], y[~test], X[test], seed, kinds, **effort).items():
                 pred[k][test] = p
-        for k in SURROGATE_KINDS:
+        for k in kinds:
             rhos[k].append(_spearman(np.array([pred[k][groups == g].mean() for g in uniq]), obs_m))
             sq[k].append(float(np.mean((pred[k] - y) ** 2)))
     out: dict[str, dict[str, Any]] = {}
-    for k in SURROGATE_KINDS:
+    for k in kinds:
         ok = [r for r in rhos[k] if r is not None]
         out[k] = {
             "folds": folds,
@@ -200,14 +249,27 @@ def cross_validate(
 
 
 def choose(cv: dict[str, dict[str, Any]]) -> str:
-    """The kind with the higher CV Spearman (a missing one counts as -1), then the lower RMSE."""
+    """The kind of ``cv`` with the higher CV Spearman (a missing one counts as -1), then the
+    lower RMSE, then the first in :data:`SURROGATE_KINDS`."""
     return max(
-        SURROGATE_KINDS, key=lambda k: (cv[k]["spearman"] if cv[k]["spearman"] is not None else -1.0, -cv[k]["rmse"])
+        [k for k in SURROGATE_KINDS if k in cv],
+        key=lambda k: (cv[k]["spearman"] if cv[k]["spearman"] is not None else -1.0, -cv[k]["rmse"]),
     )
 
 
 def export_model(kind: str, model: Any, y: np.ndarray) -> dict[str, Any]:
     """The arrays that rebuild ``model`` (module doc), JSON-ready; ``y`` the targets it was fitted to."""
+    if kind == "hurdle":
+        trained = np.asarray(y, dtype=float) >= model.threshold
+        return {
+            "kind": "hurdle",
+            "threshold": model.threshold,
+            "collapsed_mean": model.collapsed_mean,
+            "classifier": export_classifier(model.classifier),
+            "regressor": export_model(HURDLE_REGRESSOR, model.regressor, np.asarray(y, dtype=float)[trained]),
+            "rule": "p * collapsed_mean + (1 - p) * regressor; collapse: score below threshold, the midpoint of "
+            "the largest gap between sorted scores at or below the median",
+        }
     if kind == "ensemble":
         return {
             "kind": "ensemble",
@@ -268,7 +330,16 @@ def load_predictor(m: dict[str, Any]) -> Predictor:
         return lambda Z: unwarp(gp(Z), z, y)
     if m["kind"] == "forest":
         return _forest_predictor(m)
+    if m["kind"] == "hurdle":
+        return _hurdle_predictor(m)
     raise ValueError(f"model kind {m['kind']!r}: expected one of {SURROGATE_KINDS}")
+
+
+def _hurdle_predictor(m: dict[str, Any]) -> Predictor:
+    if m["regressor"].get("kind") != HURDLE_REGRESSOR:
+        raise ValueError(f"a hurdle's regressor must be a {HURDLE_REGRESSOR}")
+    p, reg, m_c = load_classifier(m["classifier"]), load_predictor(m["regressor"]), float(m["collapsed_mean"])
+    return lambda Z: expected_score(p(Z), m_c, reg(Z))
 
 
 def _gp_predictor(m: dict[str, Any]) -> Predictor:
