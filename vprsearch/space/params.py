@@ -51,7 +51,7 @@ def _round_sig(v: float) -> float:
     if v == 0.0 or not math.isfinite(v):
         return float(v)
     a = abs(v)
-    if a < _HIGH and a.is_integer():  # at most 12 digits, all before the point: exact already
+    if a < _HIGH and a == math.floor(a):  # at most 12 digits, all before the point: exact already
         return float(v)  # (a box's bounds and the points clipped onto them are often such)
     k = _SIG_DIGITS - 1 - math.floor(math.log10(a))
     if 0 <= k <= 22:
